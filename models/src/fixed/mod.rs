@@ -1,0 +1,233 @@
+//! Fixed-point formats with run-time widths.
+//!
+//! A value is a raw integer (`i64`, products in `i128`) in units of 2^-frac_bits; its [`Format`]
+//! travels beside it, not inside it. Every operation names its output format, so rounding and
+//! overflow handling happen exactly where the hardware would round. Only integer arithmetic is used
+//! here; the `f64` helpers at the bottom exist for reports and for the compare, never for results.
+
+use serde::{Deserialize, Serialize};
+
+mod convert;
+pub use convert::*;
+
+/// How bits below the output's resolution are dropped.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize, Default)]
+#[serde(rename_all = "kebab-case")]
+pub enum Rounding {
+    /// Drop the bits (towards −∞ in two's complement): the cheapest hardware.
+    Truncate,
+    /// Add half an output ULP, then drop the bits.
+    HalfUp,
+    /// Round to nearest, ties to the even neighbour (unbiased).
+    #[default]
+    HalfEven,
+}
+
+/// What happens to a value outside the format's range.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize, Default)]
+#[serde(rename_all = "kebab-case")]
+pub enum Overflow {
+    /// Clamp to the nearest representable value (and count it).
+    #[default]
+    Saturate,
+    /// Keep the low bits, as an unguarded adder would (and count it).
+    Wrap,
+}
+
+/// The largest `int_bits + frac_bits` a format may have: raw magnitudes stay below 2^62, so a
+/// product of two raws fits an `i128` with room for sums of up to eight products.
+pub const MAX_MAGNITUDE_BITS: u32 = 62;
+
+/// A fixed-point format: `int_bits` integer and `frac_bits` fraction bits, plus a sign bit when
+/// `signed`. Raw range: signed [−2^(i+f), 2^(i+f) − 1], unsigned [0, 2^(i+f) − 1].
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Format {
+    pub int_bits: u32,
+    pub frac_bits: u32,
+    #[serde(default)]
+    pub signed: bool,
+    #[serde(default)]
+    pub rounding: Rounding,
+    #[serde(default)]
+    pub overflow: Overflow,
+}
+
+/// A format that cannot be built, with the reason and the valid range.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+#[error("{0}")]
+pub struct FormatError(pub String);
+
+impl Format {
+    pub const fn new(int_bits: u32, frac_bits: u32, signed: bool) -> Self {
+        Format {
+            int_bits,
+            frac_bits,
+            signed,
+            rounding: Rounding::HalfEven,
+            overflow: Overflow::Saturate,
+        }
+    }
+
+    pub const fn with_rounding(mut self, rounding: Rounding) -> Self {
+        self.rounding = rounding;
+        self
+    }
+
+    pub const fn with_overflow(mut self, overflow: Overflow) -> Self {
+        self.overflow = overflow;
+        self
+    }
+
+    /// Check the widths; the message names the offending field and the valid range.
+    pub fn validate(&self) -> Result<(), FormatError> {
+        if self.frac_bits > MAX_MAGNITUDE_BITS {
+            return Err(FormatError(format!(
+                "frac_bits = {} is out of range (expected 0..={MAX_MAGNITUDE_BITS})",
+                self.frac_bits
+            )));
+        }
+        if self.int_bits > MAX_MAGNITUDE_BITS {
+            return Err(FormatError(format!(
+                "int_bits = {} is out of range (expected 0..={MAX_MAGNITUDE_BITS})",
+                self.int_bits
+            )));
+        }
+        let total = self.int_bits + self.frac_bits;
+        if total == 0 || total > MAX_MAGNITUDE_BITS {
+            return Err(FormatError(format!(
+                "int_bits + frac_bits = {total} is out of range (expected 1..={MAX_MAGNITUDE_BITS})"
+            )));
+        }
+        Ok(())
+    }
+
+    /// Bits of magnitude (without the sign bit).
+    #[inline]
+    pub fn magnitude_bits(&self) -> u32 {
+        self.int_bits + self.frac_bits
+    }
+
+    /// Total storage bits, sign included.
+    pub fn total_bits(&self) -> u32 {
+        self.magnitude_bits() + self.signed as u32
+    }
+
+    #[inline]
+    pub fn max_raw(&self) -> i64 {
+        (1i64 << self.magnitude_bits()) - 1
+    }
+
+    #[inline]
+    pub fn min_raw(&self) -> i64 {
+        if self.signed {
+            -(1i64 << self.magnitude_bits())
+        } else {
+            0
+        }
+    }
+
+    /// The raw value of 1.0 (may exceed the range when int_bits = 0).
+    #[inline]
+    pub fn one_raw(&self) -> i128 {
+        1i128 << self.frac_bits
+    }
+
+    /// Bring a raw value with `from_frac` fraction bits into this format: round to `frac_bits`
+    /// with this format's rounding mode, then handle overflow. `overflows` counts out-of-range
+    /// results (saturated or wrapped).
+    #[inline]
+    pub fn requantize(&self, raw: i128, from_frac: u32, overflows: &mut u64) -> i64 {
+        let rounded = if from_frac >= self.frac_bits {
+            round_shift(raw, from_frac - self.frac_bits, self.rounding)
+        } else {
+            raw << (self.frac_bits - from_frac)
+        };
+        self.fit(rounded, overflows)
+    }
+
+    /// Handle overflow of a raw value already at this format's resolution.
+    #[inline]
+    pub fn fit(&self, raw: i128, overflows: &mut u64) -> i64 {
+        let (lo, hi) = (self.min_raw(), self.max_raw());
+        if raw >= lo as i128 && raw <= hi as i128 {
+            return raw as i64;
+        }
+        *overflows += 1;
+        match self.overflow {
+            Overflow::Saturate => {
+                if raw < lo as i128 {
+                    lo
+                } else {
+                    hi
+                }
+            }
+            Overflow::Wrap => {
+                let bits = self.total_bits();
+                let mask = (1i128 << bits) - 1;
+                let low = raw & mask;
+                if self.signed && (low >> (bits - 1)) & 1 == 1 {
+                    (low - (1i128 << bits)) as i64
+                } else {
+                    low as i64
+                }
+            }
+        }
+    }
+
+    /// The value of a raw number (for reports and the compare only).
+    #[inline]
+    pub fn to_f64(&self, raw: i64) -> f64 {
+        raw as f64 * self.ulp()
+    }
+
+    /// Size of one unit in the last place.
+    #[inline]
+    pub fn ulp(&self) -> f64 {
+        (-(self.frac_bits as f64)).exp2()
+    }
+
+    /// Largest representable value.
+    pub fn max_value(&self) -> f64 {
+        self.to_f64(self.max_raw())
+    }
+}
+
+/// Shift right by `shift` bits with the given rounding. Exact integer arithmetic.
+#[inline]
+pub fn round_shift(raw: i128, shift: u32, rounding: Rounding) -> i128 {
+    if shift == 0 {
+        return raw;
+    }
+    if shift >= 127 {
+        // Everything is below the resolution: the result is 0 or −1 (truncate) or 0 (nearest).
+        return match rounding {
+            Rounding::Truncate if raw < 0 => -1,
+            _ => 0,
+        };
+    }
+    let floor = raw >> shift;
+    match rounding {
+        Rounding::Truncate => floor,
+        Rounding::HalfUp => (raw + (1i128 << (shift - 1))) >> shift,
+        Rounding::HalfEven => {
+            let rem = raw - (floor << shift);
+            let half = 1i128 << (shift - 1);
+            if rem > half || (rem == half && floor & 1 == 1) {
+                floor + 1
+            } else {
+                floor
+            }
+        }
+    }
+}
+
+/// Position of the most significant set bit of a positive value (0 for 1).
+#[inline]
+pub fn leading_one(x: u128) -> u32 {
+    debug_assert!(x > 0);
+    127 - x.leading_zeros()
+}
+
+#[cfg(test)]
+mod tests;

@@ -1,0 +1,7 @@
+//! texsim stage models: fixed-point formats, functional units, the stage kernels and their f64
+//! float references. No timing lives here.
+
+pub mod fixed;
+pub mod signals;
+pub mod texture;
+pub mod units;

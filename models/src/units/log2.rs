@@ -1,0 +1,215 @@
+//! Log2 unit: the leading one's position gives the integer part; the mantissa's fraction indexes a
+//! LUT of log2(1 + i/2^k), optionally with linear interpolation between entries.
+
+use serde::{Deserialize, Serialize};
+
+use crate::fixed::{leading_one, round_shift, Rounding};
+
+/// Widths of a log2 unit.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Log2Config {
+    /// Index bits of the mantissa table (2^k + 1 entries).
+    pub lut_bits: u32,
+    /// Linear interpolation between neighbouring entries (else the nearest entry).
+    #[serde(default = "default_true")]
+    pub interpolate: bool,
+    /// Fraction bits of the unit's result.
+    pub out_frac_bits: u32,
+}
+
+fn default_true() -> bool {
+    true
+}
+
+impl Log2Config {
+    pub fn validate(&self) -> Result<(), String> {
+        if !(1..=16).contains(&self.lut_bits) {
+            return Err(format!("lut_bits = {} is out of range (expected 1..=16)", self.lut_bits));
+        }
+        if !(1..=40).contains(&self.out_frac_bits) {
+            return Err(format!(
+                "out_frac_bits = {} is out of range (expected 1..=40)",
+                self.out_frac_bits
+            ));
+        }
+        Ok(())
+    }
+}
+
+/// Fraction bits of the mantissa the table is indexed with.
+const MANTISSA_BITS: u32 = 48;
+/// Extra fraction bits the table entries carry beyond the output.
+const GUARD_BITS: u32 = 4;
+
+/// A built log2 unit.
+#[derive(Clone, Debug)]
+pub struct Log2 {
+    cfg: Log2Config,
+    /// log2(1 + i/2^k) at out_frac_bits + GUARD_BITS fraction bits, i = 0..=2^k.
+    lut: Vec<i64>,
+}
+
+impl Log2 {
+    pub fn new(cfg: Log2Config) -> Result<Self, String> {
+        cfg.validate()?;
+        let g = cfg.out_frac_bits + GUARD_BITS;
+        let k = cfg.lut_bits;
+        let lut = (0..=1u128 << k)
+            .map(|i| {
+                // 1 + i/2^k at 62 fraction bits, its log by repeated squaring (integers only).
+                let y = (1u128 << 62) + (i << (62 - k));
+                let extra = 8;
+                round_shift(log2_bits(y, g + extra) as i128, extra, Rounding::HalfEven) as i64
+            })
+            .collect();
+        Ok(Log2 { cfg, lut })
+    }
+
+    pub fn config(&self) -> &Log2Config {
+        &self.cfg
+    }
+
+    /// Fraction bits of [`log2`](Self::log2)'s result.
+    pub fn out_frac_bits(&self) -> u32 {
+        self.cfg.out_frac_bits
+    }
+
+    /// log2(x) for x = mag · 2^−in_frac > 0, at `out_frac_bits` fraction bits (rounded
+    /// half-even). `None` for x = 0 (log2 is −∞; the caller decides what that means).
+    #[inline]
+    pub fn log2(&self, mag: u128, in_frac: u32) -> Option<i64> {
+        if mag == 0 {
+            return None;
+        }
+        let k = self.cfg.lut_bits;
+        let g = self.cfg.out_frac_bits + GUARD_BITS;
+        let p = leading_one(mag);
+        // Fraction of the mantissa in [0, 1) at MANTISSA_BITS bits (low bits truncated).
+        let f = if p >= MANTISSA_BITS {
+            (mag >> (p - MANTISSA_BITS)) - (1 << MANTISSA_BITS)
+        } else {
+            (mag << (MANTISSA_BITS - p)) - (1 << MANTISSA_BITS)
+        };
+        let rest_bits = MANTISSA_BITS - k;
+        let i = (f >> rest_bits) as usize;
+        let rest = f & ((1 << rest_bits) - 1);
+        let frac = if self.cfg.interpolate {
+            let (a, b) = (self.lut[i] as i128, self.lut[i + 1] as i128);
+            a + (((b - a) * rest as i128) >> rest_bits)
+        } else {
+            // Nearest entry: round the index.
+            let up = rest >= 1 << (rest_bits - 1);
+            self.lut[i + up as usize] as i128
+        };
+        let int_part = p as i128 - in_frac as i128;
+        let total = (int_part << g) + frac;
+        Some(round_shift(total, GUARD_BITS, Rounding::HalfEven) as i64)
+    }
+
+    /// Bound on |result − log2(x)| in value units.
+    pub fn max_abs_error(&self) -> f64 {
+        let h = (-(self.cfg.lut_bits as f64)).exp2();
+        let ln2 = std::f64::consts::LN_2;
+        let table = if self.cfg.interpolate {
+            // Linear interpolation of a function with |f''| ≤ 1/ln2.
+            h * h / (8.0 * ln2)
+        } else {
+            // Half a step at the steepest slope (1/ln2 at the start of the octave).
+            h / (2.0 * ln2)
+        };
+        let g = self.cfg.out_frac_bits + GUARD_BITS;
+        let entry_and_interp = 1.5 * (-(g as f64)).exp2();
+        let mantissa = (-(MANTISSA_BITS as f64)).exp2() / ln2;
+        let output = 0.5 * (-(self.cfg.out_frac_bits as f64)).exp2();
+        table + entry_and_interp + mantissa + output
+    }
+}
+
+/// floor(log2(y) · 2^bits) (up to a few units of 2^−60) for y ∈ [1, 2) at 62 fraction bits, by
+/// repeated squaring: each square doubles the log; an overflow past 2 yields a 1 bit.
+fn log2_bits(mut y: u128, bits: u32) -> u128 {
+    let mut r = 0u128;
+    for _ in 0..bits {
+        y = (y * y) >> 62;
+        r <<= 1;
+        if y >= 2u128 << 62 {
+            y >>= 1;
+            r |= 1;
+        }
+    }
+    r
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn unit(k: u32, interpolate: bool, out: u32) -> Log2 {
+        Log2::new(Log2Config {
+            lut_bits: k,
+            interpolate,
+            out_frac_bits: out,
+        })
+        .unwrap()
+    }
+
+    fn check(u: &Log2, in_frac: u32, inputs: impl Iterator<Item = u128>) -> f64 {
+        let bound = u.max_abs_error();
+        let mut worst: f64 = 0.0;
+        for x in inputs {
+            let got = u.log2(x, in_frac).unwrap() as f64 * (-(u.out_frac_bits() as f64)).exp2();
+            let want = (x as f64).log2() - in_frac as f64;
+            let err = (got - want).abs();
+            worst = worst.max(err);
+            assert!(err <= bound, "log2({x}·2^-{in_frac}): got {got}, want {want}, err {err:e} > {bound:e}");
+        }
+        worst
+    }
+
+    #[test]
+    fn error_bound_holds_exhaustively_on_18_bit_inputs() {
+        for &(k, interp, out) in &[(3, true, 8), (4, false, 8), (6, true, 16), (8, true, 24), (1, false, 4)] {
+            let u = unit(k, interp, out);
+            let worst = check(&u, 10, 1..1u128 << 18);
+            // The bound is not vacuous: the worst case uses a good part of it.
+            assert!(worst > u.max_abs_error() / 8.0, "k={k}: worst {worst:e} vs bound {:e}", u.max_abs_error());
+        }
+    }
+
+    #[test]
+    fn error_bound_holds_on_wide_inputs() {
+        let u = unit(10, true, 30);
+        let mut seq = vec![];
+        let mut x: u128 = 3;
+        while x < 1u128 << 120 {
+            seq.extend([x, x + 1, x * 5 / 3, x * 2 - 1]);
+            x = x * 7 / 4 + 1;
+        }
+        check(&u, 60, seq.into_iter());
+    }
+
+    #[test]
+    fn powers_of_two_are_exact() {
+        let u = unit(4, true, 12);
+        for p in 0..100u32 {
+            let got = u.log2(1u128 << p, 20).unwrap();
+            assert_eq!(got, (p as i64 - 20) << 12);
+        }
+    }
+
+    #[test]
+    fn zero_has_no_log() {
+        assert_eq!(unit(4, true, 8).log2(0, 0), None);
+    }
+
+    #[test]
+    fn table_is_integer_exact_at_known_points() {
+        // log2(1.5) = 0.5849625007211562; at 20 + 4 fraction bits.
+        let u = unit(1, true, 20);
+        let want = (0.5849625007211562f64 * (24f64).exp2()).round() as i64;
+        assert!((u.lut[1] - want).abs() <= 1, "{} vs {want}", u.lut[1]);
+        assert_eq!(u.lut[0], 0);
+        assert_eq!(u.lut[2], 1 << 24);
+    }
+}

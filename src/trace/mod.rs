@@ -1,0 +1,4 @@
+//! Traces: recorded fragments, a versioned binary format read as a stream.
+
+mod types;
+pub use types::*;

@@ -1,0 +1,111 @@
+//! The data a trace carries. The binary encoding is in `codec.rs`, documented in
+//! `docs/trace-format.md`.
+
+use serde::{Deserialize, Serialize};
+use texsim_models::texture::WrapMode;
+
+use crate::scene::TextureSpec;
+
+/// Magic bytes at offset 0 of every trace file.
+pub const MAGIC: [u8; 8] = *b"TEXSIMTR";
+/// Format version; a reader refuses any other.
+pub const VERSION: u32 = 1;
+
+/// The order in which the recorder emitted fragment quads. It decides cache behaviour.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize, Default)]
+#[serde(rename_all = "kebab-case")]
+pub enum FragmentOrder {
+    /// Row by row of quads, left to right, top to bottom, one primitive after another.
+    #[default]
+    Scanline,
+    /// Screen tiles of `TILE_QUADS`×`TILE_QUADS` quads in scanline order of tiles, scanline inside.
+    Tiled,
+    /// Quads in Morton (Z) order over the whole screen.
+    Morton,
+}
+
+/// Which effects the scene uses: the pipeline instantiates only these stages.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize, Default)]
+pub struct Effects {
+    /// A colour texture filtered by the sampler.
+    pub color_texture: bool,
+    /// A bump map (local frame + bump fetch). Not yet simulated.
+    #[serde(default)]
+    pub bump: bool,
+    /// A roughness pyramid. Not yet simulated.
+    #[serde(default)]
+    pub roughness: bool,
+    /// An environment map lookup. Not yet simulated.
+    #[serde(default)]
+    pub environment: bool,
+}
+
+/// A texture the trace refers to: how to make it again and the hash of what it was at record time.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct TextureRef {
+    pub name: String,
+    /// How to recreate the texels; file paths are relative to the trace file's directory.
+    pub source: TextureSpec,
+    pub width: u32,
+    pub height: u32,
+    /// `Texture::content_hash()` of level 0 at record time; replay refuses a stale texture.
+    pub content_hash: u64,
+}
+
+/// A material as the texture unit sees it.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct MaterialRef {
+    pub name: String,
+    /// Index into `TraceHeader::textures`.
+    pub texture: u32,
+    pub wrap_u: WrapMode,
+    pub wrap_v: WrapMode,
+}
+
+/// Everything before the first primitive.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct TraceHeader {
+    pub scene_name: String,
+    pub width: u32,
+    pub height: u32,
+    pub order: FragmentOrder,
+    pub effects: Effects,
+    /// RGBA8 colour of pixels no fragment covers.
+    pub background: [u8; 4],
+    pub textures: Vec<TextureRef>,
+    pub materials: Vec<MaterialRef>,
+    pub primitive_count: u64,
+    pub quad_count: u64,
+}
+
+/// One vertex as the texture unit receives it: clip-space position and texture coordinates.
+#[derive(Clone, Copy, Debug, PartialEq, Default)]
+pub struct Vertex {
+    /// (x, y, z, w) in clip space, after clipping (w > 0).
+    pub clip: [f32; 4],
+    /// Normalised texture coordinates (1.0 = one texture width).
+    pub uv: [f32; 2],
+}
+
+/// A triangle after clipping. Primitives are numbered in file order from 0.
+#[derive(Clone, Copy, Debug, PartialEq, Default)]
+pub struct Primitive {
+    /// Index into `TraceHeader::materials`.
+    pub material: u16,
+    pub vertices: [Vertex; 3],
+}
+
+/// A 2×2 fragment quad. Pixel (x + i, y + j) is covered when bit (j·2 + i) of `coverage` is set.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Default)]
+pub struct Quad {
+    /// Top-left pixel; always even.
+    pub x: u16,
+    pub y: u16,
+    /// Covered pixels, bits 0..4: bit 0 = (x, y), 1 = (x+1, y), 2 = (x, y+1), 3 = (x+1, y+1).
+    pub coverage: u8,
+    /// Index of the primitive this quad belongs to; it precedes the quad in the file.
+    pub primitive: u32,
+}
+
+/// Quads per tile side in `FragmentOrder::Tiled` (8×8 quads = 16×16 pixels).
+pub const TILE_QUADS: u32 = 8;
