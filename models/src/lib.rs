@@ -5,3 +5,5 @@ pub mod fixed;
 pub mod signals;
 pub mod texture;
 pub mod units;
+pub mod config;
+pub mod stages;

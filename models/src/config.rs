@@ -1,0 +1,275 @@
+//! The model file: every width, rounding mode and algorithm choice of the stage models, as plain
+//! serde structs. Loaded from TOML and validated before any work; an error names the key.
+
+use serde::{Deserialize, Serialize};
+
+use crate::fixed::{Format, Rounding};
+use crate::units::{Log2Config, RecipConfig};
+
+/// One model file.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct ModelConfig {
+    pub name: String,
+    #[serde(default)]
+    pub description: String,
+    pub setup: SetupConfig,
+    pub interp: InterpConfig,
+    pub lod: LodConfig,
+    pub sampler: SamplerConfig,
+    #[serde(default)]
+    pub output: OutputConfig,
+}
+
+/// Triangle setup: plane equations of q = 1/w and of u·q, v·q.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct SetupConfig {
+    /// Clip-space x, y, w as received from the trace.
+    pub clip_in: Format,
+    /// Vertex texture coordinates as received.
+    pub attr_in: Format,
+    /// q = 1/w per vertex (also the reference value of the q plane).
+    pub vertex_q: Format,
+    /// Vertex screen positions (sub-pixel precision = frac_bits, at least 1).
+    pub screen_xy: Format,
+    /// u·q and v·q per vertex (reference values of their planes).
+    pub attr_q: Format,
+    /// Edge cross products Δf·Δy − Δf·Δy before the division by the area.
+    pub grad_num: Format,
+    /// 1 / (2·area).
+    pub inv_area: Format,
+    /// ∂q/∂x, ∂q/∂y.
+    pub q_grad: Format,
+    /// ∂(u·q)/∂x etc.
+    pub attr_grad: Format,
+    pub recip: RecipConfig,
+}
+
+/// How screen derivatives of u, v are formed.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize, Default)]
+#[serde(rename_all = "kebab-case")]
+pub enum DerivativeMode {
+    /// Differences across the 2×2 quad, per row and per column ("fine" derivatives).
+    #[default]
+    Quad,
+    /// ∂u/∂x = (A_uq − u·A_q)·w from the planes.
+    Analytic,
+}
+
+/// Perspective-correct interpolation per quad.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct InterpConfig {
+    #[serde(default)]
+    pub derivatives: DerivativeMode,
+    /// q at the pixel centre.
+    pub q: Format,
+    /// u·q, v·q at the pixel centre.
+    pub attr_q: Format,
+    /// w = 1/q.
+    pub w: Format,
+    /// u, v (normalised: 1.0 = one texture width).
+    pub uv: Format,
+    /// ∂u/∂x, ∂u/∂y, ∂v/∂x, ∂v/∂y (normalised units per pixel).
+    pub deriv: Format,
+    pub recip: RecipConfig,
+}
+
+/// Isotropic MIP-level selection.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct LodConfig {
+    /// Derivatives scaled to level-0 texels.
+    pub deriv_texels: Format,
+    /// Squared footprint axis lengths |dX|², |dY|².
+    pub deriv_sq: Format,
+    /// λ after bias and clamps; `frac_bits` is the LOD fraction (trilinear weight) precision.
+    pub lambda: Format,
+    pub log2: Log2Config,
+    /// Added to λ before the clamps (D3D11 order: a saturated λ stays saturated).
+    #[serde(default)]
+    pub bias: f64,
+    #[serde(default)]
+    pub min_lod: f64,
+    #[serde(default = "default_max_lod")]
+    pub max_lod: f64,
+}
+
+fn default_max_lod() -> f64 {
+    1000.0
+}
+
+/// Trilinear sampling.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct SamplerConfig {
+    /// Texel coordinate s = u·W − ½; `frac_bits` is the sub-texel (bilinear weight) precision.
+    pub texel_coord: Format,
+    /// Filtered colour in texel units (0..=255): int_bits ≥ 8, unsigned.
+    pub color: Format,
+}
+
+/// Conversion of the filtered colour to RGBA8.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct OutputConfig {
+    #[serde(default)]
+    pub rounding: Rounding,
+}
+
+impl Default for OutputConfig {
+    fn default() -> Self {
+        OutputConfig {
+            rounding: Rounding::HalfEven,
+        }
+    }
+}
+
+/// A model file that cannot be used: the key and what is wrong with it.
+#[derive(Debug, thiserror::Error)]
+pub enum ConfigError {
+    #[error("model file {path}: {message}")]
+    Parse { path: String, message: String },
+    #[error("model file {path}: key `{key}`: {message}")]
+    Invalid {
+        path: String,
+        key: String,
+        message: String,
+    },
+    #[error("model file {path}: {source}")]
+    Io {
+        path: String,
+        source: std::io::Error,
+    },
+}
+
+impl ModelConfig {
+    /// Parse and validate; `origin` names the file in messages.
+    pub fn from_toml_str(text: &str, origin: &str) -> Result<Self, ConfigError> {
+        let cfg: ModelConfig = toml::from_str(text).map_err(|e| ConfigError::Parse {
+            path: origin.to_string(),
+            message: e.to_string(),
+        })?;
+        cfg.validate().map_err(|(key, message)| ConfigError::Invalid {
+            path: origin.to_string(),
+            key,
+            message,
+        })?;
+        Ok(cfg)
+    }
+
+    pub fn load(path: &std::path::Path) -> Result<Self, ConfigError> {
+        let text = std::fs::read_to_string(path).map_err(|source| ConfigError::Io {
+            path: path.display().to_string(),
+            source,
+        })?;
+        Self::from_toml_str(&text, &path.display().to_string())
+    }
+
+    /// Check every width and range; the error is (dotted key, message with the valid range).
+    pub fn validate(&self) -> Result<(), (String, String)> {
+        let fmt = |key: &str, f: &Format| f.validate().map_err(|e| (key.to_string(), e.0));
+        let s = &self.setup;
+        for (k, f) in [
+            ("setup.clip_in", &s.clip_in),
+            ("setup.attr_in", &s.attr_in),
+            ("setup.vertex_q", &s.vertex_q),
+            ("setup.screen_xy", &s.screen_xy),
+            ("setup.attr_q", &s.attr_q),
+            ("setup.grad_num", &s.grad_num),
+            ("setup.inv_area", &s.inv_area),
+            ("setup.q_grad", &s.q_grad),
+            ("setup.attr_grad", &s.attr_grad),
+            ("interp.q", &self.interp.q),
+            ("interp.attr_q", &self.interp.attr_q),
+            ("interp.w", &self.interp.w),
+            ("interp.uv", &self.interp.uv),
+            ("interp.deriv", &self.interp.deriv),
+            ("lod.deriv_texels", &self.lod.deriv_texels),
+            ("lod.deriv_sq", &self.lod.deriv_sq),
+            ("lod.lambda", &self.lod.lambda),
+            ("sampler.texel_coord", &self.sampler.texel_coord),
+            ("sampler.color", &self.sampler.color),
+        ] {
+            fmt(k, f)?;
+        }
+        let need = |ok: bool, key: &str, msg: String| if ok { Ok(()) } else { Err((key.to_string(), msg)) };
+        s.recip.validate().map_err(|e| ("setup.recip".to_string(), e))?;
+        self.interp.recip.validate().map_err(|e| ("interp.recip".to_string(), e))?;
+        self.lod.log2.validate().map_err(|e| ("lod.log2".to_string(), e))?;
+        need(
+            s.screen_xy.signed && s.screen_xy.frac_bits >= 1,
+            "setup.screen_xy",
+            "must be signed with frac_bits >= 1 (pixel centres sit at .5)".into(),
+        )?;
+        need(
+            s.screen_xy.int_bits >= 2,
+            "setup.screen_xy.int_bits",
+            format!("= {} is too small (expected >= 2)", s.screen_xy.int_bits),
+        )?;
+        for (k, f) in [
+            ("setup.clip_in", &s.clip_in),
+            ("setup.attr_in", &s.attr_in),
+            ("setup.attr_q", &s.attr_q),
+            ("setup.grad_num", &s.grad_num),
+            ("setup.inv_area", &s.inv_area),
+            ("setup.q_grad", &s.q_grad),
+            ("setup.attr_grad", &s.attr_grad),
+            ("interp.attr_q", &self.interp.attr_q),
+            ("interp.q", &self.interp.q),
+            ("interp.w", &self.interp.w),
+            ("interp.uv", &self.interp.uv),
+            ("interp.deriv", &self.interp.deriv),
+            ("lod.deriv_texels", &self.lod.deriv_texels),
+            ("lod.lambda", &self.lod.lambda),
+            ("sampler.texel_coord", &self.sampler.texel_coord),
+        ] {
+            need(f.signed, k, "must be signed (the value can be negative)".into())?;
+        }
+        let c = &self.sampler.color;
+        need(
+            !c.signed && c.int_bits >= 8,
+            "sampler.color",
+            format!("must be unsigned with int_bits >= 8 to hold 0..=255 (got int_bits = {})", c.int_bits),
+        )?;
+        let l = &self.lod;
+        need(
+            l.lambda.int_bits >= 1 && l.lambda.frac_bits <= 30,
+            "lod.lambda",
+            format!(
+                "needs int_bits >= 1 and frac_bits <= 30 (got {}.{})",
+                l.lambda.int_bits, l.lambda.frac_bits
+            ),
+        )?;
+        for (k, v) in [("lod.bias", l.bias), ("lod.min_lod", l.min_lod), ("lod.max_lod", l.max_lod)] {
+            need(
+                v.is_finite() && v.abs() <= 1000.0,
+                k,
+                format!("= {v} is out of range (expected a finite number in -1000..=1000)"),
+            )?;
+        }
+        need(
+            l.min_lod <= l.max_lod,
+            "lod.min_lod",
+            format!("= {} is above lod.max_lod = {}", l.min_lod, l.max_lod),
+        )?;
+        Ok(())
+    }
+}
+
+/// The model presets shipped with texsim (`models/presets/*.toml`), by name.
+pub const PRESETS: &[(&str, &str)] = &[
+    ("vulkan-core", include_str!("../presets/vulkan-core.toml")),
+    ("vulkan-1.4", include_str!("../presets/vulkan-1.4.toml")),
+    ("d3d11", include_str!("../presets/d3d11.toml")),
+    ("wide", include_str!("../presets/wide.toml")),
+];
+
+/// A preset by name.
+pub fn preset(name: &str) -> Option<ModelConfig> {
+    PRESETS
+        .iter()
+        .find(|(n, _)| *n == name)
+        .map(|(n, text)| ModelConfig::from_toml_str(text, &format!("preset {n}")).expect("shipped presets are valid"))
+}

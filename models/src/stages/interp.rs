@@ -1,0 +1,227 @@
+//! Perspective-correct interpolation per 2×2 quad: q, u·q, v·q from the planes at each pixel
+//! centre, w = 1/q from the reciprocal unit, u = (u·q)·w, and the screen derivatives of u and v
+//! (quad differences or analytic, a model option). All four pixels are interpolated, covered or
+//! not (helper pixels), because the derivatives need them.
+
+use super::setup::{Plane, Planes};
+use super::F64_SLACK;
+use crate::config::{DerivativeMode, InterpConfig};
+use crate::fixed::{round_shift, rounding_error_ulps, Format, Rounding};
+use crate::signals::{Saturations, Signal};
+use crate::units::Reciprocal;
+
+/// Interpolated texture coordinates of one fragment and their screen derivatives.
+#[derive(Clone, Copy, Debug, PartialEq, Default)]
+pub struct FragmentUv<T> {
+    pub u: T,
+    pub v: T,
+    pub dudx: T,
+    pub dudy: T,
+    pub dvdx: T,
+    pub dvdy: T,
+}
+
+/// Pixel offsets of the quad's pixels, in coverage-bit order.
+pub const QUAD_PIXELS: [(u32, u32); 4] = [(0, 0), (1, 0), (0, 1), (1, 1)];
+
+/// The built interpolation unit.
+#[derive(Clone, Debug)]
+pub struct InterpUnit {
+    pub cfg: InterpConfig,
+    /// Formats of the incoming planes (from the setup config).
+    screen: Format,
+    q_ref: Format,
+    q_grad: Format,
+    attr_ref: Format,
+    attr_grad: Format,
+    recip: Reciprocal,
+}
+
+impl InterpUnit {
+    pub fn new(cfg: &InterpConfig, setup: &crate::config::SetupConfig) -> Result<Self, String> {
+        Ok(InterpUnit {
+            cfg: cfg.clone(),
+            screen: setup.screen_xy,
+            q_ref: setup.vertex_q,
+            q_grad: setup.q_grad,
+            attr_ref: setup.attr_q,
+            attr_grad: setup.attr_grad,
+            recip: Reciprocal::new(cfg.recip)?,
+        })
+    }
+
+    /// Evaluate a fixed plane at screen offset (ox, oy) (screen format) into `out`.
+    #[inline]
+    fn eval(&self, p: &Plane<i64>, ref_f: &Format, grad_f: &Format, ox: i128, oy: i128, out: &Format, o: &mut u64) -> i64 {
+        let pf = grad_f.frac_bits + self.screen.frac_bits;
+        let rf = ref_f.frac_bits;
+        let prod = p.dx as i128 * ox + p.dy as i128 * oy;
+        let (sum, frac) = align_add(p.at_ref as i128, ref_f.frac_bits, prod, pf);
+        out.requantize(sum, frac, o)
+    }
+
+    /// The fixed-point kernel for the quad whose top-left pixel is (x, y).
+    pub fn run_fixed(&self, planes: &Planes<i64>, x: u32, y: u32, sat: &mut Saturations) -> [FragmentUv<i64>; 4] {
+        let c = &self.cfg;
+        let sf = self.screen.frac_bits;
+        let half = 1i128 << (sf - 1);
+        let mut u = [0i64; 4];
+        let mut v = [0i64; 4];
+        let mut w = [0i64; 4];
+        for (k, &(ix, iy)) in QUAD_PIXELS.iter().enumerate() {
+            let ox = (((x + ix) as i128) << sf) + half - planes.ref_xy[0] as i128;
+            let oy = (((y + iy) as i128) << sf) + half - planes.ref_xy[1] as i128;
+            let q = self.eval(&planes.q, &self.q_ref, &self.q_grad, ox, oy, &c.q, sat.slot(Signal::InterpQ));
+            let uq = self.eval(&planes.uq, &self.attr_ref, &self.attr_grad, ox, oy, &c.attr_q, sat.slot(Signal::InterpAttrQ));
+            let vq = self.eval(&planes.vq, &self.attr_ref, &self.attr_grad, ox, oy, &c.attr_q, sat.slot(Signal::InterpAttrQ));
+            w[k] = self.recip.recip(q as i128, c.q.frac_bits, &c.w, sat.slot(Signal::InterpW));
+            let pf = c.attr_q.frac_bits + c.w.frac_bits;
+            u[k] = c.uv.requantize(uq as i128 * w[k] as i128, pf, sat.slot(Signal::InterpUv));
+            v[k] = c.uv.requantize(vq as i128 * w[k] as i128, pf, sat.slot(Signal::InterpUv));
+        }
+        let mut out = [FragmentUv::default(); 4];
+        match c.derivatives {
+            DerivativeMode::Quad => {
+                let uf = c.uv.frac_bits;
+                let mut d = |a: i64, b: i64| c.deriv.requantize(b as i128 - a as i128, uf, sat.slot(Signal::InterpDeriv));
+                // Row differences for ∂/∂x, column differences for ∂/∂y ("fine" derivatives).
+                let dudx = [d(u[0], u[1]), d(u[2], u[3])];
+                let dvdx = [d(v[0], v[1]), d(v[2], v[3])];
+                let dudy = [d(u[0], u[2]), d(u[1], u[3])];
+                let dvdy = [d(v[0], v[2]), d(v[1], v[3])];
+                for (k, &(ix, iy)) in QUAD_PIXELS.iter().enumerate() {
+                    let (ix, iy) = (ix as usize, iy as usize);
+                    out[k] = FragmentUv { u: u[k], v: v[k], dudx: dudx[iy], dvdx: dvdx[iy], dudy: dudy[ix], dvdy: dvdy[ix] };
+                }
+            }
+            DerivativeMode::Analytic => {
+                for k in 0..4 {
+                    let d = |a: i64, uk: i64, q_grad: i64, sat: &mut Saturations| {
+                        // (A_aq − a·A_q) at the attribute-gradient format, then · w.
+                        let prod = -(uk as i128 * q_grad as i128);
+                        let (t, tf) = align_add(a as i128, self.attr_grad.frac_bits, prod, c.uv.frac_bits + self.q_grad.frac_bits);
+                        let t = self.attr_grad.requantize(t, tf, sat.slot(Signal::InterpDeriv));
+                        c.deriv.requantize(t as i128 * w[k] as i128, self.attr_grad.frac_bits + c.w.frac_bits, sat.slot(Signal::InterpDeriv))
+                    };
+                    out[k] = FragmentUv {
+                        u: u[k],
+                        v: v[k],
+                        dudx: d(planes.uq.dx, u[k], planes.q.dx, sat),
+                        dudy: d(planes.uq.dy, u[k], planes.q.dy, sat),
+                        dvdx: d(planes.vq.dx, v[k], planes.q.dx, sat),
+                        dvdy: d(planes.vq.dy, v[k], planes.q.dy, sat),
+                    };
+                }
+            }
+        }
+        out
+    }
+
+    pub fn to_f64(&self, f: &FragmentUv<i64>) -> FragmentUv<f64> {
+        let c = &self.cfg;
+        FragmentUv {
+            u: c.uv.to_f64(f.u),
+            v: c.uv.to_f64(f.v),
+            dudx: c.deriv.to_f64(f.dudx),
+            dudy: c.deriv.to_f64(f.dudy),
+            dvdx: c.deriv.to_f64(f.dvdx),
+            dvdy: c.deriv.to_f64(f.dvdy),
+        }
+    }
+
+    /// The float reference.
+    pub fn run_float(&self, planes: &Planes<f64>, x: u32, y: u32) -> [FragmentUv<f64>; 4] {
+        float_interp(planes, x, y, self.cfg.derivatives)
+    }
+
+    /// Bound on |fixed − float| per output (u/v bound, derivative bound) for the fragment at
+    /// pixel offset k of the quad, given the float evaluation on the same (dequantized) planes:
+    /// the roundings of q, u·q, w and u, with the reciprocal's error, to first order and doubled;
+    /// plus f64's own error, which grows with the cancellation in the plane sums.
+    pub fn local_bound(&self, planes: &Planes<f64>, x: u32, y: u32) -> (f64, f64) {
+        let c = &self.cfg;
+        let e = |f: &Format| rounding_error_ulps(f.rounding) * f.ulp();
+        let eps_r = self.recip.max_rel_error();
+        let mut e_u_max: f64 = 0.0;
+        let mut e_d_max: f64 = 0.0;
+        for &(ix, iy) in QUAD_PIXELS.iter() {
+            let ox = (x + ix) as f64 + 0.5 - planes.ref_xy[0];
+            let oy = (y + iy) as f64 + 0.5 - planes.ref_xy[1];
+            let mag = |p: &Plane<f64>| p.at_ref.abs() + (p.dx * ox).abs() + (p.dy * oy).abs();
+            let val = |p: &Plane<f64>| p.at_ref + p.dx * ox + p.dy * oy;
+            let (q, uq, vq) = (val(&planes.q), val(&planes.uq), val(&planes.vq));
+            let w = 1.0 / q;
+            let (u, v) = (uq * w, vq * w);
+            let e_q = e(&c.q) + mag(&planes.q) * F64_SLACK;
+            let e_w = eps_r * w.abs() + w * w * e_q + e(&c.w);
+            let e_aq = e(&c.attr_q) + mag(&planes.uq).max(mag(&planes.vq)) * F64_SLACK;
+            let e_u = w.abs() * e_aq + uq.abs().max(vq.abs()) * e_w + e(&c.uv) + u.abs().max(v.abs()) * F64_SLACK;
+            e_u_max = e_u_max.max(e_u);
+            let e_d = match c.derivatives {
+                DerivativeMode::Quad => 2.0 * e_u + e(&c.deriv),
+                DerivativeMode::Analytic => {
+                    let t = planes.uq.dx.abs().max(planes.vq.dx.abs()).max(planes.uq.dy.abs()).max(planes.vq.dy.abs())
+                        + u.abs().max(v.abs()) * planes.q.dx.abs().max(planes.q.dy.abs());
+                    let e_t = planes.q.dx.abs().max(planes.q.dy.abs()) * e_u + e(&self.attr_grad) + t * F64_SLACK;
+                    w.abs() * e_t + t * e_w + e(&c.deriv)
+                }
+            };
+            e_d_max = e_d_max.max(e_d);
+        }
+        (2.0 * e_u_max, 2.0 * e_d_max)
+    }
+}
+
+/// a + b for a at `fa` and b at `fb` fraction bits: exact at the finer fraction when that fits an
+/// i128, else at the coarser one with the finer operand rounded (only absurd width choices).
+#[inline]
+pub(crate) fn align_add(a: i128, fa: u32, b: i128, fb: u32) -> (i128, u32) {
+    let fits = |x: i128, shift: u32| shift < 64 && (x.unsigned_abs().leading_zeros() as i64 - 2) > shift as i64;
+    if fa <= fb && fits(a, fb - fa) {
+        ((a << (fb - fa)) + b, fb)
+    } else if fb < fa && fits(b, fa - fb) {
+        (a + (b << (fa - fb)), fa)
+    } else if fa <= fb {
+        (a + round_shift(b, fb - fa, Rounding::HalfEven), fa)
+    } else {
+        (round_shift(a, fa - fb, Rounding::HalfEven) + b, fb)
+    }
+}
+
+/// The float reference interpolation.
+pub fn float_interp(planes: &Planes<f64>, x: u32, y: u32, mode: DerivativeMode) -> [FragmentUv<f64>; 4] {
+    let mut u = [0.0; 4];
+    let mut v = [0.0; 4];
+    let mut w = [0.0; 4];
+    for (k, &(ix, iy)) in QUAD_PIXELS.iter().enumerate() {
+        let ox = (x + ix) as f64 + 0.5 - planes.ref_xy[0];
+        let oy = (y + iy) as f64 + 0.5 - planes.ref_xy[1];
+        let val = |p: &Plane<f64>| p.at_ref + p.dx * ox + p.dy * oy;
+        w[k] = 1.0 / val(&planes.q);
+        u[k] = val(&planes.uq) * w[k];
+        v[k] = val(&planes.vq) * w[k];
+    }
+    let mut out = [FragmentUv::default(); 4];
+    for (k, &(ix, iy)) in QUAD_PIXELS.iter().enumerate() {
+        let (ix, iy) = (ix as usize, iy as usize);
+        out[k] = match mode {
+            DerivativeMode::Quad => FragmentUv {
+                u: u[k],
+                v: v[k],
+                dudx: u[iy * 2 + 1] - u[iy * 2],
+                dvdx: v[iy * 2 + 1] - v[iy * 2],
+                dudy: u[2 + ix] - u[ix],
+                dvdy: v[2 + ix] - v[ix],
+            },
+            DerivativeMode::Analytic => FragmentUv {
+                u: u[k],
+                v: v[k],
+                dudx: (planes.uq.dx - u[k] * planes.q.dx) * w[k],
+                dudy: (planes.uq.dy - u[k] * planes.q.dy) * w[k],
+                dvdx: (planes.vq.dx - v[k] * planes.q.dx) * w[k],
+                dvdy: (planes.vq.dy - v[k] * planes.q.dy) * w[k],
+            },
+        };
+    }
+    out
+}

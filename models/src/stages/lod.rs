@@ -1,0 +1,232 @@
+//! Isotropic MIP-level selection: λ = log2(max(|dX|, |dY|)) + bias, clamped, in level-0 texels.
+//!
+//! The longer axis is chosen on squared lengths and λ = ½·log2(max(|dX|², |dY|²)), which needs no
+//! square root. The bias is added before the clamps and a saturated input stays saturated
+//! (±∞), so a bias can never pull a clamped LOD back into range (D3D11 rule; hard case 19).
+
+use super::interp::FragmentUv;
+use crate::config::LodConfig;
+use crate::fixed::{grid_of_f64, rounding_error_ulps, Format};
+use crate::signals::{Saturations, Signal};
+use crate::units::Log2;
+
+/// The level pair the sampler reads and the blend between them.
+#[derive(Clone, Copy, Debug, PartialEq, Default)]
+pub struct LodOut<T> {
+    /// λ after bias and all clamps (the lambda format's raw value for the fixed model).
+    pub lambda: T,
+    /// The finer level, ⌊λ⌋.
+    pub level: u32,
+    /// Weight of level + 1: frac(λ) (raw at lambda.frac_bits for the fixed model). 0 at the top
+    /// level and under magnification.
+    pub frac: T,
+}
+
+/// The built LOD unit for one texture size.
+#[derive(Clone, Debug)]
+pub struct LodUnit {
+    pub cfg: LodConfig,
+    log2: Log2,
+    deriv_in: Format,
+    /// Bias, min and max LOD on the lambda format's grid (converted once at load).
+    bias_raw: i64,
+    min_raw: i64,
+    max_raw: i64,
+}
+
+/// Texture size and level count the LOD is computed for.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct TexDims {
+    pub width: u32,
+    pub height: u32,
+    pub levels: u32,
+}
+
+impl LodUnit {
+    pub fn new(cfg: &LodConfig, deriv_in: Format) -> Result<Self, String> {
+        let to_grid = |x: f64| grid_of_f64(&cfg.lambda, x).unwrap_or(0) as i64;
+        Ok(LodUnit {
+            cfg: cfg.clone(),
+            log2: Log2::new(cfg.log2)?,
+            deriv_in,
+            bias_raw: to_grid(cfg.bias),
+            min_raw: to_grid(cfg.min_lod),
+            max_raw: to_grid(cfg.max_lod),
+        })
+    }
+
+    pub fn log2_unit(&self) -> &Log2 {
+        &self.log2
+    }
+
+    /// The fixed-point kernel.
+    pub fn run_fixed(&self, f: &FragmentUv<i64>, tex: TexDims, sat: &mut Saturations) -> LodOut<i64> {
+        let c = &self.cfg;
+        let df = self.deriv_in.frac_bits;
+        let mut scale = |d: i64, size: u32| c.deriv_texels.requantize(d as i128 * size as i128, df, sat.slot(Signal::LodDerivTexels)) as i128;
+        let (ux, vx) = (scale(f.dudx, tex.width), scale(f.dvdx, tex.height));
+        let (uy, vy) = (scale(f.dudy, tex.width), scale(f.dvdy, tex.height));
+        let tf2 = 2 * c.deriv_texels.frac_bits;
+        let sq_slot = sat.slot(Signal::LodDerivSq);
+        let before = *sq_slot;
+        let sx = c.deriv_sq.requantize(ux * ux + vx * vx, tf2, sq_slot);
+        let sy = c.deriv_sq.requantize(uy * uy + vy * vy, tf2, sq_slot);
+        let saturated_high = *sq_slot > before && sx.max(sy) == c.deriv_sq.max_raw();
+        let longest = sx.max(sy);
+        let lf = c.lambda.frac_bits;
+        let top = (tex.levels as i64 - 1) << lf;
+        // λ before the clamps at the log2 unit's resolution + 1 bit (the ½), or ±∞.
+        let lambda_frac = self.log2.out_frac_bits() + 1;
+        let lambda = if saturated_high {
+            None
+        } else {
+            self.log2.log2(longest as u128, c.deriv_sq.frac_bits).map(|l| l as i128)
+        };
+        // Bias, then clamps, on the wide grid; ±∞ go straight to the clamp they exceed.
+        let lo = (self.min_raw.max(0) as i128) << (lambda_frac - lf);
+        let hi = (self.max_raw.min(top) as i128) << (lambda_frac - lf);
+        let clamped = match (lambda, saturated_high) {
+            (_, true) => hi,
+            (None, _) => lo,
+            (Some(l), _) => (l + ((self.bias_raw as i128) << (lambda_frac - lf))).clamp(lo, hi.max(lo)),
+        };
+        let lam = c.lambda.requantize(clamped, lambda_frac, sat.slot(Signal::LodLambda));
+        split(lam, lf, tex.levels)
+    }
+
+    /// The float reference.
+    pub fn run_float(&self, f: &FragmentUv<f64>, tex: TexDims) -> LodOut<f64> {
+        float_lod(&self.cfg, f, tex)
+    }
+
+    pub fn to_f64(&self, l: &LodOut<i64>) -> LodOut<f64> {
+        LodOut {
+            lambda: self.cfg.lambda.to_f64(l.lambda),
+            level: l.level,
+            frac: self.cfg.lambda.to_f64(l.frac),
+        }
+    }
+
+    /// Bound on |λ_fixed − λ_float| given the same derivatives: the relative error of the squared
+    /// length (texel scaling and squaring roundings) through log2, the log2 unit's own error,
+    /// the final rounding, and f64 slack.
+    pub fn local_bound(&self, f: &FragmentUv<f64>, tex: TexDims) -> f64 {
+        let c = &self.cfg;
+        let e = |fmt: &Format| rounding_error_ulps(fmt.rounding) * fmt.ulp();
+        let lx = (f.dudx * tex.width as f64).hypot(f.dvdx * tex.height as f64);
+        let ly = (f.dudy * tex.width as f64).hypot(f.dvdy * tex.height as f64);
+        let len = lx.max(ly);
+        if len == 0.0 {
+            return e(&c.lambda);
+        }
+        let e_len = 2.0 * e(&c.deriv_texels);
+        let e_sq = 2.0 * len * e_len + e_len * e_len + e(&c.deriv_sq);
+        let rel = e_sq / (len * len);
+        let ln2 = std::f64::consts::LN_2;
+        // log2 of (1 ± rel) is at most rel/ln2 (for small rel); beyond that the bound is loose.
+        let from_sq = if rel < 0.5 { rel / ln2 } else { (1.0 / (1.0 - rel.min(0.999))).log2() };
+        0.5 * (from_sq + self.log2.max_abs_error()) + e(&c.lambda) + 64.0 * f64::EPSILON
+    }
+}
+
+/// Split a clamped λ (raw, lf fraction bits, within [0, levels − 1]) into level and weight.
+#[inline]
+fn split(lambda: i64, lf: u32, levels: u32) -> LodOut<i64> {
+    let level = (lambda.max(0) >> lf) as u32;
+    if level + 1 >= levels {
+        return LodOut { lambda, level: levels - 1, frac: 0 };
+    }
+    LodOut { lambda, level, frac: lambda.max(0) & ((1 << lf) - 1) }
+}
+
+/// The float reference LOD.
+pub fn float_lod(c: &LodConfig, f: &FragmentUv<f64>, tex: TexDims) -> LodOut<f64> {
+    let (ux, vx) = (f.dudx * tex.width as f64, f.dvdx * tex.height as f64);
+    let (uy, vy) = (f.dudy * tex.width as f64, f.dvdy * tex.height as f64);
+    let longest = (ux * ux + vx * vx).max(uy * uy + vy * vy);
+    let top = tex.levels as f64 - 1.0;
+    let lo = c.min_lod.max(0.0);
+    let hi = c.max_lod.min(top).max(lo);
+    let lambda = (0.5 * longest.log2() + c.bias).clamp(lo, hi);
+    let lambda = if lambda.is_nan() { hi } else { lambda };
+    let level = lambda.floor() as u32;
+    if level + 1 >= tex.levels {
+        return LodOut { lambda, level: tex.levels - 1, frac: 0.0 };
+    }
+    LodOut { lambda, level, frac: lambda - level as f64 }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::config::preset;
+
+    fn frag(ux: f64, vx: f64, uy: f64, vy: f64, fmt: &Format) -> (FragmentUv<i64>, FragmentUv<f64>) {
+        let g = |x: f64| grid_of_f64(fmt, x).unwrap() as i64;
+        let fx = FragmentUv { u: 0, v: 0, dudx: g(ux), dvdx: g(vx), dudy: g(uy), dvdy: g(vy) };
+        let fl = FragmentUv { u: 0.0, v: 0.0, dudx: fmt.to_f64(fx.dudx), dvdx: fmt.to_f64(fx.dvdx), dudy: fmt.to_f64(fx.dudy), dvdy: fmt.to_f64(fx.dvdy) };
+        (fx, fl)
+    }
+
+    const TEX: TexDims = TexDims { width: 256, height: 256, levels: 9 };
+
+    #[test]
+    fn lambda_is_log2_of_longer_axis_within_bound() {
+        for name in ["vulkan-core", "d3d11", "wide"] {
+            let cfg = preset(name).unwrap();
+            let unit = LodUnit::new(&cfg.lod, cfg.interp.deriv).unwrap();
+            for &(ux, vx, uy, vy) in &[(4.0, 0.0, 0.0, 1.0), (0.5, 0.5, -0.5, 0.5), (3.0, 4.0, 1.0, 0.0), (0.01, 0.0, 0.0, 0.01)] {
+                let (fx, fl) = frag(ux / 256.0, vx / 256.0, uy / 256.0, vy / 256.0, &cfg.interp.deriv);
+                let mut sat = Saturations::default();
+                let a = unit.to_f64(&unit.run_fixed(&fx, TEX, &mut sat));
+                let b = unit.run_float(&fl, TEX);
+                assert!((a.lambda - b.lambda).abs() <= unit.local_bound(&fl, TEX), "{name} {ux}: {} vs {}", a.lambda, b.lambda);
+            }
+        }
+    }
+
+    #[test]
+    fn bias_cannot_unclamp_a_saturated_lod() {
+        // Hard case 19: derivatives far beyond the deriv_sq range, bias −16: still the top level.
+        let mut cfg = preset("vulkan-core").unwrap();
+        cfg.lod.bias = -16.0;
+        cfg.lod.deriv_sq = Format::new(20, 16, false); // |dX|² ≈ 1e12 does not fit 2^20
+        let unit = LodUnit::new(&cfg.lod, cfg.interp.deriv).unwrap();
+        let (fx, fl) = frag(4000.0, 0.0, 0.0, 4000.0, &cfg.interp.deriv);
+        let mut sat = Saturations::default();
+        let out = unit.run_fixed(&fx, TEX, &mut sat);
+        assert_eq!(out.level, 8);
+        assert!(sat.get(Signal::LodDerivSq) > 0);
+        // The float reference has no saturation: λ = log2(4000·256) − 16 ≈ 3.97: the float
+        // reference and the fixed model disagree exactly where the fixed format saturated, which
+        // the compare reports as a saturation.
+        assert!(unit.run_float(&fl, TEX).level < 8);
+    }
+
+    #[test]
+    fn zero_derivatives_magnify_without_nan() {
+        let cfg = preset("d3d11").unwrap();
+        let unit = LodUnit::new(&cfg.lod, cfg.interp.deriv).unwrap();
+        let (fx, fl) = frag(0.0, 0.0, 0.0, 0.0, &cfg.interp.deriv);
+        let mut sat = Saturations::default();
+        assert_eq!(unit.run_fixed(&fx, TEX, &mut sat), LodOut { lambda: 0, level: 0, frac: 0 });
+        let f = unit.run_float(&fl, TEX);
+        assert_eq!((f.lambda, f.level, f.frac), (0.0, 0, 0.0));
+    }
+
+    #[test]
+    fn lod_fractions_are_exact_at_their_bits() {
+        // Hard case 11: derivatives that give λ = 1 + k/2^lf exactly (within the log2 error)
+        // produce weight k.
+        let cfg = preset("d3d11").unwrap();
+        let unit = LodUnit::new(&cfg.lod, cfg.interp.deriv).unwrap();
+        for k in [0, 1, 64, 128, 255] {
+            let lambda = 1.0 + k as f64 / 256.0;
+            let len = lambda.exp2() / 256.0;
+            let (fx, _) = frag(len, 0.0, 0.0, 0.0, &cfg.interp.deriv);
+            let mut sat = Saturations::default();
+            let out = unit.run_fixed(&fx, TEX, &mut sat);
+            assert_eq!((out.level, out.frac), (1, k), "k = {k}");
+        }
+    }
+}

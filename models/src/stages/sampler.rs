@@ -1,0 +1,295 @@
+//! Trilinear sampling: two bilinear samples on levels ⌊λ⌋ and ⌊λ⌋ + 1 blended by frac(λ).
+//!
+//! The filter is a tree of lerps, a + w·(b − a), each rounded once to the colour format. A lerp
+//! of equal inputs returns them exactly and a lerp stays between its inputs for any rounding
+//! mode, so a constant texture filters to exactly that constant and the result lies within the
+//! texels read (the two invariants D3D11 asks for) by construction.
+
+use super::lod::LodOut;
+use super::F64_SLACK;
+use crate::config::SamplerConfig;
+use crate::fixed::{round_shift, rounding_error_ulps, Format};
+use crate::signals::{Saturations, Signal};
+use crate::texture::{bilinear_f64, Level, Texture, WrapMode};
+
+/// Per-fragment work of the sampler, charged later by the cycle model.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, serde::Serialize)]
+pub struct SampleWork {
+    pub bilinear_samples: u64,
+    pub texel_reads: u64,
+}
+
+impl std::ops::AddAssign for SampleWork {
+    fn add_assign(&mut self, o: Self) {
+        self.bilinear_samples += o.bilinear_samples;
+        self.texel_reads += o.texel_reads;
+    }
+}
+
+/// How a texture is addressed.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Default)]
+pub struct Wrap {
+    pub u: WrapMode,
+    pub v: WrapMode,
+}
+
+/// The built sampler unit.
+#[derive(Clone, Debug)]
+pub struct SamplerUnit {
+    pub cfg: SamplerConfig,
+    uv_in: Format,
+    lod_frac_bits: u32,
+}
+
+impl SamplerUnit {
+    pub fn new(cfg: &SamplerConfig, uv_in: Format, lod_frac_bits: u32) -> Self {
+        SamplerUnit { cfg: cfg.clone(), uv_in, lod_frac_bits }
+    }
+
+    #[inline]
+    fn lerp(&self, a: i64, b: i64, w: i64, w_frac: u32, sat: &mut Saturations) -> i64 {
+        let c = &self.cfg.color;
+        let d = round_shift((b as i128 - a as i128) * w as i128, w_frac, c.rounding);
+        c.fit(a as i128 + d, sat.slot(Signal::SamplerColor))
+    }
+
+    /// Texel coordinate s = u·size − ½ at the texel_coord format.
+    #[inline]
+    fn coord(&self, u: i64, size: u32, sat: &mut Saturations) -> (i64, i64) {
+        let uf = self.uv_in.frac_bits;
+        let half = 1i128 << (uf - 1).min(126);
+        let tc = &self.cfg.texel_coord;
+        let s = tc.requantize(u as i128 * size as i128 - if uf == 0 { 0 } else { half }, uf, sat.slot(Signal::SamplerCoord));
+        let t = tc.frac_bits;
+        (s >> t, s & ((1i64 << t) - 1))
+    }
+
+    fn bilinear(&self, level: &Level, wrap: Wrap, u: i64, v: i64, sat: &mut Saturations) -> [i64; 4] {
+        let (i0, a) = self.coord(u, level.width, sat);
+        let (j0, b) = self.coord(v, level.height, sat);
+        let x0 = wrap.u.apply(i0, level.width);
+        let x1 = wrap.u.apply(i0 + 1, level.width);
+        let y0 = wrap.v.apply(j0, level.height);
+        let y1 = wrap.v.apply(j0 + 1, level.height);
+        let texels = [level.texel(x0, y0), level.texel(x1, y0), level.texel(x0, y1), level.texel(x1, y1)];
+        let cf = self.cfg.color.frac_bits;
+        let tf = self.cfg.texel_coord.frac_bits;
+        let mut out = [0i64; 4];
+        for ch in 0..4 {
+            let t = texels.map(|t| (t[ch] as i64) << cf);
+            let top = self.lerp(t[0], t[1], a, tf, sat);
+            let bot = self.lerp(t[2], t[3], a, tf, sat);
+            out[ch] = self.lerp(top, bot, b, tf, sat);
+        }
+        out
+    }
+
+    /// The fixed-point kernel: colour in the colour format (texel units, 0..=255).
+    pub fn run_fixed(&self, tex: &Texture, wrap: Wrap, u: i64, v: i64, lod: &LodOut<i64>, sat: &mut Saturations, work: &mut SampleWork) -> [i64; 4] {
+        let c0 = self.bilinear(&tex.levels[lod.level as usize], wrap, u, v, sat);
+        work.bilinear_samples += 1;
+        work.texel_reads += 4;
+        if lod.frac == 0 {
+            return c0;
+        }
+        let c1 = self.bilinear(&tex.levels[lod.level as usize + 1], wrap, u, v, sat);
+        work.bilinear_samples += 1;
+        work.texel_reads += 4;
+        let mut out = [0i64; 4];
+        for ch in 0..4 {
+            out[ch] = self.lerp(c0[ch], c1[ch], lod.frac, self.lod_frac_bits, sat);
+        }
+        out
+    }
+
+    pub fn to_f64(&self, c: &[i64; 4]) -> [f64; 4] {
+        c.map(|x| self.cfg.color.to_f64(x))
+    }
+
+    /// Bound on |fixed − float| per channel given the same u, v and LOD: the coordinate
+    /// rounding moves each bilinear weight by at most e(texel_coord), which moves a lerp by that
+    /// times the spread of the texels around the sample (the 4×4 neighbourhood covers a texel
+    /// index that flipped at a boundary); plus one colour rounding per lerp.
+    pub fn local_bound(&self, tex: &Texture, wrap: Wrap, u: f64, v: f64, lod: &LodOut<f64>) -> f64 {
+        let e_c = rounding_error_ulps(self.cfg.color.rounding) * self.cfg.color.ulp();
+        let tc = &self.cfg.texel_coord;
+        let e_t = rounding_error_ulps(tc.rounding) * tc.ulp();
+        let mut worst: f64 = 0.0;
+        let levels = if lod.frac == 0.0 { 1 } else { 2 };
+        for l in 0..levels {
+            let level = &tex.levels[(lod.level + l) as usize];
+            let s = u * level.width as f64 - 0.5;
+            let t = v * level.height as f64 - 0.5;
+            let e_st = e_t + (s.abs() + t.abs() + 1.0) * F64_SLACK;
+            let spread = neighbourhood_spread(level, wrap, s, t);
+            worst = worst.max(2.0 * spread * e_st + 3.0 * e_c);
+        }
+        worst + e_c + 256.0 * F64_SLACK
+    }
+}
+
+/// max − min over all channels of the 4×4 texels around (s, t).
+fn neighbourhood_spread(level: &Level, wrap: Wrap, s: f64, t: f64) -> f64 {
+    let (i0, j0) = (s.floor() as i64, t.floor() as i64);
+    let mut lo = [255u8; 4];
+    let mut hi = [0u8; 4];
+    for dj in -1..=2 {
+        for di in -1..=2 {
+            let tx = level.texel(wrap.u.apply(i0 + di, level.width), wrap.v.apply(j0 + dj, level.height));
+            for c in 0..4 {
+                lo[c] = lo[c].min(tx[c]);
+                hi[c] = hi[c].max(tx[c]);
+            }
+        }
+    }
+    (0..4).map(|c| (hi[c] - lo[c]) as f64).fold(0.0, f64::max)
+}
+
+/// The float reference trilinear sample.
+pub fn float_sample(tex: &Texture, wrap: Wrap, u: f64, v: f64, lod: &LodOut<f64>) -> [f64; 4] {
+    let c0 = bilinear_f64(&tex.levels[lod.level as usize], u, v, wrap.u, wrap.v);
+    if lod.frac == 0.0 {
+        return c0;
+    }
+    let c1 = bilinear_f64(&tex.levels[lod.level as usize + 1], u, v, wrap.u, wrap.v);
+    [0, 1, 2, 3].map(|c| c0[c] + lod.frac * (c1[c] - c0[c]))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::config::preset;
+    use crate::fixed::grid_of_f64;
+    use proptest::prelude::*;
+    use proptest::test_runner::{Config, RngAlgorithm, TestRng, TestRunner};
+
+    fn noise_texture(w: u32, h: u32, seed: u64) -> Texture {
+        let mut x = seed | 1;
+        let texels = (0..w * h)
+            .map(|_| {
+                x ^= x << 13;
+                x ^= x >> 7;
+                x ^= x << 17;
+                x.to_le_bytes()[..4].try_into().unwrap()
+            })
+            .collect();
+        Texture::from_rgba8(w, h, texels).unwrap()
+    }
+
+    fn runner(seed: u8, cases: u32) -> TestRunner {
+        eprintln!("proptest seed: [{seed}; 32]");
+        TestRunner::new_with_rng(Config { cases, ..Config::default() }, TestRng::from_seed(RngAlgorithm::ChaCha, &[seed; 32]))
+    }
+
+    /// Random widths in the valid range, any rounding.
+    fn sampler_with(coord_frac: u32, color_frac: u32, lod_bits: u32, rounding: usize) -> SamplerUnit {
+        let mut cfg = preset("d3d11").unwrap();
+        let r = [crate::fixed::Rounding::Truncate, crate::fixed::Rounding::HalfUp, crate::fixed::Rounding::HalfEven][rounding];
+        cfg.sampler.texel_coord = Format::new(18, coord_frac, true).with_rounding(r);
+        cfg.sampler.color = Format::new(8, color_frac, false).with_rounding(r);
+        SamplerUnit::new(&cfg.sampler, cfg.interp.uv, lod_bits)
+    }
+
+    #[test]
+    fn constant_texture_gives_exactly_the_constant() {
+        // Hard case 9, over random widths, rounding modes, coordinates and LODs.
+        let tex = Texture::from_rgba8(12, 7, vec![[17, 200, 0, 255]; 84]).unwrap();
+        runner(3, 3000)
+            .run(&(1u32..=20, 0u32..=20, 1u32..=12, 0usize..3, -50.0f64..50.0, -50.0f64..50.0, 0u32..4, any::<u16>()), |(cf, colf, lb, r, u, v, level, fr)| {
+                let s = sampler_with(cf, colf, lb, r);
+                let uv = &preset("d3d11").unwrap().interp.uv;
+                let (u, v) = (grid_of_f64(uv, u).unwrap() as i64, grid_of_f64(uv, v).unwrap() as i64);
+                let frac = (fr as i64) & ((1 << lb) - 1);
+                let lod = LodOut { lambda: 0, level: level.min(2), frac };
+                let mut sat = Saturations::default();
+                let mut work = SampleWork::default();
+                let c = s.run_fixed(&tex, Wrap::default(), u, v, &lod, &mut sat, &mut work);
+                let want = [17, 200, 0, 255].map(|x: i64| x << colf);
+                prop_assert_eq!(c, want);
+                Ok(())
+            })
+            .unwrap();
+    }
+
+    #[test]
+    fn result_lies_within_the_texels_read() {
+        // Hard case 10: within min/max of the (up to eight) texels read, per channel.
+        let tex = noise_texture(16, 8, 99);
+        runner(4, 3000)
+            .run(&(1u32..=16, 0u32..=16, 1u32..=10, 0usize..3, -3.0f64..3.0, -3.0f64..3.0, 0u32..3, any::<u16>(), 0usize..3), |(cf, colf, lb, r, u, v, level, fr, wm)| {
+                let s = sampler_with(cf, colf, lb, r);
+                let uvf = preset("d3d11").unwrap().interp.uv;
+                let (ur, vr) = (grid_of_f64(&uvf, u).unwrap() as i64, grid_of_f64(&uvf, v).unwrap() as i64);
+                let frac = (fr as i64) & ((1 << lb) - 1);
+                let lod = LodOut { lambda: 0, level, frac };
+                let mode = [WrapMode::Repeat, WrapMode::Clamp, WrapMode::Mirror][wm];
+                let wrap = Wrap { u: mode, v: mode };
+                let mut sat = Saturations::default();
+                let mut work = SampleWork::default();
+                let c = s.run_fixed(&tex, wrap, ur, vr, &lod, &mut sat, &mut work);
+                // The texels read: the 2×2 of each level used, as the fixed model addresses them.
+                let mut lo = [i64::MAX; 4];
+                let mut hi = [i64::MIN; 4];
+                let levels = if frac == 0 { 1 } else { 2 };
+                for l in 0..levels {
+                    let lev = &tex.levels[(level + l) as usize];
+                    let (i0, _) = s.coord(ur, lev.width, &mut sat);
+                    let (j0, _) = s.coord(vr, lev.height, &mut sat);
+                    for (di, dj) in [(0, 0), (1, 0), (0, 1), (1, 1)] {
+                        let t = lev.texel(mode.apply(i0 + di, lev.width), mode.apply(j0 + dj, lev.height));
+                        for ch in 0..4 {
+                            lo[ch] = lo[ch].min((t[ch] as i64) << colf);
+                            hi[ch] = hi[ch].max((t[ch] as i64) << colf);
+                        }
+                    }
+                }
+                for ch in 0..4 {
+                    prop_assert!(lo[ch] <= c[ch] && c[ch] <= hi[ch], "ch {}: {} not in [{}, {}]", ch, c[ch], lo[ch], hi[ch]);
+                }
+                prop_assert_eq!(work.texel_reads, 4 * levels as u64);
+                Ok(())
+            })
+            .unwrap();
+    }
+
+    #[test]
+    fn fixed_within_local_bound_of_float() {
+        let tex = noise_texture(32, 32, 5);
+        for name in ["vulkan-core", "d3d11", "wide"] {
+            let cfg = preset(name).unwrap();
+            let s = SamplerUnit::new(&cfg.sampler, cfg.interp.uv, cfg.lod.lambda.frac_bits);
+            for i in 0..500 {
+                let u = (i as f64 * 0.6180339887) % 3.0 - 1.0;
+                let v = (i as f64 * 0.41421356) % 2.0;
+                let ur = grid_of_f64(&cfg.interp.uv, u).unwrap() as i64;
+                let vr = grid_of_f64(&cfg.interp.uv, v).unwrap() as i64;
+                let lf = cfg.lod.lambda.frac_bits;
+                let lod = LodOut { lambda: 0, level: (i % 3) as u32, frac: (i as i64 * 7) & ((1 << lf) - 1) };
+                let mut sat = Saturations::default();
+                let c = s.to_f64(&s.run_fixed(&tex, Wrap::default(), ur, vr, &lod, &mut sat, &mut SampleWork::default()));
+                let lodf = LodOut { lambda: 0.0, level: lod.level, frac: cfg.lod.lambda.to_f64(lod.frac) };
+                let (uf, vf) = (cfg.interp.uv.to_f64(ur), cfg.interp.uv.to_f64(vr));
+                let f = float_sample(&tex, Wrap::default(), uf, vf, &lodf);
+                let b = s.local_bound(&tex, Wrap::default(), uf, vf, &lodf);
+                for ch in 0..4 {
+                    assert!((c[ch] - f[ch]).abs() <= b, "{name} #{i}: {} vs {} bound {b}", c[ch], f[ch]);
+                }
+            }
+        }
+    }
+
+    #[test]
+    fn point_on_texel_centre_returns_the_texel() {
+        let tex = noise_texture(8, 8, 11);
+        let cfg = preset("vulkan-core").unwrap();
+        let s = SamplerUnit::new(&cfg.sampler, cfg.interp.uv, 4);
+        for (x, y) in [(0u32, 0u32), (3, 5), (7, 7)] {
+            let u = grid_of_f64(&cfg.interp.uv, (x as f64 + 0.5) / 8.0).unwrap() as i64;
+            let v = grid_of_f64(&cfg.interp.uv, (y as f64 + 0.5) / 8.0).unwrap() as i64;
+            let mut sat = Saturations::default();
+            let c = s.run_fixed(&tex, Wrap::default(), u, v, &LodOut::default(), &mut sat, &mut SampleWork::default());
+            let t = tex.levels[0].texel(x, y);
+            assert_eq!(c, t.map(|x| (x as i64) << cfg.sampler.color.frac_bits));
+        }
+    }
+}
