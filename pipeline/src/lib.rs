@@ -1,1 +1,16 @@
-pub fn x(){}
+//! texsim pipeline: chains the stage models of `texsim-models` into a texture unit, runs
+//! recorded primitives and quads through it (fixed-point or float reference), and keeps the
+//! counters. The cycle model comes in a later change; this crate has no file formats.
+//!
+//! Dependencies point one way: models ← pipeline ← the texsim CLI.
+
+pub mod compare;
+pub mod counters;
+pub mod frame;
+pub mod run;
+pub mod scene;
+
+pub use counters::Counters;
+pub use frame::Frame;
+pub use run::{FixedPipeline, FloatPipeline, Stages};
+pub use scene::{MaterialIn, PrimitiveIn, QuadIn, SceneData};

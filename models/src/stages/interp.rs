@@ -54,7 +54,6 @@ impl InterpUnit {
     #[inline]
     fn eval(&self, p: &Plane<i64>, ref_f: &Format, grad_f: &Format, ox: i128, oy: i128, out: &Format, o: &mut u64) -> i64 {
         let pf = grad_f.frac_bits + self.screen.frac_bits;
-        let rf = ref_f.frac_bits;
         let prod = p.dx as i128 * ox + p.dy as i128 * oy;
         let (sum, frac) = align_add(p.at_ref as i128, ref_f.frac_bits, prod, pf);
         out.requantize(sum, frac, o)

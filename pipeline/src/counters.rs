@@ -1,0 +1,69 @@
+//! Counters of every stage, owned by the pipeline and merged with `+=`. Names are attached only
+//! when a report is written (serde field names).
+
+use serde::Serialize;
+use texsim_models::signals::Saturations;
+use texsim_models::stages::sampler::SampleWork;
+
+#[derive(Clone, Debug, Default, PartialEq, Serialize)]
+pub struct SetupCounters {
+    pub primitives: u64,
+    /// Primitives whose fixed-point area was zero: their quads draw nothing.
+    pub rejected: u64,
+}
+
+#[derive(Clone, Debug, Default, PartialEq, Serialize)]
+pub struct InterpCounters {
+    pub quads: u64,
+    /// Pixels interpolated (four per quad, covered or not).
+    pub pixels: u64,
+    /// Pixels interpolated only for the derivatives (not covered).
+    pub helper_pixels: u64,
+}
+
+#[derive(Clone, Debug, Default, PartialEq, Serialize)]
+pub struct LodCounters {
+    pub fragments: u64,
+    /// Fragments that read one level only (magnification, top level or a zero blend weight).
+    pub single_level: u64,
+}
+
+#[derive(Clone, Debug, Default, PartialEq, Serialize)]
+pub struct SamplerCounters {
+    pub fragments: u64,
+    #[serde(flatten)]
+    pub work: SampleWork,
+}
+
+#[derive(Clone, Debug, Default, PartialEq, Serialize)]
+pub struct OutputCounters {
+    pub fragments: u64,
+}
+
+/// All counters of one run.
+#[derive(Clone, Debug, Default, PartialEq, Serialize)]
+pub struct Counters {
+    pub setup: SetupCounters,
+    pub interp: InterpCounters,
+    pub lod: LodCounters,
+    pub sampler: SamplerCounters,
+    pub output: OutputCounters,
+    /// Saturation or wrap events per signal (only non-zero ones are written).
+    pub saturations: Saturations,
+}
+
+impl std::ops::AddAssign<&Counters> for Counters {
+    fn add_assign(&mut self, o: &Counters) {
+        self.setup.primitives += o.setup.primitives;
+        self.setup.rejected += o.setup.rejected;
+        self.interp.quads += o.interp.quads;
+        self.interp.pixels += o.interp.pixels;
+        self.interp.helper_pixels += o.interp.helper_pixels;
+        self.lod.fragments += o.lod.fragments;
+        self.lod.single_level += o.lod.single_level;
+        self.sampler.fragments += o.sampler.fragments;
+        self.sampler.work += o.sampler.work;
+        self.output.fragments += o.output.fragments;
+        self.saturations += &o.saturations;
+    }
+}

@@ -1,0 +1,29 @@
+//! The output image of a replay.
+
+/// An RGBA8 frame, row-major, with the pixels that fragments wrote.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Frame {
+    pub width: u32,
+    pub height: u32,
+    pub rgba: Vec<[u8; 4]>,
+}
+
+impl Frame {
+    pub fn new(width: u32, height: u32, background: [u8; 4]) -> Self {
+        Frame { width, height, rgba: vec![background; width as usize * height as usize] }
+    }
+
+    #[inline]
+    pub fn set(&mut self, x: u32, y: u32, c: [u8; 4]) {
+        self.rgba[(y * self.width + x) as usize] = c;
+    }
+
+    pub fn get(&self, x: u32, y: u32) -> [u8; 4] {
+        self.rgba[(y * self.width + x) as usize]
+    }
+
+    /// Raw bytes, RGBA order.
+    pub fn bytes(&self) -> Vec<u8> {
+        self.rgba.iter().flatten().copied().collect()
+    }
+}

@@ -1,0 +1,63 @@
+//! What the pipeline consumes: the scene's textures and materials, then primitives and quads.
+
+use texsim_models::stages::sampler::Wrap;
+use texsim_models::stages::setup::SetupInput;
+use texsim_models::texture::Texture;
+
+/// A material as the texture unit sees it.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct MaterialIn {
+    /// Index into `SceneData::textures`.
+    pub texture: usize,
+    pub wrap: Wrap,
+}
+
+/// Everything fixed for the whole trace.
+#[derive(Clone, Debug)]
+pub struct SceneData {
+    pub width: u32,
+    pub height: u32,
+    pub background: [u8; 4],
+    pub textures: Vec<Texture>,
+    pub materials: Vec<MaterialIn>,
+}
+
+/// One primitive, in trace order.
+#[derive(Clone, Copy, Debug, PartialEq, Default)]
+pub struct PrimitiveIn {
+    pub material: u16,
+    pub setup: SetupInput,
+}
+
+/// One 2×2 quad; `primitive` indexes the primitives received so far.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Default)]
+pub struct QuadIn {
+    pub x: u32,
+    pub y: u32,
+    pub coverage: u8,
+    pub primitive: u32,
+}
+
+/// Why a scene cannot be simulated.
+#[derive(Debug, thiserror::Error, PartialEq)]
+pub enum SceneError {
+    #[error("material {material} refers to texture {texture}, but there are only {count}")]
+    BadTexture { material: usize, texture: usize, count: usize },
+    #[error("quad at ({x}, {y}) refers to primitive {primitive}, but only {count} were received")]
+    BadPrimitive { x: u32, y: u32, primitive: u32, count: usize },
+    #[error("primitive {index} uses material {material}, but there are only {count}")]
+    BadMaterial { index: usize, material: u16, count: usize },
+    #[error("quad at ({x}, {y}) lies outside the {width}x{height} frame")]
+    OutsideFrame { x: u32, y: u32, width: u32, height: u32 },
+}
+
+impl SceneData {
+    pub fn validate(&self) -> Result<(), SceneError> {
+        for (i, m) in self.materials.iter().enumerate() {
+            if m.texture >= self.textures.len() {
+                return Err(SceneError::BadTexture { material: i, texture: m.texture, count: self.textures.len() });
+            }
+        }
+        Ok(())
+    }
+}
