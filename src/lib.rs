@@ -1,4 +1,10 @@
 //! texsim: the CLI's library: scenes, traces, replay, compare, truth and reports.
 
+pub mod atomic;
+pub mod commands;
+pub mod images;
+pub mod quality;
+pub mod replay;
 pub mod scene;
 pub mod trace;
+pub mod truth;

@@ -25,7 +25,7 @@ use texsim_models::stages::setup::Planes;
 
 use crate::counters::Counters;
 use crate::run::{tex_dims, Stages};
-use crate::scene::{PrimitiveIn, QuadIn, SceneData, SceneError};
+use crate::scene::{PrimitiveIn, QuadIn, SceneData, SceneError, Sink};
 
 /// Where a value was computed.
 #[derive(Clone, Copy, Debug, Default, PartialEq, Serialize)]
@@ -195,6 +195,15 @@ pub struct Comparer<'a> {
     pub diff: Vec<u8>,
     pub fixed_frame: crate::Frame,
     pub float_frame: crate::Frame,
+}
+
+impl Sink for Comparer<'_> {
+    fn primitive(&mut self, p: &PrimitiveIn) -> Result<(), SceneError> {
+        Comparer::primitive(self, p)
+    }
+    fn quad(&mut self, q: &QuadIn) -> Result<(), SceneError> {
+        Comparer::quad(self, q)
+    }
 }
 
 impl<'a> Comparer<'a> {

@@ -6,16 +6,21 @@ pub struct Frame {
     pub width: u32,
     pub height: u32,
     pub rgba: Vec<[u8; 4]>,
+    /// Pixels a fragment wrote.
+    pub covered: Vec<bool>,
 }
 
 impl Frame {
     pub fn new(width: u32, height: u32, background: [u8; 4]) -> Self {
-        Frame { width, height, rgba: vec![background; width as usize * height as usize] }
+        let n = width as usize * height as usize;
+        Frame { width, height, rgba: vec![background; n], covered: vec![false; n] }
     }
 
     #[inline]
     pub fn set(&mut self, x: u32, y: u32, c: [u8; 4]) {
-        self.rgba[(y * self.width + x) as usize] = c;
+        let i = (y * self.width + x) as usize;
+        self.rgba[i] = c;
+        self.covered[i] = true;
     }
 
     pub fn get(&self, x: u32, y: u32) -> [u8; 4] {

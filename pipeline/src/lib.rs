@@ -13,4 +13,4 @@ pub mod scene;
 pub use counters::Counters;
 pub use frame::Frame;
 pub use run::{FixedPipeline, FloatPipeline, Stages};
-pub use scene::{MaterialIn, PrimitiveIn, QuadIn, SceneData};
+pub use scene::{MaterialIn, PrimitiveIn, QuadIn, SceneData, SceneError, Sink};

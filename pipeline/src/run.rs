@@ -15,7 +15,7 @@ use texsim_models::stages::setup::{Planes, SetupUnit};
 
 use crate::counters::Counters;
 use crate::frame::Frame;
-use crate::scene::{PrimitiveIn, QuadIn, SceneData, SceneError};
+use crate::scene::{PrimitiveIn, QuadIn, SceneData, SceneError, Sink};
 
 /// The built stage units of one model for one frame size.
 #[derive(Clone, Debug)]
@@ -56,7 +56,7 @@ fn check_quad(scene: &SceneData, prims: usize, q: &QuadIn) -> Result<(), SceneEr
     if q.primitive as usize >= prims {
         return Err(SceneError::BadPrimitive { x: q.x, y: q.y, primitive: q.primitive, count: prims });
     }
-    if q.x + 1 >= scene.width + 1 || q.y + 1 >= scene.height + 1 {
+    if q.x >= scene.width || q.y >= scene.height {
         return Err(SceneError::OutsideFrame { x: q.x, y: q.y, width: scene.width, height: scene.height });
     }
     Ok(())
@@ -77,6 +77,15 @@ pub struct FixedPipeline<'a> {
     prims: Vec<(Planes<i64>, u16)>,
     pub frame: Frame,
     pub counters: Counters,
+}
+
+impl Sink for FixedPipeline<'_> {
+    fn primitive(&mut self, p: &PrimitiveIn) -> Result<(), SceneError> {
+        FixedPipeline::primitive(self, p)
+    }
+    fn quad(&mut self, q: &QuadIn) -> Result<(), SceneError> {
+        FixedPipeline::quad(self, q)
+    }
 }
 
 impl<'a> FixedPipeline<'a> {
@@ -142,6 +151,15 @@ pub struct FloatPipeline<'a> {
     /// The unrounded colour of every pixel (texel units), background where nothing was drawn.
     pub color: Vec<[f64; 4]>,
     pub counters: Counters,
+}
+
+impl Sink for FloatPipeline<'_> {
+    fn primitive(&mut self, p: &PrimitiveIn) -> Result<(), SceneError> {
+        FloatPipeline::primitive(self, p)
+    }
+    fn quad(&mut self, q: &QuadIn) -> Result<(), SceneError> {
+        FloatPipeline::quad(self, q)
+    }
 }
 
 impl<'a> FloatPipeline<'a> {

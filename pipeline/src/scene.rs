@@ -61,3 +61,10 @@ impl SceneData {
         Ok(())
     }
 }
+
+/// Anything that consumes a trace's items in order: the fixed pipeline, the float reference,
+/// the comparer.
+pub trait Sink {
+    fn primitive(&mut self, p: &PrimitiveIn) -> Result<(), SceneError>;
+    fn quad(&mut self, q: &QuadIn) -> Result<(), SceneError>;
+}

@@ -2,3 +2,7 @@
 
 mod types;
 pub use types::*;
+mod codec;
+pub use codec::*;
+mod summary;
+pub use summary::*;

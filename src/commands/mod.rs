@@ -1,0 +1,40 @@
+//! The `texsim` subcommands. Each returns an exit status; errors bubble up as `anyhow` chains.
+
+pub mod compare;
+pub mod demo;
+pub mod record;
+pub mod replay;
+pub mod truth;
+
+use std::path::{Path, PathBuf};
+
+use anyhow::{Context, Result};
+
+use crate::scene::{builtin_scene, builtin_scene_names, Scene};
+
+/// A scene named on the command line: a file, or the name of a built-in scene.
+pub fn load_scene(spec: &str) -> Result<Scene> {
+    let path = Path::new(spec);
+    if path.exists() {
+        return Scene::load(path).with_context(|| format!("scene {}", path.display()));
+    }
+    match builtin_scene(spec) {
+        Some(text) => Scene::from_toml_str(text, &builtin_dir()).with_context(|| format!("built-in scene `{spec}`")),
+        None => anyhow::bail!(
+            "scene `{spec}` is neither a file nor a built-in scene (built-in: {})",
+            builtin_scene_names().join(", ")
+        ),
+    }
+}
+
+/// Where built-in scenes resolve their texture files: the repository's `traces/scenes`.
+pub fn builtin_dir() -> PathBuf {
+    Path::new(env!("CARGO_MANIFEST_DIR")).join("traces").join("scenes")
+}
+
+/// Write a serializable value as pretty JSON, atomically.
+pub fn write_json(path: &Path, value: &impl serde::Serialize) -> Result<()> {
+    let mut text = serde_json::to_string_pretty(value)?;
+    text.push('\n');
+    crate::atomic::write_atomic_bytes(path, text.as_bytes())
+}

@@ -1,0 +1,91 @@
+//! `texsim replay TRACE --model MODEL -o IMAGE [--stats STATS.json] [--reference] [--truth T]`.
+
+use std::path::Path;
+use std::time::Instant;
+
+use anyhow::{Context, Result};
+use serde::Serialize;
+use texsim_models::config::ModelConfig;
+use texsim_pipeline::{Counters, FixedPipeline, FloatPipeline, Frame, Stages};
+
+use crate::quality::{quality, QualityReport};
+use crate::replay::TraceJob;
+
+/// What `--stats` writes.
+#[derive(Serialize)]
+pub struct ReplayStats {
+    pub trace: String,
+    pub scene: String,
+    pub model: String,
+    /// "fixed" (the model) or "reference" (the float reference).
+    pub mode: &'static str,
+    pub resolution: [u32; 2],
+    pub counters: Counters,
+    pub texel_reads_per_fragment: f64,
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub quality: Option<QualityReport>,
+    pub wall_seconds: f64,
+}
+
+/// Replay a trace through one model; returns the frame and its stats.
+pub fn replay(job: &TraceJob, model: &ModelConfig, reference: bool) -> Result<(Frame, ReplayStats)> {
+    let h = &job.header;
+    let stages = Stages::new(model, h.width, h.height).map_err(anyhow::Error::msg).context("building the model")?;
+    let start = Instant::now();
+    let (frame, counters) = if reference {
+        let mut p = FloatPipeline::new(&stages, &job.scene)?;
+        job.run(&mut p)?;
+        (p.frame, p.counters)
+    } else {
+        let mut p = FixedPipeline::new(&stages, &job.scene)?;
+        job.run(&mut p)?;
+        (p.frame, p.counters)
+    };
+    let frags = counters.sampler.fragments.max(1) as f64;
+    let stats = ReplayStats {
+        trace: job.path.display().to_string(),
+        scene: h.scene_name.clone(),
+        model: model.name.clone(),
+        mode: if reference { "reference" } else { "fixed" },
+        resolution: [h.width, h.height],
+        texel_reads_per_fragment: counters.sampler.work.texel_reads as f64 / frags,
+        counters,
+        quality: None,
+        wall_seconds: start.elapsed().as_secs_f64(),
+    };
+    Ok((frame, stats))
+}
+
+/// Load a truth image written by `texsim truth` (EXR, levels / 255) as levels.
+pub fn load_truth(path: &Path, width: u32, height: u32) -> Result<Vec<[f64; 4]>> {
+    let (w, h, data) = crate::images::read_rgba32f(path)?;
+    if (w, h) != (width, height) {
+        anyhow::bail!("truth {} is {w}x{h}, the trace is {width}x{height}", path.display());
+    }
+    Ok(data.chunks_exact(4).map(|c| [c[0], c[1], c[2], c[3]].map(|x| x as f64 * 255.0)).collect())
+}
+
+/// Quality of a frame against a truth image.
+pub fn frame_quality(frame: &Frame, truth: &[[f64; 4]]) -> QualityReport {
+    quality(frame.width, &frame.rgba, truth, &frame.covered)
+}
+
+/// A short human summary of a replay.
+pub fn print_summary(s: &ReplayStats) {
+    let c = &s.counters;
+    println!("replay {} ({}x{}) with model `{}` [{}]", s.trace, s.resolution[0], s.resolution[1], s.model, s.mode);
+    println!("  primitives {:>10}   rejected {:>8}", c.setup.primitives, c.setup.rejected);
+    println!("  quads      {:>10}   helper pixels {:>8}", c.interp.quads, c.interp.helper_pixels);
+    println!("  fragments  {:>10}   single-level {:>9}", c.sampler.fragments, c.lod.single_level);
+    println!("  bilinear   {:>10}   texel reads {:>10} ({:.2} per fragment)", c.sampler.work.bilinear_samples, c.sampler.work.texel_reads, s.texel_reads_per_fragment);
+    let sats = c.saturations.named();
+    if sats.is_empty() {
+        println!("  saturations: none");
+    } else {
+        println!("  saturations: {}", sats.iter().map(|(n, v)| format!("{n} {v}")).collect::<Vec<_>>().join(", "));
+    }
+    if let Some(q) = &s.quality {
+        println!("  vs truth: PSNR {:.2} dB (horizon band {:.2} dB), mean error {:.3}", q.whole.psnr_db, q.horizon_band.psnr_db, q.whole.mean_abs_error);
+    }
+    println!("  wall time {:.3} s", s.wall_seconds);
+}

@@ -1,0 +1,45 @@
+//! Image files: PNG and EXR, written atomically (temporary file, then rename).
+
+use std::io::Cursor;
+use std::path::Path;
+
+use anyhow::{bail, Context, Result};
+use image::{ImageFormat, Rgba32FImage, RgbaImage};
+use texsim_pipeline::Frame;
+
+use crate::atomic::write_atomic_bytes;
+
+/// Write an RGBA8 frame as PNG.
+pub fn write_png(path: &Path, frame: &Frame) -> Result<()> {
+    write_rgba8(path, frame.width, frame.height, frame.bytes())
+}
+
+pub fn write_rgba8(path: &Path, width: u32, height: u32, bytes: Vec<u8>) -> Result<()> {
+    let img = RgbaImage::from_raw(width, height, bytes).context("image buffer has the wrong size")?;
+    let mut buf = Cursor::new(Vec::new());
+    let fmt = match path.extension().and_then(|e| e.to_str()) {
+        Some("png") | None => ImageFormat::Png,
+        Some("exr") => {
+            let f = image::DynamicImage::ImageRgba8(img).to_rgba32f();
+            return write_exr(path, f.width(), f.height(), f.into_raw());
+        }
+        Some(other) => bail!("cannot write `{other}` images (use .png or .exr): {}", path.display()),
+    };
+    img.write_to(&mut buf, fmt).with_context(|| format!("encoding {}", path.display()))?;
+    write_atomic_bytes(path, buf.get_ref())
+}
+
+/// Write float RGBA (any range) as OpenEXR.
+pub fn write_exr(path: &Path, width: u32, height: u32, data: Vec<f32>) -> Result<()> {
+    let img = Rgba32FImage::from_raw(width, height, data).context("image buffer has the wrong size")?;
+    let mut buf = Cursor::new(Vec::new());
+    img.write_to(&mut buf, ImageFormat::OpenExr).with_context(|| format!("encoding {}", path.display()))?;
+    write_atomic_bytes(path, buf.get_ref())
+}
+
+/// Read a float RGBA image (EXR or PNG) as f32 values.
+pub fn read_rgba32f(path: &Path) -> Result<(u32, u32, Vec<f32>)> {
+    let img = image::open(path).with_context(|| format!("cannot read image {}", path.display()))?;
+    let f = img.to_rgba32f();
+    Ok((f.width(), f.height(), f.into_raw()))
+}

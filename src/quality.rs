@@ -1,0 +1,86 @@
+//! Quality against the ground truth: PSNR, mean and max error over the whole image and over the
+//! band of surface rows nearest the horizon.
+
+use serde::Serialize;
+
+/// Errors of an 8-bit image against a float truth (both in 0..=255 levels), RGB channels.
+#[derive(Clone, Debug, Default, PartialEq, Serialize)]
+pub struct Quality {
+    pub pixels: u64,
+    pub psnr_db: f64,
+    pub mean_abs_error: f64,
+    pub max_abs_error: f64,
+}
+
+/// Image quality over the whole frame and over the horizon band.
+#[derive(Clone, Debug, Default, PartialEq, Serialize)]
+pub struct QualityReport {
+    pub whole: Quality,
+    /// The `band_share` of surface rows nearest the horizon (the topmost rows with geometry).
+    pub horizon_band: Quality,
+    pub band_rows: [u32; 2],
+}
+
+/// Share of surface rows in the horizon band.
+pub const BAND_SHARE: f64 = 0.15;
+
+fn measure(img: &[[u8; 4]], truth: &[[f64; 4]], keep: impl Fn(usize) -> bool) -> Quality {
+    let mut n = 0u64;
+    let mut se = 0.0;
+    let mut ae = 0.0;
+    let mut max: f64 = 0.0;
+    for (i, (a, t)) in img.iter().zip(truth).enumerate() {
+        if !keep(i) {
+            continue;
+        }
+        n += 1;
+        for c in 0..3 {
+            let d = a[c] as f64 - t[c];
+            se += d * d;
+            ae += d.abs();
+            max = max.max(d.abs());
+        }
+    }
+    let count = (3 * n).max(1) as f64;
+    let mse = se / count;
+    Quality {
+        pixels: n,
+        psnr_db: if mse > 0.0 { 10.0 * (255.0 * 255.0 / mse).log10() } else { f64::INFINITY },
+        mean_abs_error: ae / count,
+        max_abs_error: max,
+    }
+}
+
+/// `covered` marks the pixels that show geometry (the band is chosen from those rows).
+pub fn quality(width: u32, img: &[[u8; 4]], truth: &[[f64; 4]], covered: &[bool]) -> QualityReport {
+    let w = width as usize;
+    let rows: Vec<u32> = (0..img.len() / w).filter(|&y| covered[y * w..(y + 1) * w].iter().any(|&c| c)).map(|y| y as u32).collect();
+    let band = ((rows.len() as f64 * BAND_SHARE).ceil() as usize).min(rows.len());
+    let (lo, hi) = if band > 0 { (rows[0], rows[band - 1]) } else { (0, 0) };
+    QualityReport {
+        whole: measure(img, truth, |_| true),
+        horizon_band: measure(img, truth, |i| {
+            let y = (i / w) as u32;
+            band > 0 && covered[i] && y >= lo && y <= hi
+        }),
+        band_rows: [lo, hi],
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn psnr_of_known_error() {
+        // Every channel off by 1 level: MSE 1, PSNR = 20·log10(255) ≈ 48.13 dB.
+        let img = vec![[11u8, 11, 11, 255]; 16];
+        let truth = vec![[10.0, 10.0, 10.0, 255.0]; 16];
+        let q = quality(4, &img, &truth, &[true; 16]);
+        assert!((q.whole.psnr_db - 48.1308).abs() < 1e-3);
+        assert_eq!(q.whole.max_abs_error, 1.0);
+        // 4 rows covered: the band is ⌈0.6⌉ = 1 row.
+        assert_eq!(q.band_rows, [0, 0]);
+        assert_eq!(q.horizon_band.pixels, 4);
+    }
+}

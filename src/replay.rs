@@ -1,0 +1,114 @@
+//! Replay glue: open a trace, recreate and verify its textures, and stream its items into a
+//! pipeline sink. Memory stays bounded by one chunk plus the set-up primitives.
+
+use std::path::{Path, PathBuf};
+
+use anyhow::{bail, Context, Result};
+use texsim_models::config::{preset, ModelConfig, PRESETS};
+use texsim_models::stages::sampler::Wrap;
+use texsim_models::stages::setup::SetupInput;
+use texsim_pipeline::{MaterialIn, PrimitiveIn, QuadIn, SceneData, Sink};
+
+use crate::trace::{open_trace, TraceChunk, TraceHeader};
+
+/// A model given on the command line: a preset name or a model file path.
+pub fn load_model(spec: &str) -> Result<ModelConfig> {
+    let path = Path::new(spec);
+    if path.exists() {
+        return Ok(ModelConfig::load(path)?);
+    }
+    match preset(spec) {
+        Some(m) => Ok(m),
+        None => {
+            let names: Vec<_> = PRESETS.iter().map(|(n, _)| *n).collect();
+            bail!("model `{spec}` is neither a file nor a preset (presets: {})", names.join(", "))
+        }
+    }
+}
+
+/// Refuse traces that use effects this build does not simulate yet, naming them.
+fn check_effects(header: &TraceHeader) -> Result<()> {
+    let e = &header.effects;
+    let missing: Vec<&str> = [(e.bump, "bump"), (e.roughness, "roughness"), (e.environment, "environment")]
+        .iter()
+        .filter(|(used, _)| *used)
+        .map(|(_, n)| *n)
+        .collect();
+    if !missing.is_empty() {
+        bail!("the trace uses effects that are not simulated yet: {}", missing.join(", "));
+    }
+    Ok(())
+}
+
+/// Recreate the textures a trace names (paths relative to the trace's directory) and check
+/// their content hashes, then assemble the pipeline's scene data.
+pub fn scene_data(header: &TraceHeader, trace_dir: &Path) -> Result<SceneData> {
+    check_effects(header)?;
+    let mut textures = Vec::with_capacity(header.textures.len());
+    for (i, t) in header.textures.iter().enumerate() {
+        let tex = t.source.load(trace_dir).with_context(|| format!("texture {i} (`{}`) of the trace", t.name))?;
+        let hash = tex.content_hash();
+        if hash != t.content_hash || tex.width() != t.width || tex.height() != t.height {
+            bail!(
+                "texture {i} (`{}`) is stale: it is now {}x{} with hash {hash:016x}, but the trace was recorded with {}x{} and hash {:016x}; re-record the trace",
+                t.name,
+                tex.width(),
+                tex.height(),
+                t.width,
+                t.height,
+                t.content_hash
+            );
+        }
+        textures.push(tex);
+    }
+    let materials = header
+        .materials
+        .iter()
+        .map(|m| MaterialIn { texture: m.texture as usize, wrap: Wrap { u: m.wrap_u, v: m.wrap_v } })
+        .collect();
+    let data = SceneData { width: header.width, height: header.height, background: header.background, textures, materials };
+    data.validate()?;
+    Ok(data)
+}
+
+/// An opened trace: its header and the data the pipeline needs.
+pub struct TraceJob {
+    pub path: PathBuf,
+    pub header: TraceHeader,
+    pub scene: SceneData,
+}
+
+impl TraceJob {
+    pub fn open(path: &Path) -> Result<Self> {
+        let reader = open_trace(path).with_context(|| format!("cannot read trace {}", path.display()))?;
+        let header = reader.header().clone();
+        let dir = path.parent().map(Path::to_path_buf).unwrap_or_default();
+        let scene = scene_data(&header, &dir).with_context(|| format!("trace {}", path.display()))?;
+        Ok(TraceJob { path: path.to_path_buf(), header, scene })
+    }
+
+    /// Stream every item of the trace into `sink` (the trace is re-read and re-verified).
+    pub fn run(&self, sink: &mut dyn Sink) -> Result<()> {
+        let mut reader = open_trace(&self.path).with_context(|| format!("cannot read trace {}", self.path.display()))?;
+        let ctx = || format!("trace {}", self.path.display());
+        let mut prim = PrimitiveIn::default();
+        while let Some(chunk) = reader.next_chunk().with_context(ctx)? {
+            match chunk {
+                TraceChunk::Primitives(ps) => {
+                    for p in ps {
+                        prim.material = p.material;
+                        prim.setup = SetupInput { clip: p.vertices.map(|v| v.clip), uv: p.vertices.map(|v| v.uv) };
+                        sink.primitive(&prim).with_context(ctx)?;
+                    }
+                }
+                TraceChunk::Quads(qs) => {
+                    for q in qs {
+                        let quad = QuadIn { x: q.x as u32, y: q.y as u32, coverage: q.coverage, primitive: q.primitive };
+                        sink.quad(&quad).with_context(ctx)?;
+                    }
+                }
+            }
+        }
+        Ok(())
+    }
+}

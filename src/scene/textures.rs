@@ -1,0 +1,132 @@
+//! Making a texture from its [`TextureSpec`]: decode a PNG/EXR file or run a generator.
+//!
+//! Files become RGBA8: 8-bit images as they are, 16-bit ones scaled by the `image` crate, float
+//! images (EXR) clamped to [0, 1] and scaled by 255 with rounding. Generators are exact integer
+//! functions of the texel position, so a trace can recreate them bit for bit.
+
+use std::path::Path;
+
+use anyhow::{bail, Context, Result};
+use image::DynamicImage;
+use texsim_models::texture::Texture;
+
+use super::TextureSpec;
+
+/// Largest generated texture side; files are bounded by `Texture::from_rgba8` (65536).
+const MAX_GENERATED_SIDE: u32 = 16384;
+
+impl TextureSpec {
+    /// Make the texture (level 0 and its pyramid). `base_dir` resolves relative file paths.
+    pub fn load(&self, base_dir: &Path) -> Result<Texture> {
+        let (width, height, texels) = match self {
+            TextureSpec::File { path } => {
+                let full = base_dir.join(path);
+                load_file(&full)
+                    .with_context(|| format!("loading texture file {}", full.display()))?
+            }
+            TextureSpec::Checker {
+                size,
+                squares,
+                colors,
+            } => {
+                check_size(*size)?;
+                if *squares == 0 {
+                    bail!("checker: squares = 0 is invalid (expected >= 1)");
+                }
+                let [w, h] = *size;
+                let texels = (0..h)
+                    .flat_map(|y| {
+                        (0..w).map(move |x| {
+                            let sx = (x as u64 * *squares as u64) / w as u64;
+                            let sy = (y as u64 * *squares as u64) / h as u64;
+                            colors[((sx + sy) & 1) as usize]
+                        })
+                    })
+                    .collect();
+                (w, h, texels)
+            }
+            TextureSpec::Constant { size, color } => {
+                check_size(*size)?;
+                (
+                    size[0],
+                    size[1],
+                    vec![*color; size[0] as usize * size[1] as usize],
+                )
+            }
+        };
+        Ok(Texture::from_rgba8(width, height, texels)?)
+    }
+}
+
+fn check_size(size: [u32; 2]) -> Result<()> {
+    let ok = |s: u32| (1..=MAX_GENERATED_SIDE).contains(&s);
+    if !ok(size[0]) || !ok(size[1]) {
+        bail!(
+            "size = [{}, {}] is invalid (expected 1..={MAX_GENERATED_SIDE} on each side)",
+            size[0],
+            size[1]
+        );
+    }
+    Ok(())
+}
+
+fn load_file(path: &Path) -> Result<(u32, u32, Vec<[u8; 4]>)> {
+    let img = image::ImageReader::open(path)?
+        .with_guessed_format()?
+        .decode()?;
+    let (w, h) = (img.width(), img.height());
+    let texels = match img {
+        DynamicImage::ImageRgb32F(_) | DynamicImage::ImageRgba32F(_) => img
+            .to_rgba32f()
+            .pixels()
+            .map(|p| p.0.map(float_to_u8))
+            .collect(),
+        other => other.to_rgba8().pixels().map(|p| p.0).collect(),
+    };
+    Ok((w, h, texels))
+}
+
+/// EXR value → 8 bits: clamp to [0, 1], ×255, round half away from zero; NaN becomes 0.
+fn float_to_u8(v: f32) -> u8 {
+    if v.is_nan() {
+        return 0;
+    }
+    (v.clamp(0.0, 1.0) * 255.0).round() as u8
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn checker_squares() {
+        let spec = TextureSpec::Checker {
+            size: [4, 2],
+            squares: 2,
+            colors: [[0; 4], [255; 4]],
+        };
+        let t = spec.load(Path::new(".")).unwrap();
+        let l = &t.levels[0];
+        let row0: Vec<u8> = (0..4).map(|x| l.texel(x, 0)[0]).collect();
+        let row1: Vec<u8> = (0..4).map(|x| l.texel(x, 1)[0]).collect();
+        assert_eq!(row0, [0, 0, 255, 255]);
+        assert_eq!(row1, [255, 255, 0, 0]);
+    }
+
+    #[test]
+    fn float_conversion() {
+        assert_eq!(float_to_u8(-1.0), 0);
+        assert_eq!(float_to_u8(0.5), 128);
+        assert_eq!(float_to_u8(7.0), 255);
+        assert_eq!(float_to_u8(f32::NAN), 0);
+    }
+
+    #[test]
+    fn bad_generator_sizes_are_errors() {
+        let spec = TextureSpec::Constant {
+            size: [0, 4],
+            color: [0; 4],
+        };
+        assert!(spec.load(Path::new(".")).is_err());
+    }
+}

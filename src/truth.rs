@@ -1,0 +1,337 @@
+//! The ground truth: a float render that integrates each pixel square (box filter) by stratified
+//! supersampling of the finest texture level.
+//!
+//! Rays are cast through the scene's world-space triangles (the object triangles, unclipped;
+//! brute force over triangles), the uv of a hit is perspective exact (barycentric in world space)
+//! and its colour is `bilinear_f64` of level 0; a ray that hits nothing sees the background.
+//!
+//! The sample count adapts to the texel footprint. Per pixel, nine probe rays (corners, edge
+//! midpoints, centre) measure the screen-space uv derivatives by ray differentials on the hit
+//! triangle's plane; the largest lengths of ∂(u,v)/∂x and ∂(u,v)/∂y in level-0 texels give
+//! n_x = clamp(⌈extent_x·density⌉, 1, cap) and n_y likewise, so an anisotropic footprint gets an
+//! anisotropic n_x × n_y grid. A pixel whose probes see a geometry edge (hit and miss, or two
+//! materials) gets at least ⌈edge_samples_per_axis·density⌉ per axis so that silhouettes are
+//! integrated too. Each sample sits in its own grid cell, jittered by a hash of (pixel, sample):
+//! the output is the same on every run and for every thread count.
+
+use glam::{DVec2, DVec3};
+use rayon::prelude::*;
+use texsim_models::texture::{bilinear_f64, Texture};
+
+use crate::scene::camera::CameraFrame;
+use crate::scene::raster::NEAR_CLIP_FACTOR;
+use crate::scene::Scene;
+
+/// How densely to sample.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct TruthOptions {
+    /// Cap on samples per pixel along each screen axis.
+    pub max_samples_per_axis: u32,
+    /// Samples per level-0 texel along each axis (1.0; 2.0 for the convergence check).
+    pub density: f64,
+    /// Minimum samples per axis (before `density`) in pixels that contain a geometry edge.
+    pub edge_samples_per_axis: u32,
+    /// Minimum samples per axis (before `density`) in every pixel. 1 = the texel-driven count
+    /// alone. The default 4 integrates magnified texture detail (a pixel smaller than a texel,
+    /// where one jittered sample would land anywhere on a bilinear edge ramp): on checker-plane it
+    /// cuts the density 1-vs-2 difference from 0.93 to 0.28 levels in mean, for 30% more samples.
+    pub min_samples_per_axis: u32,
+}
+
+impl Default for TruthOptions {
+    fn default() -> Self {
+        TruthOptions {
+            max_samples_per_axis: 64,
+            density: 1.0,
+            edge_samples_per_axis: 8,
+            min_samples_per_axis: 4,
+        }
+    }
+}
+
+/// The truth image in texel units (0..=255 per channel), row-major.
+#[derive(Clone, Debug, PartialEq)]
+pub struct TruthImage {
+    pub width: u32,
+    pub height: u32,
+    pub rgba: Vec<[f64; 4]>,
+    pub samples_total: u64,
+    pub samples_max_per_pixel: u32,
+}
+
+impl TruthImage {
+    pub fn pixel(&self, x: u32, y: u32) -> [f64; 4] {
+        self.rgba[(y * self.width + x) as usize]
+    }
+}
+
+/// The nearest intersection of a primary ray with the scene.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Hit {
+    /// Index into `Scene::triangles`.
+    pub triangle: usize,
+    /// Ray parameter = view depth w of the hit.
+    pub t: f64,
+    /// Perspective-exact texture coordinates.
+    pub uv: DVec2,
+    /// Length in level-0 texels of ∂(u,v)/∂x and ∂(u,v)/∂y (screen pixels).
+    pub extent_texels: DVec2,
+}
+
+/// A triangle prepared for ray casting from the fixed camera origin.
+struct PreparedTriangle {
+    normal: DVec3,
+    /// normal · (p0 − origin).
+    plane_offset: f64,
+    /// Dual basis: b1 = g1·(P − p0), b2 = g2·(P − p0).
+    g1: DVec3,
+    g2: DVec3,
+    /// g1·(origin − p0), g2·(origin − p0).
+    g1_origin: f64,
+    g2_origin: f64,
+    uv0: DVec2,
+    duv1: DVec2,
+    duv2: DVec2,
+    /// Level-0 size of the triangle's texture, to measure footprints in texels.
+    texels: DVec2,
+}
+
+/// Primary rays of a scene's camera against its triangles.
+pub struct RayCaster<'a> {
+    scene: &'a Scene,
+    frame: CameraFrame,
+    ddx: DVec3,
+    ddy: DVec3,
+    t_min: f64,
+    triangles: Vec<Option<PreparedTriangle>>,
+}
+
+impl<'a> RayCaster<'a> {
+    /// `textures` = `scene.load_textures()` (used for their sizes).
+    pub fn new(scene: &'a Scene, textures: &[Texture]) -> RayCaster<'a> {
+        assert_eq!(
+            textures.len(),
+            scene.textures.len(),
+            "RayCaster: textures must be scene.load_textures()"
+        );
+        let cam = &scene.camera;
+        let frame = cam.frame();
+        let (ddx, ddy) = cam.ray_direction_derivatives(&frame, scene.width, scene.height);
+        let origin = cam.position;
+        let triangles = scene
+            .triangles
+            .iter()
+            .map(|tri| {
+                let [p0, p1, p2] = tri.positions;
+                let (e1, e2) = (p1 - p0, p2 - p0);
+                let normal = e1.cross(e2);
+                let nn = normal.length_squared();
+                if !(nn > 0.0 && nn.is_finite()) {
+                    return None; // degenerate: never hit
+                }
+                let g1 = e2.cross(normal) / nn;
+                let g2 = normal.cross(e1) / nn;
+                let tex = &textures[scene.materials[tri.material as usize].texture as usize];
+                Some(PreparedTriangle {
+                    normal,
+                    plane_offset: normal.dot(p0 - origin),
+                    g1,
+                    g2,
+                    g1_origin: g1.dot(origin - p0),
+                    g2_origin: g2.dot(origin - p0),
+                    uv0: tri.uvs[0],
+                    duv1: tri.uvs[1] - tri.uvs[0],
+                    duv2: tri.uvs[2] - tri.uvs[0],
+                    texels: DVec2::new(tex.width() as f64, tex.height() as f64),
+                })
+            })
+            .collect();
+        RayCaster {
+            scene,
+            frame,
+            ddx,
+            ddy,
+            t_min: NEAR_CLIP_FACTOR * cam.near,
+            triangles,
+        }
+    }
+
+    /// The nearest hit through screen point (sx, sy) (pixel centres at +½), ties to the earlier
+    /// triangle; only hits at depth ≥ the recorder's near clip plane count.
+    pub fn hit(&self, sx: f64, sy: f64) -> Option<Hit> {
+        let s = self.scene;
+        let d = s
+            .camera
+            .ray_direction(&self.frame, s.width, s.height, sx, sy);
+        let mut best: Option<(usize, f64, f64, f64)> = None;
+        for (i, tri) in self.triangles.iter().enumerate() {
+            let Some(tri) = tri else { continue };
+            let denom = tri.normal.dot(d);
+            if denom == 0.0 {
+                continue;
+            }
+            let t = tri.plane_offset / denom;
+            if !(t >= self.t_min) || best.is_some_and(|b| t >= b.1) {
+                continue;
+            }
+            let b1 = tri.g1_origin + t * tri.g1.dot(d);
+            let b2 = tri.g2_origin + t * tri.g2.dot(d);
+            if b1 >= 0.0 && b2 >= 0.0 && b1 + b2 <= 1.0 {
+                best = Some((i, t, b1, b2));
+            }
+        }
+        let (i, t, b1, b2) = best?;
+        let tri = self.triangles[i].as_ref().unwrap();
+        // Ray differentials: dP/ds = t·(dd/ds − d·(n·dd/ds)/(n·d)) on the triangle's plane.
+        let nd = tri.normal.dot(d);
+        let extent = |dd: DVec3| {
+            let dp = (dd - d * (tri.normal.dot(dd) / nd)) * t;
+            let duv = tri.duv1 * tri.g1.dot(dp) + tri.duv2 * tri.g2.dot(dp);
+            (duv * tri.texels).length()
+        };
+        Some(Hit {
+            triangle: i,
+            t,
+            uv: tri.uv0 + tri.duv1 * b1 + tri.duv2 * b2,
+            extent_texels: DVec2::new(extent(self.ddx), extent(self.ddy)),
+        })
+    }
+}
+
+/// Render the ground truth. `textures` = `scene.load_textures()`.
+pub fn render_truth(scene: &Scene, textures: &[Texture], opts: &TruthOptions) -> TruthImage {
+    let caster = RayCaster::new(scene, textures);
+    let (w, h) = (scene.width, scene.height);
+    let mut rgba = vec![[0.0; 4]; w as usize * h as usize];
+    let (samples_total, samples_max_per_pixel) = rgba
+        .par_chunks_mut(w as usize)
+        .enumerate()
+        .map(|(py, row)| {
+            let mut total = 0u64;
+            let mut max = 0u32;
+            for (px, out) in row.iter_mut().enumerate() {
+                let (colour, n) = render_pixel(&caster, textures, opts, px as u32, py as u32);
+                *out = colour;
+                total += n as u64;
+                max = max.max(n);
+            }
+            (total, max)
+        })
+        .reduce(|| (0, 0), |a, b| (a.0 + b.0, a.1.max(b.1)));
+    TruthImage {
+        width: w,
+        height: h,
+        rgba,
+        samples_total,
+        samples_max_per_pixel,
+    }
+}
+
+/// Samples per axis for pixel (px, py): from the probes' footprints, at least the edge minimum
+/// where the probes see a geometry edge.
+fn sample_grid(caster: &RayCaster, opts: &TruthOptions, px: u32, py: u32) -> (u32, u32) {
+    let cap = opts.max_samples_per_axis.max(1);
+    let count = |texels: f64| (texels * opts.density).ceil().clamp(1.0, cap as f64) as u32;
+    let mut extent = DVec2::ZERO;
+    let (mut hits, mut misses) = (0, 0);
+    let mut material = None;
+    let mut mixed_materials = false;
+    for j in 0..3 {
+        for i in 0..3 {
+            let (sx, sy) = (px as f64 + 0.5 * i as f64, py as f64 + 0.5 * j as f64);
+            match caster.hit(sx, sy) {
+                Some(hit) => {
+                    hits += 1;
+                    let m = caster.scene.triangles[hit.triangle].material;
+                    mixed_materials |= material.is_some_and(|prev| prev != m);
+                    material = Some(m);
+                    if hit.extent_texels.is_finite() {
+                        extent = extent.max(hit.extent_texels);
+                    } else {
+                        extent = DVec2::splat(f64::INFINITY);
+                    }
+                }
+                None => misses += 1,
+            }
+        }
+    }
+    let floor = count(opts.min_samples_per_axis as f64);
+    let (mut nx, mut ny) = (count(extent.x).max(floor), count(extent.y).max(floor));
+    if (hits > 0 && misses > 0) || mixed_materials {
+        let edge = count(opts.edge_samples_per_axis as f64);
+        nx = nx.max(edge);
+        ny = ny.max(edge);
+    }
+    (nx, ny)
+}
+
+/// One pixel's box-filtered colour and its sample count.
+fn render_pixel(
+    caster: &RayCaster,
+    textures: &[Texture],
+    opts: &TruthOptions,
+    px: u32,
+    py: u32,
+) -> ([f64; 4], u32) {
+    let scene = caster.scene;
+    let (nx, ny) = sample_grid(caster, opts, px, py);
+    let background = scene.background.map(f64::from);
+    let mut sum = [0.0; 4];
+    for j in 0..ny {
+        for i in 0..nx {
+            let (rx, ry) = jitter(px, py, j * nx + i);
+            let sx = px as f64 + (i as f64 + rx) / nx as f64;
+            let sy = py as f64 + (j as f64 + ry) / ny as f64;
+            let c = match caster.hit(sx, sy) {
+                Some(hit) => {
+                    let m = &scene.materials[scene.triangles[hit.triangle].material as usize];
+                    let level = &textures[m.texture as usize].levels[0];
+                    bilinear_f64(level, hit.uv.x, hit.uv.y, m.wrap_u, m.wrap_v)
+                }
+                None => background,
+            };
+            for k in 0..4 {
+                sum[k] += c[k];
+            }
+        }
+    }
+    let n = nx * ny;
+    (sum.map(|s| s / n as f64), n)
+}
+
+/// Two numbers in [0, 1) from (pixel, sample): splitmix64.
+fn jitter(px: u32, py: u32, sample: u32) -> (f64, f64) {
+    let a = splitmix64(((px as u64) << 32) | py as u64);
+    let b = splitmix64(a ^ sample as u64);
+    let c = splitmix64(b);
+    let unit = |x: u64| (x >> 11) as f64 * (1.0 / (1u64 << 53) as f64);
+    (unit(b), unit(c))
+}
+
+fn splitmix64(x: u64) -> u64 {
+    let mut z = x.wrapping_add(0x9e37_79b9_7f4a_7c15);
+    z = (z ^ (z >> 30)).wrapping_mul(0xbf58_476d_1ce4_e5b9);
+    z = (z ^ (z >> 27)).wrapping_mul(0x94d0_49bb_1331_11eb);
+    z ^ (z >> 31)
+}
+
+/// The convergence check: the truth at `opts.density` against `2·opts.density`, in 8-bit levels.
+/// Per pixel the difference is the largest over the four channels; returns its maximum and mean
+/// over the image.
+pub fn truth_convergence(scene: &Scene, textures: &[Texture], opts: &TruthOptions) -> (f64, f64) {
+    let a = render_truth(scene, textures, opts);
+    let double = TruthOptions {
+        density: 2.0 * opts.density,
+        ..*opts
+    };
+    let b = render_truth(scene, textures, &double);
+    let diffs: Vec<f64> = a
+        .rgba
+        .iter()
+        .zip(&b.rgba)
+        .map(|(p, q)| (0..4).map(|k| (p[k] - q[k]).abs()).fold(0.0, f64::max))
+        .collect();
+    let max = diffs.iter().copied().fold(0.0, f64::max);
+    let mean = diffs.iter().sum::<f64>() / diffs.len() as f64;
+    (max, mean)
+}
