@@ -503,10 +503,3 @@ fn truth_converges_on_checker_plane() {
     // Single samples on magnified checker edges can differ by a lot; the mean is the criterion.
     assert!(max <= 255.0, "max difference {max}");
 }
-
-#[test]
-fn zz_debug() {
-    for t in [MINIMAL.replace("fov_y_deg = 90.0", "fov = 90.0"), MINIMAL.replace("size = [4, 4]", "sise = [4, 4]"), MINIMAL.replace("kind = \"mesh\"", "kind = \"mesh\"\ncolour = 1"), MINIMAL.replace("width = 32", "width = \"32\""), MINIMAL.replace("kind = \"mesh\"", "kind = \"sphere\""), MINIMAL.replace("texture = \"grey\"", "texture = \"gray\"")] {
-        println!("---\n{}", parse_error(&t));
-    }
-}

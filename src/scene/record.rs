@@ -56,7 +56,7 @@ pub fn record(scene: &Scene, textures: &[Texture], opts: &RecordOptions) -> Resu
     let order = opts.order.unwrap_or(scene.order);
     let (w, h) = (scene.width, scene.height);
 
-    let candidates = clipped_primitives(scene);
+    let candidates = clipped_primitives(scene)?;
     let (owner, covered) = resolve_visibility(&candidates, w, h);
 
     // Keep the primitives that cover a pixel centre, renumbered in submission order.
@@ -130,12 +130,12 @@ pub fn write_trace(rec: &RecordedScene, out: impl Write) -> Result<()> {
 
 /// Every clipped, fan-triangulated triangle with non-zero screen area, in submission order, as
 /// the trace stores it and as the rasterizer sees it.
-fn clipped_primitives(scene: &Scene) -> Vec<(Primitive, ScreenTriangle)> {
+fn clipped_primitives(scene: &Scene) -> Result<Vec<(Primitive, ScreenTriangle)>> {
     let (w, h) = (scene.width, scene.height);
     let vp = scene.camera.view_projection(w, h);
     let near = scene.camera.near;
     let mut out = Vec::new();
-    for tri in &scene.triangles {
+    for (index, tri) in scene.triangles.iter().enumerate() {
         let verts: [ClipVertex; 3] = std::array::from_fn(|k| ClipVertex {
             clip: vp * tri.positions[k].extend(1.0),
             uv: tri.uvs[k],
@@ -148,6 +148,10 @@ fn clipped_primitives(scene: &Scene) -> Vec<(Primitive, ScreenTriangle)> {
                 Vertex { clip, uv }
             })
             .collect();
+        let finite = |v: &Vertex| v.clip.iter().chain(&v.uv).all(|c| c.is_finite());
+        if !stored.iter().all(finite) {
+            bail!("scene triangle {index}: its clip coordinates or uv overflow the trace's f32");
+        }
         for k in 1..stored.len().saturating_sub(1) {
             let vertices = [stored[0], stored[k], stored[k + 1]];
             let screen = vertices.map(|v| {
@@ -165,7 +169,7 @@ fn clipped_primitives(scene: &Scene) -> Vec<(Primitive, ScreenTriangle)> {
             }
         }
     }
-    out
+    Ok(out)
 }
 
 /// Per pixel the index of the nearest candidate covering its centre (`u32::MAX`: none), and per
