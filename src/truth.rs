@@ -171,7 +171,7 @@ impl<'a> RayCaster<'a> {
                 continue;
             }
             let t = tri.plane_offset / denom;
-            if !(t >= self.t_min) || best.is_some_and(|b| t >= b.1) {
+            if t.is_nan() || t < self.t_min || best.is_some_and(|b| t >= b.1) {
                 continue;
             }
             let b1 = tri.g1_origin + t * tri.g1.dot(d);

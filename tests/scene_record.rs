@@ -503,3 +503,49 @@ fn truth_converges_on_checker_plane() {
     // Single samples on magnified checker edges can differ by a lot; the mean is the criterion.
     assert!(max <= 255.0, "max difference {max}");
 }
+
+#[test]
+fn exr_values_are_clamped_and_rounded() {
+    let dir = std::env::temp_dir().join(format!("texsim-scene-exr-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let img = image::Rgba32FImage::from_pixel(3, 2, image::Rgba([-0.5, 0.5, 2.0, 1.0]));
+    image::DynamicImage::ImageRgba32F(img)
+        .save(dir.join("t.exr"))
+        .unwrap();
+    let spec = texsim::scene::TextureSpec::File {
+        path: "t.exr".into(),
+    };
+    let tex = spec.load(&dir).unwrap();
+    assert_eq!((tex.width(), tex.height()), (3, 2));
+    assert!(tex.levels[0]
+        .texels
+        .iter()
+        .all(|&t| t == [0, 128, 255, 255]));
+    std::fs::remove_dir_all(&dir).unwrap();
+}
+
+/// The full-resolution checker-plane truth with its convergence numbers. Slow in debug builds:
+/// `cargo test --release --test scene_record -- --ignored --nocapture`.
+#[test]
+#[ignore]
+fn checker_plane_truth_full_resolution() {
+    let scene = checker_plane();
+    let textures = scene.load_textures().unwrap();
+    for density in [1.0, 2.0] {
+        let opts = TruthOptions {
+            density,
+            ..TruthOptions::default()
+        };
+        let start = Instant::now();
+        let img = render_truth(&scene, &textures, &opts);
+        println!(
+            "checker-plane 256x256 truth at density {density}: {:.2?}, {} samples, at most {} per pixel",
+            start.elapsed(),
+            img.samples_total,
+            img.samples_max_per_pixel
+        );
+    }
+    let (max, mean) = truth_convergence(&scene, &textures, &TruthOptions::default());
+    println!("checker-plane 256x256, density 1 vs 2: max {max:.3}, mean {mean:.4} 8-bit levels");
+    assert!(mean < 1.0);
+}
