@@ -1429,7 +1429,7 @@ fn write_atomic_leaves_nothing_on_error_and_replaces_on_success() {
     });
     assert!(r.is_err());
     assert!(!path.exists());
-    assert_eq!(dir_entries(&path.parent().unwrap()), Vec::<String>::new());
+    assert_eq!(dir_entries(path.parent().unwrap()), Vec::<String>::new());
 
     // Success creates it (and the parent directory did get created).
     write_atomic_bytes(&path, b"first version").unwrap();
@@ -1540,4 +1540,16 @@ fn decode_speed() {
     }
     let s = t.elapsed().as_secs_f64();
     println!("next_item: {:.1} M quads/s", n as f64 / s / 1e6);
+
+    let dir = tempfile::tempdir().unwrap();
+    let path = dir.path().join("speed.trace");
+    write_atomic_bytes(&path, &bytes).unwrap();
+    let t = std::time::Instant::now();
+    let mut r = open_trace(&path).unwrap();
+    let (_, n) = r.verify_rest().unwrap();
+    let s = t.elapsed().as_secs_f64();
+    println!(
+        "open_trace (file, page cache): {:.1} M quads/s",
+        n as f64 / s / 1e6
+    );
 }

@@ -18,7 +18,95 @@ pub struct ModelConfig {
     pub lod: LodConfig,
     pub sampler: SamplerConfig,
     #[serde(default)]
+    pub filter: FilterConfig,
+    #[serde(default)]
     pub output: OutputConfig,
+}
+
+/// Which texture filter the texture unit runs. Only this choice (and the effects a scene uses)
+/// changes the structure of the pipeline; everything else is data.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize, Default)]
+#[serde(rename_all = "kebab-case")]
+pub enum FilterKind {
+    /// Isotropic trilinear: one probe, λ from the longer footprint axis.
+    #[default]
+    Trilinear,
+    /// Footprint assembly (Schilling, Texram): N = 2^⌈log2 ratio⌉ trilinear probes along the
+    /// major axis at ((i + ½)/N − ½)·major, equal weights, averaged by a shift.
+    Footprint,
+    /// Vulkan/EXT anisotropic: N = min(⌈ratio⌉, max) probes at (i/(N + 1) − ½)·major.
+    Ext,
+    /// Elliptical weighted average (Heckbert; as pbrt-v4): float reference only.
+    Ewa,
+}
+
+/// How the footprint's minor width is measured.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum MinorAxis {
+    /// The parallelogram's height det/Pmax (footprint assembly's default).
+    Height,
+    /// The shorter of the two derivative vectors (the Vulkan/EXT rule).
+    Shorter,
+}
+
+/// The texture filter and the widths of the anisotropic probe loop.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct FilterConfig {
+    #[serde(default)]
+    pub kind: FilterKind,
+    /// Largest probe count (a power of two for `footprint`), 1..=64.
+    #[serde(default = "default_max_probes")]
+    pub max_probes: u32,
+    /// Minor width; default: `height` for footprint, `shorter` for ext.
+    #[serde(default)]
+    pub minor_axis: Option<MinorAxis>,
+    /// Half the distance between probes, in normalised texture coordinates.
+    #[serde(default = "default_probe_step")]
+    pub probe_step: Format,
+    /// Sum of the probe colours (texel units): int_bits ≥ 8 + log2(max_probes).
+    #[serde(default = "default_accum")]
+    pub accum: Format,
+    /// EWA's eccentricity clamp (float reference only).
+    #[serde(default = "default_ewa_aniso")]
+    pub ewa_max_anisotropy: f64,
+}
+
+fn default_max_probes() -> u32 {
+    16
+}
+fn default_probe_step() -> Format {
+    Format::new(14, 40, true)
+}
+fn default_accum() -> Format {
+    Format::new(14, 16, false)
+}
+fn default_ewa_aniso() -> f64 {
+    16.0
+}
+
+impl Default for FilterConfig {
+    fn default() -> Self {
+        FilterConfig {
+            kind: FilterKind::Trilinear,
+            max_probes: default_max_probes(),
+            minor_axis: None,
+            probe_step: default_probe_step(),
+            accum: default_accum(),
+            ewa_max_anisotropy: default_ewa_aniso(),
+        }
+    }
+}
+
+impl FilterConfig {
+    /// The minor-axis rule in force.
+    pub fn minor(&self) -> MinorAxis {
+        self.minor_axis.unwrap_or(match self.kind {
+            FilterKind::Ext => MinorAxis::Shorter,
+            _ => MinorAxis::Height,
+        })
+    }
 }
 
 /// Triangle setup: plane equations of q = 1/w and of u·q, v·q.
@@ -191,6 +279,8 @@ impl ModelConfig {
             ("lod.lambda", &self.lod.lambda),
             ("sampler.texel_coord", &self.sampler.texel_coord),
             ("sampler.color", &self.sampler.color),
+            ("filter.probe_step", &self.filter.probe_step),
+            ("filter.accum", &self.filter.accum),
         ] {
             fmt(k, f)?;
         }
@@ -253,6 +343,25 @@ impl ModelConfig {
             l.min_lod <= l.max_lod,
             "lod.min_lod",
             format!("= {} is above lod.max_lod = {}", l.min_lod, l.max_lod),
+        )?;
+        let fl = &self.filter;
+        need((1..=64).contains(&fl.max_probes), "filter.max_probes", format!("= {} is out of range (expected 1..=64)", fl.max_probes))?;
+        need(
+            fl.kind != FilterKind::Footprint || fl.max_probes.is_power_of_two(),
+            "filter.max_probes",
+            format!("= {} must be a power of two for the footprint filter", fl.max_probes),
+        )?;
+        need(fl.probe_step.signed, "filter.probe_step", "must be signed (the value can be negative)".into())?;
+        let probe_bits = 32 - (fl.max_probes - 1).leading_zeros();
+        need(
+            !fl.accum.signed && fl.accum.int_bits >= 8 + probe_bits,
+            "filter.accum",
+            format!("must be unsigned with int_bits >= {} to hold {} probes of 0..=255 (got int_bits = {})", 8 + probe_bits, fl.max_probes, fl.accum.int_bits),
+        )?;
+        need(
+            fl.ewa_max_anisotropy.is_finite() && fl.ewa_max_anisotropy >= 1.0,
+            "filter.ewa_max_anisotropy",
+            format!("= {} is out of range (expected >= 1)", fl.ewa_max_anisotropy),
         )?;
         Ok(())
     }

@@ -1,6 +1,6 @@
 //! Scene files: camera, objects, materials and textures; the recorder that rasterizes them.
 //!
-//! A scene is parsed from TOML ([`format`], documented in `docs/scene-format.md`), validated into
+//! A scene is parsed from TOML (`format.rs`, documented in `docs/scene-format.md`), validated into
 //! a [`Scene`] of world-space triangles, and recorded ([`record`]) into a trace's header,
 //! primitives and fragment quads.
 

@@ -255,7 +255,8 @@ pub fn relocate_paths(header: &mut TraceHeader, scene_dir: &Path, trace_dir: &Pa
     Ok(())
 }
 
-/// An absolute, normalised path: canonical where it exists, lexically resolved otherwise.
+/// An absolute, normalised path: the canonical form of its longest existing ancestor (symlinks
+/// resolved) followed by the lexically normalised rest.
 fn absolute(p: &Path) -> Result<PathBuf> {
     if let Ok(c) = p.canonicalize() {
         return Ok(c);
@@ -265,17 +266,33 @@ fn absolute(p: &Path) -> Result<PathBuf> {
     } else {
         std::env::current_dir()?.join(p)
     };
-    let mut out = PathBuf::new();
+    let mut lexical = PathBuf::new();
     for c in abs.components() {
         match c {
             Component::CurDir => {}
             Component::ParentDir => {
-                out.pop();
+                lexical.pop();
             }
-            other => out.push(other),
+            other => lexical.push(other),
         }
     }
-    Ok(out)
+    let mut rest = Vec::new();
+    let mut head = lexical.as_path();
+    loop {
+        if let Ok(c) = head.canonicalize() {
+            return Ok(rest
+                .iter()
+                .rev()
+                .fold(c, |acc: PathBuf, part| acc.join(part)));
+        }
+        match (head.parent(), head.file_name()) {
+            (Some(parent), Some(name)) => {
+                rest.push(name.to_os_string());
+                head = parent;
+            }
+            _ => return Ok(lexical),
+        }
+    }
 }
 
 /// `file` relative to directory `dir` (both absolute), with `/` separators; absolute if they

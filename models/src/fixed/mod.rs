@@ -222,6 +222,20 @@ pub fn round_shift(raw: i128, shift: u32, rounding: Rounding) -> i128 {
     }
 }
 
+/// num / den (den > 0) rounded with `rounding`, exactly: a divider by a small integer.
+#[inline]
+pub fn div_round(num: i128, den: i128, rounding: Rounding) -> i128 {
+    debug_assert!(den > 0);
+    let q = num.div_euclid(den);
+    let r = num.rem_euclid(den);
+    let up = match rounding {
+        Rounding::Truncate => false,
+        Rounding::HalfUp => 2 * r >= den,
+        Rounding::HalfEven => 2 * r > den || (2 * r == den && q & 1 == 1),
+    };
+    q + up as i128
+}
+
 /// Position of the most significant set bit of a positive value (0 for 1).
 #[inline]
 pub fn leading_one(x: u128) -> u32 {

@@ -151,3 +151,26 @@ fn from_f32_handles_non_finite_inputs() {
     assert_eq!(n, 4);
     assert_eq!(from_f32(&f, 1e-30, &mut n), 0);
 }
+
+#[test]
+fn div_round_matches_exact_rationals() {
+    let mut r = runner(5);
+    r.run(&(any::<i64>(), 1i64..1000, 0usize..3), |(num, den, m)| {
+        let mode = [Rounding::Truncate, Rounding::HalfUp, Rounding::HalfEven][m];
+        let got = div_round(num as i128, den as i128, mode);
+        // Compare with the shift-based rounding when den is a power of two, and with the
+        // nearest-integer definition otherwise.
+        let lo = (num as i128).div_euclid(den as i128);
+        let (d_lo, d_hi) = (num as i128 - lo * den as i128, (lo + 1) * den as i128 - num as i128);
+        let want = match mode {
+            Rounding::Truncate => lo,
+            Rounding::HalfUp => if d_hi <= d_lo { lo + 1 } else { lo },
+            Rounding::HalfEven => if d_hi < d_lo || (d_hi == d_lo && lo.rem_euclid(2) == 1) { lo + 1 } else { lo },
+        };
+        prop_assert_eq!(got, want);
+        if (den as u64).is_power_of_two() {
+            prop_assert_eq!(got, round_shift(num as i128, den.trailing_zeros(), mode));
+        }
+        Ok(())
+    }).unwrap();
+}

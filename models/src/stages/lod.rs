@@ -34,6 +34,15 @@ pub struct LodUnit {
     max_raw: i64,
 }
 
+/// An unclamped λ: a value at `LodUnit::lambda_frac()` fraction bits, or an infinity that a
+/// saturated (or zero) footprint stands for.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Lambda {
+    NegInf,
+    Value(i128),
+    PosInf,
+}
+
 /// Texture size and level count the LOD is computed for.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct TexDims {
@@ -59,39 +68,72 @@ impl LodUnit {
         &self.log2
     }
 
-    /// The fixed-point kernel.
-    pub fn run_fixed(&self, f: &FragmentUv<i64>, tex: TexDims, sat: &mut Saturations) -> LodOut<i64> {
+    /// Derivatives in level-0 texels: (ux, vx, uy, vy) at deriv_texels.frac_bits.
+    #[inline]
+    pub fn texel_derivs(&self, f: &FragmentUv<i64>, tex: TexDims, sat: &mut Saturations) -> [i128; 4] {
         let c = &self.cfg;
         let df = self.deriv_in.frac_bits;
         let mut scale = |d: i64, size: u32| c.deriv_texels.requantize(d as i128 * size as i128, df, sat.slot(Signal::LodDerivTexels)) as i128;
-        let (ux, vx) = (scale(f.dudx, tex.width), scale(f.dvdx, tex.height));
-        let (uy, vy) = (scale(f.dudy, tex.width), scale(f.dvdy, tex.height));
-        let tf2 = 2 * c.deriv_texels.frac_bits;
-        let sq_slot = sat.slot(Signal::LodDerivSq);
-        let before = *sq_slot;
-        let sx = c.deriv_sq.requantize(ux * ux + vx * vx, tf2, sq_slot);
-        let sy = c.deriv_sq.requantize(uy * uy + vy * vy, tf2, sq_slot);
-        let saturated_high = *sq_slot > before && sx.max(sy) == c.deriv_sq.max_raw();
-        let longest = sx.max(sy);
+        [scale(f.dudx, tex.width), scale(f.dvdx, tex.height), scale(f.dudy, tex.width), scale(f.dvdy, tex.height)]
+    }
+
+    /// A squared length (or any texel² quantity at 2·deriv_texels.frac_bits) in the deriv_sq
+    /// format; `None` when it saturated high (then it stands for +∞).
+    #[inline]
+    pub fn squared(&self, raw: i128, sat: &mut Saturations) -> Option<i64> {
+        let c = &self.cfg;
+        let slot = sat.slot(Signal::LodDerivSq);
+        let before = *slot;
+        let v = c.deriv_sq.requantize(raw, 2 * c.deriv_texels.frac_bits, slot);
+        (*slot == before || v != c.deriv_sq.max_raw()).then_some(v)
+    }
+
+    /// ½·log2 of a squared length in deriv_sq format, at `lambda_frac()` fraction bits.
+    #[inline]
+    pub fn half_log2(&self, sq: Option<i64>) -> Lambda {
+        match sq {
+            None => Lambda::PosInf,
+            Some(v) => match self.log2.log2(v as u128, self.cfg.deriv_sq.frac_bits) {
+                None => Lambda::NegInf,
+                Some(l) => Lambda::Value(l as i128),
+            },
+        }
+    }
+
+    /// Fraction bits of an unclamped [`Lambda::Value`]: the log2 unit's plus one (the ½).
+    pub fn lambda_frac(&self) -> u32 {
+        self.log2.out_frac_bits() + 1
+    }
+
+    /// Bias, then the clamps, then the split into level and weight (D3D11 order).
+    #[inline]
+    pub fn finish(&self, lambda: Lambda, tex: TexDims, sat: &mut Saturations) -> LodOut<i64> {
+        let c = &self.cfg;
         let lf = c.lambda.frac_bits;
+        let wide = self.lambda_frac();
         let top = (tex.levels as i64 - 1) << lf;
-        // λ before the clamps at the log2 unit's resolution + 1 bit (the ½), or ±∞.
-        let lambda_frac = self.log2.out_frac_bits() + 1;
-        let lambda = if saturated_high {
-            None
-        } else {
-            self.log2.log2(longest as u128, c.deriv_sq.frac_bits).map(|l| l as i128)
+        let lo = (self.min_raw.max(0) as i128) << (wide - lf);
+        let hi = ((self.max_raw.min(top) as i128) << (wide - lf)).max(lo);
+        let clamped = match lambda {
+            Lambda::PosInf => hi,
+            Lambda::NegInf => lo,
+            Lambda::Value(l) => (l + ((self.bias_raw as i128) << (wide - lf))).clamp(lo, hi),
         };
-        // Bias, then clamps, on the wide grid; ±∞ go straight to the clamp they exceed.
-        let lo = (self.min_raw.max(0) as i128) << (lambda_frac - lf);
-        let hi = (self.max_raw.min(top) as i128) << (lambda_frac - lf);
-        let clamped = match (lambda, saturated_high) {
-            (_, true) => hi,
-            (None, _) => lo,
-            (Some(l), _) => (l + ((self.bias_raw as i128) << (lambda_frac - lf))).clamp(lo, hi.max(lo)),
-        };
-        let lam = c.lambda.requantize(clamped, lambda_frac, sat.slot(Signal::LodLambda));
+        let lam = c.lambda.requantize(clamped, wide, sat.slot(Signal::LodLambda));
         split(lam, lf, tex.levels)
+    }
+
+    /// The fixed-point kernel: λ from the longer of the two footprint axes.
+    pub fn run_fixed(&self, f: &FragmentUv<i64>, tex: TexDims, sat: &mut Saturations) -> LodOut<i64> {
+        let [ux, vx, uy, vy] = self.texel_derivs(f, tex, sat);
+        let sx = self.squared(ux * ux + vx * vx, sat);
+        let sy = self.squared(uy * uy + vy * vy, sat);
+        // A saturated (None) length is the longer one.
+        let longest = match (sx, sy) {
+            (Some(a), Some(b)) => Some(a.max(b)),
+            _ => None,
+        };
+        self.finish(self.half_log2(longest), tex, sat)
     }
 
     /// The float reference.
@@ -144,10 +186,15 @@ pub fn float_lod(c: &LodConfig, f: &FragmentUv<f64>, tex: TexDims) -> LodOut<f64
     let (ux, vx) = (f.dudx * tex.width as f64, f.dvdx * tex.height as f64);
     let (uy, vy) = (f.dudy * tex.width as f64, f.dvdy * tex.height as f64);
     let longest = (ux * ux + vx * vx).max(uy * uy + vy * vy);
+    float_finish(c, 0.5 * longest.log2(), tex)
+}
+
+/// Float bias, clamps and split of an unclamped λ (±∞ allowed).
+pub fn float_finish(c: &LodConfig, unclamped: f64, tex: TexDims) -> LodOut<f64> {
     let top = tex.levels as f64 - 1.0;
     let lo = c.min_lod.max(0.0);
     let hi = c.max_lod.min(top).max(lo);
-    let lambda = (0.5 * longest.log2() + c.bias).clamp(lo, hi);
+    let lambda = (unclamped + c.bias).clamp(lo, hi);
     let lambda = if lambda.is_nan() { hi } else { lambda };
     let level = lambda.floor() as u32;
     if level + 1 >= tex.levels {

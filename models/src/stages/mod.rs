@@ -15,3 +15,4 @@ pub mod setup;
 /// f64's own relative precision, used as slack when a float reference value is compared with a
 /// format finer than f64 can resolve.
 pub const F64_SLACK: f64 = 4.0 * f64::EPSILON;
+pub mod aniso;

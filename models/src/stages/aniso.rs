@@ -1,0 +1,202 @@
+//! Anisotropic MIP-level selection: the probe count N, the LOD and the probe step along the
+//! footprint's major axis, for footprint assembly (the paper's, after Texram) and the Vulkan/EXT
+//! rule.
+//!
+//! The ratio is never divided out: N is the smallest allowed count with N·det ≥ Pmax² (minor =
+//! parallelogram height det/Pmax) or N²·Pmin² ≥ Pmax² (minor = shorter axis), so parallel or zero
+//! derivatives (det = 0) simply reach the probe cap (hard cases 2–4). λ = ½·log2(Pmax²) − log2 N,
+//! then bias and clamps as for trilinear.
+
+use super::interp::FragmentUv;
+use super::lod::{float_finish, Lambda, LodOut, LodUnit, TexDims};
+use super::F64_SLACK;
+use crate::config::{FilterKind, MinorAxis, ModelConfig};
+use crate::fixed::{div_round, rounding_error_ulps, Format};
+use crate::signals::{Saturations, Signal};
+
+/// The selection's result: the level pair, the probe count and half the probe spacing.
+#[derive(Clone, Copy, Debug, PartialEq, Default)]
+pub struct AnisoOut<T> {
+    pub lod: LodOut<T>,
+    pub probes: u32,
+    /// Half the distance between neighbouring probes along the major axis, in normalised
+    /// texture coordinates (probe_step format for the fixed model). Probe i sits at
+    /// centre + half_step·k_i (see [`probe_multiplier`]).
+    pub half_step: [T; 2],
+}
+
+/// The odd (footprint) or even (ext) multiple of the half step of probe i.
+/// Footprint: (i + ½)/N − ½ of the major vector = (2i + 1 − N)·major/(2N).
+/// Ext: i'/(N + 1) − ½ with i' = i + 1 = (2i' − N − 1)·major/(2(N + 1)).
+#[inline]
+pub fn probe_multiplier(kind: FilterKind, n: u32, i: u32) -> i64 {
+    match kind {
+        FilterKind::Ext => 2 * (i as i64 + 1) - (n as i64 + 1),
+        _ => 2 * i as i64 + 1 - n as i64,
+    }
+}
+
+/// The divisor of the major vector that gives the half step.
+#[inline]
+fn step_divisor(kind: FilterKind, n: u32) -> i128 {
+    match kind {
+        FilterKind::Ext => 2 * (n as i128 + 1),
+        _ => 2 * n as i128,
+    }
+}
+
+/// The built anisotropic selection unit.
+#[derive(Clone, Debug)]
+pub struct AnisoUnit {
+    pub lod: LodUnit,
+    pub kind: FilterKind,
+    pub minor: MinorAxis,
+    pub max_probes: u32,
+    pub step: Format,
+    deriv_in: Format,
+}
+
+impl AnisoUnit {
+    pub fn new(cfg: &ModelConfig) -> Result<Self, String> {
+        Ok(AnisoUnit {
+            lod: LodUnit::new(&cfg.lod, cfg.interp.deriv)?,
+            kind: cfg.filter.kind,
+            minor: cfg.filter.minor(),
+            max_probes: cfg.filter.max_probes,
+            step: cfg.filter.probe_step,
+            deriv_in: cfg.interp.deriv,
+        })
+    }
+
+    /// Smallest allowed N with `covers(N)`, capped at max_probes.
+    #[inline]
+    fn count(&self, covers: impl Fn(i128) -> bool) -> u32 {
+        let mut n = 1u32;
+        while n < self.max_probes && !covers(n as i128) {
+            n = if self.kind == FilterKind::Ext { n + 1 } else { n * 2 };
+        }
+        n.min(self.max_probes)
+    }
+
+    /// The fixed-point kernel.
+    pub fn run_fixed(&self, f: &FragmentUv<i64>, tex: TexDims, sat: &mut Saturations) -> AnisoOut<i64> {
+        let lod = &self.lod;
+        let [ux, vx, uy, vy] = lod.texel_derivs(f, tex, sat);
+        let sx = lod.squared(ux * ux + vx * vx, sat);
+        let sy = lod.squared(uy * uy + vy * vy, sat);
+        // None stands for a saturated (+∞) length, which is then the major axis.
+        let x_major = match (sx, sy) {
+            (None, _) => true,
+            (_, None) => false,
+            (Some(a), Some(b)) => a >= b,
+        };
+        let (pmax2, pmin2) = if x_major { (sx, sy) } else { (sy, sx) };
+        let det = lod.squared((ux * vy - uy * vx).abs(), sat);
+        let probes = match pmax2 {
+            None => self.max_probes,
+            Some(0) => 1,
+            Some(p) => {
+                let p = p as i128;
+                match self.minor {
+                    MinorAxis::Height => {
+                        let d = det.map_or(i128::MAX / 128, |d| d as i128);
+                        self.count(|n| n * d >= p)
+                    }
+                    MinorAxis::Shorter => {
+                        let m = pmin2.map_or(i128::MAX / 8192, |m| m as i128);
+                        self.count(|n| n * n * m >= p)
+                    }
+                }
+            }
+        };
+        let lambda = match lod.half_log2(pmax2) {
+            Lambda::Value(l) => Lambda::Value(l - self.log2_count(probes)),
+            other => other,
+        };
+        let lod_out = lod.finish(lambda, tex, sat);
+        let major = if x_major { [f.dudx, f.dvdx] } else { [f.dudy, f.dvdy] };
+        let div = step_divisor(self.kind, probes);
+        let (df, sf) = (self.deriv_in.frac_bits, self.step.frac_bits);
+        let half_step = major.map(|m| {
+            let q = if sf >= df { div_round((m as i128) << (sf - df), div, self.step.rounding) } else { div_round(m as i128, div << (df - sf), self.step.rounding) };
+            self.step.fit(q, sat.slot(Signal::LodProbeStep))
+        });
+        AnisoOut { lod: lod_out, probes, half_step }
+    }
+
+    /// log2 N at the unclamped-λ resolution: exact for powers of two, the log2 unit otherwise.
+    #[inline]
+    fn log2_count(&self, n: u32) -> i128 {
+        let frac = self.lod.lambda_frac();
+        if n.is_power_of_two() {
+            (n.trailing_zeros() as i128) << frac
+        } else {
+            (self.lod.log2_unit().log2(n as u128, 0).unwrap_or(0) as i128) << 1
+        }
+    }
+
+    /// The float reference.
+    pub fn run_float(&self, f: &FragmentUv<f64>, tex: TexDims) -> AnisoOut<f64> {
+        let (w, h) = (tex.width as f64, tex.height as f64);
+        let (ux, vx, uy, vy) = (f.dudx * w, f.dvdx * h, f.dudy * w, f.dvdy * h);
+        let (sx, sy) = (ux * ux + vx * vx, uy * uy + vy * vy);
+        let x_major = sx >= sy;
+        let (pmax2, pmin2) = if x_major { (sx, sy) } else { (sy, sx) };
+        let det = (ux * vy - uy * vx).abs();
+        let probes = if !pmax2.is_finite() {
+            self.max_probes
+        } else if pmax2 == 0.0 {
+            1
+        } else {
+            match self.minor {
+                MinorAxis::Height => self.count(|n| n as f64 * det >= pmax2),
+                MinorAxis::Shorter => self.count(|n| (n * n) as f64 * pmin2 >= pmax2),
+            }
+        };
+        let lod = float_finish(&self.lod.cfg, 0.5 * pmax2.log2() - (probes as f64).log2(), tex);
+        let major = if x_major { [f.dudx, f.dvdx] } else { [f.dudy, f.dvdy] };
+        let div = step_divisor(self.kind, probes) as f64;
+        AnisoOut { lod, probes, half_step: major.map(|m| m / div) }
+    }
+
+    pub fn to_f64(&self, a: &AnisoOut<i64>) -> AnisoOut<f64> {
+        AnisoOut { lod: self.lod.to_f64(&a.lod), probes: a.probes, half_step: a.half_step.map(|s| self.step.to_f64(s)) }
+    }
+
+    /// Bounds on |λ_fixed − λ_float| and on |half_step_fixed − half_step_float| given the same
+    /// derivatives and the same N.
+    pub fn local_bound(&self, f: &FragmentUv<f64>, tex: TexDims) -> (f64, f64) {
+        let lambda = self.lod.local_bound(f, tex) + self.lod.log2_unit().max_abs_error();
+        let step = rounding_error_ulps(self.step.rounding) * self.step.ulp()
+            + (f.dudx.abs() + f.dvdx.abs() + f.dudy.abs() + f.dvdy.abs()) * F64_SLACK;
+        (lambda, step)
+    }
+
+    /// Whether fixed and shadow probe counts can differ by rounding alone: the shadow's ratio
+    /// lies within the squared lengths' relative error of the boundary between the two counts.
+    pub fn count_flip_explained(&self, f: &FragmentUv<f64>, tex: TexDims, n_fixed: u32, n_shadow: u32) -> bool {
+        let (w, h) = (tex.width as f64, tex.height as f64);
+        let (ux, vx, uy, vy) = (f.dudx * w, f.dvdx * h, f.dudy * w, f.dvdy * h);
+        let (sx, sy) = (ux * ux + vx * vx, uy * uy + vy * vy);
+        let (pmax2, pmin2) = (sx.max(sy), sx.min(sy));
+        let det = (ux * vy - uy * vx).abs();
+        let e = |fmt: &Format| rounding_error_ulps(fmt.rounding) * fmt.ulp();
+        let c = &self.lod.cfg;
+        let len = pmax2.sqrt();
+        let e_len = 2.0 * e(&c.deriv_texels);
+        let e_sq = 2.0 * len * e_len + e_len * e_len + e(&c.deriv_sq);
+        let (metric, boundary, e_metric) = match self.minor {
+            MinorAxis::Height => (pmax2 / det, n_fixed.min(n_shadow) as f64, e_sq / pmax2 + (2.0 * len * e_len + e(&c.deriv_sq)) / det),
+            MinorAxis::Shorter => (pmax2 / pmin2, (n_fixed.min(n_shadow) as f64).powi(2), e_sq / pmax2 + e_sq / pmin2),
+        };
+        // The boundary lies between the two counts; for ext any boundary in between.
+        let (lo, hi) = (n_fixed.min(n_shadow) as f64, n_fixed.max(n_shadow) as f64);
+        let lo_b = if self.minor == MinorAxis::Shorter { lo * lo } else { lo };
+        let hi_b = if self.minor == MinorAxis::Shorter { hi * hi } else { hi };
+        let _ = boundary;
+        !metric.is_finite() || (metric >= lo_b * (1.0 - 4.0 * e_metric) - 1e-9 && metric <= hi_b * (1.0 + 4.0 * e_metric) + 1e-9)
+    }
+}
+
+#[cfg(test)]
+mod tests;
