@@ -15,12 +15,15 @@ use crate::texture::{bilinear_f64, Level, Texture, WrapMode};
 /// Per-fragment work of the sampler, charged later by the cycle model.
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq, serde::Serialize)]
 pub struct SampleWork {
+    /// Trilinear probes (1 per fragment for trilinear, N for anisotropic filters).
+    pub probes: u64,
     pub bilinear_samples: u64,
     pub texel_reads: u64,
 }
 
 impl std::ops::AddAssign for SampleWork {
     fn add_assign(&mut self, o: Self) {
+        self.probes += o.probes;
         self.bilinear_samples += o.bilinear_samples;
         self.texel_reads += o.texel_reads;
     }
@@ -87,6 +90,7 @@ impl SamplerUnit {
     /// The fixed-point kernel: colour in the colour format (texel units, 0..=255).
     pub fn run_fixed(&self, tex: &Texture, wrap: Wrap, u: i64, v: i64, lod: &LodOut<i64>, sat: &mut Saturations, work: &mut SampleWork) -> [i64; 4] {
         let c0 = self.bilinear(&tex.levels[lod.level as usize], wrap, u, v, sat);
+        work.probes += 1;
         work.bilinear_samples += 1;
         work.texel_reads += 4;
         if lod.frac == 0 {
@@ -111,6 +115,12 @@ impl SamplerUnit {
     /// times the spread of the texels around the sample (the 4×4 neighbourhood covers a texel
     /// index that flipped at a boundary); plus one colour rounding per lerp.
     pub fn local_bound(&self, tex: &Texture, wrap: Wrap, u: f64, v: f64, lod: &LodOut<f64>) -> f64 {
+        self.local_bound_moved(tex, wrap, u, v, lod, 0.0)
+    }
+
+    /// As [`local_bound`](Self::local_bound), when u and v themselves may be off by `uv_err`
+    /// (normalised units), e.g. a probe position rounded to the uv format.
+    pub fn local_bound_moved(&self, tex: &Texture, wrap: Wrap, u: f64, v: f64, lod: &LodOut<f64>, uv_err: f64) -> f64 {
         let e_c = rounding_error_ulps(self.cfg.color.rounding) * self.cfg.color.ulp();
         let tc = &self.cfg.texel_coord;
         let e_t = rounding_error_ulps(tc.rounding) * tc.ulp();
@@ -120,7 +130,7 @@ impl SamplerUnit {
             let level = &tex.levels[(lod.level + l) as usize];
             let s = u * level.width as f64 - 0.5;
             let t = v * level.height as f64 - 0.5;
-            let e_st = e_t + (s.abs() + t.abs() + 1.0) * F64_SLACK;
+            let e_st = e_t + uv_err * level.width.max(level.height) as f64 + (s.abs() + t.abs() + 1.0) * F64_SLACK;
             let spread = neighbourhood_spread(level, wrap, s, t);
             worst = worst.max(2.0 * spread * e_st + 3.0 * e_c);
         }

@@ -1,0 +1,121 @@
+//! Elliptical weighted average (Heckbert 1989, as pbrt-v4's MIPMap implements it): the float
+//! quality reference for the anisotropic filters. No fixed-point model.
+//!
+//! The ellipse comes from the screen derivatives plus a unit reconstruction filter (the +1 in A
+//! and C); Gaussian weights exp(−2r²) − exp(−2) over the texels with r² < 1; an eccentricity
+//! beyond `max_anisotropy` is clamped by widening the minor axis; the level comes from the minor
+//! axis, blended between the two nearest levels.
+
+use super::interp::FragmentUv;
+use crate::texture::{bilinear_f64, Level, Texture};
+
+use super::sampler::Wrap;
+
+/// The EWA-filtered colour (texel units) at (u, v) with the fragment's derivatives.
+pub fn ewa_sample(tex: &Texture, wrap: Wrap, f: &FragmentUv<f64>, max_anisotropy: f64) -> [f64; 4] {
+    let (w0, h0) = (tex.width() as f64, tex.height() as f64);
+    let mut major = [f.dudx, f.dvdx];
+    let mut minor = [f.dudy, f.dvdy];
+    // Lengths in level-0 texels decide which is which.
+    let len = |d: [f64; 2]| (d[0] * w0).hypot(d[1] * h0);
+    if len(major) < len(minor) {
+        std::mem::swap(&mut major, &mut minor);
+    }
+    let (major_len, mut minor_len) = (len(major), len(minor));
+    if !(major_len.is_finite() && minor_len.is_finite()) {
+        let top = tex.levels.last().unwrap();
+        return bilinear_f64(top, f.u, f.v, wrap.u, wrap.v);
+    }
+    // Clamp the ellipse's eccentricity by widening the minor axis.
+    if minor_len * max_anisotropy < major_len && minor_len > 0.0 {
+        let scale = major_len / (minor_len * max_anisotropy);
+        minor = minor.map(|x| x * scale);
+        minor_len *= scale;
+    }
+    if minor_len == 0.0 {
+        return bilinear_f64(&tex.levels[0], f.u, f.v, wrap.u, wrap.v);
+    }
+    let top = (tex.level_count() - 1) as f64;
+    let lod = minor_len.log2().clamp(0.0, top);
+    let level = lod.floor() as usize;
+    let frac = lod - level as f64;
+    let c0 = ewa_level(&tex.levels[level], wrap, f.u, f.v, major, minor);
+    if frac == 0.0 || level + 1 >= tex.levels.len() {
+        return c0;
+    }
+    let c1 = ewa_level(&tex.levels[level + 1], wrap, f.u, f.v, major, minor);
+    [0, 1, 2, 3].map(|c| c0[c] + frac * (c1[c] - c0[c]))
+}
+
+fn ewa_level(level: &Level, wrap: Wrap, u: f64, v: f64, d0: [f64; 2], d1: [f64; 2]) -> [f64; 4] {
+    let (w, h) = (level.width as f64, level.height as f64);
+    let (s, t) = (u * w - 0.5, v * h - 0.5);
+    let (du0, dv0, du1, dv1) = (d0[0] * w, d0[1] * h, d1[0] * w, d1[1] * h);
+    // Compute the ellipse coefficients, normalised so that r² = 1 is its boundary.
+    let mut a = dv0 * dv0 + dv1 * dv1 + 1.0;
+    let mut b = -2.0 * (du0 * dv0 + du1 * dv1);
+    let mut c = du0 * du0 + du1 * du1 + 1.0;
+    let inv_f = 1.0 / (a * c - b * b * 0.25);
+    a *= inv_f;
+    b *= inv_f;
+    c *= inv_f;
+    // The ellipse's bounding box in texels.
+    let det = -b * b + 4.0 * a * c;
+    let inv_det = 1.0 / det;
+    let (u_sqrt, v_sqrt) = ((det * c).sqrt(), (a * det).sqrt());
+    let (s0, s1) = ((s - 2.0 * inv_det * u_sqrt).ceil() as i64, (s + 2.0 * inv_det * u_sqrt).floor() as i64);
+    let (t0, t1) = ((t - 2.0 * inv_det * v_sqrt).ceil() as i64, (t + 2.0 * inv_det * v_sqrt).floor() as i64);
+    let edge = (-2.0f64).exp();
+    let mut sum = [0.0; 4];
+    let mut wsum = 0.0;
+    for it in t0..=t1 {
+        let tt = it as f64 - t;
+        for is in s0..=s1 {
+            let ss = is as f64 - s;
+            let r2 = a * ss * ss + b * ss * tt + c * tt * tt;
+            if r2 < 1.0 {
+                let wgt = (-2.0 * r2).exp() - edge;
+                let tx = level.texel(wrap.u.apply(is, level.width), wrap.v.apply(it, level.height));
+                for ch in 0..4 {
+                    sum[ch] += wgt * tx[ch] as f64;
+                }
+                wsum += wgt;
+            }
+        }
+    }
+    if wsum <= 0.0 {
+        return bilinear_f64(level, u, v, wrap.u, wrap.v);
+    }
+    sum.map(|x| x / wsum)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn constant_texture_is_constant_and_weights_stay_inside() {
+        let tex = Texture::from_rgba8(16, 16, vec![[50, 60, 70, 255]; 256]).unwrap();
+        for (dx, dy) in [([0.0, 0.0], [0.0, 0.0]), ([0.5, 0.0], [0.0, 0.01]), ([0.1, 0.1], [-0.02, 0.02]), ([1e-3, 0.0], [0.0, 1e-3])] {
+            let f = FragmentUv { u: 0.3, v: 0.7, dudx: dx[0], dvdx: dx[1], dudy: dy[0], dvdy: dy[1] };
+            let c = ewa_sample(&tex, Wrap::default(), &f, 16.0);
+            for (got, want) in c.iter().zip([50.0, 60.0, 70.0, 255.0]) {
+                assert!((got - want).abs() < 1e-9, "{c:?}");
+            }
+        }
+    }
+
+    #[test]
+    fn anisotropic_footprint_averages_stripes_along_its_major_axis_only() {
+        // Vertical stripes (along v) one texel wide: a footprint long in u averages them to grey,
+        // one long in v keeps the stripe it sits on.
+        let tex = Texture::from_rgba8(64, 64, (0..4096).map(|i| if i % 2 == 0 { [0; 4] } else { [255; 4] }).collect()).unwrap();
+        let along_u = FragmentUv { u: 20.5 / 64.0, v: 0.5, dudx: 16.0 / 64.0, dvdx: 0.0, dudy: 0.0, dvdy: 1.0 / 64.0 };
+        let along_v = FragmentUv { u: 20.5 / 64.0, v: 0.5, dudx: 0.0, dvdx: 16.0 / 64.0, dudy: 0.5 / 64.0, dvdy: 0.0 };
+        let a = ewa_sample(&tex, Wrap::default(), &along_u, 16.0)[0];
+        let b = ewa_sample(&tex, Wrap::default(), &along_v, 16.0)[0];
+        assert!((a - 127.5).abs() < 20.0, "along u: {a}");
+        // The unit reconstruction filter lets the neighbouring white stripes in a little.
+        assert!(b < 90.0 && b < a - 40.0, "along v stays near the black stripe: {b} (along u {a})");
+    }
+}
