@@ -6,7 +6,8 @@ use std::process::ExitCode;
 use anyhow::{Context, Result};
 use clap::{Parser, Subcommand, ValueEnum};
 use texsim::commands::{self, compare, replay, write_json};
-use texsim::replay::{load_model, TraceJob};
+use texsim::replay::{load_model, with_filter, TraceJob};
+use texsim_models::config::FilterKind;
 use texsim::trace::{self, FragmentOrder};
 use texsim::truth::TruthOptions;
 
@@ -22,6 +23,52 @@ enum Order {
     Scanline,
     Tiled,
     Morton,
+}
+
+#[derive(Clone, Copy, ValueEnum)]
+enum FilterArg {
+    Trilinear,
+    Footprint,
+    Ext,
+    Ewa,
+}
+
+impl From<FilterArg> for FilterKind {
+    fn from(f: FilterArg) -> Self {
+        match f {
+            FilterArg::Trilinear => FilterKind::Trilinear,
+            FilterArg::Footprint => FilterKind::Footprint,
+            FilterArg::Ext => FilterKind::Ext,
+            FilterArg::Ewa => FilterKind::Ewa,
+        }
+    }
+}
+
+/// Model selection shared by replay and compare.
+#[derive(clap::Args)]
+struct ModelArgs {
+    /// Model file or preset name.
+    #[arg(short, long, default_value = "d3d11")]
+    model: String,
+    /// Replace the model's texture filter.
+    #[arg(long, value_enum)]
+    filter: Option<FilterArg>,
+    /// Replace the model's probe cap (with --filter footprint or ext).
+    #[arg(long)]
+    max_probes: Option<u32>,
+}
+
+impl ModelArgs {
+    fn load(&self) -> Result<texsim_models::config::ModelConfig> {
+        let m = load_model(&self.model)?;
+        match (self.filter, self.max_probes) {
+            (None, None) => Ok(m),
+            (f, n) => {
+                let kind = f.map(FilterKind::from).unwrap_or(m.filter.kind);
+                with_filter(m, kind, n)
+            }
+        }
+    }
 }
 
 #[derive(Subcommand)]
@@ -48,9 +95,8 @@ enum Command {
     /// Run a trace through the fixed-point model (or, with --reference, the float reference).
     Replay {
         trace: PathBuf,
-        /// Model file or preset name.
-        #[arg(short, long, default_value = "d3d11")]
-        model: String,
+        #[command(flatten)]
+        model: ModelArgs,
         #[arg(short, long)]
         output: PathBuf,
         #[arg(long)]
@@ -64,8 +110,8 @@ enum Command {
     /// Run the fixed-point model and the float reference side by side, stage by stage.
     Compare {
         trace: PathBuf,
-        #[arg(short, long, default_value = "d3d11")]
-        model: String,
+        #[command(flatten)]
+        model: ModelArgs,
         #[arg(long)]
         report: Option<PathBuf>,
         /// Write |fixed − float| × 32 as a PNG.
@@ -136,7 +182,7 @@ fn run(cli: Cli) -> Result<ExitCode> {
             Ok(ExitCode::SUCCESS)
         }
         Command::Replay { trace, model, output, stats, reference, truth } => {
-            let model = load_model(&model)?;
+            let model = model.load()?;
             let job = TraceJob::open(&trace)?;
             let (frame, mut s) = replay::replay(&job, &model, reference)?;
             if let Some(t) = truth {
@@ -151,7 +197,7 @@ fn run(cli: Cli) -> Result<ExitCode> {
             Ok(ExitCode::SUCCESS)
         }
         Command::Compare { trace, model, report, diff, truth } => {
-            let model = load_model(&model)?;
+            let model = model.load()?;
             let job = TraceJob::open(&trace)?;
             let out = compare::compare(&job, &model)?;
             compare::print_report(&out.report);

@@ -4,7 +4,7 @@
 use std::path::{Path, PathBuf};
 
 use anyhow::{bail, Context, Result};
-use texsim_models::config::{preset, ModelConfig, PRESETS};
+use texsim_models::config::{preset, FilterKind, ModelConfig, PRESETS};
 use texsim_models::stages::sampler::Wrap;
 use texsim_models::stages::setup::SetupInput;
 use texsim_pipeline::{MaterialIn, PrimitiveIn, QuadIn, SceneData, Sink};
@@ -24,6 +24,24 @@ pub fn load_model(spec: &str) -> Result<ModelConfig> {
             bail!("model `{spec}` is neither a file nor a preset (presets: {})", names.join(", "))
         }
     }
+}
+
+/// A model with its filter replaced: `kind` and, if given, `max_probes`. The name says so
+/// (`d3d11+footprint-16`). Revalidated.
+pub fn with_filter(mut model: ModelConfig, kind: FilterKind, max_probes: Option<u32>) -> Result<ModelConfig> {
+    model.filter.kind = kind;
+    if let Some(n) = max_probes {
+        model.filter.max_probes = n;
+    }
+    let label = match kind {
+        FilterKind::Trilinear => "trilinear".to_string(),
+        FilterKind::Footprint => format!("footprint-{}", model.filter.max_probes),
+        FilterKind::Ext => format!("ext-{}", model.filter.max_probes),
+        FilterKind::Ewa => "ewa".to_string(),
+    };
+    model.name = format!("{}+{label}", model.name);
+    model.validate().map_err(|(key, msg)| anyhow::anyhow!("model `{}`: key `{key}`: {msg}", model.name))?;
+    Ok(model)
 }
 
 /// Refuse traces that use effects this build does not simulate yet, naming them.

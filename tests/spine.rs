@@ -117,13 +117,17 @@ fn constant_texture_renders_exactly_constant_at_every_preset() {
 }
 
 #[test]
-fn committed_trace_rerecords_identically() {
+fn committed_traces_rerecord_identically() {
     let dir = tempfile::tempdir().unwrap();
-    let scene = texsim::commands::load_scene("checker-plane").unwrap();
-    let fresh = dir.path().join("checker-plane.trace");
-    texsim::commands::record::record_scene(&scene, &fresh, None).unwrap();
-    let committed = std::fs::read(repo().join("traces/checker-plane.trace")).unwrap();
-    assert!(std::fs::read(&fresh).unwrap() == committed, "traces/checker-plane.trace is out of date: re-record it with `texsim record checker-plane -o traces/checker-plane.trace`");
+    let names = texsim::scene::builtin_scene_names();
+    assert!(names.len() >= 2);
+    for name in names {
+        let scene = texsim::commands::load_scene(name).unwrap();
+        let fresh = dir.path().join(format!("{name}.trace"));
+        texsim::commands::record::record_scene(&scene, &fresh, None).unwrap();
+        let committed = std::fs::read(repo().join(format!("traces/{name}.trace"))).unwrap_or_default();
+        assert!(std::fs::read(&fresh).unwrap() == committed, "traces/{name}.trace is out of date: re-record it with `texsim record {name} -o traces/{name}.trace`");
+    }
 }
 
 #[test]

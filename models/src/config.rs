@@ -372,6 +372,7 @@ pub const PRESETS: &[(&str, &str)] = &[
     ("vulkan-core", include_str!("../presets/vulkan-core.toml")),
     ("vulkan-1.4", include_str!("../presets/vulkan-1.4.toml")),
     ("d3d11", include_str!("../presets/d3d11.toml")),
+    ("texram", include_str!("../presets/texram.toml")),
     ("wide", include_str!("../presets/wide.toml")),
 ];
 

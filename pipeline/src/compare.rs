@@ -16,11 +16,15 @@
 //! with an unexplained local difference is reported as unexplained, with examples.
 
 use serde::Serialize;
+use texsim_models::config::FilterKind;
 use texsim_models::fixed::{grid_of_f64, rounding_error_ulps, Format};
+use texsim_models::stages::aniso::AnisoOut;
 use texsim_models::stages::interp::{FragmentUv, QUAD_PIXELS};
-use texsim_models::stages::lod::LodOut;
+use texsim_models::stages::lod::{LodOut, TexDims};
 use texsim_models::stages::output::{output_fixed, output_float};
-use texsim_models::stages::sampler::{float_sample, SampleWork};
+use texsim_models::stages::probe::float_probes;
+use texsim_models::stages::sampler::{float_sample, SampleWork, Wrap};
+use texsim_models::texture::Texture;
 use texsim_models::stages::setup::Planes;
 
 use crate::counters::Counters;
@@ -150,6 +154,8 @@ pub struct CompareReport {
     /// Fragments whose fixed and float LOD chose different level pairs (continuous across the
     /// switch for trilinear; counted as decision flips of the level selection).
     pub lod_level_flips: u64,
+    /// Fragments whose fixed and float anisotropic selection chose different probe counts.
+    pub probe_count_flips: u64,
     pub unexplained_examples: Vec<Example>,
     pub fixed_counters: Counters,
 }
@@ -171,10 +177,25 @@ const S_AGRAD: usize = 1;
 const S_UV: usize = 2;
 const S_DERIV: usize = 3;
 const S_LAMBDA: usize = 4;
-const S_COLOR: usize = 5;
-const S_RGBA8: usize = 6;
-const SIGNAL_NAMES: [&str; 7] = ["setup.q_grad", "setup.attr_grad", "interp.uv", "interp.deriv", "lod.lambda", "sampler.color", "output.rgba8"];
+const S_PROBES: usize = 5;
+const S_STEP: usize = 6;
+const S_COLOR: usize = 7;
+const S_RGBA8: usize = 8;
+const SIGNAL_NAMES: [&str; 9] = [
+    "setup.q_grad",
+    "setup.attr_grad",
+    "interp.uv",
+    "interp.deriv",
+    "lod.lambda",
+    "lod.probes",
+    "lod.probe_step",
+    "sampler.color",
+    "output.rgba8",
+];
 const MAX_EXAMPLES: usize = 20;
+
+/// (fixed colour, float colour, shadow colour, dequantized fixed colour, local bound, saturated)
+type FilterResult = ([i64; 4], [f64; 4], [f64; 4], [f64; 4], f64, bool);
 
 struct PrimRecord {
     fixed: Planes<i64>,
@@ -209,6 +230,9 @@ impl Sink for Comparer<'_> {
 impl<'a> Comparer<'a> {
     pub fn new(stages: &'a Stages, scene: &'a SceneData, model_name: &str) -> Result<Self, SceneError> {
         scene.validate()?;
+        if stages.filter.kind == FilterKind::Ewa {
+            return Err(SceneError::NoFixedModel { filter: "ewa" });
+        }
         let report = CompareReport {
             model: model_name.to_string(),
             signals: SIGNAL_NAMES.iter().map(|n| SignalStats::new(n)).collect(),
@@ -344,49 +368,20 @@ impl<'a> Comparer<'a> {
                 first = Some("interp");
             }
 
-            // LOD.
-            let counters = &mut self.report.fixed_counters;
-            let before = counters.saturations.total();
-            let lod_fx = s.lod.run_fixed(&fx[k], dims, &mut counters.saturations);
-            let lod_saturated = counters.saturations.total() > before;
-            counters.lod.fragments += 1;
-            counters.lod.single_level += (lod_fx.frac == 0) as u64;
-            let lod_fl = s.lod.run_float(&fl[k], dims);
-            let lod_sh = s.lod.run_float(&dq, dims);
-            let lod_dq = s.lod.to_f64(&lod_fx);
-            let b = s.lod.local_bound(&dq, dims);
-            let st = &mut self.report.signals[S_LAMBDA];
-            if st.end_to_end(&s.lod.cfg.lambda, lod_fx.lambda, lod_fl.lambda, at) && first.is_none() {
-                first = Some("lod");
-            }
-            if st.local((lod_dq.lambda - lod_sh.lambda).abs(), b, lod_saturated || interp_saturated, false) {
-                unexplained = true;
-                self.example(S_LAMBDA, at, lod_dq.lambda, lod_sh.lambda, b);
-            }
-            if lod_fx.level != lod_fl.level {
-                self.report.lod_level_flips += 1;
-            }
-
-            // Sampler.
-            let counters = &mut self.report.fixed_counters;
-            let before = counters.saturations.total();
-            let mut work = SampleWork::default();
-            let c_fx = s.sampler.run_fixed(tex, mat.wrap, fx[k].u, fx[k].v, &lod_fx, &mut counters.saturations, &mut work);
-            let sampler_saturated = counters.saturations.total() > before;
-            counters.sampler.fragments += 1;
-            counters.sampler.work += work;
-            let c_fl = float_sample(tex, mat.wrap, fl[k].u, fl[k].v, &lod_fl);
-            let lod_shadow_in = LodOut { lambda: lod_dq.lambda, level: lod_fx.level, frac: lod_dq.frac };
-            let c_sh = float_sample(tex, mat.wrap, dq.u, dq.v, &lod_shadow_in);
-            let c_dq = s.sampler.to_f64(&c_fx);
-            let b = s.sampler.local_bound(tex, mat.wrap, dq.u, dq.v, &lod_shadow_in);
+            // MIP selection and filtering, by filter kind.
+            let lod_first = &mut first;
+            let (c_fx, c_fl, c_sh, c_dq, bound, saturated) = match s.filter.kind {
+                FilterKind::Trilinear => self.trilinear(&fx[k], &fl[k], &dq, dims, tex, mat.wrap, at, interp_saturated, lod_first, &mut unexplained),
+                FilterKind::Footprint | FilterKind::Ext => self.anisotropic(&fx[k], &fl[k], &dq, dims, tex, mat.wrap, at, interp_saturated, lod_first, &mut unexplained),
+                FilterKind::Ewa => unreachable!("Comparer::new refuses EWA"),
+            };
             let mut sampler_div = false;
             for ch in 0..4 {
                 let st = &mut self.report.signals[S_COLOR];
                 sampler_div |= st.end_to_end(&s.sampler.cfg.color, c_fx[ch], c_fl[ch], at);
-                if st.local((c_dq[ch] - c_sh[ch]).abs(), b, sampler_saturated || interp_saturated, false) {
+                if st.local((c_dq[ch] - c_sh[ch]).abs(), bound, saturated || interp_saturated, false) {
                     unexplained = true;
-                    self.example(S_COLOR, at, c_dq[ch], c_sh[ch], b);
+                    self.example(S_COLOR, at, c_dq[ch], c_sh[ch], bound);
                 }
             }
             if sampler_div && first.is_none() {
@@ -439,11 +434,112 @@ impl<'a> Comparer<'a> {
         Ok(())
     }
 
+    /// Trilinear: the isotropic LOD stage, then one probe. Returns the fixed colour, the float
+    /// colour, the shadow colour, the dequantized fixed colour, the sampler's local bound and
+    /// whether the fixed filter saturated.
+    #[allow(clippy::too_many_arguments)]
+    fn trilinear(&mut self, fx: &FragmentUv<i64>, fl: &FragmentUv<f64>, dq: &FragmentUv<f64>, dims: TexDims, tex: &Texture, wrap: Wrap, at: Where, interp_saturated: bool, first: &mut Option<&'static str>, unexplained: &mut bool) -> FilterResult {
+        let s = self.stages;
+        let counters = &mut self.report.fixed_counters;
+        let before = counters.saturations.total();
+        let lod_fx = s.lod.run_fixed(fx, dims, &mut counters.saturations);
+        let lod_saturated = counters.saturations.total() > before;
+        counters.lod.fragments += 1;
+        counters.lod.single_level += (lod_fx.frac == 0) as u64;
+        let lod_fl = s.lod.run_float(fl, dims);
+        let lod_sh = s.lod.run_float(dq, dims);
+        let lod_dq = s.lod.to_f64(&lod_fx);
+        let b = s.lod.local_bound(dq, dims);
+        let st = &mut self.report.signals[S_LAMBDA];
+        if st.end_to_end(&s.lod.cfg.lambda, lod_fx.lambda, lod_fl.lambda, at) && first.is_none() {
+            *first = Some("lod");
+        }
+        if st.local((lod_dq.lambda - lod_sh.lambda).abs(), b, lod_saturated || interp_saturated, false) {
+            *unexplained = true;
+            self.example(S_LAMBDA, at, lod_dq.lambda, lod_sh.lambda, b);
+        }
+        self.report.lod_level_flips += (lod_fx.level != lod_fl.level) as u64;
+
+        let counters = &mut self.report.fixed_counters;
+        let before = counters.saturations.total();
+        let mut work = SampleWork::default();
+        let c_fx = s.sampler.run_fixed(tex, wrap, fx.u, fx.v, &lod_fx, &mut counters.saturations, &mut work);
+        let saturated = counters.saturations.total() > before;
+        counters.sampler.fragments += 1;
+        counters.sampler.work += work;
+        counters.sampler.probe_histogram.record(work.probes);
+        let c_fl = float_sample(tex, wrap, fl.u, fl.v, &lod_fl);
+        let lod_in = LodOut { lambda: lod_dq.lambda, level: lod_fx.level, frac: lod_dq.frac };
+        let c_sh = float_sample(tex, wrap, dq.u, dq.v, &lod_in);
+        let bound = s.sampler.local_bound(tex, wrap, dq.u, dq.v, &lod_in);
+        (c_fx, c_fl, c_sh, s.sampler.to_f64(&c_fx), bound, saturated)
+    }
+
+    /// Footprint assembly or EXT: the anisotropic selection, then the probe loop.
+    #[allow(clippy::too_many_arguments)]
+    fn anisotropic(&mut self, fx: &FragmentUv<i64>, fl: &FragmentUv<f64>, dq: &FragmentUv<f64>, dims: TexDims, tex: &Texture, wrap: Wrap, at: Where, interp_saturated: bool, first: &mut Option<&'static str>, unexplained: &mut bool) -> FilterResult {
+        let s = self.stages;
+        let counters = &mut self.report.fixed_counters;
+        let before = counters.saturations.total();
+        let sel_fx = s.aniso.run_fixed(fx, dims, &mut counters.saturations);
+        let sel_saturated = counters.saturations.total() > before || interp_saturated;
+        counters.lod.fragments += 1;
+        counters.lod.single_level += (sel_fx.lod.frac == 0) as u64;
+        counters.sampler.probe_histogram.record(sel_fx.probes as u64);
+        let sel_fl = s.aniso.run_float(fl, dims);
+        let sel_sh = s.aniso.run_float(dq, dims);
+        let sel_dq = s.aniso.to_f64(&sel_fx);
+        let (b_lambda, b_step) = s.aniso.local_bound(dq, dims);
+        // A different N in the shadow is a decision flip when the ratio sits at the boundary.
+        let count_flip = sel_sh.probes != sel_fx.probes;
+        let flip_ok = count_flip && s.aniso.count_flip_explained(dq, dims, sel_fx.probes, sel_sh.probes);
+        let mut diverged = false;
+        let st = &mut self.report.signals[S_PROBES];
+        diverged |= st.end_to_end(&Format::new(7, 0, false), sel_fx.probes as i64, sel_fl.probes as f64, at);
+        let n_diff = if count_flip { f64::INFINITY } else { 0.0 };
+        let mut bad = st.local(n_diff, 0.0, sel_saturated, flip_ok);
+        let st = &mut self.report.signals[S_LAMBDA];
+        diverged |= st.end_to_end(&s.lod.cfg.lambda, sel_fx.lod.lambda, sel_fl.lod.lambda, at);
+        let l_diff = if count_flip { f64::INFINITY } else { (sel_dq.lod.lambda - sel_sh.lod.lambda).abs() };
+        bad |= st.local(l_diff, b_lambda, sel_saturated, flip_ok);
+        for i in 0..2 {
+            let st = &mut self.report.signals[S_STEP];
+            diverged |= st.end_to_end(&s.aniso.step, sel_fx.half_step[i], sel_fl.half_step[i], at);
+            let d = if count_flip { f64::INFINITY } else { (sel_dq.half_step[i] - sel_sh.half_step[i]).abs() };
+            bad |= st.local(d, b_step, sel_saturated, flip_ok);
+        }
+        if bad {
+            *unexplained = true;
+            self.example(S_LAMBDA, at, sel_dq.lod.lambda, sel_sh.lod.lambda, b_lambda);
+        }
+        if diverged && first.is_none() {
+            *first = Some("lod");
+        }
+        self.report.lod_level_flips += (sel_fx.lod.level != sel_fl.lod.level) as u64;
+        self.report.probe_count_flips += (sel_fx.probes != sel_fl.probes) as u64;
+
+        let counters = &mut self.report.fixed_counters;
+        let before = counters.saturations.total();
+        let mut work = SampleWork::default();
+        let c_fx = s.probe.run_fixed(tex, wrap, fx.u, fx.v, &sel_fx, &mut counters.saturations, &mut work);
+        let saturated = counters.saturations.total() > before;
+        counters.sampler.fragments += 1;
+        counters.sampler.work += work;
+        let kind = s.filter.kind;
+        let c_fl = float_probes(kind, tex, wrap, fl.u, fl.v, &sel_fl);
+        let sel_in = AnisoOut { lod: LodOut { lambda: sel_dq.lod.lambda, level: sel_fx.lod.level, frac: sel_dq.lod.frac }, probes: sel_fx.probes, half_step: sel_dq.half_step };
+        let c_sh = float_probes(kind, tex, wrap, dq.u, dq.v, &sel_in);
+        let bound = s.probe.local_bound(tex, wrap, dq.u, dq.v, &sel_in);
+        (c_fx, c_fl, c_sh, s.sampler.to_f64(&c_fx), bound, saturated)
+    }
+
     /// Close the report.
     pub fn finish(mut self) -> (CompareReport, Vec<u8>, crate::Frame, crate::Frame) {
         for s in &mut self.report.signals {
             s.finish();
         }
+        // Signals of stages the chain does not contain are left out.
+        self.report.signals.retain(|s| s.values > 0);
         let f = &mut self.report.final_color;
         f.bit_exact_share = if f.fragments > 0 { f.bit_exact as f64 / f.fragments as f64 } else { 1.0 };
         (self.report, self.diff, self.fixed_frame, self.float_frame)

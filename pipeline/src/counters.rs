@@ -33,6 +33,58 @@ pub struct SamplerCounters {
     pub fragments: u64,
     #[serde(flatten)]
     pub work: SampleWork,
+    /// Fragments by probe count.
+    pub probe_histogram: Histogram,
+}
+
+/// Counts by a small integer value (probes per fragment); written as {"value": count} for the
+/// non-zero entries.
+#[derive(Clone, Debug, Default, PartialEq)]
+pub struct Histogram(pub Vec<u64>);
+
+impl Histogram {
+    #[inline]
+    pub fn record(&mut self, value: u64) {
+        let i = value as usize;
+        if i >= self.0.len() {
+            self.0.resize(i + 1, 0);
+        }
+        self.0[i] += 1;
+    }
+
+    /// The mean value.
+    pub fn mean(&self) -> f64 {
+        let n: u64 = self.0.iter().sum();
+        let s: u64 = self.0.iter().enumerate().map(|(v, c)| v as u64 * c).sum();
+        if n == 0 {
+            0.0
+        } else {
+            s as f64 / n as f64
+        }
+    }
+}
+
+impl std::ops::AddAssign<&Histogram> for Histogram {
+    fn add_assign(&mut self, o: &Histogram) {
+        if o.0.len() > self.0.len() {
+            self.0.resize(o.0.len(), 0);
+        }
+        for (a, b) in self.0.iter_mut().zip(&o.0) {
+            *a += b;
+        }
+    }
+}
+
+impl Serialize for Histogram {
+    fn serialize<S: serde::Serializer>(&self, s: S) -> Result<S::Ok, S::Error> {
+        use serde::ser::SerializeMap;
+        let nz: Vec<_> = self.0.iter().enumerate().filter(|(_, c)| **c > 0).collect();
+        let mut m = s.serialize_map(Some(nz.len()))?;
+        for (v, c) in nz {
+            m.serialize_entry(&v.to_string(), c)?;
+        }
+        m.end()
+    }
 }
 
 #[derive(Clone, Debug, Default, PartialEq, Serialize)]
@@ -63,6 +115,7 @@ impl std::ops::AddAssign<&Counters> for Counters {
         self.lod.single_level += o.lod.single_level;
         self.sampler.fragments += o.sampler.fragments;
         self.sampler.work += o.sampler.work;
+        self.sampler.probe_histogram += &o.sampler.probe_histogram;
         self.output.fragments += o.output.fragments;
         self.saturations += &o.saturations;
     }

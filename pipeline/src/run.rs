@@ -1,17 +1,22 @@
-//! The replay loop: primitives through setup, quads through interpolation, LOD, sampling and
-//! output, in the fixed-point model or in the float reference.
+//! The replay loop: primitives through setup, quads through interpolation, then the texture
+//! filter and output, in the fixed-point model or in the float reference.
 //!
-//! The chain is chosen once per trace: today every material is a diffuse colour texture with
-//! trilinear filtering, so the chain is setup → interp → lod → sampler → output. Later effects
-//! (bump, roughness, environment) become further stages selected here, outside the per-fragment
-//! loop. The per-fragment path allocates nothing.
+//! The chain is chosen once per trace, outside the per-fragment loop: [`fixed_replay`] and
+//! [`float_replay`] match the model's filter kind once and return a pipeline monomorphised over
+//! a [`Filter`] (trilinear, anisotropic probe loop, or EWA for the float reference), so a stage
+//! the chain does not contain costs nothing per fragment. The per-fragment path allocates
+//! nothing.
 
-use texsim_models::config::{ModelConfig, OutputConfig};
-use texsim_models::stages::interp::{InterpUnit, QUAD_PIXELS};
+use texsim_models::config::{FilterKind, ModelConfig, OutputConfig};
+use texsim_models::stages::aniso::AnisoUnit;
+use texsim_models::stages::ewa::ewa_sample;
+use texsim_models::stages::interp::{FragmentUv, InterpUnit, QUAD_PIXELS};
 use texsim_models::stages::lod::{LodUnit, TexDims};
 use texsim_models::stages::output::{output_fixed, output_float};
-use texsim_models::stages::sampler::{float_sample, SamplerUnit};
+use texsim_models::stages::probe::{float_probes, ProbeUnit};
+use texsim_models::stages::sampler::{float_sample, SamplerUnit, Wrap};
 use texsim_models::stages::setup::{Planes, SetupUnit};
+use texsim_models::texture::Texture;
 
 use crate::counters::Counters;
 use crate::frame::Frame;
@@ -24,7 +29,10 @@ pub struct Stages {
     pub interp: InterpUnit,
     pub lod: LodUnit,
     pub sampler: SamplerUnit,
+    pub aniso: AnisoUnit,
+    pub probe: ProbeUnit,
     pub output: OutputConfig,
+    pub filter: texsim_models::config::FilterConfig,
 }
 
 impl Stages {
@@ -34,25 +42,93 @@ impl Stages {
             interp: InterpUnit::new(&cfg.interp, &cfg.setup)?,
             lod: LodUnit::new(&cfg.lod, cfg.interp.deriv)?,
             sampler: SamplerUnit::new(&cfg.sampler, cfg.interp.uv, cfg.lod.lambda.frac_bits),
+            aniso: AnisoUnit::new(cfg)?,
+            probe: ProbeUnit::new(cfg),
             output: cfg.output.clone(),
+            filter: cfg.filter.clone(),
         })
     }
 }
 
-/// Texture dimensions as the LOD stage needs them.
-pub fn tex_dims(t: &texsim_models::texture::Texture) -> TexDims {
+/// Texture dimensions as the LOD stages need them.
+pub fn tex_dims(t: &Texture) -> TexDims {
     TexDims { width: t.width(), height: t.height(), levels: t.level_count() }
 }
 
-/// Shared checks of incoming items, so both pipelines refuse the same inputs.
-fn check_primitive(scene: &SceneData, index: usize, p: &PrimitiveIn) -> Result<(), SceneError> {
+/// One texture filter: MIP selection plus sampling, in both number systems. Implementations
+/// are zero-sized; the pipeline is generic over them.
+pub trait Filter {
+    fn fixed(st: &Stages, tex: &Texture, wrap: Wrap, f: &FragmentUv<i64>, dims: TexDims, c: &mut Counters) -> [i64; 4];
+    fn float(st: &Stages, tex: &Texture, wrap: Wrap, f: &FragmentUv<f64>, dims: TexDims, c: &mut Counters) -> [f64; 4];
+}
+
+/// Isotropic trilinear: the LOD stage, then one trilinear probe.
+pub struct Trilinear;
+/// Footprint assembly or EXT: the anisotropic selection, then the probe loop.
+pub struct Anisotropic;
+/// EWA: float reference only.
+pub struct Ewa;
+
+impl Filter for Trilinear {
+    #[inline]
+    fn fixed(st: &Stages, tex: &Texture, wrap: Wrap, f: &FragmentUv<i64>, dims: TexDims, c: &mut Counters) -> [i64; 4] {
+        let lod = st.lod.run_fixed(f, dims, &mut c.saturations);
+        c.lod.single_level += (lod.frac == 0) as u64;
+        let before = c.sampler.work.probes;
+        let color = st.sampler.run_fixed(tex, wrap, f.u, f.v, &lod, &mut c.saturations, &mut c.sampler.work);
+        c.sampler.probe_histogram.record(c.sampler.work.probes - before);
+        color
+    }
+
+    #[inline]
+    fn float(st: &Stages, tex: &Texture, wrap: Wrap, f: &FragmentUv<f64>, dims: TexDims, c: &mut Counters) -> [f64; 4] {
+        let lod = st.lod.run_float(f, dims);
+        c.lod.single_level += (lod.frac == 0.0) as u64;
+        c.sampler.work.charge_trilinear(lod.frac != 0.0, 1);
+        c.sampler.probe_histogram.record(1);
+        float_sample(tex, wrap, f.u, f.v, &lod)
+    }
+}
+
+impl Filter for Anisotropic {
+    #[inline]
+    fn fixed(st: &Stages, tex: &Texture, wrap: Wrap, f: &FragmentUv<i64>, dims: TexDims, c: &mut Counters) -> [i64; 4] {
+        let sel = st.aniso.run_fixed(f, dims, &mut c.saturations);
+        c.lod.single_level += (sel.lod.frac == 0) as u64;
+        c.sampler.probe_histogram.record(sel.probes as u64);
+        st.probe.run_fixed(tex, wrap, f.u, f.v, &sel, &mut c.saturations, &mut c.sampler.work)
+    }
+
+    #[inline]
+    fn float(st: &Stages, tex: &Texture, wrap: Wrap, f: &FragmentUv<f64>, dims: TexDims, c: &mut Counters) -> [f64; 4] {
+        let sel = st.aniso.run_float(f, dims);
+        c.lod.single_level += (sel.lod.frac == 0.0) as u64;
+        c.sampler.probe_histogram.record(sel.probes as u64);
+        c.sampler.work.charge_trilinear(sel.lod.frac != 0.0, sel.probes as u64);
+        float_probes(st.filter.kind, tex, wrap, f.u, f.v, &sel)
+    }
+}
+
+impl Filter for Ewa {
+    fn fixed(_: &Stages, _: &Texture, _: Wrap, _: &FragmentUv<i64>, _: TexDims, _: &mut Counters) -> [i64; 4] {
+        unreachable!("fixed_replay refuses EWA before any fragment")
+    }
+
+    #[inline]
+    fn float(st: &Stages, tex: &Texture, wrap: Wrap, f: &FragmentUv<f64>, _: TexDims, _: &mut Counters) -> [f64; 4] {
+        ewa_sample(tex, wrap, f, st.filter.ewa_max_anisotropy)
+    }
+}
+
+/// Shared checks of incoming items, so every pipeline refuses the same inputs.
+pub(crate) fn check_primitive(scene: &SceneData, index: usize, p: &PrimitiveIn) -> Result<(), SceneError> {
     if p.material as usize >= scene.materials.len() {
         return Err(SceneError::BadMaterial { index, material: p.material, count: scene.materials.len() });
     }
     Ok(())
 }
 
-fn check_quad(scene: &SceneData, prims: usize, q: &QuadIn) -> Result<(), SceneError> {
+pub(crate) fn check_quad(scene: &SceneData, prims: usize, q: &QuadIn) -> Result<(), SceneError> {
     if q.primitive as usize >= prims {
         return Err(SceneError::BadPrimitive { x: q.x, y: q.y, primitive: q.primitive, count: prims });
     }
@@ -64,31 +140,54 @@ fn check_quad(scene: &SceneData, prims: usize, q: &QuadIn) -> Result<(), SceneEr
 
 /// Covered pixels of a quad that lie inside the frame.
 #[inline]
-fn covered(scene: &SceneData, q: &QuadIn, k: usize) -> Option<(u32, u32)> {
+pub(crate) fn covered(scene: &SceneData, q: &QuadIn, k: usize) -> Option<(u32, u32)> {
     let (ix, iy) = QUAD_PIXELS[k];
     let (x, y) = (q.x + ix, q.y + iy);
     (q.coverage >> k & 1 == 1 && x < scene.width && y < scene.height).then_some((x, y))
 }
 
+/// What a replay produces.
+pub struct ReplayResult {
+    pub frame: Frame,
+    pub counters: Counters,
+    /// The float reference's unrounded colours (texel units), when it ran.
+    pub color: Option<Vec<[f64; 4]>>,
+}
+
+/// A pipeline that consumes a trace and yields its result.
+pub trait Replay: Sink {
+    fn finish(self: Box<Self>) -> ReplayResult;
+}
+
+/// The fixed-point texture unit for the model's filter, chosen once.
+pub fn fixed_replay<'a>(stages: &'a Stages, scene: &'a SceneData) -> Result<Box<dyn Replay + 'a>, SceneError> {
+    Ok(match stages.filter.kind {
+        FilterKind::Trilinear => Box::new(FixedPipeline::<Trilinear>::new(stages, scene)?),
+        FilterKind::Footprint | FilterKind::Ext => Box::new(FixedPipeline::<Anisotropic>::new(stages, scene)?),
+        FilterKind::Ewa => return Err(SceneError::NoFixedModel { filter: "ewa" }),
+    })
+}
+
+/// The float reference for the model's filter, chosen once.
+pub fn float_replay<'a>(stages: &'a Stages, scene: &'a SceneData) -> Result<Box<dyn Replay + 'a>, SceneError> {
+    Ok(match stages.filter.kind {
+        FilterKind::Trilinear => Box::new(FloatPipeline::<Trilinear>::new(stages, scene)?),
+        FilterKind::Footprint | FilterKind::Ext => Box::new(FloatPipeline::<Anisotropic>::new(stages, scene)?),
+        FilterKind::Ewa => Box::new(FloatPipeline::<Ewa>::new(stages, scene)?),
+    })
+}
+
 /// The fixed-point texture unit, functional (no timing).
-pub struct FixedPipeline<'a> {
+pub struct FixedPipeline<'a, F: Filter> {
     pub stages: &'a Stages,
     scene: &'a SceneData,
     prims: Vec<(Planes<i64>, u16)>,
     pub frame: Frame,
     pub counters: Counters,
+    _filter: std::marker::PhantomData<F>,
 }
 
-impl Sink for FixedPipeline<'_> {
-    fn primitive(&mut self, p: &PrimitiveIn) -> Result<(), SceneError> {
-        FixedPipeline::primitive(self, p)
-    }
-    fn quad(&mut self, q: &QuadIn) -> Result<(), SceneError> {
-        FixedPipeline::quad(self, q)
-    }
-}
-
-impl<'a> FixedPipeline<'a> {
+impl<'a, F: Filter> FixedPipeline<'a, F> {
     pub fn new(stages: &'a Stages, scene: &'a SceneData) -> Result<Self, SceneError> {
         scene.validate()?;
         Ok(FixedPipeline {
@@ -97,10 +196,13 @@ impl<'a> FixedPipeline<'a> {
             prims: Vec::new(),
             frame: Frame::new(scene.width, scene.height, scene.background),
             counters: Counters::default(),
+            _filter: std::marker::PhantomData,
         })
     }
+}
 
-    pub fn primitive(&mut self, p: &PrimitiveIn) -> Result<(), SceneError> {
+impl<F: Filter> Sink for FixedPipeline<'_, F> {
+    fn primitive(&mut self, p: &PrimitiveIn) -> Result<(), SceneError> {
         check_primitive(self.scene, self.prims.len(), p)?;
         let planes = self.stages.setup.run_fixed(&p.setup, &mut self.counters.saturations);
         self.counters.setup.primitives += 1;
@@ -109,7 +211,7 @@ impl<'a> FixedPipeline<'a> {
         Ok(())
     }
 
-    pub fn quad(&mut self, q: &QuadIn) -> Result<(), SceneError> {
+    fn quad(&mut self, q: &QuadIn) -> Result<(), SceneError> {
         check_quad(self.scene, self.prims.len(), q)?;
         let (planes, material) = &self.prims[q.primitive as usize];
         if planes.rejected {
@@ -117,8 +219,7 @@ impl<'a> FixedPipeline<'a> {
         }
         let s = self.stages;
         let c = &mut self.counters;
-        let sat = &mut c.saturations;
-        let frags = s.interp.run_fixed(planes, q.x, q.y, sat);
+        let frags = s.interp.run_fixed(planes, q.x, q.y, &mut c.saturations);
         c.interp.quads += 1;
         c.interp.pixels += 4;
         let mat = &self.scene.materials[*material as usize];
@@ -129,12 +230,10 @@ impl<'a> FixedPipeline<'a> {
                 c.interp.helper_pixels += 1;
                 continue;
             };
-            let lod = s.lod.run_fixed(f, dims, sat);
             c.lod.fragments += 1;
-            c.lod.single_level += (lod.frac == 0) as u64;
-            let color = s.sampler.run_fixed(tex, mat.wrap, f.u, f.v, &lod, sat, &mut c.sampler.work);
+            let color = F::fixed(s, tex, mat.wrap, f, dims, c);
             c.sampler.fragments += 1;
-            let rgba = output_fixed(&s.output, &s.sampler.cfg.color, &color, sat);
+            let rgba = output_fixed(&s.output, &s.sampler.cfg.color, &color, &mut c.saturations);
             c.output.fragments += 1;
             self.frame.set(x, y, rgba);
         }
@@ -142,8 +241,14 @@ impl<'a> FixedPipeline<'a> {
     }
 }
 
+impl<F: Filter> Replay for FixedPipeline<'_, F> {
+    fn finish(self: Box<Self>) -> ReplayResult {
+        ReplayResult { frame: self.frame, counters: self.counters, color: None }
+    }
+}
+
 /// The float reference texture unit: the same chain in f64.
-pub struct FloatPipeline<'a> {
+pub struct FloatPipeline<'a, F: Filter> {
     pub stages: &'a Stages,
     scene: &'a SceneData,
     prims: Vec<(Planes<f64>, u16)>,
@@ -151,18 +256,10 @@ pub struct FloatPipeline<'a> {
     /// The unrounded colour of every pixel (texel units), background where nothing was drawn.
     pub color: Vec<[f64; 4]>,
     pub counters: Counters,
+    _filter: std::marker::PhantomData<F>,
 }
 
-impl Sink for FloatPipeline<'_> {
-    fn primitive(&mut self, p: &PrimitiveIn) -> Result<(), SceneError> {
-        FloatPipeline::primitive(self, p)
-    }
-    fn quad(&mut self, q: &QuadIn) -> Result<(), SceneError> {
-        FloatPipeline::quad(self, q)
-    }
-}
-
-impl<'a> FloatPipeline<'a> {
+impl<'a, F: Filter> FloatPipeline<'a, F> {
     pub fn new(stages: &'a Stages, scene: &'a SceneData) -> Result<Self, SceneError> {
         scene.validate()?;
         let bg = scene.background.map(|c| c as f64);
@@ -173,10 +270,13 @@ impl<'a> FloatPipeline<'a> {
             frame: Frame::new(scene.width, scene.height, scene.background),
             color: vec![bg; scene.width as usize * scene.height as usize],
             counters: Counters::default(),
+            _filter: std::marker::PhantomData,
         })
     }
+}
 
-    pub fn primitive(&mut self, p: &PrimitiveIn) -> Result<(), SceneError> {
+impl<F: Filter> Sink for FloatPipeline<'_, F> {
+    fn primitive(&mut self, p: &PrimitiveIn) -> Result<(), SceneError> {
         check_primitive(self.scene, self.prims.len(), p)?;
         let planes = self.stages.setup.run_float(&p.setup);
         self.counters.setup.primitives += 1;
@@ -185,7 +285,7 @@ impl<'a> FloatPipeline<'a> {
         Ok(())
     }
 
-    pub fn quad(&mut self, q: &QuadIn) -> Result<(), SceneError> {
+    fn quad(&mut self, q: &QuadIn) -> Result<(), SceneError> {
         check_quad(self.scene, self.prims.len(), q)?;
         let (planes, material) = &self.prims[q.primitive as usize];
         if planes.rejected {
@@ -204,18 +304,19 @@ impl<'a> FloatPipeline<'a> {
                 c.interp.helper_pixels += 1;
                 continue;
             };
-            let lod = s.lod.run_float(f, dims);
             c.lod.fragments += 1;
-            c.lod.single_level += (lod.frac == 0.0) as u64;
-            let color = float_sample(tex, mat.wrap, f.u, f.v, &lod);
-            let reads = if lod.frac == 0.0 { 1 } else { 2 };
+            let color = F::float(s, tex, mat.wrap, f, dims, c);
             c.sampler.fragments += 1;
-            c.sampler.work.bilinear_samples += reads;
-            c.sampler.work.texel_reads += 4 * reads;
             c.output.fragments += 1;
             self.frame.set(x, y, output_float(&color));
             self.color[(y * self.scene.width + x) as usize] = color;
         }
         Ok(())
+    }
+}
+
+impl<F: Filter> Replay for FloatPipeline<'_, F> {
+    fn finish(self: Box<Self>) -> ReplayResult {
+        ReplayResult { frame: self.frame, counters: self.counters, color: Some(self.color) }
     }
 }

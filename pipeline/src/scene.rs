@@ -47,6 +47,8 @@ pub enum SceneError {
     BadPrimitive { x: u32, y: u32, primitive: u32, count: usize },
     #[error("primitive {index} uses material {material}, but there are only {count}")]
     BadMaterial { index: usize, material: u16, count: usize },
+    #[error("the `{filter}` filter has no fixed-point model; replay it with --reference")]
+    NoFixedModel { filter: &'static str },
     #[error("quad at ({x}, {y}) lies outside the {width}x{height} frame")]
     OutsideFrame { x: u32, y: u32, width: u32, height: u32 },
 }

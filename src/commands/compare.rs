@@ -71,12 +71,13 @@ pub fn print_report(r: &CompareReport) {
     }
     let f = &r.final_color;
     println!(
-        "  final colour: {} bit-exact; mismatches: {} arithmetic, {} decision flips, {} unexplained; LOD level flips {}",
+        "  final colour: {} bit-exact; mismatches: {} arithmetic, {} decision flips, {} unexplained; LOD level flips {}, probe count flips {}",
         pct(f.bit_exact_share),
         f.arithmetic,
         f.decision_flip,
         f.unexplained,
-        r.lod_level_flips
+        r.lod_level_flips,
+        r.probe_count_flips
     );
     if !f.first_divergence.is_empty() {
         let d: Vec<_> = f.first_divergence.iter().map(|(k, v)| format!("{k} {v}")).collect();

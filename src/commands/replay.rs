@@ -6,7 +6,7 @@ use std::time::Instant;
 use anyhow::{Context, Result};
 use serde::Serialize;
 use texsim_models::config::ModelConfig;
-use texsim_pipeline::{Counters, FixedPipeline, FloatPipeline, Frame, Stages};
+use texsim_pipeline::{fixed_replay, float_replay, Counters, Frame, ReplayResult, Stages};
 
 use crate::quality::{quality, QualityReport};
 use crate::replay::TraceJob;
@@ -22,6 +22,7 @@ pub struct ReplayStats {
     pub resolution: [u32; 2],
     pub counters: Counters,
     pub texel_reads_per_fragment: f64,
+    pub probes_per_fragment: f64,
     #[serde(skip_serializing_if = "Option::is_none")]
     pub quality: Option<QualityReport>,
     pub wall_seconds: f64,
@@ -32,15 +33,9 @@ pub fn replay(job: &TraceJob, model: &ModelConfig, reference: bool) -> Result<(F
     let h = &job.header;
     let stages = Stages::new(model, h.width, h.height).map_err(anyhow::Error::msg).context("building the model")?;
     let start = Instant::now();
-    let (frame, counters) = if reference {
-        let mut p = FloatPipeline::new(&stages, &job.scene)?;
-        job.run(&mut p)?;
-        (p.frame, p.counters)
-    } else {
-        let mut p = FixedPipeline::new(&stages, &job.scene)?;
-        job.run(&mut p)?;
-        (p.frame, p.counters)
-    };
+    let mut pipeline = if reference { float_replay(&stages, &job.scene)? } else { fixed_replay(&stages, &job.scene)? };
+    job.run(pipeline.as_mut())?;
+    let ReplayResult { frame, counters, .. } = pipeline.finish();
     let frags = counters.sampler.fragments.max(1) as f64;
     let stats = ReplayStats {
         trace: job.path.display().to_string(),
@@ -49,6 +44,7 @@ pub fn replay(job: &TraceJob, model: &ModelConfig, reference: bool) -> Result<(F
         mode: if reference { "reference" } else { "fixed" },
         resolution: [h.width, h.height],
         texel_reads_per_fragment: counters.sampler.work.texel_reads as f64 / frags,
+        probes_per_fragment: counters.sampler.work.probes as f64 / frags,
         counters,
         quality: None,
         wall_seconds: start.elapsed().as_secs_f64(),
@@ -77,6 +73,7 @@ pub fn print_summary(s: &ReplayStats) {
     println!("  primitives {:>10}   rejected {:>8}", c.setup.primitives, c.setup.rejected);
     println!("  quads      {:>10}   helper pixels {:>8}", c.interp.quads, c.interp.helper_pixels);
     println!("  fragments  {:>10}   single-level {:>9}", c.sampler.fragments, c.lod.single_level);
+    println!("  probes     {:>10}   ({:.2} per fragment)", c.sampler.work.probes, s.probes_per_fragment);
     println!("  bilinear   {:>10}   texel reads {:>10} ({:.2} per fragment)", c.sampler.work.bilinear_samples, c.sampler.work.texel_reads, s.texel_reads_per_fragment);
     let sats = c.saturations.named();
     if sats.is_empty() {

@@ -5,6 +5,7 @@
 //! primitives and fragment quads.
 
 pub mod camera;
+mod font;
 mod format;
 pub mod raster;
 mod record;
@@ -112,10 +113,10 @@ impl Scene {
 }
 
 /// The built-in scenes, by name (`traces/scenes/<name>.toml`).
-const BUILTIN: &[(&str, &str)] = &[(
-    "checker-plane",
-    include_str!("../../traces/scenes/checker-plane.toml"),
-)];
+const BUILTIN: &[(&str, &str)] = &[
+    ("checker-plane", include_str!("../../traces/scenes/checker-plane.toml")),
+    ("puzzle", include_str!("../../traces/scenes/puzzle.toml")),
+];
 
 /// The TOML text of a built-in scene.
 pub fn builtin_scene(name: &str) -> Option<&'static str> {
@@ -126,9 +127,8 @@ pub fn builtin_scene(name: &str) -> Option<&'static str> {
 }
 
 /// Names of the built-in scenes.
-pub fn builtin_scene_names() -> &'static [&'static str] {
-    const NAMES: &[&str] = &["checker-plane"];
-    NAMES
+pub fn builtin_scene_names() -> Vec<&'static str> {
+    BUILTIN.iter().map(|(n, _)| *n).collect()
 }
 
 fn check_resolution(width: u32, height: u32) -> Result<()> {

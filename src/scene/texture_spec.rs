@@ -16,4 +16,12 @@ pub enum TextureSpec {
     },
     /// One colour everywhere.
     Constant { size: [u32; 2], color: [u8; 4] },
+    /// One line of text in the built-in 5×7 font, centred, each font pixel `scale` = [sx, sy]
+    /// texels (sy ≠ sx stretches the writing), `colors` = [background, ink].
+    Text {
+        size: [u32; 2],
+        text: String,
+        scale: [u32; 2],
+        colors: [[u8; 4]; 2],
+    },
 }

@@ -21,6 +21,17 @@ pub struct SampleWork {
     pub texel_reads: u64,
 }
 
+impl SampleWork {
+    /// Charge `probes` trilinear probes that read one level (or two when `two_levels`).
+    #[inline]
+    pub fn charge_trilinear(&mut self, two_levels: bool, probes: u64) {
+        let levels = 1 + two_levels as u64;
+        self.probes += probes;
+        self.bilinear_samples += probes * levels;
+        self.texel_reads += 4 * probes * levels;
+    }
+}
+
 impl std::ops::AddAssign for SampleWork {
     fn add_assign(&mut self, o: Self) {
         self.probes += o.probes;
