@@ -7,12 +7,16 @@ use anyhow::{Context, Result};
 use clap::{Parser, Subcommand, ValueEnum};
 use texsim::commands::{self, compare, replay, write_json};
 use texsim::replay::{load_model, with_filter, TraceJob};
-use texsim_models::config::FilterKind;
 use texsim::trace::{self, FragmentOrder};
 use texsim::truth::TruthOptions;
+use texsim_models::config::FilterKind;
 
 #[derive(Parser)]
-#[command(name = "texsim", version, about = "Cycle-level, bit-accurate simulator of a hardware texture unit")]
+#[command(
+    name = "texsim",
+    version,
+    about = "Cycle-level, bit-accurate simulator of a hardware texture unit"
+)]
 struct Cli {
     #[command(subcommand)]
     command: Command,
@@ -153,9 +157,17 @@ fn run(cli: Cli) -> Result<ExitCode> {
     match cli.command {
         Command::Demo { out } => {
             let ok = commands::demo::demo(&out)?;
-            Ok(if ok { ExitCode::SUCCESS } else { ExitCode::from(1) })
+            Ok(if ok {
+                ExitCode::SUCCESS
+            } else {
+                ExitCode::from(1)
+            })
         }
-        Command::Record { scene, output, order } => {
+        Command::Record {
+            scene,
+            output,
+            order,
+        } => {
             let s = commands::load_scene(&scene)?;
             let order = order.map(|o| match o {
                 Order::Scanline => FragmentOrder::Scanline,
@@ -169,19 +181,30 @@ fn run(cli: Cli) -> Result<ExitCode> {
         Command::Trace { command } => {
             match command {
                 TraceCommand::Info { trace: path } => {
-                    let r = trace::open_trace(&path).with_context(|| format!("cannot read trace {}", path.display()))?;
-                    let s = trace::summarize(r).with_context(|| format!("trace {}", path.display()))?;
+                    let r = trace::open_trace(&path)
+                        .with_context(|| format!("cannot read trace {}", path.display()))?;
+                    let s =
+                        trace::summarize(r).with_context(|| format!("trace {}", path.display()))?;
                     println!("{s}");
                 }
                 TraceCommand::Dump { trace: path, max } => {
-                    let r = trace::open_trace(&path).with_context(|| format!("cannot read trace {}", path.display()))?;
+                    let r = trace::open_trace(&path)
+                        .with_context(|| format!("cannot read trace {}", path.display()))?;
                     let stdout = std::io::stdout();
-                    trace::dump(r, &mut stdout.lock(), max).with_context(|| format!("trace {}", path.display()))?;
+                    trace::dump(r, &mut stdout.lock(), max)
+                        .with_context(|| format!("trace {}", path.display()))?;
                 }
             }
             Ok(ExitCode::SUCCESS)
         }
-        Command::Replay { trace, model, output, stats, reference, truth } => {
+        Command::Replay {
+            trace,
+            model,
+            output,
+            stats,
+            reference,
+            truth,
+        } => {
             let model = model.load()?;
             let job = TraceJob::open(&trace)?;
             let (frame, mut s) = replay::replay(&job, &model, reference)?;
@@ -196,7 +219,13 @@ fn run(cli: Cli) -> Result<ExitCode> {
             replay::print_summary(&s);
             Ok(ExitCode::SUCCESS)
         }
-        Command::Compare { trace, model, report, diff, truth } => {
+        Command::Compare {
+            trace,
+            model,
+            report,
+            diff,
+            truth,
+        } => {
             let model = model.load()?;
             let job = TraceJob::open(&trace)?;
             let out = compare::compare(&job, &model)?;
@@ -204,19 +233,28 @@ fn run(cli: Cli) -> Result<ExitCode> {
             let (fixed_q, float_q) = match truth {
                 Some(t) => {
                     let t = replay::load_truth(&t, out.fixed.width, out.fixed.height)?;
-                    let (a, b) = (replay::frame_quality(&out.fixed, &t), replay::frame_quality(&out.float, &t));
+                    let (a, b) = (
+                        replay::frame_quality(&out.fixed, &t),
+                        replay::frame_quality(&out.float, &t),
+                    );
                     println!("  fixed vs truth: {:.2} dB (band {:.2} dB); float vs truth: {:.2} dB (band {:.2} dB)", a.whole.psnr_db, a.horizon_band.psnr_db, b.whole.psnr_db, b.horizon_band.psnr_db);
                     (Some(a), Some(b))
                 }
                 None => (None, None),
             };
             if let Some(d) = diff {
-                let (w, h, bytes) = compare::diff_image(out.fixed.width, out.fixed.height, &out.diff);
+                let (w, h, bytes) =
+                    compare::diff_image(out.fixed.width, out.fixed.height, &out.diff);
                 texsim::images::write_rgba8(&d, w, h, bytes)?;
             }
             let explained = out.report.all_explained();
             if let Some(p) = report {
-                let file = compare::CompareFile { trace: trace.display().to_string(), report: out.report, fixed_vs_truth: fixed_q, float_vs_truth: float_q };
+                let file = compare::CompareFile {
+                    trace: trace.display().to_string(),
+                    report: out.report,
+                    fixed_vs_truth: fixed_q,
+                    float_vs_truth: float_q,
+                };
                 write_json(&p, &file)?;
             }
             if !explained {
@@ -225,15 +263,31 @@ fn run(cli: Cli) -> Result<ExitCode> {
             }
             Ok(ExitCode::SUCCESS)
         }
-        Command::Truth { scene, output, png, check, max_samples } => {
+        Command::Truth {
+            scene,
+            output,
+            png,
+            check,
+            max_samples,
+        } => {
             let s = commands::load_scene(&scene)?;
-            let opts = TruthOptions { max_samples_per_axis: max_samples, ..TruthOptions::default() };
+            let opts = TruthOptions {
+                max_samples_per_axis: max_samples,
+                ..TruthOptions::default()
+            };
             let t = commands::truth::truth(&s, &opts)?;
             commands::truth::write_truth(&t, &output, png.as_deref())?;
-            println!("truth {}: {} samples, up to {} per pixel", output.display(), t.samples_total, t.samples_max_per_pixel);
+            println!(
+                "truth {}: {} samples, up to {} per pixel",
+                output.display(),
+                t.samples_total,
+                t.samples_max_per_pixel
+            );
             if check {
                 let (max, mean) = commands::truth::convergence(&s, &opts)?;
-                println!("convergence (density 1 vs 2): max {max:.3} levels, mean {mean:.4} levels");
+                println!(
+                    "convergence (density 1 vs 2): max {max:.3} levels, mean {mean:.4} levels"
+                );
             }
             Ok(ExitCode::SUCCESS)
         }

@@ -45,7 +45,11 @@ fn measure(img: &[[u8; 4]], truth: &[[f64; 4]], keep: impl Fn(usize) -> bool) ->
     let mse = se / count;
     Quality {
         pixels: n,
-        psnr_db: if mse > 0.0 { 10.0 * (255.0 * 255.0 / mse).log10() } else { f64::INFINITY },
+        psnr_db: if mse > 0.0 {
+            10.0 * (255.0 * 255.0 / mse).log10()
+        } else {
+            f64::INFINITY
+        },
         mean_abs_error: ae / count,
         max_abs_error: max,
     }
@@ -54,9 +58,16 @@ fn measure(img: &[[u8; 4]], truth: &[[f64; 4]], keep: impl Fn(usize) -> bool) ->
 /// `covered` marks the pixels that show geometry (the band is chosen from those rows).
 pub fn quality(width: u32, img: &[[u8; 4]], truth: &[[f64; 4]], covered: &[bool]) -> QualityReport {
     let w = width as usize;
-    let rows: Vec<u32> = (0..img.len() / w).filter(|&y| covered[y * w..(y + 1) * w].iter().any(|&c| c)).map(|y| y as u32).collect();
+    let rows: Vec<u32> = (0..img.len() / w)
+        .filter(|&y| covered[y * w..(y + 1) * w].iter().any(|&c| c))
+        .map(|y| y as u32)
+        .collect();
     let band = ((rows.len() as f64 * BAND_SHARE).ceil() as usize).min(rows.len());
-    let (lo, hi) = if band > 0 { (rows[0], rows[band - 1]) } else { (0, 0) };
+    let (lo, hi) = if band > 0 {
+        (rows[0], rows[band - 1])
+    } else {
+        (0, 0)
+    };
     QualityReport {
         whole: measure(img, truth, |_| true),
         horizon_band: measure(img, truth, |i| {

@@ -21,14 +21,21 @@ pub fn load_model(spec: &str) -> Result<ModelConfig> {
         Some(m) => Ok(m),
         None => {
             let names: Vec<_> = PRESETS.iter().map(|(n, _)| *n).collect();
-            bail!("model `{spec}` is neither a file nor a preset (presets: {})", names.join(", "))
+            bail!(
+                "model `{spec}` is neither a file nor a preset (presets: {})",
+                names.join(", ")
+            )
         }
     }
 }
 
 /// A model with its filter replaced: `kind` and, if given, `max_probes`. The name says so
 /// (`d3d11+footprint-16`). Revalidated.
-pub fn with_filter(mut model: ModelConfig, kind: FilterKind, max_probes: Option<u32>) -> Result<ModelConfig> {
+pub fn with_filter(
+    mut model: ModelConfig,
+    kind: FilterKind,
+    max_probes: Option<u32>,
+) -> Result<ModelConfig> {
     model.filter.kind = kind;
     if let Some(n) = max_probes {
         model.filter.max_probes = n;
@@ -40,20 +47,29 @@ pub fn with_filter(mut model: ModelConfig, kind: FilterKind, max_probes: Option<
         FilterKind::Ewa => "ewa".to_string(),
     };
     model.name = format!("{}+{label}", model.name);
-    model.validate().map_err(|(key, msg)| anyhow::anyhow!("model `{}`: key `{key}`: {msg}", model.name))?;
+    model
+        .validate()
+        .map_err(|(key, msg)| anyhow::anyhow!("model `{}`: key `{key}`: {msg}", model.name))?;
     Ok(model)
 }
 
 /// Refuse traces that use effects this build does not simulate yet, naming them.
 fn check_effects(header: &TraceHeader) -> Result<()> {
     let e = &header.effects;
-    let missing: Vec<&str> = [(e.bump, "bump"), (e.roughness, "roughness"), (e.environment, "environment")]
-        .iter()
-        .filter(|(used, _)| *used)
-        .map(|(_, n)| *n)
-        .collect();
+    let missing: Vec<&str> = [
+        (e.bump, "bump"),
+        (e.roughness, "roughness"),
+        (e.environment, "environment"),
+    ]
+    .iter()
+    .filter(|(used, _)| *used)
+    .map(|(_, n)| *n)
+    .collect();
     if !missing.is_empty() {
-        bail!("the trace uses effects that are not simulated yet: {}", missing.join(", "));
+        bail!(
+            "the trace uses effects that are not simulated yet: {}",
+            missing.join(", ")
+        );
     }
     Ok(())
 }
@@ -64,7 +80,10 @@ pub fn scene_data(header: &TraceHeader, trace_dir: &Path) -> Result<SceneData> {
     check_effects(header)?;
     let mut textures = Vec::with_capacity(header.textures.len());
     for (i, t) in header.textures.iter().enumerate() {
-        let tex = t.source.load(trace_dir).with_context(|| format!("texture {i} (`{}`) of the trace", t.name))?;
+        let tex = t
+            .source
+            .load(trace_dir)
+            .with_context(|| format!("texture {i} (`{}`) of the trace", t.name))?;
         let hash = tex.content_hash();
         if hash != t.content_hash || tex.width() != t.width || tex.height() != t.height {
             bail!(
@@ -82,9 +101,21 @@ pub fn scene_data(header: &TraceHeader, trace_dir: &Path) -> Result<SceneData> {
     let materials = header
         .materials
         .iter()
-        .map(|m| MaterialIn { texture: m.texture as usize, wrap: Wrap { u: m.wrap_u, v: m.wrap_v } })
+        .map(|m| MaterialIn {
+            texture: m.texture as usize,
+            wrap: Wrap {
+                u: m.wrap_u,
+                v: m.wrap_v,
+            },
+        })
         .collect();
-    let data = SceneData { width: header.width, height: header.height, background: header.background, textures, materials };
+    let data = SceneData {
+        width: header.width,
+        height: header.height,
+        background: header.background,
+        textures,
+        materials,
+    };
     data.validate()?;
     Ok(data)
 }
@@ -98,16 +129,23 @@ pub struct TraceJob {
 
 impl TraceJob {
     pub fn open(path: &Path) -> Result<Self> {
-        let reader = open_trace(path).with_context(|| format!("cannot read trace {}", path.display()))?;
+        let reader =
+            open_trace(path).with_context(|| format!("cannot read trace {}", path.display()))?;
         let header = reader.header().clone();
         let dir = path.parent().map(Path::to_path_buf).unwrap_or_default();
-        let scene = scene_data(&header, &dir).with_context(|| format!("trace {}", path.display()))?;
-        Ok(TraceJob { path: path.to_path_buf(), header, scene })
+        let scene =
+            scene_data(&header, &dir).with_context(|| format!("trace {}", path.display()))?;
+        Ok(TraceJob {
+            path: path.to_path_buf(),
+            header,
+            scene,
+        })
     }
 
     /// Stream every item of the trace into `sink` (the trace is re-read and re-verified).
     pub fn run(&self, sink: &mut dyn Sink) -> Result<()> {
-        let mut reader = open_trace(&self.path).with_context(|| format!("cannot read trace {}", self.path.display()))?;
+        let mut reader = open_trace(&self.path)
+            .with_context(|| format!("cannot read trace {}", self.path.display()))?;
         let ctx = || format!("trace {}", self.path.display());
         let mut prim = PrimitiveIn::default();
         while let Some(chunk) = reader.next_chunk().with_context(ctx)? {
@@ -115,13 +153,21 @@ impl TraceJob {
                 TraceChunk::Primitives(ps) => {
                     for p in ps {
                         prim.material = p.material;
-                        prim.setup = SetupInput { clip: p.vertices.map(|v| v.clip), uv: p.vertices.map(|v| v.uv) };
+                        prim.setup = SetupInput {
+                            clip: p.vertices.map(|v| v.clip),
+                            uv: p.vertices.map(|v| v.uv),
+                        };
                         sink.primitive(&prim).with_context(ctx)?;
                     }
                 }
                 TraceChunk::Quads(qs) => {
                     for q in qs {
-                        let quad = QuadIn { x: q.x as u32, y: q.y as u32, coverage: q.coverage, primitive: q.primitive };
+                        let quad = QuadIn {
+                            x: q.x as u32,
+                            y: q.y as u32,
+                            coverage: q.coverage,
+                            primitive: q.primitive,
+                        };
                         sink.quad(&quad).with_context(ctx)?;
                     }
                 }

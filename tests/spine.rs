@@ -28,7 +28,11 @@ fn compare_explains_every_mismatch_at_every_preset() {
         assert_eq!(r.final_color.fragments, 39168, "{name}");
         // Every fragment is either bit-exact or classified.
         let f = &r.final_color;
-        assert_eq!(f.bit_exact + f.arithmetic + f.decision_flip + f.unexplained, f.fragments, "{name}");
+        assert_eq!(
+            f.bit_exact + f.arithmetic + f.decision_flip + f.unexplained,
+            f.fragments,
+            "{name}"
+        );
     }
 }
 
@@ -36,17 +40,33 @@ fn compare_explains_every_mismatch_at_every_preset() {
 fn wide_matches_the_float_reference() {
     let out = compare(&checker_trace(), &preset("wide").unwrap()).unwrap();
     let f = &out.report.final_color;
-    assert!(f.bit_exact_share >= 0.9999, "wide bit-exact share {}", f.bit_exact_share);
-    assert_eq!(f.arithmetic, 0, "at wide every mismatch must be a decision flip");
+    assert!(
+        f.bit_exact_share >= 0.9999,
+        "wide bit-exact share {}",
+        f.bit_exact_share
+    );
+    assert_eq!(
+        f.arithmetic, 0,
+        "at wide every mismatch must be a decision flip"
+    );
 }
 
 #[test]
 fn fewer_bits_cost_accuracy() {
     // The sub-texel and LOD widths are what separate the presets: fewer bits, more mismatches.
     let job = checker_trace();
-    let share = |n: &str| compare(&job, &preset(n).unwrap()).unwrap().report.final_color.bit_exact_share;
+    let share = |n: &str| {
+        compare(&job, &preset(n).unwrap())
+            .unwrap()
+            .report
+            .final_color
+            .bit_exact_share
+    };
     let (core, v14, wide) = (share("vulkan-core"), share("vulkan-1.4"), share("wide"));
-    assert!(core < v14 && v14 < wide, "vulkan-core {core}, vulkan-1.4 {v14}, wide {wide}");
+    assert!(
+        core < v14 && v14 < wide,
+        "vulkan-core {core}, vulkan-1.4 {v14}, wide {wide}"
+    );
 }
 
 #[test]
@@ -107,7 +127,10 @@ fn constant_texture_renders_exactly_constant_at_every_preset() {
     let job = TraceJob::open(&record_to(dir.path(), "constant", CONSTANT_SCENE)).unwrap();
     for (name, _) in PRESETS {
         let (frame, stats) = replay(&job, &preset(name).unwrap(), false).unwrap();
-        assert!(stats.counters.output.fragments > 300, "{name}: too few fragments to mean anything");
+        assert!(
+            stats.counters.output.fragments > 300,
+            "{name}: too few fragments to mean anything"
+        );
         for (c, &covered) in frame.rgba.iter().zip(&frame.covered) {
             if covered {
                 assert_eq!(*c, [37, 150, 201, 255], "{name}");
@@ -125,7 +148,8 @@ fn committed_traces_rerecord_identically() {
         let scene = texsim::commands::load_scene(name).unwrap();
         let fresh = dir.path().join(format!("{name}.trace"));
         texsim::commands::record::record_scene(&scene, &fresh, None).unwrap();
-        let committed = std::fs::read(repo().join(format!("traces/{name}.trace"))).unwrap_or_default();
+        let committed =
+            std::fs::read(repo().join(format!("traces/{name}.trace"))).unwrap_or_default();
         assert!(std::fs::read(&fresh).unwrap() == committed, "traces/{name}.trace is out of date: re-record it with `texsim record {name} -o traces/{name}.trace`");
     }
 }
@@ -133,17 +157,38 @@ fn committed_traces_rerecord_identically() {
 #[test]
 fn bad_model_files_name_the_key() {
     let text = include_str!("../models/presets/d3d11.toml");
-    let bad = text.replace("vertex_q  = { int_bits = 5, frac_bits = 48 }", "vertex_q  = { int_bits = 5, frac_bits = 99 }");
+    let bad = text.replace(
+        "vertex_q  = { int_bits = 5, frac_bits = 48 }",
+        "vertex_q  = { int_bits = 5, frac_bits = 99 }",
+    );
     assert_ne!(bad, text);
-    let e = ModelConfig::from_toml_str(&bad, "bad.toml").unwrap_err().to_string();
-    assert!(e.contains("setup.vertex_q") && e.contains("frac_bits = 99") && e.contains("0..=62"), "{e}");
+    let e = ModelConfig::from_toml_str(&bad, "bad.toml")
+        .unwrap_err()
+        .to_string();
+    assert!(
+        e.contains("setup.vertex_q") && e.contains("frac_bits = 99") && e.contains("0..=62"),
+        "{e}"
+    );
     let unknown = text.replace("[lod]", "[lod]\nlod_bais = 1.0");
-    let e = ModelConfig::from_toml_str(&unknown, "typo.toml").unwrap_err().to_string();
+    let e = ModelConfig::from_toml_str(&unknown, "typo.toml")
+        .unwrap_err()
+        .to_string();
     assert!(e.contains("lod_bais"), "{e}");
-    let color = text.replace("color       = { int_bits = 8, frac_bits = 8 }", "color       = { int_bits = 4, frac_bits = 8 }");
-    let e = ModelConfig::from_toml_str(&color, "c.toml").unwrap_err().to_string();
-    assert!(e.contains("sampler.color") && e.contains("int_bits >= 8"), "{e}");
-    assert!(load_model("no-such-model").unwrap_err().to_string().contains("vulkan-core"));
+    let color = text.replace(
+        "color       = { int_bits = 8, frac_bits = 8 }",
+        "color       = { int_bits = 4, frac_bits = 8 }",
+    );
+    let e = ModelConfig::from_toml_str(&color, "c.toml")
+        .unwrap_err()
+        .to_string();
+    assert!(
+        e.contains("sampler.color") && e.contains("int_bits >= 8"),
+        "{e}"
+    );
+    assert!(load_model("no-such-model")
+        .unwrap_err()
+        .to_string()
+        .contains("vulkan-core"));
 }
 
 fn texsim_cli() -> Command {
@@ -160,33 +205,65 @@ fn corrupt_trace_is_refused_and_writes_nothing() {
     std::fs::write(&bad, &bytes).unwrap();
     let out_png = dir.path().join("out.png");
     let stats = dir.path().join("stats.json");
-    let o = texsim_cli().args(["replay", bad.to_str().unwrap(), "--model", "d3d11", "-o", out_png.to_str().unwrap(), "--stats", stats.to_str().unwrap()]).output().unwrap();
+    let o = texsim_cli()
+        .args([
+            "replay",
+            bad.to_str().unwrap(),
+            "--model",
+            "d3d11",
+            "-o",
+            out_png.to_str().unwrap(),
+            "--stats",
+            stats.to_str().unwrap(),
+        ])
+        .output()
+        .unwrap();
     assert_eq!(o.status.code(), Some(2));
     let err = String::from_utf8_lossy(&o.stderr);
-    assert!(err.contains("checksum") && err.contains("flipped.trace"), "{err}");
+    assert!(
+        err.contains("checksum") && err.contains("flipped.trace"),
+        "{err}"
+    );
     assert!(!out_png.exists() && !stats.exists());
     // No temporary file is left behind either.
     assert_eq!(std::fs::read_dir(dir.path()).unwrap().count(), 1);
 
     let truncated = dir.path().join("short.trace");
     std::fs::write(&truncated, &bytes[..n / 3]).unwrap();
-    let o = texsim_cli().args(["trace", "info", truncated.to_str().unwrap()]).output().unwrap();
+    let o = texsim_cli()
+        .args(["trace", "info", truncated.to_str().unwrap()])
+        .output()
+        .unwrap();
     assert_eq!(o.status.code(), Some(2));
-    assert!(String::from_utf8_lossy(&o.stderr).contains("truncated"), "{}", String::from_utf8_lossy(&o.stderr));
+    assert!(
+        String::from_utf8_lossy(&o.stderr).contains("truncated"),
+        "{}",
+        String::from_utf8_lossy(&o.stderr)
+    );
 }
 
 #[test]
 fn stale_texture_is_refused() {
     let dir = tempfile::tempdir().unwrap();
-    let img = image::RgbaImage::from_fn(8, 8, |x, y| image::Rgba([(x * 30) as u8, (y * 30) as u8, 0, 255]));
+    let img = image::RgbaImage::from_fn(8, 8, |x, y| {
+        image::Rgba([(x * 30) as u8, (y * 30) as u8, 0, 255])
+    });
     img.save(dir.path().join("tex.png")).unwrap();
-    let scene = CONSTANT_SCENE.replace("kind = \"constant\"\nsize = [5, 3]\ncolor = [37, 150, 201, 255]", "kind = \"file\"\npath = \"tex.png\"");
+    let scene = CONSTANT_SCENE.replace(
+        "kind = \"constant\"\nsize = [5, 3]\ncolor = [37, 150, 201, 255]",
+        "kind = \"file\"\npath = \"tex.png\"",
+    );
     let trace = record_to(dir.path(), "file", &scene);
     assert!(TraceJob::open(&trace).is_ok());
     let mut changed = img.clone();
     changed.put_pixel(3, 3, image::Rgba([1, 2, 3, 255]));
     changed.save(dir.path().join("tex.png")).unwrap();
-    let e = format!("{:#}", TraceJob::open(&trace).err().expect("stale texture must be refused"));
+    let e = format!(
+        "{:#}",
+        TraceJob::open(&trace)
+            .err()
+            .expect("stale texture must be refused")
+    );
     assert!(e.contains("stale") && e.contains("tex"), "{e}");
 }
 
@@ -195,11 +272,25 @@ fn demo_writes_its_outputs_and_explains_everything() {
     let dir = tempfile::tempdir().unwrap();
     let ok = texsim::commands::demo::demo(dir.path()).unwrap();
     assert!(ok, "the demo found unexplained mismatches");
-    for f in ["summary.md", "truth.png", "truth.exr", "float.png", "fixed-d3d11.png", "diff-vulkan-core.png", "compare-wide.json", "stats-d3d11.json"] {
+    for f in [
+        "summary.md",
+        "checker-plane-truth.png",
+        "puzzle-truth.exr",
+        "checker-plane-float.png",
+        "checker-plane-fixed-d3d11.png",
+        "checker-plane-diff-vulkan-core.png",
+        "checker-plane-compare-wide.json",
+        "checker-plane-stats-d3d11.json",
+        "puzzle-footprint-16.png",
+        "puzzle-solved.png",
+    ] {
         assert!(dir.path().join(f).exists(), "{f} missing");
     }
     let summary = std::fs::read_to_string(dir.path().join("summary.md")).unwrap();
     for (name, _) in PRESETS {
-        assert!(summary.contains(&format!("| {name} |")), "{name} missing from the summary");
+        assert!(
+            summary.contains(&format!("| {name} |")),
+            "{name} missing from the summary"
+        );
     }
 }

@@ -239,11 +239,12 @@ impl ModelConfig {
             path: origin.to_string(),
             message: e.to_string(),
         })?;
-        cfg.validate().map_err(|(key, message)| ConfigError::Invalid {
-            path: origin.to_string(),
-            key,
-            message,
-        })?;
+        cfg.validate()
+            .map_err(|(key, message)| ConfigError::Invalid {
+                path: origin.to_string(),
+                key,
+                message,
+            })?;
         Ok(cfg)
     }
 
@@ -284,10 +285,24 @@ impl ModelConfig {
         ] {
             fmt(k, f)?;
         }
-        let need = |ok: bool, key: &str, msg: String| if ok { Ok(()) } else { Err((key.to_string(), msg)) };
-        s.recip.validate().map_err(|e| ("setup.recip".to_string(), e))?;
-        self.interp.recip.validate().map_err(|e| ("interp.recip".to_string(), e))?;
-        self.lod.log2.validate().map_err(|e| ("lod.log2".to_string(), e))?;
+        let need = |ok: bool, key: &str, msg: String| {
+            if ok {
+                Ok(())
+            } else {
+                Err((key.to_string(), msg))
+            }
+        };
+        s.recip
+            .validate()
+            .map_err(|e| ("setup.recip".to_string(), e))?;
+        self.interp
+            .recip
+            .validate()
+            .map_err(|e| ("interp.recip".to_string(), e))?;
+        self.lod
+            .log2
+            .validate()
+            .map_err(|e| ("lod.log2".to_string(), e))?;
         need(
             s.screen_xy.signed && s.screen_xy.frac_bits >= 1,
             "setup.screen_xy",
@@ -315,13 +330,20 @@ impl ModelConfig {
             ("lod.lambda", &self.lod.lambda),
             ("sampler.texel_coord", &self.sampler.texel_coord),
         ] {
-            need(f.signed, k, "must be signed (the value can be negative)".into())?;
+            need(
+                f.signed,
+                k,
+                "must be signed (the value can be negative)".into(),
+            )?;
         }
         let c = &self.sampler.color;
         need(
             !c.signed && c.int_bits >= 8,
             "sampler.color",
-            format!("must be unsigned with int_bits >= 8 to hold 0..=255 (got int_bits = {})", c.int_bits),
+            format!(
+                "must be unsigned with int_bits >= 8 to hold 0..=255 (got int_bits = {})",
+                c.int_bits
+            ),
         )?;
         let l = &self.lod;
         need(
@@ -332,7 +354,11 @@ impl ModelConfig {
                 l.lambda.int_bits, l.lambda.frac_bits
             ),
         )?;
-        for (k, v) in [("lod.bias", l.bias), ("lod.min_lod", l.min_lod), ("lod.max_lod", l.max_lod)] {
+        for (k, v) in [
+            ("lod.bias", l.bias),
+            ("lod.min_lod", l.min_lod),
+            ("lod.max_lod", l.max_lod),
+        ] {
             need(
                 v.is_finite() && v.abs() <= 1000.0,
                 k,
@@ -345,13 +371,24 @@ impl ModelConfig {
             format!("= {} is above lod.max_lod = {}", l.min_lod, l.max_lod),
         )?;
         let fl = &self.filter;
-        need((1..=64).contains(&fl.max_probes), "filter.max_probes", format!("= {} is out of range (expected 1..=64)", fl.max_probes))?;
+        need(
+            (1..=64).contains(&fl.max_probes),
+            "filter.max_probes",
+            format!("= {} is out of range (expected 1..=64)", fl.max_probes),
+        )?;
         need(
             fl.kind != FilterKind::Footprint || fl.max_probes.is_power_of_two(),
             "filter.max_probes",
-            format!("= {} must be a power of two for the footprint filter", fl.max_probes),
+            format!(
+                "= {} must be a power of two for the footprint filter",
+                fl.max_probes
+            ),
         )?;
-        need(fl.probe_step.signed, "filter.probe_step", "must be signed (the value can be negative)".into())?;
+        need(
+            fl.probe_step.signed,
+            "filter.probe_step",
+            "must be signed (the value can be negative)".into(),
+        )?;
         let probe_bits = 32 - (fl.max_probes - 1).leading_zeros();
         need(
             !fl.accum.signed && fl.accum.int_bits >= 8 + probe_bits,
@@ -361,7 +398,10 @@ impl ModelConfig {
         need(
             fl.ewa_max_anisotropy.is_finite() && fl.ewa_max_anisotropy >= 1.0,
             "filter.ewa_max_anisotropy",
-            format!("= {} is out of range (expected >= 1)", fl.ewa_max_anisotropy),
+            format!(
+                "= {} is out of range (expected >= 1)",
+                fl.ewa_max_anisotropy
+            ),
         )?;
         Ok(())
     }
@@ -378,8 +418,7 @@ pub const PRESETS: &[(&str, &str)] = &[
 
 /// A preset by name.
 pub fn preset(name: &str) -> Option<ModelConfig> {
-    PRESETS
-        .iter()
-        .find(|(n, _)| *n == name)
-        .map(|(n, text)| ModelConfig::from_toml_str(text, &format!("preset {n}")).expect("shipped presets are valid"))
+    PRESETS.iter().find(|(n, _)| *n == name).map(|(n, text)| {
+        ModelConfig::from_toml_str(text, &format!("preset {n}")).expect("shipped presets are valid")
+    })
 }

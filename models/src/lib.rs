@@ -1,9 +1,9 @@
 //! texsim stage models: fixed-point formats, functional units, the stage kernels and their f64
 //! float references. No timing lives here.
 
+pub mod config;
 pub mod fixed;
 pub mod signals;
+pub mod stages;
 pub mod texture;
 pub mod units;
-pub mod config;
-pub mod stages;

@@ -124,7 +124,12 @@ impl Texture {
             h ^= b as u64;
             h = h.wrapping_mul(0x0000_0100_0000_01b3);
         };
-        for b in l0.width.to_le_bytes().into_iter().chain(l0.height.to_le_bytes()) {
+        for b in l0
+            .width
+            .to_le_bytes()
+            .into_iter()
+            .chain(l0.height.to_le_bytes())
+        {
             eat(b);
         }
         for t in &l0.texels {
@@ -238,8 +243,11 @@ mod tests {
         assert_eq!(sizes[1], (1, 500));
         assert_eq!(*sizes.last().unwrap(), (1, 1));
         assert_eq!(t.level_count(), 10); // 1000 → 500 → … → 1: ⌊log2 1000⌋ + 1
-        // A constant texture stays constant on every level.
-        assert!(t.levels.iter().all(|l| l.texels.iter().all(|&x| x == [10, 20, 30, 255])));
+                                         // A constant texture stays constant on every level.
+        assert!(t
+            .levels
+            .iter()
+            .all(|l| l.texels.iter().all(|&x| x == [10, 20, 30, 255])));
     }
 
     #[test]

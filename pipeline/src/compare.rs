@@ -24,8 +24,8 @@ use texsim_models::stages::lod::{LodOut, TexDims};
 use texsim_models::stages::output::{output_fixed, output_float};
 use texsim_models::stages::probe::float_probes;
 use texsim_models::stages::sampler::{float_sample, SampleWork, Wrap};
-use texsim_models::texture::Texture;
 use texsim_models::stages::setup::Planes;
+use texsim_models::texture::Texture;
 
 use crate::counters::Counters;
 use crate::run::{tex_dims, Stages};
@@ -72,7 +72,11 @@ const HISTOGRAM_BUCKETS: usize = 33;
 
 impl SignalStats {
     fn new(name: &str) -> Self {
-        SignalStats { signal: name.to_string(), ulp_histogram: vec![0; HISTOGRAM_BUCKETS], ..Default::default() }
+        SignalStats {
+            signal: name.to_string(),
+            ulp_histogram: vec![0; HISTOGRAM_BUCKETS],
+            ..Default::default()
+        }
     }
 
     /// Record one value: fixed raw vs the float reference on the format's grid.
@@ -87,7 +91,11 @@ impl SignalStats {
             self.ulp_histogram[0] += 1;
             return false;
         }
-        let bucket = if ulp.is_finite() { (ulp.log2().floor() as usize + 1).min(HISTOGRAM_BUCKETS - 1) } else { HISTOGRAM_BUCKETS - 1 };
+        let bucket = if ulp.is_finite() {
+            (ulp.log2().floor() as usize + 1).min(HISTOGRAM_BUCKETS - 1)
+        } else {
+            HISTOGRAM_BUCKETS - 1
+        };
         self.ulp_histogram[bucket] += 1;
         if ulp > self.max_ulp {
             self.max_ulp = ulp;
@@ -98,7 +106,13 @@ impl SignalStats {
 
     /// Classify a local difference; returns true when unexplained.
     fn local(&mut self, diff: f64, bound: f64, saturated: bool, flipped: bool) -> bool {
-        let share = if bound > 0.0 { diff / bound } else if diff == 0.0 { 0.0 } else { f64::INFINITY };
+        let share = if bound > 0.0 {
+            diff / bound
+        } else if diff == 0.0 {
+            0.0
+        } else {
+            f64::INFINITY
+        };
         if share <= 1.0 {
             self.local.within_bound += 1;
             self.local.worst_bound_share = self.local.worst_bound_share.max(share);
@@ -116,7 +130,11 @@ impl SignalStats {
     }
 
     fn finish(&mut self) {
-        self.bit_exact_share = if self.values > 0 { self.bit_exact as f64 / self.values as f64 } else { 1.0 };
+        self.bit_exact_share = if self.values > 0 {
+            self.bit_exact as f64 / self.values as f64
+        } else {
+            1.0
+        };
     }
 }
 
@@ -228,7 +246,11 @@ impl Sink for Comparer<'_> {
 }
 
 impl<'a> Comparer<'a> {
-    pub fn new(stages: &'a Stages, scene: &'a SceneData, model_name: &str) -> Result<Self, SceneError> {
+    pub fn new(
+        stages: &'a Stages,
+        scene: &'a SceneData,
+        model_name: &str,
+    ) -> Result<Self, SceneError> {
         scene.validate()?;
         if stages.filter.kind == FilterKind::Ewa {
             return Err(SceneError::NoFixedModel { filter: "ewa" });
@@ -252,13 +274,23 @@ impl<'a> Comparer<'a> {
 
     fn example(&mut self, signal: usize, at: Where, fixed: f64, shadow: f64, bound: f64) {
         if self.report.unexplained_examples.len() < MAX_EXAMPLES {
-            self.report.unexplained_examples.push(Example { signal: SIGNAL_NAMES[signal].to_string(), at, fixed, shadow, bound });
+            self.report.unexplained_examples.push(Example {
+                signal: SIGNAL_NAMES[signal].to_string(),
+                at,
+                fixed,
+                shadow,
+                bound,
+            });
         }
     }
 
     pub fn primitive(&mut self, p: &PrimitiveIn) -> Result<(), SceneError> {
         if p.material as usize >= self.scene.materials.len() {
-            return Err(SceneError::BadMaterial { index: self.prims.len(), material: p.material, count: self.scene.materials.len() });
+            return Err(SceneError::BadMaterial {
+                index: self.prims.len(),
+                material: p.material,
+                count: self.scene.materials.len(),
+            });
         }
         let s = self.stages;
         let sat = &mut self.report.fixed_counters.saturations;
@@ -270,7 +302,12 @@ impl<'a> Comparer<'a> {
         self.report.fixed_counters.setup.rejected += fixed.rejected as u64;
         self.report.primitives += 1;
         let index = self.prims.len() as u32;
-        let at = Where { fragment: index as u64, x: 0, y: 0, primitive: index };
+        let at = Where {
+            fragment: index as u64,
+            x: 0,
+            y: 0,
+            primitive: index,
+        };
         let mut diverged = false;
         let mut unexplained = false;
         let flipped = fixed.rejected != float.rejected;
@@ -281,10 +318,38 @@ impl<'a> Comparer<'a> {
             let pairs = [
                 (S_QGRAD, &c.q_grad, fixed.q.dx, float.q.dx, deq.q.dx, bq),
                 (S_QGRAD, &c.q_grad, fixed.q.dy, float.q.dy, deq.q.dy, bq),
-                (S_AGRAD, &c.attr_grad, fixed.uq.dx, float.uq.dx, deq.uq.dx, ba),
-                (S_AGRAD, &c.attr_grad, fixed.uq.dy, float.uq.dy, deq.uq.dy, ba),
-                (S_AGRAD, &c.attr_grad, fixed.vq.dx, float.vq.dx, deq.vq.dx, ba),
-                (S_AGRAD, &c.attr_grad, fixed.vq.dy, float.vq.dy, deq.vq.dy, ba),
+                (
+                    S_AGRAD,
+                    &c.attr_grad,
+                    fixed.uq.dx,
+                    float.uq.dx,
+                    deq.uq.dx,
+                    ba,
+                ),
+                (
+                    S_AGRAD,
+                    &c.attr_grad,
+                    fixed.uq.dy,
+                    float.uq.dy,
+                    deq.uq.dy,
+                    ba,
+                ),
+                (
+                    S_AGRAD,
+                    &c.attr_grad,
+                    fixed.vq.dx,
+                    float.vq.dx,
+                    deq.vq.dx,
+                    ba,
+                ),
+                (
+                    S_AGRAD,
+                    &c.attr_grad,
+                    fixed.vq.dy,
+                    float.vq.dy,
+                    deq.vq.dy,
+                    ba,
+                ),
             ];
             for (sig, fmt, fx, fl, dq, b) in pairs {
                 let st = &mut self.report.signals[sig];
@@ -300,17 +365,33 @@ impl<'a> Comparer<'a> {
             let st = &mut self.report.signals[S_QGRAD];
             st.local(f64::INFINITY, 0.0, saturated, true);
         }
-        self.prims.push(PrimRecord { fixed, float, material: p.material, diverged, unexplained });
+        self.prims.push(PrimRecord {
+            fixed,
+            float,
+            material: p.material,
+            diverged,
+            unexplained,
+        });
         Ok(())
     }
 
     pub fn quad(&mut self, q: &QuadIn) -> Result<(), SceneError> {
         let prims = self.prims.len();
         if q.primitive as usize >= prims {
-            return Err(SceneError::BadPrimitive { x: q.x, y: q.y, primitive: q.primitive, count: prims });
+            return Err(SceneError::BadPrimitive {
+                x: q.x,
+                y: q.y,
+                primitive: q.primitive,
+                count: prims,
+            });
         }
         if q.x >= self.scene.width || q.y >= self.scene.height {
-            return Err(SceneError::OutsideFrame { x: q.x, y: q.y, width: self.scene.width, height: self.scene.height });
+            return Err(SceneError::OutsideFrame {
+                x: q.x,
+                y: q.y,
+                width: self.scene.width,
+                height: self.scene.height,
+            });
         }
         let s = self.stages;
         let scene = self.scene;
@@ -328,7 +409,9 @@ impl<'a> Comparer<'a> {
 
         let counters = &mut self.report.fixed_counters;
         let before = counters.saturations.total();
-        let fx = s.interp.run_fixed(&fixed_planes, q.x, q.y, &mut counters.saturations);
+        let fx = s
+            .interp
+            .run_fixed(&fixed_planes, q.x, q.y, &mut counters.saturations);
         let interp_saturated = counters.saturations.total() > before;
         let fl = s.interp.run_float(&float_planes, q.x, q.y);
         let sh = s.interp.run_float(&shadow_planes, q.x, q.y);
@@ -344,7 +427,12 @@ impl<'a> Comparer<'a> {
                 self.report.fixed_counters.interp.helper_pixels += 1;
                 continue;
             }
-            let at = Where { fragment: self.fragments, x, y, primitive: q.primitive };
+            let at = Where {
+                fragment: self.fragments,
+                x,
+                y,
+                primitive: q.primitive,
+            };
             self.fragments += 1;
             let mut unexplained = prim_unexplained;
             let mut first: Option<&'static str> = prim_diverged.then_some("setup");
@@ -352,11 +440,17 @@ impl<'a> Comparer<'a> {
             // Interpolation.
             let dq = s.interp.to_f64(&fx[k]);
             let comps = |f: &FragmentUv<f64>| [f.u, f.v, f.dudx, f.dudy, f.dvdx, f.dvdy];
-            let fxr = [fx[k].u, fx[k].v, fx[k].dudx, fx[k].dudy, fx[k].dvdx, fx[k].dvdy];
+            let fxr = [
+                fx[k].u, fx[k].v, fx[k].dudx, fx[k].dudy, fx[k].dvdx, fx[k].dvdy,
+            ];
             let (flc, shc, dqc) = (comps(&fl[k]), comps(&sh[k]), comps(&dq));
             let mut interp_div = false;
             for i in 0..6 {
-                let (sig, fmt, b) = if i < 2 { (S_UV, &ic.uv, bound_uv) } else { (S_DERIV, &ic.deriv, bound_d) };
+                let (sig, fmt, b) = if i < 2 {
+                    (S_UV, &ic.uv, bound_uv)
+                } else {
+                    (S_DERIV, &ic.deriv, bound_d)
+                };
                 let st = &mut self.report.signals[sig];
                 interp_div |= st.end_to_end(fmt, fxr[i], flc[i], at);
                 if st.local((dqc[i] - shc[i]).abs(), b, interp_saturated, false) {
@@ -371,15 +465,42 @@ impl<'a> Comparer<'a> {
             // MIP selection and filtering, by filter kind.
             let lod_first = &mut first;
             let (c_fx, c_fl, c_sh, c_dq, bound, saturated) = match s.filter.kind {
-                FilterKind::Trilinear => self.trilinear(&fx[k], &fl[k], &dq, dims, tex, mat.wrap, at, interp_saturated, lod_first, &mut unexplained),
-                FilterKind::Footprint | FilterKind::Ext => self.anisotropic(&fx[k], &fl[k], &dq, dims, tex, mat.wrap, at, interp_saturated, lod_first, &mut unexplained),
+                FilterKind::Trilinear => self.trilinear(
+                    &fx[k],
+                    &fl[k],
+                    &dq,
+                    dims,
+                    tex,
+                    mat.wrap,
+                    at,
+                    interp_saturated,
+                    lod_first,
+                    &mut unexplained,
+                ),
+                FilterKind::Footprint | FilterKind::Ext => self.anisotropic(
+                    &fx[k],
+                    &fl[k],
+                    &dq,
+                    dims,
+                    tex,
+                    mat.wrap,
+                    at,
+                    interp_saturated,
+                    lod_first,
+                    &mut unexplained,
+                ),
                 FilterKind::Ewa => unreachable!("Comparer::new refuses EWA"),
             };
             let mut sampler_div = false;
             for ch in 0..4 {
                 let st = &mut self.report.signals[S_COLOR];
                 sampler_div |= st.end_to_end(&s.sampler.cfg.color, c_fx[ch], c_fl[ch], at);
-                if st.local((c_dq[ch] - c_sh[ch]).abs(), bound, saturated || interp_saturated, false) {
+                if st.local(
+                    (c_dq[ch] - c_sh[ch]).abs(),
+                    bound,
+                    saturated || interp_saturated,
+                    false,
+                ) {
                     unexplained = true;
                     self.example(S_COLOR, at, c_dq[ch], c_sh[ch], bound);
                 }
@@ -390,7 +511,12 @@ impl<'a> Comparer<'a> {
 
             // Output.
             let counters = &mut self.report.fixed_counters;
-            let o_fx = output_fixed(&s.output, &s.sampler.cfg.color, &c_fx, &mut counters.saturations);
+            let o_fx = output_fixed(
+                &s.output,
+                &s.sampler.cfg.color,
+                &c_fx,
+                &mut counters.saturations,
+            );
             counters.output.fragments += 1;
             let o_fl = output_float(&c_fl);
             let out_fmt = Format::new(8, 0, false);
@@ -423,7 +549,9 @@ impl<'a> Comparer<'a> {
                 } else {
                     fin.arithmetic += 1;
                 }
-                *fin.first_divergence.entry(first.unwrap_or("output").to_string()).or_default() += 1;
+                *fin.first_divergence
+                    .entry(first.unwrap_or("output").to_string())
+                    .or_default() += 1;
             } else {
                 fin.bit_exact += 1;
             }
@@ -438,7 +566,19 @@ impl<'a> Comparer<'a> {
     /// colour, the shadow colour, the dequantized fixed colour, the sampler's local bound and
     /// whether the fixed filter saturated.
     #[allow(clippy::too_many_arguments)]
-    fn trilinear(&mut self, fx: &FragmentUv<i64>, fl: &FragmentUv<f64>, dq: &FragmentUv<f64>, dims: TexDims, tex: &Texture, wrap: Wrap, at: Where, interp_saturated: bool, first: &mut Option<&'static str>, unexplained: &mut bool) -> FilterResult {
+    fn trilinear(
+        &mut self,
+        fx: &FragmentUv<i64>,
+        fl: &FragmentUv<f64>,
+        dq: &FragmentUv<f64>,
+        dims: TexDims,
+        tex: &Texture,
+        wrap: Wrap,
+        at: Where,
+        interp_saturated: bool,
+        first: &mut Option<&'static str>,
+        unexplained: &mut bool,
+    ) -> FilterResult {
         let s = self.stages;
         let counters = &mut self.report.fixed_counters;
         let before = counters.saturations.total();
@@ -454,7 +594,12 @@ impl<'a> Comparer<'a> {
         if st.end_to_end(&s.lod.cfg.lambda, lod_fx.lambda, lod_fl.lambda, at) && first.is_none() {
             *first = Some("lod");
         }
-        if st.local((lod_dq.lambda - lod_sh.lambda).abs(), b, lod_saturated || interp_saturated, false) {
+        if st.local(
+            (lod_dq.lambda - lod_sh.lambda).abs(),
+            b,
+            lod_saturated || interp_saturated,
+            false,
+        ) {
             *unexplained = true;
             self.example(S_LAMBDA, at, lod_dq.lambda, lod_sh.lambda, b);
         }
@@ -463,13 +608,25 @@ impl<'a> Comparer<'a> {
         let counters = &mut self.report.fixed_counters;
         let before = counters.saturations.total();
         let mut work = SampleWork::default();
-        let c_fx = s.sampler.run_fixed(tex, wrap, fx.u, fx.v, &lod_fx, &mut counters.saturations, &mut work);
+        let c_fx = s.sampler.run_fixed(
+            tex,
+            wrap,
+            fx.u,
+            fx.v,
+            &lod_fx,
+            &mut counters.saturations,
+            &mut work,
+        );
         let saturated = counters.saturations.total() > before;
         counters.sampler.fragments += 1;
         counters.sampler.work += work;
         counters.sampler.probe_histogram.record(work.probes);
         let c_fl = float_sample(tex, wrap, fl.u, fl.v, &lod_fl);
-        let lod_in = LodOut { lambda: lod_dq.lambda, level: lod_fx.level, frac: lod_dq.frac };
+        let lod_in = LodOut {
+            lambda: lod_dq.lambda,
+            level: lod_fx.level,
+            frac: lod_dq.frac,
+        };
         let c_sh = float_sample(tex, wrap, dq.u, dq.v, &lod_in);
         let bound = s.sampler.local_bound(tex, wrap, dq.u, dq.v, &lod_in);
         (c_fx, c_fl, c_sh, s.sampler.to_f64(&c_fx), bound, saturated)
@@ -477,7 +634,19 @@ impl<'a> Comparer<'a> {
 
     /// Footprint assembly or EXT: the anisotropic selection, then the probe loop.
     #[allow(clippy::too_many_arguments)]
-    fn anisotropic(&mut self, fx: &FragmentUv<i64>, fl: &FragmentUv<f64>, dq: &FragmentUv<f64>, dims: TexDims, tex: &Texture, wrap: Wrap, at: Where, interp_saturated: bool, first: &mut Option<&'static str>, unexplained: &mut bool) -> FilterResult {
+    fn anisotropic(
+        &mut self,
+        fx: &FragmentUv<i64>,
+        fl: &FragmentUv<f64>,
+        dq: &FragmentUv<f64>,
+        dims: TexDims,
+        tex: &Texture,
+        wrap: Wrap,
+        at: Where,
+        interp_saturated: bool,
+        first: &mut Option<&'static str>,
+        unexplained: &mut bool,
+    ) -> FilterResult {
         let s = self.stages;
         let counters = &mut self.report.fixed_counters;
         let before = counters.saturations.total();
@@ -485,27 +654,45 @@ impl<'a> Comparer<'a> {
         let sel_saturated = counters.saturations.total() > before || interp_saturated;
         counters.lod.fragments += 1;
         counters.lod.single_level += (sel_fx.lod.frac == 0) as u64;
-        counters.sampler.probe_histogram.record(sel_fx.probes as u64);
+        counters
+            .sampler
+            .probe_histogram
+            .record(sel_fx.probes as u64);
         let sel_fl = s.aniso.run_float(fl, dims);
         let sel_sh = s.aniso.run_float(dq, dims);
         let sel_dq = s.aniso.to_f64(&sel_fx);
         let (b_lambda, b_step) = s.aniso.local_bound(dq, dims);
         // A different N in the shadow is a decision flip when the ratio sits at the boundary.
         let count_flip = sel_sh.probes != sel_fx.probes;
-        let flip_ok = count_flip && s.aniso.count_flip_explained(dq, dims, sel_fx.probes, sel_sh.probes);
+        let flip_ok = count_flip
+            && s.aniso
+                .count_flip_explained(dq, dims, sel_fx.probes, sel_sh.probes);
         let mut diverged = false;
         let st = &mut self.report.signals[S_PROBES];
-        diverged |= st.end_to_end(&Format::new(7, 0, false), sel_fx.probes as i64, sel_fl.probes as f64, at);
+        diverged |= st.end_to_end(
+            &Format::new(7, 0, false),
+            sel_fx.probes as i64,
+            sel_fl.probes as f64,
+            at,
+        );
         let n_diff = if count_flip { f64::INFINITY } else { 0.0 };
         let mut bad = st.local(n_diff, 0.0, sel_saturated, flip_ok);
         let st = &mut self.report.signals[S_LAMBDA];
         diverged |= st.end_to_end(&s.lod.cfg.lambda, sel_fx.lod.lambda, sel_fl.lod.lambda, at);
-        let l_diff = if count_flip { f64::INFINITY } else { (sel_dq.lod.lambda - sel_sh.lod.lambda).abs() };
+        let l_diff = if count_flip {
+            f64::INFINITY
+        } else {
+            (sel_dq.lod.lambda - sel_sh.lod.lambda).abs()
+        };
         bad |= st.local(l_diff, b_lambda, sel_saturated, flip_ok);
         for i in 0..2 {
             let st = &mut self.report.signals[S_STEP];
             diverged |= st.end_to_end(&s.aniso.step, sel_fx.half_step[i], sel_fl.half_step[i], at);
-            let d = if count_flip { f64::INFINITY } else { (sel_dq.half_step[i] - sel_sh.half_step[i]).abs() };
+            let d = if count_flip {
+                f64::INFINITY
+            } else {
+                (sel_dq.half_step[i] - sel_sh.half_step[i]).abs()
+            };
             bad |= st.local(d, b_step, sel_saturated, flip_ok);
         }
         if bad {
@@ -521,13 +708,29 @@ impl<'a> Comparer<'a> {
         let counters = &mut self.report.fixed_counters;
         let before = counters.saturations.total();
         let mut work = SampleWork::default();
-        let c_fx = s.probe.run_fixed(tex, wrap, fx.u, fx.v, &sel_fx, &mut counters.saturations, &mut work);
+        let c_fx = s.probe.run_fixed(
+            tex,
+            wrap,
+            fx.u,
+            fx.v,
+            &sel_fx,
+            &mut counters.saturations,
+            &mut work,
+        );
         let saturated = counters.saturations.total() > before;
         counters.sampler.fragments += 1;
         counters.sampler.work += work;
         let kind = s.filter.kind;
         let c_fl = float_probes(kind, tex, wrap, fl.u, fl.v, &sel_fl);
-        let sel_in = AnisoOut { lod: LodOut { lambda: sel_dq.lod.lambda, level: sel_fx.lod.level, frac: sel_dq.lod.frac }, probes: sel_fx.probes, half_step: sel_dq.half_step };
+        let sel_in = AnisoOut {
+            lod: LodOut {
+                lambda: sel_dq.lod.lambda,
+                level: sel_fx.lod.level,
+                frac: sel_dq.lod.frac,
+            },
+            probes: sel_fx.probes,
+            half_step: sel_dq.half_step,
+        };
         let c_sh = float_probes(kind, tex, wrap, dq.u, dq.v, &sel_in);
         let bound = s.probe.local_bound(tex, wrap, dq.u, dq.v, &sel_in);
         (c_fx, c_fl, c_sh, s.sampler.to_f64(&c_fx), bound, saturated)
@@ -541,7 +744,11 @@ impl<'a> Comparer<'a> {
         // Signals of stages the chain does not contain are left out.
         self.report.signals.retain(|s| s.values > 0);
         let f = &mut self.report.final_color;
-        f.bit_exact_share = if f.fragments > 0 { f.bit_exact as f64 / f.fragments as f64 } else { 1.0 };
+        f.bit_exact_share = if f.fragments > 0 {
+            f.bit_exact as f64 / f.fragments as f64
+        } else {
+            1.0
+        };
         (self.report, self.diff, self.fixed_frame, self.float_frame)
     }
 }

@@ -13,7 +13,12 @@ pub struct Frame {
 impl Frame {
     pub fn new(width: u32, height: u32, background: [u8; 4]) -> Self {
         let n = width as usize * height as usize;
-        Frame { width, height, rgba: vec![background; n], covered: vec![false; n] }
+        Frame {
+            width,
+            height,
+            rgba: vec![background; n],
+            covered: vec![false; n],
+        }
     }
 
     #[inline]

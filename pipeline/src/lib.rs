@@ -12,5 +12,7 @@ pub mod scene;
 
 pub use counters::Counters;
 pub use frame::Frame;
-pub use run::{fixed_replay, float_replay, FixedPipeline, FloatPipeline, Replay, ReplayResult, Stages};
+pub use run::{
+    fixed_replay, float_replay, FixedPipeline, FloatPipeline, Replay, ReplayResult, Stages,
+};
 pub use scene::{MaterialIn, PrimitiveIn, QuadIn, SceneData, SceneError, Sink};

@@ -52,14 +52,32 @@ impl Stages {
 
 /// Texture dimensions as the LOD stages need them.
 pub fn tex_dims(t: &Texture) -> TexDims {
-    TexDims { width: t.width(), height: t.height(), levels: t.level_count() }
+    TexDims {
+        width: t.width(),
+        height: t.height(),
+        levels: t.level_count(),
+    }
 }
 
 /// One texture filter: MIP selection plus sampling, in both number systems. Implementations
 /// are zero-sized; the pipeline is generic over them.
 pub trait Filter {
-    fn fixed(st: &Stages, tex: &Texture, wrap: Wrap, f: &FragmentUv<i64>, dims: TexDims, c: &mut Counters) -> [i64; 4];
-    fn float(st: &Stages, tex: &Texture, wrap: Wrap, f: &FragmentUv<f64>, dims: TexDims, c: &mut Counters) -> [f64; 4];
+    fn fixed(
+        st: &Stages,
+        tex: &Texture,
+        wrap: Wrap,
+        f: &FragmentUv<i64>,
+        dims: TexDims,
+        c: &mut Counters,
+    ) -> [i64; 4];
+    fn float(
+        st: &Stages,
+        tex: &Texture,
+        wrap: Wrap,
+        f: &FragmentUv<f64>,
+        dims: TexDims,
+        c: &mut Counters,
+    ) -> [f64; 4];
 }
 
 /// Isotropic trilinear: the LOD stage, then one trilinear probe.
@@ -71,17 +89,41 @@ pub struct Ewa;
 
 impl Filter for Trilinear {
     #[inline]
-    fn fixed(st: &Stages, tex: &Texture, wrap: Wrap, f: &FragmentUv<i64>, dims: TexDims, c: &mut Counters) -> [i64; 4] {
+    fn fixed(
+        st: &Stages,
+        tex: &Texture,
+        wrap: Wrap,
+        f: &FragmentUv<i64>,
+        dims: TexDims,
+        c: &mut Counters,
+    ) -> [i64; 4] {
         let lod = st.lod.run_fixed(f, dims, &mut c.saturations);
         c.lod.single_level += (lod.frac == 0) as u64;
         let before = c.sampler.work.probes;
-        let color = st.sampler.run_fixed(tex, wrap, f.u, f.v, &lod, &mut c.saturations, &mut c.sampler.work);
-        c.sampler.probe_histogram.record(c.sampler.work.probes - before);
+        let color = st.sampler.run_fixed(
+            tex,
+            wrap,
+            f.u,
+            f.v,
+            &lod,
+            &mut c.saturations,
+            &mut c.sampler.work,
+        );
+        c.sampler
+            .probe_histogram
+            .record(c.sampler.work.probes - before);
         color
     }
 
     #[inline]
-    fn float(st: &Stages, tex: &Texture, wrap: Wrap, f: &FragmentUv<f64>, dims: TexDims, c: &mut Counters) -> [f64; 4] {
+    fn float(
+        st: &Stages,
+        tex: &Texture,
+        wrap: Wrap,
+        f: &FragmentUv<f64>,
+        dims: TexDims,
+        c: &mut Counters,
+    ) -> [f64; 4] {
         let lod = st.lod.run_float(f, dims);
         c.lod.single_level += (lod.frac == 0.0) as u64;
         c.sampler.work.charge_trilinear(lod.frac != 0.0, 1);
@@ -92,48 +134,104 @@ impl Filter for Trilinear {
 
 impl Filter for Anisotropic {
     #[inline]
-    fn fixed(st: &Stages, tex: &Texture, wrap: Wrap, f: &FragmentUv<i64>, dims: TexDims, c: &mut Counters) -> [i64; 4] {
+    fn fixed(
+        st: &Stages,
+        tex: &Texture,
+        wrap: Wrap,
+        f: &FragmentUv<i64>,
+        dims: TexDims,
+        c: &mut Counters,
+    ) -> [i64; 4] {
         let sel = st.aniso.run_fixed(f, dims, &mut c.saturations);
         c.lod.single_level += (sel.lod.frac == 0) as u64;
         c.sampler.probe_histogram.record(sel.probes as u64);
-        st.probe.run_fixed(tex, wrap, f.u, f.v, &sel, &mut c.saturations, &mut c.sampler.work)
+        st.probe.run_fixed(
+            tex,
+            wrap,
+            f.u,
+            f.v,
+            &sel,
+            &mut c.saturations,
+            &mut c.sampler.work,
+        )
     }
 
     #[inline]
-    fn float(st: &Stages, tex: &Texture, wrap: Wrap, f: &FragmentUv<f64>, dims: TexDims, c: &mut Counters) -> [f64; 4] {
+    fn float(
+        st: &Stages,
+        tex: &Texture,
+        wrap: Wrap,
+        f: &FragmentUv<f64>,
+        dims: TexDims,
+        c: &mut Counters,
+    ) -> [f64; 4] {
         let sel = st.aniso.run_float(f, dims);
         c.lod.single_level += (sel.lod.frac == 0.0) as u64;
         c.sampler.probe_histogram.record(sel.probes as u64);
-        c.sampler.work.charge_trilinear(sel.lod.frac != 0.0, sel.probes as u64);
+        c.sampler
+            .work
+            .charge_trilinear(sel.lod.frac != 0.0, sel.probes as u64);
         float_probes(st.filter.kind, tex, wrap, f.u, f.v, &sel)
     }
 }
 
 impl Filter for Ewa {
-    fn fixed(_: &Stages, _: &Texture, _: Wrap, _: &FragmentUv<i64>, _: TexDims, _: &mut Counters) -> [i64; 4] {
+    fn fixed(
+        _: &Stages,
+        _: &Texture,
+        _: Wrap,
+        _: &FragmentUv<i64>,
+        _: TexDims,
+        _: &mut Counters,
+    ) -> [i64; 4] {
         unreachable!("fixed_replay refuses EWA before any fragment")
     }
 
     #[inline]
-    fn float(st: &Stages, tex: &Texture, wrap: Wrap, f: &FragmentUv<f64>, _: TexDims, _: &mut Counters) -> [f64; 4] {
+    fn float(
+        st: &Stages,
+        tex: &Texture,
+        wrap: Wrap,
+        f: &FragmentUv<f64>,
+        _: TexDims,
+        _: &mut Counters,
+    ) -> [f64; 4] {
         ewa_sample(tex, wrap, f, st.filter.ewa_max_anisotropy)
     }
 }
 
 /// Shared checks of incoming items, so every pipeline refuses the same inputs.
-pub(crate) fn check_primitive(scene: &SceneData, index: usize, p: &PrimitiveIn) -> Result<(), SceneError> {
+pub(crate) fn check_primitive(
+    scene: &SceneData,
+    index: usize,
+    p: &PrimitiveIn,
+) -> Result<(), SceneError> {
     if p.material as usize >= scene.materials.len() {
-        return Err(SceneError::BadMaterial { index, material: p.material, count: scene.materials.len() });
+        return Err(SceneError::BadMaterial {
+            index,
+            material: p.material,
+            count: scene.materials.len(),
+        });
     }
     Ok(())
 }
 
 pub(crate) fn check_quad(scene: &SceneData, prims: usize, q: &QuadIn) -> Result<(), SceneError> {
     if q.primitive as usize >= prims {
-        return Err(SceneError::BadPrimitive { x: q.x, y: q.y, primitive: q.primitive, count: prims });
+        return Err(SceneError::BadPrimitive {
+            x: q.x,
+            y: q.y,
+            primitive: q.primitive,
+            count: prims,
+        });
     }
     if q.x >= scene.width || q.y >= scene.height {
-        return Err(SceneError::OutsideFrame { x: q.x, y: q.y, width: scene.width, height: scene.height });
+        return Err(SceneError::OutsideFrame {
+            x: q.x,
+            y: q.y,
+            width: scene.width,
+            height: scene.height,
+        });
     }
     Ok(())
 }
@@ -160,19 +258,29 @@ pub trait Replay: Sink {
 }
 
 /// The fixed-point texture unit for the model's filter, chosen once.
-pub fn fixed_replay<'a>(stages: &'a Stages, scene: &'a SceneData) -> Result<Box<dyn Replay + 'a>, SceneError> {
+pub fn fixed_replay<'a>(
+    stages: &'a Stages,
+    scene: &'a SceneData,
+) -> Result<Box<dyn Replay + 'a>, SceneError> {
     Ok(match stages.filter.kind {
         FilterKind::Trilinear => Box::new(FixedPipeline::<Trilinear>::new(stages, scene)?),
-        FilterKind::Footprint | FilterKind::Ext => Box::new(FixedPipeline::<Anisotropic>::new(stages, scene)?),
+        FilterKind::Footprint | FilterKind::Ext => {
+            Box::new(FixedPipeline::<Anisotropic>::new(stages, scene)?)
+        }
         FilterKind::Ewa => return Err(SceneError::NoFixedModel { filter: "ewa" }),
     })
 }
 
 /// The float reference for the model's filter, chosen once.
-pub fn float_replay<'a>(stages: &'a Stages, scene: &'a SceneData) -> Result<Box<dyn Replay + 'a>, SceneError> {
+pub fn float_replay<'a>(
+    stages: &'a Stages,
+    scene: &'a SceneData,
+) -> Result<Box<dyn Replay + 'a>, SceneError> {
     Ok(match stages.filter.kind {
         FilterKind::Trilinear => Box::new(FloatPipeline::<Trilinear>::new(stages, scene)?),
-        FilterKind::Footprint | FilterKind::Ext => Box::new(FloatPipeline::<Anisotropic>::new(stages, scene)?),
+        FilterKind::Footprint | FilterKind::Ext => {
+            Box::new(FloatPipeline::<Anisotropic>::new(stages, scene)?)
+        }
         FilterKind::Ewa => Box::new(FloatPipeline::<Ewa>::new(stages, scene)?),
     })
 }
@@ -204,7 +312,10 @@ impl<'a, F: Filter> FixedPipeline<'a, F> {
 impl<F: Filter> Sink for FixedPipeline<'_, F> {
     fn primitive(&mut self, p: &PrimitiveIn) -> Result<(), SceneError> {
         check_primitive(self.scene, self.prims.len(), p)?;
-        let planes = self.stages.setup.run_fixed(&p.setup, &mut self.counters.saturations);
+        let planes = self
+            .stages
+            .setup
+            .run_fixed(&p.setup, &mut self.counters.saturations);
         self.counters.setup.primitives += 1;
         self.counters.setup.rejected += planes.rejected as u64;
         self.prims.push((planes, p.material));
@@ -243,7 +354,11 @@ impl<F: Filter> Sink for FixedPipeline<'_, F> {
 
 impl<F: Filter> Replay for FixedPipeline<'_, F> {
     fn finish(self: Box<Self>) -> ReplayResult {
-        ReplayResult { frame: self.frame, counters: self.counters, color: None }
+        ReplayResult {
+            frame: self.frame,
+            counters: self.counters,
+            color: None,
+        }
     }
 }
 
@@ -317,6 +432,10 @@ impl<F: Filter> Sink for FloatPipeline<'_, F> {
 
 impl<F: Filter> Replay for FloatPipeline<'_, F> {
     fn finish(self: Box<Self>) -> ReplayResult {
-        ReplayResult { frame: self.frame, counters: self.counters, color: Some(self.color) }
+        ReplayResult {
+            frame: self.frame,
+            counters: self.counters,
+            color: Some(self.color),
+        }
     }
 }

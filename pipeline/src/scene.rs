@@ -42,22 +42,44 @@ pub struct QuadIn {
 #[derive(Debug, thiserror::Error, PartialEq)]
 pub enum SceneError {
     #[error("material {material} refers to texture {texture}, but there are only {count}")]
-    BadTexture { material: usize, texture: usize, count: usize },
+    BadTexture {
+        material: usize,
+        texture: usize,
+        count: usize,
+    },
     #[error("quad at ({x}, {y}) refers to primitive {primitive}, but only {count} were received")]
-    BadPrimitive { x: u32, y: u32, primitive: u32, count: usize },
+    BadPrimitive {
+        x: u32,
+        y: u32,
+        primitive: u32,
+        count: usize,
+    },
     #[error("primitive {index} uses material {material}, but there are only {count}")]
-    BadMaterial { index: usize, material: u16, count: usize },
+    BadMaterial {
+        index: usize,
+        material: u16,
+        count: usize,
+    },
     #[error("the `{filter}` filter has no fixed-point model; replay it with --reference")]
     NoFixedModel { filter: &'static str },
     #[error("quad at ({x}, {y}) lies outside the {width}x{height} frame")]
-    OutsideFrame { x: u32, y: u32, width: u32, height: u32 },
+    OutsideFrame {
+        x: u32,
+        y: u32,
+        width: u32,
+        height: u32,
+    },
 }
 
 impl SceneData {
     pub fn validate(&self) -> Result<(), SceneError> {
         for (i, m) in self.materials.iter().enumerate() {
             if m.texture >= self.textures.len() {
-                return Err(SceneError::BadTexture { material: i, texture: m.texture, count: self.textures.len() });
+                return Err(SceneError::BadTexture {
+                    material: i,
+                    texture: m.texture,
+                    count: self.textures.len(),
+                });
             }
         }
         Ok(())

@@ -32,11 +32,18 @@ pub struct CompareOutput {
 
 pub fn compare(job: &TraceJob, model: &ModelConfig) -> Result<CompareOutput> {
     let h = &job.header;
-    let stages = Stages::new(model, h.width, h.height).map_err(anyhow::Error::msg).context("building the model")?;
+    let stages = Stages::new(model, h.width, h.height)
+        .map_err(anyhow::Error::msg)
+        .context("building the model")?;
     let mut c = Comparer::new(&stages, &job.scene, &model.name)?;
     job.run(&mut c)?;
     let (report, diff, fixed, float) = c.finish();
-    Ok(CompareOutput { report, diff, fixed, float })
+    Ok(CompareOutput {
+        report,
+        diff,
+        fixed,
+        float,
+    })
 }
 
 /// A difference image: grey = |fixed − float| × 32 levels (saturating), black where equal.
@@ -54,8 +61,14 @@ fn pct(x: f64) -> String {
 
 /// The human table: one row per signal, then the final colour.
 pub fn print_report(r: &CompareReport) {
-    println!("compare with model `{}`: {} primitives, {} fragments", r.model, r.primitives, r.final_color.fragments);
-    println!("  {:<18} {:>10} {:>12} {:>10} {:>10} {:>10} {:>9} {:>11}", "signal", "values", "bit-exact", "max ULP", "in bound", "saturated", "flips", "unexplained");
+    println!(
+        "compare with model `{}`: {} primitives, {} fragments",
+        r.model, r.primitives, r.final_color.fragments
+    );
+    println!(
+        "  {:<18} {:>10} {:>12} {:>10} {:>10} {:>10} {:>9} {:>11}",
+        "signal", "values", "bit-exact", "max ULP", "in bound", "saturated", "flips", "unexplained"
+    );
     for s in &r.signals {
         println!(
             "  {:<18} {:>10} {:>12} {:>10} {:>10} {:>10} {:>9} {:>11}",
@@ -80,8 +93,15 @@ pub fn print_report(r: &CompareReport) {
         r.probe_count_flips
     );
     if !f.first_divergence.is_empty() {
-        let d: Vec<_> = f.first_divergence.iter().map(|(k, v)| format!("{k} {v}")).collect();
-        println!("  first diverging stage of mismatching fragments: {}", d.join(", "));
+        let d: Vec<_> = f
+            .first_divergence
+            .iter()
+            .map(|(k, v)| format!("{k} {v}"))
+            .collect();
+        println!(
+            "  first diverging stage of mismatching fragments: {}",
+            d.join(", ")
+        );
     }
     for e in r.unexplained_examples.iter().take(5) {
         println!(

@@ -1,6 +1,7 @@
-//! `texsim demo [--out DIR]`: the main job on the built-in checker-plane scene. Records it,
-//! renders the ground truth, compares every preset's fixed-point model with the float reference,
-//! and writes images, reports and a summary table.
+//! `texsim demo [--out DIR]`: the main job. Records the built-in scenes, renders their ground
+//! truth, compares every preset's fixed-point model with the float reference on checker-plane,
+//! measures every filter against the truth on checker-plane and puzzle, and writes images,
+//! reports and a summary table (stdout and `summary.md`).
 
 use std::fmt::Write as _;
 use std::path::Path;
@@ -8,16 +9,29 @@ use std::time::Duration;
 
 use anyhow::{Context, Result};
 use indicatif::{ProgressBar, ProgressStyle};
-use texsim_models::config::{preset, PRESETS};
+use texsim_models::config::{preset, FilterKind, PRESETS};
+use texsim_pipeline::Frame;
 
-use super::compare::{compare, diff_image, print_report, CompareFile};
+use super::compare::{compare, diff_image, CompareFile};
 use super::replay::{frame_quality, replay};
 use super::{load_scene, write_json};
-use crate::images::{write_png, write_rgba8};
-use crate::replay::TraceJob;
-use crate::truth::TruthOptions;
+use crate::images::{labelled_column, write_png, write_rgba8};
+use crate::replay::{with_filter, TraceJob};
+use crate::truth::{TruthImage, TruthOptions};
 
-const SCENE: &str = "checker-plane";
+/// The filters the demo measures: (label, kind, probe cap).
+const FILTERS: &[(&str, FilterKind, u32)] = &[
+    ("trilinear", FilterKind::Trilinear, 1),
+    ("footprint-2", FilterKind::Footprint, 2),
+    ("footprint-4", FilterKind::Footprint, 4),
+    ("footprint-8", FilterKind::Footprint, 8),
+    ("footprint-16", FilterKind::Footprint, 16),
+    ("ext-16", FilterKind::Ext, 16),
+    ("ewa", FilterKind::Ewa, 16),
+];
+
+/// The preset the filter comparison runs at.
+const FILTER_PRESET: &str = "d3d11";
 
 fn step(msg: &str) -> ProgressBar {
     let pb = ProgressBar::new_spinner();
@@ -27,49 +41,70 @@ fn step(msg: &str) -> ProgressBar {
     pb
 }
 
-/// Runs the demo; returns false when some mismatch was unexplained.
-pub fn demo(out: &Path) -> Result<bool> {
-    std::fs::create_dir_all(out).with_context(|| format!("cannot create {}", out.display()))?;
-    let scene = load_scene(SCENE)?;
-    let trace = out.join(format!("{SCENE}.trace"));
+/// A recorded scene with its truth.
+struct Prepared {
+    name: &'static str,
+    job: TraceJob,
+    truth: TruthImage,
+}
 
-    let pb = step("recording the checker-plane scene");
+fn prepare(name: &'static str, out: &Path) -> Result<Prepared> {
+    let scene = load_scene(name)?;
+    let trace = out.join(format!("{name}.trace"));
+    let pb = step(&format!("recording {name}"));
     let (prims, quads) = super::record::record_scene(&scene, &trace, None)?;
-    pb.finish_with_message(format!("recorded {} ({prims} primitives, {quads} quads)", trace.display()));
-
-    let pb = step("rendering the supersampled ground truth");
-    let opts = TruthOptions::default();
-    let truth = super::truth::truth(&scene, &opts)?;
-    super::truth::write_truth(&truth, &out.join("truth.exr"), Some(&out.join("truth.png")))?;
     pb.finish_with_message(format!(
-        "ground truth: {} samples, up to {} per pixel",
+        "recorded {} ({prims} primitives, {quads} quads)",
+        trace.display()
+    ));
+    let pb = step(&format!("rendering the ground truth of {name}"));
+    let truth = super::truth::truth(&scene, &TruthOptions::default())?;
+    super::truth::write_truth(
+        &truth,
+        &out.join(format!("{name}-truth.exr")),
+        Some(&out.join(format!("{name}-truth.png"))),
+    )?;
+    pb.finish_with_message(format!(
+        "ground truth of {name}: {} samples, up to {} per pixel",
         truth.samples_total, truth.samples_max_per_pixel
     ));
+    Ok(Prepared {
+        name,
+        job: TraceJob::open(&trace)?,
+        truth,
+    })
+}
 
-    let job = TraceJob::open(&trace)?;
-    let mut table = String::new();
-    writeln!(table, "| model | final colour bit-exact | unexplained | decision flips | arithmetic | max colour ULP | PSNR vs truth (dB) | horizon band (dB) | texel reads / fragment |")?;
-    writeln!(table, "|---|---|---|---|---|---|---|---|---|")?;
-    let mut all_explained = true;
+/// The preset table: every preset's fixed-point model against the float reference.
+fn preset_table(p: &Prepared, out: &Path, all_explained: &mut bool) -> Result<String> {
+    let mut t = String::new();
+    writeln!(t, "| model | filter | final colour bit-exact | unexplained | decision flips | arithmetic | max colour ULP | PSNR vs truth (dB) | horizon band (dB) | texel reads / fragment |")?;
+    writeln!(t, "|---|---|---|---|---|---|---|---|---|---|")?;
     let mut float_row = None;
     for (name, _) in PRESETS {
         let model = preset(name).expect("preset");
-        let pb = step(&format!("comparing `{name}` with the float reference"));
-        let cmp = compare(&job, &model)?;
+        let pb = step(&format!(
+            "comparing `{name}` with the float reference on {}",
+            p.name
+        ));
+        let cmp = compare(&p.job, &model)?;
         pb.finish_and_clear();
-        print_report(&cmp.report);
-        all_explained &= cmp.report.all_explained();
-        let fq = frame_quality(&cmp.fixed, &truth.rgba);
-        let flq = frame_quality(&cmp.float, &truth.rgba);
-        write_png(&out.join(format!("fixed-{name}.png")), &cmp.fixed)?;
+        *all_explained &= cmp.report.all_explained();
+        let fq = frame_quality(&cmp.fixed, &p.truth.rgba);
+        let flq = frame_quality(&cmp.float, &p.truth.rgba);
+        write_png(
+            &out.join(format!("{}-fixed-{name}.png", p.name)),
+            &cmp.fixed,
+        )?;
         let (w, h, d) = diff_image(cmp.fixed.width, cmp.fixed.height, &cmp.diff);
-        write_rgba8(&out.join(format!("diff-{name}.png")), w, h, d)?;
+        write_rgba8(&out.join(format!("{}-diff-{name}.png", p.name)), w, h, d)?;
         let r = &cmp.report;
         let frags = r.fixed_counters.sampler.fragments.max(1) as f64;
         let color = r.signal("sampler.color").map(|s| s.max_ulp).unwrap_or(0.0);
         writeln!(
-            table,
-            "| {name} | {:.4}% | {} | {} | {} | {} | {:.2} | {:.2} | {:.2} |",
+            t,
+            "| {name} | {:?} | {:.4}% | {} | {} | {} | {} | {:.2} | {:.2} | {:.2} |",
+            model.filter.kind,
             100.0 * r.final_color.bit_exact_share,
             r.final_color.unexplained,
             r.final_color.decision_flip,
@@ -79,26 +114,128 @@ pub fn demo(out: &Path) -> Result<bool> {
             fq.horizon_band.psnr_db,
             r.fixed_counters.sampler.work.texel_reads as f64 / frags
         )?;
-        if float_row.is_none() {
-            write_png(&out.join("float.png"), &cmp.float)?;
-            float_row = Some(format!("| float reference | — | — | — | — | — | {:.2} | {:.2} | — |", flq.whole.psnr_db, flq.horizon_band.psnr_db));
+        if model.filter.kind == FilterKind::Trilinear && float_row.is_none() {
+            write_png(&out.join(format!("{}-float.png", p.name)), &cmp.float)?;
+            float_row = Some(format!(
+                "| float reference | Trilinear | — | — | — | — | — | {:.2} | {:.2} | — |",
+                flq.whole.psnr_db, flq.horizon_band.psnr_db
+            ));
         }
-        let file = CompareFile { trace: trace.display().to_string(), report: cmp.report, fixed_vs_truth: Some(fq), float_vs_truth: Some(flq) };
-        write_json(&out.join(format!("compare-{name}.json")), &file)?;
+        let file = CompareFile {
+            trace: p.job.path.display().to_string(),
+            report: cmp.report,
+            fixed_vs_truth: Some(fq),
+            float_vs_truth: Some(flq),
+        };
+        write_json(&out.join(format!("{}-compare-{name}.json", p.name)), &file)?;
     }
-    writeln!(table, "{}", float_row.unwrap_or_default())?;
+    writeln!(t, "{}", float_row.unwrap_or_default())?;
+    Ok(t)
+}
+
+/// The filter table of one scene; returns it and the fixed frames by filter label.
+fn filter_table(
+    p: &Prepared,
+    out: &Path,
+    all_explained: &mut bool,
+) -> Result<(String, Vec<(String, Frame, f64)>)> {
+    let mut t = String::new();
+    writeln!(t, "| filter | fixed vs truth (dB) | horizon band (dB) | float band (dB) | fixed − float in band (dB) | probes / fragment | texel reads / fragment | unexplained |")?;
+    writeln!(t, "|---|---|---|---|---|---|---|---|")?;
+    let mut frames = Vec::new();
+    for &(label, kind, probes) in FILTERS {
+        let model = with_filter(preset(FILTER_PRESET).expect("preset"), kind, Some(probes))?;
+        let pb = step(&format!("{}: {label}", p.name));
+        if kind == FilterKind::Ewa {
+            let (frame, stats) = replay(&p.job, &model, true)?;
+            pb.finish_and_clear();
+            let q = frame_quality(&frame, &p.truth.rgba);
+            let _ = stats;
+            writeln!(
+                t,
+                "| {label} (float only) | {:.2} | {:.2} | {:.2} | — | — | — | — |",
+                q.whole.psnr_db, q.horizon_band.psnr_db, q.horizon_band.psnr_db
+            )?;
+            write_png(&out.join(format!("{}-{label}.png", p.name)), &frame)?;
+            frames.push((label.to_string(), frame, q.whole.psnr_db));
+            continue;
+        }
+        let cmp = compare(&p.job, &model)?;
+        pb.finish_and_clear();
+        *all_explained &= cmp.report.all_explained();
+        let fq = frame_quality(&cmp.fixed, &p.truth.rgba);
+        let flq = frame_quality(&cmp.float, &p.truth.rgba);
+        let c = &cmp.report.fixed_counters;
+        let frags = c.sampler.fragments.max(1) as f64;
+        writeln!(
+            t,
+            "| {label} | {:.2} | {:.2} | {:.2} | {:+.2} | {:.2} | {:.2} | {} |",
+            fq.whole.psnr_db,
+            fq.horizon_band.psnr_db,
+            flq.horizon_band.psnr_db,
+            fq.horizon_band.psnr_db - flq.horizon_band.psnr_db,
+            c.sampler.work.probes as f64 / frags,
+            c.sampler.work.texel_reads as f64 / frags,
+            cmp.report.final_color.unexplained
+        )?;
+        write_png(&out.join(format!("{}-{label}.png", p.name)), &cmp.fixed)?;
+        frames.push((label.to_string(), cmp.fixed, fq.whole.psnr_db));
+    }
+    Ok((t, frames))
+}
+
+/// Runs the demo; returns false when some mismatch was unexplained.
+pub fn demo(out: &Path) -> Result<bool> {
+    std::fs::create_dir_all(out).with_context(|| format!("cannot create {}", out.display()))?;
+    let checker = prepare("checker-plane", out)?;
+    let puzzle = prepare("puzzle", out)?;
+    let mut all_explained = true;
+
+    let presets = preset_table(&checker, out, &mut all_explained)?;
+    let (checker_filters, _) = filter_table(&checker, out, &mut all_explained)?;
+    let (puzzle_filters, frames) = filter_table(&puzzle, out, &mut all_explained)?;
+
+    // The puzzle solved: trilinear, footprint-16 and the truth, one under the other.
+    let pick = |label: &str| {
+        frames
+            .iter()
+            .find(|(l, _, _)| l == label)
+            .map(|(_, f, q)| (f, *q))
+    };
+    let ((tri, tri_db), (fp, fp_db)) = (
+        pick("trilinear").expect("trilinear ran"),
+        pick("footprint-16").expect("footprint-16 ran"),
+    );
+    let truth_bytes: Vec<u8> = puzzle
+        .truth
+        .rgba
+        .iter()
+        .flat_map(|p| p.map(|x| x.round_ties_even().clamp(0.0, 255.0) as u8))
+        .collect();
+    let (w, h) = (tri.width, tri.height);
+    let (cw, ch, col) = labelled_column(&[
+        (format!("TRILINEAR {tri_db:.1} DB"), w, h, tri.bytes()),
+        (format!("FOOTPRINT-16 {fp_db:.1} DB"), w, h, fp.bytes()),
+        ("TRUTH".to_string(), w, h, truth_bytes),
+    ]);
+    write_rgba8(&out.join("puzzle-solved.png"), cw, ch, col)?;
 
     // Stats of a plain replay at the D3D11 design point.
     let model = preset("d3d11").expect("preset");
-    let (frame, mut stats) = replay(&job, &model, false)?;
-    stats.quality = Some(frame_quality(&frame, &truth.rgba));
-    write_json(&out.join("stats-d3d11.json"), &stats)?;
+    let (frame, mut stats) = replay(&checker.job, &model, false)?;
+    stats.quality = Some(frame_quality(&frame, &checker.truth.rgba));
+    write_json(&out.join("checker-plane-stats-d3d11.json"), &stats)?;
 
     let summary = format!(
-        "# texsim demo: {SCENE}\n\nTrace `{}` ({}x{}, {prims} primitives, {quads} quads). Images: `truth.png`, `float.png`, `fixed-MODEL.png`, `diff-MODEL.png` (|fixed − float| × 32).\n\n{table}\nArithmetic error (fixed vs float) is in the first columns; algorithmic error (float vs truth) in the float reference row.\n",
-        trace.display(),
-        job.header.width,
-        job.header.height
+        "# texsim demo\n\n\
+         Scenes: `checker-plane` ({}x{}) and `puzzle` ({}x{}), recorded to `*.trace`, ground truth in `*-truth.png`.\n\n\
+         ## Every preset against the float reference (checker-plane)\n\n{presets}\n\
+         Arithmetic error (fixed vs float) is in the first columns; algorithmic error (float vs truth) in the float reference row.\n\n\
+         ## Filters against the truth at `{FILTER_PRESET}` widths: checker-plane\n\n{checker_filters}\n\
+         ## Filters against the truth at `{FILTER_PRESET}` widths: puzzle\n\n{puzzle_filters}\n\
+         `puzzle-solved.png` shows the secret writing with trilinear filtering, with footprint-16 and in the truth.\n\
+         The horizon band is the 15% of surface rows nearest the horizon.\n",
+        checker.job.header.width, checker.job.header.height, puzzle.job.header.width, puzzle.job.header.height
     );
     println!("\n{summary}");
     crate::atomic::write_atomic_bytes(&out.join("summary.md"), summary.as_bytes())?;

@@ -19,7 +19,8 @@ pub fn load_scene(spec: &str) -> Result<Scene> {
         return Scene::load(path).with_context(|| format!("scene {}", path.display()));
     }
     match builtin_scene(spec) {
-        Some(text) => Scene::from_toml_str(text, &builtin_dir()).with_context(|| format!("built-in scene `{spec}`")),
+        Some(text) => Scene::from_toml_str(text, &builtin_dir())
+            .with_context(|| format!("built-in scene `{spec}`")),
         None => anyhow::bail!(
             "scene `{spec}` is neither a file nor a built-in scene (built-in: {})",
             builtin_scene_names().join(", ")
@@ -29,7 +30,9 @@ pub fn load_scene(spec: &str) -> Result<Scene> {
 
 /// Where built-in scenes resolve their texture files: the repository's `traces/scenes`.
 pub fn builtin_dir() -> PathBuf {
-    Path::new(env!("CARGO_MANIFEST_DIR")).join("traces").join("scenes")
+    Path::new(env!("CARGO_MANIFEST_DIR"))
+        .join("traces")
+        .join("scenes")
 }
 
 /// Write a serializable value as pretty JSON, atomically.

@@ -29,13 +29,25 @@ pub struct ReplayStats {
 }
 
 /// Replay a trace through one model; returns the frame and its stats.
-pub fn replay(job: &TraceJob, model: &ModelConfig, reference: bool) -> Result<(Frame, ReplayStats)> {
+pub fn replay(
+    job: &TraceJob,
+    model: &ModelConfig,
+    reference: bool,
+) -> Result<(Frame, ReplayStats)> {
     let h = &job.header;
-    let stages = Stages::new(model, h.width, h.height).map_err(anyhow::Error::msg).context("building the model")?;
+    let stages = Stages::new(model, h.width, h.height)
+        .map_err(anyhow::Error::msg)
+        .context("building the model")?;
     let start = Instant::now();
-    let mut pipeline = if reference { float_replay(&stages, &job.scene)? } else { fixed_replay(&stages, &job.scene)? };
+    let mut pipeline = if reference {
+        float_replay(&stages, &job.scene)?
+    } else {
+        fixed_replay(&stages, &job.scene)?
+    };
     job.run(pipeline.as_mut())?;
-    let ReplayResult { frame, counters, .. } = pipeline.finish();
+    let ReplayResult {
+        frame, counters, ..
+    } = pipeline.finish();
     let frags = counters.sampler.fragments.max(1) as f64;
     let stats = ReplayStats {
         trace: job.path.display().to_string(),
@@ -56,9 +68,15 @@ pub fn replay(job: &TraceJob, model: &ModelConfig, reference: bool) -> Result<(F
 pub fn load_truth(path: &Path, width: u32, height: u32) -> Result<Vec<[f64; 4]>> {
     let (w, h, data) = crate::images::read_rgba32f(path)?;
     if (w, h) != (width, height) {
-        anyhow::bail!("truth {} is {w}x{h}, the trace is {width}x{height}", path.display());
+        anyhow::bail!(
+            "truth {} is {w}x{h}, the trace is {width}x{height}",
+            path.display()
+        );
     }
-    Ok(data.chunks_exact(4).map(|c| [c[0], c[1], c[2], c[3]].map(|x| x as f64 * 255.0)).collect())
+    Ok(data
+        .chunks_exact(4)
+        .map(|c| [c[0], c[1], c[2], c[3]].map(|x| x as f64 * 255.0))
+        .collect())
 }
 
 /// Quality of a frame against a truth image.
@@ -69,20 +87,47 @@ pub fn frame_quality(frame: &Frame, truth: &[[f64; 4]]) -> QualityReport {
 /// A short human summary of a replay.
 pub fn print_summary(s: &ReplayStats) {
     let c = &s.counters;
-    println!("replay {} ({}x{}) with model `{}` [{}]", s.trace, s.resolution[0], s.resolution[1], s.model, s.mode);
-    println!("  primitives {:>10}   rejected {:>8}", c.setup.primitives, c.setup.rejected);
-    println!("  quads      {:>10}   helper pixels {:>8}", c.interp.quads, c.interp.helper_pixels);
-    println!("  fragments  {:>10}   single-level {:>9}", c.sampler.fragments, c.lod.single_level);
-    println!("  probes     {:>10}   ({:.2} per fragment)", c.sampler.work.probes, s.probes_per_fragment);
-    println!("  bilinear   {:>10}   texel reads {:>10} ({:.2} per fragment)", c.sampler.work.bilinear_samples, c.sampler.work.texel_reads, s.texel_reads_per_fragment);
+    println!(
+        "replay {} ({}x{}) with model `{}` [{}]",
+        s.trace, s.resolution[0], s.resolution[1], s.model, s.mode
+    );
+    println!(
+        "  primitives {:>10}   rejected {:>8}",
+        c.setup.primitives, c.setup.rejected
+    );
+    println!(
+        "  quads      {:>10}   helper pixels {:>8}",
+        c.interp.quads, c.interp.helper_pixels
+    );
+    println!(
+        "  fragments  {:>10}   single-level {:>9}",
+        c.sampler.fragments, c.lod.single_level
+    );
+    println!(
+        "  probes     {:>10}   ({:.2} per fragment)",
+        c.sampler.work.probes, s.probes_per_fragment
+    );
+    println!(
+        "  bilinear   {:>10}   texel reads {:>10} ({:.2} per fragment)",
+        c.sampler.work.bilinear_samples, c.sampler.work.texel_reads, s.texel_reads_per_fragment
+    );
     let sats = c.saturations.named();
     if sats.is_empty() {
         println!("  saturations: none");
     } else {
-        println!("  saturations: {}", sats.iter().map(|(n, v)| format!("{n} {v}")).collect::<Vec<_>>().join(", "));
+        println!(
+            "  saturations: {}",
+            sats.iter()
+                .map(|(n, v)| format!("{n} {v}"))
+                .collect::<Vec<_>>()
+                .join(", ")
+        );
     }
     if let Some(q) = &s.quality {
-        println!("  vs truth: PSNR {:.2} dB (horizon band {:.2} dB), mean error {:.3}", q.whole.psnr_db, q.horizon_band.psnr_db, q.whole.mean_abs_error);
+        println!(
+            "  vs truth: PSNR {:.2} dB (horizon band {:.2} dB), mean error {:.3}",
+            q.whole.psnr_db, q.horizon_band.psnr_db, q.whole.mean_abs_error
+        );
     }
     println!("  wall time {:.3} s", s.wall_seconds);
 }

@@ -20,10 +20,18 @@ pub fn convergence(scene: &Scene, opts: &TruthOptions) -> Result<(f64, f64)> {
 
 /// Write the truth as EXR (levels / 255, so it displays as the PNGs do) and optionally PNG.
 pub fn write_truth(t: &TruthImage, exr: &Path, png: Option<&Path>) -> Result<()> {
-    let data: Vec<f32> = t.rgba.iter().flat_map(|p| p.map(|x| (x / 255.0) as f32)).collect();
+    let data: Vec<f32> = t
+        .rgba
+        .iter()
+        .flat_map(|p| p.map(|x| (x / 255.0) as f32))
+        .collect();
     crate::images::write_exr(exr, t.width, t.height, data)?;
     if let Some(png) = png {
-        let bytes = t.rgba.iter().flat_map(|p| p.map(|x| x.round_ties_even().clamp(0.0, 255.0) as u8)).collect();
+        let bytes = t
+            .rgba
+            .iter()
+            .flat_map(|p| p.map(|x| x.round_ties_even().clamp(0.0, 255.0) as u8))
+            .collect();
         crate::images::write_rgba8(png, t.width, t.height, bytes)?;
     }
     Ok(())

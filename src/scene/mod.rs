@@ -5,7 +5,7 @@
 //! primitives and fragment quads.
 
 pub mod camera;
-mod font;
+pub(crate) mod font;
 mod format;
 pub mod raster;
 mod record;
@@ -114,7 +114,10 @@ impl Scene {
 
 /// The built-in scenes, by name (`traces/scenes/<name>.toml`).
 const BUILTIN: &[(&str, &str)] = &[
-    ("checker-plane", include_str!("../../traces/scenes/checker-plane.toml")),
+    (
+        "checker-plane",
+        include_str!("../../traces/scenes/checker-plane.toml"),
+    ),
     ("puzzle", include_str!("../../traces/scenes/puzzle.toml")),
 ];
 

@@ -54,17 +54,24 @@ impl TextureSpec {
                 check_size(*size)?;
                 let glyphs = text
                     .chars()
-                    .map(|c| super::font::glyph(c).with_context(|| format!("text: the built-in font has no glyph for {c:?}")))
+                    .map(|c| {
+                        super::font::glyph(c).with_context(|| {
+                            format!("text: the built-in font has no glyph for {c:?}")
+                        })
+                    })
                     .collect::<Result<Vec<_>>>()?;
                 let [sx, sy] = *scale;
                 if sx == 0 || sy == 0 {
                     bail!("text: scale = [{sx}, {sy}] is invalid (expected >= 1 on each axis)");
                 }
                 let [w, h] = *size;
-                let text_w = (glyphs.len() as u64 * super::font::ADVANCE as u64).saturating_sub(1) * sx as u64;
+                let text_w = (glyphs.len() as u64 * super::font::ADVANCE as u64).saturating_sub(1)
+                    * sx as u64;
                 let text_h = super::font::GLYPH_H as u64 * sy as u64;
                 if text_w > w as u64 || text_h > h as u64 {
-                    bail!("text: {text_w}x{text_h} texels of writing do not fit the {w}x{h} texture");
+                    bail!(
+                        "text: {text_w}x{text_h} texels of writing do not fit the {w}x{h} texture"
+                    );
                 }
                 let (x0, y0) = ((w as u64 - text_w) / 2, (h as u64 - text_h) / 2);
                 let texels = (0..h as u64)
@@ -72,7 +79,12 @@ impl TextureSpec {
                         let glyphs = &glyphs;
                         (0..w as u64).map(move |x| {
                             let inside = x >= x0 && y >= y0 && x < x0 + text_w && y < y0 + text_h;
-                            let ink = inside && super::font::text_pixel(glyphs, ((x - x0) / sx as u64) as u32, ((y - y0) / sy as u64) as u32);
+                            let ink = inside
+                                && super::font::text_pixel(
+                                    glyphs,
+                                    ((x - x0) / sx as u64) as u32,
+                                    ((y - y0) / sy as u64) as u32,
+                                );
                             colors[ink as usize]
                         })
                     })

@@ -118,8 +118,13 @@ fn describe_source(spec: &TextureSpec) -> String {
         TextureSpec::Constant { size, color } => {
             format!("constant {}×{} #{}", size[0], size[1], rgba_hex(*color))
         }
-        TextureSpec::Text { size, text, scale, .. } => {
-            format!("text {}×{} {text:?}, font pixel {}×{} texels", size[0], size[1], scale[0], scale[1])
+        TextureSpec::Text {
+            size, text, scale, ..
+        } => {
+            format!(
+                "text {}×{} {text:?}, font pixel {}×{} texels",
+                size[0], size[1], scale[0], scale[1]
+            )
         }
     }
 }

@@ -48,14 +48,14 @@ fn runner(seed: u8) -> TestRunner {
 #[test]
 fn round_shift_matches_exact_rationals() {
     let mut r = runner(1);
-    r.run(
-        &(any::<i64>(), 1u32..70, 0usize..3),
-        |(raw, k, m)| {
-            let mode = [Rounding::Truncate, Rounding::HalfUp, Rounding::HalfEven][m];
-            prop_assert_eq!(round_shift(raw as i128, k, mode), expected(raw as i128, k, mode));
-            Ok(())
-        },
-    )
+    r.run(&(any::<i64>(), 1u32..70, 0usize..3), |(raw, k, m)| {
+        let mode = [Rounding::Truncate, Rounding::HalfUp, Rounding::HalfEven][m];
+        prop_assert_eq!(
+            round_shift(raw as i128, k, mode),
+            expected(raw as i128, k, mode)
+        );
+        Ok(())
+    })
     .unwrap();
 }
 
@@ -93,7 +93,10 @@ fn requantize_rounds_then_fits() {
     let mut n = 0;
     // 1.53125 = 49/32 at 5 frac bits → 24.5/16 → 24 (half-even) or 25 (half-up).
     assert_eq!(f.requantize(49, 5, &mut n), 24);
-    assert_eq!(f.with_rounding(Rounding::HalfUp).requantize(49, 5, &mut n), 25);
+    assert_eq!(
+        f.with_rounding(Rounding::HalfUp).requantize(49, 5, &mut n),
+        25
+    );
     // Widening is exact.
     assert_eq!(f.requantize(3, 1, &mut n), 24);
     assert_eq!(n, 0);
@@ -105,7 +108,11 @@ fn requantize_rounds_then_fits() {
 #[test]
 fn validation_names_the_field_and_range() {
     let e = Format::new(10, 70, true).validate().unwrap_err();
-    assert!(e.0.contains("frac_bits = 70") && e.0.contains("0..=62"), "{}", e.0);
+    assert!(
+        e.0.contains("frac_bits = 70") && e.0.contains("0..=62"),
+        "{}",
+        e.0
+    );
     let e = Format::new(40, 30, true).validate().unwrap_err();
     assert!(e.0.contains("int_bits + frac_bits = 70"), "{}", e.0);
     assert!(Format::new(0, 0, false).validate().is_err());
@@ -161,16 +168,32 @@ fn div_round_matches_exact_rationals() {
         // Compare with the shift-based rounding when den is a power of two, and with the
         // nearest-integer definition otherwise.
         let lo = (num as i128).div_euclid(den as i128);
-        let (d_lo, d_hi) = (num as i128 - lo * den as i128, (lo + 1) * den as i128 - num as i128);
+        let (d_lo, d_hi) = (
+            num as i128 - lo * den as i128,
+            (lo + 1) * den as i128 - num as i128,
+        );
         let want = match mode {
             Rounding::Truncate => lo,
-            Rounding::HalfUp => if d_hi <= d_lo { lo + 1 } else { lo },
-            Rounding::HalfEven => if d_hi < d_lo || (d_hi == d_lo && lo.rem_euclid(2) == 1) { lo + 1 } else { lo },
+            Rounding::HalfUp => {
+                if d_hi <= d_lo {
+                    lo + 1
+                } else {
+                    lo
+                }
+            }
+            Rounding::HalfEven => {
+                if d_hi < d_lo || (d_hi == d_lo && lo.rem_euclid(2) == 1) {
+                    lo + 1
+                } else {
+                    lo
+                }
+            }
         };
         prop_assert_eq!(got, want);
         if (den as u64).is_power_of_two() {
             prop_assert_eq!(got, round_shift(num as i128, den.trailing_zeros(), mode));
         }
         Ok(())
-    }).unwrap();
+    })
+    .unwrap();
 }

@@ -73,13 +73,22 @@ impl AnisoUnit {
     fn count(&self, covers: impl Fn(i128) -> bool) -> u32 {
         let mut n = 1u32;
         while n < self.max_probes && !covers(n as i128) {
-            n = if self.kind == FilterKind::Ext { n + 1 } else { n * 2 };
+            n = if self.kind == FilterKind::Ext {
+                n + 1
+            } else {
+                n * 2
+            };
         }
         n.min(self.max_probes)
     }
 
     /// The fixed-point kernel.
-    pub fn run_fixed(&self, f: &FragmentUv<i64>, tex: TexDims, sat: &mut Saturations) -> AnisoOut<i64> {
+    pub fn run_fixed(
+        &self,
+        f: &FragmentUv<i64>,
+        tex: TexDims,
+        sat: &mut Saturations,
+    ) -> AnisoOut<i64> {
         let lod = &self.lod;
         let [ux, vx, uy, vy] = lod.texel_derivs(f, tex, sat);
         let sx = lod.squared(ux * ux + vx * vx, sat);
@@ -114,14 +123,26 @@ impl AnisoUnit {
             other => other,
         };
         let lod_out = lod.finish(lambda, tex, sat);
-        let major = if x_major { [f.dudx, f.dvdx] } else { [f.dudy, f.dvdy] };
+        let major = if x_major {
+            [f.dudx, f.dvdx]
+        } else {
+            [f.dudy, f.dvdy]
+        };
         let div = step_divisor(self.kind, probes);
         let (df, sf) = (self.deriv_in.frac_bits, self.step.frac_bits);
         let half_step = major.map(|m| {
-            let q = if sf >= df { div_round((m as i128) << (sf - df), div, self.step.rounding) } else { div_round(m as i128, div << (df - sf), self.step.rounding) };
+            let q = if sf >= df {
+                div_round((m as i128) << (sf - df), div, self.step.rounding)
+            } else {
+                div_round(m as i128, div << (df - sf), self.step.rounding)
+            };
             self.step.fit(q, sat.slot(Signal::LodProbeStep))
         });
-        AnisoOut { lod: lod_out, probes, half_step }
+        AnisoOut {
+            lod: lod_out,
+            probes,
+            half_step,
+        }
     }
 
     /// log2 N at the unclamped-λ resolution: exact for powers of two, the log2 unit otherwise.
@@ -153,14 +174,30 @@ impl AnisoUnit {
                 MinorAxis::Shorter => self.count(|n| (n * n) as f64 * pmin2 >= pmax2),
             }
         };
-        let lod = float_finish(&self.lod.cfg, 0.5 * pmax2.log2() - (probes as f64).log2(), tex);
-        let major = if x_major { [f.dudx, f.dvdx] } else { [f.dudy, f.dvdy] };
+        let lod = float_finish(
+            &self.lod.cfg,
+            0.5 * pmax2.log2() - (probes as f64).log2(),
+            tex,
+        );
+        let major = if x_major {
+            [f.dudx, f.dvdx]
+        } else {
+            [f.dudy, f.dvdy]
+        };
         let div = step_divisor(self.kind, probes) as f64;
-        AnisoOut { lod, probes, half_step: major.map(|m| m / div) }
+        AnisoOut {
+            lod,
+            probes,
+            half_step: major.map(|m| m / div),
+        }
     }
 
     pub fn to_f64(&self, a: &AnisoOut<i64>) -> AnisoOut<f64> {
-        AnisoOut { lod: self.lod.to_f64(&a.lod), probes: a.probes, half_step: a.half_step.map(|s| self.step.to_f64(s)) }
+        AnisoOut {
+            lod: self.lod.to_f64(&a.lod),
+            probes: a.probes,
+            half_step: a.half_step.map(|s| self.step.to_f64(s)),
+        }
     }
 
     /// Bounds on |λ_fixed − λ_float| and on |half_step_fixed − half_step_float| given the same
@@ -174,7 +211,13 @@ impl AnisoUnit {
 
     /// Whether fixed and shadow probe counts can differ by rounding alone: the shadow's ratio
     /// lies within the squared lengths' relative error of the boundary between the two counts.
-    pub fn count_flip_explained(&self, f: &FragmentUv<f64>, tex: TexDims, n_fixed: u32, n_shadow: u32) -> bool {
+    pub fn count_flip_explained(
+        &self,
+        f: &FragmentUv<f64>,
+        tex: TexDims,
+        n_fixed: u32,
+        n_shadow: u32,
+    ) -> bool {
         let (w, h) = (tex.width as f64, tex.height as f64);
         let (ux, vx, uy, vy) = (f.dudx * w, f.dvdx * h, f.dudy * w, f.dvdy * h);
         let (sx, sy) = (ux * ux + vx * vx, uy * uy + vy * vy);
@@ -186,15 +229,33 @@ impl AnisoUnit {
         let e_len = 2.0 * e(&c.deriv_texels);
         let e_sq = 2.0 * len * e_len + e_len * e_len + e(&c.deriv_sq);
         let (metric, boundary, e_metric) = match self.minor {
-            MinorAxis::Height => (pmax2 / det, n_fixed.min(n_shadow) as f64, e_sq / pmax2 + (2.0 * len * e_len + e(&c.deriv_sq)) / det),
-            MinorAxis::Shorter => (pmax2 / pmin2, (n_fixed.min(n_shadow) as f64).powi(2), e_sq / pmax2 + e_sq / pmin2),
+            MinorAxis::Height => (
+                pmax2 / det,
+                n_fixed.min(n_shadow) as f64,
+                e_sq / pmax2 + (2.0 * len * e_len + e(&c.deriv_sq)) / det,
+            ),
+            MinorAxis::Shorter => (
+                pmax2 / pmin2,
+                (n_fixed.min(n_shadow) as f64).powi(2),
+                e_sq / pmax2 + e_sq / pmin2,
+            ),
         };
         // The boundary lies between the two counts; for ext any boundary in between.
         let (lo, hi) = (n_fixed.min(n_shadow) as f64, n_fixed.max(n_shadow) as f64);
-        let lo_b = if self.minor == MinorAxis::Shorter { lo * lo } else { lo };
-        let hi_b = if self.minor == MinorAxis::Shorter { hi * hi } else { hi };
+        let lo_b = if self.minor == MinorAxis::Shorter {
+            lo * lo
+        } else {
+            lo
+        };
+        let hi_b = if self.minor == MinorAxis::Shorter {
+            hi * hi
+        } else {
+            hi
+        };
         let _ = boundary;
-        !metric.is_finite() || (metric >= lo_b * (1.0 - 4.0 * e_metric) - 1e-9 && metric <= hi_b * (1.0 + 4.0 * e_metric) + 1e-9)
+        !metric.is_finite()
+            || (metric >= lo_b * (1.0 - 4.0 * e_metric) - 1e-9
+                && metric <= hi_b * (1.0 + 4.0 * e_metric) + 1e-9)
     }
 }
 

@@ -63,8 +63,14 @@ fn ewa_level(level: &Level, wrap: Wrap, u: f64, v: f64, d0: [f64; 2], d1: [f64; 
     let det = -b * b + 4.0 * a * c;
     let inv_det = 1.0 / det;
     let (u_sqrt, v_sqrt) = ((det * c).sqrt(), (a * det).sqrt());
-    let (s0, s1) = ((s - 2.0 * inv_det * u_sqrt).ceil() as i64, (s + 2.0 * inv_det * u_sqrt).floor() as i64);
-    let (t0, t1) = ((t - 2.0 * inv_det * v_sqrt).ceil() as i64, (t + 2.0 * inv_det * v_sqrt).floor() as i64);
+    let (s0, s1) = (
+        (s - 2.0 * inv_det * u_sqrt).ceil() as i64,
+        (s + 2.0 * inv_det * u_sqrt).floor() as i64,
+    );
+    let (t0, t1) = (
+        (t - 2.0 * inv_det * v_sqrt).ceil() as i64,
+        (t + 2.0 * inv_det * v_sqrt).floor() as i64,
+    );
     let edge = (-2.0f64).exp();
     let mut sum = [0.0; 4];
     let mut wsum = 0.0;
@@ -75,7 +81,10 @@ fn ewa_level(level: &Level, wrap: Wrap, u: f64, v: f64, d0: [f64; 2], d1: [f64; 
             let r2 = a * ss * ss + b * ss * tt + c * tt * tt;
             if r2 < 1.0 {
                 let wgt = (-2.0 * r2).exp() - edge;
-                let tx = level.texel(wrap.u.apply(is, level.width), wrap.v.apply(it, level.height));
+                let tx = level.texel(
+                    wrap.u.apply(is, level.width),
+                    wrap.v.apply(it, level.height),
+                );
                 for ch in 0..4 {
                     sum[ch] += wgt * tx[ch] as f64;
                 }
@@ -96,8 +105,20 @@ mod tests {
     #[test]
     fn constant_texture_is_constant_and_weights_stay_inside() {
         let tex = Texture::from_rgba8(16, 16, vec![[50, 60, 70, 255]; 256]).unwrap();
-        for (dx, dy) in [([0.0, 0.0], [0.0, 0.0]), ([0.5, 0.0], [0.0, 0.01]), ([0.1, 0.1], [-0.02, 0.02]), ([1e-3, 0.0], [0.0, 1e-3])] {
-            let f = FragmentUv { u: 0.3, v: 0.7, dudx: dx[0], dvdx: dx[1], dudy: dy[0], dvdy: dy[1] };
+        for (dx, dy) in [
+            ([0.0, 0.0], [0.0, 0.0]),
+            ([0.5, 0.0], [0.0, 0.01]),
+            ([0.1, 0.1], [-0.02, 0.02]),
+            ([1e-3, 0.0], [0.0, 1e-3]),
+        ] {
+            let f = FragmentUv {
+                u: 0.3,
+                v: 0.7,
+                dudx: dx[0],
+                dvdx: dx[1],
+                dudy: dy[0],
+                dvdy: dy[1],
+            };
             let c = ewa_sample(&tex, Wrap::default(), &f, 16.0);
             for (got, want) in c.iter().zip([50.0, 60.0, 70.0, 255.0]) {
                 assert!((got - want).abs() < 1e-9, "{c:?}");
@@ -109,13 +130,37 @@ mod tests {
     fn anisotropic_footprint_averages_stripes_along_its_major_axis_only() {
         // Vertical stripes (along v) one texel wide: a footprint long in u averages them to grey,
         // one long in v keeps the stripe it sits on.
-        let tex = Texture::from_rgba8(64, 64, (0..4096).map(|i| if i % 2 == 0 { [0; 4] } else { [255; 4] }).collect()).unwrap();
-        let along_u = FragmentUv { u: 20.5 / 64.0, v: 0.5, dudx: 16.0 / 64.0, dvdx: 0.0, dudy: 0.0, dvdy: 1.0 / 64.0 };
-        let along_v = FragmentUv { u: 20.5 / 64.0, v: 0.5, dudx: 0.0, dvdx: 16.0 / 64.0, dudy: 0.5 / 64.0, dvdy: 0.0 };
+        let tex = Texture::from_rgba8(
+            64,
+            64,
+            (0..4096)
+                .map(|i| if i % 2 == 0 { [0; 4] } else { [255; 4] })
+                .collect(),
+        )
+        .unwrap();
+        let along_u = FragmentUv {
+            u: 20.5 / 64.0,
+            v: 0.5,
+            dudx: 16.0 / 64.0,
+            dvdx: 0.0,
+            dudy: 0.0,
+            dvdy: 1.0 / 64.0,
+        };
+        let along_v = FragmentUv {
+            u: 20.5 / 64.0,
+            v: 0.5,
+            dudx: 0.0,
+            dvdx: 16.0 / 64.0,
+            dudy: 0.5 / 64.0,
+            dvdy: 0.0,
+        };
         let a = ewa_sample(&tex, Wrap::default(), &along_u, 16.0)[0];
         let b = ewa_sample(&tex, Wrap::default(), &along_v, 16.0)[0];
         assert!((a - 127.5).abs() < 20.0, "along u: {a}");
         // The unit reconstruction filter lets the neighbouring white stripes in a little.
-        assert!(b < 90.0 && b < a - 40.0, "along v stays near the black stripe: {b} (along u {a})");
+        assert!(
+            b < 90.0 && b < a - 40.0,
+            "along v stays near the black stripe: {b} (along u {a})"
+        );
     }
 }

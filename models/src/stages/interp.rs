@@ -52,7 +52,16 @@ impl InterpUnit {
 
     /// Evaluate a fixed plane at screen offset (ox, oy) (screen format) into `out`.
     #[inline]
-    fn eval(&self, p: &Plane<i64>, ref_f: &Format, grad_f: &Format, ox: i128, oy: i128, out: &Format, o: &mut u64) -> i64 {
+    fn eval(
+        &self,
+        p: &Plane<i64>,
+        ref_f: &Format,
+        grad_f: &Format,
+        ox: i128,
+        oy: i128,
+        out: &Format,
+        o: &mut u64,
+    ) -> i64 {
         let pf = grad_f.frac_bits + self.screen.frac_bits;
         let prod = p.dx as i128 * ox + p.dy as i128 * oy;
         let (sum, frac) = align_add(p.at_ref as i128, ref_f.frac_bits, prod, pf);
@@ -60,7 +69,13 @@ impl InterpUnit {
     }
 
     /// The fixed-point kernel for the quad whose top-left pixel is (x, y).
-    pub fn run_fixed(&self, planes: &Planes<i64>, x: u32, y: u32, sat: &mut Saturations) -> [FragmentUv<i64>; 4] {
+    pub fn run_fixed(
+        &self,
+        planes: &Planes<i64>,
+        x: u32,
+        y: u32,
+        sat: &mut Saturations,
+    ) -> [FragmentUv<i64>; 4] {
         let c = &self.cfg;
         let sf = self.screen.frac_bits;
         let half = 1i128 << (sf - 1);
@@ -70,19 +85,50 @@ impl InterpUnit {
         for (k, &(ix, iy)) in QUAD_PIXELS.iter().enumerate() {
             let ox = (((x + ix) as i128) << sf) + half - planes.ref_xy[0] as i128;
             let oy = (((y + iy) as i128) << sf) + half - planes.ref_xy[1] as i128;
-            let q = self.eval(&planes.q, &self.q_ref, &self.q_grad, ox, oy, &c.q, sat.slot(Signal::InterpQ));
-            let uq = self.eval(&planes.uq, &self.attr_ref, &self.attr_grad, ox, oy, &c.attr_q, sat.slot(Signal::InterpAttrQ));
-            let vq = self.eval(&planes.vq, &self.attr_ref, &self.attr_grad, ox, oy, &c.attr_q, sat.slot(Signal::InterpAttrQ));
-            w[k] = self.recip.recip(q as i128, c.q.frac_bits, &c.w, sat.slot(Signal::InterpW));
+            let q = self.eval(
+                &planes.q,
+                &self.q_ref,
+                &self.q_grad,
+                ox,
+                oy,
+                &c.q,
+                sat.slot(Signal::InterpQ),
+            );
+            let uq = self.eval(
+                &planes.uq,
+                &self.attr_ref,
+                &self.attr_grad,
+                ox,
+                oy,
+                &c.attr_q,
+                sat.slot(Signal::InterpAttrQ),
+            );
+            let vq = self.eval(
+                &planes.vq,
+                &self.attr_ref,
+                &self.attr_grad,
+                ox,
+                oy,
+                &c.attr_q,
+                sat.slot(Signal::InterpAttrQ),
+            );
+            w[k] = self
+                .recip
+                .recip(q as i128, c.q.frac_bits, &c.w, sat.slot(Signal::InterpW));
             let pf = c.attr_q.frac_bits + c.w.frac_bits;
-            u[k] = c.uv.requantize(uq as i128 * w[k] as i128, pf, sat.slot(Signal::InterpUv));
-            v[k] = c.uv.requantize(vq as i128 * w[k] as i128, pf, sat.slot(Signal::InterpUv));
+            u[k] =
+                c.uv.requantize(uq as i128 * w[k] as i128, pf, sat.slot(Signal::InterpUv));
+            v[k] =
+                c.uv.requantize(vq as i128 * w[k] as i128, pf, sat.slot(Signal::InterpUv));
         }
         let mut out = [FragmentUv::default(); 4];
         match c.derivatives {
             DerivativeMode::Quad => {
                 let uf = c.uv.frac_bits;
-                let mut d = |a: i64, b: i64| c.deriv.requantize(b as i128 - a as i128, uf, sat.slot(Signal::InterpDeriv));
+                let mut d = |a: i64, b: i64| {
+                    c.deriv
+                        .requantize(b as i128 - a as i128, uf, sat.slot(Signal::InterpDeriv))
+                };
                 // Row differences for ∂/∂x, column differences for ∂/∂y ("fine" derivatives).
                 let dudx = [d(u[0], u[1]), d(u[2], u[3])];
                 let dvdx = [d(v[0], v[1]), d(v[2], v[3])];
@@ -90,7 +136,14 @@ impl InterpUnit {
                 let dvdy = [d(v[0], v[2]), d(v[1], v[3])];
                 for (k, &(ix, iy)) in QUAD_PIXELS.iter().enumerate() {
                     let (ix, iy) = (ix as usize, iy as usize);
-                    out[k] = FragmentUv { u: u[k], v: v[k], dudx: dudx[iy], dvdx: dvdx[iy], dudy: dudy[ix], dvdy: dvdy[ix] };
+                    out[k] = FragmentUv {
+                        u: u[k],
+                        v: v[k],
+                        dudx: dudx[iy],
+                        dvdx: dvdx[iy],
+                        dudy: dudy[ix],
+                        dvdy: dvdy[ix],
+                    };
                 }
             }
             DerivativeMode::Analytic => {
@@ -98,9 +151,20 @@ impl InterpUnit {
                     let d = |a: i64, uk: i64, q_grad: i64, sat: &mut Saturations| {
                         // (A_aq − a·A_q) at the attribute-gradient format, then · w.
                         let prod = -(uk as i128 * q_grad as i128);
-                        let (t, tf) = align_add(a as i128, self.attr_grad.frac_bits, prod, c.uv.frac_bits + self.q_grad.frac_bits);
-                        let t = self.attr_grad.requantize(t, tf, sat.slot(Signal::InterpDeriv));
-                        c.deriv.requantize(t as i128 * w[k] as i128, self.attr_grad.frac_bits + c.w.frac_bits, sat.slot(Signal::InterpDeriv))
+                        let (t, tf) = align_add(
+                            a as i128,
+                            self.attr_grad.frac_bits,
+                            prod,
+                            c.uv.frac_bits + self.q_grad.frac_bits,
+                        );
+                        let t = self
+                            .attr_grad
+                            .requantize(t, tf, sat.slot(Signal::InterpDeriv));
+                        c.deriv.requantize(
+                            t as i128 * w[k] as i128,
+                            self.attr_grad.frac_bits + c.w.frac_bits,
+                            sat.slot(Signal::InterpDeriv),
+                        )
                     };
                     out[k] = FragmentUv {
                         u: u[k],
@@ -154,14 +218,25 @@ impl InterpUnit {
             let e_q = e(&c.q) + mag(&planes.q) * F64_SLACK;
             let e_w = eps_r * w.abs() + w * w * e_q + e(&c.w);
             let e_aq = e(&c.attr_q) + mag(&planes.uq).max(mag(&planes.vq)) * F64_SLACK;
-            let e_u = w.abs() * e_aq + uq.abs().max(vq.abs()) * e_w + e(&c.uv) + u.abs().max(v.abs()) * F64_SLACK;
+            let e_u = w.abs() * e_aq
+                + uq.abs().max(vq.abs()) * e_w
+                + e(&c.uv)
+                + u.abs().max(v.abs()) * F64_SLACK;
             e_u_max = e_u_max.max(e_u);
             let e_d = match c.derivatives {
                 DerivativeMode::Quad => 2.0 * e_u + e(&c.deriv),
                 DerivativeMode::Analytic => {
-                    let t = planes.uq.dx.abs().max(planes.vq.dx.abs()).max(planes.uq.dy.abs()).max(planes.vq.dy.abs())
+                    let t = planes
+                        .uq
+                        .dx
+                        .abs()
+                        .max(planes.vq.dx.abs())
+                        .max(planes.uq.dy.abs())
+                        .max(planes.vq.dy.abs())
                         + u.abs().max(v.abs()) * planes.q.dx.abs().max(planes.q.dy.abs());
-                    let e_t = planes.q.dx.abs().max(planes.q.dy.abs()) * e_u + e(&self.attr_grad) + t * F64_SLACK;
+                    let e_t = planes.q.dx.abs().max(planes.q.dy.abs()) * e_u
+                        + e(&self.attr_grad)
+                        + t * F64_SLACK;
                     w.abs() * e_t + t * e_w + e(&c.deriv)
                 }
             };
@@ -175,7 +250,9 @@ impl InterpUnit {
 /// i128, else at the coarser one with the finer operand rounded (only absurd width choices).
 #[inline]
 pub(crate) fn align_add(a: i128, fa: u32, b: i128, fb: u32) -> (i128, u32) {
-    let fits = |x: i128, shift: u32| shift < 64 && (x.unsigned_abs().leading_zeros() as i64 - 2) > shift as i64;
+    let fits = |x: i128, shift: u32| {
+        shift < 64 && (x.unsigned_abs().leading_zeros() as i64 - 2) > shift as i64
+    };
     if fa <= fb && fits(a, fb - fa) {
         ((a << (fb - fa)) + b, fb)
     } else if fb < fa && fits(b, fa - fb) {
@@ -188,7 +265,12 @@ pub(crate) fn align_add(a: i128, fa: u32, b: i128, fb: u32) -> (i128, u32) {
 }
 
 /// The float reference interpolation.
-pub fn float_interp(planes: &Planes<f64>, x: u32, y: u32, mode: DerivativeMode) -> [FragmentUv<f64>; 4] {
+pub fn float_interp(
+    planes: &Planes<f64>,
+    x: u32,
+    y: u32,
+    mode: DerivativeMode,
+) -> [FragmentUv<f64>; 4] {
     let mut u = [0.0; 4];
     let mut v = [0.0; 4];
     let mut w = [0.0; 4];

@@ -70,11 +70,27 @@ impl LodUnit {
 
     /// Derivatives in level-0 texels: (ux, vx, uy, vy) at deriv_texels.frac_bits.
     #[inline]
-    pub fn texel_derivs(&self, f: &FragmentUv<i64>, tex: TexDims, sat: &mut Saturations) -> [i128; 4] {
+    pub fn texel_derivs(
+        &self,
+        f: &FragmentUv<i64>,
+        tex: TexDims,
+        sat: &mut Saturations,
+    ) -> [i128; 4] {
         let c = &self.cfg;
         let df = self.deriv_in.frac_bits;
-        let mut scale = |d: i64, size: u32| c.deriv_texels.requantize(d as i128 * size as i128, df, sat.slot(Signal::LodDerivTexels)) as i128;
-        [scale(f.dudx, tex.width), scale(f.dvdx, tex.height), scale(f.dudy, tex.width), scale(f.dvdy, tex.height)]
+        let mut scale = |d: i64, size: u32| {
+            c.deriv_texels.requantize(
+                d as i128 * size as i128,
+                df,
+                sat.slot(Signal::LodDerivTexels),
+            ) as i128
+        };
+        [
+            scale(f.dudx, tex.width),
+            scale(f.dvdx, tex.height),
+            scale(f.dudy, tex.width),
+            scale(f.dvdy, tex.height),
+        ]
     }
 
     /// A squared length (or any texel² quantity at 2·deriv_texels.frac_bits) in the deriv_sq
@@ -84,7 +100,9 @@ impl LodUnit {
         let c = &self.cfg;
         let slot = sat.slot(Signal::LodDerivSq);
         let before = *slot;
-        let v = c.deriv_sq.requantize(raw, 2 * c.deriv_texels.frac_bits, slot);
+        let v = c
+            .deriv_sq
+            .requantize(raw, 2 * c.deriv_texels.frac_bits, slot);
         (*slot == before || v != c.deriv_sq.max_raw()).then_some(v)
     }
 
@@ -119,12 +137,19 @@ impl LodUnit {
             Lambda::NegInf => lo,
             Lambda::Value(l) => (l + ((self.bias_raw as i128) << (wide - lf))).clamp(lo, hi),
         };
-        let lam = c.lambda.requantize(clamped, wide, sat.slot(Signal::LodLambda));
+        let lam = c
+            .lambda
+            .requantize(clamped, wide, sat.slot(Signal::LodLambda));
         split(lam, lf, tex.levels)
     }
 
     /// The fixed-point kernel: λ from the longer of the two footprint axes.
-    pub fn run_fixed(&self, f: &FragmentUv<i64>, tex: TexDims, sat: &mut Saturations) -> LodOut<i64> {
+    pub fn run_fixed(
+        &self,
+        f: &FragmentUv<i64>,
+        tex: TexDims,
+        sat: &mut Saturations,
+    ) -> LodOut<i64> {
         let [ux, vx, uy, vy] = self.texel_derivs(f, tex, sat);
         let sx = self.squared(ux * ux + vx * vx, sat);
         let sy = self.squared(uy * uy + vy * vy, sat);
@@ -166,7 +191,11 @@ impl LodUnit {
         let rel = e_sq / (len * len);
         let ln2 = std::f64::consts::LN_2;
         // log2 of (1 ± rel) is at most rel/ln2 (for small rel); beyond that the bound is loose.
-        let from_sq = if rel < 0.5 { rel / ln2 } else { (1.0 / (1.0 - rel.min(0.999))).log2() };
+        let from_sq = if rel < 0.5 {
+            rel / ln2
+        } else {
+            (1.0 / (1.0 - rel.min(0.999))).log2()
+        };
         0.5 * (from_sq + self.log2.max_abs_error()) + e(&c.lambda) + 64.0 * f64::EPSILON
     }
 }
@@ -176,9 +205,17 @@ impl LodUnit {
 fn split(lambda: i64, lf: u32, levels: u32) -> LodOut<i64> {
     let level = (lambda.max(0) >> lf) as u32;
     if level + 1 >= levels {
-        return LodOut { lambda, level: levels - 1, frac: 0 };
+        return LodOut {
+            lambda,
+            level: levels - 1,
+            frac: 0,
+        };
     }
-    LodOut { lambda, level, frac: lambda.max(0) & ((1 << lf) - 1) }
+    LodOut {
+        lambda,
+        level,
+        frac: lambda.max(0) & ((1 << lf) - 1),
+    }
 }
 
 /// The float reference LOD.
@@ -198,9 +235,17 @@ pub fn float_finish(c: &LodConfig, unclamped: f64, tex: TexDims) -> LodOut<f64> 
     let lambda = if lambda.is_nan() { hi } else { lambda };
     let level = lambda.floor() as u32;
     if level + 1 >= tex.levels {
-        return LodOut { lambda, level: tex.levels - 1, frac: 0.0 };
+        return LodOut {
+            lambda,
+            level: tex.levels - 1,
+            frac: 0.0,
+        };
     }
-    LodOut { lambda, level, frac: lambda - level as f64 }
+    LodOut {
+        lambda,
+        level,
+        frac: lambda - level as f64,
+    }
 }
 
 #[cfg(test)]
@@ -208,26 +253,66 @@ mod tests {
     use super::*;
     use crate::config::preset;
 
-    fn frag(ux: f64, vx: f64, uy: f64, vy: f64, fmt: &Format) -> (FragmentUv<i64>, FragmentUv<f64>) {
+    fn frag(
+        ux: f64,
+        vx: f64,
+        uy: f64,
+        vy: f64,
+        fmt: &Format,
+    ) -> (FragmentUv<i64>, FragmentUv<f64>) {
         let g = |x: f64| grid_of_f64(fmt, x).unwrap() as i64;
-        let fx = FragmentUv { u: 0, v: 0, dudx: g(ux), dvdx: g(vx), dudy: g(uy), dvdy: g(vy) };
-        let fl = FragmentUv { u: 0.0, v: 0.0, dudx: fmt.to_f64(fx.dudx), dvdx: fmt.to_f64(fx.dvdx), dudy: fmt.to_f64(fx.dudy), dvdy: fmt.to_f64(fx.dvdy) };
+        let fx = FragmentUv {
+            u: 0,
+            v: 0,
+            dudx: g(ux),
+            dvdx: g(vx),
+            dudy: g(uy),
+            dvdy: g(vy),
+        };
+        let fl = FragmentUv {
+            u: 0.0,
+            v: 0.0,
+            dudx: fmt.to_f64(fx.dudx),
+            dvdx: fmt.to_f64(fx.dvdx),
+            dudy: fmt.to_f64(fx.dudy),
+            dvdy: fmt.to_f64(fx.dvdy),
+        };
         (fx, fl)
     }
 
-    const TEX: TexDims = TexDims { width: 256, height: 256, levels: 9 };
+    const TEX: TexDims = TexDims {
+        width: 256,
+        height: 256,
+        levels: 9,
+    };
 
     #[test]
     fn lambda_is_log2_of_longer_axis_within_bound() {
         for name in ["vulkan-core", "d3d11", "wide"] {
             let cfg = preset(name).unwrap();
             let unit = LodUnit::new(&cfg.lod, cfg.interp.deriv).unwrap();
-            for &(ux, vx, uy, vy) in &[(4.0, 0.0, 0.0, 1.0), (0.5, 0.5, -0.5, 0.5), (3.0, 4.0, 1.0, 0.0), (0.01, 0.0, 0.0, 0.01)] {
-                let (fx, fl) = frag(ux / 256.0, vx / 256.0, uy / 256.0, vy / 256.0, &cfg.interp.deriv);
+            for &(ux, vx, uy, vy) in &[
+                (4.0, 0.0, 0.0, 1.0),
+                (0.5, 0.5, -0.5, 0.5),
+                (3.0, 4.0, 1.0, 0.0),
+                (0.01, 0.0, 0.0, 0.01),
+            ] {
+                let (fx, fl) = frag(
+                    ux / 256.0,
+                    vx / 256.0,
+                    uy / 256.0,
+                    vy / 256.0,
+                    &cfg.interp.deriv,
+                );
                 let mut sat = Saturations::default();
                 let a = unit.to_f64(&unit.run_fixed(&fx, TEX, &mut sat));
                 let b = unit.run_float(&fl, TEX);
-                assert!((a.lambda - b.lambda).abs() <= unit.local_bound(&fl, TEX), "{name} {ux}: {} vs {}", a.lambda, b.lambda);
+                assert!(
+                    (a.lambda - b.lambda).abs() <= unit.local_bound(&fl, TEX),
+                    "{name} {ux}: {} vs {}",
+                    a.lambda,
+                    b.lambda
+                );
             }
         }
     }
@@ -256,7 +341,14 @@ mod tests {
         let unit = LodUnit::new(&cfg.lod, cfg.interp.deriv).unwrap();
         let (fx, fl) = frag(0.0, 0.0, 0.0, 0.0, &cfg.interp.deriv);
         let mut sat = Saturations::default();
-        assert_eq!(unit.run_fixed(&fx, TEX, &mut sat), LodOut { lambda: 0, level: 0, frac: 0 });
+        assert_eq!(
+            unit.run_fixed(&fx, TEX, &mut sat),
+            LodOut {
+                lambda: 0,
+                level: 0,
+                frac: 0
+            }
+        );
         let f = unit.run_float(&fl, TEX);
         assert_eq!((f.lambda, f.level, f.frac), (0.0, 0, 0.0));
     }

@@ -16,5 +16,5 @@ pub mod setup;
 /// format finer than f64 can resolve.
 pub const F64_SLACK: f64 = 4.0 * f64::EPSILON;
 pub mod aniso;
-pub mod probe;
 pub mod ewa;
+pub mod probe;

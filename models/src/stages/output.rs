@@ -6,7 +6,12 @@ use crate::signals::{Saturations, Signal};
 
 /// Fixed: round the colour to an integer level with the output rounding mode and clamp.
 #[inline]
-pub fn output_fixed(cfg: &OutputConfig, color_fmt: &Format, c: &[i64; 4], sat: &mut Saturations) -> [u8; 4] {
+pub fn output_fixed(
+    cfg: &OutputConfig,
+    color_fmt: &Format,
+    c: &[i64; 4],
+    sat: &mut Saturations,
+) -> [u8; 4] {
     c.map(|x| {
         let r = round_shift(x as i128, color_fmt.frac_bits, cfg.rounding);
         if !(0..=255).contains(&r) {

@@ -39,12 +39,26 @@ impl ProbeUnit {
     /// Position of probe i (uv format).
     #[inline]
     fn position(&self, centre: i64, half_step: i64, k: i64, sat: &mut Saturations) -> i64 {
-        let (sum, frac) = align_add(centre as i128, self.uv.frac_bits, half_step as i128 * k as i128, self.step.frac_bits);
+        let (sum, frac) = align_add(
+            centre as i128,
+            self.uv.frac_bits,
+            half_step as i128 * k as i128,
+            self.step.frac_bits,
+        );
         self.uv.requantize(sum, frac, sat.slot(Signal::ProbeUv))
     }
 
     /// The fixed-point kernel: the filtered colour in the sampler's colour format.
-    pub fn run_fixed(&self, tex: &Texture, wrap: Wrap, u: i64, v: i64, a: &AnisoOut<i64>, sat: &mut Saturations, work: &mut SampleWork) -> [i64; 4] {
+    pub fn run_fixed(
+        &self,
+        tex: &Texture,
+        wrap: Wrap,
+        u: i64,
+        v: i64,
+        a: &AnisoOut<i64>,
+        sat: &mut Saturations,
+        work: &mut SampleWork,
+    ) -> [i64; 4] {
         let n = a.probes;
         if n <= 1 {
             return self.sampler.run_fixed(tex, wrap, u, v, &a.lod, sat, work);
@@ -57,14 +71,22 @@ impl ProbeUnit {
             let vi = self.position(v, a.half_step[1], k, sat);
             let c = self.sampler.run_fixed(tex, wrap, ui, vi, &a.lod, sat, work);
             for ch in 0..4 {
-                let x = self.accum.requantize(c[ch] as i128, color.frac_bits, sat.slot(Signal::ProbeAccum)) as i128;
+                let x = self.accum.requantize(
+                    c[ch] as i128,
+                    color.frac_bits,
+                    sat.slot(Signal::ProbeAccum),
+                ) as i128;
                 acc[ch] = self.accum.fit(acc[ch] + x, sat.slot(Signal::ProbeAccum)) as i128;
             }
         }
         // Average: acc·2^(C−A)/N, rounded once.
         let (cf, af) = (color.frac_bits, self.accum.frac_bits);
         acc.map(|s| {
-            let q = if cf >= af { div_round(s << (cf - af), n as i128, color.rounding) } else { div_round(s, (n as i128) << (af - cf), color.rounding) };
+            let q = if cf >= af {
+                div_round(s << (cf - af), n as i128, color.rounding)
+            } else {
+                div_round(s, (n as i128) << (af - cf), color.rounding)
+            };
             color.fit(q, sat.slot(Signal::SamplerColor))
         })
     }
@@ -81,7 +103,14 @@ impl ProbeUnit {
         let worst = (0..a.probes)
             .map(|i| {
                 let k = probe_multiplier(self.kind, a.probes, i) as f64;
-                self.sampler.local_bound_moved(tex, wrap, u + a.half_step[0] * k, v + a.half_step[1] * k, &a.lod, e_pos)
+                self.sampler.local_bound_moved(
+                    tex,
+                    wrap,
+                    u + a.half_step[0] * k,
+                    v + a.half_step[1] * k,
+                    &a.lod,
+                    e_pos,
+                )
             })
             .fold(0.0, f64::max);
         worst + e(&self.accum) + e(&self.sampler.cfg.color)
@@ -89,13 +118,26 @@ impl ProbeUnit {
 }
 
 /// The float reference probe loop.
-pub fn float_probes(kind: FilterKind, tex: &Texture, wrap: Wrap, u: f64, v: f64, a: &AnisoOut<f64>) -> [f64; 4] {
+pub fn float_probes(
+    kind: FilterKind,
+    tex: &Texture,
+    wrap: Wrap,
+    u: f64,
+    v: f64,
+    a: &AnisoOut<f64>,
+) -> [f64; 4] {
     let n = a.probes.max(1);
     let mut acc = [0.0; 4];
     for i in 0..n {
         let k = probe_multiplier(kind, n, i) as f64;
         let lod = LodOut { ..a.lod };
-        let c = float_sample(tex, wrap, u + a.half_step[0] * k, v + a.half_step[1] * k, &lod);
+        let c = float_sample(
+            tex,
+            wrap,
+            u + a.half_step[0] * k,
+            v + a.half_step[1] * k,
+            &lod,
+        );
         for ch in 0..4 {
             acc[ch] += c[ch];
         }
@@ -119,25 +161,53 @@ mod tests {
     }
 
     fn stripes(w: u32, h: u32) -> Texture {
-        Texture::from_rgba8(w, h, (0..w * h).map(|i| if (i % w) % 2 == 0 { [0, 0, 0, 255] } else { [255, 255, 255, 255] }).collect()).unwrap()
+        Texture::from_rgba8(
+            w,
+            h,
+            (0..w * h)
+                .map(|i| {
+                    if (i % w) % 2 == 0 {
+                        [0, 0, 0, 255]
+                    } else {
+                        [255, 255, 255, 255]
+                    }
+                })
+                .collect(),
+        )
+        .unwrap()
     }
 
     #[test]
     fn constant_texture_stays_constant_through_every_probe_count() {
         let tex = Texture::from_rgba8(64, 64, vec![[9, 99, 199, 255]; 4096]).unwrap();
-        let dims = TexDims { width: 64, height: 64, levels: 7 };
+        let dims = TexDims {
+            width: 64,
+            height: 64,
+            levels: 7,
+        };
         for kind in [FilterKind::Footprint, FilterKind::Ext] {
             for name in ["vulkan-core", "d3d11"] {
                 let (a, p, cfg) = setup(kind, name);
                 for ratio in [1.0, 3.0, 7.0, 20.0, 300.0] {
                     let g = |x: f64| grid_of_f64(&cfg.interp.deriv, x).unwrap() as i64;
-                    let f = FragmentUv { u: 1 << 30, v: 3 << 28, dudx: g(ratio / 64.0), dvdx: 0, dudy: 0, dvdy: g(1.0 / 64.0) };
+                    let f = FragmentUv {
+                        u: 1 << 30,
+                        v: 3 << 28,
+                        dudx: g(ratio / 64.0),
+                        dvdx: 0,
+                        dudy: 0,
+                        dvdy: g(1.0 / 64.0),
+                    };
                     let mut sat = Saturations::default();
                     let sel = a.run_fixed(&f, dims, &mut sat);
                     let mut work = SampleWork::default();
                     let c = p.run_fixed(&tex, Wrap::default(), f.u, f.v, &sel, &mut sat, &mut work);
                     let cf = cfg.sampler.color.frac_bits;
-                    assert_eq!(c, [9i64, 99, 199, 255].map(|x| x << cf), "{kind:?} {name} ratio {ratio}");
+                    assert_eq!(
+                        c,
+                        [9i64, 99, 199, 255].map(|x| x << cf),
+                        "{kind:?} {name} ratio {ratio}"
+                    );
                     assert_eq!(work.probes, sel.probes as u64);
                 }
             }
@@ -150,10 +220,21 @@ mod tests {
         // Trilinear reads level 3, where the stripes have averaged to grey; footprint-8 reads 8
         // probes on level 0, and a probe centred on a texel returns that texel's stripe.
         let tex = stripes(64, 64);
-        let dims = TexDims { width: 64, height: 64, levels: 7 };
+        let dims = TexDims {
+            width: 64,
+            height: 64,
+            levels: 7,
+        };
         let (a, p, cfg) = setup(FilterKind::Footprint, "d3d11");
         let g = |x: f64| grid_of_f64(&cfg.interp.deriv, x).unwrap() as i64;
-        let f = FragmentUv { u: grid_of_f64(&cfg.interp.uv, 16.0 / 64.0).unwrap() as i64, v: grid_of_f64(&cfg.interp.uv, 0.5 / 64.0).unwrap() as i64, dudx: g(8.0 / 64.0), dvdx: 0, dudy: 0, dvdy: g(1.0 / 64.0) };
+        let f = FragmentUv {
+            u: grid_of_f64(&cfg.interp.uv, 16.0 / 64.0).unwrap() as i64,
+            v: grid_of_f64(&cfg.interp.uv, 0.5 / 64.0).unwrap() as i64,
+            dudx: g(8.0 / 64.0),
+            dvdx: 0,
+            dudy: 0,
+            dvdy: g(1.0 / 64.0),
+        };
         let mut sat = Saturations::default();
         let sel = a.run_fixed(&f, dims, &mut sat);
         assert_eq!((sel.probes, sel.lod.level, sel.lod.frac), (8, 0, 0));
@@ -164,12 +245,28 @@ mod tests {
             one.probes = 1;
             let k = probe_multiplier(FilterKind::Footprint, 8, i);
             let ui = p.position(f.u, sel.half_step[0], k, &mut sat);
-            let c = p.sampler.run_fixed(&tex, Wrap::default(), ui, f.v, &one.lod, &mut sat, &mut work);
-            let want = if (12 + i) % 2 == 0 { 0 } else { 255 << cfg.sampler.color.frac_bits };
+            let c = p.sampler.run_fixed(
+                &tex,
+                Wrap::default(),
+                ui,
+                f.v,
+                &one.lod,
+                &mut sat,
+                &mut work,
+            );
+            let want = if (12 + i) % 2 == 0 {
+                0
+            } else {
+                255 << cfg.sampler.color.frac_bits
+            };
             assert_eq!(c[0], want, "probe {i}");
         }
         let avg = p.run_fixed(&tex, Wrap::default(), f.u, f.v, &sel, &mut sat, &mut work);
-        assert_eq!(avg[0], 255 << (cfg.sampler.color.frac_bits - 1), "four black and four white probes average to 127.5");
+        assert_eq!(
+            avg[0],
+            255 << (cfg.sampler.color.frac_bits - 1),
+            "four black and four white probes average to 127.5"
+        );
     }
 
     #[test]
@@ -184,7 +281,11 @@ mod tests {
             })
             .collect();
         let tex = Texture::from_rgba8(32, 32, texels).unwrap();
-        let dims = TexDims { width: 32, height: 32, levels: 6 };
+        let dims = TexDims {
+            width: 32,
+            height: 32,
+            levels: 6,
+        };
         for kind in [FilterKind::Footprint, FilterKind::Ext] {
             for name in ["vulkan-core", "d3d11", "wide"] {
                 let (a, p, cfg) = setup(kind, name);
@@ -192,16 +293,37 @@ mod tests {
                     let t = i as f64;
                     let g = |x: f64| grid_of_f64(&cfg.interp.deriv, x).unwrap() as i64;
                     let gu = |x: f64| grid_of_f64(&cfg.interp.uv, x).unwrap() as i64;
-                    let f = FragmentUv { u: gu((t * 0.37) % 2.0), v: gu((t * 0.61) % 1.0), dudx: g((t % 13.0) / 32.0), dvdx: g(((t * 7.0) % 5.0) / 32.0), dudy: g(-0.3 / 32.0), dvdy: g(0.9 / 32.0) };
+                    let f = FragmentUv {
+                        u: gu((t * 0.37) % 2.0),
+                        v: gu((t * 0.61) % 1.0),
+                        dudx: g((t % 13.0) / 32.0),
+                        dvdx: g(((t * 7.0) % 5.0) / 32.0),
+                        dudy: g(-0.3 / 32.0),
+                        dvdy: g(0.9 / 32.0),
+                    };
                     let mut sat = Saturations::default();
                     let sel = a.run_fixed(&f, dims, &mut sat);
-                    let c = p.sampler.to_f64(&p.run_fixed(&tex, Wrap::default(), f.u, f.v, &sel, &mut sat, &mut SampleWork::default()));
+                    let c = p.sampler.to_f64(&p.run_fixed(
+                        &tex,
+                        Wrap::default(),
+                        f.u,
+                        f.v,
+                        &sel,
+                        &mut sat,
+                        &mut SampleWork::default(),
+                    ));
                     let self_f = a.to_f64(&sel);
                     let (uf, vf) = (cfg.interp.uv.to_f64(f.u), cfg.interp.uv.to_f64(f.v));
                     let r = float_probes(kind, &tex, Wrap::default(), uf, vf, &self_f);
                     let b = p.local_bound(&tex, Wrap::default(), uf, vf, &self_f);
                     for ch in 0..4 {
-                        assert!((c[ch] - r[ch]).abs() <= b, "{kind:?} {name} #{i} N={}: {} vs {} bound {b}", sel.probes, c[ch], r[ch]);
+                        assert!(
+                            (c[ch] - r[ch]).abs() <= b,
+                            "{kind:?} {name} #{i} N={}: {} vs {} bound {b}",
+                            sel.probes,
+                            c[ch],
+                            r[ch]
+                        );
                     }
                 }
             }

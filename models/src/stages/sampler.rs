@@ -57,7 +57,11 @@ pub struct SamplerUnit {
 
 impl SamplerUnit {
     pub fn new(cfg: &SamplerConfig, uv_in: Format, lod_frac_bits: u32) -> Self {
-        SamplerUnit { cfg: cfg.clone(), uv_in, lod_frac_bits }
+        SamplerUnit {
+            cfg: cfg.clone(),
+            uv_in,
+            lod_frac_bits,
+        }
     }
 
     #[inline]
@@ -73,19 +77,35 @@ impl SamplerUnit {
         let uf = self.uv_in.frac_bits;
         let half = 1i128 << (uf - 1).min(126);
         let tc = &self.cfg.texel_coord;
-        let s = tc.requantize(u as i128 * size as i128 - if uf == 0 { 0 } else { half }, uf, sat.slot(Signal::SamplerCoord));
+        let s = tc.requantize(
+            u as i128 * size as i128 - if uf == 0 { 0 } else { half },
+            uf,
+            sat.slot(Signal::SamplerCoord),
+        );
         let t = tc.frac_bits;
         (s >> t, s & ((1i64 << t) - 1))
     }
 
-    fn bilinear(&self, level: &Level, wrap: Wrap, u: i64, v: i64, sat: &mut Saturations) -> [i64; 4] {
+    fn bilinear(
+        &self,
+        level: &Level,
+        wrap: Wrap,
+        u: i64,
+        v: i64,
+        sat: &mut Saturations,
+    ) -> [i64; 4] {
         let (i0, a) = self.coord(u, level.width, sat);
         let (j0, b) = self.coord(v, level.height, sat);
         let x0 = wrap.u.apply(i0, level.width);
         let x1 = wrap.u.apply(i0 + 1, level.width);
         let y0 = wrap.v.apply(j0, level.height);
         let y1 = wrap.v.apply(j0 + 1, level.height);
-        let texels = [level.texel(x0, y0), level.texel(x1, y0), level.texel(x0, y1), level.texel(x1, y1)];
+        let texels = [
+            level.texel(x0, y0),
+            level.texel(x1, y0),
+            level.texel(x0, y1),
+            level.texel(x1, y1),
+        ];
         let cf = self.cfg.color.frac_bits;
         let tf = self.cfg.texel_coord.frac_bits;
         let mut out = [0i64; 4];
@@ -99,7 +119,16 @@ impl SamplerUnit {
     }
 
     /// The fixed-point kernel: colour in the colour format (texel units, 0..=255).
-    pub fn run_fixed(&self, tex: &Texture, wrap: Wrap, u: i64, v: i64, lod: &LodOut<i64>, sat: &mut Saturations, work: &mut SampleWork) -> [i64; 4] {
+    pub fn run_fixed(
+        &self,
+        tex: &Texture,
+        wrap: Wrap,
+        u: i64,
+        v: i64,
+        lod: &LodOut<i64>,
+        sat: &mut Saturations,
+        work: &mut SampleWork,
+    ) -> [i64; 4] {
         let c0 = self.bilinear(&tex.levels[lod.level as usize], wrap, u, v, sat);
         work.probes += 1;
         work.bilinear_samples += 1;
@@ -131,7 +160,15 @@ impl SamplerUnit {
 
     /// As [`local_bound`](Self::local_bound), when u and v themselves may be off by `uv_err`
     /// (normalised units), e.g. a probe position rounded to the uv format.
-    pub fn local_bound_moved(&self, tex: &Texture, wrap: Wrap, u: f64, v: f64, lod: &LodOut<f64>, uv_err: f64) -> f64 {
+    pub fn local_bound_moved(
+        &self,
+        tex: &Texture,
+        wrap: Wrap,
+        u: f64,
+        v: f64,
+        lod: &LodOut<f64>,
+        uv_err: f64,
+    ) -> f64 {
         let e_c = rounding_error_ulps(self.cfg.color.rounding) * self.cfg.color.ulp();
         let tc = &self.cfg.texel_coord;
         let e_t = rounding_error_ulps(tc.rounding) * tc.ulp();
@@ -141,7 +178,9 @@ impl SamplerUnit {
             let level = &tex.levels[(lod.level + l) as usize];
             let s = u * level.width as f64 - 0.5;
             let t = v * level.height as f64 - 0.5;
-            let e_st = e_t + uv_err * level.width.max(level.height) as f64 + (s.abs() + t.abs() + 1.0) * F64_SLACK;
+            let e_st = e_t
+                + uv_err * level.width.max(level.height) as f64
+                + (s.abs() + t.abs() + 1.0) * F64_SLACK;
             let spread = neighbourhood_spread(level, wrap, s, t);
             worst = worst.max(2.0 * spread * e_st + 3.0 * e_c);
         }
@@ -156,7 +195,10 @@ fn neighbourhood_spread(level: &Level, wrap: Wrap, s: f64, t: f64) -> f64 {
     let mut hi = [0u8; 4];
     for dj in -1..=2 {
         for di in -1..=2 {
-            let tx = level.texel(wrap.u.apply(i0 + di, level.width), wrap.v.apply(j0 + dj, level.height));
+            let tx = level.texel(
+                wrap.u.apply(i0 + di, level.width),
+                wrap.v.apply(j0 + dj, level.height),
+            );
             for c in 0..4 {
                 lo[c] = lo[c].min(tx[c]);
                 hi[c] = hi[c].max(tx[c]);
@@ -199,13 +241,28 @@ mod tests {
 
     fn runner(seed: u8, cases: u32) -> TestRunner {
         eprintln!("proptest seed: [{seed}; 32]");
-        TestRunner::new_with_rng(Config { cases, ..Config::default() }, TestRng::from_seed(RngAlgorithm::ChaCha, &[seed; 32]))
+        TestRunner::new_with_rng(
+            Config {
+                cases,
+                ..Config::default()
+            },
+            TestRng::from_seed(RngAlgorithm::ChaCha, &[seed; 32]),
+        )
     }
 
     /// Random widths in the valid range, any rounding.
-    fn sampler_with(coord_frac: u32, color_frac: u32, lod_bits: u32, rounding: usize) -> SamplerUnit {
+    fn sampler_with(
+        coord_frac: u32,
+        color_frac: u32,
+        lod_bits: u32,
+        rounding: usize,
+    ) -> SamplerUnit {
         let mut cfg = preset("d3d11").unwrap();
-        let r = [crate::fixed::Rounding::Truncate, crate::fixed::Rounding::HalfUp, crate::fixed::Rounding::HalfEven][rounding];
+        let r = [
+            crate::fixed::Rounding::Truncate,
+            crate::fixed::Rounding::HalfUp,
+            crate::fixed::Rounding::HalfEven,
+        ][rounding];
         cfg.sampler.texel_coord = Format::new(18, coord_frac, true).with_rounding(r);
         cfg.sampler.color = Format::new(8, color_frac, false).with_rounding(r);
         SamplerUnit::new(&cfg.sampler, cfg.interp.uv, lod_bits)
@@ -216,19 +273,38 @@ mod tests {
         // Hard case 9, over random widths, rounding modes, coordinates and LODs.
         let tex = Texture::from_rgba8(12, 7, vec![[17, 200, 0, 255]; 84]).unwrap();
         runner(3, 3000)
-            .run(&(1u32..=20, 0u32..=20, 1u32..=12, 0usize..3, -50.0f64..50.0, -50.0f64..50.0, 0u32..4, any::<u16>()), |(cf, colf, lb, r, u, v, level, fr)| {
-                let s = sampler_with(cf, colf, lb, r);
-                let uv = &preset("d3d11").unwrap().interp.uv;
-                let (u, v) = (grid_of_f64(uv, u).unwrap() as i64, grid_of_f64(uv, v).unwrap() as i64);
-                let frac = (fr as i64) & ((1 << lb) - 1);
-                let lod = LodOut { lambda: 0, level: level.min(2), frac };
-                let mut sat = Saturations::default();
-                let mut work = SampleWork::default();
-                let c = s.run_fixed(&tex, Wrap::default(), u, v, &lod, &mut sat, &mut work);
-                let want = [17, 200, 0, 255].map(|x: i64| x << colf);
-                prop_assert_eq!(c, want);
-                Ok(())
-            })
+            .run(
+                &(
+                    1u32..=20,
+                    0u32..=20,
+                    1u32..=12,
+                    0usize..3,
+                    -50.0f64..50.0,
+                    -50.0f64..50.0,
+                    0u32..4,
+                    any::<u16>(),
+                ),
+                |(cf, colf, lb, r, u, v, level, fr)| {
+                    let s = sampler_with(cf, colf, lb, r);
+                    let uv = &preset("d3d11").unwrap().interp.uv;
+                    let (u, v) = (
+                        grid_of_f64(uv, u).unwrap() as i64,
+                        grid_of_f64(uv, v).unwrap() as i64,
+                    );
+                    let frac = (fr as i64) & ((1 << lb) - 1);
+                    let lod = LodOut {
+                        lambda: 0,
+                        level: level.min(2),
+                        frac,
+                    };
+                    let mut sat = Saturations::default();
+                    let mut work = SampleWork::default();
+                    let c = s.run_fixed(&tex, Wrap::default(), u, v, &lod, &mut sat, &mut work);
+                    let want = [17, 200, 0, 255].map(|x: i64| x << colf);
+                    prop_assert_eq!(c, want);
+                    Ok(())
+                },
+            )
             .unwrap();
     }
 
@@ -237,39 +313,69 @@ mod tests {
         // Hard case 10: within min/max of the (up to eight) texels read, per channel.
         let tex = noise_texture(16, 8, 99);
         runner(4, 3000)
-            .run(&(1u32..=16, 0u32..=16, 1u32..=10, 0usize..3, -3.0f64..3.0, -3.0f64..3.0, 0u32..3, any::<u16>(), 0usize..3), |(cf, colf, lb, r, u, v, level, fr, wm)| {
-                let s = sampler_with(cf, colf, lb, r);
-                let uvf = preset("d3d11").unwrap().interp.uv;
-                let (ur, vr) = (grid_of_f64(&uvf, u).unwrap() as i64, grid_of_f64(&uvf, v).unwrap() as i64);
-                let frac = (fr as i64) & ((1 << lb) - 1);
-                let lod = LodOut { lambda: 0, level, frac };
-                let mode = [WrapMode::Repeat, WrapMode::Clamp, WrapMode::Mirror][wm];
-                let wrap = Wrap { u: mode, v: mode };
-                let mut sat = Saturations::default();
-                let mut work = SampleWork::default();
-                let c = s.run_fixed(&tex, wrap, ur, vr, &lod, &mut sat, &mut work);
-                // The texels read: the 2×2 of each level used, as the fixed model addresses them.
-                let mut lo = [i64::MAX; 4];
-                let mut hi = [i64::MIN; 4];
-                let levels = if frac == 0 { 1 } else { 2 };
-                for l in 0..levels {
-                    let lev = &tex.levels[(level + l) as usize];
-                    let (i0, _) = s.coord(ur, lev.width, &mut sat);
-                    let (j0, _) = s.coord(vr, lev.height, &mut sat);
-                    for (di, dj) in [(0, 0), (1, 0), (0, 1), (1, 1)] {
-                        let t = lev.texel(mode.apply(i0 + di, lev.width), mode.apply(j0 + dj, lev.height));
-                        for ch in 0..4 {
-                            lo[ch] = lo[ch].min((t[ch] as i64) << colf);
-                            hi[ch] = hi[ch].max((t[ch] as i64) << colf);
+            .run(
+                &(
+                    1u32..=16,
+                    0u32..=16,
+                    1u32..=10,
+                    0usize..3,
+                    -3.0f64..3.0,
+                    -3.0f64..3.0,
+                    0u32..3,
+                    any::<u16>(),
+                    0usize..3,
+                ),
+                |(cf, colf, lb, r, u, v, level, fr, wm)| {
+                    let s = sampler_with(cf, colf, lb, r);
+                    let uvf = preset("d3d11").unwrap().interp.uv;
+                    let (ur, vr) = (
+                        grid_of_f64(&uvf, u).unwrap() as i64,
+                        grid_of_f64(&uvf, v).unwrap() as i64,
+                    );
+                    let frac = (fr as i64) & ((1 << lb) - 1);
+                    let lod = LodOut {
+                        lambda: 0,
+                        level,
+                        frac,
+                    };
+                    let mode = [WrapMode::Repeat, WrapMode::Clamp, WrapMode::Mirror][wm];
+                    let wrap = Wrap { u: mode, v: mode };
+                    let mut sat = Saturations::default();
+                    let mut work = SampleWork::default();
+                    let c = s.run_fixed(&tex, wrap, ur, vr, &lod, &mut sat, &mut work);
+                    // The texels read: the 2×2 of each level used, as the fixed model addresses them.
+                    let mut lo = [i64::MAX; 4];
+                    let mut hi = [i64::MIN; 4];
+                    let levels = if frac == 0 { 1 } else { 2 };
+                    for l in 0..levels {
+                        let lev = &tex.levels[(level + l) as usize];
+                        let (i0, _) = s.coord(ur, lev.width, &mut sat);
+                        let (j0, _) = s.coord(vr, lev.height, &mut sat);
+                        for (di, dj) in [(0, 0), (1, 0), (0, 1), (1, 1)] {
+                            let t = lev.texel(
+                                mode.apply(i0 + di, lev.width),
+                                mode.apply(j0 + dj, lev.height),
+                            );
+                            for ch in 0..4 {
+                                lo[ch] = lo[ch].min((t[ch] as i64) << colf);
+                                hi[ch] = hi[ch].max((t[ch] as i64) << colf);
+                            }
                         }
                     }
-                }
-                for ch in 0..4 {
-                    prop_assert!(lo[ch] <= c[ch] && c[ch] <= hi[ch], "ch {}: {} not in [{}, {}]", ch, c[ch], lo[ch], hi[ch]);
-                }
-                prop_assert_eq!(work.texel_reads, 4 * levels as u64);
-                Ok(())
-            })
+                    for ch in 0..4 {
+                        prop_assert!(
+                            lo[ch] <= c[ch] && c[ch] <= hi[ch],
+                            "ch {}: {} not in [{}, {}]",
+                            ch,
+                            c[ch],
+                            lo[ch],
+                            hi[ch]
+                        );
+                    }
+                    prop_assert_eq!(work.texel_reads, 4 * levels as u64);
+                    Ok(())
+                },
+            )
             .unwrap();
     }
 
@@ -285,15 +391,36 @@ mod tests {
                 let ur = grid_of_f64(&cfg.interp.uv, u).unwrap() as i64;
                 let vr = grid_of_f64(&cfg.interp.uv, v).unwrap() as i64;
                 let lf = cfg.lod.lambda.frac_bits;
-                let lod = LodOut { lambda: 0, level: (i % 3) as u32, frac: (i as i64 * 7) & ((1 << lf) - 1) };
+                let lod = LodOut {
+                    lambda: 0,
+                    level: (i % 3) as u32,
+                    frac: (i as i64 * 7) & ((1 << lf) - 1),
+                };
                 let mut sat = Saturations::default();
-                let c = s.to_f64(&s.run_fixed(&tex, Wrap::default(), ur, vr, &lod, &mut sat, &mut SampleWork::default()));
-                let lodf = LodOut { lambda: 0.0, level: lod.level, frac: cfg.lod.lambda.to_f64(lod.frac) };
+                let c = s.to_f64(&s.run_fixed(
+                    &tex,
+                    Wrap::default(),
+                    ur,
+                    vr,
+                    &lod,
+                    &mut sat,
+                    &mut SampleWork::default(),
+                ));
+                let lodf = LodOut {
+                    lambda: 0.0,
+                    level: lod.level,
+                    frac: cfg.lod.lambda.to_f64(lod.frac),
+                };
                 let (uf, vf) = (cfg.interp.uv.to_f64(ur), cfg.interp.uv.to_f64(vr));
                 let f = float_sample(&tex, Wrap::default(), uf, vf, &lodf);
                 let b = s.local_bound(&tex, Wrap::default(), uf, vf, &lodf);
                 for ch in 0..4 {
-                    assert!((c[ch] - f[ch]).abs() <= b, "{name} #{i}: {} vs {} bound {b}", c[ch], f[ch]);
+                    assert!(
+                        (c[ch] - f[ch]).abs() <= b,
+                        "{name} #{i}: {} vs {} bound {b}",
+                        c[ch],
+                        f[ch]
+                    );
                 }
             }
         }
@@ -308,7 +435,15 @@ mod tests {
             let u = grid_of_f64(&cfg.interp.uv, (x as f64 + 0.5) / 8.0).unwrap() as i64;
             let v = grid_of_f64(&cfg.interp.uv, (y as f64 + 0.5) / 8.0).unwrap() as i64;
             let mut sat = Saturations::default();
-            let c = s.run_fixed(&tex, Wrap::default(), u, v, &LodOut::default(), &mut sat, &mut SampleWork::default());
+            let c = s.run_fixed(
+                &tex,
+                Wrap::default(),
+                u,
+                v,
+                &LodOut::default(),
+                &mut sat,
+                &mut SampleWork::default(),
+            );
             let t = tex.levels[0].texel(x, y);
             assert_eq!(c, t.map(|x| (x as i64) << cfg.sampler.color.frac_bits));
         }

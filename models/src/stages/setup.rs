@@ -65,7 +65,11 @@ impl SetupUnit {
     /// The fixed-point kernel.
     pub fn run_fixed(&self, input: &SetupInput, sat: &mut Saturations) -> Planes<i64> {
         let c = &self.cfg;
-        let (cf, qf, sf) = (c.clip_in.frac_bits, c.vertex_q.frac_bits, c.screen_xy.frac_bits);
+        let (cf, qf, sf) = (
+            c.clip_in.frac_bits,
+            c.vertex_q.frac_bits,
+            c.screen_xy.frac_bits,
+        );
         let mut q = [0i64; 3];
         let mut sx = [0i64; 3];
         let mut sy = [0i64; 3];
@@ -77,19 +81,33 @@ impl SetupUnit {
             let x = from_f32(&c.clip_in, x, sat.slot(Signal::ClipIn)) as i128;
             let y = from_f32(&c.clip_in, y, sat.slot(Signal::ClipIn)) as i128;
             let w = from_f32(&c.clip_in, w, sat.slot(Signal::ClipIn)) as i128;
-            q[i] = self.recip.recip(w, cf, &c.vertex_q, sat.slot(Signal::VertexQ));
+            q[i] = self
+                .recip
+                .recip(w, cf, &c.vertex_q, sat.slot(Signal::VertexQ));
             // screen_x = (x·q + 1)·W/2, screen_y = (1 − y·q)·H/2, at frac cf + qf + 1.
             let one = 1i128 << (cf + qf);
             let ndc_x = x * q[i] as i128;
             let ndc_y = y * q[i] as i128;
-            sx[i] = c.screen_xy.requantize((ndc_x + one) * w_px, cf + qf + 1, sat.slot(Signal::ScreenXy));
-            sy[i] = c.screen_xy.requantize((one - ndc_y) * h_px, cf + qf + 1, sat.slot(Signal::ScreenXy));
+            sx[i] = c.screen_xy.requantize(
+                (ndc_x + one) * w_px,
+                cf + qf + 1,
+                sat.slot(Signal::ScreenXy),
+            );
+            sy[i] = c.screen_xy.requantize(
+                (one - ndc_y) * h_px,
+                cf + qf + 1,
+                sat.slot(Signal::ScreenXy),
+            );
             let [u, v] = input.uv[i];
             let u = from_f32(&c.attr_in, u, sat.slot(Signal::AttrIn)) as i128;
             let v = from_f32(&c.attr_in, v, sat.slot(Signal::AttrIn)) as i128;
             let af = c.attr_in.frac_bits + qf;
-            uq[i] = c.attr_q.requantize(u * q[i] as i128, af, sat.slot(Signal::AttrQ));
-            vq[i] = c.attr_q.requantize(v * q[i] as i128, af, sat.slot(Signal::AttrQ));
+            uq[i] = c
+                .attr_q
+                .requantize(u * q[i] as i128, af, sat.slot(Signal::AttrQ));
+            vq[i] = c
+                .attr_q
+                .requantize(v * q[i] as i128, af, sat.slot(Signal::AttrQ));
         }
         let d = |a: &[i64; 3], k: usize| a[k] as i128 - a[0] as i128;
         let (dx1, dx2, dy1, dy2) = (d(&sx, 1), d(&sx, 2), d(&sy, 1), d(&sy, 2));
@@ -103,19 +121,26 @@ impl SetupUnit {
             planes.rejected = true;
             return planes;
         }
-        let inv = self.recip.recip(area2, 2 * sf, &c.inv_area, sat.slot(Signal::InvArea)) as i128;
-        let plane = |f: &[i64; 3], f_frac: u32, grad: &Format, sig: Signal, sat: &mut Saturations| {
-            let (df1, df2) = (d(f, 1), d(f, 2));
-            let nf = f_frac + sf;
-            let num_x = c.grad_num.requantize(df1 * dy2 - df2 * dy1, nf, sat.slot(Signal::GradNum));
-            let num_y = c.grad_num.requantize(df2 * dx1 - df1 * dx2, nf, sat.slot(Signal::GradNum));
-            let pf = c.grad_num.frac_bits + c.inv_area.frac_bits;
-            Plane {
-                dx: grad.requantize(num_x as i128 * inv, pf, sat.slot(sig)),
-                dy: grad.requantize(num_y as i128 * inv, pf, sat.slot(sig)),
-                at_ref: f[0],
-            }
-        };
+        let inv = self
+            .recip
+            .recip(area2, 2 * sf, &c.inv_area, sat.slot(Signal::InvArea)) as i128;
+        let plane =
+            |f: &[i64; 3], f_frac: u32, grad: &Format, sig: Signal, sat: &mut Saturations| {
+                let (df1, df2) = (d(f, 1), d(f, 2));
+                let nf = f_frac + sf;
+                let num_x =
+                    c.grad_num
+                        .requantize(df1 * dy2 - df2 * dy1, nf, sat.slot(Signal::GradNum));
+                let num_y =
+                    c.grad_num
+                        .requantize(df2 * dx1 - df1 * dx2, nf, sat.slot(Signal::GradNum));
+                let pf = c.grad_num.frac_bits + c.inv_area.frac_bits;
+                Plane {
+                    dx: grad.requantize(num_x as i128 * inv, pf, sat.slot(sig)),
+                    dy: grad.requantize(num_y as i128 * inv, pf, sat.slot(sig)),
+                    at_ref: f[0],
+                }
+            };
         planes.q = plane(&q, qf, &c.q_grad, Signal::QGrad, sat);
         planes.uq = plane(&uq, c.attr_q.frac_bits, &c.attr_grad, Signal::AttrGrad, sat);
         planes.vq = plane(&vq, c.attr_q.frac_bits, &c.attr_grad, Signal::AttrGrad, sat);
@@ -136,7 +161,10 @@ impl SetupUnit {
             at_ref: r.to_f64(p.at_ref),
         };
         Planes {
-            ref_xy: [c.screen_xy.to_f64(p.ref_xy[0]), c.screen_xy.to_f64(p.ref_xy[1])],
+            ref_xy: [
+                c.screen_xy.to_f64(p.ref_xy[0]),
+                c.screen_xy.to_f64(p.ref_xy[1]),
+            ],
             q: pl(&p.q, &c.q_grad, &c.vertex_q),
             uq: pl(&p.uq, &c.attr_grad, &c.attr_q),
             vq: pl(&p.vq, &c.attr_grad, &c.attr_q),
@@ -178,7 +206,9 @@ impl SetupUnit {
         let e_inv = inv * inv * e_area + eps_r * inv.abs() + e(&c.inv_area);
         let grad_bound = |vals: [f64; 3], e_f: f64, grad: &Format, g_max: f64| {
             let df = [vals[1] - vals[0], vals[2] - vals[0]];
-            let num = (df[0] * dy[1] - df[1] * dy[0]).abs().max((df[1] * dx[0] - df[0] * dx[1]).abs());
+            let num = (df[0] * dy[1] - df[1] * dy[0])
+                .abs()
+                .max((df[1] * dx[0] - df[0] * dx[1]).abs());
             let e_num = 2.0 * e_f * span + e_pos * (df[0].abs() + df[1].abs()) + e(&c.grad_num);
             let b = e_num * inv.abs() + num * e_inv + e(grad);
             2.0 * b + g_max * super::F64_SLACK * 16.0
@@ -191,7 +221,12 @@ impl SetupUnit {
             .fold(0.0f64, |m, v| m.max(v.abs()));
         let uqv = [0, 1, 2].map(|i| qv[i] * input.uv[i][0] as f64);
         let vqv = [0, 1, 2].map(|i| qv[i] * input.uv[i][1] as f64);
-        let attr_b = grad_bound(uqv, e_amax, &c.attr_grad, ga).max(grad_bound(vqv, e_amax, &c.attr_grad, ga));
+        let attr_b = grad_bound(uqv, e_amax, &c.attr_grad, ga).max(grad_bound(
+            vqv,
+            e_amax,
+            &c.attr_grad,
+            ga,
+        ));
         (grad_bound(qv, e_qmax, &c.q_grad, gq), attr_b)
     }
 }
@@ -246,7 +281,11 @@ mod tests {
 
     fn tri() -> SetupInput {
         SetupInput {
-            clip: [[-0.5, -0.5, 0.0, 1.0], [1.0, -1.0, 0.0, 2.0], [0.0, 2.0, 0.0, 4.0]],
+            clip: [
+                [-0.5, -0.5, 0.0, 1.0],
+                [1.0, -1.0, 0.0, 2.0],
+                [0.0, 2.0, 0.0, 4.0],
+            ],
             uv: [[0.0, 0.0], [2.0, 0.0], [0.0, 3.0]],
         }
     }
@@ -286,9 +325,15 @@ mod tests {
                 (fx.uq.dx, fl.uq.dx, ba),
                 (fx.vq.dy, fl.vq.dy, ba),
             ] {
-                assert!((a - b).abs() <= bound, "{name}: {a} vs {b}, bound {bound:e}");
+                assert!(
+                    (a - b).abs() <= bound,
+                    "{name}: {a} vs {b}, bound {bound:e}"
+                );
                 // The bound is meaningful: far below the value itself.
-                assert!(bound < 1e-2 * b.abs().max(1e-3), "{name}: bound {bound:e} for {b}");
+                assert!(
+                    bound < 1e-2 * b.abs().max(1e-3),
+                    "{name}: bound {bound:e} for {b}"
+                );
             }
         }
     }

@@ -25,7 +25,10 @@ fn default_true() -> bool {
 impl Log2Config {
     pub fn validate(&self) -> Result<(), String> {
         if !(1..=16).contains(&self.lut_bits) {
-            return Err(format!("lut_bits = {} is out of range (expected 1..=16)", self.lut_bits));
+            return Err(format!(
+                "lut_bits = {} is out of range (expected 1..=16)",
+                self.lut_bits
+            ));
         }
         if !(1..=40).contains(&self.out_frac_bits) {
             return Err(format!(
@@ -162,18 +165,31 @@ mod tests {
             let want = (x as f64).log2() - in_frac as f64;
             let err = (got - want).abs();
             worst = worst.max(err);
-            assert!(err <= bound, "log2({x}·2^-{in_frac}): got {got}, want {want}, err {err:e} > {bound:e}");
+            assert!(
+                err <= bound,
+                "log2({x}·2^-{in_frac}): got {got}, want {want}, err {err:e} > {bound:e}"
+            );
         }
         worst
     }
 
     #[test]
     fn error_bound_holds_exhaustively_on_18_bit_inputs() {
-        for &(k, interp, out) in &[(3, true, 8), (4, false, 8), (6, true, 16), (8, true, 24), (1, false, 4)] {
+        for &(k, interp, out) in &[
+            (3, true, 8),
+            (4, false, 8),
+            (6, true, 16),
+            (8, true, 24),
+            (1, false, 4),
+        ] {
             let u = unit(k, interp, out);
             let worst = check(&u, 10, 1..1u128 << 18);
             // The bound is not vacuous: the worst case uses a good part of it.
-            assert!(worst > u.max_abs_error() / 8.0, "k={k}: worst {worst:e} vs bound {:e}", u.max_abs_error());
+            assert!(
+                worst > u.max_abs_error() / 8.0,
+                "k={k}: worst {worst:e} vs bound {:e}",
+                u.max_abs_error()
+            );
         }
     }
 

@@ -6,7 +6,7 @@ pub mod log2;
 pub mod recip;
 
 pub use log2::{Log2, Log2Config};
-pub use recip::{Reciprocal, RecipConfig};
+pub use recip::{RecipConfig, Reciprocal};
 
 use crate::fixed::{round_shift, Format};
 

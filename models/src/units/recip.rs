@@ -21,7 +21,10 @@ pub struct RecipConfig {
 impl RecipConfig {
     pub fn validate(&self) -> Result<(), String> {
         if !(1..=16).contains(&self.lut_bits) {
-            return Err(format!("lut_bits = {} is out of range (expected 1..=16)", self.lut_bits));
+            return Err(format!(
+                "lut_bits = {} is out of range (expected 1..=16)",
+                self.lut_bits
+            ));
         }
         if self.newton_steps > 4 {
             return Err(format!(
@@ -86,7 +89,11 @@ impl Reciprocal {
         let k = self.cfg.lut_bits;
         let p = leading_one(mag);
         // m ∈ [2^w, 2^(w+1)): the mantissa in [1, 2) at w fraction bits (low bits truncated).
-        let m = if p >= w { mag >> (p - w) } else { mag << (w - p) };
+        let m = if p >= w {
+            mag >> (p - w)
+        } else {
+            mag << (w - p)
+        };
         let idx = ((m >> (w - k)) - (1 << k)) as usize;
         let mut y = self.lut[idx] as u128;
         let two = 2u128 << w;
@@ -135,7 +142,10 @@ mod tests {
             let x = raw as f64 * (-(in_frac as f64)).exp2();
             let want = 1.0 / x;
             if n > 0 {
-                assert!(want.abs() >= out.max_value() * (1.0 - bound), "saturated at {x}");
+                assert!(
+                    want.abs() >= out.max_value() * (1.0 - bound),
+                    "saturated at {x}"
+                );
                 continue;
             }
             let err = (got - want).abs();
@@ -173,7 +183,10 @@ mod tests {
     #[test]
     fn newton_steps_shrink_the_error() {
         let e: Vec<f64> = (0..4).map(|n| unit(6, n, 60).max_rel_error()).collect();
-        assert!(e[0] > 1e-2 / 2.0 && e[1] < 1e-4 && e[2] < 1e-8 && e[3] < 1e-16, "{e:?}");
+        assert!(
+            e[0] > 1e-2 / 2.0 && e[1] < 1e-4 && e[2] < 1e-8 && e[3] < 1e-16,
+            "{e:?}"
+        );
     }
 
     #[test]

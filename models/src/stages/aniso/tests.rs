@@ -8,7 +8,11 @@ use proptest::prelude::*;
 use proptest::test_runner::{Config, RngAlgorithm, TestRng, TestRunner};
 
 /// A 1024² texture with 11 levels: derivatives in level-0 texels stay readable.
-const TEX: TexDims = TexDims { width: 1024, height: 1024, levels: 11 };
+const TEX: TexDims = TexDims {
+    width: 1024,
+    height: 1024,
+    levels: 11,
+};
 
 fn unit(kind: FilterKind, preset_name: &str) -> (AnisoUnit, Format) {
     let mut cfg = preset(preset_name).unwrap();
@@ -20,9 +24,23 @@ fn unit(kind: FilterKind, preset_name: &str) -> (AnisoUnit, Format) {
 /// Fixed and float fragments for derivatives given in level-0 texels.
 fn frag(dx: [f64; 2], dy: [f64; 2], fmt: &Format) -> (FragmentUv<i64>, FragmentUv<f64>) {
     let g = |x: f64| grid_of_f64(fmt, x / 1024.0).unwrap() as i64;
-    let fx = FragmentUv { u: 0, v: 0, dudx: g(dx[0]), dvdx: g(dx[1]), dudy: g(dy[0]), dvdy: g(dy[1]) };
+    let fx = FragmentUv {
+        u: 0,
+        v: 0,
+        dudx: g(dx[0]),
+        dvdx: g(dx[1]),
+        dudy: g(dy[0]),
+        dvdy: g(dy[1]),
+    };
     let d = |r: i64| fmt.to_f64(r);
-    let fl = FragmentUv { u: 0.0, v: 0.0, dudx: d(fx.dudx), dvdx: d(fx.dvdx), dudy: d(fx.dudy), dvdy: d(fx.dvdy) };
+    let fl = FragmentUv {
+        u: 0.0,
+        v: 0.0,
+        dudx: d(fx.dudx),
+        dvdx: d(fx.dvdx),
+        dudy: d(fx.dudy),
+        dvdy: d(fx.dvdy),
+    };
     (fx, fl)
 }
 
@@ -39,7 +57,10 @@ fn select(kind: FilterKind, dx: [f64; 2], dy: [f64; 2]) -> ((u32, f64), (u32, f6
     let mut sat = Saturations::default();
     let a = u.to_f64(&u.run_fixed(&fx, TEX, &mut sat));
     let b = u.run_float(&fl, TEX);
-    ((a.probes, a.lod.lambda - 4.0), (b.probes, b.lod.lambda - 4.0))
+    (
+        (a.probes, a.lod.lambda - 4.0),
+        (b.probes, b.lod.lambda - 4.0),
+    )
 }
 
 fn assert_close(got: f64, want: f64, tol: f64, what: &str) {
@@ -76,8 +97,14 @@ fn case_03_zero_derivatives_magnify() {
         let mut sat = Saturations::default();
         let a = u.run_fixed(&fx, TEX, &mut sat);
         let b = u.run_float(&fl, TEX);
-        assert_eq!((a.probes, a.lod.level, a.lod.frac, a.half_step), (1, 0, 0, [0, 0]));
-        assert_eq!((b.probes, b.lod.level, b.lod.frac, b.half_step), (1, 0, 0.0, [0.0, 0.0]));
+        assert_eq!(
+            (a.probes, a.lod.level, a.lod.frac, a.half_step),
+            (1, 0, 0, [0, 0])
+        );
+        assert_eq!(
+            (b.probes, b.lod.level, b.lod.frac, b.half_step),
+            (1, 0, 0.0, [0.0, 0.0])
+        );
     }
 }
 
@@ -113,20 +140,37 @@ fn case_07_extreme_derivatives_saturate_without_wrap() {
     let (u, fmt) = unit(FilterKind::Footprint, "vulkan-core");
     // The largest and smallest values the derivative format holds.
     for (d, probes_max) in [(fmt.max_raw(), true), (1, false), (fmt.min_raw(), true)] {
-        let fx = FragmentUv { u: 0, v: 0, dudx: d, dvdx: d, dudy: d / 3, dvdy: -d / 5 };
+        let fx = FragmentUv {
+            u: 0,
+            v: 0,
+            dudx: d,
+            dvdx: d,
+            dudy: d / 3,
+            dvdy: -d / 5,
+        };
         let mut sat = Saturations::default();
         let a = u.run_fixed(&fx, TEX, &mut sat);
         assert!(a.lod.level < TEX.levels && a.probes >= 1 && a.probes <= 16);
         if probes_max {
             assert_eq!(a.lod.level, TEX.levels - 1, "huge footprint: top level");
-            assert!(sat.get(Signal::LodDerivTexels) + sat.get(Signal::LodDerivSq) > 0, "saturations counted");
+            assert!(
+                sat.get(Signal::LodDerivTexels) + sat.get(Signal::LodDerivSq) > 0,
+                "saturations counted"
+            );
         } else {
             assert_eq!(a.lod.level, 0, "tiny footprint: level 0");
         }
     }
     // Float reference at 1e30 and 1e-30: finite, top and bottom.
     for (x, level) in [(1e30, TEX.levels - 1), (1e-30, 0)] {
-        let fl = FragmentUv { u: 0.0, v: 0.0, dudx: x, dvdx: x, dudy: x / 3.0, dvdy: -x / 5.0 };
+        let fl = FragmentUv {
+            u: 0.0,
+            v: 0.0,
+            dudx: x,
+            dvdx: x,
+            dudy: x / 3.0,
+            dvdy: -x / 5.0,
+        };
         let b = u.run_float(&fl, TEX);
         assert_eq!(b.lod.level, level);
         assert!(b.lod.lambda.is_finite() && b.half_step.iter().all(|s| s.is_finite()));
@@ -135,9 +179,19 @@ fn case_07_extreme_derivatives_saturate_without_wrap() {
 
 #[test]
 fn case_08_probe_offsets_exact() {
-    let offsets = |kind, n: u32, div: f64| (0..n).map(|i| probe_multiplier(kind, n, i) as f64 / div).collect::<Vec<_>>();
-    assert_eq!(offsets(FilterKind::Ext, 4, 10.0), vec![-0.3, -0.1, 0.1, 0.3]);
-    assert_eq!(offsets(FilterKind::Footprint, 4, 8.0), vec![-0.375, -0.125, 0.125, 0.375]);
+    let offsets = |kind, n: u32, div: f64| {
+        (0..n)
+            .map(|i| probe_multiplier(kind, n, i) as f64 / div)
+            .collect::<Vec<_>>()
+    };
+    assert_eq!(
+        offsets(FilterKind::Ext, 4, 10.0),
+        vec![-0.3, -0.1, 0.1, 0.3]
+    );
+    assert_eq!(
+        offsets(FilterKind::Footprint, 4, 8.0),
+        vec![-0.375, -0.125, 0.125, 0.375]
+    );
     // The fixed half step is major/(2N) exactly when the format has the bits: a major vector of
     // 1/4 with N = 4 gives 1/32, at ±1, ±3 half steps: ±1/32, ±3/32 = ±0.125·¼, ±0.375·¼.
     let (u, fmt) = unit(FilterKind::Footprint, "d3d11");
@@ -162,19 +216,30 @@ fn case_19_bias_cannot_unclamp() {
     cfg.lod.bias = 16.0;
     let u = AnisoUnit::new(&cfg).unwrap();
     let (fx, _) = frag([0.0, 0.0], [0.0, 0.0], &cfg.interp.deriv);
-    assert_eq!(u.run_fixed(&fx, TEX, &mut sat).lod.level, 0, "zero footprint stays at the bottom with bias +16");
+    assert_eq!(
+        u.run_fixed(&fx, TEX, &mut sat).lod.level,
+        0,
+        "zero footprint stays at the bottom with bias +16"
+    );
 }
 
 #[test]
 fn case_20_edge_on_plane_1000_to_1_and_beyond() {
     for ratio in [1000.0, 1e5, 1e7] {
         for kind in [FilterKind::Footprint, FilterKind::Ext] {
-            let ((nf, lf), (nr, lr)) = select(kind, [0.0, 2.0 * ratio / 1000.0], [2.0 / 1000.0, 0.0]);
+            let ((nf, lf), (nr, lr)) =
+                select(kind, [0.0, 2.0 * ratio / 1000.0], [2.0 / 1000.0, 0.0]);
             assert_eq!((nf, nr), (16, 16), "{kind:?} at {ratio}");
             // The minor axis is widened: λ comes from the major axis / 16, not from the minor.
             // (λ is read back through a bias of 4 and the clamp at level 10.)
             let want = (2.0 * ratio / 1000.0 / 16.0f64).log2().min(6.0);
-            assert!(lf.is_finite() && lr.is_finite() && (lf - want).abs() < 0.01 && (lr - want).abs() < 1e-9, "{lf} {lr} {want}");
+            assert!(
+                lf.is_finite()
+                    && lr.is_finite()
+                    && (lf - want).abs() < 0.01
+                    && (lr - want).abs() < 1e-9,
+                "{lf} {lr} {want}"
+            );
         }
     }
 }
@@ -184,29 +249,61 @@ fn case_20_edge_on_plane_1000_to_1_and_beyond() {
 #[test]
 fn sweep_fixed_agrees_with_float() {
     eprintln!("proptest seed: [7; 32]");
-    let mut runner = TestRunner::new_with_rng(Config { cases: 3000, ..Config::default() }, TestRng::from_seed(RngAlgorithm::ChaCha, &[7; 32]));
+    let mut runner = TestRunner::new_with_rng(
+        Config {
+            cases: 3000,
+            ..Config::default()
+        },
+        TestRng::from_seed(RngAlgorithm::ChaCha, &[7; 32]),
+    );
     let units: Vec<Vec<(AnisoUnit, Format)>> = [FilterKind::Footprint, FilterKind::Ext]
         .iter()
-        .map(|&k| ["vulkan-core", "vulkan-1.4", "d3d11", "wide"].iter().map(|n| unit(k, n)).collect())
+        .map(|&k| {
+            ["vulkan-core", "vulkan-1.4", "d3d11", "wide"]
+                .iter()
+                .map(|n| unit(k, n))
+                .collect()
+        })
         .collect();
     runner
-        .run(&(-200.0f64..200.0, -200.0f64..200.0, -20.0f64..20.0, -20.0f64..20.0, 0usize..2, 0usize..4), |(a, b, c, d, k, p)| {
-            let (u, fmt) = &units[k][p];
-            let (fx, fl) = frag([a, b], [c, d], fmt);
-            let mut sat = Saturations::default();
-            let x = u.to_f64(&u.run_fixed(&fx, TEX, &mut sat));
-            let y = u.run_float(&fl, TEX);
-            prop_assert!(x.probes >= 1 && x.probes <= 16 && x.lod.lambda.is_finite());
-            if x.probes != y.probes {
-                prop_assert!(u.count_flip_explained(&fl, TEX, x.probes, y.probes), "N {} vs {} unexplained", x.probes, y.probes);
-            } else {
-                let (bl, bs) = u.local_bound(&fl, TEX);
-                prop_assert!((x.lod.lambda - y.lod.lambda).abs() <= bl, "λ {} vs {} (bound {})", x.lod.lambda, y.lod.lambda, bl);
-                for i in 0..2 {
-                    prop_assert!((x.half_step[i] - y.half_step[i]).abs() <= bs);
+        .run(
+            &(
+                -200.0f64..200.0,
+                -200.0f64..200.0,
+                -20.0f64..20.0,
+                -20.0f64..20.0,
+                0usize..2,
+                0usize..4,
+            ),
+            |(a, b, c, d, k, p)| {
+                let (u, fmt) = &units[k][p];
+                let (fx, fl) = frag([a, b], [c, d], fmt);
+                let mut sat = Saturations::default();
+                let x = u.to_f64(&u.run_fixed(&fx, TEX, &mut sat));
+                let y = u.run_float(&fl, TEX);
+                prop_assert!(x.probes >= 1 && x.probes <= 16 && x.lod.lambda.is_finite());
+                if x.probes != y.probes {
+                    prop_assert!(
+                        u.count_flip_explained(&fl, TEX, x.probes, y.probes),
+                        "N {} vs {} unexplained",
+                        x.probes,
+                        y.probes
+                    );
+                } else {
+                    let (bl, bs) = u.local_bound(&fl, TEX);
+                    prop_assert!(
+                        (x.lod.lambda - y.lod.lambda).abs() <= bl,
+                        "λ {} vs {} (bound {})",
+                        x.lod.lambda,
+                        y.lod.lambda,
+                        bl
+                    );
+                    for i in 0..2 {
+                        prop_assert!((x.half_step[i] - y.half_step[i]).abs() <= bs);
+                    }
                 }
-            }
-            Ok(())
-        })
+                Ok(())
+            },
+        )
         .unwrap();
 }
