@@ -128,14 +128,18 @@ impl LodUnit {
     pub fn finish(&self, lambda: Lambda, tex: TexDims, sat: &mut Saturations) -> LodOut<i64> {
         let c = &self.cfg;
         let lf = c.lambda.frac_bits;
-        let wide = self.lambda_frac();
+        // Work at the finer of the unit's and the lambda format's resolution.
+        let unit = self.lambda_frac();
+        let wide = unit.max(lf);
         let top = (tex.levels as i64 - 1) << lf;
         let lo = (self.min_raw.max(0) as i128) << (wide - lf);
         let hi = ((self.max_raw.min(top) as i128) << (wide - lf)).max(lo);
         let clamped = match lambda {
             Lambda::PosInf => hi,
             Lambda::NegInf => lo,
-            Lambda::Value(l) => (l + ((self.bias_raw as i128) << (wide - lf))).clamp(lo, hi),
+            Lambda::Value(l) => {
+                ((l << (wide - unit)) + ((self.bias_raw as i128) << (wide - lf))).clamp(lo, hi)
+            }
         };
         let lam = c
             .lambda

@@ -75,11 +75,11 @@ impl SamplerUnit {
     #[inline]
     fn coord(&self, u: i64, size: u32, sat: &mut Saturations) -> (i64, i64) {
         let uf = self.uv_in.frac_bits;
-        let half = 1i128 << (uf - 1).min(126);
         let tc = &self.cfg.texel_coord;
+        // One more fraction bit holds the ½ exactly at any uv width: 2·u·size − 2^uf at uf + 1.
         let s = tc.requantize(
-            u as i128 * size as i128 - if uf == 0 { 0 } else { half },
-            uf,
+            ((u as i128 * size as i128) << 1) - (1i128 << uf),
+            uf + 1,
             sat.slot(Signal::SamplerCoord),
         );
         let t = tc.frac_bits;

@@ -6,7 +6,7 @@
 //! screen origin.
 
 use crate::config::SetupConfig;
-use crate::fixed::{from_f32, rounding_error_ulps, Format};
+use crate::fixed::{from_f32, round_shift, rounding_error_ulps, Format, Rounding};
 use crate::signals::{Saturations, Signal};
 use crate::units::Reciprocal;
 
@@ -84,18 +84,25 @@ impl SetupUnit {
             q[i] = self
                 .recip
                 .recip(w, cf, &c.vertex_q, sat.slot(Signal::VertexQ));
-            // screen_x = (x·q + 1)·W/2, screen_y = (1 − y·q)·H/2, at frac cf + qf + 1.
-            let one = 1i128 << (cf + qf);
-            let ndc_x = x * q[i] as i128;
-            let ndc_y = y * q[i] as i128;
+            // screen_x = (x·q + 1)·W/2, screen_y = (1 − y·q)·H/2. The NDC value keeps at most
+            // NDC_FRAC fraction bits (far finer than any screen format) so the scaling by the
+            // viewport stays inside an i128; beyond that the value saturates.
+            let nf = (cf + qf).min(NDC_FRAC);
+            let ndc_x = round_shift(x * q[i] as i128, cf + qf - nf, Rounding::HalfEven);
+            let ndc_y = round_shift(y * q[i] as i128, cf + qf - nf, Rounding::HalfEven);
+            let one = 1i128 << nf;
+            let scale = |a: i128, px: i128| {
+                a.checked_mul(px)
+                    .unwrap_or(if a < 0 { i128::MIN } else { i128::MAX })
+            };
             sx[i] = c.screen_xy.requantize(
-                (ndc_x + one) * w_px,
-                cf + qf + 1,
+                scale(ndc_x + one, w_px),
+                nf + 1,
                 sat.slot(Signal::ScreenXy),
             );
             sy[i] = c.screen_xy.requantize(
-                (one - ndc_y) * h_px,
-                cf + qf + 1,
+                scale(one - ndc_y, h_px),
+                nf + 1,
                 sat.slot(Signal::ScreenXy),
             );
             let [u, v] = input.uv[i];
@@ -111,8 +118,8 @@ impl SetupUnit {
         }
         let d = |a: &[i64; 3], k: usize| a[k] as i128 - a[0] as i128;
         let (dx1, dx2, dy1, dy2) = (d(&sx, 1), d(&sx, 2), d(&sy, 1), d(&sy, 2));
-        // 2·area, exact at 2·sf fraction bits (|Δ| < 2^63, product < 2^126).
-        let area2 = dx1 * dy2 - dx2 * dy1;
+        // 2·area, exact at 2·sf fraction bits (saturated only for absurd screen formats).
+        let area2 = cross(dx1, dy2, dx2, dy1);
         let mut planes = Planes {
             ref_xy: [sx[0], sy[0]],
             ..Default::default()
@@ -130,10 +137,10 @@ impl SetupUnit {
                 let nf = f_frac + sf;
                 let num_x =
                     c.grad_num
-                        .requantize(df1 * dy2 - df2 * dy1, nf, sat.slot(Signal::GradNum));
+                        .requantize(cross(df1, dy2, df2, dy1), nf, sat.slot(Signal::GradNum));
                 let num_y =
                     c.grad_num
-                        .requantize(df2 * dx1 - df1 * dx2, nf, sat.slot(Signal::GradNum));
+                        .requantize(cross(df2, dx1, df1, dx2), nf, sat.slot(Signal::GradNum));
                 let pf = c.grad_num.frac_bits + c.inv_area.frac_bits;
                 Plane {
                     dx: grad.requantize(num_x as i128 * inv, pf, sat.slot(sig)),
@@ -229,6 +236,55 @@ impl SetupUnit {
         ));
         (grad_bound(qv, e_qmax, &c.q_grad, gq), attr_b)
     }
+}
+
+/// Fraction bits kept by the NDC product x·q before the viewport scaling.
+const NDC_FRAC: u32 = 64;
+
+/// a·b − c·d, exact whenever the result fits an i128 (the products may not), else saturated to
+/// the sign of the exact result (the requantization that follows then saturates and counts it).
+#[inline]
+fn cross(a: i128, b: i128, c: i128, d: i128) -> i128 {
+    if let (Some(p), Some(q)) = (a.checked_mul(b), c.checked_mul(d)) {
+        if let Some(r) = p.checked_sub(q) {
+            return r;
+        }
+    }
+    // Exact 256-bit arithmetic on sign and magnitude.
+    let neg_p = (a < 0) != (b < 0) && a != 0 && b != 0;
+    let neg_q = (c < 0) != (d < 0) && c != 0 && d != 0;
+    let (p, q) = (
+        wide_mul(a.unsigned_abs(), b.unsigned_abs()),
+        wide_mul(c.unsigned_abs(), d.unsigned_abs()),
+    );
+    // r = ±p ∓ q: the magnitude and sign of the difference.
+    let (mag, negative) = if neg_p != neg_q {
+        let (lo, carry) = p.1.overflowing_add(q.1);
+        ((p.0 + q.0 + carry as u128, lo), neg_p)
+    } else if p >= q {
+        let (lo, borrow) = p.1.overflowing_sub(q.1);
+        ((p.0 - q.0 - borrow as u128, lo), neg_p)
+    } else {
+        let (lo, borrow) = q.1.overflowing_sub(p.1);
+        ((q.0 - p.0 - borrow as u128, lo), !neg_p)
+    };
+    match (mag.0, negative) {
+        (0, false) if mag.1 <= i128::MAX as u128 => mag.1 as i128,
+        (0, true) if mag.1 <= i128::MAX as u128 + 1 => (mag.1 as i128).wrapping_neg(),
+        (_, false) => i128::MAX,
+        (_, true) => i128::MIN,
+    }
+}
+
+/// The full 256-bit product of two u128 as (high, low) words: ordered like the product.
+fn wide_mul(a: u128, b: u128) -> (u128, u128) {
+    let (a1, a0) = (a >> 64, a & u64::MAX as u128);
+    let (b1, b0) = (b >> 64, b & u64::MAX as u128);
+    let (lo, mid1, mid2, hi) = (a0 * b0, a1 * b0, a0 * b1, a1 * b1);
+    let (mid, carry_mid) = mid1.overflowing_add(mid2);
+    let (lo2, carry_lo) = lo.overflowing_add(mid << 64);
+    let hi2 = hi + (mid >> 64) + ((carry_mid as u128) << 64) + carry_lo as u128;
+    (hi2, lo2)
 }
 
 fn screen_positions(input: &SetupInput, width: u32, height: u32) -> ([f64; 3], [f64; 3]) {
@@ -336,6 +392,19 @@ mod tests {
                 );
             }
         }
+    }
+
+    #[test]
+    fn cross_products_saturate_with_the_right_sign() {
+        let big = 1i128 << 100;
+        assert_eq!(cross(3, 4, 2, 5), 2);
+        assert_eq!(cross(big, big, 1, 1), i128::MAX);
+        assert_eq!(cross(1, 1, big, big), i128::MIN);
+        // The products overflow, the result fits: exact.
+        assert_eq!(cross(big, big, big, big - 1), big);
+        assert_eq!(cross(-big, big, big, -(big - 1)), -big);
+        assert_eq!(cross(big, big, -big, big), i128::MAX);
+        assert_eq!(wide_mul(u128::MAX, 2), (1, u128::MAX - 1));
     }
 
     #[test]
