@@ -184,6 +184,20 @@ fn filter_table(
     Ok((t, frames))
 }
 
+/// Frames of the given filters and the truth, one under the other, labelled with their PSNR.
+fn figure(p: &Prepared, frames: &[(String, Frame, f64)], labels: &[&str], path: &Path) -> Result<()> {
+    let mut panels = Vec::new();
+    for label in labels {
+        let (_, f, db) = frames.iter().find(|(l, _, _)| l == label).with_context(|| format!("{label} did not run"))?;
+        panels.push((format!("{} {db:.1} DB", label.to_uppercase()), f.width, f.height, f.bytes()));
+    }
+    let t = &p.truth;
+    let truth_bytes = t.rgba.iter().flat_map(|px| px.map(|x| x.round_ties_even().clamp(0.0, 255.0) as u8)).collect();
+    panels.push(("TRUTH".to_string(), t.width, t.height, truth_bytes));
+    let (w, h, bytes) = labelled_column(&panels);
+    write_rgba8(path, w, h, bytes)
+}
+
 /// Runs the demo; returns false when some mismatch was unexplained.
 pub fn demo(out: &Path) -> Result<bool> {
     std::fs::create_dir_all(out).with_context(|| format!("cannot create {}", out.display()))?;
@@ -192,33 +206,12 @@ pub fn demo(out: &Path) -> Result<bool> {
     let mut all_explained = true;
 
     let presets = preset_table(&checker, out, &mut all_explained)?;
-    let (checker_filters, _) = filter_table(&checker, out, &mut all_explained)?;
-    let (puzzle_filters, frames) = filter_table(&puzzle, out, &mut all_explained)?;
+    let (checker_filters, checker_frames) = filter_table(&checker, out, &mut all_explained)?;
+    let (puzzle_filters, puzzle_frames) = filter_table(&puzzle, out, &mut all_explained)?;
 
-    // The puzzle solved: trilinear, footprint-16 and the truth, one under the other.
-    let pick = |label: &str| {
-        frames
-            .iter()
-            .find(|(l, _, _)| l == label)
-            .map(|(_, f, q)| (f, *q))
-    };
-    let ((tri, tri_db), (fp, fp_db)) = (
-        pick("trilinear").expect("trilinear ran"),
-        pick("footprint-16").expect("footprint-16 ran"),
-    );
-    let truth_bytes: Vec<u8> = puzzle
-        .truth
-        .rgba
-        .iter()
-        .flat_map(|p| p.map(|x| x.round_ties_even().clamp(0.0, 255.0) as u8))
-        .collect();
-    let (w, h) = (tri.width, tri.height);
-    let (cw, ch, col) = labelled_column(&[
-        (format!("TRILINEAR {tri_db:.1} DB"), w, h, tri.bytes()),
-        (format!("FOOTPRINT-16 {fp_db:.1} DB"), w, h, fp.bytes()),
-        ("TRUTH".to_string(), w, h, truth_bytes),
-    ]);
-    write_rgba8(&out.join("puzzle-solved.png"), cw, ch, col)?;
+    // Side-by-side figures: the puzzle solved, and the checker plane under every kind of filter.
+    figure(&puzzle, &puzzle_frames, &["trilinear", "footprint-16"], &out.join("puzzle-solved.png"))?;
+    figure(&checker, &checker_frames, &["trilinear", "footprint-16", "ext-16", "ewa"], &out.join("checker-plane-filters.png"))?;
 
     // Stats of a plain replay at the D3D11 design point.
     let model = preset("d3d11").expect("preset");
