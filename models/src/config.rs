@@ -21,6 +21,255 @@ pub struct ModelConfig {
     pub filter: FilterConfig,
     #[serde(default)]
     pub output: OutputConfig,
+    /// Cycle model parameters (used by the pipeline's timing mode only).
+    #[serde(default)]
+    pub timing: TimingConfig,
+}
+
+/// Throughput and latency of one pipeline unit.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct UnitTiming {
+    /// Items per cycle: 1, 2, 4, …, 64.
+    pub per_cycle: u32,
+    /// Cycles from an item's start until its result is available downstream.
+    pub latency_cycles: u32,
+}
+
+/// Cache replacement policy.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize, Default)]
+#[serde(rename_all = "kebab-case")]
+pub enum Replacement {
+    #[default]
+    Lru,
+    /// Tree pseudo-LRU (ways a power of two).
+    PseudoLru,
+}
+
+/// One texture cache level.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct CacheConfig {
+    pub size_bytes: u32,
+    pub ways: u32,
+    #[serde(default)]
+    pub replacement: Replacement,
+    /// Cycles from a lookup to the data (hit) or to the miss going on.
+    pub latency_cycles: u32,
+    /// Every access hits (the compute bound, for sanity checks and what-if runs).
+    #[serde(default)]
+    pub ideal: bool,
+}
+
+/// How texels are laid out in memory: square blocks of `block_texels`² texels per cache line.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct LayoutConfig {
+    /// Block side in texels (a power of two): a line holds block² texels.
+    pub block_texels: u32,
+    /// Blocks within a level in Morton order (else row-major).
+    #[serde(default)]
+    pub morton: bool,
+}
+
+/// The memory behind the texture cache.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct MemoryConfig {
+    pub bandwidth_bytes_per_cycle: u32,
+    pub latency_cycles: u32,
+    /// Misses in flight at once; a further miss waits for the oldest.
+    pub max_outstanding: u32,
+}
+
+/// The cycle model: units joined by bounded FIFOs, caches, memory.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct TimingConfig {
+    /// Cycles the setup unit spends per primitive.
+    pub setup_cycles: u32,
+    /// Interpolation, per quad.
+    pub interp: UnitTiming,
+    /// MIP selection and texel addressing, per fragment (tag lookups happen here).
+    pub address: UnitTiming,
+    /// The filter unit: `per_cycle` bilinear samples per cycle; a fragment occupies it for
+    /// ⌈bilinear samples / per_cycle⌉ cycles.
+    pub filter: UnitTiming,
+    /// Output, per fragment.
+    pub output: UnitTiming,
+    /// Quads waiting between interpolation and addressing.
+    pub quad_fifo_depth: u32,
+    /// Fragments waiting for their texels between addressing and filtering (the prefetching
+    /// FIFO of Igehy et al.): it hides memory latency once it covers it.
+    pub fragment_fifo_depth: u32,
+    pub l1: CacheConfig,
+    #[serde(default)]
+    pub l2: Option<CacheConfig>,
+    pub layout: LayoutConfig,
+    pub memory: MemoryConfig,
+}
+
+impl Default for TimingConfig {
+    /// A plausible mid-range texture unit: one quad per cycle in, four bilinear units, a 16 KiB
+    /// 4-way L1 of 4×4-texel lines, 32 bytes per cycle of memory at 200 cycles.
+    fn default() -> Self {
+        TimingConfig {
+            setup_cycles: 8,
+            interp: UnitTiming {
+                per_cycle: 1,
+                latency_cycles: 4,
+            },
+            address: UnitTiming {
+                per_cycle: 4,
+                latency_cycles: 8,
+            },
+            filter: UnitTiming {
+                per_cycle: 4,
+                latency_cycles: 8,
+            },
+            output: UnitTiming {
+                per_cycle: 4,
+                latency_cycles: 2,
+            },
+            quad_fifo_depth: 4,
+            fragment_fifo_depth: 128,
+            l1: CacheConfig {
+                size_bytes: 16384,
+                ways: 4,
+                replacement: Replacement::Lru,
+                latency_cycles: 4,
+                ideal: false,
+            },
+            l2: None,
+            layout: LayoutConfig {
+                block_texels: 4,
+                morton: false,
+            },
+            memory: MemoryConfig {
+                bandwidth_bytes_per_cycle: 32,
+                latency_cycles: 200,
+                max_outstanding: 64,
+            },
+        }
+    }
+}
+
+impl TimingConfig {
+    /// Bytes in one cache line (RGBA8 texels).
+    pub fn line_bytes(&self) -> u32 {
+        self.layout.block_texels * self.layout.block_texels * 4
+    }
+
+    pub fn validate(&self) -> Result<(), (String, String)> {
+        let err = |k: &str, m: String| Err((k.to_string(), m));
+        for (k, u) in [
+            ("timing.interp", &self.interp),
+            ("timing.address", &self.address),
+            ("timing.filter", &self.filter),
+            ("timing.output", &self.output),
+        ] {
+            if !(u.per_cycle.is_power_of_two() && u.per_cycle <= 64) {
+                return err(
+                    &format!("{k}.per_cycle"),
+                    format!(
+                        "= {} is invalid (expected a power of two in 1..=64)",
+                        u.per_cycle
+                    ),
+                );
+            }
+            if u.latency_cycles > 100_000 {
+                return err(
+                    &format!("{k}.latency_cycles"),
+                    format!(
+                        "= {} is out of range (expected 0..=100000)",
+                        u.latency_cycles
+                    ),
+                );
+            }
+        }
+        for (k, d) in [
+            ("timing.quad_fifo_depth", self.quad_fifo_depth),
+            ("timing.fragment_fifo_depth", self.fragment_fifo_depth),
+        ] {
+            if !(1..=1 << 20).contains(&d) {
+                return err(k, format!("= {d} is out of range (expected 1..=1048576)"));
+            }
+        }
+        let b = self.layout.block_texels;
+        if !(b.is_power_of_two() && b <= 64) {
+            return err(
+                "timing.layout.block_texels",
+                format!("= {b} is invalid (expected a power of two in 1..=64)"),
+            );
+        }
+        let line = self.line_bytes();
+        for (k, c) in [
+            ("timing.l1", Some(&self.l1)),
+            ("timing.l2", self.l2.as_ref()),
+        ] {
+            let Some(c) = c else { continue };
+            if c.ways == 0 || c.ways > 64 {
+                return err(
+                    &format!("{k}.ways"),
+                    format!("= {} is out of range (expected 1..=64)", c.ways),
+                );
+            }
+            if c.replacement == Replacement::PseudoLru && !c.ways.is_power_of_two() {
+                return err(
+                    &format!("{k}.ways"),
+                    format!("= {} must be a power of two for pseudo-lru", c.ways),
+                );
+            }
+            let set_bytes = line as u64 * c.ways as u64;
+            if c.size_bytes == 0 || c.size_bytes as u64 % set_bytes != 0 {
+                return err(
+                    &format!("{k}.size_bytes"),
+                    format!(
+                        "= {} must be a positive multiple of ways × line bytes = {set_bytes}",
+                        c.size_bytes
+                    ),
+                );
+            }
+            if c.latency_cycles > 100_000 {
+                return err(
+                    &format!("{k}.latency_cycles"),
+                    format!(
+                        "= {} is out of range (expected 0..=100000)",
+                        c.latency_cycles
+                    ),
+                );
+            }
+        }
+        let m = &self.memory;
+        if m.bandwidth_bytes_per_cycle == 0 || m.bandwidth_bytes_per_cycle > 1 << 16 {
+            return err(
+                "timing.memory.bandwidth_bytes_per_cycle",
+                format!(
+                    "= {} is out of range (expected 1..=65536)",
+                    m.bandwidth_bytes_per_cycle
+                ),
+            );
+        }
+        if m.max_outstanding == 0 || m.max_outstanding > 1 << 16 {
+            return err(
+                "timing.memory.max_outstanding",
+                format!(
+                    "= {} is out of range (expected 1..=65536)",
+                    m.max_outstanding
+                ),
+            );
+        }
+        if m.latency_cycles > 1_000_000 {
+            return err(
+                "timing.memory.latency_cycles",
+                format!(
+                    "= {} is out of range (expected 0..=1000000)",
+                    m.latency_cycles
+                ),
+            );
+        }
+        Ok(())
+    }
 }
 
 /// Which texture filter the texture unit runs. Only this choice (and the effects a scene uses)

@@ -9,6 +9,7 @@ pub mod counters;
 pub mod frame;
 pub mod run;
 pub mod scene;
+pub mod timing;
 
 pub use counters::Counters;
 pub use frame::Frame;

@@ -7,20 +7,21 @@
 //! the chain does not contain costs nothing per fragment. The per-fragment path allocates
 //! nothing.
 
-use texsim_models::config::{FilterKind, ModelConfig, OutputConfig};
+use texsim_models::config::{FilterKind, ModelConfig, OutputConfig, TimingConfig};
 use texsim_models::stages::aniso::AnisoUnit;
 use texsim_models::stages::ewa::ewa_sample;
 use texsim_models::stages::interp::{FragmentUv, InterpUnit, QUAD_PIXELS};
 use texsim_models::stages::lod::{LodUnit, TexDims};
 use texsim_models::stages::output::{output_fixed, output_float};
 use texsim_models::stages::probe::{float_probes, ProbeUnit};
-use texsim_models::stages::sampler::{float_sample, SamplerUnit, Wrap};
+use texsim_models::stages::sampler::{float_sample, SamplerUnit, Work, Wrap};
 use texsim_models::stages::setup::{Planes, SetupUnit};
 use texsim_models::texture::Texture;
 
 use crate::counters::Counters;
 use crate::frame::Frame;
 use crate::scene::{PrimitiveIn, QuadIn, SceneData, SceneError, Sink};
+use crate::timing::{CycleModel, NoTiming, Timer, TimingReport};
 
 /// The built stage units of one model for one frame size.
 #[derive(Clone, Debug)]
@@ -60,15 +61,17 @@ pub fn tex_dims(t: &Texture) -> TexDims {
 }
 
 /// One texture filter: MIP selection plus sampling, in both number systems. Implementations
-/// are zero-sized; the pipeline is generic over them.
+/// are zero-sized; the pipeline is generic over them. The fixed kernel reports its texel reads
+/// to `work` (counted in functional mode, turned into cache accesses in cycle mode).
 pub trait Filter {
-    fn fixed(
+    fn fixed<W: Work>(
         st: &Stages,
         tex: &Texture,
         wrap: Wrap,
         f: &FragmentUv<i64>,
         dims: TexDims,
         c: &mut Counters,
+        work: &mut W,
     ) -> [i64; 4];
     fn float(
         st: &Stages,
@@ -89,30 +92,20 @@ pub struct Ewa;
 
 impl Filter for Trilinear {
     #[inline]
-    fn fixed(
+    fn fixed<W: Work>(
         st: &Stages,
         tex: &Texture,
         wrap: Wrap,
         f: &FragmentUv<i64>,
         dims: TexDims,
         c: &mut Counters,
+        work: &mut W,
     ) -> [i64; 4] {
         let lod = st.lod.run_fixed(f, dims, &mut c.saturations);
         c.lod.single_level += (lod.frac == 0) as u64;
-        let before = c.sampler.work.probes;
-        let color = st.sampler.run_fixed(
-            tex,
-            wrap,
-            f.u,
-            f.v,
-            &lod,
-            &mut c.saturations,
-            &mut c.sampler.work,
-        );
-        c.sampler
-            .probe_histogram
-            .record(c.sampler.work.probes - before);
-        color
+        c.sampler.probe_histogram.record(1);
+        st.sampler
+            .run_fixed(tex, wrap, f.u, f.v, &lod, &mut c.saturations, work)
     }
 
     #[inline]
@@ -134,26 +127,20 @@ impl Filter for Trilinear {
 
 impl Filter for Anisotropic {
     #[inline]
-    fn fixed(
+    fn fixed<W: Work>(
         st: &Stages,
         tex: &Texture,
         wrap: Wrap,
         f: &FragmentUv<i64>,
         dims: TexDims,
         c: &mut Counters,
+        work: &mut W,
     ) -> [i64; 4] {
         let sel = st.aniso.run_fixed(f, dims, &mut c.saturations);
         c.lod.single_level += (sel.lod.frac == 0) as u64;
         c.sampler.probe_histogram.record(sel.probes as u64);
-        st.probe.run_fixed(
-            tex,
-            wrap,
-            f.u,
-            f.v,
-            &sel,
-            &mut c.saturations,
-            &mut c.sampler.work,
-        )
+        st.probe
+            .run_fixed(tex, wrap, f.u, f.v, &sel, &mut c.saturations, work)
     }
 
     #[inline]
@@ -176,13 +163,14 @@ impl Filter for Anisotropic {
 }
 
 impl Filter for Ewa {
-    fn fixed(
+    fn fixed<W: Work>(
         _: &Stages,
         _: &Texture,
         _: Wrap,
         _: &FragmentUv<i64>,
         _: TexDims,
         _: &mut Counters,
+        _: &mut W,
     ) -> [i64; 4] {
         unreachable!("fixed_replay refuses EWA before any fragment")
     }
@@ -250,6 +238,8 @@ pub struct ReplayResult {
     pub counters: Counters,
     /// The float reference's unrounded colours (texel units), when it ran.
     pub color: Option<Vec<[f64; 4]>>,
+    /// The cycle model's counters, in timing mode.
+    pub timing: Option<TimingReport>,
 }
 
 /// A pipeline that consumes a trace and yields its result.
@@ -257,16 +247,39 @@ pub trait Replay: Sink {
     fn finish(self: Box<Self>) -> ReplayResult;
 }
 
-/// The fixed-point texture unit for the model's filter, chosen once.
+/// The fixed-point texture unit for the model's filter, chosen once: functional (no timing).
 pub fn fixed_replay<'a>(
     stages: &'a Stages,
     scene: &'a SceneData,
 ) -> Result<Box<dyn Replay + 'a>, SceneError> {
     Ok(match stages.filter.kind {
-        FilterKind::Trilinear => Box::new(FixedPipeline::<Trilinear>::new(stages, scene)?),
-        FilterKind::Footprint | FilterKind::Ext => {
-            Box::new(FixedPipeline::<Anisotropic>::new(stages, scene)?)
-        }
+        FilterKind::Trilinear => Box::new(FixedPipeline::<Trilinear, NoTiming>::new(
+            stages,
+            scene,
+            NoTiming::default(),
+        )?),
+        FilterKind::Footprint | FilterKind::Ext => Box::new(
+            FixedPipeline::<Anisotropic, NoTiming>::new(stages, scene, NoTiming::default())?,
+        ),
+        FilterKind::Ewa => return Err(SceneError::NoFixedModel { filter: "ewa" }),
+    })
+}
+
+/// The fixed-point texture unit with the cycle model (the same image, plus timing counters).
+pub fn timed_replay<'a>(
+    stages: &'a Stages,
+    scene: &'a SceneData,
+    timing: &TimingConfig,
+) -> Result<Box<dyn Replay + 'a>, SceneError> {
+    let model = CycleModel::new(timing, &scene.textures);
+    Ok(match stages.filter.kind {
+        FilterKind::Trilinear => Box::new(FixedPipeline::<Trilinear, CycleModel>::new(
+            stages, scene, model,
+        )?),
+        FilterKind::Footprint | FilterKind::Ext => Box::new(FixedPipeline::<
+            Anisotropic,
+            CycleModel,
+        >::new(stages, scene, model)?),
         FilterKind::Ewa => return Err(SceneError::NoFixedModel { filter: "ewa" }),
     })
 }
@@ -285,18 +298,19 @@ pub fn float_replay<'a>(
     })
 }
 
-/// The fixed-point texture unit, functional (no timing).
-pub struct FixedPipeline<'a, F: Filter> {
+/// The fixed-point texture unit, generic over its filter and its timer (functional or cycle).
+pub struct FixedPipeline<'a, F: Filter, T: Timer> {
     pub stages: &'a Stages,
     scene: &'a SceneData,
     prims: Vec<(Planes<i64>, u16)>,
     pub frame: Frame,
     pub counters: Counters,
+    pub timer: T,
     _filter: std::marker::PhantomData<F>,
 }
 
-impl<'a, F: Filter> FixedPipeline<'a, F> {
-    pub fn new(stages: &'a Stages, scene: &'a SceneData) -> Result<Self, SceneError> {
+impl<'a, F: Filter, T: Timer> FixedPipeline<'a, F, T> {
+    pub fn new(stages: &'a Stages, scene: &'a SceneData, timer: T) -> Result<Self, SceneError> {
         scene.validate()?;
         Ok(FixedPipeline {
             stages,
@@ -304,14 +318,16 @@ impl<'a, F: Filter> FixedPipeline<'a, F> {
             prims: Vec::new(),
             frame: Frame::new(scene.width, scene.height, scene.background),
             counters: Counters::default(),
+            timer,
             _filter: std::marker::PhantomData,
         })
     }
 }
 
-impl<F: Filter> Sink for FixedPipeline<'_, F> {
+impl<F: Filter, T: Timer> Sink for FixedPipeline<'_, F, T> {
     fn primitive(&mut self, p: &PrimitiveIn) -> Result<(), SceneError> {
         check_primitive(self.scene, self.prims.len(), p)?;
+        self.timer.primitive();
         let planes = self
             .stages
             .setup
@@ -330,6 +346,7 @@ impl<F: Filter> Sink for FixedPipeline<'_, F> {
         }
         let s = self.stages;
         let c = &mut self.counters;
+        self.timer.quad(q.primitive);
         let frags = s.interp.run_fixed(planes, q.x, q.y, &mut c.saturations);
         c.interp.quads += 1;
         c.interp.pixels += 4;
@@ -342,7 +359,9 @@ impl<F: Filter> Sink for FixedPipeline<'_, F> {
                 continue;
             };
             c.lod.fragments += 1;
-            let color = F::fixed(s, tex, mat.wrap, f, dims, c);
+            self.timer.begin_fragment(mat.texture);
+            let color = F::fixed(s, tex, mat.wrap, f, dims, c, &mut self.timer);
+            self.timer.end_fragment();
             c.sampler.fragments += 1;
             let rgba = output_fixed(&s.output, &s.sampler.cfg.color, &color, &mut c.saturations);
             c.output.fragments += 1;
@@ -352,13 +371,34 @@ impl<F: Filter> Sink for FixedPipeline<'_, F> {
     }
 }
 
-impl<F: Filter> Replay for FixedPipeline<'_, F> {
+impl<F: Filter, T: Timer + TimingResult> Replay for FixedPipeline<'_, F, T> {
     fn finish(self: Box<Self>) -> ReplayResult {
+        let mut counters = self.counters;
+        counters.sampler.work = self.timer.work();
+        let timing = self.timer.timing(counters.sampler.fragments);
         ReplayResult {
             frame: self.frame,
-            counters: self.counters,
+            counters,
             color: None,
+            timing,
         }
+    }
+}
+
+/// A timer's final report, if it keeps time.
+pub trait TimingResult {
+    fn timing(&self, fragments: u64) -> Option<TimingReport>;
+}
+
+impl TimingResult for NoTiming {
+    fn timing(&self, _: u64) -> Option<TimingReport> {
+        None
+    }
+}
+
+impl TimingResult for CycleModel {
+    fn timing(&self, fragments: u64) -> Option<TimingReport> {
+        Some(self.report(fragments))
     }
 }
 
@@ -436,6 +476,7 @@ impl<F: Filter> Replay for FloatPipeline<'_, F> {
             frame: self.frame,
             counters: self.counters,
             color: Some(self.color),
+            timing: None,
         }
     }
 }

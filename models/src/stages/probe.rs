@@ -9,7 +9,7 @@
 use super::aniso::{probe_multiplier, AnisoOut};
 use super::interp::align_add;
 use super::lod::LodOut;
-use super::sampler::{float_sample, SampleWork, SamplerUnit, Wrap};
+use super::sampler::{float_sample, SamplerUnit, Work, Wrap};
 use crate::config::{FilterKind, ModelConfig};
 use crate::fixed::{div_round, rounding_error_ulps, Format};
 use crate::signals::{Saturations, Signal};
@@ -57,7 +57,7 @@ impl ProbeUnit {
         v: i64,
         a: &AnisoOut<i64>,
         sat: &mut Saturations,
-        work: &mut SampleWork,
+        work: &mut impl Work,
     ) -> [i64; 4] {
         let n = a.probes;
         if n <= 1 {
@@ -153,6 +153,7 @@ mod tests {
     use crate::stages::aniso::AnisoUnit;
     use crate::stages::interp::FragmentUv;
     use crate::stages::lod::TexDims;
+    use crate::stages::sampler::SampleWork;
 
     fn setup(kind: FilterKind, name: &str) -> (AnisoUnit, ProbeUnit, ModelConfig) {
         let mut cfg = preset(name).unwrap();

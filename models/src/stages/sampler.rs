@@ -40,6 +40,28 @@ impl std::ops::AddAssign for SampleWork {
     }
 }
 
+/// What the sampler reports of the work it does: every trilinear probe and every bilinear
+/// sample with the texels it reads. Counting it is the functional mode; the cycle model also
+/// turns the texels into cache-line accesses. Implementations are inlined into the kernel.
+pub trait Work {
+    fn probe(&mut self);
+    /// A bilinear sample on `level` reading texels (x[i], y[j]) for i, j in 0..2.
+    fn bilinear(&mut self, level: u32, x: [u32; 2], y: [u32; 2]);
+}
+
+impl Work for SampleWork {
+    #[inline]
+    fn probe(&mut self) {
+        self.probes += 1;
+    }
+
+    #[inline]
+    fn bilinear(&mut self, _level: u32, _x: [u32; 2], _y: [u32; 2]) {
+        self.bilinear_samples += 1;
+        self.texel_reads += 4;
+    }
+}
+
 /// How a texture is addressed.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Default)]
 pub struct Wrap {
@@ -86,13 +108,16 @@ impl SamplerUnit {
         (s >> t, s & ((1i64 << t) - 1))
     }
 
+    #[allow(clippy::too_many_arguments)]
     fn bilinear(
         &self,
         level: &Level,
+        level_index: u32,
         wrap: Wrap,
         u: i64,
         v: i64,
         sat: &mut Saturations,
+        work: &mut impl Work,
     ) -> [i64; 4] {
         let (i0, a) = self.coord(u, level.width, sat);
         let (j0, b) = self.coord(v, level.height, sat);
@@ -100,6 +125,7 @@ impl SamplerUnit {
         let x1 = wrap.u.apply(i0 + 1, level.width);
         let y0 = wrap.v.apply(j0, level.height);
         let y1 = wrap.v.apply(j0 + 1, level.height);
+        work.bilinear(level_index, [x0, x1], [y0, y1]);
         let texels = [
             level.texel(x0, y0),
             level.texel(x1, y0),
@@ -127,18 +153,15 @@ impl SamplerUnit {
         v: i64,
         lod: &LodOut<i64>,
         sat: &mut Saturations,
-        work: &mut SampleWork,
+        work: &mut impl Work,
     ) -> [i64; 4] {
-        let c0 = self.bilinear(&tex.levels[lod.level as usize], wrap, u, v, sat);
-        work.probes += 1;
-        work.bilinear_samples += 1;
-        work.texel_reads += 4;
+        work.probe();
+        let l = lod.level;
+        let c0 = self.bilinear(&tex.levels[l as usize], l, wrap, u, v, sat, work);
         if lod.frac == 0 {
             return c0;
         }
-        let c1 = self.bilinear(&tex.levels[lod.level as usize + 1], wrap, u, v, sat);
-        work.bilinear_samples += 1;
-        work.texel_reads += 4;
+        let c1 = self.bilinear(&tex.levels[l as usize + 1], l + 1, wrap, u, v, sat, work);
         let mut out = [0i64; 4];
         for ch in 0..4 {
             out[ch] = self.lerp(c0[ch], c1[ch], lod.frac, self.lod_frac_bits, sat);

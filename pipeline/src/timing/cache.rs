@@ -1,0 +1,241 @@
+//! A set-associative texture cache level: tags, the cycle each line's data arrives, and LRU or
+//! tree pseudo-LRU replacement.
+//!
+//! Contract: the tags are updated when a miss is detected, the data arrives later (Igehy et
+//! al.'s prefetching cache). A hit on a line whose data is still in flight waits for it. Lines
+//! that queued fragments still need are not protected from eviction (not modelled).
+
+use serde::Serialize;
+use texsim_models::config::{CacheConfig, Replacement};
+
+/// Counters of one cache level.
+#[derive(Clone, Debug, Default, PartialEq, Eq, Serialize)]
+pub struct CacheCounters {
+    pub accesses: u64,
+    pub hits: u64,
+    pub misses: u64,
+    pub evictions: u64,
+}
+
+impl std::ops::AddAssign<&CacheCounters> for CacheCounters {
+    fn add_assign(&mut self, o: &CacheCounters) {
+        self.accesses += o.accesses;
+        self.hits += o.hits;
+        self.misses += o.misses;
+        self.evictions += o.evictions;
+    }
+}
+
+/// The outcome of a lookup.
+pub enum Lookup {
+    /// The data is (or will be) there at this tick.
+    Hit(u64),
+    /// Not present: fill `slot` once the next level answers.
+    Miss(usize),
+}
+
+const INVALID: u64 = u64::MAX;
+
+/// One cache level.
+#[derive(Clone, Debug)]
+pub struct Cache {
+    sets: u64,
+    ways: usize,
+    replacement: Replacement,
+    /// Lookup latency in ticks.
+    pub latency: u64,
+    tags: Vec<u64>,
+    ready: Vec<u64>,
+    /// LRU: last use stamp per slot. PLRU: unused.
+    stamp: Vec<u64>,
+    /// PLRU: tree bits per set.
+    tree: Vec<u64>,
+    clock: u64,
+    ideal: bool,
+    pub counters: CacheCounters,
+}
+
+impl Cache {
+    pub fn new(cfg: &CacheConfig, line_bytes: u32, ticks_per_cycle: u64) -> Self {
+        let ways = cfg.ways as usize;
+        let sets = (cfg.size_bytes / line_bytes / cfg.ways).max(1) as u64;
+        let slots = sets as usize * ways;
+        Cache {
+            sets,
+            ways,
+            replacement: cfg.replacement,
+            latency: cfg.latency_cycles as u64 * ticks_per_cycle,
+            tags: vec![INVALID; slots],
+            ready: vec![0; slots],
+            stamp: vec![0; slots],
+            tree: vec![0; sets as usize],
+            clock: 0,
+            ideal: cfg.ideal,
+            counters: CacheCounters::default(),
+        }
+    }
+
+    /// Look `line` up at tick `t`.
+    #[inline]
+    pub fn lookup(&mut self, line: u64, t: u64) -> Lookup {
+        self.counters.accesses += 1;
+        if self.ideal {
+            self.counters.hits += 1;
+            return Lookup::Hit(t + self.latency);
+        }
+        let set = (line % self.sets) as usize;
+        let tag = line / self.sets;
+        let base = set * self.ways;
+        for w in 0..self.ways {
+            if self.tags[base + w] == tag {
+                self.counters.hits += 1;
+                self.touch(set, w);
+                return Lookup::Hit((t + self.latency).max(self.ready[base + w]));
+            }
+        }
+        self.counters.misses += 1;
+        let w = self.victim(set);
+        if self.tags[base + w] != INVALID {
+            self.counters.evictions += 1;
+        }
+        self.tags[base + w] = tag;
+        self.ready[base + w] = u64::MAX; // until `fill`
+        self.touch(set, w);
+        Lookup::Miss(base + w)
+    }
+
+    /// The data of a missed line arrives at `arrival`.
+    #[inline]
+    pub fn fill(&mut self, slot: usize, arrival: u64) {
+        self.ready[slot] = arrival;
+    }
+
+    #[inline]
+    fn touch(&mut self, set: usize, way: usize) {
+        match self.replacement {
+            Replacement::Lru => {
+                self.clock += 1;
+                self.stamp[set * self.ways + way] = self.clock;
+            }
+            Replacement::PseudoLru => {
+                // Walk from the root; each node's bit points away from the way just used.
+                let (mut node, mut lo, mut span) = (0usize, 0usize, self.ways);
+                while span > 1 {
+                    span /= 2;
+                    let right = way >= lo + span;
+                    if right {
+                        self.tree[set] &= !(1 << node);
+                        lo += span;
+                        node = 2 * node + 2;
+                    } else {
+                        self.tree[set] |= 1 << node;
+                        node = 2 * node + 1;
+                    }
+                }
+            }
+        }
+    }
+
+    #[inline]
+    fn victim(&self, set: usize) -> usize {
+        let base = set * self.ways;
+        if let Some(w) = (0..self.ways).find(|&w| self.tags[base + w] == INVALID) {
+            return w;
+        }
+        match self.replacement {
+            Replacement::Lru => (0..self.ways)
+                .min_by_key(|&w| self.stamp[base + w])
+                .unwrap_or(0),
+            Replacement::PseudoLru => {
+                let (mut node, mut lo, mut span) = (0usize, 0usize, self.ways);
+                while span > 1 {
+                    span /= 2;
+                    if self.tree[set] >> node & 1 == 1 {
+                        lo += span;
+                        node = 2 * node + 2;
+                    } else {
+                        node = 2 * node + 1;
+                    }
+                }
+                lo
+            }
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn cache(size: u32, ways: u32, r: Replacement) -> Cache {
+        Cache::new(
+            &CacheConfig {
+                size_bytes: size,
+                ways,
+                replacement: r,
+                latency_cycles: 1,
+                ideal: false,
+            },
+            64,
+            1,
+        )
+    }
+
+    #[test]
+    fn lru_evicts_the_least_recently_used() {
+        // One set of 2 ways: A, B, A, C evicts B; then B misses, A hits.
+        let mut c = cache(128, 2, Replacement::Lru);
+        for (line, hit) in [
+            (0, false),
+            (1, false),
+            (0, true),
+            (2, false),
+            (1, false),
+            (0, false),
+        ] {
+            let got = matches!(c.lookup(line, 0), Lookup::Hit(_));
+            assert_eq!(got, hit, "line {line}");
+        }
+        assert_eq!(c.counters.accesses, 6);
+        assert_eq!(c.counters.hits + c.counters.misses, c.counters.accesses);
+        assert_eq!(c.counters.evictions, 3);
+    }
+
+    #[test]
+    fn pseudo_lru_never_evicts_the_most_recent() {
+        let mut c = cache(64 * 8, 8, Replacement::PseudoLru);
+        let mut x = 7u64;
+        let mut last = u64::MAX;
+        for _ in 0..2000 {
+            x = x
+                .wrapping_mul(6364136223846793005)
+                .wrapping_add(1442695040888963407);
+            let line = (x >> 33) % 20;
+            c.lookup(line, 0);
+            if last != u64::MAX && last != line {
+                // The line used just before this one must still be present.
+                let set_has = |c: &Cache, l: u64| c.tags.contains(&l);
+                assert!(set_has(&c, last), "evicted the previous line {last}");
+            }
+            last = line;
+        }
+        assert_eq!(c.counters.hits + c.counters.misses, c.counters.accesses);
+    }
+
+    #[test]
+    fn hit_on_a_line_in_flight_waits_for_its_data() {
+        let mut c = cache(128, 2, Replacement::Lru);
+        let Lookup::Miss(slot) = c.lookup(5, 10) else {
+            panic!("cold cache")
+        };
+        c.fill(slot, 300);
+        match c.lookup(5, 20) {
+            Lookup::Hit(t) => assert_eq!(t, 300),
+            Lookup::Miss(_) => panic!("the tag was written at the miss"),
+        }
+        match c.lookup(5, 400) {
+            Lookup::Hit(t) => assert_eq!(t, 401),
+            Lookup::Miss(_) => panic!(),
+        }
+    }
+}
