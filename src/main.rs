@@ -60,11 +60,17 @@ struct ModelArgs {
     /// Replace the model's probe cap (with --filter footprint or ext).
     #[arg(long)]
     max_probes: Option<u32>,
+    /// Override any model key: `--set lod.lambda.frac_bits=6 --set timing.l1.size_bytes=32768`.
+    #[arg(long = "set", value_name = "KEY=VALUE")]
+    set: Vec<String>,
 }
 
 impl ModelArgs {
     fn load(&self) -> Result<texsim_models::config::ModelConfig> {
-        let m = load_model(&self.model)?;
+        let mut m = load_model(&self.model)?;
+        if !self.set.is_empty() {
+            m = m.with_overrides(&self.set)?;
+        }
         match (self.filter, self.max_probes) {
             (None, None) => Ok(m),
             (f, n) => {
@@ -107,6 +113,9 @@ enum Command {
         stats: Option<PathBuf>,
         #[arg(long)]
         reference: bool,
+        /// Functional mode: no cycle model (the same image, bit for bit).
+        #[arg(long)]
+        no_timing: bool,
         /// Ground truth from `texsim truth` (EXR) to measure quality against.
         #[arg(long)]
         truth: Option<PathBuf>,
@@ -139,6 +148,65 @@ enum Command {
     },
     /// List the model presets.
     Models,
+    /// Golden-image regression: replay the cases of tests/golden/cases.toml against their references.
+    Golden {
+        #[command(subcommand)]
+        command: GoldenCommand,
+    },
+    /// Mutate a valid trace N times and feed each mutant to the reader and the replay; exits 1 on a panic.
+    FuzzTrace {
+        trace: PathBuf,
+        #[arg(long, default_value_t = 1000)]
+        count: u64,
+        /// RNG seed (printed; default: from the clock).
+        #[arg(long)]
+        seed: Option<u64>,
+        /// Model for replaying the mutants the reader accepts.
+        #[arg(short, long, default_value = "d3d11")]
+        model: String,
+    },
+    /// Measure replay speed (fragments per second) per mode on the built-in traces.
+    Bench {
+        /// Trace to bench (repeatable; default: the built-in traces).
+        #[arg(long = "trace")]
+        traces: Vec<PathBuf>,
+        /// Minimum seconds per (trace, mode); the best run is kept.
+        #[arg(long, default_value_t = 2.0)]
+        seconds: f64,
+        /// Base model file or preset (its filter is replaced per mode).
+        #[arg(short, long, default_value = "d3d11")]
+        model: String,
+        /// Skip the 1920x1080 checker-plane recorded in a temporary directory.
+        #[arg(long)]
+        no_hd: bool,
+    },
+}
+
+#[derive(Subcommand)]
+enum GoldenCommand {
+    /// Compare every case with its reference; exits 1 on any difference or missing reference.
+    Check {
+        #[command(flatten)]
+        args: GoldenArgs,
+        /// Where a failing case writes its actual image, difference image and stats.
+        #[arg(long, default_value = "target/golden-diff")]
+        out: PathBuf,
+    },
+    /// Rewrite the references after a deliberate change, and say what changed.
+    Bless {
+        #[command(flatten)]
+        args: GoldenArgs,
+    },
+}
+
+#[derive(clap::Args)]
+struct GoldenArgs {
+    /// The golden directory (cases.toml and the references).
+    #[arg(long, default_value = "tests/golden")]
+    dir: PathBuf,
+    /// Only this case (repeatable).
+    #[arg(long = "case")]
+    cases: Vec<String>,
 }
 
 #[derive(Subcommand)]
@@ -203,11 +271,17 @@ fn run(cli: Cli) -> Result<ExitCode> {
             output,
             stats,
             reference,
+            no_timing,
             truth,
         } => {
             let model = model.load()?;
             let job = TraceJob::open(&trace)?;
-            let (frame, mut s) = replay::replay(&job, &model, reference)?;
+            let mode = match (reference, no_timing) {
+                (true, _) => replay::Mode::Reference,
+                (false, true) => replay::Mode::Fixed,
+                (false, false) => replay::Mode::Timed,
+            };
+            let (frame, mut s) = replay::replay_mode(&job, &model, mode)?;
             if let Some(t) = truth {
                 let t = replay::load_truth(&t, frame.width, frame.height)?;
                 s.quality = Some(replay::frame_quality(&frame, &t));
@@ -291,11 +365,68 @@ fn run(cli: Cli) -> Result<ExitCode> {
             }
             Ok(ExitCode::SUCCESS)
         }
+        Command::Golden { command } => {
+            use commands::golden;
+            let (outcome, is_check) = match command {
+                GoldenCommand::Check { args, out } => {
+                    let mut o = golden::GoldenOptions::new(args.dir);
+                    o.out_dir = out;
+                    o.cases = args.cases;
+                    (golden::check(&o)?, true)
+                }
+                GoldenCommand::Bless { args } => {
+                    let mut o = golden::GoldenOptions::new(args.dir);
+                    o.cases = args.cases;
+                    (golden::bless(&o)?, false)
+                }
+            };
+            print!("{}", outcome.render());
+            Ok(if is_check && !outcome.passed() {
+                ExitCode::from(1)
+            } else {
+                ExitCode::SUCCESS
+            })
+        }
+        Command::FuzzTrace {
+            trace,
+            count,
+            seed,
+            model,
+        } => {
+            let opts = commands::fuzz::FuzzOptions {
+                count,
+                seed: seed.unwrap_or_else(commands::fuzz::clock_seed),
+                model: load_model(&model)?,
+            };
+            let report = commands::fuzz::fuzz_trace(&trace, &opts)?;
+            print!("{}", report.render());
+            Ok(if report.panics.is_empty() {
+                ExitCode::SUCCESS
+            } else {
+                ExitCode::from(1)
+            })
+        }
         Command::Models => {
             for (name, _) in texsim_models::config::PRESETS {
                 let m = texsim_models::config::preset(name).expect("preset");
                 println!("{name:<12} {}", m.description);
             }
+            Ok(ExitCode::SUCCESS)
+        }
+        Command::Bench {
+            traces,
+            seconds,
+            model,
+            no_hd,
+        } => {
+            let opts = commands::bench::BenchOptions {
+                traces,
+                seconds,
+                model,
+                hd: !no_hd,
+            };
+            let report = commands::bench::bench(&opts)?;
+            print!("{}", commands::bench::render(&report));
             Ok(ExitCode::SUCCESS)
         }
     }

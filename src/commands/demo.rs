@@ -185,14 +185,31 @@ fn filter_table(
 }
 
 /// Frames of the given filters and the truth, one under the other, labelled with their PSNR.
-fn figure(p: &Prepared, frames: &[(String, Frame, f64)], labels: &[&str], path: &Path) -> Result<()> {
+fn figure(
+    p: &Prepared,
+    frames: &[(String, Frame, f64)],
+    labels: &[&str],
+    path: &Path,
+) -> Result<()> {
     let mut panels = Vec::new();
     for label in labels {
-        let (_, f, db) = frames.iter().find(|(l, _, _)| l == label).with_context(|| format!("{label} did not run"))?;
-        panels.push((format!("{} {db:.1} DB", label.to_uppercase()), f.width, f.height, f.bytes()));
+        let (_, f, db) = frames
+            .iter()
+            .find(|(l, _, _)| l == label)
+            .with_context(|| format!("{label} did not run"))?;
+        panels.push((
+            format!("{} {db:.1} DB", label.to_uppercase()),
+            f.width,
+            f.height,
+            f.bytes(),
+        ));
     }
     let t = &p.truth;
-    let truth_bytes = t.rgba.iter().flat_map(|px| px.map(|x| x.round_ties_even().clamp(0.0, 255.0) as u8)).collect();
+    let truth_bytes = t
+        .rgba
+        .iter()
+        .flat_map(|px| px.map(|x| x.round_ties_even().clamp(0.0, 255.0) as u8))
+        .collect();
     panels.push(("TRUTH".to_string(), t.width, t.height, truth_bytes));
     let (w, h, bytes) = labelled_column(&panels);
     write_rgba8(path, w, h, bytes)
@@ -210,8 +227,18 @@ pub fn demo(out: &Path) -> Result<bool> {
     let (puzzle_filters, puzzle_frames) = filter_table(&puzzle, out, &mut all_explained)?;
 
     // Side-by-side figures: the puzzle solved, and the checker plane under every kind of filter.
-    figure(&puzzle, &puzzle_frames, &["trilinear", "footprint-16"], &out.join("puzzle-solved.png"))?;
-    figure(&checker, &checker_frames, &["trilinear", "footprint-16", "ext-16", "ewa"], &out.join("checker-plane-filters.png"))?;
+    figure(
+        &puzzle,
+        &puzzle_frames,
+        &["trilinear", "footprint-16"],
+        &out.join("puzzle-solved.png"),
+    )?;
+    figure(
+        &checker,
+        &checker_frames,
+        &["trilinear", "footprint-16", "ext-16", "ewa"],
+        &out.join("checker-plane-filters.png"),
+    )?;
 
     // Stats of a plain replay at the D3D11 design point.
     let model = preset("d3d11").expect("preset");

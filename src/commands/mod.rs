@@ -1,7 +1,10 @@
 //! The `texsim` subcommands. Each returns an exit status; errors bubble up as `anyhow` chains.
 
+pub mod bench;
 pub mod compare;
 pub mod demo;
+pub mod fuzz;
+pub mod golden;
 pub mod record;
 pub mod replay;
 pub mod truth;

@@ -6,7 +6,8 @@ use std::time::Instant;
 use anyhow::{Context, Result};
 use serde::Serialize;
 use texsim_models::config::ModelConfig;
-use texsim_pipeline::{fixed_replay, float_replay, Counters, Frame, ReplayResult, Stages};
+use texsim_pipeline::timing::TimingReport;
+use texsim_pipeline::{fixed_replay, float_replay, timed_replay, Counters, Frame, ReplayResult, Stages};
 
 use crate::quality::{quality, QualityReport};
 use crate::replay::TraceJob;
@@ -23,41 +24,57 @@ pub struct ReplayStats {
     pub counters: Counters,
     pub texel_reads_per_fragment: f64,
     pub probes_per_fragment: f64,
+    /// The cycle model's counters (timing mode only).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub timing: Option<TimingReport>,
     #[serde(skip_serializing_if = "Option::is_none")]
     pub quality: Option<QualityReport>,
     pub wall_seconds: f64,
 }
 
-/// Replay a trace through one model; returns the frame and its stats.
-pub fn replay(
-    job: &TraceJob,
-    model: &ModelConfig,
-    reference: bool,
-) -> Result<(Frame, ReplayStats)> {
+/// How a replay runs.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Mode {
+    /// The fixed-point model, functional (no timing).
+    Fixed,
+    /// The fixed-point model with the cycle model.
+    Timed,
+    /// The float reference.
+    Reference,
+}
+
+/// Replay a trace through one model, functional; returns the frame and its stats.
+pub fn replay(job: &TraceJob, model: &ModelConfig, reference: bool) -> Result<(Frame, ReplayStats)> {
+    replay_mode(job, model, if reference { Mode::Reference } else { Mode::Fixed })
+}
+
+/// Replay a trace in the given mode.
+pub fn replay_mode(job: &TraceJob, model: &ModelConfig, mode: Mode) -> Result<(Frame, ReplayStats)> {
     let h = &job.header;
-    let stages = Stages::new(model, h.width, h.height)
-        .map_err(anyhow::Error::msg)
-        .context("building the model")?;
+    let stages = Stages::new(model, h.width, h.height).map_err(anyhow::Error::msg).context("building the model")?;
     let start = Instant::now();
-    let mut pipeline = if reference {
-        float_replay(&stages, &job.scene)?
-    } else {
-        fixed_replay(&stages, &job.scene)?
+    let mut pipeline = match mode {
+        Mode::Reference => float_replay(&stages, &job.scene)?,
+        Mode::Fixed => fixed_replay(&stages, &job.scene)?,
+        Mode::Timed => timed_replay(&stages, &job.scene, &model.timing)?,
     };
     job.run(pipeline.as_mut())?;
-    let ReplayResult {
-        frame, counters, ..
-    } = pipeline.finish();
+    let ReplayResult { frame, counters, timing, .. } = pipeline.finish();
     let frags = counters.sampler.fragments.max(1) as f64;
     let stats = ReplayStats {
         trace: job.path.display().to_string(),
         scene: h.scene_name.clone(),
         model: model.name.clone(),
-        mode: if reference { "reference" } else { "fixed" },
+        mode: match mode {
+            Mode::Reference => "reference",
+            Mode::Fixed => "fixed",
+            Mode::Timed => "fixed+timing",
+        },
         resolution: [h.width, h.height],
         texel_reads_per_fragment: counters.sampler.work.texel_reads as f64 / frags,
         probes_per_fragment: counters.sampler.work.probes as f64 / frags,
         counters,
+        timing,
         quality: None,
         wall_seconds: start.elapsed().as_secs_f64(),
     };
@@ -122,6 +139,19 @@ pub fn print_summary(s: &ReplayStats) {
                 .collect::<Vec<_>>()
                 .join(", ")
         );
+    }
+    if let Some(t) = &s.timing {
+        println!("  cycles     {:>10}   ({:.3} per fragment)", t.total_cycles, t.cycles_per_fragment);
+        println!("  {:<9} {:>8} {:>12} {:>14} {:>14}", "unit", "items", "busy", "input empty", "output full");
+        for (name, u) in [("setup", &t.setup), ("interp", &t.interp), ("address", &t.address), ("filter", &t.filter), ("output", &t.output)] {
+            println!("  {:<9} {:>8} {:>12.1} {:>14.1} {:>14.1}", name, u.items, u.busy_cycles, u.stalled_input_empty_cycles, u.stalled_output_full_cycles);
+        }
+        let hit = |c: &texsim_pipeline::timing::cache::CacheCounters| 100.0 * c.hits as f64 / c.accesses.max(1) as f64;
+        println!("  L1: {} accesses, {:.2}% hits, {} misses, {} evictions", t.l1.accesses, hit(&t.l1), t.l1.misses, t.l1.evictions);
+        if let Some(l2) = &t.l2 {
+            println!("  L2: {} accesses, {:.2}% hits, {} misses", l2.accesses, hit(l2), l2.misses);
+        }
+        println!("  memory: {} bytes ({:.1} per fragment), {:.2} bytes/cycle achieved", t.memory.bytes, t.memory.bytes as f64 / c.sampler.fragments.max(1) as f64, t.achieved_bytes_per_cycle);
     }
     if let Some(q) = &s.quality {
         println!(

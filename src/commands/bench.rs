@@ -1,0 +1,372 @@
+//! `texsim bench [--trace T]... [--seconds S] [--model M] [--no-hd]`: how fast the simulator
+//! replays traces, in fragments per second, per mode.
+//!
+//! Every (trace, mode) cell is replayed again and again until `S` seconds have passed (at least
+//! once) and the best run is kept. A run is what `texsim replay` times: the pipeline is created,
+//! the trace is streamed from its file (read and verified chunk by chunk) through it, and the
+//! frame and counters are taken out; building the stage units (tables) and recreating the
+//! textures happen once per cell, outside the timing. One thread.
+//!
+//! Besides the committed traces, a 1920×1080 recording of `checker-plane` is made in a
+//! temporary directory (unless `--no-hd`), a workload large enough for stable numbers.
+
+use std::hint::black_box;
+use std::path::{Path, PathBuf};
+use std::time::{Duration, Instant};
+
+use anyhow::{Context, Result};
+use texsim_models::config::{FilterKind, ModelConfig};
+use texsim_pipeline::{
+    fixed_replay, float_replay, PrimitiveIn, QuadIn, ReplayResult, SceneError, Sink, Stages,
+};
+
+use crate::replay::{load_model, with_filter, TraceJob};
+
+/// What `texsim bench` is asked to do.
+#[derive(Clone, Debug)]
+pub struct BenchOptions {
+    /// Traces to bench; empty means the built-in ones ([`builtin_traces`]).
+    pub traces: Vec<PathBuf>,
+    /// Minimum wall time spent on each (trace, mode) cell.
+    pub seconds: f64,
+    /// The base model (its filter is replaced per mode).
+    pub model: String,
+    /// Also record and bench the 1920×1080 checker-plane.
+    pub hd: bool,
+}
+
+impl Default for BenchOptions {
+    fn default() -> Self {
+        BenchOptions {
+            traces: Vec::new(),
+            seconds: 2.0,
+            model: "d3d11".to_string(),
+            hd: true,
+        }
+    }
+}
+
+/// The simulator modes that are benched, in table order.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Mode {
+    /// Functional fixed-point model, isotropic trilinear, widths from the model file.
+    FixedTrilinear,
+    /// The float (f64) reference, trilinear.
+    FloatTrilinear,
+    /// Functional fixed-point model, footprint assembly with up to 16 probes.
+    FixedFootprint16,
+    /// The float reference, footprint assembly with up to 16 probes.
+    FloatFootprint16,
+    // TODO(issue 6, cycle + cache model): when the cycle model and the texture cache land, add
+    // `CycleCache` (footprint-16 through the cycle model with its cache) here, give it a label
+    // in `Mode::label`, a model in `Mode::model`, a run arm in `run_once`, and append it to
+    // `Mode::ALL`. Until then the table has no such row (it is not faked).
+}
+
+impl Mode {
+    pub const ALL: &'static [Mode] = &[
+        Mode::FixedTrilinear,
+        Mode::FloatTrilinear,
+        Mode::FixedFootprint16,
+        Mode::FloatFootprint16,
+    ];
+
+    pub fn label(self) -> &'static str {
+        match self {
+            Mode::FixedTrilinear => "fixed trilinear",
+            Mode::FloatTrilinear => "float trilinear",
+            Mode::FixedFootprint16 => "fixed footprint-16",
+            Mode::FloatFootprint16 => "float footprint-16",
+        }
+    }
+
+    fn reference(self) -> bool {
+        matches!(self, Mode::FloatTrilinear | Mode::FloatFootprint16)
+    }
+
+    /// The base model with this mode's filter.
+    pub fn model(self, base: &ModelConfig) -> Result<ModelConfig> {
+        match self {
+            Mode::FixedTrilinear | Mode::FloatTrilinear => {
+                with_filter(base.clone(), FilterKind::Trilinear, None)
+            }
+            Mode::FixedFootprint16 | Mode::FloatFootprint16 => {
+                with_filter(base.clone(), FilterKind::Footprint, Some(16))
+            }
+        }
+    }
+}
+
+/// One measured cell of the table.
+#[derive(Clone, Debug)]
+pub struct BenchRow {
+    pub trace: String,
+    pub mode: Mode,
+    pub fragments: u64,
+    /// The best run's wall time.
+    pub best: Duration,
+    pub runs: u32,
+    /// This mode's best time divided by fixed trilinear's on the same trace.
+    pub time_vs_fixed_trilinear: Option<f64>,
+}
+
+impl BenchRow {
+    pub fn mfrag_per_s(&self) -> f64 {
+        self.fragments as f64 / self.best.as_secs_f64() / 1e6
+    }
+}
+
+/// Per trace: the cost of streaming the trace alone (into a sink that does nothing).
+#[derive(Clone, Debug)]
+pub struct StreamRow {
+    pub trace: String,
+    pub quads: u64,
+    pub best: Duration,
+}
+
+/// The whole measurement.
+#[derive(Clone, Debug)]
+pub struct BenchReport {
+    pub rows: Vec<BenchRow>,
+    pub streams: Vec<StreamRow>,
+    pub model: String,
+    pub seconds: f64,
+}
+
+/// The committed traces of the built-in scenes.
+pub fn builtin_traces() -> Vec<PathBuf> {
+    let dir = Path::new(env!("CARGO_MANIFEST_DIR")).join("traces");
+    ["checker-plane.trace", "puzzle.trace"]
+        .iter()
+        .map(|n| dir.join(n))
+        .collect()
+}
+
+/// Record checker-plane at 1920×1080 into `dir`; returns the trace's path.
+pub fn record_hd(dir: &Path) -> Result<PathBuf> {
+    let scene = super::load_scene("checker-plane")?.with_resolution(1920, 1080)?;
+    let path = dir.join("checker-plane-1080p.trace");
+    super::record::record_scene(&scene, &path, None).context("recording checker-plane 1080p")?;
+    Ok(path)
+}
+
+/// One timed replay; returns the fragment count.
+fn run_once(job: &TraceJob, stages: &Stages, reference: bool) -> Result<(u64, Duration)> {
+    let start = Instant::now();
+    let mut pipeline = if reference {
+        float_replay(stages, &job.scene)?
+    } else {
+        fixed_replay(stages, &job.scene)?
+    };
+    job.run(pipeline.as_mut())?;
+    let result: ReplayResult = pipeline.finish();
+    let elapsed = start.elapsed();
+    let fragments = result.counters.sampler.fragments;
+    black_box(result);
+    Ok((fragments, elapsed))
+}
+
+/// Repeat `f` until `seconds` have passed (at least once); the best time and the run count.
+fn best_of<T>(
+    seconds: f64,
+    mut f: impl FnMut() -> Result<(T, Duration)>,
+) -> Result<(T, Duration, u32)> {
+    let budget = Duration::from_secs_f64(seconds.max(0.0));
+    let start = Instant::now();
+    let (mut out, mut best) = f()?;
+    let mut runs = 1;
+    while start.elapsed() < budget {
+        let (o, t) = f()?;
+        if t < best {
+            best = t;
+        }
+        out = o;
+        runs += 1;
+    }
+    Ok((out, best, runs))
+}
+
+/// A sink that only counts, to time the trace streaming by itself.
+#[derive(Default)]
+struct NullSink {
+    quads: u64,
+}
+
+impl Sink for NullSink {
+    fn primitive(&mut self, p: &PrimitiveIn) -> Result<(), SceneError> {
+        black_box(p);
+        Ok(())
+    }
+    fn quad(&mut self, q: &QuadIn) -> Result<(), SceneError> {
+        black_box(q);
+        self.quads += 1;
+        Ok(())
+    }
+}
+
+fn trace_name(path: &Path) -> String {
+    path.file_name()
+        .map(|n| n.to_string_lossy().into_owned())
+        .unwrap_or_else(|| path.display().to_string())
+}
+
+/// Bench one trace in every mode.
+fn bench_trace(
+    path: &Path,
+    base: &ModelConfig,
+    seconds: f64,
+    rows: &mut Vec<BenchRow>,
+    streams: &mut Vec<StreamRow>,
+) -> Result<()> {
+    let job = TraceJob::open(path)?;
+    let name = trace_name(path);
+    let (w, h) = (job.header.width, job.header.height);
+    let first = rows.len();
+    for &mode in Mode::ALL {
+        let model = mode.model(base)?;
+        let stages = Stages::new(&model, w, h)
+            .map_err(anyhow::Error::msg)
+            .with_context(|| format!("building model `{}`", model.name))?;
+        let (fragments, best, runs) =
+            best_of(seconds, || run_once(&job, &stages, mode.reference()))
+                .with_context(|| format!("{name}, {}", mode.label()))?;
+        rows.push(BenchRow {
+            trace: name.clone(),
+            mode,
+            fragments,
+            best,
+            runs,
+            time_vs_fixed_trilinear: None,
+        });
+    }
+    if let Some(base_t) = rows[first..]
+        .iter()
+        .find(|r| r.mode == Mode::FixedTrilinear)
+        .map(|r| r.best.as_secs_f64())
+    {
+        for r in &mut rows[first..] {
+            r.time_vs_fixed_trilinear = Some(r.best.as_secs_f64() / base_t);
+        }
+    }
+    let (quads, best, _) = best_of(seconds / 4.0, || {
+        let start = Instant::now();
+        let mut sink = NullSink::default();
+        job.run(&mut sink)?;
+        Ok((sink.quads, start.elapsed()))
+    })?;
+    streams.push(StreamRow {
+        trace: name,
+        quads,
+        best,
+    });
+    Ok(())
+}
+
+/// Run the whole measurement, printing progress to stderr.
+pub fn bench(opts: &BenchOptions) -> Result<BenchReport> {
+    let base = load_model(&opts.model)?;
+    let mut traces = if opts.traces.is_empty() {
+        builtin_traces()
+    } else {
+        opts.traces.clone()
+    };
+    let tmp = tempfile::tempdir().context("creating a temporary directory")?;
+    if opts.hd {
+        let start = Instant::now();
+        let p = record_hd(tmp.path())?;
+        eprintln!(
+            "recorded {} in {:.2} s",
+            trace_name(&p),
+            start.elapsed().as_secs_f64()
+        );
+        traces.push(p);
+    }
+    let mut rows = Vec::new();
+    let mut streams = Vec::new();
+    for t in &traces {
+        eprintln!("benching {} ...", t.display());
+        bench_trace(t, &base, opts.seconds, &mut rows, &mut streams)?;
+    }
+    Ok(BenchReport {
+        rows,
+        streams,
+        model: base.name.clone(),
+        seconds: opts.seconds,
+    })
+}
+
+fn time_of(report: &BenchReport, trace: &str, mode: Mode) -> Option<f64> {
+    report
+        .rows
+        .iter()
+        .find(|r| r.trace == trace && r.mode == mode)
+        .map(|r| r.best.as_secs_f64())
+}
+
+/// The table as Markdown, then the ratios per trace.
+pub fn render(report: &BenchReport) -> String {
+    let mut s = String::new();
+    s.push_str(&format!(
+        "model `{}`, best of ≥ {} s per cell, one thread\n\n",
+        report.model, report.seconds
+    ));
+    s.push_str("| trace | mode | fragments | Mfrag/s | time ÷ fixed trilinear | runs |\n");
+    s.push_str("|---|---|---:|---:|---:|---:|\n");
+    for r in &report.rows {
+        let ratio = r
+            .time_vs_fixed_trilinear
+            .map_or("-".to_string(), |x| format!("{x:.2}"));
+        s.push_str(&format!(
+            "| {} | {} | {} | {:.2} | {} | {} |\n",
+            r.trace,
+            r.mode.label(),
+            r.fragments,
+            r.mfrag_per_s(),
+            ratio,
+            r.runs
+        ));
+    }
+    s.push('\n');
+    let mut seen = Vec::new();
+    for r in &report.rows {
+        if seen.contains(&r.trace) {
+            continue;
+        }
+        seen.push(r.trace.clone());
+        let t = |m| time_of(report, &r.trace, m);
+        let ratio = |a: Option<f64>, b: Option<f64>| match (a, b) {
+            (Some(a), Some(b)) => format!("{:.2}", a / b),
+            _ => "-".to_string(),
+        };
+        s.push_str(&format!(
+            "{}: fixed/float time: trilinear {}, footprint-16 {} (target ≤ 2); footprint-16/trilinear time: fixed {}, float {}\n",
+            r.trace,
+            ratio(t(Mode::FixedTrilinear), t(Mode::FloatTrilinear)),
+            ratio(t(Mode::FixedFootprint16), t(Mode::FloatFootprint16)),
+            ratio(t(Mode::FixedFootprint16), t(Mode::FixedTrilinear)),
+            ratio(t(Mode::FloatFootprint16), t(Mode::FloatTrilinear)),
+        ));
+    }
+    for st in &report.streams {
+        let frags = report
+            .rows
+            .iter()
+            .find(|r| r.trace == st.trace)
+            .map_or(0, |r| r.fragments);
+        let share = time_of(report, &st.trace, Mode::FixedTrilinear).map_or(String::new(), |t| {
+            format!(
+                ", {:.0}% of fixed trilinear's time",
+                100.0 * st.best.as_secs_f64() / t
+            )
+        });
+        s.push_str(&format!(
+            "{}: streaming the trace alone (null sink): {:.3} ms for {} quads, {:.1} Mfrag/s{}\n",
+            st.trace,
+            st.best.as_secs_f64() * 1e3,
+            st.quads,
+            frags as f64 / st.best.as_secs_f64() / 1e6,
+            share
+        ));
+    }
+    s
+}
