@@ -1130,7 +1130,7 @@ fn widths_at_minimum_and_maximum_replay_and_report_saturations() {
                 );
             }
         }
-        // And compare explains or at least reports, without a panic (exit 0 or 1).
+        // And compare explains every mismatch even there (exit 0), without a panic.
         let r = texsim(&["compare", trace, "--model", file.to_str().unwrap()]);
         let fin = r
             .stdout
@@ -1144,7 +1144,7 @@ fn widths_at_minimum_and_maximum_replay_and_report_saturations() {
             r.stderr
         );
         assert!(
-            matches!(r.code, Some(0 | 1)),
+            r.code == Some(0),
             "{name} compare: {}",
             r.stderr
         );
