@@ -18,6 +18,10 @@ use texsim_models::config::FilterKind;
     about = "Cycle-level, bit-accurate simulator of a hardware texture unit"
 )]
 struct Cli {
+    /// Worker threads for functional replay and sweeps (default: all cores). Results do not
+    /// depend on it.
+    #[arg(long, global = true)]
+    threads: Option<usize>,
     #[command(subcommand)]
     command: Command,
 }
@@ -165,7 +169,8 @@ enum Command {
         #[arg(short, long, default_value = "d3d11")]
         model: String,
     },
-    /// Measure replay speed (fragments per second) per mode on the built-in traces.
+    /// Measure replay speed (fragments per second) per mode on the built-in traces (one thread
+    /// unless `--threads N` is given).
     Bench {
         /// Trace to bench (repeatable; default: the built-in traces).
         #[arg(long = "trace")]
@@ -424,6 +429,7 @@ fn run(cli: Cli) -> Result<ExitCode> {
                 seconds,
                 model,
                 hd: !no_hd,
+                threads: cli.threads.unwrap_or(1),
             };
             let report = commands::bench::bench(&opts)?;
             print!("{}", commands::bench::render(&report));
@@ -433,7 +439,14 @@ fn run(cli: Cli) -> Result<ExitCode> {
 }
 
 fn main() -> ExitCode {
-    match run(Cli::parse()) {
+    let cli = Cli::parse();
+    if let Some(n) = cli.threads {
+        if let Err(e) = rayon::ThreadPoolBuilder::new().num_threads(n.max(1)).build_global() {
+            eprintln!("error: cannot start {n} threads: {e}");
+            return ExitCode::from(2);
+        }
+    }
+    match run(cli) {
         Ok(code) => code,
         Err(e) => {
             eprintln!("error: {e:#}");

@@ -148,6 +148,7 @@ impl TraceJob {
             .with_context(|| format!("cannot read trace {}", self.path.display()))?;
         let ctx = || format!("trace {}", self.path.display());
         let mut prim = PrimitiveIn::default();
+        let mut quads = Vec::new();
         while let Some(chunk) = reader.next_chunk().with_context(ctx)? {
             match chunk {
                 TraceChunk::Primitives(ps) => {
@@ -161,15 +162,10 @@ impl TraceJob {
                     }
                 }
                 TraceChunk::Quads(qs) => {
-                    for q in qs {
-                        let quad = QuadIn {
-                            x: q.x as u32,
-                            y: q.y as u32,
-                            coverage: q.coverage,
-                            primitive: q.primitive,
-                        };
-                        sink.quad(&quad).with_context(ctx)?;
-                    }
+                    // One chunk at a time: the sink may run it in parallel.
+                    quads.clear();
+                    quads.extend(qs.iter().map(|q| QuadIn { x: q.x as u32, y: q.y as u32, coverage: q.coverage, primitive: q.primitive }));
+                    sink.quads(&quads).with_context(ctx)?;
                 }
             }
         }

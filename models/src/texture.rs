@@ -22,6 +22,8 @@ impl WrapMode {
     pub fn apply(self, index: i64, size: u32) -> u32 {
         let n = size as i64;
         let i = match self {
+            // Power-of-two sizes wrap with a mask (two's complement makes it a true modulo).
+            WrapMode::Repeat if size.is_power_of_two() => index & (n - 1),
             WrapMode::Repeat => index.rem_euclid(n),
             WrapMode::Clamp => index.clamp(0, n - 1),
             WrapMode::Mirror => {

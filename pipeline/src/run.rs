@@ -18,6 +18,8 @@ use texsim_models::stages::sampler::{float_sample, SamplerUnit, Work, Wrap};
 use texsim_models::stages::setup::{Planes, SetupUnit};
 use texsim_models::texture::Texture;
 
+use rayon::prelude::*;
+
 use crate::counters::Counters;
 use crate::frame::Frame;
 use crate::scene::{PrimitiveIn, QuadIn, SceneData, SceneError, Sink};
@@ -324,14 +326,56 @@ impl<'a, F: Filter, T: Timer> FixedPipeline<'a, F, T> {
     }
 }
 
-impl<F: Filter, T: Timer> Sink for FixedPipeline<'_, F, T> {
+/// Run one quad through interpolation, the filter and output; `write` receives each covered
+/// pixel. Shared by the sequential and the parallel paths, so both compute the same bits.
+#[allow(clippy::too_many_arguments)]
+#[inline]
+fn fixed_quad<F: Filter, T: Timer>(
+    s: &Stages,
+    scene: &SceneData,
+    prims: &[(Planes<i64>, u16)],
+    q: &QuadIn,
+    c: &mut Counters,
+    timer: &mut T,
+    mut write: impl FnMut(u32, u32, [u8; 4]),
+) -> Result<(), SceneError> {
+    check_quad(scene, prims.len(), q)?;
+    let (planes, material) = &prims[q.primitive as usize];
+    if planes.rejected {
+        return Ok(());
+    }
+    timer.quad(q.primitive);
+    let frags = s.interp.run_fixed(planes, q.x, q.y, &mut c.saturations);
+    c.interp.quads += 1;
+    c.interp.pixels += 4;
+    let mat = &scene.materials[*material as usize];
+    let tex = &scene.textures[mat.texture];
+    let dims = tex_dims(tex);
+    for (k, f) in frags.iter().enumerate() {
+        let Some((x, y)) = covered(scene, q, k) else {
+            c.interp.helper_pixels += 1;
+            continue;
+        };
+        c.lod.fragments += 1;
+        timer.begin_fragment(mat.texture);
+        let color = F::fixed(s, tex, mat.wrap, f, dims, c, timer);
+        timer.end_fragment();
+        c.sampler.fragments += 1;
+        let rgba = output_fixed(&s.output, &s.sampler.cfg.color, &color, &mut c.saturations);
+        c.output.fragments += 1;
+        write(x, y, rgba);
+    }
+    Ok(())
+}
+
+/// Quads per parallel task: large enough to amortise the task, small enough to balance.
+const QUADS_PER_TASK: usize = 256;
+
+impl<F: Filter + Sync, T: Timer + Send + Sync> Sink for FixedPipeline<'_, F, T> {
     fn primitive(&mut self, p: &PrimitiveIn) -> Result<(), SceneError> {
         check_primitive(self.scene, self.prims.len(), p)?;
         self.timer.primitive();
-        let planes = self
-            .stages
-            .setup
-            .run_fixed(&p.setup, &mut self.counters.saturations);
+        let planes = self.stages.setup.run_fixed(&p.setup, &mut self.counters.saturations);
         self.counters.setup.primitives += 1;
         self.counters.setup.rejected += planes.rejected as u64;
         self.prims.push((planes, p.material));
@@ -339,39 +383,47 @@ impl<F: Filter, T: Timer> Sink for FixedPipeline<'_, F, T> {
     }
 
     fn quad(&mut self, q: &QuadIn) -> Result<(), SceneError> {
-        check_quad(self.scene, self.prims.len(), q)?;
-        let (planes, material) = &self.prims[q.primitive as usize];
-        if planes.rejected {
+        let frame = &mut self.frame;
+        fixed_quad::<F, T>(self.stages, self.scene, &self.prims, q, &mut self.counters, &mut self.timer, |x, y, c| frame.set(x, y, c))
+    }
+
+    /// A run of quads. Functional mode splits it over the rayon pool: every task has its own
+    /// counters and timer, the pixels it writes are applied and the counters merged in task
+    /// order, so the bits do not depend on the thread count. The cycle model is sequential.
+    fn quads(&mut self, qs: &[QuadIn]) -> Result<(), SceneError> {
+        if rayon::current_num_threads() <= 1 || qs.len() <= QUADS_PER_TASK || self.timer.fork().is_none() {
+            for q in qs {
+                self.quad(q)?;
+            }
             return Ok(());
         }
-        let s = self.stages;
-        let c = &mut self.counters;
-        self.timer.quad(q.primitive);
-        let frags = s.interp.run_fixed(planes, q.x, q.y, &mut c.saturations);
-        c.interp.quads += 1;
-        c.interp.pixels += 4;
-        let mat = &self.scene.materials[*material as usize];
-        let tex = &self.scene.textures[mat.texture];
-        let dims = tex_dims(tex);
-        for (k, f) in frags.iter().enumerate() {
-            let Some((x, y)) = covered(self.scene, q, k) else {
-                c.interp.helper_pixels += 1;
-                continue;
-            };
-            c.lod.fragments += 1;
-            self.timer.begin_fragment(mat.texture);
-            let color = F::fixed(s, tex, mat.wrap, f, dims, c, &mut self.timer);
-            self.timer.end_fragment();
-            c.sampler.fragments += 1;
-            let rgba = output_fixed(&s.output, &s.sampler.cfg.color, &color, &mut c.saturations);
-            c.output.fragments += 1;
-            self.frame.set(x, y, rgba);
+        let (stages, scene, prims) = (self.stages, self.scene, &self.prims);
+        let proto = &self.timer;
+        let results: Vec<Result<(Counters, T, Vec<(u32, u32, [u8; 4])>), SceneError>> = qs
+            .par_chunks(QUADS_PER_TASK)
+            .map(|chunk| {
+                let mut c = Counters::default();
+                let mut t = proto.fork().expect("checked above");
+                let mut pixels = Vec::with_capacity(chunk.len() * 4);
+                for q in chunk {
+                    fixed_quad::<F, T>(stages, scene, prims, q, &mut c, &mut t, |x, y, rgba| pixels.push((x, y, rgba)))?;
+                }
+                Ok((c, t, pixels))
+            })
+            .collect();
+        for r in results {
+            let (c, t, pixels) = r?;
+            self.counters += &c;
+            self.timer.merge(t);
+            for (x, y, rgba) in pixels {
+                self.frame.set(x, y, rgba);
+            }
         }
         Ok(())
     }
 }
 
-impl<F: Filter, T: Timer + TimingResult> Replay for FixedPipeline<'_, F, T> {
+impl<F: Filter + Sync, T: Timer + TimingResult + Send + Sync> Replay for FixedPipeline<'_, F, T> {
     fn finish(self: Box<Self>) -> ReplayResult {
         let mut counters = self.counters;
         counters.sampler.work = self.timer.work();

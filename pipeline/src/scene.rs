@@ -91,4 +91,12 @@ impl SceneData {
 pub trait Sink {
     fn primitive(&mut self, p: &PrimitiveIn) -> Result<(), SceneError>;
     fn quad(&mut self, q: &QuadIn) -> Result<(), SceneError>;
+    /// A run of consecutive quads (one trace chunk); a sink may process it in parallel as long
+    /// as the result is the same as quad by quad.
+    fn quads(&mut self, qs: &[QuadIn]) -> Result<(), SceneError> {
+        for q in qs {
+            self.quad(q)?;
+        }
+        Ok(())
+    }
 }

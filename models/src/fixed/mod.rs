@@ -138,12 +138,20 @@ impl Format {
     /// results (saturated or wrapped).
     #[inline]
     pub fn requantize(&self, raw: i128, from_frac: u32, overflows: &mut u64) -> i64 {
-        let rounded = if from_frac >= self.frac_bits {
-            round_shift(raw, from_frac - self.frac_bits, self.rounding)
+        if from_frac >= self.frac_bits {
+            let shift = from_frac - self.frac_bits;
+            // Fast path: the value fits an i64 (the common case at realistic widths).
+            if shift < 63 && raw == raw as i64 as i128 {
+                let r = round_shift_i64(raw as i64, shift, self.rounding);
+                if r >= self.min_raw() && r <= self.max_raw() {
+                    return r;
+                }
+                return self.fit(r as i128, overflows);
+            }
+            self.fit(round_shift(raw, shift, self.rounding), overflows)
         } else {
-            raw << (self.frac_bits - from_frac)
-        };
-        self.fit(rounded, overflows)
+            self.fit(raw << (self.frac_bits - from_frac), overflows)
+        }
     }
 
     /// Handle overflow of a raw value already at this format's resolution.
@@ -218,6 +226,24 @@ pub fn round_shift(raw: i128, shift: u32, rounding: Rounding) -> i128 {
             } else {
                 floor
             }
+        }
+    }
+}
+
+/// [`round_shift`] on an `i64` (shift < 63): the same rounding, cheaper where widths allow.
+#[inline]
+pub fn round_shift_i64(raw: i64, shift: u32, rounding: Rounding) -> i64 {
+    if shift == 0 {
+        return raw;
+    }
+    let floor = raw >> shift;
+    match rounding {
+        Rounding::Truncate => floor,
+        Rounding::HalfUp => (raw + (1i64 << (shift - 1))) >> shift,
+        Rounding::HalfEven => {
+            let rem = raw - (floor << shift);
+            let half = 1i64 << (shift - 1);
+            floor + (rem > half || (rem == half && floor & 1 == 1)) as i64
         }
     }
 }

@@ -8,7 +8,7 @@
 use super::lod::LodOut;
 use super::F64_SLACK;
 use crate::config::SamplerConfig;
-use crate::fixed::{round_shift, rounding_error_ulps, Format};
+use crate::fixed::{round_shift, round_shift_i64, rounding_error_ulps, Format};
 use crate::signals::{Saturations, Signal};
 use crate::texture::{bilinear_f64, Level, Texture, WrapMode};
 
@@ -75,22 +75,27 @@ pub struct SamplerUnit {
     pub cfg: SamplerConfig,
     uv_in: Format,
     lod_frac_bits: u32,
+    /// The lerp products fit an i64 at these widths (the fast path).
+    narrow: bool,
 }
 
 impl SamplerUnit {
     pub fn new(cfg: &SamplerConfig, uv_in: Format, lod_frac_bits: u32) -> Self {
-        SamplerUnit {
-            cfg: cfg.clone(),
-            uv_in,
-            lod_frac_bits,
-        }
+        let weight_bits = cfg.texel_coord.frac_bits.max(lod_frac_bits);
+        let narrow = cfg.color.magnitude_bits() + 1 + weight_bits <= 62;
+        SamplerUnit { cfg: cfg.clone(), uv_in, lod_frac_bits, narrow }
     }
 
     #[inline]
-    fn lerp(&self, a: i64, b: i64, w: i64, w_frac: u32, sat: &mut Saturations) -> i64 {
-        let c = &self.cfg.color;
-        let d = round_shift((b as i128 - a as i128) * w as i128, w_frac, c.rounding);
-        c.fit(a as i128 + d, sat.slot(Signal::SamplerColor))
+    fn lerp(&self, a: i64, b: i64, w: i64, w_frac: u32) -> i64 {
+        // a + w·(b − a) with w in [0, 1) lies between a and b for any rounding, so it cannot
+        // leave the colour format: no overflow check is needed.
+        let r = self.cfg.color.rounding;
+        if self.narrow {
+            a + round_shift_i64((b - a) * w, w_frac, r)
+        } else {
+            (a as i128 + round_shift((b as i128 - a as i128) * w as i128, w_frac, r)) as i64
+        }
     }
 
     /// Texel coordinate s = u·size − ½ at the texel_coord format.
@@ -137,9 +142,9 @@ impl SamplerUnit {
         let mut out = [0i64; 4];
         for ch in 0..4 {
             let t = texels.map(|t| (t[ch] as i64) << cf);
-            let top = self.lerp(t[0], t[1], a, tf, sat);
-            let bot = self.lerp(t[2], t[3], a, tf, sat);
-            out[ch] = self.lerp(top, bot, b, tf, sat);
+            let top = self.lerp(t[0], t[1], a, tf);
+            let bot = self.lerp(t[2], t[3], a, tf);
+            out[ch] = self.lerp(top, bot, b, tf);
         }
         out
     }
@@ -164,7 +169,7 @@ impl SamplerUnit {
         let c1 = self.bilinear(&tex.levels[l as usize + 1], l + 1, wrap, u, v, sat, work);
         let mut out = [0i64; 4];
         for ch in 0..4 {
-            out[ch] = self.lerp(c0[ch], c1[ch], lod.frac, self.lod_frac_bits, sat);
+            out[ch] = self.lerp(c0[ch], c1[ch], lod.frac, self.lod_frac_bits);
         }
         out
     }

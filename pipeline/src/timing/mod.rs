@@ -42,6 +42,15 @@ pub trait Timer: Work {
     fn end_fragment(&mut self);
     /// The sampler work counted so far.
     fn work(&self) -> SampleWork;
+    /// A fresh timer for an independent part of the work (parallel functional replay), or
+    /// `None` when time must flow through one timer in order (the cycle model).
+    fn fork(&self) -> Option<Self>
+    where
+        Self: Sized;
+    /// Fold a forked timer's counts back in.
+    fn merge(&mut self, other: Self)
+    where
+        Self: Sized;
 }
 
 /// Functional mode: counts the work, no time.
@@ -72,6 +81,12 @@ impl Timer for NoTiming {
     fn end_fragment(&mut self) {}
     fn work(&self) -> SampleWork {
         self.work
+    }
+    fn fork(&self) -> Option<Self> {
+        Some(NoTiming::default())
+    }
+    fn merge(&mut self, other: Self) {
+        self.work += other.work;
     }
 }
 
@@ -439,6 +454,10 @@ impl Timer for CycleModel {
     fn work(&self) -> SampleWork {
         self.work
     }
+    fn fork(&self) -> Option<Self> {
+        None
+    }
+    fn merge(&mut self, _: Self) {}
 }
 
 #[cfg(test)]
