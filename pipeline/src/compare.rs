@@ -28,7 +28,7 @@ use texsim_models::stages::setup::Planes;
 use texsim_models::texture::Texture;
 
 use crate::counters::Counters;
-use crate::run::{tex_dims, Stages};
+use crate::run::{check_primitive, check_quad, tex_dims, Stages};
 use crate::scene::{PrimitiveIn, QuadIn, SceneData, SceneError, Sink};
 
 /// Where a value was computed.
@@ -285,13 +285,7 @@ impl<'a> Comparer<'a> {
     }
 
     pub fn primitive(&mut self, p: &PrimitiveIn) -> Result<(), SceneError> {
-        if p.material as usize >= self.scene.materials.len() {
-            return Err(SceneError::BadMaterial {
-                index: self.prims.len(),
-                material: p.material,
-                count: self.scene.materials.len(),
-            });
-        }
+        check_primitive(self.scene, self.prims.len(), p)?;
         let s = self.stages;
         let sat = &mut self.report.fixed_counters.saturations;
         let before = sat.total();
@@ -376,23 +370,7 @@ impl<'a> Comparer<'a> {
     }
 
     pub fn quad(&mut self, q: &QuadIn) -> Result<(), SceneError> {
-        let prims = self.prims.len();
-        if q.primitive as usize >= prims {
-            return Err(SceneError::BadPrimitive {
-                x: q.x,
-                y: q.y,
-                primitive: q.primitive,
-                count: prims,
-            });
-        }
-        if q.x >= self.scene.width || q.y >= self.scene.height {
-            return Err(SceneError::OutsideFrame {
-                x: q.x,
-                y: q.y,
-                width: self.scene.width,
-                height: self.scene.height,
-            });
-        }
+        check_quad(self.scene, self.prims.len(), q)?;
         let s = self.stages;
         let scene = self.scene;
         let rec = &self.prims[q.primitive as usize];
