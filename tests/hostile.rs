@@ -377,6 +377,89 @@ fn bad_probe_caps_on_the_command_line_are_refused() {
     }
 }
 
+#[test]
+fn zero_size_caches_and_impossible_timing_are_refused() {
+    let s = Scratch::new();
+    let trace = checker_trace();
+    let trace = trace.to_str().unwrap();
+    // Through --set overrides.
+    for (set, needles) in [
+        (
+            "timing.l1.size_bytes=0",
+            vec!["timing.l1.size_bytes", "= 0", "positive multiple"],
+        ),
+        (
+            "timing.l1.size_bytes=1000",
+            vec!["timing.l1.size_bytes", "= 1000", "positive multiple"],
+        ),
+        ("timing.l1.ways=0", vec!["timing.l1.ways", "= 0", "1..=64"]),
+        (
+            "timing.l2={ size_bytes = 0, ways = 8, latency_cycles = 20 }",
+            vec!["timing.l2.size_bytes", "= 0"],
+        ),
+        (
+            "timing.l2={ size_bytes = 262144, ways = 8, latency_cycles = 20, colour = 1 }",
+            vec!["unknown field `colour`"],
+        ),
+        (
+            "timing.memory.bandwidth_bytes_per_cycle=0",
+            vec!["timing.memory.bandwidth_bytes_per_cycle", "= 0"],
+        ),
+        (
+            "timing.memory.max_outstanding=0",
+            vec!["timing.memory.max_outstanding", "= 0"],
+        ),
+        (
+            "timing.fragment_fifo_depth=0",
+            vec!["timing.fragment_fifo_depth", "= 0"],
+        ),
+        (
+            "timing.quad_fifo_depth=0",
+            vec!["timing.quad_fifo_depth", "= 0"],
+        ),
+        (
+            "timing.layout.block_texels=3",
+            vec!["timing.layout.block_texels", "= 3", "power of two"],
+        ),
+        (
+            "timing.filter.per_cycle=0",
+            vec!["timing.filter.per_cycle", "= 0"],
+        ),
+        ("timing.l1.size_bytes=-1", vec!["size_bytes"]),
+        ("timing.l1.sise_bytes=16384", vec!["sise_bytes"]),
+        (
+            "lod.lambda.frac_bits=99",
+            vec!["lod.lambda", "frac_bits = 99"],
+        ),
+        ("no-equals-sign", vec!["no-equals-sign", "KEY=VALUE"]),
+    ] {
+        replay_and_compare_refuse(
+            &s,
+            &format!("--set {set}"),
+            trace,
+            &["--model", "d3d11", "--set", set],
+            &needles,
+        );
+    }
+    // Through a model file with a [timing] section.
+    let full = toml::to_string(&preset("d3d11").unwrap()).unwrap();
+    let l1 = full
+        .find("[timing.l1]")
+        .expect("the timing section is written");
+    let (head, tail) = full.split_at(l1);
+    let tail = tail.replacen("size_bytes = 16384", "size_bytes = 0", 1);
+    assert!(tail.contains("size_bytes = 0"), "{tail}");
+    let p = s.write("zero-cache.toml", format!("{head}{tail}"));
+    let p = p.to_str().unwrap();
+    replay_and_compare_refuse(
+        &s,
+        "zero-size L1 in a model file",
+        trace,
+        &["--model", p],
+        &[p, "timing.l1.size_bytes", "= 0"],
+    );
+}
+
 // ---------------------------------------------------------------------------------------------
 // Scenes.
 
@@ -1143,11 +1226,7 @@ fn widths_at_minimum_and_maximum_replay_and_report_saturations() {
             "{name} compare: {}",
             r.stderr
         );
-        assert!(
-            r.code == Some(0),
-            "{name} compare: {}",
-            r.stderr
-        );
+        assert!(r.code == Some(0), "{name} compare: {}", r.stderr);
     }
 }
 

@@ -54,7 +54,7 @@ pub fn clock_seed() -> u64 {
         .duration_since(std::time::UNIX_EPOCH)
         .map(|d| d.as_nanos() as u64)
         .unwrap_or(0x5eed);
-    SplitMix(t).next()
+    SplitMix(t).next_u64()
 }
 
 /// SplitMix64: small, seedable, good enough for choosing mutations.
@@ -62,7 +62,7 @@ pub fn clock_seed() -> u64 {
 pub struct SplitMix(pub u64);
 
 impl SplitMix {
-    pub fn next(&mut self) -> u64 {
+    pub fn next_u64(&mut self) -> u64 {
         self.0 = self.0.wrapping_add(0x9e37_79b9_7f4a_7c15);
         let mut z = self.0;
         z = (z ^ (z >> 30)).wrapping_mul(0xbf58_476d_1ce4_e5b9);
@@ -72,7 +72,7 @@ impl SplitMix {
 
     /// Uniform in 0..n (n > 0).
     pub fn below(&mut self, n: u64) -> u64 {
-        ((self.next() as u128 * n as u128) >> 64) as u64
+        ((self.next_u64() as u128 * n as u128) >> 64) as u64
     }
 
     fn pick<'a, T>(&mut self, xs: &'a [T]) -> &'a T {
@@ -313,7 +313,7 @@ const INTERESTING_F32: &[f32] = &[
     0.5,
     1e-45,
     -1e-45,
-    1.17549435e-38,
+    f32::MIN_POSITIVE,
     f32::MAX,
     f32::MIN,
     1e20,
@@ -335,7 +335,7 @@ fn interesting_json(rng: &mut SplitMix) -> Value {
         8 => Value::Bool(rng.chance(1, 2)),
         9 => Value::Null,
         10 => Value::Array(Vec::new()),
-        _ => Value::from(rng.next() >> rng.below(64)),
+        _ => Value::from(rng.next_u64() >> rng.below(64)),
     }
 }
 
@@ -462,7 +462,7 @@ fn truncation_point(bytes: &[u8], rng: &mut SplitMix) -> usize {
 fn mutate(bytes: &mut Vec<u8>, rng: &mut SplitMix) -> Option<&'static str> {
     let n = bytes.len();
     if n == 0 {
-        bytes.extend_from_slice(&rng.next().to_le_bytes()[..rng.below(9) as usize]);
+        bytes.extend_from_slice(&rng.next_u64().to_le_bytes()[..rng.below(9) as usize]);
         return Some("insert");
     }
     let at = rng.below(n as u64) as usize;
@@ -475,7 +475,7 @@ fn mutate(bytes: &mut Vec<u8>, rng: &mut SplitMix) -> Option<&'static str> {
             bytes[at] = if rng.chance(1, 2) {
                 *rng.pick(&[0u8, 1, 0x7f, 0x80, 0xfe, 0xff])
             } else {
-                rng.next() as u8
+                rng.next_u64() as u8
             };
             "byte-overwrite"
         }
@@ -501,7 +501,7 @@ fn mutate(bytes: &mut Vec<u8>, rng: &mut SplitMix) -> Option<&'static str> {
         }
         8 => {
             let k = 1 + rng.below(16) as usize;
-            let ins: Vec<u8> = (0..k).map(|_| rng.next() as u8).collect();
+            let ins: Vec<u8> = (0..k).map(|_| rng.next_u64() as u8).collect();
             bytes.splice(at..at, ins);
             "insert"
         }
@@ -552,7 +552,7 @@ fn mutate(bytes: &mut Vec<u8>, rng: &mut SplitMix) -> Option<&'static str> {
         }
         13 => {
             let k = 1 + rng.below(40) as usize;
-            bytes.extend((0..k).map(|_| rng.next() as u8));
+            bytes.extend((0..k).map(|_| rng.next_u64() as u8));
             "append"
         }
         _ => {

@@ -23,7 +23,7 @@ use texsim_pipeline::compare::CompareReport;
 use texsim_pipeline::Frame;
 
 use crate::commands::compare::{compare, diff_image};
-use crate::commands::replay::{replay, ReplayStats};
+use crate::commands::replay::{replay_mode, Mode, ReplayStats};
 use crate::replay::{load_model, with_filter, TraceJob};
 
 /// The case list file inside the golden directory.
@@ -362,7 +362,8 @@ fn stage_of(signal: &str) -> &str {
     signal.split('.').next().unwrap_or(signal)
 }
 
-/// Run one case: the fixed-point replay (image and stats) and the compare (stage summary).
+/// Run one case: the fixed-point replay with timing (image and stats) and the compare (stage
+/// summary).
 fn run_case(
     dir: &Path,
     c: &CaseSpec,
@@ -372,8 +373,10 @@ fn run_case(
     mutate(c, &mut model);
     let trace = dir.join(&c.trace);
     let job = TraceJob::open(&trace).with_context(|| format!("golden case `{}`", c.name))?;
-    let (frame, stats) =
-        replay(&job, &model, false).with_context(|| format!("golden case `{}`", c.name))?;
+    // The replay as `texsim replay` runs it by default: fixed point with the cycle model, so
+    // the stats include cycles, cache misses and memory bytes.
+    let (frame, stats) = replay_mode(&job, &model, Mode::Timed)
+        .with_context(|| format!("golden case `{}`", c.name))?;
     let cmp = compare(&job, &model).with_context(|| format!("golden case `{}`", c.name))?;
     let reference = Reference {
         case: c.name.clone(),
@@ -601,10 +604,16 @@ fn delta(stored: &Reference, stored_png: Option<&(u32, u32, Vec<u8>)>, fresh: &A
         for (name, m) in &stages {
             lines.push(format!("  {}", describe_signal(name, m)));
         }
-    } else if moved {
+    } else if image.is_some() || image_size_changed {
         lines.push(
             "no stage of the compare summary moved: the fixed model and the float reference \
              changed alike (the trace, its textures, or an algorithm both share)"
+                .into(),
+        );
+    } else if moved {
+        lines.push(
+            "no stage of the compare summary moved and the image is identical: only the replay \
+             stats changed (counters or the cycle model)"
                 .into(),
         );
     }
