@@ -169,6 +169,8 @@ enum Command {
         #[arg(short, long, default_value = "d3d11")]
         model: String,
     },
+    /// Run a grid of models over traces in parallel (resumable, shardable); `sweep merge` joins shards.
+    Sweep(commands::sweep::SweepCli),
     /// Measure replay speed (fragments per second) per mode on the built-in traces (one thread
     /// unless `--threads N` is given).
     Bench {
@@ -418,6 +420,7 @@ fn run(cli: Cli) -> Result<ExitCode> {
             }
             Ok(ExitCode::SUCCESS)
         }
+        Command::Sweep(args) => commands::sweep::main(args),
         Command::Bench {
             traces,
             seconds,
@@ -441,7 +444,10 @@ fn run(cli: Cli) -> Result<ExitCode> {
 fn main() -> ExitCode {
     let cli = Cli::parse();
     if let Some(n) = cli.threads {
-        if let Err(e) = rayon::ThreadPoolBuilder::new().num_threads(n.max(1)).build_global() {
+        if let Err(e) = rayon::ThreadPoolBuilder::new()
+            .num_threads(n.max(1))
+            .build_global()
+        {
             eprintln!("error: cannot start {n} threads: {e}");
             return ExitCode::from(2);
         }

@@ -164,7 +164,12 @@ impl TraceJob {
                 TraceChunk::Quads(qs) => {
                     // One chunk at a time: the sink may run it in parallel.
                     quads.clear();
-                    quads.extend(qs.iter().map(|q| QuadIn { x: q.x as u32, y: q.y as u32, coverage: q.coverage, primitive: q.primitive }));
+                    quads.extend(qs.iter().map(|q| QuadIn {
+                        x: q.x as u32,
+                        y: q.y as u32,
+                        coverage: q.coverage,
+                        primitive: q.primitive,
+                    }));
                     sink.quads(&quads).with_context(ctx)?;
                 }
             }

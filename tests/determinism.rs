@@ -14,12 +14,26 @@ fn replay(threads: usize, trace: &str, extra: &[&str], dir: &std::path::Path) ->
     let png = dir.join(format!("{threads}.png"));
     let stats = dir.join(format!("{threads}.json"));
     let out = Command::new(env!("CARGO_BIN_EXE_texsim"))
-        .args(["--threads", &threads.to_string(), "replay", repo().join(trace).to_str().unwrap(), "-o", png.to_str().unwrap(), "--stats", stats.to_str().unwrap()])
+        .args([
+            "--threads",
+            &threads.to_string(),
+            "replay",
+            repo().join(trace).to_str().unwrap(),
+            "-o",
+            png.to_str().unwrap(),
+            "--stats",
+            stats.to_str().unwrap(),
+        ])
         .args(extra)
         .output()
         .unwrap();
-    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
-    let mut json: serde_json::Value = serde_json::from_slice(&std::fs::read(&stats).unwrap()).unwrap();
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let mut json: serde_json::Value =
+        serde_json::from_slice(&std::fs::read(&stats).unwrap()).unwrap();
     json.as_object_mut().unwrap().remove("wall_seconds");
     (std::fs::read(&png).unwrap(), json.to_string())
 }
@@ -29,14 +43,26 @@ fn same_bytes_for_1_2_and_8_threads_and_repeated_runs() {
     let dir = tempfile::tempdir().unwrap();
     for (trace, extra) in [
         ("traces/rotated-plane.trace", vec!["--no-timing"]),
-        ("traces/checker-plane.trace", vec!["--no-timing", "--filter", "footprint", "--max-probes", "16"]),
-        ("traces/puzzle.trace", vec!["--filter", "ext", "--max-probes", "16"]), // timing mode
+        (
+            "traces/checker-plane.trace",
+            vec!["--no-timing", "--filter", "footprint", "--max-probes", "16"],
+        ),
+        (
+            "traces/puzzle.trace",
+            vec!["--filter", "ext", "--max-probes", "16"],
+        ), // timing mode
     ] {
         let reference = replay(1, trace, &extra, dir.path());
         for threads in [2, 8, 1] {
             let got = replay(threads, trace, &extra, dir.path());
-            assert!(got.0 == reference.0, "{trace} {extra:?}: image differs with {threads} threads");
-            assert_eq!(got.1, reference.1, "{trace} {extra:?}: stats differ with {threads} threads");
+            assert!(
+                got.0 == reference.0,
+                "{trace} {extra:?}: image differs with {threads} threads"
+            );
+            assert_eq!(
+                got.1, reference.1,
+                "{trace} {extra:?}: stats differ with {threads} threads"
+            );
         }
     }
 }

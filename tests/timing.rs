@@ -8,7 +8,8 @@ use texsim::replay::{with_filter, TraceJob};
 use texsim_models::config::{preset, FilterKind};
 
 fn job(name: &str) -> TraceJob {
-    TraceJob::open(&PathBuf::from(env!("CARGO_MANIFEST_DIR")).join(format!("traces/{name}.trace"))).unwrap()
+    TraceJob::open(&PathBuf::from(env!("CARGO_MANIFEST_DIR")).join(format!("traces/{name}.trace")))
+        .unwrap()
 }
 
 #[test]
@@ -40,9 +41,16 @@ fn timing_never_changes_results() {
 fn tiled_and_morton_orders_hit_more_than_scanline_on_a_rotated_texture() {
     let dir = tempfile::tempdir().unwrap();
     let scene = texsim::commands::load_scene("rotated-plane").unwrap();
-    let model = preset("d3d11").unwrap().with_overrides(&["timing.l1.size_bytes=2048".into()]).unwrap();
+    let model = preset("d3d11")
+        .unwrap()
+        .with_overrides(&["timing.l1.size_bytes=2048".into()])
+        .unwrap();
     let mut hit = vec![];
-    for order in [texsim::trace::FragmentOrder::Scanline, texsim::trace::FragmentOrder::Tiled, texsim::trace::FragmentOrder::Morton] {
+    for order in [
+        texsim::trace::FragmentOrder::Scanline,
+        texsim::trace::FragmentOrder::Tiled,
+        texsim::trace::FragmentOrder::Morton,
+    ] {
         let path = dir.path().join(format!("{order:?}.trace"));
         texsim::commands::record::record_scene(&scene, &path, Some(order)).unwrap();
         let (_, s) = replay_mode(&TraceJob::open(&path).unwrap(), &model, Mode::Timed).unwrap();

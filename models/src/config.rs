@@ -503,13 +503,21 @@ impl ModelConfig {
     /// values are refused as in a model file, naming the key.
     pub fn with_overrides(&self, overrides: &[String]) -> Result<Self, ConfigError> {
         let origin = format!("{} + overrides", self.name);
-        let invalid = |key: &str, message: String| ConfigError::Invalid { path: origin.clone(), key: key.to_string(), message };
+        let invalid = |key: &str, message: String| ConfigError::Invalid {
+            path: origin.clone(),
+            key: key.to_string(),
+            message,
+        };
         let mut root = toml::Table::try_from(self).map_err(|e| invalid("", e.to_string()))?;
         for o in overrides {
-            let (key, value) = o.split_once('=').ok_or_else(|| invalid(o, "expected KEY=VALUE".into()))?;
+            let (key, value) = o
+                .split_once('=')
+                .ok_or_else(|| invalid(o, "expected KEY=VALUE".into()))?;
             let (key, value) = (key.trim(), value.trim());
             let value: toml::Value = match toml::from_str::<toml::Table>(&format!("v = {value}")) {
-                Ok(mut t) => t.remove("v").unwrap_or(toml::Value::String(value.to_string())),
+                Ok(mut t) => t
+                    .remove("v")
+                    .unwrap_or(toml::Value::String(value.to_string())),
                 Err(_) => toml::Value::String(value.to_string()),
             };
             let parts: Vec<&str> = key.split('.').collect();
@@ -518,13 +526,23 @@ impl ModelConfig {
                 if i + 1 == parts.len() {
                     table.insert(part.to_string(), value.clone());
                 } else {
-                    let entry = table.entry(part.to_string()).or_insert_with(|| toml::Value::Table(toml::Table::new()));
-                    table = entry.as_table_mut().ok_or_else(|| invalid(key, format!("`{part}` is not a table")))?;
+                    let entry = table
+                        .entry(part.to_string())
+                        .or_insert_with(|| toml::Value::Table(toml::Table::new()));
+                    table = entry
+                        .as_table_mut()
+                        .ok_or_else(|| invalid(key, format!("`{part}` is not a table")))?;
                 }
             }
         }
-        let cfg: ModelConfig = root.try_into().map_err(|e: toml::de::Error| ConfigError::Parse { path: origin.clone(), message: e.to_string() })?;
-        cfg.validate().map_err(|(key, message)| invalid(&key, message))?;
+        let cfg: ModelConfig =
+            root.try_into()
+                .map_err(|e: toml::de::Error| ConfigError::Parse {
+                    path: origin.clone(),
+                    message: e.to_string(),
+                })?;
+        cfg.validate()
+            .map_err(|(key, message)| invalid(&key, message))?;
         Ok(cfg)
     }
 
@@ -696,7 +714,12 @@ mod tests {
     fn overrides_change_exactly_the_named_keys() {
         let base = preset("d3d11").unwrap();
         let m = base
-            .with_overrides(&["lod.lambda.frac_bits=6".into(), "filter.kind=\"footprint\"".into(), "timing.l1.size_bytes=32768".into(), "timing.l2={ size_bytes = 262144, ways = 8, latency_cycles = 20 }".into()])
+            .with_overrides(&[
+                "lod.lambda.frac_bits=6".into(),
+                "filter.kind=\"footprint\"".into(),
+                "timing.l1.size_bytes=32768".into(),
+                "timing.l2={ size_bytes = 262144, ways = 8, latency_cycles = 20 }".into(),
+            ])
             .unwrap();
         assert_eq!(m.lod.lambda.frac_bits, 6);
         assert_eq!(m.filter.kind, FilterKind::Footprint);
@@ -704,17 +727,35 @@ mod tests {
         assert_eq!(m.timing.l2.unwrap().ways, 8);
         assert_eq!(m.sampler, base.sampler);
         // A bare word is a string.
-        assert_eq!(base.with_overrides(&["filter.kind=ext".into()]).unwrap().filter.kind, FilterKind::Ext);
+        assert_eq!(
+            base.with_overrides(&["filter.kind=ext".into()])
+                .unwrap()
+                .filter
+                .kind,
+            FilterKind::Ext
+        );
     }
 
     #[test]
     fn bad_overrides_name_the_key() {
         let base = preset("d3d11").unwrap();
-        let e = base.with_overrides(&["lod.lambda.frac_bits=99".into()]).unwrap_err().to_string();
-        assert!(e.contains("lod.lambda") && e.contains("frac_bits = 99"), "{e}");
-        let e = base.with_overrides(&["lod.lamda.frac_bits=6".into()]).unwrap_err().to_string();
+        let e = base
+            .with_overrides(&["lod.lambda.frac_bits=99".into()])
+            .unwrap_err()
+            .to_string();
+        assert!(
+            e.contains("lod.lambda") && e.contains("frac_bits = 99"),
+            "{e}"
+        );
+        let e = base
+            .with_overrides(&["lod.lamda.frac_bits=6".into()])
+            .unwrap_err()
+            .to_string();
         assert!(e.contains("lamda"), "{e}");
-        let e = base.with_overrides(&["timing.l1.size_bytes=1000".into()]).unwrap_err().to_string();
+        let e = base
+            .with_overrides(&["timing.l1.size_bytes=1000".into()])
+            .unwrap_err()
+            .to_string();
         assert!(e.contains("timing.l1.size_bytes"), "{e}");
         assert!(base.with_overrides(&["novalue".into()]).is_err());
     }

@@ -13,5 +13,8 @@ pub mod timing;
 
 pub use counters::Counters;
 pub use frame::Frame;
-pub use run::{fixed_replay, float_replay, timed_replay, FixedPipeline, FloatPipeline, Replay, ReplayResult, Stages};
+pub use run::{
+    fixed_replay, float_replay, timed_replay, FixedPipeline, FloatPipeline, Replay, ReplayResult,
+    Stages,
+};
 pub use scene::{MaterialIn, PrimitiveIn, QuadIn, SceneData, SceneError, Sink};

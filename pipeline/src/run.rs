@@ -375,7 +375,10 @@ impl<F: Filter + Sync, T: Timer + Send + Sync> Sink for FixedPipeline<'_, F, T> 
     fn primitive(&mut self, p: &PrimitiveIn) -> Result<(), SceneError> {
         check_primitive(self.scene, self.prims.len(), p)?;
         self.timer.primitive();
-        let planes = self.stages.setup.run_fixed(&p.setup, &mut self.counters.saturations);
+        let planes = self
+            .stages
+            .setup
+            .run_fixed(&p.setup, &mut self.counters.saturations);
         self.counters.setup.primitives += 1;
         self.counters.setup.rejected += planes.rejected as u64;
         self.prims.push((planes, p.material));
@@ -384,14 +387,25 @@ impl<F: Filter + Sync, T: Timer + Send + Sync> Sink for FixedPipeline<'_, F, T> 
 
     fn quad(&mut self, q: &QuadIn) -> Result<(), SceneError> {
         let frame = &mut self.frame;
-        fixed_quad::<F, T>(self.stages, self.scene, &self.prims, q, &mut self.counters, &mut self.timer, |x, y, c| frame.set(x, y, c))
+        fixed_quad::<F, T>(
+            self.stages,
+            self.scene,
+            &self.prims,
+            q,
+            &mut self.counters,
+            &mut self.timer,
+            |x, y, c| frame.set(x, y, c),
+        )
     }
 
     /// A run of quads. Functional mode splits it over the rayon pool: every task has its own
     /// counters and timer, the pixels it writes are applied and the counters merged in task
     /// order, so the bits do not depend on the thread count. The cycle model is sequential.
     fn quads(&mut self, qs: &[QuadIn]) -> Result<(), SceneError> {
-        if rayon::current_num_threads() <= 1 || qs.len() <= QUADS_PER_TASK || self.timer.fork().is_none() {
+        if rayon::current_num_threads() <= 1
+            || qs.len() <= QUADS_PER_TASK
+            || self.timer.fork().is_none()
+        {
             for q in qs {
                 self.quad(q)?;
             }
@@ -406,7 +420,9 @@ impl<F: Filter + Sync, T: Timer + Send + Sync> Sink for FixedPipeline<'_, F, T> 
                 let mut t = proto.fork().expect("checked above");
                 let mut pixels = Vec::with_capacity(chunk.len() * 4);
                 for q in chunk {
-                    fixed_quad::<F, T>(stages, scene, prims, q, &mut c, &mut t, |x, y, rgba| pixels.push((x, y, rgba)))?;
+                    fixed_quad::<F, T>(stages, scene, prims, q, &mut c, &mut t, |x, y, rgba| {
+                        pixels.push((x, y, rgba))
+                    })?;
                 }
                 Ok((c, t, pixels))
             })

@@ -5,7 +5,9 @@
 //! once) and the best run is kept. A run is what `texsim replay` times: the pipeline is created,
 //! the trace is streamed from its file (read and verified chunk by chunk) through it, and the
 //! frame and counters are taken out; building the stage units (tables) and recreating the
-//! textures happen once per cell, outside the timing. One thread.
+//! textures happen once per cell, outside the timing. Everything runs in a rayon pool of
+//! `threads` workers (default 1: the issue's targets are per core; `texsim --threads N bench`
+//! measures N).
 //!
 //! Besides the committed traces, a 1920×1080 recording of `checker-plane` is made in a
 //! temporary directory (unless `--no-hd`), a workload large enough for stable numbers.
@@ -17,7 +19,8 @@ use std::time::{Duration, Instant};
 use anyhow::{Context, Result};
 use texsim_models::config::{FilterKind, ModelConfig};
 use texsim_pipeline::{
-    fixed_replay, float_replay, PrimitiveIn, QuadIn, ReplayResult, SceneError, Sink, Stages,
+    fixed_replay, float_replay, timed_replay, PrimitiveIn, QuadIn, ReplayResult, SceneError, Sink,
+    Stages,
 };
 
 use crate::replay::{load_model, with_filter, TraceJob};
@@ -33,6 +36,9 @@ pub struct BenchOptions {
     pub model: String,
     /// Also record and bench the 1920×1080 checker-plane.
     pub hd: bool,
+    /// Worker threads of the pool the replays run in (functional replay splits quad runs over
+    /// it; the cycle model and the float reference are sequential).
+    pub threads: usize,
 }
 
 impl Default for BenchOptions {
@@ -42,6 +48,7 @@ impl Default for BenchOptions {
             seconds: 2.0,
             model: "d3d11".to_string(),
             hd: true,
+            threads: 1,
         }
     }
 }
@@ -57,10 +64,21 @@ pub enum Mode {
     FixedFootprint16,
     /// The float reference, footprint assembly with up to 16 probes.
     FloatFootprint16,
-    // TODO(issue 6, cycle + cache model): when the cycle model and the texture cache land, add
-    // `CycleCache` (footprint-16 through the cycle model with its cache) here, give it a label
-    // in `Mode::label`, a model in `Mode::model`, a run arm in `run_once`, and append it to
-    // `Mode::ALL`. Until then the table has no such row (it is not faked).
+    /// Footprint-16 through the cycle model with the model file's caches and memory
+    /// (`timed_replay`, `[timing]` of the model): the issue's "cycle + cache" mode.
+    TimedFootprint16,
+    // Further modes (e.g. full effects with the cycle model and two cache levels, when bump,
+    // roughness and environment land) go here: a variant, its label, its model and whether it
+    // runs the reference, the timed or the functional pipeline (`Mode::pipeline`), then
+    // `Mode::ALL`.
+}
+
+/// Which pipeline a mode replays through.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+enum PipelineKind {
+    Functional,
+    Reference,
+    Timed,
 }
 
 impl Mode {
@@ -69,6 +87,7 @@ impl Mode {
         Mode::FloatTrilinear,
         Mode::FixedFootprint16,
         Mode::FloatFootprint16,
+        Mode::TimedFootprint16,
     ];
 
     pub fn label(self) -> &'static str {
@@ -77,11 +96,16 @@ impl Mode {
             Mode::FloatTrilinear => "float trilinear",
             Mode::FixedFootprint16 => "fixed footprint-16",
             Mode::FloatFootprint16 => "float footprint-16",
+            Mode::TimedFootprint16 => "fixed footprint-16 + cycle/cache",
         }
     }
 
-    fn reference(self) -> bool {
-        matches!(self, Mode::FloatTrilinear | Mode::FloatFootprint16)
+    fn pipeline(self) -> PipelineKind {
+        match self {
+            Mode::FixedTrilinear | Mode::FixedFootprint16 => PipelineKind::Functional,
+            Mode::FloatTrilinear | Mode::FloatFootprint16 => PipelineKind::Reference,
+            Mode::TimedFootprint16 => PipelineKind::Timed,
+        }
     }
 
     /// The base model with this mode's filter.
@@ -90,7 +114,7 @@ impl Mode {
             Mode::FixedTrilinear | Mode::FloatTrilinear => {
                 with_filter(base.clone(), FilterKind::Trilinear, None)
             }
-            Mode::FixedFootprint16 | Mode::FloatFootprint16 => {
+            Mode::FixedFootprint16 | Mode::FloatFootprint16 | Mode::TimedFootprint16 => {
                 with_filter(base.clone(), FilterKind::Footprint, Some(16))
             }
         }
@@ -116,7 +140,8 @@ impl BenchRow {
     }
 }
 
-/// Per trace: the cost of streaming the trace alone (into a sink that does nothing).
+/// Per trace: the cost of streaming the trace alone (into a sink that does nothing), best of
+/// a tenth of the per-cell time.
 #[derive(Clone, Debug)]
 pub struct StreamRow {
     pub trace: String,
@@ -131,6 +156,7 @@ pub struct BenchReport {
     pub streams: Vec<StreamRow>,
     pub model: String,
     pub seconds: f64,
+    pub threads: usize,
 }
 
 /// The committed traces of the built-in scenes.
@@ -151,12 +177,17 @@ pub fn record_hd(dir: &Path) -> Result<PathBuf> {
 }
 
 /// One timed replay; returns the fragment count.
-fn run_once(job: &TraceJob, stages: &Stages, reference: bool) -> Result<(u64, Duration)> {
+fn run_once(
+    job: &TraceJob,
+    stages: &Stages,
+    model: &ModelConfig,
+    kind: PipelineKind,
+) -> Result<(u64, Duration)> {
     let start = Instant::now();
-    let mut pipeline = if reference {
-        float_replay(stages, &job.scene)?
-    } else {
-        fixed_replay(stages, &job.scene)?
+    let mut pipeline = match kind {
+        PipelineKind::Functional => fixed_replay(stages, &job.scene)?,
+        PipelineKind::Reference => float_replay(stages, &job.scene)?,
+        PipelineKind::Timed => timed_replay(stages, &job.scene, &model.timing)?,
     };
     job.run(pipeline.as_mut())?;
     let result: ReplayResult = pipeline.finish();
@@ -228,7 +259,7 @@ fn bench_trace(
             .map_err(anyhow::Error::msg)
             .with_context(|| format!("building model `{}`", model.name))?;
         let (fragments, best, runs) =
-            best_of(seconds, || run_once(&job, &stages, mode.reference()))
+            best_of(seconds, || run_once(&job, &stages, &model, mode.pipeline()))
                 .with_context(|| format!("{name}, {}", mode.label()))?;
         rows.push(BenchRow {
             trace: name.clone(),
@@ -248,7 +279,7 @@ fn bench_trace(
             r.time_vs_fixed_trilinear = Some(r.best.as_secs_f64() / base_t);
         }
     }
-    let (quads, best, _) = best_of(seconds / 4.0, || {
+    let (quads, best, _) = best_of(seconds / 10.0, || {
         let start = Instant::now();
         let mut sink = NullSink::default();
         job.run(&mut sink)?;
@@ -281,17 +312,22 @@ pub fn bench(opts: &BenchOptions) -> Result<BenchReport> {
         );
         traces.push(p);
     }
+    let pool = rayon::ThreadPoolBuilder::new()
+        .num_threads(opts.threads.max(1))
+        .build()
+        .context("starting the bench's thread pool")?;
     let mut rows = Vec::new();
     let mut streams = Vec::new();
     for t in &traces {
         eprintln!("benching {} ...", t.display());
-        bench_trace(t, &base, opts.seconds, &mut rows, &mut streams)?;
+        pool.install(|| bench_trace(t, &base, opts.seconds, &mut rows, &mut streams))?;
     }
     Ok(BenchReport {
         rows,
         streams,
         model: base.name.clone(),
         seconds: opts.seconds,
+        threads: opts.threads.max(1),
     })
 }
 
@@ -307,8 +343,11 @@ fn time_of(report: &BenchReport, trace: &str, mode: Mode) -> Option<f64> {
 pub fn render(report: &BenchReport) -> String {
     let mut s = String::new();
     s.push_str(&format!(
-        "model `{}`, best of ≥ {} s per cell, one thread\n\n",
-        report.model, report.seconds
+        "model `{}`, best of ≥ {} s per cell, {} thread{}\n\n",
+        report.model,
+        report.seconds,
+        report.threads,
+        if report.threads == 1 { "" } else { "s" }
     ));
     s.push_str("| trace | mode | fragments | Mfrag/s | time ÷ fixed trilinear | runs |\n");
     s.push_str("|---|---|---:|---:|---:|---:|\n");
@@ -339,12 +378,13 @@ pub fn render(report: &BenchReport) -> String {
             _ => "-".to_string(),
         };
         s.push_str(&format!(
-            "{}: fixed/float time: trilinear {}, footprint-16 {} (target ≤ 2); footprint-16/trilinear time: fixed {}, float {}\n",
+            "{}: fixed/float time: trilinear {}, footprint-16 {} (target ≤ 2); footprint-16/trilinear time: fixed {}, float {}; cycle/cache ÷ functional (footprint-16) {}\n",
             r.trace,
             ratio(t(Mode::FixedTrilinear), t(Mode::FloatTrilinear)),
             ratio(t(Mode::FixedFootprint16), t(Mode::FloatFootprint16)),
             ratio(t(Mode::FixedFootprint16), t(Mode::FixedTrilinear)),
             ratio(t(Mode::FloatFootprint16), t(Mode::FloatTrilinear)),
+            ratio(t(Mode::TimedFootprint16), t(Mode::FixedFootprint16)),
         ));
     }
     for st in &report.streams {
@@ -355,7 +395,7 @@ pub fn render(report: &BenchReport) -> String {
             .map_or(0, |r| r.fragments);
         let share = time_of(report, &st.trace, Mode::FixedTrilinear).map_or(String::new(), |t| {
             format!(
-                ", {:.0}% of fixed trilinear's time",
+                ", {:.1}% of fixed trilinear's time",
                 100.0 * st.best.as_secs_f64() / t
             )
         });
@@ -369,4 +409,34 @@ pub fn render(report: &BenchReport) -> String {
         ));
     }
     s
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn every_mode_replays_every_fragment_and_the_table_names_them() {
+        // No timing is asserted: only that each mode ran the whole trace once.
+        let opts = BenchOptions {
+            traces: vec![builtin_traces()[0].clone()],
+            seconds: 0.0,
+            hd: false,
+            ..BenchOptions::default()
+        };
+        let report = bench(&opts).unwrap();
+        assert_eq!(report.rows.len(), Mode::ALL.len());
+        assert_eq!(report.streams.len(), 1);
+        for (row, &mode) in report.rows.iter().zip(Mode::ALL) {
+            assert_eq!(row.mode, mode);
+            assert_eq!(row.fragments, 39168, "{}", mode.label());
+            assert!(row.runs >= 1);
+        }
+        assert_eq!(report.rows[0].time_vs_fixed_trilinear, Some(1.0));
+        let text = render(&report);
+        for &mode in Mode::ALL {
+            assert!(text.contains(mode.label()), "{text}");
+        }
+        assert!(text.contains("fixed/float time"), "{text}");
+    }
 }

@@ -7,6 +7,7 @@ pub mod fuzz;
 pub mod golden;
 pub mod record;
 pub mod replay;
+pub mod sweep;
 pub mod truth;
 
 use std::path::{Path, PathBuf};

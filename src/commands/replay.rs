@@ -7,7 +7,9 @@ use anyhow::{Context, Result};
 use serde::Serialize;
 use texsim_models::config::ModelConfig;
 use texsim_pipeline::timing::TimingReport;
-use texsim_pipeline::{fixed_replay, float_replay, timed_replay, Counters, Frame, ReplayResult, Stages};
+use texsim_pipeline::{
+    fixed_replay, float_replay, timed_replay, Counters, Frame, ReplayResult, Stages,
+};
 
 use crate::quality::{quality, QualityReport};
 use crate::replay::TraceJob;
@@ -44,14 +46,32 @@ pub enum Mode {
 }
 
 /// Replay a trace through one model, functional; returns the frame and its stats.
-pub fn replay(job: &TraceJob, model: &ModelConfig, reference: bool) -> Result<(Frame, ReplayStats)> {
-    replay_mode(job, model, if reference { Mode::Reference } else { Mode::Fixed })
+pub fn replay(
+    job: &TraceJob,
+    model: &ModelConfig,
+    reference: bool,
+) -> Result<(Frame, ReplayStats)> {
+    replay_mode(
+        job,
+        model,
+        if reference {
+            Mode::Reference
+        } else {
+            Mode::Fixed
+        },
+    )
 }
 
 /// Replay a trace in the given mode.
-pub fn replay_mode(job: &TraceJob, model: &ModelConfig, mode: Mode) -> Result<(Frame, ReplayStats)> {
+pub fn replay_mode(
+    job: &TraceJob,
+    model: &ModelConfig,
+    mode: Mode,
+) -> Result<(Frame, ReplayStats)> {
     let h = &job.header;
-    let stages = Stages::new(model, h.width, h.height).map_err(anyhow::Error::msg).context("building the model")?;
+    let stages = Stages::new(model, h.width, h.height)
+        .map_err(anyhow::Error::msg)
+        .context("building the model")?;
     let start = Instant::now();
     let mut pipeline = match mode {
         Mode::Reference => float_replay(&stages, &job.scene)?,
@@ -59,7 +79,12 @@ pub fn replay_mode(job: &TraceJob, model: &ModelConfig, mode: Mode) -> Result<(F
         Mode::Timed => timed_replay(&stages, &job.scene, &model.timing)?,
     };
     job.run(pipeline.as_mut())?;
-    let ReplayResult { frame, counters, timing, .. } = pipeline.finish();
+    let ReplayResult {
+        frame,
+        counters,
+        timing,
+        ..
+    } = pipeline.finish();
     let frags = counters.sampler.fragments.max(1) as f64;
     let stats = ReplayStats {
         trace: job.path.display().to_string(),
@@ -141,17 +166,54 @@ pub fn print_summary(s: &ReplayStats) {
         );
     }
     if let Some(t) = &s.timing {
-        println!("  cycles     {:>10}   ({:.3} per fragment)", t.total_cycles, t.cycles_per_fragment);
-        println!("  {:<9} {:>8} {:>12} {:>14} {:>14}", "unit", "items", "busy", "input empty", "output full");
-        for (name, u) in [("setup", &t.setup), ("interp", &t.interp), ("address", &t.address), ("filter", &t.filter), ("output", &t.output)] {
-            println!("  {:<9} {:>8} {:>12.1} {:>14.1} {:>14.1}", name, u.items, u.busy_cycles, u.stalled_input_empty_cycles, u.stalled_output_full_cycles);
+        println!(
+            "  cycles     {:>10}   ({:.3} per fragment)",
+            t.total_cycles, t.cycles_per_fragment
+        );
+        println!(
+            "  {:<9} {:>8} {:>12} {:>14} {:>14}",
+            "unit", "items", "busy", "input empty", "output full"
+        );
+        for (name, u) in [
+            ("setup", &t.setup),
+            ("interp", &t.interp),
+            ("address", &t.address),
+            ("filter", &t.filter),
+            ("output", &t.output),
+        ] {
+            println!(
+                "  {:<9} {:>8} {:>12.1} {:>14.1} {:>14.1}",
+                name,
+                u.items,
+                u.busy_cycles,
+                u.stalled_input_empty_cycles,
+                u.stalled_output_full_cycles
+            );
         }
-        let hit = |c: &texsim_pipeline::timing::cache::CacheCounters| 100.0 * c.hits as f64 / c.accesses.max(1) as f64;
-        println!("  L1: {} accesses, {:.2}% hits, {} misses, {} evictions", t.l1.accesses, hit(&t.l1), t.l1.misses, t.l1.evictions);
+        let hit = |c: &texsim_pipeline::timing::cache::CacheCounters| {
+            100.0 * c.hits as f64 / c.accesses.max(1) as f64
+        };
+        println!(
+            "  L1: {} accesses, {:.2}% hits, {} misses, {} evictions",
+            t.l1.accesses,
+            hit(&t.l1),
+            t.l1.misses,
+            t.l1.evictions
+        );
         if let Some(l2) = &t.l2 {
-            println!("  L2: {} accesses, {:.2}% hits, {} misses", l2.accesses, hit(l2), l2.misses);
+            println!(
+                "  L2: {} accesses, {:.2}% hits, {} misses",
+                l2.accesses,
+                hit(l2),
+                l2.misses
+            );
         }
-        println!("  memory: {} bytes ({:.1} per fragment), {:.2} bytes/cycle achieved", t.memory.bytes, t.memory.bytes as f64 / c.sampler.fragments.max(1) as f64, t.achieved_bytes_per_cycle);
+        println!(
+            "  memory: {} bytes ({:.1} per fragment), {:.2} bytes/cycle achieved",
+            t.memory.bytes,
+            t.memory.bytes as f64 / c.sampler.fragments.max(1) as f64,
+            t.achieved_bytes_per_cycle
+        );
     }
     if let Some(q) = &s.quality {
         println!(

@@ -119,7 +119,10 @@ const BUILTIN: &[(&str, &str)] = &[
         include_str!("../../traces/scenes/checker-plane.toml"),
     ),
     ("puzzle", include_str!("../../traces/scenes/puzzle.toml")),
-    ("rotated-plane", include_str!("../../traces/scenes/rotated-plane.toml")),
+    (
+        "rotated-plane",
+        include_str!("../../traces/scenes/rotated-plane.toml"),
+    ),
 ];
 
 /// The TOML text of a built-in scene.

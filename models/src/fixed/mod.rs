@@ -136,7 +136,7 @@ impl Format {
     /// Bring a raw value with `from_frac` fraction bits into this format: round to `frac_bits`
     /// with this format's rounding mode, then handle overflow. `overflows` counts out-of-range
     /// results (saturated or wrapped).
-    #[inline]
+    #[inline(always)]
     pub fn requantize(&self, raw: i128, from_frac: u32, overflows: &mut u64) -> i64 {
         if from_frac >= self.frac_bits {
             let shift = from_frac - self.frac_bits;
@@ -217,15 +217,13 @@ pub fn round_shift(raw: i128, shift: u32, rounding: Rounding) -> i128 {
     let floor = raw >> shift;
     match rounding {
         Rounding::Truncate => floor,
-        Rounding::HalfUp => (raw + (1i128 << (shift - 1))) >> shift,
+        Rounding::HalfUp => {
+            floor + ((raw & ((1i128 << shift) - 1)) >= (1i128 << (shift - 1))) as i128
+        }
         Rounding::HalfEven => {
-            let rem = raw - (floor << shift);
-            let half = 1i128 << (shift - 1);
-            if rem > half || (rem == half && floor & 1 == 1) {
-                floor + 1
-            } else {
-                floor
-            }
+            // Up when rem > half, or rem == half and floor is odd: one comparison, no branch.
+            let rem = raw & ((1i128 << shift) - 1);
+            floor + ((rem + (floor & 1)) > (1i128 << (shift - 1))) as i128
         }
     }
 }
@@ -239,11 +237,11 @@ pub fn round_shift_i64(raw: i64, shift: u32, rounding: Rounding) -> i64 {
     let floor = raw >> shift;
     match rounding {
         Rounding::Truncate => floor,
-        Rounding::HalfUp => (raw + (1i64 << (shift - 1))) >> shift,
+        // floor + (rem ≥ half): no addition that could overflow.
+        Rounding::HalfUp => floor + ((raw & ((1i64 << shift) - 1)) >= (1i64 << (shift - 1))) as i64,
         Rounding::HalfEven => {
-            let rem = raw - (floor << shift);
-            let half = 1i64 << (shift - 1);
-            floor + (rem > half || (rem == half && floor & 1 == 1)) as i64
+            let rem = raw & ((1i64 << shift) - 1);
+            floor + ((rem + (floor & 1)) > (1i64 << (shift - 1))) as i64
         }
     }
 }

@@ -201,10 +201,16 @@ fn div_round_matches_exact_rationals() {
 #[test]
 fn round_shift_i64_matches_the_i128_version() {
     let mut r = runner(6);
-    r.run(&(-(1i64 << 61)..(1i64 << 61), 0u32..62, 0usize..3), |(raw, k, m)| {
-        let mode = [Rounding::Truncate, Rounding::HalfUp, Rounding::HalfEven][m];
-        prop_assert_eq!(round_shift_i64(raw, k, mode) as i128, round_shift(raw as i128, k, mode));
-        Ok(())
-    })
+    r.run(
+        &(-(1i64 << 61)..(1i64 << 61), 0u32..62, 0usize..3),
+        |(raw, k, m)| {
+            let mode = [Rounding::Truncate, Rounding::HalfUp, Rounding::HalfEven][m];
+            prop_assert_eq!(
+                round_shift_i64(raw, k, mode) as i128,
+                round_shift(raw as i128, k, mode)
+            );
+            Ok(())
+        },
+    )
     .unwrap();
 }

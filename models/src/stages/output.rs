@@ -1,7 +1,7 @@
 //! Output: the filtered colour (texel units, 0..=255 with fraction bits) to RGBA8.
 
 use crate::config::OutputConfig;
-use crate::fixed::{round_shift, Format};
+use crate::fixed::{round_shift_i64, Format};
 use crate::signals::{Saturations, Signal};
 
 /// Fixed: round the colour to an integer level with the output rounding mode and clamp.
@@ -12,13 +12,15 @@ pub fn output_fixed(
     c: &[i64; 4],
     sat: &mut Saturations,
 ) -> [u8; 4] {
-    c.map(|x| {
-        let r = round_shift(x as i128, color_fmt.frac_bits, cfg.rounding);
+    let mut out = [0u8; 4];
+    for ch in 0..4 {
+        let r = round_shift_i64(c[ch], color_fmt.frac_bits, cfg.rounding);
         if !(0..=255).contains(&r) {
             *sat.slot(Signal::OutputRgba8) += 1;
         }
-        r.clamp(0, 255) as u8
-    })
+        out[ch] = r.clamp(0, 255) as u8;
+    }
+    out
 }
 
 /// Float reference: round half-even and clamp.

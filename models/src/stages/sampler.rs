@@ -83,7 +83,12 @@ impl SamplerUnit {
     pub fn new(cfg: &SamplerConfig, uv_in: Format, lod_frac_bits: u32) -> Self {
         let weight_bits = cfg.texel_coord.frac_bits.max(lod_frac_bits);
         let narrow = cfg.color.magnitude_bits() + 1 + weight_bits <= 62;
-        SamplerUnit { cfg: cfg.clone(), uv_in, lod_frac_bits, narrow }
+        SamplerUnit {
+            cfg: cfg.clone(),
+            uv_in,
+            lod_frac_bits,
+            narrow,
+        }
     }
 
     #[inline]

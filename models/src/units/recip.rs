@@ -98,8 +98,9 @@ impl Reciprocal {
         let mut y = self.lut[idx] as u128;
         let two = 2u128 << w;
         for _ in 0..self.cfg.newton_steps {
-            let e = (m * y) >> w; // m·y ≈ 1
-            y = (y * two.saturating_sub(e)) >> w;
+            // Operands stay below 2^61: 64×64 → 128-bit multiplies suffice.
+            let e = ((m as u64 as u128) * (y as u64 as u128)) >> w; // m·y ≈ 1
+            y = ((y as u64 as u128) * (two.saturating_sub(e) as u64 as u128)) >> w;
         }
         // x = (m / 2^w) · 2^(p − in_frac), so 1/x = (y / 2^w) · 2^(in_frac − p).
         (y, w as i64 + p as i64 - in_frac as i64)

@@ -1,0 +1,167 @@
+//! The `texsim sweep` command line: arguments, and the printed summary.
+
+use std::collections::{BTreeMap, HashMap};
+use std::path::PathBuf;
+use std::process::ExitCode;
+
+use anyhow::{anyhow, Result};
+
+use super::output::{self, ParetoInfo};
+use super::run::Row;
+use super::{merge, parse_shard, short_label, sweep, SweepOptions};
+
+/// `texsim sweep`: run a grid of models over traces (or `texsim sweep merge`).
+#[derive(clap::Args, Debug)]
+#[command(args_conflicts_with_subcommands = true, subcommand_negates_reqs = true)]
+pub struct SweepCli {
+    #[command(subcommand)]
+    pub command: Option<SweepCommand>,
+    /// Traces to sweep.
+    #[arg(required = true)]
+    pub traces: Vec<PathBuf>,
+    /// The grid file (base model and values per dotted key; see docs/sweeps.md).
+    #[arg(long, required = true)]
+    pub grid: Option<PathBuf>,
+    /// The CSV to write; the JSON, the journal and the plots go beside it.
+    #[arg(short, long, required = true)]
+    pub output: Option<PathBuf>,
+    /// Run only the runs whose index % n == i (`--shard 0/4`); merge the parts with `sweep merge`.
+    #[arg(long, value_parser = parse_shard)]
+    pub shard: Option<(usize, usize)>,
+    /// Discard the journal of an earlier (interrupted) sweep and run everything again.
+    #[arg(long)]
+    pub fresh: bool,
+    /// Do not draw the plots.
+    #[arg(long)]
+    pub no_plots: bool,
+    /// Do not render the ground truth (the quality columns are then `nan`).
+    #[arg(long)]
+    pub no_truth: bool,
+}
+
+#[derive(clap::Subcommand, Debug)]
+pub enum SweepCommand {
+    /// Merge the outputs of `sweep --shard` runs (their CSVs or JSONs) into one.
+    Merge {
+        parts: Vec<PathBuf>,
+        #[arg(short, long)]
+        output: PathBuf,
+        #[arg(long)]
+        no_plots: bool,
+    },
+}
+
+fn print_pareto(
+    rows: &[Row],
+    fronts: &[ParetoInfo],
+    keys: &[String],
+    values: &BTreeMap<String, Vec<serde_json::Value>>,
+) {
+    let by_run: HashMap<usize, &Row> = rows.iter().map(|r| (r.run, r)).collect();
+    for f in fronts {
+        println!(
+            "Pareto front on {} ({} vs cycles per fragment):",
+            f.scene, f.metric
+        );
+        println!(
+            "  {:>5} {:>8} {:>10} {:>10} {:>8}  configuration",
+            "run", "cyc/frag", "band dB", "bit-exact", "ULP"
+        );
+        for r in f.runs.iter().filter_map(|i| by_run.get(i)) {
+            println!(
+                "  {:>5} {:>8.3} {:>10.2} {:>9.3}% {:>8}  {}",
+                r.run,
+                r.cycles_per_fragment,
+                r.band_psnr_db,
+                100.0 * r.final_bit_exact_share,
+                r.color_max_ulp,
+                short_label(keys, values, r)
+            );
+        }
+    }
+}
+
+/// Run the `sweep` command line.
+pub fn main(cli: SweepCli) -> Result<ExitCode> {
+    if let Some(SweepCommand::Merge {
+        parts,
+        output,
+        no_plots,
+    }) = cli.command
+    {
+        let m = merge(&parts, &output, !no_plots)?;
+        println!(
+            "merged {} parts: {} rows of {} runs → {} and {}",
+            m.parts,
+            m.rows.len(),
+            m.runs_in_grid,
+            m.csv.display(),
+            m.json.display()
+        );
+        report_plots(&m.plots, &m.plot_note);
+        let f = output::read_part(&m.json)?;
+        print_pareto(&m.rows, &m.pareto, &f.grid.keys, &f.grid.values);
+        return Ok(ExitCode::SUCCESS);
+    }
+    let grid = cli
+        .grid
+        .ok_or_else(|| anyhow!("sweep: --grid is required"))?;
+    let output = cli.output.ok_or_else(|| anyhow!("sweep: -o is required"))?;
+    let opts = SweepOptions {
+        traces: cli.traces,
+        grid,
+        output,
+        shard: cli.shard,
+        fresh: cli.fresh,
+        plots: !cli.no_plots,
+        truth: !cli.no_truth,
+        progress: true,
+    };
+    let s = sweep(&opts)?;
+    println!(
+        "grid {}: {} combinations, {} valid models, {} skipped",
+        opts.grid.display(),
+        s.combinations,
+        s.models,
+        s.combinations - s.models
+    );
+    for (reason, n) in &s.skipped {
+        println!("  skipped {n}: {reason}");
+    }
+    let shard = match opts.shard {
+        Some((i, n)) => format!(" (shard {i}/{n}: {} of them)", s.selected),
+        None => String::new(),
+    };
+    println!(
+        "{} runs ({} traces × {} models){shard}: {} from the journal, {} run now, in {:.2} s on {} threads",
+        s.runs_in_grid,
+        opts.traces.len(),
+        s.models,
+        s.resumed,
+        s.ran,
+        s.wall_seconds,
+        rayon::current_num_threads()
+    );
+    println!(
+        "wrote {} and {} (journal {})",
+        s.csv.display(),
+        s.json.display(),
+        s.journal.display()
+    );
+    report_plots(&s.plots, &s.plot_note);
+    let f = output::read_part(&s.json)?;
+    print_pareto(&s.rows, &s.pareto, &f.grid.keys, &f.grid.values);
+    Ok(ExitCode::SUCCESS)
+}
+
+fn report_plots(plots: &[PathBuf], note: &Option<String>) {
+    if !plots.is_empty() {
+        println!("plots:");
+        for p in plots {
+            println!("  {}", p.display());
+        }
+    }
+    if let Some(n) = note {
+        println!("{n}");
+    }
+}

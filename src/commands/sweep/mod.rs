@@ -1,0 +1,398 @@
+//! `texsim sweep TRACE... --grid GRID.toml -o RESULTS.csv [--shard i/n]` and
+//! `texsim sweep merge PART... -o RESULTS.csv`: accuracy-vs-cost sweeps over model keys.
+//!
+//! The grid (`grid.rs`) names a base model and values per dotted key; the run set is every
+//! trace × every valid combination, in grid order. Runs go in parallel (rayon) and each finished
+//! row is appended to a journal beside the output (`run.rs`), so an interrupted sweep rerun with
+//! the same arguments skips what is done. The CSV and JSON (`output.rs`) are written atomically
+//! at the end, with plots (`plot.rs`). `docs/sweeps.md` is the user's guide.
+
+mod cli;
+mod draw;
+pub mod grid;
+mod merge;
+pub mod output;
+pub mod plot;
+pub mod run;
+
+use std::collections::BTreeMap;
+use std::path::{Path, PathBuf};
+use std::sync::atomic::{AtomicUsize, Ordering};
+use std::time::{Duration, Instant};
+
+use anyhow::{bail, Context, Result};
+use indicatif::{ProgressBar, ProgressStyle};
+use rayon::prelude::*;
+
+use crate::replay::TraceJob;
+pub use cli::{main, SweepCli, SweepCommand};
+pub use grid::Grid;
+pub use merge::{merge, MergeSummary};
+pub use output::{ParetoInfo, SweepFile};
+pub use run::Row;
+use run::{run_id, run_one, Journal, PreparedTrace};
+
+/// What `sweep` does.
+#[derive(Clone, Debug)]
+pub struct SweepOptions {
+    pub traces: Vec<PathBuf>,
+    pub grid: PathBuf,
+    /// The CSV; the JSON goes beside it (`.json`), the journal too (`.csv.journal`).
+    pub output: PathBuf,
+    /// `(i, n)`: only runs whose index % n == i.
+    pub shard: Option<(usize, usize)>,
+    /// Discard the journal and run everything again.
+    pub fresh: bool,
+    pub plots: bool,
+    /// Measure quality against the ground truth (rendered once per scene).
+    pub truth: bool,
+    pub progress: bool,
+}
+
+impl SweepOptions {
+    pub fn new(traces: Vec<PathBuf>, grid: PathBuf, output: PathBuf) -> SweepOptions {
+        SweepOptions {
+            traces,
+            grid,
+            output,
+            shard: None,
+            fresh: false,
+            plots: true,
+            truth: true,
+            progress: false,
+        }
+    }
+}
+
+/// What a sweep did.
+#[derive(Clone, Debug)]
+pub struct SweepSummary {
+    /// Combinations in the grid's cartesian product.
+    pub combinations: usize,
+    /// Valid models (combinations minus the skipped ones).
+    pub models: usize,
+    /// Skipped combinations by reason, with their counts.
+    pub skipped: Vec<(String, usize)>,
+    /// Runs in the whole grid (traces × models).
+    pub runs_in_grid: usize,
+    /// Runs of this shard.
+    pub selected: usize,
+    /// Of those: taken from the journal, and run now.
+    pub resumed: usize,
+    pub ran: usize,
+    pub rows: Vec<Row>,
+    pub csv: PathBuf,
+    pub json: PathBuf,
+    pub journal: PathBuf,
+    pub plots: Vec<PathBuf>,
+    /// Why the plots were not written, if they were not.
+    pub plot_note: Option<String>,
+    pub pareto: Vec<ParetoInfo>,
+    pub wall_seconds: f64,
+}
+
+/// Parse `i/n`.
+pub fn parse_shard(s: &str) -> Result<(usize, usize), String> {
+    let (i, n) = s
+        .split_once('/')
+        .ok_or_else(|| format!("`{s}`: expected i/n, e.g. 0/4"))?;
+    let i: usize = i.trim().parse().map_err(|_| format!("`{s}`: bad index"))?;
+    let n: usize = n.trim().parse().map_err(|_| format!("`{s}`: bad count"))?;
+    if n == 0 || i >= n {
+        return Err(format!("`{s}`: need 0 <= i < n"));
+    }
+    Ok((i, n))
+}
+
+/// Skip reasons with their counts, most frequent first (then by text).
+fn count_reasons(skipped: &[grid::Skipped]) -> Vec<(String, usize)> {
+    let mut m: BTreeMap<&str, usize> = BTreeMap::new();
+    for s in skipped {
+        *m.entry(&s.reason).or_default() += 1;
+    }
+    let mut v: Vec<(String, usize)> = m.into_iter().map(|(k, n)| (k.to_string(), n)).collect();
+    v.sort_by(|a, b| b.1.cmp(&a.1).then(a.0.cmp(&b.0)));
+    v
+}
+
+/// A short label of a run for plots and tables: the filter, then the other swept keys that
+/// vary (`texel_coord 6, lambda 4`).
+pub fn short_label(
+    keys: &[String],
+    values: &BTreeMap<String, Vec<serde_json::Value>>,
+    row: &Row,
+) -> String {
+    let mut parts = vec![row.filter.clone()];
+    for k in keys {
+        if k.starts_with("filter.kind") || k == "filter.max_probes" {
+            continue;
+        }
+        if values.get(k).map(|v| v.len() <= 1).unwrap_or(true) {
+            continue;
+        }
+        parts.push(format!(
+            "{} {}",
+            plot::short_key(k),
+            plot::cell(row.values.get(k))
+        ));
+    }
+    parts.join(", ")
+}
+
+/// The Pareto fronts of some rows, per scene, for band PSNR and bit-exact share.
+pub fn pareto_fronts(rows: &[Row]) -> Vec<ParetoInfo> {
+    let mut scenes: Vec<&str> = rows.iter().map(|r| r.scene.as_str()).collect();
+    scenes.sort();
+    scenes.dedup();
+    let mut out = Vec::new();
+    for scene in scenes {
+        let rs: Vec<&Row> = rows.iter().filter(|r| r.scene == scene).collect();
+        for (metric, f) in [
+            ("band_psnr_db", plot::band_psnr as fn(&Row) -> f64),
+            ("final_bit_exact_share", plot::exact_pct),
+        ] {
+            let pts: Vec<(f64, f64)> = rs.iter().map(|r| (r.cycles_per_fragment, f(r))).collect();
+            let front = plot::pareto_front(&pts);
+            if front.is_empty() {
+                continue;
+            }
+            out.push(ParetoInfo {
+                scene: scene.to_string(),
+                metric: metric.to_string(),
+                runs: front.iter().map(|&i| rs[i].run).collect(),
+            });
+        }
+    }
+    out
+}
+
+fn write_plots_for(file: &SweepFile, csv: &Path) -> (Vec<PathBuf>, Option<String>) {
+    let label = |r: &Row| short_label(&file.grid.keys, &file.grid.values, r);
+    let input = plot::PlotInput {
+        csv,
+        keys: &file.grid.keys,
+        values: &file.grid.values,
+        rows: &file.rows,
+        label: &label,
+    };
+    match plot::write_plots(&input) {
+        Ok(p) => (p, None),
+        Err(e) => (Vec::new(), Some(format!("plots not written: {e:#}"))),
+    }
+}
+
+/// Run a sweep.
+pub fn sweep(opts: &SweepOptions) -> Result<SweepSummary> {
+    let start = Instant::now();
+    if opts.traces.is_empty() {
+        bail!("sweep: no trace given");
+    }
+    let grid = Grid::load(&opts.grid)?;
+    let (models, skipped) = grid.expand()?;
+    if models.is_empty() {
+        let reasons = count_reasons(&skipped)
+            .iter()
+            .map(|(r, n)| format!("{n}× {r}"))
+            .collect::<Vec<_>>()
+            .join("; ");
+        bail!(
+            "grid {}: none of its {} combinations is a valid model ({reasons})",
+            opts.grid.display(),
+            grid.combinations()
+        );
+    }
+    let ext = opts.output.extension().and_then(|e| e.to_str());
+    if ext != Some("csv") {
+        bail!(
+            "the output {} should be a .csv file (the JSON goes beside it)",
+            opts.output.display()
+        );
+    }
+
+    // Open every trace (and render its truth) before running anything.
+    let mut traces = Vec::new();
+    for t in &opts.traces {
+        let job = TraceJob::open(t)?;
+        let truth = if opts.truth {
+            let pb = spinner(
+                opts.progress,
+                &format!("rendering the ground truth of {}", job.header.scene_name),
+            );
+            let tr = run::truth_for(&job)?;
+            pb.finish_and_clear();
+            Some(tr)
+        } else {
+            None
+        };
+        traces.push(PreparedTrace {
+            name: t.display().to_string(),
+            job,
+            truth,
+        });
+    }
+
+    // The run set: traces × models; this shard's part of it.
+    struct Planned<'a> {
+        run: usize,
+        trace: usize,
+        spec: &'a grid::ModelSpec,
+        id: String,
+    }
+    let mut plan = Vec::new();
+    for (ti, t) in traces.iter().enumerate() {
+        for spec in &models {
+            let run = plan.len();
+            plan.push(Planned {
+                run,
+                trace: ti,
+                spec,
+                id: run_id(&t.name, &spec.fingerprint),
+            });
+        }
+    }
+    let runs_in_grid = plan.len();
+    let selected: Vec<&Planned> = plan
+        .iter()
+        .filter(|p| opts.shard.map(|(i, n)| p.run % n == i).unwrap_or(true))
+        .collect();
+
+    let journal_path = Journal::path_for(&opts.output);
+    let (journal, done) = Journal::open(&journal_path, opts.fresh)?;
+    let values_of = |p: &Planned| -> BTreeMap<String, serde_json::Value> {
+        grid.values_json(&p.spec.values).into_iter().collect()
+    };
+    let mut rows: Vec<Option<Row>> = selected
+        .iter()
+        .map(|p| {
+            done.get(&p.id).map(|r| Row {
+                run: p.run,
+                values: values_of(p),
+                ..r.clone()
+            })
+        })
+        .collect();
+    let resumed = rows.iter().filter(|r| r.is_some()).count();
+    let pending: Vec<(usize, &Planned)> = selected
+        .iter()
+        .enumerate()
+        .filter(|(i, _)| rows[*i].is_none())
+        .map(|(i, p)| (i, *p))
+        .collect();
+
+    let pb = if opts.progress {
+        let pb = ProgressBar::new(pending.len() as u64);
+        pb.set_style(
+            ProgressStyle::with_template(
+                "{bar:40} {pos}/{len} runs  {elapsed_precise} (eta {eta})  {msg}",
+            )
+            .unwrap(),
+        );
+        pb.enable_steady_tick(Duration::from_millis(200));
+        pb
+    } else {
+        ProgressBar::hidden()
+    };
+    let failures = AtomicUsize::new(0);
+    let results: Vec<(usize, Result<Row>)> = pending
+        .par_iter()
+        .map(|&(slot, p)| {
+            let t = &traces[p.trace];
+            let res = run_one(t, &p.spec.model, p.run, p.id.clone(), values_of(p))
+                .with_context(|| {
+                    format!(
+                        "run {} ({} with {})",
+                        p.run,
+                        t.name,
+                        grid.overrides(&p.spec.values).join(" ")
+                    )
+                })
+                .and_then(|row| journal.append(&row).map(|_| row));
+            if res.is_err() {
+                failures.fetch_add(1, Ordering::Relaxed);
+            }
+            pb.set_message(grid.overrides(&p.spec.values).join(" "));
+            pb.inc(1);
+            (slot, res)
+        })
+        .collect();
+    pb.finish_and_clear();
+    let ran = results.len();
+    let mut errors = Vec::new();
+    for (slot, res) in results {
+        match res {
+            Ok(row) => rows[slot] = Some(row),
+            Err(e) => errors.push(e),
+        }
+    }
+    if !errors.is_empty() {
+        let n = errors.len();
+        let first = errors.swap_remove(0);
+        return Err(first.context(format!(
+            "{n} of {ran} runs failed (the {} finished ones are in the journal {}; rerun to retry the rest)",
+            ran - n + resumed,
+            journal_path.display()
+        )));
+    }
+    let rows: Vec<Row> = rows
+        .into_iter()
+        .map(|r| r.expect("every run finished"))
+        .collect();
+
+    let file = SweepFile {
+        format: output::FORMAT.to_string(),
+        grid: output::GridInfo::of(&grid),
+        traces: traces.iter().map(|t| t.name.clone()).collect(),
+        shard: opts.shard.map(|(i, n)| [i, n]),
+        runs_in_grid,
+        skipped: skipped
+            .iter()
+            .map(|s| output::SkippedInfo::of(&grid, s))
+            .collect(),
+        columns: output::columns(&file_keys(&grid)),
+        pareto: pareto_fronts(&rows),
+        rows,
+    };
+    let json = output::write_outputs(&opts.output, &file)?;
+    let (plots, plot_note) = if !opts.plots {
+        (Vec::new(), None)
+    } else if opts.shard.is_some() {
+        (
+            Vec::new(),
+            Some("plots are drawn by `sweep merge`, not per shard".to_string()),
+        )
+    } else {
+        write_plots_for(&file, &opts.output)
+    };
+    Ok(SweepSummary {
+        combinations: grid.combinations(),
+        models: models.len(),
+        skipped: count_reasons(&skipped),
+        runs_in_grid,
+        selected: selected.len(),
+        resumed,
+        ran,
+        pareto: file.pareto.clone(),
+        rows: file.rows,
+        csv: opts.output.clone(),
+        json,
+        journal: journal_path,
+        plots,
+        plot_note,
+        wall_seconds: start.elapsed().as_secs_f64(),
+    })
+}
+
+fn file_keys(grid: &Grid) -> Vec<String> {
+    grid.keys.iter().map(|k| k.key.clone()).collect()
+}
+
+fn spinner(show: bool, msg: &str) -> ProgressBar {
+    if !show {
+        return ProgressBar::hidden();
+    }
+    let pb = ProgressBar::new_spinner();
+    pb.set_style(ProgressStyle::with_template("{spinner} {msg} ({elapsed})").unwrap());
+    pb.set_message(msg.to_string());
+    pb.enable_steady_tick(Duration::from_millis(120));
+    pb
+}

@@ -1,0 +1,378 @@
+//! Plots of a sweep (plotters; PNG and SVG beside the CSV):
+//!
+//! - `STEM-SCENE-psnr-vs-cycles`: band PSNR vs truth against cycles per fragment, points
+//!   coloured by filter, the Pareto front (fewest cycles for the best quality) as a line with
+//!   its points ringed and labelled;
+//! - `STEM-SCENE-exact-vs-cycles`: the same with the final colour's bit-exact share against
+//!   the float reference;
+//! - `STEM-SCENE-KEY`: for each numeric swept key, the metric against the key's value, one line
+//!   per combination of the other keys, coloured by filter (band PSNR and bit-exact share for
+//!   width keys; cycles per fragment for `timing.*` keys).
+//!
+//! Text needs a TrueType font: `TEXSIM_FONT`, else DejaVu Sans or Liberation Sans from the usual
+//! system places. Without one the plots are skipped (the CSV and JSON are still written).
+
+use std::collections::BTreeMap;
+use std::path::{Path, PathBuf};
+use std::sync::OnceLock;
+
+use anyhow::Result;
+use plotters::prelude::*;
+
+use super::draw::{draw_key_figure, draw_scatter, render, KeyFigure, KeyPanel, Scatter};
+use super::run::Row;
+
+const W: u32 = 900;
+const H: u32 = 600;
+pub(super) const FONT: &str = "sans-serif";
+
+/// Distinct colours for the filters (Tableau 10).
+const PALETTE: [RGBColor; 10] = [
+    RGBColor(31, 119, 180),
+    RGBColor(255, 127, 14),
+    RGBColor(44, 160, 44),
+    RGBColor(214, 39, 40),
+    RGBColor(148, 103, 189),
+    RGBColor(140, 86, 75),
+    RGBColor(227, 119, 194),
+    RGBColor(127, 127, 127),
+    RGBColor(188, 189, 34),
+    RGBColor(23, 190, 207),
+];
+
+const FONT_PATHS: &[&str] = &[
+    "/usr/share/fonts/truetype/dejavu/DejaVuSans.ttf",
+    "/usr/share/fonts/dejavu/DejaVuSans.ttf",
+    "/usr/share/fonts/TTF/DejaVuSans.ttf",
+    "/usr/share/fonts/dejavu-sans-fonts/DejaVuSans.ttf",
+    "/usr/share/fonts/truetype/liberation/LiberationSans-Regular.ttf",
+    "/usr/share/fonts/liberation/LiberationSans-Regular.ttf",
+    "/Library/Fonts/Arial.ttf",
+    "/System/Library/Fonts/Supplemental/Arial.ttf",
+    "C:\\Windows\\Fonts\\arial.ttf",
+];
+
+/// Register a font for plotters once; the path it came from, or None if there is none.
+pub fn font() -> Option<&'static str> {
+    static FONT_FOUND: OnceLock<Option<String>> = OnceLock::new();
+    FONT_FOUND
+        .get_or_init(|| {
+            let env = std::env::var("TEXSIM_FONT").ok();
+            let candidates = env
+                .iter()
+                .map(String::as_str)
+                .chain(FONT_PATHS.iter().copied());
+            for p in candidates {
+                if let Ok(bytes) = std::fs::read(p) {
+                    let bytes: &'static [u8] = Box::leak(bytes.into_boxed_slice());
+                    if plotters::style::register_font(FONT, FontStyle::Normal, bytes).is_ok() {
+                        return Some(p.to_string());
+                    }
+                }
+            }
+            None
+        })
+        .as_deref()
+}
+
+/// Rows of one scene that can be plotted: (cycles, metric, row).
+fn points<'a>(rows: &[&'a Row], metric: fn(&Row) -> f64) -> Vec<(f64, f64, &'a Row)> {
+    rows.iter()
+        .map(|r| (r.cycles_per_fragment, metric(r), *r))
+        .filter(|(x, y, _)| x.is_finite() && y.is_finite())
+        .collect()
+}
+
+/// The Pareto front of (cost, quality) points, lower cost and higher quality better: indices
+/// into `pts` in order of increasing cost. Ties are broken by index, so the front is
+/// deterministic.
+pub fn pareto_front(pts: &[(f64, f64)]) -> Vec<usize> {
+    let mut order: Vec<usize> = (0..pts.len())
+        .filter(|&i| pts[i].0.is_finite() && pts[i].1.is_finite())
+        .collect();
+    order.sort_by(|&a, &b| {
+        pts[a]
+            .0
+            .total_cmp(&pts[b].0)
+            .then(pts[b].1.total_cmp(&pts[a].1))
+            .then(a.cmp(&b))
+    });
+    let mut front = Vec::new();
+    let mut best = f64::NEG_INFINITY;
+    for i in order {
+        if pts[i].1 > best {
+            best = pts[i].1;
+            front.push(i);
+        }
+    }
+    front
+}
+
+/// Band PSNR vs truth.
+pub fn band_psnr(r: &Row) -> f64 {
+    r.band_psnr_db
+}
+
+/// Final-colour bit-exact share, in percent.
+pub fn exact_pct(r: &Row) -> f64 {
+    100.0 * r.final_bit_exact_share
+}
+
+fn cycles(r: &Row) -> f64 {
+    r.cycles_per_fragment
+}
+
+/// The padded range of some values.
+pub(super) fn range(vals: impl Iterator<Item = f64>) -> (f64, f64) {
+    let (mut lo, mut hi) = (f64::INFINITY, f64::NEG_INFINITY);
+    for v in vals.filter(|v| v.is_finite()) {
+        lo = lo.min(v);
+        hi = hi.max(v);
+    }
+    if !lo.is_finite() {
+        return (0.0, 1.0);
+    }
+    let pad = if hi > lo {
+        0.06 * (hi - lo)
+    } else {
+        0.05 * hi.abs().max(1.0)
+    };
+    (lo - pad, hi + pad)
+}
+
+/// Colours by filter label, in sorted label order.
+fn filter_colors(rows: &[&Row]) -> BTreeMap<String, RGBColor> {
+    let mut labels: Vec<&str> = rows.iter().map(|r| r.filter.as_str()).collect();
+    labels.sort_by_key(|l| filter_sort_key(l));
+    labels.dedup();
+    labels
+        .into_iter()
+        .enumerate()
+        .map(|(i, l)| (l.to_string(), PALETTE[i % PALETTE.len()]))
+        .collect()
+}
+
+/// trilinear first, then by kind and probe count.
+pub(super) fn filter_sort_key(label: &str) -> (String, u32) {
+    match label.rsplit_once('-') {
+        Some((kind, n)) => (kind.to_string(), n.parse().unwrap_or(0)),
+        None => (String::new(), 0),
+    }
+}
+
+/// A scatter figure: (file name part, y axis, title part, metric).
+type ScatterSpec = (&'static str, &'static str, &'static str, fn(&Row) -> f64);
+
+/// A line of a metric-vs-key figure: its filter and its points (key value, row).
+type Line<'a> = (String, Vec<(f64, &'a Row)>);
+
+/// What the plots need to know about the grid.
+pub struct PlotInput<'a> {
+    /// The CSV path: plots go beside it, named after its stem.
+    pub csv: &'a Path,
+    pub keys: &'a [String],
+    /// All key values per key (grid order), to tell numeric keys.
+    pub values: &'a BTreeMap<String, Vec<serde_json::Value>>,
+    pub rows: &'a [Row],
+    /// A short label per run (for the Pareto points).
+    pub label: &'a dyn Fn(&Row) -> String,
+}
+
+/// A short name of a dotted key for labels: `sampler.texel_coord.frac_bits` → `texel_coord`,
+/// `timing.l1.size_bytes` → `l1.size_bytes`.
+pub fn short_key(k: &str) -> String {
+    let comps: Vec<&str> = k.split('.').collect();
+    match comps.as_slice() {
+        [.., parent, "frac_bits"] => parent.to_string(),
+        [.., parent, "int_bits"] => format!("{parent}.int"),
+        [.., parent, last] => format!("{parent}.{last}"),
+        _ => k.to_string(),
+    }
+}
+
+/// A key value as text (strings bare).
+pub fn cell(v: Option<&serde_json::Value>) -> String {
+    match v {
+        Some(serde_json::Value::String(s)) => s.clone(),
+        Some(o) => o.to_string(),
+        None => String::new(),
+    }
+}
+
+fn slug(s: &str) -> String {
+    s.chars()
+        .map(|c| {
+            if c.is_ascii_alphanumeric() || c == '_' {
+                c
+            } else {
+                '-'
+            }
+        })
+        .collect()
+}
+
+fn number(v: &serde_json::Value) -> Option<f64> {
+    v.as_f64()
+}
+
+/// Write every plot; returns the files written.
+pub fn write_plots(input: &PlotInput) -> Result<Vec<PathBuf>> {
+    if font().is_none() {
+        anyhow::bail!(
+            "no TrueType font found for the plots (set TEXSIM_FONT to a .ttf file; looked in {})",
+            FONT_PATHS.join(", ")
+        );
+    }
+    let dir = input.csv.parent().unwrap_or(Path::new(""));
+    let stem = input
+        .csv
+        .file_stem()
+        .map(|s| s.to_string_lossy().into_owned())
+        .unwrap_or_else(|| "sweep".into());
+    let mut scenes: Vec<&str> = input.rows.iter().map(|r| r.scene.as_str()).collect();
+    scenes.sort();
+    scenes.dedup();
+    let mut written = Vec::new();
+    for scene in scenes {
+        let rows: Vec<&Row> = input.rows.iter().filter(|r| r.scene == scene).collect();
+        let colors = filter_colors(&rows);
+        let scatters: [ScatterSpec; 2] = [
+            (
+                "psnr-vs-cycles",
+                "horizon-band PSNR vs truth (dB)",
+                "band PSNR vs truth",
+                band_psnr,
+            ),
+            (
+                "exact-vs-cycles",
+                "final colour bit-exact vs float reference (%)",
+                "bit-exact share vs float reference",
+                exact_pct,
+            ),
+        ];
+        for (name, y_desc, what, metric) in scatters {
+            let pts = points(&rows, metric);
+            if pts.is_empty() {
+                continue;
+            }
+            let xy: Vec<(f64, f64)> = pts.iter().map(|p| (p.0, p.1)).collect();
+            let front = pareto_front(&xy);
+            let labels = front.iter().map(|&i| (input.label)(pts[i].2)).collect();
+            let s = Scatter {
+                title: format!("{scene}: {what} against cycles per fragment"),
+                y_desc,
+                pts,
+                front,
+                labels,
+                colors: colors.clone(),
+            };
+            let base = dir.join(format!("{stem}-{}-{name}", slug(scene)));
+            written.extend(render(
+                &base,
+                |a| draw_scatter(a, &s),
+                |a| draw_scatter(a, &s),
+                (W, H),
+            )?);
+        }
+        // Metric against each numeric swept key.
+        for key in input.keys {
+            let vals = match input.values.get(key) {
+                Some(v) => v,
+                None => continue,
+            };
+            let nums: Option<Vec<f64>> = vals.iter().map(number).collect();
+            let nums = match nums {
+                Some(n) if n.len() >= 2 => n,
+                _ => continue,
+            };
+            let others: Vec<&String> = input.keys.iter().filter(|k| *k != key).collect();
+            let mut groups: BTreeMap<String, Line> = BTreeMap::new();
+            for r in &rows {
+                let x = match r.values.get(key).and_then(number) {
+                    Some(x) => x,
+                    None => continue,
+                };
+                let gk: Vec<String> = others
+                    .iter()
+                    .map(|k| r.values.get(*k).map(|v| v.to_string()).unwrap_or_default())
+                    .collect();
+                let gk = format!("{}|{}|{}", r.trace, r.filter, gk.join("|"));
+                groups
+                    .entry(gk)
+                    .or_insert_with(|| (r.filter.clone(), Vec::new()))
+                    .1
+                    .push((x, r));
+            }
+            let mut lines: Vec<(String, Vec<(f64, &Row)>)> = groups.into_values().collect();
+            for (_, l) in &mut lines {
+                l.sort_by(|a, b| a.0.total_cmp(&b.0));
+            }
+            // By filter, then in grid order.
+            lines.sort_by_key(|(f, pts)| (filter_sort_key(f), pts.first().map(|p| p.1.run)));
+            let varying: Vec<&String> = others
+                .iter()
+                .copied()
+                .filter(|k| !k.starts_with("filter."))
+                .filter(|k| input.values.get(*k).is_some_and(|v| v.len() > 1))
+                .collect();
+            let line_labels = lines
+                .iter()
+                .map(|(filter, pts)| {
+                    let mut parts = vec![filter.clone()];
+                    for k in &varying {
+                        parts.push(format!(
+                            "{} {}",
+                            short_key(k),
+                            cell(pts[0].1.values.get(*k))
+                        ));
+                    }
+                    parts.join(", ")
+                })
+                .collect();
+            let lo = nums.iter().cloned().fold(f64::INFINITY, f64::min);
+            let hi = nums.iter().cloned().fold(f64::NEG_INFINITY, f64::max);
+            let log2_x = lo > 0.0 && hi / lo >= 8.0;
+            let timing = key.starts_with("timing.");
+            let panels = if timing {
+                vec![KeyPanel {
+                    y_desc: "cycles per fragment",
+                    metric: cycles,
+                }]
+            } else {
+                vec![
+                    KeyPanel {
+                        y_desc: "band PSNR vs truth (dB)",
+                        metric: band_psnr,
+                    },
+                    KeyPanel {
+                        y_desc: "bit-exact vs float reference (%)",
+                        metric: exact_pct,
+                    },
+                ]
+            };
+            let what = if timing {
+                "cycles per fragment"
+            } else {
+                "error"
+            };
+            let fig = KeyFigure {
+                title: format!("{scene}: {what} against {key}"),
+                key,
+                lines,
+                line_labels,
+                log2_x,
+                panels,
+                colors: colors.clone(),
+            };
+            let size = (if fig.panels.len() > 1 { 1300 } else { W }, 560);
+            let base = dir.join(format!("{stem}-{}-{}", slug(scene), slug(key)));
+            written.extend(render(
+                &base,
+                |a| draw_key_figure(a, &fig),
+                |a| draw_key_figure(a, &fig),
+                size,
+            )?);
+        }
+    }
+    Ok(written)
+}

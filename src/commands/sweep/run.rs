@@ -1,0 +1,372 @@
+//! One run of a sweep (a trace through one model: compare against the float reference, a timed
+//! replay, quality against the truth), its row, and the journal that makes a sweep resumable.
+
+use std::collections::{BTreeMap, HashMap};
+use std::fs::{File, OpenOptions};
+use std::io::Write;
+use std::path::{Path, PathBuf};
+use std::sync::{Arc, Mutex, OnceLock};
+use std::time::Instant;
+
+use anyhow::{Context, Result};
+use serde::{Deserialize, Serialize};
+use texsim_models::config::{FilterKind, ModelConfig};
+
+use super::grid::fnv1a;
+use crate::commands::compare::compare;
+use crate::commands::load_scene;
+use crate::commands::replay::{frame_quality, replay_mode, Mode};
+use crate::replay::TraceJob;
+use crate::truth::{render_truth, TruthImage, TruthOptions};
+
+/// Serialize f64 that may be infinite (a PSNR of an exact image) or NaN: JSON has no such
+/// numbers, so they are written as the strings "inf", "-inf" and "nan".
+pub mod real {
+    use serde::{Deserialize, Deserializer, Serializer};
+
+    pub fn serialize<S: Serializer>(v: &f64, s: S) -> Result<S::Ok, S::Error> {
+        if v.is_finite() {
+            s.serialize_f64(*v)
+        } else if v.is_nan() {
+            s.serialize_str("nan")
+        } else if *v > 0.0 {
+            s.serialize_str("inf")
+        } else {
+            s.serialize_str("-inf")
+        }
+    }
+
+    #[derive(Deserialize)]
+    #[serde(untagged)]
+    enum NumOrStr {
+        Num(f64),
+        Str(String),
+        Null(()),
+    }
+
+    pub fn deserialize<'de, D: Deserializer<'de>>(d: D) -> Result<f64, D::Error> {
+        Ok(match NumOrStr::deserialize(d)? {
+            NumOrStr::Num(x) => x,
+            NumOrStr::Str(s) => match s.as_str() {
+                "inf" => f64::INFINITY,
+                "-inf" => f64::NEG_INFINITY,
+                _ => f64::NAN,
+            },
+            NumOrStr::Null(()) => f64::NAN,
+        })
+    }
+}
+
+/// One row of a sweep: what ran and what it measured. Quality columns are NaN when the sweep
+/// ran without a truth (`--no-truth`).
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct Row {
+    /// Index in the run set (traces × models, grid order).
+    pub run: usize,
+    /// Hash of the trace path and the complete model: the journal's key.
+    pub run_id: String,
+    pub trace: String,
+    pub scene: String,
+    /// The grid key values of this run.
+    pub values: BTreeMap<String, serde_json::Value>,
+    /// `trilinear`, `footprint-N` or `ext-N`.
+    pub filter: String,
+    pub fragments: u64,
+    /// Final RGBA8 colour bit-exact against the float reference.
+    pub final_bit_exact_share: f64,
+    pub final_arithmetic: u64,
+    pub final_decision_flips: u64,
+    pub final_unexplained: u64,
+    /// Largest difference of `sampler.color` against the float reference, in its ULPs.
+    pub color_max_ulp: f64,
+    #[serde(with = "real")]
+    pub psnr_db: f64,
+    #[serde(with = "real")]
+    pub band_psnr_db: f64,
+    #[serde(with = "real")]
+    pub mean_error: f64,
+    #[serde(with = "real")]
+    pub band_mean_error: f64,
+    /// The float reference of the same model against the truth (the algorithm's own error).
+    #[serde(with = "real")]
+    pub float_psnr_db: f64,
+    #[serde(with = "real")]
+    pub float_band_psnr_db: f64,
+    pub cycles_per_fragment: f64,
+    pub total_cycles: u64,
+    pub texel_reads_per_fragment: f64,
+    pub probes_per_fragment: f64,
+    pub l1_accesses: u64,
+    pub l1_misses: u64,
+    pub memory_bytes: u64,
+    /// Saturation (or wrap) events of the timed replay, all signals.
+    pub saturations: u64,
+    /// The non-zero ones: `signal:count` joined by `;`.
+    pub saturated_signals: String,
+    /// The simulator's wall time for the whole run (compare and timed replay).
+    pub wall_seconds: f64,
+    /// The timed replay's own wall time.
+    pub replay_wall_seconds: f64,
+}
+
+/// `x` rounded to 15 significant digits. The JSON reader (serde_json without its exact float
+/// parser) reads such numbers back bit for bit, so rows from the journal or from a merged part
+/// equal freshly computed ones.
+pub fn sig15(x: f64) -> f64 {
+    if !x.is_finite() || x == 0.0 {
+        return x;
+    }
+    format!("{x:.14e}").parse().unwrap_or(x)
+}
+
+impl Row {
+    /// Every real column rounded to 15 significant digits (see [`sig15`]).
+    pub fn rounded(mut self) -> Row {
+        for x in [
+            &mut self.final_bit_exact_share,
+            &mut self.color_max_ulp,
+            &mut self.psnr_db,
+            &mut self.band_psnr_db,
+            &mut self.mean_error,
+            &mut self.band_mean_error,
+            &mut self.float_psnr_db,
+            &mut self.float_band_psnr_db,
+            &mut self.cycles_per_fragment,
+            &mut self.texel_reads_per_fragment,
+            &mut self.probes_per_fragment,
+            &mut self.wall_seconds,
+            &mut self.replay_wall_seconds,
+        ] {
+            *x = sig15(*x);
+        }
+        self
+    }
+
+    /// The row without its wall-time columns (what must be identical between runs).
+    pub fn without_wall_time(&self) -> Row {
+        Row {
+            wall_seconds: 0.0,
+            replay_wall_seconds: 0.0,
+            ..self.clone()
+        }
+    }
+}
+
+/// The filter label of a model.
+pub fn filter_label(model: &ModelConfig) -> String {
+    match model.filter.kind {
+        FilterKind::Trilinear => "trilinear".into(),
+        FilterKind::Footprint => format!("footprint-{}", model.filter.max_probes),
+        FilterKind::Ext => format!("ext-{}", model.filter.max_probes),
+        FilterKind::Ewa => "ewa".into(),
+    }
+}
+
+/// The journal key of a run.
+pub fn run_id(trace: &str, model_fingerprint: &str) -> String {
+    let text = format!("texsim-sweep-run/1\n{trace}\n{model_fingerprint}\n");
+    format!("{:016x}", fnv1a(text.as_bytes()))
+}
+
+/// A trace opened once for all its runs, with its truth.
+pub struct PreparedTrace {
+    /// The path as given on the command line (it is part of the run id).
+    pub name: String,
+    pub job: TraceJob,
+    pub truth: Option<Arc<TruthImage>>,
+}
+
+/// Truths by (scene name, width, height).
+type TruthCache = Mutex<HashMap<(String, u32, u32), Arc<TruthImage>>>;
+
+fn truth_cache() -> &'static TruthCache {
+    static CACHE: OnceLock<TruthCache> = OnceLock::new();
+    CACHE.get_or_init(Default::default)
+}
+
+/// The truth of a trace's scene, rendered once per process (by scene name and resolution). The
+/// scene is a built-in scene or a scene file named like it beside the trace.
+pub fn truth_for(job: &TraceJob) -> Result<Arc<TruthImage>> {
+    let h = &job.header;
+    let key = (h.scene_name.clone(), h.width, h.height);
+    // Held while rendering, so that concurrent sweeps render a truth once.
+    let mut cache = truth_cache().lock().unwrap_or_else(|e| e.into_inner());
+    if let Some(t) = cache.get(&key) {
+        return Ok(t.clone());
+    }
+    let dir = job.path.parent().unwrap_or(Path::new(""));
+    let candidates = [
+        dir.join("scenes").join(format!("{}.toml", h.scene_name)),
+        dir.join(format!("{}.toml", h.scene_name)),
+    ];
+    let scene = match load_scene(&h.scene_name) {
+        Ok(s) => s,
+        Err(e) => match candidates.iter().find(|p| p.exists()) {
+            Some(p) => load_scene(&p.display().to_string())?,
+            None => {
+                return Err(e.context(format!(
+                    "the ground truth of trace {} needs its scene `{}` (or use --no-truth)",
+                    job.path.display(),
+                    h.scene_name
+                )))
+            }
+        },
+    };
+    // A trace recorded at another resolution than the scene file's: the same camera, resized.
+    let scene = if (scene.width, scene.height) != (h.width, h.height) {
+        scene.with_resolution(h.width, h.height)?
+    } else {
+        scene
+    };
+    let textures = scene.load_textures()?;
+    let t = Arc::new(render_truth(&scene, &textures, &TruthOptions::default()));
+    cache.insert(key, t.clone());
+    Ok(t)
+}
+
+/// Run one (trace, model) and measure it.
+pub fn run_one(
+    trace: &PreparedTrace,
+    model: &ModelConfig,
+    run: usize,
+    run_id: String,
+    values: BTreeMap<String, serde_json::Value>,
+) -> Result<Row> {
+    let start = Instant::now();
+    let cmp = compare(&trace.job, model).context("compare")?;
+    let (frame, stats) = replay_mode(&trace.job, model, Mode::Timed).context("timed replay")?;
+    let timing = stats
+        .timing
+        .as_ref()
+        .context("the timed replay gave no timing report")?;
+    let nan = f64::NAN;
+    let (q, fq) = match &trace.truth {
+        Some(t) => (
+            Some(frame_quality(&frame, &t.rgba)),
+            Some(frame_quality(&cmp.float, &t.rgba)),
+        ),
+        None => (None, None),
+    };
+    let r = &cmp.report;
+    let c = &stats.counters;
+    let frags = c.sampler.fragments.max(1) as f64;
+    let row = Row {
+        run,
+        run_id,
+        trace: trace.name.clone(),
+        scene: trace.job.header.scene_name.clone(),
+        values,
+        filter: filter_label(model),
+        fragments: c.sampler.fragments,
+        final_bit_exact_share: r.final_color.bit_exact_share,
+        final_arithmetic: r.final_color.arithmetic,
+        final_decision_flips: r.final_color.decision_flip,
+        final_unexplained: r.final_color.unexplained,
+        color_max_ulp: r.signal("sampler.color").map(|s| s.max_ulp).unwrap_or(nan),
+        psnr_db: q.as_ref().map(|q| q.whole.psnr_db).unwrap_or(nan),
+        band_psnr_db: q.as_ref().map(|q| q.horizon_band.psnr_db).unwrap_or(nan),
+        mean_error: q.as_ref().map(|q| q.whole.mean_abs_error).unwrap_or(nan),
+        band_mean_error: q
+            .as_ref()
+            .map(|q| q.horizon_band.mean_abs_error)
+            .unwrap_or(nan),
+        float_psnr_db: fq.as_ref().map(|q| q.whole.psnr_db).unwrap_or(nan),
+        float_band_psnr_db: fq.as_ref().map(|q| q.horizon_band.psnr_db).unwrap_or(nan),
+        cycles_per_fragment: timing.cycles_per_fragment,
+        total_cycles: timing.total_cycles,
+        texel_reads_per_fragment: c.sampler.work.texel_reads as f64 / frags,
+        probes_per_fragment: c.sampler.work.probes as f64 / frags,
+        l1_accesses: timing.l1.accesses,
+        l1_misses: timing.l1.misses,
+        memory_bytes: timing.memory.bytes,
+        saturations: c.saturations.total(),
+        saturated_signals: c
+            .saturations
+            .named()
+            .iter()
+            .map(|(n, v)| format!("{n}:{v}"))
+            .collect::<Vec<_>>()
+            .join(";"),
+        wall_seconds: start.elapsed().as_secs_f64(),
+        replay_wall_seconds: stats.wall_seconds,
+    };
+    Ok(row.rounded())
+}
+
+/// The journal: one JSON row per finished run, appended as runs finish, so that an interrupted
+/// sweep rerun with the same arguments skips them. It is kept after the sweep (rerunning is then
+/// instant); `--fresh` discards it.
+pub struct Journal {
+    pub path: PathBuf,
+    file: Mutex<File>,
+}
+
+impl Journal {
+    /// The journal beside an output file: `RESULTS.csv.journal`.
+    pub fn path_for(output: &Path) -> PathBuf {
+        let mut name = output.file_name().unwrap_or_default().to_os_string();
+        name.push(".journal");
+        output.with_file_name(name)
+    }
+
+    /// Open (or create) a journal and read its finished rows by run id. A torn last line (the
+    /// process died while writing it) is dropped and the file rewritten without it.
+    pub fn open(path: &Path, fresh: bool) -> Result<(Journal, HashMap<String, Row>)> {
+        let mut done = HashMap::new();
+        if fresh && path.exists() {
+            std::fs::remove_file(path)
+                .with_context(|| format!("cannot remove journal {}", path.display()))?;
+        }
+        if path.exists() {
+            let text = std::fs::read_to_string(path)
+                .with_context(|| format!("cannot read journal {}", path.display()))?;
+            let mut good = String::new();
+            let mut torn = false;
+            for (n, line) in text.split_inclusive('\n').enumerate() {
+                let complete = line.ends_with('\n');
+                match serde_json::from_str::<Row>(line.trim_end()) {
+                    Ok(row) if complete => {
+                        good.push_str(line);
+                        done.insert(row.run_id.clone(), row);
+                    }
+                    _ if line.trim().is_empty() => {}
+                    Ok(_) => torn = true,
+                    Err(_) if !complete => torn = true,
+                    Err(e) => anyhow::bail!(
+                        "journal {} line {}: {e} (remove it or rerun with --fresh)",
+                        path.display(),
+                        n + 1
+                    ),
+                }
+            }
+            if torn {
+                crate::atomic::write_atomic_bytes(path, good.as_bytes())?;
+            }
+        } else if let Some(dir) = path.parent().filter(|d| !d.as_os_str().is_empty()) {
+            std::fs::create_dir_all(dir)
+                .with_context(|| format!("cannot create directory {}", dir.display()))?;
+        }
+        let file = OpenOptions::new()
+            .create(true)
+            .append(true)
+            .open(path)
+            .with_context(|| format!("cannot open journal {}", path.display()))?;
+        Ok((
+            Journal {
+                path: path.to_path_buf(),
+                file: Mutex::new(file),
+            },
+            done,
+        ))
+    }
+
+    /// Append a finished row (one write of one line, flushed).
+    pub fn append(&self, row: &Row) -> Result<()> {
+        let mut line = serde_json::to_string(row)?;
+        line.push('\n');
+        let mut f = self.file.lock().unwrap();
+        f.write_all(line.as_bytes())
+            .and_then(|_| f.flush())
+            .with_context(|| format!("cannot append to journal {}", self.path.display()))
+    }
+}

@@ -1,0 +1,381 @@
+//! `texsim sweep`: the run set, the CSV and JSON, resuming from the journal, sharding and
+//! merging, refusing bad keys, and the same rows for 1 and 2 threads. Small grids on
+//! checker-plane; the truth is rendered once per process.
+
+use std::path::{Path, PathBuf};
+
+use texsim::commands::sweep::output::{columns, WALL_COLUMNS};
+use texsim::commands::sweep::plot::{font, pareto_front};
+use texsim::commands::sweep::{merge, sweep, Grid, Row, SweepOptions};
+
+fn trace() -> PathBuf {
+    PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("traces/checker-plane.trace")
+}
+
+/// 2 filters × 2 probe caps = 4 combinations; footprint with 3 probes is refused by the model
+/// validation (not a power of two), so 3 runs.
+const SMALL: &str = r#"
+base = "d3d11"
+[values]
+"filter.kind" = ["trilinear", "footprint"]
+"filter.max_probes" = [3, 4]
+"#;
+
+fn write_grid(dir: &Path, name: &str, text: &str) -> PathBuf {
+    let p = dir.join(name);
+    std::fs::write(&p, text).unwrap();
+    p
+}
+
+fn opts(grid: &Path, out: &Path) -> SweepOptions {
+    let mut o = SweepOptions::new(vec![trace()], grid.to_path_buf(), out.to_path_buf());
+    o.plots = false;
+    o
+}
+
+fn no_wall(rows: &[Row]) -> Vec<Row> {
+    rows.iter().map(Row::without_wall_time).collect()
+}
+
+/// The CSV without its wall-time columns.
+fn csv_no_wall(path: &Path) -> Vec<Vec<String>> {
+    let text = std::fs::read_to_string(path).unwrap();
+    let mut lines = text.lines();
+    let header: Vec<&str> = lines.next().unwrap().split(',').collect();
+    let keep: Vec<usize> = (0..header.len())
+        .filter(|&i| !WALL_COLUMNS.contains(&header[i]))
+        .collect();
+    std::iter::once(header.iter().map(|s| s.to_string()).collect::<Vec<_>>())
+        .chain(lines.map(|l| l.split(',').map(String::from).collect()))
+        .map(|cells: Vec<String>| keep.iter().map(|&i| cells[i].clone()).collect())
+        .collect()
+}
+
+#[test]
+fn csv_and_json_have_one_row_per_valid_run() {
+    let dir = tempfile::tempdir().unwrap();
+    let grid = write_grid(dir.path(), "small.toml", SMALL);
+    let out = dir.path().join("res.csv");
+    let mut o = opts(&grid, &out);
+    o.plots = true;
+    let s = sweep(&o).unwrap();
+    assert_eq!((s.combinations, s.models, s.runs_in_grid), (4, 3, 3));
+    assert_eq!((s.ran, s.resumed), (3, 0));
+    assert_eq!(s.skipped.len(), 1, "{:?}", s.skipped);
+    assert_eq!(s.skipped[0].1, 1);
+    assert!(
+        s.skipped[0].0.contains("filter.max_probes") && s.skipped[0].0.contains("power of two"),
+        "{:?}",
+        s.skipped
+    );
+
+    // CSV: the header and one line per run in grid order.
+    let text = std::fs::read_to_string(&out).unwrap();
+    let lines: Vec<&str> = text.lines().collect();
+    let keys = vec!["filter.kind".to_string(), "filter.max_probes".to_string()];
+    assert_eq!(lines[0], columns(&keys).join(","));
+    for c in [
+        "final_bit_exact_share",
+        "color_max_ulp",
+        "psnr_db",
+        "band_psnr_db",
+        "mean_error",
+        "cycles_per_fragment",
+        "texel_reads_per_fragment",
+        "probes_per_fragment",
+        "l1_misses",
+        "memory_bytes",
+        "saturations",
+        "wall_seconds",
+    ] {
+        assert!(lines[0].split(',').any(|h| h == c), "column {c} missing");
+    }
+    assert_eq!(lines.len(), 4);
+    let ncol = lines[0].split(',').count();
+    let expect = [
+        ("0", "trilinear", "3"),
+        ("1", "trilinear", "4"),
+        ("2", "footprint", "4"),
+    ];
+    for (line, (run, kind, probes)) in lines[1..].iter().zip(expect) {
+        let cells: Vec<&str> = line.split(',').collect();
+        assert_eq!(cells.len(), ncol, "{line}");
+        assert_eq!(
+            (cells[0], cells[4], cells[5]),
+            (run, kind, probes),
+            "{line}"
+        );
+    }
+
+    // The measurements make sense.
+    let r = &s.rows;
+    assert_eq!(r[2].filter, "footprint-4");
+    for row in r {
+        assert!(
+            row.band_psnr_db.is_finite() && row.band_psnr_db > 10.0,
+            "{row:?}"
+        );
+        assert!(row.final_bit_exact_share > 0.5 && row.final_bit_exact_share <= 1.0);
+        assert!(row.cycles_per_fragment > 0.0 && row.memory_bytes > 0 && row.l1_misses > 0);
+        assert_eq!(row.final_unexplained, 0);
+    }
+    // The probe cap means nothing to trilinear; footprint assembly costs probes and cycles and
+    // buys quality in the horizon band.
+    assert_eq!(
+        (
+            r[0].final_bit_exact_share,
+            r[0].band_psnr_db,
+            r[0].total_cycles
+        ),
+        (
+            r[1].final_bit_exact_share,
+            r[1].band_psnr_db,
+            r[1].total_cycles
+        )
+    );
+    assert_ne!(r[0].run_id, r[1].run_id);
+    assert!(r[2].probes_per_fragment > r[0].probes_per_fragment);
+    assert!(r[2].cycles_per_fragment > r[0].cycles_per_fragment);
+    assert!(r[2].band_psnr_db > r[0].band_psnr_db);
+
+    // The JSON holds the same rows, the grid and the skipped combination.
+    let f = texsim::commands::sweep::output::read_part(&out).unwrap();
+    assert_eq!(f.rows, s.rows);
+    assert_eq!(f.grid.keys, keys);
+    assert_eq!(f.skipped.len(), 1);
+    assert_eq!(f.runs_in_grid, 3);
+    assert!(f
+        .pareto
+        .iter()
+        .any(|p| p.metric == "band_psnr_db" && p.runs == vec![0, 2]));
+
+    // Plots, PNG and SVG, when a font is there.
+    if font().is_some() {
+        for name in ["psnr-vs-cycles", "exact-vs-cycles"] {
+            for ext in ["png", "svg"] {
+                let p = dir.path().join(format!("res-checker-plane-{name}.{ext}"));
+                assert!(s.plots.contains(&p), "{p:?} not in {:?}", s.plots);
+                let bytes = std::fs::read(&p).unwrap();
+                match ext {
+                    "png" => assert_eq!(&bytes[..4], b"\x89PNG"),
+                    _ => assert!(String::from_utf8_lossy(&bytes).contains("<svg")),
+                }
+            }
+        }
+    } else {
+        assert!(s.plot_note.unwrap().contains("TEXSIM_FONT"));
+    }
+}
+
+#[test]
+fn a_rerun_skips_finished_runs() {
+    let dir = tempfile::tempdir().unwrap();
+    let grid = write_grid(dir.path(), "small.toml", SMALL);
+    let out = dir.path().join("res.csv");
+    let first = sweep(&opts(&grid, &out)).unwrap();
+    assert_eq!((first.ran, first.resumed), (3, 0));
+    let journal = std::fs::read_to_string(&first.journal).unwrap();
+    assert_eq!(journal.lines().count(), 3);
+
+    // Everything finished: nothing runs again, and the rows are the journal's.
+    let again = sweep(&opts(&grid, &out)).unwrap();
+    assert_eq!((again.ran, again.resumed), (0, 3));
+    assert_eq!(again.rows, first.rows);
+
+    // Interrupted after one run, in the middle of writing the second line.
+    let mut lines = journal.lines();
+    let torn = format!("{}\n{{\"run\":1,\"run_id\":\"", lines.next().unwrap());
+    std::fs::write(&first.journal, torn).unwrap();
+    std::fs::remove_file(&out).unwrap();
+    let resumed = sweep(&opts(&grid, &out)).unwrap();
+    assert_eq!((resumed.ran, resumed.resumed), (2, 1));
+    assert_eq!(no_wall(&resumed.rows), no_wall(&first.rows));
+    assert_eq!(
+        std::fs::read_to_string(&first.journal)
+            .unwrap()
+            .lines()
+            .count(),
+        3
+    );
+
+    // --fresh discards the journal.
+    let mut o = opts(&grid, &out);
+    o.fresh = true;
+    let fresh = sweep(&o).unwrap();
+    assert_eq!((fresh.ran, fresh.resumed), (3, 0));
+    assert_eq!(no_wall(&fresh.rows), no_wall(&first.rows));
+
+    // A grid extended by one value reuses the runs it shares with the old one.
+    let bigger = SMALL.replace("[3, 4]", "[3, 4, 8]");
+    let grid2 = write_grid(dir.path(), "small.toml", &bigger);
+    let ext = sweep(&opts(&grid2, &out)).unwrap();
+    assert_eq!(ext.runs_in_grid, 5);
+    assert_eq!((ext.ran, ext.resumed), (2, 3));
+}
+
+#[test]
+fn shards_merge_to_the_unsharded_result() {
+    let dir = tempfile::tempdir().unwrap();
+    let grid = write_grid(dir.path(), "small.toml", SMALL);
+    let whole = sweep(&opts(&grid, &dir.path().join("whole.csv"))).unwrap();
+    let mut parts = Vec::new();
+    for i in 0..2 {
+        let out = dir.path().join(format!("part{i}.csv"));
+        let mut o = opts(&grid, &out);
+        o.shard = Some((i, 2));
+        let s = sweep(&o).unwrap();
+        assert_eq!(s.runs_in_grid, 3);
+        assert_eq!(s.selected, if i == 0 { 2 } else { 1 });
+        assert!(s.rows.iter().all(|r| r.run % 2 == i));
+        parts.push(out);
+    }
+    // A CSV or its JSON names a part.
+    let merged_csv = dir.path().join("merged.csv");
+    let m = merge(
+        &[parts[1].with_extension("json"), parts[0].clone()],
+        &merged_csv,
+        false,
+    )
+    .unwrap();
+    assert_eq!(no_wall(&m.rows), no_wall(&whole.rows));
+    assert_eq!(csv_no_wall(&merged_csv), csv_no_wall(&whole.csv));
+
+    // Missing a shard is refused, and so is a part of another grid.
+    let e = merge(&parts[..1], &dir.path().join("half.csv"), false).unwrap_err();
+    assert!(format!("{e:#}").contains("missing 1"), "{e:#}");
+    let other = write_grid(
+        dir.path(),
+        "other.toml",
+        &SMALL.replace("\"d3d11\"", "\"vulkan-core\""),
+    );
+    let mut o = opts(&other, &dir.path().join("other1.csv"));
+    o.shard = Some((1, 2));
+    sweep(&o).unwrap();
+    let e = merge(
+        &[parts[0].clone(), dir.path().join("other1.csv")],
+        &dir.path().join("bad.csv"),
+        false,
+    )
+    .unwrap_err();
+    assert!(format!("{e:#}").contains("another grid"), "{e:#}");
+    assert!(!dir.path().join("bad.csv").exists());
+}
+
+#[test]
+fn bad_grid_keys_are_refused_up_front_naming_the_key() {
+    let dir = tempfile::tempdir().unwrap();
+    let cases = [
+        ("\"lod.lamda.frac_bits\" = [4, 6]", "lod.lamda.frac_bits"),
+        (
+            "\"sampler.texel_coord.frac_bit\" = [4]",
+            "sampler.texel_coord.frac_bit",
+        ),
+        (
+            "\"filter.kind\" = [\"trilinear\", \"trilnear\"]",
+            "filter.kind",
+        ),
+        ("\"filter.kind.x\" = [1]", "filter.kind.x"),
+        ("\"timing.l1.size_bytes\" = []", "timing.l1.size_bytes"),
+        // A value no combination accepts is refused too (a grid typo, not a skipped run).
+        ("\"lod.lambda.frac_bits\" = [4, 99]", "lod.lambda.frac_bits"),
+        ("\"filter.kind\" = [\"ewa\"]", "filter.kind"),
+    ];
+    for (n, (line, key)) in cases.iter().enumerate() {
+        let text = format!("base = \"d3d11\"\n[values]\n\"filter.max_probes\" = [2, 4]\n{line}\n");
+        let grid = write_grid(dir.path(), &format!("bad{n}.toml"), &text);
+        let out = dir.path().join(format!("bad{n}.csv"));
+        let e = sweep(&opts(&grid, &out)).unwrap_err();
+        let msg = format!("{e:#}");
+        assert!(msg.contains(&format!("`{key}`")), "{line}: {msg}");
+        // Nothing ran and nothing was written.
+        assert!(!out.exists() && !dir.path().join(format!("bad{n}.csv.journal")).exists());
+    }
+    // An exclude rule may only name swept keys.
+    let text = format!("{SMALL}\n[[exclude]]\n\"lod.lambda.frac_bits\" = 4\n");
+    let grid = write_grid(dir.path(), "bad-exclude.toml", &text);
+    let e = sweep(&opts(&grid, &dir.path().join("x.csv"))).unwrap_err();
+    assert!(format!("{e:#}").contains("`lod.lambda.frac_bits`"), "{e:#}");
+}
+
+#[test]
+fn rows_are_the_same_with_1_and_2_threads() {
+    let dir = tempfile::tempdir().unwrap();
+    let grid = write_grid(dir.path(), "small.toml", SMALL);
+    let mut results = Vec::new();
+    for n in [1, 2] {
+        let out = dir.path().join(format!("t{n}.csv"));
+        let pool = rayon::ThreadPoolBuilder::new()
+            .num_threads(n)
+            .build()
+            .unwrap();
+        let s = pool.install(|| sweep(&opts(&grid, &out))).unwrap();
+        assert_eq!(s.ran, 3);
+        results.push((no_wall(&s.rows), csv_no_wall(&out)));
+    }
+    assert_eq!(results[0], results[1]);
+}
+
+#[test]
+fn grids_expand_in_file_order() {
+    let text = r#"
+base = "d3d11"
+set = ["timing.l1.ways=8"]
+[values]
+"sampler.texel_coord.frac_bits" = [4, 8]
+filter.kind = ["trilinear", "footprint"]
+"lod.lambda.frac_bits" = 6
+[[exclude]]
+"filter.kind" = "footprint"
+"sampler.texel_coord.frac_bits" = [4]
+"#;
+    let g = Grid::from_toml_str(text, Path::new("inline.toml")).unwrap();
+    let keys: Vec<&str> = g.keys.iter().map(|k| k.key.as_str()).collect();
+    assert_eq!(
+        keys,
+        [
+            "sampler.texel_coord.frac_bits",
+            "filter.kind",
+            "lod.lambda.frac_bits"
+        ]
+    );
+    assert_eq!(g.base.timing.l1.ways, 8);
+    assert_eq!(g.combinations(), 4);
+    let (models, skipped) = g.expand().unwrap();
+    let got: Vec<String> = models
+        .iter()
+        .map(|m| g.overrides(&m.values).join(" "))
+        .collect();
+    assert_eq!(
+        got,
+        [
+            "sampler.texel_coord.frac_bits=4 filter.kind=\"trilinear\" lod.lambda.frac_bits=6",
+            "sampler.texel_coord.frac_bits=8 filter.kind=\"trilinear\" lod.lambda.frac_bits=6",
+            "sampler.texel_coord.frac_bits=8 filter.kind=\"footprint\" lod.lambda.frac_bits=6",
+        ]
+    );
+    assert_eq!(models[2].model.sampler.texel_coord.frac_bits, 8);
+    assert_eq!(skipped.len(), 1);
+    assert!(skipped[0].reason.contains("exclude rule 1"));
+    // The same grid written differently has the same fingerprint; another value does not.
+    let again = Grid::from_toml_str(text, Path::new("elsewhere/inline.toml")).unwrap();
+    assert_eq!(again.hash, g.hash);
+    let other =
+        Grid::from_toml_str(&text.replace("[4, 8]", "[4, 6]"), Path::new("x.toml")).unwrap();
+    assert_ne!(other.hash, g.hash);
+}
+
+#[test]
+fn the_pareto_front_keeps_the_cheapest_point_of_each_quality_step() {
+    // (cycles, quality)
+    let pts = [
+        (1.0, 18.0),
+        (1.0, 17.0), // same cost, worse
+        (1.5, 17.5), // dearer and worse than the first
+        (2.0, 25.0),
+        (2.0, 25.0), // a tie: the first one is kept
+        (3.0, 24.0),
+        (4.0, 31.0),
+        (f64::NAN, 40.0),
+    ];
+    assert_eq!(pareto_front(&pts), vec![0, 3, 6]);
+}
