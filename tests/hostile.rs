@@ -629,9 +629,10 @@ fn chunks(bytes: &[u8]) -> Vec<(usize, usize, [u8; 4])> {
     out
 }
 
-fn fix_crc(bytes: &mut [u8], start: usize, end: usize) {
-    let crc = crc32fast::hash(&bytes[start..end - CHUNK_CRC_SIZE]);
-    bytes[end - CHUNK_CRC_SIZE..end].copy_from_slice(&crc.to_le_bytes());
+/// Recompute the chained checksums after an edit (v2 seeds each chunk's CRC with the previous
+/// one, so every chunk from the edited one on changes).
+fn fix_crc(bytes: &mut [u8], _start: usize, _end: usize) {
+    texsim::trace::reseal_checksums(bytes);
 }
 
 /// The trace with its header JSON edited (HEAD re-encoded with a valid length and checksum).
@@ -642,10 +643,11 @@ fn with_header(bytes: &[u8], edit: impl FnOnce(&mut Value)) -> Vec<u8> {
         serde_json::from_slice(&bytes[s + CHUNK_HEADER_SIZE..e - CHUNK_CRC_SIZE]).unwrap();
     edit(&mut v);
     let mut chunk = Vec::new();
-    encode_chunk(*b"HEAD", 1, &serde_json::to_vec(&v).unwrap(), &mut chunk);
+    encode_chunk(*b"HEAD", 1, &serde_json::to_vec(&v).unwrap(), 0, &mut chunk);
     let mut out = bytes[..s].to_vec();
     out.extend_from_slice(&chunk);
     out.extend_from_slice(&bytes[e..]);
+    texsim::trace::reseal_checksums(&mut out);
     out
 }
 
@@ -754,14 +756,17 @@ fn wrong_magic_version_and_empty_files_are_refused() {
         &["not a texsim trace", "byte offset 0", "PK\\x03\\x04zip!"],
     );
     let mut b = bytes.clone();
-    b[8..12].copy_from_slice(&2u32.to_le_bytes());
+    b[8..12].copy_from_slice(&(texsim::trace::VERSION + 1).to_le_bytes());
     let p = s.write("version.trace", &b);
     all_commands_refuse(
         &s,
         "wrong version",
         &p,
         &[
-            "unsupported trace format version 2",
+            &format!(
+                "unsupported trace format version {}",
+                texsim::trace::VERSION + 1
+            ),
             "byte offset 8",
             "re-record",
         ],

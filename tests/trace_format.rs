@@ -206,9 +206,9 @@ fn quad_payload(qs: &[Quad]) -> Vec<u8> {
 /// Preamble, HEAD with `h` as JSON, then `chunks` as given (each with a correct CRC).
 fn raw_trace(h: &TraceHeader, chunks: &[([u8; 4], u32, Vec<u8>)]) -> Vec<u8> {
     let mut out = preamble().to_vec();
-    encode_chunk(TAG_HEAD, 1, &serde_json::to_vec(h).unwrap(), &mut out);
+    let mut crc = encode_chunk(TAG_HEAD, 1, &serde_json::to_vec(h).unwrap(), 0, &mut out);
     for (tag, count, payload) in chunks {
-        encode_chunk(*tag, *count, payload, &mut out);
+        crc = encode_chunk(*tag, *count, payload, crc, &mut out);
     }
     out
 }
@@ -556,20 +556,7 @@ fn random_edits_never_panic_and_never_pass_as_different_content() {
 
 /// Rewrites every chunk's CRC so corruption reaches the semantic checks behind the checksum.
 fn fix_checksums(bytes: &mut [u8]) -> bool {
-    let mut at = PREAMBLE_SIZE;
-    while at + CHUNK_HEADER_SIZE <= bytes.len() {
-        let len = u32::from_le_bytes(bytes[at + 4..at + 8].try_into().unwrap()) as usize;
-        let Some(end) = (at + CHUNK_HEADER_SIZE).checked_add(len) else {
-            return false;
-        };
-        if end + CHUNK_CRC_SIZE > bytes.len() {
-            return false;
-        }
-        let crc = crc32fast::hash(&bytes[at..end]);
-        bytes[end..end + 4].copy_from_slice(&crc.to_le_bytes());
-        at = end + CHUNK_CRC_SIZE;
-    }
-    true
+    texsim::trace::reseal_checksums(bytes)
 }
 
 #[test]
@@ -747,9 +734,9 @@ fn every_validation_rule_has_its_own_error() {
     huge_payload.extend_from_slice(&u32::MAX.to_le_bytes());
     huge_payload.extend_from_slice(&(u32::MAX / 9).to_le_bytes());
     let mut missing_head = preamble().to_vec();
-    encode_chunk(TAG_PRIM, 1, &prim_payload(&[p]), &mut missing_head);
+    encode_chunk(TAG_PRIM, 1, &prim_payload(&[p]), 0, &mut missing_head);
     let mut bad_json = preamble().to_vec();
-    encode_chunk(TAG_HEAD, 1, b"{\"scene_name\": 3}", &mut bad_json);
+    encode_chunk(TAG_HEAD, 1, b"{\"scene_name\": 3}", 0, &mut bad_json);
 
     let cases: Vec<(&str, Vec<u8>, Check)> = vec![
         ("valid", raw_trace(&h, &ok_chunks()), |_| false),
@@ -1114,7 +1101,7 @@ fn too_many_materials_is_refused() {
     ));
     assert!(e.to_string().contains("65536 materials"), "{e}");
     let mut bytes = preamble().to_vec();
-    encode_chunk(TAG_HEAD, 1, &serde_json::to_vec(&h).unwrap(), &mut bytes);
+    encode_chunk(TAG_HEAD, 1, &serde_json::to_vec(&h).unwrap(), 0, &mut bytes);
     assert!(matches!(
         read_err(&bytes),
         TraceError::ChunkTooLarge { chunk: 0, .. }
@@ -1267,6 +1254,7 @@ fn writer_refuses_invalid_items_and_wrong_totals() {
             TAG_HEAD,
             1,
             &serde_json::to_vec(&header(2, 1)).unwrap(),
+            0,
             &mut v,
         );
         v.len()
@@ -1552,4 +1540,50 @@ fn decode_speed() {
         "open_trace (file, page cache): {:.1} M quads/s",
         n as f64 / s / 1e6
     );
+}
+
+/// Chunk boundaries of a trace: (start, end) of each chunk after the preamble.
+fn chunk_spans(bytes: &[u8]) -> Vec<(usize, usize)> {
+    let mut out = vec![];
+    let mut at = PREAMBLE_SIZE;
+    while at < bytes.len() {
+        let len = u32::from_le_bytes(bytes[at + 4..at + 8].try_into().unwrap()) as usize;
+        let end = at + CHUNK_HEADER_SIZE + len + CHUNK_CRC_SIZE;
+        out.push((at, end));
+        at = end;
+    }
+    out
+}
+
+#[test]
+fn reordered_removed_or_repeated_chunks_are_refused() {
+    // The committed checker-plane trace has HEAD, PRIM, three QUAD chunks and END. Every chunk
+    // is intact; only their sequence changes. The chained checksums refuse each variant.
+    let bytes = std::fs::read(concat!(
+        env!("CARGO_MANIFEST_DIR"),
+        "/traces/checker-plane.trace"
+    ))
+    .unwrap();
+    let spans = chunk_spans(&bytes);
+    assert_eq!(spans.len(), 6);
+    let piece = |i: usize| &bytes[spans[i].0..spans[i].1];
+    let assemble = |order: &[usize]| {
+        let mut v = bytes[..PREAMBLE_SIZE].to_vec();
+        for &i in order {
+            v.extend_from_slice(piece(i));
+        }
+        v
+    };
+    assert!(texsim::trace::read_all(&assemble(&[0, 1, 2, 3, 4, 5])[..]).is_ok());
+    for (what, order) in [
+        ("swapped", vec![0, 1, 3, 2, 4, 5]),
+        ("removed", vec![0, 1, 2, 4, 5]),
+        ("repeated", vec![0, 1, 2, 2, 3, 4, 5]),
+    ] {
+        let e = texsim::trace::read_all(&assemble(&order)[..]).unwrap_err();
+        assert!(
+            matches!(e, TraceError::ChecksumMismatch { .. }),
+            "{what}: {e}"
+        );
+    }
 }

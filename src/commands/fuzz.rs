@@ -31,8 +31,8 @@ use texsim_pipeline::{fixed_replay, PrimitiveIn, QuadIn, SceneData, Stages};
 use crate::replay::scene_data;
 use crate::scene::TextureSpec;
 use crate::trace::{
-    encode_chunk, encode_primitive, encode_quad, TraceError, TraceHeader, TraceItem, TraceReader,
-    CHUNK_CRC_SIZE, CHUNK_HEADER_SIZE, PREAMBLE_SIZE, TAG_HEAD,
+    encode_chunk, encode_primitive, encode_quad, reseal_checksums, TraceError, TraceHeader,
+    TraceItem, TraceReader, CHUNK_CRC_SIZE, CHUNK_HEADER_SIZE, PREAMBLE_SIZE, TAG_HEAD,
 };
 
 /// Mutants whose frame or textures exceed this many pixels are read but not replayed (the
@@ -266,10 +266,7 @@ fn frames(bytes: &[u8]) -> Vec<(usize, usize)> {
 
 /// Recompute the CRC of every chunk that fits (a mutation "behind a valid checksum").
 fn repair_checksums(bytes: &mut [u8]) {
-    for (s, e) in frames(bytes) {
-        let crc = crc32fast::hash(&bytes[s..e - CHUNK_CRC_SIZE]);
-        bytes[e - CHUNK_CRC_SIZE..e].copy_from_slice(&crc.to_le_bytes());
-    }
+    reseal_checksums(bytes);
 }
 
 const INTERESTING_U32: &[u32] = &[
@@ -441,8 +438,10 @@ fn edit_header(bytes: &mut Vec<u8>, rng: &mut SplitMix) -> bool {
         return false;
     };
     let mut chunk = Vec::new();
-    encode_chunk(TAG_HEAD, 1, &json, &mut chunk);
+    encode_chunk(TAG_HEAD, 1, &json, 0, &mut chunk);
     bytes.splice(s..e, chunk);
+    // The chunks after HEAD are chained on its checksum.
+    reseal_checksums(bytes);
     true
 }
 

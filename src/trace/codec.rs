@@ -587,16 +587,53 @@ pub fn encode_quad(q: &Quad, out: &mut Vec<u8>) {
     out.extend_from_slice(&q.primitive.to_le_bytes());
 }
 
-/// Append a complete chunk (header, payload, CRC) to `out`. No validation: tests use it to build
-/// raw, possibly invalid traces.
-pub fn encode_chunk(tag: [u8; 4], count: u32, payload: &[u8], out: &mut Vec<u8>) {
+/// The checksum of one chunk's bytes (header and payload), chained: seeded with the previous
+/// chunk's checksum (0 for the first), so that removed, repeated or reordered chunks fail too.
+pub fn chunk_crc(previous: u32, bytes: &[u8]) -> u32 {
+    let mut h = crc32fast::Hasher::new_with_initial(previous);
+    h.update(bytes);
+    h.finalize()
+}
+
+/// Append a complete chunk (header, payload, CRC chained on `previous`) to `out` and return its
+/// checksum. No validation: tests use it to build raw, possibly invalid traces.
+pub fn encode_chunk(
+    tag: [u8; 4],
+    count: u32,
+    payload: &[u8],
+    previous: u32,
+    out: &mut Vec<u8>,
+) -> u32 {
     let start = out.len();
     out.extend_from_slice(&tag);
     out.extend_from_slice(&(payload.len() as u32).to_le_bytes());
     out.extend_from_slice(&count.to_le_bytes());
     out.extend_from_slice(payload);
-    let crc = crc32fast::hash(&out[start..]);
+    let crc = chunk_crc(previous, &out[start..]);
     out.extend_from_slice(&crc.to_le_bytes());
+    crc
+}
+
+/// Recompute every chunk's chained checksum in place, walking the chunk lengths from the
+/// preamble on (for tests and the fuzzer: a mutation "behind valid checksums"). Returns false
+/// (and stops) when a chunk's declared length runs past the end of the file.
+pub fn reseal_checksums(bytes: &mut [u8]) -> bool {
+    let mut at = PREAMBLE_SIZE;
+    let mut previous = 0u32;
+    while at + CHUNK_HEADER_SIZE <= bytes.len() {
+        let len = u32::from_le_bytes([bytes[at + 4], bytes[at + 5], bytes[at + 6], bytes[at + 7]])
+            as usize;
+        let Some(end) = (at + CHUNK_HEADER_SIZE).checked_add(len) else {
+            return false;
+        };
+        if end + CHUNK_CRC_SIZE > bytes.len() {
+            return false;
+        }
+        previous = chunk_crc(previous, &bytes[at..end]);
+        bytes[end..end + CHUNK_CRC_SIZE].copy_from_slice(&previous.to_le_bytes());
+        at = end + CHUNK_CRC_SIZE;
+    }
+    true
 }
 
 /// The 12 bytes every trace starts with.
@@ -640,6 +677,8 @@ pub struct TraceWriter<W: Write> {
     offset: u64,
     /// Index of the next chunk to be written.
     chunk: u64,
+    /// Checksum of the last chunk written (the next one's seed).
+    previous_crc: u32,
     failed: bool,
 }
 
@@ -678,6 +717,7 @@ impl<W: Write> TraceWriter<W> {
             payload: Vec::with_capacity(CHUNK_ITEMS * PRIMITIVE_RECORD_SIZE),
             offset: 0,
             chunk: 0,
+            previous_crc: 0,
             failed: false,
         };
         w.write_raw(&preamble())?;
@@ -699,13 +739,14 @@ impl<W: Write> TraceWriter<W> {
         head[..4].copy_from_slice(&tag);
         head[4..8].copy_from_slice(&(payload.len() as u32).to_le_bytes());
         head[8..].copy_from_slice(&count.to_le_bytes());
-        let mut h = crc32fast::Hasher::new();
+        let mut h = crc32fast::Hasher::new_with_initial(self.previous_crc);
         h.update(&head);
         h.update(payload);
         let crc = h.finalize();
         self.write_raw(&head)?;
         self.write_raw(payload)?;
         self.write_raw(&crc.to_le_bytes())?;
+        self.previous_crc = crc;
         self.chunk += 1;
         Ok(())
     }
@@ -905,6 +946,8 @@ pub struct TraceReader<R: Read> {
     offset: u64,
     /// Index of the next chunk to read.
     chunk: u64,
+    /// Checksum of the last chunk read (the next one's seed).
+    previous_crc: u32,
     primitives: u64,
     quads: u64,
     payload: Vec<u8>,
@@ -1051,6 +1094,7 @@ impl<R: Read> TraceReader<R> {
             },
             offset: PREAMBLE_SIZE as u64,
             chunk: 0,
+            previous_crc: 0,
             primitives: 0,
             quads: 0,
             payload: Vec::new(),
@@ -1186,7 +1230,7 @@ impl<R: Read> TraceReader<R> {
             });
         }
         let stored = u32::from_le_bytes(crc);
-        let mut h = crc32fast::Hasher::new();
+        let mut h = crc32fast::Hasher::new_with_initial(self.previous_crc);
         h.update(&head);
         h.update(&self.payload);
         let computed = h.finalize();
@@ -1200,6 +1244,7 @@ impl<R: Read> TraceReader<R> {
             });
         }
         self.offset = crc_start + CHUNK_CRC_SIZE as u64;
+        self.previous_crc = stored;
         self.chunk += 1;
         Ok(RawChunk {
             tag,

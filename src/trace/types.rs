@@ -8,8 +8,9 @@ use crate::scene::TextureSpec;
 
 /// Magic bytes at offset 0 of every trace file.
 pub const MAGIC: [u8; 8] = *b"TEXSIMTR";
-/// Format version; a reader refuses any other.
-pub const VERSION: u32 = 1;
+/// Format version; a reader refuses any other. Version 2 chains the chunk checksums (each
+/// seeded with the previous chunk's), so removed, repeated or reordered chunks are refused.
+pub const VERSION: u32 = 2;
 
 /// The order in which the recorder emitted fragment quads. It decides cache behaviour.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize, Default)]
