@@ -16,7 +16,7 @@ use texsim_models::stages::lod::{float_lod, LodUnit, TexDims};
 use texsim_models::stages::probe::{float_probes, ProbeUnit};
 use texsim_models::stages::sampler::{float_sample, SampleWork, SamplerUnit, Wrap};
 use texsim_models::stages::setup::{SetupInput, SetupUnit};
-use texsim_models::texture::{Texture, WrapMode};
+use texsim_models::texture::{noise_texture as noise, Texture, WrapMode};
 
 fn runner(seed: u8, cases: u32) -> TestRunner {
     eprintln!("proptest seed: [{seed}; 32]");
@@ -29,18 +29,6 @@ fn runner(seed: u8, cases: u32) -> TestRunner {
     )
 }
 
-fn noise(w: u32, h: u32, seed: u64) -> Texture {
-    let mut x = seed | 1;
-    let texels = (0..w * h)
-        .map(|_| {
-            x ^= x << 13;
-            x ^= x >> 7;
-            x ^= x << 17;
-            x.to_le_bytes()[..4].try_into().unwrap()
-        })
-        .collect();
-    Texture::from_rgba8(w, h, texels).unwrap()
-}
 
 fn dims(t: &Texture) -> TexDims {
     TexDims {

@@ -203,6 +203,22 @@ fn box_weights(src: u32, dst: u32) -> Vec<Vec<(u32, u64)>> {
         .collect()
 }
 
+/// A texture of deterministic xorshift noise (every channel, alpha included): the worst case for
+/// filters and bounds, used by tests and benches.
+pub fn noise_texture(width: u32, height: u32, seed: u64) -> Texture {
+    let mut x = seed | 1;
+    let texels = (0..width as u64 * height as u64)
+        .map(|_| {
+            x ^= x << 13;
+            x ^= x >> 7;
+            x ^= x << 17;
+            let b = x.to_le_bytes();
+            [b[0], b[1], b[2], b[3]]
+        })
+        .collect();
+    Texture::from_rgba8(width, height, texels).expect("noise texture size")
+}
+
 /// Float bilinear reconstruction of one level at normalised coordinates (u, v), in texel units
 /// (0..=255 per channel). Texel centres sit at (i + ½)/width. Used by the ground truth and by the
 /// float reference sampler.

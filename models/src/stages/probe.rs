@@ -272,16 +272,7 @@ mod tests {
 
     #[test]
     fn fixed_within_bound_of_float_on_noise() {
-        let mut x = 12345u64;
-        let texels = (0..32 * 32)
-            .map(|_| {
-                x ^= x << 13;
-                x ^= x >> 7;
-                x ^= x << 17;
-                x.to_le_bytes()[..4].try_into().unwrap()
-            })
-            .collect();
-        let tex = Texture::from_rgba8(32, 32, texels).unwrap();
+        let tex = crate::texture::noise_texture(32, 32, 12345);
         let dims = TexDims {
             width: 32,
             height: 32,

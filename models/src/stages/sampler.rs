@@ -256,21 +256,10 @@ mod tests {
     use super::*;
     use crate::config::preset;
     use crate::fixed::grid_of_f64;
+    use crate::texture::noise_texture;
     use proptest::prelude::*;
     use proptest::test_runner::{Config, RngAlgorithm, TestRng, TestRunner};
 
-    fn noise_texture(w: u32, h: u32, seed: u64) -> Texture {
-        let mut x = seed | 1;
-        let texels = (0..w * h)
-            .map(|_| {
-                x ^= x << 13;
-                x ^= x >> 7;
-                x ^= x << 17;
-                x.to_le_bytes()[..4].try_into().unwrap()
-            })
-            .collect();
-        Texture::from_rgba8(w, h, texels).unwrap()
-    }
 
     fn runner(seed: u8, cases: u32) -> TestRunner {
         eprintln!("proptest seed: [{seed}; 32]");
