@@ -29,7 +29,6 @@ fn runner(seed: u8, cases: u32) -> TestRunner {
     )
 }
 
-
 fn dims(t: &Texture) -> TexDims {
     TexDims {
         width: t.width(),

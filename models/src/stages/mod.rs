@@ -9,12 +9,15 @@
 pub mod interp;
 pub mod lod;
 pub mod output;
+pub mod roughness;
 pub mod sampler;
 pub mod setup;
+pub mod shading;
 
 /// f64's own relative precision, used as slack when a float reference value is compared with a
 /// format finer than f64 can resolve.
 pub const F64_SLACK: f64 = 4.0 * f64::EPSILON;
 pub mod aniso;
 pub mod ewa;
+pub mod frame;
 pub mod probe;

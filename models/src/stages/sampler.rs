@@ -260,7 +260,6 @@ mod tests {
     use proptest::prelude::*;
     use proptest::test_runner::{Config, RngAlgorithm, TestRng, TestRunner};
 
-
     fn runner(seed: u8, cases: u32) -> TestRunner {
         eprintln!("proptest seed: [{seed}; 32]");
         TestRunner::new_with_rng(

@@ -4,6 +4,7 @@
 
 pub mod log2;
 pub mod recip;
+pub mod sqrt;
 
 pub use log2::{Log2, Log2Config};
 pub use recip::{RecipConfig, Reciprocal};

@@ -1,0 +1,178 @@
+//! Square-root unit: the digit-by-digit (restoring, one result bit per step) integer square root,
+//! exact `floor(√x)`, and an exactly rounded `√(num/den)` built on it (the remainder decides the
+//! rounding, as a hardware square-root/divide unit's final remainder test does).
+
+use crate::fixed::{Format, Rounding};
+
+/// `floor(√x)` exactly, bit by bit: 64 steps of compare-and-subtract.
+#[inline]
+pub fn isqrt(x: u128) -> u128 {
+    let mut rem = x;
+    let mut root: u128 = 0;
+    // Highest power of four ≤ x.
+    let mut bit: u128 = if x == 0 {
+        return 0;
+    } else {
+        1u128 << ((127 - x.leading_zeros()) & !1)
+    };
+    while bit != 0 {
+        if rem >= root + bit {
+            rem -= root + bit;
+            root = (root >> 1) + bit;
+        } else {
+            root >>= 1;
+        }
+        bit >>= 2;
+    }
+    root
+}
+
+/// a·b as a 256-bit (hi, lo) pair.
+#[inline]
+fn wide_mul(a: u128, b: u128) -> (u128, u128) {
+    let mask = u64::MAX as u128;
+    let (a0, a1) = (a & mask, a >> 64);
+    let (b0, b1) = (b & mask, b >> 64);
+    let p00 = a0 * b0;
+    let p01 = a0 * b1;
+    let p10 = a1 * b0;
+    let p11 = a1 * b1;
+    let mid = (p00 >> 64) + (p01 & mask) + (p10 & mask);
+    let lo = (p00 & mask) | (mid << 64);
+    let hi = p11 + (p01 >> 64) + (p10 >> 64) + (mid >> 64);
+    (hi, lo)
+}
+
+/// √(num/den) rounded to an integer with `rounding`, exactly (den > 0). Results at or above
+/// 2^63 are returned as `u64::MAX as u128 + 1` (the caller's format saturates them).
+pub fn sqrt_ratio(num: u128, den: u128, rounding: Rounding) -> u128 {
+    debug_assert!(den > 0);
+    let den = den.max(1);
+    // floor(√floor(y)) = floor(√y) for real y ≥ 0: the floor of the quotient loses nothing.
+    let s = isqrt(num / den);
+    if s >= 1u128 << 63 {
+        return 1u128 << 64;
+    }
+    match rounding {
+        Rounding::Truncate => s,
+        Rounding::HalfUp | Rounding::HalfEven => {
+            // √(num/den) vs s + ½: compare 4·num with (2s + 1)²·den in 256 bits.
+            let t = 2 * s + 1; // < 2^64
+            let (rh, rl) = wide_mul(t * t, den);
+            let (lh, ll) = (num >> 126, num << 2);
+            let ord = (lh, ll).cmp(&(rh, rl));
+            let up = match ord {
+                std::cmp::Ordering::Greater => true,
+                std::cmp::Ordering::Less => false,
+                std::cmp::Ordering::Equal => rounding == Rounding::HalfUp || s & 1 == 1,
+            };
+            s + up as u128
+        }
+    }
+}
+
+/// √x for x = raw · 2^−in_frac, rounded once into `out` with its rounding mode. A negative input
+/// returns 0 and counts in `overflows` (a hardware unit's invalid flag); results beyond the format
+/// saturate (counted).
+pub fn sqrt_fixed(raw: i128, in_frac: u32, out: &Format, overflows: &mut u64) -> i64 {
+    if raw < 0 {
+        *overflows += 1;
+        return 0;
+    }
+    // result_raw = √(raw · 2^(2·of − in_frac)).
+    let shift = 2 * out.frac_bits as i64 - in_frac as i64;
+    let (num, den) = if shift >= 0 {
+        let lz = (raw as u128).leading_zeros() as i64;
+        if raw != 0 && shift > lz - 1 {
+            // Beyond 2^127 before the root: far beyond any format (≤ 62 magnitude bits).
+            return out.fit(i128::MAX, overflows);
+        }
+        ((raw as u128) << shift, 1u128)
+    } else if -shift < 127 {
+        (raw as u128, 1u128 << (-shift))
+    } else {
+        return 0;
+    };
+    let r = sqrt_ratio(num, den, out.rounding);
+    out.fit(r as i128, overflows)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use proptest::prelude::*;
+    use proptest::test_runner::{Config, RngAlgorithm, TestRng, TestRunner};
+
+    fn runner(seed: u8, cases: u32) -> TestRunner {
+        eprintln!("proptest seed: [{seed}; 32]");
+        TestRunner::new_with_rng(
+            Config {
+                cases,
+                ..Config::default()
+            },
+            TestRng::from_seed(RngAlgorithm::ChaCha, &[seed; 32]),
+        )
+    }
+
+    #[test]
+    fn isqrt_small_and_edges() {
+        for x in 0u128..10_000 {
+            let s = isqrt(x);
+            assert!(s * s <= x && (s + 1) * (s + 1) > x, "x = {x}");
+        }
+        assert_eq!(isqrt(u128::MAX), u64::MAX as u128);
+        assert_eq!(isqrt(1u128 << 126), 1u128 << 63);
+        assert_eq!(isqrt((1u128 << 126) - 1), (1u128 << 63) - 1);
+    }
+
+    #[test]
+    fn isqrt_is_floor_sqrt_random() {
+        runner(31, 2000)
+            .run(&(any::<u128>(), 0u32..128), |(x, sh)| {
+                let x = x >> sh;
+                let s = isqrt(x);
+                prop_assert!(s * s <= x);
+                let s1 = s + 1;
+                prop_assert!(s1.checked_mul(s1).is_none_or(|q| q > x));
+                Ok(())
+            })
+            .unwrap();
+    }
+
+    #[test]
+    fn sqrt_ratio_rounds_to_nearest() {
+        runner(32, 2000)
+            .run(&(0u64..u64::MAX, 1u64..1 << 40), |(n, d)| {
+                let (n, d) = ((n as u128) << 20, d as u128);
+                let r = sqrt_ratio(n, d, Rounding::HalfEven);
+                let t = sqrt_ratio(n, d, Rounding::Truncate);
+                let exact = ((n as f64) / (d as f64)).sqrt();
+                prop_assert!((r as f64 - exact).abs() <= 0.5 + 1e-9 * exact.max(1.0));
+                prop_assert!(t as f64 <= exact * (1.0 + 1e-12) + 1e-12);
+                prop_assert!((t + 1) as f64 > exact * (1.0 - 1e-12));
+                Ok(())
+            })
+            .unwrap();
+    }
+
+    #[test]
+    fn sqrt_fixed_formats() {
+        let mut ov = 0;
+        let out = Format::new(4, 16, false);
+        // √2 at 16 fraction bits from 2.0 at 10 fraction bits.
+        let r = sqrt_fixed(2 << 10, 10, &out, &mut ov);
+        assert_eq!(r, (2f64.sqrt() * 65536.0).round() as i64);
+        // Odd input fraction, fewer input bits than the output needs: exact 0.25 → 0.5.
+        assert_eq!(sqrt_fixed(1, 2, &out, &mut ov), 1 << 15);
+        // Input finer than twice the output's fraction.
+        let coarse = Format::new(4, 2, false);
+        assert_eq!(sqrt_fixed(9 << 20, 20, &coarse, &mut ov), 3 << 2);
+        assert_eq!(ov, 0);
+        // Negative: 0 and counted; huge: saturated and counted.
+        assert_eq!(sqrt_fixed(-5, 0, &out, &mut ov), 0);
+        assert_eq!(ov, 1);
+        assert_eq!(sqrt_fixed(i128::MAX, 0, &out, &mut ov), out.max_raw());
+        assert_eq!(ov, 2);
+        assert_eq!(sqrt_fixed(0, 0, &out, &mut ov), 0);
+    }
+}
