@@ -228,31 +228,25 @@ impl AnisoUnit {
         let len = pmax2.sqrt();
         let e_len = 2.0 * e(&c.deriv_texels);
         let e_sq = 2.0 * len * e_len + e_len * e_len + e(&c.deriv_sq);
-        let (metric, boundary, e_metric) = match self.minor {
+        // The ratio measure N is compared against (squared for the shorter-axis rule), and its
+        // relative error from the roundings of the squared lengths.
+        let (metric, e_metric, squared) = match self.minor {
             MinorAxis::Height => (
                 pmax2 / det,
-                n_fixed.min(n_shadow) as f64,
                 e_sq / pmax2 + (2.0 * len * e_len + e(&c.deriv_sq)) / det,
+                false,
             ),
-            MinorAxis::Shorter => (
-                pmax2 / pmin2,
-                (n_fixed.min(n_shadow) as f64).powi(2),
-                e_sq / pmax2 + e_sq / pmin2,
-            ),
+            MinorAxis::Shorter => (pmax2 / pmin2, e_sq / pmax2 + e_sq / pmin2, true),
         };
-        // The boundary lies between the two counts; for ext any boundary in between.
-        let (lo, hi) = (n_fixed.min(n_shadow) as f64, n_fixed.max(n_shadow) as f64);
-        let lo_b = if self.minor == MinorAxis::Shorter {
-            lo * lo
-        } else {
-            lo
+        // Some boundary between the two counts must lie within that error of the measure.
+        let bound = |n: u32| {
+            if squared {
+                (n as f64).powi(2)
+            } else {
+                n as f64
+            }
         };
-        let hi_b = if self.minor == MinorAxis::Shorter {
-            hi * hi
-        } else {
-            hi
-        };
-        let _ = boundary;
+        let (lo_b, hi_b) = (bound(n_fixed.min(n_shadow)), bound(n_fixed.max(n_shadow)));
         !metric.is_finite()
             || (metric >= lo_b * (1.0 - 4.0 * e_metric) - 1e-9
                 && metric <= hi_b * (1.0 + 4.0 * e_metric) + 1e-9)
