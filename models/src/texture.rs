@@ -153,8 +153,7 @@ fn downsample(src: &Level) -> Level {
     let wx = box_weights(src.width, w);
     let wy = box_weights(src.height, h);
     let mut texels = Vec::with_capacity((w * h) as usize);
-    for (dy, row_w) in wy.iter().enumerate() {
-        let _ = dy;
+    for row_w in &wy {
         for col_w in &wx {
             let mut acc = [0u64; 4];
             let mut total = 0u64;
