@@ -24,6 +24,100 @@ pub struct ModelConfig {
     /// Cycle model parameters (used by the pipeline's timing mode only).
     #[serde(default)]
     pub timing: TimingConfig,
+    /// Bump, roughness, environment and shading widths (used only by scenes with those
+    /// effects).
+    #[serde(default)]
+    pub effects: EffectsConfig,
+}
+
+/// Widths and choices of the effect stages: local frame, bump/roughness fetch, environment
+/// lookup and shading. No preset's source specifies these; the defaults are ours
+/// (`docs/effects.md` gives the reasons).
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct EffectsConfig {
+    /// What the roughness pyramid stores: `off`, `iso` (√λmax) or `aniso` (D).
+    pub roughness_mode: crate::stages::bump::RoughnessMode,
+    /// Widths of the stored bump vectors, the covariance and its factor.
+    pub roughness: crate::stages::roughness::RoughnessConfig,
+    /// Per-vertex shading attributes from the trace (normals, tangent axes, eye positions).
+    pub attr: Format,
+    /// Unit vectors: normals, view and reflected directions.
+    pub vector: Format,
+    /// Tangent axes with their lengths, and the reflection's derivatives along them.
+    pub tangent: Format,
+    /// The direction-to-angle unit of the latitude-longitude lookup.
+    pub cordic: crate::units::cordic::CordicConfig,
+    /// Entries of the environment footprint's Jacobian and covariance (map units).
+    pub footprint: Format,
+    /// Environment texels (linear radiance, unsigned).
+    pub env_texel: Format,
+    /// Shaded radiance per channel (unsigned).
+    pub radiance: Format,
+    /// Main-direction frames fall back when |m̂ × n̂|² is below this raw value at
+    /// 2·vector.frac_bits.
+    pub pole_threshold_raw: i64,
+}
+
+impl Default for EffectsConfig {
+    fn default() -> Self {
+        EffectsConfig {
+            roughness_mode: Default::default(),
+            roughness: Default::default(),
+            attr: Format::new(12, 20, true),
+            vector: Format::new(1, 20, true),
+            tangent: Format::new(8, 20, true),
+            cordic: Default::default(),
+            footprint: Format::new(12, 44, true),
+            env_texel: Format::new(10, 10, false),
+            radiance: Format::new(10, 12, false),
+            pole_threshold_raw: 1 << 12,
+        }
+    }
+}
+
+impl EffectsConfig {
+    pub fn validate(&self) -> Result<(), (String, String)> {
+        let err = |k: &str, m: String| Err((format!("effects.{k}"), m));
+        self.roughness
+            .validate()
+            .map_err(|e| ("effects.roughness".to_string(), e))?;
+        self.cordic
+            .validate()
+            .map_err(|e| ("effects.cordic".to_string(), e))?;
+        for (k, f, max_mag, need_sign) in [
+            ("attr", &self.attr, 48, true),
+            ("vector", &self.vector, 28, true),
+            ("tangent", &self.tangent, 44, true),
+            ("footprint", &self.footprint, 62, true),
+            ("env_texel", &self.env_texel, 40, false),
+            ("radiance", &self.radiance, 40, false),
+        ] {
+            f.validate().map_err(|e| (format!("effects.{k}"), e.0))?;
+            if f.magnitude_bits() > max_mag {
+                return err(
+                    k,
+                    format!(
+                        "int_bits + frac_bits = {} is out of range (expected 1..={max_mag})",
+                        f.magnitude_bits()
+                    ),
+                );
+            }
+            if need_sign && !f.signed {
+                return err(k, "must be signed".into());
+            }
+        }
+        if self.vector.int_bits < 1 || self.vector.frac_bits < 2 {
+            return err(
+                "vector",
+                "needs int_bits ≥ 1 and frac_bits ≥ 2 (unit vectors and their doubles)".into(),
+            );
+        }
+        if self.pole_threshold_raw < 0 {
+            return err("pole_threshold_raw", "must be ≥ 0".into());
+        }
+        Ok(())
+    }
 }
 
 /// Throughput and latency of one pipeline unit.
@@ -593,6 +687,7 @@ impl ModelConfig {
         s.recip
             .validate()
             .map_err(|e| ("setup.recip".to_string(), e))?;
+        self.effects.validate()?;
         self.interp
             .recip
             .validate()

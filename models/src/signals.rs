@@ -52,6 +52,15 @@ signals! {
     SamplerCoord => "sampler.texel_coord",
     SamplerColor => "sampler.color",
     OutputRgba8 => "output.rgba8",
+    GeomAttr => "frame.attr_in",
+    FrameVector => "frame.vector",
+    FrameTangent => "frame.tangent",
+    BumpBlend => "bump.blend",
+    ShadeVector => "shade.vector",
+    EnvAngle => "env.angle",
+    EnvFootprint => "env.footprint",
+    EnvTexel => "env.texel",
+    ShadeRadiance => "shade.radiance",
 }
 
 /// Saturation (or wrap) events per signal. Merged with `+=`.

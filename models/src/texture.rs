@@ -248,6 +248,31 @@ pub fn bilinear_f64(level: &Level, u: f64, v: f64, wrap_u: WrapMode, wrap_v: Wra
     out
 }
 
+/// The four texels and weights of a float bilinear sample at (u, v) on a `width`×`height`
+/// level (texel centres at (i + ½)/width), for maps whose texels are not RGBA8.
+pub fn bilinear_fn(
+    width: u32,
+    height: u32,
+    u: f64,
+    v: f64,
+    wrap_u: WrapMode,
+    wrap_v: WrapMode,
+) -> [(u32, u32, f64); 4] {
+    let s = u * width as f64 - 0.5;
+    let t = v * height as f64 - 0.5;
+    let (s0, t0) = (s.floor(), t.floor());
+    let (a, b) = (s - s0, t - t0);
+    let (i0, j0) = (s0 as i64, t0 as i64);
+    let x = [wrap_u.apply(i0, width), wrap_u.apply(i0 + 1, width)];
+    let y = [wrap_v.apply(j0, height), wrap_v.apply(j0 + 1, height)];
+    [
+        (x[0], y[0], (1.0 - a) * (1.0 - b)),
+        (x[1], y[0], a * (1.0 - b)),
+        (x[0], y[1], (1.0 - a) * b),
+        (x[1], y[1], a * b),
+    ]
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;

@@ -18,6 +18,9 @@ pub mod shading;
 /// format finer than f64 can resolve.
 pub const F64_SLACK: f64 = 4.0 * f64::EPSILON;
 pub mod aniso;
+pub mod bump;
+pub mod envmap;
+pub mod fetch;
 pub mod ewa;
 pub mod frame;
 pub mod probe;

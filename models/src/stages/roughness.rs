@@ -306,7 +306,7 @@ impl RoughnessConfig {
 
 /// x · 2^s (s may be negative: then rounded down), saturating at the i128 range.
 #[inline]
-fn shl_sat(x: i128, s: i64) -> i128 {
+pub(crate) fn shl_sat(x: i128, s: i64) -> i128 {
     if s <= 0 {
         return x >> (-s).min(127);
     }
@@ -327,7 +327,7 @@ fn shl_sat(x: i128, s: i64) -> i128 {
 
 /// num/den · 2^shift (num, den ≥ 0) as the pair handed to [`sqrt_ratio`], saturating.
 #[inline]
-fn scaled_ratio(num: u128, den: u128, shift: i64) -> (u128, u128) {
+pub(crate) fn scaled_ratio(num: u128, den: u128, shift: i64) -> (u128, u128) {
     if shift >= 0 {
         let s = shift as u32;
         if num != 0 && s >= num.leading_zeros() {

@@ -91,6 +91,10 @@ impl SamplerUnit {
         }
     }
 
+    pub fn lod_frac_bits(&self) -> u32 {
+        self.lod_frac_bits
+    }
+
     #[inline]
     fn lerp(&self, a: i64, b: i64, w: i64, w_frac: u32) -> i64 {
         // a + w·(b − a) with w in [0, 1) lies between a and b for any rounding, so it cannot
@@ -105,7 +109,7 @@ impl SamplerUnit {
 
     /// Texel coordinate s = u·size − ½ at the texel_coord format.
     #[inline]
-    fn coord(&self, u: i64, size: u32, sat: &mut Saturations) -> (i64, i64) {
+    pub(crate) fn coord(&self, u: i64, size: u32, sat: &mut Saturations) -> (i64, i64) {
         let uf = self.uv_in.frac_bits;
         let tc = &self.cfg.texel_coord;
         // One more fraction bit holds the ½ exactly at any uv width: 2·u·size − 2^uf at uf + 1.

@@ -4,7 +4,9 @@
 
 pub mod log2;
 pub mod recip;
+pub mod cordic;
 pub mod sqrt;
+pub mod vector;
 
 pub use log2::{Log2, Log2Config};
 pub use recip::{RecipConfig, Reciprocal};

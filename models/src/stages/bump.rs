@@ -1,0 +1,330 @@
+//! The bump and roughness pyramid and its fetch (math.md, "The roughness pyramid").
+//!
+//! A bump map's level 0 is a field of offset vectors f = (f_u, f_v) (f32, as the scene made them
+//! from a height field or a normal map: see `docs/effects.md` for the sign convention). Both
+//! twins build the pyramid by the paper's recursion ([`super::roughness`]) and then store each
+//! texel in the model's roughness format:
+//!
+//! - `off`: f only; K = 0 (a filtered bump map, the seed's "mirror" failure),
+//! - `iso`: f and σ = √λmax; K = σ²·I,
+//! - `aniso`: f and the factor D (d1, d2, d3); K = D·Dᵀ.
+//!
+//! The fixed twin stores what its widths can hold (f at `roughness.bump`, D or σ at
+//! `roughness.factor`) and decodes K once per texel when the map is built, as a texture unit's
+//! decoder would on every read. The fetch visits the footprint's texels with their weights
+//! ([`super::fetch`]) and blends them by the law of total covariance, rounded once.
+
+use serde::{Deserialize, Serialize};
+
+use super::aniso::AnisoOut;
+use super::fetch::{footprint_texels_f64, Levels};
+use super::probe::ProbeUnit;
+use super::roughness::{
+    blend_f64, build_pyramid, lambda_max_f64, reduce_f64, Cov, PyramidLevel, RoughTexel,
+    RoughnessConfig,
+};
+use super::sampler::{Work, Wrap};
+use crate::config::FilterKind;
+use crate::fixed::from_f32;
+use crate::signals::{Saturations, Signal};
+
+/// What the roughness pyramid stores besides the mean bump vector.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum RoughnessMode {
+    /// Nothing: the bumps are filtered, their roughness is lost.
+    Off,
+    /// σ = √λmax: the largest direction's roughness in every direction.
+    Iso,
+    /// D with D·Dᵀ = K.
+    #[default]
+    Aniso,
+}
+
+impl RoughnessMode {
+    pub fn name(self) -> &'static str {
+        match self {
+            RoughnessMode::Off => "off",
+            RoughnessMode::Iso => "iso",
+            RoughnessMode::Aniso => "aniso",
+        }
+    }
+
+    /// Stored bits per texel: two bump components plus 0, 1 or 3 factor components.
+    pub fn texel_bits(self, cfg: &RoughnessConfig) -> u32 {
+        let extra = match self {
+            RoughnessMode::Off => 0,
+            RoughnessMode::Iso => 1,
+            RoughnessMode::Aniso => 3,
+        };
+        2 * cfg.bump.total_bits() + extra * cfg.factor.total_bits()
+    }
+
+    /// Stored bytes per texel (bits rounded up to whole bytes).
+    pub fn texel_bytes(self, cfg: &RoughnessConfig) -> u32 {
+        self.texel_bits(cfg).div_ceil(8)
+    }
+}
+
+/// A bump map in both number systems, stored in one roughness mode.
+#[derive(Clone, Debug)]
+pub struct BumpMap {
+    pub mode: RoughnessMode,
+    pub float: Vec<PyramidLevel<RoughTexel<f64>>>,
+    pub fixed: Vec<PyramidLevel<RoughTexel<i64>>>,
+    pub cfg: RoughnessConfig,
+    /// Saturations while the fixed pyramid was built (quantising f, the recursion, the factor).
+    pub build_saturations: u64,
+}
+
+impl Levels for BumpMap {
+    fn level_size(&self, level: u32) -> (u32, u32) {
+        let l = &self.fixed[(level as usize).min(self.fixed.len() - 1)];
+        (l.width, l.height)
+    }
+}
+
+impl BumpMap {
+    /// Build both pyramids from a level-0 field (`width`×`height`, powers of two).
+    pub fn new(
+        width: u32,
+        height: u32,
+        field: &[[f32; 2]],
+        mode: RoughnessMode,
+        cfg: &RoughnessConfig,
+    ) -> Result<BumpMap, String> {
+        cfg.validate()?;
+        let level0_f: Vec<RoughTexel<f64>> = field
+            .iter()
+            .map(|f| RoughTexel {
+                f: [f[0] as f64, f[1] as f64],
+                k: Cov::default(),
+            })
+            .collect();
+        let mut float = build_pyramid(width, height, &level0_f, reduce_f64)?;
+        for level in &mut float {
+            for t in &mut level.texels {
+                t.k = store_f64(mode, &t.k);
+            }
+        }
+        let mut sat = 0u64;
+        let level0_i: Vec<RoughTexel<i64>> = field
+            .iter()
+            .map(|f| RoughTexel {
+                f: [from_f32(&cfg.bump, f[0], &mut sat), from_f32(&cfg.bump, f[1], &mut sat)],
+                k: Cov::default(),
+            })
+            .collect();
+        let mut fixed = cfg.pyramid_fixed(width, height, &level0_i, &mut sat)?;
+        for level in &mut fixed {
+            for t in &mut level.texels {
+                t.k = store_fixed(cfg, mode, &t.k, &mut sat);
+            }
+        }
+        Ok(BumpMap {
+            mode,
+            float,
+            fixed,
+            cfg: *cfg,
+            build_saturations: sat,
+        })
+    }
+
+    pub fn level_count(&self) -> u32 {
+        self.fixed.len() as u32
+    }
+
+    pub fn width(&self) -> u32 {
+        self.fixed[0].width
+    }
+
+    pub fn height(&self) -> u32 {
+        self.fixed[0].height
+    }
+
+    /// The fixed fetch: every texel of the footprint, blended by the law of total covariance
+    /// with one rounding per value. `scratch` is reused (no allocation once warm).
+    #[allow(clippy::too_many_arguments)]
+    pub fn fetch_fixed(
+        &self,
+        probe: &ProbeUnit,
+        wrap: Wrap,
+        u: i64,
+        v: i64,
+        sel: &AnisoOut<i64>,
+        sat: &mut Saturations,
+        work: &mut impl Work,
+        scratch: &mut Vec<(u64, RoughTexel<i64>)>,
+    ) -> RoughTexel<i64> {
+        scratch.clear();
+        let sel = clamp_selection(sel, self.level_count());
+        probe.footprint_texels(self, wrap, u, v, &sel, sat, work, |l, x, y, w| {
+            let level = &self.fixed[l as usize];
+            scratch.push((w, level.texels[(y * level.width + x) as usize]));
+        });
+        self.cfg
+            .blend_fixed(scratch, sat.slot(Signal::BumpBlend))
+    }
+
+    /// The float twin of [`fetch_fixed`](Self::fetch_fixed).
+    #[allow(clippy::too_many_arguments)]
+    pub fn fetch_f64(
+        &self,
+        kind: FilterKind,
+        wrap: Wrap,
+        u: f64,
+        v: f64,
+        sel: &AnisoOut<f64>,
+        scratch: &mut Vec<(f64, RoughTexel<f64>)>,
+    ) -> RoughTexel<f64> {
+        scratch.clear();
+        let sel = clamp_selection(sel, self.level_count());
+        footprint_texels_f64(kind, self, wrap, u, v, &sel, |l, x, y, w| {
+            let level = &self.float[l as usize];
+            scratch.push((w, level.texels[(y * level.width + x) as usize]));
+        });
+        blend_f64(scratch)
+    }
+
+    /// Level-0 lookup (nearest texel) of the float field, for the supersampled truth.
+    pub fn finest_f64(&self, wrap: Wrap, u: f64, v: f64) -> [f64; 2] {
+        let l = &self.float[0];
+        let bl = crate::texture::bilinear_fn(l.width, l.height, u, v, wrap.u, wrap.v);
+        let mut f = [0.0; 2];
+        for (x, y, w) in bl {
+            let t = l.texels[(y * l.width + x) as usize];
+            f[0] += w * t.f[0];
+            f[1] += w * t.f[1];
+        }
+        f
+    }
+}
+
+/// A selection made for another map's level count, limited to this map's levels.
+fn clamp_selection<T: Copy + Default + PartialEq>(sel: &AnisoOut<T>, levels: u32) -> AnisoOut<T> {
+    let mut s = *sel;
+    if s.lod.level + 1 >= levels {
+        s.lod.level = levels - 1;
+        s.lod.frac = T::default();
+    }
+    s
+}
+
+/// What a stored float texel decodes to.
+fn store_f64(mode: RoughnessMode, k: &Cov<f64>) -> Cov<f64> {
+    match mode {
+        RoughnessMode::Off => Cov::default(),
+        // D·Dᵀ = K exactly in the reference.
+        RoughnessMode::Aniso => *k,
+        RoughnessMode::Iso => {
+            let l = lambda_max_f64(k).max(0.0);
+            Cov {
+                k11: l,
+                k12: 0.0,
+                k22: l,
+            }
+        }
+    }
+}
+
+/// Encode K in the stored format and decode it again (products rounded once to `cov`).
+fn store_fixed(cfg: &RoughnessConfig, mode: RoughnessMode, k: &Cov<i64>, sat: &mut u64) -> Cov<i64> {
+    let fd = cfg.factor.frac_bits;
+    let sq = |a: i64, b: i64, sat: &mut u64| cfg.cov.requantize(a as i128 * b as i128, 2 * fd, sat);
+    match mode {
+        RoughnessMode::Off => Cov::default(),
+        RoughnessMode::Aniso => {
+            let d = cfg.factor_fixed(k, sat);
+            let k22 = cfg.cov.requantize(
+                d.d2 as i128 * d.d2 as i128 + d.d3 as i128 * d.d3 as i128,
+                2 * fd,
+                sat,
+            );
+            Cov {
+                k11: sq(d.d1, d.d1, sat),
+                k12: sq(d.d1, d.d2, sat),
+                k22,
+            }
+        }
+        RoughnessMode::Iso => {
+            let s = cfg.sqrt_lambda_max_fixed(k, sat);
+            let l = sq(s, s, sat);
+            Cov {
+                k11: l,
+                k12: 0,
+                k22: l,
+            }
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::stages::roughness::direct_covariance_f64;
+
+    fn field(w: u32, h: u32) -> Vec<[f32; 2]> {
+        (0..w * h)
+            .map(|i| {
+                let (x, y) = ((i % w) as f32, (i / w) as f32);
+                [((x * 0.37 + y * 0.11) % 1.0) - 0.5, ((x * 0.07 - y * 0.29) % 0.8) * 0.5]
+            })
+            .collect()
+    }
+
+    #[test]
+    fn stored_pyramid_matches_direct_covariance() {
+        let (w, h) = (16, 8);
+        let f = field(w, h);
+        let cfg = RoughnessConfig::default();
+        let map = BumpMap::new(w, h, &f, RoughnessMode::Aniso, &cfg).unwrap();
+        // Level 2 texel (1, 0) covers level-0 texels x in 4..8, y in 0..4.
+        let under: Vec<RoughTexel<f64>> = (0..4)
+            .flat_map(|y| (4..8).map(move |x| (x, y)))
+            .map(|(x, y)| RoughTexel {
+                f: [f[(y * w + x) as usize][0] as f64, f[(y * w + x) as usize][1] as f64],
+                k: Cov::default(),
+            })
+            .collect();
+        let direct = direct_covariance_f64(&under);
+        let t = map.float[2].texels[1];
+        for (a, b) in [
+            (t.k.k11, direct.k.k11),
+            (t.k.k12, direct.k.k12),
+            (t.k.k22, direct.k.k22),
+        ] {
+            assert!((a - b).abs() <= 1e-12 * b.abs().max(1e-3), "{a} vs {b}");
+        }
+        // The fixed stored K (encoded as D and decoded) lies within its bound plus the factor's
+        // rounding.
+        let tf = cfg.texel_to_f64(&map.fixed[2].texels[1]);
+        let bound = cfg.pyramid_bound(2, 1.0) + 8.0 * cfg.factor.ulp();
+        assert!((tf.k.k11 - direct.k.k11).abs() <= bound);
+        assert!((tf.k.k22 - direct.k.k22).abs() <= bound);
+        assert_eq!(map.build_saturations, 0);
+    }
+
+    #[test]
+    fn modes_store_what_they_say() {
+        let (w, h) = (8, 8);
+        let f = field(w, h);
+        let cfg = RoughnessConfig::default();
+        let off = BumpMap::new(w, h, &f, RoughnessMode::Off, &cfg).unwrap();
+        let iso = BumpMap::new(w, h, &f, RoughnessMode::Iso, &cfg).unwrap();
+        let an = BumpMap::new(w, h, &f, RoughnessMode::Aniso, &cfg).unwrap();
+        for l in 0..off.level_count() as usize {
+            for i in 0..off.float[l].texels.len() {
+                assert_eq!(off.float[l].texels[i].k, Cov::default());
+                assert_eq!(off.fixed[l].texels[i].k, Cov::default());
+                let ki = iso.float[l].texels[i].k;
+                let ka = an.float[l].texels[i].k;
+                // The isotropic σ² is the largest eigenvalue: it dominates K in every direction.
+                assert!(ki.k11 + 1e-15 >= ka.k11 && ki.k22 + 1e-15 >= ka.k22);
+                assert_eq!(ki.k12, 0.0);
+            }
+        }
+        assert_eq!(RoughnessMode::Off.texel_bytes(&cfg), 4);
+        // 2 × 16 bump bits + 3 × 19 factor bits = 89 bits.
+        assert_eq!(RoughnessMode::Aniso.texel_bytes(&cfg), 12);
+    }
+}

@@ -1,0 +1,606 @@
+//! Environment lookup with roughness (math.md, "Environment mapping with roughness").
+//!
+//! Per quad: the reflected direction r of each pixel maps to latitude-longitude coordinates
+//! u = ½ + atan2(r_x, −r_z)/2π (u = ½ looks down −z), v = atan2(ρ, r_y)/π (v = 0 at the zenith),
+//! ρ = √(r_x² + r_z²). The pixel footprint is the quad difference of (u, v), with du taken modulo
+//! one turn so the seam at u = 0 ≡ 1 costs nothing. The roughness cone adds the covariance
+//! C = M·K·Mᵀ of the bump vectors' spread K pushed through M = ∂(u, v)/∂f, the Jacobian of the
+//! lookup coordinates with respect to the bump vector (reflection doubles the angles; `a`, `b`
+//! are ∂r/∂f_u, ∂r/∂f_v):
+//!   ∂u/∂f = (−r_z·a_x + r_x·a_z)/(2π·ρ²),   ∂v/∂f = −a_y/(π·ρ).
+//! A box of covariance Σ has derivative vectors with Σ_box = (dX·dXᵀ + dY·dYᵀ)/12, so the
+//! footprint handed to the filter is Σ = dX·dXᵀ + dY·dYᵀ + 12·C, turned back into two
+//! derivative vectors along its eigenvectors (major = √λ1·ê1, minor = √λ2·ê2) **(ours)**. The
+//! filter (LOD or footprint assembly) then selects levels and probes for the map as for a colour
+//! texture, and the texels are averaged with their exact weights, rounded once.
+//!
+//! Near the poles ρ → 0 and the Jacobian grows without bound: the fixed twin saturates the
+//! footprint format (counted) and the filter's clamps (top level, probe cap) keep the lookup
+//! finite; the float twin guards ρ ≥ 2^−30.
+
+use super::aniso::AnisoOut;
+use super::fetch::{footprint_texels_f64, Levels};
+use super::interp::FragmentUv;
+use super::probe::ProbeUnit;
+use super::roughness::{scaled_ratio, shl_sat, Cov};
+use super::sampler::{Work, Wrap};
+use crate::config::{EffectsConfig, FilterKind, ModelConfig};
+use crate::fixed::{div_round, from_f32, Format};
+use crate::signals::{Saturations, Signal};
+use crate::texture::WrapMode;
+use crate::units::cordic::{inv_two_pi_raw, Cordic};
+use crate::units::sqrt::{isqrt, sqrt_ratio};
+use crate::units::vector::IVec3;
+
+/// Latitude-longitude maps repeat around the horizon and clamp at the poles.
+pub const ENV_WRAP: Wrap = Wrap {
+    u: WrapMode::Repeat,
+    v: WrapMode::Clamp,
+};
+
+/// Fraction bits of the 1/2π constant.
+const INV_TWO_PI_FRAC: u32 = 60;
+
+/// One level of an environment pyramid, row-major RGB.
+#[derive(Clone, Debug, PartialEq)]
+pub struct EnvLevel<T> {
+    pub width: u32,
+    pub height: u32,
+    pub texels: Vec<[T; 3]>,
+}
+
+/// An environment map in both number systems: float texels and the model's texel format.
+#[derive(Clone, Debug)]
+pub struct EnvMap {
+    pub float: Vec<EnvLevel<f64>>,
+    pub fixed: Vec<EnvLevel<i64>>,
+    pub texel: Format,
+    /// Texels that saturated the texel format when the map was built.
+    pub build_saturations: u64,
+}
+
+impl Levels for EnvMap {
+    fn level_size(&self, level: u32) -> (u32, u32) {
+        let l = &self.fixed[(level as usize).min(self.fixed.len() - 1)];
+        (l.width, l.height)
+    }
+}
+
+/// Box-filter a level over 2×2 children (a dimension at 1 repeats its child).
+fn reduce<T: Copy>(l: &EnvLevel<T>, mut avg: impl FnMut([[T; 3]; 4]) -> [T; 3]) -> EnvLevel<T> {
+    let (w, h) = ((l.width / 2).max(1), (l.height / 2).max(1));
+    let at = |x: u32, y: u32| l.texels[(y.min(l.height - 1) * l.width + x.min(l.width - 1)) as usize];
+    let mut texels = Vec::with_capacity((w * h) as usize);
+    for y in 0..h {
+        for x in 0..w {
+            let (x0, y0) = (2 * x, 2 * y);
+            texels.push(avg([
+                at(x0, y0),
+                at(x0 + 1, y0),
+                at(x0, y0 + 1),
+                at(x0 + 1, y0 + 1),
+            ]));
+        }
+    }
+    EnvLevel {
+        width: w,
+        height: h,
+        texels,
+    }
+}
+
+impl EnvMap {
+    /// Build both pyramids from linear RGB radiance (`width`×`height`, powers of two). The fixed
+    /// level 0 rounds each f32 once into `texel` (integer decoding of the bits); each coarser
+    /// texel is the exact sum of its children rounded once.
+    pub fn new(width: u32, height: u32, rgb: &[[f32; 3]], texel: &Format) -> Result<EnvMap, String> {
+        if !width.is_power_of_two() || !height.is_power_of_two() {
+            return Err(format!(
+                "environment map {width}×{height}: dimensions must be powers of two"
+            ));
+        }
+        if rgb.len() != (width as usize) * (height as usize) {
+            return Err(format!(
+                "environment map {width}×{height}: {} texels given",
+                rgb.len()
+            ));
+        }
+        if let Some(bad) = rgb.iter().flatten().find(|x| !x.is_finite() || **x < 0.0) {
+            return Err(format!(
+                "environment map: texel value {bad} is not a finite non-negative radiance"
+            ));
+        }
+        let mut float = vec![EnvLevel {
+            width,
+            height,
+            texels: rgb.iter().map(|t| t.map(|x| x as f64)).collect(),
+        }];
+        let mut sat = 0u64;
+        let mut fixed = vec![EnvLevel {
+            width,
+            height,
+            texels: rgb
+                .iter()
+                .map(|t| t.map(|x| from_f32(texel, x, &mut sat)))
+                .collect(),
+        }];
+        while float.last().is_some_and(|l| l.width > 1 || l.height > 1) {
+            let next = reduce(float.last().unwrap(), |c| {
+                [0, 1, 2].map(|ch| 0.25 * (c[0][ch] + c[1][ch] + c[2][ch] + c[3][ch]))
+            });
+            float.push(next);
+            let next = reduce(fixed.last().unwrap(), |c| {
+                [0, 1, 2].map(|ch| {
+                    let s: i128 = c.iter().map(|t| t[ch] as i128).sum();
+                    texel.fit(div_round(s, 4, texel.rounding), &mut sat)
+                })
+            });
+            fixed.push(next);
+        }
+        Ok(EnvMap {
+            float,
+            fixed,
+            texel: *texel,
+            build_saturations: sat,
+        })
+    }
+
+    pub fn level_count(&self) -> u32 {
+        self.fixed.len() as u32
+    }
+
+    pub fn width(&self) -> u32 {
+        self.fixed[0].width
+    }
+
+    pub fn height(&self) -> u32 {
+        self.fixed[0].height
+    }
+
+    /// The fixed fetch: Σ w·texel / Σ w over the footprint, rounded once to the texel format.
+    #[allow(clippy::too_many_arguments)]
+    pub fn fetch_fixed(
+        &self,
+        probe: &ProbeUnit,
+        u: i64,
+        v: i64,
+        sel: &AnisoOut<i64>,
+        sat: &mut Saturations,
+        work: &mut impl Work,
+    ) -> [i64; 3] {
+        let sel = clamp_levels(sel, self.level_count());
+        let mut acc = [0i128; 3];
+        let total = probe.footprint_texels(self, ENV_WRAP, u, v, &sel, sat, work, |l, x, y, w| {
+            let level = &self.fixed[l as usize];
+            let t = level.texels[(y * level.width + x) as usize];
+            for ch in 0..3 {
+                acc[ch] += w as i128 * t[ch] as i128;
+            }
+        });
+        acc.map(|s| {
+            self.texel.fit(
+                div_round(s, total.max(1) as i128, self.texel.rounding),
+                sat.slot(Signal::EnvTexel),
+            )
+        })
+    }
+
+    /// The float twin of [`fetch_fixed`](Self::fetch_fixed).
+    pub fn fetch_f64(&self, kind: FilterKind, u: f64, v: f64, sel: &AnisoOut<f64>) -> [f64; 3] {
+        let sel = clamp_levels(sel, self.level_count());
+        let mut acc = [0.0; 3];
+        footprint_texels_f64(kind, self, ENV_WRAP, u, v, &sel, |l, x, y, w| {
+            let level = &self.float[l as usize];
+            let t = level.texels[(y * level.width + x) as usize];
+            for ch in 0..3 {
+                acc[ch] += w * t[ch];
+            }
+        });
+        acc
+    }
+
+    /// A bilinear lookup of level 0 at the exact direction (for the supersampled truth).
+    pub fn finest_f64(&self, r: [f64; 3]) -> [f64; 3] {
+        let [u, v] = dir_to_uv_f64(r);
+        let l = &self.float[0];
+        let mut out = [0.0; 3];
+        for (x, y, w) in
+            crate::texture::bilinear_fn(l.width, l.height, u, v, ENV_WRAP.u, ENV_WRAP.v)
+        {
+            let t = l.texels[(y * l.width + x) as usize];
+            for ch in 0..3 {
+                out[ch] += w * t[ch];
+            }
+        }
+        out
+    }
+}
+
+fn clamp_levels<T: Copy + Default>(sel: &AnisoOut<T>, levels: u32) -> AnisoOut<T> {
+    let mut s = *sel;
+    if s.lod.level + 1 >= levels {
+        s.lod.level = levels - 1;
+        s.lod.frac = T::default();
+    }
+    s
+}
+
+/// The latitude-longitude coordinates of a direction (any length).
+pub fn dir_to_uv_f64(r: [f64; 3]) -> [f64; 2] {
+    let rho = r[0].hypot(r[2]);
+    let u = 0.5 + r[0].atan2(-r[2]) / std::f64::consts::TAU;
+    let v = rho.atan2(r[1]) / std::f64::consts::PI;
+    [u.rem_euclid(1.0), v]
+}
+
+/// One fragment's input to the lookup: the reflected direction r (unit), its derivatives a, b
+/// with respect to the bump vector components, and the fetched bump covariance K.
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
+pub struct EnvIn<T> {
+    pub r: [T; 3],
+    pub a: [T; 3],
+    pub b: [T; 3],
+    pub k: Cov<T>,
+}
+
+/// The built environment unit.
+#[derive(Clone, Debug)]
+pub struct EnvUnit {
+    pub cordic: Cordic,
+    vector: Format,
+    tangent: Format,
+    cov: Format,
+    footprint: Format,
+    uv: Format,
+    deriv: Format,
+    inv_two_pi: i64,
+}
+
+/// a − b modulo one turn, in [−½, ½) turns (raw at `frac`).
+#[inline]
+fn wrap_diff(a: i64, b: i64, frac: u32) -> i64 {
+    let full = 1i64 << frac;
+    let d = (a - b).rem_euclid(full);
+    if d >= full / 2 {
+        d - full
+    } else {
+        d
+    }
+}
+
+impl EnvUnit {
+    pub fn new(cfg: &ModelConfig) -> Result<Self, String> {
+        let e: &EffectsConfig = &cfg.effects;
+        Ok(EnvUnit {
+            cordic: Cordic::new(e.cordic)?,
+            vector: e.vector,
+            tangent: e.tangent,
+            cov: e.roughness.cov,
+            footprint: e.footprint,
+            uv: cfg.interp.uv,
+            deriv: cfg.interp.deriv,
+            inv_two_pi: inv_two_pi_raw(INV_TWO_PI_FRAC),
+        })
+    }
+
+    /// (u, v) in turns-based raw units at the CORDIC angle width: u in [0, 1), v in [0, 1].
+    fn angles(&self, r: IVec3) -> (i64, i64) {
+        let a = self.cordic.cfg.angle_frac_bits;
+        let phi = self.cordic.atan2_turns(r[0] as i128, -(r[2] as i128));
+        let u = phi + (1i64 << (a - 1));
+        let rho2 = (r[0] as i128 * r[0] as i128 + r[2] as i128 * r[2] as i128) as u128;
+        let rho = isqrt(rho2) as i128;
+        // θ lies in [0, ½] turn (ρ ≥ 0); the unit's range [−½, ½) returns ½ as −½.
+        let theta = self.cordic.atan2_turns(rho, r[1] as i128);
+        let theta = if theta < -(1i64 << (a - 2)) {
+            theta + (1i64 << a)
+        } else {
+            theta.max(0)
+        };
+        (u, 2 * theta)
+    }
+
+    /// The lookup coordinates and footprint of the quad's four fragments (fixed point).
+    pub fn quad_fixed(&self, frags: &[EnvIn<i64>; 4], sat: &mut Saturations) -> [FragmentUv<i64>; 4] {
+        let a = self.cordic.cfg.angle_frac_bits;
+        let uv: [(i64, i64); 4] = frags.map(|f| self.angles(f.r));
+        let mut out = [FragmentUv::default(); 4];
+        for (k, f) in frags.iter().enumerate() {
+            let row = k & 2;
+            let col = k & 1;
+            let d_x = [
+                wrap_diff(uv[row + 1].0, uv[row].0, a),
+                uv[row + 1].1 - uv[row].1,
+            ];
+            let d_y = [wrap_diff(uv[2 + col].0, uv[col].0, a), uv[2 + col].1 - uv[col].1];
+            out[k] = self.fragment_fixed(f, uv[k], d_x, d_y, sat);
+        }
+        out
+    }
+
+    fn fragment_fixed(
+        &self,
+        f: &EnvIn<i64>,
+        uv: (i64, i64),
+        d_x: [i64; 2],
+        d_y: [i64; 2],
+        sat: &mut Saturations,
+    ) -> FragmentUv<i64> {
+        let a = self.cordic.cfg.angle_frac_bits;
+        let fv = self.vector.frac_bits as i64;
+        let ft = self.tangent.frac_bits as i64;
+        let fk = self.cov.frac_bits as i64;
+        let ff = self.footprint.frac_bits as i64;
+        let fc = INV_TWO_PI_FRAC as i64;
+        let fp = &self.footprint;
+        let r = f.r;
+        // The Jacobian M = ∂(u, v)/∂f at the footprint format.
+        let rho2 = r[0] as i128 * r[0] as i128 + r[2] as i128 * r[2] as i128; // frac 2·fv
+        let rho = isqrt(rho2 as u128) as i128; // frac fv
+        let c = self.inv_two_pi as i128;
+        let slot = Signal::EnvFootprint;
+        let ratio = |num: i128, den: i128, shift: i64, sat: &mut Saturations| -> i64 {
+            // num·2^shift / den at the footprint format, saturating (den = 0 at a pole).
+            if den == 0 {
+                return fp.fit(if num < 0 { i128::MIN } else if num > 0 { i128::MAX } else { 0 }, sat.slot(slot));
+            }
+            let (n, d) = if shift >= 0 { (shl_sat(num, shift), den) } else { (num, shl_sat(den, -shift)) };
+            fp.fit(div_round(n, d, fp.rounding), sat.slot(slot))
+        };
+        let column = |t: IVec3, sat: &mut Saturations| -> [i64; 2] {
+            let nu = -(r[2] as i128) * t[0] as i128 + r[0] as i128 * t[2] as i128; // fv + ft
+            // du = nu·c/ρ²: frac (fv + ft + fc) − 2·fv → shift to ff.
+            let du = ratio(nu * c, rho2, ff - (ft + fc - fv), sat);
+            // dv = −t_y·2c/ρ: frac (ft + fc) − fv.
+            let dv = ratio(-(t[1] as i128) * 2 * c, rho, ff - (ft + fc - fv), sat);
+            [du, dv]
+        };
+        let m0 = column(f.a, sat); // ∂(u, v)/∂f_u
+        let m1 = column(f.b, sat); // ∂(u, v)/∂f_v
+        // MK (2×2) at ff, one rounding per entry; then C = (MK)·Mᵀ at ff.
+        let k = [[f.k.k11 as i128, f.k.k12 as i128], [f.k.k12 as i128, f.k.k22 as i128]];
+        let m = [[m0[0] as i128, m1[0] as i128], [m0[1] as i128, m1[1] as i128]];
+        let mut mk = [[0i64; 2]; 2];
+        for i in 0..2 {
+            for j in 0..2 {
+                mk[i][j] = fp.requantize(m[i][0] * k[0][j] + m[i][1] * k[1][j], (ff + fk) as u32, sat.slot(slot));
+            }
+        }
+        let cij = |i: usize, j: usize, sat: &mut Saturations| -> i128 {
+            fp.requantize(
+                mk[i][0] as i128 * m[j][0] + mk[i][1] as i128 * m[j][1],
+                (2 * ff) as u32,
+                sat.slot(slot),
+            ) as i128
+        };
+        let (c11, c12, c22) = (cij(0, 0, sat), cij(0, 1, sat), cij(1, 1, sat));
+        // Σ = dX·dXᵀ + dY·dYᵀ + 12·C at ff (the pixel part from angle units at frac a).
+        let px = |p: i64, q: i64| p as i128 * q as i128;
+        let pix = |p: i128, sat: &mut Saturations| fp.requantize(p, 2 * a, sat.slot(slot)) as i128;
+        let s11 = pix(px(d_x[0], d_x[0]) + px(d_y[0], d_y[0]), sat) + 12 * c11;
+        let s12 = pix(px(d_x[0], d_x[1]) + px(d_y[0], d_y[1]), sat) + 12 * c12;
+        let s22 = pix(px(d_x[1], d_x[1]) + px(d_y[1], d_y[1]), sat) + 12 * c22;
+        let s11 = fp.fit(s11, sat.slot(slot)) as i128;
+        let s12 = fp.fit(s12, sat.slot(slot)) as i128;
+        let s22 = fp.fit(s22, sat.slot(slot)) as i128;
+        let (major, minor) = self.axes_fixed(s11, s12, s22, sat);
+        let to_uv = |x: i64, sat: &mut Saturations| {
+            self.uv.requantize(x as i128, a as u32, sat.slot(Signal::EnvAngle))
+        };
+        FragmentUv {
+            u: to_uv(uv.0, sat),
+            v: to_uv(uv.1, sat),
+            dudx: major[0],
+            dvdx: major[1],
+            dudy: minor[0],
+            dvdy: minor[1],
+        }
+    }
+
+    /// Eigen-axes of Σ = [[s11, s12], [s12, s22]] (at the footprint format) as derivative vectors
+    /// at the deriv format: √λ1 along ê1 and √λ2 along ê1⊥. λ2 = det/λ1 avoids cancellation.
+    fn axes_fixed(&self, s11: i128, s12: i128, s22: i128, sat: &mut Saturations) -> ([i64; 2], [i64; 2]) {
+        let ff = self.footprint.frac_bits as i64;
+        let fd = self.deriv.frac_bits as i64;
+        let dm = s11 - s22;
+        let h2 = isqrt((dm * dm) as u128 + 4 * (s12 * s12) as u128) as i128; // 2·hypot, frac ff
+        let l1x2 = (s11 + s22 + h2).max(0); // 2·λ1 at ff
+        let det = (s11 * s22 - s12 * s12).max(0); // frac 2·ff
+        // Eigenvector of λ1: (λ1 − s22, s12) or (s12, λ1 − s11), the better conditioned one.
+        let v = if s11 >= s22 {
+            [l1x2 - 2 * s22, 2 * s12]
+        } else {
+            [2 * s12, l1x2 - 2 * s11]
+        };
+        let v = if v == [0, 0] { [1, 0] } else { v };
+        let big = v[0].unsigned_abs().max(v[1].unsigned_abs());
+        let drop = (128 - big.leading_zeros()).saturating_sub(30);
+        let v = v.map(|x| x >> drop);
+        let len2 = (v[0] * v[0] + v[1] * v[1]) as u128;
+        let slot = Signal::EnvFootprint;
+        let comp = |lam: u128, lam_frac: i64, x: i128, sat: &mut Saturations| -> i64 {
+            // sign(x)·√(λ·x²/|v|²) at fd, λ = lam·2^−lam_frac.
+            let num = lam.saturating_mul((x * x) as u128);
+            let (n, d) = scaled_ratio(num, len2.max(1), 2 * fd - lam_frac);
+            let m = self.deriv.fit(sqrt_ratio(n, d, self.deriv.rounding) as i128, sat.slot(slot));
+            if x < 0 {
+                -m
+            } else {
+                m
+            }
+        };
+        let major = [
+            comp(l1x2 as u128, ff + 1, v[0], sat),
+            comp(l1x2 as u128, ff + 1, v[1], sat),
+        ];
+        // λ2 = det/λ1 = 2·det/(2λ1) at ff.
+        let l2 = if l1x2 == 0 { 0 } else { div_round(2 * det, l1x2, self.footprint.rounding).max(0) };
+        let minor = [comp(l2 as u128, ff, -v[1], sat), comp(l2 as u128, ff, v[0], sat)];
+        (major, minor)
+    }
+
+    /// The float twin of [`quad_fixed`](Self::quad_fixed).
+    pub fn quad_f64(&self, frags: &[EnvIn<f64>; 4]) -> [FragmentUv<f64>; 4] {
+        let uv: [[f64; 2]; 4] = frags.map(|f| dir_to_uv_f64(f.r));
+        let wrap = |d: f64| d - (d + 0.5).floor();
+        let mut out = [FragmentUv::default(); 4];
+        for (k, f) in frags.iter().enumerate() {
+            let (row, col) = (k & 2, k & 1);
+            let d_x = [wrap(uv[row + 1][0] - uv[row][0]), uv[row + 1][1] - uv[row][1]];
+            let d_y = [wrap(uv[2 + col][0] - uv[col][0]), uv[2 + col][1] - uv[col][1]];
+            out[k] = fragment_f64(f, uv[k], d_x, d_y);
+        }
+        out
+    }
+}
+
+/// The float footprint of one fragment (see the module comment).
+pub fn fragment_f64(f: &EnvIn<f64>, uv: [f64; 2], d_x: [f64; 2], d_y: [f64; 2]) -> FragmentUv<f64> {
+    let r = f.r;
+    let rho2 = (r[0] * r[0] + r[2] * r[2]).max(2f64.powi(-60));
+    let rho = rho2.sqrt();
+    let c = 1.0 / std::f64::consts::TAU;
+    let column = |t: [f64; 3]| [(-r[2] * t[0] + r[0] * t[2]) * c / rho2, -t[1] * 2.0 * c / rho];
+    let m0 = column(f.a);
+    let m1 = column(f.b);
+    let m = [[m0[0], m1[0]], [m0[1], m1[1]]];
+    let k = [[f.k.k11, f.k.k12], [f.k.k12, f.k.k22]];
+    let mut mk = [[0.0; 2]; 2];
+    for i in 0..2 {
+        for j in 0..2 {
+            mk[i][j] = m[i][0] * k[0][j] + m[i][1] * k[1][j];
+        }
+    }
+    let cij = |i: usize, j: usize| mk[i][0] * m[j][0] + mk[i][1] * m[j][1];
+    let s11 = d_x[0] * d_x[0] + d_y[0] * d_y[0] + 12.0 * cij(0, 0);
+    let s12 = d_x[0] * d_x[1] + d_y[0] * d_y[1] + 12.0 * cij(0, 1);
+    let s22 = d_x[1] * d_x[1] + d_y[1] * d_y[1] + 12.0 * cij(1, 1);
+    let (major, minor) = axes_f64(s11, s12, s22);
+    FragmentUv {
+        u: uv[0],
+        v: uv[1],
+        dudx: major[0],
+        dvdx: major[1],
+        dudy: minor[0],
+        dvdy: minor[1],
+    }
+}
+
+/// The float twin of `EnvUnit::axes_fixed`.
+pub fn axes_f64(s11: f64, s12: f64, s22: f64) -> ([f64; 2], [f64; 2]) {
+    let h2 = (s11 - s22).hypot(2.0 * s12);
+    let l1x2 = (s11 + s22 + h2).max(0.0);
+    let det = (s11 * s22 - s12 * s12).max(0.0);
+    let v = if s11 >= s22 {
+        [l1x2 - 2.0 * s22, 2.0 * s12]
+    } else {
+        [2.0 * s12, l1x2 - 2.0 * s11]
+    };
+    let v = if v == [0.0, 0.0] { [1.0, 0.0] } else { v };
+    let len = v[0].hypot(v[1]);
+    let l1 = 0.5 * l1x2;
+    let l2 = if l1x2 > 0.0 { 2.0 * det / l1x2 } else { 0.0 };
+    let (s1, s2) = (l1.sqrt() / len, l2.sqrt() / len);
+    ([v[0] * s1, v[1] * s1], [-v[1] * s2, v[0] * s2])
+}
+
+/// Convert a float-twin direction to the fixed vector format (for tests and the compare).
+pub fn vec_to_fixed(f: &Format, v: [f64; 3]) -> IVec3 {
+    v.map(|x| crate::fixed::grid_of_f64(f, x).map_or(0, |r| crate::fixed::clamp_to_format(f, r)))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::config::preset;
+
+    fn unit(v: [f64; 3]) -> [f64; 3] {
+        let l = (v[0] * v[0] + v[1] * v[1] + v[2] * v[2]).sqrt();
+        v.map(|x| x / l)
+    }
+
+    #[test]
+    fn direction_mapping_fixed_matches_float() {
+        let cfg = preset("d3d11").unwrap();
+        let unitf = EnvUnit::new(&cfg).unwrap();
+        let vf = cfg.effects.vector;
+        let a = unitf.cordic.cfg.angle_frac_bits;
+        let tol = unitf.cordic.max_error_turns() * 2.0 + 4.0 * vf.ulp();
+        for r in [[0.3, 0.2, -0.9], [-0.7, -0.1, 0.7], [0.0, 1.0, 0.0], [0.0, -1.0, 0.0], [1e-7, 0.5, 0.8]] {
+            let r = unit(r);
+            let [u, v] = dir_to_uv_f64(r);
+            let (ui, vi) = unitf.angles(vec_to_fixed(&vf, r));
+            let (uf, vf2) = (ui as f64 / 2f64.powi(a as i32), vi as f64 / 2f64.powi(a as i32));
+            let du = (uf - u).abs().min(1.0 - (uf - u).abs());
+            assert!(du <= tol || r[0].hypot(r[2]) < 1e-6, "{r:?}: u {uf} vs {u}");
+            assert!((vf2 - v).abs() <= tol, "{r:?}: v {vf2} vs {v}");
+        }
+    }
+
+    #[test]
+    fn case_23_poles_and_seam() {
+        // Hard case 23: at the poles and across the seam the footprint stays finite, and the
+        // seam costs no spurious width.
+        let cfg = preset("d3d11").unwrap();
+        let unitf = EnvUnit::new(&cfg).unwrap();
+        let vf = cfg.effects.vector;
+        let tf = cfg.effects.tangent;
+        let k = Cov { k11: 0.01, k12: 0.0, k22: 0.01 };
+        let kf = Cov {
+            k11: crate::fixed::grid_of_f64(&cfg.effects.roughness.cov, 0.01).unwrap() as i64,
+            k12: 0,
+            k22: crate::fixed::grid_of_f64(&cfg.effects.roughness.cov, 0.01).unwrap() as i64,
+        };
+        // A quad straddling the seam (−z·… no: +z is u = 0 ≡ 1): r ≈ +z with small ±x.
+        let seam = [[-0.001, 0.1, 1.0], [0.001, 0.1, 1.0], [-0.001, 0.102, 1.0], [0.001, 0.102, 1.0]];
+        // A quad at the zenith.
+        let pole = [[1e-9, 1.0, 0.0], [2e-3, 1.0, 0.0], [0.0, 1.0, 2e-3], [2e-3, 1.0, 2e-3]];
+        for quad in [seam, pole] {
+            let ins: [EnvIn<f64>; 4] = quad.map(|r| EnvIn {
+                r: unit(r),
+                a: [0.5, 0.0, 0.1],
+                b: [0.0, 0.3, 0.2],
+                k,
+            });
+            let fl = unitf.quad_f64(&ins);
+            let mut sat = Saturations::default();
+            let fx = unitf.quad_fixed(
+                &ins.map(|e| EnvIn {
+                    r: vec_to_fixed(&vf, e.r),
+                    a: vec_to_fixed(&tf, e.a),
+                    b: vec_to_fixed(&tf, e.b),
+                    k: kf,
+                }),
+                &mut sat,
+            );
+            for (f, x) in fl.iter().zip(&fx) {
+                for d in [f.u, f.v, f.dudx, f.dvdx, f.dudy, f.dvdy] {
+                    assert!(d.is_finite());
+                }
+                assert!((0.0..1.0).contains(&f.u) && (0.0..=1.0).contains(&f.v));
+                let _ = x;
+            }
+            if quad == seam {
+                // Pixel spread across the seam is 0.002/2π turns, not ~1.
+                for f in &fl {
+                    assert!(f.dudx.hypot(f.dvdx) < 0.05, "{f:?}");
+                }
+                for x in &fx {
+                    assert!(cfg.interp.deriv.to_f64(x.dudx).abs() < 0.05, "{x:?}");
+                }
+            }
+        }
+    }
+
+    #[test]
+    fn axes_reproduce_the_covariance() {
+        for (a, b, c) in [(4.0, 1.0, 2.0), (1.0, 0.0, 1.0), (0.0, 0.0, 0.0), (1e-6, 3e-7, 9e-6), (2.0, -1.9, 2.0)] {
+            let (m, n) = axes_f64(a, b, c);
+            let s11 = m[0] * m[0] + n[0] * n[0];
+            let s12 = m[0] * m[1] + n[0] * n[1];
+            let s22 = m[1] * m[1] + n[1] * n[1];
+            let scale = a + c + 1e-30;
+            assert!((s11 - a).abs() / scale < 1e-9 && (s12 - b).abs() / scale < 1e-9 && (s22 - c).abs() / scale < 1e-9);
+        }
+    }
+}

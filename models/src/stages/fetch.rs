@@ -1,0 +1,233 @@
+//! The footprint as a list of weighted texels, for maps whose texels are not colours: the bump
+//! and roughness pyramid and the environment map.
+//!
+//! A colour filter can be a tree of lerps, but a roughness texel must be blended by the law of
+//! total covariance (math.md, "The roughness pyramid"), which is not a lerp of its parts. So
+//! these maps go through the same selection (LOD or footprint assembly) and the same probe
+//! positions and texel coordinates as the colour texture, but the sampler hands out every texel
+//! with its exact integer weight w = w_s·w_t·w_λ (bilinear weights at the texel-coordinate
+//! fraction bits, the level weight at the LOD fraction bits); the map's own blend then rounds
+//! once. The weights of one fragment sum to N·2^(2·coord_frac + lod_frac) exactly.
+//!
+//! The float twin visits the same texels with real weights summing to 1.
+
+use super::aniso::{probe_multiplier, AnisoOut};
+use super::probe::ProbeUnit;
+use super::sampler::{Work, Wrap};
+use crate::config::FilterKind;
+use crate::signals::Saturations;
+
+/// Width and height of each level of a map.
+pub trait Levels {
+    fn level_size(&self, level: u32) -> (u32, u32);
+}
+
+impl ProbeUnit {
+    /// Visit every texel of the footprint `a` around (u, v) with its integer weight; returns the
+    /// total weight. Reports the reads to `work` as bilinear samples.
+    #[allow(clippy::too_many_arguments)]
+    pub fn footprint_texels<L: Levels>(
+        &self,
+        map: &L,
+        wrap: Wrap,
+        u: i64,
+        v: i64,
+        a: &AnisoOut<i64>,
+        sat: &mut Saturations,
+        work: &mut impl Work,
+        mut visit: impl FnMut(u32, u32, u32, u64),
+    ) -> u64 {
+        let n = a.probes.max(1);
+        let tf = self.sampler.cfg.texel_coord.frac_bits;
+        let lf = self.sampler.lod_frac_bits();
+        let one_t = 1u64 << tf;
+        let one_l = 1u64 << lf;
+        let levels = if a.lod.frac == 0 { 1 } else { 2 };
+        for i in 0..n {
+            let (ui, vi) = if n == 1 {
+                (u, v)
+            } else {
+                let k = probe_multiplier(self.kind, n, i);
+                (
+                    self.position(u, a.half_step[0], k, sat),
+                    self.position(v, a.half_step[1], k, sat),
+                )
+            };
+            work.probe();
+            for l in 0..levels {
+                let level = a.lod.level + l;
+                let wl = match (levels, l) {
+                    (1, _) => one_l,
+                    (_, 0) => one_l - a.lod.frac as u64,
+                    _ => a.lod.frac as u64,
+                };
+                let (w, h) = map.level_size(level);
+                let (i0, fa) = self.sampler.coord(ui, w, sat);
+                let (j0, fb) = self.sampler.coord(vi, h, sat);
+                let x = [wrap.u.apply(i0, w), wrap.u.apply(i0 + 1, w)];
+                let y = [wrap.v.apply(j0, h), wrap.v.apply(j0 + 1, h)];
+                work.bilinear(level, x, y);
+                let wx = [one_t - fa as u64, fa as u64];
+                let wy = [one_t - fb as u64, fb as u64];
+                for (jy, &yy) in y.iter().enumerate() {
+                    for (ix, &xx) in x.iter().enumerate() {
+                        let weight = wx[ix] * wy[jy] * wl;
+                        if weight != 0 {
+                            visit(level, xx, yy, weight);
+                        }
+                    }
+                }
+            }
+        }
+        n as u64 * (one_t * one_t * one_l)
+    }
+}
+
+/// The float twin of [`ProbeUnit::footprint_texels`]: the same texels, real weights summing to
+/// 1 (zero weights skipped).
+#[allow(clippy::too_many_arguments)]
+pub fn footprint_texels_f64<L: Levels>(
+    kind: FilterKind,
+    map: &L,
+    wrap: Wrap,
+    u: f64,
+    v: f64,
+    a: &AnisoOut<f64>,
+    mut visit: impl FnMut(u32, u32, u32, f64),
+) {
+    let n = a.probes.max(1);
+    let levels = if a.lod.frac == 0.0 { 1 } else { 2 };
+    for i in 0..n {
+        let k = probe_multiplier(kind, n, i) as f64;
+        let (ui, vi) = if n == 1 {
+            (u, v)
+        } else {
+            (u + a.half_step[0] * k, v + a.half_step[1] * k)
+        };
+        for l in 0..levels {
+            let level = a.lod.level + l;
+            let wl = match (levels, l) {
+                (1, _) => 1.0,
+                (_, 0) => 1.0 - a.lod.frac,
+                _ => a.lod.frac,
+            };
+            let (w, h) = map.level_size(level);
+            let s = ui * w as f64 - 0.5;
+            let t = vi * h as f64 - 0.5;
+            let (i0, j0) = (s.floor(), t.floor());
+            let (fa, fb) = (s - i0, t - j0);
+            let (i0, j0) = (i0 as i64, j0 as i64);
+            let x = [wrap.u.apply(i0, w), wrap.u.apply(i0 + 1, w)];
+            let y = [wrap.v.apply(j0, h), wrap.v.apply(j0 + 1, h)];
+            let wx = [1.0 - fa, fa];
+            let wy = [1.0 - fb, fb];
+            for (jy, &yy) in y.iter().enumerate() {
+                for (ix, &xx) in x.iter().enumerate() {
+                    let weight = wx[ix] * wy[jy] * wl / n as f64;
+                    if weight != 0.0 {
+                        visit(level, xx, yy, weight);
+                    }
+                }
+            }
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::config::preset;
+    use crate::fixed::grid_of_f64;
+    use crate::stages::aniso::AnisoUnit;
+    use crate::stages::interp::FragmentUv;
+    use crate::stages::lod::TexDims;
+    use crate::stages::sampler::SampleWork;
+
+    struct Pyr(u32, u32, u32);
+    impl Levels for Pyr {
+        fn level_size(&self, l: u32) -> (u32, u32) {
+            ((self.0 >> l).max(1), (self.1 >> l).max(1))
+        }
+    }
+
+    #[test]
+    fn weights_sum_exactly_and_match_the_float_twin() {
+        for kind in [FilterKind::Trilinear, FilterKind::Footprint, FilterKind::Ext] {
+            let mut cfg = preset("d3d11").unwrap();
+            cfg.filter.kind = match kind {
+                FilterKind::Trilinear => FilterKind::Footprint,
+                k => k,
+            };
+            if kind == FilterKind::Trilinear {
+                cfg.filter.max_probes = 1;
+            }
+            let aniso = AnisoUnit::new(&cfg).unwrap();
+            let probe = ProbeUnit::new(&cfg);
+            let map = Pyr(64, 32, 7);
+            let dims = TexDims {
+                width: 64,
+                height: 32,
+                levels: map.2,
+            };
+            let q = |x: f64, f: &crate::fixed::Format| grid_of_f64(f, x).unwrap() as i64;
+            let ff = FragmentUv {
+                u: 0.3137,
+                v: 0.61,
+                dudx: 0.21,
+                dvdx: 0.013,
+                dudy: -0.002,
+                dvdy: 0.011,
+            };
+            let fi = FragmentUv {
+                u: q(ff.u, &cfg.interp.uv),
+                v: q(ff.v, &cfg.interp.uv),
+                dudx: q(ff.dudx, &cfg.interp.deriv),
+                dvdx: q(ff.dvdx, &cfg.interp.deriv),
+                dudy: q(ff.dudy, &cfg.interp.deriv),
+                dvdy: q(ff.dvdy, &cfg.interp.deriv),
+            };
+            let mut sat = Saturations::default();
+            let sel = aniso.run_fixed(&fi, dims, &mut sat);
+            let mut work = SampleWork::default();
+            let mut sum = 0u64;
+            let mut fixed = std::collections::BTreeMap::new();
+            let total = probe.footprint_texels(
+                &map,
+                Wrap::default(),
+                fi.u,
+                fi.v,
+                &sel,
+                &mut sat,
+                &mut work,
+                |l, x, y, w| {
+                    sum += w;
+                    *fixed.entry((l, x, y)).or_insert(0.0) += w as f64;
+                },
+            );
+            assert_eq!(sum, total);
+            assert_eq!(work.probes, sel.probes as u64);
+            let fsel = aniso.to_f64(&sel);
+            let mut float = std::collections::BTreeMap::new();
+            let mut fsum = 0.0;
+            footprint_texels_f64(
+                probe.kind,
+                &map,
+                Wrap::default(),
+                ff.u,
+                ff.v,
+                &fsel,
+                |l, x, y, w| {
+                    fsum += w;
+                    *float.entry((l, x, y)).or_insert(0.0) += w;
+                },
+            );
+            assert!((fsum - 1.0).abs() < 1e-12);
+            // The same texels, with weights within the coordinate rounding.
+            for (key, w) in &fixed {
+                let f = float.get(key).copied().unwrap_or(0.0);
+                assert!((w / total as f64 - f).abs() < 0.02, "{kind:?} {key:?}");
+            }
+            assert_eq!(sat.total(), 0);
+        }
+    }
+}
