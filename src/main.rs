@@ -291,7 +291,7 @@ fn run(cli: Cli) -> Result<ExitCode> {
             let (frame, mut s) = replay::replay_mode(&job, &model, mode)?;
             if let Some(t) = truth {
                 let t = replay::load_truth(&t, frame.width, frame.height)?;
-                s.quality = Some(replay::frame_quality(&frame, &t));
+                replay::measure_quality(&mut s, &frame, &t);
             }
             texsim::images::write_png(&output, &frame)?;
             if let Some(p) = stats {

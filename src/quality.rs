@@ -78,6 +78,78 @@ pub fn quality(width: u32, img: &[[u8; 4]], truth: &[[f64; 4]], covered: &[bool]
     }
 }
 
+/// Linear-radiance quality of a shaded image (radiance · 255 per channel, unclamped) against
+/// the truth, over the whole frame and over the far half of the surface (the half of the rows
+/// with geometry nearest the horizon). PSNR takes radiance 1.0 (255) as its peak; the energy
+/// ratio is Σ radiance / Σ truth radiance over the far half (1 = the reflection's energy kept).
+#[derive(Clone, Debug, Default, PartialEq, Serialize)]
+pub struct RadianceReport {
+    pub whole: Quality,
+    pub far_half: Quality,
+    pub far_rows: [u32; 2],
+    pub far_energy_ratio: f64,
+}
+
+fn measure_f64(img: &[[f64; 4]], truth: &[[f64; 4]], keep: impl Fn(usize) -> bool) -> (Quality, f64) {
+    let mut n = 0u64;
+    let (mut se, mut ae, mut max) = (0.0, 0.0, 0.0f64);
+    let (mut e_img, mut e_truth) = (0.0, 0.0);
+    for (i, (a, t)) in img.iter().zip(truth).enumerate() {
+        if !keep(i) {
+            continue;
+        }
+        n += 1;
+        for c in 0..3 {
+            let d = a[c] - t[c];
+            se += d * d;
+            ae += d.abs();
+            max = max.max(d.abs());
+            e_img += a[c];
+            e_truth += t[c];
+        }
+    }
+    let count = (3 * n).max(1) as f64;
+    let mse = se / count;
+    let q = Quality {
+        pixels: n,
+        psnr_db: if mse > 0.0 {
+            10.0 * (255.0 * 255.0 / mse).log10()
+        } else {
+            f64::INFINITY
+        },
+        mean_abs_error: ae / count,
+        max_abs_error: max,
+    };
+    (q, if e_truth > 0.0 { e_img / e_truth } else { f64::NAN })
+}
+
+/// See [`RadianceReport`]. `covered` marks the pixels with geometry.
+pub fn radiance_quality(
+    width: u32,
+    img: &[[f64; 4]],
+    truth: &[[f64; 4]],
+    covered: &[bool],
+) -> RadianceReport {
+    let w = width as usize;
+    let rows: Vec<u32> = (0..img.len() / w)
+        .filter(|&y| covered[y * w..(y + 1) * w].iter().any(|&c| c))
+        .map(|y| y as u32)
+        .collect();
+    let half = rows.len().div_ceil(2);
+    let (lo, hi) = if half > 0 { (rows[0], rows[half - 1]) } else { (0, 0) };
+    let (whole, _) = measure_f64(img, truth, |i| covered[i]);
+    let (far_half, ratio) = measure_f64(img, truth, |i| {
+        let y = (i / w) as u32;
+        half > 0 && covered[i] && y >= lo && y <= hi
+    });
+    RadianceReport {
+        whole,
+        far_half,
+        far_rows: [lo, hi],
+        far_energy_ratio: ratio,
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -93,5 +165,21 @@ mod tests {
         // 4 rows covered: the band is ⌈0.6⌉ = 1 row.
         assert_eq!(q.band_rows, [0, 0]);
         assert_eq!(q.horizon_band.pixels, 4);
+    }
+
+    #[test]
+    fn radiance_far_half_and_energy() {
+        // 4 rows of 2 pixels; rows 0 and 1 are the far half. The image is 10% too bright there.
+        let truth = vec![[100.0, 100.0, 100.0, 255.0]; 8];
+        let mut img = truth.clone();
+        for p in &mut img[..4] {
+            *p = [110.0, 110.0, 110.0, 255.0];
+        }
+        let r = radiance_quality(2, &img, &truth, &[true; 8]);
+        assert_eq!(r.far_rows, [0, 1]);
+        assert_eq!(r.far_half.pixels, 4);
+        assert!((r.far_energy_ratio - 1.1).abs() < 1e-12);
+        assert!((r.far_half.psnr_db - 10.0 * (255.0f64 * 255.0 / 100.0).log10()).abs() < 1e-9);
+        assert!((r.whole.psnr_db - r.far_half.psnr_db - 10.0 * 2f64.log10()).abs() < 1e-9);
     }
 }

@@ -7,7 +7,7 @@ use anyhow::{bail, Context, Result};
 use texsim_models::config::{preset, FilterKind, ModelConfig, PRESETS};
 use texsim_models::stages::sampler::Wrap;
 use texsim_models::stages::setup::SetupInput;
-use texsim_pipeline::{MaterialIn, PrimitiveIn, QuadIn, SceneData, Sink};
+use texsim_pipeline::{EnvSource, MaterialIn, PrimitiveIn, QuadIn, SceneData, ShadingIn, Sink};
 
 use crate::trace::{open_trace, TraceChunk, TraceHeader};
 
@@ -53,31 +53,10 @@ pub fn with_filter(
     Ok(model)
 }
 
-/// Refuse traces that use effects this build does not simulate yet, naming them.
-fn check_effects(header: &TraceHeader) -> Result<()> {
-    let e = &header.effects;
-    let missing: Vec<&str> = [
-        (e.bump, "bump"),
-        (e.roughness, "roughness"),
-        (e.environment, "environment"),
-    ]
-    .iter()
-    .filter(|(used, _)| *used)
-    .map(|(_, n)| *n)
-    .collect();
-    if !missing.is_empty() {
-        bail!(
-            "the trace uses effects that are not simulated yet: {}",
-            missing.join(", ")
-        );
-    }
-    Ok(())
-}
 
 /// Recreate the textures a trace names (paths relative to the trace's directory) and check
 /// their content hashes, then assemble the pipeline's scene data.
 pub fn scene_data(header: &TraceHeader, trace_dir: &Path) -> Result<SceneData> {
-    check_effects(header)?;
     let mut textures = Vec::with_capacity(header.textures.len());
     for (i, t) in header.textures.iter().enumerate() {
         let tex = t
@@ -107,14 +86,57 @@ pub fn scene_data(header: &TraceHeader, trace_dir: &Path) -> Result<SceneData> {
                 u: m.wrap_u,
                 v: m.wrap_v,
             },
+            shading: m.shading.map(|s| ShadingIn {
+                bump: s.bump.map(|b| b as usize),
+                bump_wrap: Wrap {
+                    u: s.bump_wrap_u,
+                    v: s.bump_wrap_v,
+                },
+                frame: s.frame,
+                main_direction: s.main_direction,
+                lighting: s.lighting,
+            }),
         })
         .collect();
+    let bump_fields = header
+        .bump_maps
+        .iter()
+        .map(|b| {
+            crate::scene::bump_field(&textures[b.texture as usize], b.kind, b.strength)
+                .with_context(|| format!("bump map `{}` of the trace", b.name))
+        })
+        .collect::<Result<Vec<_>>>()?;
+    let environment = match &header.environment {
+        Some(e) => {
+            let (w, h, rgb) = e
+                .source
+                .load(trace_dir)
+                .context("the environment map of the trace")?;
+            let hash = crate::scene::env_hash(w, h, &rgb);
+            if hash != e.content_hash || w != e.width || h != e.height {
+                bail!(
+                    "the environment map is stale: it is now {w}x{h} with hash {hash:016x}, but the trace was recorded with {}x{} and hash {:016x}; re-record the trace",
+                    e.width,
+                    e.height,
+                    e.content_hash
+                );
+            }
+            Some(EnvSource {
+                width: w,
+                height: h,
+                rgb,
+            })
+        }
+        None => None,
+    };
     let data = SceneData {
         width: header.width,
         height: header.height,
         background: header.background,
         textures,
         materials,
+        bump_fields,
+        environment,
     };
     data.validate()?;
     Ok(data)
@@ -148,6 +170,7 @@ impl TraceJob {
             .with_context(|| format!("cannot read trace {}", self.path.display()))?;
         let ctx = || format!("trace {}", self.path.display());
         let mut prim = PrimitiveIn::default();
+        let shading = self.header.effects.shading;
         let mut quads = Vec::new();
         while let Some(chunk) = reader.next_chunk().with_context(ctx)? {
             match chunk {
@@ -158,6 +181,7 @@ impl TraceJob {
                             clip: p.vertices.map(|v| v.clip),
                             uv: p.vertices.map(|v| v.uv),
                         };
+                        prim.geom = shading.then(|| p.vertices.map(|v| v.geom));
                         sink.primitive(&prim).with_context(ctx)?;
                     }
                 }

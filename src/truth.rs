@@ -14,8 +14,15 @@
 //! integrated too. Each sample sits in its own grid cell, jittered by a hash of (pixel, sample):
 //! the output is the same on every run and for every thread count.
 
+use anyhow::{Context, Result};
 use glam::{DVec2, DVec3};
 use rayon::prelude::*;
+use texsim_models::config::EffectsConfig;
+use texsim_models::stages::bump::{BumpMap, RoughnessMode};
+use texsim_models::stages::envmap::EnvMap;
+use texsim_models::stages::frame::{FrameUnit, PrimGeom};
+use texsim_models::stages::sampler::Wrap;
+use texsim_models::stages::shade::{radiance_f64, surface_f64};
 use texsim_models::texture::{bilinear_f64, Texture};
 
 use crate::scene::camera::CameraFrame;
@@ -74,6 +81,10 @@ pub struct Hit {
     pub t: f64,
     /// Perspective-exact texture coordinates.
     pub uv: DVec2,
+    /// Barycentric coordinates of the hit (weights of vertices 1 and 2).
+    pub bary: DVec2,
+    /// World-space hit point.
+    pub point: DVec3,
     /// Length in level-0 texels of ∂(u,v)/∂x and ∂(u,v)/∂y (screen pixels).
     pub extent_texels: DVec2,
 }
@@ -131,7 +142,16 @@ impl<'a> RayCaster<'a> {
                 }
                 let g1 = e2.cross(normal) / nn;
                 let g2 = normal.cross(e1) / nn;
-                let tex = &textures[scene.materials[tri.material as usize].texture as usize];
+                let mat = &scene.materials[tri.material as usize];
+                let tex = &textures[mat.texture as usize];
+                // Shaded materials vary with the bump map's texels too: count the finer.
+                let bump = mat
+                    .shading
+                    .and_then(|s| s.bump)
+                    .map(|b| &textures[scene.bump_maps[b as usize].texture as usize]);
+                let (tw, th) = bump.map_or((tex.width(), tex.height()), |b| {
+                    (tex.width().max(b.width()), tex.height().max(b.height()))
+                });
                 Some(PreparedTriangle {
                     normal,
                     plane_offset: normal.dot(p0 - origin),
@@ -142,7 +162,7 @@ impl<'a> RayCaster<'a> {
                     uv0: tri.uvs[0],
                     duv1: tri.uvs[1] - tri.uvs[0],
                     duv2: tri.uvs[2] - tri.uvs[0],
-                    texels: DVec2::new(tex.width() as f64, tex.height() as f64),
+                    texels: DVec2::new(tw as f64, th as f64),
                 })
             })
             .collect();
@@ -193,13 +213,92 @@ impl<'a> RayCaster<'a> {
             triangle: i,
             t,
             uv: tri.uv0 + tri.duv1 * b1 + tri.duv2 * b2,
+            bary: DVec2::new(b1, b2),
+            point: s.camera.position + d * t,
             extent_texels: DVec2::new(extent(self.ddx), extent(self.ddy)),
         })
     }
 }
 
-/// Render the ground truth. `textures` = `scene.load_textures()`.
-pub fn render_truth(scene: &Scene, textures: &[Texture], opts: &TruthOptions) -> TruthImage {
+/// What the truth needs of a shaded scene: the finest bump level and the environment's level 0.
+pub struct TruthShading {
+    bumps: Vec<BumpMap>,
+    env: Option<EnvMap>,
+    pole_threshold: f64,
+}
+
+impl TruthShading {
+    pub fn new(scene: &Scene, textures: &[Texture]) -> Result<Option<TruthShading>> {
+        if scene.materials.iter().all(|m| m.shading.is_none()) {
+            return Ok(None);
+        }
+        let cfg = EffectsConfig::default();
+        let bumps = scene
+            .load_bump_fields(textures)?
+            .iter()
+            .map(|b| {
+                BumpMap::new(b.width, b.height, &b.f, RoughnessMode::Off, &cfg.roughness)
+                    .map_err(anyhow::Error::msg)
+            })
+            .collect::<Result<Vec<_>>>()?;
+        let env = match scene.load_environment()? {
+            Some(e) => Some(
+                EnvMap::new(e.width, e.height, &e.rgb, &cfg.env_texel)
+                    .map_err(anyhow::Error::msg)
+                    .context("environment")?,
+            ),
+            None => None,
+        };
+        let pole_threshold =
+            cfg.pole_threshold_raw as f64 * (-2.0 * cfg.vector.frac_bits as f64).exp2();
+        Ok(Some(TruthShading {
+            bumps,
+            env,
+            pole_threshold,
+        }))
+    }
+
+    /// Radiance · 255 of one sample: the float twin's frame, the finest bump level (bilinear),
+    /// the exact reflection and a bilinear lookup of the environment's level 0.
+    fn shade(&self, scene: &Scene, hit: &Hit, color: [f64; 4]) -> [f64; 4] {
+        let tri = &scene.triangles[hit.triangle];
+        let m = &scene.materials[tri.material as usize];
+        let Some(sh) = m.shading else { return color };
+        let eye = scene.camera.position;
+        let mut g = PrimGeom::<f64>::default();
+        for k in 0..3 {
+            g.normal[k] = tri.normals[k].to_array();
+            g.to_eye[k] = (eye - tri.positions[k]).to_array();
+            let split = |t: DVec3| (t.normalize_or_zero().to_array(), t.length());
+            (g.dir_u[k], g.len_u[k]) = split(tri.tangents[k][0]);
+            (g.dir_v[k], g.len_v[k]) = split(tri.tangents[k][1]);
+        }
+        // The exact eye vector at the hit (interpolating to_eye is exact too).
+        let main = sh.main_direction.map(|x| x as f64);
+        let mut frame = FrameUnit::run_f64(sh.frame, main, &g, hit.bary.x, hit.bary.y, self.pole_threshold);
+        frame.view = (eye - hit.point).normalize_or_zero().to_array();
+        let f = match sh.bump {
+            Some(b) => self.bumps[b as usize].finest_f64(
+                Wrap {
+                    u: sh.bump_wrap_u,
+                    v: sh.bump_wrap_v,
+                },
+                hit.uv.x,
+                hit.uv.y,
+            ),
+            None => [0.0; 2],
+        };
+        let surface = surface_f64(&frame, f);
+        let env = self.env.as_ref().map_or([0.0; 3], |e| e.finest_f64(surface.r));
+        let l = radiance_f64(&surface, &sh.lighting, &color, &env);
+        [l[0] * 255.0, l[1] * 255.0, l[2] * 255.0, 255.0]
+    }
+}
+
+/// Render the ground truth. `textures` = `scene.load_textures()`. Shaded materials give
+/// radiance · 255 (linear), plain ones their texel colour.
+pub fn render_truth(scene: &Scene, textures: &[Texture], opts: &TruthOptions) -> Result<TruthImage> {
+    let shading = TruthShading::new(scene, textures)?;
     let caster = RayCaster::new(scene, textures);
     let (w, h) = (scene.width, scene.height);
     let mut rgba = vec![[0.0; 4]; w as usize * h as usize];
@@ -210,7 +309,8 @@ pub fn render_truth(scene: &Scene, textures: &[Texture], opts: &TruthOptions) ->
             let mut total = 0u64;
             let mut max = 0u32;
             for (px, out) in row.iter_mut().enumerate() {
-                let (colour, n) = render_pixel(&caster, textures, opts, px as u32, py as u32);
+                let (colour, n) =
+                    render_pixel(&caster, textures, shading.as_ref(), opts, px as u32, py as u32);
                 *out = colour;
                 total += n as u64;
                 max = max.max(n);
@@ -218,13 +318,13 @@ pub fn render_truth(scene: &Scene, textures: &[Texture], opts: &TruthOptions) ->
             (total, max)
         })
         .reduce(|| (0, 0), |a, b| (a.0 + b.0, a.1.max(b.1)));
-    TruthImage {
+    Ok(TruthImage {
         width: w,
         height: h,
         rgba,
         samples_total,
         samples_max_per_pixel,
-    }
+    })
 }
 
 /// Samples per axis for pixel (px, py): from the probes' footprints, at least the edge minimum
@@ -269,6 +369,7 @@ fn sample_grid(caster: &RayCaster, opts: &TruthOptions, px: u32, py: u32) -> (u3
 fn render_pixel(
     caster: &RayCaster,
     textures: &[Texture],
+    shading: Option<&TruthShading>,
     opts: &TruthOptions,
     px: u32,
     py: u32,
@@ -286,7 +387,11 @@ fn render_pixel(
                 Some(hit) => {
                     let m = &scene.materials[scene.triangles[hit.triangle].material as usize];
                     let level = &textures[m.texture as usize].levels[0];
-                    bilinear_f64(level, hit.uv.x, hit.uv.y, m.wrap_u, m.wrap_v)
+                    let c = bilinear_f64(level, hit.uv.x, hit.uv.y, m.wrap_u, m.wrap_v);
+                    match shading {
+                        Some(sh) if m.shading.is_some() => sh.shade(scene, &hit, c),
+                        _ => c,
+                    }
                 }
                 None => background,
             };
@@ -318,13 +423,17 @@ fn splitmix64(x: u64) -> u64 {
 /// The convergence check: the truth at `opts.density` against `2·opts.density`, in 8-bit levels.
 /// Per pixel the difference is the largest over the four channels; returns its maximum and mean
 /// over the image.
-pub fn truth_convergence(scene: &Scene, textures: &[Texture], opts: &TruthOptions) -> (f64, f64) {
-    let a = render_truth(scene, textures, opts);
+pub fn truth_convergence(
+    scene: &Scene,
+    textures: &[Texture],
+    opts: &TruthOptions,
+) -> Result<(f64, f64)> {
+    let a = render_truth(scene, textures, opts)?;
     let double = TruthOptions {
         density: 2.0 * opts.density,
         ..*opts
     };
-    let b = render_truth(scene, textures, &double);
+    let b = render_truth(scene, textures, &double)?;
     let diffs: Vec<f64> = a
         .rgba
         .iter()
@@ -333,5 +442,5 @@ pub fn truth_convergence(scene: &Scene, textures: &[Texture], opts: &TruthOption
         .collect();
     let max = diffs.iter().copied().fold(0.0, f64::max);
     let mean = diffs.iter().sum::<f64>() / diffs.len() as f64;
-    (max, mean)
+    Ok((max, mean))
 }

@@ -436,7 +436,7 @@ fn constant_texture_truth_is_that_colour() {
         );
     let scene = Scene::from_toml_str(&text, Path::new(".")).unwrap();
     let textures = scene.load_textures().unwrap();
-    let img = render_truth(&scene, &textures, &TruthOptions::default());
+    let img = render_truth(&scene, &textures, &TruthOptions::default()).unwrap();
     assert!(img.rgba.iter().all(|&p| p == [10.0, 200.0, 30.0, 255.0]));
 
     // The checker plane with a constant texture: every row fully below the horizon.
@@ -450,7 +450,7 @@ fn constant_texture_truth_is_that_colour() {
         .unwrap();
     let textures = scene.load_textures().unwrap();
     assert_eq!(textures[0].levels[0].texels[0], [10, 200, 30, 255]);
-    let img = render_truth(&scene, &textures, &TruthOptions::default());
+    let img = render_truth(&scene, &textures, &TruthOptions::default()).unwrap();
     for y in 27..64 {
         for x in 0..64 {
             assert_eq!(
@@ -473,12 +473,12 @@ fn truth_is_deterministic_across_thread_counts() {
         .num_threads(1)
         .build()
         .unwrap()
-        .install(|| render_truth(&scene, &textures, &opts));
+        .install(|| render_truth(&scene, &textures, &opts).unwrap());
     let two = rayon::ThreadPoolBuilder::new()
         .num_threads(2)
         .build()
         .unwrap()
-        .install(|| render_truth(&scene, &textures, &opts));
+        .install(|| render_truth(&scene, &textures, &opts).unwrap());
     assert_eq!(one, two);
     assert!(one.samples_max_per_pixel <= 64 * 64);
     // The footprint near the horizon is huge: some pixel hits the cap on at least one axis.
@@ -494,7 +494,7 @@ fn truth_converges_on_checker_plane() {
     let scene = checker_plane().with_resolution(64, 64).unwrap();
     let textures = scene.load_textures().unwrap();
     let start = Instant::now();
-    let (max, mean) = truth_convergence(&scene, &textures, &TruthOptions::default());
+    let (max, mean) = truth_convergence(&scene, &textures, &TruthOptions::default()).unwrap();
     println!(
         "checker-plane 64x64 truth, density 1 vs 2: max {max:.3}, mean {mean:.4} 8-bit levels ({:.2?})",
         start.elapsed()
@@ -537,7 +537,7 @@ fn checker_plane_truth_full_resolution() {
             ..TruthOptions::default()
         };
         let start = Instant::now();
-        let img = render_truth(&scene, &textures, &opts);
+        let img = render_truth(&scene, &textures, &opts).unwrap();
         println!(
             "checker-plane 256x256 truth at density {density}: {:.2?}, {} samples, at most {} per pixel",
             start.elapsed(),
@@ -545,7 +545,7 @@ fn checker_plane_truth_full_resolution() {
             img.samples_max_per_pixel
         );
     }
-    let (max, mean) = truth_convergence(&scene, &textures, &TruthOptions::default());
+    let (max, mean) = truth_convergence(&scene, &textures, &TruthOptions::default()).unwrap();
     println!("checker-plane 256x256, density 1 vs 2: max {max:.3}, mean {mean:.4} 8-bit levels");
     assert!(mean < 1.0);
 }

@@ -100,6 +100,9 @@ pub struct Counters {
     pub lod: LodCounters,
     pub sampler: SamplerCounters,
     pub output: OutputCounters,
+    /// The effect stages (written only when a shaded material ran).
+    #[serde(skip_serializing_if = "crate::effects::EffectsCounters::is_empty")]
+    pub effects: crate::effects::EffectsCounters,
     /// Saturation or wrap events per signal (only non-zero ones are written).
     pub saturations: Saturations,
 }
@@ -117,6 +120,7 @@ impl std::ops::AddAssign<&Counters> for Counters {
         self.sampler.work += o.sampler.work;
         self.sampler.probe_histogram += &o.sampler.probe_histogram;
         self.output.fragments += o.output.fragments;
+        self.effects += &o.effects;
         self.saturations += &o.saturations;
     }
 }

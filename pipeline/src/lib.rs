@@ -6,6 +6,7 @@
 
 pub mod compare;
 pub mod counters;
+pub mod effects;
 pub mod frame;
 pub mod run;
 pub mod scene;
@@ -17,4 +18,6 @@ pub use run::{
     fixed_replay, float_replay, timed_replay, FixedPipeline, FloatPipeline, Replay, ReplayResult,
     Stages,
 };
-pub use scene::{MaterialIn, PrimitiveIn, QuadIn, SceneData, SceneError, Sink};
+pub use scene::{
+    BumpField, EnvSource, MaterialIn, PrimitiveIn, QuadIn, SceneData, SceneError, ShadingIn, Sink,
+};

@@ -8,10 +8,11 @@
 //! nothing.
 
 use texsim_models::config::{FilterKind, ModelConfig, OutputConfig, TimingConfig};
-use texsim_models::stages::aniso::AnisoUnit;
+use texsim_models::signals::Saturations;
+use texsim_models::stages::aniso::{AnisoOut, AnisoUnit};
 use texsim_models::stages::ewa::ewa_sample;
 use texsim_models::stages::interp::{FragmentUv, InterpUnit, QUAD_PIXELS};
-use texsim_models::stages::lod::{LodUnit, TexDims};
+use texsim_models::stages::lod::{LodOut, LodUnit, TexDims};
 use texsim_models::stages::output::{output_fixed, output_float};
 use texsim_models::stages::probe::{float_probes, ProbeUnit};
 use texsim_models::stages::sampler::{float_sample, SamplerUnit, Work, Wrap};
@@ -21,6 +22,13 @@ use texsim_models::texture::Texture;
 use rayon::prelude::*;
 
 use crate::counters::Counters;
+use crate::effects::{
+    bary_input, env_inputs, radiance_to_rgba8_f64, radiance_to_rgba8_fixed, EffectMaps,
+    EffectStages, PixelFixed, PixelFloat, ShadedPrim, Tee,
+};
+use texsim_models::stages::frame::FrameUnit;
+use texsim_models::stages::roughness::RoughTexel;
+use texsim_models::stages::shade::{radiance_f64, surface_f64};
 use crate::frame::Frame;
 use crate::scene::{PrimitiveIn, QuadIn, SceneData, SceneError, Sink};
 use crate::timing::{CycleModel, NoTiming, Timer, TimingReport};
@@ -36,6 +44,7 @@ pub struct Stages {
     pub probe: ProbeUnit,
     pub output: OutputConfig,
     pub filter: texsim_models::config::FilterConfig,
+    pub effects: EffectStages,
 }
 
 impl Stages {
@@ -49,6 +58,7 @@ impl Stages {
             probe: ProbeUnit::new(cfg),
             output: cfg.output.clone(),
             filter: cfg.filter.clone(),
+            effects: EffectStages::new(cfg)?,
         })
     }
 }
@@ -66,6 +76,15 @@ pub fn tex_dims(t: &Texture) -> TexDims {
 /// are zero-sized; the pipeline is generic over them. The fixed kernel reports its texel reads
 /// to `work` (counted in functional mode, turned into cache accesses in cycle mode).
 pub trait Filter {
+    /// The selection alone (levels, probes, step) for a map of size `dims`: the bump and
+    /// environment fetches use the colour filter's rule on their own maps.
+    fn select_fixed(
+        st: &Stages,
+        f: &FragmentUv<i64>,
+        dims: TexDims,
+        sat: &mut Saturations,
+    ) -> AnisoOut<i64>;
+    fn select_float(st: &Stages, f: &FragmentUv<f64>, dims: TexDims) -> AnisoOut<f64>;
     fn fixed<W: Work>(
         st: &Stages,
         tex: &Texture,
@@ -92,7 +111,31 @@ pub struct Anisotropic;
 /// EWA: float reference only.
 pub struct Ewa;
 
+/// A one-probe selection from a LOD.
+fn single<T: Default>(lod: LodOut<T>) -> AnisoOut<T> {
+    AnisoOut {
+        lod,
+        probes: 1,
+        half_step: [T::default(), T::default()],
+    }
+}
+
 impl Filter for Trilinear {
+    #[inline]
+    fn select_fixed(
+        st: &Stages,
+        f: &FragmentUv<i64>,
+        dims: TexDims,
+        sat: &mut Saturations,
+    ) -> AnisoOut<i64> {
+        single(st.lod.run_fixed(f, dims, sat))
+    }
+
+    #[inline]
+    fn select_float(st: &Stages, f: &FragmentUv<f64>, dims: TexDims) -> AnisoOut<f64> {
+        single(st.lod.run_float(f, dims))
+    }
+
     #[inline]
     fn fixed<W: Work>(
         st: &Stages,
@@ -128,6 +171,21 @@ impl Filter for Trilinear {
 }
 
 impl Filter for Anisotropic {
+    #[inline]
+    fn select_fixed(
+        st: &Stages,
+        f: &FragmentUv<i64>,
+        dims: TexDims,
+        sat: &mut Saturations,
+    ) -> AnisoOut<i64> {
+        st.aniso.run_fixed(f, dims, sat)
+    }
+
+    #[inline]
+    fn select_float(st: &Stages, f: &FragmentUv<f64>, dims: TexDims) -> AnisoOut<f64> {
+        st.aniso.run_float(f, dims)
+    }
+
     #[inline]
     fn fixed<W: Work>(
         st: &Stages,
@@ -165,6 +223,22 @@ impl Filter for Anisotropic {
 }
 
 impl Filter for Ewa {
+    fn select_fixed(
+        _: &Stages,
+        _: &FragmentUv<i64>,
+        _: TexDims,
+        _: &mut Saturations,
+    ) -> AnisoOut<i64> {
+        unreachable!("fixed_replay refuses EWA before any fragment")
+    }
+
+    /// EWA filters the colour texture only; bump and environment maps use trilinear selection
+    /// (an EWA over roughness texels would need the law-of-total-covariance blend with Gaussian
+    /// weights, which the reference does not model).
+    fn select_float(st: &Stages, f: &FragmentUv<f64>, dims: TexDims) -> AnisoOut<f64> {
+        single(st.lod.run_float(f, dims))
+    }
+
     fn fixed<W: Work>(
         _: &Stages,
         _: &Texture,
@@ -203,6 +277,12 @@ pub(crate) fn check_primitive(
             count: scene.materials.len(),
         });
     }
+    if scene.materials[p.material as usize].shading.is_some() && p.geom.is_none() {
+        return Err(SceneError::NoGeometry {
+            index,
+            material: p.material,
+        });
+    }
     Ok(())
 }
 
@@ -238,7 +318,8 @@ pub(crate) fn covered(scene: &SceneData, q: &QuadIn, k: usize) -> Option<(u32, u
 pub struct ReplayResult {
     pub frame: Frame,
     pub counters: Counters,
-    /// The float reference's unrounded colours (texel units), when it ran.
+    /// Unrounded colours (texel units): the float reference's always, and the fixed model's
+    /// radiance · 255 when the scene has shaded materials (the display image clamps it).
     pub color: Option<Vec<[f64; 4]>>,
     /// The cycle model's counters, in timing mode.
     pub timing: Option<TimingReport>,
@@ -300,31 +381,83 @@ pub fn float_replay<'a>(
     })
 }
 
+/// A primitive after setup.
+#[derive(Clone, Debug)]
+pub struct PrimState<T> {
+    pub planes: Planes<T>,
+    pub material: u16,
+    /// Barycentric planes and vertex geometry of a shaded material.
+    pub shaded: Option<ShadedPrim<T>>,
+}
+
+/// Timer/layout index of bump map `b` and of the environment map: after the colour textures.
+fn bump_map_id(scene: &SceneData, b: usize) -> usize {
+    scene.textures.len() + b
+}
+fn env_map_id(scene: &SceneData) -> usize {
+    scene.textures.len() + scene.bump_fields.len()
+}
+
+/// Map sizes per level, for the cycle model's layout.
+fn level_sizes<L: texsim_models::stages::fetch::Levels>(m: &L, levels: u32) -> Vec<(u32, u32)> {
+    (0..levels).map(|l| m.level_size(l)).collect()
+}
+
 /// The fixed-point texture unit, generic over its filter and its timer (functional or cycle).
 pub struct FixedPipeline<'a, F: Filter, T: Timer> {
     pub stages: &'a Stages,
     scene: &'a SceneData,
-    prims: Vec<(Planes<i64>, u16)>,
+    maps: Option<EffectMaps>,
+    prims: Vec<PrimState<i64>>,
     pub frame: Frame,
+    /// Unclamped radiance · 255 of shaded pixels (reports only), when the scene has effects.
+    radiance: Option<Vec<[f64; 4]>>,
+    scratch: Vec<(u64, RoughTexel<i64>)>,
     pub counters: Counters,
     pub timer: T,
     _filter: std::marker::PhantomData<F>,
 }
 
 impl<'a, F: Filter, T: Timer> FixedPipeline<'a, F, T> {
-    pub fn new(stages: &'a Stages, scene: &'a SceneData, timer: T) -> Result<Self, SceneError> {
+    pub fn new(stages: &'a Stages, scene: &'a SceneData, mut timer: T) -> Result<Self, SceneError> {
         scene.validate()?;
+        let mut counters = Counters::default();
+        let maps = if scene.has_effects() {
+            let m = EffectMaps::build(&stages.effects, scene)?;
+            counters.saturations += &m.build;
+            let cfg = &stages.effects.cfg;
+            let bump_bytes = cfg.roughness_mode.texel_bytes(&cfg.roughness);
+            for b in &m.bumps {
+                timer.add_map(&level_sizes(b, b.level_count()), bump_bytes);
+            }
+            if let Some(e) = &m.env {
+                timer.add_map(&level_sizes(e, e.level_count()), crate::effects::env_texel_bytes(cfg));
+            }
+            counters.effects.bump_texel_bytes = bump_bytes;
+            counters.effects.env_texel_bytes = crate::effects::env_texel_bytes(cfg);
+            Some(m)
+        } else {
+            None
+        };
+        let n = scene.width as usize * scene.height as usize;
+        let bg = scene.background.map(|c| c as f64);
         Ok(FixedPipeline {
             stages,
             scene,
+            radiance: maps.as_ref().map(|_| vec![bg; n]),
+            maps,
             prims: Vec::new(),
             frame: Frame::new(scene.width, scene.height, scene.background),
-            counters: Counters::default(),
+            scratch: Vec::new(),
+            counters,
             timer,
             _filter: std::marker::PhantomData,
         })
     }
 }
+
+/// A pixel a quad wrote: position, display colour, and the radiance of a shaded pixel.
+type PixelOut = (u32, u32, [u8; 4], Option<[i64; 3]>);
 
 /// Run one quad through interpolation, the filter and output; `write` receives each covered
 /// pixel. Shared by the sequential and the parallel paths, so both compute the same bits.
@@ -333,22 +466,28 @@ impl<'a, F: Filter, T: Timer> FixedPipeline<'a, F, T> {
 fn fixed_quad<F: Filter, T: Timer>(
     s: &Stages,
     scene: &SceneData,
-    prims: &[(Planes<i64>, u16)],
+    maps: Option<&EffectMaps>,
+    prims: &[PrimState<i64>],
     q: &QuadIn,
     c: &mut Counters,
     timer: &mut T,
-    mut write: impl FnMut(u32, u32, [u8; 4]),
+    scratch: &mut Vec<(u64, RoughTexel<i64>)>,
+    mut write: impl FnMut(PixelOut),
 ) -> Result<(), SceneError> {
     check_quad(scene, prims.len(), q)?;
-    let (planes, material) = &prims[q.primitive as usize];
-    if planes.rejected {
+    let prim = &prims[q.primitive as usize];
+    if prim.planes.rejected {
         return Ok(());
     }
     timer.quad(q.primitive);
-    let frags = s.interp.run_fixed(planes, q.x, q.y, &mut c.saturations);
+    let frags = s.interp.run_fixed(&prim.planes, q.x, q.y, &mut c.saturations);
     c.interp.quads += 1;
     c.interp.pixels += 4;
-    let mat = &scene.materials[*material as usize];
+    let mat = &scene.materials[prim.material as usize];
+    if let (Some(sp), Some(maps)) = (&prim.shaded, maps) {
+        shade_quad_fixed::<F, T>(s, scene, maps, prim, sp, q, &frags, c, timer, scratch, write);
+        return Ok(());
+    }
     let tex = &scene.textures[mat.texture];
     let dims = tex_dims(tex);
     for (k, f) in frags.iter().enumerate() {
@@ -363,39 +502,194 @@ fn fixed_quad<F: Filter, T: Timer>(
         c.sampler.fragments += 1;
         let rgba = output_fixed(&s.output, &s.sampler.cfg.color, &color, &mut c.saturations);
         c.output.fragments += 1;
-        write(x, y, rgba);
+        write((x, y, rgba, None));
     }
     Ok(())
+}
+
+fn dims_of<L: texsim_models::stages::fetch::Levels>(m: &L, levels: u32) -> TexDims {
+    let (width, height) = m.level_size(0);
+    TexDims {
+        width,
+        height,
+        levels,
+    }
+}
+
+/// The effect chain of one quad of a shaded material (fixed point); see `effects.rs`.
+#[allow(clippy::too_many_arguments)]
+fn shade_quad_fixed<F: Filter, T: Timer>(
+    s: &Stages,
+    scene: &SceneData,
+    maps: &EffectMaps,
+    prim: &PrimState<i64>,
+    sp: &ShadedPrim<i64>,
+    q: &QuadIn,
+    frags: &[FragmentUv<i64>; 4],
+    c: &mut Counters,
+    timer: &mut T,
+    scratch: &mut Vec<(u64, RoughTexel<i64>)>,
+    mut write: impl FnMut(PixelOut),
+) {
+    let e = &s.effects;
+    let mat = &scene.materials[prim.material as usize];
+    let Some(sh) = mat.shading else { return };
+    let Some(first) = (0..4).find(|&k| covered(scene, q, k).is_some()) else {
+        c.interp.helper_pixels += 4;
+        return;
+    };
+    let mfix = &maps.materials[prim.material as usize];
+    let bary = s.interp.run_fixed(&sp.bary, q.x, q.y, &mut c.saturations);
+    timer.begin_fragment(mat.texture);
+    let mut px = [PixelFixed::default(); 4];
+    for k in 0..4 {
+        let (frame, fell_back) = e.frame.run_fixed(
+            sh.frame,
+            mfix.main_direction,
+            &sp.geom,
+            bary[k].u,
+            bary[k].v,
+            &mut c.saturations,
+        );
+        c.effects.frames += 1;
+        c.effects.frame_fallbacks += fell_back as u64;
+        let bump = match sh.bump {
+            Some(b) => {
+                let map = &maps.bumps[b];
+                let sel = F::select_fixed(s, &frags[k], dims_of(map, map.level_count()), &mut c.saturations);
+                timer.texture(bump_map_id(scene, b));
+                let mut tee = Tee {
+                    inner: timer,
+                    count: &mut c.effects.bump,
+                };
+                map.fetch_fixed(
+                    &s.probe,
+                    sh.bump_wrap,
+                    frags[k].u,
+                    frags[k].v,
+                    &sel,
+                    &mut c.saturations,
+                    &mut tee,
+                    scratch,
+                )
+            }
+            None => RoughTexel::default(),
+        };
+        let surface = e.shade.surface_fixed(&frame, bump.f, &mut c.saturations);
+        px[k] = PixelFixed {
+            frame,
+            bump,
+            surface,
+        };
+    }
+    let env_uv = maps.env.as_ref().map(|_| {
+        e.env.quad_fixed(
+            &env_inputs(&px.map(|p| p.surface), px.map(|p| p.bump.k)),
+            &mut c.saturations,
+        )
+    });
+    let tex = &scene.textures[mat.texture];
+    let dims = tex_dims(tex);
+    for k in 0..4 {
+        let Some((x, y)) = covered(scene, q, k) else {
+            c.interp.helper_pixels += 1;
+            continue;
+        };
+        if k != first {
+            timer.begin_fragment(mat.texture);
+        } else {
+            timer.texture(mat.texture);
+        }
+        c.lod.fragments += 1;
+        let color = F::fixed(s, tex, mat.wrap, &frags[k], dims, c, timer);
+        c.sampler.fragments += 1;
+        let env = match (&maps.env, &env_uv) {
+            (Some(map), Some(uv)) => {
+                let sel = F::select_fixed(s, &uv[k], dims_of(map, map.level_count()), &mut c.saturations);
+                timer.texture(env_map_id(scene));
+                let mut tee = Tee {
+                    inner: timer,
+                    count: &mut c.effects.env,
+                };
+                map.fetch_fixed(&s.probe, uv[k].u, uv[k].v, &sel, &mut c.saturations, &mut tee)
+            }
+            _ => [0; 3],
+        };
+        timer.end_fragment();
+        let l = e.shade.radiance_fixed(
+            &px[k].surface,
+            &mfix.lighting,
+            &color,
+            &env,
+            &e.cfg.env_texel,
+            &mut c.saturations,
+        );
+        c.effects.fragments += 1;
+        c.output.fragments += 1;
+        write((x, y, radiance_to_rgba8_fixed(&l, &e.cfg.radiance), Some(l)));
+    }
 }
 
 /// Quads per parallel task: large enough to amortise the task, small enough to balance.
 const QUADS_PER_TASK: usize = 256;
 
+impl<F: Filter + Sync, T: Timer + Send + Sync> FixedPipeline<'_, F, T> {
+    fn put(&mut self, (x, y, rgba, l): PixelOut) {
+        self.frame.set(x, y, rgba);
+        if let (Some(buf), Some(l)) = (self.radiance.as_mut(), l) {
+            let f = &self.stages.effects.cfg.radiance;
+            let v = l.map(|c| f.to_f64(c) * 255.0);
+            buf[(y * self.scene.width + x) as usize] = [v[0], v[1], v[2], 255.0];
+        }
+    }
+}
+
 impl<F: Filter + Sync, T: Timer + Send + Sync> Sink for FixedPipeline<'_, F, T> {
     fn primitive(&mut self, p: &PrimitiveIn) -> Result<(), SceneError> {
         check_primitive(self.scene, self.prims.len(), p)?;
         self.timer.primitive();
-        let planes = self
-            .stages
-            .setup
-            .run_fixed(&p.setup, &mut self.counters.saturations);
+        let sat = &mut self.counters.saturations;
+        let planes = self.stages.setup.run_fixed(&p.setup, sat);
         self.counters.setup.primitives += 1;
         self.counters.setup.rejected += planes.rejected as u64;
-        self.prims.push((planes, p.material));
+        let shaded = match (&self.maps, p.geom) {
+            (Some(_), Some(g)) if self.scene.materials[p.material as usize].shading.is_some() => {
+                Some(ShadedPrim {
+                    bary: self.stages.setup.run_fixed(&bary_input(p), sat),
+                    geom: self.stages.effects.frame.prepare_fixed(&g, sat),
+                })
+            }
+            _ => None,
+        };
+        self.prims.push(PrimState {
+            planes,
+            material: p.material,
+            shaded,
+        });
         Ok(())
     }
 
     fn quad(&mut self, q: &QuadIn) -> Result<(), SceneError> {
-        let frame = &mut self.frame;
+        let mut out: [Option<PixelOut>; 4] = [None; 4];
+        let mut n = 0;
         fixed_quad::<F, T>(
             self.stages,
             self.scene,
+            self.maps.as_ref(),
             &self.prims,
             q,
             &mut self.counters,
             &mut self.timer,
-            |x, y, c| frame.set(x, y, c),
-        )
+            &mut self.scratch,
+            |p| {
+                out[n] = Some(p);
+                n += 1;
+            },
+        )?;
+        for p in out.into_iter().flatten() {
+            self.put(p);
+        }
+        Ok(())
     }
 
     /// A run of quads. Functional mode splits it over the rayon pool: every task has its own
@@ -411,17 +705,19 @@ impl<F: Filter + Sync, T: Timer + Send + Sync> Sink for FixedPipeline<'_, F, T> 
             }
             return Ok(());
         }
-        let (stages, scene, prims) = (self.stages, self.scene, &self.prims);
+        let (stages, scene, prims, maps) = (self.stages, self.scene, &self.prims, self.maps.as_ref());
         let proto = &self.timer;
-        let results: Vec<Result<(Counters, T, Vec<(u32, u32, [u8; 4])>), SceneError>> = qs
+        type TaskOut<T> = (Counters, T, Vec<PixelOut>);
+        let results: Vec<Result<TaskOut<T>, SceneError>> = qs
             .par_chunks(QUADS_PER_TASK)
             .map(|chunk| {
                 let mut c = Counters::default();
                 let mut t = proto.fork().expect("checked above");
                 let mut pixels = Vec::with_capacity(chunk.len() * 4);
+                let mut scratch = Vec::new();
                 for q in chunk {
-                    fixed_quad::<F, T>(stages, scene, prims, q, &mut c, &mut t, |x, y, rgba| {
-                        pixels.push((x, y, rgba))
+                    fixed_quad::<F, T>(stages, scene, maps, prims, q, &mut c, &mut t, &mut scratch, |p| {
+                        pixels.push(p)
                     })?;
                 }
                 Ok((c, t, pixels))
@@ -431,8 +727,8 @@ impl<F: Filter + Sync, T: Timer + Send + Sync> Sink for FixedPipeline<'_, F, T> 
             let (c, t, pixels) = r?;
             self.counters += &c;
             self.timer.merge(t);
-            for (x, y, rgba) in pixels {
-                self.frame.set(x, y, rgba);
+            for p in pixels {
+                self.put(p);
             }
         }
         Ok(())
@@ -442,12 +738,19 @@ impl<F: Filter + Sync, T: Timer + Send + Sync> Sink for FixedPipeline<'_, F, T> 
 impl<F: Filter + Sync, T: Timer + TimingResult + Send + Sync> Replay for FixedPipeline<'_, F, T> {
     fn finish(self: Box<Self>) -> ReplayResult {
         let mut counters = self.counters;
-        counters.sampler.work = self.timer.work();
+        // The timer saw every read; the sampler's share is what the effect maps did not read.
+        let mut work = self.timer.work();
+        for w in [counters.effects.bump, counters.effects.env] {
+            work.probes -= w.probes.min(work.probes);
+            work.bilinear_samples -= w.bilinear_samples.min(work.bilinear_samples);
+            work.texel_reads -= w.texel_reads.min(work.texel_reads);
+        }
+        counters.sampler.work = work;
         let timing = self.timer.timing(counters.sampler.fragments);
         ReplayResult {
             frame: self.frame,
             counters,
-            color: None,
+            color: self.radiance,
             timing,
         }
     }
@@ -474,10 +777,13 @@ impl TimingResult for CycleModel {
 pub struct FloatPipeline<'a, F: Filter> {
     pub stages: &'a Stages,
     scene: &'a SceneData,
-    prims: Vec<(Planes<f64>, u16)>,
+    maps: Option<EffectMaps>,
+    prims: Vec<PrimState<f64>>,
     pub frame: Frame,
-    /// The unrounded colour of every pixel (texel units), background where nothing was drawn.
+    /// The unrounded colour of every pixel (texel units; radiance · 255 for shaded pixels),
+    /// background where nothing was drawn.
     pub color: Vec<[f64; 4]>,
+    scratch: Vec<(f64, RoughTexel<f64>)>,
     pub counters: Counters,
     _filter: std::marker::PhantomData<F>,
 }
@@ -486,15 +792,98 @@ impl<'a, F: Filter> FloatPipeline<'a, F> {
     pub fn new(stages: &'a Stages, scene: &'a SceneData) -> Result<Self, SceneError> {
         scene.validate()?;
         let bg = scene.background.map(|c| c as f64);
+        let mut counters = Counters::default();
+        let maps = if scene.has_effects() {
+            let cfg = &stages.effects.cfg;
+            counters.effects.bump_texel_bytes = cfg.roughness_mode.texel_bytes(&cfg.roughness);
+            counters.effects.env_texel_bytes = crate::effects::env_texel_bytes(cfg);
+            Some(EffectMaps::build(&stages.effects, scene)?)
+        } else {
+            None
+        };
         Ok(FloatPipeline {
             stages,
             scene,
+            maps,
             prims: Vec::new(),
             frame: Frame::new(scene.width, scene.height, scene.background),
             color: vec![bg; scene.width as usize * scene.height as usize],
-            counters: Counters::default(),
+            scratch: Vec::new(),
+            counters,
             _filter: std::marker::PhantomData,
         })
+    }
+
+    /// The effect chain of one quad (float twin of `shade_quad_fixed`).
+    fn shade_quad(&mut self, q: &QuadIn, frags: &[FragmentUv<f64>; 4]) {
+        let s = self.stages;
+        let e = &s.effects;
+        let scene = self.scene;
+        let maps = self.maps.as_ref().expect("shaded quads come with maps");
+        let prim = &self.prims[q.primitive as usize];
+        let sp = prim.shaded.as_ref().expect("checked by the caller");
+        let mat = &scene.materials[prim.material as usize];
+        let Some(sh) = mat.shading else { return };
+        let c = &mut self.counters;
+        if (0..4).all(|k| covered(scene, q, k).is_none()) {
+            c.interp.helper_pixels += 4;
+            return;
+        }
+        let bary = s.interp.run_float(&sp.bary, q.x, q.y);
+        let main = sh.main_direction.map(|x| x as f64);
+        let threshold = e.pole_threshold();
+        let mut px = [PixelFloat::default(); 4];
+        for k in 0..4 {
+            let frame = FrameUnit::run_f64(sh.frame, main, &sp.geom, bary[k].u, bary[k].v, threshold);
+            c.effects.frames += 1;
+            c.effects.frame_fallbacks += frame.fallback as u64;
+            let bump = match sh.bump {
+                Some(b) => {
+                    let map = &maps.bumps[b];
+                    let sel = F::select_float(s, &frags[k], dims_of(map, map.level_count()));
+                    c.effects
+                        .bump
+                        .charge_trilinear(sel.lod.frac != 0.0, sel.probes.max(1) as u64);
+                    map.fetch_f64(s.probe.kind, sh.bump_wrap, frags[k].u, frags[k].v, &sel, &mut self.scratch)
+                }
+                None => RoughTexel::default(),
+            };
+            px[k] = PixelFloat {
+                frame,
+                bump,
+                surface: surface_f64(&frame, bump.f),
+            };
+        }
+        let env_uv = maps
+            .env
+            .as_ref()
+            .map(|_| e.env.quad_f64(&env_inputs(&px.map(|p| p.surface), px.map(|p| p.bump.k))));
+        let tex = &scene.textures[mat.texture];
+        let dims = tex_dims(tex);
+        for k in 0..4 {
+            let Some((x, y)) = covered(scene, q, k) else {
+                c.interp.helper_pixels += 1;
+                continue;
+            };
+            c.lod.fragments += 1;
+            let color = F::float(s, tex, mat.wrap, &frags[k], dims, c);
+            c.sampler.fragments += 1;
+            let env = match (&maps.env, &env_uv) {
+                (Some(map), Some(uv)) => {
+                    let sel = F::select_float(s, &uv[k], dims_of(map, map.level_count()));
+                    c.effects
+                        .env
+                        .charge_trilinear(sel.lod.frac != 0.0, sel.probes.max(1) as u64);
+                    map.fetch_f64(s.probe.kind, uv[k].u, uv[k].v, &sel)
+                }
+                _ => [0.0; 3],
+            };
+            let l = radiance_f64(&px[k].surface, &sh.lighting, &color, &env);
+            c.effects.fragments += 1;
+            c.output.fragments += 1;
+            self.frame.set(x, y, radiance_to_rgba8_f64(&l));
+            self.color[(y * scene.width + x) as usize] = [l[0] * 255.0, l[1] * 255.0, l[2] * 255.0, 255.0];
+        }
     }
 }
 
@@ -504,22 +893,39 @@ impl<F: Filter> Sink for FloatPipeline<'_, F> {
         let planes = self.stages.setup.run_float(&p.setup);
         self.counters.setup.primitives += 1;
         self.counters.setup.rejected += planes.rejected as u64;
-        self.prims.push((planes, p.material));
+        let shaded = match (&self.maps, p.geom) {
+            (Some(_), Some(g)) if self.scene.materials[p.material as usize].shading.is_some() => {
+                Some(ShadedPrim {
+                    bary: self.stages.setup.run_float(&bary_input(p)),
+                    geom: FrameUnit::prepare_f64(&g),
+                })
+            }
+            _ => None,
+        };
+        self.prims.push(PrimState {
+            planes,
+            material: p.material,
+            shaded,
+        });
         Ok(())
     }
 
     fn quad(&mut self, q: &QuadIn) -> Result<(), SceneError> {
         check_quad(self.scene, self.prims.len(), q)?;
-        let (planes, material) = &self.prims[q.primitive as usize];
-        if planes.rejected {
+        let prim = &self.prims[q.primitive as usize];
+        if prim.planes.rejected {
             return Ok(());
         }
         let s = self.stages;
+        let frags = s.interp.run_float(&prim.planes, q.x, q.y);
+        self.counters.interp.quads += 1;
+        self.counters.interp.pixels += 4;
+        if prim.shaded.is_some() && self.maps.is_some() {
+            self.shade_quad(q, &frags);
+            return Ok(());
+        }
         let c = &mut self.counters;
-        let frags = s.interp.run_float(planes, q.x, q.y);
-        c.interp.quads += 1;
-        c.interp.pixels += 4;
-        let mat = &self.scene.materials[*material as usize];
+        let mat = &self.scene.materials[prim.material as usize];
         let tex = &self.scene.textures[mat.texture];
         let dims = tex_dims(tex);
         for (k, f) in frags.iter().enumerate() {

@@ -1,7 +1,9 @@
 //! What the pipeline consumes: the scene's textures and materials, then primitives and quads.
 
+use texsim_models::stages::frame::{FrameKind, VertexGeom};
 use texsim_models::stages::sampler::Wrap;
 use texsim_models::stages::setup::SetupInput;
+use texsim_models::stages::shade::Lighting;
 use texsim_models::texture::Texture;
 
 /// A material as the texture unit sees it.
@@ -10,6 +12,36 @@ pub struct MaterialIn {
     /// Index into `SceneData::textures`.
     pub texture: usize,
     pub wrap: Wrap,
+    /// Bump mapping, lighting and environment reflection; `None` for a plain textured surface.
+    pub shading: Option<ShadingIn>,
+}
+
+/// How a shaded material is lit and bumped.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct ShadingIn {
+    /// Index into `SceneData::bump_fields`.
+    pub bump: Option<usize>,
+    pub bump_wrap: Wrap,
+    pub frame: FrameKind,
+    /// The main direction of `FrameKind::MainDirection` (world space).
+    pub main_direction: [f32; 3],
+    pub lighting: Lighting,
+}
+
+/// A bump map's level 0: offset vectors (f_u, f_v), row-major, powers-of-two sides.
+#[derive(Clone, Debug, PartialEq)]
+pub struct BumpField {
+    pub width: u32,
+    pub height: u32,
+    pub f: Vec<[f32; 2]>,
+}
+
+/// A latitude-longitude environment map: linear RGB radiance, powers-of-two sides.
+#[derive(Clone, Debug, PartialEq)]
+pub struct EnvSource {
+    pub width: u32,
+    pub height: u32,
+    pub rgb: Vec<[f32; 3]>,
 }
 
 /// Everything fixed for the whole trace.
@@ -20,6 +52,8 @@ pub struct SceneData {
     pub background: [u8; 4],
     pub textures: Vec<Texture>,
     pub materials: Vec<MaterialIn>,
+    pub bump_fields: Vec<BumpField>,
+    pub environment: Option<EnvSource>,
 }
 
 /// One primitive, in trace order.
@@ -27,6 +61,8 @@ pub struct SceneData {
 pub struct PrimitiveIn {
     pub material: u16,
     pub setup: SetupInput,
+    /// Shading geometry of the vertices (present when the trace has effects).
+    pub geom: Option<[VertexGeom; 3]>,
 }
 
 /// One 2×2 quad; `primitive` indexes the primitives received so far.
@@ -62,6 +98,16 @@ pub enum SceneError {
     },
     #[error("the `{filter}` filter has no fixed-point model; replay it with --reference")]
     NoFixedModel { filter: &'static str },
+    #[error("material {material} refers to bump map {bump}, but there are only {count}")]
+    BadBump {
+        material: usize,
+        bump: usize,
+        count: usize,
+    },
+    #[error("primitive {index} uses shaded material {material} but carries no shading geometry")]
+    NoGeometry { index: usize, material: u16 },
+    #[error("the effects could not be built: {0}")]
+    Effects(String),
     #[error("quad at ({x}, {y}) lies outside the {width}x{height} frame")]
     OutsideFrame {
         x: u32,
@@ -72,6 +118,12 @@ pub enum SceneError {
 }
 
 impl SceneData {
+    /// Whether any material is shaded (bump, lighting or environment): the pipeline then
+    /// instantiates the effect stages.
+    pub fn has_effects(&self) -> bool {
+        self.materials.iter().any(|m| m.shading.is_some())
+    }
+
     pub fn validate(&self) -> Result<(), SceneError> {
         for (i, m) in self.materials.iter().enumerate() {
             if m.texture >= self.textures.len() {
@@ -80,6 +132,15 @@ impl SceneData {
                     texture: m.texture,
                     count: self.textures.len(),
                 });
+            }
+            if let Some(b) = m.shading.and_then(|s| s.bump) {
+                if b >= self.bump_fields.len() {
+                    return Err(SceneError::BadBump {
+                        material: i,
+                        bump: b,
+                        count: self.bump_fields.len(),
+                    });
+                }
             }
         }
         Ok(())

@@ -592,11 +592,11 @@ fn error_kind(e: &TraceError) -> String {
         .to_string()
 }
 
-fn encode_items(items: &[TraceItem]) -> Vec<u8> {
+fn encode_items(items: &[TraceItem], geometry: bool) -> Vec<u8> {
     let mut out = Vec::new();
     for it in items {
         match it {
-            TraceItem::Primitive(p) => encode_primitive(p, &mut out),
+            TraceItem::Primitive(p) => encode_primitive(p, geometry, &mut out),
             TraceItem::Quad(q) => encode_quad(q, &mut out),
         }
     }
@@ -620,6 +620,7 @@ fn texture_pixels(h: &TraceHeader) -> u64 {
                 TextureSpec::Checker { size, .. }
                 | TextureSpec::Constant { size, .. }
                 | TextureSpec::Text { size, .. } => *size,
+                TextureSpec::Waves { size, .. } | TextureSpec::Stripes { size, .. } => [*size, *size],
                 TextureSpec::File { .. } => [t.width, t.height],
             };
             (size[0] as u64 * size[1] as u64).max(t.width as u64 * t.height as u64)
@@ -643,6 +644,7 @@ fn replay_items(
                         clip: pr.vertices.map(|v| v.clip),
                         uv: pr.vertices.map(|v| v.uv),
                     },
+                    geom: scene.has_effects().then(|| pr.vertices.map(|v| v.geom)),
                 })
                 .map_err(|e| format!("{e:?}"))?,
             TraceItem::Quad(q) => p
@@ -673,7 +675,7 @@ fn process(bytes: &[u8], orig: &Original, model: &ModelConfig, trace_dir: &Path)
         Ok(x) => x,
         Err(e) => return Verdict::Refused(error_kind(&e), e.to_string()),
     };
-    if header == orig.header && encode_items(&items) == orig.items {
+    if header == orig.header && encode_items(&items, header.effects.shading) == orig.items {
         return Verdict::Identical;
     }
     let pixels = header.width as u64 * header.height as u64;
@@ -726,6 +728,7 @@ pub fn fuzz_trace(path: &Path, opts: &FuzzOptions) -> Result<FuzzReport> {
 pub fn fuzz_bytes(original: &[u8], trace_dir: &Path, opts: &FuzzOptions) -> Result<FuzzReport> {
     let start = Instant::now();
     let (header, items) = read_mutant(original).context("the original trace must be valid")?;
+    let geometry = header.effects.shading;
     let scene = scene_data(&header, trace_dir)?;
     let stages = Stages::new(&opts.model, header.width, header.height)
         .map_err(anyhow::Error::msg)
@@ -735,7 +738,7 @@ pub fn fuzz_bytes(original: &[u8], trace_dir: &Path, opts: &FuzzOptions) -> Resu
         .context("the original trace must replay")?;
     let orig = Original {
         header,
-        items: encode_items(&items),
+        items: encode_items(&items, geometry),
         scene,
         stages,
     };

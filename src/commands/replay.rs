@@ -31,7 +31,13 @@ pub struct ReplayStats {
     pub timing: Option<TimingReport>,
     #[serde(skip_serializing_if = "Option::is_none")]
     pub quality: Option<QualityReport>,
+    /// Linear-radiance quality (scenes with shaded materials).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub radiance_quality: Option<crate::quality::RadianceReport>,
     pub wall_seconds: f64,
+    /// Unclamped colours (radiance · 255 of shaded pixels), when the scene has shaded materials.
+    #[serde(skip)]
+    pub hdr: Option<Vec<[f64; 4]>>,
 }
 
 /// How a replay runs.
@@ -83,8 +89,9 @@ pub fn replay_mode(
         frame,
         counters,
         timing,
-        ..
+        color,
     } = pipeline.finish();
+    let hdr = color.filter(|_| job.scene.has_effects());
     let frags = counters.sampler.fragments.max(1) as f64;
     let stats = ReplayStats {
         trace: job.path.display().to_string(),
@@ -101,7 +108,9 @@ pub fn replay_mode(
         counters,
         timing,
         quality: None,
+        radiance_quality: None,
         wall_seconds: start.elapsed().as_secs_f64(),
+        hdr,
     };
     Ok((frame, stats))
 }
@@ -124,6 +133,16 @@ pub fn load_truth(path: &Path, width: u32, height: u32) -> Result<Vec<[f64; 4]>>
 /// Quality of a frame against a truth image.
 pub fn frame_quality(frame: &Frame, truth: &[[f64; 4]]) -> QualityReport {
     quality(frame.width, &frame.rgba, truth, &frame.covered)
+}
+
+/// Set the quality fields of `stats` against a truth (and the radiance quality when the replay
+/// kept unclamped colours).
+pub fn measure_quality(stats: &mut ReplayStats, frame: &Frame, truth: &[[f64; 4]]) {
+    stats.quality = Some(frame_quality(frame, truth));
+    stats.radiance_quality = stats
+        .hdr
+        .as_ref()
+        .map(|img| crate::quality::radiance_quality(frame.width, img, truth, &frame.covered));
 }
 
 /// A short human summary of a replay.
@@ -219,6 +238,12 @@ pub fn print_summary(s: &ReplayStats) {
         println!(
             "  vs truth: PSNR {:.2} dB (horizon band {:.2} dB), mean error {:.3}",
             q.whole.psnr_db, q.horizon_band.psnr_db, q.whole.mean_abs_error
+        );
+    }
+    if let Some(r) = &s.radiance_quality {
+        println!(
+            "  vs truth, linear radiance: PSNR {:.2} dB, far half (rows {}..={}) {:.2} dB, energy ratio {:.3}",
+            r.whole.psnr_db, r.far_rows[0], r.far_rows[1], r.far_half.psnr_db, r.far_energy_ratio
         );
     }
     println!("  wall time {:.3} s", s.wall_seconds);

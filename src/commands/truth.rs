@@ -9,13 +9,13 @@ use crate::truth::{render_truth, truth_convergence, TruthImage, TruthOptions};
 
 pub fn truth(scene: &Scene, opts: &TruthOptions) -> Result<TruthImage> {
     let textures = scene.load_textures()?;
-    Ok(render_truth(scene, &textures, opts))
+    render_truth(scene, &textures, opts)
 }
 
 /// (max, mean) change of the truth in 8-bit levels when the sample density doubles.
 pub fn convergence(scene: &Scene, opts: &TruthOptions) -> Result<(f64, f64)> {
     let textures = scene.load_textures()?;
-    Ok(truth_convergence(scene, &textures, opts))
+    truth_convergence(scene, &textures, opts)
 }
 
 /// Write the truth as EXR (levels / 255, so it displays as the PNGs do) and optionally PNG.

@@ -24,7 +24,30 @@ pub struct SceneFile {
     /// Raw tables with their spans, so that errors can give the line.
     #[serde(default)]
     pub objects: Vec<toml::Spanned<toml::Table>>,
+    /// Bump maps made from textures.
+    #[serde(default)]
+    pub bump_maps: Vec<BumpMapSection>,
+    /// The latitude-longitude environment map (a raw table, read as an `EnvSpec`).
+    #[serde(default)]
+    pub environment: Option<toml::Table>,
 }
+
+/// `[[bump_maps]]`: a bump map made from a `[[textures]]` entry.
+#[derive(Debug, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct BumpMapSection {
+    pub name: String,
+    pub texture: String,
+    /// `height` (red channel), `height16` (R·256 + G) or `normal` (tangent-space RGB).
+    pub kind: crate::trace::BumpKind,
+    #[serde(default = "one_f32")]
+    pub strength: f32,
+}
+
+fn one_f32() -> f32 {
+    1.0
+}
+
 
 /// `[output]`: the image the recorder rasterizes.
 #[derive(Debug, Deserialize)]
@@ -71,6 +94,30 @@ pub struct MaterialSection {
     pub wrap_u: WrapMode,
     #[serde(default)]
     pub wrap_v: WrapMode,
+    /// Shading: a material that sets any of `bump`, `ambient`, `light` or `reflectance` is
+    /// shaded (radiance = albedo·(ambient + light·max(0, n'·l)) + reflectance·environment).
+    #[serde(default)]
+    pub bump: Option<String>,
+    #[serde(default)]
+    pub bump_wrap_u: WrapMode,
+    #[serde(default)]
+    pub bump_wrap_v: WrapMode,
+    #[serde(default)]
+    pub frame: texsim_models::stages::frame::FrameKind,
+    #[serde(default = "default_up_f32")]
+    pub main_direction: [f32; 3],
+    #[serde(default)]
+    pub ambient: Option<[f32; 3]>,
+    #[serde(default)]
+    pub light: Option<[f32; 3]>,
+    #[serde(default = "default_up_f32")]
+    pub light_dir: [f32; 3],
+    #[serde(default)]
+    pub reflectance: Option<[f32; 3]>,
+}
+
+fn default_up_f32() -> [f32; 3] {
+    [0.0, 1.0, 0.0]
 }
 
 /// `[[objects]]`, tagged by `kind`.
@@ -90,13 +137,47 @@ pub enum ObjectSection {
         #[serde(default)]
         uv_offset: [f64; 2],
     },
-    /// An indexed triangle mesh with one uv per position.
+    /// An indexed triangle mesh with one uv per position (and optionally one normal).
     Mesh {
         material: String,
         positions: Vec<[f64; 3]>,
         uvs: Vec<[f64; 2]>,
         indices: Vec<[u32; 3]>,
+        #[serde(default)]
+        normals: Option<Vec<[f64; 3]>>,
     },
+    /// The side of a cylinder: `segments` facets around `axis` (unit after normalising) through
+    /// `base`, radius `radius`, length `length`; u runs around (from `start` towards
+    /// `axis × start`), v along the axis, both times `uv_scale`. Smooth normals.
+    Cylinder {
+        material: String,
+        base: [f64; 3],
+        axis: [f64; 3],
+        start: [f64; 3],
+        radius: f64,
+        length: f64,
+        segments: u32,
+        #[serde(default = "default_uv_scale")]
+        uv_scale: [f64; 2],
+        /// Fraction of the full turn the side covers (1 = closed).
+        #[serde(default = "one_f64")]
+        sweep: f64,
+    },
+    /// A UV sphere: `segments` around the `axis` (north), `rings` from pole to pole; u = longitude
+    /// (from `start`, eastwards), v = colatitude from the north pole.
+    Sphere {
+        material: String,
+        center: [f64; 3],
+        radius: f64,
+        axis: [f64; 3],
+        start: [f64; 3],
+        segments: u32,
+        rings: u32,
+    },
+}
+
+fn one_f64() -> f64 {
+    1.0
 }
 
 fn default_uv_scale() -> [f64; 2] {
@@ -106,9 +187,10 @@ fn default_uv_scale() -> [f64; 2] {
 impl ObjectSection {
     pub fn material(&self) -> &str {
         match self {
-            ObjectSection::Plane { material, .. } | ObjectSection::Mesh { material, .. } => {
-                material
-            }
+            ObjectSection::Plane { material, .. }
+            | ObjectSection::Mesh { material, .. }
+            | ObjectSection::Cylinder { material, .. }
+            | ObjectSection::Sphere { material, .. } => material,
         }
     }
 }

@@ -22,10 +22,13 @@ use texsim_models::texture::{Texture, WrapMode};
 
 pub use camera::Camera;
 pub use record::{record, relocate_paths, write_trace, RecordOptions, RecordedScene};
-pub use texture_spec::TextureSpec;
+pub use texture_spec::{EnvSpec, TextureSpec};
+pub use textures::env_hash;
 
 use crate::trace::FragmentOrder;
+use crate::trace::{BumpKind, ShadingRef};
 use format::{ObjectSection, SceneFile};
+use texsim_models::stages::shade::Lighting;
 
 /// Largest image side the recorder accepts.
 pub const MAX_IMAGE_SIDE: u32 = 8192;
@@ -37,13 +40,25 @@ pub struct NamedTexture {
     pub spec: TextureSpec,
 }
 
-/// A material: a colour texture (index into `Scene::textures`) and its wrap modes.
+/// A material: a colour texture (index into `Scene::textures`) and its wrap modes, and for a
+/// shaded material its bump map and lighting.
 #[derive(Clone, Debug, PartialEq)]
 pub struct Material {
     pub name: String,
     pub texture: u32,
     pub wrap_u: WrapMode,
     pub wrap_v: WrapMode,
+    pub shading: Option<ShadingRef>,
+}
+
+/// A bump map declared by the scene: made from texture `texture` (index into
+/// `Scene::textures`).
+#[derive(Clone, Debug, PartialEq)]
+pub struct SceneBump {
+    pub name: String,
+    pub texture: u32,
+    pub kind: BumpKind,
+    pub strength: f32,
 }
 
 /// A world-space triangle of an object, in submission order.
@@ -54,6 +69,11 @@ pub struct Triangle {
     pub uvs: [DVec2; 3],
     /// Index into `Scene::materials`.
     pub material: u16,
+    /// Vertex normals (unit; facing the camera for planes and meshes without normals).
+    pub normals: [DVec3; 3],
+    /// The natural bump axes (t_u, t_v) at each vertex: (p_v × n̂, n̂ × p_u)/|p_u × p_v|, zero
+    /// where the parameterisation degenerates (a sphere's poles).
+    pub tangents: [[DVec3; 2]; 3],
 }
 
 /// A parsed and validated scene. The fields are checked at load; code that changes them keeps
@@ -69,6 +89,8 @@ pub struct Scene {
     pub textures: Vec<NamedTexture>,
     pub materials: Vec<Material>,
     pub triangles: Vec<Triangle>,
+    pub bump_maps: Vec<SceneBump>,
+    pub environment: Option<EnvSpec>,
     /// Directory that relative texture paths are resolved against (the scene file's).
     pub base_dir: PathBuf,
 }
@@ -101,6 +123,28 @@ impl Scene {
             .collect()
     }
 
+    /// Make every bump map's level 0 from its texture (`textures` = `load_textures()`).
+    pub fn load_bump_fields(&self, textures: &[Texture]) -> Result<Vec<texsim_pipeline::BumpField>> {
+        self.bump_maps
+            .iter()
+            .map(|b| {
+                bump_field(&textures[b.texture as usize], b.kind, b.strength)
+                    .with_context(|| format!("bump map \"{}\"", b.name))
+            })
+            .collect()
+    }
+
+    /// Make the environment map, if the scene has one.
+    pub fn load_environment(&self) -> Result<Option<texsim_pipeline::EnvSource>> {
+        self.environment
+            .as_ref()
+            .map(|e| {
+                let (width, height, rgb) = e.load(&self.base_dir).context("environment")?;
+                Ok(texsim_pipeline::EnvSource { width, height, rgb })
+            })
+            .transpose()
+    }
+
     /// The same scene rendered at another resolution (the camera's fov_y is kept).
     pub fn with_resolution(&self, width: u32, height: u32) -> Result<Scene> {
         check_resolution(width, height)?;
@@ -112,6 +156,43 @@ impl Scene {
     }
 }
 
+/// A bump map's level 0 from a texture: offset vectors f (see `docs/effects.md`). Heights use
+/// central differences with repeat wrap, per unit of u and v: f = −strength·(h[x+1] − h[x−1])·W/2.
+/// Normal maps: n = 2·c/255 − 1 per channel, f = strength·(n_x, n_y)/max(n_z, 1/16).
+/// Exact f64 arithmetic on integers, rounded once to f32: the same bits on every machine.
+pub fn bump_field(tex: &Texture, kind: BumpKind, strength: f32) -> Result<texsim_pipeline::BumpField> {
+    let l = &tex.levels[0];
+    let (w, h) = (l.width, l.height);
+    if !w.is_power_of_two() || !h.is_power_of_two() {
+        bail!("its texture is {w}x{h}: bump maps need power-of-two sides");
+    }
+    let height = |x: i64, y: i64| -> f64 {
+        let t = l.texel(x.rem_euclid(w as i64) as u32, y.rem_euclid(h as i64) as u32);
+        match kind {
+            BumpKind::Height16 => (t[0] as f64 * 256.0 + t[1] as f64) / 65535.0,
+            _ => t[0] as f64 / 255.0,
+        }
+    };
+    let s = strength as f64;
+    let f = (0..h as i64)
+        .flat_map(|y| (0..w as i64).map(move |x| (x, y)))
+        .map(|(x, y)| match kind {
+            BumpKind::Height | BumpKind::Height16 => {
+                let du = (height(x + 1, y) - height(x - 1, y)) * w as f64 * 0.5;
+                let dv = (height(x, y + 1) - height(x, y - 1)) * h as f64 * 0.5;
+                [(-s * du) as f32, (-s * dv) as f32]
+            }
+            BumpKind::Normal => {
+                let t = l.texel(x as u32, y as u32);
+                let n = |c: u8| 2.0 * c as f64 / 255.0 - 1.0;
+                let nz = n(t[2]).max(1.0 / 16.0);
+                [(s * n(t[0]) / nz) as f32, (s * n(t[1]) / nz) as f32]
+            }
+        })
+        .collect();
+    Ok(texsim_pipeline::BumpField { width: w, height: h, f })
+}
+
 /// The built-in scenes, by name (`traces/scenes/<name>.toml`).
 const BUILTIN: &[(&str, &str)] = &[
     (
@@ -119,6 +200,10 @@ const BUILTIN: &[(&str, &str)] = &[
         include_str!("../../traces/scenes/checker-plane.toml"),
     ),
     ("puzzle", include_str!("../../traces/scenes/puzzle.toml")),
+    ("moon-lake", include_str!("../../traces/scenes/moon-lake.toml")),
+    ("zebra", include_str!("../../traces/scenes/zebra.toml")),
+    ("cylinder", include_str!("../../traces/scenes/cylinder.toml")),
+    ("earth", include_str!("../../traces/scenes/earth.toml")),
     (
         "rotated-plane",
         include_str!("../../traces/scenes/rotated-plane.toml"),
@@ -224,6 +309,39 @@ fn build(file: SceneFile, text: &str, base_dir: &Path) -> Result<Scene> {
         .collect::<Result<Vec<_>>>()?;
     let texture_index = index_names("textures", textures.iter().map(|t| t.name.as_str()))?;
 
+    let bump_index = index_names("bump_maps", file.bump_maps.iter().map(|b| b.name.as_str()))?;
+    let bump_maps = file
+        .bump_maps
+        .iter()
+        .enumerate()
+        .map(|(i, b)| {
+            let texture = *texture_index.get(b.texture.as_str()).ok_or_else(|| {
+                anyhow!(
+                    "bump_maps[{i}] (\"{}\"): texture = \"{}\" is not defined in [[textures]] ({})",
+                    b.name,
+                    b.texture,
+                    known(&texture_index)
+                )
+            })? as u32;
+            if !b.strength.is_finite() {
+                bail!("bump_maps[{i}] (\"{}\"): strength = {} is not finite", b.name, b.strength);
+            }
+            Ok(SceneBump {
+                name: b.name.clone(),
+                texture,
+                kind: b.kind,
+                strength: b.strength,
+            })
+        })
+        .collect::<Result<Vec<_>>>()?;
+    let environment = match file.environment {
+        Some(t) => Some(
+            EnvSpec::deserialize(toml::Value::Table(t))
+                .map_err(|e| anyhow!("[environment]: {}", e.message()))?,
+        ),
+        None => None,
+    };
+
     let material_index = index_names(
         "materials",
         file.materials.iter().map(|m| m.get_ref().name.as_str()),
@@ -251,11 +369,44 @@ fn build(file: SceneFile, text: &str, base_dir: &Path) -> Result<Scene> {
                     known(&texture_index)
                 )
             })?;
+            let at = format!("materials[{i}] (\"{}\", line {line})", m.name);
+            let bump = match &m.bump {
+                Some(b) => Some(*bump_index.get(b.as_str()).ok_or_else(|| {
+                    anyhow!(
+                        "{at}: bump = \"{b}\" is not defined in [[bump_maps]] ({})",
+                        known(&bump_index)
+                    )
+                })? as u32),
+                None => None,
+            };
+            let shaded =
+                bump.is_some() || m.ambient.is_some() || m.light.is_some() || m.reflectance.is_some();
+            let lighting = Lighting {
+                ambient: m.ambient.unwrap_or_default(),
+                light: m.light.unwrap_or_default(),
+                light_dir: m.light_dir,
+                reflectance: m.reflectance.unwrap_or_default(),
+            };
+            let values = [lighting.ambient, lighting.light, lighting.light_dir, lighting.reflectance, m.main_direction];
+            if values.iter().flatten().any(|x| !x.is_finite()) {
+                bail!("{at}: ambient, light, light_dir, reflectance and main_direction must be finite");
+            }
+            if shaded && m.main_direction == [0.0; 3] && m.frame == texsim_models::stages::frame::FrameKind::MainDirection {
+                bail!("{at}: main_direction is the zero vector");
+            }
             Ok(Material {
                 name: m.name.clone(),
                 texture: texture as u32,
                 wrap_u: m.wrap_u,
                 wrap_v: m.wrap_v,
+                shading: shaded.then_some(ShadingRef {
+                    bump,
+                    bump_wrap_u: m.bump_wrap_u,
+                    bump_wrap_v: m.bump_wrap_v,
+                    frame: m.frame,
+                    main_direction: m.main_direction,
+                    lighting,
+                }),
             })
         })
         .collect::<Result<Vec<_>>>()?;
@@ -272,7 +423,8 @@ fn build(file: SceneFile, text: &str, base_dir: &Path) -> Result<Scene> {
                 known(&material_index)
             )
         })? as u16;
-        object_triangles(&object, material, &mut triangles).map_err(|e| anyhow!("{at}: {e}"))?;
+        object_triangles(&object, material, camera.position, &mut triangles)
+            .map_err(|e| anyhow!("{at}: {e}"))?;
     }
 
     Ok(Scene {
@@ -285,6 +437,8 @@ fn build(file: SceneFile, text: &str, base_dir: &Path) -> Result<Scene> {
         textures,
         materials,
         triangles,
+        bump_maps,
+        environment,
         base_dir: base_dir.to_path_buf(),
     })
 }
@@ -312,7 +466,62 @@ fn parse_texture(i: usize, line: usize, mut table: toml::Table) -> Result<NamedT
     Ok(NamedTexture { name, spec })
 }
 
-fn object_triangles(object: &ObjectSection, material: u16, out: &mut Vec<Triangle>) -> Result<()> {
+/// The natural bump axes for tangents p_u, p_v and unit normal n (zero when p_u × p_v = 0).
+fn natural_axes(pu: DVec3, pv: DVec3, n: DVec3) -> [DVec3; 2] {
+    let area = pu.cross(pv).length();
+    if !(area > 1e-300) || !area.is_finite() {
+        return [DVec3::ZERO; 2];
+    }
+    [pv.cross(n) / area, n.cross(pu) / area]
+}
+
+/// A flat triangle's tangents from its positions and uvs (p_u, p_v with P = p0 + p_u·Δu + p_v·Δv).
+fn flat_tangents(p: [DVec3; 3], uv: [DVec2; 3]) -> (DVec3, DVec3) {
+    let (e1, e2) = (p[1] - p[0], p[2] - p[0]);
+    let (d1, d2) = (uv[1] - uv[0], uv[2] - uv[0]);
+    let det = d1.x * d2.y - d2.x * d1.y;
+    if det == 0.0 || !det.is_finite() {
+        return (DVec3::ZERO, DVec3::ZERO);
+    }
+    ((e1 * d2.y - e2 * d1.y) / det, (e2 * d1.x - e1 * d2.x) / det)
+}
+
+/// A flat triangle facing `eye`, with its natural axes.
+fn flat_triangle(p: [DVec3; 3], uvs: [DVec2; 3], material: u16, eye: DVec3) -> Triangle {
+    let mut n = (p[1] - p[0]).cross(p[2] - p[0]).normalize_or_zero();
+    if n.dot(eye - p[0]) < 0.0 {
+        n = -n;
+    }
+    let (pu, pv) = flat_tangents(p, uvs);
+    let t = natural_axes(pu, pv, n);
+    Triangle {
+        positions: p,
+        uvs,
+        material,
+        normals: [n; 3],
+        tangents: [t; 3],
+    }
+}
+
+/// A unit vector perpendicular to `axis` from `start` (Gram-Schmidt), and axis × it.
+fn frame_around(axis: DVec3, start: DVec3) -> Result<(DVec3, DVec3, DVec3)> {
+    let a = axis.normalize_or_zero();
+    if a == DVec3::ZERO {
+        bail!("axis is the zero vector");
+    }
+    let e1 = (start - a * start.dot(a)).normalize_or_zero();
+    if e1 == DVec3::ZERO {
+        bail!("start must not be parallel to the axis");
+    }
+    Ok((a, e1, a.cross(e1)))
+}
+
+fn object_triangles(
+    object: &ObjectSection,
+    material: u16,
+    eye: DVec3,
+    out: &mut Vec<Triangle>,
+) -> Result<()> {
     match object {
         ObjectSection::Plane {
             origin,
@@ -346,19 +555,29 @@ fn object_triangles(object: &ObjectSection, material: u16, out: &mut Vec<Triangl
                 offset + DVec2::new(0.0, scale.y),
             ];
             for [a, b, c] in [[0, 1, 2], [0, 2, 3]] {
-                out.push(Triangle {
-                    positions: [p[a], p[b], p[c]],
-                    uvs: [uv[a], uv[b], uv[c]],
-                    material,
-                });
+                out.push(flat_triangle([p[a], p[b], p[c]], [uv[a], uv[b], uv[c]], material, eye));
             }
         }
         ObjectSection::Mesh {
             positions,
             uvs,
             indices,
+            normals,
             ..
         } => {
+            if let Some(n) = normals.as_ref().filter(|n| n.len() != positions.len()) {
+                bail!(
+                    "normals has {} entries but positions has {} (expected one per position)",
+                    n.len(),
+                    positions.len()
+                );
+            }
+            let nv = normals
+                .iter()
+                .flatten()
+                .enumerate()
+                .map(|(k, v)| vec3(&format!("normals[{k}]"), *v).map(|n| n.normalize_or_zero()))
+                .collect::<Result<Vec<_>>>()?;
             if positions.len() != uvs.len() {
                 bail!(
                     "positions has {} entries but uvs has {} (expected one uv per position)",
@@ -381,11 +600,104 @@ fn object_triangles(object: &ObjectSection, material: u16, out: &mut Vec<Triangl
                     bail!("indices[{k}] = {tri:?}: index {bad} is out of range (there are {} positions)", p.len());
                 }
                 let [a, b, c] = tri.map(|i| i as usize);
-                out.push(Triangle {
-                    positions: [p[a], p[b], p[c]],
-                    uvs: [t[a], t[b], t[c]],
-                    material,
-                });
+                let mut flat = flat_triangle([p[a], p[b], p[c]], [t[a], t[b], t[c]], material, eye);
+                if !nv.is_empty() {
+                    let (pu, pv) = flat_tangents(flat.positions, flat.uvs);
+                    for (k, &i) in [a, b, c].iter().enumerate() {
+                        flat.normals[k] = nv[i];
+                        flat.tangents[k] = natural_axes(pu, pv, nv[i]);
+                    }
+                }
+                out.push(flat);
+            }
+        }
+        ObjectSection::Cylinder {
+            base,
+            axis,
+            start,
+            radius,
+            length,
+            segments,
+            uv_scale,
+            sweep,
+            ..
+        } => {
+            let b = vec3("base", *base)?;
+            let (a, e1, e2) = frame_around(vec3("axis", *axis)?, vec3("start", *start)?)?;
+            let scale = vec2("uv_scale", *uv_scale)?;
+            if !(*radius > 0.0 && radius.is_finite() && *length > 0.0 && length.is_finite()) {
+                bail!("radius and length must be finite and > 0");
+            }
+            if !(3..=4096).contains(segments) || !(*sweep > 0.0 && *sweep <= 1.0) {
+                bail!("segments must be in 3..=4096 and sweep in (0, 1]");
+            }
+            let turn = sweep * std::f64::consts::TAU;
+            let vert = |i: u32, s: f64| {
+                let phi = turn * i as f64 / *segments as f64;
+                let radial = e1 * phi.cos() + e2 * phi.sin();
+                let pu = (e2 * phi.cos() - e1 * phi.sin()) * (*radius * turn / scale.x);
+                let pv = a * (*length / scale.y);
+                let uv = DVec2::new(scale.x * i as f64 / *segments as f64, scale.y * s);
+                (b + radial * *radius + a * (s * *length), uv, radial, natural_axes(pu, pv, radial))
+            };
+            for i in 0..*segments {
+                let q = [vert(i, 0.0), vert(i + 1, 0.0), vert(i + 1, 1.0), vert(i, 1.0)];
+                for [x, y, z] in [[0, 1, 2], [0, 2, 3]] {
+                    out.push(Triangle {
+                        positions: [q[x].0, q[y].0, q[z].0],
+                        uvs: [q[x].1, q[y].1, q[z].1],
+                        material,
+                        normals: [q[x].2, q[y].2, q[z].2],
+                        tangents: [q[x].3, q[y].3, q[z].3],
+                    });
+                }
+            }
+        }
+        ObjectSection::Sphere {
+            center,
+            radius,
+            axis,
+            start,
+            segments,
+            rings,
+            ..
+        } => {
+            let c = vec3("center", *center)?;
+            let (a, e1, e2) = frame_around(vec3("axis", *axis)?, vec3("start", *start)?)?;
+            if !(*radius > 0.0 && radius.is_finite()) {
+                bail!("radius must be finite and > 0");
+            }
+            if !(3..=4096).contains(segments) || !(2..=4096).contains(rings) {
+                bail!("segments must be in 3..=4096 and rings in 2..=4096");
+            }
+            let r = *radius;
+            let vert = |i: u32, j: u32| {
+                let phi = std::f64::consts::TAU * i as f64 / *segments as f64;
+                let theta = std::f64::consts::PI * j as f64 / *rings as f64;
+                let around = e1 * phi.cos() + e2 * phi.sin();
+                let n = around * theta.sin() + a * theta.cos();
+                let pu = (e2 * phi.cos() - e1 * phi.sin()) * (std::f64::consts::TAU * r * theta.sin());
+                let pv = (around * theta.cos() - a * theta.sin()) * (std::f64::consts::PI * r);
+                let uv = DVec2::new(i as f64 / *segments as f64, j as f64 / *rings as f64);
+                (c + n * r, uv, n, natural_axes(pu, pv, n))
+            };
+            for j in 0..*rings {
+                for i in 0..*segments {
+                    let q = [vert(i, j), vert(i + 1, j), vert(i + 1, j + 1), vert(i, j + 1)];
+                    for [x, y, z] in [[0, 3, 2], [0, 2, 1]] {
+                        let p = [q[x].0, q[y].0, q[z].0];
+                        if (p[1] - p[0]).cross(p[2] - p[0]).length() <= 1e-12 * r * r {
+                            continue; // the degenerate half of a polar quad
+                        }
+                        out.push(Triangle {
+                            positions: p,
+                            uvs: [q[x].1, q[y].1, q[z].1],
+                            material,
+                            normals: [q[x].2, q[y].2, q[z].2],
+                            tangents: [q[x].3, q[y].3, q[z].3],
+                        });
+                    }
+                }
             }
         }
     }

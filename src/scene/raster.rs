@@ -20,6 +20,8 @@ use crate::trace::{FragmentOrder, TILE_QUADS};
 pub struct ClipVertex {
     pub clip: DVec4,
     pub uv: DVec2,
+    /// Shading geometry (world space): normal, t_u, t_v, to_eye.
+    pub geom: [glam::DVec3; 4],
 }
 
 impl ClipVertex {
@@ -27,6 +29,7 @@ impl ClipVertex {
         ClipVertex {
             clip: self.clip + (other.clip - self.clip) * t,
             uv: self.uv + (other.uv - self.uv) * t,
+            geom: [0, 1, 2, 3].map(|k| self.geom[k] + (other.geom[k] - self.geom[k]) * t),
         }
     }
 }

@@ -21,9 +21,10 @@ use super::camera::clip_to_screen;
 use super::raster::{clip_triangle, order_key, to_f32_clip, ClipVertex, ScreenTriangle};
 use super::{Scene, TextureSpec};
 use crate::trace::{
-    Effects, FragmentOrder, MaterialRef, Primitive, Quad, TextureRef, TraceHeader, TraceWriter,
-    Vertex,
+    BumpMapRef, Effects, EnvRef, FragmentOrder, MaterialRef, Primitive, Quad, TextureRef,
+    TraceHeader, TraceWriter, Vertex,
 };
+use texsim_models::stages::frame::VertexGeom;
 
 /// What a trace holds, in memory.
 #[derive(Clone, Debug, PartialEq)]
@@ -70,6 +71,19 @@ pub fn record(scene: &Scene, textures: &[Texture], opts: &RecordOptions) -> Resu
     }
     let quads = emit_quads(&owner, &new_index, w, h, order);
 
+    let shading = scene.materials.iter().any(|m| m.shading.is_some());
+    let environment = match &scene.environment {
+        Some(spec) => {
+            let (ew, eh, rgb) = spec.load(&scene.base_dir).context("environment")?;
+            Some(EnvRef {
+                source: spec.clone(),
+                width: ew,
+                height: eh,
+                content_hash: super::env_hash(ew, eh, &rgb),
+            })
+        }
+        None => None,
+    };
     let mut header = TraceHeader {
         scene_name: scene.name.clone(),
         width: w,
@@ -77,7 +91,10 @@ pub fn record(scene: &Scene, textures: &[Texture], opts: &RecordOptions) -> Resu
         order,
         effects: Effects {
             color_texture: !scene.materials.is_empty(),
-            ..Effects::default()
+            bump: scene.materials.iter().any(|m| m.shading.is_some_and(|s| s.bump.is_some())),
+            roughness: scene.materials.iter().any(|m| m.shading.is_some_and(|s| s.bump.is_some())),
+            environment: shading && environment.is_some(),
+            shading,
         },
         background: scene.background,
         textures: scene
@@ -100,8 +117,20 @@ pub fn record(scene: &Scene, textures: &[Texture], opts: &RecordOptions) -> Resu
                 texture: m.texture,
                 wrap_u: m.wrap_u,
                 wrap_v: m.wrap_v,
+                shading: m.shading,
             })
             .collect(),
+        bump_maps: scene
+            .bump_maps
+            .iter()
+            .map(|b| BumpMapRef {
+                name: b.name.clone(),
+                texture: b.texture,
+                kind: b.kind,
+                strength: b.strength,
+            })
+            .collect(),
+        environment,
         primitive_count: primitives.len() as u64,
         quad_count: quads.len() as u64,
     };
@@ -136,19 +165,48 @@ fn clipped_primitives(scene: &Scene) -> Result<Vec<(Primitive, ScreenTriangle)>>
     let near = scene.camera.near;
     let mut out = Vec::new();
     for (index, tri) in scene.triangles.iter().enumerate() {
+        let eye = scene.camera.position;
         let verts: [ClipVertex; 3] = std::array::from_fn(|k| ClipVertex {
             clip: vp * tri.positions[k].extend(1.0),
             uv: tri.uvs[k],
+            geom: [
+                tri.normals[k],
+                tri.tangents[k][0],
+                tri.tangents[k][1],
+                eye - tri.positions[k],
+            ],
         });
         let poly = clip_triangle(verts, near);
+        let shaded = scene.materials[tri.material as usize].shading.is_some();
         let stored: Vec<Vertex> = poly
             .iter()
             .map(|v| {
                 let (clip, uv) = to_f32_clip(v, near);
-                Vertex { clip, uv }
+                let g = |k: usize| v.geom[k].to_array().map(|c| c as f32);
+                let geom = if shaded {
+                    VertexGeom {
+                        normal: g(0),
+                        tangent_u: g(1),
+                        tangent_v: g(2),
+                        to_eye: g(3),
+                    }
+                } else {
+                    VertexGeom::default()
+                };
+                Vertex { clip, uv, geom }
             })
             .collect();
-        let finite = |v: &Vertex| v.clip.iter().chain(&v.uv).all(|c| c.is_finite());
+        let finite = |v: &Vertex| {
+            let g = &v.geom;
+            v.clip
+                .iter()
+                .chain(&v.uv)
+                .chain(&g.normal)
+                .chain(&g.tangent_u)
+                .chain(&g.tangent_v)
+                .chain(&g.to_eye)
+                .all(|c| c.is_finite())
+        };
         if !stored.iter().all(finite) {
             bail!("scene triangle {index}: its clip coordinates or uv overflow the trace's f32");
         }
@@ -249,6 +307,13 @@ pub fn relocate_paths(header: &mut TraceHeader, scene_dir: &Path, trace_dir: &Pa
         if let TextureSpec::File { path } = &mut t.source {
             let file = absolute(&scene_dir.join(&*path))
                 .with_context(|| format!("texture \"{}\": resolving {path}", t.name))?;
+            *path = relative_path(&file, &trace_abs);
+        }
+    }
+    if let Some(e) = &mut header.environment {
+        if let super::EnvSpec::File { path } = &mut e.source {
+            let file = absolute(&scene_dir.join(&*path))
+                .with_context(|| format!("environment: resolving {path}"))?;
             *path = relative_path(&file, &trace_abs);
         }
     }

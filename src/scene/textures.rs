@@ -10,7 +10,7 @@ use anyhow::{bail, Context, Result};
 use image::DynamicImage;
 use texsim_models::texture::Texture;
 
-use super::TextureSpec;
+use super::{EnvSpec, TextureSpec};
 
 /// Largest generated texture side; files are bounded by `Texture::from_rgba8` (65536).
 const MAX_GENERATED_SIDE: u32 = 16384;
@@ -91,6 +91,25 @@ impl TextureSpec {
                     .collect();
                 (w, h, texels)
             }
+            TextureSpec::Waves { size, waves } => {
+                let w = *size;
+                check_size([w, w])?;
+                if !w.is_power_of_two() {
+                    bail!("waves: size = {w} must be a power of two");
+                }
+                if waves.is_empty() || waves.iter().any(|k| k[2] <= 0) {
+                    bail!("waves: give at least one [k_x, k_y, a] with a > 0");
+                }
+                (w, w, wave_texels(w, waves))
+            }
+            TextureSpec::Stripes { size, periods } => {
+                let w = *size;
+                check_size([w, w])?;
+                if !w.is_power_of_two() || *periods == 0 {
+                    bail!("stripes: size = {w} must be a power of two and periods >= 1");
+                }
+                (w, w, wave_texels(w, &[[*periods as i32, 0, 1]]))
+            }
             TextureSpec::Constant { size, color } => {
                 check_size(*size)?;
                 (
@@ -102,6 +121,128 @@ impl TextureSpec {
         };
         Ok(Texture::from_rgba8(width, height, texels)?)
     }
+}
+
+/// The 16-bit triangle-wave height field of `TextureSpec::Waves`, exact integers.
+fn wave_texels(w: u32, waves: &[[i32; 3]]) -> Vec<[u8; 4]> {
+    let wi = w as i64;
+    let total: i64 = waves.iter().map(|k| k[2] as i64).sum::<i64>() * wi;
+    (0..wi)
+        .flat_map(|y| {
+            (0..wi).map(move |x| {
+                let s: i64 = waves
+                    .iter()
+                    .map(|k| {
+                        let p = (k[0] as i64 * x + k[1] as i64 * y).rem_euclid(wi);
+                        k[2] as i64 * (2 * p - wi).abs()
+                    })
+                    .sum();
+                let h = ((s * 65535 + total / 2) / total) as u16;
+                let [lo, hi] = h.to_le_bytes();
+                [hi, lo, hi, 255]
+            })
+        })
+        .collect()
+}
+
+impl EnvSpec {
+    /// Make the map: (width, height, linear RGB texels). `base_dir` resolves file paths.
+    pub fn load(&self, base_dir: &Path) -> Result<(u32, u32, Vec<[f32; 3]>)> {
+        let (w, h, rgb) = match self {
+            EnvSpec::File { path } => {
+                let full = base_dir.join(path);
+                let img = image::ImageReader::open(&full)
+                    .with_context(|| format!("loading environment file {}", full.display()))?
+                    .with_guessed_format()?
+                    .decode()
+                    .with_context(|| format!("decoding environment file {}", full.display()))?;
+                let (w, h) = (img.width(), img.height());
+                let rgb: Vec<[f32; 3]> = img.to_rgb32f().pixels().map(|p| p.0).collect();
+                (w, h, rgb)
+            }
+            EnvSpec::MoonSky {
+                size,
+                zenith,
+                horizon,
+                ground,
+                moon,
+                moon_center,
+                moon_radius,
+            } => {
+                check_size(*size)?;
+                let [w, h] = *size;
+                let half = (h / 2).max(1);
+                let (cx, cy, r) = (moon_center[0] as i64, moon_center[1] as i64, *moon_radius as i64);
+                let rgb = (0..h)
+                    .flat_map(|y| {
+                        (0..w).map(move |x| {
+                            let (dx, dy) = (x as i64 - cx, y as i64 - cy);
+                            if dx * dx + dy * dy <= r * r {
+                                return *moon;
+                            }
+                            if y >= half {
+                                return *ground;
+                            }
+                            let t = y as f64 / (half.max(2) - 1) as f64;
+                            [0, 1, 2].map(|c| {
+                                (zenith[c] as f64 + t * (horizon[c] as f64 - zenith[c] as f64)) as f32
+                            })
+                        })
+                    })
+                    .collect();
+                (w, h, rgb)
+            }
+            EnvSpec::Ramp { size, colors } => {
+                check_size(*size)?;
+                if colors.is_empty() {
+                    bail!("ramp: colors is empty");
+                }
+                let [w, h] = *size;
+                let n = colors.len();
+                let rgb = (0..h)
+                    .flat_map(|y| {
+                        // Band centres at (i + ½)/n of the height; blend between neighbours.
+                        let s = ((y as f64 + 0.5) / h as f64) * n as f64 - 0.5;
+                        let i0 = (s.floor().max(0.0) as usize).min(n - 1);
+                        let i1 = (i0 + 1).min(n - 1);
+                        let t = (s - i0 as f64).clamp(0.0, 1.0);
+                        let c = [0, 1, 2].map(|c| {
+                            (colors[i0][c] as f64 + t * (colors[i1][c] as f64 - colors[i0][c] as f64)) as f32
+                        });
+                        (0..w).map(move |_| c)
+                    })
+                    .collect();
+                (w, h, rgb)
+            }
+        };
+        if !(w.is_power_of_two() && h.is_power_of_two()) {
+            bail!("environment map {w}x{h}: sides must be powers of two");
+        }
+        if let Some(bad) = rgb.iter().flatten().find(|x: &&f32| !x.is_finite() || **x < 0.0) {
+            bail!("environment map: value {bad} is not a finite radiance >= 0");
+        }
+        Ok((w, h, rgb))
+    }
+}
+
+/// FNV-1a over the size and the f32 bits of an environment map.
+pub fn env_hash(w: u32, h: u32, rgb: &[[f32; 3]]) -> u64 {
+    let mut x: u64 = 0xcbf2_9ce4_8422_2325;
+    let mut eat = |b: u8| {
+        x ^= b as u64;
+        x = x.wrapping_mul(0x0000_0100_0000_01b3);
+    };
+    for b in w.to_le_bytes().into_iter().chain(h.to_le_bytes()) {
+        eat(b);
+    }
+    for t in rgb {
+        for c in t {
+            for b in c.to_bits().to_le_bytes() {
+                eat(b);
+            }
+        }
+    }
+    x
 }
 
 fn check_size(size: [u32; 2]) -> Result<()> {

@@ -33,6 +33,14 @@ pub const CHUNK_HEADER_SIZE: usize = 12;
 pub const CHUNK_CRC_SIZE: usize = 4;
 /// Bytes of one encoded primitive: material u16 + 3 × (4 + 2) f32.
 pub const PRIMITIVE_RECORD_SIZE: usize = 2 + 3 * 6 * 4;
+/// Extra bytes of a primitive record when the header says the vertices carry shading geometry
+/// (`effects.shading`): per vertex normal, tangent_u, tangent_v and to_eye, 12 f32.
+pub const GEOMETRY_RECORD_SIZE: usize = 3 * 12 * 4;
+
+/// The size of one primitive record under `header`.
+pub fn primitive_record_size(header: &TraceHeader) -> usize {
+    PRIMITIVE_RECORD_SIZE + if header.effects.shading { GEOMETRY_RECORD_SIZE } else { 0 }
+}
 /// Bytes of one encoded quad: x u16, y u16, coverage u8, primitive u32 (packed).
 pub const QUAD_RECORD_SIZE: usize = 9;
 /// Bytes of the END payload: total primitives u64 + total quads u64.
@@ -151,11 +159,14 @@ pub enum HeaderProblem {
     TooManyPrimitives {
         count: u64,
     },
+    /// An inconsistent shading part: bump map or texture indices, flags.
+    Shading(String),
 }
 
 impl fmt::Display for HeaderProblem {
     fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
         match self {
+            HeaderProblem::Shading(m) => write!(f, "{m}"),
             HeaderProblem::Resolution { width, height } => write!(
                 f,
                 "resolution {width}×{height}: width and height must be in 1..={MAX_RESOLUTION}"
@@ -477,6 +488,49 @@ pub fn validate_header(h: &TraceHeader) -> Result<(), HeaderProblem> {
             });
         }
     }
+    for (i, b) in h.bump_maps.iter().enumerate() {
+        if b.texture as usize >= h.textures.len() || !b.strength.is_finite() {
+            return Err(HeaderProblem::Shading(format!(
+                "bump map {i} ({:?}) uses texture {} of {} with strength {}",
+                b.name,
+                b.texture,
+                h.textures.len(),
+                b.strength
+            )));
+        }
+    }
+    for (i, m) in h.materials.iter().enumerate() {
+        let Some(sh) = &m.shading else { continue };
+        if !h.effects.shading {
+            return Err(HeaderProblem::Shading(format!(
+                "material {i} ({:?}) is shaded but effects.shading is not set",
+                m.name
+            )));
+        }
+        if let Some(b) = sh.bump.filter(|&b| b as usize >= h.bump_maps.len()) {
+            return Err(HeaderProblem::Shading(format!(
+                "material {i} ({:?}) uses bump map {b}, but there are only {}",
+                m.name,
+                h.bump_maps.len()
+            )));
+        }
+        let l = &sh.lighting;
+        let values = [l.ambient, l.light, l.light_dir, l.reflectance, sh.main_direction];
+        if values.iter().flatten().any(|x| !x.is_finite()) {
+            return Err(HeaderProblem::Shading(format!(
+                "material {i} ({:?}): a lighting value is not finite",
+                m.name
+            )));
+        }
+    }
+    if let Some(e) = &h.environment {
+        if !(e.width.is_power_of_two() && e.height.is_power_of_two()) {
+            return Err(HeaderProblem::Shading(format!(
+                "environment {}×{}: sides must be powers of two",
+                e.width, e.height
+            )));
+        }
+    }
     if h.primitive_count > MAX_PRIMITIVES {
         return Err(HeaderProblem::TooManyPrimitives {
             count: h.primitive_count,
@@ -494,6 +548,7 @@ pub fn check_primitive(p: &Primitive, materials: usize) -> Result<(), PrimitiveP
         });
     }
     const NAMES: [&str; 6] = ["clip x", "clip y", "clip z", "clip w", "u", "v"];
+    const GEOM: [&str; 4] = ["normal", "tangent_u", "tangent_v", "to_eye"];
     for (vi, v) in p.vertices.iter().enumerate() {
         let vals = [v.clip[0], v.clip[1], v.clip[2], v.clip[3], v.uv[0], v.uv[1]];
         for (c, &value) in vals.iter().enumerate() {
@@ -501,6 +556,16 @@ pub fn check_primitive(p: &Primitive, materials: usize) -> Result<(), PrimitiveP
                 return Err(PrimitiveProblem::NonFinite {
                     vertex: vi,
                     component: NAMES[c],
+                    value,
+                });
+            }
+        }
+        let g = &v.geom;
+        for (c, vec) in [g.normal, g.tangent_u, g.tangent_v, g.to_eye].iter().enumerate() {
+            if let Some(&value) = vec.iter().find(|x| !x.is_finite()) {
+                return Err(PrimitiveProblem::NonFinite {
+                    vertex: vi,
+                    component: GEOM[c],
                     value,
                 });
             }
@@ -569,12 +634,21 @@ pub fn check_quad(q: &Quad, width: u32, height: u32, defined: u64) -> Result<(),
 // ---------------------------------------------------------------------------------------------
 // Encoding.
 
-/// Append one primitive record (`PRIMITIVE_RECORD_SIZE` bytes) to `out`.
-pub fn encode_primitive(p: &Primitive, out: &mut Vec<u8>) {
+/// Append one primitive record (`PRIMITIVE_RECORD_SIZE` bytes, plus `GEOMETRY_RECORD_SIZE`
+/// with `geometry`) to `out`.
+pub fn encode_primitive(p: &Primitive, geometry: bool, out: &mut Vec<u8>) {
     out.extend_from_slice(&p.material.to_le_bytes());
     for v in &p.vertices {
         for c in v.clip.iter().chain(v.uv.iter()) {
             out.extend_from_slice(&c.to_le_bytes());
+        }
+    }
+    if geometry {
+        for v in &p.vertices {
+            let g = &v.geom;
+            for c in g.normal.iter().chain(&g.tangent_u).chain(&g.tangent_v).chain(&g.to_eye) {
+                out.extend_from_slice(&c.to_le_bytes());
+            }
         }
     }
 }
@@ -666,6 +740,8 @@ pub struct TraceWriter<W: Write> {
     width: u32,
     height: u32,
     materials: usize,
+    /// Primitive records carry shading geometry.
+    geometry: bool,
     header_primitives: u64,
     header_quads: u64,
     primitives: u64,
@@ -708,13 +784,14 @@ impl<W: Write> TraceWriter<W> {
             width: header.width,
             height: header.height,
             materials: header.materials.len(),
+            geometry: header.effects.shading,
             header_primitives: header.primitive_count,
             header_quads: header.quad_count,
             primitives: 0,
             quads: 0,
             pending: Pending::None,
             pending_count: 0,
-            payload: Vec::with_capacity(CHUNK_ITEMS * PRIMITIVE_RECORD_SIZE),
+            payload: Vec::with_capacity(CHUNK_ITEMS * primitive_record_size(header)),
             offset: 0,
             chunk: 0,
             previous_crc: 0,
@@ -789,7 +866,7 @@ impl<W: Write> TraceWriter<W> {
             (self.chunk + 1, 0, self.offset + other)
         };
         let size = if kind == Pending::Primitives {
-            PRIMITIVE_RECORD_SIZE
+            PRIMITIVE_RECORD_SIZE + if self.geometry { GEOMETRY_RECORD_SIZE } else { 0 }
         } else {
             QUAD_RECORD_SIZE
         };
@@ -834,7 +911,7 @@ impl<W: Write> TraceWriter<W> {
             });
         }
         self.start_item(Pending::Primitives)?;
-        encode_primitive(p, &mut self.payload);
+        encode_primitive(p, self.geometry, &mut self.payload);
         self.primitives += 1;
         self.end_item()
     }
@@ -1010,7 +1087,8 @@ fn f32_at(b: &[u8], i: usize) -> f32 {
 }
 
 fn decode_primitive(r: &[u8]) -> Primitive {
-    // `r` is exactly PRIMITIVE_RECORD_SIZE bytes (from chunks_exact).
+    // `r` is exactly PRIMITIVE_RECORD_SIZE bytes, or that plus GEOMETRY_RECORD_SIZE (from
+    // chunks_exact).
     let mut p = Primitive {
         material: u16::from_le_bytes([r[0], r[1]]),
         ..Primitive::default()
@@ -1025,7 +1103,20 @@ fn decode_primitive(r: &[u8]) -> Primitive {
                 f32_at(r, base + 12),
             ],
             uv: [f32_at(r, base + 16), f32_at(r, base + 20)],
+            ..Vertex::default()
         };
+    }
+    if r.len() >= PRIMITIVE_RECORD_SIZE + GEOMETRY_RECORD_SIZE {
+        for (vi, v) in p.vertices.iter_mut().enumerate() {
+            let base = PRIMITIVE_RECORD_SIZE + vi * 48;
+            let at = |k: usize| [0, 1, 2].map(|c| f32_at(r, base + 4 * (3 * k + c)));
+            v.geom = texsim_models::stages::frame::VertexGeom {
+                normal: at(0),
+                tangent_u: at(1),
+                tangent_v: at(2),
+                to_eye: at(3),
+            };
+        }
     }
     p
 }
@@ -1089,6 +1180,8 @@ impl<R: Read> TraceReader<R> {
                 background: [0; 4],
                 textures: Vec::new(),
                 materials: Vec::new(),
+                bump_maps: Vec::new(),
+                environment: None,
                 primitive_count: 0,
                 quad_count: 0,
             },
@@ -1281,7 +1374,7 @@ impl<R: Read> TraceReader<R> {
     fn too_many(&self, raw: &RawChunk, kind: ItemKind, done: u64, header: u64) -> TraceError {
         let in_chunk = header.saturating_sub(done);
         let size = match kind {
-            ItemKind::Primitive => PRIMITIVE_RECORD_SIZE,
+            ItemKind::Primitive => primitive_record_size(&self.header),
             ItemKind::Quad => QUAD_RECORD_SIZE,
         } as u64;
         TraceError::TooManyItems {
@@ -1297,7 +1390,8 @@ impl<R: Read> TraceReader<R> {
     }
 
     fn decode_primitives(&mut self, raw: &RawChunk) -> Result<(), TraceError> {
-        Self::check_length(raw, self.payload.len(), PRIMITIVE_RECORD_SIZE)?;
+        let record = primitive_record_size(&self.header);
+        Self::check_length(raw, self.payload.len(), record)?;
         let total = self.primitives.saturating_add(raw.count as u64);
         if total > self.header.primitive_count {
             return Err(self.too_many(
@@ -1310,7 +1404,7 @@ impl<R: Read> TraceReader<R> {
         let materials = self.header.materials.len();
         self.prims.clear();
         self.prims.reserve(raw.count as usize);
-        for (i, rec) in self.payload.chunks_exact(PRIMITIVE_RECORD_SIZE).enumerate() {
+        for (i, rec) in self.payload.chunks_exact(record).enumerate() {
             let p = decode_primitive(rec);
             if let Err(problem) = check_primitive(&p, materials) {
                 return Err(TraceError::InvalidPrimitive {
@@ -1318,7 +1412,7 @@ impl<R: Read> TraceReader<R> {
                         chunk: raw.index,
                         index: self.primitives + i as u64,
                         in_chunk: i as u64,
-                        offset: raw.start + (CHUNK_HEADER_SIZE + i * PRIMITIVE_RECORD_SIZE) as u64,
+                        offset: raw.start + (CHUNK_HEADER_SIZE + i * record) as u64,
                     },
                     problem,
                 });

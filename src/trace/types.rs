@@ -10,7 +10,9 @@ use crate::scene::TextureSpec;
 pub const MAGIC: [u8; 8] = *b"TEXSIMTR";
 /// Format version; a reader refuses any other. Version 2 chains the chunk checksums (each
 /// seeded with the previous chunk's), so removed, repeated or reordered chunks are refused.
-pub const VERSION: u32 = 2;
+/// Version 3 adds shaded materials, bump maps, the environment map and per-vertex shading
+/// geometry (present when `effects.shading`).
+pub const VERSION: u32 = 3;
 
 /// The order in which the recorder emitted fragment quads. It decides cache behaviour.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize, Default)]
@@ -30,15 +32,61 @@ pub enum FragmentOrder {
 pub struct Effects {
     /// A colour texture filtered by the sampler.
     pub color_texture: bool,
-    /// A bump map (local frame + bump fetch). Not yet simulated.
+    /// A bump map (local frame + bump fetch).
     #[serde(default)]
     pub bump: bool,
-    /// A roughness pyramid. Not yet simulated.
+    /// A roughness pyramid (every bump map has one; the model file chooses off/iso/aniso).
     #[serde(default)]
     pub roughness: bool,
-    /// An environment map lookup. Not yet simulated.
+    /// An environment map lookup.
     #[serde(default)]
     pub environment: bool,
+    /// Shaded materials: primitive records carry per-vertex shading geometry.
+    #[serde(default)]
+    pub shading: bool,
+}
+
+/// How a bump map is made from a texture.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum BumpKind {
+    /// The red channel is a height h in [0, 1]; f = −strength·∂h/∂(u, v) by central differences.
+    Height,
+    /// As `Height` with 16 bits: h = (R·256 + G)/65535.
+    Height16,
+    /// RGB is a tangent-space unit normal n (2·c/255 − 1); f = strength·(n_x, n_y)/n_z.
+    Normal,
+}
+
+/// A bump map the trace refers to: which texture it is made from and how.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct BumpMapRef {
+    pub name: String,
+    /// Index into `TraceHeader::textures`.
+    pub texture: u32,
+    pub kind: BumpKind,
+    pub strength: f32,
+}
+
+/// The environment map: how to make it again and the hash of its texels at record time.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct EnvRef {
+    pub source: crate::scene::EnvSpec,
+    pub width: u32,
+    pub height: u32,
+    pub content_hash: u64,
+}
+
+/// How a shaded material is bumped and lit (see `docs/effects.md`).
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+pub struct ShadingRef {
+    /// Index into `TraceHeader::bump_maps`.
+    pub bump: Option<u32>,
+    pub bump_wrap_u: WrapMode,
+    pub bump_wrap_v: WrapMode,
+    pub frame: texsim_models::stages::frame::FrameKind,
+    pub main_direction: [f32; 3],
+    pub lighting: texsim_models::stages::shade::Lighting,
 }
 
 /// A texture the trace refers to: how to make it again and the hash of what it was at record time.
@@ -61,6 +109,9 @@ pub struct MaterialRef {
     pub texture: u32,
     pub wrap_u: WrapMode,
     pub wrap_v: WrapMode,
+    /// Bump mapping, lighting and reflection; absent for a plain textured material.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub shading: Option<ShadingRef>,
 }
 
 /// Everything before the first primitive.
@@ -75,6 +126,10 @@ pub struct TraceHeader {
     pub background: [u8; 4],
     pub textures: Vec<TextureRef>,
     pub materials: Vec<MaterialRef>,
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub bump_maps: Vec<BumpMapRef>,
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub environment: Option<EnvRef>,
     pub primitive_count: u64,
     pub quad_count: u64,
 }
@@ -86,6 +141,8 @@ pub struct Vertex {
     pub clip: [f32; 4],
     /// Normalised texture coordinates (1.0 = one texture width).
     pub uv: [f32; 2],
+    /// Shading geometry (world space), stored when the header's `effects.shading` is set.
+    pub geom: texsim_models::stages::frame::VertexGeom,
 }
 
 /// A triangle after clipping. Primitives are numbered in file order from 0.

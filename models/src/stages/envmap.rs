@@ -22,7 +22,7 @@ use super::aniso::AnisoOut;
 use super::fetch::{footprint_texels_f64, Levels};
 use super::interp::FragmentUv;
 use super::probe::ProbeUnit;
-use super::roughness::{scaled_ratio, shl_sat, Cov};
+use super::roughness::{shl_sat, Cov};
 use super::sampler::{Work, Wrap};
 use crate::config::{EffectsConfig, FilterKind, ModelConfig};
 use crate::fixed::{div_round, from_f32, Format};
@@ -421,8 +421,10 @@ impl EnvUnit {
         let comp = |lam: u128, lam_frac: i64, x: i128, sat: &mut Saturations| -> i64 {
             // sign(x)·√(λ·x²/|v|²) at fd, λ = lam·2^−lam_frac.
             let num = lam.saturating_mul((x * x) as u128);
-            let (n, d) = scaled_ratio(num, len2.max(1), 2 * fd - lam_frac);
-            let m = self.deriv.fit(sqrt_ratio(n, d, self.deriv.rounding) as i128, sat.slot(slot));
+            let m = self.deriv.fit(
+                sqrt_scaled(num, len2.max(1), 2 * fd - lam_frac, self.deriv.rounding) as i128,
+                sat.slot(slot),
+            );
             if x < 0 {
                 -m
             } else {
@@ -452,6 +454,35 @@ impl EnvUnit {
         }
         out
     }
+}
+
+/// √(num·2^shift / den), exactly rounded while num·2^shift fits 127 bits; beyond that the low
+/// bits of den are dropped instead (a relative perturbation below 2^−60), and a quotient beyond
+/// any format returns u128::MAX (the caller's format saturates and counts it).
+fn sqrt_scaled(num: u128, den: u128, shift: i64, rounding: crate::fixed::Rounding) -> u128 {
+    if num == 0 {
+        return 0;
+    }
+    let (n, d) = if shift >= 0 {
+        let room = num.leading_zeros() as i64 - 1;
+        if shift <= room {
+            (num << shift, den)
+        } else {
+            let d = den >> ((shift - room).min(127) as u32);
+            if d == 0 {
+                return u128::MAX;
+            }
+            (num << room, d)
+        }
+    } else {
+        let room = den.leading_zeros() as i64 - 1;
+        if -shift <= room {
+            (num, den << (-shift))
+        } else {
+            (num >> ((-shift - room).min(127) as u32), den << room)
+        }
+    };
+    sqrt_ratio(n, d.max(1), rounding)
 }
 
 /// The float footprint of one fragment (see the module comment).
@@ -604,3 +635,4 @@ mod tests {
         }
     }
 }
+

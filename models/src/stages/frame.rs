@@ -7,6 +7,12 @@
 
 use serde::{Deserialize, Serialize};
 
+use crate::config::EffectsConfig;
+use crate::fixed::{div_round, from_f32, Format};
+use crate::signals::{Saturations, Signal};
+use crate::units::sqrt::isqrt;
+use crate::units::vector::{self, IVec3};
+
 /// A tangent frame: e1, e2 tangent, n the unit normal; e1 × e2 = n.
 #[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
 pub struct Frame {
@@ -99,6 +105,256 @@ pub fn main_frame_f64(n: [f64; 3], m: [f64; 3], threshold: f64, stats: &mut Fram
 /// The perturbed normal n' = n̂ + f_u·e1 + f_v·e2 (unnormalised).
 pub fn perturb(frame: &Frame, f: [f64; 2]) -> [f64; 3] {
     [0, 1, 2].map(|i| frame.n[i] + f[0] * frame.e1[i] + f[1] * frame.e2[i])
+}
+
+/// Which local frame a material uses.
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize, Default)]
+#[serde(rename_all = "kebab-case")]
+pub enum FrameKind {
+    /// Natural system, directions and lengths interpolated separately.
+    #[default]
+    Natural,
+    /// Natural system with unit axes.
+    NaturalNormalized,
+    /// Orthonormal system around a main direction (e.g. a globe's axis).
+    MainDirection,
+}
+
+/// The shading geometry of one vertex, in world space (so that the environment map and the
+/// light are world-fixed): normal, natural tangent axes, and the vector from the vertex to the
+/// eye (affine over a triangle, so its interpolation is exact).
+#[derive(Clone, Copy, Debug, PartialEq, Default)]
+pub struct VertexGeom {
+    pub normal: [f32; 3],
+    pub tangent_u: [f32; 3],
+    pub tangent_v: [f32; 3],
+    pub to_eye: [f32; 3],
+}
+
+/// What the frame stage gives the shading: unit normal, tangent axes, unit view vector.
+#[derive(Clone, Copy, Debug, PartialEq, Default)]
+pub struct LocalFrame<T> {
+    pub n: [T; 3],
+    pub t_u: [T; 3],
+    pub t_v: [T; 3],
+    pub view: [T; 3],
+    pub fallback: bool,
+}
+
+/// A primitive's vertex geometry prepared by the frame unit's per-primitive part: attributes at
+/// the attr format, the natural axes split into unit directions and lengths.
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
+pub struct PrimGeom<T> {
+    pub normal: [[T; 3]; 3],
+    pub to_eye: [[T; 3]; 3],
+    pub dir_u: [[T; 3]; 3],
+    pub dir_v: [[T; 3]; 3],
+    pub len_u: [T; 3],
+    pub len_v: [T; 3],
+}
+
+/// The built local-frame unit.
+#[derive(Clone, Debug)]
+pub struct FrameUnit {
+    pub attr: Format,
+    pub vector: Format,
+    pub tangent: Format,
+    /// Barycentric weights' format (the interpolation unit's uv format).
+    pub bary: Format,
+    pub pole_threshold_raw: i64,
+}
+
+impl FrameUnit {
+    pub fn new(e: &EffectsConfig, bary: Format) -> Self {
+        FrameUnit {
+            attr: e.attr,
+            vector: e.vector,
+            tangent: e.tangent,
+            bary,
+            pole_threshold_raw: e.pole_threshold_raw,
+        }
+    }
+
+    /// Per primitive: quantise the vertex attributes and split the axes.
+    pub fn prepare_fixed(&self, v: &[VertexGeom; 3], sat: &mut Saturations) -> PrimGeom<i64> {
+        let mut g = PrimGeom::default();
+        let fa = self.attr.frac_bits;
+        for i in 0..3 {
+            let q = |x: [f32; 3], sat: &mut Saturations| {
+                x.map(|c| from_f32(&self.attr, c, sat.slot(Signal::GeomAttr)))
+            };
+            g.normal[i] = q(v[i].normal, sat);
+            g.to_eye[i] = q(v[i].to_eye, sat);
+            let tu = q(v[i].tangent_u, sat);
+            let tv = q(v[i].tangent_v, sat);
+            let split = |t: IVec3, sat: &mut Saturations| -> (IVec3, i64) {
+                let wide = t.map(|x| x as i128);
+                let dir = vector::normalize(wide, &self.vector, sat.slot(Signal::FrameVector))
+                    .unwrap_or([0; 3]);
+                let len2 = vector::dot(t, t).max(0) as u128; // frac 2·fa
+                let len = self.tangent.requantize(isqrt(len2) as i128, fa, sat.slot(Signal::FrameTangent));
+                (dir, len)
+            };
+            (g.dir_u[i], g.len_u[i]) = split(tu, sat);
+            (g.dir_v[i], g.len_v[i]) = split(tv, sat);
+        }
+        g
+    }
+
+    /// Barycentric interpolation of one scalar given at `frac`, result at `frac` + bary frac.
+    #[inline]
+    fn lerp3(&self, a: [i64; 3], b1: i64, b2: i64) -> i128 {
+        let fb = self.bary.frac_bits;
+        ((a[0] as i128) << fb)
+            + b1 as i128 * (a[1] as i128 - a[0] as i128)
+            + b2 as i128 * (a[2] as i128 - a[0] as i128)
+    }
+
+    fn lerp_vec(&self, a: &[[i64; 3]; 3], b1: i64, b2: i64) -> [i128; 3] {
+        [0, 1, 2].map(|c| self.lerp3([a[0][c], a[1][c], a[2][c]], b1, b2))
+    }
+
+    /// Per fragment, from the barycentrics (b1, b2) at the bary format.
+    pub fn run_fixed(
+        &self,
+        kind: FrameKind,
+        main: IVec3,
+        g: &PrimGeom<i64>,
+        b1: i64,
+        b2: i64,
+        sat: &mut Saturations,
+    ) -> (LocalFrame<i64>, bool) {
+        let vf = &self.vector;
+        let up = [0, 0, vf.one_raw() as i64];
+        let n = vector::normalize(self.lerp_vec(&g.normal, b1, b2), vf, sat.slot(Signal::FrameVector))
+            .unwrap_or(up);
+        let e = self.lerp_vec(&g.to_eye, b1, b2);
+        let view = vector::normalize(e, vf, sat.slot(Signal::FrameVector)).unwrap_or(up);
+        let fv = vf.frac_bits;
+        let mut fallback = false;
+        let (t_u, t_v) = match kind {
+            FrameKind::Natural | FrameKind::NaturalNormalized => {
+                let axis = |dir: &[[i64; 3]; 3], len: [i64; 3], sat: &mut Saturations| -> IVec3 {
+                    let d = vector::normalize(self.lerp_vec(dir, b1, b2), vf, sat.slot(Signal::FrameVector))
+                        .unwrap_or([0; 3]);
+                    if kind == FrameKind::NaturalNormalized {
+                        return d.map(|x| self.tangent.requantize(x as i128, fv, sat.slot(Signal::FrameTangent)));
+                    }
+                    let l = self.lerp3(len, b1, b2); // frac ft + fb
+                    let lf = self.tangent.frac_bits + self.bary.frac_bits;
+                    d.map(|x| self.tangent.requantize(x as i128 * l, fv + lf, sat.slot(Signal::FrameTangent)))
+                };
+                (axis(&g.dir_u, g.len_u, sat), axis(&g.dir_v, g.len_v, sat))
+            }
+            FrameKind::MainDirection => {
+                let c = vector::cross(main, n); // frac 2·fv (main at vector format)
+                let c2 = c.iter().map(|x| (x >> fv) * (x >> fv)).sum::<i128>(); // ≈ frac 2·fv
+                let e1 = if c2 >= self.pole_threshold_raw as i128 {
+                    vector::normalize(c, vf, sat.slot(Signal::FrameVector))
+                } else {
+                    None
+                };
+                let (e1, e2) = match e1 {
+                    Some(e1) => {
+                        let e2 = vector::cross(n, e1).map(|x| vf.requantize(x, 2 * fv, sat.slot(Signal::FrameVector)));
+                        (e1, e2)
+                    }
+                    None => {
+                        fallback = true;
+                        self.duff_fixed(n, sat)
+                    }
+                };
+                let t = |e: IVec3, sat: &mut Saturations| {
+                    e.map(|x| self.tangent.requantize(x as i128, fv, sat.slot(Signal::FrameTangent)))
+                };
+                (t(e1, sat), t(e2, sat))
+            }
+        };
+        (
+            LocalFrame {
+                n,
+                t_u,
+                t_v,
+                view,
+                fallback,
+            },
+            fallback,
+        )
+    }
+
+    /// Duff et al.'s basis in fixed point: a = −1/(s + n_z) with |s + n_z| ≥ 1, one division.
+    fn duff_fixed(&self, n: IVec3, sat: &mut Saturations) -> (IVec3, IVec3) {
+        let vf = &self.vector;
+        let f = vf.frac_bits;
+        let one = 1i128 << f;
+        let s: i128 = if n[2] < 0 { -1 } else { 1 };
+        let a = div_round(-(one << f), s * one + n[2] as i128, vf.rounding); // frac f
+        let (nx, ny) = (n[0] as i128, n[1] as i128);
+        let b = (nx * ny * a) >> (2 * f); // frac f (truncated: b only feeds two components)
+        let q = |x: i128, sat: &mut Saturations| vf.fit(x, sat.slot(Signal::FrameVector));
+        let e1 = [
+            q(one + ((s * nx * nx * a) >> (2 * f)), sat),
+            q(s * b, sat),
+            q(-s * nx, sat),
+        ];
+        let e2 = [q(b, sat), q(s * one + ((ny * ny * a) >> (2 * f)), sat), q(-ny, sat)];
+        (e1, e2)
+    }
+
+    /// Float twin of the per-primitive preparation.
+    pub fn prepare_f64(v: &[VertexGeom; 3]) -> PrimGeom<f64> {
+        let mut g = PrimGeom::default();
+        for i in 0..3 {
+            let d = |x: [f32; 3]| x.map(|c| c as f64);
+            g.normal[i] = d(v[i].normal);
+            g.to_eye[i] = d(v[i].to_eye);
+            let split = |t: [f64; 3]| {
+                let l = dot(t, t).sqrt();
+                (normalize(t).unwrap_or([0.0; 3]), l)
+            };
+            (g.dir_u[i], g.len_u[i]) = split(d(v[i].tangent_u));
+            (g.dir_v[i], g.len_v[i]) = split(d(v[i].tangent_v));
+        }
+        g
+    }
+
+    /// Float twin of [`run_fixed`](Self::run_fixed).
+    pub fn run_f64(
+        kind: FrameKind,
+        main: [f64; 3],
+        g: &PrimGeom<f64>,
+        b1: f64,
+        b2: f64,
+        pole_threshold: f64,
+    ) -> LocalFrame<f64> {
+        let l3 = |a: [f64; 3]| a[0] + b1 * (a[1] - a[0]) + b2 * (a[2] - a[0]);
+        let lv = |a: &[[f64; 3]; 3]| [0, 1, 2].map(|c| l3([a[0][c], a[1][c], a[2][c]]));
+        let up = [0.0, 0.0, 1.0];
+        let n = normalize(lv(&g.normal)).unwrap_or(up);
+        let view = normalize(lv(&g.to_eye)).unwrap_or(up);
+        let (t_u, t_v, fallback) = match kind {
+            FrameKind::Natural | FrameKind::NaturalNormalized => {
+                let axis = |dir: &[[f64; 3]; 3], len: [f64; 3]| {
+                    let d = normalize(lv(dir)).unwrap_or([0.0; 3]);
+                    let l = if kind == FrameKind::Natural { l3(len) } else { 1.0 };
+                    d.map(|x| x * l)
+                };
+                (axis(&g.dir_u, g.len_u), axis(&g.dir_v, g.len_v), false)
+            }
+            FrameKind::MainDirection => {
+                let mut st = FrameStats::default();
+                let f = main_frame_f64(n, main, pole_threshold, &mut st);
+                (f.e1, f.e2, f.fallback)
+            }
+        };
+        LocalFrame {
+            n,
+            t_u,
+            t_v,
+            view,
+            fallback,
+        }
+    }
 }
 
 #[cfg(test)]

@@ -12,6 +12,7 @@ pub mod output;
 pub mod roughness;
 pub mod sampler;
 pub mod setup;
+pub mod shade;
 pub mod shading;
 
 /// f64's own relative precision, used as slack when a float reference value is compared with a

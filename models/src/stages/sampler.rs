@@ -44,6 +44,9 @@ impl std::ops::AddAssign for SampleWork {
 /// sample with the texels it reads. Counting it is the functional mode; the cycle model also
 /// turns the texels into cache-line accesses. Implementations are inlined into the kernel.
 pub trait Work {
+    /// The following reads go to map `id` (colour textures first, then the effect maps).
+    #[inline]
+    fn texture(&mut self, _id: usize) {}
     fn probe(&mut self);
     /// A bilinear sample on `level` reading texels (x[i], y[j]) for i, j in 0..2.
     fn bilinear(&mut self, level: u32, x: [u32; 2], y: [u32; 2]);

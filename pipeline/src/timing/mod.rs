@@ -36,6 +36,8 @@ pub const TICKS: u64 = 64;
 
 /// What the pipeline tells its timer. The functional mode's timer only counts.
 pub trait Timer: Work {
+    /// Register an effect map (sizes per level, bytes per texel) after the colour textures.
+    fn add_map(&mut self, _levels: &[(u32, u32)], _texel_bytes: u32) {}
     fn primitive(&mut self);
     fn quad(&mut self, primitive: u32);
     fn begin_fragment(&mut self, texture: usize);
@@ -95,6 +97,17 @@ impl Timer for NoTiming {
 struct TexLayout {
     /// Per level: (first line, blocks per row).
     levels: Vec<(u64, u64)>,
+    /// log2 of a line's block width and height in texels.
+    shift_x: u32,
+    shift_y: u32,
+}
+
+/// The block of texels one line holds: line_bytes / texel_bytes rounded down to a power of two,
+/// as square as possible (wider when the exponent is odd).
+fn block_shape(line_bytes: u32, texel_bytes: u32) -> (u32, u32) {
+    let per_line = (line_bytes / texel_bytes.max(1)).max(1);
+    let k = 31 - per_line.leading_zeros();
+    (k.div_ceil(2), k / 2)
 }
 
 /// Busy and stall time of one unit.
@@ -150,7 +163,8 @@ pub struct TimingReport {
 pub struct CycleModel {
     cfg: TimingConfig,
     layouts: Vec<TexLayout>,
-    block_shift: u32,
+    /// The first line after the maps laid out so far.
+    next_line: u64,
     l1: Cache,
     l2: Option<Cache>,
     mem: Memory,
@@ -191,35 +205,12 @@ const OUTPUT: usize = 4;
 
 impl CycleModel {
     pub fn new(cfg: &TimingConfig, textures: &[Texture]) -> Self {
-        let b = cfg.layout.block_texels as u64;
-        let mut next = 0u64;
-        let layouts = textures
-            .iter()
-            .map(|t| TexLayout {
-                levels: t
-                    .levels
-                    .iter()
-                    .map(|l| {
-                        let (bx, by) =
-                            ((l.width as u64).div_ceil(b), (l.height as u64).div_ceil(b));
-                        let lines = if cfg.layout.morton {
-                            bx.max(by).next_power_of_two().pow(2)
-                        } else {
-                            bx * by
-                        };
-                        let base = next;
-                        next += lines;
-                        (base, bx)
-                    })
-                    .collect(),
-            })
-            .collect();
         let line = cfg.line_bytes();
         let per = |u: &texsim_models::config::UnitTiming| TICKS / u.per_cycle as u64;
-        CycleModel {
+        let mut model = CycleModel {
             cfg: cfg.clone(),
-            layouts,
-            block_shift: cfg.layout.block_texels.trailing_zeros(),
+            layouts: Vec::new(),
+            next_line: 0,
             l1: Cache::new(&cfg.l1, line, TICKS),
             l2: cfg.l2.as_ref().map(|c| Cache::new(c, line, TICKS)),
             mem: Memory::new(&cfg.memory, line, TICKS),
@@ -243,7 +234,36 @@ impl CycleModel {
             work: SampleWork::default(),
             last_done: 0,
             units: Default::default(),
+        };
+        for t in textures {
+            let sizes: Vec<_> = t.levels.iter().map(|l| (l.width, l.height)).collect();
+            model.add_layout(&sizes, 4);
         }
+        model
+    }
+
+    /// Lay out a map after the previous ones: blocked (or Morton-ordered blocks) per level.
+    fn add_layout(&mut self, levels: &[(u32, u32)], texel_bytes: u32) {
+        let (sx, sy) = block_shape(self.cfg.line_bytes(), texel_bytes);
+        let levels = levels
+            .iter()
+            .map(|&(w, h)| {
+                let (bx, by) = ((w as u64).div_ceil(1 << sx), (h as u64).div_ceil(1 << sy));
+                let lines = if self.cfg.layout.morton {
+                    bx.max(by).next_power_of_two().pow(2)
+                } else {
+                    bx * by
+                };
+                let base = self.next_line;
+                self.next_line += lines;
+                (base, bx)
+            })
+            .collect();
+        self.layouts.push(TexLayout {
+            levels,
+            shift_x: sx,
+            shift_y: sy,
+        });
     }
 
     /// Schedule one item on a unit: returns its start tick and books the stall it saw.
@@ -264,11 +284,9 @@ impl CycleModel {
 
     #[inline]
     fn line_of(&self, level: u32, x: u32, y: u32) -> u64 {
-        let (base, bx_count) = self.layouts[self.texture].levels[level as usize];
-        let (bx, by) = (
-            (x >> self.block_shift) as u64,
-            (y >> self.block_shift) as u64,
-        );
+        let layout = &self.layouts[self.texture];
+        let (base, bx_count) = layout.levels[level as usize];
+        let (bx, by) = ((x >> layout.shift_x) as u64, (y >> layout.shift_y) as u64);
         let index = if self.cfg.layout.morton {
             morton(bx, by)
         } else {
@@ -347,6 +365,11 @@ pub fn morton(x: u64, y: u64) -> u64 {
 
 impl Work for CycleModel {
     #[inline]
+    fn texture(&mut self, id: usize) {
+        self.texture = id;
+    }
+
+    #[inline]
     fn probe(&mut self) {
         self.work.probe();
     }
@@ -372,6 +395,10 @@ impl Work for CycleModel {
 }
 
 impl Timer for CycleModel {
+    fn add_map(&mut self, levels: &[(u32, u32)], texel_bytes: u32) {
+        self.add_layout(levels, texel_bytes);
+    }
+
     fn primitive(&mut self) {
         let u = &mut self.units[SETUP];
         let start = Self::schedule(u, self.setup_free, 0, 0);

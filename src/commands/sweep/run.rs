@@ -219,7 +219,7 @@ pub fn truth_for(job: &TraceJob) -> Result<Arc<TruthImage>> {
         scene
     };
     let textures = scene.load_textures()?;
-    let t = Arc::new(render_truth(&scene, &textures, &TruthOptions::default()));
+    let t = Arc::new(render_truth(&scene, &textures, &TruthOptions::default())?);
     cache.insert(key, t.clone());
     Ok(t)
 }
