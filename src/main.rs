@@ -123,6 +123,9 @@ enum Command {
         /// Ground truth from `texsim truth` (EXR) to measure quality against.
         #[arg(long)]
         truth: Option<PathBuf>,
+        /// Also write the unclamped linear radiance of a shaded scene as EXR (value 1 = 255).
+        #[arg(long)]
+        exr: Option<PathBuf>,
     },
     /// Run the fixed-point model and the float reference side by side, stage by stage.
     Compare {
@@ -280,6 +283,7 @@ fn run(cli: Cli) -> Result<ExitCode> {
             reference,
             no_timing,
             truth,
+            exr,
         } => {
             let model = model.load()?;
             let job = TraceJob::open(&trace)?;
@@ -294,6 +298,13 @@ fn run(cli: Cli) -> Result<ExitCode> {
                 replay::measure_quality(&mut s, &frame, &t);
             }
             texsim::images::write_png(&output, &frame)?;
+            if let Some(p) = exr {
+                let Some(hdr) = &s.hdr else {
+                    anyhow::bail!("--exr needs a scene with shaded materials (this one has none)");
+                };
+                let data = hdr.iter().flat_map(|p| p.map(|x| (x / 255.0) as f32)).collect();
+                texsim::images::write_exr(&p, frame.width, frame.height, data)?;
+            }
             if let Some(p) = stats {
                 write_json(&p, &s)?;
             }

@@ -57,6 +57,11 @@ pub struct EffectsConfig {
     /// Main-direction frames fall back when |m̂ × n̂|² is below this raw value at
     /// 2·vector.frac_bits.
     pub pole_threshold_raw: i64,
+    /// The environment footprint is Σ = pixel part + cone_scale·C, C the roughness cone's
+    /// covariance in map units. 12 would give the footprint's box the cone's variance; the
+    /// default 8 is calibrated on moon-lake and zebra, because the probes' own trilinear kernel
+    /// already adds blur (docs/effects.md has the measurements).
+    pub cone_scale: u32,
 }
 
 impl Default for EffectsConfig {
@@ -72,6 +77,7 @@ impl Default for EffectsConfig {
             env_texel: Format::new(10, 10, false),
             radiance: Format::new(10, 12, false),
             pole_threshold_raw: 1 << 12,
+            cone_scale: 8,
         }
     }
 }
@@ -112,6 +118,9 @@ impl EffectsConfig {
                 "vector",
                 "needs int_bits ≥ 1 and frac_bits ≥ 2 (unit vectors and their doubles)".into(),
             );
+        }
+        if self.cone_scale > 64 {
+            return err("cone_scale", format!("= {} is out of range (expected 0..=64)", self.cone_scale));
         }
         if self.pole_threshold_raw < 0 {
             return err("pole_threshold_raw", "must be ≥ 0".into());

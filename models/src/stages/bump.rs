@@ -5,7 +5,8 @@
 //! twins build the pyramid by the paper's recursion ([`super::roughness`]) and then store each
 //! texel in the model's roughness format:
 //!
-//! - `off`: f only; K = 0 (a filtered bump map, the seed's "mirror" failure),
+//! - `off`: f only; K = 0, and the fetch returns the filtered mean alone (a plain filtered bump
+//!   map, the seed's "mirror" failure),
 //! - `iso`: f and σ = √λmax; K = σ²·I,
 //! - `aniso`: f and the factor D (d1, d2, d3); K = D·Dᵀ.
 //!
@@ -162,8 +163,12 @@ impl BumpMap {
             let level = &self.fixed[l as usize];
             scratch.push((w, level.texels[(y * level.width + x) as usize]));
         });
-        self.cfg
-            .blend_fixed(scratch, sat.slot(Signal::BumpBlend))
+        let mut t = self.cfg.blend_fixed(scratch, sat.slot(Signal::BumpBlend));
+        if self.mode == RoughnessMode::Off {
+            // A plain filtered bump map: the mean only, no roughness from the spread either.
+            t.k = Cov::default();
+        }
+        t
     }
 
     /// The float twin of [`fetch_fixed`](Self::fetch_fixed).
@@ -183,7 +188,11 @@ impl BumpMap {
             let level = &self.float[l as usize];
             scratch.push((w, level.texels[(y * level.width + x) as usize]));
         });
-        blend_f64(scratch)
+        let mut t = blend_f64(scratch);
+        if self.mode == RoughnessMode::Off {
+            t.k = Cov::default();
+        }
+        t
     }
 
     /// Level-0 lookup (nearest texel) of the float field, for the supersampled truth.

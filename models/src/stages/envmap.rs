@@ -9,7 +9,8 @@
 //! are ∂r/∂f_u, ∂r/∂f_v):
 //!   ∂u/∂f = (−r_z·a_x + r_x·a_z)/(2π·ρ²),   ∂v/∂f = −a_y/(π·ρ).
 //! A box of covariance Σ has derivative vectors with Σ_box = (dX·dXᵀ + dY·dYᵀ)/12, so the
-//! footprint handed to the filter is Σ = dX·dXᵀ + dY·dYᵀ + 12·C, turned back into two
+//! footprint handed to the filter is Σ = dX·dXᵀ + dY·dYᵀ + c·C with c = `effects.cone_scale`
+//! (12 gives the box the cone's variance), turned back into two
 //! derivative vectors along its eigenvectors (major = √λ1·ê1, minor = √λ2·ê2) **(ours)**. The
 //! filter (LOD or footprint assembly) then selects levels and probes for the map as for a colour
 //! texture, and the texels are averaged with their exact weights, rounded once.
@@ -254,6 +255,8 @@ pub struct EnvUnit {
     uv: Format,
     deriv: Format,
     inv_two_pi: i64,
+    /// Σ = pixel part + cone_scale·C (12 matches a box's variance to the cone's).
+    pub cone_scale: u32,
 }
 
 /// a − b modulo one turn, in [−½, ½) turns (raw at `frac`).
@@ -280,6 +283,7 @@ impl EnvUnit {
             uv: cfg.interp.uv,
             deriv: cfg.interp.deriv,
             inv_two_pi: inv_two_pi_raw(INV_TWO_PI_FRAC),
+            cone_scale: e.cone_scale,
         })
     }
 
@@ -374,12 +378,13 @@ impl EnvUnit {
             ) as i128
         };
         let (c11, c12, c22) = (cij(0, 0, sat), cij(0, 1, sat), cij(1, 1, sat));
+        let cone = self.cone_scale as i128;
         // Σ = dX·dXᵀ + dY·dYᵀ + 12·C at ff (the pixel part from angle units at frac a).
         let px = |p: i64, q: i64| p as i128 * q as i128;
         let pix = |p: i128, sat: &mut Saturations| fp.requantize(p, 2 * a, sat.slot(slot)) as i128;
-        let s11 = pix(px(d_x[0], d_x[0]) + px(d_y[0], d_y[0]), sat) + 12 * c11;
-        let s12 = pix(px(d_x[0], d_x[1]) + px(d_y[0], d_y[1]), sat) + 12 * c12;
-        let s22 = pix(px(d_x[1], d_x[1]) + px(d_y[1], d_y[1]), sat) + 12 * c22;
+        let s11 = pix(px(d_x[0], d_x[0]) + px(d_y[0], d_y[0]), sat) + cone * c11;
+        let s12 = pix(px(d_x[0], d_x[1]) + px(d_y[0], d_y[1]), sat) + cone * c12;
+        let s22 = pix(px(d_x[1], d_x[1]) + px(d_y[1], d_y[1]), sat) + cone * c22;
         let s11 = fp.fit(s11, sat.slot(slot)) as i128;
         let s12 = fp.fit(s12, sat.slot(slot)) as i128;
         let s22 = fp.fit(s22, sat.slot(slot)) as i128;
@@ -450,7 +455,7 @@ impl EnvUnit {
             let (row, col) = (k & 2, k & 1);
             let d_x = [wrap(uv[row + 1][0] - uv[row][0]), uv[row + 1][1] - uv[row][1]];
             let d_y = [wrap(uv[2 + col][0] - uv[col][0]), uv[2 + col][1] - uv[col][1]];
-            out[k] = fragment_f64(f, uv[k], d_x, d_y);
+            out[k] = fragment_f64(f, uv[k], d_x, d_y, self.cone_scale as f64);
         }
         out
     }
@@ -486,7 +491,13 @@ fn sqrt_scaled(num: u128, den: u128, shift: i64, rounding: crate::fixed::Roundin
 }
 
 /// The float footprint of one fragment (see the module comment).
-pub fn fragment_f64(f: &EnvIn<f64>, uv: [f64; 2], d_x: [f64; 2], d_y: [f64; 2]) -> FragmentUv<f64> {
+pub fn fragment_f64(
+    f: &EnvIn<f64>,
+    uv: [f64; 2],
+    d_x: [f64; 2],
+    d_y: [f64; 2],
+    cone: f64,
+) -> FragmentUv<f64> {
     let r = f.r;
     let rho2 = (r[0] * r[0] + r[2] * r[2]).max(2f64.powi(-60));
     let rho = rho2.sqrt();
@@ -503,9 +514,9 @@ pub fn fragment_f64(f: &EnvIn<f64>, uv: [f64; 2], d_x: [f64; 2], d_y: [f64; 2]) 
         }
     }
     let cij = |i: usize, j: usize| mk[i][0] * m[j][0] + mk[i][1] * m[j][1];
-    let s11 = d_x[0] * d_x[0] + d_y[0] * d_y[0] + 12.0 * cij(0, 0);
-    let s12 = d_x[0] * d_x[1] + d_y[0] * d_y[1] + 12.0 * cij(0, 1);
-    let s22 = d_x[1] * d_x[1] + d_y[1] * d_y[1] + 12.0 * cij(1, 1);
+    let s11 = d_x[0] * d_x[0] + d_y[0] * d_y[0] + cone * cij(0, 0);
+    let s12 = d_x[0] * d_x[1] + d_y[0] * d_y[1] + cone * cij(0, 1);
+    let s22 = d_x[1] * d_x[1] + d_y[1] * d_y[1] + cone * cij(1, 1);
     let (major, minor) = axes_f64(s11, s12, s22);
     FragmentUv {
         u: uv[0],
