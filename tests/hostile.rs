@@ -1000,15 +1000,40 @@ fn stale_textures_are_refused_by_replay_and_compare() {
         &["--model", "d3d11"],
         &["texture 0 (`checker`)", "tex.png"],
     );
-    // Effects that are not simulated yet.
-    let b = with_header(&bytes, |v| v["effects"]["bump"] = Value::Bool(true));
+    // A shaded material naming a bump map the header does not have.
+    let b = with_header(&bytes, |v| {
+        v["effects"]["shading"] = Value::Bool(true);
+        v["materials"][0]["shading"] = serde_json::json!({
+            "bump": 3,
+            "bump_wrap_u": "repeat",
+            "bump_wrap_v": "repeat",
+            "frame": "natural",
+            "main_direction": [0.0, 1.0, 0.0],
+            "lighting": {
+                "ambient": [1.0, 1.0, 1.0],
+                "light": [0.0, 0.0, 0.0],
+                "light_dir": [0.0, 1.0, 0.0],
+                "reflectance": [0.0, 0.0, 0.0]
+            }
+        });
+    });
     let p = s.write("bump.trace", &b);
     replay_and_compare_refuse(
         &s,
-        "bump effect",
+        "missing bump map",
         p.to_str().unwrap(),
         &["--model", "d3d11"],
-        &["not simulated yet: bump"],
+        &["uses bump map 3, but there are only 0"],
+    );
+    // Shading geometry announced but the primitive records are the short ones.
+    let b = with_header(&bytes, |v| v["effects"]["shading"] = Value::Bool(true));
+    let p = s.write("short.trace", &b);
+    replay_and_compare_refuse(
+        &s,
+        "records without geometry",
+        p.to_str().unwrap(),
+        &["--model", "d3d11"],
+        &["chunk"],
     );
 }
 
@@ -1049,6 +1074,10 @@ fn every_format(
         rule: &dyn Fn(&str, &Value) -> (u32, u32),
         units: &dyn Fn(&str, &mut Value),
     ) {
+        // The effect stages have their own range limits and their own extreme-width test.
+        if path.starts_with("effects") {
+            return;
+        }
         if let Value::Object(m) = v {
             if m.contains_key("int_bits") && m.contains_key("frac_bits") {
                 let (i, f) = rule(path, v);

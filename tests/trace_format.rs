@@ -66,14 +66,18 @@ fn header(primitives: u64, quads: u64) -> TraceHeader {
                 texture: 0,
                 wrap_u: WrapMode::Repeat,
                 wrap_v: WrapMode::Clamp,
+                shading: None,
             },
             MaterialRef {
                 name: "wall".into(),
                 texture: 0,
                 wrap_u: WrapMode::Mirror,
                 wrap_v: WrapMode::Repeat,
+                shading: None,
             },
         ],
+        bump_maps: vec![],
+        environment: None,
         primitive_count: primitives,
         quad_count: quads,
     }
@@ -190,7 +194,7 @@ fn chunk_layout(bytes: &[u8]) -> Vec<([u8; 4], usize, usize)> {
 fn prim_payload(ps: &[Primitive]) -> Vec<u8> {
     let mut v = Vec::new();
     for p in ps {
-        encode_primitive(p, &mut v);
+        encode_primitive(p, false, &mut v);
     }
     v
 }

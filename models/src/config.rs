@@ -55,7 +55,8 @@ pub struct EffectsConfig {
     /// Shaded radiance per channel (unsigned).
     pub radiance: Format,
     /// Main-direction frames fall back when |m̂ × n̂|² is below this raw value at
-    /// 2·vector.frac_bits.
+    /// 2·vector.frac_bits (default 2^20 at 40 fraction bits: sin < 2^−10, where the fixed
+    /// cross product keeps fewer than 10 significant bits).
     pub pole_threshold_raw: i64,
     /// The environment footprint is Σ = pixel part + cone_scale·C, C the roughness cone's
     /// covariance in map units. 12 would give the footprint's box the cone's variance; the
@@ -76,7 +77,7 @@ impl Default for EffectsConfig {
             footprint: Format::new(12, 44, true),
             env_texel: Format::new(10, 10, false),
             radiance: Format::new(10, 12, false),
-            pole_threshold_raw: 1 << 12,
+            pole_threshold_raw: 1 << 20,
             cone_scale: 8,
         }
     }

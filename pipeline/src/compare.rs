@@ -27,8 +27,13 @@ use texsim_models::stages::sampler::{float_sample, SampleWork, Wrap};
 use texsim_models::stages::setup::Planes;
 use texsim_models::texture::Texture;
 
+use crate::compare_effects::{shaded_pixel, shaded_quad};
 use crate::counters::Counters;
+use crate::effects::{bary_input, radiance_to_rgba8_f64, radiance_to_rgba8_fixed, EffectMaps};
 use crate::run::{check_primitive, check_quad, tex_dims, Stages};
+use texsim_models::stages::frame::FrameUnit;
+use texsim_models::stages::roughness::RoughTexel;
+use crate::effects::ShadedPrim;
 use crate::scene::{PrimitiveIn, QuadIn, SceneData, SceneError, Sink};
 
 /// Where a value was computed.
@@ -199,7 +204,7 @@ const S_PROBES: usize = 5;
 const S_STEP: usize = 6;
 const S_COLOR: usize = 7;
 const S_RGBA8: usize = 8;
-const SIGNAL_NAMES: [&str; 9] = [
+const SIGNAL_NAMES: [&str; 18] = [
     "setup.q_grad",
     "setup.attr_grad",
     "interp.uv",
@@ -209,6 +214,16 @@ const SIGNAL_NAMES: [&str; 9] = [
     "lod.probe_step",
     "sampler.color",
     "output.rgba8",
+    // The effect stages (compare_effects.rs).
+    "frame.normal",
+    "frame.tangent",
+    "bump.f",
+    "bump.k",
+    "shade.reflect",
+    "env.uv",
+    "env.deriv",
+    "env.color",
+    "shade.radiance",
 ];
 const MAX_EXAMPLES: usize = 20;
 
@@ -221,12 +236,17 @@ struct PrimRecord {
     material: u16,
     diverged: bool,
     unexplained: bool,
+    /// Barycentric planes and geometry of a shaded primitive (fixed, float).
+    shaded: Option<(ShadedPrim<i64>, ShadedPrim<f64>)>,
 }
 
 /// Runs the fixed model, the float reference and the shadow side by side.
 pub struct Comparer<'a> {
     stages: &'a Stages,
     scene: &'a SceneData,
+    maps: Option<std::sync::Arc<EffectMaps>>,
+    scratch_i: Vec<(u64, RoughTexel<i64>)>,
+    scratch_f: Vec<(f64, RoughTexel<f64>)>,
     prims: Vec<PrimRecord>,
     fragments: u64,
     pub report: CompareReport,
@@ -260,9 +280,17 @@ impl<'a> Comparer<'a> {
             signals: SIGNAL_NAMES.iter().map(|n| SignalStats::new(n)).collect(),
             ..Default::default()
         };
+        let maps = if scene.has_effects() {
+            Some(std::sync::Arc::new(EffectMaps::build(&stages.effects, scene)?))
+        } else {
+            None
+        };
         Ok(Comparer {
             stages,
             scene,
+            maps,
+            scratch_i: Vec::new(),
+            scratch_f: Vec::new(),
             prims: Vec::new(),
             fragments: 0,
             report,
@@ -359,12 +387,29 @@ impl<'a> Comparer<'a> {
             let st = &mut self.report.signals[S_QGRAD];
             st.local(f64::INFINITY, 0.0, saturated, true);
         }
+        let shaded = match (&self.maps, p.geom) {
+            (Some(_), Some(g)) if self.scene.materials[p.material as usize].shading.is_some() => {
+                let sat = &mut self.report.fixed_counters.saturations;
+                Some((
+                    ShadedPrim {
+                        bary: s.setup.run_fixed(&bary_input(p), sat),
+                        geom: s.effects.frame.prepare_fixed(&g, sat),
+                    },
+                    ShadedPrim {
+                        bary: s.setup.run_float(&bary_input(p)),
+                        geom: FrameUnit::prepare_f64(&g),
+                    },
+                ))
+            }
+            _ => None,
+        };
         self.prims.push(PrimRecord {
             fixed,
             float,
             material: p.material,
             diverged,
             unexplained,
+            shaded,
         });
         Ok(())
     }
@@ -397,6 +442,26 @@ impl<'a> Comparer<'a> {
         counters.interp.quads += 1;
         counters.interp.pixels += 4;
         let ic = s.interp.cfg.clone();
+        let maps_arc = self.maps.clone();
+        let material = rec.material as usize;
+        let shading = mat.shading.filter(|_| maps_arc.is_some());
+        let mut shaded = match (&shading, &rec.shaded, &maps_arc) {
+            (Some(sh), Some(sp), Some(maps)) => Some(shaded_quad(
+                s,
+                maps,
+                material,
+                sh,
+                sp,
+                (q.x, q.y),
+                &fx,
+                &fl,
+                &mut counters.saturations,
+                &mut counters.effects.bump,
+                &mut self.scratch_i,
+                &mut self.scratch_f,
+            )),
+            _ => None,
+        };
 
         for k in 0..4 {
             let (ix, iy) = QUAD_PIXELS[k];
@@ -485,6 +550,102 @@ impl<'a> Comparer<'a> {
             }
             if sampler_div && first.is_none() {
                 first = Some("sampler");
+            }
+
+            if let (Some(sq), Some(sh), Some(maps)) = (shaded.as_mut(), &shading, &maps_arc) {
+                let counters = &mut self.report.fixed_counters;
+                let (l_fx, l_fl, env_fx, env_fl) = shaded_pixel(
+                    s,
+                    maps,
+                    material,
+                    sh,
+                    sq,
+                    k,
+                    &c_fx,
+                    &c_fl,
+                    &mut counters.saturations,
+                    &mut counters.effects.env,
+                );
+                counters.effects.fragments += 1;
+                counters.output.fragments += 1;
+                // End to end, stage by stage.
+                let cfg = &s.effects.cfg;
+                let (pf, pl) = (&sq.fixed[k], &sq.float[k]);
+                let mut e2e: Vec<(usize, &Format, i64, f64, &'static str)> = Vec::new();
+                for i in 0..3 {
+                    e2e.push((crate::compare_effects::S_FRAME_N, &cfg.vector, pf.frame.n[i], pl.frame.n[i], "frame"));
+                    e2e.push((crate::compare_effects::S_FRAME_T, &cfg.tangent, pf.frame.t_u[i], pl.frame.t_u[i], "frame"));
+                    e2e.push((crate::compare_effects::S_REFLECT, &cfg.vector, pf.surface.r[i], pl.surface.r[i], "shade"));
+                    e2e.push((crate::compare_effects::S_RADIANCE, &cfg.radiance, l_fx[i], l_fl[i], "shade"));
+                }
+                if sh.bump.is_some() {
+                    for i in 0..2 {
+                        e2e.push((crate::compare_effects::S_BUMP_F, &cfg.roughness.bump, pf.bump.f[i], pl.bump.f[i], "bump"));
+                    }
+                    let kf = [pf.bump.k.k11, pf.bump.k.k12, pf.bump.k.k22];
+                    let kl = [pl.bump.k.k11, pl.bump.k.k12, pl.bump.k.k22];
+                    for i in 0..3 {
+                        e2e.push((crate::compare_effects::S_BUMP_K, &cfg.roughness.cov, kf[i], kl[i], "bump"));
+                    }
+                }
+                if let (Some(ufx), Some(ufl)) = (&sq.env_fx, &sq.env_fl) {
+                    for i in 0..3 {
+                        e2e.push((crate::compare_effects::S_ENV_COLOR, &cfg.env_texel, env_fx[i], env_fl[i], "env"));
+                    }
+                    e2e.push((crate::compare_effects::S_ENV_UV, &ic.uv, ufx[k].u, ufl[k].u, "env"));
+                    e2e.push((crate::compare_effects::S_ENV_UV, &ic.uv, ufx[k].v, ufl[k].v, "env"));
+                    e2e.push((crate::compare_effects::S_ENV_DERIV, &ic.deriv, ufx[k].dudx, ufl[k].dudx, "env"));
+                    e2e.push((crate::compare_effects::S_ENV_DERIV, &ic.deriv, ufx[k].dvdy, ufl[k].dvdy, "env"));
+                }
+                for (sig, fmt, a, b, stage) in e2e {
+                    if self.report.signals[sig].end_to_end(fmt, a, b, at) && first.is_none() {
+                        first = Some(stage);
+                    }
+                }
+                let locals = std::mem::take(&mut sq.locals[k]);
+                for (sig, diff, bound, saturated, flipped) in locals {
+                    if self.report.signals[sig].local(diff, bound, saturated, flipped) {
+                        unexplained = true;
+                        self.example(sig, at, diff, 0.0, bound);
+                    }
+                }
+                let o_fx = radiance_to_rgba8_fixed(&l_fx, &cfg.radiance);
+                let o_fl = radiance_to_rgba8_f64(&l_fl);
+                let out_fmt = Format::new(8, 0, false);
+                let mut max_level_diff = 0u8;
+                let mut max_color_diff: f64 = 0.0;
+                for ch in 0..4 {
+                    let st = &mut self.report.signals[S_RGBA8];
+                    let want = if ch < 3 { (l_fl[ch] * 255.0).clamp(0.0, 255.0) } else { 255.0 };
+                    st.end_to_end(&out_fmt, o_fx[ch] as i64, want, at);
+                    if o_fx[ch] != o_fl[ch] {
+                        max_level_diff = max_level_diff.max(o_fx[ch].abs_diff(o_fl[ch]));
+                        if ch < 3 {
+                            let d = (cfg.radiance.to_f64(l_fx[ch]) - l_fl[ch]).abs() * 255.0;
+                            max_color_diff = max_color_diff.max(d);
+                        }
+                    }
+                }
+                let fin = &mut self.report.final_color;
+                fin.fragments += 1;
+                if o_fx != o_fl {
+                    if unexplained {
+                        fin.unexplained += 1;
+                    } else if max_color_diff < 1.0 || sq.flips[k] {
+                        fin.decision_flip += 1;
+                    } else {
+                        fin.arithmetic += 1;
+                    }
+                    *fin.first_divergence
+                        .entry(first.unwrap_or("output").to_string())
+                        .or_default() += 1;
+                } else {
+                    fin.bit_exact += 1;
+                }
+                self.diff[(y * scene.width + x) as usize] = max_level_diff;
+                self.fixed_frame.set(x, y, o_fx);
+                self.float_frame.set(x, y, o_fl);
+                continue;
             }
 
             // Output.
@@ -645,6 +806,7 @@ impl<'a> Comparer<'a> {
         let flip_ok = count_flip
             && s.aniso
                 .count_flip_explained(dq, dims, sel_fx.probes, sel_sh.probes);
+        let axis_tie = s.aniso.axis_tie(dq, dims);
         let mut diverged = false;
         let st = &mut self.report.signals[S_PROBES];
         diverged |= st.end_to_end(
@@ -671,7 +833,7 @@ impl<'a> Comparer<'a> {
             } else {
                 (sel_dq.half_step[i] - sel_sh.half_step[i]).abs()
             };
-            bad |= st.local(d, b_step, sel_saturated, flip_ok);
+            bad |= st.local(d, b_step, sel_saturated, flip_ok || axis_tie);
         }
         if bad {
             *unexplained = true;

@@ -5,6 +5,7 @@
 //! Dependencies point one way: models ← pipeline ← the texsim CLI.
 
 pub mod compare;
+mod compare_effects;
 pub mod counters;
 pub mod effects;
 pub mod frame;

@@ -172,6 +172,26 @@ pub fn print_summary(s: &ReplayStats) {
         "  bilinear   {:>10}   texel reads {:>10} ({:.2} per fragment)",
         c.sampler.work.bilinear_samples, c.sampler.work.texel_reads, s.texel_reads_per_fragment
     );
+    let e = &c.effects;
+    if !e.is_empty() {
+        let per = |x: u64| x as f64 / e.fragments.max(1) as f64;
+        println!(
+            "  effects: {} shaded fragments, {} frames ({} pole fallbacks)",
+            e.fragments, e.frames, e.frame_fallbacks
+        );
+        println!(
+            "    bump fetch: {:.2} probes, {:.2} texel reads per fragment ({} B/texel)",
+            per(e.bump.probes),
+            per(e.bump.texel_reads),
+            e.bump_texel_bytes
+        );
+        println!(
+            "    environment: {:.2} probes, {:.2} texel reads per fragment ({} B/texel)",
+            per(e.env.probes),
+            per(e.env.texel_reads),
+            e.env_texel_bytes
+        );
+    }
     let sats = c.saturations.named();
     if sats.is_empty() {
         println!("  saturations: none");

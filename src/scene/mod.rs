@@ -466,10 +466,13 @@ fn parse_texture(i: usize, line: usize, mut table: toml::Table) -> Result<NamedT
     Ok(NamedTexture { name, spec })
 }
 
-/// The natural bump axes for tangents p_u, p_v and unit normal n (zero when p_u × p_v = 0).
+/// The natural bump axes for tangents p_u, p_v and unit normal n (zero when p_u × p_v
+/// vanishes).
 fn natural_axes(pu: DVec3, pv: DVec3, n: DVec3) -> [DVec3; 2] {
     let area = pu.cross(pv).length();
-    if !(area > 1e-300) || !area.is_finite() {
+    let scale = pu.length_squared().max(pv.length_squared());
+    // A parameterisation degenerate to 1e-6 of its scale (a sphere's pole) has no natural frame.
+    if !(area > 1e-6 * scale) || !area.is_finite() {
         return [DVec3::ZERO; 2];
     }
     [pv.cross(n) / area, n.cross(pu) / area]

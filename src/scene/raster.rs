@@ -276,6 +276,7 @@ mod tests {
         ClipVertex {
             clip: DVec4::new(x, y, 0.0, w),
             uv: DVec2::new(x, y),
+            geom: [glam::DVec3::new(x, y, w); 4],
         }
     }
 

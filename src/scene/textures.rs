@@ -157,7 +157,12 @@ impl EnvSpec {
                     .decode()
                     .with_context(|| format!("decoding environment file {}", full.display()))?;
                 let (w, h) = (img.width(), img.height());
-                let rgb: Vec<[f32; 3]> = img.to_rgb32f().pixels().map(|p| p.0).collect();
+                // Slightly negative values (encoder ringing) are no radiance: clamp them to 0.
+                let rgb: Vec<[f32; 3]> = img
+                    .to_rgb32f()
+                    .pixels()
+                    .map(|p| p.0.map(|x| if x < 0.0 { 0.0 } else { x }))
+                    .collect();
                 (w, h, rgb)
             }
             EnvSpec::MoonSky {

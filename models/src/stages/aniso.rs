@@ -209,6 +209,21 @@ impl AnisoUnit {
         (lambda, step)
     }
 
+    /// Whether the major axis (the longer of dX, dY) can differ between fixed and shadow by
+    /// rounding alone: their squared lengths lie within the squared lengths' rounding error.
+    /// Then the probe line runs along the other axis: a decision, not an arithmetic error.
+    pub fn axis_tie(&self, f: &FragmentUv<f64>, tex: TexDims) -> bool {
+        let (w, h) = (tex.width as f64, tex.height as f64);
+        let (ux, vx, uy, vy) = (f.dudx * w, f.dvdx * h, f.dudy * w, f.dvdy * h);
+        let (sx, sy) = (ux * ux + vx * vx, uy * uy + vy * vy);
+        let e = |fmt: &Format| rounding_error_ulps(fmt.rounding) * fmt.ulp();
+        let c = &self.lod.cfg;
+        let len = sx.max(sy).sqrt();
+        let e_len = 2.0 * e(&c.deriv_texels);
+        let e_sq = 2.0 * len * e_len + e_len * e_len + e(&c.deriv_sq);
+        (sx - sy).abs() <= 4.0 * e_sq + 1e-12 * sx.max(sy)
+    }
+
     /// Whether fixed and shadow probe counts can differ by rounding alone: the shadow's ratio
     /// lies within the squared lengths' relative error of the boundary between the two counts.
     pub fn count_flip_explained(
@@ -247,9 +262,10 @@ impl AnisoUnit {
             }
         };
         let (lo_b, hi_b) = (bound(n_fixed.min(n_shadow)), bound(n_fixed.max(n_shadow)));
-        !metric.is_finite()
+        let ok = !metric.is_finite()
             || (metric >= lo_b * (1.0 - 4.0 * e_metric) - 1e-9
-                && metric <= hi_b * (1.0 + 4.0 * e_metric) + 1e-9)
+                && metric <= hi_b * (1.0 + 4.0 * e_metric) + 1e-9);
+        ok
     }
 }
 

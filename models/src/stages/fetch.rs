@@ -7,7 +7,8 @@
 //! positions and texel coordinates as the colour texture, but the sampler hands out every texel
 //! with its exact integer weight w = w_s·w_t·w_λ (bilinear weights at the texel-coordinate
 //! fraction bits, the level weight at the LOD fraction bits); the map's own blend then rounds
-//! once. The weights of one fragment sum to N·2^(2·coord_frac + lod_frac) exactly.
+//! once. The weights of one fragment sum to N·2^(2·coord_frac + lod_frac) exactly; fractions
+//! wider than `WEIGHT_BITS` are truncated to it first (so the products fit a u64 at any width).
 //!
 //! The float twin visits the same texels with real weights summing to 1.
 
@@ -16,6 +17,9 @@ use super::probe::ProbeUnit;
 use super::sampler::{Work, Wrap};
 use crate::config::FilterKind;
 use crate::signals::Saturations;
+
+/// Bits kept of each weight factor (bilinear s, t and the level weight).
+pub const WEIGHT_BITS: u32 = 18;
 
 /// Width and height of each level of a map.
 pub trait Levels {
@@ -38,10 +42,12 @@ impl ProbeUnit {
         mut visit: impl FnMut(u32, u32, u32, u64),
     ) -> u64 {
         let n = a.probes.max(1);
-        let tf = self.sampler.cfg.texel_coord.frac_bits;
-        let lf = self.sampler.lod_frac_bits();
+        let tf_in = self.sampler.cfg.texel_coord.frac_bits;
+        let lf_in = self.sampler.lod_frac_bits();
+        let (tf, lf) = (tf_in.min(WEIGHT_BITS), lf_in.min(WEIGHT_BITS));
         let one_t = 1u64 << tf;
         let one_l = 1u64 << lf;
+        let frac_l = (a.lod.frac as u64) >> (lf_in - lf);
         let levels = if a.lod.frac == 0 { 1 } else { 2 };
         for i in 0..n {
             let (ui, vi) = if n == 1 {
@@ -58,12 +64,13 @@ impl ProbeUnit {
                 let level = a.lod.level + l;
                 let wl = match (levels, l) {
                     (1, _) => one_l,
-                    (_, 0) => one_l - a.lod.frac as u64,
-                    _ => a.lod.frac as u64,
+                    (_, 0) => one_l - frac_l,
+                    _ => frac_l,
                 };
                 let (w, h) = map.level_size(level);
                 let (i0, fa) = self.sampler.coord(ui, w, sat);
                 let (j0, fb) = self.sampler.coord(vi, h, sat);
+                let (fa, fb) = (fa >> (tf_in - tf), fb >> (tf_in - tf));
                 let x = [wrap.u.apply(i0, w), wrap.u.apply(i0 + 1, w)];
                 let y = [wrap.v.apply(j0, h), wrap.v.apply(j0 + 1, h)];
                 work.bilinear(level, x, y);
