@@ -302,7 +302,10 @@ fn run(cli: Cli) -> Result<ExitCode> {
                 let Some(hdr) = &s.hdr else {
                     anyhow::bail!("--exr needs a scene with shaded materials (this one has none)");
                 };
-                let data = hdr.iter().flat_map(|p| p.map(|x| (x / 255.0) as f32)).collect();
+                let data = hdr
+                    .iter()
+                    .flat_map(|p| p.map(|x| (x / 255.0) as f32))
+                    .collect();
                 texsim::images::write_exr(&p, frame.width, frame.height, data)?;
             }
             if let Some(p) = stats {

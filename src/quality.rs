@@ -90,7 +90,11 @@ pub struct RadianceReport {
     pub far_energy_ratio: f64,
 }
 
-fn measure_f64(img: &[[f64; 4]], truth: &[[f64; 4]], keep: impl Fn(usize) -> bool) -> (Quality, f64) {
+fn measure_f64(
+    img: &[[f64; 4]],
+    truth: &[[f64; 4]],
+    keep: impl Fn(usize) -> bool,
+) -> (Quality, f64) {
     let mut n = 0u64;
     let (mut se, mut ae, mut max) = (0.0, 0.0, 0.0f64);
     let (mut e_img, mut e_truth) = (0.0, 0.0);
@@ -120,7 +124,14 @@ fn measure_f64(img: &[[f64; 4]], truth: &[[f64; 4]], keep: impl Fn(usize) -> boo
         mean_abs_error: ae / count,
         max_abs_error: max,
     };
-    (q, if e_truth > 0.0 { e_img / e_truth } else { f64::NAN })
+    (
+        q,
+        if e_truth > 0.0 {
+            e_img / e_truth
+        } else {
+            f64::NAN
+        },
+    )
 }
 
 /// See [`RadianceReport`]. `covered` marks the pixels with geometry.
@@ -136,7 +147,11 @@ pub fn radiance_quality(
         .map(|y| y as u32)
         .collect();
     let half = rows.len().div_ceil(2);
-    let (lo, hi) = if half > 0 { (rows[0], rows[half - 1]) } else { (0, 0) };
+    let (lo, hi) = if half > 0 {
+        (rows[0], rows[half - 1])
+    } else {
+        (0, 0)
+    };
     let (whole, _) = measure_f64(img, truth, |i| covered[i]);
     let (far_half, ratio) = measure_f64(img, truth, |i| {
         let y = (i / w) as u32;

@@ -53,7 +53,6 @@ pub fn with_filter(
     Ok(model)
 }
 
-
 /// Recreate the textures a trace names (paths relative to the trace's directory) and check
 /// their content hashes, then assemble the pipeline's scene data.
 pub fn scene_data(header: &TraceHeader, trace_dir: &Path) -> Result<SceneData> {

@@ -275,7 +275,14 @@ impl TruthShading {
         }
         // The exact eye vector at the hit (interpolating to_eye is exact too).
         let main = sh.main_direction.map(|x| x as f64);
-        let mut frame = FrameUnit::run_f64(sh.frame, main, &g, hit.bary.x, hit.bary.y, self.pole_threshold);
+        let mut frame = FrameUnit::run_f64(
+            sh.frame,
+            main,
+            &g,
+            hit.bary.x,
+            hit.bary.y,
+            self.pole_threshold,
+        );
         frame.view = (eye - hit.point).normalize_or_zero().to_array();
         let f = match sh.bump {
             Some(b) => self.bumps[b as usize].finest_f64(
@@ -289,7 +296,10 @@ impl TruthShading {
             None => [0.0; 2],
         };
         let surface = surface_f64(&frame, f);
-        let env = self.env.as_ref().map_or([0.0; 3], |e| e.finest_f64(surface.r));
+        let env = self
+            .env
+            .as_ref()
+            .map_or([0.0; 3], |e| e.finest_f64(surface.r));
         let l = radiance_f64(&surface, &sh.lighting, &color, &env);
         [l[0] * 255.0, l[1] * 255.0, l[2] * 255.0, 255.0]
     }
@@ -297,7 +307,11 @@ impl TruthShading {
 
 /// Render the ground truth. `textures` = `scene.load_textures()`. Shaded materials give
 /// radiance · 255 (linear), plain ones their texel colour.
-pub fn render_truth(scene: &Scene, textures: &[Texture], opts: &TruthOptions) -> Result<TruthImage> {
+pub fn render_truth(
+    scene: &Scene,
+    textures: &[Texture],
+    opts: &TruthOptions,
+) -> Result<TruthImage> {
     let shading = TruthShading::new(scene, textures)?;
     let caster = RayCaster::new(scene, textures);
     let (w, h) = (scene.width, scene.height);
@@ -309,8 +323,14 @@ pub fn render_truth(scene: &Scene, textures: &[Texture], opts: &TruthOptions) ->
             let mut total = 0u64;
             let mut max = 0u32;
             for (px, out) in row.iter_mut().enumerate() {
-                let (colour, n) =
-                    render_pixel(&caster, textures, shading.as_ref(), opts, px as u32, py as u32);
+                let (colour, n) = render_pixel(
+                    &caster,
+                    textures,
+                    shading.as_ref(),
+                    opts,
+                    px as u32,
+                    py as u32,
+                );
                 *out = colour;
                 total += n as u64;
                 max = max.max(n);

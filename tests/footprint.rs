@@ -60,7 +60,9 @@ fn footprint_16_beats_trilinear_far_away() {
     for scene in ["checker-plane", "puzzle"] {
         let s = texsim::commands::load_scene(scene).unwrap();
         let textures = s.load_textures().unwrap();
-        let truth = render_truth(&s, &textures, &TruthOptions::default()).unwrap().rgba;
+        let truth = render_truth(&s, &textures, &TruthOptions::default())
+            .unwrap()
+            .rgba;
         let j = job(scene);
         let (tri, _) = band_db(&j, &truth, FilterKind::Trilinear, 1);
         let (fp16, fp16_float) = band_db(&j, &truth, FilterKind::Footprint, 16);

@@ -121,7 +121,10 @@ impl EffectsConfig {
             );
         }
         if self.cone_scale > 64 {
-            return err("cone_scale", format!("= {} is out of range (expected 0..=64)", self.cone_scale));
+            return err(
+                "cone_scale",
+                format!("= {} is out of range (expected 0..=64)", self.cone_scale),
+            );
         }
         if self.pole_threshold_raw < 0 {
             return err("pole_threshold_raw", "must be ≥ 0".into());

@@ -29,12 +29,12 @@ use texsim_models::texture::Texture;
 
 use crate::compare_effects::{shaded_pixel, shaded_quad};
 use crate::counters::Counters;
+use crate::effects::ShadedPrim;
 use crate::effects::{bary_input, radiance_to_rgba8_f64, radiance_to_rgba8_fixed, EffectMaps};
 use crate::run::{check_primitive, check_quad, tex_dims, Stages};
+use crate::scene::{PrimitiveIn, QuadIn, SceneData, SceneError, Sink};
 use texsim_models::stages::frame::FrameUnit;
 use texsim_models::stages::roughness::RoughTexel;
-use crate::effects::ShadedPrim;
-use crate::scene::{PrimitiveIn, QuadIn, SceneData, SceneError, Sink};
 
 /// Where a value was computed.
 #[derive(Clone, Copy, Debug, Default, PartialEq, Serialize)]
@@ -281,7 +281,10 @@ impl<'a> Comparer<'a> {
             ..Default::default()
         };
         let maps = if scene.has_effects() {
-            Some(std::sync::Arc::new(EffectMaps::build(&stages.effects, scene)?))
+            Some(std::sync::Arc::new(EffectMaps::build(
+                &stages.effects,
+                scene,
+            )?))
         } else {
             None
         };
@@ -573,29 +576,95 @@ impl<'a> Comparer<'a> {
                 let (pf, pl) = (&sq.fixed[k], &sq.float[k]);
                 let mut e2e: Vec<(usize, &Format, i64, f64, &'static str)> = Vec::new();
                 for i in 0..3 {
-                    e2e.push((crate::compare_effects::S_FRAME_N, &cfg.vector, pf.frame.n[i], pl.frame.n[i], "frame"));
-                    e2e.push((crate::compare_effects::S_FRAME_T, &cfg.tangent, pf.frame.t_u[i], pl.frame.t_u[i], "frame"));
-                    e2e.push((crate::compare_effects::S_REFLECT, &cfg.vector, pf.surface.r[i], pl.surface.r[i], "shade"));
-                    e2e.push((crate::compare_effects::S_RADIANCE, &cfg.radiance, l_fx[i], l_fl[i], "shade"));
+                    e2e.push((
+                        crate::compare_effects::S_FRAME_N,
+                        &cfg.vector,
+                        pf.frame.n[i],
+                        pl.frame.n[i],
+                        "frame",
+                    ));
+                    e2e.push((
+                        crate::compare_effects::S_FRAME_T,
+                        &cfg.tangent,
+                        pf.frame.t_u[i],
+                        pl.frame.t_u[i],
+                        "frame",
+                    ));
+                    e2e.push((
+                        crate::compare_effects::S_REFLECT,
+                        &cfg.vector,
+                        pf.surface.r[i],
+                        pl.surface.r[i],
+                        "shade",
+                    ));
+                    e2e.push((
+                        crate::compare_effects::S_RADIANCE,
+                        &cfg.radiance,
+                        l_fx[i],
+                        l_fl[i],
+                        "shade",
+                    ));
                 }
                 if sh.bump.is_some() {
                     for i in 0..2 {
-                        e2e.push((crate::compare_effects::S_BUMP_F, &cfg.roughness.bump, pf.bump.f[i], pl.bump.f[i], "bump"));
+                        e2e.push((
+                            crate::compare_effects::S_BUMP_F,
+                            &cfg.roughness.bump,
+                            pf.bump.f[i],
+                            pl.bump.f[i],
+                            "bump",
+                        ));
                     }
                     let kf = [pf.bump.k.k11, pf.bump.k.k12, pf.bump.k.k22];
                     let kl = [pl.bump.k.k11, pl.bump.k.k12, pl.bump.k.k22];
                     for i in 0..3 {
-                        e2e.push((crate::compare_effects::S_BUMP_K, &cfg.roughness.cov, kf[i], kl[i], "bump"));
+                        e2e.push((
+                            crate::compare_effects::S_BUMP_K,
+                            &cfg.roughness.cov,
+                            kf[i],
+                            kl[i],
+                            "bump",
+                        ));
                     }
                 }
                 if let (Some(ufx), Some(ufl)) = (&sq.env_fx, &sq.env_fl) {
                     for i in 0..3 {
-                        e2e.push((crate::compare_effects::S_ENV_COLOR, &cfg.env_texel, env_fx[i], env_fl[i], "env"));
+                        e2e.push((
+                            crate::compare_effects::S_ENV_COLOR,
+                            &cfg.env_texel,
+                            env_fx[i],
+                            env_fl[i],
+                            "env",
+                        ));
                     }
-                    e2e.push((crate::compare_effects::S_ENV_UV, &ic.uv, ufx[k].u, ufl[k].u, "env"));
-                    e2e.push((crate::compare_effects::S_ENV_UV, &ic.uv, ufx[k].v, ufl[k].v, "env"));
-                    e2e.push((crate::compare_effects::S_ENV_DERIV, &ic.deriv, ufx[k].dudx, ufl[k].dudx, "env"));
-                    e2e.push((crate::compare_effects::S_ENV_DERIV, &ic.deriv, ufx[k].dvdy, ufl[k].dvdy, "env"));
+                    e2e.push((
+                        crate::compare_effects::S_ENV_UV,
+                        &ic.uv,
+                        ufx[k].u,
+                        ufl[k].u,
+                        "env",
+                    ));
+                    e2e.push((
+                        crate::compare_effects::S_ENV_UV,
+                        &ic.uv,
+                        ufx[k].v,
+                        ufl[k].v,
+                        "env",
+                    ));
+                    e2e.push((
+                        crate::compare_effects::S_ENV_DERIV,
+                        &ic.deriv,
+                        ufx[k].dudx,
+                        ufl[k].dudx,
+                        "env",
+                    ));
+                    e2e.push((
+                        crate::compare_effects::S_ENV_DERIV,
+                        &ic.deriv,
+                        ufx[k].dvdy,
+                        ufl[k].dvdy,
+                        "env",
+                    ));
                 }
                 for (sig, fmt, a, b, stage) in e2e {
                     if self.report.signals[sig].end_to_end(fmt, a, b, at) && first.is_none() {
@@ -616,7 +685,11 @@ impl<'a> Comparer<'a> {
                 let mut max_color_diff: f64 = 0.0;
                 for ch in 0..4 {
                     let st = &mut self.report.signals[S_RGBA8];
-                    let want = if ch < 3 { (l_fl[ch] * 255.0).clamp(0.0, 255.0) } else { 255.0 };
+                    let want = if ch < 3 {
+                        (l_fl[ch] * 255.0).clamp(0.0, 255.0)
+                    } else {
+                        255.0
+                    };
                     st.end_to_end(&out_fmt, o_fx[ch] as i64, want, at);
                     if o_fx[ch] != o_fl[ch] {
                         max_level_diff = max_level_diff.max(o_fx[ch].abs_diff(o_fl[ch]));

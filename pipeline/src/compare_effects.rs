@@ -16,11 +16,16 @@
 //! - surface: n' is one exactly rounded normalisation (½ ulp per component) and r one rounding
 //!   of an exact sum in which n' enters twice (|∂r/∂n'| ≤ 4): 8 vector ulp;
 //! - environment footprint: (u, v) within twice the CORDIC unit's error bound plus one uv ulp;
-//!   derivatives within four CORDIC errors (they are quad differences of angles), 2^−8 of their
-//!   magnitude (the Jacobian's quotients and the eigen-axes' square roots) and two deriv ulp;
+//!   the major axis within eight CORDIC errors (quad differences of angles), 2^−8 of its
+//!   magnitude (the Jacobian's quotients and the square roots) and two deriv ulp; the minor axis
+//!   additionally within 2·√(2ε), ε the error of Σ's entries, because √(det Σ/λ1) is
+//!   ill-conditioned for nearly rank-1 footprints; and both axes turn by up to 2ε/(λ1 − λ2),
+//!   ill-conditioned for nearly isotropic ones;
 //! - radiance: one rounding of exact products: 2 radiance ulp.
 
+use texsim_models::config::FilterKind;
 use texsim_models::fixed::{rounding_error_ulps, Format};
+use texsim_models::signals::Saturations;
 use texsim_models::stages::aniso::AnisoOut;
 use texsim_models::stages::bump::{BumpMap, RoughnessMode};
 use texsim_models::stages::envmap::{EnvIn, EnvMap};
@@ -31,8 +36,6 @@ use texsim_models::stages::lod::{LodOut, TexDims};
 use texsim_models::stages::roughness::{blend_f64, Cov, RoughTexel};
 use texsim_models::stages::sampler::{SampleWork, Wrap};
 use texsim_models::stages::shade::{radiance_f64, surface_f64, Surface};
-use texsim_models::signals::Saturations;
-use texsim_models::config::FilterKind;
 
 use crate::effects::{env_inputs, EffectMaps, PixelFixed, PixelFloat, ShadedPrim, Tee};
 use crate::run::Stages;
@@ -157,7 +160,10 @@ fn bump_shadow(
     footprint_texels_f64(s.probe.kind, map, wrap, u, v, &sel, |l, x, y, w| {
         let level = &map.fixed[l as usize];
         let t = cfg.texel_to_f64(&level.texels[(y * level.width + x) as usize]);
-        for (i, c) in [t.f[0], t.f[1], t.k.k11, t.k.k12, t.k.k22].into_iter().enumerate() {
+        for (i, c) in [t.f[0], t.f[1], t.k.k11, t.k.k12, t.k.k22]
+            .into_iter()
+            .enumerate()
+        {
             lo[i] = lo[i].min(c);
             hi[i] = hi[i].max(c);
         }
@@ -186,16 +192,24 @@ fn env_shadow(s: &Stages, map: &EnvMap, u: f64, v: f64, sel: &AnisoOut<f64>) -> 
     }
     let (mut lo, mut hi) = (f64::MAX, f64::MIN);
     let mut acc = [0.0; 3];
-    footprint_texels_f64(s.probe.kind, map, texsim_models::stages::envmap::ENV_WRAP, u, v, &sel, |l, x, y, w| {
-        let level = &map.fixed[l as usize];
-        let t = level.texels[(y * level.width + x) as usize];
-        for ch in 0..3 {
-            let c = map.texel.to_f64(t[ch]);
-            lo = lo.min(c);
-            hi = hi.max(c);
-            acc[ch] += w * c;
-        }
-    });
+    footprint_texels_f64(
+        s.probe.kind,
+        map,
+        texsim_models::stages::envmap::ENV_WRAP,
+        u,
+        v,
+        &sel,
+        |l, x, y, w| {
+            let level = &map.fixed[l as usize];
+            let t = level.texels[(y * level.width + x) as usize];
+            for ch in 0..3 {
+                let c = map.texel.to_f64(t[ch]);
+                lo = lo.min(c);
+                hi = hi.max(c);
+                acc[ch] += w * c;
+            }
+        },
+    );
     let (w, h) = map.level_size(sel.lod.level);
     let ew = weight_error(s, w.max(h), sel.probes);
     let spread = if hi >= lo { hi - lo } else { 0.0 };
@@ -240,7 +254,10 @@ fn surface_to_f64(s: &Stages, x: &Surface<i64>) -> Surface<f64> {
 }
 
 fn max_diff(a: &[f64], b: &[f64]) -> f64 {
-    a.iter().zip(b).map(|(x, y)| (x - y).abs()).fold(0.0, f64::max)
+    a.iter()
+        .zip(b)
+        .map(|(x, y)| (x - y).abs())
+        .fold(0.0, f64::max)
 }
 
 /// Run the effect chain of a quad in the three evaluations. `uv_fx`/`uv_fl` are the colour
@@ -282,9 +299,23 @@ pub(crate) fn shaded_quad(
     let mut bump_sat = [false; 4];
     for k in 0..4 {
         let before = sat.total();
-        let (fr_fx, _) = ef.frame.run_fixed(sh.frame, mfix.main_direction, &spx.geom, bary_fx[k].u, bary_fx[k].v, sat);
+        let (fr_fx, _) = ef.frame.run_fixed(
+            sh.frame,
+            mfix.main_direction,
+            &spx.geom,
+            bary_fx[k].u,
+            bary_fx[k].v,
+            sat,
+        );
         let frame_sat = sat.total() > before;
-        let fr_fl = FrameUnit::run_f64(sh.frame, main, &spf.geom, bary_fl[k].u, bary_fl[k].v, threshold);
+        let fr_fl = FrameUnit::run_f64(
+            sh.frame,
+            main,
+            &spf.geom,
+            bary_fl[k].u,
+            bary_fl[k].v,
+            threshold,
+        );
         let b1 = s.interp.cfg.uv.to_f64(bary_fx[k].u);
         let b2 = s.interp.cfg.uv.to_f64(bary_fx[k].v);
         let main_dq = mfix.main_direction.map(|x| cfg.vector.to_f64(x));
@@ -302,9 +333,21 @@ pub(crate) fn shaded_quad(
             1.0
         };
         let loc = &mut out.locals[k];
-        loc.push((S_FRAME_N, max_diff(&fr_dq.n, &fr_sh.n).max(max_diff(&fr_dq.view, &fr_sh.view)), 4.0 * ev, frame_sat, flip));
+        loc.push((
+            S_FRAME_N,
+            max_diff(&fr_dq.n, &fr_sh.n).max(max_diff(&fr_dq.view, &fr_sh.view)),
+            4.0 * ev,
+            frame_sat,
+            flip,
+        ));
         let dt = max_diff(&fr_dq.t_u, &fr_sh.t_u).max(max_diff(&fr_dq.t_v, &fr_sh.t_v));
-        loc.push((S_FRAME_T, dt, 4.0 * et + 4.0 * ev * tlen * amplify, frame_sat, flip));
+        loc.push((
+            S_FRAME_T,
+            dt,
+            4.0 * et + 4.0 * ev * tlen * amplify,
+            frame_sat,
+            flip,
+        ));
 
         // Bump fetch.
         let (bump_fx, bump_fl) = match sh.bump {
@@ -318,11 +361,27 @@ pub(crate) fn shaded_quad(
                     inner: &mut reads,
                     count: work,
                 };
-                let t_fx = map.fetch_fixed(&s.probe, sh.bump_wrap, uv_fx[k].u, uv_fx[k].v, &sel, sat, &mut tee, scratch_i);
+                let t_fx = map.fetch_fixed(
+                    &s.probe,
+                    sh.bump_wrap,
+                    uv_fx[k].u,
+                    uv_fx[k].v,
+                    &sel,
+                    sat,
+                    &mut tee,
+                    scratch_i,
+                );
                 bump_sat[k] = sat.total() > before;
                 let sel_fl = select_f64(s, &uv_fl[k], d);
                 out.flips[k] |= sel_fl.probes != sel.probes || sel_fl.lod.level != sel.lod.level;
-                let t_fl = map.fetch_f64(s.probe.kind, sh.bump_wrap, uv_fl[k].u, uv_fl[k].v, &sel_fl, scratch_f);
+                let t_fl = map.fetch_f64(
+                    s.probe.kind,
+                    sh.bump_wrap,
+                    uv_fl[k].u,
+                    uv_fl[k].v,
+                    &sel_fl,
+                    scratch_f,
+                );
                 let sel_dq = sel_to_f64(s, &sel);
                 let u = s.interp.cfg.uv.to_f64(uv_fx[k].u);
                 let v = s.interp.cfg.uv.to_f64(uv_fx[k].v);
@@ -342,7 +401,10 @@ pub(crate) fn shaded_quad(
         let su_fx = ef.shade.surface_fixed(&fr_fx, bump_fx.f, sat);
         let su_sat = sat.total() > before;
         let su_fl = surface_f64(&fr_fl, bump_fl.f);
-        let f_dq = [cfg.roughness.bump.to_f64(bump_fx.f[0]), cfg.roughness.bump.to_f64(bump_fx.f[1])];
+        let f_dq = [
+            cfg.roughness.bump.to_f64(bump_fx.f[0]),
+            cfg.roughness.bump.to_f64(bump_fx.f[1]),
+        ];
         let su_sh = surface_f64(&fr_dq, f_dq);
         let su_dq = surface_to_f64(s, &su_fx);
         let d_r = max_diff(&su_dq.r, &su_sh.r).max(max_diff(&su_dq.normal, &su_sh.normal));
@@ -365,7 +427,10 @@ pub(crate) fn shaded_quad(
         let ins_fx = env_inputs(&out.fixed.map(|p| p.surface), out.fixed.map(|p| p.bump.k));
         let env_fx = ef.env.quad_fixed(&ins_fx, sat);
         let env_sat = sat.total() > before;
-        let env_fl = ef.env.quad_f64(&env_inputs(&out.float.map(|p| p.surface), out.float.map(|p| p.bump.k)));
+        let env_fl = ef.env.quad_f64(&env_inputs(
+            &out.float.map(|p| p.surface),
+            out.float.map(|p| p.bump.k),
+        ));
         let ins_dq: [EnvIn<f64>; 4] = [0, 1, 2, 3].map(|k| {
             let sd = surface_to_f64(s, &out.fixed[k].surface);
             EnvIn {
@@ -393,13 +458,23 @@ pub(crate) fn shaded_quad(
             let d_ax = max_diff(&a[..2], &b[..2]).min(max_diff(&a[..2], &[-b[0], -b[1]]));
             let d_mi = max_diff(&a[2..], &b[2..]).min(max_diff(&a[2..], &[-b[2], -b[3]]));
             let bound = 8.0 * ea + (2f64).powi(-8) * mag + 2.0 * e(df);
+            // The minor axis is √λ2 with λ2 = det Σ/λ1: an absolute error ε of Σ's entries moves
+            // it by up to √(2ε) when the footprint is nearly rank 1 (ill-conditioned).
+            let eps_sigma = 4.0 * mag * (2.0 * ea + e(uvf)) + 2.0 * e(&cfg.footprint);
+            let bound_minor = bound + 2.0 * (2.0 * eps_sigma).sqrt();
+            // The axes' direction moves by ε/(λ1 − λ2): ill-conditioned when nearly isotropic.
+            let (l1, l2) = (b[0] * b[0] + b[1] * b[1], b[2] * b[2] + b[3] * b[3]);
+            let turn = (2.0 * eps_sigma / (l1 - l2).max(1e-300)).min(2.0);
+            let bound = bound + l1.sqrt() * turn;
+            let bound_minor = bound_minor + l2.sqrt() * turn;
             // Near-degenerate footprints (λ1 ≈ λ2) choose their axes freely: a decision.
             let iso = {
                 let l1 = b[0].hypot(b[1]);
                 let l2 = b[2].hypot(b[3]);
                 l1 > 0.0 && (l1 - l2).abs() <= 2f64.powi(-6) * l1
             };
-            out.locals[k].push((S_ENV_DERIV, d_ax.max(d_mi), bound, env_sat, iso));
+            out.locals[k].push((S_ENV_DERIV, d_ax, bound, env_sat, iso));
+            out.locals[k].push((S_ENV_DERIV, d_mi, bound_minor, env_sat, iso));
         }
         out.env_fx = Some(env_fx);
         out.env_fl = Some(env_fl);
@@ -451,7 +526,14 @@ pub(crate) fn shaded_pixel(
         _ => ([0; 3], [0.0; 3], [0.0; 3]),
     };
     let before = sat.total();
-    let l_fx = ef.shade.radiance_fixed(&quad.fixed[k].surface, &mfix.lighting, color_fx, &env_fx, &cfg.env_texel, sat);
+    let l_fx = ef.shade.radiance_fixed(
+        &quad.fixed[k].surface,
+        &mfix.lighting,
+        color_fx,
+        &env_fx,
+        &cfg.env_texel,
+        sat,
+    );
     let rsat = sat.total() > before;
     let l_fl = radiance_f64(&quad.float[k].surface, &sh.lighting, color_fl, &env_fl);
     // Shadow: the float radiance of the fixed inputs (the fixed lighting constants dequantized).
@@ -468,6 +550,12 @@ pub(crate) fn shaded_pixel(
     let l_dq = l_fx.map(|x| rf.to_f64(x));
     // The f32 round trip of the dequantized constants costs up to 2^−24 relative.
     let mag = l_sh.iter().fold(0.0f64, |m, x| m.max(x.abs()));
-    quad.locals[k].push((S_RADIANCE, max_diff(&l_dq, &l_sh), 2.0 * e(rf) + 1e-6 * mag, rsat, false));
+    quad.locals[k].push((
+        S_RADIANCE,
+        max_diff(&l_dq, &l_sh),
+        2.0 * e(rf) + 1e-6 * mag,
+        rsat,
+        false,
+    ));
     (l_fx, l_fl, env_fx, env_fl)
 }

@@ -120,8 +120,14 @@ impl EffectMaps {
             .bump_fields
             .iter()
             .map(|b| {
-                BumpMap::new(b.width, b.height, &b.f, st.cfg.roughness_mode, &st.cfg.roughness)
-                    .map_err(SceneError::Effects)
+                BumpMap::new(
+                    b.width,
+                    b.height,
+                    &b.f,
+                    st.cfg.roughness_mode,
+                    &st.cfg.roughness,
+                )
+                .map_err(SceneError::Effects)
             })
             .collect::<Result<Vec<_>, _>>()?;
         for b in &bumps {
@@ -212,7 +218,11 @@ pub fn radiance_to_rgba8_f64(l: &[f64; 3]) -> [u8; 4] {
 pub fn radiance_to_rgba8_fixed(l: &[i64; 3], radiance: &texsim_models::fixed::Format) -> [u8; 4] {
     let f = radiance.frac_bits;
     let c = |x: i64| {
-        let v = texsim_models::fixed::round_shift(x as i128 * 255, f, texsim_models::fixed::Rounding::HalfEven);
+        let v = texsim_models::fixed::round_shift(
+            x as i128 * 255,
+            f,
+            texsim_models::fixed::Rounding::HalfEven,
+        );
         v.clamp(0, 255) as u8
     };
     [c(l[0]), c(l[1]), c(l[2]), 255]
@@ -235,7 +245,10 @@ pub struct PixelFloat {
 }
 
 /// The environment lookup inputs of a quad.
-pub fn env_inputs<T: Copy>(px: &[shade::Surface<T>; 4], k: [texsim_models::stages::roughness::Cov<T>; 4]) -> [EnvIn<T>; 4] {
+pub fn env_inputs<T: Copy>(
+    px: &[shade::Surface<T>; 4],
+    k: [texsim_models::stages::roughness::Cov<T>; 4],
+) -> [EnvIn<T>; 4] {
     [0, 1, 2, 3].map(|i| EnvIn {
         r: px[i].r,
         a: px[i].dr_du,

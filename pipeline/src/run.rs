@@ -26,12 +26,12 @@ use crate::effects::{
     bary_input, env_inputs, radiance_to_rgba8_f64, radiance_to_rgba8_fixed, EffectMaps,
     EffectStages, PixelFixed, PixelFloat, ShadedPrim, Tee,
 };
-use texsim_models::stages::frame::FrameUnit;
-use texsim_models::stages::roughness::RoughTexel;
-use texsim_models::stages::shade::{radiance_f64, surface_f64};
 use crate::frame::Frame;
 use crate::scene::{PrimitiveIn, QuadIn, SceneData, SceneError, Sink};
 use crate::timing::{CycleModel, NoTiming, Timer, TimingReport};
+use texsim_models::stages::frame::FrameUnit;
+use texsim_models::stages::roughness::RoughTexel;
+use texsim_models::stages::shade::{radiance_f64, surface_f64};
 
 /// The built stage units of one model for one frame size.
 #[derive(Clone, Debug)]
@@ -431,7 +431,10 @@ impl<'a, F: Filter, T: Timer> FixedPipeline<'a, F, T> {
                 timer.add_map(&level_sizes(b, b.level_count()), bump_bytes);
             }
             if let Some(e) = &m.env {
-                timer.add_map(&level_sizes(e, e.level_count()), crate::effects::env_texel_bytes(cfg));
+                timer.add_map(
+                    &level_sizes(e, e.level_count()),
+                    crate::effects::env_texel_bytes(cfg),
+                );
             }
             counters.effects.bump_texel_bytes = bump_bytes;
             counters.effects.env_texel_bytes = crate::effects::env_texel_bytes(cfg);
@@ -480,12 +483,16 @@ fn fixed_quad<F: Filter, T: Timer>(
         return Ok(());
     }
     timer.quad(q.primitive);
-    let frags = s.interp.run_fixed(&prim.planes, q.x, q.y, &mut c.saturations);
+    let frags = s
+        .interp
+        .run_fixed(&prim.planes, q.x, q.y, &mut c.saturations);
     c.interp.quads += 1;
     c.interp.pixels += 4;
     let mat = &scene.materials[prim.material as usize];
     if let (Some(sp), Some(maps)) = (&prim.shaded, maps) {
-        shade_quad_fixed::<F, T>(s, scene, maps, prim, sp, q, &frags, c, timer, scratch, write);
+        shade_quad_fixed::<F, T>(
+            s, scene, maps, prim, sp, q, &frags, c, timer, scratch, write,
+        );
         return Ok(());
     }
     let tex = &scene.textures[mat.texture];
@@ -556,7 +563,12 @@ fn shade_quad_fixed<F: Filter, T: Timer>(
         let bump = match sh.bump {
             Some(b) => {
                 let map = &maps.bumps[b];
-                let sel = F::select_fixed(s, &frags[k], dims_of(map, map.level_count()), &mut c.saturations);
+                let sel = F::select_fixed(
+                    s,
+                    &frags[k],
+                    dims_of(map, map.level_count()),
+                    &mut c.saturations,
+                );
                 timer.texture(bump_map_id(scene, b));
                 let mut tee = Tee {
                     inner: timer,
@@ -605,13 +617,25 @@ fn shade_quad_fixed<F: Filter, T: Timer>(
         c.sampler.fragments += 1;
         let env = match (&maps.env, &env_uv) {
             (Some(map), Some(uv)) => {
-                let sel = F::select_fixed(s, &uv[k], dims_of(map, map.level_count()), &mut c.saturations);
+                let sel = F::select_fixed(
+                    s,
+                    &uv[k],
+                    dims_of(map, map.level_count()),
+                    &mut c.saturations,
+                );
                 timer.texture(env_map_id(scene));
                 let mut tee = Tee {
                     inner: timer,
                     count: &mut c.effects.env,
                 };
-                map.fetch_fixed(&s.probe, uv[k].u, uv[k].v, &sel, &mut c.saturations, &mut tee)
+                map.fetch_fixed(
+                    &s.probe,
+                    uv[k].u,
+                    uv[k].v,
+                    &sel,
+                    &mut c.saturations,
+                    &mut tee,
+                )
             }
             _ => [0; 3],
         };
@@ -705,7 +729,8 @@ impl<F: Filter + Sync, T: Timer + Send + Sync> Sink for FixedPipeline<'_, F, T> 
             }
             return Ok(());
         }
-        let (stages, scene, prims, maps) = (self.stages, self.scene, &self.prims, self.maps.as_ref());
+        let (stages, scene, prims, maps) =
+            (self.stages, self.scene, &self.prims, self.maps.as_ref());
         let proto = &self.timer;
         type TaskOut<T> = (Counters, T, Vec<PixelOut>);
         let results: Vec<Result<TaskOut<T>, SceneError>> = qs
@@ -716,9 +741,17 @@ impl<F: Filter + Sync, T: Timer + Send + Sync> Sink for FixedPipeline<'_, F, T> 
                 let mut pixels = Vec::with_capacity(chunk.len() * 4);
                 let mut scratch = Vec::new();
                 for q in chunk {
-                    fixed_quad::<F, T>(stages, scene, maps, prims, q, &mut c, &mut t, &mut scratch, |p| {
-                        pixels.push(p)
-                    })?;
+                    fixed_quad::<F, T>(
+                        stages,
+                        scene,
+                        maps,
+                        prims,
+                        q,
+                        &mut c,
+                        &mut t,
+                        &mut scratch,
+                        |p| pixels.push(p),
+                    )?;
                 }
                 Ok((c, t, pixels))
             })
@@ -834,7 +867,8 @@ impl<'a, F: Filter> FloatPipeline<'a, F> {
         let threshold = e.pole_threshold();
         let mut px = [PixelFloat::default(); 4];
         for k in 0..4 {
-            let frame = FrameUnit::run_f64(sh.frame, main, &sp.geom, bary[k].u, bary[k].v, threshold);
+            let frame =
+                FrameUnit::run_f64(sh.frame, main, &sp.geom, bary[k].u, bary[k].v, threshold);
             c.effects.frames += 1;
             c.effects.frame_fallbacks += frame.fallback as u64;
             let bump = match sh.bump {
@@ -844,7 +878,14 @@ impl<'a, F: Filter> FloatPipeline<'a, F> {
                     c.effects
                         .bump
                         .charge_trilinear(sel.lod.frac != 0.0, sel.probes.max(1) as u64);
-                    map.fetch_f64(s.probe.kind, sh.bump_wrap, frags[k].u, frags[k].v, &sel, &mut self.scratch)
+                    map.fetch_f64(
+                        s.probe.kind,
+                        sh.bump_wrap,
+                        frags[k].u,
+                        frags[k].v,
+                        &sel,
+                        &mut self.scratch,
+                    )
                 }
                 None => RoughTexel::default(),
             };
@@ -854,10 +895,10 @@ impl<'a, F: Filter> FloatPipeline<'a, F> {
                 surface: surface_f64(&frame, bump.f),
             };
         }
-        let env_uv = maps
-            .env
-            .as_ref()
-            .map(|_| e.env.quad_f64(&env_inputs(&px.map(|p| p.surface), px.map(|p| p.bump.k))));
+        let env_uv = maps.env.as_ref().map(|_| {
+            e.env
+                .quad_f64(&env_inputs(&px.map(|p| p.surface), px.map(|p| p.bump.k)))
+        });
         let tex = &scene.textures[mat.texture];
         let dims = tex_dims(tex);
         for k in 0..4 {
@@ -882,7 +923,8 @@ impl<'a, F: Filter> FloatPipeline<'a, F> {
             c.effects.fragments += 1;
             c.output.fragments += 1;
             self.frame.set(x, y, radiance_to_rgba8_f64(&l));
-            self.color[(y * scene.width + x) as usize] = [l[0] * 255.0, l[1] * 255.0, l[2] * 255.0, 255.0];
+            self.color[(y * scene.width + x) as usize] =
+                [l[0] * 255.0, l[1] * 255.0, l[2] * 255.0, 255.0];
         }
     }
 }

@@ -620,7 +620,9 @@ fn texture_pixels(h: &TraceHeader) -> u64 {
                 TextureSpec::Checker { size, .. }
                 | TextureSpec::Constant { size, .. }
                 | TextureSpec::Text { size, .. } => *size,
-                TextureSpec::Waves { size, .. } | TextureSpec::Stripes { size, .. } => [*size, *size],
+                TextureSpec::Waves { size, .. } | TextureSpec::Stripes { size, .. } => {
+                    [*size, *size]
+                }
                 TextureSpec::File { .. } => [t.width, t.height],
             };
             (size[0] as u64 * size[1] as u64).max(t.width as u64 * t.height as u64)

@@ -48,7 +48,6 @@ fn one_f32() -> f32 {
     1.0
 }
 
-
 /// `[output]`: the image the recorder rasterizes.
 #[derive(Debug, Deserialize)]
 #[serde(deny_unknown_fields)]

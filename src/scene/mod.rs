@@ -124,7 +124,10 @@ impl Scene {
     }
 
     /// Make every bump map's level 0 from its texture (`textures` = `load_textures()`).
-    pub fn load_bump_fields(&self, textures: &[Texture]) -> Result<Vec<texsim_pipeline::BumpField>> {
+    pub fn load_bump_fields(
+        &self,
+        textures: &[Texture],
+    ) -> Result<Vec<texsim_pipeline::BumpField>> {
         self.bump_maps
             .iter()
             .map(|b| {
@@ -160,7 +163,11 @@ impl Scene {
 /// central differences with repeat wrap, per unit of u and v: f = −strength·(h[x+1] − h[x−1])·W/2.
 /// Normal maps: n = 2·c/255 − 1 per channel, f = strength·(n_x, n_y)/max(n_z, 1/16).
 /// Exact f64 arithmetic on integers, rounded once to f32: the same bits on every machine.
-pub fn bump_field(tex: &Texture, kind: BumpKind, strength: f32) -> Result<texsim_pipeline::BumpField> {
+pub fn bump_field(
+    tex: &Texture,
+    kind: BumpKind,
+    strength: f32,
+) -> Result<texsim_pipeline::BumpField> {
     let l = &tex.levels[0];
     let (w, h) = (l.width, l.height);
     if !w.is_power_of_two() || !h.is_power_of_two() {
@@ -190,7 +197,11 @@ pub fn bump_field(tex: &Texture, kind: BumpKind, strength: f32) -> Result<texsim
             }
         })
         .collect();
-    Ok(texsim_pipeline::BumpField { width: w, height: h, f })
+    Ok(texsim_pipeline::BumpField {
+        width: w,
+        height: h,
+        f,
+    })
 }
 
 /// The built-in scenes, by name (`traces/scenes/<name>.toml`).
@@ -200,9 +211,15 @@ const BUILTIN: &[(&str, &str)] = &[
         include_str!("../../traces/scenes/checker-plane.toml"),
     ),
     ("puzzle", include_str!("../../traces/scenes/puzzle.toml")),
-    ("moon-lake", include_str!("../../traces/scenes/moon-lake.toml")),
+    (
+        "moon-lake",
+        include_str!("../../traces/scenes/moon-lake.toml"),
+    ),
     ("zebra", include_str!("../../traces/scenes/zebra.toml")),
-    ("cylinder", include_str!("../../traces/scenes/cylinder.toml")),
+    (
+        "cylinder",
+        include_str!("../../traces/scenes/cylinder.toml"),
+    ),
     ("earth", include_str!("../../traces/scenes/earth.toml")),
     (
         "rotated-plane",
@@ -324,7 +341,11 @@ fn build(file: SceneFile, text: &str, base_dir: &Path) -> Result<Scene> {
                 )
             })? as u32;
             if !b.strength.is_finite() {
-                bail!("bump_maps[{i}] (\"{}\"): strength = {} is not finite", b.name, b.strength);
+                bail!(
+                    "bump_maps[{i}] (\"{}\"): strength = {} is not finite",
+                    b.name,
+                    b.strength
+                );
             }
             Ok(SceneBump {
                 name: b.name.clone(),
@@ -558,7 +579,12 @@ fn object_triangles(
                 offset + DVec2::new(0.0, scale.y),
             ];
             for [a, b, c] in [[0, 1, 2], [0, 2, 3]] {
-                out.push(flat_triangle([p[a], p[b], p[c]], [uv[a], uv[b], uv[c]], material, eye));
+                out.push(flat_triangle(
+                    [p[a], p[b], p[c]],
+                    [uv[a], uv[b], uv[c]],
+                    material,
+                    eye,
+                ));
             }
         }
         ObjectSection::Mesh {
@@ -641,10 +667,20 @@ fn object_triangles(
                 let pu = (e2 * phi.cos() - e1 * phi.sin()) * (*radius * turn / scale.x);
                 let pv = a * (*length / scale.y);
                 let uv = DVec2::new(scale.x * i as f64 / *segments as f64, scale.y * s);
-                (b + radial * *radius + a * (s * *length), uv, radial, natural_axes(pu, pv, radial))
+                (
+                    b + radial * *radius + a * (s * *length),
+                    uv,
+                    radial,
+                    natural_axes(pu, pv, radial),
+                )
             };
             for i in 0..*segments {
-                let q = [vert(i, 0.0), vert(i + 1, 0.0), vert(i + 1, 1.0), vert(i, 1.0)];
+                let q = [
+                    vert(i, 0.0),
+                    vert(i + 1, 0.0),
+                    vert(i + 1, 1.0),
+                    vert(i, 1.0),
+                ];
                 for [x, y, z] in [[0, 1, 2], [0, 2, 3]] {
                     out.push(Triangle {
                         positions: [q[x].0, q[y].0, q[z].0],
@@ -679,14 +715,20 @@ fn object_triangles(
                 let theta = std::f64::consts::PI * j as f64 / *rings as f64;
                 let around = e1 * phi.cos() + e2 * phi.sin();
                 let n = around * theta.sin() + a * theta.cos();
-                let pu = (e2 * phi.cos() - e1 * phi.sin()) * (std::f64::consts::TAU * r * theta.sin());
+                let pu =
+                    (e2 * phi.cos() - e1 * phi.sin()) * (std::f64::consts::TAU * r * theta.sin());
                 let pv = (around * theta.cos() - a * theta.sin()) * (std::f64::consts::PI * r);
                 let uv = DVec2::new(i as f64 / *segments as f64, j as f64 / *rings as f64);
                 (c + n * r, uv, n, natural_axes(pu, pv, n))
             };
             for j in 0..*rings {
                 for i in 0..*segments {
-                    let q = [vert(i, j), vert(i + 1, j), vert(i + 1, j + 1), vert(i, j + 1)];
+                    let q = [
+                        vert(i, j),
+                        vert(i + 1, j),
+                        vert(i + 1, j + 1),
+                        vert(i, j + 1),
+                    ];
                     for [x, y, z] in [[0, 3, 2], [0, 2, 1]] {
                         let p = [q[x].0, q[y].0, q[z].0];
                         if (p[1] - p[0]).cross(p[2] - p[0]).length() <= 1e-12 * r * r {

@@ -91,8 +91,14 @@ pub fn record(scene: &Scene, textures: &[Texture], opts: &RecordOptions) -> Resu
         order,
         effects: Effects {
             color_texture: !scene.materials.is_empty(),
-            bump: scene.materials.iter().any(|m| m.shading.is_some_and(|s| s.bump.is_some())),
-            roughness: scene.materials.iter().any(|m| m.shading.is_some_and(|s| s.bump.is_some())),
+            bump: scene
+                .materials
+                .iter()
+                .any(|m| m.shading.is_some_and(|s| s.bump.is_some())),
+            roughness: scene
+                .materials
+                .iter()
+                .any(|m| m.shading.is_some_and(|s| s.bump.is_some())),
             environment: shading && environment.is_some(),
             shading,
         },

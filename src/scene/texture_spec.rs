@@ -54,5 +54,8 @@ pub enum EnvSpec {
     },
     /// Horizontal bands of colour: `colors` from the zenith to the nadir, blended linearly in
     /// v between band centres.
-    Ramp { size: [u32; 2], colors: Vec<[f32; 3]> },
+    Ramp {
+        size: [u32; 2],
+        colors: Vec<[f32; 3]>,
+    },
 }

@@ -177,7 +177,11 @@ impl EnvSpec {
                 check_size(*size)?;
                 let [w, h] = *size;
                 let half = (h / 2).max(1);
-                let (cx, cy, r) = (moon_center[0] as i64, moon_center[1] as i64, *moon_radius as i64);
+                let (cx, cy, r) = (
+                    moon_center[0] as i64,
+                    moon_center[1] as i64,
+                    *moon_radius as i64,
+                );
                 let rgb = (0..h)
                     .flat_map(|y| {
                         (0..w).map(move |x| {
@@ -190,7 +194,8 @@ impl EnvSpec {
                             }
                             let t = y as f64 / (half.max(2) - 1) as f64;
                             [0, 1, 2].map(|c| {
-                                (zenith[c] as f64 + t * (horizon[c] as f64 - zenith[c] as f64)) as f32
+                                (zenith[c] as f64 + t * (horizon[c] as f64 - zenith[c] as f64))
+                                    as f32
                             })
                         })
                     })
@@ -212,7 +217,9 @@ impl EnvSpec {
                         let i1 = (i0 + 1).min(n - 1);
                         let t = (s - i0 as f64).clamp(0.0, 1.0);
                         let c = [0, 1, 2].map(|c| {
-                            (colors[i0][c] as f64 + t * (colors[i1][c] as f64 - colors[i0][c] as f64)) as f32
+                            (colors[i0][c] as f64
+                                + t * (colors[i1][c] as f64 - colors[i0][c] as f64))
+                                as f32
                         });
                         (0..w).map(move |_| c)
                     })
@@ -223,7 +230,11 @@ impl EnvSpec {
         if !(w.is_power_of_two() && h.is_power_of_two()) {
             bail!("environment map {w}x{h}: sides must be powers of two");
         }
-        if let Some(bad) = rgb.iter().flatten().find(|x: &&f32| !x.is_finite() || **x < 0.0) {
+        if let Some(bad) = rgb
+            .iter()
+            .flatten()
+            .find(|x: &&f32| !x.is_finite() || **x < 0.0)
+        {
             bail!("environment map: value {bad} is not a finite radiance >= 0");
         }
         Ok((w, h, rgb))

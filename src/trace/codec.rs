@@ -39,7 +39,12 @@ pub const GEOMETRY_RECORD_SIZE: usize = 3 * 12 * 4;
 
 /// The size of one primitive record under `header`.
 pub fn primitive_record_size(header: &TraceHeader) -> usize {
-    PRIMITIVE_RECORD_SIZE + if header.effects.shading { GEOMETRY_RECORD_SIZE } else { 0 }
+    PRIMITIVE_RECORD_SIZE
+        + if header.effects.shading {
+            GEOMETRY_RECORD_SIZE
+        } else {
+            0
+        }
 }
 /// Bytes of one encoded quad: x u16, y u16, coverage u8, primitive u32 (packed).
 pub const QUAD_RECORD_SIZE: usize = 9;
@@ -515,7 +520,13 @@ pub fn validate_header(h: &TraceHeader) -> Result<(), HeaderProblem> {
             )));
         }
         let l = &sh.lighting;
-        let values = [l.ambient, l.light, l.light_dir, l.reflectance, sh.main_direction];
+        let values = [
+            l.ambient,
+            l.light,
+            l.light_dir,
+            l.reflectance,
+            sh.main_direction,
+        ];
         if values.iter().flatten().any(|x| !x.is_finite()) {
             return Err(HeaderProblem::Shading(format!(
                 "material {i} ({:?}): a lighting value is not finite",
@@ -561,7 +572,10 @@ pub fn check_primitive(p: &Primitive, materials: usize) -> Result<(), PrimitiveP
             }
         }
         let g = &v.geom;
-        for (c, vec) in [g.normal, g.tangent_u, g.tangent_v, g.to_eye].iter().enumerate() {
+        for (c, vec) in [g.normal, g.tangent_u, g.tangent_v, g.to_eye]
+            .iter()
+            .enumerate()
+        {
             if let Some(&value) = vec.iter().find(|x| !x.is_finite()) {
                 return Err(PrimitiveProblem::NonFinite {
                     vertex: vi,
@@ -646,7 +660,13 @@ pub fn encode_primitive(p: &Primitive, geometry: bool, out: &mut Vec<u8>) {
     if geometry {
         for v in &p.vertices {
             let g = &v.geom;
-            for c in g.normal.iter().chain(&g.tangent_u).chain(&g.tangent_v).chain(&g.to_eye) {
+            for c in g
+                .normal
+                .iter()
+                .chain(&g.tangent_u)
+                .chain(&g.tangent_v)
+                .chain(&g.to_eye)
+            {
                 out.extend_from_slice(&c.to_le_bytes());
             }
         }
@@ -866,7 +886,12 @@ impl<W: Write> TraceWriter<W> {
             (self.chunk + 1, 0, self.offset + other)
         };
         let size = if kind == Pending::Primitives {
-            PRIMITIVE_RECORD_SIZE + if self.geometry { GEOMETRY_RECORD_SIZE } else { 0 }
+            PRIMITIVE_RECORD_SIZE
+                + if self.geometry {
+                    GEOMETRY_RECORD_SIZE
+                } else {
+                    0
+                }
         } else {
             QUAD_RECORD_SIZE
         };

@@ -119,7 +119,10 @@ fn describe_source(spec: &TextureSpec) -> String {
             format!("constant {}×{} #{}", size[0], size[1], rgba_hex(*color))
         }
         TextureSpec::Waves { size, waves } => {
-            format!("waves {size}×{size}, {} triangle waves (16-bit height)", waves.len())
+            format!(
+                "waves {size}×{size}, {} triangle waves (16-bit height)",
+                waves.len()
+            )
         }
         TextureSpec::Stripes { size, periods } => {
             format!("stripes {size}×{size}, {periods} periods (16-bit height)")

@@ -112,7 +112,10 @@ impl BumpMap {
         let level0_i: Vec<RoughTexel<i64>> = field
             .iter()
             .map(|f| RoughTexel {
-                f: [from_f32(&cfg.bump, f[0], &mut sat), from_f32(&cfg.bump, f[1], &mut sat)],
+                f: [
+                    from_f32(&cfg.bump, f[0], &mut sat),
+                    from_f32(&cfg.bump, f[1], &mut sat),
+                ],
                 k: Cov::default(),
             })
             .collect();
@@ -237,7 +240,12 @@ fn store_f64(mode: RoughnessMode, k: &Cov<f64>) -> Cov<f64> {
 }
 
 /// Encode K in the stored format and decode it again (products rounded once to `cov`).
-fn store_fixed(cfg: &RoughnessConfig, mode: RoughnessMode, k: &Cov<i64>, sat: &mut u64) -> Cov<i64> {
+fn store_fixed(
+    cfg: &RoughnessConfig,
+    mode: RoughnessMode,
+    k: &Cov<i64>,
+    sat: &mut u64,
+) -> Cov<i64> {
     let fd = cfg.factor.frac_bits;
     let sq = |a: i64, b: i64, sat: &mut u64| cfg.cov.requantize(a as i128 * b as i128, 2 * fd, sat);
     match mode {
@@ -276,7 +284,10 @@ mod tests {
         (0..w * h)
             .map(|i| {
                 let (x, y) = ((i % w) as f32, (i / w) as f32);
-                [((x * 0.37 + y * 0.11) % 1.0) - 0.5, ((x * 0.07 - y * 0.29) % 0.8) * 0.5]
+                [
+                    ((x * 0.37 + y * 0.11) % 1.0) - 0.5,
+                    ((x * 0.07 - y * 0.29) % 0.8) * 0.5,
+                ]
             })
             .collect()
     }
@@ -291,7 +302,10 @@ mod tests {
         let under: Vec<RoughTexel<f64>> = (0..4)
             .flat_map(|y| (4..8).map(move |x| (x, y)))
             .map(|(x, y)| RoughTexel {
-                f: [f[(y * w + x) as usize][0] as f64, f[(y * w + x) as usize][1] as f64],
+                f: [
+                    f[(y * w + x) as usize][0] as f64,
+                    f[(y * w + x) as usize][1] as f64,
+                ],
                 k: Cov::default(),
             })
             .collect();

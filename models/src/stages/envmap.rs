@@ -70,7 +70,8 @@ impl Levels for EnvMap {
 /// Box-filter a level over 2×2 children (a dimension at 1 repeats its child).
 fn reduce<T: Copy>(l: &EnvLevel<T>, mut avg: impl FnMut([[T; 3]; 4]) -> [T; 3]) -> EnvLevel<T> {
     let (w, h) = ((l.width / 2).max(1), (l.height / 2).max(1));
-    let at = |x: u32, y: u32| l.texels[(y.min(l.height - 1) * l.width + x.min(l.width - 1)) as usize];
+    let at =
+        |x: u32, y: u32| l.texels[(y.min(l.height - 1) * l.width + x.min(l.width - 1)) as usize];
     let mut texels = Vec::with_capacity((w * h) as usize);
     for y in 0..h {
         for x in 0..w {
@@ -94,7 +95,12 @@ impl EnvMap {
     /// Build both pyramids from linear RGB radiance (`width`×`height`, powers of two). The fixed
     /// level 0 rounds each f32 once into `texel` (integer decoding of the bits); each coarser
     /// texel is the exact sum of its children rounded once.
-    pub fn new(width: u32, height: u32, rgb: &[[f32; 3]], texel: &Format) -> Result<EnvMap, String> {
+    pub fn new(
+        width: u32,
+        height: u32,
+        rgb: &[[f32; 3]],
+        texel: &Format,
+    ) -> Result<EnvMap, String> {
         if !width.is_power_of_two() || !height.is_power_of_two() {
             return Err(format!(
                 "environment map {width}×{height}: dimensions must be powers of two"
@@ -305,7 +311,11 @@ impl EnvUnit {
     }
 
     /// The lookup coordinates and footprint of the quad's four fragments (fixed point).
-    pub fn quad_fixed(&self, frags: &[EnvIn<i64>; 4], sat: &mut Saturations) -> [FragmentUv<i64>; 4] {
+    pub fn quad_fixed(
+        &self,
+        frags: &[EnvIn<i64>; 4],
+        sat: &mut Saturations,
+    ) -> [FragmentUv<i64>; 4] {
         let a = self.cordic.cfg.angle_frac_bits;
         let uv: [(i64, i64); 4] = frags.map(|f| self.angles(f.r));
         let mut out = [FragmentUv::default(); 4];
@@ -316,7 +326,10 @@ impl EnvUnit {
                 wrap_diff(uv[row + 1].0, uv[row].0, a),
                 uv[row + 1].1 - uv[row].1,
             ];
-            let d_y = [wrap_diff(uv[2 + col].0, uv[col].0, a), uv[2 + col].1 - uv[col].1];
+            let d_y = [
+                wrap_diff(uv[2 + col].0, uv[col].0, a),
+                uv[2 + col].1 - uv[col].1,
+            ];
             out[k] = self.fragment_fixed(f, uv[k], d_x, d_y, sat);
         }
         out
@@ -346,14 +359,27 @@ impl EnvUnit {
         let ratio = |num: i128, den: i128, shift: i64, sat: &mut Saturations| -> i64 {
             // num·2^shift / den at the footprint format, saturating (den = 0 at a pole).
             if den == 0 {
-                return fp.fit(if num < 0 { i128::MIN } else if num > 0 { i128::MAX } else { 0 }, sat.slot(slot));
+                return fp.fit(
+                    if num < 0 {
+                        i128::MIN
+                    } else if num > 0 {
+                        i128::MAX
+                    } else {
+                        0
+                    },
+                    sat.slot(slot),
+                );
             }
-            let (n, d) = if shift >= 0 { (shl_sat(num, shift), den) } else { (num, shl_sat(den, -shift)) };
+            let (n, d) = if shift >= 0 {
+                (shl_sat(num, shift), den)
+            } else {
+                (num, shl_sat(den, -shift))
+            };
             fp.fit(div_round(n, d, fp.rounding), sat.slot(slot))
         };
         let column = |t: IVec3, sat: &mut Saturations| -> [i64; 2] {
             let nu = -(r[2] as i128) * t[0] as i128 + r[0] as i128 * t[2] as i128; // fv + ft
-            // du = nu·c/ρ²: frac (fv + ft + fc) − 2·fv → shift to ff.
+                                                                                   // du = nu·c/ρ²: frac (fv + ft + fc) − 2·fv → shift to ff.
             let du = ratio(nu * c, rho2, ff - (ft + fc - fv), sat);
             // dv = −t_y·2c/ρ: frac (ft + fc) − fv.
             let dv = ratio(-(t[1] as i128) * 2 * c, rho, ff - (ft + fc - fv), sat);
@@ -361,13 +387,23 @@ impl EnvUnit {
         };
         let m0 = column(f.a, sat); // ∂(u, v)/∂f_u
         let m1 = column(f.b, sat); // ∂(u, v)/∂f_v
-        // MK (2×2) at ff, one rounding per entry; then C = (MK)·Mᵀ at ff.
-        let k = [[f.k.k11 as i128, f.k.k12 as i128], [f.k.k12 as i128, f.k.k22 as i128]];
-        let m = [[m0[0] as i128, m1[0] as i128], [m0[1] as i128, m1[1] as i128]];
+                                   // MK (2×2) at ff, one rounding per entry; then C = (MK)·Mᵀ at ff.
+        let k = [
+            [f.k.k11 as i128, f.k.k12 as i128],
+            [f.k.k12 as i128, f.k.k22 as i128],
+        ];
+        let m = [
+            [m0[0] as i128, m1[0] as i128],
+            [m0[1] as i128, m1[1] as i128],
+        ];
         let mut mk = [[0i64; 2]; 2];
         for i in 0..2 {
             for j in 0..2 {
-                mk[i][j] = fp.requantize(m[i][0] * k[0][j] + m[i][1] * k[1][j], (ff + fk) as u32, sat.slot(slot));
+                mk[i][j] = fp.requantize(
+                    m[i][0] * k[0][j] + m[i][1] * k[1][j],
+                    (ff + fk) as u32,
+                    sat.slot(slot),
+                );
             }
         }
         let cij = |i: usize, j: usize, sat: &mut Saturations| -> i128 {
@@ -390,7 +426,8 @@ impl EnvUnit {
         let s22 = fp.fit(s22, sat.slot(slot)) as i128;
         let (major, minor) = self.axes_fixed(s11, s12, s22, sat);
         let to_uv = |x: i64, sat: &mut Saturations| {
-            self.uv.requantize(x as i128, a as u32, sat.slot(Signal::EnvAngle))
+            self.uv
+                .requantize(x as i128, a as u32, sat.slot(Signal::EnvAngle))
         };
         FragmentUv {
             u: to_uv(uv.0, sat),
@@ -404,14 +441,20 @@ impl EnvUnit {
 
     /// Eigen-axes of Σ = [[s11, s12], [s12, s22]] (at the footprint format) as derivative vectors
     /// at the deriv format: √λ1 along ê1 and √λ2 along ê1⊥. λ2 = det/λ1 avoids cancellation.
-    fn axes_fixed(&self, s11: i128, s12: i128, s22: i128, sat: &mut Saturations) -> ([i64; 2], [i64; 2]) {
+    fn axes_fixed(
+        &self,
+        s11: i128,
+        s12: i128,
+        s22: i128,
+        sat: &mut Saturations,
+    ) -> ([i64; 2], [i64; 2]) {
         let ff = self.footprint.frac_bits as i64;
         let fd = self.deriv.frac_bits as i64;
         let dm = s11 - s22;
         let h2 = isqrt((dm * dm) as u128 + 4 * (s12 * s12) as u128) as i128; // 2·hypot, frac ff
         let l1x2 = (s11 + s22 + h2).max(0); // 2·λ1 at ff
         let det = (s11 * s22 - s12 * s12).max(0); // frac 2·ff
-        // Eigenvector of λ1: (λ1 − s22, s12) or (s12, λ1 − s11), the better conditioned one.
+                                                  // Eigenvector of λ1: (λ1 − s22, s12) or (s12, λ1 − s11), the better conditioned one.
         let v = if s11 >= s22 {
             [l1x2 - 2 * s22, 2 * s12]
         } else {
@@ -441,8 +484,15 @@ impl EnvUnit {
             comp(l1x2 as u128, ff + 1, v[1], sat),
         ];
         // λ2 = det/λ1 = 2·det/(2λ1) at ff.
-        let l2 = if l1x2 == 0 { 0 } else { div_round(2 * det, l1x2, self.footprint.rounding).max(0) };
-        let minor = [comp(l2 as u128, ff, -v[1], sat), comp(l2 as u128, ff, v[0], sat)];
+        let l2 = if l1x2 == 0 {
+            0
+        } else {
+            div_round(2 * det, l1x2, self.footprint.rounding).max(0)
+        };
+        let minor = [
+            comp(l2 as u128, ff, -v[1], sat),
+            comp(l2 as u128, ff, v[0], sat),
+        ];
         (major, minor)
     }
 
@@ -453,8 +503,14 @@ impl EnvUnit {
         let mut out = [FragmentUv::default(); 4];
         for (k, f) in frags.iter().enumerate() {
             let (row, col) = (k & 2, k & 1);
-            let d_x = [wrap(uv[row + 1][0] - uv[row][0]), uv[row + 1][1] - uv[row][1]];
-            let d_y = [wrap(uv[2 + col][0] - uv[col][0]), uv[2 + col][1] - uv[col][1]];
+            let d_x = [
+                wrap(uv[row + 1][0] - uv[row][0]),
+                uv[row + 1][1] - uv[row][1],
+            ];
+            let d_y = [
+                wrap(uv[2 + col][0] - uv[col][0]),
+                uv[2 + col][1] - uv[col][1],
+            ];
             out[k] = fragment_f64(f, uv[k], d_x, d_y, self.cone_scale as f64);
         }
         out
@@ -502,7 +558,12 @@ pub fn fragment_f64(
     let rho2 = (r[0] * r[0] + r[2] * r[2]).max(2f64.powi(-60));
     let rho = rho2.sqrt();
     let c = 1.0 / std::f64::consts::TAU;
-    let column = |t: [f64; 3]| [(-r[2] * t[0] + r[0] * t[2]) * c / rho2, -t[1] * 2.0 * c / rho];
+    let column = |t: [f64; 3]| {
+        [
+            (-r[2] * t[0] + r[0] * t[2]) * c / rho2,
+            -t[1] * 2.0 * c / rho,
+        ]
+    };
     let m0 = column(f.a);
     let m1 = column(f.b);
     let m = [[m0[0], m1[0]], [m0[1], m1[1]]];
@@ -568,11 +629,20 @@ mod tests {
         let vf = cfg.effects.vector;
         let a = unitf.cordic.cfg.angle_frac_bits;
         let tol = unitf.cordic.max_error_turns() * 2.0 + 4.0 * vf.ulp();
-        for r in [[0.3, 0.2, -0.9], [-0.7, -0.1, 0.7], [0.0, 1.0, 0.0], [0.0, -1.0, 0.0], [1e-7, 0.5, 0.8]] {
+        for r in [
+            [0.3, 0.2, -0.9],
+            [-0.7, -0.1, 0.7],
+            [0.0, 1.0, 0.0],
+            [0.0, -1.0, 0.0],
+            [1e-7, 0.5, 0.8],
+        ] {
             let r = unit(r);
             let [u, v] = dir_to_uv_f64(r);
             let (ui, vi) = unitf.angles(vec_to_fixed(&vf, r));
-            let (uf, vf2) = (ui as f64 / 2f64.powi(a as i32), vi as f64 / 2f64.powi(a as i32));
+            let (uf, vf2) = (
+                ui as f64 / 2f64.powi(a as i32),
+                vi as f64 / 2f64.powi(a as i32),
+            );
             let du = (uf - u).abs().min(1.0 - (uf - u).abs());
             assert!(du <= tol || r[0].hypot(r[2]) < 1e-6, "{r:?}: u {uf} vs {u}");
             assert!((vf2 - v).abs() <= tol, "{r:?}: v {vf2} vs {v}");
@@ -587,16 +657,30 @@ mod tests {
         let unitf = EnvUnit::new(&cfg).unwrap();
         let vf = cfg.effects.vector;
         let tf = cfg.effects.tangent;
-        let k = Cov { k11: 0.01, k12: 0.0, k22: 0.01 };
+        let k = Cov {
+            k11: 0.01,
+            k12: 0.0,
+            k22: 0.01,
+        };
         let kf = Cov {
             k11: crate::fixed::grid_of_f64(&cfg.effects.roughness.cov, 0.01).unwrap() as i64,
             k12: 0,
             k22: crate::fixed::grid_of_f64(&cfg.effects.roughness.cov, 0.01).unwrap() as i64,
         };
         // A quad straddling the seam (−z·… no: +z is u = 0 ≡ 1): r ≈ +z with small ±x.
-        let seam = [[-0.001, 0.1, 1.0], [0.001, 0.1, 1.0], [-0.001, 0.102, 1.0], [0.001, 0.102, 1.0]];
+        let seam = [
+            [-0.001, 0.1, 1.0],
+            [0.001, 0.1, 1.0],
+            [-0.001, 0.102, 1.0],
+            [0.001, 0.102, 1.0],
+        ];
         // A quad at the zenith.
-        let pole = [[1e-9, 1.0, 0.0], [2e-3, 1.0, 0.0], [0.0, 1.0, 2e-3], [2e-3, 1.0, 2e-3]];
+        let pole = [
+            [1e-9, 1.0, 0.0],
+            [2e-3, 1.0, 0.0],
+            [0.0, 1.0, 2e-3],
+            [2e-3, 1.0, 2e-3],
+        ];
         for quad in [seam, pole] {
             let ins: [EnvIn<f64>; 4] = quad.map(|r| EnvIn {
                 r: unit(r),
@@ -636,14 +720,23 @@ mod tests {
 
     #[test]
     fn axes_reproduce_the_covariance() {
-        for (a, b, c) in [(4.0, 1.0, 2.0), (1.0, 0.0, 1.0), (0.0, 0.0, 0.0), (1e-6, 3e-7, 9e-6), (2.0, -1.9, 2.0)] {
+        for (a, b, c) in [
+            (4.0, 1.0, 2.0),
+            (1.0, 0.0, 1.0),
+            (0.0, 0.0, 0.0),
+            (1e-6, 3e-7, 9e-6),
+            (2.0, -1.9, 2.0),
+        ] {
             let (m, n) = axes_f64(a, b, c);
             let s11 = m[0] * m[0] + n[0] * n[0];
             let s12 = m[0] * m[1] + n[0] * n[1];
             let s22 = m[1] * m[1] + n[1] * n[1];
             let scale = a + c + 1e-30;
-            assert!((s11 - a).abs() / scale < 1e-9 && (s12 - b).abs() / scale < 1e-9 && (s22 - c).abs() / scale < 1e-9);
+            assert!(
+                (s11 - a).abs() / scale < 1e-9
+                    && (s12 - b).abs() / scale < 1e-9
+                    && (s22 - c).abs() / scale < 1e-9
+            );
         }
     }
 }
-

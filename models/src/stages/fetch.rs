@@ -159,7 +159,11 @@ mod tests {
 
     #[test]
     fn weights_sum_exactly_and_match_the_float_twin() {
-        for kind in [FilterKind::Trilinear, FilterKind::Footprint, FilterKind::Ext] {
+        for kind in [
+            FilterKind::Trilinear,
+            FilterKind::Footprint,
+            FilterKind::Ext,
+        ] {
             let mut cfg = preset("d3d11").unwrap();
             cfg.filter.kind = match kind {
                 FilterKind::Trilinear => FilterKind::Footprint,

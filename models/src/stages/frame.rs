@@ -192,7 +192,11 @@ impl FrameUnit {
                 let dir = vector::normalize(wide, &self.vector, sat.slot(Signal::FrameVector))
                     .unwrap_or([0; 3]);
                 let len2 = vector::dot(t, t).max(0) as u128; // frac 2·fa
-                let len = self.tangent.requantize(isqrt(len2) as i128, fa, sat.slot(Signal::FrameTangent));
+                let len = self.tangent.requantize(
+                    isqrt(len2) as i128,
+                    fa,
+                    sat.slot(Signal::FrameTangent),
+                );
                 (dir, len)
             };
             (g.dir_u[i], g.len_u[i]) = split(tu, sat);
@@ -226,8 +230,12 @@ impl FrameUnit {
     ) -> (LocalFrame<i64>, bool) {
         let vf = &self.vector;
         let up = [0, 0, vf.one_raw() as i64];
-        let n = vector::normalize(self.lerp_vec(&g.normal, b1, b2), vf, sat.slot(Signal::FrameVector))
-            .unwrap_or(up);
+        let n = vector::normalize(
+            self.lerp_vec(&g.normal, b1, b2),
+            vf,
+            sat.slot(Signal::FrameVector),
+        )
+        .unwrap_or(up);
         let e = self.lerp_vec(&g.to_eye, b1, b2);
         let view = vector::normalize(e, vf, sat.slot(Signal::FrameVector)).unwrap_or(up);
         let fv = vf.frac_bits;
@@ -235,14 +243,27 @@ impl FrameUnit {
         let (t_u, t_v) = match kind {
             FrameKind::Natural | FrameKind::NaturalNormalized => {
                 let axis = |dir: &[[i64; 3]; 3], len: [i64; 3], sat: &mut Saturations| -> IVec3 {
-                    let d = vector::normalize(self.lerp_vec(dir, b1, b2), vf, sat.slot(Signal::FrameVector))
-                        .unwrap_or([0; 3]);
+                    let d = vector::normalize(
+                        self.lerp_vec(dir, b1, b2),
+                        vf,
+                        sat.slot(Signal::FrameVector),
+                    )
+                    .unwrap_or([0; 3]);
                     if kind == FrameKind::NaturalNormalized {
-                        return d.map(|x| self.tangent.requantize(x as i128, fv, sat.slot(Signal::FrameTangent)));
+                        return d.map(|x| {
+                            self.tangent
+                                .requantize(x as i128, fv, sat.slot(Signal::FrameTangent))
+                        });
                     }
                     let l = self.lerp3(len, b1, b2); // frac ft + fb
                     let lf = self.tangent.frac_bits + self.bary.frac_bits;
-                    d.map(|x| self.tangent.requantize(x as i128 * l, fv + lf, sat.slot(Signal::FrameTangent)))
+                    d.map(|x| {
+                        self.tangent.requantize(
+                            x as i128 * l,
+                            fv + lf,
+                            sat.slot(Signal::FrameTangent),
+                        )
+                    })
                 };
                 (axis(&g.dir_u, g.len_u, sat), axis(&g.dir_v, g.len_v, sat))
             }
@@ -256,7 +277,8 @@ impl FrameUnit {
                 };
                 let (e1, e2) = match e1 {
                     Some(e1) => {
-                        let e2 = vector::cross(n, e1).map(|x| vf.requantize(x, 2 * fv, sat.slot(Signal::FrameVector)));
+                        let e2 = vector::cross(n, e1)
+                            .map(|x| vf.requantize(x, 2 * fv, sat.slot(Signal::FrameVector)));
                         (e1, e2)
                     }
                     None => {
@@ -265,7 +287,10 @@ impl FrameUnit {
                     }
                 };
                 let t = |e: IVec3, sat: &mut Saturations| {
-                    e.map(|x| self.tangent.requantize(x as i128, fv, sat.slot(Signal::FrameTangent)))
+                    e.map(|x| {
+                        self.tangent
+                            .requantize(x as i128, fv, sat.slot(Signal::FrameTangent))
+                    })
                 };
                 (t(e1, sat), t(e2, sat))
             }
@@ -297,7 +322,11 @@ impl FrameUnit {
             q(s * b, sat),
             q(-s * nx, sat),
         ];
-        let e2 = [q(b, sat), q(s * one + ((ny * ny * a) >> (2 * f)), sat), q(-ny, sat)];
+        let e2 = [
+            q(b, sat),
+            q(s * one + ((ny * ny * a) >> (2 * f)), sat),
+            q(-ny, sat),
+        ];
         (e1, e2)
     }
 
@@ -336,7 +365,11 @@ impl FrameUnit {
             FrameKind::Natural | FrameKind::NaturalNormalized => {
                 let axis = |dir: &[[f64; 3]; 3], len: [f64; 3]| {
                     let d = normalize(lv(dir)).unwrap_or([0.0; 3]);
-                    let l = if kind == FrameKind::Natural { l3(len) } else { 1.0 };
+                    let l = if kind == FrameKind::Natural {
+                        l3(len)
+                    } else {
+                        1.0
+                    };
                     d.map(|x| x * l)
                 };
                 (axis(&g.dir_u, g.len_u), axis(&g.dir_v, g.len_v), false)

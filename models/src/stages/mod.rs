@@ -21,7 +21,7 @@ pub const F64_SLACK: f64 = 4.0 * f64::EPSILON;
 pub mod aniso;
 pub mod bump;
 pub mod envmap;
-pub mod fetch;
 pub mod ewa;
+pub mod fetch;
 pub mod frame;
 pub mod probe;

@@ -38,7 +38,13 @@ impl ProbeUnit {
 
     /// Position of probe i (uv format).
     #[inline]
-    pub(crate) fn position(&self, centre: i64, half_step: i64, k: i64, sat: &mut Saturations) -> i64 {
+    pub(crate) fn position(
+        &self,
+        centre: i64,
+        half_step: i64,
+        k: i64,
+        sat: &mut Saturations,
+    ) -> i64 {
         let (sum, frac) = align_add(
             centre as i128,
             self.uv.frac_bits,

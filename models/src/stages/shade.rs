@@ -70,17 +70,25 @@ impl ShadeUnit {
         let rad = |x: [f32; 3], sat: &mut Saturations| {
             x.map(|c| from_f32(&self.radiance, c, sat.slot(Signal::ShadeRadiance)))
         };
-        let dir = l.light_dir.map(|c| from_f32(&self.vector, c, sat.slot(Signal::ShadeVector)) as i128);
+        let dir = l
+            .light_dir
+            .map(|c| from_f32(&self.vector, c, sat.slot(Signal::ShadeVector)) as i128);
         LightingFixed {
             ambient: rad(l.ambient, sat),
             light: rad(l.light, sat),
-            light_dir: vector::normalize(dir, &self.vector, sat.slot(Signal::ShadeVector)).unwrap_or([0; 3]),
+            light_dir: vector::normalize(dir, &self.vector, sat.slot(Signal::ShadeVector))
+                .unwrap_or([0; 3]),
             reflectance: rad(l.reflectance, sat),
         }
     }
 
     /// n', r and ∂r/∂f for bump vector `f` (at the bump format).
-    pub fn surface_fixed(&self, fr: &LocalFrame<i64>, f: [i64; 2], sat: &mut Saturations) -> Surface<i64> {
+    pub fn surface_fixed(
+        &self,
+        fr: &LocalFrame<i64>,
+        f: [i64; 2],
+        sat: &mut Saturations,
+    ) -> Surface<i64> {
         let fv = self.vector.frac_bits;
         let ft = self.tangent.frac_bits;
         let fb = self.bump.frac_bits;
@@ -96,7 +104,7 @@ impl ShadeUnit {
         let slot = Signal::ShadeVector;
         let n = vector::normalize(wide, &self.vector, sat.slot(slot)).unwrap_or(fr.n);
         let nv = vector::dot(n, fr.view); // frac 2·fv
-        // r = 2(n'·v)·n' − v at frac 3·fv, rounded once.
+                                          // r = 2(n'·v)·n' − v at frac 3·fv, rounded once.
         let r = [0, 1, 2].map(|i| {
             let x = 2 * nv * n[i] as i128 - ((fr.view[i] as i128) << (2 * fv));
             self.vector.requantize(x, 3 * fv, sat.slot(slot))
@@ -106,7 +114,8 @@ impl ShadeUnit {
             let tv = vector::dot(t, fr.view); // frac ft + fv
             [0, 1, 2].map(|i| {
                 let x = 2 * (tv * n[i] as i128 + nv * t[i] as i128);
-                self.tangent.requantize(x, ft + 2 * fv, sat.slot(Signal::FrameTangent))
+                self.tangent
+                    .requantize(x, ft + 2 * fv, sat.slot(Signal::FrameTangent))
             })
         };
         Surface {
@@ -141,8 +150,10 @@ impl ShadeUnit {
             let diffuse_frac = fc + fr + 2 * fv;
             // reflectance·E at frac fr + fe, brought to the diffuse term's fraction.
             let spec = light.reflectance[ch] as i128 * env[ch] as i128;
-            let (sum, frac) = crate::stages::interp::align_add(diffuse, diffuse_frac, spec, fr + fe);
-            self.radiance.requantize(sum, frac, sat.slot(Signal::ShadeRadiance))
+            let (sum, frac) =
+                crate::stages::interp::align_add(diffuse, diffuse_frac, spec, fr + fe);
+            self.radiance
+                .requantize(sum, frac, sat.slot(Signal::ShadeRadiance))
         })
     }
 }
@@ -152,7 +163,11 @@ pub fn surface_f64(fr: &LocalFrame<f64>, f: [f64; 2]) -> Surface<f64> {
     use super::frame::dot;
     let raw = [0, 1, 2].map(|i| fr.n[i] + f[0] * fr.t_u[i] + f[1] * fr.t_v[i]);
     let l = dot(raw, raw).sqrt();
-    let n = if l > 0.0 && l.is_finite() { raw.map(|x| x / l) } else { fr.n };
+    let n = if l > 0.0 && l.is_finite() {
+        raw.map(|x| x / l)
+    } else {
+        fr.n
+    };
     let nv = dot(n, fr.view);
     let r = [0, 1, 2].map(|i| 2.0 * nv * n[i] - fr.view[i]);
     let deriv = |t: [f64; 3]| {
@@ -168,10 +183,19 @@ pub fn surface_f64(fr: &LocalFrame<f64>, f: [f64; 2]) -> Surface<f64> {
 }
 
 /// Float twin of [`ShadeUnit::radiance_fixed`] (colour in texel units 0..=255).
-pub fn radiance_f64(s: &Surface<f64>, light: &Lighting, color: &[f64; 4], env: &[f64; 3]) -> [f64; 3] {
+pub fn radiance_f64(
+    s: &Surface<f64>,
+    light: &Lighting,
+    color: &[f64; 4],
+    env: &[f64; 3],
+) -> [f64; 3] {
     let ld = light.light_dir.map(|x| x as f64);
     let ll = super::frame::dot(ld, ld).sqrt();
-    let ld = if ll > 0.0 { ld.map(|x| x / ll) } else { [0.0; 3] };
+    let ld = if ll > 0.0 {
+        ld.map(|x| x / ll)
+    } else {
+        [0.0; 3]
+    };
     let ndl = super::frame::dot(s.normal, ld).max(0.0);
     [0, 1, 2].map(|ch| {
         let irr = light.ambient[ch] as f64 + light.light[ch] as f64 * ndl;

@@ -204,7 +204,10 @@ mod tests {
         let a = c.cfg.angle_frac_bits as f64;
         for (i, &t) in c.table.iter().enumerate() {
             let want = (2f64.powi(-(i as i32))).atan() / std::f64::consts::TAU * a.exp2();
-            assert!((t as f64 - want).abs() <= 0.5 + 1e-6, "i = {i}: {t} vs {want}");
+            assert!(
+                (t as f64 - want).abs() <= 0.5 + 1e-6,
+                "i = {i}: {t} vs {want}"
+            );
         }
     }
 

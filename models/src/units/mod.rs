@@ -2,9 +2,9 @@
 //! and log2 (leading one + mantissa LUT). Multipliers are plain `i128` products requantized to a
 //! named output [`Format`](crate::fixed::Format).
 
+pub mod cordic;
 pub mod log2;
 pub mod recip;
-pub mod cordic;
 pub mod sqrt;
 pub mod vector;
 

@@ -62,13 +62,21 @@ mod tests {
     fn normalize_is_within_one_rounding() {
         let out = Format::new(1, 20, true);
         let mut ov = 0;
-        for v in [[3i128, 4, 0], [-1, 1, 1], [1 << 70, -(1 << 69), 5], [0, 0, -7]] {
+        for v in [
+            [3i128, 4, 0],
+            [-1, 1, 1],
+            [1 << 70, -(1 << 69), 5],
+            [0, 0, -7],
+        ] {
             let n = normalize(v, &out, &mut ov).unwrap();
             let l = ((v[0] as f64).powi(2) + (v[1] as f64).powi(2) + (v[2] as f64).powi(2)).sqrt();
             for i in 0..3 {
                 let want = v[i] as f64 / l;
                 let got = out.to_f64(n[i]);
-                assert!((got - want).abs() <= 0.5 * out.ulp() + 1e-12, "{v:?}: {got} vs {want}");
+                assert!(
+                    (got - want).abs() <= 0.5 * out.ulp() + 1e-12,
+                    "{v:?}: {got} vs {want}"
+                );
             }
         }
         assert_eq!(ov, 0);
