@@ -141,16 +141,22 @@ fn constant_texture_renders_exactly_constant_at_every_preset() {
 
 #[test]
 fn committed_traces_rerecord_identically() {
-    let dir = tempfile::tempdir().unwrap();
     let names = texsim::scene::builtin_scene_names();
     assert!(names.len() >= 2);
     for name in names {
         let scene = texsim::commands::load_scene(name).unwrap();
-        let fresh = dir.path().join(format!("{name}.trace"));
-        texsim::commands::record::record_scene(&scene, &fresh, None).unwrap();
+        // Recorded as if written to traces/, so that file paths come out relative to it.
+        let textures = scene.load_textures().unwrap();
+        let opts = texsim::scene::RecordOptions {
+            order: None,
+            trace_dir: Some(repo().join("traces")),
+        };
+        let rec = texsim::scene::record(&scene, &textures, &opts).unwrap();
+        let mut fresh = Vec::new();
+        texsim::scene::write_trace(&rec, &mut fresh).unwrap();
         let committed =
             std::fs::read(repo().join(format!("traces/{name}.trace"))).unwrap_or_default();
-        assert!(std::fs::read(&fresh).unwrap() == committed, "traces/{name}.trace is out of date: re-record it with `texsim record {name} -o traces/{name}.trace`");
+        assert!(fresh == committed, "traces/{name}.trace is out of date: re-record it with `texsim record {name} -o traces/{name}.trace`");
     }
 }
 

@@ -1,0 +1,214 @@
+//! Bumps that stay rough (issue 4): the effect stages on the committed moon-lake, zebra, cylinder
+//! and earth traces: every mismatch explained at every preset, the roughness pyramid's gain
+//! against the supersampled truth, what each roughness format costs, and the effect stages
+//! staying out of scenes that do not use them.
+
+use std::path::PathBuf;
+
+use texsim::commands::compare::compare;
+use texsim::commands::replay::{replay, replay_mode, Mode};
+use texsim::quality::radiance_quality;
+use texsim::replay::{with_filter, TraceJob};
+use texsim::scene::Scene;
+use texsim::truth::{render_truth, TruthOptions};
+use texsim_models::config::{preset, FilterKind, ModelConfig, PRESETS};
+
+fn root() -> PathBuf {
+    PathBuf::from(env!("CARGO_MANIFEST_DIR"))
+}
+
+fn job(name: &str) -> TraceJob {
+    TraceJob::open(&root().join(format!("traces/{name}.trace"))).unwrap()
+}
+
+fn model(name: &str, kind: FilterKind, roughness: &str) -> ModelConfig {
+    let m = with_filter(preset(name).unwrap(), kind, Some(16)).unwrap();
+    m.with_overrides(&[format!("effects.roughness_mode=\"{roughness}\"")])
+        .unwrap()
+}
+
+#[test]
+fn every_effect_mismatch_is_explained_at_every_preset() {
+    for scene in ["moon-lake", "zebra", "cylinder", "earth"] {
+        let j = job(scene);
+        for (name, _) in PRESETS {
+            let m = model(name, FilterKind::Footprint, "aniso");
+            let r = compare(&j, &m).unwrap().report;
+            assert!(
+                r.all_explained(),
+                "{scene} {}: {:?}",
+                m.name,
+                r.unexplained_examples
+            );
+            // Every effect stage was compared.
+            for sig in [
+                "frame.normal",
+                "bump.k",
+                "shade.reflect",
+                "env.uv",
+                "env.color",
+                "shade.radiance",
+            ] {
+                let s = r
+                    .signal(sig)
+                    .unwrap_or_else(|| panic!("{scene} {name}: no {sig}"));
+                assert!(
+                    s.values > 0 && s.local.within_bound > 0,
+                    "{scene} {name} {sig}"
+                );
+            }
+        }
+    }
+}
+
+#[test]
+fn other_filters_and_formats_are_explained_too() {
+    let j = job("zebra");
+    for kind in [FilterKind::Trilinear, FilterKind::Ext] {
+        for rough in ["off", "iso", "aniso"] {
+            let m = model("vulkan-core", kind, rough);
+            let r = compare(&j, &m).unwrap().report;
+            assert!(
+                r.all_explained(),
+                "{}: {:?}",
+                m.name,
+                r.unexplained_examples
+            );
+        }
+    }
+}
+
+/// (far-half PSNR in dB, energy ratio) of one replay against the truth.
+fn far_half(j: &TraceJob, truth: &[[f64; 4]], kind: FilterKind, rough: &str) -> (f64, f64) {
+    let (frame, stats) = replay(j, &model("d3d11", kind, rough), false).unwrap();
+    let hdr = stats.hdr.expect("shaded scenes keep their radiance");
+    let r = radiance_quality(frame.width, &hdr, truth, &frame.covered);
+    (r.far_half.psnr_db, r.far_energy_ratio)
+}
+
+#[test]
+fn anisotropic_roughness_keeps_the_far_field_rough() {
+    // The issue's result, on both scenes: anisotropic roughness with footprint assembly beats
+    // roughness off by ≥ 10 dB in the far half and keeps the energy within 10%; isotropic lies
+    // between them.
+    for scene in ["moon-lake", "zebra"] {
+        let s = Scene::load(&root().join(format!("traces/scenes/{scene}.toml"))).unwrap();
+        let textures = s.load_textures().unwrap();
+        let truth = render_truth(&s, &textures, &TruthOptions::default())
+            .unwrap()
+            .rgba;
+        let j = job(scene);
+        let (off, off_e) = far_half(&j, &truth, FilterKind::Footprint, "off");
+        let (iso, _) = far_half(&j, &truth, FilterKind::Footprint, "iso");
+        let (aniso, aniso_e) = far_half(&j, &truth, FilterKind::Footprint, "aniso");
+        eprintln!("{scene}: off {off:.2} dB ({off_e:.3}), iso {iso:.2} dB, aniso {aniso:.2} dB ({aniso_e:.3})");
+        assert!(aniso >= off + 10.0, "{scene}: aniso {aniso} vs off {off}");
+        assert!(
+            (aniso_e - 1.0).abs() <= 0.1,
+            "{scene}: energy ratio {aniso_e}"
+        );
+        assert!(iso > off, "{scene}: iso {iso} vs off {off}");
+        // Footprint assembly for the bump and roughness fetch beats trilinear selection.
+        let (tri, _) = far_half(&j, &truth, FilterKind::Trilinear, "aniso");
+        assert!(aniso > tri, "{scene}: footprint {aniso} vs trilinear {tri}");
+    }
+}
+
+#[test]
+fn the_fixed_model_tracks_its_float_reference() {
+    let j = job("moon-lake");
+    let m = model("d3d11", FilterKind::Footprint, "aniso");
+    let (f, fs) = replay(&j, &m, false).unwrap();
+    let (_, rs) = replay(&j, &m, true).unwrap();
+    let q = radiance_quality(f.width, &fs.hdr.unwrap(), &rs.hdr.unwrap(), &f.covered);
+    // Measured 45.2 dB (radiance 1 as the peak; the moon's glints reach 7): selection flips at
+    // the glints dominate; the energy is the same to 1e−3.
+    assert!(
+        q.whole.psnr_db > 40.0,
+        "fixed vs float {} dB",
+        q.whole.psnr_db
+    );
+    assert!((q.far_energy_ratio - 1.0).abs() < 1e-3);
+}
+
+#[test]
+fn roughness_formats_cost_bytes_and_cycles() {
+    let j = job("moon-lake");
+    let mut last = (0u32, 0u64);
+    for rough in ["off", "iso", "aniso"] {
+        let (_, s) = replay_mode(
+            &j,
+            &model("d3d11", FilterKind::Footprint, rough),
+            Mode::Timed,
+        )
+        .unwrap();
+        let bytes = s.counters.effects.bump_texel_bytes;
+        let mem = s.timing.unwrap().memory.bytes;
+        assert!(
+            bytes > last.0 && mem > last.1,
+            "{rough}: {bytes} B/texel, {mem} B of memory"
+        );
+        last = (bytes, mem);
+    }
+}
+
+#[test]
+fn a_diffuse_scene_runs_no_effect_stage() {
+    let j = job("checker-plane");
+    let (_, s) = replay_mode(&j, &preset("d3d11").unwrap(), Mode::Timed).unwrap();
+    assert!(s.counters.effects.is_empty());
+    assert!(s.hdr.is_none());
+    let json = serde_json::to_value(&s).unwrap();
+    assert!(
+        json["counters"].get("effects").is_none(),
+        "{}",
+        json["counters"]
+    );
+    // And a shaded one lists them.
+    let (_, s) = replay_mode(&job("moon-lake"), &preset("d3d11").unwrap(), Mode::Timed).unwrap();
+    let json = serde_json::to_value(&s).unwrap();
+    assert!(
+        json["counters"]["effects"]["bump"]["texel_reads"]
+            .as_u64()
+            .unwrap()
+            > 0
+    );
+}
+
+#[test]
+fn effects_are_deterministic_across_thread_counts() {
+    let j = job("zebra");
+    let m = model("d3d11", FilterKind::Footprint, "aniso");
+    let run = |threads: usize| {
+        rayon::ThreadPoolBuilder::new()
+            .num_threads(threads)
+            .build()
+            .unwrap()
+            .install(|| replay(&j, &m, false).unwrap())
+    };
+    let (a, sa) = run(1);
+    let (b, sb) = run(3);
+    assert_eq!(a.rgba, b.rgba);
+    assert_eq!(sa.counters, sb.counters);
+    assert_eq!(sa.hdr, sb.hdr);
+}
+
+#[test]
+fn main_direction_frames_fall_back_at_the_poles_and_count_it() {
+    // Earth's frame: with a pole threshold of sin² < 0.01 the fragments around the visible
+    // north pole fall back (hard case 18 in the pipeline), and the image stays finite.
+    let j = job("earth");
+    let m = preset("d3d11")
+        .unwrap()
+        .with_overrides(&["effects.pole_threshold_raw=10995116277".into()])
+        .unwrap();
+    let (_, s) = replay(&j, &m, false).unwrap();
+    let e = &s.counters.effects;
+    assert!(
+        e.frame_fallbacks > 0 && e.frame_fallbacks < e.frames / 10,
+        "{e:?}"
+    );
+    assert!(s.hdr.unwrap().iter().flatten().all(|x| x.is_finite()));
+    let r = compare(&j, &m).unwrap().report;
+    assert!(r.all_explained(), "{:?}", r.unexplained_examples);
+}
