@@ -215,12 +215,90 @@ fn figure(
     write_rgba8(path, w, h, bytes)
 }
 
+/// Tone map for figures of shaded scenes: L/(1 + L) of the linear radiance (255 = 1), the same
+/// curve for every panel and the truth, so that the moon's path does not just clip.
+fn tone_mapped(hdr: &[[f64; 4]], background: &[[u8; 4]], covered: &[bool]) -> Vec<u8> {
+    hdr.iter()
+        .zip(background)
+        .zip(covered)
+        .flat_map(|((p, bg), &c)| {
+            if !c {
+                return *bg;
+            }
+            let t = |x: f64| {
+                let l = (x / 255.0).max(0.0);
+                (l / (1.0 + l) * 255.0).round().clamp(0.0, 255.0) as u8
+            };
+            [t(p[0]), t(p[1]), t(p[2]), 255]
+        })
+        .collect()
+}
+
+/// The moon-lake comparison: roughness off / iso / aniso with footprint assembly (and aniso with
+/// trilinear selection) against the truth in the far half of the lake, with what each costs.
+fn moon_lake_table(p: &Prepared, out: &Path, all_explained: &mut bool) -> Result<String> {
+    use super::replay::{replay_mode, Mode};
+    use crate::quality::radiance_quality;
+    let mut t = String::new();
+    writeln!(t, "| roughness | selection | far-half PSNR (dB) | energy ratio | whole PSNR (dB) | bump bytes / texel | memory bytes / fragment | cycles / fragment | unexplained |")?;
+    writeln!(t, "|---|---|---|---|---|---|---|---|---|")?;
+    let mut panels = Vec::new();
+    for (rough, kind) in [
+        ("off", FilterKind::Footprint),
+        ("iso", FilterKind::Footprint),
+        ("aniso", FilterKind::Footprint),
+        ("aniso", FilterKind::Trilinear),
+    ] {
+        let model = with_filter(preset(FILTER_PRESET).expect("preset"), kind, Some(16))?
+            .with_overrides(&[format!("effects.roughness_mode=\"{rough}\"")])?;
+        let label = format!("{rough}, {}", if kind == FilterKind::Trilinear { "trilinear" } else { "footprint-16" });
+        let pb = step(&format!("moon-lake: {label}"));
+        let (frame, stats) = replay_mode(&p.job, &model, Mode::Timed)?;
+        let hdr = stats.hdr.as_ref().context("moon-lake keeps its radiance")?;
+        let q = radiance_quality(frame.width, hdr, &p.truth.rgba, &frame.covered);
+        let cmp = compare(&p.job, &model)?;
+        let unexplained = cmp.report.final_color.unexplained;
+        *all_explained &= cmp.report.all_explained();
+        let timing = stats.timing.as_ref().context("timed replay")?;
+        let frags = stats.counters.sampler.fragments.max(1) as f64;
+        writeln!(
+            t,
+            "| {rough} | {} | {:.2} | {:.3} | {:.2} | {} | {:.1} | {:.2} | {unexplained} |",
+            if kind == FilterKind::Trilinear { "trilinear" } else { "footprint-16" },
+            q.far_half.psnr_db,
+            q.far_energy_ratio,
+            q.whole.psnr_db,
+            stats.counters.effects.bump_texel_bytes,
+            timing.memory.bytes as f64 / frags,
+            timing.cycles_per_fragment
+        )?;
+        write_png(&out.join(format!("moon-lake-{rough}-{}.png", if kind == FilterKind::Trilinear { "trilinear" } else { "footprint" })), &frame)?;
+        if kind == FilterKind::Footprint {
+            panels.push((
+                format!("{} {:.1} DB", rough.to_uppercase(), q.far_half.psnr_db),
+                frame.width,
+                frame.height,
+                tone_mapped(hdr, &frame.rgba, &frame.covered),
+            ));
+        }
+        pb.finish_with_message(format!("moon-lake {label}: far half {:.2} dB", q.far_half.psnr_db));
+    }
+    let covered: Vec<bool> = p.truth.rgba.iter().map(|_| true).collect();
+    let bg = vec![[0u8, 0, 0, 255]; covered.len()];
+    panels.push(("TRUTH".into(), p.truth.width, p.truth.height, tone_mapped(&p.truth.rgba, &bg, &covered)));
+    let (w, h, bytes) = labelled_column(&panels);
+    write_rgba8(&out.join("moon-lake-roughness.png"), w, h, bytes)?;
+    Ok(t)
+}
+
 /// Runs the demo; returns false when some mismatch was unexplained.
 pub fn demo(out: &Path) -> Result<bool> {
     std::fs::create_dir_all(out).with_context(|| format!("cannot create {}", out.display()))?;
     let checker = prepare("checker-plane", out)?;
     let puzzle = prepare("puzzle", out)?;
+    let moon = prepare("moon-lake", out)?;
     let mut all_explained = true;
+    let moon_table = moon_lake_table(&moon, out, &mut all_explained)?;
 
     let presets = preset_table(&checker, out, &mut all_explained)?;
     let (checker_filters, checker_frames) = filter_table(&checker, out, &mut all_explained)?;
@@ -254,7 +332,10 @@ pub fn demo(out: &Path) -> Result<bool> {
          ## Filters against the truth at `{FILTER_PRESET}` widths: checker-plane\n\n{checker_filters}\n\
          ## Filters against the truth at `{FILTER_PRESET}` widths: puzzle\n\n{puzzle_filters}\n\
          `puzzle-solved.png` shows the secret writing with trilinear filtering, with footprint-16 and in the truth.\n\
-         The horizon band is the 15% of surface rows nearest the horizon.\n",
+         The horizon band is the 15% of surface rows nearest the horizon.\n\n\
+         ## Bumps that stay rough: moon-lake at `{FILTER_PRESET}` widths\n\n{moon_table}\n\
+         Linear-radiance PSNR (radiance 1 as the peak) in the far half of the lake (the half of the surface rows nearest the horizon); energy ratio = the image's radiance over the truth's there. \
+         `moon-lake-roughness.png` shows roughness off, iso and aniso (footprint-16) and the truth, tone-mapped L/(1 + L).\n",
         checker.job.header.width, checker.job.header.height, puzzle.job.header.width, puzzle.job.header.height
     );
     println!("\n{summary}");
