@@ -1,7 +1,8 @@
 //! `texsim demo [--out DIR]`: the main job. Records the built-in scenes, renders their ground
 //! truth, compares every preset's fixed-point model with the float reference on checker-plane,
-//! measures every filter against the truth on checker-plane and puzzle, and writes images,
-//! reports and a summary table (stdout and `summary.md`).
+//! measures every filter against the truth on checker-plane and puzzle, the roughness formats
+//! on moon-lake and zebra, and writes images, reports and a summary table (stdout and
+//! `summary.md`).
 
 use std::fmt::Write as _;
 use std::path::Path;
@@ -234,9 +235,10 @@ fn tone_mapped(hdr: &[[f64; 4]], background: &[[u8; 4]], covered: &[bool]) -> Ve
         .collect()
 }
 
-/// The moon-lake comparison: roughness off / iso / aniso with footprint assembly (and aniso with
-/// trilinear selection) against the truth in the far half of the lake, with what each costs.
-fn moon_lake_table(p: &Prepared, out: &Path, all_explained: &mut bool) -> Result<String> {
+/// The roughness comparison of a shaded scene: off / iso / aniso with footprint assembly (and
+/// aniso with trilinear selection) against the truth in the far half of the surface, with what
+/// each costs. Writes `<scene>-roughness.png`.
+fn roughness_table(p: &Prepared, out: &Path, all_explained: &mut bool) -> Result<String> {
     use super::replay::{replay_mode, Mode};
     use crate::quality::radiance_quality;
     let mut t = String::new();
@@ -252,9 +254,9 @@ fn moon_lake_table(p: &Prepared, out: &Path, all_explained: &mut bool) -> Result
         let model = with_filter(preset(FILTER_PRESET).expect("preset"), kind, Some(16))?
             .with_overrides(&[format!("effects.roughness_mode=\"{rough}\"")])?;
         let label = format!("{rough}, {}", if kind == FilterKind::Trilinear { "trilinear" } else { "footprint-16" });
-        let pb = step(&format!("moon-lake: {label}"));
+        let pb = step(&format!("{}: {label}", p.name));
         let (frame, stats) = replay_mode(&p.job, &model, Mode::Timed)?;
-        let hdr = stats.hdr.as_ref().context("moon-lake keeps its radiance")?;
+        let hdr = stats.hdr.as_ref().context("a shaded scene keeps its radiance")?;
         let q = radiance_quality(frame.width, hdr, &p.truth.rgba, &frame.covered);
         let cmp = compare(&p.job, &model)?;
         let unexplained = cmp.report.final_color.unexplained;
@@ -272,7 +274,7 @@ fn moon_lake_table(p: &Prepared, out: &Path, all_explained: &mut bool) -> Result
             timing.memory.bytes as f64 / frags,
             timing.cycles_per_fragment
         )?;
-        write_png(&out.join(format!("moon-lake-{rough}-{}.png", if kind == FilterKind::Trilinear { "trilinear" } else { "footprint" })), &frame)?;
+        write_png(&out.join(format!("{}-{rough}-{}.png", p.name, if kind == FilterKind::Trilinear { "trilinear" } else { "footprint" })), &frame)?;
         if kind == FilterKind::Footprint {
             panels.push((
                 format!("{} {:.1} DB", rough.to_uppercase(), q.far_half.psnr_db),
@@ -281,13 +283,13 @@ fn moon_lake_table(p: &Prepared, out: &Path, all_explained: &mut bool) -> Result
                 tone_mapped(hdr, &frame.rgba, &frame.covered),
             ));
         }
-        pb.finish_with_message(format!("moon-lake {label}: far half {:.2} dB", q.far_half.psnr_db));
+        pb.finish_with_message(format!("{} {label}: far half {:.2} dB", p.name, q.far_half.psnr_db));
     }
     let covered: Vec<bool> = p.truth.rgba.iter().map(|_| true).collect();
     let bg = vec![[0u8, 0, 0, 255]; covered.len()];
     panels.push(("TRUTH".into(), p.truth.width, p.truth.height, tone_mapped(&p.truth.rgba, &bg, &covered)));
     let (w, h, bytes) = labelled_column(&panels);
-    write_rgba8(&out.join("moon-lake-roughness.png"), w, h, bytes)?;
+    write_rgba8(&out.join(format!("{}-roughness.png", p.name)), w, h, bytes)?;
     Ok(t)
 }
 
@@ -297,8 +299,10 @@ pub fn demo(out: &Path) -> Result<bool> {
     let checker = prepare("checker-plane", out)?;
     let puzzle = prepare("puzzle", out)?;
     let moon = prepare("moon-lake", out)?;
+    let zebra = prepare("zebra", out)?;
     let mut all_explained = true;
-    let moon_table = moon_lake_table(&moon, out, &mut all_explained)?;
+    let moon_table = roughness_table(&moon, out, &mut all_explained)?;
+    let zebra_table = roughness_table(&zebra, out, &mut all_explained)?;
 
     let presets = preset_table(&checker, out, &mut all_explained)?;
     let (checker_filters, checker_frames) = filter_table(&checker, out, &mut all_explained)?;
@@ -334,8 +338,9 @@ pub fn demo(out: &Path) -> Result<bool> {
          `puzzle-solved.png` shows the secret writing with trilinear filtering, with footprint-16 and in the truth.\n\
          The horizon band is the 15% of surface rows nearest the horizon.\n\n\
          ## Bumps that stay rough: moon-lake at `{FILTER_PRESET}` widths\n\n{moon_table}\n\
+         ## Bumps that stay rough: zebra at `{FILTER_PRESET}` widths\n\n{zebra_table}\n\
          Linear-radiance PSNR (radiance 1 as the peak) in the far half of the lake (the half of the surface rows nearest the horizon); energy ratio = the image's radiance over the truth's there. \
-         `moon-lake-roughness.png` shows roughness off, iso and aniso (footprint-16) and the truth, tone-mapped L/(1 + L).\n",
+         `moon-lake-roughness.png` and `zebra-roughness.png` show roughness off, iso and aniso (footprint-16) and the truth, tone-mapped L/(1 + L).\n",
         checker.job.header.width, checker.job.header.height, puzzle.job.header.width, puzzle.job.header.height
     );
     println!("\n{summary}");
