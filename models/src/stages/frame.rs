@@ -500,6 +500,49 @@ mod tests {
     }
 
     #[test]
+    fn case_18_fixed_twin_at_the_poles() {
+        let cfg = crate::config::EffectsConfig::default();
+        let unit = FrameUnit::new(&cfg, crate::fixed::Format::new(14, 40, true));
+        let vf = cfg.vector;
+        let q = |v: [f64; 3]| {
+            let l = dot(v, v).sqrt();
+            v.map(|x| (x / l * vf.one_raw() as f64).round() as i64)
+        };
+        let m = [0.3, -0.5, 0.8];
+        let mi = q(m);
+        let eps = [1e-6, -1e-6, 1e-6];
+        let near = [m[0] + eps[0], m[1] + eps[1], m[2] + eps[2]];
+        let perp = cross(m, [1.0, 0.0, 0.0]);
+        for (n, pole) in [(m, true), (m.map(|x| -x), true), (near, true), (perp, false)] {
+            let mut sat = Saturations::default();
+            let v = VertexGeom {
+                normal: n.map(|x| x as f32),
+                to_eye: [0.0, 0.0, 1.0],
+                ..VertexGeom::default()
+            };
+            let g = unit.prepare_fixed(&[v; 3], &mut sat);
+            let (f, fell) = unit.run_fixed(FrameKind::MainDirection, mi, &g, 0, 0, &mut sat);
+            assert_eq!(fell, pole, "n = {n:?}");
+            assert_eq!(sat.total(), 0);
+            let d = |a: [i64; 3]| a.map(|x| vf.to_f64(x));
+            let (e1, e2, nn) = (d(f.t_u), d(f.t_v), d(f.n));
+            for e in [e1, e2, nn] {
+                assert!((dot(e, e) - 1.0).abs() < 1e-5, "{n:?}: {e:?}");
+            }
+            assert!(dot(e1, e2).abs() < 1e-5 && dot(e1, nn).abs() < 1e-5 && dot(e2, nn).abs() < 1e-5);
+            // Away from the pole the fixed frame is the float frame within a few ulp.
+            if !pole {
+                let mut st = FrameStats::default();
+                let fl = main_frame_f64(n, m, DEFAULT_POLE_THRESHOLD, &mut st);
+                for i in 0..3 {
+                    assert!((e1[i] - fl.e1[i]).abs() < 8.0 * vf.ulp());
+                    assert!((e2[i] - fl.e2[i]).abs() < 8.0 * vf.ulp());
+                }
+            }
+        }
+    }
+
+    #[test]
     fn perturbed_normal() {
         let mut st = FrameStats::default();
         let f = main_frame_f64(
