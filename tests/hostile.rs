@@ -573,6 +573,39 @@ fn bad_scenes_are_refused_by_record() {
             vec!["3"],
         ),
         ("not TOML", "name = \"x\"\n[output\n".to_string(), vec!["line"]),
+        (
+            "material naming a missing bump map",
+            scene_with("wrap_v = \"repeat\"", "wrap_v = \"repeat\"\nbump = \"waves\""),
+            vec!["bump = \"waves\"", "[[bump_maps]]"],
+        ),
+        (
+            "bump map from a non-power-of-two texture",
+            format!(
+                "{}\n[[bump_maps]]\nname = \"b\"\ntexture = \"odd\"\nkind = \"height\"\n[[textures]]\nname = \"odd\"\nkind = \"constant\"\nsize = [3, 4]\ncolor = [1, 2, 3, 255]\n",
+                scene_with("wrap_v = \"repeat\"", "wrap_v = \"repeat\"\nbump = \"b\"")
+            ),
+            vec!["bump map \"b\"", "power-of-two"],
+        ),
+        (
+            "missing environment file",
+            format!("{}\n[environment]\nkind = \"file\"\npath = \"no-sky.exr\"\n", scene_with("wrap_v = \"repeat\"", "wrap_v = \"repeat\"\nreflectance = [0.5, 0.5, 0.5]")),
+            vec!["environment", "no-sky.exr"],
+        ),
+        (
+            "environment of a non-power-of-two size",
+            format!("{}\n[environment]\nkind = \"ramp\"\nsize = [60, 30]\ncolors = [[1.0, 0.0, 0.0]]\n", scene_with("wrap_v = \"repeat\"", "wrap_v = \"repeat\"\nreflectance = [0.5, 0.5, 0.5]")),
+            vec!["60x30", "powers of two"],
+        ),
+        (
+            "unknown environment kind",
+            format!("{}\n[environment]\nkind = \"cube\"\n", CHECKER_SCENE),
+            vec!["[environment]", "cube"],
+        ),
+        (
+            "infinite reflectance",
+            scene_with("wrap_v = \"repeat\"", "wrap_v = \"repeat\"\nreflectance = [inf, 0.5, 0.5]"),
+            vec!["reflectance", "finite"],
+        ),
     ];
     s.write("garbage.png", b"this is not a PNG file");
     for (i, (what, text, needles)) in cases.iter().enumerate() {

@@ -253,10 +253,20 @@ fn roughness_table(p: &Prepared, out: &Path, all_explained: &mut bool) -> Result
     ] {
         let model = with_filter(preset(FILTER_PRESET).expect("preset"), kind, Some(16))?
             .with_overrides(&[format!("effects.roughness_mode=\"{rough}\"")])?;
-        let label = format!("{rough}, {}", if kind == FilterKind::Trilinear { "trilinear" } else { "footprint-16" });
+        let label = format!(
+            "{rough}, {}",
+            if kind == FilterKind::Trilinear {
+                "trilinear"
+            } else {
+                "footprint-16"
+            }
+        );
         let pb = step(&format!("{}: {label}", p.name));
         let (frame, stats) = replay_mode(&p.job, &model, Mode::Timed)?;
-        let hdr = stats.hdr.as_ref().context("a shaded scene keeps its radiance")?;
+        let hdr = stats
+            .hdr
+            .as_ref()
+            .context("a shaded scene keeps its radiance")?;
         let q = radiance_quality(frame.width, hdr, &p.truth.rgba, &frame.covered);
         let cmp = compare(&p.job, &model)?;
         let unexplained = cmp.report.final_color.unexplained;
@@ -266,7 +276,11 @@ fn roughness_table(p: &Prepared, out: &Path, all_explained: &mut bool) -> Result
         writeln!(
             t,
             "| {rough} | {} | {:.2} | {:.3} | {:.2} | {} | {:.1} | {:.2} | {unexplained} |",
-            if kind == FilterKind::Trilinear { "trilinear" } else { "footprint-16" },
+            if kind == FilterKind::Trilinear {
+                "trilinear"
+            } else {
+                "footprint-16"
+            },
             q.far_half.psnr_db,
             q.far_energy_ratio,
             q.whole.psnr_db,
@@ -274,7 +288,18 @@ fn roughness_table(p: &Prepared, out: &Path, all_explained: &mut bool) -> Result
             timing.memory.bytes as f64 / frags,
             timing.cycles_per_fragment
         )?;
-        write_png(&out.join(format!("{}-{rough}-{}.png", p.name, if kind == FilterKind::Trilinear { "trilinear" } else { "footprint" })), &frame)?;
+        write_png(
+            &out.join(format!(
+                "{}-{rough}-{}.png",
+                p.name,
+                if kind == FilterKind::Trilinear {
+                    "trilinear"
+                } else {
+                    "footprint"
+                }
+            )),
+            &frame,
+        )?;
         if kind == FilterKind::Footprint {
             panels.push((
                 format!("{} {:.1} DB", rough.to_uppercase(), q.far_half.psnr_db),
@@ -283,11 +308,19 @@ fn roughness_table(p: &Prepared, out: &Path, all_explained: &mut bool) -> Result
                 tone_mapped(hdr, &frame.rgba, &frame.covered),
             ));
         }
-        pb.finish_with_message(format!("{} {label}: far half {:.2} dB", p.name, q.far_half.psnr_db));
+        pb.finish_with_message(format!(
+            "{} {label}: far half {:.2} dB",
+            p.name, q.far_half.psnr_db
+        ));
     }
     let covered: Vec<bool> = p.truth.rgba.iter().map(|_| true).collect();
     let bg = vec![[0u8, 0, 0, 255]; covered.len()];
-    panels.push(("TRUTH".into(), p.truth.width, p.truth.height, tone_mapped(&p.truth.rgba, &bg, &covered)));
+    panels.push((
+        "TRUTH".into(),
+        p.truth.width,
+        p.truth.height,
+        tone_mapped(&p.truth.rgba, &bg, &covered),
+    ));
     let (w, h, bytes) = labelled_column(&panels);
     write_rgba8(&out.join(format!("{}-roughness.png", p.name)), w, h, bytes)?;
     Ok(t)

@@ -71,6 +71,8 @@ pub fn record(scene: &Scene, textures: &[Texture], opts: &RecordOptions) -> Resu
     }
     let quads = emit_quads(&owner, &new_index, w, h, order);
 
+    // Bump maps are made again at replay; refuse one that cannot be made now.
+    scene.load_bump_fields(textures)?;
     let shading = scene.materials.iter().any(|m| m.shading.is_some());
     let environment = match &scene.environment {
         Some(spec) => {

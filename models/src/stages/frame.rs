@@ -513,7 +513,12 @@ mod tests {
         let eps = [1e-6, -1e-6, 1e-6];
         let near = [m[0] + eps[0], m[1] + eps[1], m[2] + eps[2]];
         let perp = cross(m, [1.0, 0.0, 0.0]);
-        for (n, pole) in [(m, true), (m.map(|x| -x), true), (near, true), (perp, false)] {
+        for (n, pole) in [
+            (m, true),
+            (m.map(|x| -x), true),
+            (near, true),
+            (perp, false),
+        ] {
             let mut sat = Saturations::default();
             let v = VertexGeom {
                 normal: n.map(|x| x as f32),
@@ -529,7 +534,9 @@ mod tests {
             for e in [e1, e2, nn] {
                 assert!((dot(e, e) - 1.0).abs() < 1e-5, "{n:?}: {e:?}");
             }
-            assert!(dot(e1, e2).abs() < 1e-5 && dot(e1, nn).abs() < 1e-5 && dot(e2, nn).abs() < 1e-5);
+            assert!(
+                dot(e1, e2).abs() < 1e-5 && dot(e1, nn).abs() < 1e-5 && dot(e2, nn).abs() < 1e-5
+            );
             // Away from the pole the fixed frame is the float frame within a few ulp.
             if !pole {
                 let mut st = FrameStats::default();
