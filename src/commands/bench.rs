@@ -67,10 +67,14 @@ pub enum Mode {
     /// Footprint-16 through the cycle model with the model file's caches and memory
     /// (`timed_replay`, `[timing]` of the model): the "cycle + cache" mode.
     TimedFootprint16,
-    // Further modes (e.g. full effects with the cycle model and two cache levels, when bump,
-    // roughness and environment land) go here: a variant, its label, its model and whether it
-    // runs the reference, the timed or the functional pipeline (`Mode::pipeline`), then
-    // `Mode::ALL`.
+    /// Footprint-16 with every effect the trace uses (bump, anisotropic roughness,
+    /// environment) through the cycle model with an L1 and a 256 KiB L2: the issue's
+    /// "full effects" mode. Only on traces with shaded materials.
+    TimedFullEffects,
+    /// The same geometry with the effects stripped (every material a plain texture),
+    /// functional footprint-16: the "diffuse-only" side of the effects' cost. Only on traces
+    /// with shaded materials (elsewhere it is `FixedFootprint16`).
+    FixedDiffuseOnly,
 }
 
 /// Which pipeline a mode replays through.
@@ -88,6 +92,8 @@ impl Mode {
         Mode::FixedFootprint16,
         Mode::FloatFootprint16,
         Mode::TimedFootprint16,
+        Mode::TimedFullEffects,
+        Mode::FixedDiffuseOnly,
     ];
 
     pub fn label(self) -> &'static str {
@@ -97,14 +103,18 @@ impl Mode {
             Mode::FixedFootprint16 => "fixed footprint-16",
             Mode::FloatFootprint16 => "float footprint-16",
             Mode::TimedFootprint16 => "fixed footprint-16 + cycle/cache",
+            Mode::TimedFullEffects => "full effects + cycle/L1+L2",
+            Mode::FixedDiffuseOnly => "fixed footprint-16, effects stripped",
         }
     }
 
     fn pipeline(self) -> PipelineKind {
         match self {
-            Mode::FixedTrilinear | Mode::FixedFootprint16 => PipelineKind::Functional,
+            Mode::FixedTrilinear | Mode::FixedFootprint16 | Mode::FixedDiffuseOnly => {
+                PipelineKind::Functional
+            }
             Mode::FloatTrilinear | Mode::FloatFootprint16 => PipelineKind::Reference,
-            Mode::TimedFootprint16 => PipelineKind::Timed,
+            Mode::TimedFootprint16 | Mode::TimedFullEffects => PipelineKind::Timed,
         }
     }
 
@@ -114,10 +124,21 @@ impl Mode {
             Mode::FixedTrilinear | Mode::FloatTrilinear => {
                 with_filter(base.clone(), FilterKind::Trilinear, None)
             }
-            Mode::FixedFootprint16 | Mode::FloatFootprint16 | Mode::TimedFootprint16 => {
-                with_filter(base.clone(), FilterKind::Footprint, Some(16))
-            }
+            Mode::FixedFootprint16
+            | Mode::FloatFootprint16
+            | Mode::TimedFootprint16
+            | Mode::FixedDiffuseOnly => with_filter(base.clone(), FilterKind::Footprint, Some(16)),
+            Mode::TimedFullEffects => Ok(with_filter(base.clone(), FilterKind::Footprint, Some(16))?
+                .with_overrides(&[
+                    "effects.roughness_mode=\"aniso\"".into(),
+                    "timing.l2={ size_bytes = 262144, ways = 8, latency_cycles = 20 }".into(),
+                ])?),
         }
+    }
+
+    /// Whether the mode says something on this trace.
+    fn applies(self, shaded: bool) -> bool {
+        !matches!(self, Mode::TimedFullEffects | Mode::FixedDiffuseOnly) || shaded
     }
 }
 
@@ -162,7 +183,7 @@ pub struct BenchReport {
 /// The committed traces of the built-in scenes.
 pub fn builtin_traces() -> Vec<PathBuf> {
     let dir = Path::new(env!("CARGO_MANIFEST_DIR")).join("traces");
-    ["checker-plane.trace", "puzzle.trace"]
+    ["checker-plane.trace", "puzzle.trace", "moon-lake.trace"]
         .iter()
         .map(|n| dir.join(n))
         .collect()
@@ -250,16 +271,26 @@ fn bench_trace(
     streams: &mut Vec<StreamRow>,
 ) -> Result<()> {
     let job = TraceJob::open(path)?;
+    let shaded = job.scene.has_effects();
+    // The same trace with every material a plain texture.
+    let mut diffuse = TraceJob::open(path)?;
+    for m in &mut diffuse.scene.materials {
+        m.shading = None;
+    }
     let name = trace_name(path);
     let (w, h) = (job.header.width, job.header.height);
     let first = rows.len();
     for &mode in Mode::ALL {
+        if !mode.applies(shaded) {
+            continue;
+        }
+        let job = if mode == Mode::FixedDiffuseOnly { &diffuse } else { &job };
         let model = mode.model(base)?;
         let stages = Stages::new(&model, w, h)
             .map_err(anyhow::Error::msg)
             .with_context(|| format!("building model `{}`", model.name))?;
         let (fragments, best, runs) =
-            best_of(seconds, || run_once(&job, &stages, &model, mode.pipeline()))
+            best_of(seconds, || run_once(job, &stages, &model, mode.pipeline()))
                 .with_context(|| format!("{name}, {}", mode.label()))?;
         rows.push(BenchRow {
             trace: name.clone(),

@@ -307,13 +307,14 @@ impl FrameUnit {
         )
     }
 
-    /// Duff et al.'s basis in fixed point: a = −1/(s + n_z) with |s + n_z| ≥ 1, one division.
+    /// Duff et al.'s basis in fixed point: a = −1/(s + n_z) = −s/(1 + |n_z|), one division.
     fn duff_fixed(&self, n: IVec3, sat: &mut Saturations) -> (IVec3, IVec3) {
         let vf = &self.vector;
         let f = vf.frac_bits;
         let one = 1i128 << f;
         let s: i128 = if n[2] < 0 { -1 } else { 1 };
-        let a = div_round(-(one << f), s * one + n[2] as i128, vf.rounding); // frac f
+        // a = −1/(s + n_z) = −s/(1 + |n_z|): a positive divisor ≥ 1.
+        let a = div_round(-s * (one << f), one + (n[2] as i128).abs(), vf.rounding); // frac f
         let (nx, ny) = (n[0] as i128, n[1] as i128);
         let b = (nx * ny * a) >> (2 * f); // frac f (truncated: b only feeds two components)
         let q = |x: i128, sat: &mut Saturations| vf.fit(x, sat.slot(Signal::FrameVector));

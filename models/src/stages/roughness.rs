@@ -464,6 +464,57 @@ impl RoughnessConfig {
     /// division, so a diagonal entry cannot go negative. Total weights beyond 2^24 are first
     /// scaled down (weights truncated). Allocates nothing.
     pub fn blend_fixed(&self, items: &[(u64, RoughTexel<i64>)], sat: &mut u64) -> RoughTexel<i64> {
+        if let Some(t) = self.blend_fixed_one_pass(items, sat) {
+            return t;
+        }
+        self.blend_fixed_two_pass(items, sat)
+    }
+
+    /// The same blend in one pass, by the exact integer identity
+    /// Σw·(W·f − S)(W·f − S)ᵀ = W·(W·Σw·f·fᵀ − S·Sᵀ): integers do not cancel, so the result is
+    /// bit for bit the two-pass one. `None` when a product would overflow an i128 (very wide
+    /// bump formats); then the two-pass form with its saturating sums runs.
+    fn blend_fixed_one_pass(
+        &self,
+        items: &[(u64, RoughTexel<i64>)],
+        sat: &mut u64,
+    ) -> Option<RoughTexel<i64>> {
+        let total: u128 = items.iter().map(|x| x.0 as u128).sum();
+        let drop = (128 - total.leading_zeros()).saturating_sub(24);
+        let w_of = |w: u64| (w >> drop.min(63)) as i128;
+        let mut w = 0i128;
+        let mut s = [0i128; 2];
+        let mut a = [0i128; 3];
+        let mut m = [0i128; 3];
+        for (wi, t) in items {
+            let wi = w_of(*wi);
+            let (fu, fv) = (t.f[0] as i128, t.f[1] as i128);
+            w += wi;
+            s[0] += wi * fu;
+            s[1] += wi * fv;
+            a[0] = a[0].checked_add(wi.checked_mul(t.k.k11 as i128)?)?;
+            a[1] = a[1].checked_add(wi.checked_mul(t.k.k12 as i128)?)?;
+            a[2] = a[2].checked_add(wi.checked_mul(t.k.k22 as i128)?)?;
+            m[0] = m[0].checked_add((fu * fu).checked_mul(wi)?)?;
+            m[1] = m[1].checked_add((fu * fv).checked_mul(wi)?)?;
+            m[2] = m[2].checked_add((fv * fv).checked_mul(wi)?)?;
+        }
+        if w == 0 {
+            return Some(RoughTexel::default());
+        }
+        let spread = |mi: i128, si: i128, sj: i128| -> Option<i128> {
+            w.checked_mul(w.checked_mul(mi)?.checked_sub(si.checked_mul(sj)?)?)
+        };
+        let b = [
+            spread(m[0], s[0], s[0])?,
+            spread(m[1], s[0], s[1])?,
+            spread(m[2], s[1], s[1])?,
+        ];
+        Some(self.blend_finish(w, s, a, b, sat))
+    }
+
+    /// The blend's two-pass form (saturating): the spread summed around the exact mean.
+    fn blend_fixed_two_pass(&self, items: &[(u64, RoughTexel<i64>)], sat: &mut u64) -> RoughTexel<i64> {
         let total: u128 = items.iter().map(|x| x.0 as u128).sum();
         let drop = (128 - total.leading_zeros()).saturating_sub(24);
         let w_of = |w: u64| (w >> drop.min(63)) as i128;
@@ -471,9 +522,6 @@ impl RoughnessConfig {
         if w == 0 {
             return RoughTexel::default();
         }
-        let fb = self.bump.frac_bits as i64;
-        let fk = self.cov.frac_bits as i64;
-        let (rb, rk) = (self.bump.rounding, self.cov.rounding);
         let mut s = [0i128; 2];
         let mut a = [0i128; 3];
         for (wi, t) in items {
@@ -493,6 +541,14 @@ impl RoughnessConfig {
             b[1] = b[1].saturating_add((xu * xv).saturating_mul(wi));
             b[2] = b[2].saturating_add((xv * xv).saturating_mul(wi));
         }
+        self.blend_finish(w, s, a, b, sat)
+    }
+
+    /// Mean S/W, K = A/W + B/W³, each part one exactly rounded division.
+    fn blend_finish(&self, w: i128, s: [i128; 2], a: [i128; 3], b: [i128; 3], sat: &mut u64) -> RoughTexel<i64> {
+        let fb = self.bump.frac_bits as i64;
+        let fk = self.cov.frac_bits as i64;
+        let (rb, rk) = (self.bump.rounding, self.cov.rounding);
         let w3 = w * w * w;
         // B/W³ at frac 2·fb, brought to frac fk.
         let (num_shift, den_shift) = if fk >= 2 * fb {
@@ -918,6 +974,47 @@ mod tests {
         let t = p[4].texels[0];
         assert!((t.k.k11 - d.k.k11).abs() < 1e-12 && (t.k.k22 - d.k.k22).abs() < 1e-12);
         assert!(pyramid_f64(3, 4, &field[..12]).is_err());
+    }
+
+    #[test]
+    fn one_pass_blend_equals_two_pass_bit_for_bit() {
+        let mut x = 0x2545_f491_4f6c_dd1du64;
+        let mut next = || {
+            x ^= x << 13;
+            x ^= x >> 7;
+            x ^= x << 17;
+            x
+        };
+        for fb in [6u32, 14, 24] {
+            let cfg = RoughnessConfig {
+                bump: Format::new(1, fb, true),
+                ..RoughnessConfig::default()
+            };
+            let mut sat = 0;
+            for _ in 0..500 {
+                let n = 1 + (next() % 40) as usize;
+                let items: Vec<(u64, RoughTexel<i64>)> = (0..n)
+                    .map(|_| {
+                        let f = |r: u64| (r % (1 << (fb + 1))) as i64 - (1 << fb);
+                        let k = |r: u64| (r % (1 << 20)) as i64;
+                        (
+                            next() % (1 << 28),
+                            RoughTexel {
+                                f: [f(next()), f(next())],
+                                k: Cov {
+                                    k11: k(next()),
+                                    k12: k(next()) - (1 << 19),
+                                    k22: k(next()),
+                                },
+                            },
+                        )
+                    })
+                    .collect();
+                let one = cfg.blend_fixed_one_pass(&items, &mut sat).expect("no overflow here");
+                let two = cfg.blend_fixed_two_pass(&items, &mut sat);
+                assert_eq!(one, two);
+            }
+        }
     }
 
     #[test]

@@ -4,9 +4,32 @@
 
 use crate::fixed::{Format, Rounding};
 
-/// `floor(√x)` exactly, bit by bit: 64 steps of compare-and-subtract.
+/// `floor(√x)` exactly for x < 2^64: Newton's iteration from above on integers, y ← (y + x/y)/2
+/// from a power of two ≥ √x, which decreases monotonically to the floor (a handful of 64-bit
+/// divisions instead of 64 steps of 128-bit compare-and-subtract).
+#[inline]
+fn isqrt_u64(x: u64) -> u64 {
+    if x < 2 {
+        return x;
+    }
+    let bits = 64 - x.leading_zeros();
+    let mut y = 1u64 << bits.div_ceil(2);
+    loop {
+        let z = (y + x / y) >> 1;
+        if z >= y {
+            return y;
+        }
+        y = z;
+    }
+}
+
+/// `floor(√x)` exactly: the 64-bit Newton path below 2^64, else bit by bit (64 steps of
+/// compare-and-subtract).
 #[inline]
 pub fn isqrt(x: u128) -> u128 {
+    if x <= u64::MAX as u128 {
+        return isqrt_u64(x as u64) as u128;
+    }
     let mut rem = x;
     let mut root: u128 = 0;
     // Highest power of four ≤ x.
@@ -49,7 +72,12 @@ pub fn sqrt_ratio(num: u128, den: u128, rounding: Rounding) -> u128 {
     debug_assert!(den > 0);
     let den = den.max(1);
     // floor(√floor(y)) = floor(√y) for real y ≥ 0: the floor of the quotient loses nothing.
-    let s = isqrt(num / den);
+    let q = if (num | den) <= u64::MAX as u128 {
+        ((num as u64) / (den as u64)) as u128
+    } else {
+        num / den
+    };
+    let s = isqrt(q);
     if s >= 1u128 << 63 {
         return 1u128 << 64;
     }
@@ -121,6 +149,17 @@ mod tests {
             assert!(s * s <= x && (s + 1) * (s + 1) > x, "x = {x}");
         }
         assert_eq!(isqrt(u128::MAX), u64::MAX as u128);
+        // Both sides of the 64-bit path.
+        for x in [u64::MAX as u128, u64::MAX as u128 + 1, (1u128 << 64) - 2, (1 << 62) - 1, 1 << 62] {
+            let s = isqrt(x);
+            assert!(s * s <= x && (s + 1) * (s + 1) > x, "x = {x}");
+        }
+        for k in 1u128..=(1 << 16) {
+            for x in [k * k - 1, k * k, k * k + 1, (k << 16) * (k << 16) - 1] {
+                let s = isqrt(x);
+                assert!(s * s <= x && (s + 1) * (s + 1) > x, "x = {x}");
+            }
+        }
         assert_eq!(isqrt(1u128 << 126), 1u128 << 63);
         assert_eq!(isqrt((1u128 << 126) - 1), (1u128 << 63) - 1);
     }
