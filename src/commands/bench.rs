@@ -128,11 +128,15 @@ impl Mode {
             | Mode::FloatFootprint16
             | Mode::TimedFootprint16
             | Mode::FixedDiffuseOnly => with_filter(base.clone(), FilterKind::Footprint, Some(16)),
-            Mode::TimedFullEffects => Ok(with_filter(base.clone(), FilterKind::Footprint, Some(16))?
-                .with_overrides(&[
-                    "effects.roughness_mode=\"aniso\"".into(),
-                    "timing.l2={ size_bytes = 262144, ways = 8, latency_cycles = 20 }".into(),
-                ])?),
+            Mode::TimedFullEffects => Ok(with_filter(
+                base.clone(),
+                FilterKind::Footprint,
+                Some(16),
+            )?
+            .with_overrides(&[
+                "effects.roughness_mode=\"aniso\"".into(),
+                "timing.l2={ size_bytes = 262144, ways = 8, latency_cycles = 20 }".into(),
+            ])?),
         }
     }
 
@@ -284,7 +288,11 @@ fn bench_trace(
         if !mode.applies(shaded) {
             continue;
         }
-        let job = if mode == Mode::FixedDiffuseOnly { &diffuse } else { &job };
+        let job = if mode == Mode::FixedDiffuseOnly {
+            &diffuse
+        } else {
+            &job
+        };
         let model = mode.model(base)?;
         let stages = Stages::new(&model, w, h)
             .map_err(anyhow::Error::msg)
@@ -456,16 +464,23 @@ mod tests {
             ..BenchOptions::default()
         };
         let report = bench(&opts).unwrap();
-        assert_eq!(report.rows.len(), Mode::ALL.len());
+        // checker-plane has no shaded material: the effects modes do not apply to it.
+        let modes: Vec<Mode> = Mode::ALL
+            .iter()
+            .copied()
+            .filter(|m| m.applies(false))
+            .collect();
+        assert_eq!(modes.len(), Mode::ALL.len() - 2);
+        assert_eq!(report.rows.len(), modes.len());
         assert_eq!(report.streams.len(), 1);
-        for (row, &mode) in report.rows.iter().zip(Mode::ALL) {
+        for (row, &mode) in report.rows.iter().zip(&modes) {
             assert_eq!(row.mode, mode);
             assert_eq!(row.fragments, 39168, "{}", mode.label());
             assert!(row.runs >= 1);
         }
         assert_eq!(report.rows[0].time_vs_fixed_trilinear, Some(1.0));
         let text = render(&report);
-        for &mode in Mode::ALL {
+        for mode in modes {
             assert!(text.contains(mode.label()), "{text}");
         }
         assert!(text.contains("fixed/float time"), "{text}");

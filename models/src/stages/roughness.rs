@@ -514,7 +514,11 @@ impl RoughnessConfig {
     }
 
     /// The blend's two-pass form (saturating): the spread summed around the exact mean.
-    fn blend_fixed_two_pass(&self, items: &[(u64, RoughTexel<i64>)], sat: &mut u64) -> RoughTexel<i64> {
+    fn blend_fixed_two_pass(
+        &self,
+        items: &[(u64, RoughTexel<i64>)],
+        sat: &mut u64,
+    ) -> RoughTexel<i64> {
         let total: u128 = items.iter().map(|x| x.0 as u128).sum();
         let drop = (128 - total.leading_zeros()).saturating_sub(24);
         let w_of = |w: u64| (w >> drop.min(63)) as i128;
@@ -545,7 +549,14 @@ impl RoughnessConfig {
     }
 
     /// Mean S/W, K = A/W + B/W³, each part one exactly rounded division.
-    fn blend_finish(&self, w: i128, s: [i128; 2], a: [i128; 3], b: [i128; 3], sat: &mut u64) -> RoughTexel<i64> {
+    fn blend_finish(
+        &self,
+        w: i128,
+        s: [i128; 2],
+        a: [i128; 3],
+        b: [i128; 3],
+        sat: &mut u64,
+    ) -> RoughTexel<i64> {
         let fb = self.bump.frac_bits as i64;
         let fk = self.cov.frac_bits as i64;
         let (rb, rk) = (self.bump.rounding, self.cov.rounding);
@@ -1010,7 +1021,9 @@ mod tests {
                         )
                     })
                     .collect();
-                let one = cfg.blend_fixed_one_pass(&items, &mut sat).expect("no overflow here");
+                let one = cfg
+                    .blend_fixed_one_pass(&items, &mut sat)
+                    .expect("no overflow here");
                 let two = cfg.blend_fixed_two_pass(&items, &mut sat);
                 assert_eq!(one, two);
             }

@@ -150,7 +150,13 @@ mod tests {
         }
         assert_eq!(isqrt(u128::MAX), u64::MAX as u128);
         // Both sides of the 64-bit path.
-        for x in [u64::MAX as u128, u64::MAX as u128 + 1, (1u128 << 64) - 2, (1 << 62) - 1, 1 << 62] {
+        for x in [
+            u64::MAX as u128,
+            u64::MAX as u128 + 1,
+            (1u128 << 64) - 2,
+            (1 << 62) - 1,
+            1 << 62,
+        ] {
             let s = isqrt(x);
             assert!(s * s <= x && (s + 1) * (s + 1) > x, "x = {x}");
         }

@@ -240,12 +240,27 @@ pub fn run_one(
         .as_ref()
         .context("the timed replay gave no timing report")?;
     let nan = f64::NAN;
-    let (q, fq) = match &trace.truth {
-        Some(t) => (
+    // Shaded scenes are measured in linear radiance, the band being the far half of the
+    // surface (`docs/effects.md`); plain ones in 8-bit levels with the horizon band.
+    let (q, fq) = match (&trace.truth, &stats.hdr) {
+        (Some(t), Some(hdr)) => {
+            let (_, rs) = replay_mode(&trace.job, model, Mode::Reference).context("reference")?;
+            let float_hdr = rs.hdr.context("the reference kept no radiance")?;
+            let r = |img: &[[f64; 4]]| {
+                let r = crate::quality::radiance_quality(frame.width, img, &t.rgba, &frame.covered);
+                crate::quality::QualityReport {
+                    whole: r.whole,
+                    horizon_band: r.far_half,
+                    band_rows: r.far_rows,
+                }
+            };
+            (Some(r(hdr)), Some(r(&float_hdr)))
+        }
+        (Some(t), None) => (
             Some(frame_quality(&frame, &t.rgba)),
             Some(frame_quality(&cmp.float, &t.rgba)),
         ),
-        None => (None, None),
+        (None, _) => (None, None),
     };
     let r = &cmp.report;
     let c = &stats.counters;
