@@ -29,7 +29,7 @@ use texsim_models::signals::Saturations;
 use texsim_models::stages::aniso::AnisoOut;
 use texsim_models::stages::bump::{BumpMap, RoughnessMode};
 use texsim_models::stages::envmap::{EnvIn, EnvMap};
-use texsim_models::stages::fetch::{footprint_texels_f64, Levels};
+use texsim_models::stages::fetch::{clamp_selection, footprint_texels_f64, Levels};
 use texsim_models::stages::frame::{FrameUnit, LocalFrame, PrimGeom};
 use texsim_models::stages::interp::FragmentUv;
 use texsim_models::stages::lod::{LodOut, TexDims};
@@ -152,11 +152,7 @@ fn bump_shadow(
     scratch.clear();
     let cfg = &map.cfg;
     let (mut lo, mut hi) = ([f64::MAX; 5], [f64::MIN; 5]);
-    let mut sel = *sel;
-    if sel.lod.level + 1 >= map.level_count() {
-        sel.lod.level = map.level_count() - 1;
-        sel.lod.frac = 0.0;
-    }
+    let sel = clamp_selection(sel, map.level_count());
     footprint_texels_f64(s.probe.kind, map, wrap, u, v, &sel, |l, x, y, w| {
         let level = &map.fixed[l as usize];
         let t = cfg.texel_to_f64(&level.texels[(y * level.width + x) as usize]);
@@ -185,11 +181,7 @@ fn bump_shadow(
 
 /// The shadow of the environment fetch, and its bound.
 fn env_shadow(s: &Stages, map: &EnvMap, u: f64, v: f64, sel: &AnisoOut<f64>) -> ([f64; 3], f64) {
-    let mut sel = *sel;
-    if sel.lod.level + 1 >= map.level_count() {
-        sel.lod.level = map.level_count() - 1;
-        sel.lod.frac = 0.0;
-    }
+    let sel = clamp_selection(sel, map.level_count());
     let (mut lo, mut hi) = (f64::MAX, f64::MIN);
     let mut acc = [0.0; 3];
     footprint_texels_f64(

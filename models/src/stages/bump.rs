@@ -18,7 +18,7 @@
 use serde::{Deserialize, Serialize};
 
 use super::aniso::AnisoOut;
-use super::fetch::{footprint_texels_f64, Levels};
+use super::fetch::{clamp_selection, footprint_texels_f64, Levels};
 use super::probe::ProbeUnit;
 use super::roughness::{
     blend_f64, build_pyramid, lambda_max_f64, reduce_f64, Cov, PyramidLevel, RoughTexel,
@@ -210,16 +210,6 @@ impl BumpMap {
         }
         f
     }
-}
-
-/// A selection made for another map's level count, limited to this map's levels.
-fn clamp_selection<T: Copy + Default + PartialEq>(sel: &AnisoOut<T>, levels: u32) -> AnisoOut<T> {
-    let mut s = *sel;
-    if s.lod.level + 1 >= levels {
-        s.lod.level = levels - 1;
-        s.lod.frac = T::default();
-    }
-    s
 }
 
 /// What a stored float texel decodes to.

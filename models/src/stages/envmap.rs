@@ -20,7 +20,7 @@
 //! finite; the float twin guards ρ ≥ 2^−30.
 
 use super::aniso::AnisoOut;
-use super::fetch::{footprint_texels_f64, Levels};
+use super::fetch::{clamp_selection, footprint_texels_f64, Levels};
 use super::interp::FragmentUv;
 use super::probe::ProbeUnit;
 use super::roughness::{shl_sat, Cov};
@@ -175,7 +175,7 @@ impl EnvMap {
         sat: &mut Saturations,
         work: &mut impl Work,
     ) -> [i64; 3] {
-        let sel = clamp_levels(sel, self.level_count());
+        let sel = clamp_selection(sel, self.level_count());
         let mut acc = [0i128; 3];
         let total = probe.footprint_texels(self, ENV_WRAP, u, v, &sel, sat, work, |l, x, y, w| {
             let level = &self.fixed[l as usize];
@@ -194,7 +194,7 @@ impl EnvMap {
 
     /// The float twin of [`fetch_fixed`](Self::fetch_fixed).
     pub fn fetch_f64(&self, kind: FilterKind, u: f64, v: f64, sel: &AnisoOut<f64>) -> [f64; 3] {
-        let sel = clamp_levels(sel, self.level_count());
+        let sel = clamp_selection(sel, self.level_count());
         let mut acc = [0.0; 3];
         footprint_texels_f64(kind, self, ENV_WRAP, u, v, &sel, |l, x, y, w| {
             let level = &self.float[l as usize];
@@ -221,15 +221,6 @@ impl EnvMap {
         }
         out
     }
-}
-
-fn clamp_levels<T: Copy + Default>(sel: &AnisoOut<T>, levels: u32) -> AnisoOut<T> {
-    let mut s = *sel;
-    if s.lod.level + 1 >= levels {
-        s.lod.level = levels - 1;
-        s.lod.frac = T::default();
-    }
-    s
 }
 
 /// The latitude-longitude coordinates of a direction (any length).

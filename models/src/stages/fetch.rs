@@ -26,6 +26,17 @@ pub trait Levels {
     fn level_size(&self, level: u32) -> (u32, u32);
 }
 
+/// A selection made for another map's level count, limited to `levels` (the last level reads
+/// alone).
+pub fn clamp_selection<T: Copy + Default>(sel: &AnisoOut<T>, levels: u32) -> AnisoOut<T> {
+    let mut s = *sel;
+    if s.lod.level + 1 >= levels {
+        s.lod.level = levels - 1;
+        s.lod.frac = T::default();
+    }
+    s
+}
+
 impl ProbeUnit {
     /// Visit every texel of the footprint `a` around (u, v) with its integer weight; returns the
     /// total weight. Reports the reads to `work` as bilinear samples.
