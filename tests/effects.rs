@@ -212,3 +212,30 @@ fn main_direction_frames_fall_back_at_the_poles_and_count_it() {
     let r = compare(&j, &m).unwrap().report;
     assert!(r.all_explained(), "{:?}", r.unexplained_examples);
 }
+
+#[test]
+fn bump_fields_from_height_and_normal_maps() {
+    use texsim::trace::BumpKind;
+    use texsim_models::texture::Texture;
+    // A tangent-space normal map encoding n = (0.6, 0, 0.8): f = strength·(n_x, n_y)/n_z.
+    let c = |x: f64| ((x + 1.0) / 2.0 * 255.0).round() as u8;
+    let t = Texture::from_rgba8(4, 4, vec![[c(0.6), c(0.0), c(0.8), 255]; 16]).unwrap();
+    let f = texsim::scene::bump_field(&t, BumpKind::Normal, 2.0).unwrap();
+    let n = |v: u8| 2.0 * v as f64 / 255.0 - 1.0;
+    let want = [2.0 * n(c(0.6)) / n(c(0.8)), 2.0 * n(c(0.0)) / n(c(0.8))];
+    for v in &f.f {
+        assert!((v[0] as f64 - want[0]).abs() < 1e-6 && (v[1] as f64 - want[1]).abs() < 1e-6);
+    }
+    assert!((want[0] - 1.5).abs() < 0.02);
+    // A height ramp along u of one level per texel: ∂h/∂u = W/255 per unit of u, f = −strength·that
+    // (central differences; the wrap at the edge sees the jump back).
+    let w = 16u32;
+    let ramp: Vec<[u8; 4]> = (0..w * w).map(|i| [(i % w) as u8, 0, 0, 255]).collect();
+    let t = Texture::from_rgba8(w, w, ramp).unwrap();
+    let f = texsim::scene::bump_field(&t, BumpKind::Height, 0.5).unwrap();
+    let inner = f.f[(3 * w + 7) as usize];
+    assert!((inner[0] as f64 + 0.5 * w as f64 / 255.0).abs() < 1e-6 && inner[1] == 0.0);
+    // Non-power-of-two textures are refused.
+    let odd = Texture::from_rgba8(3, 4, vec![[0; 4]; 12]).unwrap();
+    assert!(texsim::scene::bump_field(&odd, BumpKind::Height, 1.0).is_err());
+}
