@@ -22,7 +22,7 @@ use texsim_models::stages::bump::{BumpMap, RoughnessMode};
 use texsim_models::stages::envmap::EnvMap;
 use texsim_models::stages::frame::{FrameUnit, PrimGeom};
 use texsim_models::stages::sampler::Wrap;
-use texsim_models::stages::shade::{radiance_f64, surface_f64};
+use texsim_models::stages::shade::{highlight_f64, radiance_f64, surface_f64};
 use texsim_models::texture::{bilinear_f64, Texture};
 
 use crate::scene::camera::CameraFrame;
@@ -300,7 +300,19 @@ impl TruthShading {
             .env
             .as_ref()
             .map_or([0.0; 3], |e| e.finest_f64(surface.r));
-        let l = radiance_f64(&surface, &sh.lighting, &color, &env);
+        // The truth's bumps are resolved: the highlight of the finest level has no roughness.
+        let highlight = if sh.lighting.has_highlight() {
+            highlight_f64(
+                &surface,
+                &frame,
+                &Default::default(),
+                &sh.lighting,
+                RoughnessMode::Off,
+            )
+        } else {
+            0.0
+        };
+        let l = radiance_f64(&surface, &sh.lighting, &color, &env, highlight);
         [l[0] * 255.0, l[1] * 255.0, l[2] * 255.0, 255.0]
     }
 }

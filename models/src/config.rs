@@ -54,6 +54,8 @@ pub struct EffectsConfig {
     pub env_texel: Format,
     /// Shaded radiance per channel (unsigned).
     pub radiance: Format,
+    /// The highlight's cos α, λ² and cos²α' (also the highlight value and its energy factor).
+    pub shading: crate::stages::shading::ShadingConfig,
     /// Main-direction frames fall back when |m̂ × n̂|² is below this raw value at
     /// 2·vector.frac_bits (default 2^20 at 40 fraction bits: sin < 2^−10, where the fixed
     /// cross product keeps fewer than 10 significant bits).
@@ -77,6 +79,7 @@ impl Default for EffectsConfig {
             footprint: Format::new(12, 44, true),
             env_texel: Format::new(10, 10, false),
             radiance: Format::new(10, 12, false),
+            shading: Default::default(),
             pole_threshold_raw: 1 << 20,
             cone_scale: 8,
         }
@@ -92,6 +95,9 @@ impl EffectsConfig {
         self.cordic
             .validate()
             .map_err(|e| ("effects.cordic".to_string(), e))?;
+        self.shading
+            .validate()
+            .map_err(|e| ("effects.shading".to_string(), e))?;
         for (k, f, max_mag, need_sign) in [
             ("attr", &self.attr, 48, true),
             ("vector", &self.vector, 28, true),

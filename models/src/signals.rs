@@ -61,6 +61,7 @@ signals! {
     EnvFootprint => "env.footprint",
     EnvTexel => "env.texel",
     ShadeRadiance => "shade.radiance",
+    ShadeHighlight => "shade.highlight",
 }
 
 /// Saturation (or wrap) events per signal. Merged with `+=`.

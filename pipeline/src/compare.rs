@@ -204,7 +204,7 @@ const S_PROBES: usize = 5;
 const S_STEP: usize = 6;
 const S_COLOR: usize = 7;
 const S_RGBA8: usize = 8;
-const SIGNAL_NAMES: [&str; 18] = [
+const SIGNAL_NAMES: [&str; 19] = [
     "setup.q_grad",
     "setup.attr_grad",
     "interp.uv",
@@ -224,6 +224,7 @@ const SIGNAL_NAMES: [&str; 18] = [
     "env.deriv",
     "env.color",
     "shade.radiance",
+    "shade.highlight",
 ];
 const MAX_EXAMPLES: usize = 20;
 
@@ -557,7 +558,7 @@ impl<'a> Comparer<'a> {
 
             if let (Some(sq), Some(sh), Some(maps)) = (shaded.as_mut(), &shading, &maps_arc) {
                 let counters = &mut self.report.fixed_counters;
-                let (l_fx, l_fl, env_fx, env_fl) = shaded_pixel(
+                let (l_fx, l_fl, env_fx, env_fl, h_fx, h_fl) = shaded_pixel(
                     s,
                     maps,
                     material,
@@ -602,6 +603,15 @@ impl<'a> Comparer<'a> {
                         &cfg.radiance,
                         l_fx[i],
                         l_fl[i],
+                        "shade",
+                    ));
+                }
+                if sh.lighting.has_highlight() {
+                    e2e.push((
+                        crate::compare_effects::S_HIGHLIGHT,
+                        &cfg.shading.out,
+                        h_fx,
+                        h_fl,
                         "shade",
                     ));
                 }

@@ -35,7 +35,7 @@ use texsim_models::stages::interp::FragmentUv;
 use texsim_models::stages::lod::{LodOut, TexDims};
 use texsim_models::stages::roughness::{blend_f64, Cov, RoughTexel};
 use texsim_models::stages::sampler::{SampleWork, Wrap};
-use texsim_models::stages::shade::{radiance_f64, surface_f64, Surface};
+use texsim_models::stages::shade::{highlight_f64, radiance_f64, surface_f64, Surface};
 
 use crate::effects::{env_inputs, EffectMaps, PixelFixed, PixelFloat, ShadedPrim, Tee};
 use crate::run::Stages;
@@ -63,6 +63,7 @@ pub(crate) const S_ENV_UV: usize = 14;
 pub(crate) const S_ENV_DERIV: usize = 15;
 pub(crate) const S_ENV_COLOR: usize = 16;
 pub(crate) const S_RADIANCE: usize = 17;
+pub(crate) const S_HIGHLIGHT: usize = 18;
 
 /// A selection in the filter the model uses (trilinear: one probe).
 pub(crate) fn select_fixed(
@@ -488,7 +489,7 @@ pub(crate) fn shaded_pixel(
     color_fl: &[f64; 4],
     sat: &mut Saturations,
     work: &mut SampleWork,
-) -> ([i64; 3], [f64; 3], [i64; 3], [f64; 3]) {
+) -> ([i64; 3], [f64; 3], [i64; 3], [f64; 3], i64, f64) {
     let ef = &s.effects;
     let cfg = &ef.cfg;
     let mfix = &maps.materials[material];
@@ -518,16 +519,51 @@ pub(crate) fn shaded_pixel(
         _ => ([0; 3], [0.0; 3], [0.0; 3]),
     };
     let before = sat.total();
+    let has_hl = sh.lighting.has_highlight();
+    let px = &quad.fixed[k];
+    let h_fx = if has_hl {
+        ef.shade.highlight_fixed(
+            &ef.frame,
+            &px.surface,
+            &px.frame,
+            &px.bump.k,
+            &mfix.lighting,
+            sat,
+        )
+    } else {
+        0
+    };
+    let hsat = sat.total() > before;
+    let before = sat.total();
     let l_fx = ef.shade.radiance_fixed(
         &quad.fixed[k].surface,
         &mfix.lighting,
         color_fx,
         &env_fx,
         &cfg.env_texel,
+        h_fx,
         sat,
     );
     let rsat = sat.total() > before;
-    let l_fl = radiance_f64(&quad.float[k].surface, &sh.lighting, color_fl, &env_fl);
+    let pf = &quad.float[k];
+    let h_fl = if has_hl {
+        highlight_f64(
+            &pf.surface,
+            &pf.frame,
+            &pf.bump.k,
+            &sh.lighting,
+            cfg.roughness_mode,
+        )
+    } else {
+        0.0
+    };
+    let l_fl = radiance_f64(
+        &quad.float[k].surface,
+        &sh.lighting,
+        color_fl,
+        &env_fl,
+        h_fl,
+    );
     // Shadow: the float radiance of the fixed inputs (the fixed lighting constants dequantized).
     let sd = surface_to_f64(s, &quad.fixed[k].surface);
     let rf = &cfg.radiance;
@@ -536,9 +572,27 @@ pub(crate) fn shaded_pixel(
         light: mfix.lighting.light.map(|x| rf.to_f64(x) as f32),
         light_dir: mfix.lighting.light_dir.map(|x| cfg.vector.to_f64(x) as f32),
         reflectance: mfix.lighting.reflectance.map(|x| rf.to_f64(x) as f32),
+        specular: mfix.lighting.specular.map(|x| rf.to_f64(x) as f32),
+        shininess: mfix.lighting.shininess,
     };
+    let ho = &cfg.shading.out;
+    let h_dq = ho.to_f64(h_fx);
+    if has_hl {
+        // The highlight's shadow: the float highlight of the fixed surface, frame and K.
+        let fd = frame_to_f64(s, &px.frame);
+        let kd = cfg.roughness.cov_to_f64(&px.bump.k);
+        let h_sh = highlight_f64(&sd, &fd, &kd, &lt, cfg.roughness_mode);
+        // cos α, d and K_o are each one rounding; the power amplifies a relative error by s/2
+        // and rounds once per multiply; the energy factor one more.
+        let sh_ = mfix.lighting.shininess as f64;
+        let bound = (sh_ + 8.0) * e(ho)
+            + 4.0 * sh_ * e(&cfg.shading.cos)
+            + 4.0 * sh_ * sh_ * e(&cfg.roughness.cov)
+            + 16.0 * sh_ * e(&cfg.vector);
+        quad.locals[k].push((S_HIGHLIGHT, (h_dq - h_sh).abs(), bound, hsat, false));
+    }
     let c_dq = color_fx.map(|x| s.sampler.cfg.color.to_f64(x));
-    let l_sh = radiance_f64(&sd, &lt, &c_dq, &env_sh_in);
+    let l_sh = radiance_f64(&sd, &lt, &c_dq, &env_sh_in, h_dq);
     let l_dq = l_fx.map(|x| rf.to_f64(x));
     // The f32 round trip of the dequantized constants costs up to 2^−24 relative.
     let mag = l_sh.iter().fold(0.0f64, |m, x| m.max(x.abs()));
@@ -549,5 +603,5 @@ pub(crate) fn shaded_pixel(
         rsat,
         false,
     ));
-    (l_fx, l_fl, env_fx, env_fl)
+    (l_fx, l_fl, env_fx, env_fl, h_fx, h_fl)
 }

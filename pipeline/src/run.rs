@@ -31,7 +31,7 @@ use crate::scene::{PrimitiveIn, QuadIn, SceneData, SceneError, Sink};
 use crate::timing::{CycleModel, NoTiming, Timer, TimingReport};
 use texsim_models::stages::frame::FrameUnit;
 use texsim_models::stages::roughness::RoughTexel;
-use texsim_models::stages::shade::{radiance_f64, surface_f64};
+use texsim_models::stages::shade::{highlight_f64, radiance_f64, surface_f64};
 
 /// The built stage units of one model for one frame size.
 #[derive(Clone, Debug)]
@@ -640,12 +640,25 @@ fn shade_quad_fixed<F: Filter, T: Timer>(
             _ => [0; 3],
         };
         timer.end_fragment();
+        let highlight = if sh.lighting.has_highlight() {
+            e.shade.highlight_fixed(
+                &e.frame,
+                &px[k].surface,
+                &px[k].frame,
+                &px[k].bump.k,
+                &mfix.lighting,
+                &mut c.saturations,
+            )
+        } else {
+            0
+        };
         let l = e.shade.radiance_fixed(
             &px[k].surface,
             &mfix.lighting,
             &color,
             &env,
             &e.cfg.env_texel,
+            highlight,
             &mut c.saturations,
         );
         c.effects.fragments += 1;
@@ -919,7 +932,18 @@ impl<'a, F: Filter> FloatPipeline<'a, F> {
                 }
                 _ => [0.0; 3],
             };
-            let l = radiance_f64(&px[k].surface, &sh.lighting, &color, &env);
+            let highlight = if sh.lighting.has_highlight() {
+                highlight_f64(
+                    &px[k].surface,
+                    &px[k].frame,
+                    &px[k].bump.k,
+                    &sh.lighting,
+                    e.cfg.roughness_mode,
+                )
+            } else {
+                0.0
+            };
+            let l = radiance_f64(&px[k].surface, &sh.lighting, &color, &env, highlight);
             c.effects.fragments += 1;
             c.output.fragments += 1;
             self.frame.set(x, y, radiance_to_rgba8_f64(&l));

@@ -113,6 +113,12 @@ pub struct MaterialSection {
     pub light_dir: [f32; 3],
     #[serde(default)]
     pub reflectance: Option<[f32; 3]>,
+    /// Weight of the light's Blinn-Phong highlight with roughness.
+    #[serde(default)]
+    pub specular: Option<[f32; 3]>,
+    /// The Blinn-Phong exponent (an integer, 0..=4096).
+    #[serde(default)]
+    pub shininess: u32,
 }
 
 fn default_up_f32() -> [f32; 3] {

@@ -400,15 +400,23 @@ fn build(file: SceneFile, text: &str, base_dir: &Path) -> Result<Scene> {
                 })? as u32),
                 None => None,
             };
-            let shaded =
-                bump.is_some() || m.ambient.is_some() || m.light.is_some() || m.reflectance.is_some();
+            let shaded = bump.is_some()
+                || m.ambient.is_some()
+                || m.light.is_some()
+                || m.reflectance.is_some()
+                || m.specular.is_some();
             let lighting = Lighting {
                 ambient: m.ambient.unwrap_or_default(),
                 light: m.light.unwrap_or_default(),
                 light_dir: m.light_dir,
                 reflectance: m.reflectance.unwrap_or_default(),
+                specular: m.specular.unwrap_or_default(),
+                shininess: m.shininess,
             };
-            let values = [lighting.ambient, lighting.light, lighting.light_dir, lighting.reflectance, m.main_direction];
+            let values = [lighting.ambient, lighting.light, lighting.light_dir, lighting.reflectance, lighting.specular, m.main_direction];
+            if m.shininess > 4096 {
+                bail!("{at}: shininess = {} is out of range (expected 0..=4096)", m.shininess);
+            }
             if values.iter().flatten().any(|x| !x.is_finite()) {
                 bail!("{at}: ambient, light, light_dir, reflectance and main_direction must be finite");
             }

@@ -525,8 +525,15 @@ pub fn validate_header(h: &TraceHeader) -> Result<(), HeaderProblem> {
             l.light,
             l.light_dir,
             l.reflectance,
+            l.specular,
             sh.main_direction,
         ];
+        if l.shininess > 4096 {
+            return Err(HeaderProblem::Shading(format!(
+                "material {i} ({:?}): shininess {} is out of range (expected 0..=4096)",
+                m.name, l.shininess
+            )));
+        }
         if values.iter().flatten().any(|x| !x.is_finite()) {
             return Err(HeaderProblem::Shading(format!(
                 "material {i} ({:?}): a lighting value is not finite",

@@ -308,7 +308,7 @@ impl FrameUnit {
     }
 
     /// Duff et al.'s basis in fixed point: a = −1/(s + n_z) = −s/(1 + |n_z|), one division.
-    fn duff_fixed(&self, n: IVec3, sat: &mut Saturations) -> (IVec3, IVec3) {
+    pub(crate) fn duff_fixed(&self, n: IVec3, sat: &mut Saturations) -> (IVec3, IVec3) {
         let vf = &self.vector;
         let f = vf.frac_bits;
         let one = 1i128 << f;
