@@ -418,7 +418,7 @@ fn build(file: SceneFile, text: &str, base_dir: &Path) -> Result<Scene> {
                 bail!("{at}: shininess = {} is out of range (expected 0..=4096)", m.shininess);
             }
             if values.iter().flatten().any(|x| !x.is_finite()) {
-                bail!("{at}: ambient, light, light_dir, reflectance and main_direction must be finite");
+                bail!("{at}: ambient, light, light_dir, reflectance, specular and main_direction must be finite");
             }
             if shaded && m.main_direction == [0.0; 3] && m.frame == texsim_models::stages::frame::FrameKind::MainDirection {
                 bail!("{at}: main_direction is the zero vector");
