@@ -256,8 +256,3 @@ pub fn env_inputs<T: Copy>(
         k: k[i],
     })
 }
-
-/// Convert a fixed uv fragment for reports.
-pub fn uv_to_f64(stages: &crate::run::Stages, f: &FragmentUv<i64>) -> FragmentUv<f64> {
-    stages.interp.to_f64(f)
-}
