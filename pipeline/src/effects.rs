@@ -20,7 +20,6 @@ use texsim_models::signals::{Saturations, Signal};
 use texsim_models::stages::bump::BumpMap;
 use texsim_models::stages::envmap::{EnvIn, EnvMap, EnvUnit};
 use texsim_models::stages::frame::{FrameUnit, LocalFrame, PrimGeom};
-use texsim_models::stages::interp::FragmentUv;
 use texsim_models::stages::roughness::RoughTexel;
 use texsim_models::stages::sampler::{SampleWork, Work};
 use texsim_models::stages::setup::{Planes, SetupInput};
