@@ -136,6 +136,7 @@ pub fn scene_data(header: &TraceHeader, trace_dir: &Path) -> Result<SceneData> {
         materials,
         bump_fields,
         environment,
+        maps: Default::default(),
     };
     data.validate()?;
     Ok(data)

@@ -282,10 +282,7 @@ impl<'a> Comparer<'a> {
             ..Default::default()
         };
         let maps = if scene.has_effects() {
-            Some(std::sync::Arc::new(EffectMaps::build(
-                &stages.effects,
-                scene,
-            )?))
+            Some(scene.effect_maps(&stages.effects)?)
         } else {
             None
         };

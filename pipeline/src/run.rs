@@ -407,7 +407,7 @@ fn level_sizes<L: texsim_models::stages::fetch::Levels>(m: &L, levels: u32) -> V
 pub struct FixedPipeline<'a, F: Filter, T: Timer> {
     pub stages: &'a Stages,
     scene: &'a SceneData,
-    maps: Option<EffectMaps>,
+    maps: Option<std::sync::Arc<EffectMaps>>,
     prims: Vec<PrimState<i64>>,
     pub frame: Frame,
     /// Unclamped radiance · 255 of shaded pixels (reports only), when the scene has effects.
@@ -423,7 +423,7 @@ impl<'a, F: Filter, T: Timer> FixedPipeline<'a, F, T> {
         scene.validate()?;
         let mut counters = Counters::default();
         let maps = if scene.has_effects() {
-            let m = EffectMaps::build(&stages.effects, scene)?;
+            let m = scene.effect_maps(&stages.effects)?;
             counters.saturations += &m.build;
             let cfg = &stages.effects.cfg;
             let bump_bytes = cfg.roughness_mode.texel_bytes(&cfg.roughness);
@@ -712,7 +712,7 @@ impl<F: Filter + Sync, T: Timer + Send + Sync> Sink for FixedPipeline<'_, F, T> 
         fixed_quad::<F, T>(
             self.stages,
             self.scene,
-            self.maps.as_ref(),
+            self.maps.as_deref(),
             &self.prims,
             q,
             &mut self.counters,
@@ -743,7 +743,7 @@ impl<F: Filter + Sync, T: Timer + Send + Sync> Sink for FixedPipeline<'_, F, T> 
             return Ok(());
         }
         let (stages, scene, prims, maps) =
-            (self.stages, self.scene, &self.prims, self.maps.as_ref());
+            (self.stages, self.scene, &self.prims, self.maps.as_deref());
         let proto = &self.timer;
         type TaskOut<T> = (Counters, T, Vec<PixelOut>);
         let results: Vec<Result<TaskOut<T>, SceneError>> = qs
@@ -823,7 +823,7 @@ impl TimingResult for CycleModel {
 pub struct FloatPipeline<'a, F: Filter> {
     pub stages: &'a Stages,
     scene: &'a SceneData,
-    maps: Option<EffectMaps>,
+    maps: Option<std::sync::Arc<EffectMaps>>,
     prims: Vec<PrimState<f64>>,
     pub frame: Frame,
     /// The unrounded colour of every pixel (texel units; radiance · 255 for shaded pixels),
@@ -843,7 +843,7 @@ impl<'a, F: Filter> FloatPipeline<'a, F> {
             let cfg = &stages.effects.cfg;
             counters.effects.bump_texel_bytes = cfg.roughness_mode.texel_bytes(&cfg.roughness);
             counters.effects.env_texel_bytes = crate::effects::env_texel_bytes(cfg);
-            Some(EffectMaps::build(&stages.effects, scene)?)
+            Some(scene.effect_maps(&stages.effects)?)
         } else {
             None
         };

@@ -44,6 +44,24 @@ pub struct EnvSource {
     pub rgb: Vec<[f32; 3]>,
 }
 
+/// The effect maps already built for this scene, by effects configuration: replays of the same
+/// scene with the same `[effects]` widths (bench cells, sweep rows, compare and replay of one
+/// model) share them instead of rebuilding the pyramids. Holds the last few configurations.
+#[derive(Clone, Debug, Default)]
+pub struct MapCache(
+    std::sync::Arc<
+        std::sync::Mutex<
+            Vec<(
+                texsim_models::config::EffectsConfig,
+                std::sync::Arc<crate::effects::EffectMaps>,
+            )>,
+        >,
+    >,
+);
+
+/// How many configurations the cache keeps (each holds the scene's pyramids).
+const MAP_CACHE_ENTRIES: usize = 4;
+
 /// Everything fixed for the whole trace.
 #[derive(Clone, Debug)]
 pub struct SceneData {
@@ -54,6 +72,8 @@ pub struct SceneData {
     pub materials: Vec<MaterialIn>,
     pub bump_fields: Vec<BumpField>,
     pub environment: Option<EnvSource>,
+    /// Effect maps built so far (filled on demand by [`SceneData::effect_maps`]).
+    pub maps: MapCache,
 }
 
 /// One primitive, in trace order.
@@ -118,6 +138,23 @@ pub enum SceneError {
 }
 
 impl SceneData {
+    /// The effect maps of this scene at the widths of `st`, built once per configuration.
+    pub fn effect_maps(
+        &self,
+        st: &crate::effects::EffectStages,
+    ) -> Result<std::sync::Arc<crate::effects::EffectMaps>, SceneError> {
+        let mut cache = self.maps.0.lock().unwrap_or_else(|e| e.into_inner());
+        if let Some((_, m)) = cache.iter().find(|(c, _)| *c == st.cfg) {
+            return Ok(m.clone());
+        }
+        let m = std::sync::Arc::new(crate::effects::EffectMaps::build(st, self)?);
+        if cache.len() >= MAP_CACHE_ENTRIES {
+            cache.remove(0);
+        }
+        cache.push((st.cfg.clone(), m.clone()));
+        Ok(m)
+    }
+
     /// Whether any material is shaded (bump, lighting or environment): the pipeline then
     /// instantiates the effect stages.
     pub fn has_effects(&self) -> bool {
