@@ -38,7 +38,7 @@ use texsim_models::stages::sampler::{SampleWork, Wrap};
 use texsim_models::stages::shade::{highlight_f64, radiance_f64, surface_f64, Surface};
 
 use crate::effects::{env_inputs, EffectMaps, PixelFixed, PixelFloat, ShadedPrim, Tee};
-use crate::run::Stages;
+use crate::run::{dims_of, Stages};
 use crate::scene::ShadingIn;
 
 /// One shaded quad's values in the three evaluations, per pixel.
@@ -111,15 +111,6 @@ pub(crate) fn sel_to_f64(s: &Stages, a: &AnisoOut<i64>) -> AnisoOut<f64> {
             d.probes = a.probes;
             d
         }
-    }
-}
-
-fn dims<L: Levels>(m: &L, levels: u32) -> TexDims {
-    let (width, height) = m.level_size(0);
-    TexDims {
-        width,
-        height,
-        levels,
     }
 }
 
@@ -346,7 +337,7 @@ pub(crate) fn shaded_quad(
         let (bump_fx, bump_fl) = match sh.bump {
             Some(b) => {
                 let map = &maps.bumps[b];
-                let d = dims(map, map.level_count());
+                let d = dims_of(map, map.level_count());
                 let before = sat.total();
                 let sel = select_fixed(s, &uv_fx[k], d, sat);
                 let mut reads = SampleWork::default();
@@ -495,7 +486,7 @@ pub(crate) fn shaded_pixel(
     let mfix = &maps.materials[material];
     let (env_fx, env_fl, env_sh_in) = match (&maps.env, &quad.env_fx, &quad.env_fl) {
         (Some(map), Some(ufx), Some(ufl)) => {
-            let d = dims(map, map.level_count());
+            let d = dims_of(map, map.level_count());
             let before = sat.total();
             let sel = select_fixed(s, &ufx[k], d, sat);
             let mut reads = SampleWork::default();

@@ -514,7 +514,8 @@ fn fixed_quad<F: Filter, T: Timer>(
     Ok(())
 }
 
-fn dims_of<L: texsim_models::stages::fetch::Levels>(m: &L, levels: u32) -> TexDims {
+/// A map's size as the selection stages need it.
+pub(crate) fn dims_of<L: texsim_models::stages::fetch::Levels>(m: &L, levels: u32) -> TexDims {
     let (width, height) = m.level_size(0);
     TexDims {
         width,

@@ -138,14 +138,6 @@ impl BumpMap {
         self.fixed.len() as u32
     }
 
-    pub fn width(&self) -> u32 {
-        self.fixed[0].width
-    }
-
-    pub fn height(&self) -> u32 {
-        self.fixed[0].height
-    }
-
     /// The fixed fetch: every texel of the footprint, blended by the law of total covariance
     /// with one rounding per value. `scratch` is reused (no allocation once warm).
     #[allow(clippy::too_many_arguments)]

@@ -156,14 +156,6 @@ impl EnvMap {
         self.fixed.len() as u32
     }
 
-    pub fn width(&self) -> u32 {
-        self.fixed[0].width
-    }
-
-    pub fn height(&self) -> u32 {
-        self.fixed[0].height
-    }
-
     /// The fixed fetch: Σ w·texel / Σ w over the footprint, rounded once to the texel format.
     #[allow(clippy::too_many_arguments)]
     pub fn fetch_fixed(
