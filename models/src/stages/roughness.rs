@@ -481,6 +481,9 @@ impl RoughnessConfig {
     ) -> Option<RoughTexel<i64>> {
         let total: u128 = items.iter().map(|x| x.0 as u128).sum();
         let drop = (128 - total.leading_zeros()).saturating_sub(24);
+        if let Some((w, s, a, m)) = self.blend_sums_i64(items, drop) {
+            return self.blend_spread(w, s, a, m, sat);
+        }
         let w_of = |w: u64| (w >> drop.min(63)) as i128;
         let mut w = 0i128;
         let mut s = [0i128; 2];
@@ -499,6 +502,50 @@ impl RoughnessConfig {
             m[1] = m[1].checked_add((fu * fv).checked_mul(wi)?)?;
             m[2] = m[2].checked_add((fv * fv).checked_mul(wi)?)?;
         }
+        self.blend_spread(w, s, a, m, sat)
+    }
+
+    /// The one-pass sums in i64, when the formats bound them there: the weights sum below 2^24
+    /// after `drop`, so Σw·f² < 2^(24 + 2·bump bits) and Σw·k < 2^(24 + cov bits). The same
+    /// integers as the i128 loop, at a third of its cost.
+    #[inline]
+    #[allow(clippy::type_complexity)]
+    fn blend_sums_i64(
+        &self,
+        items: &[(u64, RoughTexel<i64>)],
+        drop: u32,
+    ) -> Option<(i128, [i128; 2], [i128; 3], [i128; 3])> {
+        if 24 + 2 * self.bump.magnitude_bits() > 62 || 24 + self.cov.magnitude_bits() > 62 {
+            return None;
+        }
+        let drop = drop.min(63);
+        let (mut w, mut s, mut a, mut m) = (0i64, [0i64; 2], [0i64; 3], [0i64; 3]);
+        for (wi, t) in items {
+            let wi = (*wi >> drop) as i64;
+            let [fu, fv] = t.f;
+            w += wi;
+            s[0] += wi * fu;
+            s[1] += wi * fv;
+            a[0] += wi * t.k.k11;
+            a[1] += wi * t.k.k12;
+            a[2] += wi * t.k.k22;
+            m[0] += wi * (fu * fu);
+            m[1] += wi * (fu * fv);
+            m[2] += wi * (fv * fv);
+        }
+        let wide = |x: [i64; 3]| x.map(|v| v as i128);
+        Some((w as i128, [s[0] as i128, s[1] as i128], wide(a), wide(m)))
+    }
+
+    /// B = W·(W·M − S·Sᵀ) from the one-pass sums, then the rounded mean and covariance.
+    fn blend_spread(
+        &self,
+        w: i128,
+        s: [i128; 2],
+        a: [i128; 3],
+        m: [i128; 3],
+        sat: &mut u64,
+    ) -> Option<RoughTexel<i64>> {
         if w == 0 {
             return Some(RoughTexel::default());
         }

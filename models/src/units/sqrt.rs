@@ -4,16 +4,34 @@
 
 use crate::fixed::{Format, Rounding};
 
-/// `floor(√x)` exactly for x < 2^64: Newton's iteration from above on integers, y ← (y + x/y)/2
-/// from a power of two ≥ √x, which decreases monotonically to the floor (a handful of 64-bit
-/// divisions instead of 64 steps of 128-bit compare-and-subtract).
+/// `floor(√i)` for i < 1024, the start of [`isqrt_u64`] (an 8-bit seed ROM).
+const SEED: [u8; 1024] = {
+    let mut t = [0u8; 1024];
+    let mut r = 0usize;
+    while r < 32 {
+        let mut i = r * r;
+        while i < (r + 1) * (r + 1) && i < 1024 {
+            t[i] = r as u8;
+            i += 1;
+        }
+        r += 1;
+    }
+    t
+};
+
+/// `floor(√x)` exactly for x < 2^64: Newton's iteration from above on integers,
+/// y ← (y + x/y)/2, which decreases monotonically to the floor. The start is the seed ROM's root
+/// of x's top 8–10 bits plus one, scaled back (an upper bound within 2^−4 of √x), so three or
+/// four 64-bit divisions replace the 64 steps of a bit-by-bit root.
 #[inline]
 fn isqrt_u64(x: u64) -> u64 {
-    if x < 2 {
-        return x;
+    if x < 1024 {
+        return SEED[x as usize] as u64;
     }
-    let bits = 64 - x.leading_zeros();
-    let mut y = 1u64 << bits.div_ceil(2);
+    // x >> 2k lands in [256, 1024): its root is at least 16.
+    let k = (64 - x.leading_zeros() - 9) / 2;
+    // √x < √((x >> 2k) + 1)·2^k ≤ (floor(√(x >> 2k)) + 1)·2^k.
+    let mut y = (SEED[(x >> (2 * k)) as usize] as u64 + 1) << k;
     loop {
         let z = (y + x / y) >> 1;
         if z >= y {
@@ -23,31 +41,25 @@ fn isqrt_u64(x: u64) -> u64 {
     }
 }
 
-/// `floor(√x)` exactly: the 64-bit Newton path below 2^64, else bit by bit (64 steps of
-/// compare-and-subtract).
+/// `floor(√x)` exactly. Below 2^64 the 64-bit path; above, the same Newton iteration in 128 bits
+/// started from the 64-bit root of x's top bits (relative error below 2^−31, so two or three
+/// divisions finish it).
 #[inline]
 pub fn isqrt(x: u128) -> u128 {
     if x <= u64::MAX as u128 {
         return isqrt_u64(x as u64) as u128;
     }
-    let mut rem = x;
-    let mut root: u128 = 0;
-    // Highest power of four ≤ x.
-    let mut bit: u128 = if x == 0 {
-        return 0;
-    } else {
-        1u128 << ((127 - x.leading_zeros()) & !1)
-    };
-    while bit != 0 {
-        if rem >= root + bit {
-            rem -= root + bit;
-            root = (root >> 1) + bit;
-        } else {
-            root >>= 1;
+    // x >> 2k lands in [2^62, 2^64).
+    let k = (128 - x.leading_zeros() - 63) / 2;
+    // An upper bound as above; below 2^64, so y + x/y cannot overflow (x/y < 2^65).
+    let mut y = (isqrt_u64((x >> (2 * k)) as u64) as u128 + 1) << k;
+    loop {
+        let z = (y + x / y) >> 1;
+        if z >= y {
+            return y;
         }
-        bit >>= 2;
+        y = z;
     }
-    root
 }
 
 /// a·b as a 256-bit (hi, lo) pair.
