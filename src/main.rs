@@ -189,6 +189,10 @@ enum Command {
         /// Skip the 1920x1080 checker-plane recorded in a temporary directory.
         #[arg(long)]
         no_hd: bool,
+        /// Also time the functional modes with 1 and with N worker threads, output compared byte
+        /// for byte (0 skips it).
+        #[arg(long, default_value_t = 2)]
+        scaling_threads: usize,
     },
 }
 
@@ -440,6 +444,7 @@ fn run(cli: Cli) -> Result<ExitCode> {
             seconds,
             model,
             no_hd,
+            scaling_threads,
         } => {
             let opts = commands::bench::BenchOptions {
                 traces,
@@ -447,6 +452,7 @@ fn run(cli: Cli) -> Result<ExitCode> {
                 model,
                 hd: !no_hd,
                 threads: cli.threads.unwrap_or(1),
+                scaling_threads,
             };
             let report = commands::bench::bench(&opts)?;
             print!("{}", commands::bench::render(&report));

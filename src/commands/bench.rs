@@ -11,6 +11,10 @@
 //!
 //! Besides the committed traces, a 1920×1080 recording of `checker-plane` is made in a
 //! temporary directory (unless `--no-hd`), a workload large enough for stable numbers.
+//!
+//! Thread scaling is measured in the same run: the functional modes replayed again in a pool of
+//! one thread and of `scaling_threads`, cell after cell, with the output frames and counters
+//! compared byte for byte.
 
 use std::hint::black_box;
 use std::path::{Path, PathBuf};
@@ -39,6 +43,8 @@ pub struct BenchOptions {
     /// Worker threads of the pool the replays run in (functional replay splits quad runs over
     /// it; the cycle model and the float reference are sequential).
     pub threads: usize,
+    /// Also time the functional modes in a pool of 1 and of this many threads (0: skip).
+    pub scaling_threads: usize,
 }
 
 impl Default for BenchOptions {
@@ -49,6 +55,7 @@ impl Default for BenchOptions {
             model: "d3d11".to_string(),
             hd: true,
             threads: 1,
+            scaling_threads: 2,
         }
     }
 }
@@ -174,11 +181,30 @@ pub struct StreamRow {
     pub best: Duration,
 }
 
+/// One functional mode replayed with 1 and with N threads.
+#[derive(Clone, Debug)]
+pub struct ScalingRow {
+    pub trace: String,
+    pub mode: Mode,
+    pub threads: usize,
+    pub one: Duration,
+    pub many: Duration,
+    /// Frame bytes and every counter equal between the two.
+    pub identical: bool,
+}
+
+impl ScalingRow {
+    pub fn speedup(&self) -> f64 {
+        self.one.as_secs_f64() / self.many.as_secs_f64()
+    }
+}
+
 /// The whole measurement.
 #[derive(Clone, Debug)]
 pub struct BenchReport {
     pub rows: Vec<BenchRow>,
     pub streams: Vec<StreamRow>,
+    pub scaling: Vec<ScalingRow>,
     pub model: String,
     pub seconds: f64,
     pub threads: usize,
@@ -208,6 +234,19 @@ fn run_once(
     model: &ModelConfig,
     kind: PipelineKind,
 ) -> Result<(u64, Duration)> {
+    let (result, elapsed) = run_result(job, stages, model, kind)?;
+    let fragments = result.counters.sampler.fragments;
+    black_box(result);
+    Ok((fragments, elapsed))
+}
+
+/// One timed replay and its result.
+fn run_result(
+    job: &TraceJob,
+    stages: &Stages,
+    model: &ModelConfig,
+    kind: PipelineKind,
+) -> Result<(ReplayResult, Duration)> {
     let start = Instant::now();
     let mut pipeline = match kind {
         PipelineKind::Functional => fixed_replay(stages, &job.scene)?,
@@ -215,11 +254,56 @@ fn run_once(
         PipelineKind::Timed => timed_replay(stages, &job.scene, &model.timing)?,
     };
     job.run(pipeline.as_mut())?;
-    let result: ReplayResult = pipeline.finish();
-    let elapsed = start.elapsed();
-    let fragments = result.counters.sampler.fragments;
-    black_box(result);
-    Ok((fragments, elapsed))
+    let result = pipeline.finish();
+    Ok((result, start.elapsed()))
+}
+
+/// The functional modes of one trace with 1 and with `threads` workers, best of each.
+fn bench_scaling(
+    path: &Path,
+    base: &ModelConfig,
+    seconds: f64,
+    threads: usize,
+    rows: &mut Vec<ScalingRow>,
+) -> Result<()> {
+    let job = TraceJob::open(path)?;
+    let (w, h) = (job.header.width, job.header.height);
+    let pools = [1, threads].map(|n| {
+        rayon::ThreadPoolBuilder::new()
+            .num_threads(n)
+            .build()
+            .context("starting a thread pool")
+    });
+    let [one_pool, many_pool] = pools;
+    let (one_pool, many_pool) = (one_pool?, many_pool?);
+    for mode in [Mode::FixedTrilinear, Mode::FixedFootprint16] {
+        let model = mode.model(base)?;
+        let stages = Stages::new(&model, w, h).map_err(anyhow::Error::msg)?;
+        let kind = mode.pipeline();
+        let run =
+            |pool: &rayon::ThreadPool| pool.install(|| run_result(&job, &stages, &model, kind));
+        let (first_one, mut one) = run(&one_pool)?;
+        let (first_many, mut many) = run(&many_pool)?;
+        let identical = first_one.frame.bytes() == first_many.frame.bytes()
+            && first_one.counters == first_many.counters;
+        // One block per pool: idle rayon workers spin for a while after a run, and on a
+        // two-core machine a spinning worker of the other pool would slow the next run.
+        for (pool, best) in [(&one_pool, &mut one), (&many_pool, &mut many)] {
+            let start = Instant::now();
+            while start.elapsed().as_secs_f64() < seconds {
+                *best = (*best).min(run(pool)?.1);
+            }
+        }
+        rows.push(ScalingRow {
+            trace: trace_name(path),
+            mode,
+            threads,
+            one,
+            many,
+            identical,
+        });
+    }
+    Ok(())
 }
 
 /// Repeat `f` until `seconds` have passed (at least once); the best time and the run count.
@@ -361,9 +445,21 @@ pub fn bench(opts: &BenchOptions) -> Result<BenchReport> {
         eprintln!("benching {} ...", t.display());
         pool.install(|| bench_trace(t, &base, opts.seconds, &mut rows, &mut streams))?;
     }
+    let mut scaling = Vec::new();
+    if opts.scaling_threads > 1 {
+        for t in &traces {
+            eprintln!(
+                "thread scaling (1 vs {}) on {} ...",
+                opts.scaling_threads,
+                t.display()
+            );
+            bench_scaling(t, &base, opts.seconds, opts.scaling_threads, &mut scaling)?;
+        }
+    }
     Ok(BenchReport {
         rows,
         streams,
+        scaling,
         model: base.name.clone(),
         seconds: opts.seconds,
         threads: opts.threads.max(1),
@@ -447,6 +543,27 @@ pub fn render(report: &BenchReport) -> String {
             share
         ));
     }
+    if !report.scaling.is_empty() {
+        s.push_str("\n| trace | mode | threads | 1 thread, Mfrag/s | N threads, Mfrag/s | speed-up | identical output |\n");
+        s.push_str("|---|---|---:|---:|---:|---:|---|\n");
+        for r in &report.scaling {
+            let frags = report
+                .rows
+                .iter()
+                .find(|x| x.trace == r.trace && x.mode == r.mode)
+                .map_or(0, |x| x.fragments) as f64;
+            s.push_str(&format!(
+                "| {} | {} | {} | {:.2} | {:.2} | {:.2} | {} |\n",
+                r.trace,
+                r.mode.label(),
+                r.threads,
+                frags / r.one.as_secs_f64() / 1e6,
+                frags / r.many.as_secs_f64() / 1e6,
+                r.speedup(),
+                if r.identical { "yes" } else { "NO" }
+            ));
+        }
+    }
     s
 }
 
@@ -461,6 +578,7 @@ mod tests {
             traces: vec![builtin_traces()[0].clone()],
             seconds: 0.0,
             hd: false,
+            scaling_threads: 2,
             ..BenchOptions::default()
         };
         let report = bench(&opts).unwrap();
@@ -484,5 +602,9 @@ mod tests {
             assert!(text.contains(mode.label()), "{text}");
         }
         assert!(text.contains("fixed/float time"), "{text}");
+        // Thread scaling: both functional modes, same bytes with 1 and 2 threads.
+        assert_eq!(report.scaling.len(), 2);
+        assert!(report.scaling.iter().all(|r| r.identical && r.threads == 2));
+        assert!(text.contains("identical output"), "{text}");
     }
 }
