@@ -8,7 +8,9 @@
 use serde::{Deserialize, Serialize};
 
 mod convert;
+mod quantizer;
 pub use convert::*;
+pub use quantizer::{Quantizer, Rounder};
 
 /// How bits below the output's resolution are dropped.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize, Default)]

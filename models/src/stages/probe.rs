@@ -11,7 +11,7 @@ use super::interp::align_add;
 use super::lod::LodOut;
 use super::sampler::{float_sample, SamplerUnit, Work, Wrap};
 use crate::config::{FilterKind, ModelConfig};
-use crate::fixed::{div_round, rounding_error_ulps, Format};
+use crate::fixed::{div_round, rounding_error_ulps, Format, Quantizer};
 use crate::signals::{Saturations, Signal};
 use crate::texture::Texture;
 
@@ -23,6 +23,10 @@ pub struct ProbeUnit {
     uv: Format,
     step: Format,
     pub accum: Format,
+    /// centre + half_step·k at max(uv, step) fraction bits into the uv format.
+    position_q: Quantizer,
+    /// A probe's colour into the accumulator.
+    accum_q: Quantizer,
 }
 
 impl ProbeUnit {
@@ -33,6 +37,11 @@ impl ProbeUnit {
             uv: cfg.interp.uv,
             step: cfg.filter.probe_step,
             accum: cfg.filter.accum,
+            position_q: Quantizer::new(
+                cfg.interp.uv.frac_bits.max(cfg.filter.probe_step.frac_bits),
+                cfg.interp.uv,
+            ),
+            accum_q: Quantizer::new(cfg.sampler.color.frac_bits, cfg.filter.accum),
         }
     }
 
@@ -45,6 +54,20 @@ impl ProbeUnit {
         k: i64,
         sat: &mut Saturations,
     ) -> i64 {
+        // The exact sum in i64 while it fits (the aligned operands and the sum), else
+        // `align_add` in i128: the same integer either way.
+        let (fu, fs) = (self.uv.frac_bits, self.step.frac_bits);
+        let offset = half_step.checked_mul(k);
+        let exact = offset.and_then(|o| {
+            if fu <= fs {
+                shl_exact(centre, fs - fu)?.checked_add(o)
+            } else {
+                centre.checked_add(shl_exact(o, fu - fs)?)
+            }
+        });
+        if let Some(sum) = exact {
+            return self.position_q.apply(sum, sat.slot(Signal::ProbeUv));
+        }
         let (sum, frac) = align_add(
             centre as i128,
             self.uv.frac_bits,
@@ -70,24 +93,29 @@ impl ProbeUnit {
             return self.sampler.run_fixed(tex, wrap, u, v, &a.lod, sat, work);
         }
         let color = &self.sampler.cfg.color;
-        let mut acc = [0i128; 4];
+        let (lo, hi) = (self.accum.min_raw(), self.accum.max_raw());
+        let mut acc = [0i64; 4];
         for i in 0..n {
             let k = probe_multiplier(self.kind, n, i);
             let ui = self.position(u, a.half_step[0], k, sat);
             let vi = self.position(v, a.half_step[1], k, sat);
             let c = self.sampler.run_fixed(tex, wrap, ui, vi, &a.lod, sat, work);
+            let slot = sat.slot(Signal::ProbeAccum);
             for ch in 0..4 {
-                let x = self.accum.requantize(
-                    c[ch] as i128,
-                    color.frac_bits,
-                    sat.slot(Signal::ProbeAccum),
-                ) as i128;
-                acc[ch] = self.accum.fit(acc[ch] + x, sat.slot(Signal::ProbeAccum)) as i128;
+                let x = self.accum_q.apply(c[ch], slot);
+                // Both terms are accumulator values (below 2^62): the sum cannot overflow.
+                let s = acc[ch] + x;
+                acc[ch] = if s >= lo && s <= hi {
+                    s
+                } else {
+                    self.accum.fit(s as i128, slot)
+                };
             }
         }
         // Average: acc·2^(C−A)/N, rounded once.
         let (cf, af) = (color.frac_bits, self.accum.frac_bits);
         acc.map(|s| {
+            let s = s as i128;
             let q = if cf >= af {
                 div_round(s << (cf - af), n as i128, color.rounding)
             } else {
@@ -121,6 +149,13 @@ impl ProbeUnit {
             .fold(0.0, f64::max);
         worst + e(&self.accum) + e(&self.sampler.cfg.color)
     }
+}
+
+/// x·2^s when it fits an i64 exactly.
+#[inline]
+fn shl_exact(x: i64, s: u32) -> Option<i64> {
+    let y = x.checked_shl(s)?;
+    (y >> s == x).then_some(y)
 }
 
 /// The float reference probe loop.

@@ -8,7 +8,7 @@
 use super::lod::LodOut;
 use super::F64_SLACK;
 use crate::config::SamplerConfig;
-use crate::fixed::{round_shift, round_shift_i64, rounding_error_ulps, Format};
+use crate::fixed::{round_shift, rounding_error_ulps, Format, Quantizer, Rounder};
 use crate::signals::{Saturations, Signal};
 use crate::texture::{bilinear_f64, Level, Texture, WrapMode};
 
@@ -80,17 +80,26 @@ pub struct SamplerUnit {
     lod_frac_bits: u32,
     /// The lerp products fit an i64 at these widths (the fast path).
     narrow: bool,
+    /// The lerps' roundings by the texel-coordinate and the LOD fraction, chosen once.
+    lerp_coord: Rounder,
+    lerp_lod: Rounder,
+    /// 2·u·size − 2^uf at uf + 1 fraction bits into the texel-coordinate format.
+    coord_q: Quantizer,
 }
 
 impl SamplerUnit {
     pub fn new(cfg: &SamplerConfig, uv_in: Format, lod_frac_bits: u32) -> Self {
         let weight_bits = cfg.texel_coord.frac_bits.max(lod_frac_bits);
         let narrow = cfg.color.magnitude_bits() + 1 + weight_bits <= 62;
+        let r = cfg.color.rounding;
         SamplerUnit {
             cfg: cfg.clone(),
             uv_in,
             lod_frac_bits,
             narrow,
+            lerp_coord: Rounder::new(cfg.texel_coord.frac_bits, r),
+            lerp_lod: Rounder::new(lod_frac_bits, r),
+            coord_q: Quantizer::new(uv_in.frac_bits + 1, cfg.texel_coord),
         }
     }
 
@@ -98,29 +107,35 @@ impl SamplerUnit {
         self.lod_frac_bits
     }
 
-    #[inline]
-    fn lerp(&self, a: i64, b: i64, w: i64, w_frac: u32) -> i64 {
-        // a + w·(b − a) with w in [0, 1) lies between a and b for any rounding, so it cannot
-        // leave the colour format: no overflow check is needed.
-        let r = self.cfg.color.rounding;
+    /// a + w·(b − a), w at `rounder.shift()` fraction bits. The result lies between a and b for
+    /// any rounding, so it cannot leave the colour format: no overflow check is needed.
+    #[inline(always)]
+    fn lerp(&self, a: i64, b: i64, w: i64, rounder: &Rounder) -> i64 {
         if self.narrow {
-            a + round_shift_i64((b - a) * w, w_frac, r)
+            a + rounder.apply((b - a) * w)
         } else {
-            (a as i128 + round_shift((b as i128 - a as i128) * w as i128, w_frac, r)) as i64
+            let r = self.cfg.color.rounding;
+            (a as i128 + round_shift((b as i128 - a as i128) * w as i128, rounder.shift(), r))
+                as i64
         }
     }
 
     /// Texel coordinate s = u·size − ½ at the texel_coord format.
-    #[inline]
+    #[inline(always)]
     pub(crate) fn coord(&self, u: i64, size: u32, sat: &mut Saturations) -> (i64, i64) {
         let uf = self.uv_in.frac_bits;
         let tc = &self.cfg.texel_coord;
         // One more fraction bit holds the ½ exactly at any uv width: 2·u·size − 2^uf at uf + 1.
-        let s = tc.requantize(
-            ((u as i128 * size as i128) << 1) - (1i128 << uf),
-            uf + 1,
-            sat.slot(Signal::SamplerCoord),
-        );
+        // In i64 while it fits (always at realistic coordinates), else in i128: the same value.
+        let slot = sat.slot(Signal::SamplerCoord);
+        let s = match (u.checked_mul(2 * size as i64)).and_then(|x| x.checked_sub(1i64 << uf)) {
+            Some(x) => self.coord_q.apply(x, slot),
+            None => tc.requantize(
+                ((u as i128 * size as i128) << 1) - (1i128 << uf),
+                uf + 1,
+                slot,
+            ),
+        };
         let t = tc.frac_bits;
         (s >> t, s & ((1i64 << t) - 1))
     }
@@ -150,13 +165,13 @@ impl SamplerUnit {
             level.texel(x1, y1),
         ];
         let cf = self.cfg.color.frac_bits;
-        let tf = self.cfg.texel_coord.frac_bits;
+        let r = &self.lerp_coord;
         let mut out = [0i64; 4];
         for ch in 0..4 {
             let t = texels.map(|t| (t[ch] as i64) << cf);
-            let top = self.lerp(t[0], t[1], a, tf);
-            let bot = self.lerp(t[2], t[3], a, tf);
-            out[ch] = self.lerp(top, bot, b, tf);
+            let top = self.lerp(t[0], t[1], a, r);
+            let bot = self.lerp(t[2], t[3], a, r);
+            out[ch] = self.lerp(top, bot, b, r);
         }
         out
     }
@@ -181,7 +196,7 @@ impl SamplerUnit {
         let c1 = self.bilinear(&tex.levels[l as usize + 1], l + 1, wrap, u, v, sat, work);
         let mut out = [0i64; 4];
         for ch in 0..4 {
-            out[ch] = self.lerp(c0[ch], c1[ch], lod.frac, self.lod_frac_bits);
+            out[ch] = self.lerp(c0[ch], c1[ch], lod.frac, &self.lerp_lod);
         }
         out
     }

@@ -4,46 +4,76 @@
 
 use crate::fixed::{Format, Rounding};
 
-/// `floor(√i)` for i < 1024, the start of [`isqrt_u64`] (an 8-bit seed ROM).
-const SEED: [u8; 1024] = {
-    let mut t = [0u8; 1024];
-    let mut r = 0usize;
-    while r < 32 {
-        let mut i = r * r;
-        while i < (r + 1) * (r + 1) && i < 1024 {
-            t[i] = r as u8;
-            i += 1;
+/// `floor(√x)` by restoring digit-by-digit steps, for the tables (compile time).
+const fn isqrt_digits(x: u128) -> u128 {
+    let (mut rem, mut root) = (x, 0u128);
+    let mut bit = 1u128 << 126;
+    while bit != 0 {
+        if rem >= root + bit {
+            rem -= root + bit;
+            root = (root >> 1) + bit;
+        } else {
+            root >>= 1;
         }
-        r += 1;
+        bit >>= 2;
+    }
+    root
+}
+
+/// `floor(√i)` for i < 256: small inputs directly.
+const SMALL: [u8; 256] = {
+    let mut t = [0u8; 256];
+    let mut i = 0;
+    while i < 256 {
+        t[i] = isqrt_digits(i as u128) as u8;
+        i += 1;
     }
     t
 };
 
-/// `floor(√x)` exactly for x < 2^64: Newton's iteration from above on integers,
-/// y ← (y + x/y)/2, which decreases monotonically to the floor. The start is the seed ROM's root
-/// of x's top 8–10 bits plus one, scaled back (an upper bound within 2^−4 of √x), so three or
-/// four 64-bit divisions replace the 64 steps of a bit-by-bit root.
+/// The seed ROM: for a normalised x in [i·2^54, (i+1)·2^54), i in 256..1024 (its top ten
+/// bits), `floor(√((i+1)·2^54)) + 1` is above √x and within 2^−9 of it (for the top interval
+/// 2^32 − 1, which is at least floor(√x) for any x < 2^64 and fits the ROM's 32 bits).
+const SEED: [u32; 768] = {
+    let mut t = [0u32; 768];
+    let mut i = 0;
+    while i < 768 {
+        let up = isqrt_digits(((i as u128) + 257) << 54) + 1;
+        t[i] = if up > u32::MAX as u128 {
+            u32::MAX
+        } else {
+            up as u32
+        };
+        i += 1;
+    }
+    t
+};
+
+/// `floor(√x)` exactly for x < 2^64. x is shifted left by an even amount into [2^62, 2^64);
+/// the seed ROM gives an upper bound within 2^−9, two Newton steps from above,
+/// y ← (y + x/y)/2, bring it within one of the floor (relative error 2^−19, then 2^−39, on a
+/// 32-bit root), and a multiply decides the last unit. Two 64-bit divisions in all.
 #[inline]
 fn isqrt_u64(x: u64) -> u64 {
-    if x < 1024 {
-        return SEED[x as usize] as u64;
+    if x < 256 {
+        return SMALL[x as usize] as u64;
     }
-    // x >> 2k lands in [256, 1024): its root is at least 16.
-    let k = (64 - x.leading_zeros() - 9) / 2;
-    // √x < √((x >> 2k) + 1)·2^k ≤ (floor(√(x >> 2k)) + 1)·2^k.
-    let mut y = (SEED[(x >> (2 * k)) as usize] as u64 + 1) << k;
-    loop {
-        let z = (y + x / y) >> 1;
-        if z >= y {
-            return y;
-        }
-        y = z;
+    let lz = x.leading_zeros() & !1;
+    let xn = x << lz;
+    let mut y = SEED[(xn >> 54) as usize - 256] as u64;
+    // Newton from above stays at or above floor(√xn): (y + ⌊xn/y⌋)/2 ≥ √xn by AM–GM.
+    y = (y + xn / y) >> 1;
+    y = (y + xn / y) >> 1;
+    while (y as u128) * (y as u128) > xn as u128 {
+        y -= 1;
     }
+    // floor(√x) = floor(floor(√xn) / 2^(lz/2)).
+    y >> (lz / 2)
 }
 
-/// `floor(√x)` exactly. Below 2^64 the 64-bit path; above, the same Newton iteration in 128 bits
-/// started from the 64-bit root of x's top bits (relative error below 2^−31, so two or three
-/// divisions finish it).
+/// `floor(√x)` exactly. Below 2^64 the 64-bit path; above, one Newton step in 128 bits from
+/// the 64-bit root of x's top bits (relative error below 2^−31, then below 2^−62 on a root
+/// below 2^64), and a multiply decides the last unit.
 #[inline]
 pub fn isqrt(x: u128) -> u128 {
     if x <= u64::MAX as u128 {
@@ -51,15 +81,14 @@ pub fn isqrt(x: u128) -> u128 {
     }
     // x >> 2k lands in [2^62, 2^64).
     let k = (128 - x.leading_zeros() - 63) / 2;
-    // An upper bound as above; below 2^64, so y + x/y cannot overflow (x/y < 2^65).
+    // √x < √((x >> 2k) + 1)·2^k ≤ (floor(√(x >> 2k)) + 1)·2^k, at most 2^64.
     let mut y = (isqrt_u64((x >> (2 * k)) as u64) as u128 + 1) << k;
-    loop {
-        let z = (y + x / y) >> 1;
-        if z >= y {
-            return y;
-        }
-        y = z;
+    y = (y + x / y) >> 1;
+    // y < 2^64 + 1 here, so y² needs the 256-bit compare only at the very top.
+    while wide_mul(y, y) > (0, x) {
+        y -= 1;
     }
+    y
 }
 
 /// a·b as a 256-bit (hi, lo) pair.
@@ -176,6 +205,16 @@ mod tests {
             for x in [k * k - 1, k * k, k * k + 1, (k << 16) * (k << 16) - 1] {
                 let s = isqrt(x);
                 assert!(s * s <= x && (s + 1) * (s + 1) > x, "x = {x}");
+            }
+        }
+        // Both ends of every seed-ROM interval, at every even normalising shift.
+        for i in 256u128..1024 {
+            for shift in (0..=54).step_by(2) {
+                for x in [i << 54, ((i + 1) << 54) - 1, (i << 54) | (1 << 53)] {
+                    let x = x >> shift;
+                    let s = isqrt(x);
+                    assert!(s * s <= x && (s + 1) * (s + 1) > x, "x = {x}");
+                }
             }
         }
         assert_eq!(isqrt(1u128 << 126), 1u128 << 63);

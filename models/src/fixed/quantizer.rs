@@ -1,0 +1,196 @@
+//! Roundings chosen once: a stage unit that always brings values from the same fraction width
+//! into the same format builds a [`Quantizer`] (or, for a bare shift, a [`Rounder`]) when it is
+//! created, so that the hot loop does no `match` on the rounding mode and no shift arithmetic
+//! on the widths; it does a shift, a mask, an add and a compare, the same for every mode. The
+//! results are bit for bit those of [`Format::requantize`] and [`super::round_shift_i64`].
+
+use super::{Format, Rounding};
+
+/// Shift right by a fixed amount with a fixed rounding, branch-free for every mode:
+/// `floor + ((rem + (floor & odd)) > thresh)`, with (odd, thresh) = (0, 2^s − 1) for truncation
+/// (never up), (0, half − 1) for half-up (up when rem ≥ half) and (1, half) for half-even (up
+/// above half, or at half from an odd floor).
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub struct Rounder {
+    shift: u32,
+    mask: i64,
+    odd: i64,
+    thresh: i64,
+}
+
+impl Rounder {
+    /// A right shift by `shift` (< 63) bits with `rounding`.
+    pub fn new(shift: u32, rounding: Rounding) -> Self {
+        assert!(shift < 63, "Rounder shift {shift} is beyond an i64");
+        let mask = (1i64 << shift) - 1;
+        let (odd, thresh) = if shift == 0 {
+            // rem is 0: never round up (thresh 1 also covers odd = 0 or 1).
+            (0, 1)
+        } else {
+            let half = 1i64 << (shift - 1);
+            match rounding {
+                Rounding::Truncate => (0, mask),
+                Rounding::HalfUp => (0, half - 1),
+                Rounding::HalfEven => (1, half),
+            }
+        };
+        Rounder {
+            shift,
+            mask,
+            odd,
+            thresh,
+        }
+    }
+
+    pub fn shift(&self) -> u32 {
+        self.shift
+    }
+
+    /// `round_shift_i64(raw, shift, rounding)`: rem + 1 ≤ 2^shift, so nothing overflows.
+    #[inline(always)]
+    pub fn apply(&self, raw: i64) -> i64 {
+        let floor = raw >> self.shift;
+        let rem = raw & self.mask;
+        floor + ((rem + (floor & self.odd)) > self.thresh) as i64
+    }
+}
+
+/// Requantization from a fixed fraction width into a fixed format: rounding by a [`Rounder`],
+/// then the range check; out-of-range results go through [`Format::fit`] (counted, saturated
+/// or wrapped as the format says). Inputs are i64 (the fast path of [`Format::requantize`]).
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub struct Quantizer {
+    format: Format,
+    from_frac: u32,
+    /// Right shift (from_frac ≥ frac_bits, shift < 63); `None`: a left shift or a shift beyond
+    /// an i64, done by [`Format::requantize`].
+    rounder: Option<Rounder>,
+    lo: i64,
+    hi: i64,
+}
+
+impl Quantizer {
+    pub fn new(from_frac: u32, format: Format) -> Self {
+        let rounder = from_frac
+            .checked_sub(format.frac_bits)
+            .filter(|&s| s < 63)
+            .map(|s| Rounder::new(s, format.rounding));
+        Quantizer {
+            format,
+            from_frac,
+            rounder,
+            lo: format.min_raw(),
+            hi: format.max_raw(),
+        }
+    }
+
+    pub fn format(&self) -> &Format {
+        &self.format
+    }
+
+    /// `format.requantize(raw, from_frac, overflows)`, bit for bit.
+    #[inline(always)]
+    pub fn apply(&self, raw: i64, overflows: &mut u64) -> i64 {
+        match self.rounder {
+            Some(r) => {
+                let q = r.apply(raw);
+                if q >= self.lo && q <= self.hi {
+                    q
+                } else {
+                    self.out_of_range(q, overflows)
+                }
+            }
+            None => self
+                .format
+                .requantize(raw as i128, self.from_frac, overflows),
+        }
+    }
+
+    #[cold]
+    #[inline(never)]
+    fn out_of_range(&self, q: i64, overflows: &mut u64) -> i64 {
+        self.format.fit(q as i128, overflows)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::fixed::{round_shift_i64 as reference, Overflow};
+    use proptest::prelude::*;
+    use proptest::test_runner::{Config, RngAlgorithm, TestRng, TestRunner};
+
+    const MODES: [Rounding; 3] = [Rounding::Truncate, Rounding::HalfUp, Rounding::HalfEven];
+
+    #[test]
+    fn rounder_is_round_shift_at_every_shift_and_tie() {
+        for rounding in MODES {
+            for shift in 0..63 {
+                let r = Rounder::new(shift, rounding);
+                let one = 1i64 << shift;
+                let half = one >> 1;
+                for base in [-3i64, -2, -1, 0, 1, 2, 3, 1 << 20, -(1 << 20)] {
+                    let Some(b) = base.checked_mul(one) else {
+                        continue;
+                    };
+                    for off in [0, 1, half - 1, half, half + 1, one - 1] {
+                        let Some(x) = b.checked_add(off.max(0)) else {
+                            continue;
+                        };
+                        assert_eq!(
+                            r.apply(x),
+                            reference(x, shift, rounding),
+                            "{rounding:?} shift {shift} x {x}"
+                        );
+                    }
+                }
+                for x in [i64::MIN, i64::MAX, i64::MIN + 1, i64::MAX - 1] {
+                    assert_eq!(r.apply(x), reference(x, shift, rounding));
+                }
+            }
+        }
+    }
+
+    #[test]
+    fn quantizer_is_requantize() {
+        let mut runner = TestRunner::new_with_rng(
+            Config {
+                cases: 4000,
+                ..Config::default()
+            },
+            TestRng::from_seed(RngAlgorithm::ChaCha, &[57; 32]),
+        );
+        runner
+            .run(
+                &(
+                    any::<i64>(),
+                    0u32..64,
+                    1u32..20,
+                    0u32..20,
+                    0usize..3,
+                    any::<bool>(),
+                    any::<bool>(),
+                    0u32..64,
+                ),
+                |(raw, sh, ib, fb, mode, signed, wrap, from)| {
+                    let raw = raw >> sh;
+                    let format = Format::new(ib, fb, signed)
+                        .with_rounding(MODES[mode])
+                        .with_overflow(if wrap {
+                            Overflow::Wrap
+                        } else {
+                            Overflow::Saturate
+                        });
+                    let q = Quantizer::new(from, format);
+                    let (mut a, mut b) = (0, 0);
+                    prop_assert_eq!(
+                        q.apply(raw, &mut a),
+                        format.requantize(raw as i128, from, &mut b)
+                    );
+                    prop_assert_eq!(a, b);
+                    Ok(())
+                },
+            )
+            .unwrap();
+    }
+}
