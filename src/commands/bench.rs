@@ -258,6 +258,9 @@ fn run_result(
     Ok((result, start.elapsed()))
 }
 
+/// Fewest replays per pool in the thread-scaling measurement (unless `seconds` is 0).
+const SCALING_MIN_RUNS: u32 = 8;
+
 /// The functional modes of one trace with 1 and with `threads` workers, best of each.
 fn bench_scaling(
     path: &Path,
@@ -288,10 +291,16 @@ fn bench_scaling(
             && first_one.counters == first_many.counters;
         // One block per pool: idle rayon workers spin for a while after a run, and on a
         // two-core machine a spinning worker of the other pool would slow the next run.
+        // At least SCALING_MIN_RUNS runs each: a best of two or three runs of a large trace is
+        // at the mercy of the machine's other load.
         for (pool, best) in [(&one_pool, &mut one), (&many_pool, &mut many)] {
             let start = Instant::now();
-            while start.elapsed().as_secs_f64() < seconds {
+            let mut runs = 1;
+            while start.elapsed().as_secs_f64() < seconds
+                || (seconds > 0.0 && runs < SCALING_MIN_RUNS)
+            {
                 *best = (*best).min(run(pool)?.1);
+                runs += 1;
             }
         }
         rows.push(ScalingRow {
