@@ -6,7 +6,7 @@
 
 use super::interp::FragmentUv;
 use crate::config::LodConfig;
-use crate::fixed::{grid_of_f64, rounding_error_ulps, Format, Quantizer};
+use crate::fixed::{grid_of_f64, rounding_error_ulps, Format};
 use crate::signals::{Saturations, Signal};
 use crate::units::Log2;
 
@@ -28,9 +28,6 @@ pub struct LodUnit {
     pub cfg: LodConfig,
     log2: Log2,
     deriv_in: Format,
-    /// d·size into deriv_texels, and a sum of squares into deriv_sq (the i64 fast paths).
-    texel_q: Quantizer,
-    square_q: Quantizer,
     /// Bias, min and max LOD on the lambda format's grid (converted once at load).
     bias_raw: i64,
     min_raw: i64,
@@ -59,8 +56,6 @@ impl LodUnit {
         let to_grid = |x: f64| grid_of_f64(&cfg.lambda, x).unwrap_or(0) as i64;
         Ok(LodUnit {
             cfg: cfg.clone(),
-            texel_q: Quantizer::new(deriv_in.frac_bits, cfg.deriv_texels),
-            square_q: Quantizer::new(2 * cfg.deriv_texels.frac_bits, cfg.deriv_sq),
             log2: Log2::new(cfg.log2)?,
             deriv_in,
             bias_raw: to_grid(cfg.bias),
@@ -83,15 +78,12 @@ impl LodUnit {
     ) -> [i128; 4] {
         let c = &self.cfg;
         let df = self.deriv_in.frac_bits;
-        let slot = sat.slot(Signal::LodDerivTexels);
         let mut scale = |d: i64, size: u32| {
-            // In i64 while the product fits (the same value either way).
-            (match d.checked_mul(size as i64) {
-                Some(p) => self.texel_q.apply(p, slot),
-                None => c
-                    .deriv_texels
-                    .requantize(d as i128 * size as i128, df, slot),
-            }) as i128
+            c.deriv_texels.requantize(
+                d as i128 * size as i128,
+                df,
+                sat.slot(Signal::LodDerivTexels),
+            ) as i128
         };
         [
             scale(f.dudx, tex.width),
@@ -108,12 +100,9 @@ impl LodUnit {
         let c = &self.cfg;
         let slot = sat.slot(Signal::LodDerivSq);
         let before = *slot;
-        let v = match i64::try_from(raw) {
-            Ok(r) => self.square_q.apply(r, slot),
-            Err(_) => c
-                .deriv_sq
-                .requantize(raw, 2 * c.deriv_texels.frac_bits, slot),
-        };
+        let v = c
+            .deriv_sq
+            .requantize(raw, 2 * c.deriv_texels.frac_bits, slot);
         (*slot == before || v != c.deriv_sq.max_raw()).then_some(v)
     }
 
