@@ -168,20 +168,17 @@ impl EnvMap {
         work: &mut impl Work,
     ) -> [i64; 3] {
         let sel = clamp_selection(sel, self.level_count());
-        // Radiance texels are never negative (checked when the map is built), so each product
-        // is one 64×64 → 128-bit multiply.
-        let mut acc = [0u128; 3];
+        let mut acc = [0i128; 3];
         let total = probe.footprint_texels(self, ENV_WRAP, u, v, &sel, sat, work, |l, x, y, w| {
             let level = &self.fixed[l as usize];
             let t = level.texels[(y * level.width + x) as usize];
             for ch in 0..3 {
-                debug_assert!(t[ch] >= 0);
-                acc[ch] += w as u128 * t[ch] as u64 as u128;
+                acc[ch] += w as i128 * t[ch] as i128;
             }
         });
         acc.map(|s| {
             self.texel.fit(
-                div_round(s as i128, total.max(1) as i128, self.texel.rounding),
+                div_round(s, total.max(1) as i128, self.texel.rounding),
                 sat.slot(Signal::EnvTexel),
             )
         })
