@@ -13,8 +13,8 @@
 //! temporary directory (unless `--no-hd`), a workload large enough for stable numbers.
 //!
 //! Thread scaling is measured in the same run: the functional modes replayed again in a pool of
-//! one thread and of `scaling_threads`, cell after cell, with the output frames and counters
-//! compared byte for byte.
+//! one thread and in one of `scaling_threads`, with the outputs (frame, radiance, counters)
+//! compared.
 
 use std::hint::black_box;
 use std::path::{Path, PathBuf};
@@ -189,7 +189,7 @@ pub struct ScalingRow {
     pub threads: usize,
     pub one: Duration,
     pub many: Duration,
-    /// Frame bytes and every counter equal between the two.
+    /// Frame bytes, the radiance of shaded scenes and every counter equal between the two.
     pub identical: bool,
 }
 
@@ -271,14 +271,13 @@ fn bench_scaling(
 ) -> Result<()> {
     let job = TraceJob::open(path)?;
     let (w, h) = (job.header.width, job.header.height);
-    let pools = [1, threads].map(|n| {
+    let pool = |n| {
         rayon::ThreadPoolBuilder::new()
             .num_threads(n)
             .build()
             .context("starting a thread pool")
-    });
-    let [one_pool, many_pool] = pools;
-    let (one_pool, many_pool) = (one_pool?, many_pool?);
+    };
+    let (one_pool, many_pool) = (pool(1)?, pool(threads)?);
     for mode in [Mode::FixedTrilinear, Mode::FixedFootprint16] {
         let model = mode.model(base)?;
         let stages = Stages::new(&model, w, h).map_err(anyhow::Error::msg)?;
@@ -288,6 +287,7 @@ fn bench_scaling(
         let (first_one, mut one) = run(&one_pool)?;
         let (first_many, mut many) = run(&many_pool)?;
         let identical = first_one.frame.bytes() == first_many.frame.bytes()
+            && first_one.color == first_many.color
             && first_one.counters == first_many.counters;
         // One block per pool: idle rayon workers spin for a while after a run, and on a
         // two-core machine a spinning worker of the other pool would slow the next run.
