@@ -84,10 +84,6 @@ impl Quantizer {
         }
     }
 
-    pub fn format(&self) -> &Format {
-        &self.format
-    }
-
     /// `format.requantize(raw, from_frac, overflows)`, bit for bit.
     #[inline(always)]
     pub fn apply(&self, raw: i64, overflows: &mut u64) -> i64 {
