@@ -49,6 +49,9 @@ pub struct Stages {
 
 impl Stages {
     pub fn new(cfg: &ModelConfig, width: u32, height: u32) -> Result<Self, String> {
+        // The units rely on validated widths (e.g. fraction bits ≤ 62 for their roundings).
+        cfg.validate()
+            .map_err(|(key, msg)| format!("model `{}`: key `{key}`: {msg}", cfg.name))?;
         Ok(Stages {
             setup: SetupUnit::new(&cfg.setup, width, height)?,
             interp: InterpUnit::new(&cfg.interp, &cfg.setup)?,
@@ -1019,5 +1022,20 @@ impl<F: Filter> Replay for FloatPipeline<'_, F> {
             color: Some(self.color),
             timing: None,
         }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn stages_refuse_an_invalid_model_instead_of_panicking() {
+        let mut cfg = texsim_models::config::preset("d3d11").unwrap();
+        cfg.lod.lambda.frac_bits = 70;
+        let err = Stages::new(&cfg, 64, 64)
+            .err()
+            .expect("an invalid width is refused");
+        assert!(err.contains("lod.lambda") && err.contains("70"), "{err}");
     }
 }
