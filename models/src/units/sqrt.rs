@@ -1,6 +1,6 @@
-//! Square-root unit: the digit-by-digit (restoring, one result bit per step) integer square root,
-//! exact `floor(√x)`, and an exactly rounded `√(num/den)` built on it (the remainder decides the
-//! rounding, as a hardware square-root/divide unit's final remainder test does).
+//! Square-root unit: exact `floor(√x)` (a seed ROM and Newton steps from above, the last unit
+//! decided by a multiply), and an exactly rounded `√(num/den)` built on it (the remainder
+//! decides the rounding, as a hardware square-root/divide unit's final remainder test does).
 
 use crate::fixed::{Format, Rounding};
 
@@ -84,7 +84,7 @@ pub fn isqrt(x: u128) -> u128 {
     // √x < √((x >> 2k) + 1)·2^k ≤ (floor(√(x >> 2k)) + 1)·2^k, at most 2^64.
     let mut y = (isqrt_u64((x >> (2 * k)) as u64) as u128 + 1) << k;
     y = (y + x / y) >> 1;
-    // y < 2^64 + 1 here, so y² needs the 256-bit compare only at the very top.
+    // y can be just above 2^64, so y² is compared in 256 bits.
     while wide_mul(y, y) > (0, x) {
         y -= 1;
     }
