@@ -86,12 +86,18 @@ impl Cache {
         let set = (line % self.sets) as usize;
         let tag = line / self.sets;
         let base = set * self.ways;
-        for w in 0..self.ways {
-            if self.tags[base + w] == tag {
-                self.counters.hits += 1;
-                self.touch(set, w);
-                return Lookup::Hit((t + self.latency).max(self.ready[base + w]));
-            }
+        // Every way is compared, without an early exit: where a hit lies is data, and a loop that
+        // stops there mispredicts about once a lookup. A tag is in a set at most once.
+        let ways = &self.tags[base..base + self.ways];
+        let mut hit = usize::MAX;
+        for (w, &t) in ways.iter().enumerate() {
+            hit = if t == tag { w } else { hit };
+        }
+        if hit != usize::MAX {
+            let w = hit;
+            self.counters.hits += 1;
+            self.touch(set, w);
+            return Lookup::Hit((t + self.latency).max(self.ready[base + w]));
         }
         self.counters.misses += 1;
         let w = self.victim(set);
