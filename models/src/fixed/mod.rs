@@ -257,7 +257,8 @@ pub fn div_round(num: i128, den: i128, rounding: Rounding) -> i128 {
     let up = match rounding {
         Rounding::Truncate => false,
         Rounding::HalfUp => 2 * r >= den,
-        Rounding::HalfEven => 2 * r > den || (2 * r == den && q & 1 == 1),
+        // `|` and `&`, not `||` and `&&`: the tie test is data and should cost no branch.
+        Rounding::HalfEven => (2 * r > den) | ((2 * r == den) & (q & 1 == 1)),
     };
     q + up as i128
 }

@@ -156,15 +156,12 @@ impl Cordic {
         }
         for (i, &t) in self.table.iter().enumerate() {
             let (dx, dy) = (y >> i, x >> i);
-            if y > 0 {
-                x += dx;
-                y -= dy;
-                z += t;
-            } else {
-                x -= dx;
-                y += dy;
-                z -= t;
-            }
+            // Rotate towards y = 0: d = +1 when y > 0, else −1, as a mask (all ones for −1) so
+            // that the direction, which is data, costs no branch: (v ^ m) − m is v or −v.
+            let m = -((y <= 0) as i64);
+            x += (dx ^ m) - m;
+            y -= (dy ^ m) - m;
+            z += (t ^ m) - m;
         }
         // Wrap into [−½, ½): the angle is modular by definition.
         let full = 1i64 << a;
