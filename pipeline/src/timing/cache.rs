@@ -87,11 +87,12 @@ impl Cache {
         let tag = line / self.sets;
         let base = set * self.ways;
         // Every way is compared, without an early exit: where a hit lies is data, and a loop that
-        // stops there mispredicts about once a lookup. A tag is in a set at most once.
+        // stops there mispredicts about once a lookup. Walking the ways backwards leaves the
+        // first match, as the early exit found.
         let ways = &self.tags[base..base + self.ways];
         let mut hit = usize::MAX;
-        for (w, &t) in ways.iter().enumerate() {
-            hit = if t == tag { w } else { hit };
+        for (w, &stored) in ways.iter().enumerate().rev() {
+            hit = if stored == tag { w } else { hit };
         }
         if hit != usize::MAX {
             let w = hit;
