@@ -507,7 +507,7 @@ impl RoughnessConfig {
 
     /// The one-pass sums in i64, when the formats bound them there: the weights sum below 2^24
     /// after `drop`, so Σw·f² < 2^(24 + 2·bump bits) and Σw·k < 2^(24 + cov bits). The same
-    /// integers as the i128 loop, at a third of its cost.
+    /// integers as the i128 loop, with one-word products and no overflow checks.
     #[inline]
     #[allow(clippy::type_complexity)]
     fn blend_sums_i64(

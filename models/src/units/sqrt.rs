@@ -72,8 +72,8 @@ fn isqrt_u64(x: u64) -> u64 {
 }
 
 /// `floor(√x)` exactly. Below 2^64 the 64-bit path; above, one Newton step in 128 bits from
-/// the 64-bit root of x's top bits (relative error below 2^−31, then below 2^−62 on a root
-/// below 2^64), and a multiply decides the last unit.
+/// the 64-bit root of x's top bits (relative error below 2^−31, then about 2^−63 on a root
+/// below 2^64, i.e. a few units at most), and a multiply loop takes off the last units.
 #[inline]
 pub fn isqrt(x: u128) -> u128 {
     if x <= u64::MAX as u128 {
