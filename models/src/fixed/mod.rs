@@ -10,7 +10,7 @@ use serde::{Deserialize, Serialize};
 mod convert;
 mod quantizer;
 pub use convert::*;
-pub use quantizer::{Quantizer, Rounder};
+pub use quantizer::{Quantizer, Rounder, WideQuantizer};
 
 /// How bits below the output's resolution are dropped.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize, Default)]
@@ -108,6 +108,12 @@ impl Format {
     #[inline]
     pub fn magnitude_bits(&self) -> u32 {
         self.int_bits + self.frac_bits
+    }
+
+    /// Bits that bound any raw value's magnitude: |raw| < 2^abs_bits (|min_raw| is 2^magnitude).
+    #[inline]
+    pub fn abs_bits(&self) -> u32 {
+        self.magnitude_bits() + 1
     }
 
     /// Total storage bits, sign included.

@@ -109,6 +109,101 @@ impl Quantizer {
     }
 }
 
+/// [`Quantizer`] for `i128` inputs (products of two raws, plane sums): the same rounding formula
+/// on 128 bits, for right shifts below 127; other shifts go through [`Format::requantize`].
+/// The results are bit for bit those of `format.requantize(raw, from_frac, ..)`.
+///
+/// The caller gives a bound on its inputs (|raw| < 2^input_bits, from the formats that make
+/// them): when that is at most 63 bits every input takes the i64 path, with no test per value.
+/// The width class is chosen once per model, not per value, so the choice is never a branch the
+/// hardware running the simulator has to predict.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub struct WideQuantizer {
+    format: Format,
+    from_frac: u32,
+    /// A right shift below 127 (else `requantize` does the work).
+    right: bool,
+    shift: u32,
+    mask: i128,
+    odd: i128,
+    thresh: i128,
+    lo: i128,
+    /// hi − lo.
+    span: u128,
+    /// The same requantization on i64, when every input fits one and the shift allows.
+    narrow: Option<Quantizer>,
+}
+
+impl WideQuantizer {
+    /// Requantize inputs at `from_frac` fraction bits with |raw| < 2^input_bits into `format`.
+    pub fn new(from_frac: u32, format: Format, input_bits: u32) -> Self {
+        let shift = from_frac.saturating_sub(format.frac_bits);
+        let right = from_frac >= format.frac_bits && shift < 127;
+        let mask = if right { (1i128 << shift) - 1 } else { 0 };
+        let (odd, thresh) = if !right || shift == 0 {
+            (0, 1)
+        } else {
+            let half = 1i128 << (shift - 1);
+            match format.rounding {
+                Rounding::Truncate => (0, mask),
+                Rounding::HalfUp => (0, half - 1),
+                Rounding::HalfEven => (1, half),
+            }
+        };
+        WideQuantizer {
+            format,
+            from_frac,
+            right,
+            shift,
+            mask,
+            odd,
+            thresh,
+            lo: format.min_raw() as i128,
+            span: (format.max_raw() - format.min_raw()) as u128,
+            narrow: (right && shift < 63 && input_bits <= 63)
+                .then(|| Quantizer::new(from_frac, format)),
+        }
+    }
+
+    pub fn format(&self) -> &Format {
+        &self.format
+    }
+
+    /// `format.requantize(raw, from_frac, overflows)`, bit for bit.
+    #[inline(always)]
+    pub fn apply(&self, raw: i128, overflows: &mut u64) -> i64 {
+        if let Some(narrow) = &self.narrow {
+            debug_assert_eq!(raw, raw as i64 as i128, "input beyond the declared bound");
+            return narrow.apply(raw as i64, overflows);
+        }
+        if self.right {
+            let floor = raw >> self.shift;
+            // Below 64 bits the remainder, the odd bit and the threshold fit a u64.
+            let up = if self.shift < 64 {
+                ((raw as u64 & self.mask as u64) + (floor as u64 & self.odd as u64))
+                    > self.thresh as u64
+            } else {
+                ((raw & self.mask) + (floor & self.odd)) > self.thresh
+            };
+            let q = floor + up as i128;
+            // lo ≤ q ≤ hi as one unsigned comparison.
+            if (q.wrapping_sub(self.lo) as u128) <= self.span {
+                q as i64
+            } else {
+                self.out_of_range(q, overflows)
+            }
+        } else {
+            self.format.requantize(raw, self.from_frac, overflows)
+        }
+    }
+
+    #[cold]
+    #[inline(never)]
+    fn out_of_range(&self, q: i128, overflows: &mut u64) -> i64 {
+        self.format.fit(q, overflows)
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -188,5 +283,81 @@ mod tests {
                 },
             )
             .unwrap();
+    }
+
+    #[test]
+    fn wide_quantizer_is_requantize() {
+        let mut runner = TestRunner::new_with_rng(
+            Config {
+                cases: 6000,
+                ..Config::default()
+            },
+            TestRng::from_seed(RngAlgorithm::ChaCha, &[58; 32]),
+        );
+        runner
+            .run(
+                &(
+                    any::<i128>(),
+                    0u32..128,
+                    1u32..40,
+                    0u32..40,
+                    0usize..3,
+                    any::<bool>(),
+                    any::<bool>(),
+                    0u32..140,
+                ),
+                |(raw, sh, ib, fb, mode, signed, wrap, from)| {
+                    let raw = raw >> sh;
+                    let format = Format::new(ib.min(62 - fb.min(61)), fb.min(61), signed)
+                        .with_rounding(MODES[mode])
+                        .with_overflow(if wrap {
+                            Overflow::Wrap
+                        } else {
+                            Overflow::Saturate
+                        });
+                    let bits = 128 - raw.unsigned_abs().leading_zeros();
+                    // The bound as declared (tight), and a loose one (the 128-bit path).
+                    for q in [
+                        WideQuantizer::new(from, format, bits),
+                        WideQuantizer::new(from, format, 127),
+                    ] {
+                        let (mut a, mut b) = (0, 0);
+                        prop_assert_eq!(q.apply(raw, &mut a), format.requantize(raw, from, &mut b));
+                        prop_assert_eq!(a, b);
+                    }
+                    Ok(())
+                },
+            )
+            .unwrap();
+        // Exact ties and their neighbours at every shift and mode.
+        for rounding in MODES {
+            let format = Format::new(10, 4, true).with_rounding(rounding);
+            for shift in 0..127u32 {
+                let one = 1i128 << shift;
+                for base in [-3i128, -2, -1, 0, 1, 2, 3] {
+                    let Some(b) = base.checked_mul(one) else {
+                        continue;
+                    };
+                    for off in [0, 1, (one >> 1) - 1, one >> 1, (one >> 1) + 1, one - 1] {
+                        let Some(x) = b.checked_add(off.max(0)) else {
+                            continue;
+                        };
+                        let bits = 128 - x.unsigned_abs().leading_zeros();
+                        for q in [
+                            WideQuantizer::new(4 + shift, format, bits),
+                            WideQuantizer::new(4 + shift, format, 127),
+                        ] {
+                            let (mut a, mut b) = (0, 0);
+                            assert_eq!(
+                                q.apply(x, &mut a),
+                                format.requantize(x, 4 + shift, &mut b),
+                                "{rounding:?} shift {shift} x {x}"
+                            );
+                            assert_eq!(a, b);
+                        }
+                    }
+                }
+            }
+        }
     }
 }

@@ -6,7 +6,7 @@
 use super::setup::{Plane, Planes};
 use super::F64_SLACK;
 use crate::config::{DerivativeMode, InterpConfig};
-use crate::fixed::{round_shift, rounding_error_ulps, Format, Rounding};
+use crate::fixed::{round_shift, rounding_error_ulps, Format, Rounding, WideQuantizer};
 use crate::signals::{Saturations, Signal};
 use crate::units::Reciprocal;
 
@@ -35,11 +35,50 @@ pub struct InterpUnit {
     attr_ref: Format,
     attr_grad: Format,
     recip: Reciprocal,
+    /// Left shifts that align a plane's reference value to its gradient products' fraction
+    /// (q plane, attribute planes), when `align_add` is exact for every value there: then a
+    /// plane's sums at the quad's four pixels are the first pixel's plus dx·2^sf and dy·2^sf,
+    /// the same integers as evaluating each pixel. `None`: evaluate each pixel.
+    aligned: Option<(u32, u32)>,
+    /// Requantizations chosen once (bit for bit `Format::requantize`).
+    q_out: WideQuantizer,
+    attr_q_out: WideQuantizer,
+    uv_out: WideQuantizer,
+    deriv_out: WideQuantizer,
 }
 
 impl InterpUnit {
     pub fn new(cfg: &InterpConfig, setup: &crate::config::SetupConfig) -> Result<Self, String> {
+        let sf = setup.screen_xy.frac_bits;
+        let (q_pf, attr_pf) = (setup.q_grad.frac_bits + sf, setup.attr_grad.frac_bits + sf);
+        // `align_add(a, fa, b, fb)` with an i64 `a` takes its exact branch for every value when
+        // fa ≤ fb and fb − fa < 62 (|a| < 2^63 leaves the two bits of headroom it asks for).
+        let exact = |fa: u32, fb: u32| fb.checked_sub(fa).filter(|&s| s < 62);
+        let aligned =
+            exact(setup.vertex_q.frac_bits, q_pf).zip(exact(setup.attr_q.frac_bits, attr_pf));
+        // Bounds on the plane sums: |offset| < 2^offset_bits for any u32 pixel and reference,
+        // then the reference term and two gradient products, each below 2^(largest term).
+        let offset_bits = (33 + sf).max(setup.screen_xy.abs_bits()) + 1;
+        let sum_bits = |reference: &Format, grad: &Format, pf: u32| {
+            let aligned_ref = reference.abs_bits() + pf.saturating_sub(reference.frac_bits);
+            aligned_ref.max(grad.abs_bits() + offset_bits) + 2
+        };
+        let (uv_f, w_f) = (cfg.uv, cfg.w);
         Ok(InterpUnit {
+            aligned,
+            q_out: WideQuantizer::new(q_pf, cfg.q, sum_bits(&setup.vertex_q, &setup.q_grad, q_pf)),
+            attr_q_out: WideQuantizer::new(
+                attr_pf,
+                cfg.attr_q,
+                sum_bits(&setup.attr_q, &setup.attr_grad, attr_pf),
+            ),
+            uv_out: WideQuantizer::new(
+                cfg.attr_q.frac_bits + w_f.frac_bits,
+                uv_f,
+                cfg.attr_q.magnitude_bits() + w_f.magnitude_bits() + 1,
+            ),
+            // A difference of two uv values.
+            deriv_out: WideQuantizer::new(uv_f.frac_bits, cfg.deriv, uv_f.magnitude_bits() + 1),
             cfg: cfg.clone(),
             screen: setup.screen_xy,
             q_ref: setup.vertex_q,
@@ -68,6 +107,74 @@ impl InterpUnit {
         out.requantize(sum, frac, o)
     }
 
+    /// q, u·q and v·q at the quad's four pixels.
+    #[inline]
+    fn plane_values(
+        &self,
+        planes: &Planes<i64>,
+        x: u32,
+        y: u32,
+        sat: &mut Saturations,
+    ) -> [[i64; 4]; 3] {
+        let sf = self.screen.frac_bits;
+        let half = 1i128 << (sf - 1);
+        let offset = |x: u32, ix: u32, r: i64| (((x + ix) as i128) << sf) + half - r as i128;
+        let mut out = [[0i64; 4]; 3];
+        if let Some((q_shift, attr_shift)) = self.aligned {
+            let (ox, oy) = (
+                offset(x, 0, planes.ref_xy[0]),
+                offset(y, 0, planes.ref_xy[1]),
+            );
+            let sums = |p: &Plane<i64>, ref_shift: u32| {
+                let first =
+                    ((p.at_ref as i128) << ref_shift) + p.dx as i128 * ox + p.dy as i128 * oy;
+                let (step_x, step_y) = ((p.dx as i128) << sf, (p.dy as i128) << sf);
+                [
+                    first,
+                    first + step_x,
+                    first + step_y,
+                    first + step_x + step_y,
+                ]
+            };
+            let evals = [
+                (sums(&planes.q, q_shift), &self.q_out, Signal::InterpQ),
+                (
+                    sums(&planes.uq, attr_shift),
+                    &self.attr_q_out,
+                    Signal::InterpAttrQ,
+                ),
+                (
+                    sums(&planes.vq, attr_shift),
+                    &self.attr_q_out,
+                    Signal::InterpAttrQ,
+                ),
+            ];
+            for (o, (sum, quantizer, signal)) in out.iter_mut().zip(evals) {
+                let slot = sat.slot(signal);
+                *o = sum.map(|s| quantizer.apply(s, slot));
+            }
+        } else {
+            let c = &self.cfg;
+            for (k, &(ix, iy)) in QUAD_PIXELS.iter().enumerate() {
+                let ox = offset(x, ix, planes.ref_xy[0]);
+                let oy = offset(y, iy, planes.ref_xy[1]);
+                let (q, a) = (
+                    (&self.q_ref, &self.q_grad),
+                    (&self.attr_ref, &self.attr_grad),
+                );
+                let evals = [
+                    (&planes.q, q, &c.q, Signal::InterpQ),
+                    (&planes.uq, a, &c.attr_q, Signal::InterpAttrQ),
+                    (&planes.vq, a, &c.attr_q, Signal::InterpAttrQ),
+                ];
+                for (o, (p, (ref_f, grad_f), f, signal)) in out.iter_mut().zip(evals) {
+                    o[k] = self.eval(p, ref_f, grad_f, ox, oy, f, sat.slot(signal));
+                }
+            }
+        }
+        out
+    }
+
     /// The fixed-point kernel for the quad whose top-left pixel is (x, y).
     pub fn run_fixed(
         &self,
@@ -77,58 +184,23 @@ impl InterpUnit {
         sat: &mut Saturations,
     ) -> [FragmentUv<i64>; 4] {
         let c = &self.cfg;
-        let sf = self.screen.frac_bits;
-        let half = 1i128 << (sf - 1);
+        let [q, uq, vq] = self.plane_values(planes, x, y, sat);
         let mut u = [0i64; 4];
         let mut v = [0i64; 4];
         let mut w = [0i64; 4];
-        for (k, &(ix, iy)) in QUAD_PIXELS.iter().enumerate() {
-            let ox = (((x + ix) as i128) << sf) + half - planes.ref_xy[0] as i128;
-            let oy = (((y + iy) as i128) << sf) + half - planes.ref_xy[1] as i128;
-            let q = self.eval(
-                &planes.q,
-                &self.q_ref,
-                &self.q_grad,
-                ox,
-                oy,
-                &c.q,
-                sat.slot(Signal::InterpQ),
-            );
-            let uq = self.eval(
-                &planes.uq,
-                &self.attr_ref,
-                &self.attr_grad,
-                ox,
-                oy,
-                &c.attr_q,
-                sat.slot(Signal::InterpAttrQ),
-            );
-            let vq = self.eval(
-                &planes.vq,
-                &self.attr_ref,
-                &self.attr_grad,
-                ox,
-                oy,
-                &c.attr_q,
-                sat.slot(Signal::InterpAttrQ),
-            );
+        for k in 0..4 {
             w[k] = self
                 .recip
-                .recip(q as i128, c.q.frac_bits, &c.w, sat.slot(Signal::InterpW));
-            let pf = c.attr_q.frac_bits + c.w.frac_bits;
-            u[k] =
-                c.uv.requantize(uq as i128 * w[k] as i128, pf, sat.slot(Signal::InterpUv));
-            v[k] =
-                c.uv.requantize(vq as i128 * w[k] as i128, pf, sat.slot(Signal::InterpUv));
+                .recip(q[k] as i128, c.q.frac_bits, &c.w, sat.slot(Signal::InterpW));
+            let slot = sat.slot(Signal::InterpUv);
+            u[k] = self.uv_out.apply(uq[k] as i128 * w[k] as i128, slot);
+            v[k] = self.uv_out.apply(vq[k] as i128 * w[k] as i128, slot);
         }
         let mut out = [FragmentUv::default(); 4];
         match c.derivatives {
             DerivativeMode::Quad => {
-                let uf = c.uv.frac_bits;
-                let mut d = |a: i64, b: i64| {
-                    c.deriv
-                        .requantize(b as i128 - a as i128, uf, sat.slot(Signal::InterpDeriv))
-                };
+                let slot = sat.slot(Signal::InterpDeriv);
+                let mut d = |a: i64, b: i64| self.deriv_out.apply(b as i128 - a as i128, slot);
                 // Row differences for ∂/∂x, column differences for ∂/∂y ("fine" derivatives).
                 let dudx = [d(u[0], u[1]), d(u[2], u[3])];
                 let dvdx = [d(v[0], v[1]), d(v[2], v[3])];
@@ -305,4 +377,74 @@ pub fn float_interp(
         };
     }
     out
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::config::preset;
+    use proptest::prelude::*;
+    use proptest::test_runner::{Config, RngAlgorithm, TestRng, TestRunner};
+
+    /// The quad-step evaluation (first pixel plus steps) gives the same integers, saturation
+    /// counts included, as evaluating each pixel with `align_add`, for planes anywhere in their
+    /// formats' ranges and for several models.
+    #[test]
+    fn stepped_planes_equal_per_pixel_evaluation() {
+        let mut runner = TestRunner::new_with_rng(
+            Config {
+                cases: 3000,
+                ..Config::default()
+            },
+            TestRng::from_seed(RngAlgorithm::ChaCha, &[23; 32]),
+        );
+        for name in ["d3d11", "texram", "vulkan-core"] {
+            let model = preset(name).unwrap();
+            let stepped = InterpUnit::new(&model.interp, &model.setup).unwrap();
+            assert!(
+                stepped.aligned.is_some(),
+                "{name}: the presets align exactly"
+            );
+            let mut per_pixel = stepped.clone();
+            per_pixel.aligned = None;
+            let s = &model.setup;
+            let raw = |f: &Format| f.min_raw()..=f.max_raw();
+            let plane = |r: &Format, g: &Format| {
+                (raw(g), raw(g), raw(r)).prop_map(|(dx, dy, at_ref)| Plane { dx, dy, at_ref })
+            };
+            let strategy = (
+                raw(&s.screen_xy),
+                raw(&s.screen_xy),
+                plane(&s.vertex_q, &s.q_grad),
+                plane(&s.attr_q, &s.attr_grad),
+                plane(&s.attr_q, &s.attr_grad),
+                0u32..4096,
+                0u32..4096,
+                0u32..8,
+            );
+            runner
+                .run(&strategy, |(rx, ry, q, uq, vq, x, y, scale)| {
+                    // Gradients scaled down too, so that not every value saturates.
+                    let small = |p: Plane<i64>| Plane {
+                        dx: p.dx >> (8 * scale),
+                        dy: p.dy >> (8 * scale),
+                        at_ref: p.at_ref >> (4 * scale),
+                    };
+                    let planes = Planes {
+                        ref_xy: [rx, ry],
+                        q: small(q),
+                        uq: small(uq),
+                        vq: small(vq),
+                        rejected: false,
+                    };
+                    let (mut sa, mut sb) = (Saturations::default(), Saturations::default());
+                    let a = stepped.run_fixed(&planes, x, y, &mut sa);
+                    let b = per_pixel.run_fixed(&planes, x, y, &mut sb);
+                    prop_assert_eq!(a, b);
+                    prop_assert_eq!(sa, sb);
+                    Ok(())
+                })
+                .unwrap();
+        }
+    }
 }

@@ -6,7 +6,7 @@
 
 use super::interp::FragmentUv;
 use crate::config::LodConfig;
-use crate::fixed::{grid_of_f64, rounding_error_ulps, Format};
+use crate::fixed::{grid_of_f64, rounding_error_ulps, Format, WideQuantizer};
 use crate::signals::{Saturations, Signal};
 use crate::units::Log2;
 
@@ -27,11 +27,15 @@ pub struct LodOut<T> {
 pub struct LodUnit {
     pub cfg: LodConfig,
     log2: Log2,
-    deriv_in: Format,
     /// Bias, min and max LOD on the lambda format's grid (converted once at load).
     bias_raw: i64,
     min_raw: i64,
     max_raw: i64,
+    /// Requantizations chosen once: derivatives × size into texels, squared lengths, and λ
+    /// from the working resolution of `finish`.
+    texels_out: WideQuantizer,
+    sq_out: WideQuantizer,
+    lambda_out: WideQuantizer,
 }
 
 /// An unclamped λ: a value at `LodUnit::lambda_frac()` fraction bits, or an infinity that a
@@ -54,10 +58,28 @@ pub struct TexDims {
 impl LodUnit {
     pub fn new(cfg: &LodConfig, deriv_in: Format) -> Result<Self, String> {
         let to_grid = |x: f64| grid_of_f64(&cfg.lambda, x).unwrap_or(0) as i64;
+        let log2 = Log2::new(cfg.log2)?;
+        let wide = (log2.out_frac_bits() + 1).max(cfg.lambda.frac_bits);
         Ok(LodUnit {
+            // |derivative| ≤ 2^m times a size ≤ 2^16; a sum of two squares ≤ 2^(2m + 1);
+            // λ after the clamps, within the lambda format's range at the working resolution.
+            texels_out: WideQuantizer::new(
+                deriv_in.frac_bits,
+                cfg.deriv_texels,
+                deriv_in.magnitude_bits() + 17,
+            ),
+            sq_out: WideQuantizer::new(
+                2 * cfg.deriv_texels.frac_bits,
+                cfg.deriv_sq,
+                2 * cfg.deriv_texels.magnitude_bits() + 2,
+            ),
+            lambda_out: WideQuantizer::new(
+                wide,
+                cfg.lambda,
+                cfg.lambda.abs_bits() + (wide - cfg.lambda.frac_bits),
+            ),
             cfg: cfg.clone(),
-            log2: Log2::new(cfg.log2)?,
-            deriv_in,
+            log2,
             bias_raw: to_grid(cfg.bias),
             min_raw: to_grid(cfg.min_lod),
             max_raw: to_grid(cfg.max_lod),
@@ -76,15 +98,9 @@ impl LodUnit {
         tex: TexDims,
         sat: &mut Saturations,
     ) -> [i128; 4] {
-        let c = &self.cfg;
-        let df = self.deriv_in.frac_bits;
-        let mut scale = |d: i64, size: u32| {
-            c.deriv_texels.requantize(
-                d as i128 * size as i128,
-                df,
-                sat.slot(Signal::LodDerivTexels),
-            ) as i128
-        };
+        let slot = sat.slot(Signal::LodDerivTexels);
+        let mut scale =
+            |d: i64, size: u32| self.texels_out.apply(d as i128 * size as i128, slot) as i128;
         [
             scale(f.dudx, tex.width),
             scale(f.dvdx, tex.height),
@@ -97,13 +113,10 @@ impl LodUnit {
     /// format; `None` when it saturated high (then it stands for +∞).
     #[inline]
     pub fn squared(&self, raw: i128, sat: &mut Saturations) -> Option<i64> {
-        let c = &self.cfg;
         let slot = sat.slot(Signal::LodDerivSq);
         let before = *slot;
-        let v = c
-            .deriv_sq
-            .requantize(raw, 2 * c.deriv_texels.frac_bits, slot);
-        (*slot == before || v != c.deriv_sq.max_raw()).then_some(v)
+        let v = self.sq_out.apply(raw, slot);
+        (*slot == before || v != self.cfg.deriv_sq.max_raw()).then_some(v)
     }
 
     /// ½·log2 of a squared length in deriv_sq format, at `lambda_frac()` fraction bits.
@@ -141,9 +154,7 @@ impl LodUnit {
                 ((l << (wide - unit)) + ((self.bias_raw as i128) << (wide - lf))).clamp(lo, hi)
             }
         };
-        let lam = c
-            .lambda
-            .requantize(clamped, wide, sat.slot(Signal::LodLambda));
+        let lam = self.lambda_out.apply(clamped, sat.slot(Signal::LodLambda));
         split(lam, lf, tex.levels)
     }
 

@@ -19,8 +19,14 @@ use crate::fixed::{round_shift, Format};
 pub(crate) fn requantize_exp(out: &Format, raw: i128, from_frac: i64, overflows: &mut u64) -> i64 {
     let to = out.frac_bits as i64;
     if from_frac >= to {
-        let shift = (from_frac - to).min(127) as u32;
-        out.fit(round_shift(raw, shift, out.rounding), overflows)
+        match u32::try_from(from_frac) {
+            // `requantize` has the i64 fast path (the common case: a unit's mantissa).
+            Ok(from) => out.requantize(raw, from, overflows),
+            Err(_) => {
+                let shift = (from_frac - to).min(127) as u32;
+                out.fit(round_shift(raw, shift, out.rounding), overflows)
+            }
+        }
     } else {
         let shift = to - from_frac;
         if raw == 0 {
