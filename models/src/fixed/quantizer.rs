@@ -115,8 +115,10 @@ impl Quantizer {
 ///
 /// The caller gives a bound on its inputs (|raw| < 2^input_bits, from the formats that make
 /// them): when that is at most 63 bits every input takes the i64 path, with no test per value.
-/// The width class is chosen once per model, not per value, so the choice is never a branch the
-/// hardware running the simulator has to predict.
+/// The width class is chosen once per model, not per value, so the choice is not a branch the
+/// machine running the simulator has to predict. A caller whose inputs are bounded wide but
+/// nearly always small (texel-space derivatives) can ask for a test per value instead
+/// ([`WideQuantizer::narrow_when_fits`]).
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub struct WideQuantizer {
     format: Format,
@@ -130,8 +132,17 @@ pub struct WideQuantizer {
     lo: i128,
     /// hi − lo.
     span: u128,
-    /// The same requantization on i64, when every input fits one and the shift allows.
-    narrow: Option<Quantizer>,
+    /// The same requantization on i64, when the shift allows it: for every input (`Narrow`), for
+    /// the inputs that fit (`Tested`), or never (`Wide`).
+    class: Class,
+    narrow: Quantizer,
+}
+
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+enum Class {
+    Narrow,
+    Tested,
+    Wide,
 }
 
 impl WideQuantizer {
@@ -160,9 +171,22 @@ impl WideQuantizer {
             thresh,
             lo: format.min_raw() as i128,
             span: (format.max_raw() - format.min_raw()) as u128,
-            narrow: (right && shift < 63 && input_bits <= 63)
-                .then(|| Quantizer::new(from_frac, format)),
+            class: if right && shift < 63 && input_bits <= 63 {
+                Class::Narrow
+            } else {
+                Class::Wide
+            },
+            narrow: Quantizer::new(from_frac, format),
         }
+    }
+
+    /// Take the i64 path for each input that fits one (a test per value), where the bound alone
+    /// does not allow it.
+    pub fn narrow_when_fits(mut self) -> Self {
+        if self.class == Class::Wide && self.right && self.shift < 63 {
+            self.class = Class::Tested;
+        }
+        self
     }
 
     pub fn format(&self) -> &Format {
@@ -172,9 +196,15 @@ impl WideQuantizer {
     /// `format.requantize(raw, from_frac, overflows)`, bit for bit.
     #[inline(always)]
     pub fn apply(&self, raw: i128, overflows: &mut u64) -> i64 {
-        if let Some(narrow) = &self.narrow {
-            debug_assert_eq!(raw, raw as i64 as i128, "input beyond the declared bound");
-            return narrow.apply(raw as i64, overflows);
+        match self.class {
+            Class::Narrow => {
+                debug_assert_eq!(raw, raw as i64 as i128, "input beyond the declared bound");
+                return self.narrow.apply(raw as i64, overflows);
+            }
+            Class::Tested if raw == raw as i64 as i128 => {
+                return self.narrow.apply(raw as i64, overflows);
+            }
+            _ => {}
         }
         if self.right {
             let floor = raw >> self.shift;
@@ -320,6 +350,7 @@ mod tests {
                     for q in [
                         WideQuantizer::new(from, format, bits),
                         WideQuantizer::new(from, format, 127),
+                        WideQuantizer::new(from, format, 127).narrow_when_fits(),
                     ] {
                         let (mut a, mut b) = (0, 0);
                         prop_assert_eq!(q.apply(raw, &mut a), format.requantize(raw, from, &mut b));
@@ -346,6 +377,7 @@ mod tests {
                         for q in [
                             WideQuantizer::new(4 + shift, format, bits),
                             WideQuantizer::new(4 + shift, format, 127),
+                            WideQuantizer::new(4 + shift, format, 127).narrow_when_fits(),
                         ] {
                             let (mut a, mut b) = (0, 0);
                             assert_eq!(

@@ -63,16 +63,19 @@ impl LodUnit {
         Ok(LodUnit {
             // |derivative| ≤ 2^m times a size ≤ 2^16; a sum of two squares ≤ 2^(2m + 1);
             // λ after the clamps, within the lambda format's range at the working resolution.
+            // Footprints of a few texels are the rule, far inside the first two bounds.
             texels_out: WideQuantizer::new(
                 deriv_in.frac_bits,
                 cfg.deriv_texels,
                 deriv_in.magnitude_bits() + 17,
-            ),
+            )
+            .narrow_when_fits(),
             sq_out: WideQuantizer::new(
                 2 * cfg.deriv_texels.frac_bits,
                 cfg.deriv_sq,
                 2 * cfg.deriv_texels.magnitude_bits() + 2,
-            ),
+            )
+            .narrow_when_fits(),
             lambda_out: WideQuantizer::new(
                 wide,
                 cfg.lambda,

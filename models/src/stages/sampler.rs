@@ -85,6 +85,19 @@ pub struct SamplerUnit {
     lerp_lod: Rounder,
     /// 2·u·size − 2^uf at uf + 1 fraction bits into the texel-coordinate format.
     coord_q: Quantizer,
+    /// The lerps between texels, chosen once from the widths.
+    texel_lerp: TexelLerp,
+}
+
+/// A lerp between two texels a, b (8-bit integers, so their colour-format values A·2^cf have cf
+/// zero low bits) by a weight at t fraction bits: A·2^cf + round((B − A)·w·2^cf / 2^t). When
+/// cf ≥ t nothing is dropped and the lerp is exact; otherwise the cf zero bits take no part in
+/// the rounding and it is a rounding of (B − A)·w by t − cf bits. The same integers as the
+/// general lerp of the shifted texels, with fewer operations.
+#[derive(Clone, Copy, Debug)]
+enum TexelLerp {
+    Exact { left: u32 },
+    Rounded(Rounder),
 }
 
 impl SamplerUnit {
@@ -100,6 +113,13 @@ impl SamplerUnit {
             lerp_coord: Rounder::new(cfg.texel_coord.frac_bits, r),
             lerp_lod: Rounder::new(lod_frac_bits, r),
             coord_q: Quantizer::new(uv_in.frac_bits + 1, cfg.texel_coord),
+            texel_lerp: match cfg.color.frac_bits.checked_sub(cfg.texel_coord.frac_bits) {
+                Some(left) => TexelLerp::Exact { left },
+                None => TexelLerp::Rounded(Rounder::new(
+                    cfg.texel_coord.frac_bits - cfg.color.frac_bits,
+                    r,
+                )),
+            },
         }
     }
 
@@ -165,13 +185,35 @@ impl SamplerUnit {
             level.texel(x1, y1),
         ];
         let cf = self.cfg.color.frac_bits;
-        let r = &self.lerp_coord;
+        // Products of a texel difference (|B − A| ≤ 255) and a weight always fit an i64.
+        // One match per sample; each arm is its own loop.
+        match self.texel_lerp {
+            TexelLerp::Exact { left } => {
+                self.filter(&texels, b, |p, q| (p << cf) + (((q - p) * a) << left))
+            }
+            TexelLerp::Rounded(round) => {
+                self.filter(&texels, b, |p, q| (p << cf) + round.apply((q - p) * a))
+            }
+        }
+    }
+
+    /// The rows' lerps (texel to texel), then the lerp between the rows by `b`, per channel.
+    #[inline(always)]
+    fn filter(
+        &self,
+        texels: &[[u8; 4]; 4],
+        b: i64,
+        row_lerp: impl Fn(i64, i64) -> i64,
+    ) -> [i64; 4] {
         let mut out = [0i64; 4];
-        for ch in 0..4 {
-            let t = texels.map(|t| (t[ch] as i64) << cf);
-            let top = self.lerp(t[0], t[1], a, r);
-            let bot = self.lerp(t[2], t[3], a, r);
-            out[ch] = self.lerp(top, bot, b, r);
+        for (ch, o) in out.iter_mut().enumerate() {
+            let t = texels.map(|t| t[ch] as i64);
+            *o = self.lerp(
+                row_lerp(t[0], t[1]),
+                row_lerp(t[2], t[3]),
+                b,
+                &self.lerp_coord,
+            );
         }
         out
     }
