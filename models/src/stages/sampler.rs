@@ -353,6 +353,44 @@ mod tests {
         SamplerUnit::new(&cfg.sampler, cfg.interp.uv, lod_bits)
     }
 
+    /// The sampler's texel lerps (exact or rounded by the weight's bits beyond the colour's)
+    /// give the integers of the general lerp tree on the texels at the colour format, a + the
+    /// rounded w·(b − a), at every width pair and rounding mode.
+    #[test]
+    fn texel_lerps_equal_the_general_lerp_tree() {
+        let tex = noise_texture(16, 8, 5);
+        let level = &tex.levels[0];
+        let wrap = Wrap::default();
+        runner(11, 3000)
+            .run(
+                &(1u32..=20, 0u32..=20, 0usize..3, any::<i32>(), any::<i32>()),
+                |(cf, colf, r, u, v)| {
+                    let s = sampler_with(cf, colf, 8, r);
+                    let (u, v) = (u as i64 >> 8, v as i64 >> 8);
+                    let mut sat = Saturations::default();
+                    let got =
+                        s.bilinear(level, 0, wrap, u, v, &mut sat, &mut SampleWork::default());
+                    let (i0, a) = s.coord(u, level.width, &mut sat);
+                    let (j0, b) = s.coord(v, level.height, &mut sat);
+                    let (x, y) = (
+                        [i0, i0 + 1].map(|i| wrap.u.apply(i, level.width)),
+                        [j0, j0 + 1].map(|j| wrap.v.apply(j, level.height)),
+                    );
+                    let color = s.cfg.color;
+                    let lerp = |p: i64, q: i64, w: i64| {
+                        p + round_shift(((q - p) * w) as i128, cf, color.rounding) as i64
+                    };
+                    for ch in 0..4 {
+                        let t = |i: usize, j: usize| (level.texel(x[i], y[j])[ch] as i64) << colf;
+                        let want = lerp(lerp(t(0, 0), t(1, 0), a), lerp(t(0, 1), t(1, 1), a), b);
+                        prop_assert_eq!(got[ch], want, "channel {}", ch);
+                    }
+                    Ok(())
+                },
+            )
+            .unwrap();
+    }
+
     #[test]
     fn constant_texture_gives_exactly_the_constant() {
         // Hard case 9, over random widths, rounding modes, coordinates and LODs.
