@@ -21,7 +21,7 @@ use texsim_models::fixed::{grid_of_f64, rounding_error_ulps, Format};
 use texsim_models::stages::aniso::AnisoOut;
 use texsim_models::stages::interp::{FragmentUv, QUAD_PIXELS};
 use texsim_models::stages::lod::{LodOut, TexDims};
-use texsim_models::stages::output::{output_fixed, output_float};
+use texsim_models::stages::output::output_float;
 use texsim_models::stages::probe::float_probes;
 use texsim_models::stages::sampler::{float_sample, SampleWork, Wrap};
 use texsim_models::stages::setup::Planes;
@@ -730,16 +730,11 @@ impl<'a> Comparer<'a> {
 
             // Output.
             let counters = &mut self.report.fixed_counters;
-            let o_fx = output_fixed(
-                &s.output,
-                &s.sampler.cfg.color,
-                &c_fx,
-                &mut counters.saturations,
-            );
+            let o_fx = s.output.run_fixed(&c_fx, &mut counters.saturations);
             counters.output.fragments += 1;
             let o_fl = output_float(&c_fl);
             let out_fmt = Format::new(8, 0, false);
-            let out_bound = rounding_error_ulps(s.output.rounding);
+            let out_bound = rounding_error_ulps(s.output.cfg.rounding);
             let mut mismatch = false;
             let mut max_color_diff: f64 = 0.0;
             let mut max_level_diff = 0u8;

@@ -7,13 +7,13 @@
 //! the chain does not contain costs nothing per fragment. The per-fragment path allocates
 //! nothing.
 
-use texsim_models::config::{FilterKind, ModelConfig, OutputConfig, TimingConfig};
+use texsim_models::config::{FilterKind, ModelConfig, TimingConfig};
 use texsim_models::signals::Saturations;
 use texsim_models::stages::aniso::{AnisoOut, AnisoUnit};
 use texsim_models::stages::ewa::ewa_sample;
 use texsim_models::stages::interp::{FragmentUv, InterpUnit, QUAD_PIXELS};
 use texsim_models::stages::lod::{LodOut, LodUnit, TexDims};
-use texsim_models::stages::output::{output_fixed, output_float};
+use texsim_models::stages::output::{output_float, OutputUnit};
 use texsim_models::stages::probe::{float_probes, ProbeUnit};
 use texsim_models::stages::sampler::{float_sample, SamplerUnit, Work, Wrap};
 use texsim_models::stages::setup::{Planes, SetupUnit};
@@ -42,7 +42,7 @@ pub struct Stages {
     pub sampler: SamplerUnit,
     pub aniso: AnisoUnit,
     pub probe: ProbeUnit,
-    pub output: OutputConfig,
+    pub output: OutputUnit,
     pub filter: texsim_models::config::FilterConfig,
     pub effects: EffectStages,
 }
@@ -59,7 +59,7 @@ impl Stages {
             sampler: SamplerUnit::new(&cfg.sampler, cfg.interp.uv, cfg.lod.lambda.frac_bits),
             aniso: AnisoUnit::new(cfg)?,
             probe: ProbeUnit::new(cfg),
-            output: cfg.output.clone(),
+            output: OutputUnit::new(&cfg.output, &cfg.sampler.color),
             filter: cfg.filter.clone(),
             effects: EffectStages::new(cfg)?,
         })
@@ -510,7 +510,7 @@ fn fixed_quad<F: Filter, T: Timer>(
         let color = F::fixed(s, tex, mat.wrap, f, dims, c, timer);
         timer.end_fragment();
         c.sampler.fragments += 1;
-        let rgba = output_fixed(&s.output, &s.sampler.cfg.color, &color, &mut c.saturations);
+        let rgba = s.output.run_fixed(&color, &mut c.saturations);
         c.output.fragments += 1;
         write((x, y, rgba, None));
     }

@@ -123,8 +123,7 @@ impl Quantizer {
 pub struct WideQuantizer {
     format: Format,
     from_frac: u32,
-    /// A right shift below 127 (else `requantize` does the work).
-    right: bool,
+    path: Path,
     shift: u32,
     mask: i128,
     odd: i128,
@@ -132,17 +131,23 @@ pub struct WideQuantizer {
     lo: i128,
     /// hi − lo.
     span: u128,
-    /// The same requantization on i64, when the shift allows it: for every input (`Narrow`), for
-    /// the inputs that fit (`Tested`), or never (`Wide`).
-    class: Class,
+    /// The same requantization on i64 (the `Narrow` and `Tested` paths).
     narrow: Quantizer,
 }
 
+/// How a [`WideQuantizer`] works, chosen at construction (one `match` per value).
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
-enum Class {
+enum Path {
+    /// Every input fits an i64 and the shift is below 63.
     Narrow,
+    /// As `Narrow` for each input that fits an i64, else `Low`.
     Tested,
-    Wide,
+    /// A right shift below 64: the remainder, odd bit and threshold fit a u64.
+    Low,
+    /// A right shift from 64 to 126.
+    High,
+    /// A left shift, or a shift beyond 126: [`Format::requantize`].
+    General,
 }
 
 impl WideQuantizer {
@@ -150,6 +155,12 @@ impl WideQuantizer {
     pub fn new(from_frac: u32, format: Format, input_bits: u32) -> Self {
         let shift = from_frac.saturating_sub(format.frac_bits);
         let right = from_frac >= format.frac_bits && shift < 127;
+        let path = match (right, shift) {
+            (false, _) => Path::General,
+            (true, 0..=62) if input_bits <= 63 => Path::Narrow,
+            (true, 0..=63) => Path::Low,
+            (true, _) => Path::High,
+        };
         let mask = if right { (1i128 << shift) - 1 } else { 0 };
         let (odd, thresh) = if !right || shift == 0 {
             (0, 1)
@@ -164,18 +175,13 @@ impl WideQuantizer {
         WideQuantizer {
             format,
             from_frac,
-            right,
+            path,
             shift,
             mask,
             odd,
             thresh,
             lo: format.min_raw() as i128,
             span: (format.max_raw() - format.min_raw()) as u128,
-            class: if right && shift < 63 && input_bits <= 63 {
-                Class::Narrow
-            } else {
-                Class::Wide
-            },
             narrow: Quantizer::new(from_frac, format),
         }
     }
@@ -183,8 +189,8 @@ impl WideQuantizer {
     /// Take the i64 path for each input that fits one (a test per value), where the bound alone
     /// does not allow it.
     pub fn narrow_when_fits(mut self) -> Self {
-        if self.class == Class::Wide && self.right && self.shift < 63 {
-            self.class = Class::Tested;
+        if self.path == Path::Low && self.shift < 63 {
+            self.path = Path::Tested;
         }
         self
     }
@@ -196,34 +202,30 @@ impl WideQuantizer {
     /// `format.requantize(raw, from_frac, overflows)`, bit for bit.
     #[inline(always)]
     pub fn apply(&self, raw: i128, overflows: &mut u64) -> i64 {
-        match self.class {
-            Class::Narrow => {
+        let q = match self.path {
+            Path::Narrow => {
                 debug_assert_eq!(raw, raw as i64 as i128, "input beyond the declared bound");
                 return self.narrow.apply(raw as i64, overflows);
             }
-            Class::Tested if raw == raw as i64 as i128 => {
+            Path::Tested if raw == raw as i64 as i128 => {
                 return self.narrow.apply(raw as i64, overflows);
             }
-            _ => {}
-        }
-        if self.right {
-            let floor = raw >> self.shift;
-            // Below 64 bits the remainder, the odd bit and the threshold fit a u64.
-            let up = if self.shift < 64 {
-                ((raw as u64 & self.mask as u64) + (floor as u64 & self.odd as u64))
-                    > self.thresh as u64
-            } else {
-                ((raw & self.mask) + (floor & self.odd)) > self.thresh
-            };
-            let q = floor + up as i128;
-            // lo ≤ q ≤ hi as one unsigned comparison.
-            if (q.wrapping_sub(self.lo) as u128) <= self.span {
-                q as i64
-            } else {
-                self.out_of_range(q, overflows)
+            Path::Tested | Path::Low => {
+                let floor = raw >> self.shift;
+                let rem = raw as u64 & self.mask as u64;
+                floor + ((rem + (floor as u64 & self.odd as u64)) > self.thresh as u64) as i128
             }
+            Path::High => {
+                let floor = raw >> self.shift;
+                floor + (((raw & self.mask) + (floor & self.odd)) > self.thresh) as i128
+            }
+            Path::General => return self.format.requantize(raw, self.from_frac, overflows),
+        };
+        // lo ≤ q ≤ hi as one unsigned comparison.
+        if (q.wrapping_sub(self.lo) as u128) <= self.span {
+            q as i64
         } else {
-            self.format.requantize(raw, self.from_frac, overflows)
+            self.out_of_range(q, overflows)
         }
     }
 

@@ -87,12 +87,29 @@ impl Reciprocal {
     fn recip_mantissa(&self, mag: u128, in_frac: u32) -> (u128, i64) {
         let w = self.cfg.work_frac_bits;
         let k = self.cfg.lut_bits;
-        let p = leading_one(mag);
-        // m ∈ [2^w, 2^(w+1)): the mantissa in [1, 2) at w fraction bits (low bits truncated).
-        let m = if p >= w {
-            mag >> (p - w)
-        } else {
-            mag << (w - p)
+        // m ∈ [2^w, 2^(w+1)): the mantissa in [1, 2) at w fraction bits (low bits truncated),
+        // on 64 bits for inputs that fit them (every i64 operand: the common case).
+        let (p, m) = match u64::try_from(mag) {
+            Ok(mag) => {
+                let p = 63 - mag.leading_zeros();
+                let m = if p >= w {
+                    mag >> (p - w)
+                } else {
+                    mag << (w - p)
+                };
+                (p, m as u128)
+            }
+            Err(_) => {
+                let p = leading_one(mag);
+                (
+                    p,
+                    if p >= w {
+                        mag >> (p - w)
+                    } else {
+                        mag << (w - p)
+                    },
+                )
+            }
         };
         let idx = ((m >> (w - k)) - (1 << k)) as usize;
         let mut y = self.lut[idx] as u128;
