@@ -109,34 +109,44 @@ fn wide_mul(a: u128, b: u128) -> (u128, u128) {
 
 /// √(num/den) rounded to an integer with `rounding`, exactly (den > 0). Results at or above
 /// 2^63 are returned as `u64::MAX as u128 + 1` (the caller's format saturates them).
+///
+/// With q, r = num div den, num mod den and s = floor(√q) (= floor(√(num/den))), the value is
+/// at or above s + ½ when 4q + 4r/den ≥ (2s + 1)², i.e. 4e + 4r/den ≥ 1 for e = q − s² − s:
+/// always when e > 0, never when e < 0 (4r/den < 4), and when e = 0 exactly when 4r ≥ den,
+/// with the tie at 4r = den. The division's remainder decides it; no second division and no
+/// multiply in 256 bits.
 pub fn sqrt_ratio(num: u128, den: u128, rounding: Rounding) -> u128 {
     debug_assert!(den > 0);
     let den = den.max(1);
     // floor(√floor(y)) = floor(√y) for real y ≥ 0: the floor of the quotient loses nothing.
-    let q = if (num | den) <= u64::MAX as u128 {
-        ((num as u64) / (den as u64)) as u128
-    } else {
-        num / den
-    };
+    let (q, r) = div_rem(num, den);
     let s = isqrt(q);
     if s >= 1u128 << 63 {
         return 1u128 << 64;
     }
-    match rounding {
-        Rounding::Truncate => s,
-        Rounding::HalfUp | Rounding::HalfEven => {
-            // √(num/den) vs s + ½: compare 4·num with (2s + 1)²·den in 256 bits.
-            let t = 2 * s + 1; // < 2^64
-            let (rh, rl) = wide_mul(t * t, den);
-            let (lh, ll) = (num >> 126, num << 2);
-            let ord = (lh, ll).cmp(&(rh, rl));
-            let up = match ord {
-                std::cmp::Ordering::Greater => true,
-                std::cmp::Ordering::Less => false,
-                std::cmp::Ordering::Equal => rounding == Rounding::HalfUp || s & 1 == 1,
-            };
-            s + up as u128
-        }
+    if rounding == Rounding::Truncate {
+        return s;
+    }
+    // s² ≤ q < (s + 1)², so e lies in [−s, s] (|e| < 2^63).
+    let e = (q - s * s) as i128 - s as i128;
+    // 4r ≥ den and 4r = den without forming 4r (den may exceed 2^126).
+    let quarter = den >> 2;
+    let at_least_quarter = r > quarter || (r == quarter && den & 3 == 0);
+    let tie = e == 0 && r == quarter && den & 3 == 0;
+    let up = e > 0 || (e == 0 && at_least_quarter);
+    // A tie goes up under half-up and to the even neighbour under half-even.
+    let up = up && !(tie && rounding == Rounding::HalfEven && s & 1 == 0);
+    s + up as u128
+}
+
+/// floor(a / b) and a mod b, on 64 bits when both fit (b > 0).
+#[inline]
+fn div_rem(a: u128, b: u128) -> (u128, u128) {
+    if (a | b) <= u64::MAX as u128 {
+        let (a, b) = (a as u64, b as u64);
+        ((a / b) as u128, (a % b) as u128)
+    } else {
+        (a / b, a % b)
     }
 }
 
@@ -249,6 +259,74 @@ mod tests {
                 Ok(())
             })
             .unwrap();
+    }
+
+    /// √(num/den) to nearest by comparing 4·num with (2s + 1)²·den in 256 bits: the
+    /// definition the remainder test must match.
+    fn sqrt_ratio_by_product(num: u128, den: u128, rounding: Rounding) -> u128 {
+        let s = isqrt(num / den);
+        if s >= 1u128 << 63 {
+            return 1u128 << 64;
+        }
+        let t = 2 * s + 1;
+        let ord = (num >> 126, num << 2).cmp(&wide_mul(t * t, den));
+        let up = match ord {
+            std::cmp::Ordering::Greater => true,
+            std::cmp::Ordering::Less => false,
+            std::cmp::Ordering::Equal => rounding == Rounding::HalfUp || s & 1 == 1,
+        };
+        s + up as u128
+    }
+
+    /// The remainder test of the nearest roundings gives the integers of the 256-bit
+    /// comparison, ties included, over the whole input range.
+    #[test]
+    fn sqrt_ratio_nearest_equals_the_product_comparison() {
+        let modes = [Rounding::HalfUp, Rounding::HalfEven];
+        let check = |n: u128, d: u128| {
+            for r in modes {
+                assert_eq!(
+                    sqrt_ratio(n, d, r),
+                    sqrt_ratio_by_product(n, d, r),
+                    "{r:?} num {n} den {d}"
+                );
+            }
+        };
+        runner(33, 4000)
+            .run(
+                &(any::<u128>(), 0u32..128, any::<u128>(), 0u32..128),
+                |(n, a, d, b)| {
+                    let (n, d) = (n >> a, (d >> b).max(1));
+                    check(n, d);
+                    Ok(())
+                },
+            )
+            .unwrap();
+        // Exact ties √(num/den) = s + ½ (num = (2s + 1)²·k, den = 4k) and their neighbours.
+        runner(34, 4000)
+            .run(&(0u64..1 << 40, 1u64..1 << 40), |(s, k)| {
+                let (t, k) = (2 * s as u128 + 1, k as u128);
+                for n in [t * t * k - 1, t * t * k, t * t * k + 1] {
+                    check(n, 4 * k);
+                }
+                check(t * t, 4);
+                Ok(())
+            })
+            .unwrap();
+        for (n, d) in [
+            (0, 1),
+            (1, 4),
+            (9, 4),
+            (25, 4),
+            (1 << 125, 1),
+            ((1 << 126) - 1, 3),
+            (u128::MAX, 1 << 127),
+            (u128::MAX, u128::MAX),
+            (u128::MAX - 1, (1 << 127) + 1),
+            (1 << 127, (1 << 127) + 4),
+        ] {
+            check(n, d);
+        }
     }
 
     #[test]
