@@ -91,6 +91,17 @@ pub fn isqrt(x: u128) -> u128 {
     y
 }
 
+/// A lower bound of √x from its top bits: (S, k) with S = floor(√(x >> 2k))·2^k ≤ √x and
+/// √x − S < 2^(k+1); k = 0 (S exact) below 2^64. One 64-bit root, no 128-bit division.
+#[inline]
+pub(crate) fn isqrt_lower_bound(x: u128) -> (u128, u32) {
+    if x <= u64::MAX as u128 {
+        return (isqrt_u64(x as u64) as u128, 0);
+    }
+    let k = (128 - x.leading_zeros() - 63) / 2;
+    ((isqrt_u64((x >> (2 * k)) as u64) as u128) << k, k)
+}
+
 /// a·b as a 256-bit (hi, lo) pair.
 #[inline]
 fn wide_mul(a: u128, b: u128) -> (u128, u128) {

@@ -3,9 +3,9 @@
 //! unit's ratio mode), so a unit vector's components are each within one rounding of the exact
 //! v/|v| and no reciprocal square root is approximated.
 
-use crate::fixed::Format;
+use crate::fixed::{Format, Rounding};
 use crate::stages::roughness::scaled_ratio;
-use crate::units::sqrt::sqrt_ratio;
+use crate::units::sqrt::{isqrt_lower_bound, sqrt_ratio};
 
 pub type IVec3 = [i64; 3];
 
@@ -43,10 +43,17 @@ pub fn normalize(v: [i128; 3], out: &Format, overflows: &mut u64) -> Option<IVec
         return None;
     }
     let shift = 2 * out.frac_bits as i64;
-    Some(w.map(|x| {
-        let (n, d) = scaled_ratio((x * x) as u128, len2, shift);
-        let m = out.fit(sqrt_ratio(n, d, out.rounding) as i128, overflows);
-        if x < 0 {
+    let magnitude = match OneRoot::new(len2, out.frac_bits) {
+        // One root of |v|² for the whole vector, then a 64-bit quotient per component.
+        Some(unit) => unit.component(w, out.rounding),
+        None => w.map(|x| {
+            let (n, d) = scaled_ratio((x * x) as u128, len2, shift);
+            sqrt_ratio(n, d, out.rounding)
+        }),
+    };
+    Some(std::array::from_fn(|i| {
+        let m = out.fit(magnitude[i] as i128, overflows);
+        if w[i] < 0 {
             -m
         } else {
             m
@@ -54,9 +61,146 @@ pub fn normalize(v: [i128; 3], out: &Format, overflows: &mut u64) -> Option<IVec
     }))
 }
 
+/// The components' magnitudes |w_i|·2^f/√L (L = |w|²) from one square root of L: with a lower
+/// bound S ≤ √L, √L − S < 2^(k+1) (from L's top bits), floor(R/S) for R = |w_i|·2^f is at or
+/// above the wanted floor(R/√L) and, when S ≥ 2^(f+k+1), at most two above it (the excess is
+/// below 2^f·(√L − S)/S + 1); multiplies take it off and decide the rounding (s²·L ≤ R² and
+/// 4R² against (2s + 1)²·L): the same integers as [`sqrt_ratio`] on (w_i²·2^(2f), L). Applies
+/// when every product fits a u128 (R² < 2^124). (A tie, R/√L = s + ½, cannot occur for a
+/// 3-vector: it needs 4^(f+1) − (2s+1)² ≡ 7 mod 8 to be a sum of two squares.)
+struct OneRoot {
+    len2: u128,
+    root: u64,
+    frac: u32,
+}
+
+impl OneRoot {
+    fn new(len2: u128, frac: u32) -> Option<Self> {
+        // |w_i| ≤ √L, so R² = w_i²·2^(2f) ≤ L·2^(2f) < 2^124 bounds every product below.
+        if 128 - len2.leading_zeros() + 2 * frac > 124 {
+            return None;
+        }
+        let (root, k) = isqrt_lower_bound(len2);
+        (frac + k < 62 && root >= 1u128 << (frac + k + 1)).then(|| OneRoot {
+            len2,
+            root: root as u64,
+            frac,
+        })
+    }
+
+    fn component(&self, w: [i128; 3], rounding: Rounding) -> [u128; 3] {
+        w.map(|x| {
+            // R < √L·2^f < 2^62.
+            let r = (x.unsigned_abs() as u64) << self.frac;
+            let r2 = r as u128 * r as u128;
+            let mut s = (r / self.root) as u128;
+            // s ≤ 2^(f+1) + 2, s² < 2^126 / L·L: the products fit (see `new`).
+            while s * s * self.len2 > r2 {
+                s -= 1;
+            }
+            if rounding == Rounding::Truncate {
+                return s;
+            }
+            // Round up when 4R² ≥ (2s + 1)²·L (a product beyond a u128 is beyond 4R²).
+            let t = 2 * s + 1;
+            let (up, tie) = match (t * t).checked_mul(self.len2) {
+                Some(rhs) => (4 * r2 >= rhs, 4 * r2 == rhs),
+                None => (false, false),
+            };
+            let up = up && !(tie && rounding == Rounding::HalfEven && s & 1 == 0);
+            s + up as u128
+        })
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
+    use proptest::prelude::*;
+    use proptest::test_runner::{Config, RngAlgorithm, TestRng, TestRunner};
+
+    /// The per-component definition: sqrt_ratio of (w_i²·2^(2f), |w|²) for each component.
+    fn normalize_per_component(v: [i128; 3], out: &Format, overflows: &mut u64) -> Option<IVec3> {
+        let big = v.iter().map(|x| x.unsigned_abs()).max().unwrap_or(0);
+        if big == 0 {
+            return None;
+        }
+        let bits = 128 - big.leading_zeros();
+        let w = v.map(|x| x >> bits.saturating_sub(61u32.saturating_sub(out.frac_bits).max(8)));
+        let len2: u128 = w.iter().map(|&x| (x * x) as u128).sum();
+        if len2 == 0 {
+            return None;
+        }
+        Some(w.map(|x| {
+            let (n, d) = scaled_ratio((x * x) as u128, len2, 2 * out.frac_bits as i64);
+            let m = out.fit(sqrt_ratio(n, d, out.rounding) as i128, overflows);
+            if x < 0 {
+                -m
+            } else {
+                m
+            }
+        }))
+    }
+
+    /// One root per vector gives the per-component integers and overflow counts, for vectors
+    /// of every size (the one-root path and its fallback), every rounding and output width.
+    #[test]
+    fn one_root_equals_the_per_component_roots() {
+        let mut runner = TestRunner::new_with_rng(
+            Config {
+                cases: 6000,
+                ..Config::default()
+            },
+            TestRng::from_seed(RngAlgorithm::ChaCha, &[41; 32]),
+        );
+        let modes = [Rounding::Truncate, Rounding::HalfUp, Rounding::HalfEven];
+        runner
+            .run(
+                &(
+                    any::<[i128; 3]>(),
+                    [0u32..128, 0u32..128, 0u32..128],
+                    0u32..40,
+                    0usize..3,
+                ),
+                |(v, sh, frac, mode)| {
+                    let v = [v[0] >> sh[0], v[1] >> sh[1], v[2] >> sh[2]];
+                    let out = Format::new(1, frac, true).with_rounding(modes[mode]);
+                    let (mut a, mut b) = (0, 0);
+                    prop_assert_eq!(
+                        normalize(v, &out, &mut a),
+                        normalize_per_component(v, &out, &mut b)
+                    );
+                    prop_assert_eq!(a, b);
+                    Ok(())
+                },
+            )
+            .unwrap();
+        // Axis-aligned and diagonal vectors: exact results and ties of the rounding.
+        for frac in [0, 1, 8, 20, 30] {
+            for mode in modes {
+                let out = Format::new(1, frac, true).with_rounding(mode);
+                for v in [
+                    [1i128, 0, 0],
+                    [3, 4, 0],
+                    [1, 1, 0],
+                    [1, 1, 1],
+                    [-5, 12, 0],
+                    [2, 1, 2],
+                ] {
+                    for scale in [0, 20, 40, 60, 90] {
+                        let v = v.map(|x| x << scale);
+                        let (mut a, mut b) = (0, 0);
+                        assert_eq!(
+                            normalize(v, &out, &mut a),
+                            normalize_per_component(v, &out, &mut b),
+                            "{v:?} frac {frac} {mode:?}"
+                        );
+                        assert_eq!(a, b);
+                    }
+                }
+            }
+        }
+    }
 
     #[test]
     fn normalize_is_within_one_rounding() {
