@@ -61,13 +61,13 @@ impl LodUnit {
         let log2 = Log2::new(cfg.log2)?;
         let wide = (log2.out_frac_bits() + 1).max(cfg.lambda.frac_bits);
         Ok(LodUnit {
-            // |derivative| ≤ 2^m times a size ≤ 2^16; a sum of two squares ≤ 2^(2m + 1);
+            // |derivative| ≤ 2^m times a u32 size; a sum of two squares ≤ 2^(2m + 1);
             // λ after the clamps, within the lambda format's range at the working resolution.
             // Footprints of a few texels are the rule, far inside the first two bounds.
             texels_out: WideQuantizer::new(
                 deriv_in.frac_bits,
                 cfg.deriv_texels,
-                deriv_in.magnitude_bits() + 17,
+                deriv_in.magnitude_bits() + 33,
             )
             .narrow_when_fits(),
             sq_out: WideQuantizer::new(
