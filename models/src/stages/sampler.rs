@@ -134,10 +134,17 @@ impl SamplerUnit {
         if self.narrow {
             a + rounder.apply((b - a) * w)
         } else {
-            let r = self.cfg.color.rounding;
-            (a as i128 + round_shift((b as i128 - a as i128) * w as i128, rounder.shift(), r))
-                as i64
+            self.lerp_wide(a, b, w, rounder.shift())
         }
+    }
+
+    /// The lerp at colour widths whose products need an i128 (out of line, so that its 128-bit
+    /// shift set-up is not hoisted into the common path).
+    #[cold]
+    #[inline(never)]
+    fn lerp_wide(&self, a: i64, b: i64, w: i64, shift: u32) -> i64 {
+        let r = self.cfg.color.rounding;
+        (a as i128 + round_shift((b as i128 - a as i128) * w as i128, shift, r)) as i64
     }
 
     /// Texel coordinate s = u·size − ½ at the texel_coord format.
