@@ -75,8 +75,9 @@ impl Cache {
         }
     }
 
-    /// Look `line` up at tick `t`.
-    #[inline]
+    /// Look `line` up at tick `t`. The hit path is inlined into the fetch; a miss (a few per
+    /// cent of the lookups) goes out of line.
+    #[inline(always)]
     pub fn lookup(&mut self, line: u64, t: u64) -> Lookup {
         self.counters.accesses += 1;
         if self.ideal {
@@ -100,6 +101,14 @@ impl Cache {
             self.touch(set, w);
             return Lookup::Hit((t + self.latency).max(self.ready[base + w]));
         }
+        self.miss(set, tag)
+    }
+
+    /// Allocate a way for `tag` in `set`: the tags are updated now, the data arrives at `fill`.
+    #[cold]
+    #[inline(never)]
+    fn miss(&mut self, set: usize, tag: u64) -> Lookup {
+        let base = set * self.ways;
         self.counters.misses += 1;
         let w = self.victim(set);
         if self.tags[base + w] != INVALID {
