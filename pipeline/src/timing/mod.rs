@@ -282,7 +282,9 @@ impl CycleModel {
         start
     }
 
-    #[inline]
+    /// The line that holds texel (x, y) of `level` of the current map (the definition the
+    /// per-sample de-duplication in `bilinear` is tested against).
+    #[cfg(test)]
     fn line_of(&self, level: u32, x: u32, y: u32) -> u64 {
         let layout = &self.layouts[self.texture];
         let (base, bx_count) = layout.levels[level as usize];
@@ -374,21 +376,36 @@ impl Work for CycleModel {
         self.work.probe();
     }
 
-    /// The four texels of a bilinear sample become one access per distinct line.
+    /// The four texels of a bilinear sample become one access per distinct line, in texel
+    /// order (x0, y0), (x1, y0), (x0, y1), (x1, y1). A line is one block of texels and blocks map
+    /// to lines one to one, so two texels share a line exactly when they share a block column
+    /// and a block row: the distinct lines follow from comparing the two columns and the two
+    /// rows, with no search.
     #[inline]
     fn bilinear(&mut self, level: u32, x: [u32; 2], y: [u32; 2]) {
         self.work.bilinear(level, x, y);
         self.bilinears += 1;
-        let mut seen = [u64::MAX; 4];
-        let mut n = 0;
-        for &yy in &y {
-            for &xx in &x {
-                let line = self.line_of(level, xx, yy);
-                if !seen[..n].contains(&line) {
-                    seen[n] = line;
-                    n += 1;
-                    self.lines.push(line);
-                }
+        let layout = &self.layouts[self.texture];
+        let (base, bx_count) = layout.levels[level as usize];
+        let bx = x.map(|x| (x >> layout.shift_x) as u64);
+        let by = y.map(|y| (y >> layout.shift_y) as u64);
+        let morton_order = self.cfg.layout.morton;
+        let line = |bx: u64, by: u64| {
+            base + if morton_order {
+                morton(bx, by)
+            } else {
+                by * bx_count + bx
+            }
+        };
+        let (new_column, new_row) = (bx[1] != bx[0], by[1] != by[0]);
+        self.lines.push(line(bx[0], by[0]));
+        if new_column {
+            self.lines.push(line(bx[1], by[0]));
+        }
+        if new_row {
+            self.lines.push(line(bx[0], by[1]));
+            if new_column {
+                self.lines.push(line(bx[1], by[1]));
             }
         }
     }

@@ -238,3 +238,48 @@ fn a_deeper_fragment_fifo_hides_memory_latency() {
         "beyond the latency, depth buys nothing: {results:?}"
     );
 }
+
+/// A bilinear sample's lines are its texels' distinct lines in texel order, for every layout,
+/// block shape, level size and wrap-around pair (x1 < x0), as a search over the four would find.
+#[test]
+fn a_bilinear_sample_reads_each_distinct_line_once_in_texel_order() {
+    let sizes = [(64u32, 64u32), (37, 5), (1, 1), (3, 200)];
+    for morton in [false, true] {
+        for block_texels in [1, 2, 4, 8] {
+            let mut cfg = base();
+            cfg.layout = LayoutConfig {
+                block_texels,
+                morton,
+            };
+            let textures: Vec<Texture> = sizes
+                .iter()
+                .map(|&(w, h)| Texture::from_rgba8(w, h, vec![[0; 4]; (w * h) as usize]).unwrap())
+                .collect();
+            let mut m = CycleModel::new(&cfg, &textures);
+            for (t, tex) in textures.iter().enumerate() {
+                for (level, l) in tex.levels.iter().enumerate() {
+                    let level = level as u32;
+                    let (w, h) = (l.width, l.height);
+                    for x0 in 0..w.min(12) {
+                        for y0 in 0..h.min(12) {
+                            // The right and lower neighbours, wrapping at the edge.
+                            let (x, y) = ([x0, (x0 + 1) % w], [y0, (y0 + 1) % h]);
+                            m.begin_fragment(t);
+                            m.bilinear(level, x, y);
+                            let mut want = Vec::new();
+                            for &yy in &y {
+                                for &xx in &x {
+                                    let line = m.line_of(level, xx, yy);
+                                    if !want.contains(&line) {
+                                        want.push(line);
+                                    }
+                                }
+                            }
+                            assert_eq!(m.lines, want, "map {t} level {level} at ({x0}, {y0})");
+                        }
+                    }
+                }
+            }
+        }
+    }
+}
