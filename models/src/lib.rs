@@ -7,3 +7,6 @@ pub mod signals;
 pub mod stages;
 pub mod texture;
 pub mod units;
+
+#[cfg(test)]
+mod test_support;

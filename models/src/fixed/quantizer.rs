@@ -241,7 +241,6 @@ mod tests {
     use super::*;
     use crate::fixed::{round_shift_i64 as reference, Overflow};
     use proptest::prelude::*;
-    use proptest::test_runner::{Config, RngAlgorithm, TestRng, TestRunner};
 
     const MODES: [Rounding; 3] = [Rounding::Truncate, Rounding::HalfUp, Rounding::HalfEven];
 
@@ -276,13 +275,7 @@ mod tests {
 
     #[test]
     fn quantizer_is_requantize() {
-        let mut runner = TestRunner::new_with_rng(
-            Config {
-                cases: 4000,
-                ..Config::default()
-            },
-            TestRng::from_seed(RngAlgorithm::ChaCha, &[57; 32]),
-        );
+        let mut runner = crate::test_support::seeded_runner(57, 4000);
         runner
             .run(
                 &(
@@ -319,13 +312,7 @@ mod tests {
 
     #[test]
     fn wide_quantizer_is_requantize() {
-        let mut runner = TestRunner::new_with_rng(
-            Config {
-                cases: 6000,
-                ..Config::default()
-            },
-            TestRng::from_seed(RngAlgorithm::ChaCha, &[58; 32]),
-        );
+        let mut runner = crate::test_support::seeded_runner(58, 6000);
         runner
             .run(
                 &(

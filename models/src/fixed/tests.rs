@@ -1,6 +1,6 @@
 use super::*;
 use proptest::prelude::*;
-use proptest::test_runner::{Config, RngAlgorithm, TestRng, TestRunner};
+use proptest::test_runner::TestRunner;
 
 /// The nearest integers below and above raw / 2^k, and the distances to each, all as exact
 /// rationals with denominator 2^k (numerators only).
@@ -34,15 +34,7 @@ fn expected(raw: i128, k: u32, mode: Rounding) -> i128 {
 }
 
 fn runner(seed: u8) -> TestRunner {
-    let seed_bytes = [seed; 32];
-    eprintln!("proptest seed: [{seed}; 32]");
-    TestRunner::new_with_rng(
-        Config {
-            cases: 4000,
-            ..Config::default()
-        },
-        TestRng::from_seed(RngAlgorithm::ChaCha, &seed_bytes),
-    )
+    crate::test_support::seeded_runner(seed, 4000)
 }
 
 #[test]

@@ -395,18 +395,8 @@ impl FrameUnit {
 mod tests {
     use super::*;
     use proptest::prelude::*;
-    use proptest::test_runner::{Config, RngAlgorithm, TestRng, TestRunner};
 
-    fn runner(seed: u8, cases: u32) -> TestRunner {
-        eprintln!("proptest seed: [{seed}; 32]");
-        TestRunner::new_with_rng(
-            Config {
-                cases,
-                ..Config::default()
-            },
-            TestRng::from_seed(RngAlgorithm::ChaCha, &[seed; 32]),
-        )
-    }
+    use crate::test_support::seeded_runner as runner;
 
     fn check_orthonormal(f: &Frame) {
         for v in [f.e1, f.e2, f.n] {

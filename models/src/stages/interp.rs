@@ -384,20 +384,13 @@ mod tests {
     use super::*;
     use crate::config::preset;
     use proptest::prelude::*;
-    use proptest::test_runner::{Config, RngAlgorithm, TestRng, TestRunner};
 
     /// The quad-step evaluation (first pixel plus steps) gives the same integers, saturation
     /// counts included, as evaluating each pixel with `align_add`, for planes anywhere in their
     /// formats' ranges and for several models.
     #[test]
     fn stepped_planes_equal_per_pixel_evaluation() {
-        let mut runner = TestRunner::new_with_rng(
-            Config {
-                cases: 3000,
-                ..Config::default()
-            },
-            TestRng::from_seed(RngAlgorithm::ChaCha, &[23; 32]),
-        );
+        let mut runner = crate::test_support::seeded_runner(23, 3000);
         for name in ["d3d11", "texram", "vulkan-core"] {
             let model = preset(name).unwrap();
             let stepped = InterpUnit::new(&model.interp, &model.setup).unwrap();

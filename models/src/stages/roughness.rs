@@ -717,18 +717,8 @@ mod tests {
     use super::*;
     use crate::fixed::Rounding;
     use proptest::prelude::*;
-    use proptest::test_runner::{Config, RngAlgorithm, TestRng, TestRunner};
 
-    fn runner(seed: u8, cases: u32) -> TestRunner {
-        eprintln!("proptest seed: [{seed}; 32]");
-        TestRunner::new_with_rng(
-            Config {
-                cases,
-                ..Config::default()
-            },
-            TestRng::from_seed(RngAlgorithm::ChaCha, &[seed; 32]),
-        )
-    }
+    use crate::test_support::seeded_runner as runner;
 
     fn cov(k11: f64, k12: f64, k22: f64) -> Cov<f64> {
         Cov { k11, k12, k22 }

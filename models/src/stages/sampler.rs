@@ -329,18 +329,8 @@ mod tests {
     use crate::fixed::grid_of_f64;
     use crate::texture::noise_texture;
     use proptest::prelude::*;
-    use proptest::test_runner::{Config, RngAlgorithm, TestRng, TestRunner};
 
-    fn runner(seed: u8, cases: u32) -> TestRunner {
-        eprintln!("proptest seed: [{seed}; 32]");
-        TestRunner::new_with_rng(
-            Config {
-                cases,
-                ..Config::default()
-            },
-            TestRng::from_seed(RngAlgorithm::ChaCha, &[seed; 32]),
-        )
-    }
+    use crate::test_support::seeded_runner as runner;
 
     /// Random widths in the valid range, any rounding.
     fn sampler_with(

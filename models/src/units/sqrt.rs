@@ -191,18 +191,8 @@ pub fn sqrt_fixed(raw: i128, in_frac: u32, out: &Format, overflows: &mut u64) ->
 mod tests {
     use super::*;
     use proptest::prelude::*;
-    use proptest::test_runner::{Config, RngAlgorithm, TestRng, TestRunner};
 
-    fn runner(seed: u8, cases: u32) -> TestRunner {
-        eprintln!("proptest seed: [{seed}; 32]");
-        TestRunner::new_with_rng(
-            Config {
-                cases,
-                ..Config::default()
-            },
-            TestRng::from_seed(RngAlgorithm::ChaCha, &[seed; 32]),
-        )
-    }
+    use crate::test_support::seeded_runner as runner;
 
     #[test]
     fn isqrt_small_and_edges() {

@@ -117,7 +117,6 @@ impl OneRoot {
 mod tests {
     use super::*;
     use proptest::prelude::*;
-    use proptest::test_runner::{Config, RngAlgorithm, TestRng, TestRunner};
 
     /// The per-component definition: sqrt_ratio of (w_i²·2^(2f), |w|²) for each component.
     fn normalize_per_component(v: [i128; 3], out: &Format, overflows: &mut u64) -> Option<IVec3> {
@@ -146,13 +145,7 @@ mod tests {
     /// of every size (the one-root path and its fallback), every rounding and output width.
     #[test]
     fn one_root_equals_the_per_component_roots() {
-        let mut runner = TestRunner::new_with_rng(
-            Config {
-                cases: 6000,
-                ..Config::default()
-            },
-            TestRng::from_seed(RngAlgorithm::ChaCha, &[41; 32]),
-        );
+        let mut runner = crate::test_support::seeded_runner(41, 6000);
         let modes = [Rounding::Truncate, Rounding::HalfUp, Rounding::HalfEven];
         runner
             .run(

@@ -5,7 +5,6 @@ use super::*;
 use crate::config::preset;
 use crate::fixed::grid_of_f64;
 use proptest::prelude::*;
-use proptest::test_runner::{Config, RngAlgorithm, TestRng, TestRunner};
 
 /// A 1024² texture with 11 levels: derivatives in level-0 texels stay readable.
 const TEX: TexDims = TexDims {
@@ -248,14 +247,7 @@ fn case_20_edge_on_plane_1000_to_1_and_beyond() {
 /// the boundary, and λ within the local bound when N agrees. Seeded.
 #[test]
 fn sweep_fixed_agrees_with_float() {
-    eprintln!("proptest seed: [7; 32]");
-    let mut runner = TestRunner::new_with_rng(
-        Config {
-            cases: 3000,
-            ..Config::default()
-        },
-        TestRng::from_seed(RngAlgorithm::ChaCha, &[7; 32]),
-    );
+    let mut runner = crate::test_support::seeded_runner(7, 3000);
     let units: Vec<Vec<(AnisoUnit, Format)>> = [FilterKind::Footprint, FilterKind::Ext]
         .iter()
         .map(|&k| {
