@@ -261,6 +261,17 @@ fn run_result(
 /// Fewest replays per pool in the thread-scaling measurement (unless `seconds` is 0).
 const SCALING_MIN_RUNS: u32 = 8;
 
+/// How many turns the cells of one trace take at the budget (one for a smoke run of 0 s).
+const ROUNDS: u32 = 3;
+
+fn rounds_for(seconds: f64) -> u32 {
+    if seconds > 0.0 {
+        ROUNDS
+    } else {
+        1
+    }
+}
+
 /// The functional modes of one trace with 1 and with `threads` workers, best of each.
 fn bench_scaling(
     path: &Path,
@@ -289,18 +300,23 @@ fn bench_scaling(
         let identical = first_one.frame.bytes() == first_many.frame.bytes()
             && first_one.color == first_many.color
             && first_one.counters == first_many.counters;
-        // One block per pool: idle rayon workers spin for a while after a run, and on a
-        // two-core machine a spinning worker of the other pool would slow the next run.
-        // At least SCALING_MIN_RUNS runs each: a best of two or three runs of a large trace is
-        // at the mercy of the machine's other load.
-        for (pool, best) in [(&one_pool, &mut one), (&many_pool, &mut many)] {
-            let start = Instant::now();
-            let mut runs = 1;
-            while start.elapsed().as_secs_f64() < seconds
-                || (seconds > 0.0 && runs < SCALING_MIN_RUNS)
-            {
-                *best = (*best).min(run(pool)?.1);
-                runs += 1;
+        // Blocks per pool: idle rayon workers spin for a while after a run, and on a two-core
+        // machine a spinning worker of the other pool would slow the next run. The pools take
+        // turns in ROUNDS blocks each (a burst of other load then hits both), with at least
+        // SCALING_MIN_RUNS runs per pool in all: a best of two or three runs of a large trace
+        // is at the mercy of the machine's other load.
+        let rounds = rounds_for(seconds);
+        let min_runs = SCALING_MIN_RUNS.div_ceil(rounds);
+        for _ in 0..rounds {
+            for (pool, best) in [(&one_pool, &mut one), (&many_pool, &mut many)] {
+                let start = Instant::now();
+                let mut runs = 0;
+                while start.elapsed().as_secs_f64() < seconds / rounds as f64
+                    || (seconds > 0.0 && runs < min_runs)
+                {
+                    *best = (*best).min(run(pool)?.1);
+                    runs += 1;
+                }
             }
         }
         rows.push(ScalingRow {
@@ -377,6 +393,7 @@ fn bench_trace(
     let name = trace_name(path);
     let (w, h) = (job.header.width, job.header.height);
     let first = rows.len();
+    let mut cells = Vec::new();
     for &mode in Mode::ALL {
         if !mode.applies(shaded) {
             continue;
@@ -390,17 +407,38 @@ fn bench_trace(
         let stages = Stages::new(&model, w, h)
             .map_err(anyhow::Error::msg)
             .with_context(|| format!("building model `{}`", model.name))?;
-        let (fragments, best, runs) =
-            best_of(seconds, || run_once(job, &stages, &model, mode.pipeline()))
-                .with_context(|| format!("{name}, {}", mode.label()))?;
-        rows.push(BenchRow {
-            trace: name.clone(),
-            mode,
-            fragments,
-            best,
-            runs,
-            time_vs_fixed_trilinear: None,
-        });
+        cells.push((mode, job, model, stages));
+    }
+    // The cells take turns, ROUNDS times a share of the budget each, so that a burst of other
+    // load on the machine lowers several cells a little instead of one a lot.
+    let rounds = rounds_for(seconds);
+    for round in 0..rounds {
+        for (i, (mode, job, model, stages)) in cells.iter().enumerate() {
+            let (fragments, best, runs) = best_of(seconds / rounds as f64, || {
+                run_once(job, stages, model, mode.pipeline())
+            })
+            .with_context(|| format!("{name}, {}", mode.label()))?;
+            if round == 0 {
+                rows.push(BenchRow {
+                    trace: name.clone(),
+                    mode: *mode,
+                    fragments,
+                    best,
+                    runs,
+                    time_vs_fixed_trilinear: None,
+                });
+            } else {
+                let row = &mut rows[first + i];
+                anyhow::ensure!(
+                    row.fragments == fragments,
+                    "{name}, {}: {} fragments in one round, {fragments} in another",
+                    mode.label(),
+                    row.fragments
+                );
+                row.best = row.best.min(best);
+                row.runs += runs;
+            }
+        }
     }
     if let Some(base_t) = rows[first..]
         .iter()
@@ -487,9 +525,10 @@ fn time_of(report: &BenchReport, trace: &str, mode: Mode) -> Option<f64> {
 pub fn render(report: &BenchReport) -> String {
     let mut s = String::new();
     s.push_str(&format!(
-        "model `{}`, best of ≥ {} s per cell, {} thread{}\n\n",
+        "model `{}`, best of ≥ {} s per cell in {} turns, {} thread{}\n\n",
         report.model,
         report.seconds,
+        rounds_for(report.seconds),
         report.threads,
         if report.threads == 1 { "" } else { "s" }
     ));
