@@ -18,27 +18,30 @@ pub struct Rounder {
     thresh: i64,
 }
 
+/// The (odd, thresh) pair of the rounding formula for a right shift by `shift` (< 127) bits.
+fn round_constants(shift: u32, rounding: Rounding) -> (i128, i128) {
+    if shift == 0 {
+        // rem is 0: never round up (thresh 1 also covers odd = 0 or 1).
+        return (0, 1);
+    }
+    let half = 1i128 << (shift - 1);
+    match rounding {
+        Rounding::Truncate => (0, (1i128 << shift) - 1),
+        Rounding::HalfUp => (0, half - 1),
+        Rounding::HalfEven => (1, half),
+    }
+}
+
 impl Rounder {
     /// A right shift by `shift` (< 63) bits with `rounding`.
     pub fn new(shift: u32, rounding: Rounding) -> Self {
         assert!(shift < 63, "Rounder shift {shift} is beyond an i64");
-        let mask = (1i64 << shift) - 1;
-        let (odd, thresh) = if shift == 0 {
-            // rem is 0: never round up (thresh 1 also covers odd = 0 or 1).
-            (0, 1)
-        } else {
-            let half = 1i64 << (shift - 1);
-            match rounding {
-                Rounding::Truncate => (0, mask),
-                Rounding::HalfUp => (0, half - 1),
-                Rounding::HalfEven => (1, half),
-            }
-        };
+        let (odd, thresh) = round_constants(shift, rounding);
         Rounder {
             shift,
-            mask,
-            odd,
-            thresh,
+            mask: (1i64 << shift) - 1,
+            odd: odd as i64,
+            thresh: thresh as i64,
         }
     }
 
@@ -162,15 +165,10 @@ impl WideQuantizer {
             (true, _) => Path::High,
         };
         let mask = if right { (1i128 << shift) - 1 } else { 0 };
-        let (odd, thresh) = if !right || shift == 0 {
-            (0, 1)
+        let (odd, thresh) = if right {
+            round_constants(shift, format.rounding)
         } else {
-            let half = 1i128 << (shift - 1);
-            match format.rounding {
-                Rounding::Truncate => (0, mask),
-                Rounding::HalfUp => (0, half - 1),
-                Rounding::HalfEven => (1, half),
-            }
+            (0, 1)
         };
         WideQuantizer {
             format,
