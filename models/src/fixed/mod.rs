@@ -258,6 +258,11 @@ pub fn round_shift_i64(raw: i64, shift: u32, rounding: Rounding) -> i64 {
 #[inline]
 pub fn div_round(num: i128, den: i128, rounding: Rounding) -> i128 {
     debug_assert!(den > 0);
+    // Most quotients of the effect stages have 64-bit operands: one hardware division for
+    // them instead of the 128-bit library routine (the same integers).
+    if let (Ok(n), Ok(d)) = (i64::try_from(num), i64::try_from(den)) {
+        return div_round_i64(n, d, rounding) as i128;
+    }
     let q = num.div_euclid(den);
     let r = num.rem_euclid(den);
     let up = match rounding {
@@ -267,6 +272,20 @@ pub fn div_round(num: i128, den: i128, rounding: Rounding) -> i128 {
         Rounding::HalfEven => (2 * r > den) | ((2 * r == den) & (q & 1 == 1)),
     };
     q + up as i128
+}
+
+/// [`div_round`] on 64 bits; the half tests compare r with den − r, so nothing can overflow.
+#[inline]
+fn div_round_i64(num: i64, den: i64, rounding: Rounding) -> i64 {
+    let q = num.div_euclid(den);
+    let r = num.rem_euclid(den);
+    let rest = den - r;
+    let up = match rounding {
+        Rounding::Truncate => false,
+        Rounding::HalfUp => r >= rest,
+        Rounding::HalfEven => (r > rest) | ((r == rest) & (q & 1 == 1)),
+    };
+    q + up as i64
 }
 
 /// Position of the most significant set bit of a positive value (0 for 1).

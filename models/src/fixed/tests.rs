@@ -154,39 +154,62 @@ fn from_f32_handles_non_finite_inputs() {
 #[test]
 fn div_round_matches_exact_rationals() {
     let mut r = runner(5);
-    r.run(&(any::<i64>(), 1i64..1000, 0usize..3), |(num, den, m)| {
-        let mode = [Rounding::Truncate, Rounding::HalfUp, Rounding::HalfEven][m];
-        let got = div_round(num as i128, den as i128, mode);
-        // Compare with the shift-based rounding when den is a power of two, and with the
-        // nearest-integer definition otherwise.
-        let lo = (num as i128).div_euclid(den as i128);
-        let (d_lo, d_hi) = (
-            num as i128 - lo * den as i128,
-            (lo + 1) * den as i128 - num as i128,
-        );
-        let want = match mode {
-            Rounding::Truncate => lo,
-            Rounding::HalfUp => {
-                if d_hi <= d_lo {
-                    lo + 1
-                } else {
-                    lo
+    // Numerators and denominators on both sides of the 64-bit fast path: small ones, ones
+    // near i64's limits (where 2·r would overflow an i64) and 128-bit ones.
+    let num = prop_oneof![
+        any::<i64>().prop_map(|x| x as i128),
+        (i64::MAX - 4..=i64::MAX).prop_map(|x| x as i128),
+        (i64::MIN..i64::MIN + 4).prop_map(|x| x as i128),
+        any::<i64>().prop_map(|x| (x as i128) << 40),
+    ];
+    let den = prop_oneof![
+        1i128..1000,
+        (i64::MAX / 2 - 2..=i64::MAX / 2 + 2).prop_map(|x| x as i128),
+        (i64::MAX - 4..=i64::MAX).prop_map(|x| x as i128),
+        (1i128 << 62..1i128 << 90),
+    ];
+    r.run(
+        &(num, den, 0usize..3, any::<bool>()),
+        |(num, den, m, tie)| {
+            let mode = [Rounding::Truncate, Rounding::HalfUp, Rounding::HalfEven][m];
+            // Half the cases moved onto (or next to, for an odd den) a tie.
+            let num = if tie {
+                num.div_euclid(den) * den + den / 2
+            } else {
+                num
+            };
+            let got = div_round(num, den, mode);
+            // Compare with the shift-based rounding when den is a power of two, and with the
+            // nearest-integer definition otherwise.
+            let lo = (num as i128).div_euclid(den as i128);
+            let (d_lo, d_hi) = (
+                num as i128 - lo * den as i128,
+                (lo + 1) * den as i128 - num as i128,
+            );
+            let want = match mode {
+                Rounding::Truncate => lo,
+                Rounding::HalfUp => {
+                    if d_hi <= d_lo {
+                        lo + 1
+                    } else {
+                        lo
+                    }
                 }
-            }
-            Rounding::HalfEven => {
-                if d_hi < d_lo || (d_hi == d_lo && lo.rem_euclid(2) == 1) {
-                    lo + 1
-                } else {
-                    lo
+                Rounding::HalfEven => {
+                    if d_hi < d_lo || (d_hi == d_lo && lo.rem_euclid(2) == 1) {
+                        lo + 1
+                    } else {
+                        lo
+                    }
                 }
+            };
+            prop_assert_eq!(got, want);
+            if (den as u128).is_power_of_two() {
+                prop_assert_eq!(got, round_shift(num, den.trailing_zeros(), mode));
             }
-        };
-        prop_assert_eq!(got, want);
-        if (den as u64).is_power_of_two() {
-            prop_assert_eq!(got, round_shift(num as i128, den.trailing_zeros(), mode));
-        }
-        Ok(())
-    })
+            Ok(())
+        },
+    )
     .unwrap();
 }
 

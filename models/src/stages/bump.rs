@@ -18,11 +18,11 @@
 use serde::{Deserialize, Serialize};
 
 use super::aniso::AnisoOut;
-use super::fetch::{clamp_selection, footprint_texels_f64, Levels};
+use super::fetch::{clamp_selection, footprint_texels_f64, footprint_total_weight, Levels};
 use super::probe::ProbeUnit;
 use super::roughness::{
-    blend_f64, build_pyramid, lambda_max_f64, reduce_f64, Cov, PyramidLevel, RoughTexel,
-    RoughnessConfig,
+    blend_f64, blend_weight_drop, build_pyramid, lambda_max_f64, reduce_f64, BlendSums, Cov,
+    PyramidLevel, RoughTexel, RoughnessConfig,
 };
 use super::sampler::{Work, Wrap};
 use crate::config::FilterKind;
@@ -152,13 +152,33 @@ impl BumpMap {
         work: &mut impl Work,
         scratch: &mut Vec<(u64, RoughTexel<i64>)>,
     ) -> RoughTexel<i64> {
-        scratch.clear();
         let sel = clamp_selection(sel, self.level_count());
-        probe.footprint_texels(self, wrap, u, v, &sel, sat, work, |l, x, y, w| {
-            let level = &self.fixed[l as usize];
-            scratch.push((w, level.texels[(y * level.width + x) as usize]));
-        });
-        let mut t = self.cfg.blend_fixed(scratch, sat.slot(Signal::BumpBlend));
+        let mut t = if self.cfg.blend_sums_fit_i64() {
+            // The blend's sums gathered during the walk (the weights' total, hence their
+            // shift, is known before it).
+            let total = footprint_total_weight(probe, sel.probes);
+            let drop = blend_weight_drop(total as u128).min(63);
+            let mut sums = BlendSums::default();
+            probe.footprint_texels(self, wrap, u, v, &sel, sat, work, |st| {
+                let level = &self.fixed[st.level as usize];
+                st.for_each_texel(|x, y, w| {
+                    sums.add(
+                        (w >> drop) as i64,
+                        &level.texels[(y * level.width + x) as usize],
+                    )
+                });
+            });
+            self.cfg.blend_from_sums(&sums, sat.slot(Signal::BumpBlend))
+        } else {
+            scratch.clear();
+            probe.footprint_texels(self, wrap, u, v, &sel, sat, work, |st| {
+                let level = &self.fixed[st.level as usize];
+                st.for_each_texel(|x, y, w| {
+                    scratch.push((w, level.texels[(y * level.width + x) as usize]))
+                });
+            });
+            self.cfg.blend_fixed(scratch, sat.slot(Signal::BumpBlend))
+        };
         if self.mode == RoughnessMode::Off {
             // A plain filtered bump map: the mean only, no roughness from the spread either.
             t.k = Cov::default();
@@ -331,5 +351,93 @@ mod tests {
         assert_eq!(RoughnessMode::Off.texel_bytes(&cfg), 4);
         // 2 × 16 bump bits + 3 × 19 factor bits = 89 bits.
         assert_eq!(RoughnessMode::Aniso.texel_bytes(&cfg), 12);
+    }
+
+    /// The fetch gathers the blend's sums while it walks (when they fit an i64): the same
+    /// texel and saturation count as the blend of the footprint's collected texels.
+    #[test]
+    fn fetch_equals_the_blend_of_the_footprint_texels() {
+        use crate::config::preset;
+        use crate::fixed::Format;
+        use crate::stages::lod::LodOut;
+        use crate::stages::sampler::SampleWork;
+        use proptest::prelude::*;
+        // The default widths (64-bit sums), and 30-bit bump vectors (the collected texels).
+        for (seed, bump, fits) in [
+            (61, None, true),
+            (62, Some(Format::new(2, 28, true)), false),
+        ] {
+            let mut runner = crate::test_support::seeded_runner(seed, 300);
+            let mut model = preset("d3d11").unwrap();
+            model.filter.kind = FilterKind::Footprint;
+            model.filter.max_probes = 16;
+            let probe = ProbeUnit::new(&model);
+            let mut cfg = RoughnessConfig::default();
+            if let Some(b) = bump {
+                cfg.bump = b;
+            }
+            assert_eq!(cfg.blend_sums_fit_i64(), fits);
+            let (w, h) = (32, 16);
+            let map = BumpMap::new(w, h, &field(w, h), RoughnessMode::Aniso, &cfg).unwrap();
+            let lf = probe.sampler.lod_frac_bits();
+            let uv = 2i64 << model.interp.uv.frac_bits;
+            let step = 1i64 << model.filter.probe_step.frac_bits.saturating_sub(3);
+            let cases = (
+                -uv / 2..uv,
+                -uv / 2..uv,
+                0u32..6,
+                0i64..(1 << lf),
+                1u32..=16,
+                -step..step,
+                -step..step,
+            );
+            runner
+                .run(&cases, |(u, v, level, frac, probes, h0, h1)| {
+                    let sel = AnisoOut {
+                        lod: LodOut {
+                            lambda: 0,
+                            level,
+                            frac,
+                        },
+                        probes,
+                        half_step: [h0, h1],
+                    };
+                    let wrap = Wrap::default();
+                    let mut sat = Saturations::default();
+                    let mut scratch = Vec::new();
+                    let got = map.fetch_fixed(
+                        &probe,
+                        wrap,
+                        u,
+                        v,
+                        &sel,
+                        &mut sat,
+                        &mut SampleWork::default(),
+                        &mut scratch,
+                    );
+                    let mut items = Vec::new();
+                    probe.footprint_texels(
+                        &map,
+                        wrap,
+                        u,
+                        v,
+                        &clamp_selection(&sel, map.level_count()),
+                        &mut Saturations::default(),
+                        &mut SampleWork::default(),
+                        |st| {
+                            let l = &map.fixed[st.level as usize];
+                            st.for_each_texel(|x, y, w| {
+                                items.push((w, l.texels[(y * l.width + x) as usize]))
+                            })
+                        },
+                    );
+                    let mut blend_sat = 0;
+                    let want = cfg.blend_fixed(&items, &mut blend_sat);
+                    prop_assert_eq!(got, want);
+                    prop_assert_eq!(*sat.slot(Signal::BumpBlend), blend_sat);
+                    Ok(())
+                })
+                .unwrap();
+        }
     }
 }

@@ -169,11 +169,33 @@ impl EnvMap {
     ) -> [i64; 3] {
         let sel = clamp_selection(sel, self.level_count());
         let mut acc = [0i128; 3];
-        let total = probe.footprint_texels(self, ENV_WRAP, u, v, &sel, sat, work, |l, x, y, w| {
-            let level = &self.fixed[l as usize];
-            let t = level.texels[(y * level.width + x) as usize];
-            for ch in 0..3 {
-                acc[ch] += w as i128 * t[ch] as i128;
+        // Σ w·t = Σ_samples wl·Σ_texels (wx·wy)·t: the inner sums stay below
+        // 2^(2·coord_frac)·2^abs_bits(texel), on 64 bits when that fits.
+        let (tf, _) = probe.weight_frac_bits();
+        let narrow = 2 * tf + self.texel.abs_bits() <= 63;
+        let total = probe.footprint_texels(self, ENV_WRAP, u, v, &sel, sat, work, |st| {
+            let level = &self.fixed[st.level as usize];
+            if narrow {
+                let mut inner = [0i64; 3];
+                for (jy, &y) in st.y.iter().enumerate() {
+                    for (ix, &x) in st.x.iter().enumerate() {
+                        let w = (st.wx[ix] * st.wy[jy]) as i64;
+                        let t = level.texels[(y * level.width + x) as usize];
+                        for ch in 0..3 {
+                            inner[ch] += w * t[ch];
+                        }
+                    }
+                }
+                for ch in 0..3 {
+                    acc[ch] += st.wl as i128 * inner[ch] as i128;
+                }
+            } else {
+                st.for_each_texel(|x, y, w| {
+                    let t = level.texels[(y * level.width + x) as usize];
+                    for ch in 0..3 {
+                        acc[ch] += w as i128 * t[ch] as i128;
+                    }
+                });
             }
         });
         acc.map(|s| {
@@ -698,6 +720,98 @@ mod tests {
                     assert!(cfg.interp.deriv.to_f64(x.dudx).abs() < 0.05, "{x:?}");
                 }
             }
+        }
+    }
+
+    /// The fetch sums each bilinear sample's four texels before it applies the level weight
+    /// (on 64 bits when the formats allow): the same integers as Σ w·t over every texel.
+    #[test]
+    fn fetch_equals_the_per_texel_weighted_sum() {
+        use crate::stages::lod::LodOut;
+        use crate::stages::sampler::SampleWork;
+        use proptest::prelude::*;
+        // d3d11 (64-bit inner sums), and 40-bit texels with 12-bit texel coordinates (128-bit).
+        for (wide_texels, narrow) in [(false, true), (true, false)] {
+            // A fresh runner per case: a runner counts its passed cases across runs.
+            let mut runner = crate::test_support::seeded_runner(23 + wide_texels as u8, 400);
+            let mut cfg = preset("d3d11").unwrap();
+            cfg.filter.kind = FilterKind::Footprint;
+            cfg.filter.max_probes = 16;
+            if wide_texels {
+                cfg.effects.env_texel = Format::new(20, 20, false);
+                cfg.sampler.texel_coord.frac_bits = 12;
+            }
+            let probe = ProbeUnit::new(&cfg);
+            let texel = cfg.effects.env_texel;
+            assert_eq!(
+                2 * probe.weight_frac_bits().0 + texel.abs_bits() <= 63,
+                narrow
+            );
+            let mut x = 12345u32;
+            let rgb: Vec<[f32; 3]> = (0..32 * 16)
+                .map(|_| {
+                    [0, 1, 2].map(|_| {
+                        x = x.wrapping_mul(1664525).wrapping_add(1013904223);
+                        (x >> 8) as f32 / (1u32 << 24) as f32 * 900.0
+                    })
+                })
+                .collect();
+            let map = EnvMap::new(32, 16, &rgb, &texel).unwrap();
+            let lf = probe.sampler.lod_frac_bits();
+            // Coordinates around the map (beyond it on both sides), half steps up to 1/8 of it.
+            let uv = 2i64 << cfg.interp.uv.frac_bits;
+            let step = 1i64 << cfg.filter.probe_step.frac_bits.saturating_sub(3);
+            let cases = (
+                -uv / 2..uv,
+                -uv / 2..uv,
+                0u32..7,
+                0i64..(1 << lf),
+                1u32..=16,
+                -step..step,
+                -step..step,
+            );
+            runner
+                .run(&cases, |(u, v, level, frac, probes, h0, h1)| {
+                    let sel = AnisoOut {
+                        lod: LodOut {
+                            lambda: 0,
+                            level,
+                            frac,
+                        },
+                        probes,
+                        half_step: [h0, h1],
+                    };
+                    let mut sat = Saturations::default();
+                    let got =
+                        map.fetch_fixed(&probe, u, v, &sel, &mut sat, &mut SampleWork::default());
+                    let mut acc = [0i128; 3];
+                    let total = probe.footprint_texels(
+                        &map,
+                        ENV_WRAP,
+                        u,
+                        v,
+                        &clamp_selection(&sel, map.level_count()),
+                        &mut Saturations::default(),
+                        &mut SampleWork::default(),
+                        |st| {
+                            let l = &map.fixed[st.level as usize];
+                            st.for_each_texel(|x, y, w| {
+                                let t = l.texels[(y * l.width + x) as usize];
+                                for ch in 0..3 {
+                                    acc[ch] += w as i128 * t[ch] as i128;
+                                }
+                            })
+                        },
+                    );
+                    let mut overflows = 0;
+                    let want = acc.map(|s| {
+                        texel.fit(div_round(s, total as i128, texel.rounding), &mut overflows)
+                    });
+                    prop_assert_eq!(got, want);
+                    prop_assert_eq!(sat.slot(Signal::EnvTexel).clone(), overflows);
+                    Ok(())
+                })
+                .unwrap();
         }
     }
 

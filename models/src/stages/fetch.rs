@@ -37,9 +37,52 @@ pub fn clamp_selection<T: Copy + Default>(sel: &AnisoOut<T>, levels: u32) -> Ani
     s
 }
 
+/// One bilinear sample of a footprint: texel (x[i], y[j]) of `level` weighs wx[i]·wy[j]·wl.
+/// A map may combine the four texels before it applies the level weight (the same integers,
+/// fewer wide products).
+#[derive(Clone, Copy, Debug)]
+pub struct SampleTexels {
+    pub level: u32,
+    pub x: [u32; 2],
+    pub y: [u32; 2],
+    pub wx: [u64; 2],
+    pub wy: [u64; 2],
+    pub wl: u64,
+}
+
+impl SampleTexels {
+    /// Each texel with a nonzero weight: (x, y, w), rows outer, columns inner.
+    #[inline]
+    pub fn for_each_texel(&self, mut visit: impl FnMut(u32, u32, u64)) {
+        for (jy, &yy) in self.y.iter().enumerate() {
+            for (ix, &xx) in self.x.iter().enumerate() {
+                let weight = self.wx[ix] * self.wy[jy] * self.wl;
+                if weight != 0 {
+                    visit(xx, yy, weight);
+                }
+            }
+        }
+    }
+}
+
+/// The total weight of a footprint of `probes` probes (each probe's bilinear and level weights
+/// sum to one at their fraction bits), as [`ProbeUnit::footprint_texels`] returns it.
+pub fn footprint_total_weight(probe: &ProbeUnit, probes: u32) -> u64 {
+    let (tf, lf) = probe.weight_frac_bits();
+    probes.max(1) as u64 * (1u64 << (2 * tf + lf))
+}
+
 impl ProbeUnit {
-    /// Visit every texel of the footprint `a` around (u, v) with its integer weight; returns the
-    /// total weight. Reports the reads to `work` as bilinear samples.
+    /// Fraction bits of the bilinear and level weight factors of [`Self::footprint_texels`].
+    pub fn weight_frac_bits(&self) -> (u32, u32) {
+        (
+            self.sampler.cfg.texel_coord.frac_bits.min(WEIGHT_BITS),
+            self.sampler.lod_frac_bits().min(WEIGHT_BITS),
+        )
+    }
+
+    /// Visit every bilinear sample of the footprint `a` around (u, v) with its integer weights;
+    /// returns the total weight ([`footprint_total_weight`]). Reports the reads to `work`.
     #[allow(clippy::too_many_arguments)]
     pub fn footprint_texels<L: Levels>(
         &self,
@@ -50,12 +93,12 @@ impl ProbeUnit {
         a: &AnisoOut<i64>,
         sat: &mut Saturations,
         work: &mut impl Work,
-        mut visit: impl FnMut(u32, u32, u32, u64),
+        mut visit: impl FnMut(&SampleTexels),
     ) -> u64 {
         let n = a.probes.max(1);
         let tf_in = self.sampler.cfg.texel_coord.frac_bits;
         let lf_in = self.sampler.lod_frac_bits();
-        let (tf, lf) = (tf_in.min(WEIGHT_BITS), lf_in.min(WEIGHT_BITS));
+        let (tf, lf) = self.weight_frac_bits();
         let one_t = 1u64 << tf;
         let one_l = 1u64 << lf;
         let frac_l = (a.lod.frac as u64) >> (lf_in - lf);
@@ -85,16 +128,14 @@ impl ProbeUnit {
                 let x = [wrap.u.apply(i0, w), wrap.u.apply(i0 + 1, w)];
                 let y = [wrap.v.apply(j0, h), wrap.v.apply(j0 + 1, h)];
                 work.bilinear(level, x, y);
-                let wx = [one_t - fa as u64, fa as u64];
-                let wy = [one_t - fb as u64, fb as u64];
-                for (jy, &yy) in y.iter().enumerate() {
-                    for (ix, &xx) in x.iter().enumerate() {
-                        let weight = wx[ix] * wy[jy] * wl;
-                        if weight != 0 {
-                            visit(level, xx, yy, weight);
-                        }
-                    }
-                }
+                visit(&SampleTexels {
+                    level,
+                    x,
+                    y,
+                    wx: [one_t - fa as u64, fa as u64],
+                    wy: [one_t - fb as u64, fb as u64],
+                    wl,
+                });
             }
         }
         n as u64 * (one_t * one_t * one_l)
@@ -221,12 +262,15 @@ mod tests {
                 &sel,
                 &mut sat,
                 &mut work,
-                |l, x, y, w| {
-                    sum += w;
-                    *fixed.entry((l, x, y)).or_insert(0.0) += w as f64;
+                |st| {
+                    st.for_each_texel(|x, y, w| {
+                        sum += w;
+                        *fixed.entry((st.level, x, y)).or_insert(0.0) += w as f64;
+                    })
                 },
             );
             assert_eq!(sum, total);
+            assert_eq!(total, footprint_total_weight(&probe, sel.probes));
             assert_eq!(work.probes, sel.probes as u64);
             let fsel = aniso.to_f64(&sel);
             let mut float = std::collections::BTreeMap::new();

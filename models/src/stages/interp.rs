@@ -390,8 +390,9 @@ mod tests {
     /// formats' ranges and for several models.
     #[test]
     fn stepped_planes_equal_per_pixel_evaluation() {
-        let mut runner = crate::test_support::seeded_runner(23, 3000);
-        for name in ["d3d11", "texram", "vulkan-core"] {
+        for (seed, name) in [(23, "d3d11"), (24, "texram"), (25, "vulkan-core")] {
+            // A fresh runner per preset: a runner counts its passed cases across runs.
+            let mut runner = crate::test_support::seeded_runner(seed, 3000);
             let model = preset(name).unwrap();
             let stepped = InterpUnit::new(&model.interp, &model.setup).unwrap();
             assert!(

@@ -304,6 +304,51 @@ impl RoughnessConfig {
     }
 }
 
+/// The right shift of every weight of a blend whose weights sum to `total`, so that the
+/// shifted weights sum below 2^24 (the shifted-out bits truncated).
+#[inline]
+pub fn blend_weight_drop(total: u128) -> u32 {
+    (128 - total.leading_zeros()).saturating_sub(24)
+}
+
+/// The one-pass sums of a blend on 64 bits: W = Σw, S = Σw·f, A = Σw·K, M = Σw·f·fᵀ, for
+/// weights already shifted by [`blend_weight_drop`] and formats that bound the sums there
+/// ([`RoughnessConfig::blend_sums_fit_i64`]). A fetch adds its texels as it visits them.
+#[derive(Clone, Copy, Debug, Default)]
+pub struct BlendSums {
+    w: i64,
+    s: [i64; 2],
+    a: [i64; 3],
+    m: [i64; 3],
+}
+
+impl BlendSums {
+    #[inline]
+    pub fn add(&mut self, wi: i64, t: &RoughTexel<i64>) {
+        let [fu, fv] = t.f;
+        self.w += wi;
+        self.s[0] += wi * fu;
+        self.s[1] += wi * fv;
+        self.a[0] += wi * t.k.k11;
+        self.a[1] += wi * t.k.k12;
+        self.a[2] += wi * t.k.k22;
+        self.m[0] += wi * (fu * fu);
+        self.m[1] += wi * (fu * fv);
+        self.m[2] += wi * (fv * fv);
+    }
+
+    #[allow(clippy::type_complexity)]
+    fn widen(&self) -> (i128, [i128; 2], [i128; 3], [i128; 3]) {
+        let wide = |x: [i64; 3]| x.map(|v| v as i128);
+        (
+            self.w as i128,
+            [self.s[0] as i128, self.s[1] as i128],
+            wide(self.a),
+            wide(self.m),
+        )
+    }
+}
+
 /// x · 2^s (s may be negative: then rounded down), saturating at the i128 range.
 #[inline]
 pub(crate) fn shl_sat(x: i128, s: i64) -> i128 {
@@ -470,6 +515,34 @@ impl RoughnessConfig {
         self.blend_fixed_two_pass(items, sat)
     }
 
+    /// Whether the one-pass sums of any blend fit an i64: the weights sum below 2^24 after
+    /// [`blend_weight_drop`], so Σw·f² < 2^(24 + 2·bump bits) and Σw·k < 2^(24 + cov bits).
+    #[inline]
+    pub fn blend_sums_fit_i64(&self) -> bool {
+        24 + 2 * self.bump.magnitude_bits() <= 62 && 24 + self.cov.magnitude_bits() <= 62
+    }
+
+    /// The blend of the texels summed into `sums` (weights already shifted by
+    /// [`blend_weight_drop`]; only when [`Self::blend_sums_fit_i64`]): the same integers as
+    /// [`Self::blend_fixed`] over those texels.
+    pub fn blend_from_sums(&self, sums: &BlendSums, sat: &mut u64) -> RoughTexel<i64> {
+        let (w, s, a, m) = sums.widen();
+        // With the sums in i64 range the spread W·(W·M − S·Sᵀ) stays below 2^110 (each entry
+        // of W·M − S·Sᵀ is at most W·M_ii < 2^86 in magnitude, W < 2^24), so the checked
+        // products cannot fail; were they to, the covariance saturates, counted.
+        self.blend_spread(w, s, a, m, sat).unwrap_or_else(|| {
+            *sat += 1;
+            RoughTexel {
+                f: s.map(|si| self.bump.fit(div_round(si, w, self.bump.rounding), sat)),
+                k: Cov {
+                    k11: self.cov.max_raw(),
+                    k12: 0,
+                    k22: self.cov.max_raw(),
+                },
+            }
+        })
+    }
+
     /// The same blend in one pass, by the exact integer identity
     /// Σw·(W·f − S)(W·f − S)ᵀ = W·(W·Σw·f·fᵀ − S·Sᵀ): integers do not cancel, so the result is
     /// bit for bit the two-pass one. `None` when a product would overflow an i128 (very wide
@@ -480,7 +553,7 @@ impl RoughnessConfig {
         sat: &mut u64,
     ) -> Option<RoughTexel<i64>> {
         let total: u128 = items.iter().map(|x| x.0 as u128).sum();
-        let drop = (128 - total.leading_zeros()).saturating_sub(24);
+        let drop = blend_weight_drop(total);
         if let Some((w, s, a, m)) = self.blend_sums_i64(items, drop) {
             return self.blend_spread(w, s, a, m, sat);
         }
@@ -515,26 +588,15 @@ impl RoughnessConfig {
         items: &[(u64, RoughTexel<i64>)],
         drop: u32,
     ) -> Option<(i128, [i128; 2], [i128; 3], [i128; 3])> {
-        if 24 + 2 * self.bump.magnitude_bits() > 62 || 24 + self.cov.magnitude_bits() > 62 {
+        if !self.blend_sums_fit_i64() {
             return None;
         }
         let drop = drop.min(63);
-        let (mut w, mut s, mut a, mut m) = (0i64, [0i64; 2], [0i64; 3], [0i64; 3]);
+        let mut sums = BlendSums::default();
         for (wi, t) in items {
-            let wi = (*wi >> drop) as i64;
-            let [fu, fv] = t.f;
-            w += wi;
-            s[0] += wi * fu;
-            s[1] += wi * fv;
-            a[0] += wi * t.k.k11;
-            a[1] += wi * t.k.k12;
-            a[2] += wi * t.k.k22;
-            m[0] += wi * (fu * fu);
-            m[1] += wi * (fu * fv);
-            m[2] += wi * (fv * fv);
+            sums.add((*wi >> drop) as i64, t);
         }
-        let wide = |x: [i64; 3]| x.map(|v| v as i128);
-        Some((w as i128, [s[0] as i128, s[1] as i128], wide(a), wide(m)))
+        Some(sums.widen())
     }
 
     /// B = W·(W·M − S·Sᵀ) from the one-pass sums, then the rounded mean and covariance.
@@ -567,7 +629,7 @@ impl RoughnessConfig {
         sat: &mut u64,
     ) -> RoughTexel<i64> {
         let total: u128 = items.iter().map(|x| x.0 as u128).sum();
-        let drop = (128 - total.leading_zeros()).saturating_sub(24);
+        let drop = blend_weight_drop(total);
         let w_of = |w: u64| (w >> drop.min(63)) as i128;
         let w: i128 = items.iter().map(|x| w_of(x.0)).sum();
         if w == 0 {
