@@ -61,6 +61,7 @@ pub struct EnvMap {
 }
 
 impl Levels for EnvMap {
+    #[inline]
     fn level_size(&self, level: u32) -> (u32, u32) {
         let l = &self.fixed[(level as usize).min(self.fixed.len() - 1)];
         (l.width, l.height)

@@ -103,6 +103,13 @@ impl ProbeUnit {
         let one_l = 1u64 << lf;
         let frac_l = (a.lod.frac as u64) >> (lf_in - lf);
         let levels = if a.lod.frac == 0 { 1 } else { 2 };
+        // The levels' sizes and weights, the same for every probe.
+        let level_weights = if levels == 1 {
+            [one_l, 0]
+        } else {
+            [one_l - frac_l, frac_l]
+        };
+        let sizes = [0, 1].map(|l| map.level_size(a.lod.level + l));
         for i in 0..n {
             let (ui, vi) = if n == 1 {
                 (u, v)
@@ -116,12 +123,8 @@ impl ProbeUnit {
             work.probe();
             for l in 0..levels {
                 let level = a.lod.level + l;
-                let wl = match (levels, l) {
-                    (1, _) => one_l,
-                    (_, 0) => one_l - frac_l,
-                    _ => frac_l,
-                };
-                let (w, h) = map.level_size(level);
+                let wl = level_weights[l as usize];
+                let (w, h) = sizes[l as usize];
                 let (i0, fa) = self.sampler.coord(ui, w, sat);
                 let (j0, fb) = self.sampler.coord(vi, h, sat);
                 let (fa, fb) = (fa >> (tf_in - tf), fb >> (tf_in - tf));

@@ -51,14 +51,13 @@ pub fn normalize(v: [i128; 3], out: &Format, overflows: &mut u64) -> Option<IVec
             sqrt_ratio(n, d, out.rounding)
         }),
     };
-    Some(std::array::from_fn(|i| {
+    // Loops, not `array::map`: the compiler keeps these inline.
+    let mut unit = [0i64; 3];
+    for i in 0..3 {
         let m = out.fit(magnitude[i] as i128, overflows);
-        if w[i] < 0 {
-            -m
-        } else {
-            m
-        }
-    }))
+        unit[i] = if w[i] < 0 { -m } else { m };
+    }
+    Some(unit)
 }
 
 /// The components' magnitudes |w_i|·2^f/√L (L = |w|²) from one square root of L: with a lower
@@ -89,27 +88,34 @@ impl OneRoot {
     }
 
     fn component(&self, w: [i128; 3], rounding: Rounding) -> [u128; 3] {
-        w.map(|x| {
-            // R < √L·2^f < 2^62.
-            let r = (x.unsigned_abs() as u64) << self.frac;
-            let r2 = r as u128 * r as u128;
-            let mut s = (r / self.root) as u128;
-            // s ≤ 2^(f+1) + 2, s² < 2^126 / L·L: the products fit (see `new`).
-            while s * s * self.len2 > r2 {
-                s -= 1;
-            }
-            if rounding == Rounding::Truncate {
-                return s;
-            }
-            // Round up when 4R² ≥ (2s + 1)²·L (a product beyond a u128 is beyond 4R²).
-            let t = 2 * s + 1;
-            let (up, tie) = match (t * t).checked_mul(self.len2) {
-                Some(rhs) => (4 * r2 >= rhs, 4 * r2 == rhs),
-                None => (false, false),
-            };
-            let up = up && !(tie && rounding == Rounding::HalfEven && s & 1 == 0);
-            s + up as u128
-        })
+        let mut out = [0u128; 3];
+        for (o, &x) in out.iter_mut().zip(&w) {
+            *o = self.component_one(x, rounding);
+        }
+        out
+    }
+
+    #[inline]
+    fn component_one(&self, x: i128, rounding: Rounding) -> u128 {
+        // R < √L·2^f < 2^62.
+        let r = (x.unsigned_abs() as u64) << self.frac;
+        let r2 = r as u128 * r as u128;
+        let mut s = (r / self.root) as u128;
+        // s ≤ 2^(f+1) + 2, s² < 2^126 / L·L: the products fit (see `new`).
+        while s * s * self.len2 > r2 {
+            s -= 1;
+        }
+        if rounding == Rounding::Truncate {
+            return s;
+        }
+        // Round up when 4R² ≥ (2s + 1)²·L (a product beyond a u128 is beyond 4R²).
+        let t = 2 * s + 1;
+        let (up, tie) = match (t * t).checked_mul(self.len2) {
+            Some(rhs) => (4 * r2 >= rhs, 4 * r2 == rhs),
+            None => (false, false),
+        };
+        let up = up && !(tie && rounding == Rounding::HalfEven && s & 1 == 0);
+        s + up as u128
     }
 }
 

@@ -155,14 +155,16 @@ impl Cache {
     #[inline]
     fn victim(&self, set: usize) -> usize {
         let base = set * self.ways;
-        if let Some(w) = (0..self.ways).find(|&w| self.tags[base + w] == INVALID) {
-            return w;
-        }
         match self.replacement {
+            // A way never filled keeps stamp 0 and a filled one has a stamp ≥ 1, so the first
+            // least recent way is the first empty one while one is left.
             Replacement::Lru => (0..self.ways)
                 .min_by_key(|&w| self.stamp[base + w])
                 .unwrap_or(0),
             Replacement::PseudoLru => {
+                if let Some(w) = (0..self.ways).find(|&w| self.tags[base + w] == INVALID) {
+                    return w;
+                }
                 let (mut node, mut lo, mut span) = (0usize, 0usize, self.ways);
                 while span > 1 {
                     span /= 2;
@@ -236,6 +238,47 @@ mod tests {
             last = line;
         }
         assert_eq!(c.counters.hits + c.counters.misses, c.counters.accesses);
+    }
+
+    /// LRU against a reference model (per set, the lines in order of use): the same hits,
+    /// misses and evictions, while sets are still filling and after, for several shapes.
+    #[test]
+    fn lru_matches_a_recency_list_model() {
+        for (sets, ways) in [(1usize, 2usize), (4, 4), (8, 8), (2, 16)] {
+            let mut c = cache((64 * sets * ways) as u32, ways as u32, Replacement::Lru);
+            let mut model: Vec<Vec<u64>> = vec![Vec::new(); sets];
+            let (mut hits, mut evictions) = (0u64, 0u64);
+            let mut x = 11u64;
+            for _ in 0..5000 {
+                x = x
+                    .wrapping_mul(6364136223846793005)
+                    .wrapping_add(1442695040888963407);
+                let line = (x >> 33) % (3 * (sets * ways) as u64 / 2);
+                let got = matches!(c.lookup(line, 0), Lookup::Hit(_));
+                let list = &mut model[(line % sets as u64) as usize];
+                let want = match list.iter().position(|&l| l == line) {
+                    Some(i) => {
+                        list.remove(i);
+                        true
+                    }
+                    None => {
+                        if list.len() == ways {
+                            list.remove(0);
+                            evictions += 1;
+                        }
+                        false
+                    }
+                };
+                list.push(line);
+                hits += want as u64;
+                assert_eq!(got, want, "{sets}×{ways}: line {line}");
+            }
+            assert_eq!(
+                (c.counters.hits, c.counters.evictions),
+                (hits, evictions),
+                "{sets}×{ways}"
+            );
+        }
     }
 
     #[test]
