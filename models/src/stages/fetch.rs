@@ -110,15 +110,18 @@ impl ProbeUnit {
             [one_l - frac_l, frac_l]
         };
         let sizes = [0, 1].map(|l| map.level_size(a.lod.level + l));
+        let lines = (n > 1).then(|| {
+            [
+                self.probe_line(u, a.half_step[0], n),
+                self.probe_line(v, a.half_step[1], n),
+            ]
+        });
         for i in 0..n {
-            let (ui, vi) = if n == 1 {
-                (u, v)
-            } else {
-                let k = probe_multiplier(self.kind, n, i);
-                (
-                    self.position(u, a.half_step[0], k, sat),
-                    self.position(v, a.half_step[1], k, sat),
-                )
+            let (ui, vi) = match &lines {
+                None => (u, v),
+                Some([line_u, line_v]) => {
+                    (self.probe_at(line_u, i, sat), self.probe_at(line_v, i, sat))
+                }
             };
             work.probe();
             for l in 0..levels {

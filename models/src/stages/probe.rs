@@ -77,6 +77,51 @@ impl ProbeUnit {
         self.uv.requantize(sum, frac, sat.slot(Signal::ProbeUv))
     }
 
+    /// The positions of a footprint's probes along one coordinate. Probe i's exact sum is
+    /// C + H·k_i with k_i = 2i + 1 − N for both filters ([`probe_multiplier`]), C and H the
+    /// centre and the half step at max(uv, step) fraction bits: one multiply-add per probe once
+    /// both end probes' sums fit an i64 (then every sum between them does, and `position`
+    /// would quantize the same integers), else each probe through [`Self::position`].
+    #[inline]
+    pub(crate) fn probe_line(&self, centre: i64, half_step: i64, n: u32) -> ProbeLine {
+        let (fu, fs) = (self.uv.frac_bits, self.step.frac_bits);
+        let aligned = if fu <= fs {
+            shl_exact(centre, fs - fu).map(|c| (c, half_step))
+        } else {
+            shl_exact(half_step, fu - fs).map(|h| (centre, h))
+        };
+        let k0 = 1 - n as i64;
+        let stepped = aligned.and_then(|(c, h)| {
+            let first = c.checked_add(h.checked_mul(k0)?)?;
+            let last = c.checked_add(h.checked_mul(-k0)?)?;
+            // |i·2H| ≤ |last − first| for every probe i.
+            last.checked_sub(first)?;
+            Some((first, h.checked_mul(2)?))
+        });
+        ProbeLine {
+            centre,
+            half_step,
+            n,
+            stepped,
+        }
+    }
+
+    /// Probe i's coordinate on `line` (uv format), as [`Self::position`] gives it.
+    #[inline]
+    pub(crate) fn probe_at(&self, line: &ProbeLine, i: u32, sat: &mut Saturations) -> i64 {
+        match line.stepped {
+            Some((first, step)) => self
+                .position_q
+                .apply(first + i as i64 * step, sat.slot(Signal::ProbeUv)),
+            None => self.position(
+                line.centre,
+                line.half_step,
+                probe_multiplier(self.kind, line.n, i),
+                sat,
+            ),
+        }
+    }
+
     /// The fixed-point kernel: the filtered colour in the sampler's colour format.
     pub fn run_fixed(
         &self,
@@ -95,10 +140,13 @@ impl ProbeUnit {
         let color = &self.sampler.cfg.color;
         let (lo, hi) = (self.accum.min_raw(), self.accum.max_raw());
         let mut acc = [0i64; 4];
+        let (line_u, line_v) = (
+            self.probe_line(u, a.half_step[0], n),
+            self.probe_line(v, a.half_step[1], n),
+        );
         for i in 0..n {
-            let k = probe_multiplier(self.kind, n, i);
-            let ui = self.position(u, a.half_step[0], k, sat);
-            let vi = self.position(v, a.half_step[1], k, sat);
+            let ui = self.probe_at(&line_u, i, sat);
+            let vi = self.probe_at(&line_v, i, sat);
             let c = self.sampler.run_fixed(tex, wrap, ui, vi, &a.lod, sat, work);
             let slot = sat.slot(Signal::ProbeAccum);
             for ch in 0..4 {
@@ -149,6 +197,16 @@ impl ProbeUnit {
             .fold(0.0, f64::max);
         worst + e(&self.accum) + e(&self.sampler.cfg.color)
     }
+}
+
+/// The probes of one coordinate of a footprint ([`ProbeUnit::probe_line`]).
+#[derive(Clone, Copy, Debug)]
+pub(crate) struct ProbeLine {
+    centre: i64,
+    half_step: i64,
+    n: u32,
+    /// The first probe's exact sum and the step between probes, when every sum fits an i64.
+    stepped: Option<(i64, i64)>,
 }
 
 /// x·2^s when it fits an i64 exactly.
@@ -217,6 +275,44 @@ mod tests {
                 .collect(),
         )
         .unwrap()
+    }
+
+    /// Stepped probe positions are `position`'s, for both filters, every probe count, uv and
+    /// step formats on either side of each other, and centres and steps up to the i64 limits
+    /// (where the stepping gives way to `position`).
+    #[test]
+    fn stepped_probe_positions_equal_position() {
+        use proptest::prelude::*;
+        for (seed, kind) in [(71, FilterKind::Footprint), (72, FilterKind::Ext)] {
+            let mut runner = crate::test_support::seeded_runner(seed, 3000);
+            let cases = (
+                (0u32..40, 0u32..40, 1u32..30),
+                prop_oneof![any::<i64>(), (-1i64 << 40..1i64 << 40)],
+                prop_oneof![any::<i64>(), (-1i64 << 30..1i64 << 30)],
+                1u32..=32,
+            );
+            runner
+                .run(&cases, |((fu, fs, iu), centre, half_step, n)| {
+                    let mut cfg = preset("d3d11").unwrap();
+                    cfg.filter.kind = kind;
+                    cfg.interp.uv = Format::new(iu, fu, true);
+                    cfg.filter.probe_step = Format::new(4, fs, true);
+                    let p = ProbeUnit::new(&cfg);
+                    let line = p.probe_line(centre, half_step, n);
+                    for i in 0..n {
+                        prop_assert_eq!(probe_multiplier(kind, n, i), 2 * i as i64 + 1 - n as i64);
+                        let (mut a, mut b) = (Saturations::default(), Saturations::default());
+                        let k = probe_multiplier(kind, n, i);
+                        prop_assert_eq!(
+                            p.probe_at(&line, i, &mut a),
+                            p.position(centre, half_step, k, &mut b)
+                        );
+                        prop_assert_eq!(a.total(), b.total());
+                    }
+                    Ok(())
+                })
+                .unwrap();
+        }
     }
 
     #[test]
