@@ -69,7 +69,8 @@ pub struct Quantizer {
     /// an i64, done by [`Format::requantize`].
     rounder: Option<Rounder>,
     lo: i64,
-    hi: i64,
+    /// hi − lo: q is in range when q − lo, wrapped to a u64, is at most this (one compare).
+    span: u64,
 }
 
 impl Quantizer {
@@ -83,7 +84,7 @@ impl Quantizer {
             from_frac,
             rounder,
             lo: format.min_raw(),
-            hi: format.max_raw(),
+            span: format.max_raw().wrapping_sub(format.min_raw()) as u64,
         }
     }
 
@@ -93,7 +94,7 @@ impl Quantizer {
         match self.rounder {
             Some(r) => {
                 let q = r.apply(raw);
-                if q >= self.lo && q <= self.hi {
+                if q.wrapping_sub(self.lo) as u64 <= self.span {
                     q
                 } else {
                     self.out_of_range(q, overflows)

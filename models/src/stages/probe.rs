@@ -107,7 +107,7 @@ impl ProbeUnit {
     }
 
     /// Probe i's coordinate on `line` (uv format), as [`Self::position`] gives it.
-    #[inline]
+    #[inline(always)]
     pub(crate) fn probe_at(&self, line: &ProbeLine, i: u32, sat: &mut Saturations) -> i64 {
         match line.stepped {
             Some((first, step)) => self
