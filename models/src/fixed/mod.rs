@@ -263,22 +263,32 @@ pub fn div_round(num: i128, den: i128, rounding: Rounding) -> i128 {
     if let (Ok(n), Ok(d)) = (i64::try_from(num), i64::try_from(den)) {
         return div_round_i64(n, d, rounding) as i128;
     }
-    let q = num.div_euclid(den);
-    let r = num.rem_euclid(den);
+    // The floor quotient and its remainder (den > 0).
+    let (mut q, mut r) = (num / den, num % den);
+    if r < 0 {
+        q -= 1;
+        r += den;
+    }
+    // r against den − r rather than 2·r against den: nothing can overflow. `|` and `&`, not
+    // `||` and `&&`: the tie test is data and should cost no branch.
+    let rest = den - r;
     let up = match rounding {
         Rounding::Truncate => false,
-        Rounding::HalfUp => 2 * r >= den,
-        // `|` and `&`, not `||` and `&&`: the tie test is data and should cost no branch.
-        Rounding::HalfEven => (2 * r > den) | ((2 * r == den) & (q & 1 == 1)),
+        Rounding::HalfUp => r >= rest,
+        Rounding::HalfEven => (r > rest) | ((r == rest) & (q & 1 == 1)),
     };
     q + up as i128
 }
 
-/// [`div_round`] on 64 bits; the half tests compare r with den − r, so nothing can overflow.
+/// [`div_round`] on 64 bits.
 #[inline]
 fn div_round_i64(num: i64, den: i64, rounding: Rounding) -> i64 {
-    let q = num.div_euclid(den);
-    let r = num.rem_euclid(den);
+    // One hardware division gives both (den > 0); then the floor.
+    let (mut q, mut r) = (num / den, num % den);
+    if r < 0 {
+        q -= 1;
+        r += den;
+    }
     let rest = den - r;
     let up = match rounding {
         Rounding::Truncate => false,
