@@ -263,6 +263,9 @@ pub fn div_round(num: i128, den: i128, rounding: Rounding) -> i128 {
     if let (Ok(n), Ok(d)) = (i64::try_from(num), i64::try_from(den)) {
         return div_round_i64(n, d, rounding) as i128;
     }
+    if den & (den - 1) == 0 {
+        return round_shift(num, den.trailing_zeros(), rounding);
+    }
     // The floor quotient and its remainder (den > 0).
     let (mut q, mut r) = (num / den, num % den);
     if r < 0 {
@@ -283,6 +286,11 @@ pub fn div_round(num: i128, den: i128, rounding: Rounding) -> i128 {
 /// [`div_round`] on 64 bits.
 #[inline]
 fn div_round_i64(num: i64, den: i64, rounding: Rounding) -> i64 {
+    // A power of two (N probes of footprint assembly, their weights' total): the shift rounds
+    // the same, without the division's latency.
+    if den & (den - 1) == 0 {
+        return round_shift_i64(num, den.trailing_zeros(), rounding);
+    }
     // One hardware division gives both (den > 0); then the floor.
     let (mut q, mut r) = (num / den, num % den);
     if r < 0 {
