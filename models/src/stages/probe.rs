@@ -295,7 +295,9 @@ mod tests {
                 .run(&cases, |((fu, fs, iu), centre, half_step, n)| {
                     let mut cfg = preset("d3d11").unwrap();
                     cfg.filter.kind = kind;
-                    cfg.interp.uv = Format::new(iu, fu, true);
+                    // A valid uv format: at most 62 magnitude bits.
+                    cfg.interp.uv = Format::new(iu.min(62 - fu), fu, true);
+                    prop_assert!(cfg.interp.uv.validate().is_ok());
                     cfg.filter.probe_step = Format::new(4, fs, true);
                     let p = ProbeUnit::new(&cfg);
                     let line = p.probe_line(centre, half_step, n);
