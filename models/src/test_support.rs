@@ -1,6 +1,11 @@
 //! Helpers shared by the unit tests.
 
+use proptest::prelude::*;
 use proptest::test_runner::{Config, RngAlgorithm, TestRng, TestRunner};
+
+use crate::config::ModelConfig;
+use crate::stages::aniso::AnisoOut;
+use crate::stages::lod::LodOut;
 
 /// A property-test runner with `cases` cases from a fixed seed: the same inputs on every run and
 /// machine, and the seed printed so that a failure names it. One runner per `run`: a runner
@@ -14,4 +19,38 @@ pub(crate) fn seeded_runner(seed: u8, cases: u32) -> TestRunner {
         },
         TestRng::from_seed(RngAlgorithm::ChaCha, &[seed; 32]),
     )
+}
+
+/// Footprints for the fetch tests, as (u, v, selection) in the model's raw formats: centres from
+/// half a map before it to a map after (so that wrapping and clamping take part), the finer
+/// level in 0..levels with any level weight at `lod_frac_bits`, 1 to 16 probes, and half steps
+/// below 1/8 of the map.
+pub(crate) fn footprint_cases(
+    model: &ModelConfig,
+    levels: u32,
+    lod_frac_bits: u32,
+) -> impl Strategy<Value = (i64, i64, AnisoOut<i64>)> {
+    let uv = 2i64 << model.interp.uv.frac_bits;
+    let step = 1i64 << model.filter.probe_step.frac_bits.saturating_sub(3);
+    (
+        -uv / 2..uv,
+        -uv / 2..uv,
+        0..levels,
+        0i64..(1 << lod_frac_bits),
+        1u32..=16,
+        -step..step,
+        -step..step,
+    )
+        .prop_map(|(u, v, level, frac, probes, h0, h1)| {
+            let sel = AnisoOut {
+                lod: LodOut {
+                    lambda: 0,
+                    level,
+                    frac,
+                },
+                probes,
+                half_step: [h0, h1],
+            };
+            (u, v, sel)
+        })
 }

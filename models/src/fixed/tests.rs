@@ -2,18 +2,12 @@ use super::*;
 use proptest::prelude::*;
 use proptest::test_runner::TestRunner;
 
-/// The nearest integers below and above raw / 2^k, and the distances to each, all as exact
-/// rationals with denominator 2^k (numerators only).
-fn exact_neighbours(raw: i128, k: u32) -> (i128, i128, i128) {
-    let den = 1i128 << k;
-    let lo = raw.div_euclid(den);
-    let d_lo = raw - lo * den;
-    let d_hi = (lo + 1) * den - raw;
-    (lo, d_lo, d_hi)
-}
-
-fn expected(raw: i128, k: u32, mode: Rounding) -> i128 {
-    let (lo, d_lo, d_hi) = exact_neighbours(raw, k);
+/// num / den (den > 0) rounded by the definition of each mode: the nearest integers below and
+/// above with their distances as exact rationals over den (numerators only).
+fn expected_ratio(num: i128, den: i128, mode: Rounding) -> i128 {
+    let lo = num.div_euclid(den);
+    let d_lo = num - lo * den;
+    let d_hi = (lo + 1) * den - num;
     match mode {
         Rounding::Truncate => lo,
         Rounding::HalfUp => {
@@ -31,6 +25,11 @@ fn expected(raw: i128, k: u32, mode: Rounding) -> i128 {
             }
         }
     }
+}
+
+/// raw / 2^k rounded by definition.
+fn expected(raw: i128, k: u32, mode: Rounding) -> i128 {
+    expected_ratio(raw, 1i128 << k, mode)
 }
 
 fn runner(seed: u8) -> TestRunner {
@@ -179,30 +178,8 @@ fn div_round_matches_exact_rationals() {
                 num
             };
             let got = div_round(num, den, mode);
-            // Compare with the shift-based rounding when den is a power of two, and with the
-            // nearest-integer definition otherwise.
-            let lo = (num as i128).div_euclid(den as i128);
-            let (d_lo, d_hi) = (
-                num as i128 - lo * den as i128,
-                (lo + 1) * den as i128 - num as i128,
-            );
-            let want = match mode {
-                Rounding::Truncate => lo,
-                Rounding::HalfUp => {
-                    if d_hi <= d_lo {
-                        lo + 1
-                    } else {
-                        lo
-                    }
-                }
-                Rounding::HalfEven => {
-                    if d_hi < d_lo || (d_hi == d_lo && lo.rem_euclid(2) == 1) {
-                        lo + 1
-                    } else {
-                        lo
-                    }
-                }
-            };
+            // The definition, and the shift-based rounding when den is a power of two.
+            let want = expected_ratio(num, den, mode);
             prop_assert_eq!(got, want);
             if (den as u128).is_power_of_two() {
                 prop_assert_eq!(got, round_shift(num, den.trailing_zeros(), mode));

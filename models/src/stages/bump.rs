@@ -360,7 +360,6 @@ mod tests {
     fn fetch_equals_the_blend_of_the_footprint_texels() {
         use crate::config::preset;
         use crate::fixed::Format;
-        use crate::stages::lod::LodOut;
         use crate::stages::sampler::SampleWork;
         use proptest::prelude::*;
         // The default widths (64-bit sums), and 30-bit bump vectors (the collected texels).
@@ -380,29 +379,10 @@ mod tests {
             assert_eq!(cfg.blend_sums_fit_i64(), fits);
             let (w, h) = (32, 16);
             let map = BumpMap::new(w, h, &field(w, h), RoughnessMode::Aniso, &cfg).unwrap();
-            let lf = probe.sampler.lod_frac_bits();
-            let uv = 2i64 << model.interp.uv.frac_bits;
-            let step = 1i64 << model.filter.probe_step.frac_bits.saturating_sub(3);
-            let cases = (
-                -uv / 2..uv,
-                -uv / 2..uv,
-                0u32..6,
-                0i64..(1 << lf),
-                1u32..=16,
-                -step..step,
-                -step..step,
-            );
+            let cases =
+                crate::test_support::footprint_cases(&model, 6, probe.sampler.lod_frac_bits());
             runner
-                .run(&cases, |(u, v, level, frac, probes, h0, h1)| {
-                    let sel = AnisoOut {
-                        lod: LodOut {
-                            lambda: 0,
-                            level,
-                            frac,
-                        },
-                        probes,
-                        half_step: [h0, h1],
-                    };
+                .run(&cases, |(u, v, sel)| {
                     let wrap = Wrap::default();
                     let mut sat = Saturations::default();
                     let mut scratch = Vec::new();

@@ -728,7 +728,6 @@ mod tests {
     /// (on 64 bits when the formats allow): the same integers as Σ w·t over every texel.
     #[test]
     fn fetch_equals_the_per_texel_weighted_sum() {
-        use crate::stages::lod::LodOut;
         use crate::stages::sampler::SampleWork;
         use proptest::prelude::*;
         // d3d11 (64-bit inner sums), and 40-bit texels with 12-bit texel coordinates (128-bit).
@@ -758,30 +757,10 @@ mod tests {
                 })
                 .collect();
             let map = EnvMap::new(32, 16, &rgb, &texel).unwrap();
-            let lf = probe.sampler.lod_frac_bits();
-            // Coordinates around the map (beyond it on both sides), half steps up to 1/8 of it.
-            let uv = 2i64 << cfg.interp.uv.frac_bits;
-            let step = 1i64 << cfg.filter.probe_step.frac_bits.saturating_sub(3);
-            let cases = (
-                -uv / 2..uv,
-                -uv / 2..uv,
-                0u32..7,
-                0i64..(1 << lf),
-                1u32..=16,
-                -step..step,
-                -step..step,
-            );
+            let cases =
+                crate::test_support::footprint_cases(&cfg, 7, probe.sampler.lod_frac_bits());
             runner
-                .run(&cases, |(u, v, level, frac, probes, h0, h1)| {
-                    let sel = AnisoOut {
-                        lod: LodOut {
-                            lambda: 0,
-                            level,
-                            frac,
-                        },
-                        probes,
-                        half_step: [h0, h1],
-                    };
+                .run(&cases, |(u, v, sel)| {
                     let mut sat = Saturations::default();
                     let got =
                         map.fetch_fixed(&probe, u, v, &sel, &mut sat, &mut SampleWork::default());
