@@ -58,31 +58,48 @@ impl Rounder {
     }
 }
 
-/// Requantization from a fixed fraction width into a fixed format: rounding by a [`Rounder`],
-/// then the range check; out-of-range results go through [`Format::fit`] (counted, saturated
-/// or wrapped as the format says). Inputs are i64 (the fast path of [`Format::requantize`]).
+/// Requantization from a fixed fraction width into a fixed format: rounding by a [`Rounder`]
+/// (or an exact left shift into a finer format), then the range check; out-of-range results go
+/// through [`Format::fit`] (counted, saturated or wrapped as the format says). Inputs are i64
+/// (the fast path of [`Format::requantize`]).
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub struct Quantizer {
     format: Format,
     from_frac: u32,
-    /// Right shift (from_frac ≥ frac_bits, shift < 63); `None`: a left shift or a shift beyond
-    /// an i64, done by [`Format::requantize`].
-    rounder: Option<Rounder>,
+    shift: Shift,
     lo: i64,
     /// hi − lo: q is in range when q − lo, wrapped to a u64, is at most this (one compare).
     span: u64,
 }
 
+/// How a [`Quantizer`] brings its input to the format's resolution.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+enum Shift {
+    /// Fewer fraction bits: a rounded right shift (below 63 bits).
+    Right(Rounder),
+    /// More fraction bits: an exact left shift (below 63 bits) while no bit leaves the i64.
+    Left(u32),
+    /// Anything else: [`Format::requantize`].
+    General,
+}
+
 impl Quantizer {
     pub fn new(from_frac: u32, format: Format) -> Self {
-        let rounder = from_frac
-            .checked_sub(format.frac_bits)
-            .filter(|&s| s < 63)
-            .map(|s| Rounder::new(s, format.rounding));
+        let shift = if from_frac >= format.frac_bits {
+            match from_frac - format.frac_bits {
+                s if s < 63 => Shift::Right(Rounder::new(s, format.rounding)),
+                _ => Shift::General,
+            }
+        } else {
+            match format.frac_bits - from_frac {
+                s if s < 63 => Shift::Left(s),
+                _ => Shift::General,
+            }
+        };
         Quantizer {
             format,
             from_frac,
-            rounder,
+            shift,
             lo: format.min_raw(),
             span: format.max_raw().wrapping_sub(format.min_raw()) as u64,
         }
@@ -91,19 +108,29 @@ impl Quantizer {
     /// `format.requantize(raw, from_frac, overflows)`, bit for bit.
     #[inline(always)]
     pub fn apply(&self, raw: i64, overflows: &mut u64) -> i64 {
-        match self.rounder {
-            Some(r) => {
-                let q = r.apply(raw);
-                if q.wrapping_sub(self.lo) as u64 <= self.span {
-                    q
-                } else {
-                    self.out_of_range(q, overflows)
+        let q = match self.shift {
+            Shift::Right(r) => r.apply(raw),
+            Shift::Left(s) => {
+                let q = raw << s;
+                if q >> s != raw {
+                    return self.general(raw, overflows);
                 }
+                q
             }
-            None => self
-                .format
-                .requantize(raw as i128, self.from_frac, overflows),
+            Shift::General => return self.general(raw, overflows),
+        };
+        if q.wrapping_sub(self.lo) as u64 <= self.span {
+            q
+        } else {
+            self.out_of_range(q, overflows)
         }
+    }
+
+    #[cold]
+    #[inline(never)]
+    fn general(&self, raw: i64, overflows: &mut u64) -> i64 {
+        self.format
+            .requantize(raw as i128, self.from_frac, overflows)
     }
 
     #[cold]
@@ -142,7 +169,7 @@ pub struct WideQuantizer {
 /// How a [`WideQuantizer`] works, chosen at construction (one `match` per value).
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 enum Path {
-    /// Every input fits an i64 and the shift is below 63.
+    /// Every input fits an i64, and the shift is to the right below 63 or to the left.
     Narrow,
     /// As `Narrow` for each input that fits an i64, else `Low`.
     Tested,
@@ -150,7 +177,7 @@ enum Path {
     Low,
     /// A right shift from 64 to 126.
     High,
-    /// A left shift, or a shift beyond 126: [`Format::requantize`].
+    /// A left shift of a wider input, or a shift beyond 126: [`Format::requantize`].
     General,
 }
 
@@ -160,6 +187,8 @@ impl WideQuantizer {
         let shift = from_frac.saturating_sub(format.frac_bits);
         let right = from_frac >= format.frac_bits && shift < 127;
         let path = match (right, shift) {
+            // A left shift of an i64 input: the i64 quantizer's exact shift.
+            (false, _) if input_bits <= 63 => Path::Narrow,
             (false, _) => Path::General,
             (true, 0..=62) if input_bits <= 63 => Path::Narrow,
             (true, 0..=63) => Path::Low,
