@@ -161,6 +161,8 @@ pub struct FrameUnit {
     pub tangent: Format,
     /// Barycentric weights' format (the interpolation unit's uv format).
     pub bary: Format,
+    /// 2^bary.frac_bits (validated ≤ 62): a multiply instead of a 128-bit shift.
+    bary_one: i64,
     pub pole_threshold_raw: i64,
 }
 
@@ -171,6 +173,7 @@ impl FrameUnit {
             vector: e.vector,
             tangent: e.tangent,
             bary,
+            bary_one: 1i64 << bary.frac_bits.min(62),
             pole_threshold_raw: e.pole_threshold_raw,
         }
     }
@@ -208,14 +211,24 @@ impl FrameUnit {
     /// Barycentric interpolation of one scalar given at `frac`, result at `frac` + bary frac.
     #[inline]
     fn lerp3(&self, a: [i64; 3], b1: i64, b2: i64) -> i128 {
-        let fb = self.bary.frac_bits;
-        ((a[0] as i128) << fb)
-            + b1 as i128 * (a[1] as i128 - a[0] as i128)
-            + b2 as i128 * (a[2] as i128 - a[0] as i128)
+        let base = a[0] as i128 * self.bary_one as i128; // a0·2^(bary frac)
+                                                         // Vertex differences that fit an i64 make each product one 64 × 64-bit multiply.
+        match (a[1].checked_sub(a[0]), a[2].checked_sub(a[0])) {
+            (Some(d1), Some(d2)) => base + b1 as i128 * d1 as i128 + b2 as i128 * d2 as i128,
+            _ => {
+                base + b1 as i128 * (a[1] as i128 - a[0] as i128)
+                    + b2 as i128 * (a[2] as i128 - a[0] as i128)
+            }
+        }
     }
 
+    #[inline]
     fn lerp_vec(&self, a: &[[i64; 3]; 3], b1: i64, b2: i64) -> [i128; 3] {
-        [0, 1, 2].map(|c| self.lerp3([a[0][c], a[1][c], a[2][c]], b1, b2))
+        let mut out = [0i128; 3];
+        for (c, o) in out.iter_mut().enumerate() {
+            *o = self.lerp3([a[0][c], a[1][c], a[2][c]], b1, b2);
+        }
+        out
     }
 
     /// Per fragment, from the barycentrics (b1, b2) at the bary format.
@@ -397,6 +410,34 @@ mod tests {
     use proptest::prelude::*;
 
     use crate::test_support::seeded_runner as runner;
+
+    /// Barycentric interpolation is a0·2^fb + b1·(a1 − a0) + b2·(a2 − a0) exactly, whether or
+    /// not the vertex differences fit an i64.
+    #[test]
+    fn lerp3_is_exact_for_any_vertex_values() {
+        let mut r = runner(12, 3000);
+        r.run(
+            &(
+                any::<[i64; 3]>(),
+                any::<i64>(),
+                any::<i64>(),
+                0u32..=62,
+                0u32..64,
+            ),
+            |(a, b1, b2, fb, sh)| {
+                let cfg = EffectsConfig::default();
+                let unit = FrameUnit::new(&cfg, Format::new(0, fb, true));
+                let a = a.map(|x| x >> sh); // small and large differences
+                let (b1, b2) = (b1 >> (63 - fb), b2 >> (63 - fb));
+                let want = ((a[0] as i128) << fb)
+                    + b1 as i128 * (a[1] as i128 - a[0] as i128)
+                    + b2 as i128 * (a[2] as i128 - a[0] as i128);
+                prop_assert_eq!(unit.lerp3(a, b1, b2), want);
+                Ok(())
+            },
+        )
+        .unwrap();
+    }
 
     fn check_orthonormal(f: &Frame) {
         for v in [f.e1, f.e2, f.n] {

@@ -158,7 +158,8 @@ impl Cordic {
             let (dx, dy) = (y >> i, x >> i);
             // Rotate towards y = 0: d = +1 when y > 0, else −1, as a mask (all ones for −1) so
             // that the direction, which is data, costs no branch: (v ^ m) − m is v or −v.
-            let m = -((y <= 0) as i64);
+            // (y − 1) >> 63 is that mask: |y| < 2^50 (the work width plus the CORDIC gain).
+            let m = (y - 1) >> 63;
             x += (dx ^ m) - m;
             y -= (dy ^ m) - m;
             z += (t ^ m) - m;
@@ -206,6 +207,69 @@ mod tests {
                 "i = {i}: {t} vs {want}"
             );
         }
+    }
+
+    /// The micro-rotations by their definition: d = +1 when y > 0, else −1.
+    fn atan2_by_definition(c: &Cordic, y: i128, x: i128) -> i64 {
+        if x == 0 && y == 0 {
+            return 0;
+        }
+        let a = c.cfg.angle_frac_bits;
+        let half = 1i64 << (a - 1);
+        let big = x.unsigned_abs().max(y.unsigned_abs());
+        let shift = c.cfg.work_frac_bits as i64 - (127 - big.leading_zeros() as i64);
+        let scale = |v: i128| (if shift >= 0 { v << shift } else { v >> -shift }) as i64;
+        let (mut x, mut y, mut z) = (scale(x), scale(y), 0i64);
+        if x < 0 {
+            (x, y, z) = (-x, -y, -half);
+        }
+        for (i, &t) in c.table.iter().enumerate() {
+            let (dx, dy) = (y >> i, x >> i);
+            if y > 0 {
+                (x, y, z) = (x + dx, y - dy, z + t);
+            } else {
+                (x, y, z) = (x - dx, y + dy, z - t);
+            }
+        }
+        let w = z.rem_euclid(1i64 << a);
+        if w >= half {
+            w - (1i64 << a)
+        } else {
+            w
+        }
+    }
+
+    /// The branchless direction mask gives the definition's angles for every width and input
+    /// size (y = 0 and y < 0 included).
+    #[test]
+    fn mask_rotations_equal_the_definition() {
+        use proptest::prelude::*;
+        let mut runner = crate::test_support::seeded_runner(7, 4000);
+        runner
+            .run(
+                &(
+                    any::<i64>(),
+                    any::<i64>(),
+                    0u32..80,
+                    4u32..=40,
+                    1u32..=48,
+                    8u32..=48,
+                ),
+                |(y, x, sh, angle, iterations, work)| {
+                    let cfg = CordicConfig {
+                        angle_frac_bits: angle,
+                        iterations,
+                        work_frac_bits: work,
+                    };
+                    let c = Cordic::new(cfg).unwrap();
+                    let (y, x) = ((y as i128) << sh.min(60) >> 20, (x as i128) >> (sh % 64));
+                    prop_assert_eq!(c.atan2_turns(y, x), atan2_by_definition(&c, y, x));
+                    prop_assert_eq!(c.atan2_turns(0, x), atan2_by_definition(&c, 0, x));
+                    prop_assert_eq!(c.atan2_turns(y, 0), atan2_by_definition(&c, y, 0));
+                    Ok(())
+                },
+            )
+            .unwrap();
     }
 
     #[test]

@@ -38,7 +38,9 @@ pub fn normalize(v: [i128; 3], out: &Format, overflows: &mut u64) -> Option<IVec
     let bits = 128 - big.leading_zeros();
     let drop = bits.saturating_sub(61u32.saturating_sub(out.frac_bits).max(8));
     let w = v.map(|x| x >> drop);
-    let len2: u128 = w.iter().map(|&x| (x * x) as u128).sum();
+    // |w_i| < 2^61 after the drop: each square is one 64 × 64-bit product.
+    let sq = |x: i128| (x as i64).unsigned_abs() as u128 * (x as i64).unsigned_abs() as u128;
+    let len2: u128 = sq(w[0]) + sq(w[1]) + sq(w[2]);
     if len2 == 0 {
         return None;
     }
@@ -102,18 +104,20 @@ impl OneRoot {
         let r2 = r as u128 * r as u128;
         let mut s = (r / self.root) as u128;
         // s ≤ 2^(f+1) + 2, s² < 2^126 / L·L: the products fit (see `new`).
-        while s * s * self.len2 > r2 {
+        let mut s2l = s * s * self.len2;
+        while s2l > r2 {
             s -= 1;
+            s2l = s * s * self.len2;
         }
         if rounding == Rounding::Truncate {
             return s;
         }
-        // Round up when 4R² ≥ (2s + 1)²·L (a product beyond a u128 is beyond 4R²).
-        let t = 2 * s + 1;
-        let (up, tie) = match (t * t).checked_mul(self.len2) {
-            Some(rhs) => (4 * r2 >= rhs, 4 * r2 == rhs),
-            None => (false, false),
-        };
+        // Round up when 4R² ≥ (2s + 1)²·L, i.e. 4e ≥ (4s + 1)·L for e = R² − s²·L. Now
+        // s ≤ R/√L ≤ 2^f and L < 2^(124 − 2f), so (4s + 1)·L < 2^126 + 2^124, and
+        // e < (2s + 1)·L makes 4e < 2^127 + 2^126: both fit a u128.
+        let e4 = 4 * (r2 - s2l);
+        let rhs = (4 * s + 1) * self.len2;
+        let (up, tie) = (e4 >= rhs, e4 == rhs);
         let up = up && !(tie && rounding == Rounding::HalfEven && s & 1 == 0);
         s + up as u128
     }
