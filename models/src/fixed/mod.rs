@@ -223,6 +223,17 @@ pub fn round_shift(raw: i128, shift: u32, rounding: Rounding) -> i128 {
         };
     }
     let floor = raw >> shift;
+    if shift < 64 {
+        // The remainder and the half fit a u64 (rem + 1 ≤ 2^63 cannot overflow).
+        let rem = raw as u64 & (u64::MAX >> (64 - shift));
+        let half = 1u64 << (shift - 1);
+        return floor
+            + match rounding {
+                Rounding::Truncate => 0,
+                Rounding::HalfUp => (rem >= half) as i128,
+                Rounding::HalfEven => ((rem + (floor as u64 & 1)) > half) as i128,
+            };
+    }
     match rounding {
         Rounding::Truncate => floor,
         Rounding::HalfUp => {

@@ -38,15 +38,20 @@ fn runner(seed: u8) -> TestRunner {
 
 #[test]
 fn round_shift_matches_exact_rationals() {
+    // Narrow and wide inputs (|raw| < 2^126), shifts on both sides of 64, and exact ties.
     let mut r = runner(1);
-    r.run(&(any::<i64>(), 1u32..70, 0usize..3), |(raw, k, m)| {
-        let mode = [Rounding::Truncate, Rounding::HalfUp, Rounding::HalfEven][m];
-        prop_assert_eq!(
-            round_shift(raw as i128, k, mode),
-            expected(raw as i128, k, mode)
-        );
-        Ok(())
-    })
+    r.run(
+        &(any::<i128>(), 2u32..128, 1u32..127, 0usize..3, any::<bool>()),
+        |(raw, drop, k, m, tie)| {
+            let mode = [Rounding::Truncate, Rounding::HalfUp, Rounding::HalfEven][m];
+            let mut raw = raw >> drop;
+            if tie {
+                raw = (raw >> k << k) | (1i128 << (k - 1));
+            }
+            prop_assert_eq!(round_shift(raw, k, mode), expected(raw, k, mode));
+            Ok(())
+        },
+    )
     .unwrap();
 }
 
