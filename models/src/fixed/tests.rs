@@ -41,7 +41,13 @@ fn round_shift_matches_exact_rationals() {
     // Narrow and wide inputs (|raw| < 2^126), shifts on both sides of 64, and exact ties.
     let mut r = runner(1);
     r.run(
-        &(any::<i128>(), 2u32..128, 1u32..127, 0usize..3, any::<bool>()),
+        &(
+            any::<i128>(),
+            2u32..128,
+            1u32..127,
+            0usize..3,
+            any::<bool>(),
+        ),
         |(raw, drop, k, m, tie)| {
             let mode = [Rounding::Truncate, Rounding::HalfUp, Rounding::HalfEven][m];
             let mut raw = raw >> drop;

@@ -8,7 +8,7 @@
 use serde::{Deserialize, Serialize};
 
 use crate::config::EffectsConfig;
-use crate::fixed::{div_round, from_f32, Format};
+use crate::fixed::{div_round, from_f32, Format, Quantizer, WideQuantizer};
 use crate::signals::{Saturations, Signal};
 use crate::units::sqrt::isqrt;
 use crate::units::vector::{self, IVec3};
@@ -164,11 +164,22 @@ pub struct FrameUnit {
     /// 2^bary.frac_bits (validated ≤ 62): a multiply instead of a 128-bit shift.
     bary_one: i64,
     pub pole_threshold_raw: i64,
+    /// A natural axis, unit direction × interpolated length (frac vector + tangent + bary),
+    /// into the tangent format.
+    axis_out: WideQuantizer,
+    /// A unit vector (frac vector) into the tangent format.
+    unit_to_tangent: Quantizer,
+    /// A product of two unit vectors (frac 2·vector) into the vector format.
+    cross_out: WideQuantizer,
 }
 
 impl FrameUnit {
     pub fn new(e: &EffectsConfig, bary: Format) -> Self {
+        let fv = e.vector.frac_bits;
         FrameUnit {
+            axis_out: WideQuantizer::new(fv + e.tangent.frac_bits + bary.frac_bits, e.tangent, 127),
+            unit_to_tangent: Quantizer::new(fv, e.tangent),
+            cross_out: WideQuantizer::new(2 * fv, e.vector, 127).narrow_when_fits(),
             attr: e.attr,
             vector: e.vector,
             tangent: e.tangent,
@@ -264,18 +275,14 @@ impl FrameUnit {
                     .unwrap_or([0; 3]);
                     if kind == FrameKind::NaturalNormalized {
                         return d.map(|x| {
-                            self.tangent
-                                .requantize(x as i128, fv, sat.slot(Signal::FrameTangent))
+                            self.unit_to_tangent
+                                .apply(x, sat.slot(Signal::FrameTangent))
                         });
                     }
                     let l = self.lerp3(len, b1, b2); // frac ft + fb
-                    let lf = self.tangent.frac_bits + self.bary.frac_bits;
                     d.map(|x| {
-                        self.tangent.requantize(
-                            x as i128 * l,
-                            fv + lf,
-                            sat.slot(Signal::FrameTangent),
-                        )
+                        self.axis_out
+                            .apply(x as i128 * l, sat.slot(Signal::FrameTangent))
                     })
                 };
                 (axis(&g.dir_u, g.len_u, sat), axis(&g.dir_v, g.len_v, sat))
@@ -291,7 +298,7 @@ impl FrameUnit {
                 let (e1, e2) = match e1 {
                     Some(e1) => {
                         let e2 = vector::cross(n, e1)
-                            .map(|x| vf.requantize(x, 2 * fv, sat.slot(Signal::FrameVector)));
+                            .map(|x| self.cross_out.apply(x, sat.slot(Signal::FrameVector)));
                         (e1, e2)
                     }
                     None => {
@@ -301,8 +308,8 @@ impl FrameUnit {
                 };
                 let t = |e: IVec3, sat: &mut Saturations| {
                     e.map(|x| {
-                        self.tangent
-                            .requantize(x as i128, fv, sat.slot(Signal::FrameTangent))
+                        self.unit_to_tangent
+                            .apply(x, sat.slot(Signal::FrameTangent))
                     })
                 };
                 (t(e1, sat), t(e2, sat))

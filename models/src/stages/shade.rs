@@ -11,7 +11,7 @@
 
 use super::frame::LocalFrame;
 use crate::config::EffectsConfig;
-use crate::fixed::{div_round, from_f32, Format};
+use crate::fixed::{div_round, from_f32, Format, WideQuantizer};
 use crate::signals::{Saturations, Signal};
 use crate::units::sqrt::sqrt_ratio;
 use crate::units::vector::{self, IVec3};
@@ -80,11 +80,18 @@ pub struct ShadeUnit {
     pub highlight: super::shading::ShadingConfig,
     pub roughness: super::roughness::RoughnessConfig,
     pub mode: super::bump::RoughnessMode,
+    /// The reflection r from frac 3·vector into the vector format.
+    r_out: WideQuantizer,
+    /// ∂r/∂f from frac tangent + 2·vector into the tangent format.
+    dr_out: WideQuantizer,
 }
 
 impl ShadeUnit {
     pub fn new(e: &EffectsConfig, color: Format) -> Self {
+        let (fv, ft) = (e.vector.frac_bits, e.tangent.frac_bits);
         ShadeUnit {
+            r_out: WideQuantizer::new(3 * fv, e.vector, 127).narrow_when_fits(),
+            dr_out: WideQuantizer::new(ft + 2 * fv, e.tangent, 127).narrow_when_fits(),
             vector: e.vector,
             tangent: e.tangent,
             bump: e.roughness.bump,
@@ -293,15 +300,14 @@ impl ShadeUnit {
                                           // r = 2(n'·v)·n' − v at frac 3·fv, rounded once.
         let r = [0, 1, 2].map(|i| {
             let x = 2 * nv * n[i] as i128 - ((fr.view[i] as i128) << (2 * fv));
-            self.vector.requantize(x, 3 * fv, sat.slot(slot))
+            self.r_out.apply(x, sat.slot(slot))
         });
         // ∂r/∂f = 2[(t·v)·n' + (n'·v)·t] at frac ft + 2·fv, rounded once to the tangent format.
         let deriv = |t: IVec3, sat: &mut Saturations| {
             let tv = vector::dot(t, fr.view); // frac ft + fv
             [0, 1, 2].map(|i| {
                 let x = 2 * (tv * n[i] as i128 + nv * t[i] as i128);
-                self.tangent
-                    .requantize(x, ft + 2 * fv, sat.slot(Signal::FrameTangent))
+                self.dr_out.apply(x, sat.slot(Signal::FrameTangent))
             })
         };
         Surface {
