@@ -35,7 +35,9 @@ use texsim_models::stages::interp::FragmentUv;
 use texsim_models::stages::lod::{LodOut, TexDims};
 use texsim_models::stages::roughness::{blend_f64, Cov, RoughTexel};
 use texsim_models::stages::sampler::{SampleWork, Wrap};
-use texsim_models::stages::shade::{highlight_f64, radiance_f64, surface_f64, Surface};
+use texsim_models::stages::shade::{
+    highlight_f64, radiance_f64, surface_f64, surface_unbumped_f64, Surface,
+};
 
 use crate::effects::{env_inputs, EffectMaps, PixelFixed, PixelFloat, ShadedPrim, Tee};
 use crate::run::{dims_of, Stages};
@@ -265,6 +267,7 @@ pub(crate) fn shaded_quad(
     let cfg = &ef.cfg;
     let (spx, spf) = prim;
     let mfix = &maps.materials[material];
+    let chain = mfix.chain;
     let main = sh.main_direction.map(|x| x as f64);
     let threshold = ef.pole_threshold();
     let bary_fx = s.interp.run_fixed(&spx.bary, q.0, q.1, sat);
@@ -283,6 +286,43 @@ pub(crate) fn shaded_quad(
     let mut bump_sat = [false; 4];
     for k in 0..4 {
         let before = sat.total();
+        let (b1_fx, b2_fx) = (bary_fx[k].u, bary_fx[k].v);
+        let b1 = s.interp.cfg.uv.to_f64(b1_fx);
+        let b2 = s.interp.cfg.uv.to_f64(b2_fx);
+        let loc = &mut out.locals[k];
+        if !chain.bump {
+            // The unbumped chain: the normal and the view vector only.
+            let fr_fx = ef.frame.normal_view_fixed(&spx.geom, b1_fx, b2_fx, sat);
+            let frame_sat = sat.total() > before;
+            let fr_fl = FrameUnit::normal_view_f64(&spf.geom, bary_fl[k].u, bary_fl[k].v);
+            let fr_sh = FrameUnit::normal_view_f64(&geom_dq, b1, b2);
+            let fr_dq = frame_to_f64(s, &fr_fx);
+            loc.push((
+                S_FRAME_N,
+                max_diff(&fr_dq.n, &fr_sh.n).max(max_diff(&fr_dq.view, &fr_sh.view)),
+                4.0 * ev,
+                frame_sat,
+                false,
+            ));
+            let before = sat.total();
+            let su_fx = ef.shade.surface_unbumped_fixed(&fr_fx, sat);
+            let su_sat = sat.total() > before;
+            let su_sh = surface_unbumped_f64(&fr_dq);
+            let su_dq = surface_to_f64(s, &su_fx);
+            let d_r = max_diff(&su_dq.r, &su_sh.r).max(max_diff(&su_dq.normal, &su_sh.normal));
+            loc.push((S_REFLECT, d_r, 8.0 * ev, su_sat, false));
+            out.fixed[k] = PixelFixed {
+                frame: fr_fx,
+                surface: su_fx,
+                ..Default::default()
+            };
+            out.float[k] = PixelFloat {
+                frame: fr_fl,
+                surface: surface_unbumped_f64(&fr_fl),
+                ..Default::default()
+            };
+            continue;
+        }
         let (fr_fx, _) = ef.frame.run_fixed(
             sh.frame,
             mfix.main_direction,
@@ -300,8 +340,6 @@ pub(crate) fn shaded_quad(
             bary_fl[k].v,
             threshold,
         );
-        let b1 = s.interp.cfg.uv.to_f64(bary_fx[k].u);
-        let b2 = s.interp.cfg.uv.to_f64(bary_fx[k].v);
         let main_dq = mfix.main_direction.map(|x| cfg.vector.to_f64(x));
         let fr_sh = FrameUnit::run_f64(sh.frame, main_dq, &geom_dq, b1, b2, threshold);
         let fr_dq = frame_to_f64(s, &fr_fx);
@@ -316,7 +354,6 @@ pub(crate) fn shaded_quad(
         } else {
             1.0
         };
-        let loc = &mut out.locals[k];
         loc.push((
             S_FRAME_N,
             max_diff(&fr_dq.n, &fr_sh.n).max(max_diff(&fr_dq.view, &fr_sh.view)),
@@ -409,12 +446,16 @@ pub(crate) fn shaded_quad(
     if maps.env.is_some() {
         let before = sat.total();
         let ins_fx = env_inputs(&out.fixed.map(|p| p.surface), out.fixed.map(|p| p.bump.k));
-        let env_fx = ef.env.quad_fixed(&ins_fx, sat);
+        let env_fx = if chain.bump {
+            ef.env.quad_fixed::<true>(&ins_fx, sat)
+        } else {
+            ef.env.quad_fixed::<false>(&ins_fx, sat)
+        };
         let env_sat = sat.total() > before;
-        let env_fl = ef.env.quad_f64(&env_inputs(
-            &out.float.map(|p| p.surface),
-            out.float.map(|p| p.bump.k),
-        ));
+        let env_fl = ef.env.quad_f64(
+            &env_inputs(&out.float.map(|p| p.surface), out.float.map(|p| p.bump.k)),
+            chain.bump,
+        );
         let ins_dq: [EnvIn<f64>; 4] = [0, 1, 2, 3].map(|k| {
             let sd = surface_to_f64(s, &out.fixed[k].surface);
             EnvIn {
@@ -424,7 +465,7 @@ pub(crate) fn shaded_quad(
                 k: cfg.roughness.cov_to_f64(&out.fixed[k].bump.k),
             }
         });
-        let env_sh = ef.env.quad_f64(&ins_dq);
+        let env_sh = ef.env.quad_f64(&ins_dq, chain.bump);
         let ea = ef.env.cordic.max_error_turns();
         let uvf = &s.interp.cfg.uv;
         let df = &s.interp.cfg.deriv;

@@ -3,9 +3,11 @@
 //! colour filter's selection rule on the bump map's own size), the perturbed normal and
 //! reflection, the environment lookup with the roughness cone, and the radiance.
 //!
-//! A scene without shaded materials never builds [`EffectMaps`] and never enters this module;
-//! a shaded material without a bump map skips the fetch (f = 0, K = 0), and a scene without an
-//! environment skips the lookup (E = 0).
+//! A scene without shaded materials never builds [`EffectMaps`] and never enters this module.
+//! A shaded material's stages are its [`Chain`], fixed per material: without a bump map there
+//! are no tangent axes, no fetch, no perturbation and no roughness cone (n' = n̂, K = 0);
+//! without an environment map no footprint and no lookup (E = 0); without a specular weight no
+//! highlight.
 //!
 //! Timing: all four pixels of a quad need their bump vector (the reflection's quad differences
 //! use the helper pixels too), so the quad's bump reads are issued inside the window of its
@@ -90,11 +92,37 @@ impl std::ops::AddAssign<&EffectsCounters> for EffectsCounters {
     }
 }
 
-/// Per-material constants of the fixed twin.
+/// The effect stages of one shaded material's chain, decided once per material from the scene
+/// before any fragment. The pipelines run a quad through a chain monomorphised over these flags
+/// (`with_chain!` in `run.rs`), so a stage the material does not use is not in its code at all.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+pub struct Chain {
+    /// A bump map: the tangent axes, the bump/roughness fetch, the perturbed normal and its
+    /// derivatives, and the roughness cone in the environment footprint. Without it the surface
+    /// is the interpolated normal itself (`ShadeUnit::surface_unbumped_fixed`).
+    pub bump: bool,
+    /// An environment map: the reflection's footprint and the environment fetch.
+    pub env: bool,
+    /// A highlight (a specular weight and a light).
+    pub highlight: bool,
+}
+
+impl Chain {
+    pub fn of(scene: &SceneData, sh: &crate::scene::ShadingIn) -> Self {
+        Chain {
+            bump: sh.bump.is_some(),
+            env: scene.environment.is_some(),
+            highlight: sh.lighting.has_highlight(),
+        }
+    }
+}
+
+/// Per-material constants of the fixed twin, and the material's chain (both twins).
 #[derive(Clone, Copy, Debug, Default)]
 pub struct MaterialFixed {
     pub lighting: LightingFixed,
     pub main_direction: IVec3,
+    pub chain: Chain,
 }
 
 /// The maps of one scene at one model's widths (built once per replay).
@@ -155,6 +183,7 @@ impl EffectMaps {
                         lighting,
                         main_direction: vector::normalize(md, vf, build.slot(Signal::FrameVector))
                             .unwrap_or([0; 3]),
+                        chain: Chain::of(scene, s),
                     }
                 }
                 None => MaterialFixed::default(),

@@ -23,7 +23,7 @@ use rayon::prelude::*;
 
 use crate::counters::Counters;
 use crate::effects::{
-    bary_input, env_inputs, radiance_to_rgba8_f64, radiance_to_rgba8_fixed, EffectMaps,
+    bary_input, env_inputs, radiance_to_rgba8_f64, radiance_to_rgba8_fixed, Chain, EffectMaps,
     EffectStages, PixelFixed, PixelFloat, ShadedPrim, Tee,
 };
 use crate::frame::Frame;
@@ -31,7 +31,9 @@ use crate::scene::{PrimitiveIn, QuadIn, SceneData, SceneError, Sink};
 use crate::timing::{CycleModel, NoTiming, Timer, TimingReport};
 use texsim_models::stages::frame::FrameUnit;
 use texsim_models::stages::roughness::RoughTexel;
-use texsim_models::stages::shade::{highlight_f64, radiance_f64, surface_f64};
+use texsim_models::stages::shade::{
+    highlight_f64, radiance_f64, surface_f64, surface_unbumped_f64,
+};
 
 /// The built stage units of one model for one frame size.
 #[derive(Clone, Debug)]
@@ -64,6 +66,24 @@ impl Stages {
             effects: EffectStages::new(cfg)?,
         })
     }
+}
+
+/// Calls `$f::<$g.., BUMP, ENV, HIGHLIGHT>($args..)` with a material's [`Chain`] flags as
+/// constants: one match per quad on the material's chain, none per fragment or stage.
+macro_rules! with_chain {
+    ($chain:expr, $f:ident::<$($g:ty),*>($($arg:expr),* $(,)?)) => {{
+        let chain: Chain = $chain;
+        match (chain.bump, chain.env, chain.highlight) {
+            (false, false, false) => $f::<$($g,)* false, false, false>($($arg),*),
+            (false, false, true) => $f::<$($g,)* false, false, true>($($arg),*),
+            (false, true, false) => $f::<$($g,)* false, true, false>($($arg),*),
+            (false, true, true) => $f::<$($g,)* false, true, true>($($arg),*),
+            (true, false, false) => $f::<$($g,)* true, false, false>($($arg),*),
+            (true, false, true) => $f::<$($g,)* true, false, true>($($arg),*),
+            (true, true, false) => $f::<$($g,)* true, true, false>($($arg),*),
+            (true, true, true) => $f::<$($g,)* true, true, true>($($arg),*),
+        }
+    }};
 }
 
 /// Texture dimensions as the LOD stages need them.
@@ -493,8 +513,10 @@ fn fixed_quad<F: Filter, T: Timer>(
     c.interp.pixels += 4;
     let mat = &scene.materials[prim.material as usize];
     if let (Some(sp), Some(maps)) = (&prim.shaded, maps) {
-        shade_quad_fixed::<F, T>(
-            s, scene, maps, prim, sp, q, &frags, c, timer, scratch, write,
+        let chain = maps.materials[prim.material as usize].chain;
+        with_chain!(
+            chain,
+            shade_quad_fixed::<F, T>(s, scene, maps, prim, sp, q, &frags, c, timer, scratch, write)
         );
         return Ok(());
     }
@@ -527,9 +549,16 @@ pub(crate) fn dims_of<L: texsim_models::stages::fetch::Levels>(m: &L, levels: u3
     }
 }
 
-/// The effect chain of one quad of a shaded material (fixed point); see `effects.rs`.
+/// The effect chain of one quad of a shaded material (fixed point); see `effects.rs`. The
+/// stages present are the material's [`Chain`], as constants.
 #[allow(clippy::too_many_arguments)]
-fn shade_quad_fixed<F: Filter, T: Timer>(
+fn shade_quad_fixed<
+    F: Filter,
+    T: Timer,
+    const BUMP: bool,
+    const ENV: bool,
+    const HIGHLIGHT: bool,
+>(
     s: &Stages,
     scene: &SceneData,
     maps: &EffectMaps,
@@ -554,43 +583,50 @@ fn shade_quad_fixed<F: Filter, T: Timer>(
     timer.begin_fragment(mat.texture);
     let mut px = [PixelFixed::default(); 4];
     for k in 0..4 {
+        let (b1, b2) = (bary[k].u, bary[k].v);
+        if !BUMP {
+            let frame = e
+                .frame
+                .normal_view_fixed(&sp.geom, b1, b2, &mut c.saturations);
+            px[k] = PixelFixed {
+                frame,
+                bump: RoughTexel::default(),
+                surface: e.shade.surface_unbumped_fixed(&frame, &mut c.saturations),
+            };
+            continue;
+        }
         let (frame, fell_back) = e.frame.run_fixed(
             sh.frame,
             mfix.main_direction,
             &sp.geom,
-            bary[k].u,
-            bary[k].v,
+            b1,
+            b2,
             &mut c.saturations,
         );
         c.effects.frames += 1;
         c.effects.frame_fallbacks += fell_back as u64;
-        let bump = match sh.bump {
-            Some(b) => {
-                let map = &maps.bumps[b];
-                let sel = F::select_fixed(
-                    s,
-                    &frags[k],
-                    dims_of(map, map.level_count()),
-                    &mut c.saturations,
-                );
-                timer.texture(bump_map_id(scene, b));
-                let mut tee = Tee {
-                    inner: timer,
-                    count: &mut c.effects.bump,
-                };
-                map.fetch_fixed(
-                    &s.probe,
-                    sh.bump_wrap,
-                    frags[k].u,
-                    frags[k].v,
-                    &sel,
-                    &mut c.saturations,
-                    &mut tee,
-                    scratch,
-                )
-            }
-            None => RoughTexel::default(),
+        let map = &maps.bumps[sh.bump.unwrap_or(0)];
+        let sel = F::select_fixed(
+            s,
+            &frags[k],
+            dims_of(map, map.level_count()),
+            &mut c.saturations,
+        );
+        timer.texture(bump_map_id(scene, sh.bump.unwrap_or(0)));
+        let mut tee = Tee {
+            inner: timer,
+            count: &mut c.effects.bump,
         };
+        let bump = map.fetch_fixed(
+            &s.probe,
+            sh.bump_wrap,
+            frags[k].u,
+            frags[k].v,
+            &sel,
+            &mut c.saturations,
+            &mut tee,
+            scratch,
+        );
         let surface = e.shade.surface_fixed(&frame, bump.f, &mut c.saturations);
         px[k] = PixelFixed {
             frame,
@@ -598,8 +634,8 @@ fn shade_quad_fixed<F: Filter, T: Timer>(
             surface,
         };
     }
-    let env_uv = maps.env.as_ref().map(|_| {
-        e.env.quad_fixed(
+    let env_uv = ENV.then(|| {
+        e.env.quad_fixed::<BUMP>(
             &env_inputs(&px.map(|p| p.surface), px.map(|p| p.bump.k)),
             &mut c.saturations,
         )
@@ -620,7 +656,7 @@ fn shade_quad_fixed<F: Filter, T: Timer>(
         let color = F::fixed(s, tex, mat.wrap, &frags[k], dims, c, timer);
         c.sampler.fragments += 1;
         let env = match (&maps.env, &env_uv) {
-            (Some(map), Some(uv)) => {
+            (Some(map), Some(uv)) if ENV => {
                 let sel = F::select_fixed(
                     s,
                     &uv[k],
@@ -644,7 +680,7 @@ fn shade_quad_fixed<F: Filter, T: Timer>(
             _ => [0; 3],
         };
         timer.end_fragment();
-        let highlight = if sh.lighting.has_highlight() {
+        let highlight = if HIGHLIGHT {
             e.shade.highlight_fixed(
                 &e.frame,
                 &px[k].surface,
@@ -864,96 +900,114 @@ impl<'a, F: Filter> FloatPipeline<'a, F> {
         })
     }
 
-    /// The effect chain of one quad (float twin of `shade_quad_fixed`).
+    /// The effect chain of one quad (float twin of `shade_quad_fixed`), the material's chain
+    /// chosen once per quad.
     fn shade_quad(&mut self, q: &QuadIn, frags: &[FragmentUv<f64>; 4]) {
-        let s = self.stages;
-        let e = &s.effects;
-        let scene = self.scene;
         let maps = self.maps.as_ref().expect("shaded quads come with maps");
-        let prim = &self.prims[q.primitive as usize];
-        let sp = prim.shaded.as_ref().expect("checked by the caller");
-        let mat = &scene.materials[prim.material as usize];
-        let Some(sh) = mat.shading else { return };
-        let c = &mut self.counters;
-        if (0..4).all(|k| covered(scene, q, k).is_none()) {
-            c.interp.helper_pixels += 4;
-            return;
-        }
-        let bary = s.interp.run_float(&sp.bary, q.x, q.y);
-        let main = sh.main_direction.map(|x| x as f64);
-        let threshold = e.pole_threshold();
-        let mut px = [PixelFloat::default(); 4];
-        for k in 0..4 {
-            let frame =
-                FrameUnit::run_f64(sh.frame, main, &sp.geom, bary[k].u, bary[k].v, threshold);
-            c.effects.frames += 1;
-            c.effects.frame_fallbacks += frame.fallback as u64;
-            let bump = match sh.bump {
-                Some(b) => {
-                    let map = &maps.bumps[b];
-                    let sel = F::select_float(s, &frags[k], dims_of(map, map.level_count()));
-                    c.effects
-                        .bump
-                        .charge_trilinear(sel.lod.frac != 0.0, sel.probes.max(1) as u64);
-                    map.fetch_f64(
-                        s.probe.kind,
-                        sh.bump_wrap,
-                        frags[k].u,
-                        frags[k].v,
-                        &sel,
-                        &mut self.scratch,
-                    )
-                }
-                None => RoughTexel::default(),
-            };
+        let material = self.prims[q.primitive as usize].material as usize;
+        let chain = maps.materials[material].chain;
+        with_chain!(chain, shade_quad_float::<F>(self, q, frags));
+    }
+}
+
+/// The float twin of [`shade_quad_fixed`], over the same chain constants.
+fn shade_quad_float<F: Filter, const BUMP: bool, const ENV: bool, const HIGHLIGHT: bool>(
+    p: &mut FloatPipeline<'_, F>,
+    q: &QuadIn,
+    frags: &[FragmentUv<f64>; 4],
+) {
+    let s = p.stages;
+    let e = &s.effects;
+    let scene = p.scene;
+    let maps = p.maps.as_ref().expect("shaded quads come with maps");
+    let prim = &p.prims[q.primitive as usize];
+    let sp = prim.shaded.as_ref().expect("checked by the caller");
+    let mat = &scene.materials[prim.material as usize];
+    let Some(sh) = mat.shading else { return };
+    let c = &mut p.counters;
+    if (0..4).all(|k| covered(scene, q, k).is_none()) {
+        c.interp.helper_pixels += 4;
+        return;
+    }
+    let bary = s.interp.run_float(&sp.bary, q.x, q.y);
+    let main = sh.main_direction.map(|x| x as f64);
+    let threshold = e.pole_threshold();
+    let mut px = [PixelFloat::default(); 4];
+    for k in 0..4 {
+        let (b1, b2) = (bary[k].u, bary[k].v);
+        if !BUMP {
+            let frame = FrameUnit::normal_view_f64(&sp.geom, b1, b2);
             px[k] = PixelFloat {
                 frame,
-                bump,
-                surface: surface_f64(&frame, bump.f),
+                bump: RoughTexel::default(),
+                surface: surface_unbumped_f64(&frame),
             };
+            continue;
         }
-        let env_uv = maps.env.as_ref().map(|_| {
-            e.env
-                .quad_f64(&env_inputs(&px.map(|p| p.surface), px.map(|p| p.bump.k)))
-        });
-        let tex = &scene.textures[mat.texture];
-        let dims = tex_dims(tex);
-        for k in 0..4 {
-            let Some((x, y)) = covered(scene, q, k) else {
-                c.interp.helper_pixels += 1;
-                continue;
-            };
-            c.lod.fragments += 1;
-            let color = F::float(s, tex, mat.wrap, &frags[k], dims, c);
-            c.sampler.fragments += 1;
-            let env = match (&maps.env, &env_uv) {
-                (Some(map), Some(uv)) => {
-                    let sel = F::select_float(s, &uv[k], dims_of(map, map.level_count()));
-                    c.effects
-                        .env
-                        .charge_trilinear(sel.lod.frac != 0.0, sel.probes.max(1) as u64);
-                    map.fetch_f64(s.probe.kind, uv[k].u, uv[k].v, &sel)
-                }
-                _ => [0.0; 3],
-            };
-            let highlight = if sh.lighting.has_highlight() {
-                highlight_f64(
-                    &px[k].surface,
-                    &px[k].frame,
-                    &px[k].bump.k,
-                    &sh.lighting,
-                    e.cfg.roughness_mode,
-                )
-            } else {
-                0.0
-            };
-            let l = radiance_f64(&px[k].surface, &sh.lighting, &color, &env, highlight);
-            c.effects.fragments += 1;
-            c.output.fragments += 1;
-            self.frame.set(x, y, radiance_to_rgba8_f64(&l));
-            self.color[(y * scene.width + x) as usize] =
-                [l[0] * 255.0, l[1] * 255.0, l[2] * 255.0, 255.0];
-        }
+        let frame = FrameUnit::run_f64(sh.frame, main, &sp.geom, b1, b2, threshold);
+        c.effects.frames += 1;
+        c.effects.frame_fallbacks += frame.fallback as u64;
+        let map = &maps.bumps[sh.bump.unwrap_or(0)];
+        let sel = F::select_float(s, &frags[k], dims_of(map, map.level_count()));
+        c.effects
+            .bump
+            .charge_trilinear(sel.lod.frac != 0.0, sel.probes.max(1) as u64);
+        let bump = map.fetch_f64(
+            s.probe.kind,
+            sh.bump_wrap,
+            frags[k].u,
+            frags[k].v,
+            &sel,
+            &mut p.scratch,
+        );
+        px[k] = PixelFloat {
+            frame,
+            bump,
+            surface: surface_f64(&frame, bump.f),
+        };
+    }
+    let env_uv = ENV.then(|| {
+        e.env.quad_f64(
+            &env_inputs(&px.map(|p| p.surface), px.map(|p| p.bump.k)),
+            BUMP,
+        )
+    });
+    let tex = &scene.textures[mat.texture];
+    let dims = tex_dims(tex);
+    for k in 0..4 {
+        let Some((x, y)) = covered(scene, q, k) else {
+            c.interp.helper_pixels += 1;
+            continue;
+        };
+        c.lod.fragments += 1;
+        let color = F::float(s, tex, mat.wrap, &frags[k], dims, c);
+        c.sampler.fragments += 1;
+        let env = match (&maps.env, &env_uv) {
+            (Some(map), Some(uv)) if ENV => {
+                let sel = F::select_float(s, &uv[k], dims_of(map, map.level_count()));
+                c.effects
+                    .env
+                    .charge_trilinear(sel.lod.frac != 0.0, sel.probes.max(1) as u64);
+                map.fetch_f64(s.probe.kind, uv[k].u, uv[k].v, &sel)
+            }
+            _ => [0.0; 3],
+        };
+        let highlight = if HIGHLIGHT {
+            highlight_f64(
+                &px[k].surface,
+                &px[k].frame,
+                &px[k].bump.k,
+                &sh.lighting,
+                e.cfg.roughness_mode,
+            )
+        } else {
+            0.0
+        };
+        let l = radiance_f64(&px[k].surface, &sh.lighting, &color, &env, highlight);
+        c.effects.fragments += 1;
+        c.output.fragments += 1;
+        p.frame.set(x, y, radiance_to_rgba8_f64(&l));
+        p.color[(y * scene.width + x) as usize] = [l[0] * 255.0, l[1] * 255.0, l[2] * 255.0, 255.0];
     }
 }
 

@@ -317,7 +317,9 @@ impl EnvUnit {
     }
 
     /// The lookup coordinates and footprint of the quad's four fragments (fixed point).
-    pub fn quad_fixed(
+    /// `CONE`: whether the footprint has the roughness cone's term (a chain with a bump map);
+    /// without it Σ is the pixel part alone and the Jacobian M is not computed.
+    pub fn quad_fixed<const CONE: bool>(
         &self,
         frags: &[EnvIn<i64>; 4],
         sat: &mut Saturations,
@@ -336,12 +338,12 @@ impl EnvUnit {
                 wrap_diff(uv[2 + col].0, uv[col].0, a),
                 uv[2 + col].1 - uv[col].1,
             ];
-            out[k] = self.fragment_fixed(f, uv[k], d_x, d_y, sat);
+            out[k] = self.fragment_fixed::<CONE>(f, uv[k], d_x, d_y, sat);
         }
         out
     }
 
-    fn fragment_fixed(
+    fn fragment_fixed<const CONE: bool>(
         &self,
         f: &EnvIn<i64>,
         uv: (i64, i64),
@@ -357,69 +359,73 @@ impl EnvUnit {
         let fc = INV_TWO_PI_FRAC as i64;
         let fp = &self.footprint;
         let r = f.r;
-        // The Jacobian M = ∂(u, v)/∂f at the footprint format.
-        let rho2 = r[0] as i128 * r[0] as i128 + r[2] as i128 * r[2] as i128; // frac 2·fv
-        let rho = isqrt(rho2 as u128) as i128; // frac fv
-        let c = self.inv_two_pi as i128;
         let slot = Signal::EnvFootprint;
-        let ratio = |num: i128, den: i128, shift: i64, sat: &mut Saturations| -> i64 {
-            // num·2^shift / den at the footprint format, saturating (den = 0 at a pole).
-            if den == 0 {
-                return fp.fit(
-                    if num < 0 {
-                        i128::MIN
-                    } else if num > 0 {
-                        i128::MAX
-                    } else {
-                        0
-                    },
-                    sat.slot(slot),
-                );
-            }
-            let (n, d) = if shift >= 0 {
-                (shl_sat(num, shift), den)
-            } else {
-                (num, shl_sat(den, -shift))
+        let (c11, c12, c22) = if CONE {
+            // The Jacobian M = ∂(u, v)/∂f at the footprint format.
+            let rho2 = r[0] as i128 * r[0] as i128 + r[2] as i128 * r[2] as i128; // frac 2·fv
+            let rho = isqrt(rho2 as u128) as i128; // frac fv
+            let c = self.inv_two_pi as i128;
+            let ratio = |num: i128, den: i128, shift: i64, sat: &mut Saturations| -> i64 {
+                // num·2^shift / den at the footprint format, saturating (den = 0 at a pole).
+                if den == 0 {
+                    return fp.fit(
+                        if num < 0 {
+                            i128::MIN
+                        } else if num > 0 {
+                            i128::MAX
+                        } else {
+                            0
+                        },
+                        sat.slot(slot),
+                    );
+                }
+                let (n, d) = if shift >= 0 {
+                    (shl_sat(num, shift), den)
+                } else {
+                    (num, shl_sat(den, -shift))
+                };
+                fp.fit(div_round(n, d, fp.rounding), sat.slot(slot))
             };
-            fp.fit(div_round(n, d, fp.rounding), sat.slot(slot))
-        };
-        let column = |t: IVec3, sat: &mut Saturations| -> [i64; 2] {
-            let nu = -(r[2] as i128) * t[0] as i128 + r[0] as i128 * t[2] as i128; // fv + ft
-                                                                                   // du = nu·c/ρ²: frac (fv + ft + fc) − 2·fv → shift to ff.
-            let du = ratio(nu * c, rho2, ff - (ft + fc - fv), sat);
-            // dv = −t_y·2c/ρ: frac (ft + fc) − fv.
-            let dv = ratio(-(t[1] as i128) * 2 * c, rho, ff - (ft + fc - fv), sat);
-            [du, dv]
-        };
-        let m0 = column(f.a, sat); // ∂(u, v)/∂f_u
-        let m1 = column(f.b, sat); // ∂(u, v)/∂f_v
-                                   // MK (2×2) at ff, one rounding per entry; then C = (MK)·Mᵀ at ff.
-        let k = [
-            [f.k.k11 as i128, f.k.k12 as i128],
-            [f.k.k12 as i128, f.k.k22 as i128],
-        ];
-        let m = [
-            [m0[0] as i128, m1[0] as i128],
-            [m0[1] as i128, m1[1] as i128],
-        ];
-        let mut mk = [[0i64; 2]; 2];
-        for i in 0..2 {
-            for j in 0..2 {
-                mk[i][j] = fp.requantize(
-                    m[i][0] * k[0][j] + m[i][1] * k[1][j],
-                    (ff + fk) as u32,
-                    sat.slot(slot),
-                );
+            let column = |t: IVec3, sat: &mut Saturations| -> [i64; 2] {
+                let nu = -(r[2] as i128) * t[0] as i128 + r[0] as i128 * t[2] as i128; // fv + ft
+                                                                                       // du = nu·c/ρ²: frac (fv + ft + fc) − 2·fv → shift to ff.
+                let du = ratio(nu * c, rho2, ff - (ft + fc - fv), sat);
+                // dv = −t_y·2c/ρ: frac (ft + fc) − fv.
+                let dv = ratio(-(t[1] as i128) * 2 * c, rho, ff - (ft + fc - fv), sat);
+                [du, dv]
+            };
+            let m0 = column(f.a, sat); // ∂(u, v)/∂f_u
+            let m1 = column(f.b, sat); // ∂(u, v)/∂f_v
+                                       // MK (2×2) at ff, one rounding per entry; then C = (MK)·Mᵀ at ff.
+            let k = [
+                [f.k.k11 as i128, f.k.k12 as i128],
+                [f.k.k12 as i128, f.k.k22 as i128],
+            ];
+            let m = [
+                [m0[0] as i128, m1[0] as i128],
+                [m0[1] as i128, m1[1] as i128],
+            ];
+            let mut mk = [[0i64; 2]; 2];
+            for i in 0..2 {
+                for j in 0..2 {
+                    mk[i][j] = fp.requantize(
+                        m[i][0] * k[0][j] + m[i][1] * k[1][j],
+                        (ff + fk) as u32,
+                        sat.slot(slot),
+                    );
+                }
             }
-        }
-        let cij = |i: usize, j: usize, sat: &mut Saturations| -> i128 {
-            fp.requantize(
-                mk[i][0] as i128 * m[j][0] + mk[i][1] as i128 * m[j][1],
-                (2 * ff) as u32,
-                sat.slot(slot),
-            ) as i128
+            let cij = |i: usize, j: usize, sat: &mut Saturations| -> i128 {
+                fp.requantize(
+                    mk[i][0] as i128 * m[j][0] + mk[i][1] as i128 * m[j][1],
+                    (2 * ff) as u32,
+                    sat.slot(slot),
+                ) as i128
+            };
+            (cij(0, 0, sat), cij(0, 1, sat), cij(1, 1, sat))
+        } else {
+            (0, 0, 0)
         };
-        let (c11, c12, c22) = (cij(0, 0, sat), cij(0, 1, sat), cij(1, 1, sat));
         let cone = self.cone_scale as i128;
         // Σ = dX·dXᵀ + dY·dYᵀ + 12·C at ff (the pixel part from angle units at frac a).
         let px = |p: i64, q: i64| p as i128 * q as i128;
@@ -503,7 +509,9 @@ impl EnvUnit {
     }
 
     /// The float twin of [`quad_fixed`](Self::quad_fixed).
-    pub fn quad_f64(&self, frags: &[EnvIn<f64>; 4]) -> [FragmentUv<f64>; 4] {
+    /// Float twin of [`EnvUnit::quad_fixed`]; `cone` as its `CONE`.
+    pub fn quad_f64(&self, frags: &[EnvIn<f64>; 4], cone: bool) -> [FragmentUv<f64>; 4] {
+        let cone_scale = if cone { self.cone_scale as f64 } else { 0.0 };
         let uv: [[f64; 2]; 4] = frags.map(|f| dir_to_uv_f64(f.r));
         let wrap = |d: f64| d - (d + 0.5).floor();
         let mut out = [FragmentUv::default(); 4];
@@ -517,7 +525,7 @@ impl EnvUnit {
                 wrap(uv[2 + col][0] - uv[col][0]),
                 uv[2 + col][1] - uv[col][1],
             ];
-            out[k] = fragment_f64(f, uv[k], d_x, d_y, self.cone_scale as f64);
+            out[k] = fragment_f64(f, uv[k], d_x, d_y, cone_scale);
         }
         out
     }
@@ -694,16 +702,38 @@ mod tests {
                 b: [0.0, 0.3, 0.2],
                 k,
             });
-            let fl = unitf.quad_f64(&ins);
+            let fl = unitf.quad_f64(&ins, true);
             let mut sat = Saturations::default();
-            let fx = unitf.quad_fixed(
-                &ins.map(|e| EnvIn {
-                    r: vec_to_fixed(&vf, e.r),
-                    a: vec_to_fixed(&tf, e.a),
-                    b: vec_to_fixed(&tf, e.b),
-                    k: kf,
-                }),
-                &mut sat,
+            let fixed_ins = ins.map(|e| EnvIn {
+                r: vec_to_fixed(&vf, e.r),
+                a: vec_to_fixed(&tf, e.a),
+                b: vec_to_fixed(&tf, e.b),
+                k: kf,
+            });
+            let fx = unitf.quad_fixed::<true>(&fixed_ins, &mut sat);
+            // A flat surface (no bump: ∂r/∂f = 0, K = 0) has no cone term: the footprint
+            // without it is the full computation's, in both number systems, saturations too.
+            let flat = fixed_ins.map(|e| EnvIn {
+                a: [0; 3],
+                b: [0; 3],
+                k: Cov::default(),
+                ..e
+            });
+            let (mut s_full, mut s_flat) = (Saturations::default(), Saturations::default());
+            assert_eq!(
+                unitf.quad_fixed::<true>(&flat, &mut s_full),
+                unitf.quad_fixed::<false>(&flat, &mut s_flat)
+            );
+            assert_eq!(s_full, s_flat);
+            let flat_f = ins.map(|e| EnvIn {
+                a: [0.0; 3],
+                b: [0.0; 3],
+                k: Cov::default(),
+                ..e
+            });
+            assert_eq!(
+                unitf.quad_f64(&flat_f, true),
+                unitf.quad_f64(&flat_f, false)
             );
             for (f, x) in fl.iter().zip(&fx) {
                 for d in [f.u, f.v, f.dudx, f.dvdx, f.dudy, f.dvdy] {

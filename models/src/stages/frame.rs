@@ -242,16 +242,15 @@ impl FrameUnit {
         out
     }
 
-    /// Per fragment, from the barycentrics (b1, b2) at the bary format.
-    pub fn run_fixed(
+    /// The unit normal and view vector alone, for a chain without a bump map (no tangent axes:
+    /// t_u = t_v = 0, no fallback).
+    pub fn normal_view_fixed(
         &self,
-        kind: FrameKind,
-        main: IVec3,
         g: &PrimGeom<i64>,
         b1: i64,
         b2: i64,
         sat: &mut Saturations,
-    ) -> (LocalFrame<i64>, bool) {
+    ) -> LocalFrame<i64> {
         let vf = &self.vector;
         let up = [0, 0, vf.one_raw() as i64];
         let n = vector::normalize(
@@ -262,6 +261,26 @@ impl FrameUnit {
         .unwrap_or(up);
         let e = self.lerp_vec(&g.to_eye, b1, b2);
         let view = vector::normalize(e, vf, sat.slot(Signal::FrameVector)).unwrap_or(up);
+        LocalFrame {
+            n,
+            view,
+            ..Default::default()
+        }
+    }
+
+    /// Per fragment, from the barycentrics (b1, b2) at the bary format: the normal, the view
+    /// vector and the tangent axes of `kind`.
+    pub fn run_fixed(
+        &self,
+        kind: FrameKind,
+        main: IVec3,
+        g: &PrimGeom<i64>,
+        b1: i64,
+        b2: i64,
+        sat: &mut Saturations,
+    ) -> (LocalFrame<i64>, bool) {
+        let LocalFrame { n, view, .. } = self.normal_view_fixed(g, b1, b2, sat);
+        let vf = &self.vector;
         let fv = vf.frac_bits;
         let mut fallback = false;
         let (t_u, t_v) = match kind {
@@ -369,6 +388,18 @@ impl FrameUnit {
     }
 
     /// Float twin of [`run_fixed`](Self::run_fixed).
+    /// Float twin of [`FrameUnit::normal_view_fixed`].
+    pub fn normal_view_f64(g: &PrimGeom<f64>, b1: f64, b2: f64) -> LocalFrame<f64> {
+        let l3 = |a: [f64; 3]| a[0] + b1 * (a[1] - a[0]) + b2 * (a[2] - a[0]);
+        let lv = |a: &[[f64; 3]; 3]| [0, 1, 2].map(|c| l3([a[0][c], a[1][c], a[2][c]]));
+        let up = [0.0, 0.0, 1.0];
+        LocalFrame {
+            n: normalize(lv(&g.normal)).unwrap_or(up),
+            view: normalize(lv(&g.to_eye)).unwrap_or(up),
+            ..Default::default()
+        }
+    }
+
     pub fn run_f64(
         kind: FrameKind,
         main: [f64; 3],
@@ -379,9 +410,7 @@ impl FrameUnit {
     ) -> LocalFrame<f64> {
         let l3 = |a: [f64; 3]| a[0] + b1 * (a[1] - a[0]) + b2 * (a[2] - a[0]);
         let lv = |a: &[[f64; 3]; 3]| [0, 1, 2].map(|c| l3([a[0][c], a[1][c], a[2][c]]));
-        let up = [0.0, 0.0, 1.0];
-        let n = normalize(lv(&g.normal)).unwrap_or(up);
-        let view = normalize(lv(&g.to_eye)).unwrap_or(up);
+        let LocalFrame { n, view, .. } = Self::normal_view_f64(g, b1, b2);
         let (t_u, t_v, fallback) = match kind {
             FrameKind::Natural | FrameKind::NaturalNormalized => {
                 let axis = |dir: &[[f64; 3]; 3], len: [f64; 3]| {

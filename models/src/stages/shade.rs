@@ -275,6 +275,35 @@ impl ShadeUnit {
         }
     }
 
+    /// r = 2(n·v)·n − v at frac 3·vector, rounded once; also n·v (frac 2·vector).
+    #[inline]
+    fn reflect_fixed(&self, n: IVec3, view: IVec3, sat: &mut Saturations) -> (IVec3, i128) {
+        let fv = self.vector.frac_bits;
+        let nv = vector::dot(n, view);
+        let slot = sat.slot(Signal::ShadeVector);
+        let r = [0, 1, 2].map(|i| {
+            let x = 2 * nv * n[i] as i128 - ((view[i] as i128) << (2 * fv));
+            self.r_out.apply(x, slot)
+        });
+        (r, nv)
+    }
+
+    /// The surface of a chain without a bump map: n' = n̂ (no perturbation to renormalise), r,
+    /// and no dependence on a bump vector (∂r/∂f = 0).
+    pub fn surface_unbumped_fixed(
+        &self,
+        fr: &LocalFrame<i64>,
+        sat: &mut Saturations,
+    ) -> Surface<i64> {
+        let (r, _) = self.reflect_fixed(fr.n, fr.view, sat);
+        Surface {
+            normal: fr.n,
+            r,
+            dr_du: [0; 3],
+            dr_dv: [0; 3],
+        }
+    }
+
     /// n', r and ∂r/∂f for bump vector `f` (at the bump format).
     pub fn surface_fixed(
         &self,
@@ -296,12 +325,7 @@ impl ShadeUnit {
         });
         let slot = Signal::ShadeVector;
         let n = vector::normalize(wide, &self.vector, sat.slot(slot)).unwrap_or(fr.n);
-        let nv = vector::dot(n, fr.view); // frac 2·fv
-                                          // r = 2(n'·v)·n' − v at frac 3·fv, rounded once.
-        let r = [0, 1, 2].map(|i| {
-            let x = 2 * nv * n[i] as i128 - ((fr.view[i] as i128) << (2 * fv));
-            self.r_out.apply(x, sat.slot(slot))
-        });
+        let (r, nv) = self.reflect_fixed(n, fr.view, sat);
         // ∂r/∂f = 2[(t·v)·n' + (n'·v)·t] at frac ft + 2·fv, rounded once to the tangent format.
         let deriv = |t: IVec3, sat: &mut Saturations| {
             let tv = vector::dot(t, fr.view); // frac ft + fv
@@ -353,6 +377,17 @@ impl ShadeUnit {
             self.radiance
                 .requantize(sum, frac, sat.slot(Signal::ShadeRadiance))
         })
+    }
+}
+
+/// Float twin of [`ShadeUnit::surface_unbumped_fixed`].
+pub fn surface_unbumped_f64(fr: &LocalFrame<f64>) -> Surface<f64> {
+    let nv = super::frame::dot(fr.n, fr.view);
+    Surface {
+        normal: fr.n,
+        r: [0, 1, 2].map(|i| 2.0 * nv * fr.n[i] - fr.view[i]),
+        dr_du: [0.0; 3],
+        dr_dv: [0.0; 3],
     }
 }
 
@@ -560,6 +595,68 @@ mod tests {
                         + 4.0 * s as f64 * cfg.shading.cos.ulp(),
                 "{hf} vs {h}"
             );
+        }
+    }
+
+    /// A chain without a bump map has no tangent axes: its surface is n̂ itself with n̂'s
+    /// reflection (no dependence on f), and its highlight (K = 0, the frame from the fallback
+    /// basis) is Blinn-Phong, in both number systems.
+    #[test]
+    fn an_unbumped_surface_reflects_and_highlights_without_axes() {
+        for mode in [RoughnessMode::Off, RoughnessMode::Iso, RoughnessMode::Aniso] {
+            let (unit, frames, cfg) = setup(mode);
+            for (view, light, s) in [
+                ([0.3, 0.0, 1.0], [-0.2f32, 0.1, 1.0], 40u32),
+                ([0.0, 0.5, 1.0], [0.0, 0.4, 1.0], 7),
+                ([-0.4, 0.2, 0.6], [0.5, -0.3, 1.0], 12),
+            ] {
+                let (fr, bumped, lt) = scene(view, light, s);
+                let fr = LocalFrame {
+                    t_u: [0.0; 3],
+                    t_v: [0.0; 3],
+                    ..fr
+                };
+                let su = surface_unbumped_f64(&fr);
+                assert_eq!(su.normal, fr.n);
+                assert_eq!((su.dr_du, su.dr_dv), ([0.0; 3], [0.0; 3]));
+                for i in 0..3 {
+                    assert!((su.r[i] - bumped.r[i]).abs() < 1e-12, "{:?}", su.r);
+                }
+                let h = highlight_f64(&su, &fr, &Cov::default(), &lt, mode);
+                let lv = light.map(|x| x as f64);
+                let ll = (lv[0] * lv[0] + lv[1] * lv[1] + lv[2] * lv[2]).sqrt();
+                let hv = [0, 1, 2].map(|i| lv[i] / ll + fr.view[i]);
+                let c = hv[2] / (hv[0] * hv[0] + hv[1] * hv[1] + hv[2] * hv[2]).sqrt();
+                assert!((h - c.powi(s as i32)).abs() < 1e-12, "{mode:?}: {h}");
+                // The fixed twin: n' is n̂'s own bits, r one rounding of the exact reflection.
+                let v = |x: [f64; 3]| {
+                    x.map(|c| crate::fixed::grid_of_f64(&cfg.vector, c).unwrap() as i64)
+                };
+                let fx = LocalFrame {
+                    n: v(fr.n),
+                    view: v(fr.view),
+                    ..LocalFrame::default()
+                };
+                let mut sat = Saturations::default();
+                let su_fx = unit.surface_unbumped_fixed(&fx, &mut sat);
+                assert_eq!(su_fx.normal, fx.n);
+                assert_eq!((su_fx.dr_du, su_fx.dr_dv), ([0; 3], [0; 3]));
+                let vf = &cfg.vector;
+                let (n, w) = (fx.n.map(|x| vf.to_f64(x)), fx.view.map(|x| vf.to_f64(x)));
+                let nv = n[0] * w[0] + n[1] * w[1] + n[2] * w[2];
+                for i in 0..3 {
+                    let exact = 2.0 * nv * n[i] - w[i];
+                    assert!((vf.to_f64(su_fx.r[i]) - exact).abs() <= 0.5 * vf.ulp() + 1e-15);
+                }
+                let lf = unit.lighting_fixed(&lt, &mut sat);
+                let hf = unit.highlight_fixed(&frames, &su_fx, &fx, &Cov::default(), &lf, &mut sat);
+                assert_eq!(sat.total(), 0);
+                let bound = (s as f64 + 8.0) * cfg.shading.out.ulp()
+                    + 4.0 * s as f64 * cfg.shading.cos.ulp()
+                    + 16.0 * s as f64 * vf.ulp();
+                let hf = cfg.shading.out.to_f64(hf);
+                assert!((hf - h).abs() < bound, "{mode:?}: {hf} vs {h}");
+            }
         }
     }
 
