@@ -239,3 +239,91 @@ fn bump_fields_from_height_and_normal_maps() {
     let odd = Texture::from_rgba8(3, 4, vec![[0; 4]; 12]).unwrap();
     assert!(texsim::scene::bump_field(&odd, BumpKind::Height, 1.0).is_err());
 }
+
+/// A trace's materials without their bump maps (the same geometry, lighting and environment).
+fn unbumped(name: &str) -> TraceJob {
+    let mut j = job(name);
+    for m in &mut j.scene.materials {
+        if let Some(sh) = m.shading.as_mut() {
+            sh.bump = None;
+        }
+    }
+    j
+}
+
+#[test]
+fn a_material_without_a_bump_map_runs_no_frame_bump_or_roughness_stage() {
+    let m = model("d3d11", FilterKind::Footprint, "aniso");
+    let (bumped_img, bumped) = replay_mode(&job("moon-lake"), &m, Mode::Timed).unwrap();
+    let j = unbumped("moon-lake");
+    let (img, s) = replay_mode(&j, &m, Mode::Timed).unwrap();
+    let e = &s.counters.effects;
+    // Shading and the environment ran; no tangent frame, no bump read.
+    assert_eq!(e.fragments, bumped.counters.effects.fragments);
+    assert_eq!((e.frames, e.bump.texel_reads, e.bump.probes), (0, 0, 0));
+    assert!(e.env.texel_reads > 0);
+    // The stats list only those stages.
+    let json = serde_json::to_value(&s).unwrap();
+    let fx = &json["counters"]["effects"];
+    for absent in ["frames", "frame_fallbacks", "bump", "bump_texel_bytes"] {
+        assert!(fx.get(absent).is_none(), "{absent} in {fx}");
+    }
+    assert!(fx["env"]["texel_reads"].as_u64().unwrap() > 0, "{fx}");
+    // No cycles and no memory traffic for the stages that are not there.
+    let (t, tb) = (s.timing.unwrap(), bumped.timing.unwrap());
+    assert!(t.memory.bytes < tb.memory.bytes && t.total_cycles < tb.total_cycles);
+    // A flat mirror: not the bumped image, and not the unlit texture either.
+    assert_ne!(img.rgba, bumped_img.rgba);
+    let mut diffuse = job("moon-lake");
+    for m in &mut diffuse.scene.materials {
+        m.shading = None;
+    }
+    let (plain, _) = replay_mode(&diffuse, &m, Mode::Fixed).unwrap();
+    assert_ne!(img.rgba, plain.rgba);
+    // The functional mode gives the same image, and its float reference is compared stage by
+    // stage with every mismatch explained; the bump stages are absent from the compare too.
+    let (functional, _) = replay_mode(&j, &m, Mode::Fixed).unwrap();
+    assert_eq!(functional.rgba, img.rgba);
+    for kind in [FilterKind::Trilinear, FilterKind::Footprint] {
+        let r = compare(&j, &model("d3d11", kind, "aniso")).unwrap().report;
+        assert!(r.all_explained(), "{kind:?}: {:?}", r.unexplained_examples);
+        for sig in [
+            "frame.normal",
+            "shade.reflect",
+            "env.uv",
+            "env.color",
+            "shade.radiance",
+        ] {
+            assert!(
+                r.signal(sig).is_some_and(|x| x.values > 0),
+                "{kind:?}: no {sig}"
+            );
+        }
+        for sig in ["frame.tangent", "bump.f", "bump.k"] {
+            assert!(
+                r.signal(sig).is_none_or(|x| x.values == 0),
+                "{kind:?}: {sig}"
+            );
+        }
+    }
+}
+
+#[test]
+fn a_scene_without_an_environment_map_runs_no_environment_stage() {
+    let m = model("d3d11", FilterKind::Footprint, "iso");
+    let mut j = job("zebra");
+    j.scene.environment = None;
+    let (_, s) = replay_mode(&j, &m, Mode::Timed).unwrap();
+    let e = &s.counters.effects;
+    assert!(e.fragments > 0 && e.bump.texel_reads > 0);
+    assert_eq!((e.env.probes, e.env.texel_reads), (0, 0));
+    let json = serde_json::to_value(&s).unwrap();
+    let fx = &json["counters"]["effects"];
+    assert!(
+        fx.get("env").is_none() && fx.get("env_texel_bytes").is_none(),
+        "{fx}"
+    );
+    let r = compare(&j, &m).unwrap().report;
+    assert!(r.all_explained(), "{:?}", r.unexplained_examples);
+    assert!(r.signal("env.color").is_none_or(|x| x.values == 0));
+}

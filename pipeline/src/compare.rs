@@ -581,13 +581,16 @@ impl<'a> Comparer<'a> {
                         pl.frame.n[i],
                         "frame",
                     ));
-                    e2e.push((
-                        crate::compare_effects::S_FRAME_T,
-                        &cfg.tangent,
-                        pf.frame.t_u[i],
-                        pl.frame.t_u[i],
-                        "frame",
-                    ));
+                    if sh.bump.is_some() {
+                        // Tangent axes exist in bumped chains only.
+                        e2e.push((
+                            crate::compare_effects::S_FRAME_T,
+                            &cfg.tangent,
+                            pf.frame.t_u[i],
+                            pl.frame.t_u[i],
+                            "frame",
+                        ));
+                    }
                     e2e.push((
                         crate::compare_effects::S_REFLECT,
                         &cfg.vector,

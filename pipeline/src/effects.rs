@@ -55,12 +55,14 @@ impl EffectStages {
     }
 }
 
-/// Counters of the effect stages.
-#[derive(Clone, Debug, Default, PartialEq, Serialize)]
+/// Counters of the effect stages. The stats list a stage's counters only when it ran (see the
+/// `Serialize` impl): an unbumped chain has no frames and no bump fetch, a scene without an
+/// environment map no environment fetch.
+#[derive(Clone, Debug, Default, PartialEq)]
 pub struct EffectsCounters {
     /// Fragments shaded (covered pixels of shaded materials).
     pub fragments: u64,
-    /// Pixels whose frame was built (covered and helper).
+    /// Pixels whose tangent frame was built (covered and helper pixels of bumped chains).
     pub frames: u64,
     /// Main-direction frames that fell back at a pole.
     pub frame_fallbacks: u64,
@@ -76,7 +78,40 @@ pub struct EffectsCounters {
 
 impl EffectsCounters {
     pub fn is_empty(&self) -> bool {
-        self.frames == 0
+        self.fragments == 0 && self.frames == 0
+    }
+}
+
+impl Serialize for EffectsCounters {
+    fn serialize<S: serde::Serializer>(&self, s: S) -> Result<S::Ok, S::Error> {
+        use serde::ser::SerializeStruct;
+        let frames = self.frames > 0;
+        let bump = self.bump != SampleWork::default();
+        let env = self.env != SampleWork::default();
+        let (bump_bytes, env_bytes) = (self.bump_texel_bytes > 0, self.env_texel_bytes > 0);
+        let n = [true, frames, frames, bump, env, bump_bytes, env_bytes]
+            .iter()
+            .filter(|&&x| x)
+            .count();
+        let mut st = s.serialize_struct("EffectsCounters", n)?;
+        st.serialize_field("fragments", &self.fragments)?;
+        if frames {
+            st.serialize_field("frames", &self.frames)?;
+            st.serialize_field("frame_fallbacks", &self.frame_fallbacks)?;
+        }
+        if bump {
+            st.serialize_field("bump", &self.bump)?;
+        }
+        if env {
+            st.serialize_field("env", &self.env)?;
+        }
+        if bump_bytes {
+            st.serialize_field("bump_texel_bytes", &self.bump_texel_bytes)?;
+        }
+        if env_bytes {
+            st.serialize_field("env_texel_bytes", &self.env_texel_bytes)?;
+        }
+        st.end()
     }
 }
 
@@ -133,6 +168,13 @@ pub struct EffectMaps {
     pub materials: Vec<MaterialFixed>,
     /// Saturations while the maps and constants were built.
     pub build: Saturations,
+}
+
+impl EffectMaps {
+    /// Whether any material's chain fetches from a bump map.
+    pub fn uses_bump(&self) -> bool {
+        self.materials.iter().any(|m| m.chain.bump)
+    }
 }
 
 /// Bytes of one environment texel: three channels of the texel format.

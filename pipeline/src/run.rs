@@ -459,8 +459,13 @@ impl<'a, F: Filter, T: Timer> FixedPipeline<'a, F, T> {
                     crate::effects::env_texel_bytes(cfg),
                 );
             }
-            counters.effects.bump_texel_bytes = bump_bytes;
-            counters.effects.env_texel_bytes = crate::effects::env_texel_bytes(cfg);
+            // The texel sizes of the maps the chains read (listed only for those).
+            if m.uses_bump() {
+                counters.effects.bump_texel_bytes = bump_bytes;
+            }
+            if m.env.is_some() {
+                counters.effects.env_texel_bytes = crate::effects::env_texel_bytes(cfg);
+            }
             Some(m)
         } else {
             None
@@ -881,9 +886,14 @@ impl<'a, F: Filter> FloatPipeline<'a, F> {
         let mut counters = Counters::default();
         let maps = if scene.has_effects() {
             let cfg = &stages.effects.cfg;
-            counters.effects.bump_texel_bytes = cfg.roughness_mode.texel_bytes(&cfg.roughness);
-            counters.effects.env_texel_bytes = crate::effects::env_texel_bytes(cfg);
-            Some(scene.effect_maps(&stages.effects)?)
+            let m = scene.effect_maps(&stages.effects)?;
+            if m.uses_bump() {
+                counters.effects.bump_texel_bytes = cfg.roughness_mode.texel_bytes(&cfg.roughness);
+            }
+            if m.env.is_some() {
+                counters.effects.env_texel_bytes = crate::effects::env_texel_bytes(cfg);
+            }
+            Some(m)
         } else {
             None
         };

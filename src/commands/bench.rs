@@ -82,6 +82,10 @@ pub enum Mode {
     /// functional footprint-16: the "diffuse-only" side of the effects' cost. Only on traces
     /// with shaded materials (elsewhere it is `FixedFootprint16`).
     FixedDiffuseOnly,
+    /// The same trace with the bump maps removed (lighting and environment kept), functional
+    /// footprint-16: what a material's chain without the frame, bump and roughness stages
+    /// costs. Only on traces with shaded materials.
+    FixedUnbumped,
 }
 
 /// Which pipeline a mode replays through.
@@ -100,6 +104,7 @@ impl Mode {
         Mode::FloatFootprint16,
         Mode::TimedFootprint16,
         Mode::TimedFullEffects,
+        Mode::FixedUnbumped,
         Mode::FixedDiffuseOnly,
     ];
 
@@ -112,14 +117,16 @@ impl Mode {
             Mode::TimedFootprint16 => "fixed footprint-16 + cycle/cache",
             Mode::TimedFullEffects => "full effects + cycle/L1+L2",
             Mode::FixedDiffuseOnly => "fixed footprint-16, effects stripped",
+            Mode::FixedUnbumped => "fixed footprint-16, bump maps removed",
         }
     }
 
     fn pipeline(self) -> PipelineKind {
         match self {
-            Mode::FixedTrilinear | Mode::FixedFootprint16 | Mode::FixedDiffuseOnly => {
-                PipelineKind::Functional
-            }
+            Mode::FixedTrilinear
+            | Mode::FixedFootprint16
+            | Mode::FixedDiffuseOnly
+            | Mode::FixedUnbumped => PipelineKind::Functional,
             Mode::FloatTrilinear | Mode::FloatFootprint16 => PipelineKind::Reference,
             Mode::TimedFootprint16 | Mode::TimedFullEffects => PipelineKind::Timed,
         }
@@ -134,7 +141,8 @@ impl Mode {
             Mode::FixedFootprint16
             | Mode::FloatFootprint16
             | Mode::TimedFootprint16
-            | Mode::FixedDiffuseOnly => with_filter(base.clone(), FilterKind::Footprint, Some(16)),
+            | Mode::FixedDiffuseOnly
+            | Mode::FixedUnbumped => with_filter(base.clone(), FilterKind::Footprint, Some(16)),
             Mode::TimedFullEffects => Ok(with_filter(
                 base.clone(),
                 FilterKind::Footprint,
@@ -149,7 +157,10 @@ impl Mode {
 
     /// Whether the mode says something on this trace.
     fn applies(self, shaded: bool) -> bool {
-        !matches!(self, Mode::TimedFullEffects | Mode::FixedDiffuseOnly) || shaded
+        !matches!(
+            self,
+            Mode::TimedFullEffects | Mode::FixedDiffuseOnly | Mode::FixedUnbumped
+        ) || shaded
     }
 }
 
@@ -390,6 +401,16 @@ fn bench_trace(
     for m in &mut diffuse.scene.materials {
         m.shading = None;
     }
+    // And with the bump maps removed (lighting and environment kept).
+    let mut unbumped = TraceJob::open(path)?;
+    for sh in unbumped
+        .scene
+        .materials
+        .iter_mut()
+        .filter_map(|m| m.shading.as_mut())
+    {
+        sh.bump = None;
+    }
     let name = trace_name(path);
     let (w, h) = (job.header.width, job.header.height);
     let first = rows.len();
@@ -398,10 +419,10 @@ fn bench_trace(
         if !mode.applies(shaded) {
             continue;
         }
-        let job = if mode == Mode::FixedDiffuseOnly {
-            &diffuse
-        } else {
-            &job
+        let job = match mode {
+            Mode::FixedDiffuseOnly => &diffuse,
+            Mode::FixedUnbumped => &unbumped,
+            _ => &job,
         };
         let model = mode.model(base)?;
         let stages = Stages::new(&model, w, h)
@@ -636,7 +657,7 @@ mod tests {
             .copied()
             .filter(|m| m.applies(false))
             .collect();
-        assert_eq!(modes.len(), Mode::ALL.len() - 2);
+        assert_eq!(modes.len(), Mode::ALL.len() - 3);
         assert_eq!(report.rows.len(), modes.len());
         assert_eq!(report.streams.len(), 1);
         for (row, &mode) in report.rows.iter().zip(&modes) {

@@ -175,22 +175,30 @@ pub fn print_summary(s: &ReplayStats) {
     let e = &c.effects;
     if !e.is_empty() {
         let per = |x: u64| x as f64 / e.fragments.max(1) as f64;
-        println!(
-            "  effects: {} shaded fragments, {} frames ({} pole fallbacks)",
-            e.fragments, e.frames, e.frame_fallbacks
-        );
-        println!(
-            "    bump fetch: {:.2} probes, {:.2} texel reads per fragment ({} B/texel)",
-            per(e.bump.probes),
-            per(e.bump.texel_reads),
-            e.bump_texel_bytes
-        );
-        println!(
-            "    environment: {:.2} probes, {:.2} texel reads per fragment ({} B/texel)",
-            per(e.env.probes),
-            per(e.env.texel_reads),
-            e.env_texel_bytes
-        );
+        // Only the stages that ran: an unbumped chain builds no frames and fetches no bumps.
+        println!("  effects: {} shaded fragments", e.fragments);
+        if e.frames > 0 {
+            println!(
+                "    tangent frames: {} ({} pole fallbacks)",
+                e.frames, e.frame_fallbacks
+            );
+        }
+        if e.bump.probes > 0 {
+            println!(
+                "    bump fetch: {:.2} probes, {:.2} texel reads per fragment ({} B/texel)",
+                per(e.bump.probes),
+                per(e.bump.texel_reads),
+                e.bump_texel_bytes
+            );
+        }
+        if e.env.probes > 0 {
+            println!(
+                "    environment: {:.2} probes, {:.2} texel reads per fragment ({} B/texel)",
+                per(e.env.probes),
+                per(e.env.texel_reads),
+                e.env_texel_bytes
+            );
+        }
     }
     let sats = c.saturations.named();
     if sats.is_empty() {
