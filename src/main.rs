@@ -18,8 +18,8 @@ use texsim_models::config::FilterKind;
     about = "Cycle-level, bit-accurate simulator of a hardware texture unit"
 )]
 struct Cli {
-    /// Worker threads for functional replay and sweeps (default: all cores). Results do not
-    /// depend on it.
+    /// Worker threads for functional replay and sweeps (default: all cores; `bench`: one).
+    /// Results do not depend on it.
     #[arg(long, global = true)]
     threads: Option<usize>,
     #[command(subcommand)]

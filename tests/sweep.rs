@@ -117,6 +117,8 @@ fn csv_and_json_have_one_row_per_valid_run() {
         );
         assert!(row.final_bit_exact_share > 0.5 && row.final_bit_exact_share <= 1.0);
         assert!(row.cycles_per_fragment > 0.0 && row.memory_bytes > 0 && row.l1_misses > 0);
+        // d3d11 has no second cache level.
+        assert_eq!((row.l2_accesses, row.l2_misses), (0, 0));
         assert_eq!(row.final_unexplained, 0);
     }
     // The probe cap means nothing to trilinear; footprint assembly costs probes and cycles and
@@ -378,4 +380,53 @@ fn the_pareto_front_keeps_the_cheapest_point_of_each_quality_step() {
         (f64::NAN, 40.0),
     ];
     assert_eq!(pareto_front(&pts), vec![0, 3, 6]);
+}
+
+#[test]
+fn a_second_cache_level_has_its_own_columns() {
+    let dir = tempfile::tempdir().unwrap();
+    let grid = write_grid(
+        dir.path(),
+        "l2.toml",
+        r#"
+base = "d3d11"
+set = ["timing.l2={ size_bytes = 8192, ways = 8, latency_cycles = 20 }"]
+[values]
+"filter.kind" = ["footprint"]
+"timing.l1.size_bytes" = [2048, 16384]
+"#,
+    );
+    let out = dir.path().join("l2.csv");
+    let s = sweep(&opts(&grid, &out)).unwrap();
+    assert_eq!(s.rows.len(), 2);
+    for row in &s.rows {
+        // Every L1 miss looks the line up in the L2; some of those miss too.
+        assert_eq!(row.l2_accesses, row.l1_misses, "{row:?}");
+        assert!(
+            row.l2_misses > 0 && row.l2_misses < row.l2_accesses,
+            "{row:?}"
+        );
+    }
+    // A smaller L1 sends more to the L2.
+    assert!(s.rows[0].l2_accesses > s.rows[1].l2_accesses);
+    let header = std::fs::read_to_string(&out).unwrap();
+    let header = header.lines().next().unwrap();
+    assert!(header.contains(",l2_accesses,l2_misses,"), "{header}");
+}
+
+#[test]
+fn the_output_may_be_named_by_its_json_and_nothing_else() {
+    let dir = tempfile::tempdir().unwrap();
+    let grid = write_grid(dir.path(), "small.toml", SMALL);
+    let s = sweep(&opts(&grid, &dir.path().join("res.json"))).unwrap();
+    assert_eq!(s.rows.len(), 3);
+    let csv = std::fs::read_to_string(dir.path().join("res.csv")).unwrap();
+    let json: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(dir.path().join("res.json")).unwrap())
+            .unwrap();
+    assert_eq!(csv.lines().count(), 4);
+    assert_eq!(json["rows"].as_array().unwrap().len(), 3);
+    let err = sweep(&opts(&grid, &dir.path().join("res.txt"))).unwrap_err();
+    assert!(format!("{err:#}").contains(".csv or .json"), "{err:#}");
+    assert!(!dir.path().join("res.txt").exists());
 }

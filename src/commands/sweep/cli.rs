@@ -22,7 +22,7 @@ pub struct SweepCli {
     /// The grid file (base model and values per dotted key; see docs/sweeps.md).
     #[arg(long, required = true)]
     pub grid: Option<PathBuf>,
-    /// The CSV to write; the JSON, the journal and the plots go beside it.
+    /// The CSV (or the JSON) to write; the other, the journal and the plots go beside it.
     #[arg(short, long, required = true)]
     pub output: Option<PathBuf>,
     /// Run only the runs whose index % n == i (`--shard 0/4`); merge the parts with `sweep merge`.

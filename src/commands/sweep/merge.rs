@@ -28,12 +28,8 @@ pub fn merge(parts: &[PathBuf], output: &Path, plots: bool) -> Result<MergeSumma
     if parts.is_empty() {
         bail!("sweep merge: no part given");
     }
-    if output.extension().and_then(|e| e.to_str()) != Some("csv") {
-        bail!(
-            "the output {} should be a .csv file (the JSON goes beside it)",
-            output.display()
-        );
-    }
+    let csv = output::csv_path_of(output)?;
+    let output = csv.as_path();
     let files: Vec<SweepFile> = parts
         .iter()
         .map(|p| output::read_part(p))

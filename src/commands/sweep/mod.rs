@@ -37,7 +37,7 @@ use run::{run_id, run_one, Journal, PreparedTrace};
 pub struct SweepOptions {
     pub traces: Vec<PathBuf>,
     pub grid: PathBuf,
-    /// The CSV; the JSON goes beside it (`.json`), the journal too (`.csv.journal`).
+    /// The CSV or the JSON; the other goes beside it, the journal too (`.csv.journal`).
     pub output: PathBuf,
     /// `(i, n)`: only runs whose index % n == i.
     pub shard: Option<(usize, usize)>,
@@ -201,13 +201,7 @@ pub fn sweep(opts: &SweepOptions) -> Result<SweepSummary> {
             grid.combinations()
         );
     }
-    let ext = opts.output.extension().and_then(|e| e.to_str());
-    if ext != Some("csv") {
-        bail!(
-            "the output {} should be a .csv file (the JSON goes beside it)",
-            opts.output.display()
-        );
-    }
+    let csv = output::csv_path_of(&opts.output)?;
 
     // Open every trace (and render its truth) before running anything.
     let mut traces = Vec::new();
@@ -256,7 +250,7 @@ pub fn sweep(opts: &SweepOptions) -> Result<SweepSummary> {
         .filter(|p| opts.shard.map(|(i, n)| p.run % n == i).unwrap_or(true))
         .collect();
 
-    let journal_path = Journal::path_for(&opts.output);
+    let journal_path = Journal::path_for(&csv);
     let (journal, done) = Journal::open(&journal_path, opts.fresh)?;
     let values_of = |p: &Planned| -> BTreeMap<String, serde_json::Value> {
         grid.values_json(&p.spec.values).into_iter().collect()
@@ -352,7 +346,7 @@ pub fn sweep(opts: &SweepOptions) -> Result<SweepSummary> {
         pareto: pareto_fronts(&rows),
         rows,
     };
-    let json = output::write_outputs(&opts.output, &file)?;
+    let json = output::write_outputs(&csv, &file)?;
     let (plots, plot_note) = if !opts.plots {
         (Vec::new(), None)
     } else if opts.shard.is_some() {
@@ -361,7 +355,7 @@ pub fn sweep(opts: &SweepOptions) -> Result<SweepSummary> {
             Some("plots are drawn by `sweep merge`, not per shard".to_string()),
         )
     } else {
-        write_plots_for(&file, &opts.output)
+        write_plots_for(&file, &csv)
     };
     Ok(SweepSummary {
         combinations: grid.combinations(),
@@ -373,7 +367,7 @@ pub fn sweep(opts: &SweepOptions) -> Result<SweepSummary> {
         ran,
         pareto: file.pareto.clone(),
         rows: file.rows,
-        csv: opts.output.clone(),
+        csv: csv.clone(),
         json,
         journal: journal_path,
         plots,

@@ -33,6 +33,8 @@ pub const METRIC_COLUMNS: &[&str] = &[
     "probes_per_fragment",
     "l1_accesses",
     "l1_misses",
+    "l2_accesses",
+    "l2_misses",
     "memory_bytes",
     "saturations",
     "saturated_signals",
@@ -185,6 +187,19 @@ pub fn csv_text(keys: &[String], rows: &[Row]) -> Result<String> {
         out.push('\n');
     }
     Ok(out)
+}
+
+/// The CSV path of an output given as `RESULTS.csv` or `RESULTS.json` (both are written, side
+/// by side); anything else is refused.
+pub fn csv_path_of(output: &Path) -> Result<PathBuf> {
+    match output.extension().and_then(|e| e.to_str()) {
+        Some("csv") => Ok(output.to_path_buf()),
+        Some("json") => Ok(output.with_extension("csv")),
+        _ => bail!(
+            "the output {} should be a .csv or .json file (the other is written beside it)",
+            output.display()
+        ),
+    }
 }
 
 /// The JSON output beside a CSV output: `RESULTS.csv` → `RESULTS.json`.

@@ -98,6 +98,11 @@ pub struct Row {
     pub probes_per_fragment: f64,
     pub l1_accesses: u64,
     pub l1_misses: u64,
+    /// The second cache level's counters (0 without one; `default` reads older journals).
+    #[serde(default)]
+    pub l2_accesses: u64,
+    #[serde(default)]
+    pub l2_misses: u64,
     pub memory_bytes: u64,
     /// Saturation (or wrap) events of the timed replay, all signals.
     pub saturations: u64,
@@ -293,6 +298,8 @@ pub fn run_one(
         probes_per_fragment: c.sampler.work.probes as f64 / frags,
         l1_accesses: timing.l1.accesses,
         l1_misses: timing.l1.misses,
+        l2_accesses: timing.l2.as_ref().map_or(0, |l| l.accesses),
+        l2_misses: timing.l2.as_ref().map_or(0, |l| l.misses),
         memory_bytes: timing.memory.bytes,
         saturations: c.saturations.total(),
         saturated_signals: c
