@@ -309,6 +309,27 @@ fn a_material_without_a_bump_map_runs_no_frame_bump_or_roughness_stage() {
 }
 
 #[test]
+fn an_unbumped_highlight_and_a_lit_only_chain_are_explained() {
+    // Earth has a light and a highlight: without its bump map the chain keeps the highlight
+    // (K = 0, the fallback frame); without the environment too it is lit only.
+    let m = model("d3d11", FilterKind::Footprint, "aniso");
+    let mut j = unbumped("earth");
+    let r = compare(&j, &m).unwrap().report;
+    assert!(r.all_explained(), "{:?}", r.unexplained_examples);
+    assert!(r.signal("shade.highlight").is_some_and(|x| x.values > 0));
+    // A clone of a replayed scene starts without its maps, so it may be changed.
+    let mut scene = j.scene.clone();
+    scene.environment = None;
+    j.scene = scene;
+    let r = compare(&j, &m).unwrap().report;
+    assert!(r.all_explained(), "{:?}", r.unexplained_examples);
+    let (_, s) = replay_mode(&j, &m, Mode::Fixed).unwrap();
+    let e = &s.counters.effects;
+    assert!(e.fragments > 0);
+    assert_eq!((e.frames, e.bump.probes, e.env.probes), (0, 0, 0));
+}
+
+#[test]
 fn a_scene_without_an_environment_map_runs_no_environment_stage() {
     let m = model("d3d11", FilterKind::Footprint, "iso");
     let mut j = job("zebra");

@@ -47,7 +47,11 @@ pub struct EnvSource {
 /// The effect maps already built for this scene, by effects configuration: replays of the same
 /// scene with the same `[effects]` widths (bench cells, sweep rows, compare and replay of one
 /// model) share them instead of rebuilding the pyramids. Holds the last few configurations.
-#[derive(Clone, Debug, Default)]
+///
+/// The maps (and the materials' chains and constants in them) are the scene's as it was when
+/// they were built: change a scene before its first replay, or change a clone, whose cache
+/// starts empty.
+#[derive(Debug, Default)]
 pub struct MapCache(
     std::sync::Arc<
         std::sync::Mutex<
@@ -61,6 +65,13 @@ pub struct MapCache(
 
 /// How many configurations the cache keeps (each holds the scene's pyramids).
 const MAP_CACHE_ENTRIES: usize = 4;
+
+impl Clone for MapCache {
+    /// An empty cache: a cloned scene may be changed, so it builds its own maps.
+    fn clone(&self) -> Self {
+        MapCache::default()
+    }
+}
 
 /// Everything fixed for the whole trace.
 #[derive(Clone, Debug)]

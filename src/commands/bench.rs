@@ -86,6 +86,9 @@ pub enum Mode {
     /// footprint-16: what a material's chain without the frame, bump and roughness stages
     /// costs. Only on traces with shaded materials.
     FixedUnbumped,
+    /// The same trace lit but without bump maps and without the environment (ambient and the
+    /// light only): a diffuse-lit scene's chain. Functional footprint-16, shaded traces only.
+    FixedDiffuseLit,
 }
 
 /// Which pipeline a mode replays through.
@@ -105,6 +108,7 @@ impl Mode {
         Mode::TimedFootprint16,
         Mode::TimedFullEffects,
         Mode::FixedUnbumped,
+        Mode::FixedDiffuseLit,
         Mode::FixedDiffuseOnly,
     ];
 
@@ -118,6 +122,7 @@ impl Mode {
             Mode::TimedFullEffects => "full effects + cycle/L1+L2",
             Mode::FixedDiffuseOnly => "fixed footprint-16, effects stripped",
             Mode::FixedUnbumped => "fixed footprint-16, bump maps removed",
+            Mode::FixedDiffuseLit => "fixed footprint-16, diffuse-lit (no bump, no environment)",
         }
     }
 
@@ -126,7 +131,8 @@ impl Mode {
             Mode::FixedTrilinear
             | Mode::FixedFootprint16
             | Mode::FixedDiffuseOnly
-            | Mode::FixedUnbumped => PipelineKind::Functional,
+            | Mode::FixedUnbumped
+            | Mode::FixedDiffuseLit => PipelineKind::Functional,
             Mode::FloatTrilinear | Mode::FloatFootprint16 => PipelineKind::Reference,
             Mode::TimedFootprint16 | Mode::TimedFullEffects => PipelineKind::Timed,
         }
@@ -142,7 +148,8 @@ impl Mode {
             | Mode::FloatFootprint16
             | Mode::TimedFootprint16
             | Mode::FixedDiffuseOnly
-            | Mode::FixedUnbumped => with_filter(base.clone(), FilterKind::Footprint, Some(16)),
+            | Mode::FixedUnbumped
+            | Mode::FixedDiffuseLit => with_filter(base.clone(), FilterKind::Footprint, Some(16)),
             Mode::TimedFullEffects => Ok(with_filter(
                 base.clone(),
                 FilterKind::Footprint,
@@ -159,7 +166,10 @@ impl Mode {
     fn applies(self, shaded: bool) -> bool {
         !matches!(
             self,
-            Mode::TimedFullEffects | Mode::FixedDiffuseOnly | Mode::FixedUnbumped
+            Mode::TimedFullEffects
+                | Mode::FixedDiffuseOnly
+                | Mode::FixedUnbumped
+                | Mode::FixedDiffuseLit
         ) || shaded
     }
 }
@@ -411,6 +421,18 @@ fn bench_trace(
     {
         sh.bump = None;
     }
+    // And lit only: no bump maps, no environment, no highlight.
+    let mut lit = TraceJob::open(path)?;
+    lit.scene.environment = None;
+    for sh in lit
+        .scene
+        .materials
+        .iter_mut()
+        .filter_map(|m| m.shading.as_mut())
+    {
+        sh.bump = None;
+        sh.lighting.specular = [0.0; 3];
+    }
     let name = trace_name(path);
     let (w, h) = (job.header.width, job.header.height);
     let first = rows.len();
@@ -422,6 +444,7 @@ fn bench_trace(
         let job = match mode {
             Mode::FixedDiffuseOnly => &diffuse,
             Mode::FixedUnbumped => &unbumped,
+            Mode::FixedDiffuseLit => &lit,
             _ => &job,
         };
         let model = mode.model(base)?;
@@ -657,7 +680,7 @@ mod tests {
             .copied()
             .filter(|m| m.applies(false))
             .collect();
-        assert_eq!(modes.len(), Mode::ALL.len() - 3);
+        assert_eq!(modes.len(), Mode::ALL.len() - 4);
         assert_eq!(report.rows.len(), modes.len());
         assert_eq!(report.streams.len(), 1);
         for (row, &mode) in report.rows.iter().zip(&modes) {
