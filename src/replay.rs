@@ -169,21 +169,23 @@ impl TraceJob {
         let mut reader = open_trace(&self.path)
             .with_context(|| format!("cannot read trace {}", self.path.display()))?;
         let ctx = || format!("trace {}", self.path.display());
-        let mut prim = PrimitiveIn::default();
         let shading = self.header.effects.shading;
+        let mut prims = Vec::new();
         let mut quads = Vec::new();
         while let Some(chunk) = reader.next_chunk().with_context(ctx)? {
             match chunk {
                 TraceChunk::Primitives(ps) => {
-                    for p in ps {
-                        prim.material = p.material;
-                        prim.setup = SetupInput {
+                    // One chunk at a time, as the quads: the sink may set them up in parallel.
+                    prims.clear();
+                    prims.extend(ps.iter().map(|p| PrimitiveIn {
+                        material: p.material,
+                        setup: SetupInput {
                             clip: p.vertices.map(|v| v.clip),
                             uv: p.vertices.map(|v| v.uv),
-                        };
-                        prim.geom = shading.then(|| p.vertices.map(|v| v.geom));
-                        sink.primitive(&prim).with_context(ctx)?;
-                    }
+                        },
+                        geom: shading.then(|| p.vertices.map(|v| v.geom)),
+                    }));
+                    sink.primitives(&prims).with_context(ctx)?;
                 }
                 TraceChunk::Quads(qs) => {
                     // One chunk at a time: the sink may run it in parallel.

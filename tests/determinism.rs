@@ -43,6 +43,8 @@ fn same_bytes_for_1_2_and_8_threads_and_repeated_runs() {
     let dir = tempfile::tempdir().unwrap();
     for (trace, extra) in [
         ("traces/rotated-plane.trace", vec!["--no-timing"]),
+        // 7 775 shaded primitives: their setup runs in parallel too.
+        ("traces/earth.trace", vec!["--no-timing"]),
         (
             "traces/checker-plane.trace",
             vec!["--no-timing", "--filter", "footprint", "--max-probes", "16"],

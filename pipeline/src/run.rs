@@ -712,6 +712,38 @@ fn shade_quad_fixed<
     }
 }
 
+/// Primitives per parallel task (a primitive's setup costs about as much as a few quads).
+const PRIMS_PER_TASK: usize = 64;
+
+/// The per-primitive state of the fixed pipeline: the setup planes, and for a shaded material
+/// the barycentric planes and the prepared vertex geometry. Counts into `c`.
+fn fixed_prim(
+    stages: &Stages,
+    scene: &SceneData,
+    has_maps: bool,
+    p: &PrimitiveIn,
+    c: &mut Counters,
+) -> PrimState<i64> {
+    let sat = &mut c.saturations;
+    let planes = stages.setup.run_fixed(&p.setup, sat);
+    c.setup.primitives += 1;
+    c.setup.rejected += planes.rejected as u64;
+    let shaded = match p.geom {
+        Some(g) if has_maps && scene.materials[p.material as usize].shading.is_some() => {
+            Some(ShadedPrim {
+                bary: stages.setup.run_fixed(&bary_input(p), sat),
+                geom: stages.effects.frame.prepare_fixed(&g, sat),
+            })
+        }
+        _ => None,
+    };
+    PrimState {
+        planes,
+        material: p.material,
+        shaded,
+    }
+}
+
 /// Quads per parallel task: large enough to amortise the task, small enough to balance.
 const QUADS_PER_TASK: usize = 256;
 
@@ -730,24 +762,50 @@ impl<F: Filter + Sync, T: Timer + Send + Sync> Sink for FixedPipeline<'_, F, T> 
     fn primitive(&mut self, p: &PrimitiveIn) -> Result<(), SceneError> {
         check_primitive(self.scene, self.prims.len(), p)?;
         self.timer.primitive();
-        let sat = &mut self.counters.saturations;
-        let planes = self.stages.setup.run_fixed(&p.setup, sat);
-        self.counters.setup.primitives += 1;
-        self.counters.setup.rejected += planes.rejected as u64;
-        let shaded = match (&self.maps, p.geom) {
-            (Some(_), Some(g)) if self.scene.materials[p.material as usize].shading.is_some() => {
-                Some(ShadedPrim {
-                    bary: self.stages.setup.run_fixed(&bary_input(p), sat),
-                    geom: self.stages.effects.frame.prepare_fixed(&g, sat),
-                })
+        let state = fixed_prim(
+            self.stages,
+            self.scene,
+            self.maps.is_some(),
+            p,
+            &mut self.counters,
+        );
+        self.prims.push(state);
+        Ok(())
+    }
+
+    /// A chunk of primitives: in parallel in functional mode (each primitive's setup is its own;
+    /// the counters are sums, merged in order), in order through the cycle model.
+    fn primitives(&mut self, ps: &[PrimitiveIn]) -> Result<(), SceneError> {
+        if rayon::current_num_threads() <= 1
+            || ps.len() <= PRIMS_PER_TASK
+            || self.timer.fork().is_none()
+        {
+            for p in ps {
+                self.primitive(p)?;
             }
-            _ => None,
-        };
-        self.prims.push(PrimState {
-            planes,
-            material: p.material,
-            shaded,
-        });
+            return Ok(());
+        }
+        // Refuse a bad primitive before any is set up, naming the first one.
+        for (i, p) in ps.iter().enumerate() {
+            check_primitive(self.scene, self.prims.len() + i, p)?;
+            self.timer.primitive();
+        }
+        let (stages, scene, shaded) = (self.stages, self.scene, self.maps.is_some());
+        let parts: Vec<(Counters, Vec<PrimState<i64>>)> = ps
+            .par_chunks(PRIMS_PER_TASK)
+            .map(|chunk| {
+                let mut c = Counters::default();
+                let states = chunk
+                    .iter()
+                    .map(|p| fixed_prim(stages, scene, shaded, p, &mut c))
+                    .collect();
+                (c, states)
+            })
+            .collect();
+        for (c, states) in parts {
+            self.counters += &c;
+            self.prims.extend(states);
+        }
         Ok(())
     }
 

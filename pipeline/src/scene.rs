@@ -200,6 +200,14 @@ impl SceneData {
 pub trait Sink {
     fn primitive(&mut self, p: &PrimitiveIn) -> Result<(), SceneError>;
     fn quad(&mut self, q: &QuadIn) -> Result<(), SceneError>;
+    /// A run of consecutive primitives (one trace chunk); a sink may set them up in parallel
+    /// as long as the result is the same as one by one.
+    fn primitives(&mut self, ps: &[PrimitiveIn]) -> Result<(), SceneError> {
+        for p in ps {
+            self.primitive(p)?;
+        }
+        Ok(())
+    }
     /// A run of consecutive quads (one trace chunk); a sink may process it in parallel as long
     /// as the result is the same as quad by quad.
     fn quads(&mut self, qs: &[QuadIn]) -> Result<(), SceneError> {

@@ -234,10 +234,16 @@ pub struct BenchReport {
 /// The committed traces of the built-in scenes.
 pub fn builtin_traces() -> Vec<PathBuf> {
     let dir = Path::new(env!("CARGO_MANIFEST_DIR")).join("traces");
-    ["checker-plane.trace", "puzzle.trace", "moon-lake.trace"]
-        .iter()
-        .map(|n| dir.join(n))
-        .collect()
+    // earth: the one built-in scene with a light, a highlight and a main-direction frame.
+    [
+        "checker-plane.trace",
+        "puzzle.trace",
+        "moon-lake.trace",
+        "earth.trace",
+    ]
+    .iter()
+    .map(|n| dir.join(n))
+    .collect()
 }
 
 /// Record checker-plane at 1920×1080 into `dir`; returns the trace's path.
