@@ -8,10 +8,14 @@
 //!
 //! `cargo bench --bench effects`; a group alone: `cargo bench --bench effects -- env`.
 
+mod common;
+
 use std::hint::black_box;
 use std::path::Path;
 use std::time::Duration;
 
+use common::Collect;
+use criterion::measurement::WallTime;
 use criterion::{criterion_group, criterion_main, BenchmarkGroup, Criterion, Throughput};
 use texsim::replay::{with_filter, TraceJob};
 use texsim_models::config::{preset, FilterKind};
@@ -26,25 +30,7 @@ use texsim_models::stages::roughness::RoughTexel;
 use texsim_models::stages::sampler::{SampleWork, Wrap};
 use texsim_models::stages::shade::{surface_f64, Surface};
 use texsim_pipeline::effects::{bary_input, env_inputs, EffectMaps};
-use texsim_pipeline::{PrimitiveIn, QuadIn, SceneError, Sink, Stages};
-
-/// Every item of a trace, in order.
-#[derive(Default)]
-struct Collect {
-    prims: Vec<PrimitiveIn>,
-    quads: Vec<QuadIn>,
-}
-
-impl Sink for Collect {
-    fn primitive(&mut self, p: &PrimitiveIn) -> Result<(), SceneError> {
-        self.prims.push(*p);
-        Ok(())
-    }
-    fn quad(&mut self, q: &QuadIn) -> Result<(), SceneError> {
-        self.quads.push(*q);
-        Ok(())
-    }
-}
+use texsim_pipeline::Stages;
 
 /// One pixel of a shaded quad (helpers included, as the chain runs them), both twins.
 struct Pixel {
@@ -273,8 +259,6 @@ fn group<'a>(c: &'a mut Criterion, name: &str, n: usize) -> BenchmarkGroup<'a, W
         .measurement_time(Duration::from_secs(2));
     g
 }
-
-use criterion::measurement::WallTime;
 
 fn effects(c: &mut Criterion) {
     let i = inputs();

@@ -7,10 +7,13 @@
 //!
 //! `cargo bench --bench stages`; a group alone: `cargo bench --bench stages -- lod`.
 
+mod common;
+
 use std::hint::black_box;
 use std::path::Path;
 use std::time::Duration;
 
+use common::Collect;
 use criterion::{criterion_group, criterion_main, BenchmarkGroup, Criterion, Throughput};
 use texsim::replay::{with_filter, TraceJob};
 use texsim_models::config::{preset, FilterKind};
@@ -22,28 +25,10 @@ use texsim_models::stages::probe::float_probes;
 use texsim_models::stages::sampler::{float_sample, SampleWork, Wrap};
 use texsim_models::stages::setup::{Planes, SetupInput};
 use texsim_models::texture::Texture;
-use texsim_pipeline::{PrimitiveIn, QuadIn, SceneError, Sink, Stages};
+use texsim_pipeline::Stages;
 
 /// Probe count of the probe-loop group.
 const PROBES: u32 = 16;
-
-/// Every item of a trace, in order.
-#[derive(Default)]
-struct Collect {
-    prims: Vec<PrimitiveIn>,
-    quads: Vec<QuadIn>,
-}
-
-impl Sink for Collect {
-    fn primitive(&mut self, p: &PrimitiveIn) -> Result<(), SceneError> {
-        self.prims.push(*p);
-        Ok(())
-    }
-    fn quad(&mut self, q: &QuadIn) -> Result<(), SceneError> {
-        self.quads.push(*q);
-        Ok(())
-    }
-}
 
 /// The per-stage inputs of one trace, in both number systems.
 struct Inputs {

@@ -748,6 +748,12 @@ fn fixed_prim(
 const QUADS_PER_TASK: usize = 256;
 
 impl<F: Filter + Sync, T: Timer + Send + Sync> FixedPipeline<'_, F, T> {
+    /// Whether a run of `n` items is split over the rayon pool: functional mode only (a timer
+    /// that forks), more than one thread, more than one task's worth of items.
+    fn split(&self, n: usize, per_task: usize) -> bool {
+        rayon::current_num_threads() > 1 && n > per_task && self.timer.fork().is_some()
+    }
+
     fn put(&mut self, (x, y, rgba, l): PixelOut) {
         self.frame.set(x, y, rgba);
         if let (Some(buf), Some(l)) = (self.radiance.as_mut(), l) {
@@ -776,10 +782,7 @@ impl<F: Filter + Sync, T: Timer + Send + Sync> Sink for FixedPipeline<'_, F, T> 
     /// A chunk of primitives: in parallel in functional mode (each primitive's setup is its own;
     /// the counters are sums, merged in order), in order through the cycle model.
     fn primitives(&mut self, ps: &[PrimitiveIn]) -> Result<(), SceneError> {
-        if rayon::current_num_threads() <= 1
-            || ps.len() <= PRIMS_PER_TASK
-            || self.timer.fork().is_none()
-        {
+        if !self.split(ps.len(), PRIMS_PER_TASK) {
             for p in ps {
                 self.primitive(p)?;
             }
@@ -836,10 +839,7 @@ impl<F: Filter + Sync, T: Timer + Send + Sync> Sink for FixedPipeline<'_, F, T> 
     /// counters and timer, the pixels it writes are applied and the counters merged in task
     /// order, so the bits do not depend on the thread count. The cycle model is sequential.
     fn quads(&mut self, qs: &[QuadIn]) -> Result<(), SceneError> {
-        if rayon::current_num_threads() <= 1
-            || qs.len() <= QUADS_PER_TASK
-            || self.timer.fork().is_none()
-        {
+        if !self.split(qs.len(), QUADS_PER_TASK) {
             for q in qs {
                 self.quad(q)?;
             }
