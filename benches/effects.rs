@@ -216,7 +216,7 @@ fn inputs() -> Inputs {
     let ed = dims(env, env.level_count());
     let env_uv: Vec<_> = env_in_fixed
         .iter()
-        .flat_map(|ins| ef.env.quad_fixed::<true>(ins, &mut sat))
+        .flat_map(|ins| ef.env.quad_fixed::<true>(ins, [true; 4], &mut sat))
         .collect();
     let env_fixed: Vec<_> = env_uv
         .into_iter()
@@ -224,7 +224,7 @@ fn inputs() -> Inputs {
         .collect();
     let env_float: Vec<_> = env_in_float
         .iter()
-        .flat_map(|ins| ef.env.quad_f64(ins, true))
+        .flat_map(|ins| ef.env.quad_f64(ins, true, [true; 4]))
         .map(|uv| (uv, st.aniso.run_float(&uv, ed)))
         .collect();
     Inputs {
@@ -348,14 +348,14 @@ fn effects(c: &mut Criterion) {
         b.iter(|| {
             let mut sat = Saturations::default();
             for ins in &i.env_in_fixed {
-                black_box(ef.env.quad_fixed::<true>(ins, &mut sat));
+                black_box(ef.env.quad_fixed::<true>(ins, [true; 4], &mut sat));
             }
         })
     });
     g.bench_function("float", |b| {
         b.iter(|| {
             for ins in &i.env_in_float {
-                black_box(ef.env.quad_f64(ins, true));
+                black_box(ef.env.quad_f64(ins, true, [true; 4]));
             }
         })
     });

@@ -454,6 +454,7 @@ impl<'a> Comparer<'a> {
                 sh,
                 sp,
                 (q.x, q.y),
+                [0, 1, 2, 3].map(|k| crate::run::covered(self.scene, q, k).is_some()),
                 &fx,
                 &fl,
                 &mut counters.saturations,

@@ -256,6 +256,7 @@ pub(crate) fn shaded_quad(
     sh: &ShadingIn,
     prim: &(ShadedPrim<i64>, ShadedPrim<f64>),
     q: (u32, u32),
+    looked_up: [bool; 4],
     uv_fx: &[FragmentUv<i64>; 4],
     uv_fl: &[FragmentUv<f64>; 4],
     sat: &mut Saturations,
@@ -447,14 +448,15 @@ pub(crate) fn shaded_quad(
         let before = sat.total();
         let ins_fx = env_inputs(&out.fixed.map(|p| p.surface), out.fixed.map(|p| p.bump.k));
         let env_fx = if chain.bump {
-            ef.env.quad_fixed::<true>(&ins_fx, sat)
+            ef.env.quad_fixed::<true>(&ins_fx, looked_up, sat)
         } else {
-            ef.env.quad_fixed::<false>(&ins_fx, sat)
+            ef.env.quad_fixed::<false>(&ins_fx, looked_up, sat)
         };
         let env_sat = sat.total() > before;
         let env_fl = ef.env.quad_f64(
             &env_inputs(&out.float.map(|p| p.surface), out.float.map(|p| p.bump.k)),
             chain.bump,
+            looked_up,
         );
         let ins_dq: [EnvIn<f64>; 4] = [0, 1, 2, 3].map(|k| {
             let sd = surface_to_f64(s, &out.fixed[k].surface);
@@ -465,11 +467,12 @@ pub(crate) fn shaded_quad(
                 k: cfg.roughness.cov_to_f64(&out.fixed[k].bump.k),
             }
         });
-        let env_sh = ef.env.quad_f64(&ins_dq, chain.bump);
+        let env_sh = ef.env.quad_f64(&ins_dq, chain.bump, looked_up);
         let ea = ef.env.cordic.max_error_turns();
         let uvf = &s.interp.cfg.uv;
         let df = &s.interp.cfg.deriv;
-        for k in 0..4 {
+        // The footprints of the pixels looked up (the covered ones).
+        for k in (0..4).filter(|&k| looked_up[k]) {
             let dq = s.interp.to_f64(&env_fx[k]);
             let sh_ = &env_sh[k];
             let mut du = (dq.u - sh_.u).abs();

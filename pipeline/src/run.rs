@@ -639,9 +639,11 @@ fn shade_quad_fixed<
             surface,
         };
     }
+    let looked_up = [0, 1, 2, 3].map(|k| covered(scene, q, k).is_some());
     let env_uv = ENV.then(|| {
         e.env.quad_fixed::<BUMP>(
             &env_inputs(&px.map(|p| p.surface), px.map(|p| p.bump.k)),
+            looked_up,
             &mut c.saturations,
         )
     });
@@ -1034,10 +1036,12 @@ fn shade_quad_float<F: Filter, const BUMP: bool, const ENV: bool, const HIGHLIGH
             surface: surface_f64(&frame, bump.f),
         };
     }
+    let looked_up = [0, 1, 2, 3].map(|k| covered(scene, q, k).is_some());
     let env_uv = ENV.then(|| {
         e.env.quad_f64(
             &env_inputs(&px.map(|p| p.surface), px.map(|p| p.bump.k)),
             BUMP,
+            looked_up,
         )
     });
     let tex = &scene.textures[mat.texture];

@@ -316,18 +316,24 @@ impl EnvUnit {
         (u, 2 * theta)
     }
 
-    /// The lookup coordinates and footprint of the quad's four fragments (fixed point).
+    /// The lookup coordinates and footprint of the quad's fragments (fixed point). Every pixel's
+    /// angles enter the quad differences; only the `looked_up` pixels (the covered ones: the
+    /// environment is fetched for those alone) get a footprint, the others a default value.
     /// `CONE`: whether the footprint has the roughness cone's term (a chain with a bump map);
     /// without it Σ is the pixel part alone and the Jacobian M is not computed.
     pub fn quad_fixed<const CONE: bool>(
         &self,
         frags: &[EnvIn<i64>; 4],
+        looked_up: [bool; 4],
         sat: &mut Saturations,
     ) -> [FragmentUv<i64>; 4] {
         let a = self.cordic.cfg.angle_frac_bits;
         let uv: [(i64, i64); 4] = frags.map(|f| self.angles(f.r));
         let mut out = [FragmentUv::default(); 4];
         for (k, f) in frags.iter().enumerate() {
+            if !looked_up[k] {
+                continue;
+            }
             let row = k & 2;
             let col = k & 1;
             let d_x = [
@@ -508,14 +514,21 @@ impl EnvUnit {
         (major, minor)
     }
 
-    /// The float twin of [`quad_fixed`](Self::quad_fixed).
     /// Float twin of [`EnvUnit::quad_fixed`]; `cone` as its `CONE`.
-    pub fn quad_f64(&self, frags: &[EnvIn<f64>; 4], cone: bool) -> [FragmentUv<f64>; 4] {
+    pub fn quad_f64(
+        &self,
+        frags: &[EnvIn<f64>; 4],
+        cone: bool,
+        looked_up: [bool; 4],
+    ) -> [FragmentUv<f64>; 4] {
         let cone_scale = if cone { self.cone_scale as f64 } else { 0.0 };
         let uv: [[f64; 2]; 4] = frags.map(|f| dir_to_uv_f64(f.r));
         let wrap = |d: f64| d - (d + 0.5).floor();
         let mut out = [FragmentUv::default(); 4];
         for (k, f) in frags.iter().enumerate() {
+            if !looked_up[k] {
+                continue;
+            }
             let (row, col) = (k & 2, k & 1);
             let d_x = [
                 wrap(uv[row + 1][0] - uv[row][0]),
@@ -702,7 +715,7 @@ mod tests {
                 b: [0.0, 0.3, 0.2],
                 k,
             });
-            let fl = unitf.quad_f64(&ins, true);
+            let fl = unitf.quad_f64(&ins, true, [true; 4]);
             let mut sat = Saturations::default();
             let fixed_ins = ins.map(|e| EnvIn {
                 r: vec_to_fixed(&vf, e.r),
@@ -710,7 +723,7 @@ mod tests {
                 b: vec_to_fixed(&tf, e.b),
                 k: kf,
             });
-            let fx = unitf.quad_fixed::<true>(&fixed_ins, &mut sat);
+            let fx = unitf.quad_fixed::<true>(&fixed_ins, [true; 4], &mut sat);
             // A flat surface (no bump: ∂r/∂f = 0, K = 0) has no cone term: the footprint
             // without it is the full computation's, in both number systems, saturations too.
             let flat = fixed_ins.map(|e| EnvIn {
@@ -721,8 +734,8 @@ mod tests {
             });
             let (mut s_full, mut s_flat) = (Saturations::default(), Saturations::default());
             assert_eq!(
-                unitf.quad_fixed::<true>(&flat, &mut s_full),
-                unitf.quad_fixed::<false>(&flat, &mut s_flat)
+                unitf.quad_fixed::<true>(&flat, [true; 4], &mut s_full),
+                unitf.quad_fixed::<false>(&flat, [true; 4], &mut s_flat)
             );
             assert_eq!(s_full, s_flat);
             let flat_f = ins.map(|e| EnvIn {
