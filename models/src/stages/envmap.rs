@@ -745,9 +745,17 @@ mod tests {
                 ..e
             });
             assert_eq!(
-                unitf.quad_f64(&flat_f, true),
-                unitf.quad_f64(&flat_f, false)
+                unitf.quad_f64(&flat_f, true, [true; 4]),
+                unitf.quad_f64(&flat_f, false, [true; 4])
             );
+            // A pixel left out keeps its angles in its neighbours' differences: the others'
+            // footprints are the same.
+            let mut s_some = Saturations::default();
+            let some = unitf.quad_fixed::<true>(&fixed_ins, [true, false, true, true], &mut s_some);
+            assert_eq!([some[0], some[2], some[3]], [fx[0], fx[2], fx[3]]);
+            assert_eq!(some[1], FragmentUv::default());
+            let some_f = unitf.quad_f64(&ins, true, [true, false, true, true]);
+            assert_eq!([some_f[0], some_f[2], some_f[3]], [fl[0], fl[2], fl[3]]);
             for (f, x) in fl.iter().zip(&fx) {
                 for d in [f.u, f.v, f.dudx, f.dvdx, f.dudy, f.dvdy] {
                     assert!(d.is_finite());
