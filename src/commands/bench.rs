@@ -23,8 +23,8 @@ use std::time::{Duration, Instant};
 use anyhow::{Context, Result};
 use texsim_models::config::{FilterKind, ModelConfig};
 use texsim_pipeline::{
-    fixed_replay, float_replay, timed_replay, PrimitiveIn, QuadIn, ReplayResult, SceneError, Sink,
-    Stages,
+    fixed_replay, float_replay, timed_replay, PrimitiveIn, QuadIn, ReplayResult, SceneData,
+    SceneError, ShadingIn, Sink, Stages,
 };
 
 use crate::replay::{load_model, with_filter, TraceJob};
@@ -412,33 +412,28 @@ fn bench_trace(
 ) -> Result<()> {
     let job = TraceJob::open(path)?;
     let shaded = job.scene.has_effects();
-    // The same trace with every material a plain texture.
-    let mut diffuse = TraceJob::open(path)?;
-    for m in &mut diffuse.scene.materials {
-        m.shading = None;
-    }
-    // And with the bump maps removed (lighting and environment kept).
-    let mut unbumped = TraceJob::open(path)?;
-    for sh in unbumped
-        .scene
-        .materials
-        .iter_mut()
-        .filter_map(|m| m.shading.as_mut())
-    {
-        sh.bump = None;
-    }
-    // And lit only: no bump maps, no environment, no highlight.
-    let mut lit = TraceJob::open(path)?;
-    lit.scene.environment = None;
-    for sh in lit
-        .scene
-        .materials
-        .iter_mut()
-        .filter_map(|m| m.shading.as_mut())
-    {
-        sh.bump = None;
-        sh.lighting.specular = [0.0; 3];
-    }
+    // The same trace with every material a plain texture; with the bump maps removed
+    // (lighting and environment kept); lit only (no bump map, environment or highlight).
+    let variant = |change: &dyn Fn(&mut SceneData)| -> Result<TraceJob> {
+        let mut j = TraceJob::open(path)?;
+        change(&mut j.scene);
+        Ok(j)
+    };
+    let shading = |s: &mut SceneData, f: &dyn Fn(&mut ShadingIn)| {
+        s.materials
+            .iter_mut()
+            .filter_map(|m| m.shading.as_mut())
+            .for_each(f)
+    };
+    let diffuse = variant(&|s| s.materials.iter_mut().for_each(|m| m.shading = None))?;
+    let unbumped = variant(&|s| shading(s, &|sh| sh.bump = None))?;
+    let lit = variant(&|s| {
+        s.environment = None;
+        shading(s, &|sh| {
+            sh.bump = None;
+            sh.lighting.specular = [0.0; 3];
+        })
+    })?;
     let name = trace_name(path);
     let (w, h) = (job.header.width, job.header.height);
     let first = rows.len();
