@@ -4,7 +4,7 @@ use std::io::Cursor;
 use std::path::Path;
 
 use anyhow::{bail, Context, Result};
-use image::{ImageFormat, Rgba32FImage, RgbaImage};
+use image::{ImageFormat, RgbaImage};
 use texsim_pipeline::Frame;
 
 use crate::atomic::write_atomic_bytes;
@@ -34,12 +34,30 @@ pub fn write_rgba8(path: &Path, width: u32, height: u32, bytes: Vec<u8>) -> Resu
     write_atomic_bytes(path, buf.get_ref())
 }
 
-/// Write float RGBA (any range) as OpenEXR.
+/// Write float RGBA (any range) as OpenEXR: ZIP-compressed scan lines of 16 rows in increasing
+/// order, compressed on this thread, so the same pixels give the same bytes on every run (the
+/// exr crate's parallel writer may emit the blocks in any order).
 pub fn write_exr(path: &Path, width: u32, height: u32, data: Vec<f32>) -> Result<()> {
-    let img =
-        Rgba32FImage::from_raw(width, height, data).context("image buffer has the wrong size")?;
+    use exr::prelude::{Encoding, Image, Layer, LayerAttributes, SpecificChannels, WritableImage};
+    let (w, h) = (width as usize, height as usize);
+    if data.len() != w * h * 4 {
+        bail!("image buffer has the wrong size");
+    }
+    let pixels = |p: exr::math::Vec2<usize>| {
+        let i = (p.y() * w + p.x()) * 4;
+        (data[i], data[i + 1], data[i + 2], data[i + 3])
+    };
+    let layer = Layer::new(
+        (w, h),
+        LayerAttributes::default(),
+        Encoding::SMALL_LOSSLESS,
+        SpecificChannels::rgba(pixels),
+    );
     let mut buf = Cursor::new(Vec::new());
-    img.write_to(&mut buf, ImageFormat::OpenExr)
+    Image::from_layer(layer)
+        .write()
+        .non_parallel()
+        .to_buffered(&mut buf)
         .with_context(|| format!("encoding {}", path.display()))?;
     write_atomic_bytes(path, buf.get_ref())
 }
