@@ -1,24 +1,19 @@
 //! The same trace and model give the same image and stats bytes on every run and for every
 //! thread count (functional replay runs trace chunks in parallel).
 
-use std::path::PathBuf;
-use std::process::Command;
 
-fn repo() -> PathBuf {
-    PathBuf::from(env!("CARGO_MANIFEST_DIR"))
-}
 
 /// Replay through the CLI with `threads` threads; returns (PNG bytes, stats JSON without the
 /// wall time).
 fn replay(threads: usize, trace: &str, extra: &[&str], dir: &std::path::Path) -> (Vec<u8>, String) {
     let png = dir.join(format!("{threads}.png"));
     let stats = dir.join(format!("{threads}.json"));
-    let out = Command::new(env!("CARGO_BIN_EXE_texsim"))
+    let out = crate::common::texsim_command()
         .args([
             "--threads",
             &threads.to_string(),
             "replay",
-            repo().join(trace).to_str().unwrap(),
+            crate::common::repo().join(trace).to_str().unwrap(),
             "-o",
             png.to_str().unwrap(),
             "--stats",

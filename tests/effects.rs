@@ -3,7 +3,6 @@
 //! against the supersampled truth, what each roughness format costs, and the effect stages
 //! staying out of scenes that do not use them.
 
-use std::path::PathBuf;
 
 use texsim::commands::compare::compare;
 use texsim::commands::replay::{replay, replay_mode, Mode};
@@ -13,13 +12,6 @@ use texsim::scene::Scene;
 use texsim::truth::{render_truth, TruthOptions};
 use texsim_models::config::{preset, FilterKind, ModelConfig, PRESETS};
 
-fn root() -> PathBuf {
-    PathBuf::from(env!("CARGO_MANIFEST_DIR"))
-}
-
-fn job(name: &str) -> TraceJob {
-    TraceJob::open(&root().join(format!("traces/{name}.trace"))).unwrap()
-}
 
 fn model(name: &str, kind: FilterKind, roughness: &str) -> ModelConfig {
     let m = with_filter(preset(name).unwrap(), kind, Some(16)).unwrap();
@@ -30,7 +22,7 @@ fn model(name: &str, kind: FilterKind, roughness: &str) -> ModelConfig {
 #[test]
 fn every_effect_mismatch_is_explained_at_every_preset() {
     for scene in ["moon-lake", "zebra", "cylinder", "earth"] {
-        let j = job(scene);
+        let j = crate::common::job(scene);
         for (name, _) in PRESETS {
             let m = model(name, FilterKind::Footprint, "aniso");
             let r = compare(&j, &m).unwrap().report;
@@ -63,7 +55,7 @@ fn every_effect_mismatch_is_explained_at_every_preset() {
 
 #[test]
 fn other_filters_and_formats_are_explained_too() {
-    let j = job("zebra");
+    let j = crate::common::job("zebra");
     for kind in [FilterKind::Trilinear, FilterKind::Ext] {
         for rough in ["off", "iso", "aniso"] {
             let m = model("vulkan-core", kind, rough);
@@ -92,12 +84,12 @@ fn anisotropic_roughness_keeps_the_far_field_rough() {
     // roughness off by ≥ 10 dB in the far half and keeps the energy within 10%; isotropic lies
     // between them.
     for scene in ["moon-lake", "zebra"] {
-        let s = Scene::load(&root().join(format!("traces/scenes/{scene}.toml"))).unwrap();
+        let s = Scene::load(&crate::common::repo().join(format!("traces/scenes/{scene}.toml"))).unwrap();
         let textures = s.load_textures().unwrap();
         let truth = render_truth(&s, &textures, &TruthOptions::default())
             .unwrap()
             .rgba;
-        let j = job(scene);
+        let j = crate::common::job(scene);
         let (off, off_e) = far_half(&j, &truth, FilterKind::Footprint, "off");
         let (iso, _) = far_half(&j, &truth, FilterKind::Footprint, "iso");
         let (aniso, aniso_e) = far_half(&j, &truth, FilterKind::Footprint, "aniso");
@@ -116,7 +108,7 @@ fn anisotropic_roughness_keeps_the_far_field_rough() {
 
 #[test]
 fn the_fixed_model_tracks_its_float_reference() {
-    let j = job("moon-lake");
+    let j = crate::common::job("moon-lake");
     let m = model("d3d11", FilterKind::Footprint, "aniso");
     let (f, fs) = replay(&j, &m, false).unwrap();
     let (_, rs) = replay(&j, &m, true).unwrap();
@@ -133,7 +125,7 @@ fn the_fixed_model_tracks_its_float_reference() {
 
 #[test]
 fn roughness_formats_cost_bytes_and_cycles() {
-    let j = job("moon-lake");
+    let j = crate::common::job("moon-lake");
     let mut last = (0u32, 0u64);
     for rough in ["off", "iso", "aniso"] {
         let (_, s) = replay_mode(
@@ -154,7 +146,7 @@ fn roughness_formats_cost_bytes_and_cycles() {
 
 #[test]
 fn a_diffuse_scene_runs_no_effect_stage() {
-    let j = job("checker-plane");
+    let j = crate::common::job("checker-plane");
     let (_, s) = replay_mode(&j, &preset("d3d11").unwrap(), Mode::Timed).unwrap();
     assert!(s.counters.effects.is_empty());
     assert!(s.hdr.is_none());
@@ -165,7 +157,7 @@ fn a_diffuse_scene_runs_no_effect_stage() {
         json["counters"]
     );
     // And a shaded one lists them.
-    let (_, s) = replay_mode(&job("moon-lake"), &preset("d3d11").unwrap(), Mode::Timed).unwrap();
+    let (_, s) = replay_mode(&crate::common::job("moon-lake"), &preset("d3d11").unwrap(), Mode::Timed).unwrap();
     let json = serde_json::to_value(&s).unwrap();
     assert!(
         json["counters"]["effects"]["bump"]["texel_reads"]
@@ -177,7 +169,7 @@ fn a_diffuse_scene_runs_no_effect_stage() {
 
 #[test]
 fn effects_are_deterministic_across_thread_counts() {
-    let j = job("zebra");
+    let j = crate::common::job("zebra");
     let m = model("d3d11", FilterKind::Footprint, "aniso");
     let run = |threads: usize| {
         rayon::ThreadPoolBuilder::new()
@@ -197,7 +189,7 @@ fn effects_are_deterministic_across_thread_counts() {
 fn main_direction_frames_fall_back_at_the_poles_and_count_it() {
     // Earth's frame: with a pole threshold of sin² < 0.01 the fragments around the visible
     // north pole fall back (hard case 18 in the pipeline), and the image stays finite.
-    let j = job("earth");
+    let j = crate::common::job("earth");
     let m = preset("d3d11")
         .unwrap()
         .with_overrides(&["effects.pole_threshold_raw=10995116277".into()])
@@ -242,7 +234,7 @@ fn bump_fields_from_height_and_normal_maps() {
 
 /// A trace's materials without their bump maps (the same geometry, lighting and environment).
 fn unbumped(name: &str) -> TraceJob {
-    let mut j = job(name);
+    let mut j = crate::common::job(name);
     for m in &mut j.scene.materials {
         if let Some(sh) = m.shading.as_mut() {
             sh.bump = None;
@@ -254,7 +246,7 @@ fn unbumped(name: &str) -> TraceJob {
 #[test]
 fn a_material_without_a_bump_map_runs_no_frame_bump_or_roughness_stage() {
     let m = model("d3d11", FilterKind::Footprint, "aniso");
-    let (bumped_img, bumped) = replay_mode(&job("moon-lake"), &m, Mode::Timed).unwrap();
+    let (bumped_img, bumped) = replay_mode(&crate::common::job("moon-lake"), &m, Mode::Timed).unwrap();
     let j = unbumped("moon-lake");
     let (img, s) = replay_mode(&j, &m, Mode::Timed).unwrap();
     let e = &s.counters.effects;
@@ -274,7 +266,7 @@ fn a_material_without_a_bump_map_runs_no_frame_bump_or_roughness_stage() {
     assert!(t.memory.bytes < tb.memory.bytes && t.total_cycles < tb.total_cycles);
     // A flat mirror: not the bumped image, and not the unlit texture either.
     assert_ne!(img.rgba, bumped_img.rgba);
-    let mut diffuse = job("moon-lake");
+    let mut diffuse = crate::common::job("moon-lake");
     for m in &mut diffuse.scene.materials {
         m.shading = None;
     }
@@ -332,7 +324,7 @@ fn an_unbumped_highlight_and_a_lit_only_chain_are_explained() {
 #[test]
 fn a_scene_without_an_environment_map_runs_no_environment_stage() {
     let m = model("d3d11", FilterKind::Footprint, "iso");
-    let mut j = job("zebra");
+    let mut j = crate::common::job("zebra");
     j.scene.environment = None;
     let (_, s) = replay_mode(&j, &m, Mode::Timed).unwrap();
     let e = &s.counters.effects;

@@ -1,7 +1,6 @@
 //! Footprint assembly and its rivals on the committed traces: every mismatch explained at
 //! every preset, and the quality that the filters buy against the supersampled truth.
 
-use std::path::PathBuf;
 
 use texsim::commands::compare::compare;
 use texsim::commands::replay::{frame_quality, replay};
@@ -9,15 +8,11 @@ use texsim::replay::{with_filter, TraceJob};
 use texsim::truth::{render_truth, TruthOptions};
 use texsim_models::config::{preset, FilterKind, PRESETS};
 
-fn job(name: &str) -> TraceJob {
-    TraceJob::open(&PathBuf::from(env!("CARGO_MANIFEST_DIR")).join(format!("traces/{name}.trace")))
-        .unwrap()
-}
 
 #[test]
 fn footprint_and_ext_explain_every_mismatch_at_every_preset() {
     for scene in ["checker-plane", "puzzle"] {
-        let j = job(scene);
+        let j = crate::common::job(scene);
         for (name, _) in PRESETS {
             for kind in [FilterKind::Footprint, FilterKind::Ext] {
                 let model = with_filter(preset(name).unwrap(), kind, Some(16)).unwrap();
@@ -63,7 +58,7 @@ fn footprint_16_beats_trilinear_far_away() {
         let truth = render_truth(&s, &textures, &TruthOptions::default())
             .unwrap()
             .rgba;
-        let j = job(scene);
+        let j = crate::common::job(scene);
         let (tri, _) = band_db(&j, &truth, FilterKind::Trilinear, 1);
         let (fp16, fp16_float) = band_db(&j, &truth, FilterKind::Footprint, 16);
         let (fp4, _) = band_db(&j, &truth, FilterKind::Footprint, 4);

@@ -7,7 +7,7 @@ use texsim::commands::golden::{check, check_with, CaseStatus, GoldenOptions};
 use texsim_models::fixed::Rounding;
 
 fn golden_dir() -> PathBuf {
-    PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("tests/golden")
+    crate::common::repo().join("tests/golden")
 }
 
 fn options(out: &std::path::Path, cases: &[&str]) -> GoldenOptions {
@@ -87,7 +87,7 @@ fn a_missing_reference_is_written_and_fails_asking_for_review() {
         dir.path().join("cases.toml"),
         format!(
             "[[case]]\nname = \"mini\"\ntrace = \"{}\"\nmodel = \"vulkan-core\"\n",
-            PathBuf::from(env!("CARGO_MANIFEST_DIR"))
+            crate::common::repo()
                 .join("traces/puzzle.trace")
                 .display()
         ),
@@ -122,7 +122,7 @@ fn a_missing_reference_is_written_and_fails_asking_for_review() {
 #[test]
 fn cli_golden_check_passes_and_bad_lists_are_errors() {
     let out = tempfile::tempdir().unwrap();
-    let o = std::process::Command::new(env!("CARGO_BIN_EXE_texsim"))
+    let o = crate::common::texsim_command()
         .args(["golden", "check", "--case", "puzzle-d3d11-ext", "--dir"])
         .arg(golden_dir())
         .arg("--out")
@@ -137,7 +137,7 @@ fn cli_golden_check_passes_and_bad_lists_are_errors() {
         String::from_utf8_lossy(&o.stderr)
     );
     assert!(stdout.contains("1 passed"), "{stdout}");
-    let o = std::process::Command::new(env!("CARGO_BIN_EXE_texsim"))
+    let o = crate::common::texsim_command()
         .args(["golden", "check", "--case", "no-such-case", "--dir"])
         .arg(golden_dir())
         .output()

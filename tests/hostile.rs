@@ -9,7 +9,6 @@
 
 use std::collections::BTreeSet;
 use std::path::{Path, PathBuf};
-use std::process::Command;
 
 use serde_json::Value;
 use texsim::trace::{encode_chunk, CHUNK_CRC_SIZE, CHUNK_HEADER_SIZE, PREAMBLE_SIZE};
@@ -18,12 +17,9 @@ use texsim_models::config::{preset, ModelConfig};
 // ---------------------------------------------------------------------------------------------
 // Helpers.
 
-fn repo() -> PathBuf {
-    PathBuf::from(env!("CARGO_MANIFEST_DIR"))
-}
 
 fn checker_trace() -> PathBuf {
-    repo().join("traces/checker-plane.trace")
+    crate::common::repo().join("traces/checker-plane.trace")
 }
 
 const D3D11: &str = include_str!("../models/presets/d3d11.toml");
@@ -36,7 +32,7 @@ struct Run {
 }
 
 fn texsim(args: &[&str]) -> Run {
-    let o = Command::new(env!("CARGO_BIN_EXE_texsim"))
+    let o = crate::common::texsim_command()
         .args(args)
         .output()
         .expect("the texsim binary runs");
@@ -1310,7 +1306,7 @@ fn thousands_of_mutated_traces_cause_no_panic() {
         seed,
         model: preset("d3d11").unwrap(),
     };
-    let r = fuzz_trace(&repo().join("traces/puzzle.trace"), &opts).unwrap();
+    let r = fuzz_trace(&crate::common::repo().join("traces/puzzle.trace"), &opts).unwrap();
     println!("{}", r.render());
     assert!(r.panics.is_empty(), "{}", r.render());
     assert_eq!(
@@ -1344,7 +1340,7 @@ fn thousands_of_mutated_traces_cause_no_panic() {
 fn fuzz_trace_command_prints_its_seed_and_counts() {
     let r = texsim(&[
         "fuzz-trace",
-        repo().join("traces/checker-plane.trace").to_str().unwrap(),
+        crate::common::repo().join("traces/checker-plane.trace").to_str().unwrap(),
         "--count",
         "300",
         "--seed",
@@ -1356,7 +1352,7 @@ fn fuzz_trace_command_prints_its_seed_and_counts() {
     // The same seed gives the same counts.
     let again = texsim(&[
         "fuzz-trace",
-        repo().join("traces/checker-plane.trace").to_str().unwrap(),
+        crate::common::repo().join("traces/checker-plane.trace").to_str().unwrap(),
         "--count",
         "300",
         "--seed",

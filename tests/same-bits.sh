@@ -8,8 +8,8 @@
 #   tests/same-bits.sh record DIR [BINARY]     write every output into DIR
 #   tests/same-bits.sh check BEFORE AFTER      compare two such directories, byte for byte
 #
-# Excluded, by name: `wall_seconds` (a timing) in the stats and reports is removed before the
-# output is kept (sed, the line only). Nothing else is filtered: the images (PNG), the linear
+# Excluded, by name: the value of `wall_seconds` (a timing) in the stats and reports is set to 0
+# before the output is kept (sed, the value only). Nothing else is filtered: the images (PNG), the linear
 # radiance (EXR), the stats JSON and the compare reports are compared byte for byte.
 set -euo pipefail
 
@@ -74,7 +74,7 @@ record)
   "$bin" golden check >"$out/golden.txt" 2>&1 || echo "golden check failed" >>"$out/golden.txt"
   sed -i '/wall time/d; /seconds/d' "$out/golden.txt"
   for j in "$out"/*.json; do
-    sed -i '/"wall_seconds"/d' "$j"
+    sed -i 's/"wall_seconds": [-+0-9.eE]*/"wall_seconds": 0/' "$j"
   done
   if [ -f "$out/.failed" ]; then
     mv "$out/.failed" "$out/failed.txt"

@@ -10,12 +10,9 @@ use texsim::replay::{load_model, TraceJob};
 use texsim::scene::Scene;
 use texsim_models::config::{preset, ModelConfig, PRESETS};
 
-fn repo() -> PathBuf {
-    PathBuf::from(env!("CARGO_MANIFEST_DIR"))
-}
 
 fn checker_trace() -> TraceJob {
-    TraceJob::open(&repo().join("traces/checker-plane.trace")).expect("committed trace opens")
+    TraceJob::open(&crate::common::repo().join("traces/checker-plane.trace")).expect("committed trace opens")
 }
 
 #[test]
@@ -149,13 +146,13 @@ fn committed_traces_rerecord_identically() {
         let textures = scene.load_textures().unwrap();
         let opts = texsim::scene::RecordOptions {
             order: None,
-            trace_dir: Some(repo().join("traces")),
+            trace_dir: Some(crate::common::repo().join("traces")),
         };
         let rec = texsim::scene::record(&scene, &textures, &opts).unwrap();
         let mut fresh = Vec::new();
         texsim::scene::write_trace(&rec, &mut fresh).unwrap();
         let committed =
-            std::fs::read(repo().join(format!("traces/{name}.trace"))).unwrap_or_default();
+            std::fs::read(crate::common::repo().join(format!("traces/{name}.trace"))).unwrap_or_default();
         assert!(fresh == committed, "traces/{name}.trace is out of date: re-record it with `texsim record {name} -o traces/{name}.trace`");
     }
 }
@@ -198,13 +195,13 @@ fn bad_model_files_name_the_key() {
 }
 
 fn texsim_cli() -> Command {
-    Command::new(env!("CARGO_BIN_EXE_texsim"))
+    crate::common::texsim_command()
 }
 
 #[test]
 fn corrupt_trace_is_refused_and_writes_nothing() {
     let dir = tempfile::tempdir().unwrap();
-    let mut bytes = std::fs::read(repo().join("traces/checker-plane.trace")).unwrap();
+    let mut bytes = std::fs::read(crate::common::repo().join("traces/checker-plane.trace")).unwrap();
     let n = bytes.len();
     bytes[n / 2] ^= 0x10;
     let bad = dir.path().join("flipped.trace");

@@ -9,7 +9,7 @@ use texsim::commands::sweep::plot::{font, pareto_front};
 use texsim::commands::sweep::{merge, sweep, Grid, Row, SweepOptions};
 
 fn trace() -> PathBuf {
-    PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("traces/checker-plane.trace")
+    crate::common::repo().join("traces/checker-plane.trace")
 }
 
 /// 2 filters × 2 probe caps = 4 combinations; footprint with 3 probes is refused by the model

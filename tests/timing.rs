@@ -1,21 +1,16 @@
 //! The cycle model on real traces: it never changes the image, and its cache behaves as the
 //! literature says on a rotated texture.
 
-use std::path::PathBuf;
 
 use texsim::commands::replay::{replay_mode, Mode};
 use texsim::replay::{with_filter, TraceJob};
 use texsim_models::config::{preset, FilterKind};
 
-fn job(name: &str) -> TraceJob {
-    TraceJob::open(&PathBuf::from(env!("CARGO_MANIFEST_DIR")).join(format!("traces/{name}.trace")))
-        .unwrap()
-}
 
 #[test]
 fn timing_never_changes_results() {
     for scene in ["checker-plane", "puzzle"] {
-        let j = job(scene);
+        let j = crate::common::job(scene);
         for kind in [FilterKind::Trilinear, FilterKind::Footprint] {
             let model = with_filter(preset("d3d11").unwrap(), kind, Some(16)).unwrap();
             let (a, sa) = replay_mode(&j, &model, Mode::Fixed).unwrap();

@@ -1,0 +1,16 @@
+//! The integration tests, in one binary (one link instead of eleven; `cargo test --workspace`
+//! runs it). Each module tests one area; `common` holds what they share.
+
+mod common;
+
+mod determinism;
+mod effects;
+mod footprint;
+mod golden;
+mod hard_cases;
+mod hostile;
+mod scene_record;
+mod spine;
+mod sweep;
+mod timing;
+mod trace_format;
