@@ -1,8 +1,6 @@
 //! The same trace and model give the same image and stats bytes on every run and for every
 //! thread count (functional replay runs trace chunks in parallel).
 
-
-
 /// Replay through the CLI with `threads` threads; returns (PNG bytes, stats JSON without the
 /// wall time).
 fn replay(threads: usize, trace: &str, extra: &[&str], dir: &std::path::Path) -> (Vec<u8>, String) {

@@ -3,7 +3,6 @@
 //! against the supersampled truth, what each roughness format costs, and the effect stages
 //! staying out of scenes that do not use them.
 
-
 use texsim::commands::compare::compare;
 use texsim::commands::replay::{replay, replay_mode, Mode};
 use texsim::quality::radiance_quality;
@@ -11,7 +10,6 @@ use texsim::replay::{with_filter, TraceJob};
 use texsim::scene::Scene;
 use texsim::truth::{render_truth, TruthOptions};
 use texsim_models::config::{preset, FilterKind, ModelConfig, PRESETS};
-
 
 fn model(name: &str, kind: FilterKind, roughness: &str) -> ModelConfig {
     let m = with_filter(preset(name).unwrap(), kind, Some(16)).unwrap();
@@ -84,7 +82,8 @@ fn anisotropic_roughness_keeps_the_far_field_rough() {
     // roughness off by ≥ 10 dB in the far half and keeps the energy within 10%; isotropic lies
     // between them.
     for scene in ["moon-lake", "zebra"] {
-        let s = Scene::load(&crate::common::repo().join(format!("traces/scenes/{scene}.toml"))).unwrap();
+        let s = Scene::load(&crate::common::repo().join(format!("traces/scenes/{scene}.toml")))
+            .unwrap();
         let textures = s.load_textures().unwrap();
         let truth = render_truth(&s, &textures, &TruthOptions::default())
             .unwrap()
@@ -157,7 +156,12 @@ fn a_diffuse_scene_runs_no_effect_stage() {
         json["counters"]
     );
     // And a shaded one lists them.
-    let (_, s) = replay_mode(&crate::common::job("moon-lake"), &preset("d3d11").unwrap(), Mode::Timed).unwrap();
+    let (_, s) = replay_mode(
+        &crate::common::job("moon-lake"),
+        &preset("d3d11").unwrap(),
+        Mode::Timed,
+    )
+    .unwrap();
     let json = serde_json::to_value(&s).unwrap();
     assert!(
         json["counters"]["effects"]["bump"]["texel_reads"]
@@ -246,7 +250,8 @@ fn unbumped(name: &str) -> TraceJob {
 #[test]
 fn a_material_without_a_bump_map_runs_no_frame_bump_or_roughness_stage() {
     let m = model("d3d11", FilterKind::Footprint, "aniso");
-    let (bumped_img, bumped) = replay_mode(&crate::common::job("moon-lake"), &m, Mode::Timed).unwrap();
+    let (bumped_img, bumped) =
+        replay_mode(&crate::common::job("moon-lake"), &m, Mode::Timed).unwrap();
     let j = unbumped("moon-lake");
     let (img, s) = replay_mode(&j, &m, Mode::Timed).unwrap();
     let e = &s.counters.effects;

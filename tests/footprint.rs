@@ -1,13 +1,11 @@
 //! Footprint assembly and its rivals on the committed traces: every mismatch explained at
 //! every preset, and the quality that the filters buy against the supersampled truth.
 
-
 use texsim::commands::compare::compare;
 use texsim::commands::replay::{frame_quality, replay};
 use texsim::replay::{with_filter, TraceJob};
 use texsim::truth::{render_truth, TruthOptions};
 use texsim_models::config::{preset, FilterKind, PRESETS};
-
 
 #[test]
 fn footprint_and_ext_explain_every_mismatch_at_every_preset() {

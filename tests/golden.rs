@@ -87,9 +87,7 @@ fn a_missing_reference_is_written_and_fails_asking_for_review() {
         dir.path().join("cases.toml"),
         format!(
             "[[case]]\nname = \"mini\"\ntrace = \"{}\"\nmodel = \"vulkan-core\"\n",
-            crate::common::repo()
-                .join("traces/puzzle.trace")
-                .display()
+            crate::common::repo().join("traces/puzzle.trace").display()
         ),
     )
     .unwrap();

@@ -17,7 +17,6 @@ use texsim_models::config::{preset, ModelConfig};
 // ---------------------------------------------------------------------------------------------
 // Helpers.
 
-
 fn checker_trace() -> PathBuf {
     crate::common::repo().join("traces/checker-plane.trace")
 }
@@ -1340,7 +1339,10 @@ fn thousands_of_mutated_traces_cause_no_panic() {
 fn fuzz_trace_command_prints_its_seed_and_counts() {
     let r = texsim(&[
         "fuzz-trace",
-        crate::common::repo().join("traces/checker-plane.trace").to_str().unwrap(),
+        crate::common::repo()
+            .join("traces/checker-plane.trace")
+            .to_str()
+            .unwrap(),
         "--count",
         "300",
         "--seed",
@@ -1352,7 +1354,10 @@ fn fuzz_trace_command_prints_its_seed_and_counts() {
     // The same seed gives the same counts.
     let again = texsim(&[
         "fuzz-trace",
-        crate::common::repo().join("traces/checker-plane.trace").to_str().unwrap(),
+        crate::common::repo()
+            .join("traces/checker-plane.trace")
+            .to_str()
+            .unwrap(),
         "--count",
         "300",
         "--seed",

@@ -10,9 +10,9 @@ use texsim::replay::{load_model, TraceJob};
 use texsim::scene::Scene;
 use texsim_models::config::{preset, ModelConfig, PRESETS};
 
-
 fn checker_trace() -> TraceJob {
-    TraceJob::open(&crate::common::repo().join("traces/checker-plane.trace")).expect("committed trace opens")
+    TraceJob::open(&crate::common::repo().join("traces/checker-plane.trace"))
+        .expect("committed trace opens")
 }
 
 #[test]
@@ -151,8 +151,8 @@ fn committed_traces_rerecord_identically() {
         let rec = texsim::scene::record(&scene, &textures, &opts).unwrap();
         let mut fresh = Vec::new();
         texsim::scene::write_trace(&rec, &mut fresh).unwrap();
-        let committed =
-            std::fs::read(crate::common::repo().join(format!("traces/{name}.trace"))).unwrap_or_default();
+        let committed = std::fs::read(crate::common::repo().join(format!("traces/{name}.trace")))
+            .unwrap_or_default();
         assert!(fresh == committed, "traces/{name}.trace is out of date: re-record it with `texsim record {name} -o traces/{name}.trace`");
     }
 }
@@ -201,7 +201,8 @@ fn texsim_cli() -> Command {
 #[test]
 fn corrupt_trace_is_refused_and_writes_nothing() {
     let dir = tempfile::tempdir().unwrap();
-    let mut bytes = std::fs::read(crate::common::repo().join("traces/checker-plane.trace")).unwrap();
+    let mut bytes =
+        std::fs::read(crate::common::repo().join("traces/checker-plane.trace")).unwrap();
     let n = bytes.len();
     bytes[n / 2] ^= 0x10;
     let bad = dir.path().join("flipped.trace");

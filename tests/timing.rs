@@ -1,11 +1,9 @@
 //! The cycle model on real traces: it never changes the image, and its cache behaves as the
 //! literature says on a rotated texture.
 
-
 use texsim::commands::replay::{replay_mode, Mode};
 use texsim::replay::{with_filter, TraceJob};
 use texsim_models::config::{preset, FilterKind};
-
 
 #[test]
 fn timing_never_changes_results() {

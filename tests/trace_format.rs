@@ -1563,8 +1563,7 @@ fn chunk_spans(bytes: &[u8]) -> Vec<(usize, usize)> {
 fn reordered_removed_or_repeated_chunks_are_refused() {
     // The committed checker-plane trace has HEAD, PRIM, three QUAD chunks and END. Every chunk
     // is intact; only their sequence changes. The chained checksums refuse each variant.
-    let bytes = std::fs::read(crate::common::trace_path("checker-plane"))
-    .unwrap();
+    let bytes = std::fs::read(crate::common::trace_path("checker-plane")).unwrap();
     let spans = chunk_spans(&bytes);
     assert_eq!(spans.len(), 6);
     let piece = |i: usize| &bytes[spans[i].0..spans[i].1];
