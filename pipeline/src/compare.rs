@@ -281,11 +281,25 @@ impl<'a> Comparer<'a> {
             signals: SIGNAL_NAMES.iter().map(|n| SignalStats::new(n)).collect(),
             ..Default::default()
         };
+        let mut fixed_counters = Counters::default();
         let maps = if scene.has_effects() {
-            Some(scene.effect_maps(&stages.effects)?)
+            // The maps' build saturations and texel sizes, as the fixed pipeline counts them.
+            let m = scene.effect_maps(&stages.effects)?;
+            fixed_counters.saturations += &m.build;
+            let cfg = &stages.effects.cfg;
+            if m.uses_bump() {
+                fixed_counters.effects.bump_texel_bytes =
+                    cfg.roughness_mode.texel_bytes(&cfg.roughness);
+            }
+            if m.env.is_some() {
+                fixed_counters.effects.env_texel_bytes = crate::effects::env_texel_bytes(cfg);
+            }
+            Some(m)
         } else {
             None
         };
+        let mut report = report;
+        report.fixed_counters = fixed_counters;
         Ok(Comparer {
             stages,
             scene,
@@ -464,6 +478,15 @@ impl<'a> Comparer<'a> {
             )),
             _ => None,
         };
+        // The tangent frames a bumped chain builds (every pixel of the quad), as the fixed
+        // pipeline counts them.
+        if let (Some(sq), Some(maps)) = (&shaded, &maps_arc) {
+            if maps.materials[material].chain.bump {
+                let e = &mut self.report.fixed_counters.effects;
+                e.frames += 4;
+                e.frame_fallbacks += sq.fixed.iter().filter(|p| p.frame.fallback).count() as u64;
+            }
+        }
 
         for k in 0..4 {
             let (ix, iy) = QUAD_PIXELS[k];
