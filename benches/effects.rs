@@ -21,15 +21,17 @@ use texsim::replay::{with_filter, TraceJob};
 use texsim_models::config::{preset, FilterKind};
 use texsim_models::signals::Saturations;
 use texsim_models::stages::aniso::AnisoOut;
+use texsim_models::stages::envmap::env_inputs;
 use texsim_models::stages::envmap::EnvIn;
 use texsim_models::stages::fetch::Levels;
+use texsim_models::stages::frame::GeomUnit;
 use texsim_models::stages::frame::{FrameKind, FrameUnit, LocalFrame, PrimGeom};
 use texsim_models::stages::interp::FragmentUv;
 use texsim_models::stages::lod::TexDims;
 use texsim_models::stages::roughness::RoughTexel;
 use texsim_models::stages::sampler::{SampleWork, Wrap};
-use texsim_models::stages::shade::{surface_f64, Surface};
-use texsim_pipeline::effects::{bary_input, env_inputs, EffectMaps};
+use texsim_models::stages::surface::{surface_f64, Surface};
+use texsim_pipeline::effects::{bary_input, EffectMaps};
 use texsim_pipeline::Stages;
 
 /// One pixel of a shaded quad (helpers included, as the chain runs them), both twins.
@@ -96,8 +98,8 @@ fn inputs() -> Inputs {
     let mut planes = Vec::new();
     for p in &items.prims {
         let g = p.geom.expect("shading geometry");
-        geom_fixed.push(st.effects.frame.prepare_fixed(&g, &mut sat));
-        geom_float.push(FrameUnit::prepare_f64(&g));
+        geom_fixed.push(st.effects.geom.prepare_fixed(&g, &mut sat));
+        geom_float.push(GeomUnit::prepare_f64(&g));
         bary_fixed.push(st.setup.run_fixed(&bary_input(p), &mut sat));
         bary_float.push(st.setup.run_float(&bary_input(p)));
         planes.push((
@@ -128,14 +130,14 @@ fn inputs() -> Inputs {
     let ef = &st.effects;
     let mfix = &maps.materials[0];
     let main = sh.main_direction.map(|x| x as f64);
-    let threshold = ef.pole_threshold();
+    let threshold = ef.frame.pole_threshold_f64();
     let frames_fixed: Vec<_> = pixels
         .iter()
         .map(|px| {
             let (b1, b2) = px.bary_fixed;
             let g = &geom_fixed[px.prim];
             ef.frame
-                .run_fixed(sh.frame, mfix.main_direction, g, b1, b2, &mut sat)
+                .run_fixed(sh.frame, mfix.main.fixed, g, b1, b2, &mut sat)
                 .0
         })
         .collect();
@@ -149,11 +151,11 @@ fn inputs() -> Inputs {
     let bd = dims(bump, bump.level_count());
     let bump_sel_fixed: Vec<_> = pixels
         .iter()
-        .map(|px| st.aniso.run_fixed(&px.uv_fixed, bd, &mut sat))
+        .map(|px| st.filter.aniso.run_fixed(&px.uv_fixed, bd, &mut sat))
         .collect();
     let bump_sel_float: Vec<_> = pixels
         .iter()
-        .map(|px| st.aniso.run_float(&px.uv_float, bd))
+        .map(|px| st.filter.aniso.run_float(&px.uv_float, bd))
         .collect();
     let (mut scratch_i, mut scratch_f) = (Vec::new(), Vec::new());
     let mut work = SampleWork::default();
@@ -164,7 +166,7 @@ fn inputs() -> Inputs {
             let (u, v) = (px.uv_fixed.u, px.uv_fixed.v);
             let wrap = sh.bump_wrap;
             bump.fetch_fixed(
-                &st.probe,
+                &st.filter.probe,
                 wrap,
                 u,
                 v,
@@ -180,13 +182,20 @@ fn inputs() -> Inputs {
         .zip(&bump_sel_float)
         .map(|(px, sel)| {
             let (u, v) = (px.uv_float.u, px.uv_float.v);
-            bump.fetch_f64(st.probe.kind, sh.bump_wrap, u, v, sel, &mut scratch_f)
+            bump.fetch_f64(
+                st.filter.probe.kind,
+                sh.bump_wrap,
+                u,
+                v,
+                sel,
+                &mut scratch_f,
+            )
         })
         .collect();
     let surfaces_fixed: Vec<_> = frames_fixed
         .iter()
         .zip(&bumps_fixed)
-        .map(|(fr, b)| ef.shade.surface_fixed(fr, b.f, &mut sat))
+        .map(|(fr, b)| ef.surface.surface_fixed(fr, b.f, &mut sat))
         .collect();
     let surfaces_float: Vec<_> = frames_float
         .iter()
@@ -196,7 +205,7 @@ fn inputs() -> Inputs {
     let quad_of = |s: &[Surface<i64>], b: &[RoughTexel<i64>], q: usize| {
         env_inputs(
             &[s[4 * q], s[4 * q + 1], s[4 * q + 2], s[4 * q + 3]],
-            [b[4 * q].k, b[4 * q + 1].k, b[4 * q + 2].k, b[4 * q + 3].k],
+            &[b[4 * q], b[4 * q + 1], b[4 * q + 2], b[4 * q + 3]],
         )
     };
     let nq = pixels.len() / 4;
@@ -209,7 +218,7 @@ fn inputs() -> Inputs {
             let b = &bumps_float;
             env_inputs(
                 &[s[4 * q], s[4 * q + 1], s[4 * q + 2], s[4 * q + 3]],
-                [b[4 * q].k, b[4 * q + 1].k, b[4 * q + 2].k, b[4 * q + 3].k],
+                &[b[4 * q], b[4 * q + 1], b[4 * q + 2], b[4 * q + 3]],
             )
         })
         .collect();
@@ -220,17 +229,17 @@ fn inputs() -> Inputs {
         .collect();
     let env_fixed: Vec<_> = env_uv
         .into_iter()
-        .map(|uv| (uv, st.aniso.run_fixed(&uv, ed, &mut sat)))
+        .map(|uv| (uv, st.filter.aniso.run_fixed(&uv, ed, &mut sat)))
         .collect();
     let env_float: Vec<_> = env_in_float
         .iter()
         .flat_map(|ins| ef.env.quad_f64(ins, true, [true; 4]))
-        .map(|uv| (uv, st.aniso.run_float(&uv, ed)))
+        .map(|uv| (uv, st.filter.aniso.run_float(&uv, ed)))
         .collect();
     Inputs {
         wrap: sh.bump_wrap,
         frame_kind: sh.frame,
-        main_fixed: mfix.main_direction,
+        main_fixed: mfix.main.fixed,
         main_float: main,
         pole_threshold: threshold,
         stages: st,
@@ -302,7 +311,7 @@ fn effects(c: &mut Criterion) {
                 let (u, v) = (px.uv_fixed.u, px.uv_fixed.v);
                 let w = i.wrap;
                 black_box(bump.fetch_fixed(
-                    &st.probe,
+                    &st.filter.probe,
                     w,
                     u,
                     v,
@@ -319,7 +328,7 @@ fn effects(c: &mut Criterion) {
         b.iter(|| {
             for (px, sel) in i.pixels.iter().zip(&i.bump_sel_float) {
                 let (u, v) = (px.uv_float.u, px.uv_float.v);
-                black_box(bump.fetch_f64(st.probe.kind, i.wrap, u, v, sel, &mut scratch));
+                black_box(bump.fetch_f64(st.filter.probe.kind, i.wrap, u, v, sel, &mut scratch));
             }
         })
     });
@@ -330,7 +339,7 @@ fn effects(c: &mut Criterion) {
         b.iter(|| {
             let mut sat = Saturations::default();
             for (fr, t) in i.frames_fixed.iter().zip(&i.bumps_fixed) {
-                black_box(ef.shade.surface_fixed(fr, t.f, &mut sat));
+                black_box(ef.surface.surface_fixed(fr, t.f, &mut sat));
             }
         })
     });
@@ -367,14 +376,14 @@ fn effects(c: &mut Criterion) {
         b.iter(|| {
             let (mut sat, mut work) = (Saturations::default(), SampleWork::default());
             for (uv, sel) in &i.env_fixed {
-                black_box(env.fetch_fixed(&st.probe, uv.u, uv.v, sel, &mut sat, &mut work));
+                black_box(env.fetch_fixed(&st.filter.probe, uv.u, uv.v, sel, &mut sat, &mut work));
             }
         })
     });
     g.bench_function("float", |b| {
         b.iter(|| {
             for (uv, sel) in &i.env_float {
-                black_box(env.fetch_f64(st.probe.kind, uv.u, uv.v, sel));
+                black_box(env.fetch_f64(st.filter.probe.kind, uv.u, uv.v, sel));
             }
         })
     });

@@ -102,18 +102,18 @@ fn inputs() -> Inputs {
     }
     let lod_fixed = frags_fixed
         .iter()
-        .map(|f| tri.lod.run_fixed(f, dims, &mut sat))
+        .map(|f| tri.filter.lod.run_fixed(f, dims, &mut sat))
         .collect();
     let lod_float = frags_float
         .iter()
-        .map(|f| tri.lod.run_float(f, dims))
+        .map(|f| tri.filter.lod.run_float(f, dims))
         .collect();
     // The probe loop at N = 16 on every fragment: the footprint-16 selection's major axis and
     // LOD, with the spacing rescaled from its own N to 16 (half_step = major / 2N).
     let probe_fixed = frags_fixed
         .iter()
         .map(|f| {
-            let mut a = fp.aniso.run_fixed(f, dims, &mut sat);
+            let mut a = fp.filter.aniso.run_fixed(f, dims, &mut sat);
             a.half_step = a
                 .half_step
                 .map(|s| (s as i128 * a.probes as i128 / PROBES as i128) as i64);
@@ -124,7 +124,7 @@ fn inputs() -> Inputs {
     let probe_float = frags_float
         .iter()
         .map(|f| {
-            let mut a = fp.aniso.run_float(f, dims);
+            let mut a = fp.filter.aniso.run_float(f, dims);
             a.half_step = a.half_step.map(|s| s * a.probes as f64 / PROBES as f64);
             a.probes = PROBES;
             a
@@ -219,14 +219,14 @@ fn stages(c: &mut Criterion) {
         let mut sat = Saturations::default();
         b.iter(|| {
             for f in &inp.frags_fixed {
-                black_box(inp.tri.lod.run_fixed(f, dims, &mut sat));
+                black_box(inp.tri.filter.lod.run_fixed(f, dims, &mut sat));
             }
         })
     });
     g.bench_function("float", |b| {
         b.iter(|| {
             for f in &inp.frags_float {
-                black_box(inp.tri.lod.run_float(f, dims));
+                black_box(inp.tri.filter.lod.run_float(f, dims));
             }
         })
     });
@@ -241,6 +241,7 @@ fn stages(c: &mut Criterion) {
             for (f, l) in inp.frags_fixed.iter().zip(&inp.lod_fixed) {
                 black_box(
                     inp.tri
+                        .filter
                         .sampler
                         .run_fixed(tex, wrap, f.u, f.v, l, &mut sat, &mut work),
                 );
@@ -262,14 +263,14 @@ fn stages(c: &mut Criterion) {
         let mut sat = Saturations::default();
         b.iter(|| {
             for f in &inp.frags_fixed {
-                black_box(inp.fp.aniso.run_fixed(f, dims, &mut sat));
+                black_box(inp.fp.filter.aniso.run_fixed(f, dims, &mut sat));
             }
         })
     });
     g.bench_function("float", |b| {
         b.iter(|| {
             for f in &inp.frags_float {
-                black_box(inp.fp.aniso.run_float(f, dims));
+                black_box(inp.fp.filter.aniso.run_float(f, dims));
             }
         })
     });
@@ -291,6 +292,7 @@ fn stages(c: &mut Criterion) {
             for (f, a) in pairs.step_by(PROBE_STRIDE) {
                 black_box(
                     inp.fp
+                        .filter
                         .probe
                         .run_fixed(tex, wrap, f.u, f.v, a, &mut sat, &mut work),
                 );
@@ -301,7 +303,7 @@ fn stages(c: &mut Criterion) {
         b.iter(|| {
             let pairs = inp.frags_float.iter().zip(&inp.probe_float);
             for (f, a) in pairs.step_by(PROBE_STRIDE) {
-                black_box(float_probes(inp.fp.filter.kind, tex, wrap, f.u, f.v, a));
+                black_box(float_probes(inp.fp.filter.cfg.kind, tex, wrap, f.u, f.v, a));
             }
         })
     });

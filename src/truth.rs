@@ -21,8 +21,10 @@ use texsim_models::config::EffectsConfig;
 use texsim_models::stages::bump::{BumpMap, RoughnessMode};
 use texsim_models::stages::envmap::EnvMap;
 use texsim_models::stages::frame::{FrameUnit, PrimGeom};
+use texsim_models::stages::highlight::highlight_f64;
+use texsim_models::stages::radiance::radiance_f64;
 use texsim_models::stages::sampler::Wrap;
-use texsim_models::stages::shade::{highlight_f64, radiance_f64, surface_f64};
+use texsim_models::stages::surface::surface_f64;
 use texsim_models::texture::{bilinear_f64, Texture};
 
 use crate::scene::camera::CameraFrame;

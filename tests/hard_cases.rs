@@ -421,9 +421,9 @@ fn case_24_random_widths_run_the_whole_chain_without_panic() {
                 for f in &frags {
                     let color = match m.filter.kind {
                         FilterKind::Trilinear => {
-                            let l = stages.lod.run_fixed(f, dims(&tex), &mut sat);
+                            let l = stages.filter.lod.run_fixed(f, dims(&tex), &mut sat);
                             assert!(l.level < tex.level_count());
-                            stages.sampler.run_fixed(
+                            stages.filter.sampler.run_fixed(
                                 &tex,
                                 Wrap::default(),
                                 f.u,
@@ -434,11 +434,11 @@ fn case_24_random_widths_run_the_whole_chain_without_panic() {
                             )
                         }
                         _ => {
-                            let a = stages.aniso.run_fixed(f, dims(&tex), &mut sat);
+                            let a = stages.filter.aniso.run_fixed(f, dims(&tex), &mut sat);
                             assert!(
                                 a.probes >= 1 && a.probes <= 16 && a.lod.level < tex.level_count()
                             );
-                            stages.probe.run_fixed(
+                            stages.filter.probe.run_fixed(
                                 &tex,
                                 Wrap::default(),
                                 f.u,

@@ -55,7 +55,7 @@ pub struct EffectsConfig {
     /// Shaded radiance per channel (unsigned).
     pub radiance: Format,
     /// The highlight's cos α, λ² and cos²α' (also the highlight value and its energy factor).
-    pub shading: crate::stages::shading::ShadingConfig,
+    pub shading: crate::stages::highlight::ShadingConfig,
     /// Main-direction frames fall back when |m̂ × n̂|² is below this raw value at
     /// 2·vector.frac_bits (default 2^20 at 40 fraction bits: sin < 2^−10, where the fixed
     /// cross product keeps fewer than 10 significant bits).

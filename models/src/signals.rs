@@ -1,12 +1,13 @@
-//! Names of the signals a model quantizes, and their saturation counters.
-//!
-//! A signal is one output of one stage in one fixed-point format. The hot path only increments an
-//! array slot; names are attached when a report is written.
+//! The signals of the model: every quantized value a stage produces, in one registry. A signal
+//! is one output of one stage in one fixed-point format; its entry names it in reports
+//! (`stage.signal`) and gives the model key of its format. Saturation counters and the compare's
+//! statistics are both indexed by it. The hot path only increments an array slot; names are
+//! attached when a report is written.
 
 use serde::Serialize;
 
 macro_rules! signals {
-    ($($variant:ident => $name:literal,)*) => {
+    ($($variant:ident => $name:literal, $key:literal;)*) => {
         /// Every quantized signal of the model, in pipeline order.
         #[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, PartialOrd, Ord)]
         #[repr(u8)]
@@ -19,6 +20,10 @@ macro_rules! signals {
             pub fn name(self) -> &'static str {
                 match self { $(Signal::$variant => $name,)* }
             }
+            /// The model key of the signal's format (or of the choice that bounds it).
+            pub fn key(self) -> &'static str {
+                match self { $(Signal::$variant => $key,)* }
+            }
             /// The stage the signal belongs to (the part of the name before the dot).
             pub fn stage(self) -> &'static str {
                 let n = self.name();
@@ -29,39 +34,47 @@ macro_rules! signals {
 }
 
 signals! {
-    ClipIn => "setup.clip_in",
-    AttrIn => "setup.attr_in",
-    VertexQ => "setup.vertex_q",
-    ScreenXy => "setup.screen_xy",
-    AttrQ => "setup.attr_q",
-    GradNum => "setup.grad_num",
-    InvArea => "setup.inv_area",
-    QGrad => "setup.q_grad",
-    AttrGrad => "setup.attr_grad",
-    InterpQ => "interp.q",
-    InterpAttrQ => "interp.attr_q",
-    InterpW => "interp.w",
-    InterpUv => "interp.uv",
-    InterpDeriv => "interp.deriv",
-    LodDerivTexels => "lod.deriv_texels",
-    LodDerivSq => "lod.deriv_sq",
-    LodLambda => "lod.lambda",
-    LodProbeStep => "lod.probe_step",
-    ProbeUv => "probe.uv",
-    ProbeAccum => "probe.accum",
-    SamplerCoord => "sampler.texel_coord",
-    SamplerColor => "sampler.color",
-    OutputRgba8 => "output.rgba8",
-    GeomAttr => "frame.attr_in",
-    FrameVector => "frame.vector",
-    FrameTangent => "frame.tangent",
-    BumpBlend => "bump.blend",
-    ShadeVector => "shade.vector",
-    EnvAngle => "env.angle",
-    EnvFootprint => "env.footprint",
-    EnvTexel => "env.texel",
-    ShadeRadiance => "shade.radiance",
-    ShadeHighlight => "shade.highlight",
+    ClipIn => "setup.clip_in", "setup.clip_in";
+    AttrIn => "setup.attr_in", "setup.attr_in";
+    VertexQ => "setup.vertex_q", "setup.vertex_q";
+    ScreenXy => "setup.screen_xy", "setup.screen_xy";
+    AttrQ => "setup.attr_q", "setup.attr_q";
+    GradNum => "setup.grad_num", "setup.grad_num";
+    InvArea => "setup.inv_area", "setup.inv_area";
+    QGrad => "setup.q_grad", "setup.q_grad";
+    AttrGrad => "setup.attr_grad", "setup.attr_grad";
+    InterpQ => "interp.q", "interp.q";
+    InterpAttrQ => "interp.attr_q", "interp.attr_q";
+    InterpW => "interp.w", "interp.w";
+    InterpUv => "interp.uv", "interp.uv";
+    InterpDeriv => "interp.deriv", "interp.deriv";
+    LodDerivTexels => "lod.deriv_texels", "lod.deriv_texels";
+    LodDerivSq => "lod.deriv_sq", "lod.deriv_sq";
+    LodLambda => "lod.lambda", "lod.lambda";
+    LodProbes => "lod.probes", "filter.max_probes";
+    LodProbeStep => "lod.probe_step", "filter.probe_step";
+    ProbeUv => "probe.uv", "interp.uv";
+    ProbeAccum => "probe.accum", "filter.accum";
+    SamplerCoord => "sampler.texel_coord", "sampler.texel_coord";
+    SamplerColor => "sampler.color", "sampler.color";
+    OutputRgba8 => "output.rgba8", "output.rounding";
+    GeomAttr => "frame.attr_in", "effects.attr";
+    FrameVector => "frame.vector", "effects.vector";
+    FrameNormal => "frame.normal", "effects.vector";
+    FrameTangent => "frame.tangent", "effects.tangent";
+    BumpBlend => "bump.blend", "effects.roughness";
+    BumpF => "bump.f", "effects.roughness.bump";
+    BumpK => "bump.k", "effects.roughness.cov";
+    ShadeVector => "shade.vector", "effects.vector";
+    ShadeReflect => "shade.reflect", "effects.vector";
+    EnvAngle => "env.angle", "effects.cordic";
+    EnvUv => "env.uv", "interp.uv";
+    EnvFootprint => "env.footprint", "effects.footprint";
+    EnvDeriv => "env.deriv", "interp.deriv";
+    EnvTexel => "env.texel", "effects.env_texel";
+    EnvColor => "env.color", "effects.env_texel";
+    ShadeRadiance => "shade.radiance", "effects.radiance";
+    ShadeHighlight => "shade.highlight", "effects.shading.out";
 }
 
 /// Saturation (or wrap) events per signal. Merged with `+=`.

@@ -1,40 +1,41 @@
 //! Fixed-point model against float reference, stage by stage, with every mismatch explained.
 //!
-//! Three evaluations run side by side for each stage: the fixed model on its own inputs, the
-//! float reference on *its* own inputs (the end-to-end comparison), and the float reference on
-//! the fixed model's inputs, dequantized (the *shadow*). The end-to-end difference is what the
-//! widths cost; the shadow isolates what one stage adds. A stage's difference is explained when:
-//! - its local difference (fixed vs shadow) is within the stage's error bound, which the widths
-//!   imply (each stage's `local_bound`), or
-//! - the stage saturated on this item (counted per signal), or
-//! - a discrete decision flipped (a rejected primitive).
+//! The compare is an evaluator of the chain (`chain.rs`) that runs three evaluations of every
+//! stage side by side: the fixed model on its own inputs, the float reference on *its* own
+//! inputs (the end-to-end comparison), and the float reference on the fixed model's inputs,
+//! dequantized (the *shadow*). The end-to-end difference is what the widths cost; the shadow
+//! isolates what one stage adds. Each stage's compare rule (`Stage::check`, in the stage's own
+//! file) reports its signals; a local difference (fixed vs shadow) is explained when:
+//! - it is within the stage's error bound, which the widths imply, or
+//! - the stage, or one before it on the same fragment, saturated (counted per signal), or
+//! - a discrete decision of the stage flipped (a rejected primitive, a probe count at its
+//!   boundary, a pole fallback).
 //!
 //! Then every end-to-end difference is a propagation of explained local differences. A final
-//! colour mismatch whose colours differ by less than one output level is a *decision flip* of
-//! the output rounding (the float value lies within the output resolution of the rounding
-//! boundary, and the fixed value fell on the other side); a larger one is *arithmetic*. Anything
-//! with an unexplained local difference is reported as unexplained, with examples.
+//! colour mismatch whose unrounded colours differ by less than one output level, or whose
+//! effect maps' selections chose different levels or probe counts, is a *decision flip*; a
+//! larger one is *arithmetic*. Anything with an unexplained local difference is reported as
+//! unexplained, with examples.
 
 use serde::Serialize;
-use texsim_models::config::FilterKind;
-use texsim_models::fixed::{grid_of_f64, rounding_error_ulps, Format};
-use texsim_models::stages::aniso::AnisoOut;
-use texsim_models::stages::interp::{FragmentUv, QUAD_PIXELS};
-use texsim_models::stages::lod::{LodOut, TexDims};
-use texsim_models::stages::output::output_float;
-use texsim_models::stages::probe::float_probes;
-use texsim_models::stages::sampler::{float_sample, SampleWork, Wrap};
+use texsim_models::fixed::{grid_of_f64, Format};
+use texsim_models::signals::{Saturations, Signal};
+use texsim_models::stages::filter::Twins;
+use texsim_models::stages::filter::{self, Filter, FilterFor, FilterVisitor, FloatOnlyFilter};
+use texsim_models::stages::sampler::{NoReads, SampleWork, Work};
 use texsim_models::stages::setup::Planes;
-use texsim_models::texture::Texture;
+use texsim_models::stages::{
+    Checks, Decision, EffectMap, Eval, Evaluated, Facts, FetchIn, Fl, Fx, Io, Num, Repr, Same,
+    Scratch, Stage,
+};
 
-use crate::compare_effects::{shaded_pixel, shaded_quad};
+use crate::chain::{self, check_primitive, Chain, Evaluator, PrimState};
 use crate::counters::Counters;
-use crate::effects::ShadedPrim;
-use crate::effects::{bary_input, radiance_to_rgba8_f64, radiance_to_rgba8_fixed, EffectMaps};
-use crate::run::{check_primitive, check_quad, tex_dims, Stages};
+use crate::effects::EffectMaps;
+use crate::frame::Frame;
 use crate::scene::{PrimitiveIn, QuadIn, SceneData, SceneError, Sink};
-use texsim_models::stages::frame::FrameUnit;
-use texsim_models::stages::roughness::RoughTexel;
+use crate::stages::Stages;
+use crate::timing::NoTiming;
 
 /// Where a value was computed.
 #[derive(Clone, Copy, Debug, Default, PartialEq, Serialize)]
@@ -161,8 +162,8 @@ pub struct FinalStats {
 pub struct Example {
     pub signal: String,
     pub at: Where,
-    pub fixed: f64,
-    pub shadow: f64,
+    /// |dequantized fixed − shadow| (the largest component's, for a vector).
+    pub difference: f64,
     pub bound: f64,
 }
 
@@ -194,75 +195,491 @@ impl CompareReport {
     }
 }
 
-// Indices into `CompareReport::signals`, in pipeline order.
-const S_QGRAD: usize = 0;
-const S_AGRAD: usize = 1;
-const S_UV: usize = 2;
-const S_DERIV: usize = 3;
-const S_LAMBDA: usize = 4;
-const S_PROBES: usize = 5;
-const S_STEP: usize = 6;
-const S_COLOR: usize = 7;
-const S_RGBA8: usize = 8;
-const SIGNAL_NAMES: [&str; 19] = [
-    "setup.q_grad",
-    "setup.attr_grad",
-    "interp.uv",
-    "interp.deriv",
-    "lod.lambda",
-    "lod.probes",
-    "lod.probe_step",
-    "sampler.color",
-    "output.rgba8",
-    // The effect stages (compare_effects.rs).
-    "frame.normal",
-    "frame.tangent",
-    "bump.f",
-    "bump.k",
-    "shade.reflect",
-    "env.uv",
-    "env.deriv",
-    "env.color",
-    "shade.radiance",
-    "shade.highlight",
-];
 const MAX_EXAMPLES: usize = 20;
 
-/// (fixed colour, float colour, shadow colour, dequantized fixed colour, local bound, saturated)
-type FilterResult = ([i64; 4], [f64; 4], [f64; 4], [f64; 4], f64, bool);
+/// A value in the three evaluations: fixed, float, and the fixed value dequantized (what the
+/// next stage's shadow runs on).
+pub struct Tri<X: Repr> {
+    fx: X::Fixed,
+    fl: X::Float,
+    dq: X::Float,
+}
 
-struct PrimRecord {
-    fixed: Planes<i64>,
-    float: Planes<f64>,
-    material: u16,
+impl<X: Repr> Clone for Tri<X> {
+    fn clone(&self) -> Self {
+        *self
+    }
+}
+impl<X: Repr> Copy for Tri<X> {}
+
+/// One fragment's state during its quad.
+#[derive(Clone, Copy, Debug, Default)]
+struct PixelState {
+    covered: bool,
+    at: Where,
+    /// The first stage whose outputs differed end to end.
+    first: Option<&'static str>,
+    unexplained: bool,
+    /// An effect map's selection took a different decision.
+    flip: bool,
+    /// A stage of this fragment saturated.
+    saturated: bool,
+}
+
+/// Whether a primitive's setup diverged or had an unexplained difference.
+#[derive(Clone, Copy, Debug, Default)]
+pub struct PrimTag {
     diverged: bool,
     unexplained: bool,
-    /// Barycentric planes and geometry of a shaded primitive (fixed, float).
-    shaded: Option<(ShadedPrim<i64>, ShadedPrim<f64>)>,
+}
+
+/// Where the records of the stage being checked go.
+#[derive(Clone, Copy, Debug)]
+enum Target {
+    Primitive,
+    Quad,
+    Pixel(usize),
+}
+
+/// Collects the stages' records into the report.
+struct Checker {
+    stats: Vec<SignalStats>,
+    report: CompareReport,
+    prim: PrimTag,
+    prim_at: Where,
+    px: [PixelState; 4],
+    /// Where the stage being evaluated works (set by the chain), and where its records go (the
+    /// stage may move it to each pixel of its quad).
+    scope: Target,
+    target: Target,
+    /// The stage being checked, and whether its fixed kernel saturated.
+    stage: &'static str,
+    stage_saturated: bool,
+}
+
+impl Checker {
+    fn record_target(&mut self) -> Option<(Where, bool)> {
+        match self.target {
+            Target::Primitive => Some((self.prim_at, self.stage_saturated)),
+            Target::Pixel(k) => {
+                let p = &self.px[k];
+                p.covered
+                    .then_some((p.at, self.stage_saturated || p.saturated))
+            }
+            Target::Quad => None,
+        }
+    }
+
+    fn example(&mut self, signal: Signal, at: Where, difference: f64, bound: f64) {
+        if self.report.unexplained_examples.len() < MAX_EXAMPLES {
+            self.report.unexplained_examples.push(Example {
+                signal: signal.name().to_string(),
+                at,
+                difference,
+                bound,
+            });
+        }
+    }
+}
+
+impl Checks for Checker {
+    fn pixel(&mut self, k: usize) {
+        self.target = Target::Pixel(k);
+    }
+
+    fn end_to_end(&mut self, signal: Signal, fmt: &Format, fixed: i64, float: f64) {
+        let Some((at, _)) = self.record_target() else {
+            return;
+        };
+        let differs = self.stats[signal as usize].end_to_end(fmt, fixed, float, at);
+        match self.target {
+            Target::Primitive => self.prim.diverged |= differs,
+            Target::Pixel(k) if differs && self.px[k].first.is_none() => {
+                self.px[k].first = Some(self.stage);
+            }
+            _ => {}
+        }
+    }
+
+    fn local(&mut self, signal: Signal, diff: f64, bound: f64, flip: bool) {
+        let Some((at, saturated)) = self.record_target() else {
+            return;
+        };
+        if !self.stats[signal as usize].local(diff, bound, saturated, flip) {
+            return;
+        }
+        match self.target {
+            Target::Primitive => self.prim.unexplained = true,
+            Target::Pixel(k) => self.px[k].unexplained = true,
+            Target::Quad => {}
+        }
+        self.example(signal, at, diff, bound);
+    }
+
+    fn decision(&mut self, d: Decision, flipped: bool) {
+        if self.record_target().is_none() {
+            return;
+        }
+        let r = &mut self.report;
+        match d {
+            Decision::LodLevel => r.lod_level_flips += flipped as u64,
+            Decision::ProbeCount => r.probe_count_flips += flipped as u64,
+        }
+    }
+
+    fn output(&mut self, fixed: [u8; 4], float: [u8; 4], unrounded_diff: f64) {
+        let Target::Pixel(k) = self.target else {
+            return;
+        };
+        let p = self.px[k];
+        if !p.covered {
+            return;
+        }
+        let fin = &mut self.report.final_color;
+        fin.fragments += 1;
+        if fixed == float {
+            fin.bit_exact += 1;
+            return;
+        }
+        if p.unexplained {
+            fin.unexplained += 1;
+        } else if unrounded_diff < 1.0 || p.flip {
+            fin.decision_flip += 1;
+        } else {
+            fin.arithmetic += 1;
+        }
+        *fin.first_divergence
+            .entry(p.first.unwrap_or("output").to_string())
+            .or_default() += 1;
+    }
+}
+
+/// The compare as the chain's evaluator.
+pub struct CompareEval {
+    counters: Counters,
+    scratch: Scratch,
+    checker: Checker,
+    fragments: u64,
+    width: u32,
+    /// |fixed − float| of the final colour per pixel, in levels (max over channels).
+    diff: Vec<u8>,
+    fixed_frame: Frame,
+    float_frame: Frame,
+}
+
+impl CompareEval {
+    /// Evaluate a stage three times; check it unless `quiet` (then record its decision flip).
+    fn evaluate<S: Stage, W: Work>(
+        &mut self,
+        s: &S,
+        ctx: S::Ctx<'_>,
+        x: &Tri<S::In>,
+        work: &mut W,
+        quiet: bool,
+    ) -> Tri<S::Out> {
+        let sat: &mut Saturations = &mut self.counters.saturations;
+        let before = sat.total();
+        let mut io = Io {
+            sat,
+            work,
+            scratch: &mut self.scratch,
+        };
+        let fx = s.fixed(ctx, &x.fx, &mut io);
+        let saturated = self.counters.saturations.total() > before;
+        let fl = s.float(ctx, &x.fl, &mut self.scratch);
+        let dq = s.dequantize(&fx);
+        let ch = &mut self.checker;
+        if quiet {
+            if let Target::Pixel(k) = ch.scope {
+                ch.px[k].flip |= s.flipped(&fx, &fl);
+            }
+        } else {
+            let sh = s.shadow(ctx, &x.dq, &mut self.scratch);
+            ch.stage = S::NAME;
+            ch.stage_saturated = saturated;
+            ch.target = ch.scope;
+            let r = Evaluated {
+                fixed_in: &x.fx,
+                float_in: &x.fl,
+                shadow_in: &x.dq,
+                fixed: &fx,
+                float: &fl,
+                shadow: &sh,
+                dequantized: &dq,
+            };
+            s.check(ctx, &r, ch);
+        }
+        if saturated {
+            // Saturation explains differences downstream on the same fragments.
+            match ch.scope {
+                Target::Pixel(k) => ch.px[k].saturated = true,
+                Target::Quad => ch.px.iter_mut().for_each(|p| p.saturated = true),
+                Target::Primitive => {}
+            }
+        }
+        Tri { fx, fl, dq }
+    }
+}
+
+impl Eval for CompareEval {
+    type V<X: Repr> = Tri<X>;
+
+    fn run<S: Stage>(&mut self, s: &S, ctx: S::Ctx<'_>, x: &Tri<S::In>) -> Tri<S::Out> {
+        self.evaluate(s, ctx, x, &mut NoReads, false)
+    }
+
+    fn run_quiet<S: Stage>(&mut self, s: &S, ctx: S::Ctx<'_>, x: &Tri<S::In>) -> Tri<S::Out> {
+        self.evaluate(s, ctx, x, &mut NoReads, true)
+    }
+
+    fn sample<S: Stage<In = FetchIn>>(
+        &mut self,
+        s: &S,
+        ctx: S::Ctx<'_>,
+        x: &Tri<FetchIn>,
+    ) -> Tri<S::Out> {
+        let mut work = SampleWork::default();
+        let out = self.evaluate(s, ctx, x, &mut work, false);
+        self.counters.sampler.work += work;
+        out
+    }
+
+    fn fetch<S: Stage<In = FetchIn>>(
+        &mut self,
+        s: &S,
+        ctx: S::Ctx<'_>,
+        x: &Tri<FetchIn>,
+        map: EffectMap,
+    ) -> Tri<S::Out> {
+        let mut work = SampleWork::default();
+        let out = self.evaluate(s, ctx, x, &mut work, false);
+        let effects = &mut self.counters.effects;
+        match map {
+            EffectMap::Bump => effects.bump += work,
+            EffectMap::Env => effects.env += work,
+        }
+        out
+    }
+
+    fn zip2<A: Repr, B: Repr>(a: &Tri<A>, b: &Tri<B>) -> Tri<(A, B)> {
+        Tri {
+            fx: (a.fx, b.fx),
+            fl: (a.fl, b.fl),
+            dq: (a.dq, b.dq),
+        }
+    }
+    fn zip3<A: Repr, B: Repr, C: Repr>(a: &Tri<A>, b: &Tri<B>, c: &Tri<C>) -> Tri<(A, B, C)> {
+        Tri {
+            fx: (a.fx, b.fx, c.fx),
+            fl: (a.fl, b.fl, c.fl),
+            dq: (a.dq, b.dq, c.dq),
+        }
+    }
+    fn zip4<A: Repr, B: Repr, C: Repr, D: Repr>(
+        a: &Tri<A>,
+        b: &Tri<B>,
+        c: &Tri<C>,
+        d: &Tri<D>,
+    ) -> Tri<(A, B, C, D)> {
+        Tri {
+            fx: (a.fx, b.fx, c.fx, d.fx),
+            fl: (a.fl, b.fl, c.fl, d.fl),
+            dq: (a.dq, b.dq, c.dq, d.dq),
+        }
+    }
+    fn pick<A: Repr, const N: usize>(x: &Tri<[A; N]>, i: usize) -> Tri<A>
+    where
+        [A::Fixed; N]: Default,
+        [A::Float; N]: Default,
+    {
+        Tri {
+            fx: x.fx[i],
+            fl: x.fl[i],
+            dq: x.dq[i],
+        }
+    }
+    fn gather<A: Repr, const N: usize>(xs: &[Tri<A>; N]) -> Tri<[A; N]>
+    where
+        [A::Fixed; N]: Default,
+        [A::Float; N]: Default,
+    {
+        Tri {
+            fx: xs.map(|x| x.fx),
+            fl: xs.map(|x| x.fl),
+            dq: xs.map(|x| x.dq),
+        }
+    }
+    fn lift<X: Repr>(fixed: Fx<X>, float: Fl<X>, dequantized: Fl<X>) -> Tri<X> {
+        Tri {
+            fx: fixed,
+            fl: float,
+            dq: dequantized,
+        }
+    }
+    /// The compare counts the fixed model.
+    fn facts<X: Facts>(x: &Tri<X>) -> X::Facts {
+        X::of_fixed(&x.fx)
+    }
+}
+
+impl Evaluator for CompareEval {
+    type PrimTag = PrimTag;
+
+    fn counters(&mut self) -> &mut Counters {
+        &mut self.counters
+    }
+
+    /// A primitive rejected by either system draws nothing in the compare.
+    fn skip(planes: &Tri<Planes<Num>>) -> bool {
+        planes.fx.rejected || planes.fl.rejected
+    }
+
+    fn begin_primitive(&mut self, index: usize) {
+        let ch = &mut self.checker;
+        ch.report.primitives += 1;
+        ch.prim = PrimTag::default();
+        ch.prim_at = Where {
+            fragment: index as u64,
+            x: 0,
+            y: 0,
+            primitive: index as u32,
+        };
+        ch.scope = Target::Primitive;
+    }
+
+    fn end_primitive(&mut self) -> PrimTag {
+        self.checker.prim
+    }
+
+    fn begin_quad(&mut self, q: &QuadIn, covered: &[Option<(u32, u32)>; 4], tag: &PrimTag) {
+        for (k, c) in covered.iter().enumerate() {
+            let mut p = PixelState {
+                unexplained: tag.unexplained,
+                first: tag.diverged.then_some("setup"),
+                ..Default::default()
+            };
+            if let Some((x, y)) = *c {
+                p.covered = true;
+                p.at = Where {
+                    fragment: self.fragments,
+                    x,
+                    y,
+                    primitive: q.primitive,
+                };
+                self.fragments += 1;
+            }
+            self.checker.px[k] = p;
+        }
+        self.checker.scope = Target::Quad;
+    }
+
+    fn at_pixel(&mut self, k: usize) {
+        self.checker.scope = Target::Pixel(k);
+    }
+
+    fn at_quad(&mut self) {
+        self.checker.scope = Target::Quad;
+    }
+
+    fn write_color(&mut self, x: u32, y: u32, rgba: &Tri<Same<[u8; 4]>>, _: &Tri<[Num; 4]>) {
+        self.write(x, y, rgba);
+    }
+
+    fn write_radiance(&mut self, x: u32, y: u32, rgba: &Tri<Same<[u8; 4]>>, _: &Tri<[Num; 3]>) {
+        self.write(x, y, rgba);
+    }
+}
+
+impl CompareEval {
+    fn write(&mut self, x: u32, y: u32, rgba: &Tri<Same<[u8; 4]>>) {
+        let diff = (0..4).map(|ch| rgba.fx[ch].abs_diff(rgba.fl[ch])).max();
+        self.diff[(y * self.width + x) as usize] = diff.unwrap_or(0);
+        self.fixed_frame.set(x, y, rgba.fx);
+        self.float_frame.set(x, y, rgba.fl);
+    }
+}
+
+/// The compare of one model on one scene, for the filter the model chooses.
+trait CompareSink: Sink {
+    fn finish(self: Box<Self>) -> CompareEval;
 }
 
 /// Runs the fixed model, the float reference and the shadow side by side.
 pub struct Comparer<'a> {
+    inner: Box<dyn CompareSink + 'a>,
+}
+
+struct FilterCompare<'a, F> {
     stages: &'a Stages,
     scene: &'a SceneData,
     maps: Option<std::sync::Arc<EffectMaps>>,
-    scratch_i: Vec<(u64, RoughTexel<i64>)>,
-    scratch_f: Vec<(f64, RoughTexel<f64>)>,
-    prims: Vec<PrimRecord>,
-    fragments: u64,
-    pub report: CompareReport,
-    /// |fixed − float| of the final colour per pixel, in levels (max over channels).
-    pub diff: Vec<u8>,
-    pub fixed_frame: crate::Frame,
-    pub float_frame: crate::Frame,
+    eval: CompareEval,
+    prims: Vec<PrimState<CompareEval>>,
+    _filter: std::marker::PhantomData<F>,
+}
+
+impl<F: FilterFor<CompareEval>> Sink for FilterCompare<'_, F> {
+    fn primitive(&mut self, p: &PrimitiveIn) -> Result<(), SceneError> {
+        check_primitive(self.scene, self.prims.len(), p)?;
+        let cx = Chain {
+            stages: self.stages,
+            scene: self.scene,
+            maps: self.maps.as_deref(),
+        };
+        let state = chain::primitive(cx, &mut self.eval, self.prims.len(), p);
+        self.prims.push(state);
+        Ok(())
+    }
+
+    fn quad(&mut self, q: &QuadIn) -> Result<(), SceneError> {
+        let cx = Chain {
+            stages: self.stages,
+            scene: self.scene,
+            maps: self.maps.as_deref(),
+        };
+        chain::quad::<_, F>(cx, &mut self.eval, &self.prims, q)
+    }
+}
+
+impl<F: FilterFor<CompareEval>> CompareSink for FilterCompare<'_, F> {
+    fn finish(self: Box<Self>) -> CompareEval {
+        self.eval
+    }
+}
+
+/// Builds the compare of the filter a model chooses.
+struct CompareFor<'a> {
+    stages: &'a Stages,
+    scene: &'a SceneData,
+    maps: Option<std::sync::Arc<EffectMaps>>,
+    eval: CompareEval,
+}
+
+impl<'a> FilterVisitor for CompareFor<'a> {
+    type Output = Result<Box<dyn CompareSink + 'a>, SceneError>;
+
+    fn twins<F: Filter>(self) -> Self::Output {
+        Ok(Box::new(FilterCompare::<Twins<F>> {
+            stages: self.stages,
+            scene: self.scene,
+            maps: self.maps,
+            eval: self.eval,
+            prims: Vec::new(),
+            _filter: std::marker::PhantomData,
+        }))
+    }
+
+    fn float_only<F: FloatOnlyFilter>(self) -> Self::Output {
+        Err(SceneError::NoFixedModel { filter: F::NAME })
+    }
 }
 
 impl Sink for Comparer<'_> {
     fn primitive(&mut self, p: &PrimitiveIn) -> Result<(), SceneError> {
-        Comparer::primitive(self, p)
+        self.inner.primitive(p)
     }
     fn quad(&mut self, q: &QuadIn) -> Result<(), SceneError> {
-        Comparer::quad(self, q)
+        self.inner.quad(q)
     }
 }
 
@@ -273,724 +690,81 @@ impl<'a> Comparer<'a> {
         model_name: &str,
     ) -> Result<Self, SceneError> {
         scene.validate()?;
-        if stages.filter.kind == FilterKind::Ewa {
-            return Err(SceneError::NoFixedModel { filter: "ewa" });
-        }
-        let report = CompareReport {
-            model: model_name.to_string(),
-            signals: SIGNAL_NAMES.iter().map(|n| SignalStats::new(n)).collect(),
-            ..Default::default()
-        };
-        let mut fixed_counters = Counters::default();
+        let mut counters = Counters::default();
         let maps = if scene.has_effects() {
-            // The maps' build saturations and texel sizes, as the fixed pipeline counts them.
             let m = scene.effect_maps(&stages.effects)?;
-            fixed_counters.saturations += &m.build;
-            let cfg = &stages.effects.cfg;
-            if m.uses_bump() {
-                fixed_counters.effects.bump_texel_bytes =
-                    cfg.roughness_mode.texel_bytes(&cfg.roughness);
-            }
-            if m.env.is_some() {
-                fixed_counters.effects.env_texel_bytes = crate::effects::env_texel_bytes(cfg);
-            }
+            counters.saturations += &m.build;
+            m.register(
+                &stages.effects.cfg,
+                &mut NoTiming::default(),
+                &mut counters.effects,
+            );
             Some(m)
         } else {
             None
         };
-        let mut report = report;
-        report.fixed_counters = fixed_counters;
-        Ok(Comparer {
+        let report = CompareReport {
+            model: model_name.to_string(),
+            ..Default::default()
+        };
+        let checker = Checker {
+            stats: Signal::ALL
+                .iter()
+                .map(|s| SignalStats::new(s.name()))
+                .collect(),
+            report,
+            prim: PrimTag::default(),
+            prim_at: Where::default(),
+            px: [PixelState::default(); 4],
+            scope: Target::Primitive,
+            target: Target::Primitive,
+            stage: "",
+            stage_saturated: false,
+        };
+        let (w, h) = (scene.width, scene.height);
+        let eval = CompareEval {
+            counters,
+            scratch: Scratch::default(),
+            checker,
+            fragments: 0,
+            width: w,
+            diff: vec![0; (w * h) as usize],
+            fixed_frame: Frame::new(w, h, scene.background),
+            float_frame: Frame::new(w, h, scene.background),
+        };
+        let v = CompareFor {
             stages,
             scene,
             maps,
-            scratch_i: Vec::new(),
-            scratch_f: Vec::new(),
-            prims: Vec::new(),
-            fragments: 0,
-            report,
-            diff: vec![0; (scene.width * scene.height) as usize],
-            fixed_frame: crate::Frame::new(scene.width, scene.height, scene.background),
-            float_frame: crate::Frame::new(scene.width, scene.height, scene.background),
+            eval,
+        };
+        Ok(Comparer {
+            inner: filter::visit(stages.filter.cfg.kind, v)?,
         })
     }
 
-    fn example(&mut self, signal: usize, at: Where, fixed: f64, shadow: f64, bound: f64) {
-        if self.report.unexplained_examples.len() < MAX_EXAMPLES {
-            self.report.unexplained_examples.push(Example {
-                signal: SIGNAL_NAMES[signal].to_string(),
-                at,
-                fixed,
-                shadow,
-                bound,
-            });
-        }
-    }
-
-    pub fn primitive(&mut self, p: &PrimitiveIn) -> Result<(), SceneError> {
-        check_primitive(self.scene, self.prims.len(), p)?;
-        let s = self.stages;
-        let sat = &mut self.report.fixed_counters.saturations;
-        let before = sat.total();
-        let fixed = s.setup.run_fixed(&p.setup, sat);
-        let saturated = sat.total() > before;
-        let float = s.setup.run_float(&p.setup);
-        self.report.fixed_counters.setup.primitives += 1;
-        self.report.fixed_counters.setup.rejected += fixed.rejected as u64;
-        self.report.primitives += 1;
-        let index = self.prims.len() as u32;
-        let at = Where {
-            fragment: index as u64,
-            x: 0,
-            y: 0,
-            primitive: index,
-        };
-        let mut diverged = false;
-        let mut unexplained = false;
-        let flipped = fixed.rejected != float.rejected;
-        if !fixed.rejected && !float.rejected {
-            let (bq, ba) = s.setup.local_bound(&p.setup, &float);
-            let deq = s.setup.to_f64(&fixed);
-            let c = &s.setup.cfg;
-            let pairs = [
-                (S_QGRAD, &c.q_grad, fixed.q.dx, float.q.dx, deq.q.dx, bq),
-                (S_QGRAD, &c.q_grad, fixed.q.dy, float.q.dy, deq.q.dy, bq),
-                (
-                    S_AGRAD,
-                    &c.attr_grad,
-                    fixed.uq.dx,
-                    float.uq.dx,
-                    deq.uq.dx,
-                    ba,
-                ),
-                (
-                    S_AGRAD,
-                    &c.attr_grad,
-                    fixed.uq.dy,
-                    float.uq.dy,
-                    deq.uq.dy,
-                    ba,
-                ),
-                (
-                    S_AGRAD,
-                    &c.attr_grad,
-                    fixed.vq.dx,
-                    float.vq.dx,
-                    deq.vq.dx,
-                    ba,
-                ),
-                (
-                    S_AGRAD,
-                    &c.attr_grad,
-                    fixed.vq.dy,
-                    float.vq.dy,
-                    deq.vq.dy,
-                    ba,
-                ),
-            ];
-            for (sig, fmt, fx, fl, dq, b) in pairs {
-                let st = &mut self.report.signals[sig];
-                diverged |= st.end_to_end(fmt, fx, fl, at);
-                // Setup's inputs are the trace's: its shadow is the float reference itself.
-                if st.local((dq - fl).abs(), b, saturated, false) {
-                    unexplained = true;
-                    self.example(sig, at, dq, fl, b);
-                }
-            }
-        } else if flipped {
-            diverged = true;
-            let st = &mut self.report.signals[S_QGRAD];
-            st.local(f64::INFINITY, 0.0, saturated, true);
-        }
-        let shaded = match (&self.maps, p.geom) {
-            (Some(_), Some(g)) if self.scene.materials[p.material as usize].shading.is_some() => {
-                let sat = &mut self.report.fixed_counters.saturations;
-                Some((
-                    ShadedPrim {
-                        bary: s.setup.run_fixed(&bary_input(p), sat),
-                        geom: s.effects.frame.prepare_fixed(&g, sat),
-                    },
-                    ShadedPrim {
-                        bary: s.setup.run_float(&bary_input(p)),
-                        geom: FrameUnit::prepare_f64(&g),
-                    },
-                ))
-            }
-            _ => None,
-        };
-        self.prims.push(PrimRecord {
-            fixed,
-            float,
-            material: p.material,
-            diverged,
-            unexplained,
-            shaded,
-        });
-        Ok(())
-    }
-
-    pub fn quad(&mut self, q: &QuadIn) -> Result<(), SceneError> {
-        check_quad(self.scene, self.prims.len(), q)?;
-        let s = self.stages;
-        let scene = self.scene;
-        let rec = &self.prims[q.primitive as usize];
-        if rec.fixed.rejected || rec.float.rejected {
-            return Ok(());
-        }
-        let (prim_diverged, prim_unexplained) = (rec.diverged, rec.unexplained);
-        let mat = scene.materials[rec.material as usize];
-        let tex = &scene.textures[mat.texture];
-        let dims = tex_dims(tex);
-        let fixed_planes = rec.fixed;
-        let float_planes = rec.float;
-        let shadow_planes = s.setup.to_f64(&fixed_planes);
-
-        let counters = &mut self.report.fixed_counters;
-        let before = counters.saturations.total();
-        let fx = s
-            .interp
-            .run_fixed(&fixed_planes, q.x, q.y, &mut counters.saturations);
-        let interp_saturated = counters.saturations.total() > before;
-        let fl = s.interp.run_float(&float_planes, q.x, q.y);
-        let sh = s.interp.run_float(&shadow_planes, q.x, q.y);
-        let (bound_uv, bound_d) = s.interp.local_bound(&shadow_planes, q.x, q.y);
-        counters.interp.quads += 1;
-        counters.interp.pixels += 4;
-        let ic = s.interp.cfg.clone();
-        let maps_arc = self.maps.clone();
-        let material = rec.material as usize;
-        let shading = mat.shading.filter(|_| maps_arc.is_some());
-        let mut shaded = match (&shading, &rec.shaded, &maps_arc) {
-            (Some(sh), Some(sp), Some(maps)) => Some(shaded_quad(
-                s,
-                maps,
-                material,
-                sh,
-                sp,
-                (q.x, q.y),
-                [0, 1, 2, 3].map(|k| crate::run::covered(self.scene, q, k).is_some()),
-                &fx,
-                &fl,
-                &mut counters.saturations,
-                &mut counters.effects.bump,
-                &mut self.scratch_i,
-                &mut self.scratch_f,
-            )),
-            _ => None,
-        };
-        // The tangent frames a bumped chain builds (every pixel of the quad), as the fixed
-        // pipeline counts them.
-        if let (Some(sq), Some(maps)) = (&shaded, &maps_arc) {
-            if maps.materials[material].chain.bump {
-                let e = &mut self.report.fixed_counters.effects;
-                e.frames += 4;
-                e.frame_fallbacks += sq.fixed.iter().filter(|p| p.frame.fallback).count() as u64;
-            }
-        }
-
-        for k in 0..4 {
-            let (ix, iy) = QUAD_PIXELS[k];
-            let (x, y) = (q.x + ix, q.y + iy);
-            if q.coverage >> k & 1 == 0 || x >= scene.width || y >= scene.height {
-                self.report.fixed_counters.interp.helper_pixels += 1;
-                continue;
-            }
-            let at = Where {
-                fragment: self.fragments,
-                x,
-                y,
-                primitive: q.primitive,
-            };
-            self.fragments += 1;
-            let mut unexplained = prim_unexplained;
-            let mut first: Option<&'static str> = prim_diverged.then_some("setup");
-
-            // Interpolation.
-            let dq = s.interp.to_f64(&fx[k]);
-            let comps = |f: &FragmentUv<f64>| [f.u, f.v, f.dudx, f.dudy, f.dvdx, f.dvdy];
-            let fxr = [
-                fx[k].u, fx[k].v, fx[k].dudx, fx[k].dudy, fx[k].dvdx, fx[k].dvdy,
-            ];
-            let (flc, shc, dqc) = (comps(&fl[k]), comps(&sh[k]), comps(&dq));
-            let mut interp_div = false;
-            for i in 0..6 {
-                let (sig, fmt, b) = if i < 2 {
-                    (S_UV, &ic.uv, bound_uv)
-                } else {
-                    (S_DERIV, &ic.deriv, bound_d)
-                };
-                let st = &mut self.report.signals[sig];
-                interp_div |= st.end_to_end(fmt, fxr[i], flc[i], at);
-                if st.local((dqc[i] - shc[i]).abs(), b, interp_saturated, false) {
-                    unexplained = true;
-                    self.example(sig, at, dqc[i], shc[i], b);
-                }
-            }
-            if interp_div && first.is_none() {
-                first = Some("interp");
-            }
-
-            // MIP selection and filtering, by filter kind.
-            let lod_first = &mut first;
-            let (c_fx, c_fl, c_sh, c_dq, bound, saturated) = match s.filter.kind {
-                FilterKind::Trilinear => self.trilinear(
-                    &fx[k],
-                    &fl[k],
-                    &dq,
-                    dims,
-                    tex,
-                    mat.wrap,
-                    at,
-                    interp_saturated,
-                    lod_first,
-                    &mut unexplained,
-                ),
-                FilterKind::Footprint | FilterKind::Ext => self.anisotropic(
-                    &fx[k],
-                    &fl[k],
-                    &dq,
-                    dims,
-                    tex,
-                    mat.wrap,
-                    at,
-                    interp_saturated,
-                    lod_first,
-                    &mut unexplained,
-                ),
-                FilterKind::Ewa => unreachable!("Comparer::new refuses EWA"),
-            };
-            let mut sampler_div = false;
-            for ch in 0..4 {
-                let st = &mut self.report.signals[S_COLOR];
-                sampler_div |= st.end_to_end(&s.sampler.cfg.color, c_fx[ch], c_fl[ch], at);
-                if st.local(
-                    (c_dq[ch] - c_sh[ch]).abs(),
-                    bound,
-                    saturated || interp_saturated,
-                    false,
-                ) {
-                    unexplained = true;
-                    self.example(S_COLOR, at, c_dq[ch], c_sh[ch], bound);
-                }
-            }
-            if sampler_div && first.is_none() {
-                first = Some("sampler");
-            }
-
-            if let (Some(sq), Some(sh), Some(maps)) = (shaded.as_mut(), &shading, &maps_arc) {
-                let counters = &mut self.report.fixed_counters;
-                let (l_fx, l_fl, env_fx, env_fl, h_fx, h_fl) = shaded_pixel(
-                    s,
-                    maps,
-                    material,
-                    sh,
-                    sq,
-                    k,
-                    &c_fx,
-                    &c_fl,
-                    &mut counters.saturations,
-                    &mut counters.effects.env,
-                );
-                counters.effects.fragments += 1;
-                counters.output.fragments += 1;
-                // End to end, stage by stage.
-                let cfg = &s.effects.cfg;
-                let (pf, pl) = (&sq.fixed[k], &sq.float[k]);
-                let mut e2e: Vec<(usize, &Format, i64, f64, &'static str)> = Vec::new();
-                for i in 0..3 {
-                    e2e.push((
-                        crate::compare_effects::S_FRAME_N,
-                        &cfg.vector,
-                        pf.frame.n[i],
-                        pl.frame.n[i],
-                        "frame",
-                    ));
-                    if sh.bump.is_some() {
-                        // Tangent axes exist in bumped chains only.
-                        e2e.push((
-                            crate::compare_effects::S_FRAME_T,
-                            &cfg.tangent,
-                            pf.frame.t_u[i],
-                            pl.frame.t_u[i],
-                            "frame",
-                        ));
-                    }
-                    e2e.push((
-                        crate::compare_effects::S_REFLECT,
-                        &cfg.vector,
-                        pf.surface.r[i],
-                        pl.surface.r[i],
-                        "shade",
-                    ));
-                    e2e.push((
-                        crate::compare_effects::S_RADIANCE,
-                        &cfg.radiance,
-                        l_fx[i],
-                        l_fl[i],
-                        "shade",
-                    ));
-                }
-                if sh.lighting.has_highlight() {
-                    e2e.push((
-                        crate::compare_effects::S_HIGHLIGHT,
-                        &cfg.shading.out,
-                        h_fx,
-                        h_fl,
-                        "shade",
-                    ));
-                }
-                if sh.bump.is_some() {
-                    for i in 0..2 {
-                        e2e.push((
-                            crate::compare_effects::S_BUMP_F,
-                            &cfg.roughness.bump,
-                            pf.bump.f[i],
-                            pl.bump.f[i],
-                            "bump",
-                        ));
-                    }
-                    let kf = [pf.bump.k.k11, pf.bump.k.k12, pf.bump.k.k22];
-                    let kl = [pl.bump.k.k11, pl.bump.k.k12, pl.bump.k.k22];
-                    for i in 0..3 {
-                        e2e.push((
-                            crate::compare_effects::S_BUMP_K,
-                            &cfg.roughness.cov,
-                            kf[i],
-                            kl[i],
-                            "bump",
-                        ));
-                    }
-                }
-                if let (Some(ufx), Some(ufl)) = (&sq.env_fx, &sq.env_fl) {
-                    for i in 0..3 {
-                        e2e.push((
-                            crate::compare_effects::S_ENV_COLOR,
-                            &cfg.env_texel,
-                            env_fx[i],
-                            env_fl[i],
-                            "env",
-                        ));
-                    }
-                    e2e.push((
-                        crate::compare_effects::S_ENV_UV,
-                        &ic.uv,
-                        ufx[k].u,
-                        ufl[k].u,
-                        "env",
-                    ));
-                    e2e.push((
-                        crate::compare_effects::S_ENV_UV,
-                        &ic.uv,
-                        ufx[k].v,
-                        ufl[k].v,
-                        "env",
-                    ));
-                    e2e.push((
-                        crate::compare_effects::S_ENV_DERIV,
-                        &ic.deriv,
-                        ufx[k].dudx,
-                        ufl[k].dudx,
-                        "env",
-                    ));
-                    e2e.push((
-                        crate::compare_effects::S_ENV_DERIV,
-                        &ic.deriv,
-                        ufx[k].dvdy,
-                        ufl[k].dvdy,
-                        "env",
-                    ));
-                }
-                for (sig, fmt, a, b, stage) in e2e {
-                    if self.report.signals[sig].end_to_end(fmt, a, b, at) && first.is_none() {
-                        first = Some(stage);
-                    }
-                }
-                let locals = std::mem::take(&mut sq.locals[k]);
-                for (sig, diff, bound, saturated, flipped) in locals {
-                    if self.report.signals[sig].local(diff, bound, saturated, flipped) {
-                        unexplained = true;
-                        self.example(sig, at, diff, 0.0, bound);
-                    }
-                }
-                let o_fx = radiance_to_rgba8_fixed(&l_fx, &cfg.radiance);
-                let o_fl = radiance_to_rgba8_f64(&l_fl);
-                let out_fmt = Format::new(8, 0, false);
-                let mut max_level_diff = 0u8;
-                let mut max_color_diff: f64 = 0.0;
-                for ch in 0..4 {
-                    let st = &mut self.report.signals[S_RGBA8];
-                    let want = if ch < 3 {
-                        (l_fl[ch] * 255.0).clamp(0.0, 255.0)
-                    } else {
-                        255.0
-                    };
-                    st.end_to_end(&out_fmt, o_fx[ch] as i64, want, at);
-                    if o_fx[ch] != o_fl[ch] {
-                        max_level_diff = max_level_diff.max(o_fx[ch].abs_diff(o_fl[ch]));
-                        if ch < 3 {
-                            let d = (cfg.radiance.to_f64(l_fx[ch]) - l_fl[ch]).abs() * 255.0;
-                            max_color_diff = max_color_diff.max(d);
-                        }
-                    }
-                }
-                let fin = &mut self.report.final_color;
-                fin.fragments += 1;
-                if o_fx != o_fl {
-                    if unexplained {
-                        fin.unexplained += 1;
-                    } else if max_color_diff < 1.0 || sq.flips[k] {
-                        fin.decision_flip += 1;
-                    } else {
-                        fin.arithmetic += 1;
-                    }
-                    *fin.first_divergence
-                        .entry(first.unwrap_or("output").to_string())
-                        .or_default() += 1;
-                } else {
-                    fin.bit_exact += 1;
-                }
-                self.diff[(y * scene.width + x) as usize] = max_level_diff;
-                self.fixed_frame.set(x, y, o_fx);
-                self.float_frame.set(x, y, o_fl);
-                continue;
-            }
-
-            // Output.
-            let counters = &mut self.report.fixed_counters;
-            let o_fx = s.output.run_fixed(&c_fx, &mut counters.saturations);
-            counters.output.fragments += 1;
-            let o_fl = output_float(&c_fl);
-            let out_fmt = Format::new(8, 0, false);
-            let out_bound = rounding_error_ulps(s.output.cfg.rounding);
-            let mut mismatch = false;
-            let mut max_color_diff: f64 = 0.0;
-            let mut max_level_diff = 0u8;
-            for ch in 0..4 {
-                let st = &mut self.report.signals[S_RGBA8];
-                if st.end_to_end(&out_fmt, o_fx[ch] as i64, c_fl[ch].clamp(0.0, 255.0), at) {
-                    mismatch |= o_fx[ch] != o_fl[ch];
-                }
-                let clamped = c_dq[ch].clamp(0.0, 255.0);
-                if st.local((o_fx[ch] as f64 - clamped).abs(), out_bound, false, false) {
-                    unexplained = true;
-                    self.example(S_RGBA8, at, o_fx[ch] as f64, clamped, out_bound);
-                }
-                if o_fx[ch] != o_fl[ch] {
-                    max_color_diff = max_color_diff.max((c_dq[ch] - c_fl[ch]).abs());
-                    max_level_diff = max_level_diff.max(o_fx[ch].abs_diff(o_fl[ch]));
-                }
-            }
-            let fin = &mut self.report.final_color;
-            fin.fragments += 1;
-            if mismatch {
-                if unexplained {
-                    fin.unexplained += 1;
-                } else if max_color_diff < 1.0 {
-                    fin.decision_flip += 1;
-                } else {
-                    fin.arithmetic += 1;
-                }
-                *fin.first_divergence
-                    .entry(first.unwrap_or("output").to_string())
-                    .or_default() += 1;
-            } else {
-                fin.bit_exact += 1;
-            }
-            self.diff[(y * scene.width + x) as usize] = max_level_diff;
-            self.fixed_frame.set(x, y, o_fx);
-            self.float_frame.set(x, y, o_fl);
-        }
-        Ok(())
-    }
-
-    /// Trilinear: the isotropic LOD stage, then one probe. Returns the fixed colour, the float
-    /// colour, the shadow colour, the dequantized fixed colour, the sampler's local bound and
-    /// whether the fixed filter saturated.
-    #[allow(clippy::too_many_arguments)]
-    fn trilinear(
-        &mut self,
-        fx: &FragmentUv<i64>,
-        fl: &FragmentUv<f64>,
-        dq: &FragmentUv<f64>,
-        dims: TexDims,
-        tex: &Texture,
-        wrap: Wrap,
-        at: Where,
-        interp_saturated: bool,
-        first: &mut Option<&'static str>,
-        unexplained: &mut bool,
-    ) -> FilterResult {
-        let s = self.stages;
-        let counters = &mut self.report.fixed_counters;
-        let before = counters.saturations.total();
-        let lod_fx = s.lod.run_fixed(fx, dims, &mut counters.saturations);
-        let lod_saturated = counters.saturations.total() > before;
-        counters.lod.fragments += 1;
-        counters.lod.single_level += (lod_fx.frac == 0) as u64;
-        let lod_fl = s.lod.run_float(fl, dims);
-        let lod_sh = s.lod.run_float(dq, dims);
-        let lod_dq = s.lod.to_f64(&lod_fx);
-        let b = s.lod.local_bound(dq, dims);
-        let st = &mut self.report.signals[S_LAMBDA];
-        if st.end_to_end(&s.lod.cfg.lambda, lod_fx.lambda, lod_fl.lambda, at) && first.is_none() {
-            *first = Some("lod");
-        }
-        if st.local(
-            (lod_dq.lambda - lod_sh.lambda).abs(),
-            b,
-            lod_saturated || interp_saturated,
-            false,
-        ) {
-            *unexplained = true;
-            self.example(S_LAMBDA, at, lod_dq.lambda, lod_sh.lambda, b);
-        }
-        self.report.lod_level_flips += (lod_fx.level != lod_fl.level) as u64;
-
-        let counters = &mut self.report.fixed_counters;
-        let before = counters.saturations.total();
-        let mut work = SampleWork::default();
-        let c_fx = s.sampler.run_fixed(
-            tex,
-            wrap,
-            fx.u,
-            fx.v,
-            &lod_fx,
-            &mut counters.saturations,
-            &mut work,
-        );
-        let saturated = counters.saturations.total() > before;
-        counters.sampler.fragments += 1;
-        counters.sampler.work += work;
-        counters.sampler.probe_histogram.record(work.probes);
-        let c_fl = float_sample(tex, wrap, fl.u, fl.v, &lod_fl);
-        let lod_in = LodOut {
-            lambda: lod_dq.lambda,
-            level: lod_fx.level,
-            frac: lod_dq.frac,
-        };
-        let c_sh = float_sample(tex, wrap, dq.u, dq.v, &lod_in);
-        let bound = s.sampler.local_bound(tex, wrap, dq.u, dq.v, &lod_in);
-        (c_fx, c_fl, c_sh, s.sampler.to_f64(&c_fx), bound, saturated)
-    }
-
-    /// Footprint assembly or EXT: the anisotropic selection, then the probe loop.
-    #[allow(clippy::too_many_arguments)]
-    fn anisotropic(
-        &mut self,
-        fx: &FragmentUv<i64>,
-        fl: &FragmentUv<f64>,
-        dq: &FragmentUv<f64>,
-        dims: TexDims,
-        tex: &Texture,
-        wrap: Wrap,
-        at: Where,
-        interp_saturated: bool,
-        first: &mut Option<&'static str>,
-        unexplained: &mut bool,
-    ) -> FilterResult {
-        let s = self.stages;
-        let counters = &mut self.report.fixed_counters;
-        let before = counters.saturations.total();
-        let sel_fx = s.aniso.run_fixed(fx, dims, &mut counters.saturations);
-        let sel_saturated = counters.saturations.total() > before || interp_saturated;
-        counters.lod.fragments += 1;
-        counters.lod.single_level += (sel_fx.lod.frac == 0) as u64;
-        counters
-            .sampler
-            .probe_histogram
-            .record(sel_fx.probes as u64);
-        let sel_fl = s.aniso.run_float(fl, dims);
-        let sel_sh = s.aniso.run_float(dq, dims);
-        let sel_dq = s.aniso.to_f64(&sel_fx);
-        let (b_lambda, b_step) = s.aniso.local_bound(dq, dims);
-        // A different N in the shadow is a decision flip when the ratio sits at the boundary.
-        let count_flip = sel_sh.probes != sel_fx.probes;
-        let flip_ok = count_flip
-            && s.aniso
-                .count_flip_explained(dq, dims, sel_fx.probes, sel_sh.probes);
-        let axis_tie = s.aniso.axis_tie(dq, dims);
-        let mut diverged = false;
-        let st = &mut self.report.signals[S_PROBES];
-        diverged |= st.end_to_end(
-            &Format::new(7, 0, false),
-            sel_fx.probes as i64,
-            sel_fl.probes as f64,
-            at,
-        );
-        let n_diff = if count_flip { f64::INFINITY } else { 0.0 };
-        let mut bad = st.local(n_diff, 0.0, sel_saturated, flip_ok);
-        let st = &mut self.report.signals[S_LAMBDA];
-        diverged |= st.end_to_end(&s.lod.cfg.lambda, sel_fx.lod.lambda, sel_fl.lod.lambda, at);
-        let l_diff = if count_flip {
-            f64::INFINITY
-        } else {
-            (sel_dq.lod.lambda - sel_sh.lod.lambda).abs()
-        };
-        bad |= st.local(l_diff, b_lambda, sel_saturated, flip_ok);
-        for i in 0..2 {
-            let st = &mut self.report.signals[S_STEP];
-            diverged |= st.end_to_end(&s.aniso.step, sel_fx.half_step[i], sel_fl.half_step[i], at);
-            let d = if count_flip {
-                f64::INFINITY
-            } else {
-                (sel_dq.half_step[i] - sel_sh.half_step[i]).abs()
-            };
-            bad |= st.local(d, b_step, sel_saturated, flip_ok || axis_tie);
-        }
-        if bad {
-            *unexplained = true;
-            self.example(S_LAMBDA, at, sel_dq.lod.lambda, sel_sh.lod.lambda, b_lambda);
-        }
-        if diverged && first.is_none() {
-            *first = Some("lod");
-        }
-        self.report.lod_level_flips += (sel_fx.lod.level != sel_fl.lod.level) as u64;
-        self.report.probe_count_flips += (sel_fx.probes != sel_fl.probes) as u64;
-
-        let counters = &mut self.report.fixed_counters;
-        let before = counters.saturations.total();
-        let mut work = SampleWork::default();
-        let c_fx = s.probe.run_fixed(
-            tex,
-            wrap,
-            fx.u,
-            fx.v,
-            &sel_fx,
-            &mut counters.saturations,
-            &mut work,
-        );
-        let saturated = counters.saturations.total() > before;
-        counters.sampler.fragments += 1;
-        counters.sampler.work += work;
-        let kind = s.filter.kind;
-        let c_fl = float_probes(kind, tex, wrap, fl.u, fl.v, &sel_fl);
-        let sel_in = AnisoOut {
-            lod: LodOut {
-                lambda: sel_dq.lod.lambda,
-                level: sel_fx.lod.level,
-                frac: sel_dq.lod.frac,
-            },
-            probes: sel_fx.probes,
-            half_step: sel_dq.half_step,
-        };
-        let c_sh = float_probes(kind, tex, wrap, dq.u, dq.v, &sel_in);
-        let bound = s.probe.local_bound(tex, wrap, dq.u, dq.v, &sel_in);
-        (c_fx, c_fl, c_sh, s.sampler.to_f64(&c_fx), bound, saturated)
-    }
-
-    /// Close the report.
-    pub fn finish(mut self) -> (CompareReport, Vec<u8>, crate::Frame, crate::Frame) {
-        for s in &mut self.report.signals {
-            s.finish();
-        }
+    /// Close the report: (report, |fixed − float| per pixel, fixed frame, float frame).
+    pub fn finish(self) -> (CompareReport, Vec<u8>, Frame, Frame) {
+        let e = self.inner.finish();
+        let mut report = e.checker.report;
+        report.fixed_counters = e.counters;
         // Signals of stages the chain does not contain are left out.
-        self.report.signals.retain(|s| s.values > 0);
-        let f = &mut self.report.final_color;
+        report.signals = e
+            .checker
+            .stats
+            .into_iter()
+            .filter(|s| s.values > 0)
+            .map(|mut s| {
+                s.finish();
+                s
+            })
+            .collect();
+        let f = &mut report.final_color;
         f.bit_exact_share = if f.fragments > 0 {
             f.bit_exact as f64 / f.fragments as f64
         } else {
             1.0
         };
-        (self.report, self.diff, self.fixed_frame, self.float_frame)
+        (report, e.diff, e.fixed_frame, e.float_frame)
     }
 }

@@ -20,38 +20,48 @@ use texsim_models::config::EffectsConfig;
 use texsim_models::fixed::from_f32;
 use texsim_models::signals::{Saturations, Signal};
 use texsim_models::stages::bump::BumpMap;
-use texsim_models::stages::envmap::{EnvIn, EnvMap, EnvUnit};
-use texsim_models::stages::frame::{FrameUnit, LocalFrame, PrimGeom};
-use texsim_models::stages::roughness::RoughTexel;
+use texsim_models::stages::envmap::{EnvMap, EnvUnit};
+use texsim_models::stages::fetch::Levels;
+use texsim_models::stages::frame::{FrameUnit, GeomUnit, MainDirection};
+use texsim_models::stages::highlight::HighlightUnit;
+use texsim_models::stages::lod::TexDims;
+use texsim_models::stages::radiance::{DisplayUnit, MaterialLight, RadianceUnit};
 use texsim_models::stages::sampler::{SampleWork, Work};
-use texsim_models::stages::setup::{Planes, SetupInput};
-use texsim_models::stages::shade::{self, LightingFixed, ShadeUnit};
-use texsim_models::units::vector::{self, IVec3};
+use texsim_models::stages::setup::SetupInput;
+use texsim_models::stages::surface::SurfaceUnit;
+use texsim_models::units::vector;
 
 use crate::scene::{PrimitiveIn, SceneData, SceneError};
+use crate::timing::Timer;
 
 /// The effect units of one model.
 #[derive(Clone, Debug)]
 pub struct EffectStages {
     pub cfg: EffectsConfig,
+    pub geom: GeomUnit,
     pub frame: FrameUnit,
-    pub shade: ShadeUnit,
+    pub surface: SurfaceUnit,
     pub env: EnvUnit,
+    pub highlight: HighlightUnit,
+    pub radiance: RadianceUnit,
+    pub display: DisplayUnit,
 }
 
 impl EffectStages {
     pub fn new(cfg: &texsim_models::config::ModelConfig) -> Result<Self, String> {
+        let e = &cfg.effects;
         Ok(EffectStages {
-            cfg: cfg.effects.clone(),
-            frame: FrameUnit::new(&cfg.effects, cfg.interp.uv),
-            shade: ShadeUnit::new(&cfg.effects, cfg.sampler.color),
+            cfg: e.clone(),
+            geom: GeomUnit::new(e),
+            frame: FrameUnit::new(e, cfg.interp.uv),
+            surface: SurfaceUnit::new(e),
             env: EnvUnit::new(cfg)?,
+            highlight: HighlightUnit::new(e),
+            radiance: RadianceUnit::new(e, cfg.sampler.color),
+            display: DisplayUnit {
+                radiance: e.radiance,
+            },
         })
-    }
-
-    /// The float twin's pole threshold on |m̂ × n̂|² (the fixed raw value's meaning).
-    pub fn pole_threshold(&self) -> f64 {
-        self.cfg.pole_threshold_raw as f64 * (-2.0 * self.cfg.vector.frac_bits as f64).exp2()
     }
 }
 
@@ -152,11 +162,12 @@ impl Chain {
     }
 }
 
-/// Per-material constants of the fixed twin, and the material's chain (both twins).
+/// A shaded material's constants in both systems (its lighting and main direction), and its
+/// chain.
 #[derive(Clone, Copy, Debug, Default)]
-pub struct MaterialFixed {
-    pub lighting: LightingFixed,
-    pub main_direction: IVec3,
+pub struct MaterialConsts {
+    pub light: MaterialLight,
+    pub main: MainDirection,
     pub chain: Chain,
 }
 
@@ -165,7 +176,7 @@ pub struct MaterialFixed {
 pub struct EffectMaps {
     pub bumps: Vec<BumpMap>,
     pub env: Option<EnvMap>,
-    pub materials: Vec<MaterialFixed>,
+    pub materials: Vec<MaterialConsts>,
     /// Saturations while the maps and constants were built.
     pub build: Saturations,
 }
@@ -175,6 +186,38 @@ impl EffectMaps {
     pub fn uses_bump(&self) -> bool {
         self.materials.iter().any(|m| m.chain.bump)
     }
+}
+
+impl EffectMaps {
+    /// Register the maps with the cycle model (after the colour textures: the bump maps, then
+    /// the environment) and note the texel sizes of the maps the chains read.
+    pub(crate) fn register(
+        &self,
+        cfg: &EffectsConfig,
+        timer: &mut impl Timer,
+        counters: &mut EffectsCounters,
+    ) {
+        let levels = |m: &dyn Levels, n: u32| (0..n).map(|l| m.level_size(l)).collect::<Vec<_>>();
+        let bump_bytes = cfg.roughness_mode.texel_bytes(&cfg.roughness);
+        for b in &self.bumps {
+            timer.add_map(&levels(b, b.level_count()), bump_bytes);
+        }
+        if let Some(e) = &self.env {
+            timer.add_map(&levels(e, e.level_count()), env_texel_bytes(cfg));
+        }
+        if self.uses_bump() {
+            counters.bump_texel_bytes = bump_bytes;
+        }
+        if self.env.is_some() {
+            counters.env_texel_bytes = env_texel_bytes(cfg);
+        }
+    }
+}
+
+/// A radiance as texel-unit levels (× 255) with alpha 255, for the unrounded colour buffers.
+#[inline]
+pub(crate) fn radiance_levels(l: &[f64; 3]) -> [f64; 4] {
+    [l[0] * 255.0, l[1] * 255.0, l[2] * 255.0, 255.0]
 }
 
 /// Bytes of one environment texel: three channels of the texel format.
@@ -216,19 +259,24 @@ impl EffectMaps {
             .iter()
             .map(|m| match &m.shading {
                 Some(s) => {
-                    let lighting = st.shade.lighting_fixed(&s.lighting, &mut build);
+                    let light = st.radiance.material_light(&s.lighting, &mut build);
                     let vf = &st.cfg.vector;
                     let md = s
                         .main_direction
                         .map(|c| from_f32(vf, c, build.slot(Signal::FrameVector)) as i128);
-                    MaterialFixed {
-                        lighting,
-                        main_direction: vector::normalize(md, vf, build.slot(Signal::FrameVector))
-                            .unwrap_or([0; 3]),
+                    let fixed = vector::normalize(md, vf, build.slot(Signal::FrameVector))
+                        .unwrap_or([0; 3]);
+                    MaterialConsts {
+                        light,
+                        main: MainDirection {
+                            fixed,
+                            float: s.main_direction.map(|x| x as f64),
+                            dequantized: fixed.map(|x| vf.to_f64(x)),
+                        },
                         chain: Chain::of(scene, s),
                     }
                 }
-                None => MaterialFixed::default(),
+                None => MaterialConsts::default(),
             })
             .collect();
         Ok(EffectMaps {
@@ -247,13 +295,6 @@ pub fn bary_input(p: &PrimitiveIn) -> SetupInput {
         clip: p.setup.clip,
         uv: [[0.0, 0.0], [1.0, 0.0], [0.0, 1.0]],
     }
-}
-
-/// What a shaded primitive keeps after setup.
-#[derive(Clone, Debug, Default)]
-pub struct ShadedPrim<T> {
-    pub bary: Planes<T>,
-    pub geom: PrimGeom<T>,
 }
 
 /// Reports reads both to the timer and to a per-map counter.
@@ -275,54 +316,11 @@ impl<W: Work> Work for Tee<'_, W> {
     }
 }
 
-/// The float display mapping shared by both twins: linear radiance × 255, clamped.
-#[inline]
-pub fn radiance_to_rgba8_f64(l: &[f64; 3]) -> [u8; 4] {
-    let c = |x: f64| (x * 255.0).round().clamp(0.0, 255.0) as u8;
-    [c(l[0]), c(l[1]), c(l[2]), 255]
-}
-
-/// The fixed display mapping: radiance raw · 255, rounded half-even, clamped to 0..=255 (a
-/// display clamp, not a format overflow: the radiance itself is kept and reported).
-#[inline]
-pub fn radiance_to_rgba8_fixed(l: &[i64; 3], radiance: &texsim_models::fixed::Format) -> [u8; 4] {
-    let f = radiance.frac_bits;
-    let c = |x: i64| {
-        let v = texsim_models::fixed::round_shift(
-            x as i128 * 255,
-            f,
-            texsim_models::fixed::Rounding::HalfEven,
-        );
-        v.clamp(0, 255) as u8
-    };
-    [c(l[0]), c(l[1]), c(l[2]), 255]
-}
-
-/// One pixel's frame, bump texel and surface (fixed).
-#[derive(Clone, Copy, Debug, Default)]
-pub struct PixelFixed {
-    pub frame: LocalFrame<i64>,
-    pub bump: RoughTexel<i64>,
-    pub surface: shade::Surface<i64>,
-}
-
-/// One pixel's frame, bump texel and surface (float).
-#[derive(Clone, Copy, Debug, Default)]
-pub struct PixelFloat {
-    pub frame: LocalFrame<f64>,
-    pub bump: RoughTexel<f64>,
-    pub surface: shade::Surface<f64>,
-}
-
-/// The environment lookup inputs of a quad.
-pub fn env_inputs<T: Copy>(
-    px: &[shade::Surface<T>; 4],
-    k: [texsim_models::stages::roughness::Cov<T>; 4],
-) -> [EnvIn<T>; 4] {
-    [0, 1, 2, 3].map(|i| EnvIn {
-        r: px[i].r,
-        a: px[i].dr_du,
-        b: px[i].dr_dv,
-        k: k[i],
-    })
+/// The size of an effect map as the selection stages need it.
+pub(crate) fn map_dims(size: (u32, u32), levels: u32) -> TexDims {
+    TexDims {
+        width: size.0,
+        height: size.1,
+        levels,
+    }
 }

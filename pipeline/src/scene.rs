@@ -1,9 +1,9 @@
 //! What the pipeline consumes: the scene's textures and materials, then primitives and quads.
 
 use texsim_models::stages::frame::{FrameKind, VertexGeom};
+use texsim_models::stages::radiance::Lighting;
 use texsim_models::stages::sampler::Wrap;
 use texsim_models::stages::setup::SetupInput;
-use texsim_models::stages::shade::Lighting;
 use texsim_models::texture::Texture;
 
 /// A material as the texture unit sees it.

@@ -105,8 +105,8 @@ pub fn print_report(r: &CompareReport) {
     }
     for e in r.unexplained_examples.iter().take(5) {
         println!(
-            "  UNEXPLAINED {} at fragment {} pixel ({}, {}): fixed {} vs shadow {} (bound {:e})",
-            e.signal, e.at.fragment, e.at.x, e.at.y, e.fixed, e.shadow, e.bound
+            "  UNEXPLAINED {} at fragment {} pixel ({}, {}): |fixed − shadow| = {:e} (bound {:e})",
+            e.signal, e.at.fragment, e.at.x, e.at.y, e.difference, e.bound
         );
     }
 }

@@ -28,7 +28,7 @@ pub use textures::env_hash;
 use crate::trace::FragmentOrder;
 use crate::trace::{BumpKind, ShadingRef};
 use format::{ObjectSection, SceneFile};
-use texsim_models::stages::shade::Lighting;
+use texsim_models::stages::radiance::Lighting;
 
 /// Largest image side the recorder accepts.
 pub const MAX_IMAGE_SIDE: u32 = 8192;

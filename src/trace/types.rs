@@ -86,7 +86,7 @@ pub struct ShadingRef {
     pub bump_wrap_v: WrapMode,
     pub frame: texsim_models::stages::frame::FrameKind,
     pub main_direction: [f32; 3],
-    pub lighting: texsim_models::stages::shade::Lighting,
+    pub lighting: texsim_models::stages::radiance::Lighting,
 }
 
 /// A texture the trace refers to: how to make it again and the hash of what it was at record time.

@@ -203,6 +203,12 @@ impl Format {
         (-(self.frac_bits as f64)).exp2()
     }
 
+    /// The error bound of one rounding into this format, in value units.
+    #[inline]
+    pub fn rounding_error(&self) -> f64 {
+        convert::rounding_error_ulps(self.rounding) * self.ulp()
+    }
+
     /// Largest representable value.
     pub fn max_value(&self) -> f64 {
         self.to_f64(self.max_raw())

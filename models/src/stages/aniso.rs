@@ -9,7 +9,9 @@
 
 use super::interp::FragmentUv;
 use super::lod::{float_finish, Lambda, LodOut, LodUnit, TexDims};
+use super::sampler::Work;
 use super::F64_SLACK;
+use super::{Checks, Decision, Evaluated, Io, Num, Scratch, Stage};
 use crate::config::{FilterKind, MinorAxis, ModelConfig};
 use crate::fixed::{div_round, rounding_error_ulps, Format};
 use crate::signals::{Saturations, Signal};
@@ -266,6 +268,89 @@ impl AnisoUnit {
             || (metric >= lo_b * (1.0 - 4.0 * e_metric) - 1e-9
                 && metric <= hi_b * (1.0 + 4.0 * e_metric) + 1e-9);
         ok
+    }
+}
+
+impl<T: Default> AnisoOut<T> {
+    /// A one-probe selection of a LOD.
+    pub fn single(lod: LodOut<T>) -> Self {
+        AnisoOut {
+            lod,
+            probes: 1,
+            half_step: [T::default(), T::default()],
+        }
+    }
+}
+
+/// Whether two selections read different levels or a different number of probes.
+pub fn selection_flipped(fixed: &AnisoOut<i64>, float: &AnisoOut<f64>) -> bool {
+    fixed.probes != float.probes || fixed.lod.level != float.lod.level
+}
+
+/// Footprint assembly's and EXT's selection: the probe count, the LOD and the probe step.
+impl Stage for AnisoUnit {
+    const NAME: &'static str = "lod";
+    type Ctx<'a> = TexDims;
+    type In = FragmentUv<Num>;
+    type Out = AnisoOut<Num>;
+
+    fn fixed<W: Work>(
+        &self,
+        dims: TexDims,
+        f: &FragmentUv<i64>,
+        io: &mut Io<'_, W>,
+    ) -> AnisoOut<i64> {
+        self.run_fixed(f, dims, io.sat)
+    }
+
+    fn float(&self, dims: TexDims, f: &FragmentUv<f64>, _: &mut Scratch) -> AnisoOut<f64> {
+        self.run_float(f, dims)
+    }
+
+    fn dequantize(&self, y: &AnisoOut<i64>) -> AnisoOut<f64> {
+        self.to_f64(y)
+    }
+
+    /// The probe count, λ and the half step. A different count in the shadow is a decision flip
+    /// when the footprint's ratio sits at the boundary between the counts (then λ and the step
+    /// differ with it); a step along the other axis is one when the axes' lengths tie.
+    fn check<C: Checks>(&self, dims: TexDims, r: &Evaluated<'_, Self>, c: &mut C) {
+        let (fx, fl, sh, dq) = (r.fixed, r.float, r.shadow, r.dequantized);
+        let f = r.shadow_in;
+        let (b_lambda, b_step) = self.local_bound(f, dims);
+        let count_flip = sh.probes != fx.probes;
+        let flip_ok = count_flip && self.count_flip_explained(f, dims, fx.probes, sh.probes);
+        let axis_tie = self.axis_tie(f, dims);
+        // After a count flip nothing else is comparable.
+        let diff = |d: f64| if count_flip { f64::INFINITY } else { d };
+        let probes_fmt = Format::new(7, 0, false);
+        c.end_to_end(
+            Signal::LodProbes,
+            &probes_fmt,
+            fx.probes as i64,
+            fl.probes as f64,
+        );
+        c.local(Signal::LodProbes, diff(0.0), 0.0, flip_ok);
+        c.end_to_end(
+            Signal::LodLambda,
+            &self.lod.cfg.lambda,
+            fx.lod.lambda,
+            fl.lod.lambda,
+        );
+        let d_lambda = diff((dq.lod.lambda - sh.lod.lambda).abs());
+        c.local(Signal::LodLambda, d_lambda, b_lambda, flip_ok);
+        for i in 0..2 {
+            let sig = Signal::LodProbeStep;
+            c.end_to_end(sig, &self.step, fx.half_step[i], fl.half_step[i]);
+            let d = diff((dq.half_step[i] - sh.half_step[i]).abs());
+            c.local(sig, d, b_step, flip_ok || axis_tie);
+        }
+        c.decision(Decision::LodLevel, fx.lod.level != fl.lod.level);
+        c.decision(Decision::ProbeCount, fx.probes != fl.probes);
+    }
+
+    fn flipped(&self, fixed: &AnisoOut<i64>, float: &AnisoOut<f64>) -> bool {
+        selection_flipped(fixed, float)
     }
 }
 

@@ -19,12 +19,14 @@ use serde::{Deserialize, Serialize};
 
 use super::aniso::AnisoOut;
 use super::fetch::{clamp_selection, footprint_texels_f64, footprint_total_weight, Levels};
+use super::interp::FragmentUv;
 use super::probe::ProbeUnit;
 use super::roughness::{
     blend_f64, blend_weight_drop, build_pyramid, lambda_max_f64, reduce_f64, BlendSums, Cov,
     PyramidLevel, RoughTexel, RoughnessConfig,
 };
 use super::sampler::{Work, Wrap};
+use super::{max_diff, Checks, Evaluated, FetchIn, Io, Num, Scratch, Stage};
 use crate::config::FilterKind;
 use crate::fixed::from_f32;
 use crate::signals::{Saturations, Signal};
@@ -275,6 +277,131 @@ fn store_fixed(
                 k22: l,
             }
         }
+    }
+}
+
+/// What a map's fetch walks with: the probe unit (probe positions, texel coordinates and their
+/// weights, the selection's rule) and the map's addressing.
+#[derive(Clone, Copy, Debug)]
+pub struct MapFetchCtx<'a> {
+    pub probe: &'a ProbeUnit,
+    pub wrap: Wrap,
+}
+
+impl BumpMap {
+    /// The fixed pyramid's texels of a footprint, dequantized, with the float twin's weights.
+    fn fixed_texels_f64(
+        &self,
+        ctx: MapFetchCtx<'_>,
+        (f, sel): &(FragmentUv<f64>, AnisoOut<f64>),
+        mut visit: impl FnMut(f64, RoughTexel<f64>),
+    ) {
+        let sel = clamp_selection(sel, self.level_count());
+        footprint_texels_f64(
+            ctx.probe.kind,
+            self,
+            ctx.wrap,
+            f.u,
+            f.v,
+            &sel,
+            |l, x, y, w| {
+                let level = &self.fixed[l as usize];
+                visit(
+                    w,
+                    self.cfg
+                        .texel_to_f64(&level.texels[(y * level.width + x) as usize]),
+                );
+            },
+        );
+    }
+}
+
+/// The bump/roughness fetch: the footprint's texels blended by the law of total covariance.
+impl Stage for BumpMap {
+    const NAME: &'static str = "bump";
+    type Ctx<'a> = MapFetchCtx<'a>;
+    type In = FetchIn;
+    type Out = RoughTexel<Num>;
+
+    fn fixed<W: Work>(
+        &self,
+        ctx: MapFetchCtx<'_>,
+        (f, sel): &(FragmentUv<i64>, AnisoOut<i64>),
+        io: &mut Io<'_, W>,
+    ) -> RoughTexel<i64> {
+        let scratch = &mut io.scratch.rough_fixed;
+        self.fetch_fixed(ctx.probe, ctx.wrap, f.u, f.v, sel, io.sat, io.work, scratch)
+    }
+
+    fn float(
+        &self,
+        ctx: MapFetchCtx<'_>,
+        (f, sel): &(FragmentUv<f64>, AnisoOut<f64>),
+        scratch: &mut Scratch,
+    ) -> RoughTexel<f64> {
+        let kind = ctx.probe.kind;
+        self.fetch_f64(kind, ctx.wrap, f.u, f.v, sel, &mut scratch.rough_float)
+    }
+
+    /// The fixed pyramid's own texels blended with float weights at the fixed selection.
+    fn shadow(
+        &self,
+        ctx: MapFetchCtx<'_>,
+        x: &(FragmentUv<f64>, AnisoOut<f64>),
+        scratch: &mut Scratch,
+    ) -> RoughTexel<f64> {
+        let items = &mut scratch.rough_float;
+        items.clear();
+        self.fixed_texels_f64(ctx, x, |w, t| items.push((w, t)));
+        let mut t = blend_f64(items);
+        if self.mode == RoughnessMode::Off {
+            t.k = Cov::default();
+        }
+        t
+    }
+
+    fn dequantize(&self, t: &RoughTexel<i64>) -> RoughTexel<f64> {
+        self.cfg.texel_to_f64(t)
+    }
+
+    /// The shadow differs from the fixed fetch by the weights' coordinate rounding (texel
+    /// coordinate ulp plus the probe position's uv rounding, in texels) times the spread of the
+    /// texels read, plus the one final rounding.
+    fn check<C: Checks>(&self, ctx: MapFetchCtx<'_>, r: &Evaluated<'_, Self>, c: &mut C) {
+        let cfg = &self.cfg;
+        let (fx, fl, sh, dq) = (r.fixed, r.float, r.shadow, r.dequantized);
+        for i in 0..2 {
+            c.end_to_end(Signal::BumpF, &cfg.bump, fx.f[i], fl.f[i]);
+        }
+        let kf = [fx.k.k11, fx.k.k12, fx.k.k22];
+        let kl = [fl.k.k11, fl.k.k12, fl.k.k22];
+        for i in 0..3 {
+            c.end_to_end(Signal::BumpK, &cfg.cov, kf[i], kl[i]);
+        }
+        let (mut lo, mut hi) = ([f64::MAX; 5], [f64::MIN; 5]);
+        self.fixed_texels_f64(ctx, r.shadow_in, |_, t| {
+            for (i, v) in [t.f[0], t.f[1], t.k.k11, t.k.k12, t.k.k22]
+                .into_iter()
+                .enumerate()
+            {
+                lo[i] = lo[i].min(v);
+                hi[i] = hi[i].max(v);
+            }
+        });
+        let spread = |i: usize| if hi[i] >= lo[i] { hi[i] - lo[i] } else { 0.0 };
+        let sf = spread(0).max(spread(1));
+        let sk = spread(2).max(spread(3)).max(spread(4));
+        let sel = clamp_selection(&r.shadow_in.1, self.level_count());
+        let (w, h) = self.level_size(sel.lod.level);
+        let ew = ctx.probe.weight_error(w.max(h), sel.probes);
+        let bound_f = 4.0 * ew * sf + 2.0 * cfg.bump.rounding_error();
+        let bound_k = 4.0 * ew * (sk + 4.0 * sf * sf)
+            + 3.0 * cfg.cov.rounding_error()
+            + 2.0 * sf * cfg.bump.rounding_error();
+        c.local(Signal::BumpF, max_diff(&dq.f, &sh.f), bound_f, false);
+        let kd = [dq.k.k11, dq.k.k12, dq.k.k22];
+        let ks = [sh.k.k11, sh.k.k12, sh.k.k22];
+        c.local(Signal::BumpK, max_diff(&kd, &ks), bound_k, false);
     }
 }
 

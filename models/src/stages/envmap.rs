@@ -23,8 +23,10 @@ use super::aniso::AnisoOut;
 use super::fetch::{clamp_selection, footprint_texels_f64, Levels};
 use super::interp::FragmentUv;
 use super::probe::ProbeUnit;
-use super::roughness::{shl_sat, Cov};
+use super::roughness::{shl_sat, Cov, RoughTexel};
 use super::sampler::{Work, Wrap};
+use super::surface::Surface;
+use super::{max_diff, Checks, Evaluated, FetchIn, Io, Num, Scratch, Stage};
 use crate::config::{EffectsConfig, FilterKind, ModelConfig};
 use crate::fixed::{div_round, from_f32, Format};
 use crate::signals::{Saturations, Signal};
@@ -637,6 +639,210 @@ pub fn axes_f64(s11: f64, s12: f64, s22: f64) -> ([f64; 2], [f64; 2]) {
 /// Convert a float-twin direction to the fixed vector format (for tests and the compare).
 pub fn vec_to_fixed(f: &Format, v: [f64; 3]) -> IVec3 {
     v.map(|x| crate::fixed::grid_of_f64(f, x).map_or(0, |r| crate::fixed::clamp_to_format(f, r)))
+}
+
+/// The environment lookup inputs of a quad: each pixel's reflection, its derivatives and the
+/// fetched bump covariance.
+pub fn env_inputs<T: Copy>(px: &[Surface<T>; 4], bump: &[RoughTexel<T>; 4]) -> [EnvIn<T>; 4] {
+    [0, 1, 2, 3].map(|i| EnvIn {
+        r: px[i].r,
+        a: px[i].dr_du,
+        b: px[i].dr_dv,
+        k: bump[i].k,
+    })
+}
+
+/// Which pixels of a quad look the environment up (the covered ones), and whether the
+/// footprint has the roughness cone's term (a chain with a bump map).
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub struct EnvQuadCtx {
+    pub looked_up: [bool; 4],
+    pub cone: bool,
+}
+
+impl EnvUnit {
+    pub fn frag_to_f64(&self, f: &FragmentUv<i64>) -> FragmentUv<f64> {
+        FragmentUv {
+            u: self.uv.to_f64(f.u),
+            v: self.uv.to_f64(f.v),
+            dudx: self.deriv.to_f64(f.dudx),
+            dudy: self.deriv.to_f64(f.dudy),
+            dvdx: self.deriv.to_f64(f.dvdx),
+            dvdy: self.deriv.to_f64(f.dvdy),
+        }
+    }
+}
+
+/// The environment footprint of a quad: lookup coordinates and the footprint's axes as the
+/// selection's derivatives, from the pixels' reflections (quad differences) and the roughness
+/// cone.
+impl Stage for EnvUnit {
+    const NAME: &'static str = "env";
+    type Ctx<'a> = EnvQuadCtx;
+    type In = ([Surface<Num>; 4], [RoughTexel<Num>; 4]);
+    type Out = [FragmentUv<Num>; 4];
+
+    fn fixed<W: Work>(
+        &self,
+        ctx: EnvQuadCtx,
+        (su, bump): &([Surface<i64>; 4], [RoughTexel<i64>; 4]),
+        io: &mut Io<'_, W>,
+    ) -> [FragmentUv<i64>; 4] {
+        let ins = env_inputs(su, bump);
+        if ctx.cone {
+            self.quad_fixed::<true>(&ins, ctx.looked_up, io.sat)
+        } else {
+            self.quad_fixed::<false>(&ins, ctx.looked_up, io.sat)
+        }
+    }
+
+    fn float(
+        &self,
+        ctx: EnvQuadCtx,
+        (su, bump): &([Surface<f64>; 4], [RoughTexel<f64>; 4]),
+        _: &mut Scratch,
+    ) -> [FragmentUv<f64>; 4] {
+        self.quad_f64(&env_inputs(su, bump), ctx.cone, ctx.looked_up)
+    }
+
+    fn dequantize(&self, y: &[FragmentUv<i64>; 4]) -> [FragmentUv<f64>; 4] {
+        y.map(|f| self.frag_to_f64(&f))
+    }
+
+    /// (u, v) within twice the CORDIC unit's error bound plus one uv ulp; the major axis within
+    /// eight CORDIC errors (quad differences of angles), 2^−8 of its magnitude (the Jacobian's
+    /// quotients and the square roots) and two deriv ulp; the minor axis additionally within
+    /// 2·√(2ε), ε the error of Σ's entries, because √(det Σ/λ1) is ill-conditioned for nearly
+    /// rank-1 footprints; and both axes turn by up to 2ε/(λ1 − λ2), ill-conditioned for nearly
+    /// isotropic ones (where the axes are a free choice: a decision).
+    fn check<C: Checks>(&self, ctx: EnvQuadCtx, r: &Evaluated<'_, Self>, c: &mut C) {
+        let ea = self.cordic.max_error_turns();
+        let (e_uv, e_deriv) = (self.uv.rounding_error(), self.deriv.rounding_error());
+        for k in (0..4).filter(|&k| ctx.looked_up[k]) {
+            c.pixel(k);
+            let (fx, fl) = (&r.fixed[k], &r.float[k]);
+            c.end_to_end(Signal::EnvUv, &self.uv, fx.u, fl.u);
+            c.end_to_end(Signal::EnvUv, &self.uv, fx.v, fl.v);
+            c.end_to_end(Signal::EnvDeriv, &self.deriv, fx.dudx, fl.dudx);
+            c.end_to_end(Signal::EnvDeriv, &self.deriv, fx.dvdy, fl.dvdy);
+            let (dq, sh) = (&r.dequantized[k], &r.shadow[k]);
+            let mut du = (dq.u - sh.u).abs();
+            du = du.min((1.0 - du).abs()); // u is modular
+            let d_uv = du.max((dq.v - sh.v).abs());
+            c.local(Signal::EnvUv, d_uv, 2.0 * ea + 2.0 * e_uv, false);
+            let a = [dq.dudx, dq.dvdx, dq.dudy, dq.dvdy];
+            let b = [sh.dudx, sh.dvdx, sh.dudy, sh.dvdy];
+            let mag = b.iter().fold(0.0f64, |m, x| m.max(x.abs()));
+            // The eigen-axes' signs are a convention: compare the axes up to sign.
+            let d_ax = max_diff(&a[..2], &b[..2]).min(max_diff(&a[..2], &[-b[0], -b[1]]));
+            let d_mi = max_diff(&a[2..], &b[2..]).min(max_diff(&a[2..], &[-b[2], -b[3]]));
+            let bound = 8.0 * ea + (2f64).powi(-8) * mag + 2.0 * e_deriv;
+            let eps_sigma = 4.0 * mag * (2.0 * ea + e_uv) + 2.0 * self.footprint.rounding_error();
+            let bound_minor = bound + 2.0 * (2.0 * eps_sigma).sqrt();
+            let (l1, l2) = (b[0] * b[0] + b[1] * b[1], b[2] * b[2] + b[3] * b[3]);
+            let turn = (2.0 * eps_sigma / (l1 - l2).max(1e-300)).min(2.0);
+            let bound = bound + l1.sqrt() * turn;
+            let bound_minor = bound_minor + l2.sqrt() * turn;
+            let iso = {
+                let l1 = b[0].hypot(b[1]);
+                let l2 = b[2].hypot(b[3]);
+                l1 > 0.0 && (l1 - l2).abs() <= 2f64.powi(-6) * l1
+            };
+            c.local(Signal::EnvDeriv, d_ax, bound, iso);
+            c.local(Signal::EnvDeriv, d_mi, bound_minor, iso);
+        }
+    }
+}
+
+/// The environment fetch: Σ w·texel / Σ w over the footprint.
+impl Stage for EnvMap {
+    const NAME: &'static str = "env";
+    type Ctx<'a> = &'a ProbeUnit;
+    type In = FetchIn;
+    type Out = [Num; 3];
+
+    fn fixed<W: Work>(
+        &self,
+        probe: &ProbeUnit,
+        (f, sel): &(FragmentUv<i64>, AnisoOut<i64>),
+        io: &mut Io<'_, W>,
+    ) -> [i64; 3] {
+        self.fetch_fixed(probe, f.u, f.v, sel, io.sat, io.work)
+    }
+
+    fn float(
+        &self,
+        probe: &ProbeUnit,
+        (f, sel): &(FragmentUv<f64>, AnisoOut<f64>),
+        _: &mut Scratch,
+    ) -> [f64; 3] {
+        self.fetch_f64(probe.kind, f.u, f.v, sel)
+    }
+
+    /// The fixed map's own texels with float weights at the fixed selection.
+    fn shadow(
+        &self,
+        probe: &ProbeUnit,
+        (f, sel): &(FragmentUv<f64>, AnisoOut<f64>),
+        _: &mut Scratch,
+    ) -> [f64; 3] {
+        let mut acc = [0.0; 3];
+        self.fixed_texels_f64(probe, f, sel, |w, t| {
+            for ch in 0..3 {
+                acc[ch] += w * t[ch];
+            }
+        });
+        acc
+    }
+
+    fn dequantize(&self, t: &[i64; 3]) -> [f64; 3] {
+        t.map(|x| self.texel.to_f64(x))
+    }
+
+    /// The weights' coordinate rounding times the spread of the texels read, plus the one final
+    /// rounding.
+    fn check<C: Checks>(&self, probe: &ProbeUnit, r: &Evaluated<'_, Self>, c: &mut C) {
+        for ch in 0..3 {
+            c.end_to_end(Signal::EnvColor, &self.texel, r.fixed[ch], r.float[ch]);
+        }
+        let (f, sel) = r.shadow_in;
+        let (mut lo, mut hi) = (f64::MAX, f64::MIN);
+        self.fixed_texels_f64(probe, f, sel, |_, t| {
+            for v in t {
+                lo = lo.min(v);
+                hi = hi.max(v);
+            }
+        });
+        let sel = clamp_selection(sel, self.level_count());
+        let (w, h) = self.level_size(sel.lod.level);
+        let ew = probe.weight_error(w.max(h), sel.probes);
+        let spread = if hi >= lo { hi - lo } else { 0.0 };
+        let bound = 4.0 * ew * spread + 2.0 * self.texel.rounding_error();
+        c.local(
+            Signal::EnvColor,
+            max_diff(r.dequantized, r.shadow),
+            bound,
+            false,
+        );
+    }
+}
+
+impl EnvMap {
+    /// The fixed map's texels of a footprint, dequantized, with the float twin's weights.
+    fn fixed_texels_f64(
+        &self,
+        probe: &ProbeUnit,
+        f: &FragmentUv<f64>,
+        sel: &AnisoOut<f64>,
+        mut visit: impl FnMut(f64, [f64; 3]),
+    ) {
+        let sel = clamp_selection(sel, self.level_count());
+        footprint_texels_f64(probe.kind, self, ENV_WRAP, f.u, f.v, &sel, |l, x, y, w| {
+            let level = &self.fixed[l as usize];
+            let t = level.texels[(y * level.width + x) as usize];
+            visit(w, t.map(|c| self.texel.to_f64(c)));
+        });
+    }
 }
 
 #[cfg(test)]

@@ -9,7 +9,12 @@
 use super::interp::FragmentUv;
 use crate::texture::{bilinear_f64, Level, Texture};
 
+use super::aniso::AnisoOut;
+use super::filter::{FilterUnits, FloatOnlyFilter};
+use super::lod::TexDims;
+use super::sampler::TexelSource;
 use super::sampler::Wrap;
+use super::{Num, ReferenceEval, ReferenceStage};
 
 /// The EWA-filtered colour (texel units) at (u, v) with the fragment's derivatives.
 pub fn ewa_sample(tex: &Texture, wrap: Wrap, f: &FragmentUv<f64>, max_anisotropy: f64) -> [f64; 4] {
@@ -96,6 +101,51 @@ fn ewa_level(level: &Level, wrap: Wrap, u: f64, v: f64, d0: [f64; 2], d1: [f64; 
         return bilinear_f64(level, u, v, wrap.u, wrap.v);
     }
     sum.map(|x| x / wsum)
+}
+
+/// The EWA sample of the colour texture, a reference-only stage.
+pub struct EwaSampler {
+    pub max_anisotropy: f64,
+}
+
+impl ReferenceStage for EwaSampler {
+    type Ctx<'a> = TexelSource<'a>;
+    type In = FragmentUv<Num>;
+    type Out = [Num; 4];
+
+    fn float(&self, src: TexelSource<'_>, f: &FragmentUv<f64>) -> [f64; 4] {
+        ewa_sample(src.tex, src.wrap, f, self.max_anisotropy)
+    }
+}
+
+/// EWA: a float reference of the colour filter only. The bump and environment maps use the
+/// trilinear selection (an EWA over roughness texels would need the law-of-total-covariance
+/// blend with Gaussian weights, which the reference does not model).
+pub struct Ewa;
+
+impl FloatOnlyFilter for Ewa {
+    const NAME: &'static str = "ewa";
+
+    fn colour<E: ReferenceEval>(
+        e: &mut E,
+        u: &FilterUnits,
+        src: TexelSource<'_>,
+        frag: &E::V<FragmentUv<Num>>,
+    ) -> E::V<[Num; 4]> {
+        let ewa = EwaSampler {
+            max_anisotropy: u.cfg.ewa_max_anisotropy,
+        };
+        e.reference(&ewa, src, frag)
+    }
+
+    fn select_map<E: ReferenceEval>(
+        e: &mut E,
+        u: &FilterUnits,
+        dims: TexDims,
+        frag: &E::V<FragmentUv<Num>>,
+    ) -> E::V<AnisoOut<Num>> {
+        e.run_quiet(&u.lod, dims, frag)
+    }
 }
 
 #[cfg(test)]

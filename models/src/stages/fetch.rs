@@ -81,6 +81,19 @@ impl ProbeUnit {
         )
     }
 
+    /// The error of a footprint's weights in texels, for a compare bound: the texel-coordinate
+    /// rounding, the weight factors' truncation to `WEIGHT_BITS` (and the 24 bits the roughness
+    /// blend keeps of the total), and the probe position's uv rounding scaled to the largest
+    /// level read (`size` texels).
+    pub fn weight_error(&self, size: u32, probes: u32) -> f64 {
+        let tc = &self.sampler.cfg.texel_coord;
+        let kept = (-(WEIGHT_BITS as f64)).exp2() + 2f64.powi(-17);
+        tc.rounding_error().max(0.0)
+            + kept
+            + self.uv.rounding_error() * size as f64 * (probes as f64 + 1.0)
+            + 1e-9
+    }
+
     /// Visit every bilinear sample of the footprint `a` around (u, v) with its integer weights;
     /// returns the total weight ([`footprint_total_weight`]). Reports the reads to `work`.
     #[allow(clippy::too_many_arguments)]

@@ -13,6 +13,10 @@ use crate::signals::{Saturations, Signal};
 use crate::units::sqrt::isqrt;
 use crate::units::vector::{self, IVec3};
 
+use super::interp::FragmentUv;
+use super::sampler::Work;
+use super::{max_diff, norm3, Checks, Evaluated, Io, Num, Same, Scratch, Stage};
+
 /// A tangent frame: e1, e2 tangent, n the unit normal; e1 × e2 = n.
 #[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
 pub struct Frame {
@@ -153,6 +157,87 @@ pub struct PrimGeom<T> {
     pub len_v: [T; 3],
 }
 
+/// The per-primitive part of the frame unit: the vertex attributes quantised once, the natural
+/// axes split into unit directions and lengths.
+#[derive(Clone, Debug)]
+pub struct GeomUnit {
+    pub attr: Format,
+    pub vector: Format,
+    pub tangent: Format,
+}
+
+impl GeomUnit {
+    pub fn new(e: &EffectsConfig) -> Self {
+        GeomUnit {
+            attr: e.attr,
+            vector: e.vector,
+            tangent: e.tangent,
+        }
+    }
+
+    /// Per primitive: quantise the vertex attributes and split the axes.
+    pub fn prepare_fixed(&self, v: &[VertexGeom; 3], sat: &mut Saturations) -> PrimGeom<i64> {
+        let mut g = PrimGeom::default();
+        let fa = self.attr.frac_bits;
+        for i in 0..3 {
+            let q = |x: [f32; 3], sat: &mut Saturations| {
+                x.map(|c| from_f32(&self.attr, c, sat.slot(Signal::GeomAttr)))
+            };
+            g.normal[i] = q(v[i].normal, sat);
+            g.to_eye[i] = q(v[i].to_eye, sat);
+            let tu = q(v[i].tangent_u, sat);
+            let tv = q(v[i].tangent_v, sat);
+            let split = |t: IVec3, sat: &mut Saturations| -> (IVec3, i64) {
+                let wide = t.map(|x| x as i128);
+                let dir = vector::normalize(wide, &self.vector, sat.slot(Signal::FrameVector))
+                    .unwrap_or([0; 3]);
+                let len2 = vector::dot(t, t).max(0) as u128; // frac 2·fa
+                let len = self.tangent.requantize(
+                    isqrt(len2) as i128,
+                    fa,
+                    sat.slot(Signal::FrameTangent),
+                );
+                (dir, len)
+            };
+            (g.dir_u[i], g.len_u[i]) = split(tu, sat);
+            (g.dir_v[i], g.len_v[i]) = split(tv, sat);
+        }
+        g
+    }
+
+    /// Float twin of the per-primitive preparation.
+    pub fn prepare_f64(v: &[VertexGeom; 3]) -> PrimGeom<f64> {
+        let mut g = PrimGeom::default();
+        for i in 0..3 {
+            let d = |x: [f32; 3]| x.map(|c| c as f64);
+            g.normal[i] = d(v[i].normal);
+            g.to_eye[i] = d(v[i].to_eye);
+            let split = |t: [f64; 3]| {
+                let l = dot(t, t).sqrt();
+                (normalize(t).unwrap_or([0.0; 3]), l)
+            };
+            (g.dir_u[i], g.len_u[i]) = split(d(v[i].tangent_u));
+            (g.dir_v[i], g.len_v[i]) = split(d(v[i].tangent_v));
+        }
+        g
+    }
+
+    /// Dequantize a prepared geometry.
+    pub fn to_f64(&self, g: &PrimGeom<i64>) -> PrimGeom<f64> {
+        let v3 = |f: &Format, a: [i64; 3]| a.map(|x| f.to_f64(x));
+        let mut o = PrimGeom::<f64>::default();
+        for k in 0..3 {
+            o.normal[k] = v3(&self.attr, g.normal[k]);
+            o.to_eye[k] = v3(&self.attr, g.to_eye[k]);
+            o.dir_u[k] = v3(&self.vector, g.dir_u[k]);
+            o.dir_v[k] = v3(&self.vector, g.dir_v[k]);
+            o.len_u[k] = self.tangent.to_f64(g.len_u[k]);
+            o.len_v[k] = self.tangent.to_f64(g.len_v[k]);
+        }
+        o
+    }
+}
+
 /// The built local-frame unit.
 #[derive(Clone, Debug)]
 pub struct FrameUnit {
@@ -187,36 +272,6 @@ impl FrameUnit {
             bary_one: 1i64 << bary.frac_bits.min(62),
             pole_threshold_raw: e.pole_threshold_raw,
         }
-    }
-
-    /// Per primitive: quantise the vertex attributes and split the axes.
-    pub fn prepare_fixed(&self, v: &[VertexGeom; 3], sat: &mut Saturations) -> PrimGeom<i64> {
-        let mut g = PrimGeom::default();
-        let fa = self.attr.frac_bits;
-        for i in 0..3 {
-            let q = |x: [f32; 3], sat: &mut Saturations| {
-                x.map(|c| from_f32(&self.attr, c, sat.slot(Signal::GeomAttr)))
-            };
-            g.normal[i] = q(v[i].normal, sat);
-            g.to_eye[i] = q(v[i].to_eye, sat);
-            let tu = q(v[i].tangent_u, sat);
-            let tv = q(v[i].tangent_v, sat);
-            let split = |t: IVec3, sat: &mut Saturations| -> (IVec3, i64) {
-                let wide = t.map(|x| x as i128);
-                let dir = vector::normalize(wide, &self.vector, sat.slot(Signal::FrameVector))
-                    .unwrap_or([0; 3]);
-                let len2 = vector::dot(t, t).max(0) as u128; // frac 2·fa
-                let len = self.tangent.requantize(
-                    isqrt(len2) as i128,
-                    fa,
-                    sat.slot(Signal::FrameTangent),
-                );
-                (dir, len)
-            };
-            (g.dir_u[i], g.len_u[i]) = split(tu, sat);
-            (g.dir_v[i], g.len_v[i]) = split(tv, sat);
-        }
-        g
     }
 
     /// Barycentric interpolation of one scalar given at `frac`, result at `frac` + bary frac.
@@ -370,24 +425,6 @@ impl FrameUnit {
         (e1, e2)
     }
 
-    /// Float twin of the per-primitive preparation.
-    pub fn prepare_f64(v: &[VertexGeom; 3]) -> PrimGeom<f64> {
-        let mut g = PrimGeom::default();
-        for i in 0..3 {
-            let d = |x: [f32; 3]| x.map(|c| c as f64);
-            g.normal[i] = d(v[i].normal);
-            g.to_eye[i] = d(v[i].to_eye);
-            let split = |t: [f64; 3]| {
-                let l = dot(t, t).sqrt();
-                (normalize(t).unwrap_or([0.0; 3]), l)
-            };
-            (g.dir_u[i], g.len_u[i]) = split(d(v[i].tangent_u));
-            (g.dir_v[i], g.len_v[i]) = split(d(v[i].tangent_v));
-        }
-        g
-    }
-
-    /// Float twin of [`run_fixed`](Self::run_fixed).
     /// Float twin of [`FrameUnit::normal_view_fixed`].
     pub fn normal_view_f64(g: &PrimGeom<f64>, b1: f64, b2: f64) -> LocalFrame<f64> {
         let l3 = |a: [f64; 3]| a[0] + b1 * (a[1] - a[0]) + b2 * (a[2] - a[0]);
@@ -437,6 +474,152 @@ impl FrameUnit {
             view,
             fallback,
         }
+    }
+}
+
+/// The vertex geometry of a shaded primitive, prepared once per primitive. Its values are
+/// compared through the frames built from them.
+impl Stage for GeomUnit {
+    const NAME: &'static str = "frame";
+    type Ctx<'a> = ();
+    type In = Same<[VertexGeom; 3]>;
+    type Out = PrimGeom<Num>;
+
+    fn fixed<W: Work>(&self, _: (), v: &[VertexGeom; 3], io: &mut Io<'_, W>) -> PrimGeom<i64> {
+        self.prepare_fixed(v, io.sat)
+    }
+
+    fn float(&self, _: (), v: &[VertexGeom; 3], _: &mut Scratch) -> PrimGeom<f64> {
+        Self::prepare_f64(v)
+    }
+
+    fn dequantize(&self, g: &PrimGeom<i64>) -> PrimGeom<f64> {
+        self.to_f64(g)
+    }
+
+    fn check<C: Checks>(&self, _: (), _: &Evaluated<'_, Self>, _: &mut C) {}
+}
+
+/// The main direction of a material's frame in both systems.
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
+pub struct MainDirection {
+    pub fixed: IVec3,
+    pub float: [f64; 3],
+    /// The fixed direction dequantized (the shadow's).
+    pub dequantized: [f64; 3],
+}
+
+/// What a pixel's frame is built with: the material's axes (none in a chain without a bump
+/// map: the normal and the view vector only) and main direction.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct FrameCtx {
+    pub axes: Option<FrameKind>,
+    pub main: MainDirection,
+}
+
+impl FrameUnit {
+    /// The float twins' pole threshold on |m̂ × n̂|² (the fixed raw value's meaning).
+    pub fn pole_threshold_f64(&self) -> f64 {
+        self.pole_threshold_raw as f64 * (-2.0 * self.vector.frac_bits as f64).exp2()
+    }
+
+    pub fn to_f64(&self, f: &LocalFrame<i64>) -> LocalFrame<f64> {
+        LocalFrame {
+            n: f.n.map(|x| self.vector.to_f64(x)),
+            t_u: f.t_u.map(|x| self.tangent.to_f64(x)),
+            t_v: f.t_v.map(|x| self.tangent.to_f64(x)),
+            view: f.view.map(|x| self.vector.to_f64(x)),
+            fallback: f.fallback,
+        }
+    }
+
+    fn frame_f64(
+        &self,
+        ctx: FrameCtx,
+        main: [f64; 3],
+        (g, bary): &(PrimGeom<f64>, FragmentUv<f64>),
+    ) -> LocalFrame<f64> {
+        match ctx.axes {
+            None => Self::normal_view_f64(g, bary.u, bary.v),
+            Some(kind) => Self::run_f64(kind, main, g, bary.u, bary.v, self.pole_threshold_f64()),
+        }
+    }
+}
+
+/// A pixel's local frame from the primitive's geometry and its barycentrics (b1, b2) = (u, v).
+impl Stage for FrameUnit {
+    const NAME: &'static str = "frame";
+    type Ctx<'a> = FrameCtx;
+    type In = (PrimGeom<Num>, FragmentUv<Num>);
+    type Out = LocalFrame<Num>;
+
+    fn fixed<W: Work>(
+        &self,
+        ctx: FrameCtx,
+        (g, bary): &(PrimGeom<i64>, FragmentUv<i64>),
+        io: &mut Io<'_, W>,
+    ) -> LocalFrame<i64> {
+        match ctx.axes {
+            None => self.normal_view_fixed(g, bary.u, bary.v, io.sat),
+            Some(kind) => {
+                self.run_fixed(kind, ctx.main.fixed, g, bary.u, bary.v, io.sat)
+                    .0
+            }
+        }
+    }
+
+    fn float(
+        &self,
+        ctx: FrameCtx,
+        x: &(PrimGeom<f64>, FragmentUv<f64>),
+        _: &mut Scratch,
+    ) -> LocalFrame<f64> {
+        self.frame_f64(ctx, ctx.main.float, x)
+    }
+
+    fn shadow(
+        &self,
+        ctx: FrameCtx,
+        x: &(PrimGeom<f64>, FragmentUv<f64>),
+        _: &mut Scratch,
+    ) -> LocalFrame<f64> {
+        self.frame_f64(ctx, ctx.main.dequantized, x)
+    }
+
+    fn dequantize(&self, f: &LocalFrame<i64>) -> LocalFrame<f64> {
+        self.to_f64(f)
+    }
+
+    /// Every component is one exactly rounded normalisation of exactly interpolated attributes:
+    /// 4 ulp of the vector format (n, view), and for the axes 4 ulp of the tangent format plus
+    /// 4 vector ulp times the axis length (main direction: times 1 + 2/|m̂ × n̂|, the cross
+    /// product's amplification of n's rounding near the poles); a differing pole fallback is a
+    /// decision.
+    fn check<C: Checks>(&self, ctx: FrameCtx, r: &Evaluated<'_, Self>, c: &mut C) {
+        let (fx, fl, sh, dq) = (r.fixed, r.float, r.shadow, r.dequantized);
+        let ev = self.vector.rounding_error();
+        let flip = sh.fallback != fx.fallback;
+        for i in 0..3 {
+            c.end_to_end(Signal::FrameNormal, &self.vector, fx.n[i], fl.n[i]);
+        }
+        let d_n = max_diff(&dq.n, &sh.n).max(max_diff(&dq.view, &sh.view));
+        c.local(Signal::FrameNormal, d_n, 4.0 * ev, flip);
+        let Some(kind) = ctx.axes else { return };
+        for i in 0..3 {
+            c.end_to_end(Signal::FrameTangent, &self.tangent, fx.t_u[i], fl.t_u[i]);
+        }
+        let tlen = norm3(&sh.t_u).max(norm3(&sh.t_v));
+        let amplify = if kind == FrameKind::MainDirection {
+            let m = ctx.main.dequantized;
+            let ml = norm3(&m).max(1e-300);
+            let mn = cross(m.map(|x| x / ml), sh.n);
+            1.0 + 2.0 / norm3(&mn).max(2f64.powi(-10))
+        } else {
+            1.0
+        };
+        let d_t = max_diff(&dq.t_u, &sh.t_u).max(max_diff(&dq.t_v, &sh.t_v));
+        let bound = 4.0 * self.tangent.rounding_error() + 4.0 * ev * tlen * amplify;
+        c.local(Signal::FrameTangent, d_t, bound, flip);
     }
 }
 
@@ -593,7 +776,7 @@ mod tests {
                 to_eye: [0.0, 0.0, 1.0],
                 ..VertexGeom::default()
             };
-            let g = unit.prepare_fixed(&[v; 3], &mut sat);
+            let g = GeomUnit::new(&cfg).prepare_fixed(&[v; 3], &mut sat);
             let (f, fell) = unit.run_fixed(FrameKind::MainDirection, mi, &g, 0, 0, &mut sat);
             assert_eq!(fell, pole, "n = {n:?}");
             assert_eq!(sat.total(), 0);

@@ -3,8 +3,10 @@
 //! (quad differences or analytic, a model option). All four pixels are interpolated, covered or
 //! not (helper pixels), because the derivatives need them.
 
+use super::sampler::Work;
 use super::setup::{Plane, Planes};
 use super::F64_SLACK;
+use super::{Checks, Evaluated, Io, Num, Scratch, Stage};
 use crate::config::{DerivativeMode, InterpConfig};
 use crate::fixed::{round_shift, rounding_error_ulps, Format, Rounding, WideQuantizer};
 use crate::signals::{Saturations, Signal};
@@ -377,6 +379,58 @@ pub fn float_interp(
         };
     }
     out
+}
+
+/// Where a quad is: the screen position of its top-left pixel.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub struct QuadAt {
+    pub x: u32,
+    pub y: u32,
+}
+
+impl Stage for InterpUnit {
+    const NAME: &'static str = "interp";
+    type Ctx<'a> = QuadAt;
+    type In = Planes<Num>;
+    type Out = [FragmentUv<Num>; 4];
+
+    fn fixed<W: Work>(
+        &self,
+        at: QuadAt,
+        planes: &Planes<i64>,
+        io: &mut Io<'_, W>,
+    ) -> [FragmentUv<i64>; 4] {
+        self.run_fixed(planes, at.x, at.y, io.sat)
+    }
+
+    fn float(&self, at: QuadAt, planes: &Planes<f64>, _: &mut Scratch) -> [FragmentUv<f64>; 4] {
+        self.run_float(planes, at.x, at.y)
+    }
+
+    fn dequantize(&self, y: &[FragmentUv<i64>; 4]) -> [FragmentUv<f64>; 4] {
+        y.map(|f| self.to_f64(&f))
+    }
+
+    /// The coordinates and their derivatives of each pixel.
+    fn check<C: Checks>(&self, at: QuadAt, r: &Evaluated<'_, Self>, c: &mut C) {
+        let (bound_uv, bound_d) = self.local_bound(r.shadow_in, at.x, at.y);
+        let fixed = |f: &FragmentUv<i64>| [f.u, f.v, f.dudx, f.dudy, f.dvdx, f.dvdy];
+        let float = |f: &FragmentUv<f64>| [f.u, f.v, f.dudx, f.dudy, f.dvdx, f.dvdy];
+        for k in 0..4 {
+            c.pixel(k);
+            let (fx, fl) = (fixed(&r.fixed[k]), float(&r.float[k]));
+            let (dq, sh) = (float(&r.dequantized[k]), float(&r.shadow[k]));
+            for i in 0..6 {
+                let (sig, fmt, bound) = if i < 2 {
+                    (Signal::InterpUv, &self.cfg.uv, bound_uv)
+                } else {
+                    (Signal::InterpDeriv, &self.cfg.deriv, bound_d)
+                };
+                c.end_to_end(sig, fmt, fx[i], fl[i]);
+                c.local(sig, (dq[i] - sh[i]).abs(), bound, false);
+            }
+        }
+    }
 }
 
 #[cfg(test)]

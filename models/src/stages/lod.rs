@@ -4,7 +4,10 @@
 //! square root. The bias is added before the clamps and a saturated input stays saturated
 //! (±∞), so a bias can never pull a clamped LOD back into range (D3D11 rule; hard case 19).
 
+use super::aniso::{selection_flipped, AnisoOut};
 use super::interp::FragmentUv;
+use super::sampler::Work;
+use super::{Checks, Decision, Evaluated, Io, Num, Scratch, Stage};
 use crate::config::LodConfig;
 use crate::fixed::{grid_of_f64, rounding_error_ulps, Format, WideQuantizer};
 use crate::signals::{Saturations, Signal};
@@ -53,6 +56,18 @@ pub struct TexDims {
     pub width: u32,
     pub height: u32,
     pub levels: u32,
+}
+
+impl TexDims {
+    /// The dimensions of a colour texture.
+    #[inline]
+    pub fn of(t: &crate::texture::Texture) -> Self {
+        TexDims {
+            width: t.width(),
+            height: t.height(),
+            levels: t.level_count(),
+        }
+    }
 }
 
 impl LodUnit {
@@ -263,6 +278,45 @@ pub fn float_finish(c: &LodConfig, unclamped: f64, tex: TexDims) -> LodOut<f64> 
         lambda,
         level,
         frac: lambda - level as f64,
+    }
+}
+
+/// Trilinear selection: the LOD alone, as a one-probe selection (the colour filter's, and the
+/// effect maps' rule when the colour filter is trilinear or EWA).
+impl Stage for LodUnit {
+    const NAME: &'static str = "lod";
+    type Ctx<'a> = TexDims;
+    type In = FragmentUv<Num>;
+    type Out = AnisoOut<Num>;
+
+    fn fixed<W: Work>(
+        &self,
+        dims: TexDims,
+        f: &FragmentUv<i64>,
+        io: &mut Io<'_, W>,
+    ) -> AnisoOut<i64> {
+        AnisoOut::single(self.run_fixed(f, dims, io.sat))
+    }
+
+    fn float(&self, dims: TexDims, f: &FragmentUv<f64>, _: &mut Scratch) -> AnisoOut<f64> {
+        AnisoOut::single(self.run_float(f, dims))
+    }
+
+    fn dequantize(&self, y: &AnisoOut<i64>) -> AnisoOut<f64> {
+        AnisoOut::single(self.to_f64(&y.lod))
+    }
+
+    fn check<C: Checks>(&self, dims: TexDims, r: &Evaluated<'_, Self>, c: &mut C) {
+        let (fx, fl) = (&r.fixed.lod, &r.float.lod);
+        let bound = self.local_bound(r.shadow_in, dims);
+        c.end_to_end(Signal::LodLambda, &self.cfg.lambda, fx.lambda, fl.lambda);
+        let diff = (r.dequantized.lod.lambda - r.shadow.lod.lambda).abs();
+        c.local(Signal::LodLambda, diff, bound, false);
+        c.decision(Decision::LodLevel, fx.level != fl.level);
+    }
+
+    fn flipped(&self, fixed: &AnisoOut<i64>, float: &AnisoOut<f64>) -> bool {
+        selection_flipped(fixed, float)
     }
 }
 

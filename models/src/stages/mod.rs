@@ -1,27 +1,35 @@
-//! The stage kernels. Each stage module holds its fixed-point kernel, its float (f64) reference
-//! twin of the same algorithm, and the local error bound the compare uses to explain differences.
+//! The stage kernels, one module per stage: each holds its fixed-point kernel, its float (f64)
+//! twin of the same algorithm, and its compare rule, as an implementation of [`Stage`]
+//! (`stage.rs` states the contract).
 //!
-//! Contract for every stage: the fixed kernel uses integer arithmetic only, names the output
-//! format of every rounding, counts every saturation in the `Saturations` it is given, never
-//! panics on any input, and allocates nothing. The float twin computes the same algorithm on
-//! `f64` with no quantization.
+//! Colour chain: `setup`, `interp`, then a texture filter (`filter.rs`: trilinear = `lod` +
+//! `sampler`; footprint assembly and EXT = `aniso` + `probe`; EWA, float only = `ewa`), then
+//! `output`. Effect chain of a shaded material: `frame` (vertex geometry, local frame), `bump`
+//! (the bump/roughness pyramid fetch, through `fetch` and `roughness`), `surface` (perturbed
+//! normal and reflection), `envmap` (the environment footprint and fetch), `highlight`,
+//! `radiance` (and its display mapping).
 
-pub mod interp;
-pub mod lod;
-pub mod output;
-pub mod roughness;
-pub mod sampler;
-pub mod setup;
-pub mod shade;
-pub mod shading;
-
-/// f64's own relative precision, used as slack when a float reference value is compared with a
-/// format finer than f64 can resolve.
-pub const F64_SLACK: f64 = 4.0 * f64::EPSILON;
 pub mod aniso;
 pub mod bump;
 pub mod envmap;
 pub mod ewa;
 pub mod fetch;
+pub mod filter;
 pub mod frame;
+pub mod highlight;
+pub mod interp;
+pub mod lod;
+pub mod output;
 pub mod probe;
+pub mod radiance;
+pub mod roughness;
+pub mod sampler;
+pub mod setup;
+pub mod stage;
+pub mod surface;
+
+pub use stage::*;
+
+/// f64's own relative precision, used as slack when a float reference value is compared with a
+/// format finer than f64 can resolve.
+pub const F64_SLACK: f64 = 4.0 * f64::EPSILON;

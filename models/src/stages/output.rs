@@ -1,6 +1,9 @@
 //! Output: the filtered colour (texel units, 0..=255 with fraction bits) to RGBA8.
 
+use super::sampler::Work;
+use super::{Checks, Evaluated, Io, Num, Same, Scratch, Stage};
 use crate::config::OutputConfig;
+use crate::fixed::rounding_error_ulps;
 use crate::fixed::{Format, Rounder};
 use crate::signals::{Saturations, Signal};
 
@@ -39,4 +42,47 @@ impl OutputUnit {
 #[inline]
 pub fn output_float(c: &[f64; 4]) -> [u8; 4] {
     c.map(|x| x.round_ties_even().clamp(0.0, 255.0) as u8)
+}
+
+/// The displayed RGBA8 of a filtered colour.
+impl Stage for OutputUnit {
+    const NAME: &'static str = "output";
+    type Ctx<'a> = ();
+    type In = [Num; 4];
+    type Out = Same<[u8; 4]>;
+
+    fn fixed<W: Work>(&self, _: (), c: &[i64; 4], io: &mut Io<'_, W>) -> [u8; 4] {
+        self.run_fixed(c, io.sat)
+    }
+
+    fn float(&self, _: (), c: &[f64; 4], _: &mut Scratch) -> [u8; 4] {
+        output_float(c)
+    }
+
+    fn dequantize(&self, y: &[u8; 4]) -> [u8; 4] {
+        *y
+    }
+
+    /// Each level against the unrounded float colour; locally, one rounding of the fixed colour.
+    fn check<C: Checks>(&self, _: (), r: &Evaluated<'_, Self>, c: &mut C) {
+        let levels = Format::new(8, 0, false);
+        let bound = rounding_error_ulps(self.cfg.rounding);
+        let (fx, fl) = (*r.fixed, *r.float);
+        let mut unrounded_diff: f64 = 0.0;
+        for ch in 0..4 {
+            let want = r.float_in[ch].clamp(0.0, 255.0);
+            c.end_to_end(Signal::OutputRgba8, &levels, fx[ch] as i64, want);
+            let clamped = r.shadow_in[ch].clamp(0.0, 255.0);
+            c.local(
+                Signal::OutputRgba8,
+                (fx[ch] as f64 - clamped).abs(),
+                bound,
+                false,
+            );
+            if fx[ch] != fl[ch] {
+                unrounded_diff = unrounded_diff.max((r.shadow_in[ch] - r.float_in[ch]).abs());
+            }
+        }
+        c.output(fx, fl, unrounded_diff);
+    }
 }

@@ -7,9 +7,14 @@
 //! With N = 1 the loop is exactly the trilinear sampler.
 
 use super::aniso::{probe_multiplier, AnisoOut};
+use super::filter::{Filter, FilterUnits};
 use super::interp::align_add;
+use super::interp::FragmentUv;
 use super::lod::LodOut;
+use super::lod::TexDims;
+use super::sampler::{check_color, TexelSource};
 use super::sampler::{float_sample, SamplerUnit, Work, Wrap};
+use super::{Checks, Eval, Evaluated, FetchIn, Io, Num, Scratch, Stage};
 use crate::config::{FilterKind, ModelConfig};
 use crate::fixed::{div_round, rounding_error_ulps, Format, Quantizer};
 use crate::signals::{Saturations, Signal};
@@ -20,7 +25,7 @@ use crate::texture::Texture;
 pub struct ProbeUnit {
     pub sampler: SamplerUnit,
     pub kind: FilterKind,
-    uv: Format,
+    pub(crate) uv: Format,
     step: Format,
     pub accum: Format,
     /// centre + half_step·k at max(uv, step) fraction bits into the uv format.
@@ -242,6 +247,75 @@ pub fn float_probes(
         }
     }
     acc.map(|s| s / n as f64)
+}
+
+/// The probe loop: N trilinear probes along the major axis, averaged.
+impl Stage for ProbeUnit {
+    const NAME: &'static str = "sampler";
+    type Ctx<'a> = TexelSource<'a>;
+    type In = FetchIn;
+    type Out = [Num; 4];
+
+    fn fixed<W: Work>(
+        &self,
+        src: TexelSource<'_>,
+        (f, sel): &(FragmentUv<i64>, AnisoOut<i64>),
+        io: &mut Io<'_, W>,
+    ) -> [i64; 4] {
+        self.run_fixed(src.tex, src.wrap, f.u, f.v, sel, io.sat, io.work)
+    }
+
+    fn float(
+        &self,
+        src: TexelSource<'_>,
+        (f, sel): &(FragmentUv<f64>, AnisoOut<f64>),
+        _: &mut Scratch,
+    ) -> [f64; 4] {
+        float_probes(self.kind, src.tex, src.wrap, f.u, f.v, sel)
+    }
+
+    fn dequantize(&self, c: &[i64; 4]) -> [f64; 4] {
+        self.sampler.to_f64(c)
+    }
+
+    fn check<C: Checks>(&self, src: TexelSource<'_>, r: &Evaluated<'_, Self>, c: &mut C) {
+        let (f, sel) = r.shadow_in;
+        let bound = self.local_bound(src.tex, src.wrap, f.u, f.v, sel);
+        check_color(&self.sampler.cfg.color, bound, r, c);
+    }
+}
+
+/// Footprint assembly or EXT (the selection unit's rule): the anisotropic selection, then the
+/// probe loop.
+pub struct Anisotropic;
+
+impl Filter for Anisotropic {
+    const NAME: &'static str = "anisotropic";
+
+    #[inline]
+    fn select<E: Eval>(
+        e: &mut E,
+        u: &FilterUnits,
+        dims: TexDims,
+        frag: &E::V<FragmentUv<Num>>,
+        quiet: bool,
+    ) -> E::V<AnisoOut<Num>> {
+        if quiet {
+            e.run_quiet(&u.aniso, dims, frag)
+        } else {
+            e.run(&u.aniso, dims, frag)
+        }
+    }
+
+    #[inline]
+    fn sample<E: Eval>(
+        e: &mut E,
+        u: &FilterUnits,
+        src: TexelSource<'_>,
+        x: &E::V<FetchIn>,
+    ) -> E::V<[Num; 4]> {
+        e.sample(&u.probe, src, x)
+    }
 }
 
 #[cfg(test)]

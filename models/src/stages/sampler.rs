@@ -5,8 +5,13 @@
 //! mode, so a constant texture filters to exactly that constant and the result lies within the
 //! texels read (the two invariants D3D11 asks for) by construction.
 
+use super::aniso::AnisoOut;
+use super::filter::{Filter, FilterUnits};
+use super::interp::FragmentUv;
 use super::lod::LodOut;
+use super::lod::TexDims;
 use super::F64_SLACK;
+use super::{Checks, Eval, Evaluated, FetchIn, Io, Num, Scratch, Stage};
 use crate::config::SamplerConfig;
 use crate::fixed::{round_shift, rounding_error_ulps, Format, Quantizer, Rounder};
 use crate::signals::{Saturations, Signal};
@@ -50,6 +55,16 @@ pub trait Work {
     fn probe(&mut self);
     /// A bilinear sample on `level` reading texels (x[i], y[j]) for i, j in 0..2.
     fn bilinear(&mut self, level: u32, x: [u32; 2], y: [u32; 2]);
+}
+
+/// The work sink of a stage that reads no texels.
+pub struct NoReads;
+
+impl Work for NoReads {
+    #[inline]
+    fn probe(&mut self) {}
+    #[inline]
+    fn bilinear(&mut self, _level: u32, _x: [u32; 2], _y: [u32; 2]) {}
 }
 
 impl Work for SampleWork {
@@ -320,6 +335,94 @@ pub fn float_sample(tex: &Texture, wrap: Wrap, u: f64, v: f64, lod: &LodOut<f64>
     }
     let c1 = bilinear_f64(&tex.levels[lod.level as usize + 1], u, v, wrap.u, wrap.v);
     [0, 1, 2, 3].map(|c| c0[c] + lod.frac * (c1[c] - c0[c]))
+}
+
+/// The colour texture a sampling stage reads, and how it is addressed.
+#[derive(Clone, Copy, Debug)]
+pub struct TexelSource<'a> {
+    pub tex: &'a Texture,
+    pub wrap: Wrap,
+}
+
+/// One trilinear probe at the fragment's coordinates.
+impl Stage for SamplerUnit {
+    const NAME: &'static str = "sampler";
+    type Ctx<'a> = TexelSource<'a>;
+    type In = FetchIn;
+    type Out = [Num; 4];
+
+    fn fixed<W: Work>(
+        &self,
+        src: TexelSource<'_>,
+        (f, sel): &(FragmentUv<i64>, AnisoOut<i64>),
+        io: &mut Io<'_, W>,
+    ) -> [i64; 4] {
+        self.run_fixed(src.tex, src.wrap, f.u, f.v, &sel.lod, io.sat, io.work)
+    }
+
+    fn float(
+        &self,
+        src: TexelSource<'_>,
+        (f, sel): &(FragmentUv<f64>, AnisoOut<f64>),
+        _: &mut Scratch,
+    ) -> [f64; 4] {
+        float_sample(src.tex, src.wrap, f.u, f.v, &sel.lod)
+    }
+
+    fn dequantize(&self, c: &[i64; 4]) -> [f64; 4] {
+        self.to_f64(c)
+    }
+
+    fn check<C: Checks>(&self, src: TexelSource<'_>, r: &Evaluated<'_, Self>, c: &mut C) {
+        let (f, sel) = r.shadow_in;
+        let bound = self.local_bound(src.tex, src.wrap, f.u, f.v, &sel.lod);
+        check_color(&self.cfg.color, bound, r, c);
+    }
+}
+
+/// The filtered colour's compare: each channel end to end and within the sampling's bound.
+pub fn check_color<S, C>(color: &Format, bound: f64, r: &Evaluated<'_, S>, c: &mut C)
+where
+    S: Stage<Out = [Num; 4]> + ?Sized,
+    C: Checks,
+{
+    for ch in 0..4 {
+        c.end_to_end(Signal::SamplerColor, color, r.fixed[ch], r.float[ch]);
+        let diff = (r.dequantized[ch] - r.shadow[ch]).abs();
+        c.local(Signal::SamplerColor, diff, bound, false);
+    }
+}
+
+/// Isotropic trilinear filtering: the LOD stage, then one trilinear probe.
+pub struct Trilinear;
+
+impl Filter for Trilinear {
+    const NAME: &'static str = "trilinear";
+
+    #[inline]
+    fn select<E: Eval>(
+        e: &mut E,
+        u: &FilterUnits,
+        dims: TexDims,
+        frag: &E::V<FragmentUv<Num>>,
+        quiet: bool,
+    ) -> E::V<AnisoOut<Num>> {
+        if quiet {
+            e.run_quiet(&u.lod, dims, frag)
+        } else {
+            e.run(&u.lod, dims, frag)
+        }
+    }
+
+    #[inline]
+    fn sample<E: Eval>(
+        e: &mut E,
+        u: &FilterUnits,
+        src: TexelSource<'_>,
+        x: &E::V<FetchIn>,
+    ) -> E::V<[Num; 4]> {
+        e.sample(&u.sampler, src, x)
+    }
 }
 
 #[cfg(test)]

@@ -5,6 +5,8 @@
 //! keeps the constant term in the range of the vertex values instead of extrapolating to the
 //! screen origin.
 
+use super::sampler::Work;
+use super::{Checks, Evaluated, Io, Num, Same, Scratch, Stage};
 use crate::config::SetupConfig;
 use crate::fixed::{from_f32, round_shift, rounding_error_ulps, Format, Rounding};
 use crate::signals::{Saturations, Signal};
@@ -328,6 +330,51 @@ pub fn float_setup(input: &SetupInput, width: u32, height: u32) -> Planes<f64> {
     planes.uq = plane(&uq);
     planes.vq = plane(&vq);
     planes
+}
+
+impl Stage for SetupUnit {
+    const NAME: &'static str = "setup";
+    type Ctx<'a> = ();
+    type In = Same<SetupInput>;
+    type Out = Planes<Num>;
+
+    fn fixed<W: Work>(&self, _: (), x: &SetupInput, io: &mut Io<'_, W>) -> Planes<i64> {
+        self.run_fixed(x, io.sat)
+    }
+
+    fn float(&self, _: (), x: &SetupInput, _: &mut Scratch) -> Planes<f64> {
+        self.run_float(x)
+    }
+
+    fn dequantize(&self, y: &Planes<i64>) -> Planes<f64> {
+        self.to_f64(y)
+    }
+
+    /// The plane gradients. Setup's inputs are the trace's, so its shadow is the float reference
+    /// itself; a primitive rejected by one system only is a decision (its quads are skipped).
+    fn check<C: Checks>(&self, _: (), r: &Evaluated<'_, Self>, c: &mut C) {
+        let (fx, fl, dq) = (r.fixed, r.float, r.dequantized);
+        if fx.rejected || fl.rejected {
+            if fx.rejected != fl.rejected {
+                c.local(Signal::QGrad, f64::INFINITY, 0.0, true);
+            }
+            return;
+        }
+        let (bq, ba) = self.local_bound(r.float_in, fl);
+        let cfg = &self.cfg;
+        let (q, a) = (Signal::QGrad, Signal::AttrGrad);
+        for (sig, fmt, fixed, float, deq, bound) in [
+            (q, &cfg.q_grad, fx.q.dx, fl.q.dx, dq.q.dx, bq),
+            (q, &cfg.q_grad, fx.q.dy, fl.q.dy, dq.q.dy, bq),
+            (a, &cfg.attr_grad, fx.uq.dx, fl.uq.dx, dq.uq.dx, ba),
+            (a, &cfg.attr_grad, fx.uq.dy, fl.uq.dy, dq.uq.dy, ba),
+            (a, &cfg.attr_grad, fx.vq.dx, fl.vq.dx, dq.vq.dx, ba),
+            (a, &cfg.attr_grad, fx.vq.dy, fl.vq.dy, dq.vq.dy, ba),
+        ] {
+            c.end_to_end(sig, fmt, fixed, float);
+            c.local(sig, (deq - float).abs(), bound, false);
+        }
+    }
 }
 
 #[cfg(test)]

@@ -1,0 +1,460 @@
+//! The fixed-point texture unit: the chain evaluated in the fixed model, functional (counting
+//! the work) or with the cycle model.
+
+use rayon::prelude::*;
+use texsim_models::config::TimingConfig;
+use texsim_models::stages::filter::{
+    self, Filter, FilterFor, FilterVisitor, FloatOnlyFilter, Twins,
+};
+use texsim_models::stages::sampler::NoReads;
+use texsim_models::stages::setup::Planes;
+use texsim_models::stages::{EffectMap, Eval, Facts, FetchIn, Fx, Io, Repr, Scratch, Stage};
+
+use crate::chain::{self, check_primitive, Chain, Evaluator, PrimState};
+use crate::counters::Counters;
+use crate::effects::{EffectMaps, Tee};
+use crate::frame::Frame;
+use crate::run::{Replay, ReplayResult, TimingResult};
+use crate::scene::{PrimitiveIn, QuadIn, SceneData, SceneError, Sink};
+use crate::stages::Stages;
+use crate::timing::{CycleModel, NoTiming, Timer};
+
+/// A pixel a quad wrote: position, display colour, and the unrounded colour (radiance · 255 of
+/// a shaded pixel, the filtered colour of an unshaded one) when the replay keeps it.
+type PixelOut = (u32, u32, [u8; 4], Option<[f64; 4]>);
+
+/// The fixed model as the chain's evaluator: counters, the timer every texel read goes to, and
+/// the pixels written.
+pub struct FixedEval<'a, T> {
+    stages: &'a Stages,
+    pub counters: Counters,
+    pub timer: T,
+    scratch: Scratch,
+    /// Whether the unrounded colours are kept (scenes with shaded materials).
+    keep_unrounded: bool,
+    pub pixels: Vec<PixelOut>,
+}
+
+impl<'a, T: Timer> FixedEval<'a, T> {
+    fn new(stages: &'a Stages, timer: T, keep_unrounded: bool) -> Self {
+        FixedEval {
+            stages,
+            counters: Counters::default(),
+            timer,
+            scratch: Scratch::default(),
+            keep_unrounded,
+            pixels: Vec::new(),
+        }
+    }
+}
+
+impl<T: Timer> Eval for FixedEval<'_, T> {
+    type V<X: Repr> = Fx<X>;
+
+    #[inline]
+    fn run<S: Stage>(&mut self, s: &S, ctx: S::Ctx<'_>, x: &Fx<S::In>) -> Fx<S::Out> {
+        let mut io = Io {
+            sat: &mut self.counters.saturations,
+            work: &mut NoReads,
+            scratch: &mut self.scratch,
+        };
+        s.fixed(ctx, x, &mut io)
+    }
+
+    #[inline]
+    fn run_quiet<S: Stage>(&mut self, s: &S, ctx: S::Ctx<'_>, x: &Fx<S::In>) -> Fx<S::Out> {
+        self.run(s, ctx, x)
+    }
+
+    #[inline]
+    fn sample<S: Stage<In = FetchIn>>(
+        &mut self,
+        s: &S,
+        ctx: S::Ctx<'_>,
+        x: &Fx<FetchIn>,
+    ) -> Fx<S::Out> {
+        let mut io = Io {
+            sat: &mut self.counters.saturations,
+            work: &mut self.timer,
+            scratch: &mut self.scratch,
+        };
+        s.fixed(ctx, x, &mut io)
+    }
+
+    #[inline]
+    fn fetch<S: Stage<In = FetchIn>>(
+        &mut self,
+        s: &S,
+        ctx: S::Ctx<'_>,
+        x: &Fx<FetchIn>,
+        map: EffectMap,
+    ) -> Fx<S::Out> {
+        let effects = &mut self.counters.effects;
+        let mut tee = Tee {
+            inner: &mut self.timer,
+            count: match map {
+                EffectMap::Bump => &mut effects.bump,
+                EffectMap::Env => &mut effects.env,
+            },
+        };
+        let mut io = Io {
+            sat: &mut self.counters.saturations,
+            work: &mut tee,
+            scratch: &mut self.scratch,
+        };
+        s.fixed(ctx, x, &mut io)
+    }
+
+    #[inline]
+    fn zip2<A: Repr, B: Repr>(a: &Fx<A>, b: &Fx<B>) -> Fx<(A, B)> {
+        (*a, *b)
+    }
+    #[inline]
+    fn zip3<A: Repr, B: Repr, C: Repr>(a: &Fx<A>, b: &Fx<B>, c: &Fx<C>) -> Fx<(A, B, C)> {
+        (*a, *b, *c)
+    }
+    #[inline]
+    fn zip4<A: Repr, B: Repr, C: Repr, D: Repr>(
+        a: &Fx<A>,
+        b: &Fx<B>,
+        c: &Fx<C>,
+        d: &Fx<D>,
+    ) -> Fx<(A, B, C, D)> {
+        (*a, *b, *c, *d)
+    }
+    #[inline]
+    fn pick<A: Repr, const N: usize>(x: &Fx<[A; N]>, i: usize) -> Fx<A>
+    where
+        [A::Fixed; N]: Default,
+        [A::Float; N]: Default,
+    {
+        x[i]
+    }
+    #[inline]
+    fn gather<A: Repr, const N: usize>(xs: &[Fx<A>; N]) -> Fx<[A; N]>
+    where
+        [A::Fixed; N]: Default,
+        [A::Float; N]: Default,
+    {
+        *xs
+    }
+    #[inline]
+    fn lift<X: Repr>(fixed: Fx<X>, _: X::Float, _: X::Float) -> Fx<X> {
+        fixed
+    }
+    #[inline]
+    fn facts<X: Facts>(x: &Fx<X>) -> X::Facts {
+        X::of_fixed(x)
+    }
+}
+
+impl<T: Timer> Evaluator for FixedEval<'_, T> {
+    type PrimTag = ();
+
+    #[inline]
+    fn counters(&mut self) -> &mut Counters {
+        &mut self.counters
+    }
+    #[inline]
+    fn skip(planes: &Planes<i64>) -> bool {
+        planes.rejected
+    }
+    #[inline]
+    fn quad_event(&mut self, primitive: u32) {
+        self.timer.quad(primitive);
+    }
+    #[inline]
+    fn begin_fragment(&mut self, texture: usize) {
+        self.timer.begin_fragment(texture);
+    }
+    #[inline]
+    fn texture(&mut self, id: usize) {
+        self.timer.texture(id);
+    }
+    #[inline]
+    fn end_fragment(&mut self) {
+        self.timer.end_fragment();
+    }
+
+    #[inline]
+    fn write_color(&mut self, x: u32, y: u32, rgba: &[u8; 4], color: &[i64; 4]) {
+        let kept = self.keep_unrounded.then(|| {
+            let f = &self.stages.filter.sampler.cfg.color;
+            color.map(|c| f.to_f64(c))
+        });
+        self.pixels.push((x, y, *rgba, kept));
+    }
+
+    #[inline]
+    fn write_radiance(&mut self, x: u32, y: u32, rgba: &[u8; 4], l: &[i64; 3]) {
+        let f = &self.stages.effects.cfg.radiance;
+        let v = l.map(|c| f.to_f64(c) * 255.0);
+        self.pixels
+            .push((x, y, *rgba, Some([v[0], v[1], v[2], 255.0])));
+    }
+}
+
+/// The fixed-point texture unit, generic over its filter and its timer (functional or cycle).
+pub struct FixedPipeline<'a, F, T: Timer> {
+    pub stages: &'a Stages,
+    scene: &'a SceneData,
+    maps: Option<std::sync::Arc<EffectMaps>>,
+    eval: FixedEval<'a, T>,
+    prims: Vec<PrimState<FixedEval<'a, T>>>,
+    pub frame: Frame,
+    /// Unclamped colours (radiance · 255 of shaded pixels), when the scene has effects.
+    unrounded: Option<Vec<[f64; 4]>>,
+    _filter: std::marker::PhantomData<F>,
+}
+
+impl<'a, F, T: Timer> FixedPipeline<'a, F, T> {
+    pub fn new(stages: &'a Stages, scene: &'a SceneData, mut timer: T) -> Result<Self, SceneError> {
+        scene.validate()?;
+        let mut counters = Counters::default();
+        let maps = if scene.has_effects() {
+            let m = scene.effect_maps(&stages.effects)?;
+            counters.saturations += &m.build;
+            m.register(&stages.effects.cfg, &mut timer, &mut counters.effects);
+            Some(m)
+        } else {
+            None
+        };
+        let n = scene.width as usize * scene.height as usize;
+        let bg = scene.background.map(|c| c as f64);
+        let mut eval = FixedEval::new(stages, timer, maps.is_some());
+        eval.counters = counters;
+        Ok(FixedPipeline {
+            stages,
+            scene,
+            unrounded: maps.as_ref().map(|_| vec![bg; n]),
+            maps,
+            eval,
+            prims: Vec::new(),
+            frame: Frame::new(scene.width, scene.height, scene.background),
+            _filter: std::marker::PhantomData,
+        })
+    }
+
+    fn chain(&self) -> Chain<'_> {
+        Chain {
+            stages: self.stages,
+            scene: self.scene,
+            maps: self.maps.as_deref(),
+        }
+    }
+
+    /// Apply the pixels an evaluator wrote, in order.
+    fn put(&mut self, pixels: impl IntoIterator<Item = PixelOut>) {
+        for (x, y, rgba, kept) in pixels {
+            self.frame.set(x, y, rgba);
+            if let (Some(buf), Some(v)) = (self.unrounded.as_mut(), kept) {
+                buf[(y * self.scene.width + x) as usize] = v;
+            }
+        }
+    }
+}
+
+/// Primitives per parallel task (a primitive's setup costs about as much as a few quads).
+const PRIMS_PER_TASK: usize = 64;
+/// Quads per parallel task: large enough to amortise the task, small enough to balance.
+const QUADS_PER_TASK: usize = 256;
+
+impl<'a, F, T> FixedPipeline<'a, F, T>
+where
+    F: FilterFor<FixedEval<'a, T>> + Sync,
+    T: Timer + Send + Sync,
+{
+    /// Whether a run of `n` items is split over the rayon pool: functional mode only (a timer
+    /// that forks), more than one thread, more than one task's worth of items.
+    fn split(&self, n: usize, per_task: usize) -> bool {
+        rayon::current_num_threads() > 1 && n > per_task && self.eval.timer.fork().is_some()
+    }
+
+    /// A fresh evaluator for a parallel task (its own counters and timer).
+    fn fork(&self) -> FixedEval<'a, T> {
+        let timer = self.eval.timer.fork().expect("checked by split");
+        FixedEval::new(self.stages, timer, self.eval.keep_unrounded)
+    }
+}
+
+impl<'a, F, T> Sink for FixedPipeline<'a, F, T>
+where
+    F: FilterFor<FixedEval<'a, T>> + Sync,
+    T: Timer + Send + Sync,
+{
+    fn primitive(&mut self, p: &PrimitiveIn) -> Result<(), SceneError> {
+        check_primitive(self.scene, self.prims.len(), p)?;
+        self.eval.timer.primitive();
+        let cx = Chain {
+            stages: self.stages,
+            scene: self.scene,
+            maps: self.maps.as_deref(),
+        };
+        let state = chain::primitive(cx, &mut self.eval, self.prims.len(), p);
+        self.prims.push(state);
+        Ok(())
+    }
+
+    /// A chunk of primitives: in parallel in functional mode (each primitive's setup is its own;
+    /// the counters are sums, merged in order), in order through the cycle model.
+    fn primitives(&mut self, ps: &[PrimitiveIn]) -> Result<(), SceneError> {
+        if !self.split(ps.len(), PRIMS_PER_TASK) {
+            for p in ps {
+                self.primitive(p)?;
+            }
+            return Ok(());
+        }
+        // Refuse a bad primitive before any is set up, naming the first one.
+        for (i, p) in ps.iter().enumerate() {
+            check_primitive(self.scene, self.prims.len() + i, p)?;
+            self.eval.timer.primitive();
+        }
+        let cx = self.chain();
+        let base = self.prims.len();
+        let parts: Vec<(Counters, Vec<PrimState<FixedEval<'a, T>>>)> = ps
+            .par_chunks(PRIMS_PER_TASK)
+            .enumerate()
+            .map(|(i, chunk)| {
+                let mut e = self.fork();
+                let states = chunk
+                    .iter()
+                    .enumerate()
+                    .map(|(j, p)| chain::primitive(cx, &mut e, base + i * PRIMS_PER_TASK + j, p))
+                    .collect();
+                (e.counters, states)
+            })
+            .collect();
+        for (c, states) in parts {
+            self.eval.counters += &c;
+            self.prims.extend(states);
+        }
+        Ok(())
+    }
+
+    fn quad(&mut self, q: &QuadIn) -> Result<(), SceneError> {
+        let cx = Chain {
+            stages: self.stages,
+            scene: self.scene,
+            maps: self.maps.as_deref(),
+        };
+        chain::quad::<_, F>(cx, &mut self.eval, &self.prims, q)?;
+        let pixels = std::mem::take(&mut self.eval.pixels);
+        self.put(pixels.iter().copied());
+        self.eval.pixels = pixels;
+        self.eval.pixels.clear();
+        Ok(())
+    }
+
+    /// A run of quads. Functional mode splits it over the rayon pool: every task has its own
+    /// counters and timer, the pixels it writes are applied and the counters merged in task
+    /// order, so the bits do not depend on the thread count. The cycle model is sequential.
+    fn quads(&mut self, qs: &[QuadIn]) -> Result<(), SceneError> {
+        if !self.split(qs.len(), QUADS_PER_TASK) {
+            for q in qs {
+                self.quad(q)?;
+            }
+            return Ok(());
+        }
+        let cx = self.chain();
+        let prims = &self.prims;
+        let results: Vec<Result<FixedEval<'a, T>, SceneError>> = qs
+            .par_chunks(QUADS_PER_TASK)
+            .map(|chunk| {
+                let mut e = self.fork();
+                e.pixels.reserve(chunk.len() * 4);
+                for q in chunk {
+                    chain::quad::<_, F>(cx, &mut e, prims, q)?;
+                }
+                Ok(e)
+            })
+            .collect();
+        for r in results {
+            let e = r?;
+            self.eval.counters += &e.counters;
+            self.eval.timer.merge(e.timer);
+            self.put(e.pixels);
+        }
+        Ok(())
+    }
+}
+
+impl<'a, F, T> Replay for FixedPipeline<'a, F, T>
+where
+    F: FilterFor<FixedEval<'a, T>> + Sync,
+    T: Timer + TimingResult + Send + Sync,
+{
+    fn finish(self: Box<Self>) -> ReplayResult {
+        let mut counters = self.eval.counters;
+        // The timer saw every read; the sampler's share is what the effect maps did not read.
+        let mut work = self.eval.timer.work();
+        for w in [counters.effects.bump, counters.effects.env] {
+            work.probes -= w.probes.min(work.probes);
+            work.bilinear_samples -= w.bilinear_samples.min(work.bilinear_samples);
+            work.texel_reads -= w.texel_reads.min(work.texel_reads);
+        }
+        counters.sampler.work = work;
+        let timing = self.eval.timer.timing(counters.sampler.fragments);
+        ReplayResult {
+            frame: self.frame,
+            counters,
+            color: self.unrounded,
+            timing,
+        }
+    }
+}
+
+/// Builds the fixed pipeline of the filter a model chooses.
+struct FixedFor<'a, T> {
+    stages: &'a Stages,
+    scene: &'a SceneData,
+    timer: T,
+}
+
+impl<'a, T: Timer + TimingResult + Send + Sync + 'a> FilterVisitor for FixedFor<'a, T> {
+    type Output = Result<Box<dyn Replay + 'a>, SceneError>;
+
+    fn twins<F: Filter>(self) -> Self::Output {
+        Ok(Box::new(FixedPipeline::<Twins<F>, T>::new(
+            self.stages,
+            self.scene,
+            self.timer,
+        )?))
+    }
+
+    fn float_only<F: FloatOnlyFilter>(self) -> Self::Output {
+        Err(SceneError::NoFixedModel { filter: F::NAME })
+    }
+}
+
+/// The fixed-point texture unit for the model's filter, chosen once: functional (no timing).
+pub fn fixed_replay<'a>(
+    stages: &'a Stages,
+    scene: &'a SceneData,
+) -> Result<Box<dyn Replay + 'a>, SceneError> {
+    let timer = NoTiming::default();
+    filter::visit(
+        stages.filter.cfg.kind,
+        FixedFor {
+            stages,
+            scene,
+            timer,
+        },
+    )
+}
+
+/// The fixed-point texture unit with the cycle model (the same image, plus timing counters).
+pub fn timed_replay<'a>(
+    stages: &'a Stages,
+    scene: &'a SceneData,
+    timing: &TimingConfig,
+) -> Result<Box<dyn Replay + 'a>, SceneError> {
+    let timer = CycleModel::new(timing, &scene.textures);
+    filter::visit(
+        stages.filter.cfg.kind,
+        FixedFor {
+            stages,
+            scene,
+            timer,
+        },
+    )
+}
