@@ -9,6 +9,7 @@ mod footprint;
 mod golden;
 mod hard_cases;
 mod hostile;
+mod point_filter;
 mod scene_record;
 mod spine;
 mod sweep;

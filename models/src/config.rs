@@ -466,7 +466,7 @@ impl FilterConfig {
     pub fn minor(&self) -> MinorAxis {
         self.minor_axis.unwrap_or(match self.kind {
             FilterKind::Ext => MinorAxis::Shorter,
-            _ => MinorAxis::Height,
+            FilterKind::Footprint | FilterKind::Trilinear | FilterKind::Ewa => MinorAxis::Height,
         })
     }
 }

@@ -249,18 +249,21 @@ struct Quad<'a> {
     mat: &'a MaterialIn,
 }
 
+impl Quad<'_> {
+    /// The material's colour texture.
+    fn texels<'s>(&self, scene: &'s SceneData) -> TexelSource<'s> {
+        TexelSource::new(&scene.textures[self.mat.texture], self.mat.wrap)
+    }
+}
+
 /// The colour texture's filtered colour of one fragment, and the selection's counters.
-#[inline]
+#[inline(always)]
 fn colour<E: Evaluator, F: FilterFor<E>>(
     cx: Chain<'_>,
     e: &mut E,
-    mat: &MaterialIn,
+    src: TexelSource<'_>,
     frag: &E::V<FragmentUv<Num>>,
 ) -> E::V<[Num; 4]> {
-    let src = TexelSource {
-        tex: &cx.scene.textures[mat.texture],
-        wrap: mat.wrap,
-    };
     let (color, facts) = F::colour(e, &cx.stages.filter, src, frag);
     if let Some(f) = facts {
         let c = e.counters();
@@ -271,13 +274,14 @@ fn colour<E: Evaluator, F: FilterFor<E>>(
 }
 
 /// A quad of a plain textured material: the filter and the output.
-#[inline]
+#[inline(always)]
 fn plain_quad<E: Evaluator, F: FilterFor<E>>(
     cx: Chain<'_>,
     e: &mut E,
     quad: &Quad<'_>,
     frags: &E::V<[FragmentUv<Num>; 4]>,
 ) {
+    let src = quad.texels(cx.scene);
     for k in 0..4 {
         let Some((x, y)) = quad.covered[k] else {
             e.counters().interp.helper_pixels += 1;
@@ -286,7 +290,7 @@ fn plain_quad<E: Evaluator, F: FilterFor<E>>(
         e.at_pixel(k);
         e.counters().lod.fragments += 1;
         e.begin_fragment(quad.mat.texture);
-        let color = colour::<E, F>(cx, e, quad.mat, &E::pick(frags, k));
+        let color = colour::<E, F>(cx, e, src, &E::pick(frags, k));
         e.end_fragment();
         e.counters().sampler.fragments += 1;
         let rgba = e.run(&cx.stages.output, (), &color);
@@ -374,6 +378,7 @@ fn shaded_quad<
         (frame, bump, surface)
     });
     let looked_up = quad.covered.map(|c| c.is_some());
+    let src = quad.texels(scene);
     let env_uv = ENV.then(|| {
         e.at_quad();
         let surfaces = E::gather(&px.map(|p| p.2));
@@ -396,7 +401,7 @@ fn shaded_quad<
             e.texture(mat.texture);
         }
         e.counters().lod.fragments += 1;
-        let color = colour::<E, F>(cx, e, mat, &E::pick(frags, k));
+        let color = colour::<E, F>(cx, e, src, &E::pick(frags, k));
         e.counters().sampler.fragments += 1;
         let env = match (&maps.env, &env_uv) {
             (Some(map), Some(uv)) if ENV => {

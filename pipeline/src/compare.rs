@@ -683,12 +683,8 @@ impl Sink for Comparer<'_> {
     }
 }
 
-impl<'a> Comparer<'a> {
-    pub fn new(
-        stages: &'a Stages,
-        scene: &'a SceneData,
-        model_name: &str,
-    ) -> Result<Self, SceneError> {
+impl<'a> CompareFor<'a> {
+    fn new(stages: &'a Stages, scene: &'a SceneData, model_name: &str) -> Result<Self, SceneError> {
         scene.validate()?;
         let mut counters = Counters::default();
         let maps = if scene.has_effects() {
@@ -732,14 +728,38 @@ impl<'a> Comparer<'a> {
             fixed_frame: Frame::new(w, h, scene.background),
             float_frame: Frame::new(w, h, scene.background),
         };
-        let v = CompareFor {
+        Ok(CompareFor {
             stages,
             scene,
             maps,
             eval,
-        };
+        })
+    }
+}
+
+impl<'a> Comparer<'a> {
+    /// The compare for the model's filter.
+    pub fn new(
+        stages: &'a Stages,
+        scene: &'a SceneData,
+        model_name: &str,
+    ) -> Result<Self, SceneError> {
+        let v = CompareFor::new(stages, scene, model_name)?;
         Ok(Comparer {
             inner: filter::visit(stages.filter.cfg.kind, v)?,
+        })
+    }
+
+    /// The compare of filter `F`, whatever the model's filter kind (a filter that is not
+    /// registered, such as a test's).
+    pub fn with_filter<F: Filter>(
+        stages: &'a Stages,
+        scene: &'a SceneData,
+        model_name: &str,
+    ) -> Result<Self, SceneError> {
+        let v = CompareFor::new(stages, scene, model_name)?;
+        Ok(Comparer {
+            inner: v.twins::<F>()?,
         })
     }
 

@@ -12,7 +12,7 @@ use texsim_models::stages::{EffectMap, Eval, Facts, FetchIn, Fx, Io, Repr, Scrat
 
 use crate::chain::{self, check_primitive, Chain, Evaluator, PrimState};
 use crate::counters::Counters;
-use crate::effects::{EffectMaps, Tee};
+use crate::effects::{radiance_levels, EffectMaps, Tee};
 use crate::frame::Frame;
 use crate::run::{Replay, ReplayResult, TimingResult};
 use crate::scene::{PrimitiveIn, QuadIn, SceneData, SceneError, Sink};
@@ -23,27 +23,62 @@ use crate::timing::{CycleModel, NoTiming, Timer};
 /// a shaded pixel, the filtered colour of an unshaded one) when the replay keeps it.
 type PixelOut = (u32, u32, [u8; 4], Option<[f64; 4]>);
 
+/// Where a fixed evaluator's pixels go: into the frame (the pipeline's own evaluator), or into
+/// a buffer that is applied in order afterwards (a parallel task's).
+enum Pixels {
+    Frame {
+        frame: Frame,
+        /// Unclamped colours, when the scene has effects.
+        unrounded: Option<Vec<[f64; 4]>>,
+    },
+    Buffer {
+        pixels: Vec<PixelOut>,
+        keep_unrounded: bool,
+    },
+}
+
+impl Pixels {
+    #[inline(always)]
+    fn keeps_unrounded(&self) -> bool {
+        match self {
+            Pixels::Frame { unrounded, .. } => unrounded.is_some(),
+            Pixels::Buffer { keep_unrounded, .. } => *keep_unrounded,
+        }
+    }
+
+    #[inline(always)]
+    fn put(&mut self, p: PixelOut) {
+        match self {
+            Pixels::Frame { frame, unrounded } => {
+                let (x, y, rgba, kept) = p;
+                frame.set(x, y, rgba);
+                if let (Some(buf), Some(v)) = (unrounded.as_mut(), kept) {
+                    buf[(y * frame.width + x) as usize] = v;
+                }
+            }
+            Pixels::Buffer { pixels, .. } => pixels.push(p),
+        }
+    }
+}
+
 /// The fixed model as the chain's evaluator: counters, the timer every texel read goes to, and
-/// the pixels written.
+/// where the pixels go.
 pub struct FixedEval<'a, T> {
     stages: &'a Stages,
-    pub counters: Counters,
-    pub timer: T,
+    counters: Counters,
+    timer: T,
     scratch: Scratch,
-    /// Whether the unrounded colours are kept (scenes with shaded materials).
-    keep_unrounded: bool,
-    pub pixels: Vec<PixelOut>,
+    pixels: Pixels,
 }
 
 impl<'a, T: Timer> FixedEval<'a, T> {
-    fn new(stages: &'a Stages, timer: T, keep_unrounded: bool) -> Self {
+    fn new(stages: &'a Stages, timer: T, pixels: Pixels) -> Self {
         FixedEval {
             stages,
             counters: Counters::default(),
             timer,
             scratch: Scratch::default(),
-            keep_unrounded,
-            pixels: Vec::new(),
+            pixels,
         }
     }
 }
@@ -176,21 +211,20 @@ impl<T: Timer> Evaluator for FixedEval<'_, T> {
         self.timer.end_fragment();
     }
 
-    #[inline]
+    #[inline(always)]
     fn write_color(&mut self, x: u32, y: u32, rgba: &[u8; 4], color: &[i64; 4]) {
-        let kept = self.keep_unrounded.then(|| {
+        let kept = self.pixels.keeps_unrounded().then(|| {
             let f = &self.stages.filter.sampler.cfg.color;
             color.map(|c| f.to_f64(c))
         });
-        self.pixels.push((x, y, *rgba, kept));
+        self.pixels.put((x, y, *rgba, kept));
     }
 
-    #[inline]
+    #[inline(always)]
     fn write_radiance(&mut self, x: u32, y: u32, rgba: &[u8; 4], l: &[i64; 3]) {
         let f = &self.stages.effects.cfg.radiance;
-        let v = l.map(|c| f.to_f64(c) * 255.0);
-        self.pixels
-            .push((x, y, *rgba, Some([v[0], v[1], v[2], 255.0])));
+        let kept = radiance_levels(&l.map(|c| f.to_f64(c)));
+        self.pixels.put((x, y, *rgba, Some(kept)));
     }
 }
 
@@ -201,9 +235,6 @@ pub struct FixedPipeline<'a, F, T: Timer> {
     maps: Option<std::sync::Arc<EffectMaps>>,
     eval: FixedEval<'a, T>,
     prims: Vec<PrimState<FixedEval<'a, T>>>,
-    pub frame: Frame,
-    /// Unclamped colours (radiance · 255 of shaded pixels), when the scene has effects.
-    unrounded: Option<Vec<[f64; 4]>>,
     _filter: std::marker::PhantomData<F>,
 }
 
@@ -221,16 +252,18 @@ impl<'a, F, T: Timer> FixedPipeline<'a, F, T> {
         };
         let n = scene.width as usize * scene.height as usize;
         let bg = scene.background.map(|c| c as f64);
-        let mut eval = FixedEval::new(stages, timer, maps.is_some());
+        let pixels = Pixels::Frame {
+            frame: Frame::new(scene.width, scene.height, scene.background),
+            unrounded: maps.as_ref().map(|_| vec![bg; n]),
+        };
+        let mut eval = FixedEval::new(stages, timer, pixels);
         eval.counters = counters;
         Ok(FixedPipeline {
             stages,
             scene,
-            unrounded: maps.as_ref().map(|_| vec![bg; n]),
             maps,
             eval,
             prims: Vec::new(),
-            frame: Frame::new(scene.width, scene.height, scene.background),
             _filter: std::marker::PhantomData,
         })
     }
@@ -240,16 +273,6 @@ impl<'a, F, T: Timer> FixedPipeline<'a, F, T> {
             stages: self.stages,
             scene: self.scene,
             maps: self.maps.as_deref(),
-        }
-    }
-
-    /// Apply the pixels an evaluator wrote, in order.
-    fn put(&mut self, pixels: impl IntoIterator<Item = PixelOut>) {
-        for (x, y, rgba, kept) in pixels {
-            self.frame.set(x, y, rgba);
-            if let (Some(buf), Some(v)) = (self.unrounded.as_mut(), kept) {
-                buf[(y * self.scene.width + x) as usize] = v;
-            }
         }
     }
 }
@@ -270,10 +293,14 @@ where
         rayon::current_num_threads() > 1 && n > per_task && self.eval.timer.fork().is_some()
     }
 
-    /// A fresh evaluator for a parallel task (its own counters and timer).
-    fn fork(&self) -> FixedEval<'a, T> {
+    /// A fresh evaluator for a parallel task (its own counters, timer and pixel buffer).
+    fn fork(&self, pixels: usize) -> FixedEval<'a, T> {
         let timer = self.eval.timer.fork().expect("checked by split");
-        FixedEval::new(self.stages, timer, self.eval.keep_unrounded)
+        let buffer = Pixels::Buffer {
+            pixels: Vec::with_capacity(pixels),
+            keep_unrounded: self.eval.pixels.keeps_unrounded(),
+        };
+        FixedEval::new(self.stages, timer, buffer)
     }
 }
 
@@ -315,7 +342,7 @@ where
             .par_chunks(PRIMS_PER_TASK)
             .enumerate()
             .map(|(i, chunk)| {
-                let mut e = self.fork();
+                let mut e = self.fork(0);
                 let states = chunk
                     .iter()
                     .enumerate()
@@ -337,12 +364,7 @@ where
             scene: self.scene,
             maps: self.maps.as_deref(),
         };
-        chain::quad::<_, F>(cx, &mut self.eval, &self.prims, q)?;
-        let pixels = std::mem::take(&mut self.eval.pixels);
-        self.put(pixels.iter().copied());
-        self.eval.pixels = pixels;
-        self.eval.pixels.clear();
-        Ok(())
+        chain::quad::<_, F>(cx, &mut self.eval, &self.prims, q)
     }
 
     /// A run of quads. Functional mode splits it over the rayon pool: every task has its own
@@ -360,8 +382,7 @@ where
         let results: Vec<Result<FixedEval<'a, T>, SceneError>> = qs
             .par_chunks(QUADS_PER_TASK)
             .map(|chunk| {
-                let mut e = self.fork();
-                e.pixels.reserve(chunk.len() * 4);
+                let mut e = self.fork(chunk.len() * 4);
                 for q in chunk {
                     chain::quad::<_, F>(cx, &mut e, prims, q)?;
                 }
@@ -372,7 +393,9 @@ where
             let e = r?;
             self.eval.counters += &e.counters;
             self.eval.timer.merge(e.timer);
-            self.put(e.pixels);
+            if let Pixels::Buffer { pixels, .. } = e.pixels {
+                pixels.into_iter().for_each(|p| self.eval.pixels.put(p));
+            }
         }
         Ok(())
     }
@@ -394,10 +417,13 @@ where
         }
         counters.sampler.work = work;
         let timing = self.eval.timer.timing(counters.sampler.fragments);
+        let Pixels::Frame { frame, unrounded } = self.eval.pixels else {
+            unreachable!("the pipeline's own evaluator writes into the frame")
+        };
         ReplayResult {
-            frame: self.frame,
+            frame,
             counters,
-            color: self.unrounded,
+            color: unrounded,
             timing,
         }
     }

@@ -34,7 +34,11 @@ pub struct AnisoOut<T> {
 pub fn probe_multiplier(kind: FilterKind, n: u32, i: u32) -> i64 {
     match kind {
         FilterKind::Ext => 2 * (i as i64 + 1) - (n as i64 + 1),
-        _ => 2 * i as i64 + 1 - n as i64,
+        // A single probe (trilinear, and the trilinear selection EWA's maps use) sits at the
+        // centre under either rule.
+        FilterKind::Footprint | FilterKind::Trilinear | FilterKind::Ewa => {
+            2 * i as i64 + 1 - n as i64
+        }
     }
 }
 
@@ -43,7 +47,7 @@ pub fn probe_multiplier(kind: FilterKind, n: u32, i: u32) -> i64 {
 fn step_divisor(kind: FilterKind, n: u32) -> i128 {
     match kind {
         FilterKind::Ext => 2 * (n as i128 + 1),
-        _ => 2 * n as i128,
+        FilterKind::Footprint | FilterKind::Trilinear | FilterKind::Ewa => 2 * n as i128,
     }
 }
 
@@ -294,6 +298,7 @@ impl Stage for AnisoUnit {
     type In = FragmentUv<Num>;
     type Out = AnisoOut<Num>;
 
+    #[inline(always)]
     fn fixed<W: Work>(
         &self,
         dims: TexDims,

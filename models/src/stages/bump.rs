@@ -323,6 +323,7 @@ impl Stage for BumpMap {
     type In = FetchIn;
     type Out = RoughTexel<Num>;
 
+    #[inline(always)]
     fn fixed<W: Work>(
         &self,
         ctx: MapFetchCtx<'_>,

@@ -682,6 +682,7 @@ impl Stage for EnvUnit {
     type In = ([Surface<Num>; 4], [RoughTexel<Num>; 4]);
     type Out = [FragmentUv<Num>; 4];
 
+    #[inline(always)]
     fn fixed<W: Work>(
         &self,
         ctx: EnvQuadCtx,
@@ -761,6 +762,7 @@ impl Stage for EnvMap {
     type In = FetchIn;
     type Out = [Num; 3];
 
+    #[inline(always)]
     fn fixed<W: Work>(
         &self,
         probe: &ProbeUnit,

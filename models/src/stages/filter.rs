@@ -117,8 +117,7 @@ impl<E: Eval, F: Filter> FilterFor<E> for Twins<F> {
         src: TexelSource<'_>,
         frag: &E::V<FragmentUv<Num>>,
     ) -> (E::V<[Num; 4]>, Option<SelectionFacts>) {
-        let dims = TexDims::of(src.tex);
-        let sel = F::select(e, u, dims, frag, false);
+        let sel = F::select(e, u, src.dims, frag, false);
         let facts = E::facts(&sel);
         (F::sample(e, u, src, &E::zip2(frag, &sel)), Some(facts))
     }

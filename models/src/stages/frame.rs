@@ -485,6 +485,7 @@ impl Stage for GeomUnit {
     type In = Same<[VertexGeom; 3]>;
     type Out = PrimGeom<Num>;
 
+    #[inline(always)]
     fn fixed<W: Work>(&self, _: (), v: &[VertexGeom; 3], io: &mut Io<'_, W>) -> PrimGeom<i64> {
         self.prepare_fixed(v, io.sat)
     }
@@ -553,6 +554,7 @@ impl Stage for FrameUnit {
     type In = (PrimGeom<Num>, FragmentUv<Num>);
     type Out = LocalFrame<Num>;
 
+    #[inline(always)]
     fn fixed<W: Work>(
         &self,
         ctx: FrameCtx,

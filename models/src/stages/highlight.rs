@@ -466,6 +466,7 @@ impl Stage for HighlightUnit {
     type In = (Surface<Num>, LocalFrame<Num>, RoughTexel<Num>);
     type Out = Num;
 
+    #[inline(always)]
     fn fixed<W: Work>(
         &self,
         ctx: HighlightCtx<'_>,

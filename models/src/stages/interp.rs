@@ -394,6 +394,7 @@ impl Stage for InterpUnit {
     type In = Planes<Num>;
     type Out = [FragmentUv<Num>; 4];
 
+    #[inline(always)]
     fn fixed<W: Work>(
         &self,
         at: QuadAt,

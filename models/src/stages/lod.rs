@@ -289,6 +289,7 @@ impl Stage for LodUnit {
     type In = FragmentUv<Num>;
     type Out = AnisoOut<Num>;
 
+    #[inline(always)]
     fn fixed<W: Work>(
         &self,
         dims: TexDims,

@@ -51,6 +51,7 @@ impl Stage for OutputUnit {
     type In = [Num; 4];
     type Out = Same<[u8; 4]>;
 
+    #[inline(always)]
     fn fixed<W: Work>(&self, _: (), c: &[i64; 4], io: &mut Io<'_, W>) -> [u8; 4] {
         self.run_fixed(c, io.sat)
     }

@@ -256,6 +256,7 @@ impl Stage for ProbeUnit {
     type In = FetchIn;
     type Out = [Num; 4];
 
+    #[inline(always)]
     fn fixed<W: Work>(
         &self,
         src: TexelSource<'_>,

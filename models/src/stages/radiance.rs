@@ -204,6 +204,7 @@ impl Stage for RadianceUnit {
     type In = (Surface<Num>, [Num; 4], [Num; 3], Num);
     type Out = [Num; 3];
 
+    #[inline(always)]
     fn fixed<W: Work>(
         &self,
         light: &MaterialLight,
@@ -285,6 +286,7 @@ impl Stage for DisplayUnit {
     type In = [Num; 3];
     type Out = Same<[u8; 4]>;
 
+    #[inline(always)]
     fn fixed<W: Work>(&self, _: (), l: &[i64; 3], _: &mut Io<'_, W>) -> [u8; 4] {
         radiance_to_rgba8_fixed(l, &self.radiance)
     }

@@ -138,6 +138,11 @@ impl SamplerUnit {
         }
     }
 
+    /// The format of the coordinates it receives (the interpolation's uv).
+    pub fn uv_format(&self) -> Format {
+        self.uv_in
+    }
+
     pub fn lod_frac_bits(&self) -> u32 {
         self.lod_frac_bits
     }
@@ -337,11 +342,22 @@ pub fn float_sample(tex: &Texture, wrap: Wrap, u: f64, v: f64, lod: &LodOut<f64>
     [0, 1, 2, 3].map(|c| c0[c] + lod.frac * (c1[c] - c0[c]))
 }
 
-/// The colour texture a sampling stage reads, and how it is addressed.
+/// The colour texture a sampling stage reads, how it is addressed, and its size.
 #[derive(Clone, Copy, Debug)]
 pub struct TexelSource<'a> {
     pub tex: &'a Texture,
     pub wrap: Wrap,
+    pub dims: TexDims,
+}
+
+impl<'a> TexelSource<'a> {
+    pub fn new(tex: &'a Texture, wrap: Wrap) -> Self {
+        TexelSource {
+            tex,
+            wrap,
+            dims: TexDims::of(tex),
+        }
+    }
 }
 
 /// One trilinear probe at the fragment's coordinates.
@@ -351,6 +367,7 @@ impl Stage for SamplerUnit {
     type In = FetchIn;
     type Out = [Num; 4];
 
+    #[inline(always)]
     fn fixed<W: Work>(
         &self,
         src: TexelSource<'_>,

@@ -338,6 +338,7 @@ impl Stage for SetupUnit {
     type In = Same<SetupInput>;
     type Out = Planes<Num>;
 
+    #[inline(always)]
     fn fixed<W: Work>(&self, _: (), x: &SetupInput, io: &mut Io<'_, W>) -> Planes<i64> {
         self.run_fixed(x, io.sat)
     }

@@ -170,6 +170,7 @@ impl Stage for SurfaceUnit {
     type In = (LocalFrame<Num>, RoughTexel<Num>);
     type Out = Surface<Num>;
 
+    #[inline(always)]
     fn fixed<W: Work>(
         &self,
         bumped: bool,
