@@ -5,10 +5,13 @@ use std::process::ExitCode;
 
 use anyhow::{Context, Result};
 use clap::{Parser, Subcommand, ValueEnum};
-use texsim::commands::{self, compare, replay, write_json};
+use texsim::atomic::Outputs;
+use texsim::commands::{self, compare, json_bytes, replay};
+use texsim::images::IMAGE_EXTENSIONS;
 use texsim::replay::{load_model, with_filter, TraceJob};
 use texsim::trace::{self, FragmentOrder};
 use texsim::truth::TruthOptions;
+use texsim::{say, say_raw};
 use texsim_models::config::FilterKind;
 
 #[derive(Parser)]
@@ -22,6 +25,10 @@ struct Cli {
     /// Results do not depend on it.
     #[arg(long, global = true)]
     threads: Option<usize>,
+    /// Raise (or lower) a resource limit, e.g. `--limit texels=268435456` (keys and defaults:
+    /// docs/hostile-input.md, "Resource limits").
+    #[arg(long = "limit", global = true, value_name = "KEY=N")]
+    limits: Vec<String>,
     #[command(subcommand)]
     command: Command,
 }
@@ -250,14 +257,18 @@ fn run(cli: Cli) -> Result<ExitCode> {
             output,
             order,
         } => {
+            let mut outs = Outputs::new();
+            let id = outs.add("-o", &output, &[])?;
             let s = commands::load_scene(&scene)?;
             let order = order.map(|o| match o {
                 Order::Scanline => FragmentOrder::Scanline,
                 Order::Tiled => FragmentOrder::Tiled,
                 Order::Morton => FragmentOrder::Morton,
             });
-            let (p, q) = commands::record::record_scene(&s, &output, order)?;
-            println!("recorded {}: {p} primitives, {q} quads", output.display());
+            let (p, q) = commands::record::record_scene(&s, &mut outs, id, &output, order)
+                .with_context(|| format!("scene {scene}"))?;
+            outs.commit()?;
+            say!("recorded {}: {p} primitives, {q} quads", output.display());
             Ok(ExitCode::SUCCESS)
         }
         Command::Trace { command } => {
@@ -265,9 +276,11 @@ fn run(cli: Cli) -> Result<ExitCode> {
                 TraceCommand::Info { trace: path } => {
                     let r = trace::open_trace(&path)
                         .with_context(|| format!("cannot read trace {}", path.display()))?;
+                    texsim::replay::check_header_budget(r.header())
+                        .with_context(|| format!("trace {}", path.display()))?;
                     let s =
                         trace::summarize(r).with_context(|| format!("trace {}", path.display()))?;
-                    println!("{s}");
+                    say!("{s}");
                 }
                 TraceCommand::Dump { trace: path, max } => {
                     let r = trace::open_trace(&path)
@@ -289,33 +302,46 @@ fn run(cli: Cli) -> Result<ExitCode> {
             truth,
             exr,
         } => {
+            let mut outs = Outputs::new();
+            let image = outs.add("-o", &output, IMAGE_EXTENSIONS)?;
+            let exr_out = exr.map(|p| outs.add("--exr", &p, &[])).transpose()?;
+            let stats_out = stats.map(|p| outs.add("--stats", &p, &[])).transpose()?;
             let model = model.load()?;
             let job = TraceJob::open(&trace)?;
+            if exr_out.is_some() && !job.scene.has_effects() {
+                anyhow::bail!("--exr needs a scene with shaded materials (this one has none)");
+            }
             let mode = match (reference, no_timing) {
                 (true, _) => replay::Mode::Reference,
                 (false, true) => replay::Mode::Fixed,
                 (false, false) => replay::Mode::Timed,
             };
+            let truth = truth
+                .map(|t| replay::load_truth(&t, job.header.width, job.header.height))
+                .transpose()?;
             let (frame, mut s) = replay::replay_mode(&job, &model, mode)?;
-            if let Some(t) = truth {
-                let t = replay::load_truth(&t, frame.width, frame.height)?;
-                replay::measure_quality(&mut s, &frame, &t);
+            if let Some(t) = &truth {
+                replay::measure_quality(&mut s, &frame, t);
             }
-            texsim::images::write_png(&output, &frame)?;
-            if let Some(p) = exr {
-                let Some(hdr) = &s.hdr else {
-                    anyhow::bail!("--exr needs a scene with shaded materials (this one has none)");
-                };
+            let png =
+                texsim::images::encode_rgba8(&output, frame.width, frame.height, frame.bytes())?;
+            outs.write_bytes(image, &png)?;
+            if let Some(id) = exr_out {
+                let hdr = s.hdr.as_ref().context("the replay kept no radiance")?;
                 let data = hdr
                     .iter()
                     .flat_map(|p| p.map(|x| (x / 255.0) as f32))
                     .collect();
-                texsim::images::write_exr(&p, frame.width, frame.height, data)?;
+                outs.write_bytes(
+                    id,
+                    &texsim::images::encode_exr(frame.width, frame.height, data)?,
+                )?;
             }
-            if let Some(p) = stats {
-                write_json(&p, &s)?;
+            if let Some(id) = stats_out {
+                outs.write_bytes(id, &json_bytes(&s)?)?;
             }
-            replay::print_summary(&s);
+            outs.commit()?;
+            replay::print_summary(&s)?;
             Ok(ExitCode::SUCCESS)
         }
         Command::Compare {
@@ -325,36 +351,44 @@ fn run(cli: Cli) -> Result<ExitCode> {
             diff,
             truth,
         } => {
+            let mut outs = Outputs::new();
+            let report_out = report.map(|p| outs.add("--report", &p, &[])).transpose()?;
+            let diff_out = diff
+                .as_ref()
+                .map(|p| outs.add("--diff", p, IMAGE_EXTENSIONS))
+                .transpose()?;
             let model = model.load()?;
             let job = TraceJob::open(&trace)?;
+            let truth = truth
+                .map(|t| replay::load_truth(&t, job.header.width, job.header.height))
+                .transpose()?;
             let out = compare::compare(&job, &model)?;
-            compare::print_report(&out.report);
-            let (fixed_q, float_q) = match truth {
-                Some(t) => {
-                    let t = replay::load_truth(&t, out.fixed.width, out.fixed.height)?;
-                    let (a, b) = (
-                        replay::frame_quality(&out.fixed, &t),
-                        replay::frame_quality(&out.float, &t),
-                    );
-                    println!("  fixed vs truth: {:.2} dB (band {:.2} dB); float vs truth: {:.2} dB (band {:.2} dB)", a.whole.psnr_db, a.horizon_band.psnr_db, b.whole.psnr_db, b.horizon_band.psnr_db);
-                    (Some(a), Some(b))
-                }
+            let (fixed_q, float_q) = match &truth {
+                Some(t) => (
+                    Some(replay::frame_quality(&out.fixed, t)),
+                    Some(replay::frame_quality(&out.float, t)),
+                ),
                 None => (None, None),
             };
-            if let Some(d) = diff {
+            if let (Some(id), Some(path)) = (diff_out, &diff) {
                 let (w, h, bytes) =
                     compare::diff_image(out.fixed.width, out.fixed.height, &out.diff);
-                texsim::images::write_rgba8(&d, w, h, bytes)?;
+                outs.write_bytes(id, &texsim::images::encode_rgba8(path, w, h, bytes)?)?;
             }
             let explained = out.report.all_explained();
-            if let Some(p) = report {
-                let file = compare::CompareFile {
-                    trace: trace.display().to_string(),
-                    report: out.report,
-                    fixed_vs_truth: fixed_q,
-                    float_vs_truth: float_q,
-                };
-                write_json(&p, &file)?;
+            let file = compare::CompareFile {
+                trace: trace.display().to_string(),
+                report: out.report,
+                fixed_vs_truth: fixed_q,
+                float_vs_truth: float_q,
+            };
+            if let Some(id) = report_out {
+                outs.write_bytes(id, &json_bytes(&file)?)?;
+            }
+            outs.commit()?;
+            compare::print_report(&file.report)?;
+            if let (Some(a), Some(b)) = (&file.fixed_vs_truth, &file.float_vs_truth) {
+                say!("  fixed vs truth: {:.2} dB (band {:.2} dB); float vs truth: {:.2} dB (band {:.2} dB)", a.whole.psnr_db, a.horizon_band.psnr_db, b.whole.psnr_db, b.horizon_band.psnr_db);
             }
             if !explained {
                 eprintln!("error: some differences between the fixed-point model and the float reference are unexplained");
@@ -369,14 +403,24 @@ fn run(cli: Cli) -> Result<ExitCode> {
             check,
             max_samples,
         } => {
+            let mut outs = Outputs::new();
+            let exr_out = outs.add("-o", &output, &[])?;
+            let png_out = png
+                .as_ref()
+                .map(|p| outs.add("--png", p, IMAGE_EXTENSIONS))
+                .transpose()?;
             let s = commands::load_scene(&scene)?;
             let opts = TruthOptions {
                 max_samples_per_axis: max_samples,
                 ..TruthOptions::default()
             };
-            let t = commands::truth::truth(&s, &opts)?;
-            commands::truth::write_truth(&t, &output, png.as_deref())?;
-            println!(
+            let t = commands::truth::truth(&s, &opts).with_context(|| format!("scene {scene}"))?;
+            outs.write_bytes(exr_out, &commands::truth::truth_exr(&t)?)?;
+            if let (Some(id), Some(path)) = (png_out, &png) {
+                outs.write_bytes(id, &commands::truth::truth_png(&t, path)?)?;
+            }
+            outs.commit()?;
+            say!(
                 "truth {}: {} samples, up to {} per pixel",
                 output.display(),
                 t.samples_total,
@@ -384,9 +428,7 @@ fn run(cli: Cli) -> Result<ExitCode> {
             );
             if check {
                 let (max, mean) = commands::truth::convergence(&s, &opts)?;
-                println!(
-                    "convergence (density 1 vs 2): max {max:.3} levels, mean {mean:.4} levels"
-                );
+                say!("convergence (density 1 vs 2): max {max:.3} levels, mean {mean:.4} levels");
             }
             Ok(ExitCode::SUCCESS)
         }
@@ -405,7 +447,7 @@ fn run(cli: Cli) -> Result<ExitCode> {
                     (golden::bless(&o)?, false)
                 }
             };
-            print!("{}", outcome.render());
+            say_raw!("{}", outcome.render());
             Ok(if is_check && !outcome.passed() {
                 ExitCode::from(1)
             } else {
@@ -424,7 +466,7 @@ fn run(cli: Cli) -> Result<ExitCode> {
                 model: load_model(&model)?,
             };
             let report = commands::fuzz::fuzz_trace(&trace, &opts)?;
-            print!("{}", report.render());
+            say_raw!("{}", report.render());
             Ok(if report.panics.is_empty() {
                 ExitCode::SUCCESS
             } else {
@@ -434,7 +476,7 @@ fn run(cli: Cli) -> Result<ExitCode> {
         Command::Models => {
             for (name, _) in texsim_models::config::PRESETS {
                 let m = texsim_models::config::preset(name).expect("preset");
-                println!("{name:<12} {}", m.description);
+                say!("{name:<12} {}", m.description);
             }
             Ok(ExitCode::SUCCESS)
         }
@@ -455,7 +497,7 @@ fn run(cli: Cli) -> Result<ExitCode> {
                 scaling_threads,
             };
             let report = commands::bench::bench(&opts)?;
-            print!("{}", commands::bench::render(&report));
+            say_raw!("{}", commands::bench::render(&report));
             Ok(ExitCode::SUCCESS)
         }
     }
@@ -477,20 +519,34 @@ fn error_chain(e: &anyhow::Error) -> String {
 
 fn main() -> ExitCode {
     let cli = Cli::parse();
-    if let Some(n) = cli.threads {
-        if let Err(e) = rayon::ThreadPoolBuilder::new()
-            .num_threads(n.max(1))
-            .build_global()
-        {
-            eprintln!("error: cannot start {n} threads: {e}");
-            return ExitCode::from(2);
-        }
-    }
-    match run(cli) {
+    match start(&cli).and_then(|()| run(cli)) {
         Ok(code) => code,
+        // A closed stdout (`texsim … | head -1`) ends the program quietly.
+        Err(e) if texsim::console::is_broken_pipe(&e) => {
+            ExitCode::from(texsim::console::BROKEN_PIPE_STATUS)
+        }
         Err(e) => {
             eprintln!("error: {}", error_chain(&e));
             ExitCode::from(2)
         }
     }
+}
+
+/// Before any command: the resource budget, the worker threads, the signal cleanup.
+fn start(cli: &Cli) -> Result<()> {
+    texsim::limits::Budget::with_overrides(&cli.limits)?.install()?;
+    if let Some(n) = cli.threads {
+        texsim::limits::check(
+            format_args!("--threads {n}: the number of worker threads"),
+            n as u64,
+            texsim::limits::budget().threads,
+            "threads",
+        )?;
+        rayon::ThreadPoolBuilder::new()
+            .num_threads(n.max(1))
+            .build_global()
+            .with_context(|| format!("cannot start {n} threads"))?;
+    }
+    texsim::cleanup::install_signal_cleanup().context("cannot install the signal handlers")?;
+    Ok(())
 }

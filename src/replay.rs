@@ -9,13 +9,17 @@ use texsim_models::stages::sampler::Wrap;
 use texsim_models::stages::setup::SetupInput;
 use texsim_pipeline::{EnvSource, MaterialIn, PrimitiveIn, QuadIn, SceneData, ShadingIn, Sink};
 
-use crate::trace::{open_trace, TraceChunk, TraceHeader};
+use crate::trace::{escape_text, open_trace, TraceChunk, TraceHeader};
 
 /// A model given on the command line: a preset name or a model file path.
 pub fn load_model(spec: &str) -> Result<ModelConfig> {
     let path = Path::new(spec);
     if path.exists() {
-        return Ok(ModelConfig::load(path)?);
+        let text = crate::limits::read_text(path, "model file")?;
+        return Ok(ModelConfig::from_toml_str(
+            &text,
+            &path.display().to_string(),
+        )?);
     }
     match preset(spec) {
         Some(m) => Ok(m),
@@ -53,20 +57,57 @@ pub fn with_filter(
     Ok(model)
 }
 
+/// The sizes a header declares (frame, textures, bump maps, environment) against the budget,
+/// before anything is made.
+pub fn check_header_budget(header: &TraceHeader) -> Result<()> {
+    crate::limits::check_pixels("the resolution", header.width, header.height)?;
+    let mut tally = crate::limits::TexelTally::default();
+    for (i, t) in header.textures.iter().enumerate() {
+        tally.add(
+            format_args!("texture {i} (`{}`) of the header", escape_text(&t.name)),
+            t.width,
+            t.height,
+        )?;
+    }
+    for b in &header.bump_maps {
+        if let Some(t) = header.textures.get(b.texture as usize) {
+            tally.add(
+                format_args!("bump map `{}` of the header", escape_text(&b.name)),
+                t.width,
+                t.height,
+            )?;
+        }
+    }
+    if let Some(e) = &header.environment {
+        tally.add("the environment map of the header", e.width, e.height)?;
+    }
+    Ok(())
+}
+
 /// Recreate the textures a trace names (paths relative to the trace's directory) and check
-/// their content hashes, then assemble the pipeline's scene data.
+/// their content hashes, then assemble the pipeline's scene data. Sizes are checked first (the
+/// budget, then each source's size against the header's) so that a stale or absurd texture is
+/// refused before it is made.
 pub fn scene_data(header: &TraceHeader, trace_dir: &Path) -> Result<SceneData> {
+    check_header_budget(header)?;
     let mut textures = Vec::with_capacity(header.textures.len());
     for (i, t) in header.textures.iter().enumerate() {
-        let tex = t
-            .source
-            .load(trace_dir)
-            .with_context(|| format!("texture {i} (`{}`) of the trace", t.name))?;
+        let name = escape_text(&t.name);
+        let at = || format!("texture {i} (`{name}`) of the trace");
+        let [w, h] = t.source.probe_size(trace_dir).with_context(at)?;
+        if [w, h] != [t.width, t.height] {
+            bail!(
+                "texture {i} (`{name}`) is stale: it is now {w}x{h}, but the trace was recorded with {}x{} and hash {:016x}; re-record the trace",
+                t.width,
+                t.height,
+                t.content_hash
+            );
+        }
+        let tex = t.source.load(trace_dir).with_context(at)?;
         let hash = tex.content_hash();
         if hash != t.content_hash || tex.width() != t.width || tex.height() != t.height {
             bail!(
-                "texture {i} (`{}`) is stale: it is now {}x{} with hash {hash:016x}, but the trace was recorded with {}x{} and hash {:016x}; re-record the trace",
-                t.name,
+                "texture {i} (`{name}`) is stale: it is now {}x{} with hash {hash:016x}, but the trace was recorded with {}x{} and hash {:016x}; re-record the trace",
                 tex.width(),
                 tex.height(),
                 t.width,
@@ -102,23 +143,33 @@ pub fn scene_data(header: &TraceHeader, trace_dir: &Path) -> Result<SceneData> {
         .iter()
         .map(|b| {
             crate::scene::bump_field(&textures[b.texture as usize], b.kind, b.strength)
-                .with_context(|| format!("bump map `{}` of the trace", b.name))
+                .with_context(|| format!("bump map `{}` of the trace", escape_text(&b.name)))
         })
         .collect::<Result<Vec<_>>>()?;
     let environment = match &header.environment {
         Some(e) => {
+            let stale = |now: String| {
+                anyhow::anyhow!(
+                    "the environment map is stale: it is now {now}, but the trace was recorded with {}x{} and hash {:016x}; re-record the trace",
+                    e.width,
+                    e.height,
+                    e.content_hash
+                )
+            };
+            let [pw, ph] = e
+                .source
+                .probe_size(trace_dir)
+                .context("the environment map of the trace")?;
+            if [pw, ph] != [e.width, e.height] {
+                return Err(stale(format!("{pw}x{ph}")));
+            }
             let (w, h, rgb) = e
                 .source
                 .load(trace_dir)
                 .context("the environment map of the trace")?;
             let hash = crate::scene::env_hash(w, h, &rgb);
             if hash != e.content_hash || w != e.width || h != e.height {
-                bail!(
-                    "the environment map is stale: it is now {w}x{h} with hash {hash:016x}, but the trace was recorded with {}x{} and hash {:016x}; re-record the trace",
-                    e.width,
-                    e.height,
-                    e.content_hash
-                );
+                return Err(stale(format!("{w}x{h} with hash {hash:016x}")));
             }
             Some(EnvSource {
                 width: w,

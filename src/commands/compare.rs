@@ -1,6 +1,8 @@
 //! `texsim compare TRACE --model MODEL --report REPORT.json [--diff DIFF.png] [--truth T]`.
 
 use anyhow::{Context, Result};
+
+use crate::say;
 use serde::Serialize;
 use texsim_models::config::ModelConfig;
 use texsim_pipeline::compare::{CompareReport, Comparer};
@@ -60,17 +62,26 @@ fn pct(x: f64) -> String {
 }
 
 /// The human table: one row per signal, then the final colour.
-pub fn print_report(r: &CompareReport) {
-    println!(
+pub fn print_report(r: &CompareReport) -> Result<()> {
+    say!(
         "compare with model `{}`: {} primitives, {} fragments",
-        r.model, r.primitives, r.final_color.fragments
+        r.model,
+        r.primitives,
+        r.final_color.fragments
     );
-    println!(
+    say!(
         "  {:<18} {:>10} {:>12} {:>10} {:>10} {:>10} {:>9} {:>11}",
-        "signal", "values", "bit-exact", "max ULP", "in bound", "saturated", "flips", "unexplained"
+        "signal",
+        "values",
+        "bit-exact",
+        "max ULP",
+        "in bound",
+        "saturated",
+        "flips",
+        "unexplained"
     );
     for s in &r.signals {
-        println!(
+        say!(
             "  {:<18} {:>10} {:>12} {:>10} {:>10} {:>10} {:>9} {:>11}",
             s.signal,
             s.values,
@@ -83,7 +94,7 @@ pub fn print_report(r: &CompareReport) {
         );
     }
     let f = &r.final_color;
-    println!(
+    say!(
         "  final colour: {} bit-exact; mismatches: {} arithmetic, {} decision flips, {} unexplained; LOD level flips {}, probe count flips {}",
         pct(f.bit_exact_share),
         f.arithmetic,
@@ -98,15 +109,22 @@ pub fn print_report(r: &CompareReport) {
             .iter()
             .map(|(k, v)| format!("{k} {v}"))
             .collect();
-        println!(
+        say!(
             "  first diverging stage of mismatching fragments: {}",
             d.join(", ")
         );
     }
     for e in r.unexplained_examples.iter().take(5) {
-        println!(
+        say!(
             "  UNEXPLAINED {} at fragment {} pixel ({}, {}): fixed {} vs shadow {} (bound {:e})",
-            e.signal, e.at.fragment, e.at.x, e.at.y, e.fixed, e.shadow, e.bound
+            e.signal,
+            e.at.fragment,
+            e.at.x,
+            e.at.y,
+            e.fixed,
+            e.shadow,
+            e.bound
         );
     }
+    Ok(())
 }

@@ -53,7 +53,7 @@ fn prepare(name: &'static str, out: &Path) -> Result<Prepared> {
     let scene = load_scene(name)?;
     let trace = out.join(format!("{name}.trace"));
     let pb = step(&format!("recording {name}"));
-    let (prims, quads) = super::record::record_scene(&scene, &trace, None)?;
+    let (prims, quads) = super::record::record_to_file(&scene, &trace, None)?;
     pb.finish_with_message(format!(
         "recorded {} ({prims} primitives, {quads} quads)",
         trace.display()
@@ -376,8 +376,8 @@ pub fn demo(out: &Path) -> Result<bool> {
          `moon-lake-roughness.png` and `zebra-roughness.png` show roughness off, iso and aniso (footprint-16) and the truth, tone-mapped L/(1 + L).\n",
         checker.job.header.width, checker.job.header.height, puzzle.job.header.width, puzzle.job.header.height
     );
-    println!("\n{summary}");
+    crate::say!("\n{summary}");
     crate::atomic::write_atomic_bytes(&out.join("summary.md"), summary.as_bytes())?;
-    println!("wrote {}", out.display());
+    crate::say!("wrote {}", out.display());
     Ok(all_explained)
 }

@@ -10,7 +10,7 @@ pub mod replay;
 pub mod sweep;
 pub mod truth;
 
-use std::path::{Path, PathBuf};
+use std::path::Path;
 
 use anyhow::{Context, Result};
 
@@ -23,8 +23,9 @@ pub fn load_scene(spec: &str) -> Result<Scene> {
         return Scene::load(path).with_context(|| format!("scene {}", path.display()));
     }
     match builtin_scene(spec) {
-        Some(text) => Scene::from_toml_str(text, &builtin_dir())
-            .with_context(|| format!("built-in scene `{spec}`")),
+        Some(text) => {
+            Scene::builtin(spec, text).with_context(|| format!("built-in scene `{spec}`"))
+        }
         None => anyhow::bail!(
             "scene `{spec}` is neither a file nor a built-in scene (built-in: {})",
             builtin_scene_names().join(", ")
@@ -32,16 +33,14 @@ pub fn load_scene(spec: &str) -> Result<Scene> {
     }
 }
 
-/// Where built-in scenes resolve their texture files: the repository's `traces/scenes`.
-pub fn builtin_dir() -> PathBuf {
-    Path::new(env!("CARGO_MANIFEST_DIR"))
-        .join("traces")
-        .join("scenes")
+/// A serializable value as pretty JSON with a final newline.
+pub fn json_bytes(value: &impl serde::Serialize) -> Result<Vec<u8>> {
+    let mut text = serde_json::to_string_pretty(value)?;
+    text.push('\n');
+    Ok(text.into_bytes())
 }
 
 /// Write a serializable value as pretty JSON, atomically.
 pub fn write_json(path: &Path, value: &impl serde::Serialize) -> Result<()> {
-    let mut text = serde_json::to_string_pretty(value)?;
-    text.push('\n');
-    crate::atomic::write_atomic_bytes(path, text.as_bytes())
+    crate::atomic::write_atomic_bytes(path, &json_bytes(value)?)
 }

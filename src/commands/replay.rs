@@ -4,6 +4,8 @@ use std::path::Path;
 use std::time::Instant;
 
 use anyhow::{Context, Result};
+
+use crate::say;
 use serde::Serialize;
 use texsim_models::config::ModelConfig;
 use texsim_pipeline::timing::TimingReport;
@@ -117,13 +119,15 @@ pub fn replay_mode(
 
 /// Load a truth image written by `texsim truth` (EXR, levels / 255) as levels.
 pub fn load_truth(path: &Path, width: u32, height: u32) -> Result<Vec<[f64; 4]>> {
-    let (w, h, data) = crate::images::read_rgba32f(path)?;
-    if (w, h) != (width, height) {
-        anyhow::bail!(
-            "truth {} is {w}x{h}, the trace is {width}x{height}",
-            path.display()
-        );
-    }
+    let (_, _, data) = crate::images::read_rgba32f(path, |w, h| {
+        if (w, h) != (width, height) {
+            anyhow::bail!(
+                "truth {} is {w}x{h}, the trace is {width}x{height}",
+                path.display()
+            );
+        }
+        Ok(())
+    })?;
     Ok(data
         .chunks_exact(4)
         .map(|c| [c[0], c[1], c[2], c[3]].map(|x| x as f64 * 255.0))
@@ -146,45 +150,56 @@ pub fn measure_quality(stats: &mut ReplayStats, frame: &Frame, truth: &[[f64; 4]
 }
 
 /// A short human summary of a replay.
-pub fn print_summary(s: &ReplayStats) {
+pub fn print_summary(s: &ReplayStats) -> Result<()> {
     let c = &s.counters;
-    println!(
+    say!(
         "replay {} ({}x{}) with model `{}` [{}]",
-        s.trace, s.resolution[0], s.resolution[1], s.model, s.mode
+        s.trace,
+        s.resolution[0],
+        s.resolution[1],
+        s.model,
+        s.mode
     );
-    println!(
+    say!(
         "  primitives {:>10}   rejected {:>8}",
-        c.setup.primitives, c.setup.rejected
+        c.setup.primitives,
+        c.setup.rejected
     );
-    println!(
+    say!(
         "  quads      {:>10}   helper pixels {:>8}",
-        c.interp.quads, c.interp.helper_pixels
+        c.interp.quads,
+        c.interp.helper_pixels
     );
-    println!(
+    say!(
         "  fragments  {:>10}   single-level {:>9}",
-        c.sampler.fragments, c.lod.single_level
+        c.sampler.fragments,
+        c.lod.single_level
     );
-    println!(
+    say!(
         "  probes     {:>10}   ({:.2} per fragment)",
-        c.sampler.work.probes, s.probes_per_fragment
+        c.sampler.work.probes,
+        s.probes_per_fragment
     );
-    println!(
+    say!(
         "  bilinear   {:>10}   texel reads {:>10} ({:.2} per fragment)",
-        c.sampler.work.bilinear_samples, c.sampler.work.texel_reads, s.texel_reads_per_fragment
+        c.sampler.work.bilinear_samples,
+        c.sampler.work.texel_reads,
+        s.texel_reads_per_fragment
     );
     let e = &c.effects;
     if !e.is_empty() {
         let per = |x: u64| x as f64 / e.fragments.max(1) as f64;
         // Only the stages that ran: an unbumped chain builds no frames and fetches no bumps.
-        println!("  effects: {} shaded fragments", e.fragments);
+        say!("  effects: {} shaded fragments", e.fragments);
         if e.frames > 0 {
-            println!(
+            say!(
                 "    tangent frames: {} ({} pole fallbacks)",
-                e.frames, e.frame_fallbacks
+                e.frames,
+                e.frame_fallbacks
             );
         }
         if e.bump.probes > 0 {
-            println!(
+            say!(
                 "    bump fetch: {:.2} probes, {:.2} texel reads per fragment ({} B/texel)",
                 per(e.bump.probes),
                 per(e.bump.texel_reads),
@@ -192,7 +207,7 @@ pub fn print_summary(s: &ReplayStats) {
             );
         }
         if e.env.probes > 0 {
-            println!(
+            say!(
                 "    environment: {:.2} probes, {:.2} texel reads per fragment ({} B/texel)",
                 per(e.env.probes),
                 per(e.env.texel_reads),
@@ -202,9 +217,9 @@ pub fn print_summary(s: &ReplayStats) {
     }
     let sats = c.saturations.named();
     if sats.is_empty() {
-        println!("  saturations: none");
+        say!("  saturations: none");
     } else {
-        println!(
+        say!(
             "  saturations: {}",
             sats.iter()
                 .map(|(n, v)| format!("{n} {v}"))
@@ -213,13 +228,18 @@ pub fn print_summary(s: &ReplayStats) {
         );
     }
     if let Some(t) = &s.timing {
-        println!(
+        say!(
             "  cycles     {:>10}   ({:.3} per fragment)",
-            t.total_cycles, t.cycles_per_fragment
+            t.total_cycles,
+            t.cycles_per_fragment
         );
-        println!(
+        say!(
             "  {:<9} {:>8} {:>12} {:>14} {:>14}",
-            "unit", "items", "busy", "input empty", "output full"
+            "unit",
+            "items",
+            "busy",
+            "input empty",
+            "output full"
         );
         for (name, u) in [
             ("setup", &t.setup),
@@ -228,7 +248,7 @@ pub fn print_summary(s: &ReplayStats) {
             ("filter", &t.filter),
             ("output", &t.output),
         ] {
-            println!(
+            say!(
                 "  {:<9} {:>8} {:>12.1} {:>14.1} {:>14.1}",
                 name,
                 u.items,
@@ -240,7 +260,7 @@ pub fn print_summary(s: &ReplayStats) {
         let hit = |c: &texsim_pipeline::timing::cache::CacheCounters| {
             100.0 * c.hits as f64 / c.accesses.max(1) as f64
         };
-        println!(
+        say!(
             "  L1: {} accesses, {:.2}% hits, {} misses, {} evictions",
             t.l1.accesses,
             hit(&t.l1),
@@ -248,14 +268,14 @@ pub fn print_summary(s: &ReplayStats) {
             t.l1.evictions
         );
         if let Some(l2) = &t.l2 {
-            println!(
+            say!(
                 "  L2: {} accesses, {:.2}% hits, {} misses",
                 l2.accesses,
                 hit(l2),
                 l2.misses
             );
         }
-        println!(
+        say!(
             "  memory: {} bytes ({:.1} per fragment), {:.2} bytes/cycle achieved",
             t.memory.bytes,
             t.memory.bytes as f64 / c.sampler.fragments.max(1) as f64,
@@ -263,16 +283,19 @@ pub fn print_summary(s: &ReplayStats) {
         );
     }
     if let Some(q) = &s.quality {
-        println!(
+        say!(
             "  vs truth: PSNR {:.2} dB (horizon band {:.2} dB), mean error {:.3}",
-            q.whole.psnr_db, q.horizon_band.psnr_db, q.whole.mean_abs_error
+            q.whole.psnr_db,
+            q.horizon_band.psnr_db,
+            q.whole.mean_abs_error
         );
     }
     if let Some(r) = &s.radiance_quality {
-        println!(
+        say!(
             "  vs truth, linear radiance: PSNR {:.2} dB, far half (rows {}..={}) {:.2} dB, energy ratio {:.3}",
             r.whole.psnr_db, r.far_rows[0], r.far_rows[1], r.far_half.psnr_db, r.far_energy_ratio
         );
     }
-    println!("  wall time {:.3} s", s.wall_seconds);
+    say!("  wall time {:.3} s", s.wall_seconds);
+    Ok(())
 }

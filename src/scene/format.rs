@@ -190,6 +190,18 @@ fn default_uv_scale() -> [f64; 2] {
 }
 
 impl ObjectSection {
+    /// How many triangles the object makes (at most: a sphere drops its degenerate polar ones).
+    pub fn triangle_count(&self) -> u64 {
+        match self {
+            ObjectSection::Plane { .. } => 2,
+            ObjectSection::Mesh { indices, .. } => indices.len() as u64,
+            ObjectSection::Cylinder { segments, .. } => 2 * *segments as u64,
+            ObjectSection::Sphere {
+                segments, rings, ..
+            } => 2 * *segments as u64 * *rings as u64,
+        }
+    }
+
     pub fn material(&self) -> &str {
         match self {
             ObjectSection::Plane { material, .. }

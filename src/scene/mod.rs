@@ -4,6 +4,7 @@
 //! a [`Scene`] of world-space triangles, and recorded ([`record`]) into a trace's header,
 //! primitives and fragment quads.
 
+mod assets;
 pub mod camera;
 pub(crate) mod font;
 mod format;
@@ -93,6 +94,9 @@ pub struct Scene {
     pub environment: Option<EnvSpec>,
     /// Directory that relative texture paths are resolved against (the scene file's).
     pub base_dir: PathBuf,
+    /// Where each object's triangles start in `triangles`, with the object's label for
+    /// messages (`objects[2] (line 40)`), in order.
+    pub object_starts: Vec<(usize, String)>,
 }
 
 impl Scene {
@@ -104,15 +108,71 @@ impl Scene {
 
     /// Read, parse and validate a scene file.
     pub fn load(path: &Path) -> Result<Scene> {
-        let text = std::fs::read_to_string(path)
-            .with_context(|| format!("reading scene file {}", path.display()))?;
+        let text = crate::limits::read_text(path, "scene file")?;
         let dir = path.parent().unwrap_or(Path::new("."));
         Scene::from_toml_str(&text, dir)
             .with_context(|| format!("in scene file {}", path.display()))
     }
 
-    /// Make every texture, in the order of `Scene::textures` (= the trace header's order).
+    /// A built-in scene: its file textures become the embedded files they name, so that nothing
+    /// depends on the checkout texsim was built in.
+    pub fn builtin(name: &str, text: &str) -> Result<Scene> {
+        let mut scene = Scene::from_toml_str(text, Path::new("."))?;
+        let embed = |path: &str| {
+            assets::asset_for_scene_path(path)
+                .map(str::to_string)
+                .with_context(|| format!("built-in scene `{name}`: `{path}` is not embedded"))
+        };
+        for t in &mut scene.textures {
+            if let TextureSpec::File { path } = &t.spec {
+                t.spec = TextureSpec::Builtin { name: embed(path)? };
+            }
+        }
+        if let Some(EnvSpec::File { path }) = &scene.environment {
+            scene.environment = Some(EnvSpec::Builtin { name: embed(path)? });
+        }
+        Ok(scene)
+    }
+
+    /// The triangles, texture texels and pixels of the scene against the budget, before
+    /// anything is made (file textures are measured by their headers).
+    pub fn check_budget(&self) -> Result<()> {
+        crate::limits::check_pixels("output", self.width, self.height)?;
+        let mut tally = crate::limits::TexelTally::default();
+        let mut sizes = Vec::with_capacity(self.textures.len());
+        for t in &self.textures {
+            let what = format!("texture \"{}\"", t.name);
+            let [w, h] = t
+                .spec
+                .probe_size(&self.base_dir)
+                .with_context(|| what.clone())?;
+            tally.add(&what, w, h)?;
+            sizes.push([w, h]);
+        }
+        for b in &self.bump_maps {
+            let [w, h] = sizes[b.texture as usize];
+            tally.add(format_args!("bump map \"{}\"", b.name), w, h)?;
+        }
+        if let Some(e) = &self.environment {
+            let [w, h] = e.probe_size(&self.base_dir).context("environment")?;
+            tally.add(e.label(&self.base_dir), w, h)?;
+        }
+        Ok(())
+    }
+
+    /// The label of the object that made triangle `index`.
+    pub fn object_of(&self, index: usize) -> &str {
+        self.object_starts
+            .iter()
+            .rev()
+            .find(|(start, _)| *start <= index)
+            .map_or("an object", |(_, label)| label.as_str())
+    }
+
+    /// Make every texture, in the order of `Scene::textures` (= the trace header's order),
+    /// after checking the scene against the budget.
     pub fn load_textures(&self) -> Result<Vec<Texture>> {
+        self.check_budget()?;
         self.textures
             .iter()
             .map(|t| {
@@ -413,38 +473,42 @@ fn build(file: SceneFile, text: &str, base_dir: &Path) -> Result<Scene> {
                 specular: m.specular.unwrap_or_default(),
                 shininess: m.shininess,
             };
-            let values = [lighting.ambient, lighting.light, lighting.light_dir, lighting.reflectance, lighting.specular, m.main_direction];
-            if m.shininess > 4096 {
-                bail!("{at}: shininess = {} is out of range (expected 0..=4096)", m.shininess);
-            }
-            if values.iter().flatten().any(|x| !x.is_finite()) {
-                bail!("{at}: ambient, light, light_dir, reflectance, specular and main_direction must be finite");
-            }
-            if shaded && m.main_direction == [0.0; 3] && m.frame == texsim_models::stages::frame::FrameKind::MainDirection {
-                bail!("{at}: main_direction is the zero vector");
+            let shading = ShadingRef {
+                bump,
+                bump_wrap_u: m.bump_wrap_u,
+                bump_wrap_v: m.bump_wrap_v,
+                frame: m.frame,
+                main_direction: m.main_direction,
+                lighting,
+            };
+            if let Some(problem) = shading.problem() {
+                bail!("{at}: {problem}");
             }
             Ok(Material {
                 name: m.name.clone(),
                 texture: texture as u32,
                 wrap_u: m.wrap_u,
                 wrap_v: m.wrap_v,
-                shading: shaded.then_some(ShadingRef {
-                    bump,
-                    bump_wrap_u: m.bump_wrap_u,
-                    bump_wrap_v: m.bump_wrap_v,
-                    frame: m.frame,
-                    main_direction: m.main_direction,
-                    lighting,
-                }),
+                shading: shaded.then_some(shading),
             })
         })
         .collect::<Result<Vec<_>>>()?;
 
     let mut triangles = Vec::new();
+    let mut object_starts = Vec::new();
     for (i, table) in file.objects.into_iter().enumerate() {
         let at = format!("objects[{i}] (line {})", line_of(text, table.span().start));
         let object = ObjectSection::deserialize(toml::Value::Table(table.into_inner()))
             .map_err(|e| anyhow!("{at}: {}", e.message()))?;
+        // Counted before any is made: a sphere of 4096 × 4096 would be 11 GB of triangles.
+        let count = object.triangle_count();
+        crate::limits::check(
+            format_args!("{at}: the scene's triangle count with this object's {count}"),
+            (triangles.len() as u64).saturating_add(count),
+            crate::limits::budget().triangles,
+            "triangles",
+        )?;
+        object_starts.push((triangles.len(), at.clone()));
         let material = *material_index.get(object.material()).ok_or_else(|| {
             anyhow!(
                 "{at}: material = \"{}\" is not defined in [[materials]] ({})",
@@ -469,6 +533,7 @@ fn build(file: SceneFile, text: &str, base_dir: &Path) -> Result<Scene> {
         bump_maps,
         environment,
         base_dir: base_dir.to_path_buf(),
+        object_starts,
     })
 }
 

@@ -216,7 +216,10 @@ fn clipped_primitives(scene: &Scene) -> Result<Vec<(Primitive, ScreenTriangle)>>
                 .all(|c| c.is_finite())
         };
         if !stored.iter().all(finite) {
-            bail!("scene triangle {index}: its clip coordinates or uv overflow the trace's f32");
+            bail!(
+                "{}: triangle {index} of the scene: its clip coordinates, uv or shading geometry overflow the trace's f32",
+                scene.object_of(index)
+            );
         }
         for k in 1..stored.len().saturating_sub(1) {
             let vertices = [stored[0], stored[k], stored[k + 1]];

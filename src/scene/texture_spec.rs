@@ -8,6 +8,8 @@ use serde::{Deserialize, Serialize};
 pub enum TextureSpec {
     /// A PNG or EXR file. The path is relative to the file that names it (scene or trace).
     File { path: String },
+    /// A file embedded in texsim (the built-in scenes' textures), by name (`textures/grass.png`).
+    Builtin { name: String },
     /// A checkerboard of `squares`×`squares` squares over `size` texels.
     Checker {
         size: [u32; 2],
@@ -40,6 +42,8 @@ pub enum TextureSpec {
 pub enum EnvSpec {
     /// An OpenEXR file (RGB float), relative to the file that names it.
     File { path: String },
+    /// An environment map embedded in texsim, by name (`env/night.exr`).
+    Builtin { name: String },
     /// A night sky: the upper half blends from `zenith` (top row) to `horizon` (middle row),
     /// the lower half is `ground`; a disc of radiance `moon` with radius `moon_radius` texels
     /// around texel `moon_center`.

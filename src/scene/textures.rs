@@ -15,14 +15,69 @@ use super::{EnvSpec, TextureSpec};
 /// Largest generated texture side; files are bounded by `Texture::from_rgba8` (65536).
 const MAX_GENERATED_SIDE: u32 = 16384;
 
+/// Largest side of a texture file.
+const MAX_FILE_SIDE: u32 = 65536;
+
 impl TextureSpec {
+    /// The texture's size without making it: a generator's from its parameters, a file's from
+    /// its header (nothing decoded). Sizes outside the limits are refused here.
+    pub fn probe_size(&self, base_dir: &Path) -> Result<[u32; 2]> {
+        let size = match self {
+            TextureSpec::File { path } => {
+                let full = base_dir.join(path);
+                let (w, h) = crate::images::image_file_size(&full)
+                    .with_context(|| format!("loading texture file {}", full.display()))?;
+                check_file_size(&format!("texture file {}", full.display()), w, h)?;
+                [w, h]
+            }
+            TextureSpec::Builtin { name } => {
+                let (w, h) = crate::images::image_bytes_size(builtin_asset(name)?)?;
+                [w, h]
+            }
+            TextureSpec::Checker { size, .. }
+            | TextureSpec::Constant { size, .. }
+            | TextureSpec::Text { size, .. } => *size,
+            TextureSpec::Waves { size, .. } | TextureSpec::Stripes { size, .. } => [*size, *size],
+        };
+        if !matches!(self, TextureSpec::File { .. } | TextureSpec::Builtin { .. }) {
+            check_size(size)?;
+        }
+        Ok(size)
+    }
+
     /// Make the texture (level 0 and its pyramid). `base_dir` resolves relative file paths.
+    /// Refused before any work: sizes beyond the limits, a texture of more texels than the
+    /// `texels` budget, a generator costing more than the `generator-work` budget.
     pub fn load(&self, base_dir: &Path) -> Result<Texture> {
+        let [w, h] = self.probe_size(base_dir)?;
+        let budget = crate::limits::budget();
+        crate::limits::check(
+            format_args!("the texture's texel count ({w}×{h})"),
+            w as u64 * h as u64,
+            budget.texels,
+            "texels",
+        )?;
+        if let TextureSpec::Waves { waves, .. } = self {
+            crate::limits::check(
+                format_args!(
+                    "waves: {} waves × {w}×{h} texels, the generator's work",
+                    waves.len()
+                ),
+                (waves.len() as u64).saturating_mul(w as u64 * h as u64),
+                budget.generator_work,
+                "generator-work",
+            )?;
+        }
         let (width, height, texels) = match self {
             TextureSpec::File { path } => {
                 let full = base_dir.join(path);
                 load_file(&full)
                     .with_context(|| format!("loading texture file {}", full.display()))?
+            }
+            TextureSpec::Builtin { name } => {
+                let img = crate::images::decode_image_bytes(builtin_asset(name)?, |_, _| Ok(()))
+                    .with_context(|| format!("decoding built-in texture {name}"))?;
+                texels_of(img)
             }
             TextureSpec::Checker {
                 size,
@@ -146,24 +201,73 @@ fn wave_texels(w: u32, waves: &[[i32; 3]]) -> Vec<[u8; 4]> {
 }
 
 impl EnvSpec {
+    /// What messages call this map: its file, or its generator and size.
+    pub fn label(&self, base_dir: &Path) -> String {
+        match self {
+            EnvSpec::File { path } => format!("environment file {}", base_dir.join(path).display()),
+            EnvSpec::Builtin { name } => format!("built-in environment {name}"),
+            EnvSpec::MoonSky { size, .. } => {
+                format!("environment (moon-sky {}x{})", size[0], size[1])
+            }
+            EnvSpec::Ramp { size, .. } => format!("environment (ramp {}x{})", size[0], size[1]),
+        }
+    }
+
+    /// The map's size without making it (a file's from its header). Sides that are not powers
+    /// of two are refused here.
+    pub fn probe_size(&self, base_dir: &Path) -> Result<[u32; 2]> {
+        let [w, h] = match self {
+            EnvSpec::File { path } => {
+                let full = base_dir.join(path);
+                let (w, h) = crate::images::image_file_size(&full)
+                    .with_context(|| format!("loading environment file {}", full.display()))?;
+                [w, h]
+            }
+            EnvSpec::Builtin { name } => {
+                let (w, h) = crate::images::image_bytes_size(builtin_asset(name)?)?;
+                [w, h]
+            }
+            EnvSpec::MoonSky { size, .. } | EnvSpec::Ramp { size, .. } => {
+                check_size(*size)?;
+                *size
+            }
+        };
+        if !(w.is_power_of_two() && h.is_power_of_two()) {
+            bail!(
+                "{} is {w}x{h}: sides must be powers of two",
+                self.label(base_dir)
+            );
+        }
+        Ok([w, h])
+    }
+
     /// Make the map: (width, height, linear RGB texels). `base_dir` resolves file paths.
     pub fn load(&self, base_dir: &Path) -> Result<(u32, u32, Vec<[f32; 3]>)> {
+        let [pw, ph] = self.probe_size(base_dir)?;
+        crate::limits::check(
+            format_args!("{}: the texel count ({pw}×{ph})", self.label(base_dir)),
+            pw as u64 * ph as u64,
+            crate::limits::budget().texels,
+            "texels",
+        )?;
+        // Slightly negative values (encoder ringing) are no radiance: clamp them to 0.
+        let rgb_of = |img: DynamicImage| -> Vec<[f32; 3]> {
+            img.to_rgb32f()
+                .pixels()
+                .map(|p| p.0.map(|x| if x < 0.0 { 0.0 } else { x }))
+                .collect()
+        };
         let (w, h, rgb) = match self {
             EnvSpec::File { path } => {
                 let full = base_dir.join(path);
-                let img = image::ImageReader::open(&full)
-                    .with_context(|| format!("loading environment file {}", full.display()))?
-                    .with_guessed_format()?
-                    .decode()
+                let img = crate::images::decode_image_file(&full, |_, _| Ok(()))
                     .with_context(|| format!("decoding environment file {}", full.display()))?;
-                let (w, h) = (img.width(), img.height());
-                // Slightly negative values (encoder ringing) are no radiance: clamp them to 0.
-                let rgb: Vec<[f32; 3]> = img
-                    .to_rgb32f()
-                    .pixels()
-                    .map(|p| p.0.map(|x| if x < 0.0 { 0.0 } else { x }))
-                    .collect();
-                (w, h, rgb)
+                (img.width(), img.height(), rgb_of(img))
+            }
+            EnvSpec::Builtin { name } => {
+                let img = crate::images::decode_image_bytes(builtin_asset(name)?, |_, _| Ok(()))
+                    .with_context(|| format!("decoding built-in environment {name}"))?;
+                (img.width(), img.height(), rgb_of(img))
             }
             EnvSpec::MoonSky {
                 size,
@@ -227,18 +331,41 @@ impl EnvSpec {
                 (w, h, rgb)
             }
         };
-        if !(w.is_power_of_two() && h.is_power_of_two()) {
-            bail!("environment map {w}x{h}: sides must be powers of two");
-        }
-        if let Some(bad) = rgb
+        if let Some((i, c)) = rgb
             .iter()
             .flatten()
-            .find(|x: &&f32| !x.is_finite() || **x < 0.0)
+            .enumerate()
+            .find(|(_, x)| !x.is_finite() || **x < 0.0)
         {
-            bail!("environment map: value {bad} is not a finite radiance >= 0");
+            let texel = i / 3;
+            bail!(
+                "{}: texel ({}, {}) channel {} = {c} is not a finite radiance >= 0",
+                self.label(base_dir),
+                texel % w as usize,
+                texel / w as usize,
+                ["R", "G", "B"][i % 3]
+            );
         }
         Ok((w, h, rgb))
     }
+}
+
+/// An embedded asset by name, or an error naming the known ones.
+fn builtin_asset(name: &str) -> Result<&'static [u8]> {
+    super::assets::asset(name).with_context(|| {
+        format!(
+            "no built-in file `{name}` (built-in: {})",
+            super::assets::asset_names().join(", ")
+        )
+    })
+}
+
+/// Refuse a texture file with a side beyond 65536.
+fn check_file_size(what: &str, w: u32, h: u32) -> Result<()> {
+    if w == 0 || h == 0 || w > MAX_FILE_SIDE || h > MAX_FILE_SIDE {
+        bail!("{what} is {w}x{h}: sides must be in 1..={MAX_FILE_SIDE}");
+    }
+    Ok(())
 }
 
 /// FNV-1a over the size and the f32 bits of an environment map.
@@ -274,9 +401,14 @@ fn check_size(size: [u32; 2]) -> Result<()> {
 }
 
 fn load_file(path: &Path) -> Result<(u32, u32, Vec<[u8; 4]>)> {
-    let img = image::ImageReader::open(path)?
-        .with_guessed_format()?
-        .decode()?;
+    Ok(texels_of(crate::images::decode_image_file(
+        path,
+        |_, _| Ok(()),
+    )?))
+}
+
+/// An image's texels as RGBA8 (float images clamped and rounded).
+fn texels_of(img: DynamicImage) -> (u32, u32, Vec<[u8; 4]>) {
     let (w, h) = (img.width(), img.height());
     let texels = match img {
         DynamicImage::ImageRgb32F(_) | DynamicImage::ImageRgba32F(_) => img
@@ -286,7 +418,7 @@ fn load_file(path: &Path) -> Result<(u32, u32, Vec<[u8; 4]>)> {
             .collect(),
         other => other.to_rgba8().pixels().map(|p| p.0).collect(),
     };
-    Ok((w, h, texels))
+    (w, h, texels)
 }
 
 /// EXR value → 8 bits: clamp to [0, 1], ×255, round half away from zero; NaN becomes 0.

@@ -92,6 +92,23 @@ pub fn escape_bytes(bytes: &[u8]) -> String {
     s
 }
 
+/// Text from a file made safe to print: control characters (terminal escapes, NUL, newlines)
+/// and bidirectional overrides shown as `\u{..}`, backslashes doubled; the rest as it is.
+pub fn escape_text(s: &str) -> String {
+    let mut out = String::with_capacity(s.len());
+    for c in s.chars() {
+        let bidi = matches!(c, '\u{202a}'..='\u{202e}' | '\u{2066}'..='\u{2069}');
+        if c == '\\' {
+            out.push_str("\\\\");
+        } else if c.is_control() || bidi {
+            out.push_str(&format!("\\u{{{:x}}}", c as u32));
+        } else {
+            out.push(c);
+        }
+    }
+    out
+}
+
 fn hex_bytes(bytes: &[u8]) -> String {
     bytes
         .iter()
@@ -519,24 +536,9 @@ pub fn validate_header(h: &TraceHeader) -> Result<(), HeaderProblem> {
                 h.bump_maps.len()
             )));
         }
-        let l = &sh.lighting;
-        let values = [
-            l.ambient,
-            l.light,
-            l.light_dir,
-            l.reflectance,
-            l.specular,
-            sh.main_direction,
-        ];
-        if l.shininess > 4096 {
+        if let Some(problem) = sh.problem() {
             return Err(HeaderProblem::Shading(format!(
-                "material {i} ({:?}): shininess {} is out of range (expected 0..=4096)",
-                m.name, l.shininess
-            )));
-        }
-        if values.iter().flatten().any(|x| !x.is_finite()) {
-            return Err(HeaderProblem::Shading(format!(
-                "material {i} ({:?}): a lighting value is not finite",
+                "material {i} ({:?}): {problem}",
                 m.name
             )));
         }
@@ -1654,7 +1656,14 @@ impl<R: Read> TraceReader<R> {
 }
 
 /// Open a trace file for streaming and validate its preamble and header.
+///
+/// A trace must be a regular file (refused by type before opening): a FIFO would block the open,
+/// and replay reads the trace twice (the header, then the items), which a pipe cannot give.
 pub fn open_trace(path: &Path) -> Result<TraceReader<BufReader<File>>, TraceError> {
+    crate::limits::check_regular(path).map_err(|source| TraceError::Open {
+        path: path.to_owned(),
+        source,
+    })?;
     let file = File::open(path).map_err(|source| TraceError::Open {
         path: path.to_owned(),
         source,

@@ -104,6 +104,7 @@ fn serde_name<T: Serialize>(v: &T) -> String {
 fn describe_source(spec: &TextureSpec) -> String {
     match spec {
         TextureSpec::File { path } => format!("file {path:?}"),
+        TextureSpec::Builtin { name } => format!("built-in {name:?}"),
         TextureSpec::Checker {
             size,
             squares,
@@ -153,7 +154,11 @@ fn percent(part: u64, whole: u64) -> f64 {
 impl fmt::Display for TraceSummary {
     fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
         let h = &self.header;
-        writeln!(f, "scene:        {}", h.scene_name)?;
+        writeln!(
+            f,
+            "scene:        {}",
+            super::codec::escape_text(&h.scene_name)
+        )?;
         writeln!(f, "resolution:   {}×{} pixels", h.width, h.height)?;
         let order = serde_name(&h.order);
         if h.order == super::types::FragmentOrder::Tiled {

@@ -89,6 +89,43 @@ pub struct ShadingRef {
     pub lighting: texsim_models::stages::shade::Lighting,
 }
 
+impl ShadingRef {
+    /// What is wrong with a shaded material, if anything: the rules scene files and trace
+    /// headers share.
+    pub fn problem(&self) -> Option<String> {
+        let l = &self.lighting;
+        let values = [
+            l.ambient,
+            l.light,
+            l.light_dir,
+            l.reflectance,
+            l.specular,
+            self.main_direction,
+        ];
+        if l.shininess > 4096 {
+            return Some(format!(
+                "shininess = {} is out of range (expected 0..=4096)",
+                l.shininess
+            ));
+        }
+        if values.iter().flatten().any(|x| !x.is_finite()) {
+            return Some(
+                "ambient, light, light_dir, reflectance, specular and main_direction must be finite"
+                    .into(),
+            );
+        }
+        if self.frame == texsim_models::stages::frame::FrameKind::MainDirection
+            && self.main_direction == [0.0; 3]
+        {
+            return Some(
+                "main_direction is the zero vector (the main-direction frame needs a direction)"
+                    .into(),
+            );
+        }
+        None
+    }
+}
+
 /// A texture the trace refers to: how to make it again and the hash of what it was at record time.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 pub struct TextureRef {

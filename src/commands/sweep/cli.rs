@@ -9,6 +9,7 @@ use anyhow::{anyhow, Result};
 use super::output::{self, ParetoInfo};
 use super::run::Row;
 use super::{merge, parse_shard, short_label, sweep, SweepOptions};
+use crate::say;
 
 /// `texsim sweep`: run a grid of models over traces (or `texsim sweep merge`).
 #[derive(clap::Args, Debug)]
@@ -56,19 +57,24 @@ fn print_pareto(
     fronts: &[ParetoInfo],
     keys: &[String],
     values: &BTreeMap<String, Vec<serde_json::Value>>,
-) {
+) -> Result<()> {
     let by_run: HashMap<usize, &Row> = rows.iter().map(|r| (r.run, r)).collect();
     for f in fronts {
-        println!(
+        say!(
             "Pareto front on {} ({} vs cycles per fragment):",
-            f.scene, f.metric
+            f.scene,
+            f.metric
         );
-        println!(
+        say!(
             "  {:>5} {:>8} {:>10} {:>10} {:>8}  configuration",
-            "run", "cyc/frag", "band dB", "bit-exact", "ULP"
+            "run",
+            "cyc/frag",
+            "band dB",
+            "bit-exact",
+            "ULP"
         );
         for r in f.runs.iter().filter_map(|i| by_run.get(i)) {
-            println!(
+            say!(
                 "  {:>5} {:>8.3} {:>10.2} {:>9.3}% {:>8}  {}",
                 r.run,
                 r.cycles_per_fragment,
@@ -79,6 +85,7 @@ fn print_pareto(
             );
         }
     }
+    Ok(())
 }
 
 /// Run the `sweep` command line.
@@ -90,7 +97,7 @@ pub fn main(cli: SweepCli) -> Result<ExitCode> {
     }) = cli.command
     {
         let m = merge(&parts, &output, !no_plots)?;
-        println!(
+        say!(
             "merged {} parts: {} rows of {} runs → {} and {}",
             m.parts,
             m.rows.len(),
@@ -98,9 +105,9 @@ pub fn main(cli: SweepCli) -> Result<ExitCode> {
             m.csv.display(),
             m.json.display()
         );
-        report_plots(&m.plots, &m.plot_note);
+        report_plots(&m.plots, &m.plot_note)?;
         let f = output::read_part(&m.json)?;
-        print_pareto(&m.rows, &m.pareto, &f.grid.keys, &f.grid.values);
+        print_pareto(&m.rows, &m.pareto, &f.grid.keys, &f.grid.values)?;
         return Ok(ExitCode::SUCCESS);
     }
     let grid = cli
@@ -118,7 +125,7 @@ pub fn main(cli: SweepCli) -> Result<ExitCode> {
         progress: true,
     };
     let s = sweep(&opts)?;
-    println!(
+    say!(
         "grid {}: {} combinations, {} valid models, {} skipped",
         opts.grid.display(),
         s.combinations,
@@ -126,13 +133,13 @@ pub fn main(cli: SweepCli) -> Result<ExitCode> {
         s.combinations - s.models
     );
     for (reason, n) in &s.skipped {
-        println!("  skipped {n}: {reason}");
+        say!("  skipped {n}: {reason}");
     }
     let shard = match opts.shard {
         Some((i, n)) => format!(" (shard {i}/{n}: {} of them)", s.selected),
         None => String::new(),
     };
-    println!(
+    say!(
         "{} runs ({} traces × {} models){shard}: {} from the journal, {} run now, in {:.2} s on {} threads",
         s.runs_in_grid,
         opts.traces.len(),
@@ -142,26 +149,27 @@ pub fn main(cli: SweepCli) -> Result<ExitCode> {
         s.wall_seconds,
         rayon::current_num_threads()
     );
-    println!(
+    say!(
         "wrote {} and {} (journal {})",
         s.csv.display(),
         s.json.display(),
         s.journal.display()
     );
-    report_plots(&s.plots, &s.plot_note);
+    report_plots(&s.plots, &s.plot_note)?;
     let f = output::read_part(&s.json)?;
-    print_pareto(&s.rows, &s.pareto, &f.grid.keys, &f.grid.values);
+    print_pareto(&s.rows, &s.pareto, &f.grid.keys, &f.grid.values)?;
     Ok(ExitCode::SUCCESS)
 }
 
-fn report_plots(plots: &[PathBuf], note: &Option<String>) {
+fn report_plots(plots: &[PathBuf], note: &Option<String>) -> Result<()> {
     if !plots.is_empty() {
-        println!("plots:");
+        say!("plots:");
         for p in plots {
-            println!("  {}", p.display());
+            say!("  {}", p.display());
         }
     }
     if let Some(n) = note {
-        println!("{n}");
+        say!("{n}");
     }
+    Ok(())
 }

@@ -199,8 +199,7 @@ fn override_string(key: &str, value: &toml::Value) -> String {
 
 impl Grid {
     pub fn load(path: &Path) -> Result<Grid> {
-        let text = std::fs::read_to_string(path)
-            .with_context(|| format!("cannot read grid {}", path.display()))?;
+        let text = crate::limits::read_text(path, "grid")?;
         Grid::from_toml_str(&text, path)
     }
 
