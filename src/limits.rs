@@ -16,9 +16,9 @@ use anyhow::{bail, Context, Result};
 /// The limits in force.
 #[derive(Clone, Debug, PartialEq, Eq)]
 pub struct Budget {
-    /// Level-0 texels of every texture, bump map and environment map of one scene or trace
-    /// (a bump map counts its texture's texels once more: it builds its own pyramids).
-    pub texels: u64,
+    /// Estimated bytes of the maps one scene or trace makes: its textures, bump maps and
+    /// environment map, at [`MapKind::bytes_per_texel`].
+    pub map_bytes: u64,
     /// Pixels of one frame (a trace's or a scene's resolution).
     pub pixels: u64,
     /// Triangles a scene's objects make.
@@ -29,20 +29,20 @@ pub struct Budget {
     pub file_bytes: u64,
     /// Worker threads (`--threads`).
     pub threads: u64,
-    /// Grid combinations one `sweep` validates (its shard's part of the product).
-    pub grid_combinations: u64,
+    /// Runs one `sweep` enumerates and validates (its shard's part of traces × combinations).
+    pub sweep_runs: u64,
 }
 
 impl Default for Budget {
     fn default() -> Budget {
         Budget {
-            texels: 1 << 26,
+            map_bytes: 5 << 28,
             pixels: 1 << 26,
-            triangles: 1 << 21,
+            triangles: 1 << 20,
             generator_work: 1 << 30,
             file_bytes: 16 << 20,
             threads: 256,
-            grid_combinations: 1 << 20,
+            sweep_runs: 1 << 20,
         }
     }
 }
@@ -50,15 +50,18 @@ impl Default for Budget {
 /// The keys of `--limit KEY=N`, with what they bound.
 pub const KEYS: &[(&str, &str)] = &[
     (
-        "texels",
-        "texels of the textures, bump maps and environment of one scene or trace",
+        "map-bytes",
+        "estimated bytes of the textures, bump maps and environment of one scene or trace",
     ),
     ("pixels", "pixels of one frame"),
     ("triangles", "triangles of one scene"),
     ("generator-work", "waves × texels of one generated texture"),
     ("file-bytes", "bytes of one model, scene or grid file"),
     ("threads", "worker threads"),
-    ("grid-combinations", "grid combinations one sweep validates"),
+    (
+        "sweep-runs",
+        "runs (traces × grid combinations) one sweep or shard enumerates",
+    ),
 ];
 
 static BUDGET: OnceLock<Budget> = OnceLock::new();
@@ -85,13 +88,13 @@ impl Budget {
                 bail!("--limit {o}: a limit must be at least 1");
             }
             let slot = match key.trim() {
-                "texels" => &mut b.texels,
+                "map-bytes" => &mut b.map_bytes,
                 "pixels" => &mut b.pixels,
                 "triangles" => &mut b.triangles,
                 "generator-work" => &mut b.generator_work,
                 "file-bytes" => &mut b.file_bytes,
                 "threads" => &mut b.threads,
-                "grid-combinations" => &mut b.grid_combinations,
+                "sweep-runs" => &mut b.sweep_runs,
                 other => bail!(
                     "--limit {o}: unknown key `{other}` (keys: {})",
                     KEYS.iter().map(|(k, _)| *k).collect::<Vec<_>>().join(", ")
@@ -177,25 +180,70 @@ pub fn read_text(path: &Path, what: &str) -> Result<String> {
     String::from_utf8(bytes).with_context(|| format!("{what} {shown} is not UTF-8 text"))
 }
 
-/// The running total of texels one scene or trace makes, against the `texels` limit.
+/// What a map is, for its memory estimate.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum MapKind {
+    /// A colour texture: RGBA8 and its MIP pyramid.
+    Texture,
+    /// A bump map: its f32 offset field and the pyramids of offsets and roughness at the model's
+    /// widths (replay, compare).
+    Bump,
+    /// The environment map: f32 RGB and its fixed-point pyramid.
+    Environment,
+}
+
+impl MapKind {
+    /// Bytes per level-0 texel, rounded up from peak resident memory measured at replay and
+    /// compare (`docs/hostile-input.md`, "Resource limits"): 5.5, 190 and 75.
+    pub fn bytes_per_texel(self) -> u64 {
+        match self {
+            MapKind::Texture => 8,
+            MapKind::Bump => 256,
+            MapKind::Environment => 96,
+        }
+    }
+}
+
+/// The estimated memory of the maps one scene or trace makes, against the `map-bytes` limit.
 #[derive(Debug, Default)]
-pub struct TexelTally {
+pub struct MapTally {
     total: u64,
 }
 
-impl TexelTally {
-    /// Add `w`×`h` texels of `what`; refuse when the total passes the limit.
-    pub fn add(&mut self, what: impl std::fmt::Display, w: u32, h: u32) -> Result<()> {
-        self.total = self.total.saturating_add(w as u64 * h as u64);
-        let limit = budget().texels;
+impl MapTally {
+    /// Add a `w`×`h` map of `what`; refuse when the total passes the limit.
+    pub fn add(
+        &mut self,
+        what: impl std::fmt::Display,
+        kind: MapKind,
+        w: u32,
+        h: u32,
+    ) -> Result<()> {
+        self.total = self.total.saturating_add(map_bytes(kind, w, h));
+        let limit = budget().map_bytes;
         if self.total > limit {
             bail!(
-                "{what} ({w}×{h}) brings the texels of the scene to {}, beyond the limit of {limit} (`--limit texels=N` raises it)",
+                "{what} ({w}×{h}) brings the estimated memory of the scene's maps to {} bytes, beyond the limit of {limit} (`--limit map-bytes=N` raises it)",
                 self.total
             );
         }
         Ok(())
     }
+}
+
+/// The estimated bytes of one `w`×`h` map.
+pub fn map_bytes(kind: MapKind, w: u32, h: u32) -> u64 {
+    (w as u64 * h as u64).saturating_mul(kind.bytes_per_texel())
+}
+
+/// Refuse one map beyond the `map-bytes` limit on its own.
+pub fn check_map(what: impl std::fmt::Display, kind: MapKind, w: u32, h: u32) -> Result<()> {
+    check(
+        format_args!("{what} ({w}×{h}): the estimated memory of the map in bytes"),
+        map_bytes(kind, w, h),
+        budget().map_bytes,
+        "map-bytes",
+    )
 }
 
 /// Refuse a frame of more than `pixels` pixels.

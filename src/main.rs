@@ -265,7 +265,7 @@ fn run(cli: Cli) -> Result<ExitCode> {
                 Order::Tiled => FragmentOrder::Tiled,
                 Order::Morton => FragmentOrder::Morton,
             });
-            let (p, q) = commands::record::record_scene(&s, &mut outs, id, &output, order)
+            let (p, q) = commands::record::record_into(&s, &mut outs, id, &output, order)
                 .with_context(|| format!("scene {scene}"))?;
             outs.commit()?;
             say!("recorded {}: {p} primitives, {q} quads", output.display());

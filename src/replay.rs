@@ -61,10 +61,12 @@ pub fn with_filter(
 /// before anything is made.
 pub fn check_header_budget(header: &TraceHeader) -> Result<()> {
     crate::limits::check_pixels("the resolution", header.width, header.height)?;
-    let mut tally = crate::limits::TexelTally::default();
+    use crate::limits::MapKind;
+    let mut tally = crate::limits::MapTally::default();
     for (i, t) in header.textures.iter().enumerate() {
         tally.add(
             format_args!("texture {i} (`{}`) of the header", escape_text(&t.name)),
+            MapKind::Texture,
             t.width,
             t.height,
         )?;
@@ -73,13 +75,15 @@ pub fn check_header_budget(header: &TraceHeader) -> Result<()> {
         if let Some(t) = header.textures.get(b.texture as usize) {
             tally.add(
                 format_args!("bump map `{}` of the header", escape_text(&b.name)),
+                MapKind::Bump,
                 t.width,
                 t.height,
             )?;
         }
     }
     if let Some(e) = &header.environment {
-        tally.add("the environment map of the header", e.width, e.height)?;
+        let what = "the environment map of the header";
+        tally.add(what, MapKind::Environment, e.width, e.height)?;
     }
     Ok(())
 }

@@ -10,6 +10,8 @@
 use std::collections::BTreeSet;
 use std::path::{Path, PathBuf};
 
+use crate::common::{listing, texsim, Scratch};
+
 use serde_json::Value;
 use texsim::trace::{encode_chunk, CHUNK_CRC_SIZE, CHUNK_HEADER_SIZE, PREAMBLE_SIZE};
 use texsim_models::config::{preset, ModelConfig};
@@ -24,69 +26,9 @@ fn checker_trace() -> PathBuf {
 const D3D11: &str = include_str!("../models/presets/d3d11.toml");
 const CHECKER_SCENE: &str = include_str!("../traces/scenes/checker-plane.toml");
 
-struct Run {
-    code: Option<i32>,
-    stdout: String,
-    stderr: String,
-}
-
-fn texsim(args: &[&str]) -> Run {
-    let o = crate::common::texsim_command()
-        .args(args)
-        .output()
-        .expect("the texsim binary runs");
-    Run {
-        code: o.status.code(),
-        stdout: String::from_utf8_lossy(&o.stdout).into_owned(),
-        stderr: String::from_utf8_lossy(&o.stderr).into_owned(),
-    }
-}
-
-fn listing(dir: &Path) -> BTreeSet<String> {
-    match std::fs::read_dir(dir) {
-        Ok(rd) => rd
-            .filter_map(|e| e.ok())
-            .map(|e| e.file_name().to_string_lossy().into_owned())
-            .collect(),
-        Err(_) => BTreeSet::new(),
-    }
-}
-
-/// A scratch directory with `in/` for inputs and an empty `out/` for outputs.
-struct Scratch {
-    _dir: tempfile::TempDir,
-    input: PathBuf,
-    out: PathBuf,
-}
-
-impl Scratch {
-    fn new() -> Self {
-        let dir = tempfile::tempdir().unwrap();
-        let input = dir.path().join("in");
-        let out = dir.path().join("out");
-        std::fs::create_dir_all(&input).unwrap();
-        std::fs::create_dir_all(&out).unwrap();
-        Scratch {
-            _dir: dir,
-            input,
-            out,
-        }
-    }
-
-    fn write(&self, name: &str, bytes: impl AsRef<[u8]>) -> PathBuf {
-        let p = self.input.join(name);
-        std::fs::write(&p, bytes).unwrap();
-        p
-    }
-
-    fn out(&self, name: &str) -> String {
-        self.out.join(name).display().to_string()
-    }
-}
-
 /// Run `args` and check the refusal: exit status 2, every needle on stderr, no panic, nothing
 /// new in the output directory or next to the inputs.
-fn refused(s: &Scratch, what: &str, args: &[&str], needles: &[&str]) -> String {
+pub(crate) fn refused(s: &Scratch, what: &str, args: &[&str], needles: &[&str]) -> String {
     let before_in = listing(&s.input);
     let r = texsim(args);
     let ctx = format!(
@@ -458,7 +400,7 @@ fn zero_size_caches_and_impossible_timing_are_refused() {
 // ---------------------------------------------------------------------------------------------
 // Scenes.
 
-fn scene_with(from: &str, to: &str) -> String {
+pub(crate) fn scene_with(from: &str, to: &str) -> String {
     assert!(CHECKER_SCENE.contains(from), "{from}");
     CHECKER_SCENE.replacen(from, to, 1)
 }
@@ -664,7 +606,7 @@ fn fix_crc(bytes: &mut [u8], _start: usize, _end: usize) {
 }
 
 /// The trace with its header JSON edited (HEAD re-encoded with a valid length and checksum).
-fn with_header(bytes: &[u8], edit: impl FnOnce(&mut Value)) -> Vec<u8> {
+pub(crate) fn with_header(bytes: &[u8], edit: impl FnOnce(&mut Value)) -> Vec<u8> {
     let (s, e, tag) = chunks(bytes)[0];
     assert_eq!(&tag, b"HEAD");
     let mut v: Value =
@@ -697,7 +639,7 @@ fn info_refuses(s: &Scratch, what: &str, trace: &Path, needles: &[&str]) -> Stri
     refused(s, what, &["trace", "info", t], &n)
 }
 
-fn committed_bytes() -> Vec<u8> {
+pub(crate) fn committed_bytes() -> Vec<u8> {
     std::fs::read(checker_trace()).unwrap()
 }
 

@@ -9,6 +9,8 @@ mod footprint;
 mod golden;
 mod hard_cases;
 mod hostile;
+mod limits;
+mod nothing_lost;
 mod scene_record;
 mod spine;
 mod sweep;

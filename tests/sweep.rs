@@ -59,7 +59,8 @@ fn csv_and_json_have_one_row_per_valid_run() {
     let mut o = opts(&grid, &out);
     o.plots = true;
     let s = sweep(&o).unwrap();
-    assert_eq!((s.combinations, s.models, s.runs_in_grid), (4, 3, 3));
+    // Run r is combination r of the product (one trace): the skipped combination 2 leaves a gap.
+    assert_eq!((s.combinations, s.models, s.runs_in_grid), (4, 3, 4));
     assert_eq!((s.ran, s.resumed), (3, 0));
     assert_eq!(s.skipped.len(), 1, "{:?}", s.skipped);
     assert_eq!(s.skipped[0].1, 1);
@@ -95,7 +96,7 @@ fn csv_and_json_have_one_row_per_valid_run() {
     let expect = [
         ("0", "trilinear", "3"),
         ("1", "trilinear", "4"),
-        ("2", "footprint", "4"),
+        ("3", "footprint", "4"),
     ];
     for (line, (run, kind, probes)) in lines[1..].iter().zip(expect) {
         let cells: Vec<&str> = line.split(',').collect();
@@ -145,7 +146,7 @@ fn csv_and_json_have_one_row_per_valid_run() {
     assert_eq!(f.rows, s.rows);
     assert_eq!(f.grid.keys, keys);
     assert_eq!(f.skipped.len(), 1);
-    assert_eq!(f.runs_in_grid, 3);
+    assert_eq!(f.runs_in_grid, 4);
     assert!(f
         .pareto
         .iter()
@@ -211,7 +212,7 @@ fn a_rerun_skips_finished_runs() {
     let bigger = SMALL.replace("[3, 4]", "[3, 4, 8]");
     let grid2 = write_grid(dir.path(), "small.toml", &bigger);
     let ext = sweep(&opts(&grid2, &out)).unwrap();
-    assert_eq!(ext.runs_in_grid, 5);
+    assert_eq!(ext.runs_in_grid, 6);
     assert_eq!((ext.ran, ext.resumed), (2, 3));
 }
 
@@ -226,8 +227,9 @@ fn shards_merge_to_the_unsharded_result() {
         let mut o = opts(&grid, &out);
         o.shard = Some((i, 2));
         let s = sweep(&o).unwrap();
-        assert_eq!(s.runs_in_grid, 3);
-        assert_eq!(s.selected, if i == 0 { 2 } else { 1 });
+        assert_eq!(s.runs_in_grid, 4);
+        // Shard 0 has runs 0 and 2 (combination 2 is skipped), shard 1 runs 1 and 3.
+        assert_eq!(s.selected, if i == 0 { 1 } else { 2 });
         assert!(s.rows.iter().all(|r| r.run % 2 == i));
         parts.push(out);
     }
@@ -244,7 +246,7 @@ fn shards_merge_to_the_unsharded_result() {
 
     // Missing a shard is refused, and so is a part of another grid.
     let e = merge(&parts[..1], &dir.path().join("half.csv"), false).unwrap_err();
-    assert!(format!("{e:#}").contains("missing 1"), "{e:#}");
+    assert!(format!("{e:#}").contains("missing 2"), "{e:#}");
     let other = write_grid(
         dir.path(),
         "other.toml",

@@ -250,7 +250,7 @@ pub fn builtin_traces() -> Vec<PathBuf> {
 pub fn record_hd(dir: &Path) -> Result<PathBuf> {
     let scene = super::load_scene("checker-plane")?.with_resolution(1920, 1080)?;
     let path = dir.join("checker-plane-1080p.trace");
-    super::record::record_to_file(&scene, &path, None).context("recording checker-plane 1080p")?;
+    super::record::record_scene(&scene, &path, None).context("recording checker-plane 1080p")?;
     Ok(path)
 }
 

@@ -53,7 +53,7 @@ fn prepare(name: &'static str, out: &Path) -> Result<Prepared> {
     let scene = load_scene(name)?;
     let trace = out.join(format!("{name}.trace"));
     let pb = step(&format!("recording {name}"));
-    let (prims, quads) = super::record::record_to_file(&scene, &trace, None)?;
+    let (prims, quads) = super::record::record_scene(&scene, &trace, None)?;
     pb.finish_with_message(format!(
         "recorded {} ({prims} primitives, {quads} quads)",
         trace.display()

@@ -11,7 +11,7 @@ use crate::trace::FragmentOrder;
 /// Record a scene into the staged output `id` of `outs` (the trace file `out`, or `-`);
 /// returns (primitives, quads). Texture file paths in the header are made relative to `out`'s
 /// directory (the working directory for stdout).
-pub fn record_scene(
+pub fn record_into(
     scene: &Scene,
     outs: &mut Outputs,
     id: OutputId,
@@ -38,14 +38,10 @@ pub fn record_scene(
 }
 
 /// Record a scene into a trace file (all or nothing); returns (primitives, quads).
-pub fn record_to_file(
-    scene: &Scene,
-    out: &Path,
-    order: Option<FragmentOrder>,
-) -> Result<(u64, u64)> {
+pub fn record_scene(scene: &Scene, out: &Path, order: Option<FragmentOrder>) -> Result<(u64, u64)> {
     let mut outs = Outputs::new();
     let id = outs.add("-o", out, &[])?;
-    let counts = record_scene(scene, &mut outs, id, out, order)?;
+    let counts = record_into(scene, &mut outs, id, out, order)?;
     outs.commit()?;
     Ok(counts)
 }

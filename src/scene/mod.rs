@@ -134,11 +134,12 @@ impl Scene {
         Ok(scene)
     }
 
-    /// The triangles, texture texels and pixels of the scene against the budget, before
+    /// The triangles, map memory and pixels of the scene against the budget, before
     /// anything is made (file textures are measured by their headers).
     pub fn check_budget(&self) -> Result<()> {
         crate::limits::check_pixels("output", self.width, self.height)?;
-        let mut tally = crate::limits::TexelTally::default();
+        use crate::limits::MapKind;
+        let mut tally = crate::limits::MapTally::default();
         let mut sizes = Vec::with_capacity(self.textures.len());
         for t in &self.textures {
             let what = format!("texture \"{}\"", t.name);
@@ -146,16 +147,16 @@ impl Scene {
                 .spec
                 .probe_size(&self.base_dir)
                 .with_context(|| what.clone())?;
-            tally.add(&what, w, h)?;
+            tally.add(&what, MapKind::Texture, w, h)?;
             sizes.push([w, h]);
         }
         for b in &self.bump_maps {
             let [w, h] = sizes[b.texture as usize];
-            tally.add(format_args!("bump map \"{}\"", b.name), w, h)?;
+            tally.add(format_args!("bump map \"{}\"", b.name), MapKind::Bump, w, h)?;
         }
         if let Some(e) = &self.environment {
             let [w, h] = e.probe_size(&self.base_dir).context("environment")?;
-            tally.add(e.label(&self.base_dir), w, h)?;
+            tally.add(e.label(&self.base_dir), MapKind::Environment, w, h)?;
         }
         Ok(())
     }
@@ -508,6 +509,7 @@ fn build(file: SceneFile, text: &str, base_dir: &Path) -> Result<Scene> {
             crate::limits::budget().triangles,
             "triangles",
         )?;
+        triangles.reserve(count as usize);
         object_starts.push((triangles.len(), at.clone()));
         let material = *material_index.get(object.material()).ok_or_else(|| {
             anyhow!(

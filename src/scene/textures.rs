@@ -46,17 +46,12 @@ impl TextureSpec {
     }
 
     /// Make the texture (level 0 and its pyramid). `base_dir` resolves relative file paths.
-    /// Refused before any work: sizes beyond the limits, a texture of more texels than the
-    /// `texels` budget, a generator costing more than the `generator-work` budget.
+    /// Refused before any work: sizes beyond the limits, a texture beyond the `map-bytes`
+    /// budget, a generator costing more than the `generator-work` budget.
     pub fn load(&self, base_dir: &Path) -> Result<Texture> {
         let [w, h] = self.probe_size(base_dir)?;
         let budget = crate::limits::budget();
-        crate::limits::check(
-            format_args!("the texture's texel count ({w}×{h})"),
-            w as u64 * h as u64,
-            budget.texels,
-            "texels",
-        )?;
+        crate::limits::check_map("the texture", crate::limits::MapKind::Texture, w, h)?;
         if let TextureSpec::Waves { waves, .. } = self {
             crate::limits::check(
                 format_args!(
@@ -244,11 +239,11 @@ impl EnvSpec {
     /// Make the map: (width, height, linear RGB texels). `base_dir` resolves file paths.
     pub fn load(&self, base_dir: &Path) -> Result<(u32, u32, Vec<[f32; 3]>)> {
         let [pw, ph] = self.probe_size(base_dir)?;
-        crate::limits::check(
-            format_args!("{}: the texel count ({pw}×{ph})", self.label(base_dir)),
-            pw as u64 * ph as u64,
-            crate::limits::budget().texels,
-            "texels",
+        crate::limits::check_map(
+            self.label(base_dir),
+            crate::limits::MapKind::Environment,
+            pw,
+            ph,
         )?;
         // Slightly negative values (encoder ringing) are no radiance: clamp them to 0.
         let rgb_of = |img: DynamicImage| -> Vec<[f32; 3]> {
@@ -407,7 +402,8 @@ fn load_file(path: &Path) -> Result<(u32, u32, Vec<[u8; 4]>)> {
     )?))
 }
 
-/// An image's texels as RGBA8 (float images clamped and rounded).
+/// An image's texels as RGBA8 (float images clamped and rounded). The decoded image is consumed
+/// (not copied) so that a large file holds its texels at most twice.
 fn texels_of(img: DynamicImage) -> (u32, u32, Vec<[u8; 4]>) {
     let (w, h) = (img.width(), img.height());
     let texels = match img {
@@ -416,7 +412,12 @@ fn texels_of(img: DynamicImage) -> (u32, u32, Vec<[u8; 4]>) {
             .pixels()
             .map(|p| p.0.map(float_to_u8))
             .collect(),
-        other => other.to_rgba8().pixels().map(|p| p.0).collect(),
+        other => {
+            let raw = other.into_rgba8().into_raw();
+            raw.chunks_exact(4)
+                .map(|c| [c[0], c[1], c[2], c[3]])
+                .collect()
+        }
     };
     (w, h, texels)
 }

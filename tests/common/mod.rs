@@ -3,7 +3,8 @@
 
 #![allow(dead_code)]
 
-use std::path::PathBuf;
+use std::collections::BTreeSet;
+use std::path::{Path, PathBuf};
 use std::process::Command;
 
 use texsim::replay::TraceJob;
@@ -26,4 +27,66 @@ pub fn job(name: &str) -> TraceJob {
 /// The texsim binary, as a command to add arguments to.
 pub fn texsim_command() -> Command {
     Command::new(env!("CARGO_BIN_EXE_texsim"))
+}
+
+pub struct Run {
+    pub code: Option<i32>,
+    pub stdout: String,
+    pub stderr: String,
+}
+
+/// Run texsim with `args` to completion.
+pub fn texsim(args: &[&str]) -> Run {
+    let o = crate::common::texsim_command()
+        .args(args)
+        .output()
+        .expect("the texsim binary runs");
+    Run {
+        code: o.status.code(),
+        stdout: String::from_utf8_lossy(&o.stdout).into_owned(),
+        stderr: String::from_utf8_lossy(&o.stderr).into_owned(),
+    }
+}
+
+/// The names in a directory (empty if it does not exist).
+pub fn listing(dir: &Path) -> BTreeSet<String> {
+    match std::fs::read_dir(dir) {
+        Ok(rd) => rd
+            .filter_map(|e| e.ok())
+            .map(|e| e.file_name().to_string_lossy().into_owned())
+            .collect(),
+        Err(_) => BTreeSet::new(),
+    }
+}
+
+/// A scratch directory with `in/` for inputs and an empty `out/` for outputs.
+pub struct Scratch {
+    pub _dir: tempfile::TempDir,
+    pub input: PathBuf,
+    pub out: PathBuf,
+}
+
+impl Scratch {
+    pub fn new() -> Self {
+        let dir = tempfile::tempdir().unwrap();
+        let input = dir.path().join("in");
+        let out = dir.path().join("out");
+        std::fs::create_dir_all(&input).unwrap();
+        std::fs::create_dir_all(&out).unwrap();
+        Scratch {
+            _dir: dir,
+            input,
+            out,
+        }
+    }
+
+    pub fn write(&self, name: &str, bytes: impl AsRef<[u8]>) -> PathBuf {
+        let p = self.input.join(name);
+        std::fs::write(&p, bytes).unwrap();
+        p
+    }
+
+    pub fn out(&self, name: &str) -> String {
+        self.out.join(name).display().to_string()
+    }
 }

@@ -125,12 +125,17 @@ pub fn main(cli: SweepCli) -> Result<ExitCode> {
         progress: true,
     };
     let s = sweep(&opts)?;
+    let skipped: usize = s.skipped.iter().map(|(_, n)| n).sum();
+    let part = if opts.shard.is_some() {
+        " (of this shard's)"
+    } else {
+        ""
+    };
     say!(
-        "grid {}: {} combinations, {} valid models, {} skipped",
+        "grid {}: {} combinations; {} valid models and {skipped} skipped{part}",
         opts.grid.display(),
         s.combinations,
         s.models,
-        s.combinations - s.models
     );
     for (reason, n) in &s.skipped {
         say!("  skipped {n}: {reason}");
@@ -140,15 +145,21 @@ pub fn main(cli: SweepCli) -> Result<ExitCode> {
         None => String::new(),
     };
     say!(
-        "{} runs ({} traces × {} models){shard}: {} from the journal, {} run now, in {:.2} s on {} threads",
+        "{} runs ({} traces × {} combinations){shard}: {} from the journal, {} run now, in {:.2} s on {} threads",
         s.runs_in_grid,
         opts.traces.len(),
-        s.models,
+        s.combinations,
         s.resumed,
         s.ran,
         s.wall_seconds,
         rayon::current_num_threads()
     );
+    if s.stale > 0 {
+        say!(
+            "  {} of the runs had journal rows made from other content (the trace, its truth's scene or the model changed since): run again",
+            s.stale
+        );
+    }
     say!(
         "wrote {} and {} (journal {})",
         s.csv.display(),

@@ -71,7 +71,14 @@ pub struct Skipped {
 
 /// 64-bit FNV-1a: a stable hash for run ids and fingerprints (not for security).
 pub fn fnv1a(bytes: &[u8]) -> u64 {
-    let mut h: u64 = 0xcbf2_9ce4_8422_2325;
+    fnv1a_update(FNV1A_START, bytes)
+}
+
+/// The FNV-1a state before any byte.
+pub const FNV1A_START: u64 = 0xcbf2_9ce4_8422_2325;
+
+/// FNV-1a continued over more bytes (to hash a file in pieces).
+pub fn fnv1a_update(mut h: u64, bytes: &[u8]) -> u64 {
     for &b in bytes {
         h ^= b as u64;
         h = h.wrapping_mul(0x0000_0100_0000_01b3);
@@ -304,9 +311,12 @@ impl Grid {
         })
     }
 
-    /// Number of combinations in the full cartesian product.
+    /// Number of combinations in the full cartesian product (saturating: a product beyond
+    /// `usize` is refused by the sweep's budget anyway).
     pub fn combinations(&self) -> usize {
-        self.keys.iter().map(|k| k.values.len()).product()
+        self.keys
+            .iter()
+            .fold(1usize, |n, k| n.saturating_mul(k.values.len()))
     }
 
     /// The values of combination `i` (grid order: the first key varies slowest).
@@ -328,50 +338,57 @@ impl Grid {
             .collect()
     }
 
-    /// Expand into the models to run (in grid order) and the combinations skipped.
+    /// The model of one combination, or why it is skipped.
+    pub fn model_of(&self, combo: usize) -> Result<std::result::Result<ModelSpec, Skipped>> {
+        let values = self.combination(combo);
+        let skip = |reason: String| Skipped {
+            combo,
+            values: values.clone(),
+            reason,
+        };
+        if let Some(n) = self.exclude.iter().position(|rule| {
+            rule.iter()
+                .all(|(i, allowed)| allowed.contains(&values[*i]))
+        }) {
+            return Ok(Err(skip(format!(
+                "excluded by the grid's exclude rule {}",
+                n + 1
+            ))));
+        }
+        Ok(match self.base.with_overrides(&self.overrides(&values)) {
+            Ok(mut model) => {
+                if model.filter.kind == FilterKind::Ewa {
+                    return Ok(Err(skip(
+                        "`filter.kind` = ewa has no fixed-point model (float reference only)"
+                            .into(),
+                    )));
+                }
+                model.name = format!("{}+sweep", self.base.name);
+                let fingerprint = model_fingerprint(&model)?;
+                Ok(ModelSpec {
+                    combo,
+                    values,
+                    model,
+                    fingerprint,
+                })
+            }
+            Err(ConfigError::Invalid { key, message, .. }) => {
+                let sep = if message.starts_with('=') { " " } else { ": " };
+                Err(skip(format!("`{key}`{sep}{message}")))
+            }
+            Err(e) => Err(skip(e.to_string())),
+        })
+    }
+
+    /// Expand the whole product into the models to run (in grid order) and the combinations
+    /// skipped; refuses a value the validation refuses in every combination.
     pub fn expand(&self) -> Result<(Vec<ModelSpec>, Vec<Skipped>)> {
         let mut models = Vec::new();
         let mut skipped = Vec::new();
         for combo in 0..self.combinations() {
-            let values = self.combination(combo);
-            let skip = |reason: String| Skipped {
-                combo,
-                values: values.clone(),
-                reason,
-            };
-            if let Some(n) = self.exclude.iter().position(|rule| {
-                rule.iter()
-                    .all(|(i, allowed)| allowed.contains(&values[*i]))
-            }) {
-                skipped.push(skip(format!(
-                    "excluded by the grid's exclude rule {}",
-                    n + 1
-                )));
-                continue;
-            }
-            match self.base.with_overrides(&self.overrides(&values)) {
-                Ok(mut model) => {
-                    if model.filter.kind == FilterKind::Ewa {
-                        skipped.push(skip(
-                            "`filter.kind` = ewa has no fixed-point model (float reference only)"
-                                .into(),
-                        ));
-                        continue;
-                    }
-                    model.name = format!("{}+sweep", self.base.name);
-                    let fingerprint = model_fingerprint(&model)?;
-                    models.push(ModelSpec {
-                        combo,
-                        values,
-                        model,
-                        fingerprint,
-                    });
-                }
-                Err(ConfigError::Invalid { key, message, .. }) => {
-                    let sep = if message.starts_with('=') { " " } else { ": " };
-                    skipped.push(skip(format!("`{key}`{sep}{message}")))
-                }
-                Err(e) => skipped.push(skip(e.to_string())),
+            match self.model_of(combo)? {
+                Ok(m) => models.push(m),
+                Err(s) => skipped.push(s),
             }
         }
         // A value that the validation refuses in every combination is a mistake in the grid

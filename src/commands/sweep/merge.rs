@@ -74,8 +74,16 @@ pub fn merge(parts: &[PathBuf], output: &Path, plots: bool) -> Result<MergeSumma
             }
         }
     }
+    // Skipped combinations, from every part (a shard lists those of its own runs).
+    let mut skipped: BTreeMap<usize, output::SkippedInfo> = BTreeMap::new();
+    for f in &files {
+        for s in &f.skipped {
+            skipped.entry(s.combination).or_insert_with(|| s.clone());
+        }
+    }
+    let combinations = first.combinations.max(1);
     let missing: Vec<usize> = (0..first.runs_in_grid)
-        .filter(|i| !by_run.contains_key(i))
+        .filter(|i| !by_run.contains_key(i) && !skipped.contains_key(&(i % combinations)))
         .collect();
     if !missing.is_empty() {
         let mut shards: Vec<String> = files
@@ -113,6 +121,7 @@ pub fn merge(parts: &[PathBuf], output: &Path, plots: bool) -> Result<MergeSumma
     let rows: Vec<Row> = by_run.into_values().map(|(r, _)| r).collect();
     let file = SweepFile {
         shard: None,
+        skipped: skipped.into_values().collect(),
         pareto: pareto_fronts(&rows),
         rows,
         ..first.clone()

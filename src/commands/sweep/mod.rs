@@ -69,16 +69,19 @@ impl SweepOptions {
 pub struct SweepSummary {
     /// Combinations in the grid's cartesian product.
     pub combinations: usize,
-    /// Valid models (combinations minus the skipped ones).
+    /// Valid models among the combinations this sweep validated (all of them, or its shard's).
     pub models: usize,
     /// Skipped combinations by reason, with their counts.
     pub skipped: Vec<(String, usize)>,
-    /// Runs in the whole grid (traces × models).
+    /// Runs in the whole grid (traces × combinations, skipped ones included).
     pub runs_in_grid: usize,
     /// Runs of this shard.
     pub selected: usize,
     /// Of those: taken from the journal, and run now.
     pub resumed: usize,
+    /// Of the runs now: those the journal held for the same trace path and values but other
+    /// content (a changed trace, truth scene or model).
+    pub stale: usize,
     pub ran: usize,
     pub rows: Vec<Row>,
     pub csv: PathBuf,
@@ -188,8 +191,53 @@ pub fn sweep(opts: &SweepOptions) -> Result<SweepSummary> {
         bail!("sweep: no trace given");
     }
     let grid = Grid::load(&opts.grid)?;
-    let (models, skipped) = grid.expand()?;
-    if models.is_empty() {
+    let combinations = grid.combinations();
+    let runs_in_grid = opts.traces.len().saturating_mul(combinations);
+    let (shard_i, shard_n) = opts.shard.unwrap_or((0, 1));
+    // Run r is trace r / C, combination r % C; a shard's runs are enumerated directly, so only
+    // its own combinations are validated (never the whole product).
+    let selected_runs: Vec<(usize, usize)> = {
+        let count = match runs_in_grid.checked_sub(shard_i) {
+            Some(left) if left > 0 => (left - 1) / shard_n + 1,
+            _ => 0,
+        };
+        crate::limits::check(
+            format_args!(
+                "grid {}: the runs this sweep validates ({} traces × {combinations} combinations{})",
+                opts.grid.display(),
+                opts.traces.len(),
+                opts.shard.map(|(i, n)| format!(", shard {i}/{n}")).unwrap_or_default()
+            ),
+            count as u64,
+            crate::limits::budget().sweep_runs,
+            "sweep-runs",
+        )
+        .context("`--shard i/n` splits a grid into parts that are validated apart")?;
+        (shard_i..runs_in_grid)
+            .step_by(shard_n)
+            .map(|r| (r / combinations, r % combinations))
+            .collect()
+    };
+    // The models of the combinations these runs use, validated once each.
+    let (models, skipped): (BTreeMap<usize, grid::ModelSpec>, Vec<grid::Skipped>) =
+        if opts.shard.is_none() {
+            let (m, s) = grid.expand()?;
+            (m.into_iter().map(|m| (m.combo, m)).collect(), s)
+        } else {
+            let combos: std::collections::BTreeSet<usize> =
+                selected_runs.iter().map(|&(_, c)| c).collect();
+            let (mut m, mut s) = (BTreeMap::new(), Vec::new());
+            for c in combos {
+                match grid.model_of(c)? {
+                    Ok(spec) => {
+                        m.insert(c, spec);
+                    }
+                    Err(skip) => s.push(skip),
+                }
+            }
+            (m, s)
+        };
+    if models.is_empty() && opts.shard.is_none() {
         let reasons = count_reasons(&skipped)
             .iter()
             .map(|(r, n)| format!("{n}× {r}"))
@@ -198,7 +246,7 @@ pub fn sweep(opts: &SweepOptions) -> Result<SweepSummary> {
         bail!(
             "grid {}: none of its {} combinations is a valid model ({reasons})",
             opts.grid.display(),
-            grid.combinations()
+            combinations
         );
     }
     let csv = output::csv_path_of(&opts.output)?;
@@ -207,6 +255,7 @@ pub fn sweep(opts: &SweepOptions) -> Result<SweepSummary> {
     let mut traces = Vec::new();
     for t in &opts.traces {
         let job = TraceJob::open(t)?;
+        let content = run::file_hash(t)?;
         let truth = if opts.truth {
             let pb = spinner(
                 opts.progress,
@@ -221,33 +270,34 @@ pub fn sweep(opts: &SweepOptions) -> Result<SweepSummary> {
         traces.push(PreparedTrace {
             name: t.display().to_string(),
             job,
+            content,
             truth,
         });
     }
 
-    // The run set: traces × models; this shard's part of it.
+    // This shard's runs of valid models, in run order.
     struct Planned<'a> {
         run: usize,
         trace: usize,
         spec: &'a grid::ModelSpec,
         id: String,
     }
-    let mut plan = Vec::new();
-    for (ti, t) in traces.iter().enumerate() {
-        for spec in &models {
-            let run = plan.len();
-            plan.push(Planned {
-                run,
+    let selected: Vec<Planned> = selected_runs
+        .iter()
+        .filter_map(|&(ti, c)| {
+            let spec = models.get(&c)?;
+            let t = &traces[ti];
+            Some(Planned {
+                run: ti * combinations + c,
                 trace: ti,
                 spec,
-                id: run_id(&t.name, &spec.fingerprint),
-            });
-        }
-    }
-    let runs_in_grid = plan.len();
-    let selected: Vec<&Planned> = plan
-        .iter()
-        .filter(|p| opts.shard.map(|(i, n)| p.run % n == i).unwrap_or(true))
+                id: run_id(
+                    &t.content,
+                    &spec.fingerprint,
+                    t.truth.as_ref().map(|t| t.key.as_str()),
+                ),
+            })
+        })
         .collect();
 
     let journal_path = Journal::path_for(&csv);
@@ -266,11 +316,32 @@ pub fn sweep(opts: &SweepOptions) -> Result<SweepSummary> {
         })
         .collect();
     let resumed = rows.iter().filter(|r| r.is_some()).count();
+    // Journal rows of the same trace path and values but another run id were made from other
+    // content (the trace, its truth's scene or the model changed): they are run again.
+    let by_name: std::collections::HashSet<(String, String)> = done
+        .values()
+        .map(|r| {
+            (
+                r.trace.clone(),
+                serde_json::to_string(&r.values).unwrap_or_default(),
+            )
+        })
+        .collect();
+    let stale = selected
+        .iter()
+        .zip(&rows)
+        .filter(|(p, r)| {
+            r.is_none()
+                && by_name.contains(&(
+                    traces[p.trace].name.clone(),
+                    serde_json::to_string(&values_of(p)).unwrap_or_default(),
+                ))
+        })
+        .count();
     let pending: Vec<(usize, &Planned)> = selected
         .iter()
         .enumerate()
         .filter(|(i, _)| rows[*i].is_none())
-        .map(|(i, p)| (i, *p))
         .collect();
 
     let pb = if opts.progress {
@@ -338,6 +409,7 @@ pub fn sweep(opts: &SweepOptions) -> Result<SweepSummary> {
         traces: traces.iter().map(|t| t.name.clone()).collect(),
         shard: opts.shard.map(|(i, n)| [i, n]),
         runs_in_grid,
+        combinations,
         skipped: skipped
             .iter()
             .map(|s| output::SkippedInfo::of(&grid, s))
@@ -358,8 +430,9 @@ pub fn sweep(opts: &SweepOptions) -> Result<SweepSummary> {
         write_plots_for(&file, &csv)
     };
     Ok(SweepSummary {
-        combinations: grid.combinations(),
+        combinations,
         models: models.len(),
+        stale,
         skipped: count_reasons(&skipped),
         runs_in_grid,
         selected: selected.len(),

@@ -10,7 +10,9 @@ use serde::{Deserialize, Serialize};
 use super::grid::{display_value, Grid, Skipped};
 use super::run::Row;
 
-pub const FORMAT: &str = "texsim-sweep/1";
+/// Version 2: a run's index is trace × combinations + combination (skipped combinations leave
+/// gaps), and `combinations` is stored.
+pub const FORMAT: &str = "texsim-sweep/2";
 
 /// The columns after the key columns, in CSV order (the names of `Row`'s fields).
 pub const METRIC_COLUMNS: &[&str] = &[
@@ -120,9 +122,11 @@ pub struct SweepFile {
     /// `[i, n]` for a shard; absent for a whole sweep or a merge.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub shard: Option<[usize; 2]>,
-    /// Runs in the whole grid (traces × valid models), over all shards.
+    /// Runs in the whole grid (traces × combinations, skipped ones included), over all shards.
     pub runs_in_grid: usize,
-    /// Combinations of the grid that are not run, and why.
+    /// Combinations of the grid: run r is trace r / combinations, combination r % combinations.
+    pub combinations: usize,
+    /// Combinations of the grid that are not run, and why (a shard lists those of its runs).
     pub skipped: Vec<SkippedInfo>,
     pub columns: Vec<String>,
     #[serde(default)]

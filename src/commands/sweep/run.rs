@@ -12,11 +12,12 @@ use anyhow::{Context, Result};
 use serde::{Deserialize, Serialize};
 use texsim_models::config::{FilterKind, ModelConfig};
 
-use super::grid::fnv1a;
+use super::grid::{fnv1a, fnv1a_update, FNV1A_START};
 use crate::commands::compare::compare;
-use crate::commands::load_scene;
 use crate::commands::replay::{frame_quality, replay_mode, Mode};
 use crate::replay::TraceJob;
+use crate::scene::{record, EnvSpec, RecordOptions, Scene, TextureSpec};
+use crate::trace::{open_trace, TraceChunk, TraceHeader};
 use crate::truth::{render_truth, TruthImage, TruthOptions};
 
 /// Serialize f64 that may be infinite (a PSNR of an exact image) or NaN: JSON has no such
@@ -63,7 +64,8 @@ pub mod real {
 pub struct Row {
     /// Index in the run set (traces × models, grid order).
     pub run: usize,
-    /// Hash of the trace path and the complete model: the journal's key.
+    /// Hash of the trace's bytes, the complete model and the truth's scene: the journal's key
+    /// (never a path or a name, so a changed trace or scene runs again).
     pub run_id: String,
     pub trace: String,
     pub scene: String,
@@ -167,66 +169,212 @@ pub fn filter_label(model: &ModelConfig) -> String {
     }
 }
 
-/// The journal key of a run.
-pub fn run_id(trace: &str, model_fingerprint: &str) -> String {
-    let text = format!("texsim-sweep-run/1\n{trace}\n{model_fingerprint}\n");
+/// The journal key of a run: the content of everything it depends on.
+pub fn run_id(trace_content: &str, model_fingerprint: &str, truth_key: Option<&str>) -> String {
+    let text = format!(
+        "texsim-sweep-run/2\n{trace_content}\n{model_fingerprint}\n{}\n",
+        truth_key.unwrap_or("no truth")
+    );
     format!("{:016x}", fnv1a(text.as_bytes()))
+}
+
+/// FNV-1a of a file's bytes (hex), read in pieces.
+pub fn file_hash(path: &Path) -> Result<String> {
+    use std::io::Read;
+    crate::limits::check_regular(path)
+        .with_context(|| format!("cannot read {}", path.display()))?;
+    let mut f = File::open(path).with_context(|| format!("cannot read {}", path.display()))?;
+    let mut h = FNV1A_START;
+    let mut buf = vec![0u8; 1 << 16];
+    loop {
+        let n = f
+            .read(&mut buf)
+            .with_context(|| format!("cannot read {}", path.display()))?;
+        if n == 0 {
+            return Ok(format!("{h:016x}"));
+        }
+        h = fnv1a_update(h, &buf[..n]);
+    }
 }
 
 /// A trace opened once for all its runs, with its truth.
 pub struct PreparedTrace {
-    /// The path as given on the command line (it is part of the run id).
+    /// The path as given on the command line (shown in the rows, not part of the run id).
     pub name: String,
     pub job: TraceJob,
-    pub truth: Option<Arc<TruthImage>>,
+    /// Hash of the trace file's bytes.
+    pub content: String,
+    pub truth: Option<PreparedTruth>,
 }
 
-/// Truths by (scene name, width, height).
-type TruthCache = Mutex<HashMap<(String, u32, u32), Arc<TruthImage>>>;
+/// The ground truth of a trace, and what identifies it.
+pub struct PreparedTruth {
+    pub image: Arc<TruthImage>,
+    /// Hash of the scene's text, the header's content (textures, materials, resolution) and
+    /// the truth's options: the truth cache's key, part of the run id.
+    pub key: String,
+    /// Where the scene came from (a file, or a built-in name), for messages.
+    pub scene: String,
+}
+
+/// Truths by [`PreparedTruth::key`].
+type TruthCache = Mutex<HashMap<String, Arc<TruthImage>>>;
 
 fn truth_cache() -> &'static TruthCache {
     static CACHE: OnceLock<TruthCache> = OnceLock::new();
     CACHE.get_or_init(Default::default)
 }
 
-/// The truth of a trace's scene, rendered once per process (by scene name and resolution). The
-/// scene is a built-in scene or a scene file named like it beside the trace.
-pub fn truth_for(job: &TraceJob) -> Result<Arc<TruthImage>> {
-    let h = &job.header;
-    let key = (h.scene_name.clone(), h.width, h.height);
-    // Held while rendering, so that concurrent sweeps render a truth once.
-    let mut cache = truth_cache().lock().unwrap_or_else(|e| e.into_inner());
-    if let Some(t) = cache.get(&key) {
-        return Ok(t.clone());
+/// A header with its texture and environment sources blanked: what a scene recorded elsewhere
+/// (or from its built-in copy) must give again.
+fn without_sources(h: &TraceHeader) -> TraceHeader {
+    let mut h = h.clone();
+    for t in &mut h.textures {
+        t.source = TextureSpec::File {
+            path: String::new(),
+        };
     }
-    let dir = job.path.parent().unwrap_or(Path::new(""));
-    let candidates = [
-        dir.join("scenes").join(format!("{}.toml", h.scene_name)),
-        dir.join(format!("{}.toml", h.scene_name)),
-    ];
-    let scene = match load_scene(&h.scene_name) {
-        Ok(s) => s,
-        Err(e) => match candidates.iter().find(|p| p.exists()) {
-            Some(p) => load_scene(&p.display().to_string())?,
-            None => {
-                return Err(e.context(format!(
-                    "the ground truth of trace {} needs its scene `{}` (or use --no-truth)",
-                    job.path.display(),
-                    h.scene_name
-                )))
-            }
-        },
-    };
-    // A trace recorded at another resolution than the scene file's: the same camera, resized.
-    let scene = if (scene.width, scene.height) != (h.width, h.height) {
-        scene.with_resolution(h.width, h.height)?
-    } else {
-        scene
-    };
+    if let Some(e) = &mut h.environment {
+        e.source = EnvSpec::File {
+            path: String::new(),
+        };
+    }
+    h
+}
+
+/// Whether recording `scene` gives the trace's content (header up to its file paths, every
+/// primitive and quad).
+fn records_to(scene: &Scene, job: &TraceJob) -> Result<bool> {
+    let h = &job.header;
     let textures = scene.load_textures()?;
-    let t = Arc::new(render_truth(&scene, &textures, &TruthOptions::default())?);
-    cache.insert(key, t.clone());
-    Ok(t)
+    let dir = job.path.parent().unwrap_or(Path::new("")).to_path_buf();
+    let rec = record(
+        scene,
+        &textures,
+        &RecordOptions {
+            order: Some(h.order),
+            trace_dir: Some(dir),
+        },
+    )?;
+    if without_sources(&rec.header) != without_sources(h) {
+        return Ok(false);
+    }
+    let mut reader = open_trace(&job.path)?;
+    let (mut p, mut q) = (0, 0);
+    while let Some(chunk) = reader.next_chunk()? {
+        let same = match chunk {
+            TraceChunk::Primitives(ps) => {
+                p += ps.len();
+                rec.primitives.get(p - ps.len()..p) == Some(ps)
+            }
+            TraceChunk::Quads(qs) => {
+                q += qs.len();
+                rec.quads.get(q - qs.len()..q) == Some(qs)
+            }
+        };
+        if !same {
+            return Ok(false);
+        }
+    }
+    Ok(p == rec.primitives.len() && q == rec.quads.len())
+}
+
+/// The scenes a trace may have been recorded from, in the order they are tried: a scene file
+/// named like the trace's scene beside the trace (or in `scenes/` beside it), then the built-in
+/// scene of that name. Each is (label, text, directory its paths are relative to, built-in).
+fn scene_candidates(job: &TraceJob) -> Result<Vec<(String, String, PathBuf, bool)>> {
+    let name = &job.header.scene_name;
+    let mut out = Vec::new();
+    // A name from the header is not a path: no separators, no `..`.
+    let plain = !name.is_empty() && !name.contains(['/', '\\']) && name != ".." && name != ".";
+    if plain {
+        let dir = job.path.parent().unwrap_or(Path::new(""));
+        for p in [
+            dir.join(format!("{name}.toml")),
+            dir.join("scenes").join(format!("{name}.toml")),
+        ] {
+            if p.exists() {
+                let text = crate::limits::read_text(&p, "scene file")?;
+                let base = p.parent().unwrap_or(Path::new("")).to_path_buf();
+                out.push((format!("scene file {}", p.display()), text, base, false));
+            }
+        }
+    }
+    if let Some(text) = crate::scene::builtin_scene(name) {
+        out.push((
+            format!("built-in scene `{name}`"),
+            text.to_string(),
+            PathBuf::new(),
+            true,
+        ));
+    }
+    Ok(out)
+}
+
+/// The truth of a trace's scene: the first candidate scene (see [`scene_candidates`]) that
+/// records to exactly this trace, rendered once per process and content.
+pub fn truth_for(job: &TraceJob) -> Result<PreparedTruth> {
+    let h = &job.header;
+    let mut tried = Vec::new();
+    for (label, text, base, builtin) in scene_candidates(job)? {
+        let parsed = if builtin {
+            Scene::builtin(&h.scene_name, &text)
+        } else {
+            Scene::from_toml_str(&text, &base)
+        };
+        // A trace recorded at another resolution than the scene file's: the same camera, resized.
+        let scene = parsed.and_then(|s| {
+            if (s.width, s.height) != (h.width, h.height) {
+                s.with_resolution(h.width, h.height)
+            } else {
+                Ok(s)
+            }
+        });
+        let matched = scene.and_then(|s| records_to(&s, job).map(|m| (s, m)));
+        let scene = match matched {
+            Ok((s, true)) => s,
+            Ok((_, false)) => {
+                tried.push(format!("{label} records another trace"));
+                continue;
+            }
+            Err(e) => {
+                tried.push(format!("{label}: {e:#}"));
+                continue;
+            }
+        };
+        let opts = TruthOptions::default();
+        let key_text = format!(
+            "texsim-truth/1\n{text}\n{}\n{opts:?}\n",
+            serde_json::to_string(&without_sources(h))?
+        );
+        let key = format!("{:016x}", fnv1a(key_text.as_bytes()));
+        // Held while rendering, so that concurrent sweeps render a truth once.
+        let mut cache = truth_cache().lock().unwrap_or_else(|e| e.into_inner());
+        let image = match cache.get(&key) {
+            Some(t) => t.clone(),
+            None => {
+                let textures = scene.load_textures()?;
+                let t = Arc::new(render_truth(&scene, &textures, &opts)?);
+                cache.insert(key.clone(), t.clone());
+                t
+            }
+        };
+        return Ok(PreparedTruth {
+            image,
+            key,
+            scene: label,
+        });
+    }
+    let name = crate::trace::escape_text(&h.scene_name);
+    anyhow::bail!(
+        "the ground truth of trace {} needs the scene `{name}` it was recorded from, and no candidate records to this trace ({}); put that scene file beside the trace as {name}.toml, or use --no-truth",
+        job.path.display(),
+        if tried.is_empty() {
+            "there is no scene file beside the trace and no built-in scene of that name".to_string()
+        } else {
+            tried.join("; ")
+        }
+    )
 }
 
 /// Run one (trace, model) and measure it.
@@ -247,7 +395,8 @@ pub fn run_one(
     let nan = f64::NAN;
     // Shaded scenes are measured in linear radiance, the band being the far half of the
     // surface (`docs/effects.md`); plain ones in 8-bit levels with the horizon band.
-    let (q, fq) = match (&trace.truth, &stats.hdr) {
+    let truth = trace.truth.as_ref().map(|t| &t.image);
+    let (q, fq) = match (truth, &stats.hdr) {
         (Some(t), Some(hdr)) => {
             let (_, rs) = replay_mode(&trace.job, model, Mode::Reference).context("reference")?;
             let float_hdr = rs.hdr.context("the reference kept no radiance")?;
