@@ -150,7 +150,7 @@ fn csv_and_json_have_one_row_per_valid_run() {
     assert!(f
         .pareto
         .iter()
-        .any(|p| p.metric == "band_psnr_db" && p.runs == vec![0, 2]));
+        .any(|p| p.metric == "band_psnr_db" && p.runs == vec![0, 3]));
 
     // Plots, PNG and SVG, when a font is there.
     if font().is_some() {

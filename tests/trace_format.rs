@@ -1421,7 +1421,8 @@ fn write_atomic_leaves_nothing_on_error_and_replaces_on_success() {
     });
     assert!(r.is_err());
     assert!(!path.exists());
-    assert_eq!(dir_entries(path.parent().unwrap()), Vec::<String>::new());
+    // The directory made for the output is removed again.
+    assert!(!path.parent().unwrap().exists());
 
     // Success creates it (and the parent directory did get created).
     write_atomic_bytes(&path, b"first version").unwrap();

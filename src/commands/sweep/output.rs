@@ -211,12 +211,14 @@ pub fn json_path(csv: &Path) -> PathBuf {
     csv.with_extension("json")
 }
 
-/// Write the CSV and the JSON, each atomically.
+/// Write the CSV and the JSON, both or neither.
 pub fn write_outputs(csv: &Path, file: &SweepFile) -> Result<PathBuf> {
-    let text = csv_text(&file.grid.keys, &file.rows)?;
-    crate::atomic::write_atomic_bytes(csv, text.as_bytes())?;
     let json = json_path(csv);
-    crate::commands::write_json(&json, file)?;
+    let mut outs = crate::atomic::Outputs::new();
+    let (c, j) = (outs.add("-o", csv, &[])?, outs.add("-o", &json, &[])?);
+    outs.write_bytes(c, csv_text(&file.grid.keys, &file.rows)?.as_bytes())?;
+    outs.write_bytes(j, &crate::commands::json_bytes(file)?)?;
+    outs.commit()?;
     Ok(json)
 }
 
