@@ -10,7 +10,7 @@ use std::time::{Duration, Instant};
 
 use serde_json::Value;
 
-use crate::common::{listing, trace_path, Run, Scratch};
+use crate::common::{listing, reflective_plane_scene, trace_path, Run, Scratch};
 use crate::hostile::{committed_bytes, scene_with, with_header};
 
 /// The memory cap of every command here.
@@ -195,13 +195,13 @@ fn scene_maxima_run_or_are_refused_up_front() {
     );
     // An environment of 4096 × 2048 records and replays (the fixed-point maps are made at
     // replay: about 75 bytes a texel); 8192 × 4096 is over the budget.
-    let env = rec("env.toml", &MOON_SKY.replace("SIZE", "[4096, 2048]"));
+    let env = rec("env.toml", &moon_sky("[4096, 2048]"));
     runs("environment 4096 × 2048", &["record", &env, "-o", &out]);
     runs(
         "replay of it",
         &["replay", &out, "--no-timing", "-o", &s.out("x.png")],
     );
-    let env = rec("env2.toml", &MOON_SKY.replace("SIZE", "[8192, 4096]"));
+    let env = rec("env2.toml", &moon_sky("[8192, 4096]"));
     refused_up_front(
         "environment 8192 × 4096",
         &["record", &env, "-o", &out],
@@ -259,42 +259,12 @@ segments = SEGMENTS
 rings = RINGS
 "#;
 
-/// A reflective plane under a moon sky of SIZE.
-const MOON_SKY: &str = r#"
-name = "sky"
-[output]
-width = 64
-height = 64
-[camera]
-position = [0.0, 1.0, 0.0]
-look_at = [0.0, 0.0, -5.0]
-fov_y_deg = 60.0
-near = 0.1
-[environment]
-kind = "moon-sky"
-size = SIZE
-zenith = [0.0, 0.0, 0.1]
-horizon = [0.1, 0.1, 0.2]
-ground = [0.0, 0.0, 0.0]
-moon = [5.0, 5.0, 4.0]
-moon_center = [100, 50]
-moon_radius = 8
-[[textures]]
-name = "c"
-kind = "constant"
-size = [4, 4]
-color = [200, 200, 200, 255]
-[[materials]]
-name = "m"
-texture = "c"
-reflectance = [0.5, 0.5, 0.5]
-[[objects]]
-kind = "plane"
-material = "m"
-origin = [-10.0, 0.0, 10.0]
-edge_u = [20.0, 0.0, 0.0]
-edge_v = [0.0, 0.0, -40.0]
-"#;
+/// A reflective plane under a moon sky of `size`.
+fn moon_sky(size: &str) -> String {
+    reflective_plane_scene(&format!(
+        "[environment]\nkind = \"moon-sky\"\nsize = {size}\nzenith = [0.0, 0.0, 0.1]\nhorizon = [0.1, 0.1, 0.2]\nground = [0.0, 0.0, 0.0]\nmoon = [5.0, 5.0, 4.0]\nmoon_center = [100, 50]\nmoon_radius = 8"
+    ))
+}
 
 #[test]
 fn header_maxima_are_refused_before_anything_is_made() {

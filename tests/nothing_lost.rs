@@ -12,7 +12,9 @@ use std::time::{Duration, Instant};
 use serde_json::Value;
 use texsim::commands::sweep::{sweep, Row, SweepOptions};
 
-use crate::common::{listing, repo, texsim, texsim_command, trace_path, Scratch};
+use crate::common::{
+    listing, reflective_plane_scene, repo, texsim, texsim_command, trace_path, Scratch,
+};
 use crate::hostile::{committed_bytes, refused, scene_with, with_header};
 
 const TWO_FILTERS: &str =
@@ -501,40 +503,13 @@ fn env_exr(path: &Path, w: u32, h: u32, bad: f32) {
     image::DynamicImage::ImageRgb32F(img).save(path).unwrap();
 }
 
-const ENV_SCENE: &str = r#"
-name = "env"
-[output]
-width = 32
-height = 32
-[camera]
-position = [0.0, 1.0, 0.0]
-look_at = [0.0, 0.0, -5.0]
-fov_y_deg = 60.0
-near = 0.1
-[environment]
-kind = "file"
-path = "sky.exr"
-[[textures]]
-name = "c"
-kind = "constant"
-size = [4, 4]
-color = [200, 200, 200, 255]
-[[materials]]
-name = "m"
-texture = "c"
-reflectance = [0.5, 0.5, 0.5]
-[[objects]]
-kind = "plane"
-material = "m"
-origin = [-10.0, 0.0, 10.0]
-edge_u = [20.0, 0.0, 0.0]
-edge_v = [0.0, 0.0, -40.0]
-"#;
-
 #[test]
 fn messages_name_the_file_the_object_and_the_texel() {
     let s = Scratch::new();
-    let scene = s.write("env.toml", ENV_SCENE);
+    let scene = s.write(
+        "env.toml",
+        reflective_plane_scene("[environment]\nkind = \"file\"\npath = \"sky.exr\""),
+    );
     let sc = scene.to_str().unwrap();
     let sky = s.input.join("sky.exr");
     let out = s.out("e.trace");

@@ -90,3 +90,36 @@ impl Scratch {
         self.out.join(name).display().to_string()
     }
 }
+
+/// A 32×32 scene: a reflective plane under the camera, with `environment` (a TOML
+/// `[environment]` table) reflected in it.
+pub fn reflective_plane_scene(environment: &str) -> String {
+    format!(
+        r#"name = "env"
+[output]
+width = 32
+height = 32
+[camera]
+position = [0.0, 1.0, 0.0]
+look_at = [0.0, 0.0, -5.0]
+fov_y_deg = 60.0
+near = 0.1
+{environment}
+[[textures]]
+name = "c"
+kind = "constant"
+size = [4, 4]
+color = [200, 200, 200, 255]
+[[materials]]
+name = "m"
+texture = "c"
+reflectance = [0.5, 0.5, 0.5]
+[[objects]]
+kind = "plane"
+material = "m"
+origin = [-10.0, 0.0, 10.0]
+edge_u = [20.0, 0.0, 0.0]
+edge_v = [0.0, 0.0, -40.0]
+"#
+    )
+}
