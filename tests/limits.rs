@@ -87,7 +87,7 @@ fn checker_texture(size: &str) -> String {
 }
 
 #[test]
-fn scene_maxima_run_or_are_refused_up_front() {
+fn output_texture_and_bump_maxima_run_or_are_refused_up_front() {
     let s = Scratch::new();
     let out = s.out("t.trace");
     let rec = |name: &str, text: &str| s.write(name, text).display().to_string();
@@ -141,6 +141,16 @@ fn scene_maxima_run_or_are_refused_up_front() {
         &["record", &bump, "-o", &out],
         &["bump map \"", "--limit map-bytes=N"],
     );
+    assert!(listing(&s.out)
+        .iter()
+        .all(|n| !n.starts_with(".texsim-tmp")));
+}
+
+#[test]
+fn geometry_generator_and_environment_maxima_run_or_are_refused_up_front() {
+    let s = Scratch::new();
+    let out = s.out("t.trace");
+    let rec = |name: &str, text: &str| s.write(name, text).display().to_string();
     // A sphere at its documented maxima: 33 M triangles, refused before one is made (it once
     // asked for 11.5 GB); at the triangle budget it records.
     let sphere = |segments: u32, rings: u32| {
