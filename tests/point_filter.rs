@@ -29,7 +29,7 @@ impl PointSampler {
     /// The texel index of coordinate `u` (raw at the uv format) on a side of `size` texels:
     /// ⌊u·size⌋, an exact shift of the product.
     fn index(&self, u: i64, size: u32) -> i64 {
-        (u as i128 * size as i128 >> self.uv.frac_bits) as i64
+        ((u as i128 * size as i128) >> self.uv.frac_bits) as i64
     }
 
     fn texel(

@@ -334,7 +334,7 @@ impl TimingConfig {
                 );
             }
             let set_bytes = line as u64 * c.ways as u64;
-            if c.size_bytes == 0 || c.size_bytes as u64 % set_bytes != 0 {
+            if c.size_bytes == 0 || !(c.size_bytes as u64).is_multiple_of(set_bytes) {
                 return err(
                     &format!("{k}.size_bytes"),
                     format!(
@@ -820,6 +820,22 @@ impl ModelConfig {
     }
 }
 
+/// The model presets shipped with texsim (`models/presets/*.toml`), by name.
+pub const PRESETS: &[(&str, &str)] = &[
+    ("vulkan-core", include_str!("../presets/vulkan-core.toml")),
+    ("vulkan-1.4", include_str!("../presets/vulkan-1.4.toml")),
+    ("d3d11", include_str!("../presets/d3d11.toml")),
+    ("texram", include_str!("../presets/texram.toml")),
+    ("wide", include_str!("../presets/wide.toml")),
+];
+
+/// A preset by name.
+pub fn preset(name: &str) -> Option<ModelConfig> {
+    PRESETS.iter().find(|(n, _)| *n == name).map(|(n, text)| {
+        ModelConfig::from_toml_str(text, &format!("preset {n}")).expect("shipped presets are valid")
+    })
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -873,20 +889,4 @@ mod tests {
         assert!(e.contains("timing.l1.size_bytes"), "{e}");
         assert!(base.with_overrides(&["novalue".into()]).is_err());
     }
-}
-
-/// The model presets shipped with texsim (`models/presets/*.toml`), by name.
-pub const PRESETS: &[(&str, &str)] = &[
-    ("vulkan-core", include_str!("../presets/vulkan-core.toml")),
-    ("vulkan-1.4", include_str!("../presets/vulkan-1.4.toml")),
-    ("d3d11", include_str!("../presets/d3d11.toml")),
-    ("texram", include_str!("../presets/texram.toml")),
-    ("wide", include_str!("../presets/wide.toml")),
-];
-
-/// A preset by name.
-pub fn preset(name: &str) -> Option<ModelConfig> {
-    PRESETS.iter().find(|(n, _)| *n == name).map(|(n, text)| {
-        ModelConfig::from_toml_str(text, &format!("preset {n}")).expect("shipped presets are valid")
-    })
 }

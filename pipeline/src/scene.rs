@@ -52,15 +52,12 @@ pub struct EnvSource {
 /// they were built: change a scene before its first replay, or change a clone, whose cache
 /// starts empty.
 #[derive(Debug, Default)]
-pub struct MapCache(
-    std::sync::Arc<
-        std::sync::Mutex<
-            Vec<(
-                texsim_models::config::EffectsConfig,
-                std::sync::Arc<crate::effects::EffectMaps>,
-            )>,
-        >,
-    >,
+pub struct MapCache(std::sync::Arc<std::sync::Mutex<Vec<CachedMaps>>>);
+
+/// One configuration's maps in the cache.
+type CachedMaps = (
+    texsim_models::config::EffectsConfig,
+    std::sync::Arc<crate::effects::EffectMaps>,
 );
 
 /// How many configurations the cache keeps (each holds the scene's pyramids).

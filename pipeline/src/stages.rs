@@ -42,9 +42,7 @@ mod tests {
     fn stages_refuse_an_invalid_model_instead_of_panicking() {
         let mut cfg = texsim_models::config::preset("d3d11").unwrap();
         cfg.lod.lambda.frac_bits = 70;
-        let err = Stages::new(&cfg, 64, 64)
-            .err()
-            .expect("an invalid width is refused");
+        let err = Stages::new(&cfg, 64, 64).expect_err("an invalid width is refused");
         assert!(err.contains("lod.lambda") && err.contains("70"), "{err}");
     }
 }

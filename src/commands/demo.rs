@@ -134,12 +134,15 @@ fn preset_table(p: &Prepared, out: &Path, all_explained: &mut bool) -> Result<St
     Ok(t)
 }
 
+/// A filter's image in the demo figure: its label, the frame and its band PSNR.
+type FilterImage = (String, Frame, f64);
+
 /// The filter table of one scene; returns it and the fixed frames by filter label.
 fn filter_table(
     p: &Prepared,
     out: &Path,
     all_explained: &mut bool,
-) -> Result<(String, Vec<(String, Frame, f64)>)> {
+) -> Result<(String, Vec<FilterImage>)> {
     let mut t = String::new();
     writeln!(t, "| filter | fixed vs truth (dB) | horizon band (dB) | float band (dB) | fixed − float in band (dB) | probes / fragment | texel reads / fragment | unexplained |")?;
     writeln!(t, "|---|---|---|---|---|---|---|---|")?;

@@ -732,7 +732,7 @@ fn object_triangles(
             if !(*radius > 0.0 && radius.is_finite() && *length > 0.0 && length.is_finite()) {
                 bail!("radius and length must be finite and > 0");
             }
-            if !(3..=4096).contains(segments) || !(*sweep > 0.0 && *sweep <= 1.0) {
+            if !((3..=4096).contains(segments) && *sweep > 0.0 && *sweep <= 1.0) {
                 bail!("segments must be in 3..=4096 and sweep in (0, 1]");
             }
             let turn = sweep * std::f64::consts::TAU;

@@ -1029,8 +1029,10 @@ pub enum TraceChunk<'a> {
     Quads(&'a [Quad]),
 }
 
-/// One item, as returned by `TraceReader::next_item`.
+/// One item, as returned by `TraceReader::next_item` (by value: items are read one at a time,
+/// so the size of the larger variant costs nothing).
 #[derive(Clone, Copy, Debug, PartialEq)]
+#[allow(clippy::large_enum_variant)]
 pub enum TraceItem {
     Primitive(Primitive),
     Quad(Quad),

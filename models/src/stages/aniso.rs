@@ -268,10 +268,10 @@ impl AnisoUnit {
             }
         };
         let (lo_b, hi_b) = (bound(n_fixed.min(n_shadow)), bound(n_fixed.max(n_shadow)));
-        let ok = !metric.is_finite()
+
+        !metric.is_finite()
             || (metric >= lo_b * (1.0 - 4.0 * e_metric) - 1e-9
-                && metric <= hi_b * (1.0 + 4.0 * e_metric) + 1e-9);
-        ok
+                && metric <= hi_b * (1.0 + 4.0 * e_metric) + 1e-9)
     }
 }
 

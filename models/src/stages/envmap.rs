@@ -446,8 +446,7 @@ impl EnvUnit {
         let s22 = fp.fit(s22, sat.slot(slot)) as i128;
         let (major, minor) = self.axes_fixed(s11, s12, s22, sat);
         let to_uv = |x: i64, sat: &mut Saturations| {
-            self.uv
-                .requantize(x as i128, a as u32, sat.slot(Signal::EnvAngle))
+            self.uv.requantize(x as i128, a, sat.slot(Signal::EnvAngle))
         };
         FragmentUv {
             u: to_uv(uv.0, sat),
@@ -1047,7 +1046,7 @@ mod tests {
                         texel.fit(div_round(s, total as i128, texel.rounding), &mut overflows)
                     });
                     prop_assert_eq!(got, want);
-                    prop_assert_eq!(sat.slot(Signal::EnvTexel).clone(), overflows);
+                    prop_assert_eq!(*sat.slot(Signal::EnvTexel), overflows);
                     Ok(())
                 })
                 .unwrap();

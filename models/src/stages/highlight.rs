@@ -569,7 +569,7 @@ mod tests {
         let sig = Format::new(2, 24, true);
         let l2 = cfg.lambda2_fixed(32, 1 << 21, &sig, &mut sat); // σ² = 1/8 → λ² = 5
         assert_eq!(l2, 5 << 16);
-        assert_eq!(cfg.energy_fixed(l2, &mut sat), (1 << 20) / 5 + 0);
+        assert_eq!(cfg.energy_fixed(l2, &mut sat), ((1 << 20) / 5));
         assert_eq!(sat, 0);
     }
 

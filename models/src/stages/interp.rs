@@ -92,6 +92,7 @@ impl InterpUnit {
     }
 
     /// Evaluate a fixed plane at screen offset (ox, oy) (screen format) into `out`.
+    #[allow(clippy::too_many_arguments)]
     #[inline]
     fn eval(
         &self,

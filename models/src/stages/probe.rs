@@ -128,6 +128,7 @@ impl ProbeUnit {
     }
 
     /// The fixed-point kernel: the filtered colour in the sampler's colour format.
+    #[allow(clippy::too_many_arguments)]
     pub fn run_fixed(
         &self,
         tex: &Texture,
@@ -341,7 +342,7 @@ mod tests {
             h,
             (0..w * h)
                 .map(|i| {
-                    if (i % w) % 2 == 0 {
+                    if (i % w).is_multiple_of(2) {
                         [0, 0, 0, 255]
                     } else {
                         [255, 255, 255, 255]

@@ -246,6 +246,7 @@ impl SamplerUnit {
     }
 
     /// The fixed-point kernel: colour in the colour format (texel units, 0..=255).
+    #[allow(clippy::too_many_arguments)]
     pub fn run_fixed(
         &self,
         tex: &Texture,

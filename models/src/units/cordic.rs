@@ -82,7 +82,7 @@ fn atan_pow2(i: u32) -> i128 {
             break;
         }
         let term = (1i128 << (SERIES_FRAC - shift)) / (2 * k as i128 + 1);
-        sum += if k % 2 == 0 { term } else { -term };
+        sum += if k.is_multiple_of(2) { term } else { -term };
         k += 1;
     }
     sum
@@ -287,7 +287,7 @@ mod tests {
                 let mut d = (got - want).abs();
                 d = d.min(1.0 - d); // modular
                 worst = worst.max(d);
-                assert!(got >= -0.5 && got < 0.5);
+                assert!((-0.5..0.5).contains(&got));
             }
         }
         assert!(worst <= bound, "worst {worst} > bound {bound}");

@@ -82,7 +82,7 @@ impl OneRoot {
             return None;
         }
         let (root, k) = isqrt_lower_bound(len2);
-        (frac + k < 62 && root >= 1u128 << (frac + k + 1)).then(|| OneRoot {
+        (frac + k < 62 && root >= 1u128 << (frac + k + 1)).then_some(OneRoot {
             len2,
             root: root as u64,
             frac,
