@@ -92,6 +92,14 @@ impl ModelArgs {
     }
 }
 
+/// `texsim models` subcommands.
+#[derive(Subcommand)]
+enum ModelsCommand {
+    /// Print a model (a preset name or a model file) with every key resolved: its bases and the
+    /// defaults merged in, as a model file.
+    Show { model: String },
+}
+
 #[derive(Subcommand)]
 enum Command {
     /// Record, replay, compare and measure the built-in checker-plane scene (the main job).
@@ -160,8 +168,11 @@ enum Command {
         #[arg(long, default_value_t = 64)]
         max_samples: u32,
     },
-    /// List the model presets.
-    Models,
+    /// List the model presets, or print one model resolved (`models show NAME|FILE`).
+    Models {
+        #[command(subcommand)]
+        command: Option<ModelsCommand>,
+    },
     /// Golden-image regression: replay the cases of tests/golden/cases.toml against their references.
     Golden {
         #[command(subcommand)]
@@ -473,11 +484,18 @@ fn run(cli: Cli) -> Result<ExitCode> {
                 ExitCode::from(1)
             })
         }
-        Command::Models => {
+        Command::Models { command: None } => {
             for (name, _) in texsim_models::config::PRESETS {
                 let m = texsim_models::config::preset(name).expect("preset");
                 say!("{name:<12} {}", m.description);
             }
+            Ok(ExitCode::SUCCESS)
+        }
+        Command::Models {
+            command: Some(ModelsCommand::Show { model }),
+        } => {
+            // Every key, with the bases and defaults it was built on merged in.
+            say!("{}", texsim::replay::load_model(&model)?.to_toml());
             Ok(ExitCode::SUCCESS)
         }
         Command::Sweep(args) => commands::sweep::main(args),

@@ -4,7 +4,7 @@
 use std::path::{Path, PathBuf};
 
 use anyhow::{bail, Context, Result};
-use texsim_models::config::{preset, FilterKind, ModelConfig, PRESETS};
+use texsim_models::config::{preset, ConfigError, FilterKind, ModelConfig, PRESETS};
 use texsim_models::stages::sampler::Wrap;
 use texsim_models::stages::setup::SetupInput;
 use texsim_pipeline::{EnvSource, MaterialIn, PrimitiveIn, QuadIn, SceneData, ShadingIn, Sink};
@@ -16,9 +16,19 @@ pub fn load_model(spec: &str) -> Result<ModelConfig> {
     let path = Path::new(spec);
     if path.exists() {
         let text = crate::limits::read_text(path, "model file")?;
-        return Ok(ModelConfig::from_toml_str(
+        // A `base` file is read under the same limits, relative to the file naming it.
+        let mut read = |p: &Path| {
+            crate::limits::read_text(p, "model file").map_err(|e| ConfigError::Parse {
+                path: p.display().to_string(),
+                message: format!("{e:#}"),
+            })
+        };
+        let origin = path.display().to_string();
+        return Ok(ModelConfig::compose(
             &text,
-            &path.display().to_string(),
+            &origin,
+            path.parent(),
+            &mut read,
         )?);
     }
     match preset(spec) {
@@ -53,7 +63,7 @@ pub fn with_filter(
     model.name = format!("{}+{label}", model.name);
     model
         .validate()
-        .map_err(|(key, msg)| anyhow::anyhow!("model `{}`: key `{key}`: {msg}", model.name))?;
+        .map_err(|e| anyhow::anyhow!("model `{}`: {e}", model.name))?;
     Ok(model)
 }
 

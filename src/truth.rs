@@ -238,16 +238,11 @@ impl TruthShading {
         let bumps = scene
             .load_bump_fields(textures)?
             .iter()
-            .map(|b| {
-                BumpMap::new(b.width, b.height, &b.f, RoughnessMode::Off, &cfg.roughness)
-                    .map_err(anyhow::Error::msg)
-            })
-            .collect::<Result<Vec<_>>>()?;
+            .map(|b| BumpMap::new(b.width, b.height, &b.f, RoughnessMode::Off, &cfg.roughness))
+            .collect::<Result<Vec<_>, _>>()?;
         let env = match scene.load_environment()? {
             Some(e) => Some(
-                EnvMap::new(e.width, e.height, &e.rgb, &cfg.env_texel)
-                    .map_err(anyhow::Error::msg)
-                    .context("environment")?,
+                EnvMap::new(e.width, e.height, &e.rgb, &cfg.env_texel).context("environment")?,
             ),
             None => None,
         };

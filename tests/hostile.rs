@@ -112,7 +112,7 @@ fn bad_model_files_are_refused_naming_file_and_key() {
                 "vertex_q  = { int_bits = 5, frac_bits = 48 }",
                 "vertex_q  = { int_bits = 5, frac_bits = 99 }",
             ),
-            vec!["setup.vertex_q", "frac_bits = 99", "0..=62"],
+            vec!["setup.vertex_q.frac_bits", "= 99", "0..=62"],
         ),
         (
             "int + frac > 62",
@@ -184,7 +184,7 @@ fn bad_model_files_are_refused_naming_file_and_key() {
                 "recip     = { lut_bits = 8, newton_steps = 2, work_frac_bits = 56 }",
                 "recip     = { lut_bits = 0, newton_steps = 2, work_frac_bits = 56 }",
             ),
-            vec!["setup.recip", "lut_bits = 0", "1..=16"],
+            vec!["setup.recip.lut_bits", "= 0", "1..=16"],
         ),
         (
             "reciprocal work width 61",
@@ -192,7 +192,7 @@ fn bad_model_files_are_refused_naming_file_and_key() {
                 "recip  = { lut_bits = 8, newton_steps = 2, work_frac_bits = 56 }",
                 "recip  = { lut_bits = 8, newton_steps = 2, work_frac_bits = 61 }",
             ),
-            vec!["interp.recip", "work_frac_bits = 61"],
+            vec!["interp.recip.work_frac_bits", "= 61"],
         ),
         (
             "log2 output of 41 bits",
@@ -200,7 +200,7 @@ fn bad_model_files_are_refused_naming_file_and_key() {
                 "out_frac_bits = 16",
                 "out_frac_bits = 41",
             ),
-            vec!["lod.log2", "out_frac_bits = 41", "1..=40"],
+            vec!["lod.log2.out_frac_bits", "= 41", "1..=40"],
         ),
         (
             "lod.bias NaN",
@@ -366,7 +366,7 @@ fn zero_size_caches_and_impossible_timing_are_refused() {
         ("timing.l1.sise_bytes=16384", vec!["sise_bytes"]),
         (
             "lod.lambda.frac_bits=99",
-            vec!["lod.lambda", "frac_bits = 99"],
+            vec!["lod.lambda.frac_bits", "= 99"],
         ),
         ("no-equals-sign", vec!["no-equals-sign", "KEY=VALUE"]),
     ] {
@@ -1072,8 +1072,8 @@ fn every_format(
     let mut v = serde_json::to_value(base).unwrap();
     walk("", &mut v, rule, units);
     let m: ModelConfig = serde_json::from_value(v).unwrap();
-    if let Err((k, e)) = m.validate() {
-        panic!("{}: key {k}: {e}", m.name);
+    if let Err(e) = m.validate() {
+        panic!("{}: {e}", m.name);
     }
     m
 }

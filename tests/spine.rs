@@ -8,7 +8,7 @@ use texsim::commands::compare::compare;
 use texsim::commands::replay::replay;
 use texsim::replay::{load_model, TraceJob};
 use texsim::scene::Scene;
-use texsim_models::config::{preset, ModelConfig, PRESETS};
+use texsim_models::config::{preset, ConfigError, ModelConfig, PRESETS};
 
 fn checker_trace() -> TraceJob {
     TraceJob::open(&crate::common::repo().join("traces/checker-plane.trace"))
@@ -165,29 +165,30 @@ fn bad_model_files_name_the_key() {
         "vertex_q  = { int_bits = 5, frac_bits = 99 }",
     );
     assert_ne!(bad, text);
-    let e = ModelConfig::from_toml_str(&bad, "bad.toml")
-        .unwrap_err()
-        .to_string();
+    let invalid_key = |e: ConfigError| match e {
+        ConfigError::Invalid { key, message, .. } => (key, message),
+        other => panic!("not an invalid key: {other}"),
+    };
+    let (key, message) = invalid_key(ModelConfig::from_toml_str(&bad, "bad.toml").unwrap_err());
+    assert_eq!(key, "setup.vertex_q.frac_bits");
     assert!(
-        e.contains("setup.vertex_q") && e.contains("frac_bits = 99") && e.contains("0..=62"),
-        "{e}"
+        message.contains("99") && message.contains("0..=62"),
+        "{message}"
     );
     let unknown = text.replace("[lod]", "[lod]\nlod_bais = 1.0");
-    let e = ModelConfig::from_toml_str(&unknown, "typo.toml")
-        .unwrap_err()
-        .to_string();
-    assert!(e.contains("lod_bais"), "{e}");
+    match ModelConfig::from_toml_str(&unknown, "typo.toml") {
+        Err(ConfigError::Parse { message, .. }) => {
+            assert!(message.contains("lod_bais"), "{message}")
+        }
+        other => panic!("{other:?}"),
+    }
     let color = text.replace(
         "color       = { int_bits = 8, frac_bits = 8 }",
         "color       = { int_bits = 4, frac_bits = 8 }",
     );
-    let e = ModelConfig::from_toml_str(&color, "c.toml")
-        .unwrap_err()
-        .to_string();
-    assert!(
-        e.contains("sampler.color") && e.contains("int_bits >= 8"),
-        "{e}"
-    );
+    let (key, message) = invalid_key(ModelConfig::from_toml_str(&color, "c.toml").unwrap_err());
+    assert_eq!(key, "sampler.color");
+    assert!(message.contains("int_bits >= 8"), "{message}");
     assert!(load_model("no-such-model")
         .unwrap_err()
         .to_string()
@@ -297,4 +298,31 @@ fn demo_writes_its_outputs_and_explains_everything() {
             "{name} missing from the summary"
         );
     }
+}
+
+#[test]
+fn models_show_prints_a_derived_model_resolved() {
+    let dir = tempfile::tempdir().unwrap();
+    let small = dir.path().join("small.toml");
+    std::fs::write(&small, "base = \"d3d11\"\n[timing.l1]\nsize_bytes = 2048\n").unwrap();
+    let smaller = dir.path().join("smaller.toml");
+    let text = "base = \"small.toml\"\nname = \"smaller\"\n[lod.lambda]\nfrac_bits = 6\n";
+    std::fs::write(&smaller, text).unwrap();
+    let out = crate::common::texsim_command()
+        .args(["models", "show", smaller.to_str().unwrap()])
+        .output()
+        .unwrap();
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let shown = ModelConfig::from_toml_str(std::str::from_utf8(&out.stdout).unwrap(), "shown")
+        .expect("the resolved model is a model file");
+    let mut want = preset("d3d11").unwrap();
+    want.name = "smaller".into();
+    want.timing.l1.size_bytes = 2048;
+    want.lod.lambda.frac_bits = 6;
+    assert_eq!(shown, want);
+    assert_eq!(load_model(smaller.to_str().unwrap()).unwrap(), want);
 }

@@ -3,8 +3,14 @@
 
 use serde::{Deserialize, Serialize};
 
-use crate::fixed::{Format, Rounding};
-use crate::units::{Log2Config, RecipConfig};
+use crate::error::KeyError;
+use crate::fixed::Format;
+pub use crate::stages::filter::{FilterConfig, FilterKind, MinorAxis};
+pub use crate::stages::interp::{DerivativeMode, InterpConfig};
+pub use crate::stages::lod::LodConfig;
+pub use crate::stages::output::OutputConfig;
+pub use crate::stages::sampler::SamplerConfig;
+pub use crate::stages::setup::SetupConfig;
 
 /// One model file.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
@@ -87,17 +93,14 @@ impl Default for EffectsConfig {
 }
 
 impl EffectsConfig {
-    pub fn validate(&self) -> Result<(), (String, String)> {
-        let err = |k: &str, m: String| Err((format!("effects.{k}"), m));
+    /// Check every width and range; keys relative to `effects`.
+    pub fn validate(&self) -> Result<(), KeyError> {
+        let err = |k: &str, m: String| Err(KeyError::new(k, m));
         self.roughness
             .validate()
-            .map_err(|e| ("effects.roughness".to_string(), e))?;
-        self.cordic
-            .validate()
-            .map_err(|e| ("effects.cordic".to_string(), e))?;
-        self.shading
-            .validate()
-            .map_err(|e| ("effects.shading".to_string(), e))?;
+            .map_err(|e| e.within("roughness"))?;
+        self.cordic.validate().map_err(|e| e.within("cordic"))?;
+        self.shading.validate().map_err(|e| e.within("shading"))?;
         for (k, f, max_mag, need_sign) in [
             ("attr", &self.attr, 48, true),
             ("vector", &self.vector, 28, true),
@@ -106,7 +109,7 @@ impl EffectsConfig {
             ("env_texel", &self.env_texel, 40, false),
             ("radiance", &self.radiance, 40, false),
         ] {
-            f.validate().map_err(|e| (format!("effects.{k}"), e.0))?;
+            f.validate().map_err(|e| e.within(k))?;
             if f.magnitude_bits() > max_mag {
                 return err(
                     k,
@@ -273,8 +276,9 @@ impl TimingConfig {
         self.layout.block_texels * self.layout.block_texels * 4
     }
 
-    pub fn validate(&self) -> Result<(), (String, String)> {
-        let err = |k: &str, m: String| Err((k.to_string(), m));
+    /// Check every unit, FIFO, cache and memory parameter; keys are full (`timing.l1.ways`).
+    pub fn validate(&self) -> Result<(), KeyError> {
+        let err = |k: &str, m: String| Err(KeyError::new(k, m));
         for (k, u) in [
             ("timing.interp", &self.interp),
             ("timing.address", &self.address),
@@ -385,198 +389,7 @@ impl TimingConfig {
     }
 }
 
-/// Which texture filter the texture unit runs. Only this choice (and the effects a scene uses)
-/// changes the structure of the pipeline; everything else is data.
-#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize, Default)]
-#[serde(rename_all = "kebab-case")]
-pub enum FilterKind {
-    /// Isotropic trilinear: one probe, λ from the longer footprint axis.
-    #[default]
-    Trilinear,
-    /// Footprint assembly (Schilling, Texram): N = 2^⌈log2 ratio⌉ trilinear probes along the
-    /// major axis at ((i + ½)/N − ½)·major, equal weights, averaged by a shift.
-    Footprint,
-    /// Vulkan/EXT anisotropic: N = min(⌈ratio⌉, max) probes at (i/(N + 1) − ½)·major.
-    Ext,
-    /// Elliptical weighted average (Heckbert; as pbrt-v4): float reference only.
-    Ewa,
-}
-
-/// How the footprint's minor width is measured.
-#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
-#[serde(rename_all = "kebab-case")]
-pub enum MinorAxis {
-    /// The parallelogram's height det/Pmax (footprint assembly's default).
-    Height,
-    /// The shorter of the two derivative vectors (the Vulkan/EXT rule).
-    Shorter,
-}
-
-/// The texture filter and the widths of the anisotropic probe loop.
-#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
-#[serde(deny_unknown_fields)]
-pub struct FilterConfig {
-    #[serde(default)]
-    pub kind: FilterKind,
-    /// Largest probe count (a power of two for `footprint`), 1..=64.
-    #[serde(default = "default_max_probes")]
-    pub max_probes: u32,
-    /// Minor width; default: `height` for footprint, `shorter` for ext.
-    #[serde(default)]
-    pub minor_axis: Option<MinorAxis>,
-    /// Half the distance between probes, in normalised texture coordinates.
-    #[serde(default = "default_probe_step")]
-    pub probe_step: Format,
-    /// Sum of the probe colours (texel units): int_bits ≥ 8 + log2(max_probes).
-    #[serde(default = "default_accum")]
-    pub accum: Format,
-    /// EWA's eccentricity clamp (float reference only).
-    #[serde(default = "default_ewa_aniso")]
-    pub ewa_max_anisotropy: f64,
-}
-
-fn default_max_probes() -> u32 {
-    16
-}
-fn default_probe_step() -> Format {
-    Format::new(14, 40, true)
-}
-fn default_accum() -> Format {
-    Format::new(14, 16, false)
-}
-fn default_ewa_aniso() -> f64 {
-    16.0
-}
-
-impl Default for FilterConfig {
-    fn default() -> Self {
-        FilterConfig {
-            kind: FilterKind::Trilinear,
-            max_probes: default_max_probes(),
-            minor_axis: None,
-            probe_step: default_probe_step(),
-            accum: default_accum(),
-            ewa_max_anisotropy: default_ewa_aniso(),
-        }
-    }
-}
-
-impl FilterConfig {
-    /// The minor-axis rule in force.
-    pub fn minor(&self) -> MinorAxis {
-        self.minor_axis.unwrap_or(match self.kind {
-            FilterKind::Ext => MinorAxis::Shorter,
-            FilterKind::Footprint | FilterKind::Trilinear | FilterKind::Ewa => MinorAxis::Height,
-        })
-    }
-}
-
-/// Triangle setup: plane equations of q = 1/w and of u·q, v·q.
-#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
-#[serde(deny_unknown_fields)]
-pub struct SetupConfig {
-    /// Clip-space x, y, w as received from the trace.
-    pub clip_in: Format,
-    /// Vertex texture coordinates as received.
-    pub attr_in: Format,
-    /// q = 1/w per vertex (also the reference value of the q plane).
-    pub vertex_q: Format,
-    /// Vertex screen positions (sub-pixel precision = frac_bits, at least 1).
-    pub screen_xy: Format,
-    /// u·q and v·q per vertex (reference values of their planes).
-    pub attr_q: Format,
-    /// Edge cross products Δf·Δy − Δf·Δy before the division by the area.
-    pub grad_num: Format,
-    /// 1 / (2·area).
-    pub inv_area: Format,
-    /// ∂q/∂x, ∂q/∂y.
-    pub q_grad: Format,
-    /// ∂(u·q)/∂x etc.
-    pub attr_grad: Format,
-    pub recip: RecipConfig,
-}
-
-/// How screen derivatives of u, v are formed.
-#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize, Default)]
-#[serde(rename_all = "kebab-case")]
-pub enum DerivativeMode {
-    /// Differences across the 2×2 quad, per row and per column ("fine" derivatives).
-    #[default]
-    Quad,
-    /// ∂u/∂x = (A_uq − u·A_q)·w from the planes.
-    Analytic,
-}
-
-/// Perspective-correct interpolation per quad.
-#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
-#[serde(deny_unknown_fields)]
-pub struct InterpConfig {
-    #[serde(default)]
-    pub derivatives: DerivativeMode,
-    /// q at the pixel centre.
-    pub q: Format,
-    /// u·q, v·q at the pixel centre.
-    pub attr_q: Format,
-    /// w = 1/q.
-    pub w: Format,
-    /// u, v (normalised: 1.0 = one texture width).
-    pub uv: Format,
-    /// ∂u/∂x, ∂u/∂y, ∂v/∂x, ∂v/∂y (normalised units per pixel).
-    pub deriv: Format,
-    pub recip: RecipConfig,
-}
-
-/// Isotropic MIP-level selection.
-#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
-#[serde(deny_unknown_fields)]
-pub struct LodConfig {
-    /// Derivatives scaled to level-0 texels.
-    pub deriv_texels: Format,
-    /// Squared footprint axis lengths |dX|², |dY|².
-    pub deriv_sq: Format,
-    /// λ after bias and clamps; `frac_bits` is the LOD fraction (trilinear weight) precision.
-    pub lambda: Format,
-    pub log2: Log2Config,
-    /// Added to λ before the clamps (D3D11 order: a saturated λ stays saturated).
-    #[serde(default)]
-    pub bias: f64,
-    #[serde(default)]
-    pub min_lod: f64,
-    #[serde(default = "default_max_lod")]
-    pub max_lod: f64,
-}
-
-fn default_max_lod() -> f64 {
-    1000.0
-}
-
-/// Trilinear sampling.
-#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
-#[serde(deny_unknown_fields)]
-pub struct SamplerConfig {
-    /// Texel coordinate s = u·W − ½; `frac_bits` is the sub-texel (bilinear weight) precision.
-    pub texel_coord: Format,
-    /// Filtered colour in texel units (0..=255): int_bits ≥ 8, unsigned.
-    pub color: Format,
-}
-
-/// Conversion of the filtered colour to RGBA8.
-#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
-#[serde(deny_unknown_fields)]
-pub struct OutputConfig {
-    #[serde(default)]
-    pub rounding: Rounding,
-}
-
-impl Default for OutputConfig {
-    fn default() -> Self {
-        OutputConfig {
-            rounding: Rounding::HalfEven,
-        }
-    }
-}
-
-/// A model file that cannot be used: the key and what is wrong with it.
+/// A model file that cannot be used: which file, and the key and what is wrong with it.
 #[derive(Debug, thiserror::Error)]
 pub enum ConfigError {
     #[error("model file {path}: {message}")]
@@ -592,22 +405,172 @@ pub enum ConfigError {
         path: String,
         source: std::io::Error,
     },
+    #[error("model file {path}: base `{base}` is neither a preset ({presets}) nor a model file")]
+    UnknownBase {
+        path: String,
+        base: String,
+        presets: String,
+    },
+    #[error("model file {path}: more than {MAX_BASE_DEPTH} bases in a chain (a cycle?)")]
+    BaseTooDeep { path: String },
+}
+
+impl ConfigError {
+    fn invalid(path: &str, e: KeyError) -> Self {
+        ConfigError::Invalid {
+            path: path.to_string(),
+            key: e.key,
+            message: e.message,
+        }
+    }
+
+    fn parse(path: &str, e: impl std::fmt::Display) -> Self {
+        ConfigError::Parse {
+            path: path.to_string(),
+            message: e.to_string(),
+        }
+    }
+}
+
+/// How many `base` links a model file may follow.
+pub const MAX_BASE_DEPTH: usize = 8;
+
+/// Reads a model file a `base` key names (the caller decides how files are read).
+pub type ReadModelFile<'a> = dyn FnMut(&std::path::Path) -> Result<String, ConfigError> + 'a;
+
+/// Merge `over` into `base`: tables key by key, recursively; any other value replaces.
+fn merge(base: &mut toml::Table, over: toml::Table) {
+    for (k, v) in over {
+        match (base.get_mut(&k), v) {
+            (Some(toml::Value::Table(b)), toml::Value::Table(o)) => merge(b, o),
+            (_, v) => {
+                base.insert(k, v);
+            }
+        }
+    }
+}
+
+/// The defaults a model file builds on when it names no base: the tables that have defaults
+/// (filter, output, timing, effects), so that a partial table is merged over them.
+fn defaults_table() -> toml::Table {
+    let mut t = toml::Table::new();
+    let mut put = |k: &str, v: Result<toml::Table, toml::ser::Error>| {
+        t.insert(
+            k.to_string(),
+            toml::Value::Table(v.expect("defaults serialize")),
+        );
+    };
+    put("filter", toml::Table::try_from(FilterConfig::default()));
+    put("output", toml::Table::try_from(OutputConfig::default()));
+    put("timing", toml::Table::try_from(TimingConfig::default()));
+    put("effects", toml::Table::try_from(EffectsConfig::default()));
+    t
 }
 
 impl ModelConfig {
-    /// Parse and validate; `origin` names the file in messages.
+    /// Parse and validate a model file that names no other file (its `base`, if any, is a
+    /// preset); `origin` names the file in messages.
     pub fn from_toml_str(text: &str, origin: &str) -> Result<Self, ConfigError> {
-        let cfg: ModelConfig = toml::from_str(text).map_err(|e| ConfigError::Parse {
-            path: origin.to_string(),
-            message: e.to_string(),
-        })?;
-        cfg.validate()
-            .map_err(|(key, message)| ConfigError::Invalid {
+        let mut no_files = |p: &std::path::Path| {
+            Err(ConfigError::UnknownBase {
                 path: origin.to_string(),
-                key,
-                message,
-            })?;
+                base: p.display().to_string(),
+                presets: preset_names(),
+            })
+        };
+        Self::compose(text, origin, None, &mut no_files)
+    }
+
+    /// Parse a model file, resolve its `base` (a preset name, or a model file relative to
+    /// `dir`, read by `read`) and merge it over the base, table by table; then validate. A file
+    /// without a base is merged over the defaults of the tables that have them, so a partial
+    /// `[timing.l1]` changes only the keys it names. A derived file without a `name` is named
+    /// after its file.
+    pub fn compose(
+        text: &str,
+        origin: &str,
+        dir: Option<&std::path::Path>,
+        read: &mut ReadModelFile<'_>,
+    ) -> Result<Self, ConfigError> {
+        let table = Self::resolve(text, origin, dir, read, 0)?;
+        let cfg: ModelConfig = table
+            .try_into()
+            .map_err(|e| ConfigError::parse(origin, Self::located(text).unwrap_or(e)))?;
+        cfg.validate()
+            .map_err(|e| ConfigError::invalid(origin, e))?;
         Ok(cfg)
+    }
+
+    /// The error of a model file's own text, with its line and column, where the text alone
+    /// shows it (an unknown key, a value of the wrong type; not a key it leaves to its base or
+    /// to the defaults). The merged table has no positions to report.
+    fn located(text: &str) -> Option<toml::de::Error> {
+        // Blank the `base` line (before the first table) so the lines keep their numbers.
+        let mut in_root = true;
+        let own: Vec<&str> = text
+            .lines()
+            .map(|l| {
+                in_root &= !l.trim_start().starts_with('[');
+                let is_base = l
+                    .trim_start()
+                    .strip_prefix("base")
+                    .is_some_and(|r| r.trim_start().starts_with('='));
+                if in_root && is_base {
+                    ""
+                } else {
+                    l
+                }
+            })
+            .collect();
+        toml::from_str::<ModelConfig>(&own.join("\n"))
+            .err()
+            .filter(|e| !e.message().starts_with("missing field"))
+    }
+
+    /// The merged table of a model file and its chain of bases.
+    fn resolve(
+        text: &str,
+        origin: &str,
+        dir: Option<&std::path::Path>,
+        read: &mut ReadModelFile<'_>,
+        depth: usize,
+    ) -> Result<toml::Table, ConfigError> {
+        let mut own: toml::Table =
+            toml::from_str(text).map_err(|e| ConfigError::parse(origin, e))?;
+        let mut table = match own.remove("base") {
+            None => defaults_table(),
+            Some(toml::Value::String(base)) => {
+                if depth >= MAX_BASE_DEPTH {
+                    return Err(ConfigError::BaseTooDeep {
+                        path: origin.to_string(),
+                    });
+                }
+                if !own.contains_key("name") {
+                    let stem = std::path::Path::new(origin)
+                        .file_stem()
+                        .map_or_else(|| origin.to_string(), |s| s.to_string_lossy().into());
+                    own.insert("name".into(), toml::Value::String(stem));
+                }
+                match PRESETS.iter().find(|(n, _)| *n == base) {
+                    Some((n, text)) => {
+                        let origin = format!("preset {n}");
+                        Self::resolve(text, &origin, None, read, depth + 1)?
+                    }
+                    None => {
+                        let path = dir.map_or_else(|| base.clone().into(), |d| d.join(&base));
+                        let text = read(&path)?;
+                        let origin = path.display().to_string();
+                        Self::resolve(&text, &origin, path.parent(), read, depth + 1)?
+                    }
+                }
+            }
+            Some(_) => {
+                let e = KeyError::new("base", "must be a preset name or a model file path");
+                return Err(ConfigError::invalid(origin, e));
+            }
+        };
+        merge(&mut table, own);
+        Ok(table)
     }
 
     /// A copy with `key=value` overrides applied (dotted keys into the model file's tables, the
@@ -616,11 +579,8 @@ impl ModelConfig {
     /// values are refused as in a model file, naming the key.
     pub fn with_overrides(&self, overrides: &[String]) -> Result<Self, ConfigError> {
         let origin = format!("{} + overrides", self.name);
-        let invalid = |key: &str, message: String| ConfigError::Invalid {
-            path: origin.clone(),
-            key: key.to_string(),
-            message,
-        };
+        let invalid =
+            |key: &str, message: String| ConfigError::invalid(&origin, KeyError::new(key, message));
         let mut root = toml::Table::try_from(self).map_err(|e| invalid("", e.to_string()))?;
         for o in overrides {
             let (key, value) = o
@@ -648,176 +608,50 @@ impl ModelConfig {
                 }
             }
         }
-        let cfg: ModelConfig =
-            root.try_into()
-                .map_err(|e: toml::de::Error| ConfigError::Parse {
-                    path: origin.clone(),
-                    message: e.to_string(),
-                })?;
+        let cfg: ModelConfig = root
+            .try_into()
+            .map_err(|e| ConfigError::parse(&origin, e))?;
         cfg.validate()
-            .map_err(|(key, message)| invalid(&key, message))?;
+            .map_err(|e| ConfigError::invalid(&origin, e))?;
         Ok(cfg)
     }
 
+    /// Load a model file, resolving file bases relative to it.
     pub fn load(path: &std::path::Path) -> Result<Self, ConfigError> {
-        let text = std::fs::read_to_string(path).map_err(|source| ConfigError::Io {
-            path: path.display().to_string(),
-            source,
-        })?;
-        Self::from_toml_str(&text, &path.display().to_string())
+        let mut read = |p: &std::path::Path| {
+            std::fs::read_to_string(p).map_err(|source| ConfigError::Io {
+                path: p.display().to_string(),
+                source,
+            })
+        };
+        let text = read(path)?;
+        Self::compose(&text, &path.display().to_string(), path.parent(), &mut read)
     }
 
-    /// Check every width and range; the error is (dotted key, message with the valid range).
-    pub fn validate(&self) -> Result<(), (String, String)> {
-        let fmt = |key: &str, f: &Format| f.validate().map_err(|e| (key.to_string(), e.0));
-        let s = &self.setup;
-        for (k, f) in [
-            ("setup.clip_in", &s.clip_in),
-            ("setup.attr_in", &s.attr_in),
-            ("setup.vertex_q", &s.vertex_q),
-            ("setup.screen_xy", &s.screen_xy),
-            ("setup.attr_q", &s.attr_q),
-            ("setup.grad_num", &s.grad_num),
-            ("setup.inv_area", &s.inv_area),
-            ("setup.q_grad", &s.q_grad),
-            ("setup.attr_grad", &s.attr_grad),
-            ("interp.q", &self.interp.q),
-            ("interp.attr_q", &self.interp.attr_q),
-            ("interp.w", &self.interp.w),
-            ("interp.uv", &self.interp.uv),
-            ("interp.deriv", &self.interp.deriv),
-            ("lod.deriv_texels", &self.lod.deriv_texels),
-            ("lod.deriv_sq", &self.lod.deriv_sq),
-            ("lod.lambda", &self.lod.lambda),
-            ("sampler.texel_coord", &self.sampler.texel_coord),
-            ("sampler.color", &self.sampler.color),
-            ("filter.probe_step", &self.filter.probe_step),
-            ("filter.accum", &self.filter.accum),
-        ] {
-            fmt(k, f)?;
-        }
-        let need = |ok: bool, key: &str, msg: String| {
-            if ok {
-                Ok(())
-            } else {
-                Err((key.to_string(), msg))
-            }
-        };
-        s.recip
-            .validate()
-            .map_err(|e| ("setup.recip".to_string(), e))?;
-        self.effects.validate()?;
-        self.interp
-            .recip
-            .validate()
-            .map_err(|e| ("interp.recip".to_string(), e))?;
-        self.lod
-            .log2
-            .validate()
-            .map_err(|e| ("lod.log2".to_string(), e))?;
-        need(
-            s.screen_xy.signed && s.screen_xy.frac_bits >= 1,
-            "setup.screen_xy",
-            "must be signed with frac_bits >= 1 (pixel centres sit at .5)".into(),
-        )?;
-        need(
-            s.screen_xy.int_bits >= 2,
-            "setup.screen_xy.int_bits",
-            format!("= {} is too small (expected >= 2)", s.screen_xy.int_bits),
-        )?;
-        for (k, f) in [
-            ("setup.clip_in", &s.clip_in),
-            ("setup.attr_in", &s.attr_in),
-            ("setup.attr_q", &s.attr_q),
-            ("setup.grad_num", &s.grad_num),
-            ("setup.inv_area", &s.inv_area),
-            ("setup.q_grad", &s.q_grad),
-            ("setup.attr_grad", &s.attr_grad),
-            ("interp.attr_q", &self.interp.attr_q),
-            ("interp.q", &self.interp.q),
-            ("interp.w", &self.interp.w),
-            ("interp.uv", &self.interp.uv),
-            ("interp.deriv", &self.interp.deriv),
-            ("lod.deriv_texels", &self.lod.deriv_texels),
-            ("lod.lambda", &self.lod.lambda),
-            ("sampler.texel_coord", &self.sampler.texel_coord),
-        ] {
-            need(
-                f.signed,
-                k,
-                "must be signed (the value can be negative)".into(),
-            )?;
-        }
-        let c = &self.sampler.color;
-        need(
-            !c.signed && c.int_bits >= 8,
-            "sampler.color",
-            format!(
-                "must be unsigned with int_bits >= 8 to hold 0..=255 (got int_bits = {})",
-                c.int_bits
-            ),
-        )?;
-        let l = &self.lod;
-        need(
-            l.lambda.int_bits >= 1 && l.lambda.frac_bits <= 30,
-            "lod.lambda",
-            format!(
-                "needs int_bits >= 1 and frac_bits <= 30 (got {}.{})",
-                l.lambda.int_bits, l.lambda.frac_bits
-            ),
-        )?;
-        for (k, v) in [
-            ("lod.bias", l.bias),
-            ("lod.min_lod", l.min_lod),
-            ("lod.max_lod", l.max_lod),
-        ] {
-            need(
-                v.is_finite() && v.abs() <= 1000.0,
-                k,
-                format!("= {v} is out of range (expected a finite number in -1000..=1000)"),
-            )?;
-        }
-        need(
-            l.min_lod <= l.max_lod,
-            "lod.min_lod",
-            format!("= {} is above lod.max_lod = {}", l.min_lod, l.max_lod),
-        )?;
-        self.timing.validate()?;
-        let fl = &self.filter;
-        need(
-            (1..=64).contains(&fl.max_probes),
-            "filter.max_probes",
-            format!("= {} is out of range (expected 1..=64)", fl.max_probes),
-        )?;
-        need(
-            fl.kind != FilterKind::Footprint || fl.max_probes.is_power_of_two(),
-            "filter.max_probes",
-            format!(
-                "= {} must be a power of two for the footprint filter",
-                fl.max_probes
-            ),
-        )?;
-        need(
-            fl.probe_step.signed,
-            "filter.probe_step",
-            "must be signed (the value can be negative)".into(),
-        )?;
-        let probe_bits = 32 - (fl.max_probes - 1).leading_zeros();
-        need(
-            !fl.accum.signed && fl.accum.int_bits >= 8 + probe_bits,
-            "filter.accum",
-            format!("must be unsigned with int_bits >= {} to hold {} probes of 0..=255 (got int_bits = {})", 8 + probe_bits, fl.max_probes, fl.accum.int_bits),
-        )?;
-        need(
-            fl.ewa_max_anisotropy.is_finite() && fl.ewa_max_anisotropy >= 1.0,
-            "filter.ewa_max_anisotropy",
-            format!(
-                "= {} is out of range (expected >= 1)",
-                fl.ewa_max_anisotropy
-            ),
-        )?;
-        Ok(())
+    /// The model as a model file (every key, resolved).
+    pub fn to_toml(&self) -> String {
+        toml::to_string(self).expect("a model serializes")
     }
+
+    /// Check every width and range; the error names the dotted key and the valid range.
+    pub fn validate(&self) -> Result<(), KeyError> {
+        self.setup.validate().map_err(|e| e.within("setup"))?;
+        self.interp.validate().map_err(|e| e.within("interp"))?;
+        self.lod.validate().map_err(|e| e.within("lod"))?;
+        self.sampler.validate().map_err(|e| e.within("sampler"))?;
+        self.filter.validate().map_err(|e| e.within("filter"))?;
+        self.effects.validate().map_err(|e| e.within("effects"))?;
+        self.timing.validate()
+    }
+}
+
+/// The names of the presets, for messages.
+fn preset_names() -> String {
+    PRESETS
+        .iter()
+        .map(|(n, _)| *n)
+        .collect::<Vec<_>>()
+        .join(", ")
 }
 
 /// The model presets shipped with texsim (`models/presets/*.toml`), by name.
@@ -866,27 +700,122 @@ mod tests {
         );
     }
 
+    /// The key of an `Invalid` error.
+    fn invalid_key(e: ConfigError) -> String {
+        match e {
+            ConfigError::Invalid { key, .. } => key,
+            other => panic!("not an invalid key: {other}"),
+        }
+    }
+
     #[test]
     fn bad_overrides_name_the_key() {
         let base = preset("d3d11").unwrap();
-        let e = base
-            .with_overrides(&["lod.lambda.frac_bits=99".into()])
-            .unwrap_err()
-            .to_string();
-        assert!(
-            e.contains("lod.lambda") && e.contains("frac_bits = 99"),
-            "{e}"
+        let e = base.with_overrides(&["lod.lambda.frac_bits=99".into()]);
+        assert_eq!(invalid_key(e.unwrap_err()), "lod.lambda.frac_bits");
+        // An unknown key is a parse error naming it.
+        match base.with_overrides(&["lod.lamda.frac_bits=6".into()]) {
+            Err(ConfigError::Parse { message, .. }) => assert!(message.contains("lamda")),
+            other => panic!("{other:?}"),
+        }
+        let e = base.with_overrides(&["timing.l1.size_bytes=1000".into()]);
+        assert_eq!(invalid_key(e.unwrap_err()), "timing.l1.size_bytes");
+        let e = base.with_overrides(&["novalue".into()]);
+        assert_eq!(invalid_key(e.unwrap_err()), "novalue");
+    }
+
+    /// Reads model files from a table of (path, text).
+    fn files<'a>(
+        texts: &'a [(&'a str, &'a str)],
+    ) -> impl FnMut(&std::path::Path) -> Result<String, ConfigError> + 'a {
+        move |p: &std::path::Path| {
+            let name = p.to_str().unwrap();
+            texts
+                .iter()
+                .find(|(n, _)| *n == name)
+                .map(|(_, t)| t.to_string())
+                .ok_or_else(|| ConfigError::Io {
+                    path: name.into(),
+                    source: std::io::ErrorKind::NotFound.into(),
+                })
+        }
+    }
+
+    #[test]
+    fn a_model_builds_on_a_preset_or_a_file_and_overrides_what_it_names() {
+        let d3d11 = preset("d3d11").unwrap();
+        let texts = [
+            (
+                "m/small.toml",
+                "base = \"d3d11\"\n[timing.l1]\nsize_bytes = 2048\n[lod.lambda]\nfrac_bits = 6",
+            ),
+            (
+                "m/smaller.toml",
+                "base = \"small.toml\"\nname = \"tiny\"\n[filter]\nkind = \"ext\"",
+            ),
+        ];
+        let mut read = files(&texts);
+        let small = ModelConfig::compose(texts[0].1, "m/small.toml", Some("m".as_ref()), &mut read)
+            .unwrap();
+        // Named after its file; the keys it names changed, every other key the preset's.
+        assert_eq!(small.name, "small");
+        assert_eq!(small.timing.l1.size_bytes, 2048);
+        assert_eq!(small.lod.lambda.frac_bits, 6);
+        assert_eq!(small.timing.l1.ways, d3d11.timing.l1.ways);
+        assert_eq!(small.lod.lambda.int_bits, d3d11.lod.lambda.int_bits);
+        assert_eq!(
+            (&small.setup, &small.sampler),
+            (&d3d11.setup, &d3d11.sampler)
         );
-        let e = base
-            .with_overrides(&["lod.lamda.frac_bits=6".into()])
-            .unwrap_err()
-            .to_string();
-        assert!(e.contains("lamda"), "{e}");
-        let e = base
-            .with_overrides(&["timing.l1.size_bytes=1000".into()])
-            .unwrap_err()
-            .to_string();
-        assert!(e.contains("timing.l1.size_bytes"), "{e}");
-        assert!(base.with_overrides(&["novalue".into()]).is_err());
+        // A chain of bases: the file relative to the one naming it.
+        let tiny =
+            ModelConfig::compose(texts[1].1, "m/smaller.toml", Some("m".as_ref()), &mut read)
+                .unwrap();
+        assert_eq!(tiny.name, "tiny");
+        assert_eq!(tiny.filter.kind, FilterKind::Ext);
+        assert_eq!(tiny.timing.l1.size_bytes, 2048);
+        // The resolved model is a model file of its own (`texsim models show`).
+        assert_eq!(
+            ModelConfig::from_toml_str(&tiny.to_toml(), "shown").unwrap(),
+            tiny
+        );
+    }
+
+    #[test]
+    fn a_partial_table_without_a_base_is_merged_over_the_defaults() {
+        let mut text = PRESETS[2].1.to_string();
+        text.push_str("\n[timing.l1]\nsize_bytes = 4096\n");
+        let m = ModelConfig::from_toml_str(&text, "partial.toml").unwrap();
+        assert_eq!(m.timing.l1.size_bytes, 4096);
+        assert_eq!(m.timing.l1.ways, TimingConfig::default().l1.ways);
+        assert_eq!(m.timing.memory, TimingConfig::default().memory);
+    }
+
+    #[test]
+    fn bad_bases_are_refused_by_kind() {
+        let mut read = files(&[
+            ("a.toml", "base = \"b.toml\""),
+            ("b.toml", "base = \"a.toml\""),
+        ]);
+        let e = ModelConfig::compose("base = \"a.toml\"", "top.toml", None, &mut read);
+        assert!(matches!(e, Err(ConfigError::BaseTooDeep { .. })), "{e:?}");
+        let e = ModelConfig::compose("base = \"nowhere.toml\"", "top.toml", None, &mut read);
+        assert!(matches!(e, Err(ConfigError::Io { ref path, .. }) if path == "nowhere.toml"));
+        let e = ModelConfig::from_toml_str("base = \"d3d12\"", "top.toml");
+        assert!(matches!(e, Err(ConfigError::UnknownBase { ref base, .. }) if base == "d3d12"));
+        let e = ModelConfig::from_toml_str("base = 3", "top.toml");
+        assert_eq!(invalid_key(e.unwrap_err()), "base");
+    }
+
+    #[test]
+    fn every_preset_round_trips_through_its_resolved_file() {
+        for (name, _) in PRESETS {
+            let m = preset(name).unwrap();
+            assert_eq!(
+                ModelConfig::from_toml_str(&m.to_toml(), name).unwrap(),
+                m,
+                "{name}"
+            );
+        }
     }
 }

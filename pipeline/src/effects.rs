@@ -17,6 +17,7 @@
 
 use serde::Serialize;
 use texsim_models::config::EffectsConfig;
+use texsim_models::error::KeyError;
 use texsim_models::fixed::from_f32;
 use texsim_models::signals::{Saturations, Signal};
 use texsim_models::stages::bump::BumpMap;
@@ -48,7 +49,7 @@ pub struct EffectStages {
 }
 
 impl EffectStages {
-    pub fn new(cfg: &texsim_models::config::ModelConfig) -> Result<Self, String> {
+    pub fn new(cfg: &texsim_models::config::ModelConfig) -> Result<Self, KeyError> {
         let e = &cfg.effects;
         Ok(EffectStages {
             cfg: e.clone(),
@@ -239,7 +240,7 @@ impl EffectMaps {
                     st.cfg.roughness_mode,
                     &st.cfg.roughness,
                 )
-                .map_err(SceneError::Effects)
+                .map_err(SceneError::Map)
             })
             .collect::<Result<Vec<_>, _>>()?;
         for b in &bumps {
@@ -248,7 +249,7 @@ impl EffectMaps {
         let env = match &scene.environment {
             Some(e) => {
                 let m = EnvMap::new(e.width, e.height, &e.rgb, &st.cfg.env_texel)
-                    .map_err(SceneError::Effects)?;
+                    .map_err(SceneError::Map)?;
                 *build.slot(Signal::EnvTexel) += m.build_saturations;
                 Some(m)
             }

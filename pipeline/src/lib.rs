@@ -25,4 +25,4 @@ pub use run::{Replay, ReplayResult};
 pub use scene::{
     BumpField, EnvSource, MaterialIn, PrimitiveIn, QuadIn, SceneData, SceneError, ShadingIn, Sink,
 };
-pub use stages::Stages;
+pub use stages::{ModelError, Stages};

@@ -134,8 +134,8 @@ pub enum SceneError {
     },
     #[error("primitive {index} uses shaded material {material} but carries no shading geometry")]
     NoGeometry { index: usize, material: u16 },
-    #[error("the effects could not be built: {0}")]
-    Effects(String),
+    #[error("the effect maps could not be built: {0}")]
+    Map(#[from] texsim_models::error::MapError),
     #[error("quad at ({x}, {y}) lies outside the {width}x{height} frame")]
     OutsideFrame {
         x: u32,

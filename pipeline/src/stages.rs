@@ -1,6 +1,7 @@
 //! The built stage units of one model for one frame size.
 
 use texsim_models::config::ModelConfig;
+use texsim_models::error::KeyError;
 use texsim_models::stages::filter::FilterUnits;
 use texsim_models::stages::interp::InterpUnit;
 use texsim_models::stages::output::OutputUnit;
@@ -19,17 +20,30 @@ pub struct Stages {
     pub effects: EffectStages,
 }
 
+/// A model whose units cannot be built: its name and the key at fault.
+#[derive(Clone, Debug, PartialEq, thiserror::Error)]
+#[error("model `{model}`: {source}")]
+pub struct ModelError {
+    pub model: String,
+    pub source: KeyError,
+}
+
 impl Stages {
-    pub fn new(cfg: &ModelConfig, width: u32, height: u32) -> Result<Self, String> {
-        // The units rely on validated widths (e.g. fraction bits ≤ 62 for their roundings).
-        cfg.validate()
-            .map_err(|(key, msg)| format!("model `{}`: key `{key}`: {msg}", cfg.name))?;
-        Ok(Stages {
-            setup: SetupUnit::new(&cfg.setup, width, height)?,
-            interp: InterpUnit::new(&cfg.interp, &cfg.setup)?,
-            filter: FilterUnits::new(cfg)?,
-            output: OutputUnit::new(&cfg.output, &cfg.sampler.color),
-            effects: EffectStages::new(cfg)?,
+    pub fn new(cfg: &ModelConfig, width: u32, height: u32) -> Result<Self, ModelError> {
+        let build = || -> Result<Self, KeyError> {
+            // The units rely on validated widths (e.g. fraction bits ≤ 62 for their roundings).
+            cfg.validate()?;
+            Ok(Stages {
+                setup: SetupUnit::new(&cfg.setup, width, height)?,
+                interp: InterpUnit::new(&cfg.interp, &cfg.setup)?,
+                filter: FilterUnits::new(cfg)?,
+                output: OutputUnit::new(&cfg.output, &cfg.sampler.color),
+                effects: EffectStages::new(cfg)?,
+            })
+        };
+        build().map_err(|source| ModelError {
+            model: cfg.name.clone(),
+            source,
         })
     }
 }
@@ -43,6 +57,8 @@ mod tests {
         let mut cfg = texsim_models::config::preset("d3d11").unwrap();
         cfg.lod.lambda.frac_bits = 70;
         let err = Stages::new(&cfg, 64, 64).expect_err("an invalid width is refused");
-        assert!(err.contains("lod.lambda") && err.contains("70"), "{err}");
+        assert_eq!(err.model, "d3d11");
+        assert_eq!(err.source.key, "lod.lambda");
+        assert!(err.source.message.contains("70"), "{err}");
     }
 }

@@ -318,7 +318,7 @@ fn bench_scaling(
     let (one_pool, many_pool) = (pool(1)?, pool(threads)?);
     for mode in [Mode::FixedTrilinear, Mode::FixedFootprint16] {
         let model = mode.model(base)?;
-        let stages = Stages::new(&model, w, h).map_err(anyhow::Error::msg)?;
+        let stages = Stages::new(&model, w, h)?;
         let kind = mode.pipeline();
         let run =
             |pool: &rayon::ThreadPool| pool.install(|| run_result(&job, &stages, &model, kind));
@@ -450,7 +450,6 @@ fn bench_trace(
         };
         let model = mode.model(base)?;
         let stages = Stages::new(&model, w, h)
-            .map_err(anyhow::Error::msg)
             .with_context(|| format!("building model `{}`", model.name))?;
         cells.push((mode, job, model, stages));
     }

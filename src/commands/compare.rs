@@ -34,9 +34,7 @@ pub struct CompareOutput {
 
 pub fn compare(job: &TraceJob, model: &ModelConfig) -> Result<CompareOutput> {
     let h = &job.header;
-    let stages = Stages::new(model, h.width, h.height)
-        .map_err(anyhow::Error::msg)
-        .context("building the model")?;
+    let stages = Stages::new(model, h.width, h.height).context("building the model")?;
     let mut c = Comparer::new(&stages, &job.scene, &model.name)?;
     job.run(&mut c)?;
     let (report, diff, fixed, float) = c.finish();

@@ -704,7 +704,7 @@ fn process(bytes: &[u8], orig: &Original, model: &ModelConfig, trace_dir: &Path)
         };
         let stages = match Stages::new(model, header.width, header.height) {
             Ok(s) => s,
-            Err(e) => return Verdict::RefusedAtReplay("model".into(), e),
+            Err(e) => return Verdict::RefusedAtReplay("model".into(), e.to_string()),
         };
         fresh = (scene, stages);
         (&fresh.0, &fresh.1)
@@ -732,9 +732,8 @@ pub fn fuzz_bytes(original: &[u8], trace_dir: &Path, opts: &FuzzOptions) -> Resu
     let (header, items) = read_mutant(original).context("the original trace must be valid")?;
     let geometry = header.effects.shading;
     let scene = scene_data(&header, trace_dir)?;
-    let stages = Stages::new(&opts.model, header.width, header.height)
-        .map_err(anyhow::Error::msg)
-        .context("building the model")?;
+    let stages =
+        Stages::new(&opts.model, header.width, header.height).context("building the model")?;
     replay_items(&stages, &scene, &items)
         .map_err(anyhow::Error::msg)
         .context("the original trace must replay")?;

@@ -77,9 +77,7 @@ pub fn replay_mode(
     mode: Mode,
 ) -> Result<(Frame, ReplayStats)> {
     let h = &job.header;
-    let stages = Stages::new(model, h.width, h.height)
-        .map_err(anyhow::Error::msg)
-        .context("building the model")?;
+    let stages = Stages::new(model, h.width, h.height).context("building the model")?;
     let start = Instant::now();
     let mut pipeline = match mode {
         Mode::Reference => float_replay(&stages, &job.scene)?,

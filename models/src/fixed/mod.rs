@@ -7,6 +7,8 @@
 
 use serde::{Deserialize, Serialize};
 
+use crate::error::KeyError;
+
 mod convert;
 mod quantizer;
 pub use convert::*;
@@ -55,10 +57,20 @@ pub struct Format {
     pub overflow: Overflow,
 }
 
-/// A format that cannot be built, with the reason and the valid range.
-#[derive(Debug, Clone, PartialEq, thiserror::Error)]
-#[error("{0}")]
-pub struct FormatError(pub String);
+/// Check a stage's formats: each valid, and signed where its value can be negative. The keys
+/// are the formats' (relative to the stage's table).
+pub fn check_formats(formats: &[(&str, &Format, bool)]) -> Result<(), KeyError> {
+    for &(key, f, must_be_signed) in formats {
+        f.validate().map_err(|e| e.within(key))?;
+        if must_be_signed && !f.signed {
+            return Err(KeyError::new(
+                key,
+                "must be signed (the value can be negative)",
+            ));
+        }
+    }
+    Ok(())
+}
 
 impl Format {
     pub const fn new(int_bits: u32, frac_bits: u32, signed: bool) -> Self {
@@ -81,23 +93,30 @@ impl Format {
         self
     }
 
-    /// Check the widths; the message names the offending field and the valid range.
-    pub fn validate(&self) -> Result<(), FormatError> {
+    /// Check the widths; the message names the offending field and the valid range (the
+    /// caller places the error at the format's key).
+    pub fn validate(&self) -> Result<(), KeyError> {
         if self.frac_bits > MAX_MAGNITUDE_BITS {
-            return Err(FormatError(format!(
-                "frac_bits = {} is out of range (expected 0..={MAX_MAGNITUDE_BITS})",
-                self.frac_bits
-            )));
+            return Err(KeyError::new(
+                "frac_bits",
+                format!(
+                    "= {} is out of range (expected 0..={MAX_MAGNITUDE_BITS})",
+                    self.frac_bits
+                ),
+            ));
         }
         if self.int_bits > MAX_MAGNITUDE_BITS {
-            return Err(FormatError(format!(
-                "int_bits = {} is out of range (expected 0..={MAX_MAGNITUDE_BITS})",
-                self.int_bits
-            )));
+            return Err(KeyError::new(
+                "int_bits",
+                format!(
+                    "= {} is out of range (expected 0..={MAX_MAGNITUDE_BITS})",
+                    self.int_bits
+                ),
+            ));
         }
         let total = self.int_bits + self.frac_bits;
         if total == 0 || total > MAX_MAGNITUDE_BITS {
-            return Err(FormatError(format!(
+            return Err(KeyError::value(format!(
                 "int_bits + frac_bits = {total} is out of range (expected 1..={MAX_MAGNITUDE_BITS})"
             )));
         }

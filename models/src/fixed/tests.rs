@@ -110,13 +110,17 @@ fn requantize_rounds_then_fits() {
 #[test]
 fn validation_names_the_field_and_range() {
     let e = Format::new(10, 70, true).validate().unwrap_err();
+    assert_eq!(e.key, "frac_bits");
     assert!(
-        e.0.contains("frac_bits = 70") && e.0.contains("0..=62"),
-        "{}",
-        e.0
+        e.message.contains("70") && e.message.contains("0..=62"),
+        "{e}"
     );
+    assert_eq!(e.within("lod.lambda").key, "lod.lambda.frac_bits");
+    // The sum is a problem of the format as a whole: the format's own key.
     let e = Format::new(40, 30, true).validate().unwrap_err();
-    assert!(e.0.contains("int_bits + frac_bits = 70"), "{}", e.0);
+    assert_eq!(e.key, "");
+    assert!(e.message.contains("int_bits + frac_bits = 70"), "{e}");
+    assert_eq!(e.within("sampler.color").key, "sampler.color");
     assert!(Format::new(0, 0, false).validate().is_err());
     assert!(Format::new(0, 1, false).validate().is_ok());
     assert!(Format::new(30, 32, true).validate().is_ok());

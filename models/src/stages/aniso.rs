@@ -13,6 +13,7 @@ use super::sampler::Work;
 use super::F64_SLACK;
 use super::{Checks, Decision, Evaluated, Io, Num, Scratch, Stage};
 use crate::config::{FilterKind, MinorAxis, ModelConfig};
+use crate::error::KeyError;
 use crate::fixed::{div_round, rounding_error_ulps, Format};
 use crate::signals::{Saturations, Signal};
 
@@ -63,7 +64,7 @@ pub struct AnisoUnit {
 }
 
 impl AnisoUnit {
-    pub fn new(cfg: &ModelConfig) -> Result<Self, String> {
+    pub fn new(cfg: &ModelConfig) -> Result<Self, KeyError> {
         Ok(AnisoUnit {
             lod: LodUnit::new(&cfg.lod, cfg.interp.deriv)?,
             kind: cfg.filter.kind,

@@ -15,6 +15,7 @@
 //! decoder would on every read. The fetch visits the footprint's texels with their weights
 //! ([`super::fetch`]) and blends them by the law of total covariance, rounded once.
 
+use crate::error::MapError;
 use serde::{Deserialize, Serialize};
 
 use super::aniso::AnisoOut;
@@ -96,8 +97,8 @@ impl BumpMap {
         field: &[[f32; 2]],
         mode: RoughnessMode,
         cfg: &RoughnessConfig,
-    ) -> Result<BumpMap, String> {
-        cfg.validate()?;
+    ) -> Result<BumpMap, MapError> {
+        cfg.validate().map_err(|e| e.within("effects.roughness"))?;
         let level0_f: Vec<RoughTexel<f64>> = field
             .iter()
             .map(|f| RoughTexel {

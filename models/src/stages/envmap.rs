@@ -28,6 +28,7 @@ use super::sampler::{Work, Wrap};
 use super::surface::Surface;
 use super::{max_diff, Checks, Evaluated, FetchIn, Io, Num, Scratch, Stage};
 use crate::config::{EffectsConfig, FilterKind, ModelConfig};
+use crate::error::{KeyError, MapError};
 use crate::fixed::{div_round, from_f32, Format};
 use crate::signals::{Saturations, Signal};
 use crate::texture::WrapMode;
@@ -103,22 +104,31 @@ impl EnvMap {
         height: u32,
         rgb: &[[f32; 3]],
         texel: &Format,
-    ) -> Result<EnvMap, String> {
+    ) -> Result<EnvMap, MapError> {
+        let map = "environment map";
         if !width.is_power_of_two() || !height.is_power_of_two() {
-            return Err(format!(
-                "environment map {width}×{height}: dimensions must be powers of two"
-            ));
+            return Err(MapError::NotPowerOfTwo { map, width, height });
         }
         if rgb.len() != (width as usize) * (height as usize) {
-            return Err(format!(
-                "environment map {width}×{height}: {} texels given",
-                rgb.len()
-            ));
+            let given = rgb.len();
+            return Err(MapError::WrongLength {
+                map,
+                width,
+                height,
+                given,
+            });
         }
-        if let Some(bad) = rgb.iter().flatten().find(|x| !x.is_finite() || **x < 0.0) {
-            return Err(format!(
-                "environment map: texel value {bad} is not a finite non-negative radiance"
-            ));
+        let bad = rgb
+            .iter()
+            .flatten()
+            .position(|x| !x.is_finite() || *x < 0.0);
+        if let Some(i) = bad {
+            let value = rgb[i / 3][i % 3];
+            return Err(MapError::BadTexel {
+                map,
+                index: i / 3,
+                value,
+            });
         }
         let mut float = vec![EnvLevel {
             width,
@@ -286,10 +296,10 @@ fn wrap_diff(a: i64, b: i64, frac: u32) -> i64 {
 }
 
 impl EnvUnit {
-    pub fn new(cfg: &ModelConfig) -> Result<Self, String> {
+    pub fn new(cfg: &ModelConfig) -> Result<Self, KeyError> {
         let e: &EffectsConfig = &cfg.effects;
         Ok(EnvUnit {
-            cordic: Cordic::new(e.cordic)?,
+            cordic: Cordic::new(e.cordic).map_err(|e| e.within("effects.cordic"))?,
             vector: e.vector,
             tangent: e.tangent,
             cov: e.roughness.cov,

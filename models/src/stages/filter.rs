@@ -6,6 +6,7 @@
 //! stage. Registering it is one arm of [`visit`] and one `FilterKind` variant; the pipeline's
 //! chain, the float reference and the compare run it without further change.
 
+use crate::error::KeyError;
 use std::marker::PhantomData;
 
 use super::aniso::{AnisoOut, AnisoUnit};
@@ -15,7 +16,130 @@ use super::lod::{LodUnit, TexDims};
 use super::probe::{Anisotropic, ProbeUnit};
 use super::sampler::{SamplerUnit, TexelSource, Trilinear};
 use super::{Eval, FetchIn, Num, ReferenceEval, SelectionFacts};
-use crate::config::{FilterConfig, FilterKind, ModelConfig};
+use serde::{Deserialize, Serialize};
+
+use crate::config::ModelConfig;
+use crate::fixed::{check_formats, Format};
+
+/// Which texture filter the texture unit runs. Only this choice (and the effects a scene uses)
+/// changes the structure of the pipeline; everything else is data.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize, Default)]
+#[serde(rename_all = "kebab-case")]
+pub enum FilterKind {
+    /// Isotropic trilinear: one probe, λ from the longer footprint axis.
+    #[default]
+    Trilinear,
+    /// Footprint assembly (Schilling, Texram): N = 2^⌈log2 ratio⌉ trilinear probes along the
+    /// major axis at ((i + ½)/N − ½)·major, equal weights, averaged by a shift.
+    Footprint,
+    /// Vulkan/EXT anisotropic: N = min(⌈ratio⌉, max) probes at (i/(N + 1) − ½)·major.
+    Ext,
+    /// Elliptical weighted average (Heckbert; as pbrt-v4): float reference only.
+    Ewa,
+}
+
+/// How the footprint's minor width is measured.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum MinorAxis {
+    /// The parallelogram's height det/Pmax (footprint assembly's default).
+    Height,
+    /// The shorter of the two derivative vectors (the Vulkan/EXT rule).
+    Shorter,
+}
+
+/// The texture filter and the widths of the anisotropic probe loop.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct FilterConfig {
+    #[serde(default)]
+    pub kind: FilterKind,
+    /// Largest probe count (a power of two for `footprint`), 1..=64.
+    #[serde(default = "default_max_probes")]
+    pub max_probes: u32,
+    /// Minor width; default: `height` for footprint, `shorter` for ext.
+    #[serde(default)]
+    pub minor_axis: Option<MinorAxis>,
+    /// Half the distance between probes, in normalised texture coordinates.
+    #[serde(default = "default_probe_step")]
+    pub probe_step: Format,
+    /// Sum of the probe colours (texel units): int_bits ≥ 8 + log2(max_probes).
+    #[serde(default = "default_accum")]
+    pub accum: Format,
+    /// EWA's eccentricity clamp (float reference only).
+    #[serde(default = "default_ewa_aniso")]
+    pub ewa_max_anisotropy: f64,
+}
+
+fn default_max_probes() -> u32 {
+    16
+}
+fn default_probe_step() -> Format {
+    Format::new(14, 40, true)
+}
+fn default_accum() -> Format {
+    Format::new(14, 16, false)
+}
+fn default_ewa_aniso() -> f64 {
+    16.0
+}
+
+impl Default for FilterConfig {
+    fn default() -> Self {
+        FilterConfig {
+            kind: FilterKind::Trilinear,
+            max_probes: default_max_probes(),
+            minor_axis: None,
+            probe_step: default_probe_step(),
+            accum: default_accum(),
+            ewa_max_anisotropy: default_ewa_aniso(),
+        }
+    }
+}
+
+impl FilterConfig {
+    /// The minor-axis rule in force.
+    pub fn minor(&self) -> MinorAxis {
+        self.minor_axis.unwrap_or(match self.kind {
+            FilterKind::Ext => MinorAxis::Shorter,
+            FilterKind::Footprint | FilterKind::Trilinear | FilterKind::Ewa => MinorAxis::Height,
+        })
+    }
+}
+
+impl FilterConfig {
+    /// Check the probe cap and the loop's widths; keys relative to `filter`.
+    pub fn validate(&self) -> Result<(), KeyError> {
+        check_formats(&[
+            ("probe_step", &self.probe_step, true),
+            ("accum", &self.accum, false),
+        ])?;
+        let n = self.max_probes;
+        if !(1..=64).contains(&n) {
+            let message = format!("= {n} is out of range (expected 1..=64)");
+            return Err(KeyError::new("max_probes", message));
+        }
+        if self.kind == FilterKind::Footprint && !n.is_power_of_two() {
+            let message = format!("= {n} must be a power of two for the footprint filter");
+            return Err(KeyError::new("max_probes", message));
+        }
+        let probe_bits = 32 - (n - 1).leading_zeros();
+        if self.accum.signed || self.accum.int_bits < 8 + probe_bits {
+            let message = format!(
+                "must be unsigned with int_bits >= {} to hold {n} probes of 0..=255 (got int_bits = {})",
+                8 + probe_bits,
+                self.accum.int_bits
+            );
+            return Err(KeyError::new("accum", message));
+        }
+        let e = self.ewa_max_anisotropy;
+        if !(e.is_finite() && e >= 1.0) {
+            let message = format!("= {e} is out of range (expected >= 1)");
+            return Err(KeyError::new("ewa_max_anisotropy", message));
+        }
+        Ok(())
+    }
+}
 
 /// The built units every filter may use: the isotropic LOD, the anisotropic selection, the
 /// trilinear sampler and the probe loop (which also walks the effect maps' footprints).
@@ -29,7 +153,7 @@ pub struct FilterUnits {
 }
 
 impl FilterUnits {
-    pub fn new(cfg: &ModelConfig) -> Result<Self, String> {
+    pub fn new(cfg: &ModelConfig) -> Result<Self, KeyError> {
         Ok(FilterUnits {
             cfg: cfg.filter.clone(),
             lod: LodUnit::new(&cfg.lod, cfg.interp.deriv)?,

@@ -21,6 +21,7 @@ use super::sampler::Work;
 use super::surface::Surface;
 use super::{Checks, Evaluated, Io, Num, Scratch, Stage};
 use crate::config::EffectsConfig;
+use crate::error::KeyError;
 use crate::fixed::{div_round, Format};
 use crate::signals::{Saturations, Signal};
 use crate::units::sqrt::sqrt_ratio;
@@ -159,21 +160,26 @@ impl Default for ShadingConfig {
 
 impl ShadingConfig {
     /// Limits that keep every product inside an i128.
-    pub fn validate(&self) -> Result<(), String> {
+    pub fn validate(&self) -> Result<(), KeyError> {
         for (name, f) in [
             ("cos", &self.cos),
             ("lambda2", &self.lambda2),
             ("out", &self.out),
         ] {
-            f.validate().map_err(|e| format!("shading.{name}: {e}"))?;
+            f.validate().map_err(|e| e.within(name))?;
         }
-        if self.cos.frac_bits > 30 || self.lambda2.magnitude_bits() > 32 || self.out.frac_bits > 32
-        {
-            return Err(
-                "shading: expected cos.frac_bits ≤ 30, lambda2 int_bits + frac_bits ≤ 32, \
-                 out.frac_bits ≤ 32"
-                    .into(),
-            );
+        for (name, ok, limit) in [
+            ("cos", self.cos.frac_bits <= 30, "frac_bits ≤ 30"),
+            (
+                "lambda2",
+                self.lambda2.magnitude_bits() <= 32,
+                "int_bits + frac_bits ≤ 32",
+            ),
+            ("out", self.out.frac_bits <= 32, "frac_bits ≤ 32"),
+        ] {
+            if !ok {
+                return Err(KeyError::new(name, format!("expected {limit}")));
+            }
         }
         Ok(())
     }

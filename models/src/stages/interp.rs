@@ -7,10 +7,57 @@ use super::sampler::Work;
 use super::setup::{Plane, Planes};
 use super::F64_SLACK;
 use super::{Checks, Evaluated, Io, Num, Scratch, Stage};
-use crate::config::{DerivativeMode, InterpConfig};
+use crate::error::KeyError;
+use crate::fixed::check_formats;
 use crate::fixed::{round_shift, rounding_error_ulps, Format, Rounding, WideQuantizer};
 use crate::signals::{Saturations, Signal};
+use crate::units::RecipConfig;
 use crate::units::Reciprocal;
+use serde::{Deserialize, Serialize};
+
+/// How screen derivatives of u, v are formed.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize, Default)]
+#[serde(rename_all = "kebab-case")]
+pub enum DerivativeMode {
+    /// Differences across the 2×2 quad, per row and per column ("fine" derivatives).
+    #[default]
+    Quad,
+    /// ∂u/∂x = (A_uq − u·A_q)·w from the planes.
+    Analytic,
+}
+
+/// Perspective-correct interpolation per quad.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct InterpConfig {
+    #[serde(default)]
+    pub derivatives: DerivativeMode,
+    /// q at the pixel centre.
+    pub q: Format,
+    /// u·q, v·q at the pixel centre.
+    pub attr_q: Format,
+    /// w = 1/q.
+    pub w: Format,
+    /// u, v (normalised: 1.0 = one texture width).
+    pub uv: Format,
+    /// ∂u/∂x, ∂u/∂y, ∂v/∂x, ∂v/∂y (normalised units per pixel).
+    pub deriv: Format,
+    pub recip: RecipConfig,
+}
+
+impl InterpConfig {
+    /// Check every width; keys relative to `interp`.
+    pub fn validate(&self) -> Result<(), KeyError> {
+        check_formats(&[
+            ("q", &self.q, true),
+            ("attr_q", &self.attr_q, true),
+            ("w", &self.w, true),
+            ("uv", &self.uv, true),
+            ("deriv", &self.deriv, true),
+        ])?;
+        self.recip.validate().map_err(|e| e.within("recip"))
+    }
+}
 
 /// Interpolated texture coordinates of one fragment and their screen derivatives.
 #[derive(Clone, Copy, Debug, PartialEq, Default)]
@@ -50,7 +97,7 @@ pub struct InterpUnit {
 }
 
 impl InterpUnit {
-    pub fn new(cfg: &InterpConfig, setup: &crate::config::SetupConfig) -> Result<Self, String> {
+    pub fn new(cfg: &InterpConfig, setup: &crate::config::SetupConfig) -> Result<Self, KeyError> {
         let sf = setup.screen_xy.frac_bits;
         let (q_pf, attr_pf) = (setup.q_grad.frac_bits + sf, setup.attr_grad.frac_bits + sf);
         // `align_add(a, fa, b, fb)` with an i64 `a` takes its exact branch for every value when
@@ -87,7 +134,7 @@ impl InterpUnit {
             q_grad: setup.q_grad,
             attr_ref: setup.attr_q,
             attr_grad: setup.attr_grad,
-            recip: Reciprocal::new(cfg.recip)?,
+            recip: Reciprocal::new(cfg.recip).map_err(|e| e.within("interp.recip"))?,
         })
     }
 

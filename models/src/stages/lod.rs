@@ -8,10 +8,73 @@ use super::aniso::{selection_flipped, AnisoOut};
 use super::interp::FragmentUv;
 use super::sampler::Work;
 use super::{Checks, Decision, Evaluated, Io, Num, Scratch, Stage};
-use crate::config::LodConfig;
+use crate::error::KeyError;
+use crate::fixed::check_formats;
 use crate::fixed::{grid_of_f64, rounding_error_ulps, Format, WideQuantizer};
 use crate::signals::{Saturations, Signal};
 use crate::units::Log2;
+use crate::units::Log2Config;
+use serde::{Deserialize, Serialize};
+
+/// Isotropic MIP-level selection.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct LodConfig {
+    /// Derivatives scaled to level-0 texels.
+    pub deriv_texels: Format,
+    /// Squared footprint axis lengths |dX|², |dY|².
+    pub deriv_sq: Format,
+    /// λ after bias and clamps; `frac_bits` is the LOD fraction (trilinear weight) precision.
+    pub lambda: Format,
+    pub log2: Log2Config,
+    /// Added to λ before the clamps (D3D11 order: a saturated λ stays saturated).
+    #[serde(default)]
+    pub bias: f64,
+    #[serde(default)]
+    pub min_lod: f64,
+    #[serde(default = "default_max_lod")]
+    pub max_lod: f64,
+}
+
+fn default_max_lod() -> f64 {
+    1000.0
+}
+
+impl LodConfig {
+    /// Check every width and range; keys relative to `lod`.
+    pub fn validate(&self) -> Result<(), KeyError> {
+        check_formats(&[
+            ("deriv_texels", &self.deriv_texels, true),
+            ("deriv_sq", &self.deriv_sq, false),
+            ("lambda", &self.lambda, true),
+        ])?;
+        self.log2.validate().map_err(|e| e.within("log2"))?;
+        let l = &self.lambda;
+        if !(l.int_bits >= 1 && l.frac_bits <= 30) {
+            let message = format!(
+                "needs int_bits >= 1 and frac_bits <= 30 (got {}.{})",
+                l.int_bits, l.frac_bits
+            );
+            return Err(KeyError::new("lambda", message));
+        }
+        for (key, v) in [
+            ("bias", self.bias),
+            ("min_lod", self.min_lod),
+            ("max_lod", self.max_lod),
+        ] {
+            if !(v.is_finite() && v.abs() <= 1000.0) {
+                let message =
+                    format!("= {v} is out of range (expected a finite number in -1000..=1000)");
+                return Err(KeyError::new(key, message));
+            }
+        }
+        if self.min_lod > self.max_lod {
+            let message = format!("= {} is above lod.max_lod = {}", self.min_lod, self.max_lod);
+            return Err(KeyError::new("min_lod", message));
+        }
+        Ok(())
+    }
+}
 
 /// The level pair the sampler reads and the blend between them.
 #[derive(Clone, Copy, Debug, PartialEq, Default)]
@@ -71,9 +134,9 @@ impl TexDims {
 }
 
 impl LodUnit {
-    pub fn new(cfg: &LodConfig, deriv_in: Format) -> Result<Self, String> {
+    pub fn new(cfg: &LodConfig, deriv_in: Format) -> Result<Self, KeyError> {
         let to_grid = |x: f64| grid_of_f64(&cfg.lambda, x).unwrap_or(0) as i64;
-        let log2 = Log2::new(cfg.log2)?;
+        let log2 = Log2::new(cfg.log2).map_err(|e| e.within("lod.log2"))?;
         let wide = (log2.out_frac_bits() + 1).max(cfg.lambda.frac_bits);
         Ok(LodUnit {
             // |derivative| ≤ 2^m times a u32 size; a sum of two squares ≤ 2^(2m + 1);

@@ -2,10 +2,26 @@
 
 use super::sampler::Work;
 use super::{Checks, Evaluated, Io, Num, Same, Scratch, Stage};
-use crate::config::OutputConfig;
 use crate::fixed::rounding_error_ulps;
-use crate::fixed::{Format, Rounder};
+use crate::fixed::{Format, Rounder, Rounding};
 use crate::signals::{Saturations, Signal};
+use serde::{Deserialize, Serialize};
+
+/// Conversion of the filtered colour to RGBA8.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct OutputConfig {
+    #[serde(default)]
+    pub rounding: Rounding,
+}
+
+impl Default for OutputConfig {
+    fn default() -> Self {
+        OutputConfig {
+            rounding: Rounding::HalfEven,
+        }
+    }
+}
 
 /// The built output unit: the colour format's fraction bits dropped with the output rounding.
 #[derive(Clone, Debug)]

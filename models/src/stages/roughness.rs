@@ -11,6 +11,7 @@
 //! ratio of integer products ([`sqrt_ratio`]), so no divider and no cancellation are involved.
 //! Saturations are counted in a plain `&mut u64` (the signal table has no roughness slots yet).
 
+use crate::error::{KeyError, MapError};
 use serde::{Deserialize, Serialize};
 
 use crate::fixed::{div_round, rounding_error_ulps, Format};
@@ -68,17 +69,19 @@ pub fn build_pyramid<T: Copy>(
     height: u32,
     level0: &[T],
     mut reduce: impl FnMut(&[T; 4]) -> T,
-) -> Result<Vec<PyramidLevel<T>>, String> {
+) -> Result<Vec<PyramidLevel<T>>, MapError> {
+    let map = "roughness pyramid";
     if !width.is_power_of_two() || !height.is_power_of_two() {
-        return Err(format!(
-            "roughness pyramid {width}×{height}: dimensions must be powers of two"
-        ));
+        return Err(MapError::NotPowerOfTwo { map, width, height });
     }
     if level0.len() != (width as usize) * (height as usize) {
-        return Err(format!(
-            "roughness pyramid {width}×{height}: {} texels given",
-            level0.len()
-        ));
+        let given = level0.len();
+        return Err(MapError::WrongLength {
+            map,
+            width,
+            height,
+            given,
+        });
     }
     let mut levels = vec![PyramidLevel {
         width,
@@ -134,7 +137,7 @@ pub fn pyramid_f64(
     width: u32,
     height: u32,
     bumps: &[[f64; 2]],
-) -> Result<Vec<PyramidLevel<RoughTexel<f64>>>, String> {
+) -> Result<Vec<PyramidLevel<RoughTexel<f64>>>, MapError> {
     let level0: Vec<_> = bumps
         .iter()
         .map(|&f| RoughTexel {
@@ -283,22 +286,22 @@ impl Default for RoughnessConfig {
 }
 
 impl RoughnessConfig {
-    pub fn validate(&self) -> Result<(), String> {
+    pub fn validate(&self) -> Result<(), KeyError> {
         for (name, f) in [
             ("bump", &self.bump),
             ("cov", &self.cov),
             ("factor", &self.factor),
         ] {
-            f.validate().map_err(|e| format!("roughness.{name}: {e}"))?;
+            f.validate().map_err(|e| e.within(name))?;
             if !f.signed {
-                return Err(format!("roughness.{name}: must be signed"));
+                return Err(KeyError::new(name, "must be signed"));
             }
         }
         if self.bump.magnitude_bits() > 40 {
-            return Err(format!(
-                "roughness.bump: int_bits + frac_bits = {} is out of range (expected 1..=40)",
-                self.bump.magnitude_bits()
-            ));
+            let bits = self.bump.magnitude_bits();
+            let message =
+                format!("int_bits + frac_bits = {bits} is out of range (expected 1..=40)");
+            return Err(KeyError::new("bump", message));
         }
         Ok(())
     }
@@ -440,7 +443,7 @@ impl RoughnessConfig {
         height: u32,
         level0: &[RoughTexel<i64>],
         sat: &mut u64,
-    ) -> Result<Vec<PyramidLevel<RoughTexel<i64>>>, String> {
+    ) -> Result<Vec<PyramidLevel<RoughTexel<i64>>>, MapError> {
         build_pyramid(width, height, level0, |c| self.reduce_fixed(c, sat))
     }
 

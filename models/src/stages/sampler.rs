@@ -12,10 +12,41 @@ use super::lod::LodOut;
 use super::lod::TexDims;
 use super::F64_SLACK;
 use super::{Checks, Eval, Evaluated, FetchIn, Io, Num, Scratch, Stage};
-use crate::config::SamplerConfig;
+use crate::error::KeyError;
+use crate::fixed::check_formats;
 use crate::fixed::{round_shift, rounding_error_ulps, Format, Quantizer, Rounder};
 use crate::signals::{Saturations, Signal};
 use crate::texture::{bilinear_f64, Level, Texture, WrapMode};
+use serde::{Deserialize, Serialize};
+
+/// Trilinear sampling.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct SamplerConfig {
+    /// Texel coordinate s = u·W − ½; `frac_bits` is the sub-texel (bilinear weight) precision.
+    pub texel_coord: Format,
+    /// Filtered colour in texel units (0..=255): int_bits ≥ 8, unsigned.
+    pub color: Format,
+}
+
+impl SamplerConfig {
+    /// Check every width; keys relative to `sampler`.
+    pub fn validate(&self) -> Result<(), KeyError> {
+        check_formats(&[
+            ("texel_coord", &self.texel_coord, true),
+            ("color", &self.color, false),
+        ])?;
+        let c = &self.color;
+        if c.signed || c.int_bits < 8 {
+            let message = format!(
+                "must be unsigned with int_bits >= 8 to hold 0..=255 (got int_bits = {})",
+                c.int_bits
+            );
+            return Err(KeyError::new("color", message));
+        }
+        Ok(())
+    }
+}
 
 /// Per-fragment work of the sampler, charged later by the cycle model.
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq, serde::Serialize)]

@@ -7,10 +7,65 @@
 
 use super::sampler::Work;
 use super::{Checks, Evaluated, Io, Num, Same, Scratch, Stage};
-use crate::config::SetupConfig;
+use crate::error::KeyError;
+use crate::fixed::check_formats;
 use crate::fixed::{from_f32, round_shift, rounding_error_ulps, Format, Rounding};
 use crate::signals::{Saturations, Signal};
+use crate::units::RecipConfig;
 use crate::units::Reciprocal;
+use serde::{Deserialize, Serialize};
+
+/// Triangle setup: plane equations of q = 1/w and of u·q, v·q.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct SetupConfig {
+    /// Clip-space x, y, w as received from the trace.
+    pub clip_in: Format,
+    /// Vertex texture coordinates as received.
+    pub attr_in: Format,
+    /// q = 1/w per vertex (also the reference value of the q plane).
+    pub vertex_q: Format,
+    /// Vertex screen positions (sub-pixel precision = frac_bits, at least 1).
+    pub screen_xy: Format,
+    /// u·q and v·q per vertex (reference values of their planes).
+    pub attr_q: Format,
+    /// Edge cross products Δf·Δy − Δf·Δy before the division by the area.
+    pub grad_num: Format,
+    /// 1 / (2·area).
+    pub inv_area: Format,
+    /// ∂q/∂x, ∂q/∂y.
+    pub q_grad: Format,
+    /// ∂(u·q)/∂x etc.
+    pub attr_grad: Format,
+    pub recip: RecipConfig,
+}
+
+impl SetupConfig {
+    /// Check every width; keys relative to `setup`.
+    pub fn validate(&self) -> Result<(), KeyError> {
+        check_formats(&[
+            ("clip_in", &self.clip_in, true),
+            ("attr_in", &self.attr_in, true),
+            ("vertex_q", &self.vertex_q, false),
+            ("screen_xy", &self.screen_xy, false),
+            ("attr_q", &self.attr_q, true),
+            ("grad_num", &self.grad_num, true),
+            ("inv_area", &self.inv_area, true),
+            ("q_grad", &self.q_grad, true),
+            ("attr_grad", &self.attr_grad, true),
+        ])?;
+        let xy = &self.screen_xy;
+        if !(xy.signed && xy.frac_bits >= 1) {
+            let message = "must be signed with frac_bits >= 1 (pixel centres sit at .5)";
+            return Err(KeyError::new("screen_xy", message));
+        }
+        if xy.int_bits < 2 {
+            let message = format!("= {} is too small (expected >= 2)", xy.int_bits);
+            return Err(KeyError::new("screen_xy.int_bits", message));
+        }
+        self.recip.validate().map_err(|e| e.within("recip"))
+    }
+}
 
 /// What setup receives per primitive (straight from the trace).
 #[derive(Clone, Copy, Debug, PartialEq, Default)]
@@ -51,10 +106,10 @@ pub struct SetupUnit {
 }
 
 impl SetupUnit {
-    pub fn new(cfg: &SetupConfig, width: u32, height: u32) -> Result<Self, String> {
+    pub fn new(cfg: &SetupConfig, width: u32, height: u32) -> Result<Self, KeyError> {
         Ok(SetupUnit {
             cfg: cfg.clone(),
-            recip: Reciprocal::new(cfg.recip)?,
+            recip: Reciprocal::new(cfg.recip).map_err(|e| e.within("setup.recip"))?,
             width,
             height,
         })

@@ -6,6 +6,7 @@
 //! is 1/8 turn exactly; π itself from Machin's formula), so no platform `atan` enters the fixed
 //! model and the table is the same bits on every machine.
 
+use crate::error::KeyError;
 use serde::{Deserialize, Serialize};
 
 /// Fraction bits of the table computation.
@@ -34,23 +35,29 @@ impl Default for CordicConfig {
 }
 
 impl CordicConfig {
-    pub fn validate(&self) -> Result<(), String> {
+    pub fn validate(&self) -> Result<(), KeyError> {
         if !(4..=40).contains(&self.angle_frac_bits) {
-            return Err(format!(
-                "cordic.angle_frac_bits = {} is out of range (expected 4..=40)",
-                self.angle_frac_bits
+            return Err(KeyError::new(
+                "angle_frac_bits",
+                format!(
+                    "= {} is out of range (expected 4..=40)",
+                    self.angle_frac_bits
+                ),
             ));
         }
         if !(1..=48).contains(&self.iterations) {
-            return Err(format!(
-                "cordic.iterations = {} is out of range (expected 1..=48)",
-                self.iterations
+            return Err(KeyError::new(
+                "iterations",
+                format!("= {} is out of range (expected 1..=48)", self.iterations),
             ));
         }
         if !(8..=48).contains(&self.work_frac_bits) {
-            return Err(format!(
-                "cordic.work_frac_bits = {} is out of range (expected 8..=48)",
-                self.work_frac_bits
+            return Err(KeyError::new(
+                "work_frac_bits",
+                format!(
+                    "= {} is out of range (expected 8..=48)",
+                    self.work_frac_bits
+                ),
             ));
         }
         Ok(())
@@ -109,7 +116,7 @@ pub struct Cordic {
 }
 
 impl Cordic {
-    pub fn new(cfg: CordicConfig) -> Result<Self, String> {
+    pub fn new(cfg: CordicConfig) -> Result<Self, KeyError> {
         cfg.validate()?;
         let two_pi = two_pi_series();
         let a = cfg.angle_frac_bits;

@@ -1,6 +1,7 @@
 //! Log2 unit: the leading one's position gives the integer part; the mantissa's fraction indexes a
 //! LUT of log2(1 + i/2^k), optionally with linear interpolation between entries.
 
+use crate::error::KeyError;
 use serde::{Deserialize, Serialize};
 
 use crate::fixed::{leading_one, round_shift, Rounding};
@@ -23,17 +24,17 @@ fn default_true() -> bool {
 }
 
 impl Log2Config {
-    pub fn validate(&self) -> Result<(), String> {
+    pub fn validate(&self) -> Result<(), KeyError> {
         if !(1..=16).contains(&self.lut_bits) {
-            return Err(format!(
-                "lut_bits = {} is out of range (expected 1..=16)",
-                self.lut_bits
+            return Err(KeyError::new(
+                "lut_bits",
+                format!("= {} is out of range (expected 1..=16)", self.lut_bits),
             ));
         }
         if !(1..=40).contains(&self.out_frac_bits) {
-            return Err(format!(
-                "out_frac_bits = {} is out of range (expected 1..=40)",
-                self.out_frac_bits
+            return Err(KeyError::new(
+                "out_frac_bits",
+                format!("= {} is out of range (expected 1..=40)", self.out_frac_bits),
             ));
         }
         Ok(())
@@ -54,7 +55,7 @@ pub struct Log2 {
 }
 
 impl Log2 {
-    pub fn new(cfg: Log2Config) -> Result<Self, String> {
+    pub fn new(cfg: Log2Config) -> Result<Self, KeyError> {
         cfg.validate()?;
         let g = cfg.out_frac_bits + GUARD_BITS;
         let k = cfg.lut_bits;

@@ -1,6 +1,7 @@
 //! Reciprocal unit: normalise by the leading one, look up a k-bit LUT of midpoint reciprocals,
 //! refine by Newton steps at `work_frac_bits`, shift back by the exponent.
 
+use crate::error::KeyError;
 use serde::{Deserialize, Serialize};
 
 use super::requantize_exp;
@@ -19,24 +20,27 @@ pub struct RecipConfig {
 }
 
 impl RecipConfig {
-    pub fn validate(&self) -> Result<(), String> {
+    pub fn validate(&self) -> Result<(), KeyError> {
         if !(1..=16).contains(&self.lut_bits) {
-            return Err(format!(
-                "lut_bits = {} is out of range (expected 1..=16)",
-                self.lut_bits
+            return Err(KeyError::new(
+                "lut_bits",
+                format!("= {} is out of range (expected 1..=16)", self.lut_bits),
             ));
         }
         if self.newton_steps > 4 {
-            return Err(format!(
-                "newton_steps = {} is out of range (expected 0..=4)",
-                self.newton_steps
+            return Err(KeyError::new(
+                "newton_steps",
+                format!("= {} is out of range (expected 0..=4)", self.newton_steps),
             ));
         }
         if !(self.lut_bits + 2..=60).contains(&self.work_frac_bits) {
-            return Err(format!(
-                "work_frac_bits = {} is out of range (expected {}..=60)",
-                self.work_frac_bits,
-                self.lut_bits + 2
+            return Err(KeyError::new(
+                "work_frac_bits",
+                format!(
+                    "= {} is out of range (expected {}..=60)",
+                    self.work_frac_bits,
+                    self.lut_bits + 2
+                ),
             ));
         }
         Ok(())
@@ -51,7 +55,7 @@ pub struct Reciprocal {
 }
 
 impl Reciprocal {
-    pub fn new(cfg: RecipConfig) -> Result<Self, String> {
+    pub fn new(cfg: RecipConfig) -> Result<Self, KeyError> {
         cfg.validate()?;
         let (k, w) = (cfg.lut_bits, cfg.work_frac_bits);
         // Entry i: 1 / (1 + (i + ½)/2^k) at w fraction bits, rounded to nearest:
@@ -237,6 +241,10 @@ mod tests {
             work_frac_bits: 30,
         })
         .unwrap_err();
-        assert!(e.contains("lut_bits = 20") && e.contains("1..=16"), "{e}");
+        assert_eq!(e.key, "lut_bits");
+        assert!(
+            e.message.contains("20") && e.message.contains("1..=16"),
+            "{e}"
+        );
     }
 }
