@@ -8,6 +8,7 @@ pub mod images;
 pub mod limits;
 pub mod quality;
 pub mod replay;
+pub mod report;
 pub mod scene;
 pub mod trace;
 pub mod truth;

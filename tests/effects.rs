@@ -133,7 +133,7 @@ fn roughness_formats_cost_bytes_and_cycles() {
             Mode::Timed,
         )
         .unwrap();
-        let bytes = s.counters.effects.bump_texel_bytes;
+        let bytes = s.counters.effects.bump_texel_bytes.0;
         let mem = s.timing.unwrap().memory.bytes;
         assert!(
             bytes > last.0 && mem > last.1,

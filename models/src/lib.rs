@@ -6,6 +6,7 @@ pub mod error;
 pub mod fixed;
 pub mod signals;
 pub mod stages;
+pub mod tally;
 pub mod texture;
 pub mod units;
 

@@ -115,13 +115,7 @@ impl Saturations {
     }
 }
 
-impl std::ops::AddAssign<&Saturations> for Saturations {
-    fn add_assign(&mut self, rhs: &Saturations) {
-        for (a, b) in self.counts.iter_mut().zip(rhs.counts.iter()) {
-            *a += b;
-        }
-    }
-}
+crate::merge_fields!(Saturations { counts });
 
 impl Serialize for Saturations {
     fn serialize<S: serde::Serializer>(&self, s: S) -> Result<S::Ok, S::Error> {

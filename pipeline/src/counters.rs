@@ -1,9 +1,12 @@
-//! Counters of every stage, owned by the pipeline and merged with `+=`. Names are attached only
-//! when a report is written (serde field names).
+//! Counters of every stage, owned by the pipeline and merged with `+=` (`texsim_models::tally`:
+//! each struct lists its fields once). Names are attached only when a report is written (serde
+//! field names), and one reporter prints them all (`texsim::report`).
 
 use serde::Serialize;
+use texsim_models::merge_fields;
 use texsim_models::signals::Saturations;
 use texsim_models::stages::sampler::SampleWork;
+use texsim_models::tally::Merge;
 
 #[derive(Clone, Debug, Default, PartialEq, Serialize)]
 pub struct SetupCounters {
@@ -64,8 +67,8 @@ impl Histogram {
     }
 }
 
-impl std::ops::AddAssign<&Histogram> for Histogram {
-    fn add_assign(&mut self, o: &Histogram) {
+impl Merge for Histogram {
+    fn merge(&mut self, o: &Histogram) {
         if o.0.len() > self.0.len() {
             self.0.resize(o.0.len(), 0);
         }
@@ -107,20 +110,31 @@ pub struct Counters {
     pub saturations: Saturations,
 }
 
-impl std::ops::AddAssign<&Counters> for Counters {
-    fn add_assign(&mut self, o: &Counters) {
-        self.setup.primitives += o.setup.primitives;
-        self.setup.rejected += o.setup.rejected;
-        self.interp.quads += o.interp.quads;
-        self.interp.pixels += o.interp.pixels;
-        self.interp.helper_pixels += o.interp.helper_pixels;
-        self.lod.fragments += o.lod.fragments;
-        self.lod.single_level += o.lod.single_level;
-        self.sampler.fragments += o.sampler.fragments;
-        self.sampler.work += o.sampler.work;
-        self.sampler.probe_histogram += &o.sampler.probe_histogram;
-        self.output.fragments += o.output.fragments;
-        self.effects += &o.effects;
-        self.saturations += &o.saturations;
-    }
-}
+merge_fields!(SetupCounters {
+    primitives,
+    rejected
+});
+merge_fields!(InterpCounters {
+    quads,
+    pixels,
+    helper_pixels
+});
+merge_fields!(LodCounters {
+    fragments,
+    single_level
+});
+merge_fields!(SamplerCounters {
+    fragments,
+    work,
+    probe_histogram
+});
+merge_fields!(OutputCounters { fragments });
+merge_fields!(Counters {
+    setup,
+    interp,
+    lod,
+    sampler,
+    output,
+    effects,
+    saturations,
+});

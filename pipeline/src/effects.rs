@@ -30,6 +30,7 @@ use texsim_models::stages::radiance::{DisplayUnit, MaterialLight, RadianceUnit};
 use texsim_models::stages::sampler::{SampleWork, Work};
 use texsim_models::stages::setup::SetupInput;
 use texsim_models::stages::surface::SurfaceUnit;
+use texsim_models::tally::Largest;
 use texsim_models::units::vector;
 
 use crate::scene::{PrimitiveIn, SceneData, SceneError};
@@ -82,9 +83,9 @@ pub struct EffectsCounters {
     /// Reads of the environment map.
     pub env: SampleWork,
     /// Bytes per bump texel in the model's roughness format.
-    pub bump_texel_bytes: u32,
+    pub bump_texel_bytes: Largest<u32>,
     /// Bytes per environment texel.
-    pub env_texel_bytes: u32,
+    pub env_texel_bytes: Largest<u32>,
 }
 
 impl EffectsCounters {
@@ -99,7 +100,7 @@ impl Serialize for EffectsCounters {
         let frames = self.frames > 0;
         let bump = self.bump != SampleWork::default();
         let env = self.env != SampleWork::default();
-        let (bump_bytes, env_bytes) = (self.bump_texel_bytes > 0, self.env_texel_bytes > 0);
+        let (bump_bytes, env_bytes) = (self.bump_texel_bytes.0 > 0, self.env_texel_bytes.0 > 0);
         let n = [true, frames, frames, bump, env, bump_bytes, env_bytes]
             .iter()
             .filter(|&&x| x)
@@ -126,17 +127,15 @@ impl Serialize for EffectsCounters {
     }
 }
 
-impl std::ops::AddAssign<&EffectsCounters> for EffectsCounters {
-    fn add_assign(&mut self, o: &EffectsCounters) {
-        self.fragments += o.fragments;
-        self.frames += o.frames;
-        self.frame_fallbacks += o.frame_fallbacks;
-        self.bump += o.bump;
-        self.env += o.env;
-        self.bump_texel_bytes = self.bump_texel_bytes.max(o.bump_texel_bytes);
-        self.env_texel_bytes = self.env_texel_bytes.max(o.env_texel_bytes);
-    }
-}
+texsim_models::merge_fields!(EffectsCounters {
+    fragments,
+    frames,
+    frame_fallbacks,
+    bump,
+    env,
+    bump_texel_bytes,
+    env_texel_bytes,
+});
 
 /// The effect stages of one shaded material's chain, decided once per material from the scene
 /// before any fragment. The pipelines run a quad through a chain monomorphised over these flags
@@ -207,10 +206,10 @@ impl EffectMaps {
             timer.add_map(&levels(e, e.level_count()), env_texel_bytes(cfg));
         }
         if self.uses_bump() {
-            counters.bump_texel_bytes = bump_bytes;
+            counters.bump_texel_bytes = Largest(bump_bytes);
         }
         if self.env.is_some() {
-            counters.env_texel_bytes = env_texel_bytes(cfg);
+            counters.env_texel_bytes = Largest(env_texel_bytes(cfg));
         }
     }
 }

@@ -287,7 +287,7 @@ fn roughness_table(p: &Prepared, out: &Path, all_explained: &mut bool) -> Result
             q.far_half.psnr_db,
             q.far_energy_ratio,
             q.whole.psnr_db,
-            stats.counters.effects.bump_texel_bytes,
+            stats.counters.effects.bump_texel_bytes.0,
             timing.memory.bytes as f64 / frags,
             timing.cycles_per_fragment
         )?;

@@ -158,71 +158,13 @@ pub fn print_summary(s: &ReplayStats) -> Result<()> {
         s.model,
         s.mode
     );
-    say!(
-        "  primitives {:>10}   rejected {:>8}",
-        c.setup.primitives,
-        c.setup.rejected
-    );
-    say!(
-        "  quads      {:>10}   helper pixels {:>8}",
-        c.interp.quads,
-        c.interp.helper_pixels
-    );
-    say!(
-        "  fragments  {:>10}   single-level {:>9}",
-        c.sampler.fragments,
-        c.lod.single_level
-    );
-    say!(
-        "  probes     {:>10}   ({:.2} per fragment)",
-        c.sampler.work.probes,
-        s.probes_per_fragment
-    );
-    say!(
-        "  bilinear   {:>10}   texel reads {:>10} ({:.2} per fragment)",
-        c.sampler.work.bilinear_samples,
-        c.sampler.work.texel_reads,
-        s.texel_reads_per_fragment
-    );
-    let e = &c.effects;
-    if !e.is_empty() {
-        let per = |x: u64| x as f64 / e.fragments.max(1) as f64;
-        // Only the stages that ran: an unbumped chain builds no frames and fetches no bumps.
-        say!("  effects: {} shaded fragments", e.fragments);
-        if e.frames > 0 {
-            say!(
-                "    tangent frames: {} ({} pole fallbacks)",
-                e.frames,
-                e.frame_fallbacks
-            );
-        }
-        if e.bump.probes > 0 {
-            say!(
-                "    bump fetch: {:.2} probes, {:.2} texel reads per fragment ({} B/texel)",
-                per(e.bump.probes),
-                per(e.bump.texel_reads),
-                e.bump_texel_bytes
-            );
-        }
-        if e.env.probes > 0 {
-            say!(
-                "    environment: {:.2} probes, {:.2} texel reads per fragment ({} B/texel)",
-                per(e.env.probes),
-                per(e.env.texel_reads),
-                e.env_texel_bytes
-            );
-        }
-    }
-    let sats = c.saturations.named();
-    if sats.is_empty() {
+    crate::report::print_counters(c, c.sampler.fragments)?;
+    if c.saturations.total() == 0 {
         say!("  saturations: none");
     } else {
         say!(
-            "  saturations: {}",
-            sats.iter()
-                .map(|(n, v)| format!("{n} {v}"))
-                .collect::<Vec<_>>()
-                .join(", ")
+            "  saturations: {} events (counted per signal above)",
+            c.saturations.total()
         );
     }
     if let Some(t) = &s.timing {

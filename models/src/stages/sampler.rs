@@ -68,13 +68,11 @@ impl SampleWork {
     }
 }
 
-impl std::ops::AddAssign for SampleWork {
-    fn add_assign(&mut self, o: Self) {
-        self.probes += o.probes;
-        self.bilinear_samples += o.bilinear_samples;
-        self.texel_reads += o.texel_reads;
-    }
-}
+crate::merge_fields!(SampleWork {
+    probes,
+    bilinear_samples,
+    texel_reads
+});
 
 /// What the sampler reports of the work it does: every trilinear probe and every bilinear
 /// sample with the texels it reads. Counting it is the functional mode; the cycle model also
