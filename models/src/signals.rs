@@ -1,6 +1,9 @@
 //! The signals of the model: every quantized value a stage produces, in one registry. A signal
-//! is one output of one stage in one fixed-point format; its entry names it in reports
-//! (`stage.signal`) and gives the model key of its format. Saturation counters and the compare's
+//! is one output of one stage in one fixed-point format; its entry names it in reports and
+//! gives the model key of its format. A signal of the colour chain is named by its key
+//! (`lod.lambda`, `filter.probe_step`); where one key's format serves several signals (the
+//! effect stages' `effects.vector` is the normal, the view and the reflection) or a signal has
+//! no format of its own (the probe count), the name is `stage.role` and the key is beside it. Saturation counters and the compare's
 //! statistics are both indexed by it. The hot path only increments an array slot; names are
 //! attached when a report is written.
 
@@ -52,9 +55,9 @@ signals! {
     LodDerivSq => "lod.deriv_sq", "lod.deriv_sq";
     LodLambda => "lod.lambda", "lod.lambda";
     LodProbes => "lod.probes", "filter.max_probes";
-    LodProbeStep => "lod.probe_step", "filter.probe_step";
+    LodProbeStep => "filter.probe_step", "filter.probe_step";
     ProbeUv => "probe.uv", "interp.uv";
-    ProbeAccum => "probe.accum", "filter.accum";
+    ProbeAccum => "filter.accum", "filter.accum";
     SamplerCoord => "sampler.texel_coord", "sampler.texel_coord";
     SamplerColor => "sampler.color", "sampler.color";
     OutputRgba8 => "output.rgba8", "output.rounding";

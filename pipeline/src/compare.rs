@@ -62,6 +62,8 @@ pub struct LocalStats {
 #[derive(Clone, Debug, Default, PartialEq, Serialize)]
 pub struct SignalStats {
     pub signal: String,
+    /// The model key of the signal's format (what to widen).
+    pub key: String,
     /// Values compared (a signal may have several components per fragment).
     pub values: u64,
     pub bit_exact: u64,
@@ -77,9 +79,10 @@ pub struct SignalStats {
 const HISTOGRAM_BUCKETS: usize = 33;
 
 impl SignalStats {
-    fn new(name: &str) -> Self {
+    fn new(signal: Signal) -> Self {
         SignalStats {
-            signal: name.to_string(),
+            signal: signal.name().to_string(),
+            key: signal.key().to_string(),
             ulp_histogram: vec![0; HISTOGRAM_BUCKETS],
             ..Default::default()
         }
@@ -706,7 +709,7 @@ impl<'a> CompareFor<'a> {
         let checker = Checker {
             stats: Signal::ALL
                 .iter()
-                .map(|s| SignalStats::new(s.name()))
+                .map(|s| SignalStats::new(*s))
                 .collect(),
             report,
             prim: PrimTag::default(),

@@ -58,7 +58,7 @@ mod tests {
         cfg.lod.lambda.frac_bits = 70;
         let err = Stages::new(&cfg, 64, 64).expect_err("an invalid width is refused");
         assert_eq!(err.model, "d3d11");
-        assert_eq!(err.source.key, "lod.lambda");
+        assert_eq!(err.source.key, "lod.lambda.frac_bits");
         assert!(err.source.message.contains("70"), "{err}");
     }
 }
