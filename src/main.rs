@@ -141,6 +141,10 @@ enum Command {
         /// Also write the unclamped linear radiance of a shaded scene as EXR (value 1 = 255).
         #[arg(long)]
         exr: Option<PathBuf>,
+        /// Measure the image against another model's (run with this model's filter) or the
+        /// float reference's: `wide`, `float`, any model.
+        #[arg(long, value_name = "MODEL|float")]
+        against: Option<String>,
     },
     /// Run the fixed-point model and the float reference side by side, stage by stage.
     Compare {
@@ -192,6 +196,20 @@ enum Command {
     },
     /// Run a grid of models over traces in parallel (resumable, shardable); `sweep merge` joins shards.
     Sweep(commands::sweep::SweepCli),
+    /// The hardware cost of a model: gate equivalents and storage bits per stage and unit.
+    Cost {
+        /// A preset name or a model file.
+        model: String,
+        #[arg(long, value_enum)]
+        filter: Option<FilterArg>,
+        #[arg(long)]
+        max_probes: Option<u32>,
+        #[arg(long = "set", value_name = "KEY=VALUE")]
+        set: Vec<String>,
+        /// Print the whole report as JSON instead of the table.
+        #[arg(long)]
+        json: bool,
+    },
     /// Measure replay speed (fragments per second) per mode on the built-in traces (one thread
     /// unless `--threads N` is given).
     Bench {
@@ -312,6 +330,7 @@ fn run(cli: Cli) -> Result<ExitCode> {
             no_timing,
             truth,
             exr,
+            against,
         } => {
             let mut outs = Outputs::new();
             let image = outs.add("-o", &output, IMAGE_EXTENSIONS)?;
@@ -330,9 +349,16 @@ fn run(cli: Cli) -> Result<ExitCode> {
             let truth = truth
                 .map(|t| replay::load_truth(&t, job.header.width, job.header.height))
                 .transpose()?;
+            let against = against
+                .map(|a| replay::Against::load(&a, &model))
+                .transpose()?;
             let (frame, mut s) = replay::replay_mode(&job, &model, mode)?;
             if let Some(t) = &truth {
                 replay::measure_quality(&mut s, &frame, t);
+            }
+            if let Some(a) = &against {
+                let reference = a.render(&job, &model)?;
+                s.against = Some(replay::diff_against(&a.label(), &frame, &s, &reference));
             }
             let png =
                 texsim::images::encode_rgba8(&output, frame.width, frame.height, frame.bytes())?;
@@ -389,6 +415,7 @@ fn run(cli: Cli) -> Result<ExitCode> {
             let explained = out.report.all_explained();
             let file = compare::CompareFile {
                 trace: trace.display().to_string(),
+                cost: texsim::replay::chain_cost(&model, &job),
                 report: out.report,
                 fixed_vs_truth: fixed_q,
                 float_vs_truth: float_q,
@@ -499,6 +526,29 @@ fn run(cli: Cli) -> Result<ExitCode> {
             Ok(ExitCode::SUCCESS)
         }
         Command::Sweep(args) => commands::sweep::main(args),
+        Command::Cost {
+            model,
+            filter,
+            max_probes,
+            set,
+            json,
+        } => {
+            let model = ModelArgs {
+                model,
+                filter,
+                max_probes,
+                set,
+            }
+            .load()?;
+            let out = commands::cost::cost(&model);
+            if json {
+                let bytes = commands::json_bytes(&out)?;
+                say_raw!("{}", String::from_utf8_lossy(&bytes));
+            } else {
+                say_raw!("{}", commands::cost::render(&out));
+            }
+            Ok(ExitCode::SUCCESS)
+        }
         Command::Bench {
             traces,
             seconds,

@@ -165,9 +165,141 @@ pub fn radiance_quality(
     }
 }
 
+/// An image against a reference image of the same trace (another model's, by default `wide`,
+/// or the float reference's): what a narrower model gives up against the exact one, apart from
+/// the truth's own noise. RGB channels of every pixel, in 8-bit output levels.
+#[derive(Clone, Debug, Default, PartialEq, Serialize)]
+pub struct ImageDiff {
+    /// The reference: a model name, or `float` for the float reference.
+    pub against: String,
+    pub pixels: u64,
+    /// PSNR over RGB (peak 255); `null` in JSON (infinite) when the images are identical.
+    pub psnr_db: f64,
+    /// The largest difference of any channel, in output levels.
+    pub max_difference: u8,
+    /// Pixels with any channel different.
+    pub differing_pixels: u64,
+    /// Pixels by their largest channel difference: 0, 1, 2, 3–4, 5–8, …, 129–255.
+    pub histogram: Vec<DiffBucket>,
+    /// Shaded scenes: PSNR of the unclamped linear radiance (·255) of the shaded pixels, peak
+    /// 255 (radiance 1.0), against the reference's.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub radiance_psnr_db: Option<f64>,
+}
+
+/// One bucket of [`ImageDiff::histogram`]: pixels whose largest difference is in `from..=to`.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize)]
+pub struct DiffBucket {
+    pub from: u8,
+    pub to: u8,
+    pub pixels: u64,
+}
+
+/// The histogram's bucket of a difference: 0, 1, 2, then powers of two.
+fn bucket_of(d: u8) -> usize {
+    match d {
+        0 => 0,
+        d => (u8::BITS - (d - 1).leading_zeros()) as usize + 1,
+    }
+}
+
+/// `img` against `reference` (same size); `hdr` the two unclamped radiance images of a shaded
+/// scene with the pixels that have one.
+pub fn image_diff(
+    against: &str,
+    img: &[[u8; 4]],
+    reference: &[[u8; 4]],
+    hdr: Option<(&[[f64; 4]], &[[f64; 4]], &[bool])>,
+) -> ImageDiff {
+    let mut histogram: Vec<DiffBucket> = (0..10)
+        .map(|b| {
+            let (from, to) = match b {
+                0 => (0, 0),
+                1 => (1, 1),
+                b => ((1u16 << (b - 2)) as u8 + 1, ((1u16 << (b - 1)).min(255)) as u8),
+            };
+            DiffBucket {
+                from,
+                to,
+                pixels: 0,
+            }
+        })
+        .collect();
+    let (mut se, mut max, mut differing) = (0u64, 0u8, 0u64);
+    for (a, b) in img.iter().zip(reference) {
+        let mut px = 0u8;
+        for c in 0..3 {
+            let d = a[c].abs_diff(b[c]);
+            se += d as u64 * d as u64;
+            px = px.max(d);
+        }
+        max = max.max(px);
+        differing += (px > 0) as u64;
+        histogram[bucket_of(px)].pixels += 1;
+    }
+    let n = img.len().min(reference.len()) as u64;
+    let psnr = |se: f64, count: f64| {
+        if se > 0.0 {
+            10.0 * (255.0 * 255.0 * count / se).log10()
+        } else {
+            f64::INFINITY
+        }
+    };
+    let radiance_psnr_db = hdr.map(|(a, b, shaded)| {
+        let (mut se, mut count) = (0.0, 0.0);
+        for ((x, y), &keep) in a.iter().zip(b).zip(shaded) {
+            if keep {
+                for c in 0..3 {
+                    se += (x[c] - y[c]) * (x[c] - y[c]);
+                }
+                count += 3.0;
+            }
+        }
+        psnr(se, count)
+    });
+    ImageDiff {
+        against: against.to_string(),
+        pixels: n,
+        psnr_db: psnr(se as f64, (3 * n).max(1) as f64),
+        max_difference: max,
+        differing_pixels: differing,
+        histogram,
+        radiance_psnr_db,
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn image_diff_counts_levels_pixels_and_buckets() {
+        let reference = vec![[100u8, 100, 100, 255]; 8];
+        let mut img = reference.clone();
+        img[1][0] = 101; // 1 level
+        img[2][1] = 97; // 3 levels
+        img[3][2] = 200; // 100 levels
+        img[4][3] = 0; // alpha is not compared
+        let d = image_diff("wide", &img, &reference, None);
+        assert_eq!((d.pixels, d.differing_pixels, d.max_difference), (8, 3, 100));
+        let mse = (1.0 + 9.0 + 10000.0) / 24.0;
+        assert!((d.psnr_db - 10.0 * (255.0f64 * 255.0 / mse).log10()).abs() < 1e-9);
+        let counts: Vec<(u8, u8, u64)> = d
+            .histogram
+            .iter()
+            .filter(|b| b.pixels > 0)
+            .map(|b| (b.from, b.to, b.pixels))
+            .collect();
+        assert_eq!(counts, vec![(0, 0, 5), (1, 1, 1), (3, 4, 1), (65, 128, 1)]);
+        assert_eq!(d.histogram.last().map(|b| (b.from, b.to)), Some((129, 255)));
+        assert_eq!(image_diff("wide", &reference, &reference, None).psnr_db, f64::INFINITY);
+        // Radiance over the shaded pixels only.
+        let a = vec![[10.0, 10.0, 10.0, 0.0]; 2];
+        let b = vec![[10.0, 10.0, 11.0, 0.0], [99.0, 0.0, 0.0, 0.0]];
+        let r = image_diff("wide", &img[..2], &reference[..2], Some((&a, &b, &[true, false])));
+        let want = 10.0 * (255.0f64 * 255.0 * 3.0).log10();
+        assert!((r.radiance_psnr_db.unwrap() - want).abs() < 1e-9);
+    }
 
     #[test]
     fn psnr_of_known_error() {

@@ -45,6 +45,17 @@ pub fn load_model(spec: &str) -> Result<ModelConfig> {
 
 /// A model with its filter replaced: `kind` and, if given, `max_probes`. The name says so
 /// (`d3d11+footprint-16`). Revalidated.
+/// The hardware cost of the stages a trace's replay uses: the colour chain, and the effect
+/// stages when the scene has them.
+pub fn chain_cost(model: &ModelConfig, job: &TraceJob) -> texsim_models::cost::CostTotals {
+    let chain = if job.scene.has_effects() {
+        texsim_models::cost::Chain::Shaded
+    } else {
+        texsim_models::cost::Chain::Colour
+    };
+    texsim_models::cost::model_cost(model, chain).totals
+}
+
 pub fn with_filter(
     mut model: ModelConfig,
     kind: FilterKind,

@@ -1,6 +1,7 @@
 //! The model file: every width, rounding mode and algorithm choice of the stage models, as plain
 //! serde structs. Loaded from TOML and validated before any work; an error names the key.
 
+use crate::cost::{Datapath, Op};
 use serde::{Deserialize, Serialize};
 
 use crate::error::KeyError;
@@ -34,6 +35,9 @@ pub struct ModelConfig {
     /// effects).
     #[serde(default)]
     pub effects: EffectsConfig,
+    /// The hardware cost model's per-cell figures (reports only; `docs/cost-model.md`).
+    #[serde(default)]
+    pub cost: crate::cost::CostConfig,
 }
 
 /// Widths and choices of the effect stages: local frame, bump/roughness fetch, environment
@@ -270,7 +274,65 @@ impl Default for TimingConfig {
     }
 }
 
+impl CacheConfig {
+    /// The level's memories: data, and per line its tag (the address above the line offset
+    /// and the set index) and valid bit, and per set the replacement state (true LRU: each
+    /// way's age, ⌈log₂ ways⌉ bits; tree pseudo-LRU: ways − 1 bits). An `ideal` cache is
+    /// priced as configured.
+    pub fn datapath(&self, dp: &mut Datapath, line_bytes: u32, address_bits: u32) {
+        let lines = (self.size_bytes / line_bytes.max(1)).max(1) as u64;
+        let sets = (lines / self.ways.max(1) as u64).max(1);
+        let offset = line_bytes.max(1).trailing_zeros();
+        let index = sets.trailing_zeros();
+        let tag = address_bits.saturating_sub(offset + index) as u64;
+        let ways = self.ways.max(1) as u64;
+        let state = match self.replacement {
+            Replacement::Lru => ways * ways.next_power_of_two().trailing_zeros() as u64,
+            Replacement::PseudoLru => ways - 1,
+        };
+        dp.add("data", Op::Ram { bits: self.size_bytes as u64 * 8 }, 1)
+            .add("tags", Op::Ram { bits: lines * tag }, 1)
+            .add("valid", Op::Ram { bits: lines }, 1)
+            .add("replacement state", Op::Ram { bits: sets * state }, 1)
+            .cmp("tag compare", tag as u32, ways);
+    }
+}
+
 impl TimingConfig {
+    /// The memories of the cycle model: the caches and the two FIFOs, `quad_entry_bits` and
+    /// `fragment_entry_bits` wide (what the stages before them pass on).
+    pub fn datapath(
+        &self,
+        dp: &mut Datapath,
+        address_bits: u32,
+        quad_entry_bits: u64,
+        fragment_entry_bits: u64,
+    ) {
+        let line = self.line_bytes();
+        dp.within("l1", 1, |dp| self.l1.datapath(dp, line, address_bits));
+        if let Some(l2) = &self.l2 {
+            dp.within("l2", 1, |dp| l2.datapath(dp, line, address_bits));
+        }
+        dp.within("quad fifo", 1, |dp| {
+            dp.add(
+                "entries",
+                Op::Ram {
+                    bits: self.quad_fifo_depth as u64 * quad_entry_bits,
+                },
+                1,
+            );
+        });
+        dp.within("fragment fifo", 1, |dp| {
+            dp.add(
+                "entries",
+                Op::Ram {
+                    bits: self.fragment_fifo_depth as u64 * fragment_entry_bits,
+                },
+                1,
+            );
+        });
+    }
+
     /// Bytes in one cache line (RGBA8 texels).
     pub fn line_bytes(&self) -> u32 {
         self.layout.block_texels * self.layout.block_texels * 4
@@ -451,7 +513,7 @@ fn merge(base: &mut toml::Table, over: toml::Table) {
 }
 
 /// The defaults a model file builds on when it names no base: the tables that have defaults
-/// (filter, output, timing, effects), so that a partial table is merged over them.
+/// (filter, output, timing, effects, cost), so that a partial table is merged over them.
 fn defaults_table() -> toml::Table {
     let mut t = toml::Table::new();
     let mut put = |k: &str, v: Result<toml::Table, toml::ser::Error>| {
@@ -464,6 +526,7 @@ fn defaults_table() -> toml::Table {
     put("output", toml::Table::try_from(OutputConfig::default()));
     put("timing", toml::Table::try_from(TimingConfig::default()));
     put("effects", toml::Table::try_from(EffectsConfig::default()));
+    put("cost", toml::Table::try_from(crate::cost::CostConfig::default()));
     t
 }
 
@@ -641,6 +704,7 @@ impl ModelConfig {
         self.sampler.validate().map_err(|e| e.within("sampler"))?;
         self.filter.validate().map_err(|e| e.within("filter"))?;
         self.effects.validate().map_err(|e| e.within("effects"))?;
+        self.cost.validate().map_err(|e| e.within("cost"))?;
         self.timing.validate()
     }
 }

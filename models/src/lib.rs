@@ -2,6 +2,7 @@
 //! float references. No timing lives here.
 
 pub mod config;
+pub mod cost;
 pub mod error;
 pub mod fixed;
 pub mod signals;

@@ -17,6 +17,8 @@ pub struct CompareFile {
     pub trace: String,
     #[serde(flatten)]
     pub report: CompareReport,
+    /// The hardware cost of the stages this trace uses.
+    pub cost: texsim_models::cost::CostTotals,
     /// Arithmetic error stays apart from algorithmic error: fixed vs truth and float vs truth.
     #[serde(skip_serializing_if = "Option::is_none")]
     pub fixed_vs_truth: Option<QualityReport>,

@@ -124,6 +124,7 @@ fn preset_table(p: &Prepared, out: &Path, all_explained: &mut bool) -> Result<St
         }
         let file = CompareFile {
             trace: p.job.path.display().to_string(),
+            cost: crate::replay::chain_cost(&model, &p.job),
             report: cmp.report,
             fixed_vs_truth: Some(fq),
             float_vs_truth: Some(flq),

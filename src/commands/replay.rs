@@ -8,6 +8,7 @@ use anyhow::{Context, Result};
 use crate::say;
 use serde::Serialize;
 use texsim_models::config::ModelConfig;
+use texsim_models::cost::CostTotals;
 use texsim_pipeline::timing::TimingReport;
 use texsim_pipeline::{
     fixed_replay, float_replay, timed_replay, Counters, Frame, ReplayResult, Stages,
@@ -28,11 +29,16 @@ pub struct ReplayStats {
     pub counters: Counters,
     pub texel_reads_per_fragment: f64,
     pub probes_per_fragment: f64,
+    /// The hardware cost of the stages this trace uses (`docs/cost-model.md`).
+    pub cost: CostTotals,
     /// The cycle model's counters (timing mode only).
     #[serde(skip_serializing_if = "Option::is_none")]
     pub timing: Option<TimingReport>,
     #[serde(skip_serializing_if = "Option::is_none")]
     pub quality: Option<QualityReport>,
+    /// The image against a reference model's (`--against`).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub against: Option<crate::quality::ImageDiff>,
     /// Linear-radiance quality (scenes with shaded materials).
     #[serde(skip_serializing_if = "Option::is_none")]
     pub radiance_quality: Option<crate::quality::RadianceReport>,
@@ -105,14 +111,73 @@ pub fn replay_mode(
         resolution: [h.width, h.height],
         texel_reads_per_fragment: counters.sampler.work.texel_reads as f64 / frags,
         probes_per_fragment: counters.sampler.work.probes as f64 / frags,
+        cost: crate::replay::chain_cost(model, job),
         counters,
         timing,
         quality: None,
+        against: None,
         radiance_quality: None,
         wall_seconds: start.elapsed().as_secs_f64(),
         hdr,
     };
     Ok((frame, stats))
+}
+
+/// What an image is measured against besides the truth: a model (run functional with the
+/// measured model's filter, so that only the widths and units differ) or the float reference of
+/// the measured model.
+#[derive(Clone, Debug)]
+pub enum Against {
+    Model(Box<ModelConfig>),
+    Float,
+}
+
+impl Against {
+    /// `float`, a preset name or a model file; a model takes `measured`'s filter kind, probe cap
+    /// and minor-axis rule.
+    pub fn load(spec: &str, measured: &ModelConfig) -> Result<Against> {
+        if spec == "float" {
+            return Ok(Against::Float);
+        }
+        let mut m = crate::replay::load_model(spec)?;
+        m.filter.kind = measured.filter.kind;
+        m.filter.max_probes = measured.filter.max_probes;
+        m.filter.minor_axis = measured.filter.minor_axis;
+        m.validate()
+            .map_err(|e| anyhow::anyhow!("--against {spec} with the measured filter: {e}"))?;
+        Ok(Against::Model(Box::new(m)))
+    }
+
+    /// The label in reports: the model's name, or `float`.
+    pub fn label(&self) -> String {
+        match self {
+            Against::Model(m) => m.name.clone(),
+            Against::Float => "float".into(),
+        }
+    }
+
+    /// Replay the reference: its frame and (shaded scenes) its unclamped radiance.
+    pub fn render(&self, job: &TraceJob, measured: &ModelConfig) -> Result<(Frame, ReplayStats)> {
+        match self {
+            Against::Model(m) => replay_mode(job, m, Mode::Fixed),
+            Against::Float => replay_mode(job, measured, Mode::Reference),
+        }
+        .with_context(|| format!("replaying the reference {}", self.label()))
+    }
+}
+
+/// `frame` (with `stats`' radiance) against a reference replay.
+pub fn diff_against(
+    label: &str,
+    frame: &Frame,
+    stats: &ReplayStats,
+    reference: &(Frame, ReplayStats),
+) -> crate::quality::ImageDiff {
+    let hdr = match (&stats.hdr, &reference.1.hdr) {
+        (Some(a), Some(b)) => Some((a.as_slice(), b.as_slice(), frame.covered.as_slice())),
+        _ => None,
+    };
+    crate::quality::image_diff(label, &frame.rgba, &reference.0.rgba, hdr)
 }
 
 /// Load a truth image written by `texsim truth` (EXR, levels / 255) as levels.
@@ -228,6 +293,20 @@ pub fn print_summary(s: &ReplayStats) -> Result<()> {
             q.whole.psnr_db,
             q.horizon_band.psnr_db,
             q.whole.mean_abs_error
+        );
+    }
+    if let Some(d) = &s.against {
+        let radiance = d
+            .radiance_psnr_db
+            .map(|p| format!(", linear radiance {p:.2} dB"))
+            .unwrap_or_default();
+        say!(
+            "  vs {}: PSNR {:.2} dB{radiance}, {} of {} pixels differ, by at most {} levels",
+            d.against,
+            d.psnr_db,
+            d.differing_pixels,
+            d.pixels,
+            d.max_difference
         );
     }
     if let Some(r) = &s.radiance_quality {

@@ -15,6 +15,7 @@
 //! decoder would on every read. The fetch visits the footprint's texels with their weights
 //! ([`super::fetch`]) and blends them by the law of total covariance, rounded once.
 
+use crate::cost::{bits, Datapath, Op};
 use crate::error::MapError;
 use serde::{Deserialize, Serialize};
 
@@ -318,6 +319,66 @@ impl BumpMap {
 }
 
 /// The bump/roughness fetch: the footprint's texels blended by the law of total covariance.
+impl BumpMap {
+    /// One texel lane of the blend by the law of total covariance: the texel's weight
+    /// w_s·w_t·w_λ, then Σw, Σw·f and (with roughness) Σw·K and Σw·f·fᵀ; and once per
+    /// fragment the division by Σw (a shift when the weights' total is a power of two, which
+    /// footprint's and trilinear's are) and K = M − f̄·f̄ᵀ. `ext` divides by N + 1 probes' total.
+    pub fn datapath(
+        e: &crate::config::EffectsConfig,
+        weight_bits: u32,
+        ext: bool,
+        dp: &mut Datapath,
+        lanes: u64,
+    ) {
+        let (f, k) = (bits(&e.roughness.bump), bits(&e.roughness.cov));
+        let w = 3 * weight_bits;
+        let rough = e.roughness_mode != RoughnessMode::Off;
+        dp.within("texel weights", lanes, |dp| {
+            dp.mul("w_s·w_t", weight_bits, weight_bits, 1)
+                .mul("·w_λ", 2 * weight_bits, weight_bits, 1)
+                .adder("Σw", w + 8, 1)
+                .mul("w·f", w, f, 2)
+                .adder("Σw·f", w + f + 8, 2);
+            // The stored factor decoded to K on every read: D·Dᵀ (three products) or σ².
+            let d = bits(&e.roughness.factor);
+            match e.roughness_mode {
+                RoughnessMode::Aniso => {
+                    dp.mul("decode D·Dᵀ", d, d, 3).adder("decode sums", 2 * d + 1, 1);
+                }
+                RoughnessMode::Iso => {
+                    dp.mul("decode σ²", d, d, 1);
+                }
+                RoughnessMode::Off => {}
+            }
+            if rough {
+                dp.mul("f·fᵀ", f, f, 3)
+                    .mul("w·(K + f·fᵀ)", w, k.max(2 * f) + 1, 3)
+                    .adder("Σw·(K + f·fᵀ)", w + k.max(2 * f) + 9, 3);
+            }
+        });
+        let sums = if rough { 5 } else { 2 };
+        let divide = if ext {
+            Op::Recurrence {
+                digits: k.max(f),
+                bits: w + 9,
+            }
+        } else {
+            Op::Shift {
+                bits: w + k.max(f),
+                range: w + 8,
+            }
+        };
+        dp.add("/ Σw", divide, sums).round("f̄", &e.roughness.bump, 2);
+        if rough {
+            dp.mul("f̄·f̄ᵀ", f, f, 3)
+                .adder("M − f̄·f̄ᵀ", k + 1, 3)
+                .round("K", &e.roughness.cov, 3);
+        }
+        dp.reg("bump texel out", (2 * f + if rough { 3 * k } else { 0 }) as u64);
+    }
+}
+
 impl Stage for BumpMap {
     const NAME: &'static str = "bump";
     type Ctx<'a> = MapFetchCtx<'a>;

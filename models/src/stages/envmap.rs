@@ -19,6 +19,7 @@
 //! footprint format (counted) and the filter's clamps (top level, probe cap) keep the lookup
 //! finite; the float twin guards ρ ≥ 2^−30.
 
+use crate::cost::{bits, Datapath, Op};
 use super::aniso::AnisoOut;
 use super::fetch::{clamp_selection, footprint_texels_f64, Levels};
 use super::interp::FragmentUv;
@@ -685,6 +686,90 @@ impl EnvUnit {
 /// The environment footprint of a quad: lookup coordinates and the footprint's axes as the
 /// selection's derivatives, from the pixels' reflections (quad differences) and the roughness
 /// cone.
+impl EnvUnit {
+    /// Per fragment: the direction to latitude-longitude angles (two CORDICs and ρ), the quad
+    /// differences, the Jacobian of the lookup against the bump vector (products and the
+    /// divisions by 2πρ² and πρ), the cone's covariance M·K·Mᵀ, Σ and its two axes (the
+    /// eigen-decomposition's square roots and normalisation). The selection of levels and
+    /// probes for the map is a second LOD unit, priced with the colour chain's.
+    pub fn datapath(e: &EffectsConfig, dp: &mut Datapath) {
+        let (v, t, fp) = (bits(&e.vector), bits(&e.tangent), bits(&e.footprint));
+        let angle = e.cordic.angle_frac_bits + 1;
+        dp.within("cordic", 2, |dp| e.cordic.datapath(dp, 2 * v + 2));
+        dp.mul("r_x², r_z²", v, v, 2)
+            .adder("ρ²", 2 * v + 1, 1)
+            .add(
+                "ρ = √ρ²",
+                Op::Recurrence {
+                    digits: v + 1,
+                    bits: 2 * v + 2,
+                },
+                1,
+            )
+            .adder("quad differences", angle, 4)
+            .round("pixel footprint", &e.footprint, 4)
+            .mul("Jacobian products", v, t, 6)
+            .adder("Jacobian sums", v + t + 1, 2)
+            .add(
+                "/ 2πρ², / πρ",
+                Op::Recurrence {
+                    digits: fp,
+                    bits: v + t + 2,
+                },
+                4,
+            )
+            .round("Jacobian", &e.footprint, 4)
+            .mul("M·K·Mᵀ", fp, bits(&e.roughness.cov).max(fp), 12)
+            .adder("M·K·Mᵀ sums", 2 * fp + 2, 6)
+            .mul("d·dᵀ", fp, fp, 6)
+            .adder("Σ", 2 * fp + 4, 6)
+            .round("Σ", &e.footprint, 3)
+            .mul("eigen: ((a − c)/2)², b²", fp, fp, 2)
+            .adder("eigen sums", 2 * fp + 2, 4)
+            .add(
+                "eigen: √ discriminant, √λ1, √λ2, axis norm",
+                Op::Recurrence {
+                    digits: fp,
+                    bits: 2 * fp + 2,
+                },
+                4,
+            )
+            .mul("axis vectors", fp, fp, 4)
+            .round("derivative vectors", &e.footprint, 4)
+            .reg("env footprint out", (2 * angle + 4 * fp) as u64);
+    }
+}
+
+impl EnvMap {
+    /// One texel lane of the environment fetch: the texel's weight and Σw·t per channel; once
+    /// per fragment the division by Σw (a shift for power-of-two totals, a divider for `ext`)
+    /// and the rounding to the texel format.
+    pub fn datapath(e: &EffectsConfig, weight_bits: u32, ext: bool, dp: &mut Datapath, lanes: u64) {
+        let tx = bits(&e.env_texel);
+        let w = 3 * weight_bits;
+        dp.within("texel weights", lanes, |dp| {
+            dp.mul("w_s·w_t", weight_bits, weight_bits, 1)
+                .mul("·w_λ", 2 * weight_bits, weight_bits, 1)
+                .mul("w·t", w, tx, 3)
+                .adder("Σw·t", w + tx + 8, 3);
+        });
+        let divide = if ext {
+            Op::Recurrence {
+                digits: tx,
+                bits: w + 9,
+            }
+        } else {
+            Op::Shift {
+                bits: w + tx,
+                range: w + 8,
+            }
+        };
+        dp.add("/ Σw", divide, 3)
+            .round("environment radiance", &e.env_texel, 3)
+            .reg("env radiance out", 3 * tx as u64);
+    }
+}
+
 impl Stage for EnvUnit {
     const NAME: &'static str = "env";
     type Ctx<'a> = EnvQuadCtx;
@@ -739,7 +824,11 @@ impl Stage for EnvUnit {
             let mut du = (dq.u - sh.u).abs();
             du = du.min((1.0 - du).abs()); // u is modular
             let d_uv = du.max((dq.v - sh.v).abs());
-            c.local(Signal::EnvUv, d_uv, 2.0 * ea + 2.0 * e_uv, false);
+            // ρ = ⌊√(r_x² + r_z²)⌋ is up to one vector ulp short: θ, hence v = θ/π, moves by
+            // up to that over π (|r| = 1), which the CORDIC's own bound does not hold once its
+            // angle is finer than the vector.
+            let e_rho = self.vector.ulp() / std::f64::consts::PI;
+            c.local(Signal::EnvUv, d_uv, 2.0 * ea + 2.0 * e_uv + e_rho, false);
             let a = [dq.dudx, dq.dvdx, dq.dudy, dq.dvdy];
             let b = [sh.dudx, sh.dvdx, sh.dudy, sh.dvdy];
             let mag = b.iter().fold(0.0f64, |m, x| m.max(x.abs()));

@@ -6,6 +6,8 @@
 //! stage. Registering it is one arm of [`visit`] and one `FilterKind` variant; the pipeline's
 //! chain, the float reference and the compare run it without further change.
 
+use crate::cost::{bits, Datapath, Op};
+use super::lod::LodConfig;
 use crate::error::KeyError;
 use std::marker::PhantomData;
 
@@ -104,6 +106,96 @@ impl FilterConfig {
             FilterKind::Ext => MinorAxis::Shorter,
             FilterKind::Footprint | FilterKind::Trilinear | FilterKind::Ewa => MinorAxis::Height,
         })
+    }
+}
+
+impl FilterConfig {
+    /// The anisotropic selection's operators beside the LOD unit's, for one fragment (none for
+    /// trilinear, which selects by λ alone, and for EWA, a float reference with no hardware):
+    /// the determinant (footprint's minor height) or the shorter axis, the probe count's
+    /// compares, log2 N off λ, the half step (a shift for footprint's powers of two, a divider
+    /// for ext's N + 1) and the probe position generator.
+    pub fn selection_datapath(&self, dp: &mut Datapath, lod: &LodConfig, uv: &Format) {
+        if matches!(self.kind, FilterKind::Trilinear | FilterKind::Ewa) {
+            return;
+        }
+        let t = bits(&lod.deriv_texels);
+        let sq = bits(&lod.deriv_sq);
+        let count_bits = 32 - self.max_probes.leading_zeros();
+        if self.minor() == MinorAxis::Height {
+            dp.mul("determinant products", t, t, 2)
+                .adder("determinant", 2 * t + 1, 1)
+                .round("determinant", &lod.deriv_sq, 1);
+        }
+        let step = bits(&self.probe_step);
+        dp.add(
+            "N·minor",
+            Op::Shift {
+                bits: sq + 2 * count_bits,
+                range: 2 * count_bits,
+            },
+            1,
+        )
+        .cmp("probe count", sq + 2 * count_bits, count_bits as u64)
+        .adder("λ − log2 N", bits(&lod.lambda) + 2, 1);
+        match self.kind {
+            FilterKind::Ext => {
+                dp.add(
+                    "major / 2(N + 1)",
+                    Op::Recurrence {
+                        digits: step,
+                        bits: step + count_bits + 1,
+                    },
+                    2,
+                );
+            }
+            _ => {
+                dp.add(
+                    "major / 2N",
+                    Op::Shift {
+                        bits: step,
+                        range: count_bits + 1,
+                    },
+                    2,
+                );
+            }
+        }
+        dp.round("half step", &self.probe_step, 2)
+            .adder("probe positions", bits(uv).max(step) + 1, 2)
+            .reg("selection out", (2 * step + count_bits) as u64);
+    }
+
+    /// The probe loop's accumulator and average, for one fragment: per channel the colour into
+    /// the accumulator and the sum, then the division by N (a shift for powers of two, a divider
+    /// for ext).
+    pub fn accumulator_datapath(&self, dp: &mut Datapath, color: &Format) {
+        if matches!(self.kind, FilterKind::Trilinear | FilterKind::Ewa) {
+            return;
+        }
+        let acc = bits(&self.accum);
+        let count_bits = 32 - self.max_probes.leading_zeros();
+        dp.round("colour into accumulator", &self.accum, 4)
+            .adder("sum", acc, 4)
+            .reg("accumulators", 4 * acc as u64);
+        match self.kind {
+            FilterKind::Ext => dp.add(
+                "average: sum / N",
+                Op::Recurrence {
+                    digits: bits(color),
+                    bits: acc + 1,
+                },
+                4,
+            ),
+            _ => dp.add(
+                "average: sum / N",
+                Op::Shift {
+                    bits: acc,
+                    range: count_bits,
+                },
+                4,
+            ),
+        };
+        dp.round("average", color, 4);
     }
 }
 

@@ -5,6 +5,7 @@
 //! Orthonormal Basis, Revisited") and the fallback is counted. Float reference only (no fixed
 //! kernel yet).
 
+use crate::cost::{bits, Datapath, Op};
 use serde::{Deserialize, Serialize};
 
 use crate::config::EffectsConfig;
@@ -479,6 +480,79 @@ impl FrameUnit {
 
 /// The vertex geometry of a shaded primitive, prepared once per primitive. Its values are
 /// compared through the frames built from them.
+impl GeomUnit {
+    /// Per primitive: the 12 attribute components of each vertex from float, and each
+    /// tangent axis split into a unit direction (a normaliser) and a length (a dot product and
+    /// an integer square root).
+    pub fn datapath(e: &EffectsConfig, dp: &mut Datapath) {
+        let a = bits(&e.attr);
+        dp.add(
+            "attributes from float",
+            Op::Shift { bits: a, range: a },
+            36,
+        )
+        .round("attributes", &e.attr, 36);
+        dp.within("axis direction", 6, |dp| {
+            vector::normalize_datapath(dp, a, &e.vector)
+        });
+        dp.within("axis length", 6, |dp| {
+            vector::dot_datapath(dp, a, a);
+            dp.add(
+                "√",
+                Op::Recurrence {
+                    digits: a + 1,
+                    bits: 2 * a + 2,
+                },
+                1,
+            )
+            .round("length", &e.tangent, 1);
+        });
+    }
+}
+
+impl FrameUnit {
+    /// Per fragment: the 14 attribute components interpolated with the barycentric weights
+    /// (`uv` their format), the normal and view vectors normalised; with a bump map the main
+    /// direction frame: m × n̂, the pole test, e1 normalised, n̂ × e1, the fallback basis and its
+    /// select.
+    pub fn datapath(e: &EffectsConfig, uv: &Format, dp: &mut Datapath) {
+        let (a, v) = (bits(&e.attr), bits(&e.vector));
+        dp.mul("barycentric products", a, bits(uv), 28)
+            .adder("barycentric sums", a + bits(uv) + 1, 28)
+            .round("attributes at the pixel", &e.attr, 14);
+        dp.within("normalise n, v", 2, |dp| {
+            vector::normalize_datapath(dp, a, &e.vector)
+        });
+        dp.within("m × n̂", 1, |dp| vector::cross_datapath(dp, v, v));
+        dp.within("pole test", 1, |dp| {
+            vector::dot_datapath(dp, 2 * v, 2 * v);
+            dp.cmp("|m × n̂|² < threshold", 4 * v + 2, 1);
+        });
+        dp.within("normalise e1", 1, |dp| {
+            vector::normalize_datapath(dp, 2 * v + 1, &e.vector)
+        });
+        dp.within("n̂ × e1", 1, |dp| {
+            vector::cross_datapath(dp, v, v);
+            dp.round("e2", &e.vector, 3);
+        });
+        dp.within("fallback basis", 1, |dp| {
+            dp.add(
+                "1/(1 + |z|)",
+                Op::Recurrence {
+                    digits: v,
+                    bits: v + 2,
+                },
+                1,
+            )
+            .mul("basis products", v, v, 6)
+            .adder("basis sums", 2 * v + 1, 4)
+            .round("basis", &e.vector, 6)
+            .add("frame select", Op::Mux { bits: v, inputs: 2 }, 6);
+        });
+        dp.reg("frame out", 9 * v as u64);
+    }
+}
+
 impl Stage for GeomUnit {
     const NAME: &'static str = "frame";
     type Ctx<'a> = ();

@@ -11,6 +11,7 @@
 //! - Energy normalisation of the default scale: 1/λ² (isotropic), 1/√det(I + s·K) (anisotropic).
 //! - Guards: |d| = 0 → α' = 0; cos α ≤ 0 → no highlight; nothing divides by dᵀKd or det K.
 
+use crate::cost::{bits, Datapath, Op};
 use serde::{Deserialize, Serialize};
 
 use super::bump::RoughnessMode;
@@ -466,6 +467,71 @@ pub struct HighlightCtx<'a> {
 
 /// The Blinn-Phong highlight with roughness of a pixel, from its surface, frame and bump texel
 /// (its covariance K).
+/// Bits of the largest Blinn-Phong exponent the power unit raises to (s ≤ 255): the repeated
+/// squaring has this many squaring and multiply steps.
+pub const SHININESS_BITS: u32 = 8;
+
+impl HighlightUnit {
+    /// Per fragment: the half vector and its normaliser, its coordinates in the perturbed
+    /// frame, cos²α, λ² from the roughness, the roughened cos²α' (one division), the energy
+    /// factor (a division; anisotropic: a determinant and a square root too) and the power
+    /// (cos²α')^(s/2) by repeated squaring.
+    pub fn datapath(e: &EffectsConfig, dp: &mut Datapath) {
+        let v = bits(&e.vector);
+        let (c, l2, out) = (
+            bits(&e.shading.cos),
+            bits(&e.shading.lambda2),
+            bits(&e.shading.out),
+        );
+        let k = bits(&e.roughness.cov);
+        dp.adder("l + v", v + 1, 3);
+        dp.within("normalise h", 1, |dp| {
+            vector::normalize_datapath(dp, v + 1, &e.vector)
+        });
+        dp.within("h in the frame", 3, |dp| vector::dot_datapath(dp, v, v));
+        dp.round("cos α, d", &e.shading.cos, 3)
+            .mul("cos², |d|²", c, c, 3)
+            .adder("cos²α", 2 * c + 1, 1)
+            .mul("s·σ²", SHININESS_BITS, k, 1)
+            .adder("λ² = 1 + s·σ²", l2 + 1, 1)
+            .round("λ²", &e.shading.lambda2, 1)
+            .mul("dᵀKd", c, k, 4)
+            .adder("dᵀKd sums", c + k + 2, 2)
+            .mul("λ²·cos²α", l2, 2 * c, 1)
+            .adder("1 − cos²α + λ²·cos²α", l2 + 2 * c + 1, 1)
+            .add(
+                "cos²α' division",
+                Op::Recurrence {
+                    digits: out,
+                    bits: l2 + 2 * c + 2,
+                },
+                1,
+            )
+            .add(
+                "energy 1/λ²",
+                Op::Recurrence {
+                    digits: out,
+                    bits: l2 + 1,
+                },
+                1,
+            )
+            .mul("det(I + s·K)", k, k, 2)
+            .add(
+                "√det",
+                Op::Recurrence {
+                    digits: out,
+                    bits: 2 * k + 2,
+                },
+                1,
+            )
+            .mul("power: squarings and products", out, out, 2 * SHININESS_BITS as u64)
+            .round("power steps", &e.shading.out, 2 * SHININESS_BITS as u64)
+            .mul("· energy", out, out, 1)
+            .round("highlight", &e.shading.out, 1)
+            .reg("highlight out", out as u64);
+    }
+}
+
 impl Stage for HighlightUnit {
     const NAME: &'static str = "shade";
     type Ctx<'a> = HighlightCtx<'a>;

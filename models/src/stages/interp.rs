@@ -3,6 +3,8 @@
 //! (quad differences or analytic, a model option). All four pixels are interpolated, covered or
 //! not (helper pixels), because the derivatives need them.
 
+use crate::cost::{bits, Datapath};
+use super::setup::SetupConfig;
 use super::sampler::Work;
 use super::setup::{Plane, Planes};
 use super::F64_SLACK;
@@ -46,6 +48,48 @@ pub struct InterpConfig {
 }
 
 impl InterpConfig {
+    /// The interpolator's operators for one quad (`setup` gives the plane formats): per plane
+    /// the first pixel's two gradient products and sum, three steps to the other pixels and the
+    /// four roundings; per pixel w = 1/q and u·w, v·w; the derivatives as quad differences (or,
+    /// analytic, from the gradients and w); the quad register out.
+    pub fn datapath(&self, dp: &mut Datapath, setup: &SetupConfig) {
+        let screen = bits(&setup.screen_xy) + 1;
+        for (plane, grad, out) in [
+            ("q", &setup.q_grad, &self.q),
+            ("u·q", &setup.attr_grad, &self.attr_q),
+            ("v·q", &setup.attr_grad, &self.attr_q),
+        ] {
+            let wide = bits(grad) + screen + 2;
+            dp.mul(&format!("{plane} gradient·offset"), bits(grad), screen, 2)
+                .adder(&format!("{plane} at the first pixel"), wide, 2)
+                .adder(&format!("{plane} steps"), wide, 3)
+                .round(&format!("{plane} per pixel"), out, 4);
+        }
+        dp.within("recip w = 1/q", 4, |dp| {
+            self.recip.datapath(dp, bits(&self.q), &self.w)
+        });
+        dp.mul("u·w, v·w", bits(&self.attr_q), bits(&self.w), 8)
+            .round("u, v", &self.uv, 8);
+        match self.derivatives {
+            DerivativeMode::Quad => {
+                dp.adder("quad differences", bits(&self.uv) + 1, 8)
+                    .round("derivatives", &self.deriv, 8);
+            }
+            DerivativeMode::Analytic => {
+                let grad = bits(&setup.attr_grad);
+                dp.mul("u·∂q", bits(&self.uv), bits(&setup.q_grad), 16)
+                    .adder("∂(u·q) − u·∂q", grad + 1, 16)
+                    .round("attribute gradient", &setup.attr_grad, 16)
+                    .mul("·w", grad, bits(&self.w), 16)
+                    .round("derivatives", &self.deriv, 16);
+            }
+        }
+        dp.reg(
+            "quad out",
+            4 * (2 * bits(&self.uv) + 4 * bits(&self.deriv)) as u64,
+        );
+    }
+
     /// Check every width; keys relative to `interp`.
     pub fn validate(&self) -> Result<(), KeyError> {
         check_formats(&[

@@ -4,6 +4,7 @@
 //! square root. The bias is added before the clamps and a saturated input stays saturated
 //! (±∞), so a bias can never pull a clamped LOD back into range (D3D11 rule; hard case 19).
 
+use crate::cost::{bits, Datapath};
 use super::aniso::{selection_flipped, AnisoOut};
 use super::interp::FragmentUv;
 use super::sampler::Work;
@@ -41,6 +42,26 @@ fn default_max_lod() -> f64 {
 }
 
 impl LodConfig {
+    /// The LOD unit's operators for one fragment: the four derivatives scaled to texels, the two
+    /// squared axis lengths, the longer one, its log2, the bias and the clamps, the rounding of
+    /// λ and its split into level and weight. `deriv` is the interpolator's derivative format.
+    pub fn datapath(&self, dp: &mut Datapath, deriv: &Format) {
+        let t = bits(&self.deriv_texels);
+        let sq = bits(&self.deriv_sq);
+        let lambda = bits(&self.lambda);
+        dp.mul("derivative·texture size", bits(deriv), 16, 4)
+            .round("texel derivatives", &self.deriv_texels, 4)
+            .mul("squares", t, t, 4)
+            .adder("squared lengths", 2 * t + 1, 2)
+            .round("squared lengths", &self.deriv_sq, 2)
+            .cmp("longer axis", sq, 1);
+        dp.within("log2", 1, |dp| self.log2.datapath(dp, sq));
+        dp.adder("½·log2 + bias", lambda + 2, 1)
+            .cmp("min/max LOD clamps", lambda, 2)
+            .round("λ", &self.lambda, 1)
+            .reg("level, weight out", (lambda + 4) as u64);
+    }
+
     /// Check every width and range; keys relative to `lod`.
     pub fn validate(&self) -> Result<(), KeyError> {
         check_formats(&[

@@ -1,5 +1,6 @@
 //! Output: the filtered colour (texel units, 0..=255 with fraction bits) to RGBA8.
 
+use crate::cost::{Datapath, Op};
 use super::sampler::Work;
 use super::{Checks, Evaluated, Io, Num, Same, Scratch, Stage};
 use crate::fixed::rounding_error_ulps;
@@ -13,6 +14,15 @@ use serde::{Deserialize, Serialize};
 pub struct OutputConfig {
     #[serde(default)]
     pub rounding: Rounding,
+}
+
+impl OutputConfig {
+    /// Per fragment: the colour rounded to 8 bits per channel, the pixel register.
+    pub fn datapath(&self, dp: &mut Datapath, color: &Format) {
+        dp.add("round to 8 bits", Op::Round { bits: 8 }, 4)
+            .cmp("half/sticky of the dropped bits", color.frac_bits, 4)
+            .reg("RGBA8 out", 32);
+    }
 }
 
 impl Default for OutputConfig {

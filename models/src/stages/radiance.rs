@@ -6,6 +6,7 @@
 //! The fixed twin keeps L at the radiance format, one rounding (products summed exactly in i128
 //! first); the lighting constants are quantised once per material.
 
+use crate::cost::{bits, Datapath, Op};
 use crate::config::EffectsConfig;
 use crate::fixed::{div_round, from_f32, round_shift, Format, Rounding};
 use crate::signals::{Saturations, Signal};
@@ -119,12 +120,18 @@ impl RadianceUnit {
         let fc = self.color.frac_bits;
         let fe = self.env_texel.frac_bits;
         let ndl = vector::dot(s.normal, light.light_dir).max(0); // frac 2·fv
+        // |irr| < 2^(radiance bits + 2·fv + 2); the product with the colour stays below 2^124.
+        let irr_bits = self.radiance.total_bits() + 2 * fv + 2;
+        let drop = (self.color.total_bits() + irr_bits).saturating_sub(124);
         [0, 1, 2].map(|ch| {
             // irradiance = ambient + light·(n'·l) at frac fr + 2·fv.
             let irr = ((light.ambient[ch] as i128) << (2 * fv)) + light.light[ch] as i128 * ndl;
-            // albedo·irr = colour·irr/255 at frac fc + fr + 2·fv.
+            // albedo·irr = colour·irr/255 at frac fc + fr + 2·fv − drop: irr gives up the low
+            // bits a 128-bit product cannot hold (none at any preset's widths but `wide`'s,
+            // and then below 2^−58 of irr).
+            let irr = round_shift(irr, drop, Rounding::HalfEven);
             let diffuse = div_round(color[ch] as i128 * irr, 255, self.radiance.rounding);
-            let diffuse_frac = fc + fr + 2 * fv;
+            let diffuse_frac = fc + fr + 2 * fv - drop;
             // reflectance·E at frac fr + fe, brought to the diffuse term's fraction.
             let spec = light.reflectance[ch] as i128 * env[ch] as i128;
             let (sum, frac) =
@@ -198,6 +205,34 @@ impl RadianceUnit {
 }
 
 /// A pixel's radiance from its surface, filtered colour, environment radiance and highlight.
+impl RadianceUnit {
+    /// Per fragment: n'·l and its clamp, and per channel albedo·(ambient + light·n'·l) +
+    /// reflectance·E + specular·light·H summed exactly and rounded once. `color` is the
+    /// filtered albedo's format.
+    pub fn datapath(e: &EffectsConfig, color: &Format, dp: &mut Datapath) {
+        let (v, r) = (bits(&e.vector), bits(&e.radiance));
+        vector::dot_datapath(dp, v, v);
+        dp.cmp("max(0, n'·l)", 2 * v + 2, 1)
+            .mul("light·n'·l", r, 2 * v + 2, 1)
+            .mul("albedo·(ambient + …)", bits(color), r + 1, 3)
+            .mul("reflectance·E", r, bits(&e.env_texel), 3)
+            .mul("specular·light·H", r, bits(&e.shading.out), 3)
+            .adder("sum", 2 * r + 8, 9)
+            .round("radiance", &e.radiance, 3)
+            .reg("radiance out", 3 * r as u64);
+    }
+}
+
+impl DisplayUnit {
+    /// Per fragment: radiance·255 per channel, rounded and clamped to 8 bits.
+    pub fn datapath(e: &EffectsConfig, dp: &mut Datapath) {
+        let r = bits(&e.radiance);
+        dp.mul("·255", r, 8, 3)
+            .cmp("clamp", r + 8, 3)
+            .add("round to 8 bits", Op::Round { bits: 8 }, 3);
+    }
+}
+
 impl Stage for RadianceUnit {
     const NAME: &'static str = "shade";
     type Ctx<'a> = &'a MaterialLight;

@@ -5,6 +5,7 @@
 //! mode, so a constant texture filters to exactly that constant and the result lies within the
 //! texels read (the two invariants D3D11 asks for) by construction.
 
+use crate::cost::{bits, Datapath, Op};
 use super::aniso::AnisoOut;
 use super::filter::{Filter, FilterUnits};
 use super::interp::FragmentUv;
@@ -30,6 +31,43 @@ pub struct SamplerConfig {
 }
 
 impl SamplerConfig {
+    /// One bilinear unit's operators: the two texel coordinates (u·size − ½ rounded), the wrap
+    /// of both neighbours, four texel addresses, and per channel two row lerps and the column
+    /// lerp (difference, product by the weight, sum, rounding). `uv` is the coordinate format
+    /// in; `address_bits` the width of a texel address.
+    pub fn bilinear_datapath(&self, dp: &mut Datapath, uv: &Format, address_bits: u32) {
+        let int = self.texel_coord.int_bits + 1;
+        let frac = self.texel_coord.frac_bits;
+        let color = bits(&self.color);
+        dp.mul("u·size, v·size", bits(uv), 16, 2)
+            .adder("− ½", bits(uv) + 17, 2)
+            .round("texel coordinates", &self.texel_coord, 2)
+            .adder("neighbour", int, 2)
+            .cmp("wrap", int, 4)
+            .add("wrap select", Op::Mux { bits: int, inputs: 3 }, 4)
+            .mul("texel address: row·pitch", int, int, 4)
+            .adder("texel address", address_bits, 4)
+            .adder("row lerp: b − a", 9, 8)
+            .mul("row lerp: (b − a)·w", 9, frac, 8)
+            .adder("row lerp: a + …", color, 8)
+            .round("row lerp", &self.color, 8)
+            .adder("column lerp: b − a", color + 1, 4)
+            .mul("column lerp: (b − a)·w", color + 1, frac, 4)
+            .adder("column lerp: a + …", color, 4)
+            .round("column lerp", &self.color, 4)
+            .reg("colour out", 4 * color as u64);
+    }
+
+    /// The trilinear blend of two bilinear results by the LOD weight (`lod_frac_bits`), per
+    /// channel.
+    pub fn level_lerp_datapath(&self, dp: &mut Datapath, lod_frac_bits: u32) {
+        let color = bits(&self.color);
+        dp.adder("b − a", color + 1, 4)
+            .mul("(b − a)·λ frac", color + 1, lod_frac_bits, 4)
+            .adder("a + …", color, 4)
+            .round("level lerp", &self.color, 4);
+    }
+
     /// Check every width; keys relative to `sampler`.
     pub fn validate(&self) -> Result<(), KeyError> {
         check_formats(&[

@@ -5,6 +5,7 @@
 //! keeps the constant term in the range of the vertex values instead of extrapolating to the
 //! screen origin.
 
+use crate::cost::{bits, Datapath, Op};
 use super::sampler::Work;
 use super::{Checks, Evaluated, Io, Num, Same, Scratch, Stage};
 use crate::error::KeyError;
@@ -41,6 +42,69 @@ pub struct SetupConfig {
 }
 
 impl SetupConfig {
+    /// The setup unit's operators, one primitive at a time: the vertices' conversions, three
+    /// reciprocals of w and the position and attribute products, the edge deltas and twice the
+    /// area, its reciprocal, and per plane (q, u·q, v·q) the two gradient cross products and
+    /// their products with 1/area.
+    pub fn datapath(&self, dp: &mut Datapath) {
+        let clip = bits(&self.clip_in);
+        let attr = bits(&self.attr_in);
+        let q = bits(&self.vertex_q);
+        let screen = bits(&self.screen_xy);
+        dp.add(
+            "x, y, w from float",
+            Op::Shift {
+                bits: clip,
+                range: clip,
+            },
+            9,
+        )
+        .round("x, y, w", &self.clip_in, 9)
+        .add(
+            "u, v from float",
+            Op::Shift {
+                bits: attr,
+                range: attr,
+            },
+            6,
+        )
+        .round("u, v", &self.attr_in, 6);
+        dp.within("recip q = 1/w", 3, |dp| self.recip.datapath(dp, clip, &self.vertex_q));
+        dp.mul("x·q, y·q", clip, q, 6)
+            .mul("viewport scale", clip + q, 16, 6)
+            .round("screen x, y", &self.screen_xy, 6)
+            .mul("u·q, v·q", attr, q, 6)
+            .round("u·q, v·q", &self.attr_q, 6)
+            .adder("edge deltas", screen + 1, 4)
+            .mul("area cross products", screen + 1, screen + 1, 2)
+            .adder("2·area", 2 * screen + 3, 1);
+        dp.within("recip 1/area", 1, |dp| {
+            self.recip.datapath(dp, 2 * screen + 3, &self.inv_area)
+        });
+        for (plane, f, grad) in [
+            ("q", &self.vertex_q, &self.q_grad),
+            ("u·q", &self.attr_q, &self.attr_grad),
+            ("v·q", &self.attr_q, &self.attr_grad),
+        ] {
+            let v = bits(f);
+            dp.adder(&format!("{plane} deltas"), v + 1, 2)
+                .mul(&format!("{plane} gradient cross products"), v + 1, screen + 1, 4)
+                .adder(&format!("{plane} gradient numerators"), v + screen + 3, 2)
+                .round(&format!("{plane} numerators"), &self.grad_num, 2)
+                .mul(
+                    &format!("{plane} numerator·(1/area)"),
+                    bits(&self.grad_num),
+                    bits(&self.inv_area),
+                    2,
+                )
+                .round(&format!("{plane} gradients"), grad, 2)
+                .reg(
+                    &format!("{plane} plane out"),
+                    (2 * bits(grad) + v) as u64,
+                );
+        }
+    }
+
     /// Check every width; keys relative to `setup`.
     pub fn validate(&self) -> Result<(), KeyError> {
         check_formats(&[

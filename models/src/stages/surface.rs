@@ -6,6 +6,7 @@
 //! The fixed twin keeps n', r at the vector format and ∂r/∂f at the tangent format, one
 //! rounding each (products summed exactly in i128 first).
 
+use crate::cost::{bits, Datapath};
 use super::frame::LocalFrame;
 use super::roughness::RoughTexel;
 use super::sampler::Work;
@@ -164,6 +165,32 @@ impl SurfaceUnit {
 
 /// The perturbed normal and the reflection of a pixel, from its frame and its bump texel (in a
 /// chain without a bump map, `bumped` is false and the texel is not read).
+impl SurfaceUnit {
+    /// Per fragment: n̂ + f_u·t_u + f_v·t_v and its normaliser, r = 2(n'·v)·n' − v, and its two
+    /// derivatives 2[(t·v)·n' + (n'·v)·t] along the bump vector.
+    pub fn datapath(e: &EffectsConfig, dp: &mut Datapath) {
+        let (v, t, f) = (bits(&e.vector), bits(&e.tangent), bits(&e.roughness.bump));
+        dp.mul("f·t", f, t, 6).adder("n̂ + f·t", f + t + 2, 6);
+        dp.within("normalise n'", 1, |dp| {
+            vector::normalize_datapath(dp, f + t + 2, &e.vector)
+        });
+        dp.within("reflection", 1, |dp| {
+            vector::dot_datapath(dp, v, v);
+            dp.mul("2(n'·v)·n'", 2 * v + 2, v, 3)
+                .adder("− v", 3 * v + 3, 3)
+                .round("r", &e.vector, 3);
+        });
+        dp.within("∂r/∂f", 2, |dp| {
+            vector::dot_datapath(dp, t, v);
+            dp.mul("(t·v)·n'", t + v + 2, v, 3)
+                .mul("(n'·v)·t", 2 * v + 2, t, 3)
+                .adder("sum", 2 * v + t + 3, 3)
+                .round("∂r/∂f", &e.tangent, 3);
+        });
+        dp.reg("surface out", (6 * v + 6 * t) as u64);
+    }
+}
+
 impl Stage for SurfaceUnit {
     const NAME: &'static str = "shade";
     type Ctx<'a> = bool;

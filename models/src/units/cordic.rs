@@ -6,6 +6,7 @@
 //! is 1/8 turn exactly; π itself from Machin's formula), so no platform `atan` enters the fixed
 //! model and the table is the same bits on every machine.
 
+use crate::cost::{Datapath, Op};
 use crate::error::KeyError;
 use serde::{Deserialize, Serialize};
 
@@ -35,6 +36,27 @@ impl Default for CordicConfig {
 }
 
 impl CordicConfig {
+    /// The unit's operators, unrolled (one stage per micro-rotation, the shifts wired): the
+    /// input's normalising shift to the work width, the half-plane negation, per iteration two
+    /// x/y add-subtracts at the work width (plus the gain's guard bits) and one angle
+    /// add-subtract, and the arctangent constants.
+    pub fn datapath(&self, dp: &mut Datapath, in_bits: u32) {
+        let xy = self.work_frac_bits + 3;
+        let n = self.iterations as u64;
+        dp.add("normalise x, y", Op::Normalize { bits: in_bits }, 2)
+            .adder("half-plane negate", xy, 2)
+            .adder("x, y micro-rotation", xy, 2 * n)
+            .adder("angle", self.angle_frac_bits + 1, n)
+            .add(
+                "atan(2^−i) constants",
+                Op::Rom {
+                    entries: n,
+                    width: self.angle_frac_bits,
+                },
+                1,
+            );
+    }
+
     pub fn validate(&self) -> Result<(), KeyError> {
         if !(4..=40).contains(&self.angle_frac_bits) {
             return Err(KeyError::new(

@@ -1,6 +1,7 @@
 //! Log2 unit: the leading one's position gives the integer part; the mantissa's fraction indexes a
 //! LUT of log2(1 + i/2^k), optionally with linear interpolation between entries.
 
+use crate::cost::{Datapath, Op};
 use crate::error::KeyError;
 use serde::{Deserialize, Serialize};
 
@@ -24,6 +25,32 @@ fn default_true() -> bool {
 }
 
 impl Log2Config {
+    /// The unit's operators for an unsigned input of `in_bits` bits: the leading one (the
+    /// integer part) and the mantissa's normalising shift, the table of 2^k + 1 entries, the
+    /// interpolation's subtract, multiply and add (or the index rounding), the final rounding.
+    pub fn datapath(&self, dp: &mut Datapath, in_bits: u32) {
+        let g = self.out_frac_bits + GUARD_BITS;
+        let rest = MANTISSA_BITS - self.lut_bits;
+        dp.add("leading one, normalise", Op::Normalize { bits: in_bits }, 1)
+            .add(
+                "table",
+                Op::Rom {
+                    entries: (1 << self.lut_bits) + 1,
+                    width: g,
+                },
+                1,
+            );
+        if self.interpolate {
+            dp.adder("b − a", g + 1, 1)
+                .mul("(b − a)·rest", g + 1, rest, 1)
+                .adder("a + …", g + 1, 1);
+        } else {
+            dp.adder("index rounding", self.lut_bits + 1, 1);
+        }
+        dp.adder("integer part + fraction", g + 8, 1)
+            .add("round", Op::Round { bits: self.out_frac_bits + 8 }, 1);
+    }
+
     pub fn validate(&self) -> Result<(), KeyError> {
         if !(1..=16).contains(&self.lut_bits) {
             return Err(KeyError::new(

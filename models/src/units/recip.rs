@@ -1,6 +1,7 @@
 //! Reciprocal unit: normalise by the leading one, look up a k-bit LUT of midpoint reciprocals,
 //! refine by Newton steps at `work_frac_bits`, shift back by the exponent.
 
+use crate::cost::{Datapath, Op};
 use crate::error::KeyError;
 use serde::{Deserialize, Serialize};
 
@@ -20,6 +21,35 @@ pub struct RecipConfig {
 }
 
 impl RecipConfig {
+    /// The unit's operators for an input of `in_bits` bits rounded into `out`: normalise to a
+    /// mantissa in [1, 2), the seed table, each Newton step's two multiplies and subtract at the
+    /// working width, the exponent shift and the final rounding.
+    pub fn datapath(&self, dp: &mut Datapath, in_bits: u32, out: &Format) {
+        let w = self.work_frac_bits + 1;
+        let steps = self.newton_steps as u64;
+        dp.add("normalise", Op::Normalize { bits: in_bits }, 1)
+            .add(
+                "seed",
+                Op::Rom {
+                    entries: 1 << self.lut_bits,
+                    width: self.work_frac_bits,
+                },
+                1,
+            )
+            .mul("Newton m·y", w, w, steps)
+            .adder("Newton 2 − m·y", w + 1, steps)
+            .mul("Newton y·(2 − m·y)", w, w + 1, steps)
+            .add(
+                "exponent",
+                Op::Shift {
+                    bits: out.total_bits(),
+                    range: 64,
+                },
+                1,
+            )
+            .round("round", out, 1);
+    }
+
     pub fn validate(&self) -> Result<(), KeyError> {
         if !(1..=16).contains(&self.lut_bits) {
             return Err(KeyError::new(

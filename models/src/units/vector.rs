@@ -3,6 +3,7 @@
 //! unit's ratio mode), so a unit vector's components are each within one rounding of the exact
 //! v/|v| and no reciprocal square root is approximated.
 
+use crate::cost::{Datapath, Op};
 use crate::fixed::{Format, Rounding};
 use crate::stages::roughness::scaled_ratio;
 use crate::units::sqrt::{isqrt_lower_bound, sqrt_ratio};
@@ -24,6 +25,46 @@ pub fn cross(a: IVec3, b: IVec3) -> [i128; 3] {
         m(a[2], b[0]) - m(a[0], b[2]),
         m(a[0], b[1]) - m(a[1], b[0]),
     ]
+}
+
+/// The exact normaliser's operators for a 3-vector of `in_bits`-bit components into `out`:
+/// the three squares and their sum, one digit-recurrence square root of |v|², per component a
+/// digit-recurrence quotient R/√L and the two products of its rounding test, and the rounding.
+pub fn normalize_datapath(dp: &mut Datapath, in_bits: u32, out: &Format) {
+    let n = in_bits.min(61);
+    let o = out.total_bits();
+    dp.mul("squares", n, n, 3)
+        .adder("|v|²", 2 * n + 2, 2)
+        .add(
+            "√|v|²",
+            Op::Recurrence {
+                digits: n + 1,
+                bits: 2 * n + 2,
+            },
+            1,
+        )
+        .add(
+            "component / |v|",
+            Op::Recurrence {
+                digits: o,
+                bits: n + 2,
+            },
+            3,
+        )
+        .mul("rounding test", o + 1, n + 1, 6)
+        .round("unit vector", out, 3);
+}
+
+/// a·b of two 3-vectors: three products and their sum.
+pub fn dot_datapath(dp: &mut Datapath, a_bits: u32, b_bits: u32) {
+    dp.mul("dot products", a_bits, b_bits, 3)
+        .adder("dot sum", a_bits + b_bits + 2, 2);
+}
+
+/// a × b of two 3-vectors: six products and three differences.
+pub fn cross_datapath(dp: &mut Datapath, a_bits: u32, b_bits: u32) {
+    dp.mul("cross products", a_bits, b_bits, 6)
+        .adder("cross differences", a_bits + b_bits + 1, 3);
 }
 
 /// v/|v| at `out` for v given as wide integers at any common scale. Returns None for v = 0.

@@ -38,6 +38,8 @@ pub const METRIC_COLUMNS: &[&str] = &[
     "l2_accesses",
     "l2_misses",
     "memory_bytes",
+    "gates",
+    "storage_bits",
     "saturations",
     "saturated_signals",
     "wall_seconds",

@@ -106,6 +106,10 @@ pub struct Row {
     #[serde(default)]
     pub l2_misses: u64,
     pub memory_bytes: u64,
+    /// The hardware cost of the stages the trace uses: logic in gate equivalents, storage bits
+    /// (`docs/cost-model.md`).
+    pub gates: f64,
+    pub storage_bits: u64,
     /// Saturation (or wrap) events of the timed replay, all signals.
     pub saturations: u64,
     /// The non-zero ones: `signal:count` joined by `;`.
@@ -141,6 +145,7 @@ impl Row {
             &mut self.cycles_per_fragment,
             &mut self.texel_reads_per_fragment,
             &mut self.probes_per_fragment,
+            &mut self.gates,
             &mut self.wall_seconds,
             &mut self.replay_wall_seconds,
         ] {
@@ -172,7 +177,7 @@ pub fn filter_label(model: &ModelConfig) -> String {
 /// The journal key of a run: the content of everything it depends on.
 pub fn run_id(trace_content: &str, model_fingerprint: &str, truth_key: Option<&str>) -> String {
     let text = format!(
-        "texsim-sweep-run/2\n{trace_content}\n{model_fingerprint}\n{}\n",
+        "texsim-sweep-run/3\n{trace_content}\n{model_fingerprint}\n{}\n",
         truth_key.unwrap_or("no truth")
     );
     format!("{:016x}", fnv1a(text.as_bytes()))
@@ -450,6 +455,8 @@ pub fn run_one(
         l2_accesses: timing.l2.as_ref().map_or(0, |l| l.accesses),
         l2_misses: timing.l2.as_ref().map_or(0, |l| l.misses),
         memory_bytes: timing.memory.bytes,
+        gates: stats.cost.gates,
+        storage_bits: stats.cost.storage_bits,
         saturations: c.saturations.total(),
         saturated_signals: c
             .saturations
