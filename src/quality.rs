@@ -216,7 +216,10 @@ pub fn image_diff(
             let (from, to) = match b {
                 0 => (0, 0),
                 1 => (1, 1),
-                b => ((1u16 << (b - 2)) as u8 + 1, ((1u16 << (b - 1)).min(255)) as u8),
+                b => (
+                    (1u16 << (b - 2)) as u8 + 1,
+                    ((1u16 << (b - 1)).min(255)) as u8,
+                ),
             };
             DiffBucket {
                 from,
@@ -281,7 +284,10 @@ mod tests {
         img[3][2] = 200; // 100 levels
         img[4][3] = 0; // alpha is not compared
         let d = image_diff("wide", &img, &reference, None);
-        assert_eq!((d.pixels, d.differing_pixels, d.max_difference), (8, 3, 100));
+        assert_eq!(
+            (d.pixels, d.differing_pixels, d.max_difference),
+            (8, 3, 100)
+        );
         let mse = (1.0 + 9.0 + 10000.0) / 24.0;
         assert!((d.psnr_db - 10.0 * (255.0f64 * 255.0 / mse).log10()).abs() < 1e-9);
         let counts: Vec<(u8, u8, u64)> = d
@@ -292,11 +298,19 @@ mod tests {
             .collect();
         assert_eq!(counts, vec![(0, 0, 5), (1, 1, 1), (3, 4, 1), (65, 128, 1)]);
         assert_eq!(d.histogram.last().map(|b| (b.from, b.to)), Some((129, 255)));
-        assert_eq!(image_diff("wide", &reference, &reference, None).psnr_db, f64::INFINITY);
+        assert_eq!(
+            image_diff("wide", &reference, &reference, None).psnr_db,
+            f64::INFINITY
+        );
         // Radiance over the shaded pixels only.
         let a = vec![[10.0, 10.0, 10.0, 0.0]; 2];
         let b = vec![[10.0, 10.0, 11.0, 0.0], [99.0, 0.0, 0.0, 0.0]];
-        let r = image_diff("wide", &img[..2], &reference[..2], Some((&a, &b, &[true, false])));
+        let r = image_diff(
+            "wide",
+            &img[..2],
+            &reference[..2],
+            Some((&a, &b, &[true, false])),
+        );
         let want = 10.0 * (255.0f64 * 255.0 * 3.0).log10();
         assert!((r.radiance_psnr_db.unwrap() - want).abs() < 1e-9);
     }

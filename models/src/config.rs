@@ -290,11 +290,17 @@ impl CacheConfig {
             Replacement::Lru => ways * ways.next_power_of_two().trailing_zeros() as u64,
             Replacement::PseudoLru => ways - 1,
         };
-        dp.add("data", Op::Ram { bits: self.size_bytes as u64 * 8 }, 1)
-            .add("tags", Op::Ram { bits: lines * tag }, 1)
-            .add("valid", Op::Ram { bits: lines }, 1)
-            .add("replacement state", Op::Ram { bits: sets * state }, 1)
-            .cmp("tag compare", tag as u32, ways);
+        dp.add(
+            "data",
+            Op::Ram {
+                bits: self.size_bytes as u64 * 8,
+            },
+            1,
+        )
+        .add("tags", Op::Ram { bits: lines * tag }, 1)
+        .add("valid", Op::Ram { bits: lines }, 1)
+        .add("replacement state", Op::Ram { bits: sets * state }, 1)
+        .cmp("tag compare", tag as u32, ways);
     }
 }
 
@@ -526,7 +532,10 @@ fn defaults_table() -> toml::Table {
     put("output", toml::Table::try_from(OutputConfig::default()));
     put("timing", toml::Table::try_from(TimingConfig::default()));
     put("effects", toml::Table::try_from(EffectsConfig::default()));
-    put("cost", toml::Table::try_from(crate::cost::CostConfig::default()));
+    put(
+        "cost",
+        toml::Table::try_from(crate::cost::CostConfig::default()),
+    );
     t
 }
 

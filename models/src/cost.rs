@@ -157,10 +157,10 @@ impl Op {
                 bits as f64 * levels * c.mux2_ge + bits as f64 * c.and_ge
             }
             Op::Round { bits } => bits as f64 * (c.half_adder_ge + c.mux2_ge),
-            Op::Mux { bits, inputs } => {
-                bits as f64 * inputs.saturating_sub(1) as f64 * c.mux2_ge
+            Op::Mux { bits, inputs } => bits as f64 * inputs.saturating_sub(1) as f64 * c.mux2_ge,
+            Op::Recurrence { digits, bits } => {
+                digits as f64 * (adder(bits) + bits as f64 * c.mux2_ge)
             }
-            Op::Recurrence { digits, bits } => digits as f64 * (adder(bits) + bits as f64 * c.mux2_ge),
             Op::Rom { .. } | Op::Ram { .. } => 0.0,
             Op::Reg { bits } => bits as f64 * c.flip_flop_ge,
         }
@@ -288,7 +288,10 @@ impl Datapath {
 
     /// Add a sub-unit's parts under its own name (`recip w`), `count` copies of it per lane.
     pub fn within(&mut self, unit: &str, count: u64, parts: impl FnOnce(&mut Self)) -> &mut Self {
-        let (outer, lanes) = (std::mem::replace(&mut self.unit, unit.to_string()), self.lanes);
+        let (outer, lanes) = (
+            std::mem::replace(&mut self.unit, unit.to_string()),
+            self.lanes,
+        );
         self.lanes = lanes * count;
         if count > 0 {
             parts(self);
@@ -408,8 +411,7 @@ pub fn model_cost(cfg: &ModelConfig, chain: Chain) -> CostReport {
     let selection = |dp: &mut Datapath| {
         dp.within("lod", 1, |dp| cfg.lod.datapath(dp, &cfg.interp.deriv));
         dp.within("selection", 1, |dp| {
-            cfg.filter
-                .selection_datapath(dp, &cfg.lod, &cfg.interp.uv)
+            cfg.filter.selection_datapath(dp, &cfg.lod, &cfg.interp.uv)
         });
     };
     stage("lod", fragments, &selection);
@@ -482,9 +484,7 @@ pub fn width_keys(model: &ModelConfig) -> Vec<String> {
             };
             match v {
                 toml::Value::Table(t) => walk(&key, t, out),
-                toml::Value::Integer(_)
-                    if k == "int_bits" || k.ends_with("frac_bits") =>
-                {
+                toml::Value::Integer(_) if k == "int_bits" || k.ends_with("frac_bits") => {
                     out.push(key)
                 }
                 _ => {}
@@ -510,11 +510,29 @@ mod tests {
         assert_eq!(m, 64.0 * c.and_ge + 56.0 * c.full_adder_ge);
         assert_eq!(Op::Add { bits: 16 }.gates(&c), 16.0 * c.full_adder_ge);
         assert_eq!(
-            Op::Shift { bits: 16, range: 16 }.gates(&c),
+            Op::Shift {
+                bits: 16,
+                range: 16
+            }
+            .gates(&c),
             16.0 * 4.0 * c.mux2_ge
         );
-        assert_eq!(Op::Rom { entries: 256, width: 10 }.storage_bits(), 2560);
-        assert_eq!(Op::Rom { entries: 256, width: 10 }.gates(&c), 0.0);
+        assert_eq!(
+            Op::Rom {
+                entries: 256,
+                width: 10
+            }
+            .storage_bits(),
+            2560
+        );
+        assert_eq!(
+            Op::Rom {
+                entries: 256,
+                width: 10
+            }
+            .gates(&c),
+            0.0
+        );
         let prefix = CostConfig {
             adder: AdderKind::Prefix,
             ..c.clone()
@@ -573,7 +591,11 @@ mod tests {
                         };
                         checked += 1;
                         let t = model_cost(&other, Chain::Shaded).totals;
-                        let (lo, hi) = if step > 0 { (&before, &t) } else { (&t, &before) };
+                        let (lo, hi) = if step > 0 {
+                            (&before, &t)
+                        } else {
+                            (&t, &before)
+                        };
                         assert!(
                             hi.gates > lo.gates,
                             "{name}/{kind}: {key} {old} → {}: {} GE against {}",
@@ -584,7 +606,10 @@ mod tests {
                         assert!(hi.storage_bits >= lo.storage_bits, "{name}/{kind}: {key}");
                     }
                 }
-                assert!(checked > 60, "{name}/{kind}: only {checked} neighbours checked");
+                assert!(
+                    checked > 60,
+                    "{name}/{kind}: only {checked} neighbours checked"
+                );
             }
         }
     }
@@ -729,10 +754,15 @@ mod tests {
     #[test]
     fn lanes_multiply_and_empty_operators_are_dropped() {
         let mut dp = Datapath::new();
-        dp.unit("lerp", 4).mul("w·d", 8, 9, 3).adder("nothing", 0, 5);
+        dp.unit("lerp", 4)
+            .mul("w·d", 8, 9, 3)
+            .adder("nothing", 0, 5);
         assert_eq!(dp.parts.len(), 1);
         assert_eq!(dp.parts[0].count, 12);
         let s = StageCost::price("filter", dp, &CostConfig::default());
-        assert_eq!(s.gates, 12.0 * Op::Mul { a: 8, b: 9 }.gates(&CostConfig::default()));
+        assert_eq!(
+            s.gates,
+            12.0 * Op::Mul { a: 8, b: 9 }.gates(&CostConfig::default())
+        );
     }
 }

@@ -344,7 +344,8 @@ impl BumpMap {
             let d = bits(&e.roughness.factor);
             match e.roughness_mode {
                 RoughnessMode::Aniso => {
-                    dp.mul("decode D·Dᵀ", d, d, 3).adder("decode sums", 2 * d + 1, 1);
+                    dp.mul("decode D·Dᵀ", d, d, 3)
+                        .adder("decode sums", 2 * d + 1, 1);
                 }
                 RoughnessMode::Iso => {
                     dp.mul("decode σ²", d, d, 1);
@@ -369,13 +370,17 @@ impl BumpMap {
                 range: w + 8,
             }
         };
-        dp.add("/ Σw", divide, sums).round("f̄", &e.roughness.bump, 2);
+        dp.add("/ Σw", divide, sums)
+            .round("f̄", &e.roughness.bump, 2);
         if rough {
             dp.mul("f̄·f̄ᵀ", f, f, 3)
                 .adder("M − f̄·f̄ᵀ", k + 1, 3)
                 .round("K", &e.roughness.cov, 3);
         }
-        dp.reg("bump texel out", (2 * f + if rough { 3 * k } else { 0 }) as u64);
+        dp.reg(
+            "bump texel out",
+            (2 * f + if rough { 3 * k } else { 0 }) as u64,
+        );
     }
 }
 

@@ -19,7 +19,6 @@
 //! footprint format (counted) and the filter's clamps (top level, probe cap) keep the lookup
 //! finite; the float twin guards ρ ≥ 2^−30.
 
-use crate::cost::{bits, Datapath, Op};
 use super::aniso::AnisoOut;
 use super::fetch::{clamp_selection, footprint_texels_f64, Levels};
 use super::interp::FragmentUv;
@@ -29,6 +28,7 @@ use super::sampler::{Work, Wrap};
 use super::surface::Surface;
 use super::{max_diff, Checks, Evaluated, FetchIn, Io, Num, Scratch, Stage};
 use crate::config::{EffectsConfig, FilterKind, ModelConfig};
+use crate::cost::{bits, Datapath, Op};
 use crate::error::{KeyError, MapError};
 use crate::fixed::{div_round, from_f32, Format};
 use crate::signals::{Saturations, Signal};

@@ -6,8 +6,8 @@
 //! stage. Registering it is one arm of [`visit`] and one `FilterKind` variant; the pipeline's
 //! chain, the float reference and the compare run it without further change.
 
-use crate::cost::{bits, Datapath, Op};
 use super::lod::LodConfig;
+use crate::cost::{bits, Datapath, Op};
 use crate::error::KeyError;
 use std::marker::PhantomData;
 

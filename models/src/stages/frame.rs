@@ -486,12 +486,8 @@ impl GeomUnit {
     /// an integer square root).
     pub fn datapath(e: &EffectsConfig, dp: &mut Datapath) {
         let a = bits(&e.attr);
-        dp.add(
-            "attributes from float",
-            Op::Shift { bits: a, range: a },
-            36,
-        )
-        .round("attributes", &e.attr, 36);
+        dp.add("attributes from float", Op::Shift { bits: a, range: a }, 36)
+            .round("attributes", &e.attr, 36);
         dp.within("axis direction", 6, |dp| {
             vector::normalize_datapath(dp, a, &e.vector)
         });

@@ -524,7 +524,12 @@ impl HighlightUnit {
                 },
                 1,
             )
-            .mul("power: squarings and products", out, out, 2 * SHININESS_BITS as u64)
+            .mul(
+                "power: squarings and products",
+                out,
+                out,
+                2 * SHININESS_BITS as u64,
+            )
             .round("power steps", &e.shading.out, 2 * SHININESS_BITS as u64)
             .mul("· energy", out, out, 1)
             .round("highlight", &e.shading.out, 1)

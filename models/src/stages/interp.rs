@@ -3,12 +3,12 @@
 //! (quad differences or analytic, a model option). All four pixels are interpolated, covered or
 //! not (helper pixels), because the derivatives need them.
 
-use crate::cost::{bits, Datapath};
-use super::setup::SetupConfig;
 use super::sampler::Work;
+use super::setup::SetupConfig;
 use super::setup::{Plane, Planes};
 use super::F64_SLACK;
 use super::{Checks, Evaluated, Io, Num, Scratch, Stage};
+use crate::cost::{bits, Datapath};
 use crate::error::KeyError;
 use crate::fixed::check_formats;
 use crate::fixed::{round_shift, rounding_error_ulps, Format, Rounding, WideQuantizer};
@@ -72,8 +72,11 @@ impl InterpConfig {
             .round("u, v", &self.uv, 8);
         match self.derivatives {
             DerivativeMode::Quad => {
-                dp.adder("quad differences", bits(&self.uv) + 1, 8)
-                    .round("derivatives", &self.deriv, 8);
+                dp.adder("quad differences", bits(&self.uv) + 1, 8).round(
+                    "derivatives",
+                    &self.deriv,
+                    8,
+                );
             }
             DerivativeMode::Analytic => {
                 let grad = bits(&setup.attr_grad);

@@ -4,11 +4,11 @@
 //! square root. The bias is added before the clamps and a saturated input stays saturated
 //! (±∞), so a bias can never pull a clamped LOD back into range (D3D11 rule; hard case 19).
 
-use crate::cost::{bits, Datapath};
 use super::aniso::{selection_flipped, AnisoOut};
 use super::interp::FragmentUv;
 use super::sampler::Work;
 use super::{Checks, Decision, Evaluated, Io, Num, Scratch, Stage};
+use crate::cost::{bits, Datapath};
 use crate::error::KeyError;
 use crate::fixed::check_formats;
 use crate::fixed::{grid_of_f64, rounding_error_ulps, Format, WideQuantizer};

@@ -1,8 +1,8 @@
 //! Output: the filtered colour (texel units, 0..=255 with fraction bits) to RGBA8.
 
-use crate::cost::{Datapath, Op};
 use super::sampler::Work;
 use super::{Checks, Evaluated, Io, Num, Same, Scratch, Stage};
+use crate::cost::{Datapath, Op};
 use crate::fixed::rounding_error_ulps;
 use crate::fixed::{Format, Rounder, Rounding};
 use crate::signals::{Saturations, Signal};

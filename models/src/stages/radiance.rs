@@ -6,8 +6,8 @@
 //! The fixed twin keeps L at the radiance format, one rounding (products summed exactly in i128
 //! first); the lighting constants are quantised once per material.
 
-use crate::cost::{bits, Datapath, Op};
 use crate::config::EffectsConfig;
+use crate::cost::{bits, Datapath, Op};
 use crate::fixed::{div_round, from_f32, round_shift, Format, Rounding};
 use crate::signals::{Saturations, Signal};
 use crate::units::vector::{self, IVec3};
@@ -120,7 +120,7 @@ impl RadianceUnit {
         let fc = self.color.frac_bits;
         let fe = self.env_texel.frac_bits;
         let ndl = vector::dot(s.normal, light.light_dir).max(0); // frac 2·fv
-        // |irr| < 2^(radiance bits + 2·fv + 2); the product with the colour stays below 2^124.
+                                                                 // |irr| < 2^(radiance bits + 2·fv + 2); the product with the colour stays below 2^124.
         let irr_bits = self.radiance.total_bits() + 2 * fv + 2;
         let drop = (self.color.total_bits() + irr_bits).saturating_sub(124);
         [0, 1, 2].map(|ch| {
@@ -227,9 +227,11 @@ impl DisplayUnit {
     /// Per fragment: radiance·255 per channel, rounded and clamped to 8 bits.
     pub fn datapath(e: &EffectsConfig, dp: &mut Datapath) {
         let r = bits(&e.radiance);
-        dp.mul("·255", r, 8, 3)
-            .cmp("clamp", r + 8, 3)
-            .add("round to 8 bits", Op::Round { bits: 8 }, 3);
+        dp.mul("·255", r, 8, 3).cmp("clamp", r + 8, 3).add(
+            "round to 8 bits",
+            Op::Round { bits: 8 },
+            3,
+        );
     }
 }
 

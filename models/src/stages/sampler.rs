@@ -5,7 +5,6 @@
 //! mode, so a constant texture filters to exactly that constant and the result lies within the
 //! texels read (the two invariants D3D11 asks for) by construction.
 
-use crate::cost::{bits, Datapath, Op};
 use super::aniso::AnisoOut;
 use super::filter::{Filter, FilterUnits};
 use super::interp::FragmentUv;
@@ -13,6 +12,7 @@ use super::lod::LodOut;
 use super::lod::TexDims;
 use super::F64_SLACK;
 use super::{Checks, Eval, Evaluated, FetchIn, Io, Num, Scratch, Stage};
+use crate::cost::{bits, Datapath, Op};
 use crate::error::KeyError;
 use crate::fixed::check_formats;
 use crate::fixed::{round_shift, rounding_error_ulps, Format, Quantizer, Rounder};
@@ -44,7 +44,14 @@ impl SamplerConfig {
             .round("texel coordinates", &self.texel_coord, 2)
             .adder("neighbour", int, 2)
             .cmp("wrap", int, 4)
-            .add("wrap select", Op::Mux { bits: int, inputs: 3 }, 4)
+            .add(
+                "wrap select",
+                Op::Mux {
+                    bits: int,
+                    inputs: 3,
+                },
+                4,
+            )
             .mul("texel address: row·pitch", int, int, 4)
             .adder("texel address", address_bits, 4)
             .adder("row lerp: b − a", 9, 8)

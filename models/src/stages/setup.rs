@@ -5,9 +5,9 @@
 //! keeps the constant term in the range of the vertex values instead of extrapolating to the
 //! screen origin.
 
-use crate::cost::{bits, Datapath, Op};
 use super::sampler::Work;
 use super::{Checks, Evaluated, Io, Num, Same, Scratch, Stage};
+use crate::cost::{bits, Datapath, Op};
 use crate::error::KeyError;
 use crate::fixed::check_formats;
 use crate::fixed::{from_f32, round_shift, rounding_error_ulps, Format, Rounding};
@@ -69,7 +69,9 @@ impl SetupConfig {
             6,
         )
         .round("u, v", &self.attr_in, 6);
-        dp.within("recip q = 1/w", 3, |dp| self.recip.datapath(dp, clip, &self.vertex_q));
+        dp.within("recip q = 1/w", 3, |dp| {
+            self.recip.datapath(dp, clip, &self.vertex_q)
+        });
         dp.mul("x·q, y·q", clip, q, 6)
             .mul("viewport scale", clip + q, 16, 6)
             .round("screen x, y", &self.screen_xy, 6)
@@ -88,7 +90,12 @@ impl SetupConfig {
         ] {
             let v = bits(f);
             dp.adder(&format!("{plane} deltas"), v + 1, 2)
-                .mul(&format!("{plane} gradient cross products"), v + 1, screen + 1, 4)
+                .mul(
+                    &format!("{plane} gradient cross products"),
+                    v + 1,
+                    screen + 1,
+                    4,
+                )
                 .adder(&format!("{plane} gradient numerators"), v + screen + 3, 2)
                 .round(&format!("{plane} numerators"), &self.grad_num, 2)
                 .mul(
@@ -98,10 +105,7 @@ impl SetupConfig {
                     2,
                 )
                 .round(&format!("{plane} gradients"), grad, 2)
-                .reg(
-                    &format!("{plane} plane out"),
-                    (2 * bits(grad) + v) as u64,
-                );
+                .reg(&format!("{plane} plane out"), (2 * bits(grad) + v) as u64);
         }
     }
 

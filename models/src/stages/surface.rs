@@ -6,12 +6,12 @@
 //! The fixed twin keeps n', r at the vector format and ∂r/∂f at the tangent format, one
 //! rounding each (products summed exactly in i128 first).
 
-use crate::cost::{bits, Datapath};
 use super::frame::LocalFrame;
 use super::roughness::RoughTexel;
 use super::sampler::Work;
 use super::{max_diff, Checks, Evaluated, Io, Num, Scratch, Stage};
 use crate::config::EffectsConfig;
+use crate::cost::{bits, Datapath};
 use crate::fixed::{Format, WideQuantizer};
 use crate::signals::{Saturations, Signal};
 use crate::units::vector::{self, IVec3};

@@ -47,8 +47,13 @@ impl Log2Config {
         } else {
             dp.adder("index rounding", self.lut_bits + 1, 1);
         }
-        dp.adder("integer part + fraction", g + 8, 1)
-            .add("round", Op::Round { bits: self.out_frac_bits + 8 }, 1);
+        dp.adder("integer part + fraction", g + 8, 1).add(
+            "round",
+            Op::Round {
+                bits: self.out_frac_bits + 8,
+            },
+            1,
+        );
     }
 
     pub fn validate(&self) -> Result<(), KeyError> {
