@@ -196,6 +196,30 @@ enum Command {
     },
     /// Run a grid of models over traces in parallel (resumable, shardable); `sweep merge` joins shards.
     Sweep(commands::sweep::SweepCli),
+    /// The cheapest model within a tolerance of a reference on every trace.
+    Narrow {
+        #[arg(required = true)]
+        traces: Vec<PathBuf>,
+        #[command(flatten)]
+        model: ModelArgs,
+        /// `wide` (default), `float`, `truth` or any model.
+        #[arg(long, default_value = "wide")]
+        against: String,
+        /// Largest PSNR drop against the truth, in dB, that the narrowing may cause.
+        #[arg(long)]
+        tolerance: f64,
+        /// Keys to narrow, comma-separated (default: every width key that has a cost).
+        #[arg(long, value_delimiter = ',')]
+        keys: Vec<String>,
+        #[arg(short, long)]
+        output: PathBuf,
+        /// Discard the journal of an earlier search.
+        #[arg(long)]
+        fresh: bool,
+        /// Also write the search's summary as JSON.
+        #[arg(long)]
+        json: Option<PathBuf>,
+    },
     /// The hardware cost of a model: gate equivalents and storage bits per stage and unit.
     Cost {
         /// A preset name or a model file.
@@ -526,6 +550,37 @@ fn run(cli: Cli) -> Result<ExitCode> {
             Ok(ExitCode::SUCCESS)
         }
         Command::Sweep(args) => commands::sweep::main(args),
+        Command::Narrow {
+            traces,
+            model,
+            against,
+            tolerance,
+            keys,
+            output,
+            fresh,
+            json,
+        } => {
+            let mut outs = Outputs::new();
+            let toml_out = outs.add("-o", &output, &[])?;
+            let json_out = json.map(|p| outs.add("--json", &p, &[])).transpose()?;
+            let opts = commands::narrow::NarrowOptions {
+                traces,
+                base: model.load()?,
+                against,
+                tolerance_db: tolerance,
+                keys,
+                output: output.clone(),
+                fresh,
+            };
+            let (summary, text) = commands::narrow::narrow(&opts)?;
+            outs.write_bytes(toml_out, text.as_bytes())?;
+            if let Some(id) = json_out {
+                outs.write_bytes(id, &json_bytes(&summary)?)?;
+            }
+            outs.commit()?;
+            say_raw!("{}", commands::narrow::render(&summary));
+            Ok(ExitCode::SUCCESS)
+        }
         Command::Cost {
             model,
             filter,

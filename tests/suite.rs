@@ -2,6 +2,7 @@
 //! runs it). Each module tests one area; `common` holds what they share.
 
 mod common;
+mod cost;
 
 mod determinism;
 mod effects;

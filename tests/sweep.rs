@@ -137,6 +137,16 @@ fn csv_and_json_have_one_row_per_valid_run() {
         )
     );
     assert_ne!(r[0].run_id, r[1].run_id);
+    // The cost columns: footprint's probe loop costs gates that trilinear does not have; the
+    // probe cap alone changes the count bits of the fragment FIFO and selection, not trilinear.
+    for row in r {
+        assert!(row.gates > 1e5 && row.storage_bits > 100_000, "{row:?}");
+        // Against `wide` (run with the run's filter): a d3d11 image differs from it a little.
+        assert!(row.against_psnr_db > 30.0, "{row:?}");
+    }
+    assert!(r[2].gates > r[0].gates);
+    assert_eq!(r[0].gates, r[1].gates);
+    assert!(lines[0].contains(",gates,storage_bits,against_psnr_db,"));
     assert!(r[2].probes_per_fragment > r[0].probes_per_fragment);
     assert!(r[2].cycles_per_fragment > r[0].cycles_per_fragment);
     assert!(r[2].band_psnr_db > r[0].band_psnr_db);
@@ -154,7 +164,13 @@ fn csv_and_json_have_one_row_per_valid_run() {
 
     // Plots, PNG and SVG, when a font is there.
     if font().is_some() {
-        for name in ["psnr-vs-cycles", "exact-vs-cycles"] {
+        for name in [
+            "psnr-vs-cycles",
+            "exact-vs-cycles",
+            "psnr-vs-gates",
+            "exact-vs-storage",
+            "psnr-vs-memory",
+        ] {
             for ext in ["png", "svg"] {
                 let p = dir.path().join(format!("res-checker-plane-{name}.{ext}"));
                 assert!(s.plots.contains(&p), "{p:?} not in {:?}", s.plots);

@@ -433,13 +433,16 @@ pub fn model_cost(cfg: &ModelConfig, chain: Chain) -> CostReport {
     });
     let uv = bits(&cfg.interp.uv) as u64;
     let quad_entry = 4 * (2 * uv + 4 * bits(&cfg.interp.deriv) as u64) + 32;
-    let count_bits = (32 - cfg.filter.max_probes.leading_zeros()) as u64;
-    let fragment_entry = bits(&cfg.lod.lambda) as u64
-        + 4
-        + count_bits
-        + 2 * bits(&cfg.filter.probe_step) as u64
-        + 2 * uv
-        + 32;
+    // A fragment waits with its λ, coordinates and position, and (probe loops) its probe count
+    // and half step.
+    let probe_state = match cfg.filter.kind {
+        FilterKind::Footprint | FilterKind::Ext => {
+            (32 - cfg.filter.max_probes.leading_zeros()) as u64
+                + 2 * bits(&cfg.filter.probe_step) as u64
+        }
+        FilterKind::Trilinear | FilterKind::Ewa => 0,
+    };
+    let fragment_entry = bits(&cfg.lod.lambda) as u64 + 4 + probe_state + 2 * uv + 32;
     stage("memories", 1, &|dp| {
         t.datapath(dp, c.address_bits, quad_entry, fragment_entry)
     });

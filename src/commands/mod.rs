@@ -6,6 +6,7 @@ pub mod cost;
 pub mod demo;
 pub mod fuzz;
 pub mod golden;
+pub mod narrow;
 pub mod record;
 pub mod replay;
 pub mod sweep;

@@ -1,6 +1,8 @@
-//! Functional units as hardware builds them, each with its own widths: reciprocal (LUT + Newton)
-//! and log2 (leading one + mantissa LUT). Multipliers are plain `i128` products requantized to a
-//! named output [`Format`](crate::fixed::Format).
+//! Functional units as hardware builds them, each with its own widths: reciprocal (LUT + Newton),
+//! log2 (leading one + mantissa LUT), square root, CORDIC and the vector unit (dot, cross,
+//! normalise). Multipliers are plain `i128` products requantized to a named output
+//! [`Format`](crate::fixed::Format). Each unit lists its operators for the cost model
+//! (`datapath`).
 
 pub mod cordic;
 pub mod log2;

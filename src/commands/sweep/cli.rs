@@ -38,6 +38,10 @@ pub struct SweepCli {
     /// Do not render the ground truth (the quality columns are then `nan`).
     #[arg(long)]
     pub no_truth: bool,
+    /// The `against_*` columns: each image against this model's, run with the run's filter
+    /// (`wide`), or the float reference's (`float`); `none` leaves them out (`nan`).
+    #[arg(long, default_value = "wide", value_name = "MODEL|float|none")]
+    pub against: String,
 }
 
 #[derive(clap::Subcommand, Debug)]
@@ -122,6 +126,7 @@ pub fn main(cli: SweepCli) -> Result<ExitCode> {
         fresh: cli.fresh,
         plots: !cli.no_plots,
         truth: !cli.no_truth,
+        against: (cli.against != "none").then_some(cli.against),
         progress: true,
     };
     let s = sweep(&opts)?;

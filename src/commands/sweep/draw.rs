@@ -25,9 +25,10 @@ fn boxed<E: std::error::Error + Send + Sync + 'static>(
     Box::new(e)
 }
 
-/// A scatter of metric vs cycles per fragment with the Pareto front.
+/// A scatter of a metric against a cost (cycles, gates, storage, memory) with the Pareto front.
 pub(super) struct Scatter<'a> {
     pub(super) title: String,
+    pub(super) x_desc: &'a str,
     pub(super) y_desc: &'a str,
     pub(super) pts: Vec<(f64, f64, &'a Row)>,
     pub(super) front: Vec<usize>,
@@ -54,7 +55,7 @@ where
         .map_err(boxed)?;
     chart
         .configure_mesh()
-        .x_desc("cycles per fragment")
+        .x_desc(s.x_desc)
         .y_desc(s.y_desc)
         .label_style((FONT, 13))
         .light_line_style(WHITE)

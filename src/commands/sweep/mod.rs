@@ -46,6 +46,9 @@ pub struct SweepOptions {
     pub plots: bool,
     /// Measure quality against the ground truth (rendered once per scene).
     pub truth: bool,
+    /// Measure each image against this model's (run with the run's filter) or `float`'s;
+    /// `None`: no such columns.
+    pub against: Option<String>,
     pub progress: bool,
 }
 
@@ -59,6 +62,7 @@ impl SweepOptions {
             fresh: false,
             plots: true,
             truth: true,
+            against: Some("wide".into()),
             progress: false,
         }
     }
@@ -295,6 +299,7 @@ pub fn sweep(opts: &SweepOptions) -> Result<SweepSummary> {
                     &t.content,
                     &spec.fingerprint,
                     t.truth.as_ref().map(|t| t.key.as_str()),
+                    opts.against.as_deref(),
                 ),
             })
         })
@@ -362,16 +367,23 @@ pub fn sweep(opts: &SweepOptions) -> Result<SweepSummary> {
         .par_iter()
         .map(|&(slot, p)| {
             let t = &traces[p.trace];
-            let res = run_one(t, &p.spec.model, p.run, p.id.clone(), values_of(p))
-                .with_context(|| {
-                    format!(
-                        "run {} ({} with {})",
-                        p.run,
-                        t.name,
-                        grid.overrides(&p.spec.values).join(" ")
-                    )
-                })
-                .and_then(|row| journal.append(&row).map(|_| row));
+            let res = run_one(
+                t,
+                &p.spec.model,
+                opts.against.as_deref(),
+                p.run,
+                p.id.clone(),
+                values_of(p),
+            )
+            .with_context(|| {
+                format!(
+                    "run {} ({} with {})",
+                    p.run,
+                    t.name,
+                    grid.overrides(&p.spec.values).join(" ")
+                )
+            })
+            .and_then(|row| journal.append(&row).map(|_| row));
             if res.is_err() {
                 failures.fetch_add(1, Ordering::Relaxed);
             }

@@ -5,6 +5,8 @@
 //!   its points ringed and labelled;
 //! - `STEM-SCENE-exact-vs-cycles`: the same with the final colour's bit-exact share against
 //!   the float reference;
+//! - the same two against the hardware cost: `…-vs-gates` (logic in gate equivalents),
+//!   `…-vs-storage` (storage bits) and `…-vs-memory` (memory bytes per fragment);
 //! - `STEM-SCENE-KEY`: for each numeric swept key, the metric against the key's value, one line
 //!   per combination of the other keys, coloured by filter (band PSNR and bit-exact share for
 //!   width keys; cycles per fragment for `timing.*` keys).
@@ -75,10 +77,14 @@ pub fn font() -> Option<&'static str> {
         .as_deref()
 }
 
-/// Rows of one scene that can be plotted: (cycles, metric, row).
-fn points<'a>(rows: &[&'a Row], metric: fn(&Row) -> f64) -> Vec<(f64, f64, &'a Row)> {
+/// Rows of one scene that can be plotted: (cost, metric, row).
+fn points<'a>(
+    rows: &[&'a Row],
+    cost: fn(&Row) -> f64,
+    metric: fn(&Row) -> f64,
+) -> Vec<(f64, f64, &'a Row)> {
     rows.iter()
-        .map(|r| (r.cycles_per_fragment, metric(r), *r))
+        .map(|r| (cost(r), metric(r), *r))
         .filter(|(x, y, _)| x.is_finite() && y.is_finite())
         .collect()
 }
@@ -121,6 +127,26 @@ pub fn exact_pct(r: &Row) -> f64 {
 fn cycles(r: &Row) -> f64 {
     r.cycles_per_fragment
 }
+
+fn gates(r: &Row) -> f64 {
+    r.gates
+}
+
+fn storage(r: &Row) -> f64 {
+    r.storage_bits as f64
+}
+
+fn memory_per_fragment(r: &Row) -> f64 {
+    r.memory_bytes as f64 / r.fragments.max(1) as f64
+}
+
+/// The cost axes of the scatters: (file suffix, axis label, value).
+const COST_AXES: [(&str, &str, fn(&Row) -> f64); 4] = [
+    ("cycles", "cycles per fragment", cycles),
+    ("gates", "logic (gate equivalents)", gates),
+    ("storage", "storage bits", storage),
+    ("memory", "memory bytes per fragment", memory_per_fragment),
+];
 
 /// The padded range of some values.
 pub(super) fn range(vals: impl Iterator<Item = f64>) -> (f64, f64) {
@@ -251,28 +277,33 @@ pub fn write_plots(input: &PlotInput) -> Result<Vec<PathBuf>> {
             ),
         ];
         for (name, y_desc, what, metric) in scatters {
-            let pts = points(&rows, metric);
-            if pts.is_empty() {
-                continue;
+            for (axis, x_desc, cost) in COST_AXES {
+                let pts = points(&rows, cost, metric);
+                if pts.is_empty() {
+                    continue;
+                }
+                let xy: Vec<(f64, f64)> = pts.iter().map(|p| (p.0, p.1)).collect();
+                let front = pareto_front(&xy);
+                let labels = front.iter().map(|&i| (input.label)(pts[i].2)).collect();
+                let s = Scatter {
+                    title: format!("{scene}: {what} against {x_desc}"),
+                    x_desc,
+                    y_desc,
+                    pts,
+                    front,
+                    labels,
+                    colors: colors.clone(),
+                };
+                // `…-psnr-vs-cycles` keeps its name; the other axes are new files.
+                let name = name.replace("cycles", axis);
+                let base = dir.join(format!("{stem}-{}-{name}", slug(scene)));
+                written.extend(render(
+                    &base,
+                    |a| draw_scatter(a, &s),
+                    |a| draw_scatter(a, &s),
+                    (W, H),
+                )?);
             }
-            let xy: Vec<(f64, f64)> = pts.iter().map(|p| (p.0, p.1)).collect();
-            let front = pareto_front(&xy);
-            let labels = front.iter().map(|&i| (input.label)(pts[i].2)).collect();
-            let s = Scatter {
-                title: format!("{scene}: {what} against cycles per fragment"),
-                y_desc,
-                pts,
-                front,
-                labels,
-                colors: colors.clone(),
-            };
-            let base = dir.join(format!("{stem}-{}-{name}", slug(scene)));
-            written.extend(render(
-                &base,
-                |a| draw_scatter(a, &s),
-                |a| draw_scatter(a, &s),
-                (W, H),
-            )?);
         }
         // Metric against each numeric swept key.
         for key in input.keys {

@@ -14,11 +14,14 @@ use texsim_models::config::{FilterKind, ModelConfig};
 
 use super::grid::{fnv1a, fnv1a_update, FNV1A_START};
 use crate::commands::compare::compare;
-use crate::commands::replay::{frame_quality, replay_mode, Mode};
+use crate::commands::replay::{
+    diff_against, frame_quality, replay_mode, Against, Mode, ReplayStats,
+};
 use crate::replay::TraceJob;
 use crate::scene::{record, EnvSpec, RecordOptions, Scene, TextureSpec};
 use crate::trace::{open_trace, TraceChunk, TraceHeader};
 use crate::truth::{render_truth, TruthImage, TruthOptions};
+use texsim_pipeline::Frame;
 
 /// Serialize f64 that may be infinite (a PSNR of an exact image) or NaN: JSON has no such
 /// numbers, so they are written as the strings "inf", "-inf" and "nan".
@@ -110,6 +113,13 @@ pub struct Row {
     /// (`docs/cost-model.md`).
     pub gates: f64,
     pub storage_bits: u64,
+    /// The image against the `--against` reference (`wide` by default): PSNR (linear radiance
+    /// for shaded scenes, as `psnr_db`), the largest difference in output levels and the pixels
+    /// that differ; `nan` / 0 without a reference.
+    #[serde(with = "real")]
+    pub against_psnr_db: f64,
+    pub against_max_difference: u64,
+    pub against_differing_pixels: u64,
     /// Saturation (or wrap) events of the timed replay, all signals.
     pub saturations: u64,
     /// The non-zero ones: `signal:count` joined by `;`.
@@ -146,6 +156,7 @@ impl Row {
             &mut self.texel_reads_per_fragment,
             &mut self.probes_per_fragment,
             &mut self.gates,
+            &mut self.against_psnr_db,
             &mut self.wall_seconds,
             &mut self.replay_wall_seconds,
         ] {
@@ -175,10 +186,16 @@ pub fn filter_label(model: &ModelConfig) -> String {
 }
 
 /// The journal key of a run: the content of everything it depends on.
-pub fn run_id(trace_content: &str, model_fingerprint: &str, truth_key: Option<&str>) -> String {
+pub fn run_id(
+    trace_content: &str,
+    model_fingerprint: &str,
+    truth_key: Option<&str>,
+    against: Option<&str>,
+) -> String {
     let text = format!(
-        "texsim-sweep-run/3\n{trace_content}\n{model_fingerprint}\n{}\n",
-        truth_key.unwrap_or("no truth")
+        "texsim-sweep-run/3\n{trace_content}\n{model_fingerprint}\n{}\n{}\n",
+        truth_key.unwrap_or("no truth"),
+        against.unwrap_or("against nothing")
     );
     format!("{:016x}", fnv1a(text.as_bytes()))
 }
@@ -382,10 +399,33 @@ pub fn truth_for(job: &TraceJob) -> Result<PreparedTruth> {
     )
 }
 
+/// A reference model's functional replay of a trace, once per process, trace content and model.
+fn reference_frame(trace: &PreparedTrace, m: &ModelConfig) -> Result<Arc<(Frame, ReplayStats)>> {
+    type Cache = Mutex<HashMap<String, Arc<(Frame, ReplayStats)>>>;
+    static CACHE: OnceLock<Cache> = OnceLock::new();
+    let key = format!("{}\n{}", trace.content, super::grid::model_fingerprint(m)?);
+    if let Some(r) = CACHE
+        .get_or_init(Default::default)
+        .lock()
+        .unwrap_or_else(|e| e.into_inner())
+        .get(&key)
+    {
+        return Ok(r.clone());
+    }
+    let r = Arc::new(replay_mode(&trace.job, m, Mode::Fixed).context("reference replay")?);
+    CACHE
+        .get_or_init(Default::default)
+        .lock()
+        .unwrap_or_else(|e| e.into_inner())
+        .insert(key, r.clone());
+    Ok(r)
+}
+
 /// Run one (trace, model) and measure it.
 pub fn run_one(
     trace: &PreparedTrace,
     model: &ModelConfig,
+    against: Option<&str>,
     run: usize,
     run_id: String,
     values: BTreeMap<String, serde_json::Value>,
@@ -420,6 +460,19 @@ pub fn run_one(
             Some(frame_quality(&cmp.float, &t.rgba)),
         ),
         (None, _) => (None, None),
+    };
+    let diff = match against {
+        Some(spec) => {
+            let a = Against::load(spec, model)?;
+            let reference = match &a {
+                Against::Float => Arc::new(
+                    replay_mode(&trace.job, model, Mode::Reference).context("float reference")?,
+                ),
+                Against::Model(m) => reference_frame(trace, m)?,
+            };
+            Some(diff_against(&a.label(), &frame, &stats, &reference))
+        }
+        None => None,
     };
     let r = &cmp.report;
     let c = &stats.counters;
@@ -457,6 +510,12 @@ pub fn run_one(
         memory_bytes: timing.memory.bytes,
         gates: stats.cost.gates,
         storage_bits: stats.cost.storage_bits,
+        against_psnr_db: diff
+            .as_ref()
+            .map(|d| d.radiance_psnr_db.unwrap_or(d.psnr_db))
+            .unwrap_or(nan),
+        against_max_difference: diff.as_ref().map_or(0, |d| d.max_difference as u64),
+        against_differing_pixels: diff.as_ref().map_or(0, |d| d.differing_pixels),
         saturations: c.saturations.total(),
         saturated_signals: c
             .saturations
