@@ -431,82 +431,59 @@ pub fn narrow(opts: &NarrowOptions) -> Result<(NarrowSummary, String)> {
             storage_saved: c0.storage_bits as i64 - c1.storage_bits as i64,
         });
     }
-    // Jointly: every minimum at once; where they do not combine, widen by one bit the key whose
-    // bit lowers the worst error share the most per gate, until the model passes.
+    // Jointly: every minimum at once. Where they do not combine (their errors add), widen by one
+    // bit the key whose own error, per gate its bit costs, is largest (each key's error alone at
+    // its current width is measured once per width), until the joint model passes and the truth
+    // confirms it. Two replays per step instead of one per key.
     let mut joint: BTreeMap<String, i64> = minima
         .iter()
         .filter(|(_, top, min)| min < top)
         .map(|(k, _, min)| (k.clone(), *min))
         .collect();
+    let tops: HashMap<String, i64> = minima.iter().map(|(k, t, _)| (k.clone(), *t)).collect();
     let build = |j: &BTreeMap<String, i64>| -> Result<ModelConfig> {
         let sets: Vec<String> = j.iter().map(|(k, v)| format!("{k}={v}")).collect();
         Ok(base.with_overrides(&sets)?)
     };
-    let worst = |e: &Eval| {
-        e.mse
+    // A key's share of the budget alone (the worst trace), at a width.
+    let share = |k: &str, v: i64| -> Result<f64> {
+        let e = search.eval(&base.with_overrides(&[format!("{k}={v}")])?)?;
+        Ok(e.mse
             .iter()
             .zip(&search.traces)
             .map(|(m, t)| m / t.budget.max(f64::MIN_POSITIVE))
-            .fold(0.0f64, f64::max)
-    };
-    let truth_worst = |e: &Eval| {
-        let k = 10f64.powf(opts.tolerance_db / 10.0);
-        e.truth_mse
-            .iter()
-            .zip(&search.traces)
-            .map(|(m, t)| m / (t.reference_mse * k).max(f64::MIN_POSITIVE))
-            .fold(0.0f64, f64::max)
+            .fold(0.0f64, f64::max))
     };
     let mut widened = Vec::new();
     let mut model = build(&joint)?;
     let mut eval = search.eval(&model)?;
-    // Widening stops when the estimate passes and the truth confirms it.
     while !(search.passes(&eval) && search.verified(&eval, opts.tolerance_db)) {
-        let tops: HashMap<&str, i64> = minima.iter().map(|(k, t, _)| (k.as_str(), *t)).collect();
         let here = search.gates(&model);
-        let options: Vec<Result<Option<(f64, String, ModelConfig, Eval)>>> = joint
-            .keys()
-            .cloned()
-            .collect::<Vec<_>>()
-            .par_iter()
-            .map(|k| {
-                let mut j = joint.clone();
-                let v = j[k] + 1;
-                if v >= tops[k.as_str()] {
-                    j.remove(k);
-                } else {
-                    j.insert(k.clone(), v);
-                }
-                let m = build(&j)?;
-                let e = search.eval(&m)?;
-                let gain = (worst(&eval) - worst(&e)) + (truth_worst(&eval) - truth_worst(&e));
-                let price = (search.gates(&m) - here).max(1e-9);
-                Ok(Some((gain / price, k.clone(), m, e)))
-            })
-            .collect();
-        let mut best: Option<(f64, String, ModelConfig, Eval)> = None;
-        for o in options {
-            if let Some(c) = o? {
-                // Ties go to the key first in name order (deterministic).
-                if best.as_ref().is_none_or(|b| c.0 > b.0) {
-                    best = Some(c);
-                }
+        let mut best: Option<(f64, String)> = None;
+        for (k, &v) in &joint {
+            let mut j = joint.clone();
+            j.insert(k.clone(), v + 1);
+            let price = (search.gates(&build(&j)?) - here).max(1e-9);
+            let score = share(k, v)? / price;
+            // Ties go to the key first in name order (deterministic).
+            if best.as_ref().is_none_or(|b| score > b.0) {
+                best = Some((score, k.clone()));
             }
         }
-        let Some((_, k, m, e)) = best else {
+        let Some((_, k)) = best else {
             bail!(
                 "the joint search ran out of keys to widen (the base itself passes: this is a bug)"
             );
         };
         let v = joint[&k] + 1;
-        if v >= tops[k.as_str()] {
+        if v >= tops[&k] {
             joint.remove(&k);
         } else {
             joint.insert(k.clone(), v);
         }
+        model = build(&joint)?;
+        eval = search.eval(&model)?;
         widened.push(format!("{k}={v}"));
-        model = m;
-        eval = e;
     }
     let base_cost = model_cost(base, search.chain).totals;
     let narrow_cost = model_cost(&model, search.chain).totals;
