@@ -83,6 +83,18 @@ impl<'a, T: Timer> FixedEval<'a, T> {
     }
 }
 
+impl<'a> FixedEval<'a, NoTiming> {
+    /// A functional evaluator whose pixels are not kept (the caller keeps what it needs, and
+    /// must not write pixels through it).
+    pub(crate) fn detached(stages: &'a Stages) -> Self {
+        let pixels = Pixels::Buffer {
+            pixels: Vec::new(),
+            keep_unrounded: false,
+        };
+        FixedEval::new(stages, NoTiming::default(), pixels)
+    }
+}
+
 impl<T: Timer> Eval for FixedEval<'_, T> {
     type V<X: Repr> = Fx<X>;
 

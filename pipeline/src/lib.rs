@@ -15,6 +15,7 @@ pub mod frame;
 pub mod run;
 pub mod scene;
 pub mod stages;
+pub mod tap;
 pub mod timing;
 
 pub use counters::Counters;

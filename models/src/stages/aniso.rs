@@ -10,6 +10,8 @@
 use super::interp::FragmentUv;
 use super::lod::{float_finish, Lambda, LodOut, LodUnit, TexDims};
 use super::sampler::Work;
+use super::words::Fields;
+use super::Fx;
 use super::F64_SLACK;
 use super::{Checks, Decision, Evaluated, Io, Num, Scratch, Stage};
 use crate::config::{FilterKind, MinorAxis, ModelConfig};
@@ -26,6 +28,26 @@ pub struct AnisoOut<T> {
     /// texture coordinates (probe_step format for the fixed model). Probe i sits at
     /// centre + half_step·k_i (see [`probe_multiplier`]).
     pub half_step: [T; 2],
+}
+
+/// Bits of a probe count in a test vector word (1..=64).
+pub const PROBE_COUNT_BITS: u32 = 7;
+
+impl AnisoOut<i64> {
+    /// Its fields in a test vector word, named after prefix `p`.
+    pub fn fields(&mut self, p: &str, f: &mut dyn Fields) {
+        self.lod.fields(p, f);
+        f.uint(
+            format_args!("{p}probes"),
+            PROBE_COUNT_BITS,
+            &mut self.probes,
+        );
+        f.nums(
+            format_args!("{p}half_step"),
+            "filter.probe_step",
+            &mut self.half_step,
+        );
+    }
 }
 
 /// The odd (footprint) or even (ext) multiple of the half step of probe i.
@@ -298,6 +320,15 @@ impl Stage for AnisoUnit {
     type Ctx<'a> = TexDims;
     type In = FragmentUv<Num>;
     type Out = AnisoOut<Num>;
+    const UNIT: &'static str = "aniso";
+
+    fn input_fields(&self, x: &mut Fx<Self::In>, f: &mut dyn Fields) {
+        x.fields("", f);
+    }
+
+    fn output_fields(&self, y: &mut Fx<Self::Out>, f: &mut dyn Fields) {
+        y.fields("", f);
+    }
 
     #[inline(always)]
     fn fixed<W: Work>(

@@ -15,6 +15,8 @@
 //! decoder would on every read. The fetch visits the footprint's texels with their weights
 //! ([`super::fetch`]) and blends them by the law of total covariance, rounded once.
 
+use super::words::Fields;
+use super::Fx;
 use crate::error::MapError;
 use serde::{Deserialize, Serialize};
 
@@ -323,6 +325,15 @@ impl Stage for BumpMap {
     type Ctx<'a> = MapFetchCtx<'a>;
     type In = FetchIn;
     type Out = RoughTexel<Num>;
+    const UNIT: &'static str = "bump";
+
+    fn input_fields(&self, x: &mut Fx<Self::In>, f: &mut dyn Fields) {
+        super::sampler::fetch_in_fields(x, f);
+    }
+
+    fn output_fields(&self, y: &mut Fx<Self::Out>, f: &mut dyn Fields) {
+        y.fields("", f);
+    }
 
     #[inline(always)]
     fn fixed<W: Work>(

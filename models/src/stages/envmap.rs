@@ -26,6 +26,8 @@ use super::probe::ProbeUnit;
 use super::roughness::{shl_sat, Cov, RoughTexel};
 use super::sampler::{Work, Wrap};
 use super::surface::Surface;
+use super::words::Fields;
+use super::Fx;
 use super::{max_diff, Checks, Evaluated, FetchIn, Io, Num, Scratch, Stage};
 use crate::config::{EffectsConfig, FilterKind, ModelConfig};
 use crate::error::{KeyError, MapError};
@@ -690,6 +692,22 @@ impl Stage for EnvUnit {
     type Ctx<'a> = EnvQuadCtx;
     type In = ([Surface<Num>; 4], [RoughTexel<Num>; 4]);
     type Out = [FragmentUv<Num>; 4];
+    const UNIT: &'static str = "env";
+
+    fn input_fields(&self, x: &mut Fx<Self::In>, f: &mut dyn Fields) {
+        for (k, s) in x.0.iter_mut().enumerate() {
+            s.fields(&format!("px{k}.surface."), f);
+        }
+        for (k, t) in x.1.iter_mut().enumerate() {
+            t.fields(&format!("px{k}.bump."), f);
+        }
+    }
+
+    fn output_fields(&self, y: &mut Fx<Self::Out>, f: &mut dyn Fields) {
+        for (k, p) in y.iter_mut().enumerate() {
+            p.fields(&format!("px{k}."), f);
+        }
+    }
 
     #[inline(always)]
     fn fixed<W: Work>(
@@ -770,6 +788,15 @@ impl Stage for EnvMap {
     type Ctx<'a> = &'a ProbeUnit;
     type In = FetchIn;
     type Out = [Num; 3];
+    const UNIT: &'static str = "env-fetch";
+
+    fn input_fields(&self, x: &mut Fx<Self::In>, f: &mut dyn Fields) {
+        super::sampler::fetch_in_fields(x, f);
+    }
+
+    fn output_fields(&self, y: &mut Fx<Self::Out>, f: &mut dyn Fields) {
+        f.nums(format_args!("color"), "effects.env_texel", y);
+    }
 
     #[inline(always)]
     fn fixed<W: Work>(

@@ -5,6 +5,8 @@
 //! Orthonormal Basis, Revisited") and the fallback is counted. Float reference only (no fixed
 //! kernel yet).
 
+use super::words::Fields;
+use super::Fx;
 use serde::{Deserialize, Serialize};
 
 use crate::config::EffectsConfig;
@@ -135,6 +137,16 @@ pub struct VertexGeom {
     pub to_eye: [f32; 3],
 }
 
+impl VertexGeom {
+    /// Its fields in a test vector word (the trace's binary32 numbers), named after prefix `p`.
+    pub fn fields(&mut self, p: &str, f: &mut dyn Fields) {
+        f.binary32s(format_args!("{p}normal"), &mut self.normal);
+        f.binary32s(format_args!("{p}tangent_u"), &mut self.tangent_u);
+        f.binary32s(format_args!("{p}tangent_v"), &mut self.tangent_v);
+        f.binary32s(format_args!("{p}to_eye"), &mut self.to_eye);
+    }
+}
+
 /// What the frame stage gives the shading: unit normal, tangent axes, unit view vector.
 #[derive(Clone, Copy, Debug, PartialEq, Default)]
 pub struct LocalFrame<T> {
@@ -143,6 +155,17 @@ pub struct LocalFrame<T> {
     pub t_v: [T; 3],
     pub view: [T; 3],
     pub fallback: bool,
+}
+
+impl LocalFrame<i64> {
+    /// Its fields in a test vector word, named after prefix `p`.
+    pub fn fields(&mut self, p: &str, f: &mut dyn Fields) {
+        f.nums(format_args!("{p}n"), "effects.vector", &mut self.n);
+        f.nums(format_args!("{p}t_u"), "effects.tangent", &mut self.t_u);
+        f.nums(format_args!("{p}t_v"), "effects.tangent", &mut self.t_v);
+        f.nums(format_args!("{p}view"), "effects.vector", &mut self.view);
+        f.flag(format_args!("{p}fallback"), &mut self.fallback);
+    }
 }
 
 /// A primitive's vertex geometry prepared by the frame unit's per-primitive part: attributes at
@@ -155,6 +178,36 @@ pub struct PrimGeom<T> {
     pub dir_v: [[T; 3]; 3],
     pub len_u: [T; 3],
     pub len_v: [T; 3],
+}
+
+impl PrimGeom<i64> {
+    /// Its fields in a test vector word, named after prefix `p`.
+    pub fn fields(&mut self, p: &str, f: &mut dyn Fields) {
+        for i in 0..3 {
+            f.nums(
+                format_args!("{p}v{i}.normal"),
+                "effects.attr",
+                &mut self.normal[i],
+            );
+            f.nums(
+                format_args!("{p}v{i}.to_eye"),
+                "effects.attr",
+                &mut self.to_eye[i],
+            );
+            f.nums(
+                format_args!("{p}v{i}.dir_u"),
+                "effects.vector",
+                &mut self.dir_u[i],
+            );
+            f.nums(
+                format_args!("{p}v{i}.dir_v"),
+                "effects.vector",
+                &mut self.dir_v[i],
+            );
+        }
+        f.nums(format_args!("{p}len_u"), "effects.tangent", &mut self.len_u);
+        f.nums(format_args!("{p}len_v"), "effects.tangent", &mut self.len_v);
+    }
 }
 
 /// The per-primitive part of the frame unit: the vertex attributes quantised once, the natural
@@ -484,6 +537,17 @@ impl Stage for GeomUnit {
     type Ctx<'a> = ();
     type In = Same<[VertexGeom; 3]>;
     type Out = PrimGeom<Num>;
+    const UNIT: &'static str = "geom";
+
+    fn input_fields(&self, x: &mut Fx<Self::In>, f: &mut dyn Fields) {
+        for (i, v) in x.iter_mut().enumerate() {
+            v.fields(&format!("v{i}."), f);
+        }
+    }
+
+    fn output_fields(&self, y: &mut Fx<Self::Out>, f: &mut dyn Fields) {
+        y.fields("", f);
+    }
 
     #[inline(always)]
     fn fixed<W: Work>(&self, _: (), v: &[VertexGeom; 3], io: &mut Io<'_, W>) -> PrimGeom<i64> {
@@ -553,6 +617,16 @@ impl Stage for FrameUnit {
     type Ctx<'a> = FrameCtx;
     type In = (PrimGeom<Num>, FragmentUv<Num>);
     type Out = LocalFrame<Num>;
+    const UNIT: &'static str = "frame";
+
+    fn input_fields(&self, x: &mut Fx<Self::In>, f: &mut dyn Fields) {
+        x.0.fields("geom.", f);
+        x.1.fields("bary.", f);
+    }
+
+    fn output_fields(&self, y: &mut Fx<Self::Out>, f: &mut dyn Fields) {
+        y.fields("", f);
+    }
 
     #[inline(always)]
     fn fixed<W: Work>(

@@ -11,6 +11,8 @@
 //! - Energy normalisation of the default scale: 1/λ² (isotropic), 1/√det(I + s·K) (anisotropic).
 //! - Guards: |d| = 0 → α' = 0; cos α ≤ 0 → no highlight; nothing divides by dᵀKd or det K.
 
+use super::words::Fields;
+use super::Fx;
 use serde::{Deserialize, Serialize};
 
 use super::bump::RoughnessMode;
@@ -471,6 +473,17 @@ impl Stage for HighlightUnit {
     type Ctx<'a> = HighlightCtx<'a>;
     type In = (Surface<Num>, LocalFrame<Num>, RoughTexel<Num>);
     type Out = Num;
+    const UNIT: &'static str = "highlight";
+
+    fn input_fields(&self, x: &mut Fx<Self::In>, f: &mut dyn Fields) {
+        x.0.fields("surface.", f);
+        x.1.fields("frame.", f);
+        x.2.fields("bump.", f);
+    }
+
+    fn output_fields(&self, y: &mut Fx<Self::Out>, f: &mut dyn Fields) {
+        f.num(format_args!("highlight"), "effects.shading.out", y);
+    }
 
     #[inline(always)]
     fn fixed<W: Work>(

@@ -5,6 +5,8 @@
 
 use super::sampler::Work;
 use super::setup::{Plane, Planes};
+use super::words::Fields;
+use super::Fx;
 use super::F64_SLACK;
 use super::{Checks, Evaluated, Io, Num, Scratch, Stage};
 use crate::error::KeyError;
@@ -68,6 +70,18 @@ pub struct FragmentUv<T> {
     pub dudy: T,
     pub dvdx: T,
     pub dvdy: T,
+}
+
+impl FragmentUv<i64> {
+    /// Its fields in a test vector word, named after prefix `p`.
+    pub fn fields(&mut self, p: &str, f: &mut dyn Fields) {
+        f.num(format_args!("{p}u"), "interp.uv", &mut self.u);
+        f.num(format_args!("{p}v"), "interp.uv", &mut self.v);
+        f.num(format_args!("{p}dudx"), "interp.deriv", &mut self.dudx);
+        f.num(format_args!("{p}dudy"), "interp.deriv", &mut self.dudy);
+        f.num(format_args!("{p}dvdx"), "interp.deriv", &mut self.dvdx);
+        f.num(format_args!("{p}dvdy"), "interp.deriv", &mut self.dvdy);
+    }
 }
 
 /// Pixel offsets of the quad's pixels, in coverage-bit order.
@@ -441,6 +455,17 @@ impl Stage for InterpUnit {
     type Ctx<'a> = QuadAt;
     type In = Planes<Num>;
     type Out = [FragmentUv<Num>; 4];
+    const UNIT: &'static str = "interp";
+
+    fn input_fields(&self, x: &mut Fx<Self::In>, f: &mut dyn Fields) {
+        x.fields("", f);
+    }
+
+    fn output_fields(&self, y: &mut Fx<Self::Out>, f: &mut dyn Fields) {
+        for (k, p) in y.iter_mut().enumerate() {
+            p.fields(&format!("px{k}."), f);
+        }
+    }
 
     #[inline(always)]
     fn fixed<W: Work>(

@@ -7,6 +7,8 @@
 use super::aniso::{selection_flipped, AnisoOut};
 use super::interp::FragmentUv;
 use super::sampler::Work;
+use super::words::Fields;
+use super::Fx;
 use super::{Checks, Decision, Evaluated, Io, Num, Scratch, Stage};
 use crate::error::KeyError;
 use crate::fixed::check_formats;
@@ -86,6 +88,18 @@ pub struct LodOut<T> {
     /// Weight of level + 1: frac(λ) (raw at lambda.frac_bits for the fixed model). 0 at the top
     /// level and under magnification.
     pub frac: T,
+}
+
+/// Bits of a level number in a test vector word (levels of a texture up to 2^32 texels wide).
+pub const LEVEL_BITS: u32 = 6;
+
+impl LodOut<i64> {
+    /// Its fields in a test vector word, named after prefix `p`.
+    pub fn fields(&mut self, p: &str, f: &mut dyn Fields) {
+        f.num(format_args!("{p}lambda"), "lod.lambda", &mut self.lambda);
+        f.uint(format_args!("{p}level"), LEVEL_BITS, &mut self.level);
+        f.num(format_args!("{p}frac"), "lod.lambda", &mut self.frac);
+    }
 }
 
 /// The built LOD unit for one texture size.
@@ -351,6 +365,15 @@ impl Stage for LodUnit {
     type Ctx<'a> = TexDims;
     type In = FragmentUv<Num>;
     type Out = AnisoOut<Num>;
+    const UNIT: &'static str = "lod";
+
+    fn input_fields(&self, x: &mut Fx<Self::In>, f: &mut dyn Fields) {
+        x.fields("", f);
+    }
+
+    fn output_fields(&self, y: &mut Fx<Self::Out>, f: &mut dyn Fields) {
+        y.fields("", f);
+    }
 
     #[inline(always)]
     fn fixed<W: Work>(

@@ -27,6 +27,7 @@ pub mod sampler;
 pub mod setup;
 pub mod stage;
 pub mod surface;
+pub mod words;
 
 pub use stage::*;
 

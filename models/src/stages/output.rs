@@ -1,6 +1,8 @@
 //! Output: the filtered colour (texel units, 0..=255 with fraction bits) to RGBA8.
 
 use super::sampler::Work;
+use super::words::Fields;
+use super::Fx;
 use super::{Checks, Evaluated, Io, Num, Same, Scratch, Stage};
 use crate::fixed::rounding_error_ulps;
 use crate::fixed::{Format, Rounder, Rounding};
@@ -66,6 +68,15 @@ impl Stage for OutputUnit {
     type Ctx<'a> = ();
     type In = [Num; 4];
     type Out = Same<[u8; 4]>;
+    const UNIT: &'static str = "output";
+
+    fn input_fields(&self, x: &mut Fx<Self::In>, f: &mut dyn Fields) {
+        f.nums(format_args!("color"), "sampler.color", x);
+    }
+
+    fn output_fields(&self, y: &mut Fx<Self::Out>, f: &mut dyn Fields) {
+        f.levels(format_args!("rgba"), y);
+    }
 
     #[inline(always)]
     fn fixed<W: Work>(&self, _: (), c: &[i64; 4], io: &mut Io<'_, W>) -> [u8; 4] {

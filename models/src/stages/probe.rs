@@ -14,6 +14,8 @@ use super::lod::LodOut;
 use super::lod::TexDims;
 use super::sampler::{check_color, TexelSource};
 use super::sampler::{float_sample, SamplerUnit, Work, Wrap};
+use super::words::Fields;
+use super::Fx;
 use super::{Checks, Eval, Evaluated, FetchIn, Io, Num, Scratch, Stage};
 use crate::config::{FilterKind, ModelConfig};
 use crate::fixed::{div_round, rounding_error_ulps, Format, Quantizer};
@@ -256,6 +258,15 @@ impl Stage for ProbeUnit {
     type Ctx<'a> = TexelSource<'a>;
     type In = FetchIn;
     type Out = [Num; 4];
+    const UNIT: &'static str = "probe";
+
+    fn input_fields(&self, x: &mut Fx<Self::In>, f: &mut dyn Fields) {
+        super::sampler::fetch_in_fields(x, f);
+    }
+
+    fn output_fields(&self, y: &mut Fx<Self::Out>, f: &mut dyn Fields) {
+        f.nums(format_args!("color"), "sampler.color", y);
+    }
 
     #[inline(always)]
     fn fixed<W: Work>(

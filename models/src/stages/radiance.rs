@@ -6,6 +6,8 @@
 //! The fixed twin keeps L at the radiance format, one rounding (products summed exactly in i128
 //! first); the lighting constants are quantised once per material.
 
+use super::words::Fields;
+use super::Fx;
 use crate::config::EffectsConfig;
 use crate::fixed::{div_round, from_f32, round_shift, Format, Rounding};
 use crate::signals::{Saturations, Signal};
@@ -203,6 +205,18 @@ impl Stage for RadianceUnit {
     type Ctx<'a> = &'a MaterialLight;
     type In = (Surface<Num>, [Num; 4], [Num; 3], Num);
     type Out = [Num; 3];
+    const UNIT: &'static str = "radiance";
+
+    fn input_fields(&self, x: &mut Fx<Self::In>, f: &mut dyn Fields) {
+        x.0.fields("surface.", f);
+        f.nums(format_args!("color"), "sampler.color", &mut x.1);
+        f.nums(format_args!("env"), "effects.env_texel", &mut x.2);
+        f.num(format_args!("highlight"), "effects.shading.out", &mut x.3);
+    }
+
+    fn output_fields(&self, y: &mut Fx<Self::Out>, f: &mut dyn Fields) {
+        f.nums(format_args!("radiance"), "effects.radiance", y);
+    }
 
     #[inline(always)]
     fn fixed<W: Work>(
@@ -285,6 +299,15 @@ impl Stage for DisplayUnit {
     type Ctx<'a> = ();
     type In = [Num; 3];
     type Out = Same<[u8; 4]>;
+    const UNIT: &'static str = "display";
+
+    fn input_fields(&self, x: &mut Fx<Self::In>, f: &mut dyn Fields) {
+        f.nums(format_args!("radiance"), "effects.radiance", x);
+    }
+
+    fn output_fields(&self, y: &mut Fx<Self::Out>, f: &mut dyn Fields) {
+        f.levels(format_args!("rgba"), y);
+    }
 
     #[inline(always)]
     fn fixed<W: Work>(&self, _: (), l: &[i64; 3], _: &mut Io<'_, W>) -> [u8; 4] {

@@ -11,6 +11,7 @@
 //! ratio of integer products ([`sqrt_ratio`]), so no divider and no cancellation are involved.
 //! Saturations are counted in a plain `&mut u64` (the signal table has no roughness slots yet).
 
+use super::words::Fields;
 use crate::error::{KeyError, MapError};
 use serde::{Deserialize, Serialize};
 
@@ -30,6 +31,28 @@ pub struct Cov<T> {
 pub struct RoughTexel<T> {
     pub f: [T; 2],
     pub k: Cov<T>,
+}
+
+impl RoughTexel<i64> {
+    /// Its fields in a test vector word, named after prefix `p`.
+    pub fn fields(&mut self, p: &str, f: &mut dyn Fields) {
+        f.nums(format_args!("{p}f"), "effects.roughness.bump", &mut self.f);
+        f.num(
+            format_args!("{p}k11"),
+            "effects.roughness.cov",
+            &mut self.k.k11,
+        );
+        f.num(
+            format_args!("{p}k12"),
+            "effects.roughness.cov",
+            &mut self.k.k12,
+        );
+        f.num(
+            format_args!("{p}k22"),
+            "effects.roughness.cov",
+            &mut self.k.k22,
+        );
+    }
 }
 
 /// The stored factor D = [[d1, 0], [d2, d3]], D·Dᵀ = K, with d1, d3 ≥ 0.

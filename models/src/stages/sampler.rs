@@ -10,6 +10,8 @@ use super::filter::{Filter, FilterUnits};
 use super::interp::FragmentUv;
 use super::lod::LodOut;
 use super::lod::TexDims;
+use super::words::Fields;
+use super::Fx;
 use super::F64_SLACK;
 use super::{Checks, Eval, Evaluated, FetchIn, Io, Num, Scratch, Stage};
 use crate::error::KeyError;
@@ -131,6 +133,12 @@ pub struct SamplerUnit {
     coord_q: Quantizer,
     /// The lerps between texels, chosen once from the widths.
     texel_lerp: TexelLerp,
+}
+
+/// The fields of a texel-reading stage's input word: the fragment, then the selection.
+pub fn fetch_in_fields(x: &mut Fx<FetchIn>, f: &mut dyn Fields) {
+    x.0.fields("", f);
+    x.1.fields("", f);
 }
 
 /// A lerp between two texels a, b (8-bit integers, so their colour-format values A·2^cf have cf
@@ -396,6 +404,15 @@ impl Stage for SamplerUnit {
     type Ctx<'a> = TexelSource<'a>;
     type In = FetchIn;
     type Out = [Num; 4];
+    const UNIT: &'static str = "sampler";
+
+    fn input_fields(&self, x: &mut Fx<Self::In>, f: &mut dyn Fields) {
+        fetch_in_fields(x, f);
+    }
+
+    fn output_fields(&self, y: &mut Fx<Self::Out>, f: &mut dyn Fields) {
+        f.nums(format_args!("color"), "sampler.color", y);
+    }
 
     #[inline(always)]
     fn fixed<W: Work>(

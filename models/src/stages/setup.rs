@@ -6,6 +6,8 @@
 //! screen origin.
 
 use super::sampler::Work;
+use super::words::Fields;
+use super::Fx;
 use super::{Checks, Evaluated, Io, Num, Same, Scratch, Stage};
 use crate::error::KeyError;
 use crate::fixed::check_formats;
@@ -76,6 +78,18 @@ pub struct SetupInput {
     pub uv: [[f32; 2]; 3],
 }
 
+impl SetupInput {
+    /// Its fields in a test vector word: the trace's binary32 numbers.
+    pub fn fields(&mut self, f: &mut dyn Fields) {
+        for (i, c) in self.clip.iter_mut().enumerate() {
+            f.binary32s(format_args!("v{i}.clip"), c);
+        }
+        for (i, uv) in self.uv.iter_mut().enumerate() {
+            f.binary32s(format_args!("v{i}.uv"), uv);
+        }
+    }
+}
+
 /// A plane f(x, y) = at_ref + dx·(x − x0) + dy·(y − y0).
 #[derive(Clone, Copy, Debug, PartialEq, Default)]
 pub struct Plane<T> {
@@ -94,6 +108,27 @@ pub struct Planes<T> {
     pub vq: Plane<T>,
     /// The fixed-point area was zero (or the float area not finite and non-zero): no fragments.
     pub rejected: bool,
+}
+
+impl Planes<i64> {
+    /// Its fields in a test vector word, named after prefix `p`.
+    pub fn fields(&mut self, p: &str, f: &mut dyn Fields) {
+        f.nums(
+            format_args!("{p}ref_xy"),
+            "setup.screen_xy",
+            &mut self.ref_xy,
+        );
+        for (name, plane, grad, at_ref) in [
+            ("q", &mut self.q, "setup.q_grad", "setup.vertex_q"),
+            ("uq", &mut self.uq, "setup.attr_grad", "setup.attr_q"),
+            ("vq", &mut self.vq, "setup.attr_grad", "setup.attr_q"),
+        ] {
+            f.num(format_args!("{p}{name}.dx"), grad, &mut plane.dx);
+            f.num(format_args!("{p}{name}.dy"), grad, &mut plane.dy);
+            f.num(format_args!("{p}{name}.at_ref"), at_ref, &mut plane.at_ref);
+        }
+        f.flag(format_args!("{p}rejected"), &mut self.rejected);
+    }
 }
 
 /// The built setup unit: formats, its reciprocal unit and the viewport.
@@ -392,6 +427,15 @@ impl Stage for SetupUnit {
     type Ctx<'a> = ();
     type In = Same<SetupInput>;
     type Out = Planes<Num>;
+    const UNIT: &'static str = "setup";
+
+    fn input_fields(&self, x: &mut Fx<Self::In>, f: &mut dyn Fields) {
+        x.fields(f);
+    }
+
+    fn output_fields(&self, y: &mut Fx<Self::Out>, f: &mut dyn Fields) {
+        y.fields("", f);
+    }
 
     #[inline(always)]
     fn fixed<W: Work>(&self, _: (), x: &SetupInput, io: &mut Io<'_, W>) -> Planes<i64> {

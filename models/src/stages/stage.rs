@@ -31,6 +31,7 @@ use super::roughness::{Cov, RoughTexel};
 use super::sampler::Work;
 use super::setup::Planes;
 use super::surface::Surface;
+use super::words::Fields;
 use crate::fixed::Format;
 use crate::signals::{Saturations, Signal};
 
@@ -119,6 +120,9 @@ pub struct Io<'a, W> {
 pub trait Stage {
     /// The stage's name in the compare report ("the first stage whose outputs differed").
     const NAME: &'static str;
+    /// The stage's own name, unique among the stages: its test vectors' name (`NAME` groups
+    /// several stages in the compare report).
+    const UNIT: &'static str;
     /// What the stage reads besides its inputs, the same in every evaluation: a texture and its
     /// addressing, a map's size, a quad's position, a material's constants.
     type Ctx<'a>: Copy;
@@ -146,6 +150,14 @@ pub trait Stage {
 
     /// Compare: report every output signal end to end and locally.
     fn check<C: Checks>(&self, ctx: Self::Ctx<'_>, r: &Evaluated<'_, Self>, c: &mut C);
+
+    /// List the fields of a fixed input word for test vectors (`words`): the same fields in the
+    /// same order whatever the values. What the stage reads besides (`Ctx`: a texture, a quad's
+    /// position, a material's constants) is not part of the word.
+    fn input_fields(&self, x: &mut Fx<Self::In>, f: &mut dyn Fields);
+
+    /// List the fields of a fixed output word, as [`input_fields`](Self::input_fields).
+    fn output_fields(&self, y: &mut Fx<Self::Out>, f: &mut dyn Fields);
 
     /// Whether the fixed and float outputs took a discrete decision differently (a level or a
     /// probe count). Recorded for stages whose signals are not compared themselves (a map's

@@ -9,6 +9,8 @@
 use super::frame::LocalFrame;
 use super::roughness::RoughTexel;
 use super::sampler::Work;
+use super::words::Fields;
+use super::Fx;
 use super::{max_diff, Checks, Evaluated, Io, Num, Scratch, Stage};
 use crate::config::EffectsConfig;
 use crate::fixed::{Format, WideQuantizer};
@@ -22,6 +24,20 @@ pub struct Surface<T> {
     pub r: [T; 3],
     pub dr_du: [T; 3],
     pub dr_dv: [T; 3],
+}
+
+impl Surface<i64> {
+    /// Its fields in a test vector word, named after prefix `p`.
+    pub fn fields(&mut self, p: &str, f: &mut dyn Fields) {
+        f.nums(
+            format_args!("{p}normal"),
+            "effects.vector",
+            &mut self.normal,
+        );
+        f.nums(format_args!("{p}r"), "effects.vector", &mut self.r);
+        f.nums(format_args!("{p}dr_du"), "effects.tangent", &mut self.dr_du);
+        f.nums(format_args!("{p}dr_dv"), "effects.tangent", &mut self.dr_dv);
+    }
 }
 
 /// The built surface unit.
@@ -169,6 +185,16 @@ impl Stage for SurfaceUnit {
     type Ctx<'a> = bool;
     type In = (LocalFrame<Num>, RoughTexel<Num>);
     type Out = Surface<Num>;
+    const UNIT: &'static str = "surface";
+
+    fn input_fields(&self, x: &mut Fx<Self::In>, f: &mut dyn Fields) {
+        x.0.fields("frame.", f);
+        x.1.fields("bump.", f);
+    }
+
+    fn output_fields(&self, y: &mut Fx<Self::Out>, f: &mut dyn Fields) {
+        y.fields("", f);
+    }
 
     #[inline(always)]
     fn fixed<W: Work>(
