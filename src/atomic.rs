@@ -168,6 +168,24 @@ impl Outputs {
         Ok(())
     }
 
+    /// A handle on an output's staged temporary, to write it as the work goes (a stream of any
+    /// length in bounded memory); the commit still renames it with the others. Not for stdout.
+    pub fn stream(&mut self, id: OutputId) -> Result<fs::File> {
+        let item = &mut self.items[id.0];
+        let shown = item.shown.display().to_string();
+        match &item.dest {
+            Dest::Stdout(_) => bail!("{} -: this output cannot go to stdout", item.flag),
+            Dest::File { tmp, .. } => {
+                let file = tmp.as_ref().expect("staged until the commit").as_file();
+                let handle = file
+                    .try_clone()
+                    .with_context(|| format!("writing {shown}"))?;
+                item.written = true;
+                Ok(handle)
+            }
+        }
+    }
+
     /// Fill an output with bytes.
     pub fn write_bytes(&mut self, id: OutputId, bytes: &[u8]) -> Result<()> {
         self.write(id, |w| Ok(w.write_all(bytes)?))

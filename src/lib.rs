@@ -12,3 +12,4 @@ pub mod report;
 pub mod scene;
 pub mod trace;
 pub mod truth;
+pub mod vectors;

@@ -41,6 +41,12 @@ enum Order {
 }
 
 #[derive(Clone, Copy, ValueEnum)]
+enum BoundsArg {
+    Exact,
+    Spec,
+}
+
+#[derive(Clone, Copy, ValueEnum)]
 enum FilterArg {
     Trilinear,
     Footprint,
@@ -192,6 +198,48 @@ enum Command {
     },
     /// Run a grid of models over traces in parallel (resumable, shardable); `sweep merge` joins shards.
     Sweep(commands::sweep::SweepCli),
+    /// Per-stage test vectors for an RTL testbench: each chosen stage's fixed input and expected
+    /// output words, hexadecimal at the model's widths (`$readmemh`), and their fields in JSON.
+    Vectors {
+        trace: PathBuf,
+        #[command(flatten)]
+        model: ModelArgs,
+        /// Stages (comma-separated): setup, geom, interp, lod, aniso, sampler, probe, frame,
+        /// bump, surface, env, env-fetch, highlight, radiance, output, display.
+        #[arg(long = "stage", value_delimiter = ',', required = true)]
+        stages: Vec<String>,
+        /// The directory the files go to.
+        #[arg(short, long)]
+        output: PathBuf,
+        /// Only the quads with a covered pixel in X0,Y0,X1,Y1 (inclusive).
+        #[arg(long)]
+        pixels: Option<String>,
+        /// At most N items per stage.
+        #[arg(long)]
+        max: Option<u64>,
+    },
+    /// Check an image made by another implementation of the model (RTL simulation, FPGA,
+    /// another simulator) against the model; exits 1 on a difference.
+    Verify {
+        image: PathBuf,
+        #[arg(long)]
+        trace: PathBuf,
+        #[command(flatten)]
+        model: ModelArgs,
+        /// A directory of per-stage dumps in the vectors' format (STAGE.in.hex, STAGE.out.hex):
+        /// names the first stage whose output differs from the model's on the same input.
+        #[arg(long)]
+        per_stage: Option<PathBuf>,
+        /// The --pixels the dumps were made with.
+        #[arg(long)]
+        pixels: Option<String>,
+        /// The --max the dumps were made with.
+        #[arg(long)]
+        max: Option<u64>,
+        /// `exact` (bit for bit, the default) or `spec` (the precision the APIs allow).
+        #[arg(long, value_enum, default_value = "exact")]
+        bounds: BoundsArg,
+    },
     /// Measure replay speed (fragments per second) per mode on the built-in traces (one thread
     /// unless `--threads N` is given).
     Bench {
@@ -499,6 +547,72 @@ fn run(cli: Cli) -> Result<ExitCode> {
             Ok(ExitCode::SUCCESS)
         }
         Command::Sweep(args) => commands::sweep::main(args),
+        Command::Vectors {
+            trace,
+            model,
+            stages,
+            output,
+            pixels,
+            max,
+        } => {
+            let opts = commands::vectors::VectorsOptions {
+                trace,
+                model: model.load()?,
+                stages,
+                out: output.clone(),
+                pixels: pixels
+                    .as_deref()
+                    .map(commands::vectors::parse_window)
+                    .transpose()?,
+                max,
+            };
+            let desc = commands::vectors::vectors(&opts)?;
+            for s in &desc.stages {
+                say!(
+                    "{:<10} {:>8} items per {:<9} input {:>4} bits, output {:>4} bits",
+                    s.stage,
+                    s.items,
+                    s.per,
+                    s.input.width,
+                    s.output.width
+                );
+            }
+            say!("wrote {}", output.display());
+            Ok(ExitCode::SUCCESS)
+        }
+        Command::Verify {
+            image,
+            trace,
+            model,
+            per_stage,
+            pixels,
+            max,
+            bounds,
+        } => {
+            use commands::verify;
+            let opts = verify::VerifyOptions {
+                image,
+                trace,
+                model: model.load()?,
+                per_stage,
+                pixels: pixels
+                    .as_deref()
+                    .map(commands::vectors::parse_window)
+                    .transpose()?,
+                max,
+                bounds: match bounds {
+                    BoundsArg::Exact => verify::Bounds::Exact,
+                    BoundsArg::Spec => verify::Bounds::Spec,
+                },
+            };
+            let v = verify::verify(&opts)?;
+            say_raw!("{}", verify::render(&v, opts.bounds));
+            Ok(if v.passed() {
+                ExitCode::SUCCESS
+            } else {
+                ExitCode::from(1)
+            })
+        }
         Command::Bench {
             traces,
             seconds,

@@ -9,6 +9,8 @@ pub mod record;
 pub mod replay;
 pub mod sweep;
 pub mod truth;
+pub mod vectors;
+pub mod verify;
 
 use std::path::Path;
 
