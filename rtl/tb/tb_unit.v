@@ -1,0 +1,54 @@
+// tb_unit: reads a stage's test vectors (texsim vectors: STAGE.in.hex, STAGE.out.hex, one word
+// a line, $readmemh layout), drives the unit with every input word and checks every output word.
+// Prints "PASS <n> items" or "FAIL <k> of <n> items" (and the first mismatches).
+//   iverilog -DUNIT_OUTPUT -Ptb.IN_W=64 -Ptb.N=100 ... -o sim rtl/*.v rtl/tb/tb_unit.v
+//   vvp sim +in=DIR/output.in.hex +out=DIR/output.out.hex
+`timescale 1ns/1ps
+module tb;
+    parameter IN_W = 64;      // input word bits (vectors.json: input.width)
+    parameter OUT_W = 32;     // output word bits (vectors.json: output.width)
+    parameter N = 1;          // items (vectors.json: items)
+    parameter CH_W = 16;      // the unit's parameters, from the fields and the model
+    parameter F = 8;
+    parameter SIGNED = 0;
+    parameter ROUNDING = 2;
+
+    reg [IN_W-1:0] inputs [0:N-1];
+    reg [OUT_W-1:0] expected [0:N-1];
+    reg [IN_W-1:0] word;
+    wire [OUT_W-1:0] got;
+    reg [8*1024-1:0] in_file, out_file;
+    integer i, errors;
+
+`ifdef UNIT_DISPLAY
+    display_unit #(.CH_W(CH_W), .F(F), .SIGNED(SIGNED)) dut (.radiance(word), .rgba(got));
+`else
+    output_unit #(.CH_W(CH_W), .F(F), .SIGNED(SIGNED), .ROUNDING(ROUNDING)) dut (
+        .color(word), .rgba(got));
+`endif
+
+    initial begin
+        if (!$value$plusargs("in=%s", in_file) || !$value$plusargs("out=%s", out_file)) begin
+            $display("FAIL: give +in=STAGE.in.hex +out=STAGE.out.hex");
+            $finish;
+        end
+        $readmemh(in_file, inputs);
+        $readmemh(out_file, expected);
+        errors = 0;
+        for (i = 0; i < N; i = i + 1) begin
+            word = inputs[i];
+            #1;
+            if (got !== expected[i]) begin
+                errors = errors + 1;
+                if (errors <= 5)
+                    $display("MISMATCH line %0d: input %h output %h expected %h",
+                             i + 1, word, got, expected[i]);
+            end
+        end
+        if (errors == 0)
+            $display("PASS %0d items", N);
+        else
+            $display("FAIL %0d of %0d items", errors, N);
+        $finish;
+    end
+endmodule
