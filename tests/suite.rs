@@ -12,6 +12,7 @@ mod hostile;
 mod limits;
 mod nothing_lost;
 mod point_filter;
+mod rtl;
 mod scene_record;
 mod spine;
 mod sweep;

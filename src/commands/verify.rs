@@ -100,7 +100,7 @@ fn accepted(job: &TraceJob, model: &ModelConfig, bounds: Bounds) -> Result<(Vec<
         }
     };
     widen(&image_of(job, &build(model)?, true)?);
-    for rounding in ["truncate", "half-up"] {
+    for rounding in ["truncate", "half-up", "half-even"] {
         let m = model.with_overrides(&spec_minimum(rounding))?;
         widen(&image_of(job, &build(&m)?, false)?);
     }

@@ -1,0 +1,564 @@
+//! From model to RTL: per-stage test vectors, their re-evaluation from the decoded words, the
+//! Icarus Verilog co-simulation of the units in `rtl/`, and `verify` of images made elsewhere.
+
+use std::path::{Path, PathBuf};
+use std::process::Command;
+
+use serde_json::Value;
+use texsim::vectors::{Checker, StageCheck};
+use texsim_models::config::ModelConfig;
+use texsim_models::fixed::Rounding;
+use texsim_pipeline::tap::tapped_replay;
+use texsim_pipeline::Stages;
+
+use crate::common::{job, repo, texsim, trace_path, Scratch};
+
+/// The colour chain of the trilinear filter, the anisotropic filter's stages, and the effect
+/// chain (on earth, whose material has every effect).
+const TRILINEAR: &str = "setup,interp,lod,sampler,output";
+const ANISO: &str = "aniso,probe";
+const EFFECTS: &str =
+    "setup,geom,interp,frame,bump,surface,env,env-fetch,highlight,radiance,display";
+
+/// `texsim vectors` into `dir`; panics with texsim's message on failure.
+fn vectors(trace: &str, model: &[&str], stages: &str, dir: &Path, max: u32) -> Value {
+    let tp = trace_path(trace);
+    let d = dir.display().to_string();
+    let max = max.to_string();
+    let mut args = vec![
+        "vectors",
+        tp.to_str().unwrap(),
+        "--stage",
+        stages,
+        "-o",
+        &d,
+        "--max",
+        &max,
+    ];
+    args.extend_from_slice(model);
+    let r = texsim(&args);
+    assert_eq!(r.code, Some(0), "texsim {args:?}: {}", r.stderr);
+    let text = std::fs::read_to_string(dir.join("vectors.json")).unwrap();
+    serde_json::from_str(&text).unwrap()
+}
+
+fn stage<'a>(desc: &'a Value, name: &str) -> &'a Value {
+    desc["stages"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .find(|s| s["stage"] == name)
+        .unwrap_or_else(|| panic!("no stage {name} in the vectors"))
+}
+
+/// Re-read a vectors directory and re-evaluate each stage's kernel on every decoded input.
+fn recheck(trace: &str, dir: &Path, max: u32) -> Vec<StageCheck> {
+    let model = ModelConfig::load(&dir.join("model.toml")).unwrap();
+    let j = job(trace);
+    let stages = Stages::new(&model, j.header.width, j.header.height).unwrap();
+    let checker = Checker::new(&model, dir, Some(max as u64)).unwrap();
+    let mut run = tapped_replay(&stages, &j.scene, checker, None).unwrap();
+    j.run(run.as_mut()).unwrap();
+    run.finish().finish().unwrap()
+}
+
+#[test]
+fn vectors_of_every_stage_decode_and_re_evaluate_to_the_same_outputs() {
+    let cases: [(&str, &[&str], &str); 3] = [
+        ("checker-plane", &["-m", "d3d11"], TRILINEAR),
+        (
+            "checker-plane",
+            &["-m", "d3d11", "--filter", "footprint"],
+            ANISO,
+        ),
+        ("earth", &["-m", "texram"], EFFECTS),
+    ];
+    let mut seen = Vec::new();
+    for (trace, model, stages) in cases {
+        let s = Scratch::new();
+        let desc = vectors(trace, model, stages, &s.out, 300);
+        let checks = recheck(trace, &s.out, 300);
+        for name in stages.split(',') {
+            let c = checks.iter().find(|c| c.stage == name).unwrap();
+            let items = stage(&desc, name)["items"].as_u64().unwrap();
+            assert!(items > 0, "{trace} {name}: no items");
+            assert_eq!(c.items, items, "{trace} {name}: every line re-read");
+            assert_eq!(c.mismatches, 0, "{trace} {name}: {:?}", c.first);
+            assert_eq!((c.missing, c.extra), (0, false), "{trace} {name}");
+            seen.push(name);
+        }
+    }
+    for unit in texsim_pipeline::tap::UNITS {
+        assert!(seen.contains(unit), "stage {unit} has no vectors test");
+    }
+}
+
+#[test]
+fn a_changed_output_word_is_found_at_its_stage_and_line() {
+    let s = Scratch::new();
+    vectors("checker-plane", &["-m", "d3d11"], TRILINEAR, &s.out, 200);
+    // Flip the lowest bit of the 7th LOD output word.
+    let path = s.out.join("lod.out.hex");
+    let text = std::fs::read_to_string(&path).unwrap();
+    let mut lines: Vec<String> = text.lines().map(str::to_string).collect();
+    let last = lines[6].pop().unwrap().to_digit(16).unwrap() ^ 1;
+    lines[6].push(char::from_digit(last, 16).unwrap());
+    std::fs::write(&path, lines.join("\n") + "\n").unwrap();
+    let checks = recheck("checker-plane", &s.out, 200);
+    let first = Checker::first_difference(&checks).expect("the change is found");
+    assert_eq!((first.stage, first.line), ("lod", 7));
+    assert!(!first.input_differs);
+    let lod = checks.iter().find(|c| c.stage == "lod").unwrap();
+    assert_eq!(lod.mismatches, 1);
+    assert!(first.dumped[0].starts_with("lambda = ") && first.dumped[0] != first.model[0]);
+}
+
+#[test]
+fn vectors_are_the_same_bytes_on_every_thread_count() {
+    let runs: Vec<Scratch> = ["1", "2"]
+        .iter()
+        .map(|threads| {
+            let s = Scratch::new();
+            let tp = trace_path("checker-plane");
+            let d = s.out.display().to_string();
+            let r = texsim(&[
+                "--threads",
+                threads,
+                "vectors",
+                tp.to_str().unwrap(),
+                "-m",
+                "d3d11",
+                "--stage",
+                TRILINEAR,
+                "-o",
+                &d,
+                "--max",
+                "500",
+                "--pixels",
+                "40,120,200,250",
+            ]);
+            assert_eq!(r.code, Some(0), "{}", r.stderr);
+            s
+        })
+        .collect();
+    let names = crate::common::listing(&runs[0].out);
+    assert_eq!(names.len(), 5 * 3 + 2, "{names:?}");
+    assert_eq!(names, crate::common::listing(&runs[1].out));
+    for n in &names {
+        let a = std::fs::read(runs[0].out.join(n)).unwrap();
+        let b = std::fs::read(runs[1].out.join(n)).unwrap();
+        assert!(a == b, "{n} differs between 1 and 2 threads");
+    }
+}
+
+#[test]
+fn the_window_and_the_item_cap_bound_the_vectors() {
+    let s = Scratch::new();
+    let tp = trace_path("checker-plane");
+    let d = s.out.display().to_string();
+    let r = texsim(&[
+        "vectors",
+        tp.to_str().unwrap(),
+        "-m",
+        "d3d11",
+        "--stage",
+        "lod,output",
+        "-o",
+        &d,
+        "--pixels",
+        "100,150,103,153",
+        "--max",
+        "1000",
+    ]);
+    assert_eq!(r.code, Some(0), "{}", r.stderr);
+    // Four 2×2 quads cover the 4×4 window: at most 16 fragments, each inside it.
+    let items = std::fs::read_to_string(s.out.join("lod.items.txt")).unwrap();
+    assert!(!items.is_empty() && items.lines().count() <= 16, "{items}");
+    for line in items.lines() {
+        let v: Vec<&str> = line.split(' ').collect();
+        let (qx, qy): (u32, u32) = (v[1].parse().unwrap(), v[2].parse().unwrap());
+        assert!(
+            (100..=103).contains(&qx) && (150..=153).contains(&qy),
+            "{line}"
+        );
+    }
+    let s2 = Scratch::new();
+    let desc = vectors("checker-plane", &["-m", "d3d11"], "lod", &s2.out, 7);
+    assert_eq!(stage(&desc, "lod")["items"], 7);
+    let lines = std::fs::read_to_string(s2.out.join("lod.in.hex")).unwrap();
+    assert_eq!(lines.lines().count(), 7);
+}
+
+#[test]
+fn the_description_gives_every_field_its_offset_width_and_key() {
+    let s = Scratch::new();
+    let desc = vectors(
+        "checker-plane",
+        &["-m", "vulkan-core"],
+        "lod,output",
+        &s.out,
+        5,
+    );
+    let model = texsim_models::config::preset("vulkan-core").unwrap();
+    let out = &stage(&desc, "lod")["output"];
+    let fields = out["fields"].as_array().unwrap();
+    let lambda = &fields[0];
+    assert_eq!(lambda["name"], "lambda");
+    assert_eq!(lambda["key"], "lod.lambda");
+    assert_eq!(lambda["offset"], 0);
+    assert_eq!(lambda["width"], model.lod.lambda.total_bits());
+    assert_eq!(lambda["frac_bits"], model.lod.lambda.frac_bits);
+    assert_eq!(lambda["signed"], true);
+    // Fields are packed from bit 0 without gaps; the word is their sum.
+    let mut next = 0;
+    for f in fields {
+        assert_eq!(f["offset"], next, "{f}");
+        next += f["width"].as_u64().unwrap();
+    }
+    assert_eq!(out["width"], next);
+    let hex = std::fs::read_to_string(s.out.join("lod.out.hex")).unwrap();
+    assert!(hex.lines().all(|l| l.len() as u64 == next.div_ceil(4)));
+    // The model file is the resolved model.
+    let toml = std::fs::read_to_string(s.out.join("model.toml")).unwrap();
+    assert_eq!(toml, model.to_toml());
+}
+
+#[test]
+fn bad_requests_are_refused_and_write_nothing() {
+    let s = Scratch::new();
+    let tp = trace_path("checker-plane");
+    let d = s.out.join("v").display().to_string();
+    let t = tp.to_str().unwrap();
+    for (args, message) in [
+        (vec!["--stage", "lod,nope"], "--stage nope: no such stage"),
+        (vec!["--stage", "lod,lod"], "named twice"),
+        // The trilinear filter runs no probe loop.
+        (vec!["--stage", "lod,probe"], "stage `probe` was not run"),
+        (
+            vec!["--stage", "lod", "--pixels", "5,5,1,1"],
+            "X0 must be <= X1",
+        ),
+        (
+            vec!["--stage", "lod", "--pixels", "1,2,3"],
+            "expected X0,Y0,X1,Y1",
+        ),
+        (vec!["--stage", "lod", "--max", "0"], "--max 0"),
+    ] {
+        let mut all = vec!["vectors", t, "-m", "d3d11", "-o", &d];
+        all.extend(args);
+        let r = texsim(&all);
+        assert_eq!(r.code, Some(2), "{all:?}: {}", r.stderr);
+        assert!(r.stderr.contains(message), "{all:?}: {}", r.stderr);
+        assert!(!s.out.join("v").exists(), "{all:?} wrote something");
+    }
+}
+
+// ---- The Icarus Verilog co-simulation ----
+
+/// The Verilog sources of the units and the testbench.
+fn rtl_sources() -> Vec<PathBuf> {
+    [
+        "round_shift.v",
+        "output_unit.v",
+        "display_unit.v",
+        "tb/tb_unit.v",
+    ]
+    .iter()
+    .map(|f| repo().join("rtl").join(f))
+    .collect()
+}
+
+fn rounding_code(r: Rounding) -> u32 {
+    match r {
+        Rounding::Truncate => 0,
+        Rounding::HalfUp => 1,
+        Rounding::HalfEven => 2,
+    }
+}
+
+/// Compile the testbench for `unit` (`output` or `display`) with the widths of the vectors in
+/// `dir`, run it on them, and return what it printed. `mutate`: replace a line of a source
+/// first (text to find in the file, exactly once, and its replacement).
+fn cosim(dir: &Path, unit: &str, mutate: Option<(&str, &str, &str)>) -> String {
+    let text = std::fs::read_to_string(dir.join("vectors.json")).unwrap();
+    let desc: Value = serde_json::from_str(&text).unwrap();
+    let s = stage(&desc, unit);
+    let channel = &s["input"]["fields"][0];
+    let model = ModelConfig::load(&dir.join("model.toml")).unwrap();
+    let mut sources = rtl_sources();
+    if let Some((file, from, to)) = mutate {
+        let src = repo().join("rtl").join(file);
+        let text = std::fs::read_to_string(&src).unwrap();
+        assert_eq!(text.matches(from).count(), 1, "{file}: `{from}` once");
+        let copy = dir.join(file.replace('/', "-"));
+        std::fs::write(&copy, text.replace(from, to)).unwrap();
+        let i = sources.iter().position(|p| *p == src).unwrap();
+        sources[i] = copy;
+    }
+    let params = [
+        ("IN_W", s["input"]["width"].as_u64().unwrap()),
+        ("OUT_W", s["output"]["width"].as_u64().unwrap()),
+        ("N", s["items"].as_u64().unwrap()),
+        ("CH_W", channel["width"].as_u64().unwrap()),
+        ("F", channel["frac_bits"].as_u64().unwrap()),
+        ("SIGNED", channel["signed"].as_bool().unwrap() as u64),
+        ("ROUNDING", rounding_code(model.output.rounding) as u64),
+    ];
+    let sim = dir.join("sim.vvp");
+    let mut c = Command::new("iverilog");
+    c.arg("-g2005")
+        .arg(format!("-DUNIT_{}", unit.to_uppercase()))
+        .arg("-o")
+        .arg(&sim);
+    for (k, v) in params {
+        c.arg(format!("-Ptb.{k}={v}"));
+    }
+    c.args(&sources);
+    let o = c
+        .output()
+        .expect("iverilog runs (install the Debian package `iverilog`; .ci/run does)");
+    assert!(
+        o.status.success(),
+        "iverilog: {}",
+        String::from_utf8_lossy(&o.stderr)
+    );
+    let o = Command::new("vvp")
+        .arg("-n")
+        .arg(&sim)
+        .arg(format!(
+            "+in={}",
+            dir.join(format!("{unit}.in.hex")).display()
+        ))
+        .arg(format!(
+            "+out={}",
+            dir.join(format!("{unit}.out.hex")).display()
+        ))
+        .output()
+        .expect("vvp runs");
+    assert!(
+        o.status.success(),
+        "vvp: {}",
+        String::from_utf8_lossy(&o.stderr)
+    );
+    String::from_utf8_lossy(&o.stdout).into_owned()
+}
+
+#[test]
+fn the_verilog_output_unit_matches_the_vectors_at_two_presets_and_a_third_rounding() {
+    for model in [
+        &["-m", "d3d11"][..],
+        &["-m", "wide"],
+        &["-m", "d3d11", "--set", "output.rounding=half-up"],
+    ] {
+        let s = Scratch::new();
+        let desc = vectors("checker-plane", model, "output", &s.out, 2000);
+        let n = stage(&desc, "output")["items"].as_u64().unwrap();
+        let log = cosim(&s.out, "output", None);
+        assert!(log.contains(&format!("PASS {n} items")), "{model:?}: {log}");
+    }
+}
+
+#[test]
+fn the_verilog_display_unit_matches_the_vectors_at_two_presets() {
+    for preset in ["texram", "d3d11"] {
+        let s = Scratch::new();
+        let desc = vectors("earth", &["-m", preset], "display", &s.out, 2000);
+        let n = stage(&desc, "display")["items"].as_u64().unwrap();
+        let log = cosim(&s.out, "display", None);
+        assert!(log.contains(&format!("PASS {n} items")), "{preset}: {log}");
+    }
+}
+
+#[test]
+fn a_mutated_verilog_line_fails_the_co_simulation() {
+    let s = Scratch::new();
+    vectors("checker-plane", &["-m", "d3d11"], "output", &s.out, 2000);
+    let e = Scratch::new();
+    vectors("earth", &["-m", "texram"], "display", &e.out, 2000);
+    for (dir, unit, mutation) in [
+        // The rounding's increment dropped: truncation instead of the model's half-even.
+        (
+            &s.out,
+            "output",
+            ("output_unit.v", ".ROUNDING(ROUNDING)", ".ROUNDING(0)"),
+        ),
+        // Ties rounded up instead of to even.
+        (
+            &s.out,
+            "output",
+            ("round_shift.v", "(rem == HALF && fl[0])", "(rem == HALF)"),
+        ),
+        // Radiance scaled by 256 instead of 255.
+        (
+            &e.out,
+            "display",
+            ("display_unit.v", "10'sd255", "10'sd256"),
+        ),
+    ] {
+        let log = cosim(dir, unit, Some(mutation));
+        assert!(
+            log.contains("FAIL") && log.contains("MISMATCH"),
+            "{mutation:?}: {log}"
+        );
+    }
+}
+
+// ---- verify ----
+
+fn replay(trace: &str, model: &[&str], out: &str) {
+    let tp = trace_path(trace);
+    let mut args = vec!["replay", tp.to_str().unwrap(), "--no-timing", "-o", out];
+    args.extend_from_slice(model);
+    let r = texsim(&args);
+    assert_eq!(r.code, Some(0), "{}", r.stderr);
+}
+
+fn verify(image: &str, trace: &str, extra: &[&str]) -> crate::common::Run {
+    let tp = trace_path(trace);
+    let mut args = vec!["verify", image, "--trace", tp.to_str().unwrap()];
+    args.extend_from_slice(extra);
+    texsim(&args)
+}
+
+#[test]
+fn verify_accepts_the_models_own_image_and_names_a_changed_pixel() {
+    let s = Scratch::new();
+    let own = s.out("own.png");
+    replay("checker-plane", &["-m", "d3d11"], &own);
+    let r = verify(&own, "checker-plane", &["-m", "d3d11"]);
+    assert_eq!(r.code, Some(0), "{}{}", r.stdout, r.stderr);
+    assert!(r.stdout.contains("all 65536 pixels match"), "{}", r.stdout);
+    // One pixel changed by one level.
+    let img = image::open(&own).unwrap().to_rgba8();
+    let mut changed = img.clone();
+    let p = changed.get_pixel_mut(77, 201);
+    p[1] = p[1].wrapping_add(1);
+    let bad = s.out("bad.png");
+    changed.save(&bad).unwrap();
+    let r = verify(&bad, "checker-plane", &["-m", "d3d11"]);
+    assert_eq!(r.code, Some(1), "{}{}", r.stdout, r.stderr);
+    assert!(
+        r.stdout.contains("1 of 65536 pixels differ"),
+        "{}",
+        r.stdout
+    );
+    assert!(r.stdout.contains("pixel (77, 201)"), "{}", r.stdout);
+    // An image of another size is refused.
+    let small = s.out("small.png");
+    image::RgbaImage::new(8, 8).save(&small).unwrap();
+    let r = verify(&small, "checker-plane", &["-m", "d3d11"]);
+    assert_eq!(r.code, Some(2));
+    assert!(r.stderr.contains("the image is 8x8"), "{}", r.stderr);
+}
+
+#[test]
+fn verify_names_the_stage_of_a_wrong_unit_first() {
+    // The "implementation": the model with a deliberately wrong log2 unit (a 2-entry table,
+    // no interpolation). Its image and its per-stage dumps.
+    let wrong = [
+        "-m",
+        "d3d11",
+        "--set",
+        "lod.log2.lut_bits=1",
+        "--set",
+        "lod.log2.interpolate=false",
+    ];
+    let s = Scratch::new();
+    let image = s.out("wrong.png");
+    replay("checker-plane", &wrong, &image);
+    let window = ["--pixels", "100,160,131,191", "--max", "300"];
+    let tp = trace_path("checker-plane");
+    let dumps = s.out.join("dumps");
+    let d = dumps.display().to_string();
+    let mut args = vec![
+        "vectors",
+        tp.to_str().unwrap(),
+        "--stage",
+        TRILINEAR,
+        "-o",
+        &d,
+    ];
+    args.extend_from_slice(&wrong);
+    args.extend_from_slice(&window);
+    let r = texsim(&args);
+    assert_eq!(r.code, Some(0), "{}", r.stderr);
+    let mut extra = vec!["-m", "d3d11", "--per-stage", &d];
+    extra.extend_from_slice(&window);
+    let r = verify(&image, "checker-plane", &extra);
+    assert_eq!(r.code, Some(1), "{}{}", r.stdout, r.stderr);
+    let out = &r.stdout;
+    assert!(out.contains("pixels differ from the model"), "{out}");
+    assert!(
+        out.contains("first stage that differs: lod (line 1"),
+        "{out}"
+    );
+    // The stages after it agree with the model on the dumped (wrong) inputs.
+    for ok in ["interp", "sampler", "output"] {
+        assert!(
+            out.lines()
+                .any(|l| l.starts_with(&format!("stage {ok} ")) && l.ends_with(" 0 differ")),
+            "{ok}: {out}"
+        );
+    }
+    assert!(out.contains("* lambda = "), "decoded fields: {out}");
+    // The model's own dumps pass.
+    let own = s.out.join("own");
+    let o = own.display().to_string();
+    let mut args = vec![
+        "vectors",
+        tp.to_str().unwrap(),
+        "--stage",
+        TRILINEAR,
+        "-o",
+        &o,
+        "-m",
+        "d3d11",
+    ];
+    args.extend_from_slice(&window);
+    assert_eq!(texsim(&args).code, Some(0));
+    let own_image = s.out("own.png");
+    replay("checker-plane", &["-m", "d3d11"], &own_image);
+    let mut extra = vec!["-m", "d3d11", "--per-stage", &o];
+    extra.extend_from_slice(&window);
+    let r = verify(&own_image, "checker-plane", &extra);
+    assert_eq!(r.code, Some(0), "{}{}", r.stdout, r.stderr);
+    assert!(
+        r.stdout.contains("every dumped output matches"),
+        "{}",
+        r.stdout
+    );
+}
+
+#[test]
+fn spec_bounds_accept_another_conformant_precision_and_refuse_a_wrong_filter() {
+    let s = Scratch::new();
+    // Vulkan's minimum precisions (4 sub-texel and 4 mipmap bits): not the d3d11 model's bits,
+    // but within what the spec allows.
+    let vk = s.out("vk.png");
+    replay("checker-plane", &["-m", "vulkan-core"], &vk);
+    let r = verify(&vk, "checker-plane", &["-m", "d3d11"]);
+    assert_eq!(r.code, Some(1), "not bit-exact: {}", r.stdout);
+    let r = verify(&vk, "checker-plane", &["-m", "d3d11", "--bounds", "spec"]);
+    assert_eq!(r.code, Some(0), "{}{}", r.stdout, r.stderr);
+    // The wrong log2 unit moves λ by up to half a level: outside the spec's mipmap precision.
+    let wrong = s.out("wrong.png");
+    replay(
+        "checker-plane",
+        &[
+            "-m",
+            "d3d11",
+            "--set",
+            "lod.log2.lut_bits=1",
+            "--set",
+            "lod.log2.interpolate=false",
+        ],
+        &wrong,
+    );
+    let r = verify(
+        &wrong,
+        "checker-plane",
+        &["-m", "d3d11", "--bounds", "spec"],
+    );
+    assert_eq!(r.code, Some(1), "{}", r.stdout);
+    assert!(r.stdout.contains("accepted"), "{}", r.stdout);
+}
