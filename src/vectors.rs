@@ -390,7 +390,6 @@ impl<'m> Checker<'m> {
         s: &S,
         ctx: S::Ctx<'_>,
         x: &Fx<S::In>,
-        y: &Fx<S::Out>,
         at: Place,
     ) -> Result<()> {
         let c = &mut self.stages[i];
@@ -458,8 +457,6 @@ impl<'m> Checker<'m> {
                 input_differs,
             });
         }
-        // The model's own output is what flows on (`y`); it is not needed here.
-        let _ = y;
         Ok(())
     }
 }
@@ -489,7 +486,9 @@ impl Tap for Checker<'_> {
             return;
         };
         self.calls += 1;
-        if let Err(e) = self.check(i, s, ctx, x, y, at) {
+        // The model's own output `y` flows on; the dumped output is judged on the dumped input.
+        let _ = y;
+        if let Err(e) = self.check(i, s, ctx, x, at) {
             self.error = Some(e);
         }
     }

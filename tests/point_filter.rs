@@ -11,7 +11,8 @@ use texsim_models::stages::filter::{Filter, FilterUnits, Twins};
 use texsim_models::stages::interp::FragmentUv;
 use texsim_models::stages::lod::TexDims;
 use texsim_models::stages::sampler::{TexelSource, Work};
-use texsim_models::stages::{Checks, Eval, Evaluated, FetchIn, Io, Num, Scratch, Stage};
+use texsim_models::stages::words::Fields;
+use texsim_models::stages::{Checks, Eval, Evaluated, FetchIn, Fx, Io, Num, Scratch, Stage};
 use texsim_models::texture::Texture;
 use texsim_pipeline::compare::Comparer;
 use texsim_pipeline::timing::NoTiming;
@@ -46,9 +47,18 @@ impl PointSampler {
 
 impl Stage for PointSampler {
     const NAME: &'static str = "sampler";
+    const UNIT: &'static str = "point";
     type Ctx<'a> = TexelSource<'a>;
     type In = FetchIn;
     type Out = [Num; 4];
+
+    fn input_fields(&self, x: &mut Fx<FetchIn>, f: &mut dyn Fields) {
+        texsim_models::stages::sampler::fetch_in_fields(x, f);
+    }
+
+    fn output_fields(&self, y: &mut [i64; 4], f: &mut dyn Fields) {
+        f.nums(format_args!("color"), "sampler.color", y);
+    }
 
     fn fixed<W: Work>(
         &self,

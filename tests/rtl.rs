@@ -343,12 +343,39 @@ fn cosim(dir: &Path, unit: &str, mutate: Option<(&str, &str, &str)>) -> String {
     String::from_utf8_lossy(&o.stdout).into_owned()
 }
 
+/// Pixels near the checker-plane's horizon (X0,Y0,X1,Y1).
+const HORIZON: &str = "0,114,255,180";
+
+/// Of the colour channels in an output input file at 16-bit (8.8) channels: how many have a
+/// fraction above one half, and how many exactly one half.
+fn fractions_of_8_8(path: &Path) -> (usize, usize) {
+    let text = std::fs::read_to_string(path).unwrap();
+    let fracs: Vec<u32> = text
+        .lines()
+        .flat_map(|l| {
+            (0..4).map(move |c| u32::from_str_radix(&l[c * 4..c * 4 + 4], 16).unwrap() & 0xff)
+        })
+        .collect();
+    let above = fracs.iter().filter(|&&f| f > 0x80).count();
+    let ties = fracs.iter().filter(|&&f| f == 0x80).count();
+    (above, ties)
+}
+
 #[test]
 fn the_verilog_output_unit_matches_the_vectors_at_two_presets_and_a_third_rounding() {
+    // Rows near the horizon, where the filtered colours have fractions (below them the
+    // checkerboard is magnified and every colour is a whole texel value).
     for model in [
-        &["-m", "d3d11"][..],
-        &["-m", "wide"],
-        &["-m", "d3d11", "--set", "output.rounding=half-up"],
+        &["-m", "d3d11", "--pixels", HORIZON][..],
+        &["-m", "wide", "--pixels", HORIZON],
+        &[
+            "-m",
+            "d3d11",
+            "--pixels",
+            HORIZON,
+            "--set",
+            "output.rounding=half-up",
+        ],
     ] {
         let s = Scratch::new();
         let desc = vectors("checker-plane", model, "output", &s.out, 2000);
@@ -372,7 +399,19 @@ fn the_verilog_display_unit_matches_the_vectors_at_two_presets() {
 #[test]
 fn a_mutated_verilog_line_fails_the_co_simulation() {
     let s = Scratch::new();
-    vectors("checker-plane", &["-m", "d3d11"], "output", &s.out, 2000);
+    vectors(
+        "checker-plane",
+        &["-m", "d3d11", "--pixels", HORIZON],
+        "output",
+        &s.out,
+        2000,
+    );
+    // The vectors hold what the mutations change: fractions above one half, and ties.
+    let (above, ties) = fractions_of_8_8(&s.out.join("output.in.hex"));
+    assert!(
+        above > 100 && ties > 0,
+        "{above} above one half, {ties} ties"
+    );
     let e = Scratch::new();
     vectors("earth", &["-m", "texram"], "display", &e.out, 2000);
     for (dir, unit, mutation) in [
