@@ -230,10 +230,10 @@ enum Command {
         /// names the first stage whose output differs from the model's on the same input.
         #[arg(long)]
         per_stage: Option<PathBuf>,
-        /// The --pixels the dumps were made with.
+        /// The --pixels the dumps were made with (default: as their vectors.json says, if any).
         #[arg(long)]
         pixels: Option<String>,
-        /// The --max the dumps were made with.
+        /// The --max the dumps were made with (default: as their vectors.json says, if any).
         #[arg(long)]
         max: Option<u64>,
         /// `exact` (bit for bit, the default) or `spec` (the precision the APIs allow).

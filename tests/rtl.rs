@@ -601,3 +601,49 @@ fn spec_bounds_accept_another_conformant_precision_and_refuse_a_wrong_filter() {
     assert_eq!(r.code, Some(1), "{}", r.stdout);
     assert!(r.stdout.contains("accepted"), "{}", r.stdout);
 }
+
+#[test]
+fn bad_dumps_are_refused_naming_the_file_and_line() {
+    let s = Scratch::new();
+    let image = s.out("own.png");
+    replay("checker-plane", &["-m", "d3d11"], &image);
+    let dumps = s.out.join("dumps");
+    vectors("checker-plane", &["-m", "d3d11"], "lod,output", &dumps, 20);
+    let d = dumps.display().to_string();
+    // The window and cap come from the dumps' vectors.json: the model's own dumps pass.
+    let r = verify(&image, "checker-plane", &["-m", "d3d11", "--per-stage", &d]);
+    assert_eq!(r.code, Some(0), "{}{}", r.stdout, r.stderr);
+    // Dumps at other widths than the model's.
+    let r = verify(
+        &image,
+        "checker-plane",
+        &["-m", "vulkan-core", "--per-stage", &d],
+    );
+    assert_eq!(r.code, Some(2), "{}", r.stdout);
+    assert!(
+        r.stderr.contains("lod.out.hex line 1") && r.stderr.contains("hex digits"),
+        "{}",
+        r.stderr
+    );
+    // A line that is not hexadecimal.
+    let path = dumps.join("lod.in.hex");
+    let text = std::fs::read_to_string(&path).unwrap();
+    let mut lines: Vec<String> = text.lines().map(str::to_string).collect();
+    lines[2] = "g".repeat(lines[2].len());
+    std::fs::write(&path, lines.join("\n") + "\n").unwrap();
+    let r = verify(&image, "checker-plane", &["-m", "d3d11", "--per-stage", &d]);
+    assert_eq!(r.code, Some(2), "{}", r.stdout);
+    assert!(
+        r.stderr.contains("lod.in.hex line 3") && r.stderr.contains("not hexadecimal"),
+        "{}",
+        r.stderr
+    );
+    // A directory without dumps.
+    let r = verify(
+        &image,
+        "checker-plane",
+        &["-m", "d3d11", "--per-stage", &s.out("none")],
+    );
+    assert_eq!(r.code, Some(2));
+    assert!(r.stderr.contains("no stage's dumps"), "{}", r.stderr);
+}

@@ -165,8 +165,9 @@ pub fn verify(opts: &VerifyOptions) -> Result<Verdict> {
         Some(dir) => {
             let h = &job.header;
             let st = Stages::new(&opts.model, h.width, h.height).context("building the model")?;
-            let checker = Checker::new(&opts.model, dir, opts.max)?;
-            let mut run = tapped_replay(&st, &job.scene, checker, opts.pixels)?;
+            let (pixels, max) = selection(opts, dir)?;
+            let checker = Checker::new(&opts.model, dir, max)?;
+            let mut run = tapped_replay(&st, &job.scene, checker, pixels)?;
             job.run(run.as_mut())?;
             Some(run.finish().finish()?)
         }
@@ -177,6 +178,33 @@ pub fn verify(opts: &VerifyOptions) -> Result<Verdict> {
         first,
         stages,
     })
+}
+
+/// The window and the item cap of the dumps: as given, or else as the `vectors.json` beside
+/// them says (dumps made by `texsim vectors`, or by a testbench that copied its description).
+fn selection(opts: &VerifyOptions, dir: &std::path::Path) -> Result<(Option<Window>, Option<u64>)> {
+    let path = dir.join(crate::vectors::DESCRIPTION);
+    if opts.pixels.is_some() || opts.max.is_some() || !path.is_file() {
+        return Ok((opts.pixels, opts.max));
+    }
+    let text = std::fs::read_to_string(&path)
+        .with_context(|| format!("cannot read {}", path.display()))?;
+    let desc: serde_json::Value =
+        serde_json::from_str(&text).with_context(|| format!("{}", path.display()))?;
+    let pixels = match desc["pixels"].as_array() {
+        Some(p) => {
+            let v: Vec<u32> = p
+                .iter()
+                .filter_map(|x| x.as_u64().and_then(|x| u32::try_from(x).ok()))
+                .collect();
+            let [x0, y0, x1, y1] = v[..] else {
+                anyhow::bail!("{}: `pixels` is not four pixel coordinates", path.display());
+            };
+            Some(Window { x0, y0, x1, y1 })
+        }
+        None => None,
+    };
+    Ok((pixels, desc["max_items"].as_u64()))
 }
 
 /// The verdict as text.

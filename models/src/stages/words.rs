@@ -448,7 +448,7 @@ mod tests {
         assert!(err.unwrap_err().0.contains("field d = 32"));
         assert!(layout.parse("12").is_err());
         let too_high = format!("f{}", "0".repeat(layout.digits() - 1));
-        if layout.width % 4 != 0 {
+        if !layout.width.is_multiple_of(4) {
             assert!(layout.parse(&too_high).is_err());
         }
         let missing = Layout::of(&model, |f| f.num(format_args!("x"), "lod.nothing", &mut 0));
