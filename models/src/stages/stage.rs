@@ -19,6 +19,9 @@
 //!   reads tables built at the model's widths reads those, dequantized);
 //! - `check` reports, for the compare, each output signal end to end (fixed against float) and
 //!   locally (dequantized fixed against shadow, with the bound the widths imply).
+//! - `input_fields` and `output_fields` list every field of the fixed input and output (name,
+//!   model key of its format, value) in a fixed order, for test vectors (`words`); `UNIT` names
+//!   the stage there, uniquely.
 
 use std::fmt::Debug;
 use std::marker::PhantomData;
