@@ -59,6 +59,14 @@ impl From<FilterArg> for FilterKind {
     }
 }
 
+#[derive(Clone, Copy, ValueEnum)]
+enum MissTraceArg {
+    /// `0x<address> READ <cycle>` (DRAMsim3's trace files).
+    Dramsim3,
+    /// `LD 0x<address>` (Ramulator 2's LoadStoreTrace frontend).
+    Ramulator2,
+}
+
 /// Model selection shared by replay and compare.
 #[derive(clap::Args)]
 struct ModelArgs {
@@ -141,6 +149,13 @@ enum Command {
         /// Also write the unclamped linear radiance of a shaded scene as EXR (value 1 = 255).
         #[arg(long)]
         exr: Option<PathBuf>,
+        /// Write the last-level cache misses with their cycles, for a DRAM simulator (timing
+        /// mode only).
+        #[arg(long)]
+        miss_trace: Option<PathBuf>,
+        /// The miss trace's format.
+        #[arg(long, value_enum, default_value = "dramsim3")]
+        miss_trace_format: MissTraceArg,
     },
     /// Run the fixed-point model and the float reference side by side, stage by stage.
     Compare {
@@ -312,10 +327,18 @@ fn run(cli: Cli) -> Result<ExitCode> {
             no_timing,
             truth,
             exr,
+            miss_trace,
+            miss_trace_format,
         } => {
             let mut outs = Outputs::new();
             let image = outs.add("-o", &output, IMAGE_EXTENSIONS)?;
             let exr_out = exr.map(|p| outs.add("--exr", &p, &[])).transpose()?;
+            if miss_trace.is_some() && (reference || no_timing) {
+                anyhow::bail!("--miss-trace needs the cycle model (not --reference or --no-timing)");
+            }
+            let miss_out = miss_trace
+                .map(|p| outs.add("--miss-trace", &p, &[]))
+                .transpose()?;
             let stats_out = stats.map(|p| outs.add("--stats", &p, &[])).transpose()?;
             let model = model.load()?;
             let job = TraceJob::open(&trace)?;
@@ -330,7 +353,8 @@ fn run(cli: Cli) -> Result<ExitCode> {
             let truth = truth
                 .map(|t| replay::load_truth(&t, job.header.width, job.header.height))
                 .transpose()?;
-            let (frame, mut s) = replay::replay_mode(&job, &model, mode)?;
+            let (frame, mut s) =
+                replay::replay_mode_with(&job, &model, mode, miss_out.is_some())?;
             if let Some(t) = &truth {
                 replay::measure_quality(&mut s, &frame, t);
             }
@@ -350,6 +374,13 @@ fn run(cli: Cli) -> Result<ExitCode> {
             }
             if let Some(id) = stats_out {
                 outs.write_bytes(id, &json_bytes(&s)?)?;
+            }
+            if let Some(id) = miss_out {
+                let format = match miss_trace_format {
+                    MissTraceArg::Dramsim3 => replay::MissTraceFormat::Dramsim3,
+                    MissTraceArg::Ramulator2 => replay::MissTraceFormat::Ramulator2,
+                };
+                outs.write_bytes(id, replay::miss_trace(&s.misses, format).as_bytes())?;
             }
             outs.commit()?;
             replay::print_summary(&s)?;

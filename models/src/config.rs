@@ -11,6 +11,9 @@ pub use crate::stages::lod::LodConfig;
 pub use crate::stages::output::OutputConfig;
 pub use crate::stages::sampler::SamplerConfig;
 pub use crate::stages::setup::SetupConfig;
+pub use crate::timing_config::{
+    DistributionConfig, DramConfig, DramMapping, EffectTimingConfig, EffectUnitTiming, TexelOrder,
+};
 
 /// One model file.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
@@ -175,6 +178,41 @@ pub struct CacheConfig {
     /// Every access hits (the compute bound, for sanity checks and what-if runs).
     #[serde(default)]
     pub ideal: bool,
+    /// L1 only: data banks, a power of two (1: one access serves a bilinear sample's texels,
+    /// no conflicts). Texel i of a line is in bank (line · texels per line + i) mod banks.
+    #[serde(default = "one", skip_serializing_if = "is_one")]
+    pub banks: u32,
+    /// L1 only: cycles each bank conflict adds to the filter (a bank read twice for a sample).
+    #[serde(default = "one", skip_serializing_if = "is_one")]
+    pub bank_conflict_cycles: u32,
+    /// L2 only: bytes per cycle its port (the arbiter of the units' L1 misses) moves; absent,
+    /// the port is unlimited.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub bandwidth_bytes_per_cycle: Option<u32>,
+}
+
+impl Default for CacheConfig {
+    /// The default L1: 16 KiB, 4-way, LRU, 4 cycles, one bank.
+    fn default() -> Self {
+        CacheConfig {
+            size_bytes: 16384,
+            ways: 4,
+            replacement: Replacement::Lru,
+            latency_cycles: 4,
+            ideal: false,
+            banks: 1,
+            bank_conflict_cycles: 1,
+            bandwidth_bytes_per_cycle: None,
+        }
+    }
+}
+
+fn one() -> u32 {
+    1
+}
+
+fn is_one(x: &u32) -> bool {
+    *x == 1
 }
 
 /// How texels are laid out in memory: square blocks of `block_texels`² texels per cache line.
@@ -186,6 +224,9 @@ pub struct LayoutConfig {
     /// Blocks within a level in Morton order (else row-major).
     #[serde(default)]
     pub morton: bool,
+    /// Texels within a line: `row-major` or `morton` (decides the L1 bank of a texel).
+    #[serde(default)]
+    pub texel_order: TexelOrder,
 }
 
 /// The memory behind the texture cache.
@@ -223,6 +264,19 @@ pub struct TimingConfig {
     pub l2: Option<CacheConfig>,
     pub layout: LayoutConfig,
     pub memory: MemoryConfig,
+    /// Texture units, each with its own pipeline, FIFOs and L1, sharing the setup unit, the L2
+    /// and the memory: 1..=64.
+    #[serde(default = "one")]
+    pub units: u32,
+    /// How quads are spread over the units (screen tiles).
+    #[serde(default)]
+    pub distribution: DistributionConfig,
+    /// The effect units' throughput and latency.
+    #[serde(default)]
+    pub effects: EffectTimingConfig,
+    /// A DRAM of channels, banks and open rows in place of the fixed-latency memory.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub dram: Option<DramConfig>,
 }
 
 impl Default for TimingConfig {
@@ -249,23 +303,22 @@ impl Default for TimingConfig {
             },
             quad_fifo_depth: 4,
             fragment_fifo_depth: 128,
-            l1: CacheConfig {
-                size_bytes: 16384,
-                ways: 4,
-                replacement: Replacement::Lru,
-                latency_cycles: 4,
-                ideal: false,
-            },
+            l1: CacheConfig::default(),
             l2: None,
             layout: LayoutConfig {
                 block_texels: 4,
                 morton: false,
+                texel_order: TexelOrder::RowMajor,
             },
             memory: MemoryConfig {
                 bandwidth_bytes_per_cycle: 32,
                 latency_cycles: 200,
                 max_outstanding: 64,
             },
+            units: 1,
+            distribution: DistributionConfig::default(),
+            effects: EffectTimingConfig::default(),
+            dram: None,
         }
     }
 }
@@ -356,6 +409,60 @@ impl TimingConfig {
                     ),
                 );
             }
+            let l1 = k == "timing.l1";
+            if !(c.banks.is_power_of_two() && c.banks <= 64) || (!l1 && c.banks != 1) {
+                return err(
+                    &format!("{k}.banks"),
+                    if l1 {
+                        format!("= {} is invalid (expected a power of two in 1..=64)", c.banks)
+                    } else {
+                        "is an L1 key (the L2 has a port bandwidth instead)".into()
+                    },
+                );
+            }
+            if c.bank_conflict_cycles > 1000 {
+                return err(
+                    &format!("{k}.bank_conflict_cycles"),
+                    format!(
+                        "= {} is out of range (expected 0..=1000)",
+                        c.bank_conflict_cycles
+                    ),
+                );
+            }
+            match c.bandwidth_bytes_per_cycle {
+                Some(_) if l1 => {
+                    return err(
+                        &format!("{k}.bandwidth_bytes_per_cycle"),
+                        "is an L2 key (the shared port's bandwidth)".into(),
+                    )
+                }
+                Some(b) if b == 0 || b > 1 << 16 => {
+                    return err(
+                        &format!("{k}.bandwidth_bytes_per_cycle"),
+                        format!("= {b} is out of range (expected 1..=65536)"),
+                    )
+                }
+                _ => {}
+            }
+        }
+        if !(1..=64).contains(&self.units) {
+            return err(
+                "timing.units",
+                format!("= {} is out of range (expected 1..=64)", self.units),
+            );
+        }
+        let t = self.distribution.tile_pixels;
+        if !(t.is_power_of_two() && (2..=4096).contains(&t)) {
+            return err(
+                "timing.distribution.tile_pixels",
+                format!("= {t} is invalid (expected a power of two in 2..=4096)"),
+            );
+        }
+        self.effects
+            .validate()
+            .map_err(|e| e.within("timing.effects"))?;
+        if let Some(d) = &self.dram {
+            d.validate(line).map_err(|e| e.within("timing.dram"))?;
         }
         let m = &self.memory;
         if m.bandwidth_bytes_per_cycle == 0 || m.bandwidth_bytes_per_cycle > 1 << 16 {

@@ -8,6 +8,7 @@ pub mod signals;
 pub mod stages;
 pub mod tally;
 pub mod texture;
+pub mod timing_config;
 pub mod units;
 
 #[cfg(test)]

@@ -24,6 +24,8 @@ use crate::counters::Counters;
 use crate::effects::{bary_input, map_dims, EffectMaps, MaterialConsts};
 use crate::scene::{MaterialIn, PrimitiveIn, QuadIn, SceneData, SceneError};
 use crate::stages::Stages;
+use crate::timing::effects as fx_ops;
+use texsim_models::stages::frame::FrameKind;
 
 /// What the chain runs on: the model's units, the scene, and its effect maps (built when the
 /// scene has shaded materials).
@@ -45,7 +47,9 @@ pub(crate) trait Evaluator: Eval {
     fn skip(planes: &Self::V<Planes<Num>>) -> bool;
 
     // The cycle model's events (the fixed model with a timer; the others ignore them).
-    fn quad_event(&mut self, _primitive: u32) {}
+    fn quad_event(&mut self, _primitive: u32, _x: u32, _y: u32) {}
+    /// Operations the current fragment asks of the effect units.
+    fn effect_ops(&mut self, _ops: &crate::timing::effects::Ops) {}
     fn begin_fragment(&mut self, _texture: usize) {}
     /// The reads that follow go to map `id`.
     fn texture(&mut self, _id: usize) {}
@@ -216,7 +220,7 @@ pub(crate) fn quad<E: Evaluator, F: FilterFor<E>>(
     if E::skip(&prim.planes) {
         return Ok(());
     }
-    e.quad_event(q.primitive);
+    e.quad_event(q.primitive, q.x, q.y);
     let covered = covered_pixels(cx.scene, q);
     e.begin_quad(q, &covered, &prim.tag);
     let frags = e.run(&cx.stages.interp, QuadAt { x: q.x, y: q.y }, &prim.planes);
@@ -377,6 +381,10 @@ fn shaded_quad<
         let surface = e.run(&ef.surface, BUMP, &E::zip2(&frame, &bump));
         (frame, bump, surface)
     });
+    // The quad's frames, normalisations, reflections and environment coordinates, in the
+    // effect units before its first fragment is addressed.
+    let natural = !matches!(sh.frame, FrameKind::MainDirection);
+    e.effect_ops(&fx_ops::quad_front(BUMP, ENV, natural));
     let looked_up = quad.covered.map(|c| c.is_some());
     let src = quad.texels(scene);
     let env_uv = ENV.then(|| {
@@ -413,6 +421,7 @@ fn shaded_quad<
             }
             _ => E::lift([0; 3], [0.0; 3], [0.0; 3]),
         };
+        e.effect_ops(&fx_ops::fragment_back(HIGHLIGHT));
         e.end_fragment();
         let (frame, bump, surface) = &px[k];
         let highlight = if HIGHLIGHT {

@@ -195,8 +195,12 @@ impl<T: Timer> Evaluator for FixedEval<'_, T> {
         planes.rejected
     }
     #[inline]
-    fn quad_event(&mut self, primitive: u32) {
-        self.timer.quad(primitive);
+    fn quad_event(&mut self, primitive: u32, x: u32, y: u32) {
+        self.timer.quad(primitive, x, y);
+    }
+    #[inline]
+    fn effect_ops(&mut self, ops: &crate::timing::effects::Ops) {
+        self.timer.effect_ops(ops);
     }
     #[inline]
     fn begin_fragment(&mut self, texture: usize) {
@@ -416,7 +420,9 @@ where
             work.texel_reads -= w.texel_reads.min(work.texel_reads);
         }
         counters.sampler.work = work;
-        let timing = self.eval.timer.timing(counters.sampler.fragments);
+        let mut timer = self.eval.timer;
+        let timing = timer.timing(counters.sampler.fragments);
+        let misses = timer.misses();
         let Pixels::Frame { frame, unrounded } = self.eval.pixels else {
             unreachable!("the pipeline's own evaluator writes into the frame")
         };
@@ -425,6 +431,7 @@ where
             counters,
             color: unrounded,
             timing,
+            misses,
         }
     }
 }
@@ -474,7 +481,21 @@ pub fn timed_replay<'a>(
     scene: &'a SceneData,
     timing: &TimingConfig,
 ) -> Result<Box<dyn Replay + 'a>, SceneError> {
-    let timer = CycleModel::new(timing, &scene.textures);
+    timed_replay_with(stages, scene, timing, false)
+}
+
+/// The fixed-point texture unit with the cycle model, keeping the last-level misses (in the
+/// result's `misses`) when `record_misses` is set.
+pub fn timed_replay_with<'a>(
+    stages: &'a Stages,
+    scene: &'a SceneData,
+    timing: &TimingConfig,
+    record_misses: bool,
+) -> Result<Box<dyn Replay + 'a>, SceneError> {
+    let mut timer = CycleModel::new(timing, &stages.effects.cfg, &scene.textures);
+    if record_misses {
+        timer.record_misses();
+    }
     filter::visit(
         stages.filter.cfg.kind,
         FixedFor {

@@ -222,6 +222,7 @@ impl<F: FilterFor<FloatEval>> Replay for FloatPipeline<'_, F> {
             counters: self.eval.counters,
             color: Some(self.eval.color),
             timing: None,
+            misses: Vec::new(),
         }
     }
 }

@@ -18,7 +18,7 @@ pub mod stages;
 pub mod timing;
 
 pub use counters::Counters;
-pub use fixed::{fixed_replay, timed_replay, FixedPipeline};
+pub use fixed::{fixed_replay, timed_replay, timed_replay_with, FixedPipeline};
 pub use float::{float_replay, FloatPipeline};
 pub use frame::Frame;
 pub use run::{Replay, ReplayResult};

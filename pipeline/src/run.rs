@@ -6,7 +6,7 @@
 use crate::counters::Counters;
 use crate::frame::Frame;
 use crate::scene::Sink;
-use crate::timing::{CycleModel, NoTiming, TimingReport};
+use crate::timing::{CycleModel, Miss, NoTiming, TimingReport};
 
 /// What a replay produces.
 pub struct ReplayResult {
@@ -18,6 +18,8 @@ pub struct ReplayResult {
     pub color: Option<Vec<[f64; 4]>>,
     /// The cycle model's counters, in timing mode.
     pub timing: Option<TimingReport>,
+    /// The last-level misses in cycle order, when the cycle model kept them.
+    pub misses: Vec<Miss>,
 }
 
 /// A pipeline that consumes a trace and yields its result.
@@ -25,19 +27,25 @@ pub trait Replay: Sink {
     fn finish(self: Box<Self>) -> ReplayResult;
 }
 
-/// A timer's final report, if it keeps time.
+/// A timer's final report, if it keeps time, and the misses it kept.
 pub trait TimingResult {
-    fn timing(&self, fragments: u64) -> Option<TimingReport>;
+    fn timing(&mut self, fragments: u64) -> Option<TimingReport>;
+    fn misses(&mut self) -> Vec<Miss> {
+        Vec::new()
+    }
 }
 
 impl TimingResult for NoTiming {
-    fn timing(&self, _: u64) -> Option<TimingReport> {
+    fn timing(&mut self, _: u64) -> Option<TimingReport> {
         None
     }
 }
 
 impl TimingResult for CycleModel {
-    fn timing(&self, fragments: u64) -> Option<TimingReport> {
+    fn timing(&mut self, fragments: u64) -> Option<TimingReport> {
         Some(self.report(fragments))
+    }
+    fn misses(&mut self) -> Vec<Miss> {
+        self.take_misses()
     }
 }

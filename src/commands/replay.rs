@@ -8,9 +8,9 @@ use anyhow::{Context, Result};
 use crate::say;
 use serde::Serialize;
 use texsim_models::config::ModelConfig;
-use texsim_pipeline::timing::TimingReport;
+use texsim_pipeline::timing::{Miss, TimingReport};
 use texsim_pipeline::{
-    fixed_replay, float_replay, timed_replay, Counters, Frame, ReplayResult, Stages,
+    fixed_replay, float_replay, timed_replay_with, Counters, Frame, ReplayResult, Stages,
 };
 
 use crate::quality::{quality, QualityReport};
@@ -40,6 +40,32 @@ pub struct ReplayStats {
     /// Unclamped colours (radiance · 255 of shaded pixels), when the scene has shaded materials.
     #[serde(skip)]
     pub hdr: Option<Vec<[f64; 4]>>,
+    /// The last-level misses in cycle order (timing mode with `--miss-trace`).
+    #[serde(skip)]
+    pub misses: Vec<Miss>,
+}
+
+/// The formats of a miss trace (`--miss-trace`), one last-level miss (a cache line read) a line.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum MissTraceFormat {
+    /// DRAMsim3's trace: `0x<address> READ <cycle>`.
+    Dramsim3,
+    /// Ramulator 2's `LoadStoreTrace` frontend: `LD 0x<address>` (in cycle order; the format has
+    /// no cycles: the frontend issues as fast as the memory accepts).
+    Ramulator2,
+}
+
+/// A miss trace's text.
+pub fn miss_trace(misses: &[Miss], format: MissTraceFormat) -> String {
+    use std::fmt::Write;
+    let mut out = String::with_capacity(misses.len() * 24);
+    for m in misses {
+        let _ = match format {
+            MissTraceFormat::Dramsim3 => writeln!(out, "0x{:x} READ {}", m.address, m.cycle),
+            MissTraceFormat::Ramulator2 => writeln!(out, "LD 0x{:x}", m.address),
+        };
+    }
+    out
 }
 
 /// How a replay runs.
@@ -76,13 +102,24 @@ pub fn replay_mode(
     model: &ModelConfig,
     mode: Mode,
 ) -> Result<(Frame, ReplayStats)> {
+    replay_mode_with(job, model, mode, false)
+}
+
+/// Replay a trace in the given mode, keeping the last-level misses in the stats' `misses` when
+/// `record_misses` is set (timing mode).
+pub fn replay_mode_with(
+    job: &TraceJob,
+    model: &ModelConfig,
+    mode: Mode,
+    record_misses: bool,
+) -> Result<(Frame, ReplayStats)> {
     let h = &job.header;
     let stages = Stages::new(model, h.width, h.height).context("building the model")?;
     let start = Instant::now();
     let mut pipeline = match mode {
         Mode::Reference => float_replay(&stages, &job.scene)?,
         Mode::Fixed => fixed_replay(&stages, &job.scene)?,
-        Mode::Timed => timed_replay(&stages, &job.scene, &model.timing)?,
+        Mode::Timed => timed_replay_with(&stages, &job.scene, &model.timing, record_misses)?,
     };
     job.run(pipeline.as_mut())?;
     let ReplayResult {
@@ -90,6 +127,7 @@ pub fn replay_mode(
         counters,
         timing,
         color,
+        misses,
     } = pipeline.finish();
     let hdr = color.filter(|_| job.scene.has_effects());
     let frags = counters.sampler.fragments.max(1) as f64;
@@ -111,6 +149,7 @@ pub fn replay_mode(
         radiance_quality: None,
         wall_seconds: start.elapsed().as_secs_f64(),
         hdr,
+        misses,
     };
     Ok((frame, stats))
 }
@@ -145,6 +184,24 @@ pub fn measure_quality(stats: &mut ReplayStats, frame: &Frame, truth: &[[f64; 4]
         .hdr
         .as_ref()
         .map(|img| crate::quality::radiance_quality(frame.width, img, truth, &frame.covered));
+}
+
+/// The cycle model's counters beyond the single unit's table (effect units, banks, the L2 port,
+/// the DRAM, several units), for the reporter.
+#[derive(Serialize)]
+struct Subsystem<'a> {
+    #[serde(skip_serializing_if = "Option::is_none")]
+    effects: &'a Option<texsim_pipeline::timing::effects::EffectsReport>,
+    #[serde(skip_serializing_if = "Option::is_none")]
+    l1_banks: &'a Option<texsim_pipeline::timing::BankReport>,
+    #[serde(skip_serializing_if = "Option::is_none")]
+    l2_port: &'a Option<texsim_pipeline::timing::PortReport>,
+    #[serde(skip_serializing_if = "Option::is_none")]
+    dram: &'a Option<texsim_pipeline::timing::memory::DramCounters>,
+    #[serde(skip_serializing_if = "Option::is_none")]
+    imbalance: &'a Option<texsim_pipeline::timing::Imbalance>,
+    #[serde(skip_serializing_if = "Option::is_none")]
+    per_unit: &'a Option<std::collections::BTreeMap<String, texsim_pipeline::timing::TexUnitReport>>,
 }
 
 /// A short human summary of a replay.
@@ -221,6 +278,17 @@ pub fn print_summary(s: &ReplayStats) -> Result<()> {
             t.memory.bytes as f64 / c.sampler.fragments.max(1) as f64,
             t.achieved_bytes_per_cycle
         );
+        let subsystem = Subsystem {
+            effects: &t.effects,
+            l1_banks: &t.l1_banks,
+            l2_port: &t.l2_port,
+            dram: &t.dram,
+            imbalance: &t.imbalance,
+            per_unit: &t.per_unit,
+        };
+        if !crate::report::leaves(&subsystem).is_empty() {
+            crate::report::print_counters(&subsystem, c.sampler.fragments)?;
+        }
     }
     if let Some(q) = &s.quality {
         say!(

@@ -17,14 +17,12 @@ pub struct CacheCounters {
     pub evictions: u64,
 }
 
-impl std::ops::AddAssign<&CacheCounters> for CacheCounters {
-    fn add_assign(&mut self, o: &CacheCounters) {
-        self.accesses += o.accesses;
-        self.hits += o.hits;
-        self.misses += o.misses;
-        self.evictions += o.evictions;
-    }
-}
+texsim_models::merge_fields!(CacheCounters {
+    accesses,
+    hits,
+    misses,
+    evictions
+});
 
 /// The outcome of a lookup.
 pub enum Lookup {
@@ -193,6 +191,7 @@ mod tests {
                 replacement: r,
                 latency_cycles: 1,
                 ideal: false,
+                ..CacheConfig::default()
             },
             64,
             1,

@@ -1,46 +1,62 @@
-//! The cycle model: the texture unit as a chain of units joined by bounded FIFOs, with the
-//! texture cache and memory behind the addressing unit.
+//! The cycle model: texture units as chains of units joined by bounded FIFOs, each with its own
+//! L1, sharing the setup unit, an optional L2 (behind an arbiter of given bandwidth) and the
+//! memory (fixed latency, or a DRAM of channels, banks and open rows).
 //!
 //! ```text
-//! setup ─▶ interp ─[quad FIFO]─▶ address ─[fragment FIFO]─▶ filter ─▶ output
-//!  per prim   per quad            per fragment: tag lookups,     ⌈bilinears / units⌉
-//!                                 misses go to L2 / memory
+//!                  ┌▶ interp ─▶ effects ─[quad FIFO]─▶ address ─[fragment FIFO]─▶ filter ─▶ effects ─▶ output   unit 0
+//! setup ─ tiles ──┤                                     L1 (banks) ─┐
+//!  per prim        └▶ … unit N−1                                     ├─▶ L2 port ─▶ L2 ─▶ memory / DRAM
 //! ```
 //!
 //! Time is kept in ticks (1/64 cycle) so that units taking several items per cycle stay exact
-//! in integers. Items flow in order; for each item and unit the model computes
-//! `start = max(input available, unit free, space in the FIFO after it)` and the unit is busy
-//! for its occupancy; the result is available `latency` cycles after the occupancy ends. The
-//! filter additionally waits for the fragment's texels: misses are issued when the address unit
-//! finishes (the prefetching architecture of Igehy et al. 1998), so later fragments proceed
+//! in integers. Items flow in order through each texture unit; for each item and unit the model
+//! computes `start = max(input available, unit free, space in the FIFO after it)` and the unit
+//! is busy for its occupancy; the result is available `latency` cycles after the occupancy ends.
+//! The filter additionally waits for the fragment's texels: misses are issued when the address
+//! unit finishes (the prefetching architecture of Igehy et al. 1998), so later fragments proceed
 //! while misses are in flight, as far as the fragment FIFO allows.
 //!
+//! With several texture units, each unit's items are queued in trace order and the shared
+//! levels see the units' lookups in the order of their ticks: the unit whose next lookup is
+//! earliest goes next, once every unit has one waiting (or [`PENDING_LIMIT`] fragments wait).
+//!
 //! Timing never changes results: the fixed-point kernels run exactly as in functional mode and
-//! only report their texel reads through [`Work`].
+//! only report their texel reads through [`Work`] and their effect operations through
+//! [`Timer::effect_ops`].
 
 pub mod cache;
+pub mod effects;
 pub mod memory;
 
-use std::collections::VecDeque;
+use std::collections::{BTreeMap, VecDeque};
 
 use serde::Serialize;
-use texsim_models::config::TimingConfig;
+use texsim_models::config::{EffectsConfig, TexelOrder, TimingConfig};
 use texsim_models::stages::sampler::{SampleWork, Work};
 use texsim_models::texture::Texture;
 
 use cache::{Cache, CacheCounters, Lookup};
-use memory::{Memory, MemoryCounters};
+use effects::{EffectsReport, FxUnit, Ops};
+use memory::{DramCounters, Memory, MemoryCounters};
 
 /// Ticks per cycle.
 pub const TICKS: u64 = 64;
+
+/// Fragments that may wait for the other units before the earliest is served anyway (bounds the
+/// queues when the tiles leave a unit without work for long).
+pub const PENDING_LIMIT: usize = 4096;
 
 /// What the pipeline tells its timer. The functional mode's timer only counts.
 pub trait Timer: Work {
     /// Register an effect map (sizes per level, bytes per texel) after the colour textures.
     fn add_map(&mut self, _levels: &[(u32, u32)], _texel_bytes: u32) {}
     fn primitive(&mut self);
-    fn quad(&mut self, primitive: u32);
+    /// A quad of `primitive` at pixel (x, y) (its top-left pixel).
+    fn quad(&mut self, primitive: u32, x: u32, y: u32);
     fn begin_fragment(&mut self, texture: usize);
+    /// Operations the current fragment asks of the effect units (a shaded quad's per-quad work
+    /// comes with its first fragment).
+    fn effect_ops(&mut self, _ops: &Ops) {}
     fn end_fragment(&mut self);
     /// The sampler work counted so far.
     fn work(&self) -> SampleWork;
@@ -76,7 +92,7 @@ impl Timer for NoTiming {
     #[inline]
     fn primitive(&mut self) {}
     #[inline]
-    fn quad(&mut self, _: u32) {}
+    fn quad(&mut self, _: u32, _: u32, _: u32) {}
     #[inline]
     fn begin_fragment(&mut self, _: usize) {}
     #[inline]
@@ -122,6 +138,13 @@ pub struct UnitTicks {
     /// Filter only: waiting for texels from the cache or memory.
     pub texel_wait: u64,
 }
+texsim_models::merge_fields!(UnitTicks {
+    items,
+    busy,
+    input_empty,
+    output_full,
+    texel_wait
+});
 
 /// One unit's counters as reported, in cycles.
 #[derive(Clone, Debug, Default, PartialEq, Serialize)]
@@ -136,6 +159,59 @@ pub struct UnitReport {
 
 fn is_zero(x: &f64) -> bool {
     *x == 0.0
+}
+
+impl UnitReport {
+    fn of(u: &UnitTicks) -> Self {
+        let c = |t: u64| t as f64 / TICKS as f64;
+        UnitReport {
+            items: u.items,
+            busy_cycles: c(u.busy),
+            stalled_input_empty_cycles: c(u.input_empty),
+            stalled_output_full_cycles: c(u.output_full),
+            waiting_for_texels_cycles: c(u.texel_wait),
+        }
+    }
+}
+
+/// One texture unit of several.
+#[derive(Clone, Debug, Default, PartialEq, Serialize)]
+pub struct TexUnitReport {
+    pub quads: u64,
+    pub fragments: u64,
+    /// When its last fragment left the output.
+    pub finish_cycles: f64,
+    pub filter_busy_cycles: f64,
+    pub l1: CacheCounters,
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub l1_bank_conflicts: Option<u64>,
+}
+
+/// How evenly the work spread over the texture units (1 = perfectly even).
+#[derive(Clone, Debug, Default, PartialEq, Serialize)]
+pub struct Imbalance {
+    /// The busiest unit's fragments over the mean.
+    pub fragments_max_over_mean: f64,
+    /// The last unit's finish over the mean finish.
+    pub finish_max_over_mean: f64,
+}
+
+/// The L1s' banks.
+#[derive(Clone, Debug, Default, PartialEq, Serialize)]
+pub struct BankReport {
+    pub banks: u32,
+    /// Extra bank reads: a sample whose texels put k reads on one bank counts k − 1.
+    pub conflicts: u64,
+    pub conflict_cycles: f64,
+}
+
+/// The shared L2's port (the arbiter of the units' L1 misses).
+#[derive(Clone, Debug, Default, PartialEq, Serialize)]
+pub struct PortReport {
+    pub bandwidth_bytes_per_cycle: u32,
+    pub busy_cycles: f64,
+    /// Cycles requests queued for the port.
+    pub wait_cycles: f64,
 }
 
 /// Everything the cycle model measured.
@@ -157,6 +233,175 @@ pub struct TimingReport {
     /// memory bytes / total cycles.
     pub achieved_bytes_per_cycle: f64,
     pub line_bytes: u32,
+    /// The effect units that worked (shaded scenes).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub effects: Option<EffectsReport>,
+    /// L1 banks (when `timing.l1.banks` > 1).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub l1_banks: Option<BankReport>,
+    /// The L2 port (when `timing.l2.bandwidth_bytes_per_cycle` is set).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub l2_port: Option<PortReport>,
+    /// The DRAM's rows (with `timing.dram`).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub dram: Option<DramCounters>,
+    /// Per texture unit (`timing.units` > 1), by index; the unit counters above are their sums.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub per_unit: Option<BTreeMap<String, TexUnitReport>>,
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub imbalance: Option<Imbalance>,
+}
+
+/// A last-level miss: the cycle its request left for memory and its byte address.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, PartialOrd, Ord)]
+pub struct Miss {
+    pub cycle: u64,
+    pub address: u64,
+}
+
+/// A fragment waiting in its texture unit's queue.
+#[derive(Clone, Debug)]
+struct Frag {
+    lines: u32,
+    bilinears: u64,
+    conflicts: u64,
+    ops: Ops,
+    has_ops: bool,
+}
+
+#[derive(Clone, Debug)]
+enum Event {
+    Quad(u32),
+    Frag(Frag),
+}
+
+const INTERP: usize = 0;
+const ADDRESS: usize = 1;
+const FILTER: usize = 2;
+const OUTPUT: usize = 3;
+
+/// One texture unit: its pipeline, FIFOs, effect units and L1, and the items it has queued.
+struct TexUnit {
+    l1: Cache,
+    interp_free: u64,
+    address_free: u64,
+    filter_free: u64,
+    output_free: u64,
+    fx_free: [u64; effects::COUNT],
+    /// Address start of the quads in the quad FIFO window (oldest first).
+    quad_window: VecDeque<u64>,
+    /// Filter start of the fragments in the fragment FIFO window (oldest first).
+    frag_window: VecDeque<u64>,
+    /// When the current quad's fragments are available to the address unit.
+    quad_avail: u64,
+    quad_first_address: Option<u64>,
+    /// When the current quad's front effect units are done (0: none).
+    quad_effects: u64,
+    ticks: [UnitTicks; 4],
+    fx: [UnitTicks; effects::COUNT],
+    last_done: u64,
+    quads: u64,
+    fragments: u64,
+    conflicts: u64,
+    events: VecDeque<Event>,
+    lines: VecDeque<u64>,
+    /// The head fragment after its address phase: (lookup tick, addressed tick).
+    addressed: Option<(u64, u64)>,
+}
+
+impl TexUnit {
+    fn new(l1: Cache) -> Self {
+        TexUnit {
+            l1,
+            interp_free: 0,
+            address_free: 0,
+            filter_free: 0,
+            output_free: 0,
+            fx_free: [0; effects::COUNT],
+            quad_window: VecDeque::new(),
+            frag_window: VecDeque::new(),
+            quad_avail: 0,
+            quad_first_address: None,
+            quad_effects: 0,
+            ticks: Default::default(),
+            fx: Default::default(),
+            last_done: 0,
+            quads: 0,
+            fragments: 0,
+            conflicts: 0,
+            events: VecDeque::new(),
+            lines: VecDeque::with_capacity(64),
+            addressed: None,
+        }
+    }
+}
+
+/// The L2's port: requests enter it at its bandwidth, in order.
+struct Port {
+    bandwidth: u32,
+    transfer: u64,
+    free: u64,
+    busy: u64,
+    wait: u64,
+}
+
+/// What the texture units share behind their L1s.
+struct Shared {
+    l2: Option<Cache>,
+    port: Option<Port>,
+    mem: Memory,
+    misses: Option<Vec<Miss>>,
+    line_bytes: u64,
+}
+
+impl Shared {
+    /// An L1 miss of `line` leaving the L1 at tick `t`: when its data is back in the L1.
+    #[inline]
+    fn miss(&mut self, line: u64, t: u64) -> u64 {
+        let Some(l2) = self.l2.as_mut() else {
+            return self.memory(line, t);
+        };
+        let (t, transfer) = match self.port.as_mut() {
+            None => (t, 0),
+            Some(p) => {
+                let start = t.max(p.free);
+                p.wait += start - t;
+                p.free = start + p.transfer;
+                p.busy += p.transfer;
+                (start, p.transfer)
+            }
+        };
+        let arrival = match l2.lookup(line, t) {
+            Lookup::Hit(ready) => ready,
+            Lookup::Miss(slot) => {
+                let t2 = t + l2.latency;
+                let a = match self.misses.as_mut() {
+                    Some(m) => {
+                        m.push(Miss {
+                            cycle: t2 / TICKS,
+                            address: line * self.line_bytes,
+                        });
+                        self.mem.request(t2, line)
+                    }
+                    None => self.mem.request(t2, line),
+                };
+                l2.fill(slot, a);
+                a
+            }
+        };
+        arrival + transfer
+    }
+
+    #[inline]
+    fn memory(&mut self, line: u64, t: u64) -> u64 {
+        if let Some(m) = self.misses.as_mut() {
+            m.push(Miss {
+                cycle: t / TICKS,
+                address: line * self.line_bytes,
+            });
+        }
+        self.mem.request(t, line)
+    }
 }
 
 /// The cycle model of one trace.
@@ -165,81 +410,101 @@ pub struct CycleModel {
     layouts: Vec<TexLayout>,
     /// The first line after the maps laid out so far.
     next_line: u64,
-    l1: Cache,
-    l2: Option<Cache>,
-    mem: Memory,
-    // Occupancy per item in ticks and latencies in ticks.
+    units: Vec<TexUnit>,
+    shared: Shared,
+    fx: [FxUnit; effects::COUNT],
+    // Occupancy per item in ticks.
     setup_ticks: u64,
     interp_ticks: u64,
     address_ticks: u64,
     output_ticks: u64,
-    // When each unit is free again.
     setup_free: u64,
-    interp_free: u64,
-    address_free: u64,
-    filter_free: u64,
-    output_free: u64,
+    setup: UnitTicks,
     /// Setup completion per primitive.
     prim_done: Vec<u64>,
-    /// Address start of the quads in the quad FIFO window (oldest first).
-    quad_window: VecDeque<u64>,
-    /// Filter start of the fragments in the fragment FIFO window (oldest first).
-    frag_window: VecDeque<u64>,
-    /// When the current quad's fragments are available to the address unit.
-    quad_avail: u64,
-    quad_first_address: Option<u64>,
-    /// The current fragment: texture and the lines its bilinear samples touch.
+    /// The unit the current quad went to.
+    unit: usize,
+    /// The current fragment: texture, the lines its bilinear samples touch, bank conflicts and
+    /// effect operations.
     texture: usize,
     lines: Vec<u64>,
     bilinears: u64,
+    conflicts: u64,
+    ops: Ops,
+    has_ops: bool,
+    pending: usize,
     work: SampleWork,
-    last_done: u64,
-    pub units: [UnitTicks; 5],
 }
 
-const SETUP: usize = 0;
-const INTERP: usize = 1;
-const ADDRESS: usize = 2;
-const FILTER: usize = 3;
-const OUTPUT: usize = 4;
-
 impl CycleModel {
-    pub fn new(cfg: &TimingConfig, textures: &[Texture]) -> Self {
+    pub fn new(cfg: &TimingConfig, effects_cfg: &EffectsConfig, textures: &[Texture]) -> Self {
         let line = cfg.line_bytes();
         let per = |u: &texsim_models::config::UnitTiming| TICKS / u.per_cycle as u64;
+        let iterations = effects::iterations(effects_cfg);
+        let units = cfg.effects.units();
+        let fx = std::array::from_fn(|i| FxUnit::new(iterations[i], units[i].1));
+        let l2 = cfg.l2.as_ref().map(|c| Cache::new(c, line, TICKS));
+        let port = cfg
+            .l2
+            .as_ref()
+            .and_then(|c| c.bandwidth_bytes_per_cycle)
+            .map(|bw| Port {
+                bandwidth: bw,
+                transfer: (line as u64 * TICKS).div_ceil(bw as u64),
+                free: 0,
+                busy: 0,
+                wait: 0,
+            });
         let mut model = CycleModel {
             cfg: cfg.clone(),
             layouts: Vec::new(),
             next_line: 0,
-            l1: Cache::new(&cfg.l1, line, TICKS),
-            l2: cfg.l2.as_ref().map(|c| Cache::new(c, line, TICKS)),
-            mem: Memory::new(&cfg.memory, line, TICKS),
+            units: (0..cfg.units)
+                .map(|_| TexUnit::new(Cache::new(&cfg.l1, line, TICKS)))
+                .collect(),
+            shared: Shared {
+                l2,
+                port,
+                mem: Memory::new(&cfg.memory, line, TICKS).with_dram(cfg.dram.as_ref(), TICKS),
+                misses: None,
+                line_bytes: line as u64,
+            },
+            fx,
             setup_ticks: cfg.setup_cycles as u64 * TICKS,
             interp_ticks: per(&cfg.interp),
             address_ticks: per(&cfg.address),
             output_ticks: per(&cfg.output),
             setup_free: 0,
-            interp_free: 0,
-            address_free: 0,
-            filter_free: 0,
-            output_free: 0,
+            setup: UnitTicks::default(),
             prim_done: Vec::new(),
-            quad_window: VecDeque::new(),
-            frag_window: VecDeque::new(),
-            quad_avail: 0,
-            quad_first_address: None,
+            unit: 0,
             texture: 0,
             lines: Vec::with_capacity(64),
             bilinears: 0,
+            conflicts: 0,
+            ops: [0; effects::COUNT],
+            has_ops: false,
+            pending: 0,
             work: SampleWork::default(),
-            last_done: 0,
-            units: Default::default(),
         };
         for t in textures {
             let sizes: Vec<_> = t.levels.iter().map(|l| (l.width, l.height)).collect();
             model.add_layout(&sizes, 4);
         }
         model
+    }
+
+    /// Keep every last-level miss (for `--miss-trace`).
+    pub fn record_misses(&mut self) {
+        self.shared.misses = Some(Vec::new());
+    }
+
+    /// The last-level misses so far, in the order of their cycles.
+    pub fn take_misses(&mut self) -> Vec<Miss> {
+        self.flush();
+        let mut m = self.shared.misses.take().unwrap_or_default();
+        m.sort();
+        m
     }
 
     /// Lay out a map after the previous ones: blocked (or Morton-ordered blocks) per level.
@@ -282,6 +547,32 @@ impl CycleModel {
         start
     }
 
+    /// Run `ops` through the effect units `range` in order from tick `input`: when the last is
+    /// done (`input` when none has work).
+    #[inline]
+    fn effect_chain(
+        fx: &[FxUnit; effects::COUNT],
+        u: &mut TexUnit,
+        ops: &Ops,
+        range: std::ops::Range<usize>,
+        mut input: u64,
+    ) -> u64 {
+        for i in range {
+            let n = ops[i];
+            if n == 0 {
+                continue;
+            }
+            let t = &mut u.fx[i];
+            let start = Self::schedule(t, u.fx_free[i], input, 0);
+            t.items += n as u64 - 1;
+            let (occupancy, done) = fx[i].run(n, start);
+            t.busy += occupancy;
+            u.fx_free[i] = start + occupancy;
+            input = done;
+        }
+        input
+    }
+
     /// The line that holds texel (x, y) of `level` of the current map (the definition the
     /// per-sample de-duplication in `bilinear` is tested against).
     #[cfg(test)]
@@ -297,57 +588,286 @@ impl CycleModel {
         base + index
     }
 
-    /// Fetch a line at tick `t` through the hierarchy; returns when its data is there.
+    /// The unit a quad at pixel (x, y) goes to: its screen tile, interleaved.
     #[inline]
-    fn fetch(&mut self, line: u64, t: u64) -> u64 {
-        match self.l1.lookup(line, t) {
-            Lookup::Hit(ready) => ready,
-            Lookup::Miss(slot) => {
-                let t2 = t + self.l1.latency;
-                let arrival = match self.l2.as_mut() {
-                    None => self.mem.request(t2),
-                    Some(l2) => match l2.lookup(line, t2) {
-                        Lookup::Hit(ready) => ready,
-                        Lookup::Miss(slot2) => {
-                            let a = self.mem.request(t2 + l2.latency);
-                            l2.fill(slot2, a);
-                            a
-                        }
-                    },
-                };
-                self.l1.fill(slot, arrival);
-                arrival
+    fn unit_of(&self, x: u32, y: u32) -> usize {
+        let n = self.units.len() as u32;
+        if n == 1 {
+            return 0;
+        }
+        let t = self.cfg.distribution.tile_pixels;
+        ((x / t + y / t) % n) as usize
+    }
+
+    /// Work a unit's queue up to its next lookup: quads, then the head fragment's address phase.
+    fn prepare(&mut self, ui: usize) {
+        let cfg = &self.cfg;
+        let u = &mut self.units[ui];
+        while u.addressed.is_none() {
+            match u.events.front() {
+                None => return,
+                Some(Event::Quad(primitive)) => {
+                    let input = self.prim_done.get(*primitive as usize).copied().unwrap_or(0);
+                    u.events.pop_front();
+                    // The quad FIFO holds `depth` quads: quad j may start once quad j − depth
+                    // has started addressing.
+                    let depth = cfg.quad_fifo_depth as usize;
+                    let space = if u.quad_window.len() >= depth {
+                        u.quad_window.pop_front().unwrap_or(0)
+                    } else {
+                        0
+                    };
+                    let t = &mut u.ticks[INTERP];
+                    let start = Self::schedule(t, u.interp_free, input, space);
+                    t.busy += self.interp_ticks;
+                    u.interp_free = start + self.interp_ticks;
+                    u.quad_avail = u.interp_free + cfg.interp.latency_cycles as u64 * TICKS;
+                    u.quad_first_address = None;
+                    u.quad_effects = 0;
+                    u.quads += 1;
+                }
+                Some(Event::Frag(f)) => {
+                    let ops = f.ops;
+                    if ops[effects::FRONT].iter().any(|&n| n > 0) {
+                        u.quad_effects = Self::effect_chain(
+                            &self.fx,
+                            u,
+                            &ops,
+                            effects::FRONT,
+                            u.quad_avail,
+                        );
+                    }
+                    // Address unit: waits for the quad and for room in the fragment FIFO.
+                    let depth = cfg.fragment_fifo_depth as usize;
+                    let space = if u.frag_window.len() >= depth {
+                        u.frag_window.pop_front().unwrap_or(0)
+                    } else {
+                        0
+                    };
+                    let input = u.quad_avail.max(u.quad_effects);
+                    let t = &mut u.ticks[ADDRESS];
+                    let a_start = Self::schedule(t, u.address_free, input, space);
+                    t.busy += self.address_ticks;
+                    u.address_free = a_start + self.address_ticks;
+                    if u.quad_first_address.is_none() {
+                        u.quad_first_address = Some(a_start);
+                        u.quad_window.push_back(a_start);
+                    }
+                    let addressed = u.address_free + cfg.address.latency_cycles as u64 * TICKS;
+                    // Tag lookups at the end of addressing; misses go out then.
+                    u.addressed = Some((u.address_free, addressed));
+                }
             }
         }
     }
 
-    /// Close the model: the counters in cycles.
-    pub fn report(&self, fragments: u64) -> TimingReport {
-        let c = |t: u64| t as f64 / TICKS as f64;
-        let unit = |u: &UnitTicks| UnitReport {
-            items: u.items,
-            busy_cycles: c(u.busy),
-            stalled_input_empty_cycles: c(u.input_empty),
-            stalled_output_full_cycles: c(u.output_full),
-            waiting_for_texels_cycles: c(u.texel_wait),
+    /// Serve the head fragment of unit `ui` (addressed): its lookups, filter, back effect
+    /// units and output.
+    fn complete(&mut self, ui: usize) {
+        let cfg = &self.cfg;
+        let u = &mut self.units[ui];
+        let Some((lookup, addressed)) = u.addressed.take() else {
+            return;
         };
-        let total = self.last_done.div_ceil(TICKS);
+        let Some(Event::Frag(f)) = u.events.pop_front() else {
+            return;
+        };
+        self.pending -= 1;
+        let mut data = 0;
+        for _ in 0..f.lines {
+            let line = u.lines.pop_front().unwrap_or(0);
+            let ready = match u.l1.lookup(line, lookup) {
+                Lookup::Hit(ready) => ready,
+                Lookup::Miss(slot) => {
+                    let arrival = self.shared.miss(line, lookup + u.l1.latency);
+                    u.l1.fill(slot, arrival);
+                    arrival
+                }
+            };
+            data = data.max(ready);
+        }
+        // Filter unit: per_cycle bilinear samples per cycle, plus the bank conflicts' cycles.
+        let occupancy = (f.bilinears * TICKS).div_ceil(cfg.filter.per_cycle as u64)
+            + f.conflicts * cfg.l1.bank_conflict_cycles as u64 * TICKS;
+        let t = &mut u.ticks[FILTER];
+        let ready = addressed.max(data);
+        let f_start = Self::schedule(t, u.filter_free, ready, 0);
+        if data > addressed && f_start > u.filter_free.max(addressed) {
+            t.texel_wait += f_start - u.filter_free.max(addressed);
+        }
+        t.busy += occupancy;
+        u.filter_free = f_start + occupancy;
+        u.frag_window.push_back(f_start);
+        let mut filtered = u.filter_free + cfg.filter.latency_cycles as u64 * TICKS;
+        if f.has_ops {
+            filtered = Self::effect_chain(&self.fx, u, &f.ops, effects::BACK, filtered);
+        }
+        // Output unit.
+        let t = &mut u.ticks[OUTPUT];
+        let o_start = Self::schedule(t, u.output_free, filtered, 0);
+        t.busy += self.output_ticks;
+        u.output_free = o_start + self.output_ticks;
+        u.last_done = u
+            .last_done
+            .max(u.output_free + cfg.output.latency_cycles as u64 * TICKS);
+        u.fragments += 1;
+        u.conflicts += f.conflicts;
+    }
+
+    /// Serve fragments while every unit has one addressed (or too many wait), earliest lookup
+    /// first; `all` serves every queued fragment.
+    fn advance(&mut self, all: bool) {
+        loop {
+            let mut best: Option<(u64, usize)> = None;
+            let mut every = true;
+            for ui in 0..self.units.len() {
+                self.prepare(ui);
+                match self.units[ui].addressed {
+                    Some((t, _)) => {
+                        if best.is_none_or(|(b, _)| t < b) {
+                            best = Some((t, ui));
+                        }
+                    }
+                    None => every = false,
+                }
+            }
+            let Some((_, ui)) = best else { return };
+            if !(every || all || self.pending > PENDING_LIMIT) {
+                return;
+            }
+            self.complete(ui);
+        }
+    }
+
+    fn flush(&mut self) {
+        self.advance(true);
+    }
+
+    /// Close the model: the counters in cycles.
+    pub fn report(&mut self, fragments: u64) -> TimingReport {
+        self.flush();
+        let c = |t: u64| t as f64 / TICKS as f64;
+        let mut sum: [UnitTicks; 4] = Default::default();
+        let mut fx: [UnitTicks; effects::COUNT] = Default::default();
+        let mut l1 = CacheCounters::default();
+        let mut conflicts = 0;
+        let mut last_done = 0;
+        for u in &self.units {
+            for (s, t) in sum.iter_mut().zip(&u.ticks) {
+                *s += t;
+            }
+            for (s, t) in fx.iter_mut().zip(&u.fx) {
+                *s += t;
+            }
+            l1 += &u.l1.counters;
+            conflicts += u.conflicts;
+            last_done = last_done.max(u.last_done);
+        }
+        let total = last_done.div_ceil(TICKS);
+        let mem = &self.shared.mem;
+        let n = self.units.len();
+        let (per_unit, imbalance) = if n > 1 {
+            let per: BTreeMap<String, TexUnitReport> = self
+                .units
+                .iter()
+                .enumerate()
+                .map(|(i, u)| {
+                    (
+                        format!("unit_{i:02}"),
+                        TexUnitReport {
+                            quads: u.quads,
+                            fragments: u.fragments,
+                            finish_cycles: c(u.last_done),
+                            filter_busy_cycles: c(u.ticks[FILTER].busy),
+                            l1: u.l1.counters.clone(),
+                            l1_bank_conflicts: (self.cfg.l1.banks > 1).then_some(u.conflicts),
+                        },
+                    )
+                })
+                .collect();
+            let frags: Vec<f64> = self.units.iter().map(|u| u.fragments as f64).collect();
+            let finish: Vec<f64> = self.units.iter().map(|u| c(u.last_done)).collect();
+            let ratio = |v: &[f64]| {
+                let mean = v.iter().sum::<f64>() / v.len() as f64;
+                let max = v.iter().cloned().fold(0.0, f64::max);
+                if mean > 0.0 {
+                    max / mean
+                } else {
+                    1.0
+                }
+            };
+            (
+                Some(per),
+                Some(Imbalance {
+                    fragments_max_over_mean: ratio(&frags),
+                    finish_max_over_mean: ratio(&finish),
+                }),
+            )
+        } else {
+            (None, None)
+        };
+        let fx_reports: [UnitReport; effects::COUNT] =
+            std::array::from_fn(|i| UnitReport::of(&fx[i]));
         TimingReport {
             total_cycles: total,
             cycles_per_fragment: total as f64 / fragments.max(1) as f64,
-            setup: unit(&self.units[SETUP]),
-            interp: unit(&self.units[INTERP]),
-            address: unit(&self.units[ADDRESS]),
-            filter: unit(&self.units[FILTER]),
-            output: unit(&self.units[OUTPUT]),
-            l1: self.l1.counters.clone(),
-            l2: self.l2.as_ref().map(|l| l.counters.clone()),
-            memory: self.mem.counters.clone(),
-            memory_busy_cycles: c(self.mem.counters.busy_ticks),
-            memory_wait_cycles: c(self.mem.counters.wait_ticks),
-            achieved_bytes_per_cycle: self.mem.counters.bytes as f64 / total.max(1) as f64,
+            setup: UnitReport::of(&self.setup),
+            interp: UnitReport::of(&sum[INTERP]),
+            address: UnitReport::of(&sum[ADDRESS]),
+            filter: UnitReport::of(&sum[FILTER]),
+            output: UnitReport::of(&sum[OUTPUT]),
+            l1,
+            l2: self.shared.l2.as_ref().map(|l| l.counters.clone()),
+            memory: mem.counters.clone(),
+            memory_busy_cycles: c(mem.counters.busy_ticks),
+            memory_wait_cycles: c(mem.counters.wait_ticks),
+            achieved_bytes_per_cycle: mem.counters.bytes as f64 / total.max(1) as f64,
             line_bytes: self.cfg.line_bytes(),
+            effects: EffectsReport::new(&self.fx, &fx_reports),
+            l1_banks: (self.cfg.l1.banks > 1).then(|| BankReport {
+                banks: self.cfg.l1.banks,
+                conflicts,
+                conflict_cycles: (conflicts * self.cfg.l1.bank_conflict_cycles as u64) as f64,
+            }),
+            l2_port: self.shared.port.as_ref().map(|p| PortReport {
+                bandwidth_bytes_per_cycle: p.bandwidth,
+                busy_cycles: c(p.busy),
+                wait_cycles: c(p.wait),
+            }),
+            dram: mem.dram_counters(),
+            per_unit,
+            imbalance,
         }
+    }
+
+    /// Bank conflicts of one bilinear sample: its distinct texels by bank; a bank read k times
+    /// costs k − 1 conflicts (the largest such k over the banks, the reads being parallel).
+    #[inline]
+    fn bank_conflicts(&self, layout: &TexLayout, lines: [u64; 4], x: [u32; 2], y: [u32; 2]) -> u64 {
+        let banks = self.cfg.l1.banks as u64;
+        let (mx, my) = ((1u32 << layout.shift_x) - 1, (1u32 << layout.shift_y) - 1);
+        let per_line = 1u64 << (layout.shift_x + layout.shift_y);
+        let mut seen: [(u32, u32); 4] = [(u32::MAX, u32::MAX); 4];
+        let mut count = [0u8; 64];
+        let mut worst = 0u8;
+        for (k, (xx, yy)) in [(x[0], y[0]), (x[1], y[0]), (x[0], y[1]), (x[1], y[1])]
+            .into_iter()
+            .enumerate()
+        {
+            if seen[..k].contains(&(xx, yy)) {
+                continue;
+            }
+            seen[k] = (xx, yy);
+            let (ix, iy) = ((xx & mx) as u64, (yy & my) as u64);
+            let within = match self.cfg.layout.texel_order {
+                TexelOrder::RowMajor => (iy << layout.shift_x) + ix,
+                TexelOrder::Morton => morton(ix, iy),
+            };
+            let bank = ((lines[k] * per_line + within) % banks) as usize;
+            count[bank] += 1;
+            worst = worst.max(count[bank]);
+        }
+        worst.saturating_sub(1) as u64
     }
 }
 
@@ -398,7 +918,8 @@ impl Work for CycleModel {
             }
         };
         let (new_column, new_row) = (bx[1] != bx[0], by[1] != by[0]);
-        self.lines.push(line(bx[0], by[0]));
+        let l00 = line(bx[0], by[0]);
+        self.lines.push(l00);
         if new_column {
             self.lines.push(line(bx[1], by[0]));
         }
@@ -407,6 +928,13 @@ impl Work for CycleModel {
             if new_column {
                 self.lines.push(line(bx[1], by[1]));
             }
+        }
+        if self.cfg.l1.banks > 1 {
+            // The line of each texel in texel order.
+            let l10 = line(bx[1], by[0]);
+            let lines = [l00, l10, line(bx[0], by[1]), line(bx[1], by[1])];
+            let layout = &self.layouts[self.texture];
+            self.conflicts += self.bank_conflicts(layout, lines, x, y);
         }
     }
 }
@@ -417,29 +945,16 @@ impl Timer for CycleModel {
     }
 
     fn primitive(&mut self) {
-        let u = &mut self.units[SETUP];
+        let u = &mut self.setup;
         let start = Self::schedule(u, self.setup_free, 0, 0);
         u.busy += self.setup_ticks;
         self.setup_free = start + self.setup_ticks;
         self.prim_done.push(self.setup_free);
     }
 
-    fn quad(&mut self, primitive: u32) {
-        let input = self.prim_done.get(primitive as usize).copied().unwrap_or(0);
-        // The quad FIFO holds `depth` quads: quad j may start once quad j − depth has started
-        // addressing.
-        let depth = self.cfg.quad_fifo_depth as usize;
-        let space = if self.quad_window.len() >= depth {
-            self.quad_window.pop_front().unwrap_or(0)
-        } else {
-            0
-        };
-        let u = &mut self.units[INTERP];
-        let start = Self::schedule(u, self.interp_free, input, space);
-        u.busy += self.interp_ticks;
-        self.interp_free = start + self.interp_ticks;
-        self.quad_avail = self.interp_free + self.cfg.interp.latency_cycles as u64 * TICKS;
-        self.quad_first_address = None;
+    fn quad(&mut self, primitive: u32, x: u32, y: u32) {
+        self.unit = self.unit_of(x, y);
+        self.units[self.unit].events.push_back(Event::Quad(primitive));
     }
 
     #[inline]
@@ -447,52 +962,33 @@ impl Timer for CycleModel {
         self.texture = texture;
         self.lines.clear();
         self.bilinears = 0;
+        self.conflicts = 0;
+        self.ops = [0; effects::COUNT];
+        self.has_ops = false;
+    }
+
+    #[inline]
+    fn effect_ops(&mut self, ops: &Ops) {
+        if self.cfg.effects.enabled {
+            for (a, b) in self.ops.iter_mut().zip(ops) {
+                *a += b;
+            }
+            self.has_ops = true;
+        }
     }
 
     fn end_fragment(&mut self) {
-        // Address unit: waits for the quad and for room in the fragment FIFO.
-        let depth = self.cfg.fragment_fifo_depth as usize;
-        let space = if self.frag_window.len() >= depth {
-            self.frag_window.pop_front().unwrap_or(0)
-        } else {
-            0
-        };
-        let u = &mut self.units[ADDRESS];
-        let a_start = Self::schedule(u, self.address_free, self.quad_avail, space);
-        u.busy += self.address_ticks;
-        self.address_free = a_start + self.address_ticks;
-        if self.quad_first_address.is_none() {
-            self.quad_first_address = Some(a_start);
-            self.quad_window.push_back(a_start);
-        }
-        // Tag lookups at the end of addressing; misses go out now.
-        let lookup = self.address_free;
-        let mut data = 0;
-        for i in 0..self.lines.len() {
-            let line = self.lines[i];
-            data = data.max(self.fetch(line, lookup));
-        }
-        let addressed = self.address_free + self.cfg.address.latency_cycles as u64 * TICKS;
-        // Filter unit: per_cycle bilinear samples per cycle.
-        let occupancy = (self.bilinears * TICKS).div_ceil(self.cfg.filter.per_cycle as u64);
-        let u = &mut self.units[FILTER];
-        let ready = addressed.max(data);
-        let f_start = Self::schedule(u, self.filter_free, ready, 0);
-        if data > addressed && f_start > self.filter_free.max(addressed) {
-            u.texel_wait += f_start - self.filter_free.max(addressed);
-        }
-        u.busy += occupancy;
-        self.filter_free = f_start + occupancy;
-        self.frag_window.push_back(f_start);
-        let filtered = self.filter_free + self.cfg.filter.latency_cycles as u64 * TICKS;
-        // Output unit.
-        let u = &mut self.units[OUTPUT];
-        let o_start = Self::schedule(u, self.output_free, filtered, 0);
-        u.busy += self.output_ticks;
-        self.output_free = o_start + self.output_ticks;
-        self.last_done = self
-            .last_done
-            .max(self.output_free + self.cfg.output.latency_cycles as u64 * TICKS);
+        let u = &mut self.units[self.unit];
+        u.lines.extend(self.lines.iter().copied());
+        u.events.push_back(Event::Frag(Frag {
+            lines: self.lines.len() as u32,
+            bilinears: self.bilinears,
+            conflicts: self.conflicts,
+            ops: self.ops,
+            has_ops: self.has_ops,
+        }));
+        self.pending += 1;
+        self.advance(false);
     }
 
     fn work(&self) -> SampleWork {

@@ -3,7 +3,8 @@
 
 use super::*;
 use texsim_models::config::{
-    CacheConfig, LayoutConfig, MemoryConfig, Replacement, TimingConfig, UnitTiming,
+    CacheConfig, EffectsConfig, LayoutConfig, MemoryConfig, Replacement, TexelOrder, TimingConfig,
+    UnitTiming,
 };
 
 /// A chain where every unit takes one item per cycle and nothing has latency, and one 64×64
@@ -27,17 +28,20 @@ fn base() -> TimingConfig {
             replacement: Replacement::Lru,
             latency_cycles: 0,
             ideal: false,
+            ..CacheConfig::default()
         },
         l2: None,
         layout: LayoutConfig {
             block_texels: 4,
             morton: false,
+            texel_order: TexelOrder::RowMajor,
         },
         memory: MemoryConfig {
             bandwidth_bytes_per_cycle: 64,
             latency_cycles: 0,
             max_outstanding: 16,
         },
+        ..TimingConfig::default()
     }
 }
 
@@ -48,11 +52,11 @@ fn texture() -> Vec<Texture> {
 /// One quad of `frags` fragments, each doing the given bilinear samples on level 0 at texel
 /// (x, y) (x, x+1, y, y+1).
 fn run(cfg: &TimingConfig, quads: &[Vec<Vec<(u32, u32)>>]) -> TimingReport {
-    let mut m = CycleModel::new(cfg, &texture());
+    let mut m = CycleModel::new(cfg, &EffectsConfig::default(), &texture());
     m.primitive();
     let mut fragments = 0;
     for q in quads {
-        m.quad(0);
+        m.quad(0, 0, 0);
         for f in q {
             m.begin_fragment(0);
             m.probe();
@@ -94,6 +98,7 @@ fn a_second_level_adds_its_latency_on_a_miss_and_serves_hits_without_memory() {
         replacement: Replacement::Lru,
         latency_cycles: 2,
         ideal: false,
+        ..CacheConfig::default()
     };
     cfg.l2 = Some(CacheConfig {
         size_bytes: 4096,
@@ -101,6 +106,7 @@ fn a_second_level_adds_its_latency_on_a_miss_and_serves_hits_without_memory() {
         replacement: Replacement::Lru,
         latency_cycles: 10,
         ideal: false,
+        ..CacheConfig::default()
     });
     cfg.memory.latency_cycles = 50;
     // Line A, then line B (evicts A from the 1-line L1), then A again: an L2 hit.
@@ -156,6 +162,7 @@ fn cache_counters_are_conserved_and_bytes_follow_misses() {
         replacement: Replacement::PseudoLru,
         latency_cycles: 5,
         ideal: false,
+        ..CacheConfig::default()
     });
     let mut x = 1u32;
     let quads: Vec<_> = (0..200)
@@ -250,12 +257,13 @@ fn a_bilinear_sample_reads_each_distinct_line_once_in_texel_order() {
             cfg.layout = LayoutConfig {
                 block_texels,
                 morton,
+                texel_order: TexelOrder::RowMajor,
             };
             let textures: Vec<Texture> = sizes
                 .iter()
                 .map(|&(w, h)| Texture::from_rgba8(w, h, vec![[0; 4]; (w * h) as usize]).unwrap())
                 .collect();
-            let mut m = CycleModel::new(&cfg, &textures);
+            let mut m = CycleModel::new(&cfg, &EffectsConfig::default(), &textures);
             for (t, tex) in textures.iter().enumerate() {
                 for (level, l) in tex.levels.iter().enumerate() {
                     let level = level as u32;
@@ -281,5 +289,333 @@ fn a_bilinear_sample_reads_each_distinct_line_once_in_texel_order() {
                 }
             }
         }
+    }
+}
+
+// ---------------------------------------------------------------------------------------------
+// The texture subsystem: effect units, several units sharing an L2, banks, DRAM pages, misses.
+
+/// Quads at pixel positions, each of 4 fragments with the given bilinear samples, and the
+/// effect operations of a shaded quad when `ops` is given (front with the first fragment, back
+/// with every fragment).
+fn run_at(
+    cfg: &TimingConfig,
+    fx: &EffectsConfig,
+    quads: &[((u32, u32), Vec<Vec<(u32, u32)>>)],
+    ops: Option<(Ops, Ops)>,
+) -> TimingReport {
+    let mut m = CycleModel::new(cfg, fx, &texture());
+    m.primitive();
+    let mut fragments = 0;
+    for ((x, y), q) in quads {
+        m.quad(0, *x, *y);
+        for (k, f) in q.iter().enumerate() {
+            m.begin_fragment(0);
+            m.probe();
+            for &(x, y) in f {
+                m.bilinear(0, [x, x + 1], [y, y + 1]);
+            }
+            if let Some((front, back)) = &ops {
+                if k == 0 {
+                    m.effect_ops(front);
+                }
+                m.effect_ops(back);
+            }
+            m.end_fragment();
+            fragments += 1;
+        }
+    }
+    m.report(fragments)
+}
+
+use super::effects::{fragment_back, quad_front, Ops};
+
+/// `n` quads in one place, each fragment one bilinear sample in one line.
+fn quads_here(n: usize) -> Vec<((u32, u32), Vec<Vec<(u32, u32)>>)> {
+    (0..n).map(|_| ((0, 0), vec![vec![(1, 1)]; 4])).collect()
+}
+
+#[test]
+fn the_effect_arithmetic_costs_cycles_at_an_ideal_cache() {
+    let mut cfg = base();
+    cfg.l1.ideal = true;
+    let fx = EffectsConfig::default();
+    let quads = quads_here(100);
+    let shaded = (quad_front(true, true, false), fragment_back(true));
+    let plain = run_at(&cfg, &fx, &quads, None);
+    let with = run_at(&cfg, &fx, &quads, Some(shaded));
+    assert!(with.total_cycles > plain.total_cycles, "{} vs {}", with.total_cycles, plain.total_cycles);
+    assert!(plain.effects.is_none());
+    let e = with.effects.clone().expect("the effect units worked");
+    // Per quad: 16 normalisations (n̂, view, e1, n' per pixel), 4 lanes pipelined: 4 cycles,
+    // the bottleneck (interp takes one cycle per quad, the filter four).
+    let n = e.normalize.unwrap();
+    assert_eq!(n.ops, 100 * 16);
+    assert_eq!(n.busy_cycles, 100.0 * 4.0);
+    assert_eq!(n.iterations, fx.vector.magnitude_bits());
+    // Off, the same quads cost what they cost without effects.
+    cfg.effects.enabled = false;
+    assert_eq!(run_at(&cfg, &fx, &quads, Some(shaded)).total_cycles, plain.total_cycles);
+}
+
+#[test]
+fn an_iterative_units_cycles_follow_its_iterations() {
+    let mut cfg = base();
+    cfg.l1.ideal = true;
+    // One CORDIC lane, one micro-rotation per cycle, not pipelined: a lane is busy for all of
+    // an operation's iterations, and the CORDIC bounds the run (8 angles per quad).
+    cfg.effects.cordic.lanes = 1;
+    cfg.effects.cordic.steps_per_cycle = 1;
+    cfg.effects.cordic.pipelined = false;
+    let quads = quads_here(20);
+    let ops = (quad_front(false, true, false), fragment_back(false));
+    let mut fx = EffectsConfig::default();
+    let mut totals = vec![];
+    for iterations in [12, 24, 36] {
+        fx.cordic.iterations = iterations;
+        let r = run_at(&cfg, &fx, &quads, Some(ops));
+        let c = r.effects.unwrap().cordic.unwrap();
+        assert_eq!(c.ops, 20 * 8);
+        assert_eq!(c.busy_cycles, (20 * 8 * iterations) as f64, "{iterations}");
+        assert_eq!(c.ops_per_cycle, 1.0 / iterations as f64);
+        totals.push(r.total_cycles);
+    }
+    // Each 12 more iterations cost exactly 20 quads × 8 angles × 12 cycles.
+    assert_eq!(totals[1] - totals[0], 20 * 8 * 12, "{totals:?}");
+    assert_eq!(totals[2] - totals[1], 20 * 8 * 12, "{totals:?}");
+    // Pipelined, with four steps per cycle, the iterations are latency: one quad alone takes
+    // ⌈iterations / 4⌉ cycles more of CORDIC, exactly.
+    cfg.effects.cordic.pipelined = true;
+    cfg.effects.cordic.steps_per_cycle = 4;
+    let one = quads_here(1);
+    let at = |iterations: u32| {
+        let mut fx = EffectsConfig::default();
+        fx.cordic.iterations = iterations;
+        run_at(&cfg, &fx, &one, Some(ops)).total_cycles
+    };
+    assert_eq!(at(32) - at(16), (32 - 16) / 4);
+    // And wider: two lanes halve an iterative unit's cycles.
+    cfg.effects.cordic.pipelined = false;
+    cfg.effects.cordic.steps_per_cycle = 1;
+    fx.cordic.iterations = 24;
+    let one_lane = run_at(&cfg, &fx, &quads, Some(ops)).effects.unwrap().cordic.unwrap();
+    cfg.effects.cordic.lanes = 2;
+    let two = run_at(&cfg, &fx, &quads, Some(ops)).effects.unwrap().cordic.unwrap();
+    assert_eq!(two.busy_cycles * 2.0, one_lane.busy_cycles);
+}
+
+/// Quads covering a `w`×`h`-pixel screen (2×2 pixels each), each fragment `samples` bilinear
+/// samples in one line of the 64×64 texture.
+fn screen(w: u32, h: u32, samples: usize) -> Vec<((u32, u32), Vec<Vec<(u32, u32)>>)> {
+    let mut quads = vec![];
+    for y in (0..h).step_by(2) {
+        for x in (0..w).step_by(2) {
+            let t = ((x / 2) % 15, (y / 2) % 15);
+            quads.push(((x, y), vec![vec![(t.0 * 4 + 1, t.1 * 4 + 1); samples]; 4]));
+        }
+    }
+    quads
+}
+
+#[test]
+fn n_units_with_an_ideal_l2_give_n_times_the_throughput_on_an_even_scene() {
+    let mut cfg = base();
+    cfg.l1.size_bytes = 1024;
+    cfg.l1.latency_cycles = 2;
+    cfg.l2 = Some(CacheConfig {
+        size_bytes: 65536,
+        ways: 8,
+        latency_cycles: 20,
+        ideal: true,
+        ..CacheConfig::default()
+    });
+    cfg.fragment_fifo_depth = 64;
+    cfg.distribution.tile_pixels = 8;
+    let fx = EffectsConfig::default();
+    // 64×64 pixels: 8×8 tiles of 8 pixels, spread evenly over 1, 2, 4 or 8 units; the filter
+    // (4 samples per fragment, one per cycle) bounds each unit.
+    let quads = screen(64, 64, 4);
+    let one = run_at(&cfg, &fx, &quads, None);
+    assert!(one.per_unit.is_none() && one.imbalance.is_none());
+    for n in [2u32, 4, 8] {
+        cfg.units = n;
+        let r = run_at(&cfg, &fx, &quads, None);
+        let speedup = one.total_cycles as f64 / r.total_cycles as f64;
+        assert!(
+            (speedup - n as f64).abs() < 0.02 * n as f64,
+            "{n} units: {} vs {} cycles (×{speedup:.3})",
+            r.total_cycles,
+            one.total_cycles
+        );
+        let i = r.imbalance.unwrap();
+        assert_eq!(i.fragments_max_over_mean, 1.0, "{n} units");
+        let per = r.per_unit.unwrap();
+        assert_eq!(per.len(), n as usize);
+        // The units' counters sum to the totals.
+        let frags: u64 = per.values().map(|u| u.fragments).sum();
+        assert_eq!(frags, 32 * 32 * 4);
+        assert_eq!(per.values().map(|u| u.l1.accesses).sum::<u64>(), r.l1.accesses);
+        assert_eq!(r.filter.items, frags);
+    }
+}
+
+#[test]
+fn an_uneven_scene_measures_its_imbalance() {
+    let mut cfg = base();
+    cfg.l1.ideal = true;
+    cfg.units = 4;
+    cfg.distribution.tile_pixels = 16;
+    let fx = EffectsConfig::default();
+    // 32×32 pixels in 16-pixel tiles: (0,0)→0, (1,0)→1, (0,1)→1, (1,1)→2; unit 3 gets nothing,
+    // unit 1 half the screen.
+    let r = run_at(&cfg, &fx, &screen(32, 32, 2), None);
+    let per = r.per_unit.unwrap();
+    let frags: Vec<u64> = per.values().map(|u| u.fragments).collect();
+    assert_eq!(frags, vec![256, 512, 256, 0]);
+    let i = r.imbalance.unwrap();
+    assert_eq!(i.fragments_max_over_mean, 2.0);
+    assert!(i.finish_max_over_mean > 1.5, "{i:?}");
+    // The busiest unit sets the total: half the screen's filter work plus the fill.
+    assert!(r.total_cycles as f64 >= 512.0 * 2.0);
+    assert!((r.total_cycles as f64) < 512.0 * 2.0 * 1.05, "{}", r.total_cycles);
+}
+
+#[test]
+fn the_l2_port_saturates_at_its_stated_bandwidth() {
+    let mut cfg = base();
+    // L1s of one line: every access misses into an ideal L2 behind a port of 16 bytes per
+    // cycle, so a 64-byte line takes 4 cycles of the port.
+    cfg.l1.size_bytes = 64;
+    cfg.l1.ways = 1;
+    cfg.units = 4;
+    cfg.distribution.tile_pixels = 2;
+    cfg.fragment_fifo_depth = 256;
+    let fx = EffectsConfig::default();
+    let mut l2 = CacheConfig {
+        size_bytes: 65536,
+        ways: 8,
+        latency_cycles: 10,
+        ideal: true,
+        bandwidth_bytes_per_cycle: Some(16),
+        ..CacheConfig::default()
+    };
+    cfg.l2 = Some(l2);
+    // Each fragment reads a different line than the one before (in each unit).
+    let quads: Vec<_> = (0..256u32)
+        .map(|q| ((q % 16 * 2, q / 16 * 2), (0..4).map(|f| vec![(((q * 4 + f) % 16) * 4, 0)]).collect()))
+        .collect();
+    let r = run_at(&cfg, &fx, &quads, None);
+    let misses = r.l1.misses;
+    assert_eq!(misses, 1024);
+    let port = r.l2_port.clone().unwrap();
+    assert_eq!(port.busy_cycles, misses as f64 * 4.0);
+    // The port is the bottleneck: the run takes the port's work and little more.
+    let t = r.total_cycles as f64;
+    assert!(t >= port.busy_cycles && t < port.busy_cycles * 1.03, "{t} vs {}", port.busy_cycles);
+    // Twice the bandwidth: half the time (another unit bounds it only later).
+    l2.bandwidth_bytes_per_cycle = Some(32);
+    cfg.l2 = Some(l2);
+    let r2 = run_at(&cfg, &fx, &quads, None);
+    let half = r2.total_cycles as f64 / t;
+    assert!((half - 0.5).abs() < 0.03, "{} vs {t}", r2.total_cycles);
+    // Unlimited: the units' own work bounds it (4 units × 1 sample per cycle).
+    cfg.l2 = Some(CacheConfig { bandwidth_bytes_per_cycle: None, ..l2 });
+    let free = run_at(&cfg, &fx, &quads, None);
+    assert!(free.l2_port.is_none());
+    assert!((free.total_cycles as f64) < 1024.0 / 4.0 * 1.3, "{}", free.total_cycles);
+}
+
+#[test]
+fn a_bank_conflict_costs_exactly_its_stated_cycles() {
+    let mut cfg = base();
+    cfg.l1.ideal = true;
+    let fx = EffectsConfig::default();
+    // One fragment, one bilinear sample of texels (1..=2, 1..=2) inside one 4×4 line.
+    let one = vec![((0, 0), vec![vec![(1, 1)]])];
+    let unbanked = run_at(&cfg, &fx, &one, None).total_cycles;
+    cfg.l1.banks = 4;
+    cfg.l1.bank_conflict_cycles = 3;
+    // Row-major texels: bank = x mod 4, so (1, 1) and (1, 2) share bank 1, (2, ·) bank 2: one
+    // conflict.
+    let r = run_at(&cfg, &fx, &one, None);
+    assert_eq!(r.l1_banks.clone().unwrap().conflicts, 1);
+    assert_eq!(r.total_cycles, unbanked + 3);
+    // Morton texels: the four texels of any 2×2 footprint are in four banks.
+    cfg.layout.texel_order = TexelOrder::Morton;
+    let m = run_at(&cfg, &fx, &one, None);
+    assert_eq!((m.l1_banks.unwrap().conflicts, m.total_cycles), (0, unbanked));
+    // Over every footprint position of a line pair: Morton never conflicts, row-major always.
+    let every: Vec<_> = (0..8)
+        .flat_map(|y| (0..8).map(move |x| ((0, 0), vec![vec![(x, y)]])))
+        .collect();
+    let m = run_at(&cfg, &fx, &every, None);
+    assert_eq!(m.l1_banks.unwrap().conflicts, 0);
+    cfg.layout.texel_order = TexelOrder::RowMajor;
+    let r = run_at(&cfg, &fx, &every, None);
+    assert_eq!(r.l1_banks.unwrap().conflicts, 64);
+}
+
+#[test]
+fn dram_row_hits_and_misses_follow_the_stated_latencies_through_the_unit() {
+    let mut cfg = base();
+    cfg.l1.latency_cycles = 3;
+    cfg.memory.bandwidth_bytes_per_cycle = 16; // 4 cycles per line
+    cfg.dram = Some(texsim_models::config::DramConfig {
+        channels: 1,
+        banks: 4,
+        row_bytes: 2048,
+        row_hit_cycles: 20,
+        row_miss_cycles: 50,
+        row_conflict_cycles: 80,
+        mapping: Default::default(),
+    });
+    let fx = EffectsConfig::default();
+    // One miss to a closed bank: interp [0, 1), address [1, 2), lookup at 2, data at
+    // 2 + 3 + 50 + 4 = 59, filter [59, 60), output [60, 61).
+    let one = vec![((0, 0), vec![vec![(1, 1)]])];
+    let r = run_at(&cfg, &fx, &one, None);
+    assert_eq!(r.total_cycles, 61);
+    assert_eq!(r.dram.unwrap().row_misses, 1);
+    // The next line of the same row, after the first: a row hit, 30 cycles sooner.
+    let two = vec![((0, 0), vec![vec![(1, 1)]]), ((0, 0), vec![vec![(5, 1)]])];
+    let r2 = run_at(&cfg, &fx, &two, None);
+    let d = r2.dram.unwrap();
+    assert_eq!((d.row_misses, d.row_hits), (1, 1));
+}
+
+#[test]
+fn the_miss_record_has_one_entry_per_last_level_miss_in_cycle_order() {
+    for l2 in [false, true] {
+        let mut cfg = base();
+        cfg.l1.size_bytes = 256;
+        if l2 {
+            cfg.l2 = Some(CacheConfig {
+                size_bytes: 1024,
+                ways: 4,
+                latency_cycles: 5,
+                ..CacheConfig::default()
+            });
+        }
+        cfg.units = 2;
+        let mut m = CycleModel::new(&cfg, &EffectsConfig::default(), &texture());
+        m.record_misses();
+        m.primitive();
+        for ((x, y), q) in screen(32, 32, 1) {
+            m.quad(0, x, y);
+            for f in q {
+                m.begin_fragment(0);
+                for (x, y) in f {
+                    m.bilinear(0, [x, x + 1], [y, y + 1]);
+                }
+                m.end_fragment();
+            }
+        }
+        let misses = m.take_misses();
+        let r = m.report(1024);
+        let last_level = r.l2.map_or(r.l1.misses, |c| c.misses);
+        assert_eq!(misses.len() as u64, last_level, "l2 {l2}");
+        assert_eq!(r.memory.requests, last_level);
+        assert!(misses.windows(2).all(|w| w[0].cycle <= w[1].cycle));
+        assert!(misses.iter().all(|m| m.address % r.line_bytes as u64 == 0));
     }
 }
