@@ -334,7 +334,9 @@ fn run(cli: Cli) -> Result<ExitCode> {
             let image = outs.add("-o", &output, IMAGE_EXTENSIONS)?;
             let exr_out = exr.map(|p| outs.add("--exr", &p, &[])).transpose()?;
             if miss_trace.is_some() && (reference || no_timing) {
-                anyhow::bail!("--miss-trace needs the cycle model (not --reference or --no-timing)");
+                anyhow::bail!(
+                    "--miss-trace needs the cycle model (not --reference or --no-timing)"
+                );
             }
             let miss_out = miss_trace
                 .map(|p| outs.add("--miss-trace", &p, &[]))
@@ -353,8 +355,7 @@ fn run(cli: Cli) -> Result<ExitCode> {
             let truth = truth
                 .map(|t| replay::load_truth(&t, job.header.width, job.header.height))
                 .transpose()?;
-            let (frame, mut s) =
-                replay::replay_mode_with(&job, &model, mode, miss_out.is_some())?;
+            let (frame, mut s) = replay::replay_mode_with(&job, &model, mode, miss_out.is_some())?;
             if let Some(t) = &truth {
                 replay::measure_quality(&mut s, &frame, t);
             }

@@ -73,8 +73,12 @@ fn a_shaded_scene_costs_more_cycles_than_its_unshaded_copy_at_an_ideal_cache() {
     let shaded = crate::common::job("moon-lake");
     let (_, s) = replay_mode(&shaded, &ideal(&[]), Mode::Timed).unwrap();
     let (_, u) = replay_mode(&unshaded("moon-lake"), &ideal(&[]), Mode::Timed).unwrap();
-    let (_, off) = replay_mode(&shaded, &ideal(&["timing.effects.enabled=false"]), Mode::Timed)
-        .unwrap();
+    let (_, off) = replay_mode(
+        &shaded,
+        &ideal(&["timing.effects.enabled=false"]),
+        Mode::Timed,
+    )
+    .unwrap();
     let (ts, tu, toff) = (s.timing.unwrap(), u.timing.unwrap(), off.timing.unwrap());
     assert_eq!(s.counters.sampler.fragments, u.counters.sampler.fragments);
     eprintln!(
@@ -124,7 +128,10 @@ fn unshaded_scenes_keep_their_cycles_and_the_miss_trace_has_a_line_per_last_leve
     assert_eq!(text.lines().count() as u64, t.memory.requests);
     let first = text.lines().next().unwrap();
     let parts: Vec<&str> = first.split(' ').collect();
-    assert!(parts.len() == 3 && parts[0].starts_with("0x") && parts[1] == "READ", "{first}");
+    assert!(
+        parts.len() == 3 && parts[0].starts_with("0x") && parts[1] == "READ",
+        "{first}"
+    );
     let ram = miss_trace(&kept.misses, MissTraceFormat::Ramulator2);
     assert!(ram.lines().all(|l| l.starts_with("LD 0x")));
     // With a shared L2 and four units: the L2's misses.
@@ -164,7 +171,9 @@ fn subsystem_keys_refuse_bad_values_naming_the_key() {
         }
     }
     let e = d3d11
-        .with_overrides(&["timing.l2={ size_bytes = 65536, ways = 8, latency_cycles = 20, banks = 2 }".into()])
+        .with_overrides(&[
+            "timing.l2={ size_bytes = 65536, ways = 8, latency_cycles = 20, banks = 2 }".into(),
+        ])
         .unwrap_err();
     assert!(e.to_string().contains("timing.l2.banks"), "{e}");
 }

@@ -414,7 +414,10 @@ impl TimingConfig {
                 return err(
                     &format!("{k}.banks"),
                     if l1 {
-                        format!("= {} is invalid (expected a power of two in 1..=64)", c.banks)
+                        format!(
+                            "= {} is invalid (expected a power of two in 1..=64)",
+                            c.banks
+                        )
                     } else {
                         "is an L1 key (the L2 has a port bandwidth instead)".into()
                     },

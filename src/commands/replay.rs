@@ -201,7 +201,8 @@ struct Subsystem<'a> {
     #[serde(skip_serializing_if = "Option::is_none")]
     imbalance: &'a Option<texsim_pipeline::timing::Imbalance>,
     #[serde(skip_serializing_if = "Option::is_none")]
-    per_unit: &'a Option<std::collections::BTreeMap<String, texsim_pipeline::timing::TexUnitReport>>,
+    per_unit:
+        &'a Option<std::collections::BTreeMap<String, texsim_pipeline::timing::TexUnitReport>>,
 }
 
 /// A short human summary of a replay.

@@ -82,7 +82,7 @@ pub struct FxUnit {
     pub lanes: u64,
     /// Ticks between operations entering one lane.
     pub interval: u64,
-    /// Ticks from the last operation's start to its result.
+    /// Ticks from an operation's start to its result.
     pub latency: u64,
 }
 
@@ -101,16 +101,15 @@ impl FxUnit {
         }
     }
 
-    /// `n` operations started at `start`: (occupancy, result tick). Operations go in batches
-    /// of `lanes`; the last batch's result comes `latency` after it starts.
+    /// `n` operations started at `start`: (occupancy, result tick). A lane takes an operation
+    /// every `interval`; `lanes` lanes take `lanes` of them per interval, so n operations hold
+    /// the unit n · interval / lanes (exact in ticks: lanes divide 64), and the last one, started
+    /// interval / lanes before the end, delivers `latency` after its start.
     #[inline]
     pub fn run(&self, n: u32, start: u64) -> (u64, u64) {
-        let batches = (n as u64).div_ceil(self.lanes);
-        let occupancy = batches * self.interval;
-        (
-            occupancy,
-            start + (batches.saturating_sub(1)) * self.interval + self.latency,
-        )
+        let occupancy = n as u64 * self.interval / self.lanes;
+        let last = start + occupancy - self.interval / self.lanes;
+        (occupancy, last + self.latency)
     }
 }
 

@@ -85,9 +85,10 @@ impl Dram {
                 let rows = line * self.line_bytes / row_bytes;
                 (rows % channels, rows / channels)
             }
-            DramMapping::RowBankColumnChannel => {
-                (line % channels, (line / channels) * self.line_bytes / row_bytes)
-            }
+            DramMapping::RowBankColumnChannel => (
+                line % channels,
+                (line / channels) * self.line_bytes / row_bytes,
+            ),
         };
         (channel as usize, (rows % banks) as usize, rows / banks)
     }
@@ -244,7 +245,11 @@ mod tests {
         assert_eq!(m.request(0, 0), 25 + 1, "closed bank: a row miss");
         assert_eq!(m.request(100, 1), 100 + 10 + 1, "same row: a hit");
         assert_eq!(m.request(200, 128), 200 + 40 + 1, "another row: a conflict");
-        assert_eq!(m.request(300, 16), 300 + 25 + 1, "channel 1 is closed: a miss");
+        assert_eq!(
+            m.request(300, 16),
+            300 + 25 + 1,
+            "channel 1 is closed: a miss"
+        );
         let c = m.dram_counters().unwrap();
         assert_eq!((c.row_hits, c.row_misses, c.row_conflicts), (1, 2, 1));
         let mut m = dram(DramMapping::RowBankColumnChannel);

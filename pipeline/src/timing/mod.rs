@@ -3,7 +3,7 @@
 //! memory (fixed latency, or a DRAM of channels, banks and open rows).
 //!
 //! ```text
-//!                  ┌▶ interp ─▶ effects ─[quad FIFO]─▶ address ─[fragment FIFO]─▶ filter ─▶ effects ─▶ output   unit 0
+//!                  ┌▶ interp ─[quad FIFO]─▶ effects ─▶ address ─[fragment FIFO]─▶ filter ─▶ effects ─▶ output   unit 0
 //! setup ─ tiles ──┤                                     L1 (banks) ─┐
 //!  per prim        └▶ … unit N−1                                     ├─▶ L2 port ─▶ L2 ─▶ memory / DRAM
 //! ```
@@ -547,8 +547,8 @@ impl CycleModel {
         start
     }
 
-    /// Run `ops` through the effect units `range` in order from tick `input`: when the last is
-    /// done (`input` when none has work).
+    /// Run `ops` through the effect units `range` in order from tick `input`: when the first
+    /// starts and when the last is done (`input` for both when none has work).
     #[inline]
     fn effect_chain(
         fx: &[FxUnit; effects::COUNT],
@@ -556,7 +556,8 @@ impl CycleModel {
         ops: &Ops,
         range: std::ops::Range<usize>,
         mut input: u64,
-    ) -> u64 {
+    ) -> (u64, u64) {
+        let mut first = None;
         for i in range {
             let n = ops[i];
             if n == 0 {
@@ -568,9 +569,10 @@ impl CycleModel {
             let (occupancy, done) = fx[i].run(n, start);
             t.busy += occupancy;
             u.fx_free[i] = start + occupancy;
+            first.get_or_insert(start);
             input = done;
         }
-        input
+        (first.unwrap_or(input), input)
     }
 
     /// The line that holds texel (x, y) of `level` of the current map (the definition the
@@ -607,7 +609,11 @@ impl CycleModel {
             match u.events.front() {
                 None => return,
                 Some(Event::Quad(primitive)) => {
-                    let input = self.prim_done.get(*primitive as usize).copied().unwrap_or(0);
+                    let input = self
+                        .prim_done
+                        .get(*primitive as usize)
+                        .copied()
+                        .unwrap_or(0);
                     u.events.pop_front();
                     // The quad FIFO holds `depth` quads: quad j may start once quad j − depth
                     // has started addressing.
@@ -628,14 +634,14 @@ impl CycleModel {
                 }
                 Some(Event::Frag(f)) => {
                     let ops = f.ops;
+                    // A shaded quad leaves the quad FIFO into the front effect units (their
+                    // pipelines hold it until addressing); a plain one into the address unit.
+                    let mut left_fifo = None;
                     if ops[effects::FRONT].iter().any(|&n| n > 0) {
-                        u.quad_effects = Self::effect_chain(
-                            &self.fx,
-                            u,
-                            &ops,
-                            effects::FRONT,
-                            u.quad_avail,
-                        );
+                        let (first, done) =
+                            Self::effect_chain(&self.fx, u, &ops, effects::FRONT, u.quad_avail);
+                        u.quad_effects = done;
+                        left_fifo = Some(first);
                     }
                     // Address unit: waits for the quad and for room in the fragment FIFO.
                     let depth = cfg.fragment_fifo_depth as usize;
@@ -651,7 +657,7 @@ impl CycleModel {
                     u.address_free = a_start + self.address_ticks;
                     if u.quad_first_address.is_none() {
                         u.quad_first_address = Some(a_start);
-                        u.quad_window.push_back(a_start);
+                        u.quad_window.push_back(left_fifo.unwrap_or(a_start));
                     }
                     let addressed = u.address_free + cfg.address.latency_cycles as u64 * TICKS;
                     // Tag lookups at the end of addressing; misses go out then.
@@ -700,7 +706,7 @@ impl CycleModel {
         u.frag_window.push_back(f_start);
         let mut filtered = u.filter_free + cfg.filter.latency_cycles as u64 * TICKS;
         if f.has_ops {
-            filtered = Self::effect_chain(&self.fx, u, &f.ops, effects::BACK, filtered);
+            filtered = Self::effect_chain(&self.fx, u, &f.ops, effects::BACK, filtered).1;
         }
         // Output unit.
         let t = &mut u.ticks[OUTPUT];
@@ -954,7 +960,9 @@ impl Timer for CycleModel {
 
     fn quad(&mut self, primitive: u32, x: u32, y: u32) {
         self.unit = self.unit_of(x, y);
-        self.units[self.unit].events.push_back(Event::Quad(primitive));
+        self.units[self.unit]
+            .events
+            .push_back(Event::Quad(primitive));
     }
 
     #[inline]

@@ -344,7 +344,12 @@ fn the_effect_arithmetic_costs_cycles_at_an_ideal_cache() {
     let shaded = (quad_front(true, true, false), fragment_back(true));
     let plain = run_at(&cfg, &fx, &quads, None);
     let with = run_at(&cfg, &fx, &quads, Some(shaded));
-    assert!(with.total_cycles > plain.total_cycles, "{} vs {}", with.total_cycles, plain.total_cycles);
+    assert!(
+        with.total_cycles > plain.total_cycles,
+        "{} vs {}",
+        with.total_cycles,
+        plain.total_cycles
+    );
     assert!(plain.effects.is_none());
     let e = with.effects.clone().expect("the effect units worked");
     // Per quad: 16 normalisations (n̂, view, e1, n' per pixel), 4 lanes pipelined: 4 cycles,
@@ -355,7 +360,10 @@ fn the_effect_arithmetic_costs_cycles_at_an_ideal_cache() {
     assert_eq!(n.iterations, fx.vector.magnitude_bits());
     // Off, the same quads cost what they cost without effects.
     cfg.effects.enabled = false;
-    assert_eq!(run_at(&cfg, &fx, &quads, Some(shaded)).total_cycles, plain.total_cycles);
+    assert_eq!(
+        run_at(&cfg, &fx, &quads, Some(shaded)).total_cycles,
+        plain.total_cycles
+    );
 }
 
 #[test]
@@ -398,9 +406,17 @@ fn an_iterative_units_cycles_follow_its_iterations() {
     cfg.effects.cordic.pipelined = false;
     cfg.effects.cordic.steps_per_cycle = 1;
     fx.cordic.iterations = 24;
-    let one_lane = run_at(&cfg, &fx, &quads, Some(ops)).effects.unwrap().cordic.unwrap();
+    let one_lane = run_at(&cfg, &fx, &quads, Some(ops))
+        .effects
+        .unwrap()
+        .cordic
+        .unwrap();
     cfg.effects.cordic.lanes = 2;
-    let two = run_at(&cfg, &fx, &quads, Some(ops)).effects.unwrap().cordic.unwrap();
+    let two = run_at(&cfg, &fx, &quads, Some(ops))
+        .effects
+        .unwrap()
+        .cordic
+        .unwrap();
     assert_eq!(two.busy_cycles * 2.0, one_lane.busy_cycles);
 }
 
@@ -454,7 +470,10 @@ fn n_units_with_an_ideal_l2_give_n_times_the_throughput_on_an_even_scene() {
         // The units' counters sum to the totals.
         let frags: u64 = per.values().map(|u| u.fragments).sum();
         assert_eq!(frags, 32 * 32 * 4);
-        assert_eq!(per.values().map(|u| u.l1.accesses).sum::<u64>(), r.l1.accesses);
+        assert_eq!(
+            per.values().map(|u| u.l1.accesses).sum::<u64>(),
+            r.l1.accesses
+        );
         assert_eq!(r.filter.items, frags);
     }
 }
@@ -477,7 +496,11 @@ fn an_uneven_scene_measures_its_imbalance() {
     assert!(i.finish_max_over_mean > 1.5, "{i:?}");
     // The busiest unit sets the total: half the screen's filter work plus the fill.
     assert!(r.total_cycles as f64 >= 512.0 * 2.0);
-    assert!((r.total_cycles as f64) < 512.0 * 2.0 * 1.05, "{}", r.total_cycles);
+    assert!(
+        (r.total_cycles as f64) < 512.0 * 2.0 * 1.05,
+        "{}",
+        r.total_cycles
+    );
 }
 
 #[test]
@@ -502,7 +525,12 @@ fn the_l2_port_saturates_at_its_stated_bandwidth() {
     cfg.l2 = Some(l2);
     // Each fragment reads a different line than the one before (in each unit).
     let quads: Vec<_> = (0..256u32)
-        .map(|q| ((q % 16 * 2, q / 16 * 2), (0..4).map(|f| vec![(((q * 4 + f) % 16) * 4, 0)]).collect()))
+        .map(|q| {
+            (
+                (q % 16 * 2, q / 16 * 2),
+                (0..4).map(|f| vec![(((q * 4 + f) % 16) * 4, 0)]).collect(),
+            )
+        })
         .collect();
     let r = run_at(&cfg, &fx, &quads, None);
     let misses = r.l1.misses;
@@ -511,7 +539,11 @@ fn the_l2_port_saturates_at_its_stated_bandwidth() {
     assert_eq!(port.busy_cycles, misses as f64 * 4.0);
     // The port is the bottleneck: the run takes the port's work and little more.
     let t = r.total_cycles as f64;
-    assert!(t >= port.busy_cycles && t < port.busy_cycles * 1.03, "{t} vs {}", port.busy_cycles);
+    assert!(
+        t >= port.busy_cycles && t < port.busy_cycles * 1.03,
+        "{t} vs {}",
+        port.busy_cycles
+    );
     // Twice the bandwidth: half the time (another unit bounds it only later).
     l2.bandwidth_bytes_per_cycle = Some(32);
     cfg.l2 = Some(l2);
@@ -519,10 +551,17 @@ fn the_l2_port_saturates_at_its_stated_bandwidth() {
     let half = r2.total_cycles as f64 / t;
     assert!((half - 0.5).abs() < 0.03, "{} vs {t}", r2.total_cycles);
     // Unlimited: the units' own work bounds it (4 units × 1 sample per cycle).
-    cfg.l2 = Some(CacheConfig { bandwidth_bytes_per_cycle: None, ..l2 });
+    cfg.l2 = Some(CacheConfig {
+        bandwidth_bytes_per_cycle: None,
+        ..l2
+    });
     let free = run_at(&cfg, &fx, &quads, None);
     assert!(free.l2_port.is_none());
-    assert!((free.total_cycles as f64) < 1024.0 / 4.0 * 1.3, "{}", free.total_cycles);
+    assert!(
+        (free.total_cycles as f64) < 1024.0 / 4.0 * 1.3,
+        "{}",
+        free.total_cycles
+    );
 }
 
 #[test]
@@ -543,7 +582,10 @@ fn a_bank_conflict_costs_exactly_its_stated_cycles() {
     // Morton texels: the four texels of any 2×2 footprint are in four banks.
     cfg.layout.texel_order = TexelOrder::Morton;
     let m = run_at(&cfg, &fx, &one, None);
-    assert_eq!((m.l1_banks.unwrap().conflicts, m.total_cycles), (0, unbanked));
+    assert_eq!(
+        (m.l1_banks.unwrap().conflicts, m.total_cycles),
+        (0, unbanked)
+    );
     // Over every footprint position of a line pair: Morton never conflicts, row-major always.
     let every: Vec<_> = (0..8)
         .flat_map(|y| (0..8).map(move |x| ((0, 0), vec![vec![(x, y)]])))
