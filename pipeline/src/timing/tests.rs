@@ -295,13 +295,16 @@ fn a_bilinear_sample_reads_each_distinct_line_once_in_texel_order() {
 // ---------------------------------------------------------------------------------------------
 // The texture subsystem: effect units, several units sharing an L2, banks, DRAM pages, misses.
 
+/// A quad at a pixel position: its fragments, each a list of bilinear samples at (x, y).
+type PlacedQuad = ((u32, u32), Vec<Vec<(u32, u32)>>);
+
 /// Quads at pixel positions, each of 4 fragments with the given bilinear samples, and the
 /// effect operations of a shaded quad when `ops` is given (front with the first fragment, back
 /// with every fragment).
 fn run_at(
     cfg: &TimingConfig,
     fx: &EffectsConfig,
-    quads: &[((u32, u32), Vec<Vec<(u32, u32)>>)],
+    quads: &[PlacedQuad],
     ops: Option<(Ops, Ops)>,
 ) -> TimingReport {
     let mut m = CycleModel::new(cfg, fx, &texture());
@@ -331,7 +334,7 @@ fn run_at(
 use super::effects::{fragment_back, quad_front, Ops};
 
 /// `n` quads in one place, each fragment one bilinear sample in one line.
-fn quads_here(n: usize) -> Vec<((u32, u32), Vec<Vec<(u32, u32)>>)> {
+fn quads_here(n: usize) -> Vec<PlacedQuad> {
     (0..n).map(|_| ((0, 0), vec![vec![(1, 1)]; 4])).collect()
 }
 
@@ -422,7 +425,7 @@ fn an_iterative_units_cycles_follow_its_iterations() {
 
 /// Quads covering a `w`×`h`-pixel screen (2×2 pixels each), each fragment `samples` bilinear
 /// samples in one line of the 64×64 texture.
-fn screen(w: u32, h: u32, samples: usize) -> Vec<((u32, u32), Vec<Vec<(u32, u32)>>)> {
+fn screen(w: u32, h: u32, samples: usize) -> Vec<PlacedQuad> {
     let mut quads = vec![];
     for y in (0..h).step_by(2) {
         for x in (0..w).step_by(2) {
