@@ -88,7 +88,7 @@ fn a_shaded_scene_costs_more_cycles_than_its_unshaded_copy_at_an_ideal_cache() {
     assert!(ts.total_cycles > toff.total_cycles && toff.total_cycles >= tu.total_cycles);
     assert!(tu.effects.is_none() && toff.effects.is_none());
     let fx = ts.effects.expect("the effect units worked");
-    assert!(fx.normalize.is_some() && fx.cordic.is_some() && fx.highlight.is_some());
+    assert!(fx.normalize.is_some() && fx.cordic.is_some() && fx.environment.is_some());
     // The effect units cannot beat their own work.
     for u in [&fx.normalize, &fx.cordic, &fx.environment] {
         assert!(ts.total_cycles as f64 >= u.as_ref().unwrap().busy_cycles);
