@@ -56,8 +56,21 @@ pub struct EffectsConfig {
     pub cordic: crate::units::cordic::CordicConfig,
     /// Entries of the environment footprint's Jacobian and covariance (map units).
     pub footprint: Format,
-    /// Environment texels (linear radiance, unsigned).
+    /// Environment texels (linear radiance, unsigned): the working format the fetch blends in,
+    /// and the stored format with the `fixed` encoding.
     pub env_texel: Format,
+    /// How environment texels are stored: `fixed` (in `env_texel`), `rgb9e5` (shared
+    /// exponent, 32 bits) or `fp16` (half floats, 48 bits); decoded into `env_texel`.
+    pub env_encoding: crate::units::hdr::EnvEncoding,
+    /// Bits kept of each weight factor (bilinear s, t and the level weight) of the bump and
+    /// environment fetches.
+    pub fetch_weight_bits: u32,
+    /// How unit vectors are normalised: `exact` (exactly rounded √ ratios) or `rsqrt` (a
+    /// reciprocal square root by table and Newton steps, times each component).
+    pub normalize: crate::units::rsqrt::NormalizeConfig,
+    /// How the effect units divide: `exact` or `reciprocal` (table and Newton, then a
+    /// multiply).
+    pub divide: crate::units::divide::DivideConfig,
     /// Shaded radiance per channel (unsigned).
     pub radiance: Format,
     /// The highlight's cos α, λ² and cos²α' (also the highlight value and its energy factor).
@@ -84,6 +97,10 @@ impl Default for EffectsConfig {
             cordic: Default::default(),
             footprint: Format::new(12, 44, true),
             env_texel: Format::new(10, 10, false),
+            env_encoding: Default::default(),
+            fetch_weight_bits: crate::stages::fetch::WEIGHT_BITS,
+            normalize: Default::default(),
+            divide: Default::default(),
             radiance: Format::new(10, 12, false),
             shading: Default::default(),
             pole_threshold_raw: 1 << 20,
@@ -101,6 +118,20 @@ impl EffectsConfig {
             .map_err(|e| e.within("roughness"))?;
         self.cordic.validate().map_err(|e| e.within("cordic"))?;
         self.shading.validate().map_err(|e| e.within("shading"))?;
+        self.normalize
+            .validate()
+            .map_err(|e| e.within("normalize"))?;
+        self.divide.validate().map_err(|e| e.within("divide"))?;
+        if !(1..=crate::stages::fetch::MAX_WEIGHT_BITS).contains(&self.fetch_weight_bits) {
+            return err(
+                "fetch_weight_bits",
+                format!(
+                    "= {} is out of range (expected 1..={})",
+                    self.fetch_weight_bits,
+                    crate::stages::fetch::MAX_WEIGHT_BITS
+                ),
+            );
+        }
         for (k, f, max_mag, need_sign) in [
             ("attr", &self.attr, 48, true),
             ("vector", &self.vector, 28, true),

@@ -707,10 +707,7 @@ impl<'a> CompareFor<'a> {
             ..Default::default()
         };
         let checker = Checker {
-            stats: Signal::ALL
-                .iter()
-                .map(|s| SignalStats::new(*s))
-                .collect(),
+            stats: Signal::ALL.iter().map(|s| SignalStats::new(*s)).collect(),
             report,
             prim: PrimTag::default(),
             prim_at: Where::default(),

@@ -220,9 +220,10 @@ pub(crate) fn radiance_levels(l: &[f64; 3]) -> [f64; 4] {
     [l[0] * 255.0, l[1] * 255.0, l[2] * 255.0, 255.0]
 }
 
-/// Bytes of one environment texel: three channels of the texel format.
+/// Bytes of one environment texel: three channels of the texel format (`fixed`), 4 (`rgb9e5`)
+/// or 6 (`fp16`).
 pub fn env_texel_bytes(cfg: &EffectsConfig) -> u32 {
-    (3 * cfg.env_texel.total_bits()).div_ceil(8)
+    cfg.env_encoding.texel_bits(&cfg.env_texel).div_ceil(8)
 }
 
 impl EffectMaps {
@@ -247,7 +248,8 @@ impl EffectMaps {
         }
         let env = match &scene.environment {
             Some(e) => {
-                let m = EnvMap::new(e.width, e.height, &e.rgb, &st.cfg.env_texel)
+                let (texel, encoding) = (&st.cfg.env_texel, st.cfg.env_encoding);
+                let m = EnvMap::encoded(e.width, e.height, &e.rgb, texel, encoding)
                     .map_err(SceneError::Map)?;
                 *build.slot(Signal::EnvTexel) += m.build_saturations;
                 Some(m)

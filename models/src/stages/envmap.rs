@@ -33,6 +33,7 @@ use crate::fixed::{div_round, from_f32, Format};
 use crate::signals::{Saturations, Signal};
 use crate::texture::WrapMode;
 use crate::units::cordic::{inv_two_pi_raw, Cordic};
+use crate::units::hdr::{self, EnvEncoding, Exact};
 use crate::units::sqrt::{isqrt, sqrt_ratio};
 use crate::units::vector::IVec3;
 
@@ -57,8 +58,12 @@ pub struct EnvLevel<T> {
 #[derive(Clone, Debug)]
 pub struct EnvMap {
     pub float: Vec<EnvLevel<f64>>,
+    /// The stored texels decoded into the working format `texel` (as the unit's decoder would
+    /// on every read).
     pub fixed: Vec<EnvLevel<i64>>,
     pub texel: Format,
+    /// How the texels are stored (`effects.env_encoding`).
+    pub encoding: EnvEncoding,
     /// Texels that saturated the texel format when the map was built.
     pub build_saturations: u64,
 }
@@ -105,6 +110,19 @@ impl EnvMap {
         rgb: &[[f32; 3]],
         texel: &Format,
     ) -> Result<EnvMap, MapError> {
+        Self::encoded(width, height, rgb, texel, EnvEncoding::Fixed)
+    }
+
+    /// [`Self::new`] with the texels stored in `encoding`: each fixed texel (level 0 from the
+    /// f32, a coarser one from the exact sum of its decoded children) is encoded once and
+    /// decoded into `texel`, in integer arithmetic (`units::hdr`). `Fixed` is [`Self::new`].
+    pub fn encoded(
+        width: u32,
+        height: u32,
+        rgb: &[[f32; 3]],
+        texel: &Format,
+        encoding: EnvEncoding,
+    ) -> Result<EnvMap, MapError> {
         let map = "environment map";
         if !width.is_power_of_two() || !height.is_power_of_two() {
             return Err(MapError::NotPowerOfTwo { map, width, height });
@@ -136,12 +154,16 @@ impl EnvMap {
             texels: rgb.iter().map(|t| t.map(|x| x as f64)).collect(),
         }];
         let mut sat = 0u64;
+        let stored = |c: [Exact; 3], sat: &mut u64| hdr::store(encoding, c, texel, sat);
         let mut fixed = vec![EnvLevel {
             width,
             height,
             texels: rgb
                 .iter()
-                .map(|t| t.map(|x| from_f32(texel, x, &mut sat)))
+                .map(|t| match encoding {
+                    EnvEncoding::Fixed => t.map(|x| from_f32(texel, x, &mut sat)),
+                    _ => stored(t.map(Exact::of_f32), &mut sat),
+                })
                 .collect(),
         }];
         while float.last().is_some_and(|l| l.width > 1 || l.height > 1) {
@@ -150,10 +172,16 @@ impl EnvMap {
             });
             float.push(next);
             let next = reduce(fixed.last().unwrap(), |c| {
-                [0, 1, 2].map(|ch| {
-                    let s: i128 = c.iter().map(|t| t[ch] as i128).sum();
-                    texel.fit(div_round(s, 4, texel.rounding), &mut sat)
-                })
+                let sum = |ch: usize| c.iter().map(|t| t[ch] as i128).sum::<i128>();
+                match encoding {
+                    EnvEncoding::Fixed => [0, 1, 2]
+                        .map(|ch| texel.fit(div_round(sum(ch), 4, texel.rounding), &mut sat)),
+                    // The mean Σ/4 exactly: the sum at two more fraction bits.
+                    _ => stored(
+                        [0, 1, 2].map(|ch| Exact::of_raw(sum(ch), texel.frac_bits + 2)),
+                        &mut sat,
+                    ),
+                }
             });
             fixed.push(next);
         }
@@ -161,6 +189,7 @@ impl EnvMap {
             float,
             fixed,
             texel: *texel,
+            encoding,
             build_saturations: sat,
         })
     }
@@ -281,6 +310,8 @@ pub struct EnvUnit {
     inv_two_pi: i64,
     /// Σ = pixel part + cone_scale·C (12 matches a box's variance to the cone's).
     pub cone_scale: u32,
+    /// The divider of the Jacobian's quotients and of λ2 = det/λ1 (`effects.divide`).
+    pub div: crate::units::Divider,
 }
 
 /// a − b modulo one turn, in [−½, ½) turns (raw at `frac`).
@@ -308,6 +339,7 @@ impl EnvUnit {
             deriv: cfg.interp.deriv,
             inv_two_pi: inv_two_pi_raw(INV_TWO_PI_FRAC),
             cone_scale: e.cone_scale,
+            div: crate::units::Divider::new(&e.divide).map_err(|e| e.within("effects.divide"))?,
         })
     }
 
@@ -402,7 +434,7 @@ impl EnvUnit {
                 } else {
                     (num, shl_sat(den, -shift))
                 };
-                fp.fit(div_round(n, d, fp.rounding), sat.slot(slot))
+                fp.fit(self.div.div_round(n, d, fp.rounding), sat.slot(slot))
             };
             let column = |t: IVec3, sat: &mut Saturations| -> [i64; 2] {
                 let nu = -(r[2] as i128) * t[0] as i128 + r[0] as i128 * t[2] as i128; // fv + ft
@@ -516,7 +548,9 @@ impl EnvUnit {
         let l2 = if l1x2 == 0 {
             0
         } else {
-            div_round(2 * det, l1x2, self.footprint.rounding).max(0)
+            self.div
+                .div_round(2 * det, l1x2, self.footprint.rounding)
+                .max(0)
         };
         let minor = [
             comp(l2 as u128, ff, -v[1], sat),
@@ -746,8 +780,13 @@ impl Stage for EnvUnit {
             // The eigen-axes' signs are a convention: compare the axes up to sign.
             let d_ax = max_diff(&a[..2], &b[..2]).min(max_diff(&a[..2], &[-b[0], -b[1]]));
             let d_mi = max_diff(&a[2..], &b[2..]).min(max_diff(&a[2..], &[-b[2], -b[3]]));
-            let bound = 8.0 * ea + (2f64).powi(-8) * mag + 2.0 * e_deriv;
-            let eps_sigma = 4.0 * mag * (2.0 * ea + e_uv) + 2.0 * self.footprint.rounding_error();
+            // A divider by reciprocal adds its relative error to the Jacobian's quotients
+            // (through Σ) and to λ2 (0 for the exact divider).
+            let ed = self.div.max_rel_error();
+            let bound = 8.0 * ea + (2f64).powi(-8) * mag + 2.0 * e_deriv + 4.0 * ed * mag;
+            let eps_sigma = 4.0 * mag * (2.0 * ea + e_uv)
+                + 2.0 * self.footprint.rounding_error()
+                + 4.0 * ed * mag * mag;
             let bound_minor = bound + 2.0 * (2.0 * eps_sigma).sqrt();
             let (l1, l2) = (b[0] * b[0] + b[1] * b[1], b[2] * b[2] + b[3] * b[3]);
             let turn = (2.0 * eps_sigma / (l1 - l2).max(1e-300)).min(2.0);

@@ -8,7 +8,8 @@
 //! with its exact integer weight w = w_s·w_t·w_λ (bilinear weights at the texel-coordinate
 //! fraction bits, the level weight at the LOD fraction bits); the map's own blend then rounds
 //! once. The weights of one fragment sum to N·2^(2·coord_frac + lod_frac) exactly; fractions
-//! wider than `WEIGHT_BITS` are truncated to it first (so the products fit a u64 at any width).
+//! wider than `effects.fetch_weight_bits` (default [`WEIGHT_BITS`]) are truncated to it first
+//! (so the products fit a u64 at any width).
 //!
 //! The float twin visits the same texels with real weights summing to 1.
 
@@ -18,8 +19,12 @@ use super::sampler::{Work, Wrap};
 use crate::config::FilterKind;
 use crate::signals::Saturations;
 
-/// Bits kept of each weight factor (bilinear s, t and the level weight).
+/// Bits kept of each weight factor (bilinear s, t and the level weight) by default
+/// (`effects.fetch_weight_bits`).
 pub const WEIGHT_BITS: u32 = 18;
+
+/// The widest weight factors: 64 probes of three factors of 2^19 keep the total below 2^64.
+pub const MAX_WEIGHT_BITS: u32 = 19;
 
 /// Width and height of each level of a map.
 pub trait Levels {
@@ -76,18 +81,18 @@ impl ProbeUnit {
     /// Fraction bits of the bilinear and level weight factors of [`Self::footprint_texels`].
     pub fn weight_frac_bits(&self) -> (u32, u32) {
         (
-            self.sampler.cfg.texel_coord.frac_bits.min(WEIGHT_BITS),
-            self.sampler.lod_frac_bits().min(WEIGHT_BITS),
+            self.sampler.cfg.texel_coord.frac_bits.min(self.weight_bits),
+            self.sampler.lod_frac_bits().min(self.weight_bits),
         )
     }
 
     /// The error of a footprint's weights in texels, for a compare bound: the texel-coordinate
-    /// rounding, the weight factors' truncation to `WEIGHT_BITS` (and the 24 bits the roughness
+    /// rounding, the weight factors' truncation to `fetch_weight_bits` (and the 24 bits the roughness
     /// blend keeps of the total), and the probe position's uv rounding scaled to the largest
     /// level read (`size` texels).
     pub fn weight_error(&self, size: u32, probes: u32) -> f64 {
         let tc = &self.sampler.cfg.texel_coord;
-        let kept = (-(WEIGHT_BITS as f64)).exp2() + 2f64.powi(-17);
+        let kept = (-(self.weight_bits as f64)).exp2() + 2f64.powi(-17);
         tc.rounding_error().max(0.0)
             + kept
             + self.uv.rounding_error() * size as f64 * (probes as f64 + 1.0)

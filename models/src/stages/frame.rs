@@ -8,10 +8,11 @@
 use serde::{Deserialize, Serialize};
 
 use crate::config::EffectsConfig;
-use crate::fixed::{div_round, from_f32, Format, Quantizer, WideQuantizer};
+use crate::fixed::{from_f32, Format, Quantizer, WideQuantizer};
 use crate::signals::{Saturations, Signal};
 use crate::units::sqrt::isqrt;
 use crate::units::vector::{self, IVec3};
+use crate::units::{Divider, Normalizer};
 
 use super::interp::FragmentUv;
 use super::sampler::Work;
@@ -164,6 +165,8 @@ pub struct GeomUnit {
     pub attr: Format,
     pub vector: Format,
     pub tangent: Format,
+    /// The normaliser of the axes' directions (`effects.normalize`).
+    pub norm: Normalizer,
 }
 
 impl GeomUnit {
@@ -172,6 +175,7 @@ impl GeomUnit {
             attr: e.attr,
             vector: e.vector,
             tangent: e.tangent,
+            norm: Normalizer::of(&e.normalize),
         }
     }
 
@@ -189,7 +193,9 @@ impl GeomUnit {
             let tv = q(v[i].tangent_v, sat);
             let split = |t: IVec3, sat: &mut Saturations| -> (IVec3, i64) {
                 let wide = t.map(|x| x as i128);
-                let dir = vector::normalize(wide, &self.vector, sat.slot(Signal::FrameVector))
+                let dir = self
+                    .norm
+                    .normalize(wide, &self.vector, sat.slot(Signal::FrameVector))
                     .unwrap_or([0; 3]);
                 let len2 = vector::dot(t, t).max(0) as u128; // frac 2·fa
                 let len = self.tangent.requantize(
@@ -249,6 +255,10 @@ pub struct FrameUnit {
     /// 2^bary.frac_bits (validated ≤ 62): a multiply instead of a 128-bit shift.
     bary_one: i64,
     pub pole_threshold_raw: i64,
+    /// The normaliser (`effects.normalize`) and the divider of the pole fallback
+    /// (`effects.divide`).
+    pub norm: Normalizer,
+    pub div: Divider,
     /// A natural axis, unit direction × interpolated length (frac vector + tangent + bary),
     /// into the tangent format.
     axis_out: WideQuantizer,
@@ -271,6 +281,8 @@ impl FrameUnit {
             bary,
             bary_one: 1i64 << bary.frac_bits.min(62),
             pole_threshold_raw: e.pole_threshold_raw,
+            norm: Normalizer::of(&e.normalize),
+            div: Divider::of(&e.divide),
         }
     }
 
@@ -308,14 +320,19 @@ impl FrameUnit {
     ) -> LocalFrame<i64> {
         let vf = &self.vector;
         let up = [0, 0, vf.one_raw() as i64];
-        let n = vector::normalize(
-            self.lerp_vec(&g.normal, b1, b2),
-            vf,
-            sat.slot(Signal::FrameVector),
-        )
-        .unwrap_or(up);
+        let n = self
+            .norm
+            .normalize(
+                self.lerp_vec(&g.normal, b1, b2),
+                vf,
+                sat.slot(Signal::FrameVector),
+            )
+            .unwrap_or(up);
         let e = self.lerp_vec(&g.to_eye, b1, b2);
-        let view = vector::normalize(e, vf, sat.slot(Signal::FrameVector)).unwrap_or(up);
+        let view = self
+            .norm
+            .normalize(e, vf, sat.slot(Signal::FrameVector))
+            .unwrap_or(up);
         LocalFrame {
             n,
             view,
@@ -341,12 +358,14 @@ impl FrameUnit {
         let (t_u, t_v) = match kind {
             FrameKind::Natural | FrameKind::NaturalNormalized => {
                 let axis = |dir: &[[i64; 3]; 3], len: [i64; 3], sat: &mut Saturations| -> IVec3 {
-                    let d = vector::normalize(
-                        self.lerp_vec(dir, b1, b2),
-                        vf,
-                        sat.slot(Signal::FrameVector),
-                    )
-                    .unwrap_or([0; 3]);
+                    let d = self
+                        .norm
+                        .normalize(
+                            self.lerp_vec(dir, b1, b2),
+                            vf,
+                            sat.slot(Signal::FrameVector),
+                        )
+                        .unwrap_or([0; 3]);
                     if kind == FrameKind::NaturalNormalized {
                         return d.map(|x| {
                             self.unit_to_tangent
@@ -365,7 +384,7 @@ impl FrameUnit {
                 let c = vector::cross(main, n); // frac 2·fv (main at vector format)
                 let c2 = c.iter().map(|x| (x >> fv) * (x >> fv)).sum::<i128>(); // ≈ frac 2·fv
                 let e1 = if c2 >= self.pole_threshold_raw as i128 {
-                    vector::normalize(c, vf, sat.slot(Signal::FrameVector))
+                    self.norm.normalize(c, vf, sat.slot(Signal::FrameVector))
                 } else {
                     None
                 };
@@ -408,7 +427,9 @@ impl FrameUnit {
         let one = 1i128 << f;
         let s: i128 = if n[2] < 0 { -1 } else { 1 };
         // a = −1/(s + n_z) = −s/(1 + |n_z|): a positive divisor ≥ 1.
-        let a = div_round(-s * (one << f), one + (n[2] as i128).abs(), vf.rounding); // frac f
+        let a = self
+            .div
+            .div_round(-s * (one << f), one + (n[2] as i128).abs(), vf.rounding); // frac f
         let (nx, ny) = (n[0] as i128, n[1] as i128);
         let b = (nx * ny * a) >> (2 * f); // frac f (truncated: b only feeds two components)
         let q = |x: i128, sat: &mut Saturations| vf.fit(x, sat.slot(Signal::FrameVector));
@@ -604,8 +625,10 @@ impl Stage for FrameUnit {
         for i in 0..3 {
             c.end_to_end(Signal::FrameNormal, &self.vector, fx.n[i], fl.n[i]);
         }
+        // A normaliser by reciprocal square root adds its relative error (components ≤ 1).
+        let en = self.norm.max_rel_error();
         let d_n = max_diff(&dq.n, &sh.n).max(max_diff(&dq.view, &sh.view));
-        c.local(Signal::FrameNormal, d_n, 4.0 * ev, flip);
+        c.local(Signal::FrameNormal, d_n, 4.0 * ev + 2.0 * en, flip);
         let Some(kind) = ctx.axes else { return };
         for i in 0..3 {
             c.end_to_end(Signal::FrameTangent, &self.tangent, fx.t_u[i], fl.t_u[i]);
@@ -620,7 +643,10 @@ impl Stage for FrameUnit {
             1.0
         };
         let d_t = max_diff(&dq.t_u, &sh.t_u).max(max_diff(&dq.t_v, &sh.t_v));
-        let bound = 4.0 * self.tangent.rounding_error() + 4.0 * ev * tlen * amplify;
+        // The approximate units: the axis's normalisation (and, for the main direction, n's
+        // and c's through the cross products) and the pole fallback's division.
+        let units = 4.0 * en * amplify + 4.0 * self.div.max_rel_error();
+        let bound = 4.0 * self.tangent.rounding_error() + (4.0 * ev + units) * tlen * amplify;
         c.local(Signal::FrameTangent, d_t, bound, flip);
     }
 }

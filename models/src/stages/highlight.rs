@@ -22,10 +22,11 @@ use super::surface::Surface;
 use super::{Checks, Evaluated, Io, Num, Scratch, Stage};
 use crate::config::EffectsConfig;
 use crate::error::KeyError;
-use crate::fixed::{div_round, Format};
+use crate::fixed::Format;
 use crate::signals::{Saturations, Signal};
 use crate::units::sqrt::sqrt_ratio;
 use crate::units::vector::{self, IVec3};
+use crate::units::{Divider, Normalizer};
 
 /// How the stored roughness becomes the lobe's widening.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Default, Serialize, Deserialize)]
@@ -195,6 +196,11 @@ impl ShadingConfig {
     /// λ²c / (1 − c + λ²c) rounded once (an exact divider), so the error is one output rounding
     /// of the formula on the quantised inputs.
     pub fn iso_cos2_fixed(&self, cos: i64, lambda2: i64, sat: &mut u64) -> i64 {
+        self.iso_cos2_with(&Divider::Exact, cos, lambda2, sat)
+    }
+
+    /// [`Self::iso_cos2_fixed`] with the divider `div` (exact, or reciprocal and multiply).
+    pub fn iso_cos2_with(&self, div: &Divider, cos: i64, lambda2: i64, sat: &mut u64) -> i64 {
         if cos <= 0 {
             return 0;
         }
@@ -210,17 +216,22 @@ impl ShadingConfig {
             return self.out.fit(1i128 << fo, sat);
         }
         self.out
-            .fit(div_round(num << fo, den, self.out.rounding), sat)
+            .fit(div.div_round(num << fo, den, self.out.rounding), sat)
     }
 
     /// The energy factor 1/λ² at `out` (λ² ≥ 1 by construction of the default scale).
     pub fn energy_fixed(&self, lambda2: i64, sat: &mut u64) -> i64 {
+        self.energy_with(&Divider::Exact, lambda2, sat)
+    }
+
+    /// [`Self::energy_fixed`] with the divider `div`.
+    pub fn energy_with(&self, div: &Divider, lambda2: i64, sat: &mut u64) -> i64 {
         if lambda2 <= 0 {
             return self.out.fit(i128::MAX, sat);
         }
         let (fl, fo) = (self.lambda2.frac_bits, self.out.frac_bits);
         self.out.fit(
-            div_round(1i128 << (fl + fo), lambda2 as i128, self.out.rounding),
+            div.div_round(1i128 << (fl + fo), lambda2 as i128, self.out.rounding),
             sat,
         )
     }
@@ -234,6 +245,10 @@ pub struct HighlightUnit {
     pub roughness: RoughnessConfig,
     pub mode: RoughnessMode,
     pub shading: ShadingConfig,
+    /// The normaliser of h and e1 (`effects.normalize`) and the divider of cos²α' and the
+    /// energy (`effects.divide`).
+    pub norm: Normalizer,
+    pub div: Divider,
 }
 
 impl HighlightUnit {
@@ -244,6 +259,8 @@ impl HighlightUnit {
             roughness: e.roughness,
             mode: e.roughness_mode,
             shading: e.shading,
+            norm: Normalizer::of(&e.normalize),
+            div: Divider::of(&e.divide),
         }
     }
 
@@ -272,13 +289,13 @@ impl HighlightUnit {
         let slot = Signal::ShadeHighlight;
         let n = su.normal;
         let hw = [0, 1, 2].map(|i| light.light_dir[i] as i128 + fr.view[i] as i128);
-        let Some(h) = vector::normalize(hw, &self.vector, sat.slot(slot)) else {
+        let Some(h) = self.norm.normalize(hw, &self.vector, sat.slot(slot)) else {
             return 0;
         };
         // e1 ∥ t_u − (t_u·n)·n at frac ft + 2·fv, e2 = n × e1.
         let tn = vector::dot(fr.t_u, n); // ft + fv
         let ew = [0, 1, 2].map(|i| ((fr.t_u[i] as i128) << (2 * fv)) - tn * n[i] as i128);
-        let (e1, e2) = match vector::normalize(ew, &self.vector, sat.slot(slot)) {
+        let (e1, e2) = match self.norm.normalize(ew, &self.vector, sat.slot(slot)) {
             Some(e1) => {
                 let e2 =
                     vector::cross(n, e1).map(|x| self.vector.requantize(x, 2 * fv, sat.slot(slot)));
@@ -339,8 +356,8 @@ impl HighlightUnit {
                 let s2 = (sigma as i128 * sigma as i128) as i64; // frac 2·fd
                 let l2 = hc.lambda2_fixed(sh, s2, &Format::new(4, 2 * fd, false), sat.slot(slot));
                 (
-                    hc.iso_cos2_fixed(c, l2, sat.slot(slot)),
-                    hc.energy_fixed(l2, sat.slot(slot)),
+                    hc.iso_cos2_with(&self.div, c, l2, sat.slot(slot)),
+                    hc.energy_with(&self.div, l2, sat.slot(slot)),
                 )
             }
             _ => {
@@ -368,7 +385,10 @@ impl HighlightUnit {
                     let d4 = ((dd >> g) * (dd >> g)) << fk;
                     let den = num + d4;
                     if den > 0 {
-                        out.fit(div_round(num << fo, den, out.rounding), sat.slot(slot))
+                        out.fit(
+                            self.div.div_round(num << fo, den, out.rounding),
+                            sat.slot(slot),
+                        )
                     } else {
                         0
                     }
@@ -397,6 +417,21 @@ impl HighlightUnit {
             result = mul(result, r, sat);
         }
         mul(result, energy, sat)
+    }
+}
+
+impl HighlightUnit {
+    /// What the approximate units add to the highlight's bound (0 for the exact ones): h and
+    /// e1 each normalised with relative error ε_n move cos α and d by a few ε_n, which the power
+    /// amplifies by s (as the vector format's rounding); cos²α' and the energy are quotients
+    /// with relative error ε_d, the power raising cos²α' to s/2 (and √ for odd s), and the
+    /// pole fallback's division moves the frame by ε_d.
+    pub fn units_bound(&self, s: f64) -> f64 {
+        let (en, ed) = (self.norm.max_rel_error(), self.div.max_rel_error());
+        if en == 0.0 && ed == 0.0 {
+            return 0.0;
+        }
+        32.0 * (s + 1.0) * en + (16.0 * s + 4.0) * ed
     }
 }
 
@@ -506,7 +541,8 @@ impl Stage for HighlightUnit {
     }
 
     /// cos α, d and K_o are each one rounding; the power amplifies a relative error by s/2 and
-    /// rounds once per multiply; the energy factor one more.
+    /// rounds once per multiply; the energy factor one more. Approximate units add theirs
+    /// ([`HighlightUnit::units_bound`]).
     fn check<C: Checks>(&self, ctx: HighlightCtx<'_>, r: &Evaluated<'_, Self>, c: &mut C) {
         let ho = &self.shading.out;
         c.end_to_end(Signal::ShadeHighlight, ho, *r.fixed, *r.float);
@@ -514,7 +550,8 @@ impl Stage for HighlightUnit {
         let bound = (s + 8.0) * ho.rounding_error()
             + 4.0 * s * self.shading.cos.rounding_error()
             + 4.0 * s * s * self.roughness.cov.rounding_error()
-            + 16.0 * s * self.vector.rounding_error();
+            + 16.0 * s * self.vector.rounding_error()
+            + self.units_bound(s);
         let diff = (r.dequantized - r.shadow).abs();
         c.local(Signal::ShadeHighlight, diff, bound, false);
     }

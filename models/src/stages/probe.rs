@@ -32,6 +32,8 @@ pub struct ProbeUnit {
     position_q: Quantizer,
     /// A probe's colour into the accumulator.
     accum_q: Quantizer,
+    /// Bits kept of each weight factor of an effect map's fetch (`effects.fetch_weight_bits`).
+    pub(crate) weight_bits: u32,
 }
 
 impl ProbeUnit {
@@ -47,6 +49,10 @@ impl ProbeUnit {
                 cfg.interp.uv,
             ),
             accum_q: Quantizer::new(cfg.sampler.color.frac_bits, cfg.filter.accum),
+            weight_bits: cfg
+                .effects
+                .fetch_weight_bits
+                .clamp(1, super::fetch::MAX_WEIGHT_BITS),
         }
     }
 

@@ -14,6 +14,7 @@ use crate::config::EffectsConfig;
 use crate::fixed::{Format, WideQuantizer};
 use crate::signals::{Saturations, Signal};
 use crate::units::vector::{self, IVec3};
+use crate::units::Normalizer;
 
 /// The perturbed normal and the reflection.
 #[derive(Clone, Copy, Debug, PartialEq, Default)]
@@ -30,6 +31,8 @@ pub struct SurfaceUnit {
     pub vector: Format,
     pub tangent: Format,
     pub bump: Format,
+    /// The normaliser of n' (`effects.normalize`).
+    pub norm: Normalizer,
     /// The reflection r from frac 3·vector into the vector format.
     r_out: WideQuantizer,
     /// ∂r/∂f from frac tangent + 2·vector into the tangent format.
@@ -45,6 +48,7 @@ impl SurfaceUnit {
             vector: e.vector,
             tangent: e.tangent,
             bump: e.roughness.bump,
+            norm: Normalizer::of(&e.normalize),
         }
     }
 
@@ -97,7 +101,10 @@ impl SurfaceUnit {
             n_at + f[0] as i128 * fr.t_u[i] as i128 + f[1] as i128 * fr.t_v[i] as i128
         });
         let slot = Signal::ShadeVector;
-        let n = vector::normalize(wide, &self.vector, sat.slot(slot)).unwrap_or(fr.n);
+        let n = self
+            .norm
+            .normalize(wide, &self.vector, sat.slot(slot))
+            .unwrap_or(fr.n);
         let (r, nv) = self.reflect_fixed(n, fr.view, sat);
         // ∂r/∂f = 2[(t·v)·n' + (n'·v)·t] at frac ft + 2·fv, rounded once to the tangent format.
         let deriv = |t: IVec3, sat: &mut Saturations| {
@@ -202,7 +209,8 @@ impl Stage for SurfaceUnit {
     }
 
     /// n' is one exactly rounded normalisation (½ ulp per component) and r one rounding of an
-    /// exact sum in which n' enters twice (|∂r/∂n'| ≤ 4): 8 vector ulp.
+    /// exact sum in which n' enters twice (|∂r/∂n'| ≤ 4): 8 vector ulp; a normaliser by
+    /// reciprocal square root adds its relative error the same way.
     fn check<C: Checks>(&self, _: bool, r: &Evaluated<'_, Self>, c: &mut C) {
         for i in 0..3 {
             c.end_to_end(
@@ -214,11 +222,7 @@ impl Stage for SurfaceUnit {
         }
         let (dq, sh) = (r.dequantized, r.shadow);
         let d = max_diff(&dq.r, &sh.r).max(max_diff(&dq.normal, &sh.normal));
-        c.local(
-            Signal::ShadeReflect,
-            d,
-            8.0 * self.vector.rounding_error(),
-            false,
-        );
+        let bound = 8.0 * self.vector.rounding_error() + 8.0 * self.norm.max_rel_error();
+        c.local(Signal::ShadeReflect, d, bound, false);
     }
 }

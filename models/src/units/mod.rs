@@ -1,15 +1,22 @@
 //! Functional units as hardware builds them, each with its own widths: reciprocal (LUT + Newton)
-//! and log2 (leading one + mantissa LUT). Multipliers are plain `i128` products requantized to a
+//! and log2 (leading one + mantissa LUT), reciprocal square root (LUT + Newton) and the
+//! normaliser and divider built on them, and the environment texels' stored formats. Multipliers are plain `i128` products requantized to a
 //! named output [`Format`](crate::fixed::Format).
 
 pub mod cordic;
+pub mod divide;
+pub mod hdr;
 pub mod log2;
 pub mod recip;
+pub mod rsqrt;
 pub mod sqrt;
 pub mod vector;
 
+pub use divide::{DivideConfig, DivideMethod, Divider};
+pub use hdr::EnvEncoding;
 pub use log2::{Log2, Log2Config};
 pub use recip::{RecipConfig, Reciprocal};
+pub use rsqrt::{NormalizeConfig, NormalizeMethod, Normalizer, Rsqrt};
 
 use crate::fixed::{round_shift, Format};
 

@@ -88,7 +88,7 @@ impl Reciprocal {
 
     /// The unrounded result: y at `frac` fraction bits (frac may be negative), for |x| > 0.
     #[inline]
-    fn recip_mantissa(&self, mag: u128, in_frac: u32) -> (u128, i64) {
+    pub(crate) fn recip_mantissa(&self, mag: u128, in_frac: u32) -> (u128, i64) {
         let w = self.cfg.work_frac_bits;
         let k = self.cfg.lut_bits;
         // m ∈ [2^w, 2^(w+1)): the mantissa in [1, 2) at w fraction bits (low bits truncated),
