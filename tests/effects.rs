@@ -345,3 +345,162 @@ fn a_scene_without_an_environment_map_runs_no_environment_stage() {
     assert!(r.all_explained(), "{:?}", r.unexplained_examples);
     assert!(r.signal("env.color").is_none_or(|x| x.values == 0));
 }
+
+/// The hardware-style unit options (`effects.normalize`, `effects.divide`,
+/// `effects.fetch_weight_bits`, `effects.env_encoding`), each alone and all together at their
+/// coarsest tested settings.
+const UNIT_OPTIONS: &[&[&str]] = &[
+    &["effects.normalize.method=rsqrt"],
+    &[
+        "effects.normalize.method=rsqrt",
+        "effects.normalize.lut_bits=4",
+        "effects.normalize.newton_steps=0",
+        "effects.normalize.work_frac_bits=16",
+    ],
+    &["effects.divide.method=reciprocal"],
+    &[
+        "effects.divide.method=reciprocal",
+        "effects.divide.lut_bits=5",
+        "effects.divide.newton_steps=0",
+        "effects.divide.work_frac_bits=16",
+    ],
+    &["effects.fetch_weight_bits=4"],
+    &["effects.env_encoding=rgb9e5"],
+    &["effects.env_encoding=fp16"],
+];
+
+/// Every option of the coarse set at once.
+const ALL_COARSE: &[&str] = &[
+    "effects.normalize.method=rsqrt",
+    "effects.normalize.lut_bits=4",
+    "effects.normalize.newton_steps=0",
+    "effects.normalize.work_frac_bits=16",
+    "effects.divide.method=reciprocal",
+    "effects.divide.lut_bits=5",
+    "effects.divide.newton_steps=0",
+    "effects.divide.work_frac_bits=16",
+    "effects.fetch_weight_bits=4",
+    "effects.env_encoding=rgb9e5",
+];
+
+fn with_units(m: &ModelConfig, opts: &[&str]) -> ModelConfig {
+    let opts: Vec<String> = opts.iter().map(|s| s.to_string()).collect();
+    m.with_overrides(&opts).unwrap()
+}
+
+/// The approximate units' errors are covered by the stages' local bounds: zero unexplained
+/// mismatches for every option on moon-lake (bumps, the environment) and earth (main-direction
+/// frames at the poles, the highlight), all options together at every preset.
+#[test]
+fn every_unit_option_is_explained() {
+    for scene in ["moon-lake", "earth"] {
+        let j = crate::common::job(scene);
+        for (name, _) in PRESETS {
+            let m = with_units(&model(name, FilterKind::Footprint, "aniso"), ALL_COARSE);
+            let r = compare(&j, &m).unwrap().report;
+            assert!(
+                r.all_explained(),
+                "{scene} {name} all options: {:?}",
+                r.unexplained_examples
+            );
+        }
+        for opts in UNIT_OPTIONS {
+            for (kind, rough) in [
+                (FilterKind::Footprint, "aniso"),
+                (FilterKind::Trilinear, "iso"),
+            ] {
+                let m = with_units(&model("d3d11", kind, rough), opts);
+                let r = compare(&j, &m).unwrap().report;
+                assert!(
+                    r.all_explained(),
+                    "{scene} {opts:?} {kind:?} {rough}: {:?}",
+                    r.unexplained_examples
+                );
+            }
+        }
+    }
+}
+
+/// Each option changes the image (a narrower unit is not free), stays close to the exact unit's
+/// image, and the stored environment formats cost what they say in bytes per texel.
+#[test]
+fn unit_options_change_the_image_and_the_texel_bytes() {
+    let j = crate::common::job("moon-lake");
+    let base = model("d3d11", FilterKind::Footprint, "aniso");
+    let (exact, es) = replay_mode(&j, &base, Mode::Fixed).unwrap();
+    assert_eq!(es.counters.effects.env_texel_bytes.0, 8);
+    for (opts, bytes) in [
+        (&["effects.normalize.method=rsqrt"][..], 8),
+        (&["effects.divide.method=reciprocal"][..], 8),
+        (&["effects.fetch_weight_bits=4"][..], 8),
+        (&["effects.env_encoding=rgb9e5"][..], 4),
+        (&["effects.env_encoding=fp16"][..], 6),
+    ] {
+        let (f, s) = replay_mode(&j, &with_units(&base, opts), Mode::Fixed).unwrap();
+        assert_eq!(s.counters.effects.env_texel_bytes.0, bytes, "{opts:?}");
+        let differ = f
+            .rgba
+            .iter()
+            .zip(&exact.rgba)
+            .filter(|(a, b)| a != b)
+            .count();
+        let biggest = f
+            .rgba
+            .iter()
+            .zip(&exact.rgba)
+            .flat_map(|(a, b)| (0..3).map(move |c| a[c].abs_diff(b[c])))
+            .max()
+            .unwrap();
+        eprintln!("{opts:?}: {differ} pixels differ, largest {biggest} levels");
+        assert!(differ > 0, "{opts:?} changed nothing");
+        assert!(
+            differ * 4 < f.rgba.len(),
+            "{opts:?}: {differ} pixels differ"
+        );
+    }
+    // The default keys are the exact units: the same image as a model that names them.
+    let named = with_units(
+        &base,
+        &[
+            "effects.normalize.method=exact",
+            "effects.divide.method=exact",
+            "effects.fetch_weight_bits=18",
+            "effects.env_encoding=fixed",
+        ],
+    );
+    assert_eq!(replay_mode(&j, &named, Mode::Fixed).unwrap().0, exact);
+}
+
+#[test]
+fn bad_unit_keys_are_refused_by_name() {
+    let m = preset("d3d11").unwrap();
+    for (set, key) in [
+        (
+            "effects.normalize.lut_bits=13",
+            "effects.normalize.lut_bits",
+        ),
+        (
+            "effects.normalize.newton_steps=9",
+            "effects.normalize.newton_steps",
+        ),
+        (
+            "effects.divide.work_frac_bits=3",
+            "effects.divide.work_frac_bits",
+        ),
+        ("effects.fetch_weight_bits=0", "effects.fetch_weight_bits"),
+        ("effects.fetch_weight_bits=20", "effects.fetch_weight_bits"),
+    ] {
+        match m.with_overrides(&[set.to_string()]) {
+            Err(texsim_models::config::ConfigError::Invalid { key: k, .. }) => {
+                assert_eq!(k, key, "{set}")
+            }
+            other => panic!("{set}: {other:?}"),
+        }
+    }
+    for set in [
+        "effects.normalize.method=newton",
+        "effects.env_encoding=rgbe8",
+    ] {
+        assert!(m.with_overrides(&[set.to_string()]).is_err(), "{set}");
+    }
+}

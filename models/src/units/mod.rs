@@ -1,7 +1,8 @@
 //! Functional units as hardware builds them, each with its own widths: reciprocal (LUT + Newton)
-//! and log2 (leading one + mantissa LUT), reciprocal square root (LUT + Newton) and the
-//! normaliser and divider built on them, and the environment texels' stored formats. Multipliers are plain `i128` products requantized to a
-//! named output [`Format`](crate::fixed::Format).
+//! and log2 (leading one + mantissa LUT), reciprocal square root (LUT + Newton) with the
+//! normaliser and the divider built on them, and the environment texels' stored formats.
+//! Multipliers are plain `i128` products requantized to a named output
+//! [`Format`](crate::fixed::Format).
 
 pub mod cordic;
 pub mod divide;

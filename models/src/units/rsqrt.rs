@@ -134,15 +134,16 @@ impl Rsqrt {
     pub fn rsqrt(&self, len2: u128) -> (u128, i64) {
         let (k, w) = (self.cfg.lut_bits, self.cfg.work_frac_bits);
         let p = leading_one(len2);
-        let e = p & !1; // even: len2 = m·2^e, m in [1, 4)
-                        // m at w fraction bits (low bits truncated), in [2^w, 2^(w+2)).
+        // e even: len2 = m·2^e, m in [1, 4); m at w fraction bits (low bits truncated), in
+        // [2^w, 2^(w+2)).
+        let e = p & !1;
         let m = if e >= w {
             len2 >> (e - w)
         } else {
             len2 << (w - e)
         };
-        let odd = (p - e) as usize; // m ≥ 2
-                                    // The top k − 1 fraction bits of m/2^odd in [1, 2).
+        // odd: m ≥ 2. The index: odd and the top k − 1 fraction bits of m/2^odd in [1, 2).
+        let odd = (p - e) as usize;
         let j = ((m >> (w + odd as u32 - (k - 1))) - (1 << (k - 1))) as usize;
         let mut y = self.lut[(odd << (k - 1)) | j] as u128;
         let three = 3u128 << w;
@@ -193,8 +194,9 @@ impl Rsqrt {
 }
 
 /// The normaliser of the effect units: exact or by a reciprocal square root.
-#[derive(Clone, Debug)]
+#[derive(Clone, Debug, Default)]
 pub enum Normalizer {
+    #[default]
     Exact,
     Rsqrt(Rsqrt),
 }
@@ -233,12 +235,6 @@ impl Normalizer {
             Normalizer::Exact => 0.0,
             Normalizer::Rsqrt(u) => u.max_rel_error(),
         }
-    }
-}
-
-impl Default for Normalizer {
-    fn default() -> Self {
-        Normalizer::Exact
     }
 }
 
