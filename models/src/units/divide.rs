@@ -97,6 +97,11 @@ impl Divider {
                 if num == 0 {
                     return 0;
                 }
+                if den == 0 {
+                    // No caller divides by 0 (each guards it first); a divide-by-zero flag
+                    // would saturate, and so does this (the caller's format counts it).
+                    return if num < 0 { i128::MIN } else { i128::MAX };
+                }
                 // 1/den ≈ y·2^−frac with y < 2^(w+1), frac = w + bits(den) − 1 ≥ 0.
                 let (y, frac) = u.recip_mantissa(den.unsigned_abs(), 0);
                 let ybits = 128 - y.leading_zeros();
@@ -209,6 +214,9 @@ mod tests {
             let got = r.div_round(n, d, Rounding::HalfEven) as f64;
             assert!((got - want).abs() <= want.abs() * 1e-8 + 1.0, "{n}/{d}");
         }
+        // A zero divisor saturates (no panic).
+        assert_eq!(r.div_round(5, 0, Rounding::HalfEven), i128::MAX);
+        assert_eq!(r.div_round(-5, 0, Rounding::HalfEven), i128::MIN);
         // Powers of two divide with no error after enough steps.
         assert_eq!(r.div_round(3 << 40, 1 << 20, Rounding::HalfEven), 3 << 20);
     }

@@ -129,9 +129,13 @@ impl Rsqrt {
         &self.cfg
     }
 
-    /// 1/√len2 for an integer len2 > 0, as (y, frac): 1/√len2 ≈ y·2^−frac.
+    /// 1/√len2 for an integer len2 > 0, as (y, frac): 1/√len2 ≈ y·2^−frac (len2 = 0, which
+    /// the normaliser never passes, saturates to 2^64).
     #[inline]
     pub fn rsqrt(&self, len2: u128) -> (u128, i64) {
+        if len2 == 0 {
+            return (1 << 64, 0);
+        }
         let (k, w) = (self.cfg.lut_bits, self.cfg.work_frac_bits);
         let p = leading_one(len2);
         // e even: len2 = m·2^e, m in [1, 4); m at w fraction bits (low bits truncated), in
