@@ -15,7 +15,6 @@ use crate::error::KeyError;
 use crate::fixed::Format;
 use crate::stages::bump::BumpMap;
 use crate::stages::envmap::{EnvMap, EnvUnit};
-use crate::stages::fetch::WEIGHT_BITS;
 use crate::stages::frame::{FrameUnit, GeomUnit};
 use crate::stages::highlight::HighlightUnit;
 use crate::stages::radiance::{DisplayUnit, RadianceUnit};
@@ -449,6 +448,13 @@ pub fn model_cost(cfg: &ModelConfig, chain: Chain) -> CostReport {
     if chain == Chain::Shaded {
         let e = &cfg.effects;
         let texels = 4 * bilinears;
+        // The fetch weights keep at most `fetch_weight_bits` of the coordinate and LOD fractions.
+        let weight_bits = e.fetch_weight_bits.min(
+            cfg.sampler
+                .texel_coord
+                .frac_bits
+                .max(cfg.lod.lambda.frac_bits),
+        );
         stage("geom", 1, &|dp| GeomUnit::datapath(e, dp));
         stage("frame", fragments, &|dp| {
             FrameUnit::datapath(e, &cfg.interp.uv, dp)
@@ -456,14 +462,14 @@ pub fn model_cost(cfg: &ModelConfig, chain: Chain) -> CostReport {
         stage("surface", fragments, &|dp| {
             SurfaceUnit::datapath(e, dp);
             dp.within("bump fetch", 1, |dp| {
-                BumpMap::datapath(e, WEIGHT_BITS, ext, dp, texels / fragments.max(1))
+                BumpMap::datapath(e, weight_bits, ext, dp, texels / fragments.max(1))
             });
         });
         stage("env", fragments, &|dp| {
             EnvUnit::datapath(e, dp);
             selection(dp);
             dp.within("env fetch", 1, |dp| {
-                EnvMap::datapath(e, WEIGHT_BITS, ext, dp, texels / fragments.max(1))
+                EnvMap::datapath(e, weight_bits, ext, dp, texels / fragments.max(1))
             });
         });
         stage("highlight", fragments, &|dp| HighlightUnit::datapath(e, dp));

@@ -544,30 +544,33 @@ pub fn narrow(opts: &NarrowOptions) -> Result<(NarrowSummary, String)> {
     Ok((summary, text))
 }
 
-/// The table `narrow` prints.
+/// The table `narrow` prints: per key its base width, its minimum alone and its joint width,
+/// and the gates and storage that key alone saves at its minimum.
 pub fn render(s: &NarrowSummary) -> String {
     let mut t = format!(
-        "narrow {} within {} dB of {}: {} evaluations\n\n{:<40} {:>6} {:>6} {:>12} {:>10}\n",
+        "narrow {} within {} dB of {}: {} evaluations\n\n{:<36} {:>5} {:>6} {:>6} {:>12} {:>10}\n",
         s.base,
         s.tolerance_db,
         s.against,
         s.evaluations,
-        "key (alone)",
+        "key",
         "base",
-        "min",
+        "alone",
+        "joint",
         "GE saved",
         "storage"
     );
     for k in &s.per_key {
+        let joint = s.joint.get(&k.key).copied().unwrap_or(k.base_bits);
         t.push_str(&format!(
-            "{:<40} {:>6} {:>6} {:>12.0} {:>10}\n",
-            k.key, k.base_bits, k.narrowed_bits, k.gates_saved, k.storage_saved
+            "{:<36} {:>5} {:>6} {:>6} {:>12.0} {:>10}\n",
+            k.key, k.base_bits, k.narrowed_bits, joint, k.gates_saved, k.storage_saved
         ));
     }
     if !s.widened.is_empty() {
         t.push_str(&format!(
-            "\nthe per-key minima did not combine; widened in turn: {}\n",
-            s.widened.join(", ")
+            "\nthe per-key minima did not combine: {} one-bit widenings to the joint widths\n",
+            s.widened.len()
         ));
     }
     t.push_str(&format!(

@@ -11,10 +11,11 @@ use crate::cost::{bits, Datapath, Op};
 use serde::{Deserialize, Serialize};
 
 use crate::config::EffectsConfig;
-use crate::fixed::{div_round, from_f32, Format, Quantizer, WideQuantizer};
+use crate::fixed::{from_f32, Format, Quantizer, WideQuantizer};
 use crate::signals::{Saturations, Signal};
 use crate::units::sqrt::isqrt;
 use crate::units::vector::{self, IVec3};
+use crate::units::{Divider, Normalizer};
 
 use super::interp::FragmentUv;
 use super::sampler::Work;
@@ -218,6 +219,8 @@ pub struct GeomUnit {
     pub attr: Format,
     pub vector: Format,
     pub tangent: Format,
+    /// The normaliser of the axes' directions (`effects.normalize`).
+    pub norm: Normalizer,
 }
 
 impl GeomUnit {
@@ -226,6 +229,7 @@ impl GeomUnit {
             attr: e.attr,
             vector: e.vector,
             tangent: e.tangent,
+            norm: Normalizer::of(&e.normalize),
         }
     }
 
@@ -243,7 +247,9 @@ impl GeomUnit {
             let tv = q(v[i].tangent_v, sat);
             let split = |t: IVec3, sat: &mut Saturations| -> (IVec3, i64) {
                 let wide = t.map(|x| x as i128);
-                let dir = vector::normalize(wide, &self.vector, sat.slot(Signal::FrameVector))
+                let dir = self
+                    .norm
+                    .normalize(wide, &self.vector, sat.slot(Signal::FrameVector))
                     .unwrap_or([0; 3]);
                 let len2 = vector::dot(t, t).max(0) as u128; // frac 2·fa
                 let len = self.tangent.requantize(
@@ -303,6 +309,10 @@ pub struct FrameUnit {
     /// 2^bary.frac_bits (validated ≤ 62): a multiply instead of a 128-bit shift.
     bary_one: i64,
     pub pole_threshold_raw: i64,
+    /// The normaliser (`effects.normalize`) and the divider of the pole fallback
+    /// (`effects.divide`).
+    pub norm: Normalizer,
+    pub div: Divider,
     /// A natural axis, unit direction × interpolated length (frac vector + tangent + bary),
     /// into the tangent format.
     axis_out: WideQuantizer,
@@ -325,6 +335,8 @@ impl FrameUnit {
             bary,
             bary_one: 1i64 << bary.frac_bits.min(62),
             pole_threshold_raw: e.pole_threshold_raw,
+            norm: Normalizer::of(&e.normalize),
+            div: Divider::of(&e.divide),
         }
     }
 
@@ -362,14 +374,19 @@ impl FrameUnit {
     ) -> LocalFrame<i64> {
         let vf = &self.vector;
         let up = [0, 0, vf.one_raw() as i64];
-        let n = vector::normalize(
-            self.lerp_vec(&g.normal, b1, b2),
-            vf,
-            sat.slot(Signal::FrameVector),
-        )
-        .unwrap_or(up);
+        let n = self
+            .norm
+            .normalize(
+                self.lerp_vec(&g.normal, b1, b2),
+                vf,
+                sat.slot(Signal::FrameVector),
+            )
+            .unwrap_or(up);
         let e = self.lerp_vec(&g.to_eye, b1, b2);
-        let view = vector::normalize(e, vf, sat.slot(Signal::FrameVector)).unwrap_or(up);
+        let view = self
+            .norm
+            .normalize(e, vf, sat.slot(Signal::FrameVector))
+            .unwrap_or(up);
         LocalFrame {
             n,
             view,
@@ -395,12 +412,14 @@ impl FrameUnit {
         let (t_u, t_v) = match kind {
             FrameKind::Natural | FrameKind::NaturalNormalized => {
                 let axis = |dir: &[[i64; 3]; 3], len: [i64; 3], sat: &mut Saturations| -> IVec3 {
-                    let d = vector::normalize(
-                        self.lerp_vec(dir, b1, b2),
-                        vf,
-                        sat.slot(Signal::FrameVector),
-                    )
-                    .unwrap_or([0; 3]);
+                    let d = self
+                        .norm
+                        .normalize(
+                            self.lerp_vec(dir, b1, b2),
+                            vf,
+                            sat.slot(Signal::FrameVector),
+                        )
+                        .unwrap_or([0; 3]);
                     if kind == FrameKind::NaturalNormalized {
                         return d.map(|x| {
                             self.unit_to_tangent
@@ -419,7 +438,7 @@ impl FrameUnit {
                 let c = vector::cross(main, n); // frac 2·fv (main at vector format)
                 let c2 = c.iter().map(|x| (x >> fv) * (x >> fv)).sum::<i128>(); // ≈ frac 2·fv
                 let e1 = if c2 >= self.pole_threshold_raw as i128 {
-                    vector::normalize(c, vf, sat.slot(Signal::FrameVector))
+                    self.norm.normalize(c, vf, sat.slot(Signal::FrameVector))
                 } else {
                     None
                 };
@@ -462,7 +481,9 @@ impl FrameUnit {
         let one = 1i128 << f;
         let s: i128 = if n[2] < 0 { -1 } else { 1 };
         // a = −1/(s + n_z) = −s/(1 + |n_z|): a positive divisor ≥ 1.
-        let a = div_round(-s * (one << f), one + (n[2] as i128).abs(), vf.rounding); // frac f
+        let a = self
+            .div
+            .div_round(-s * (one << f), one + (n[2] as i128).abs(), vf.rounding); // frac f
         let (nx, ny) = (n[0] as i128, n[1] as i128);
         let b = (nx * ny * a) >> (2 * f); // frac f (truncated: b only feeds two components)
         let q = |x: i128, sat: &mut Saturations| vf.fit(x, sat.slot(Signal::FrameVector));
@@ -542,7 +563,7 @@ impl GeomUnit {
         dp.add("attributes from float", Op::Shift { bits: a, range: a }, 36)
             .round("attributes", &e.attr, 36);
         dp.within("axis direction", 6, |dp| {
-            vector::normalize_datapath(dp, a, &e.vector)
+            vector::normalize_datapath(dp, a, &e.vector, &e.normalize)
         });
         dp.within("axis length", 6, |dp| {
             vector::dot_datapath(dp, a, a);
@@ -570,7 +591,7 @@ impl FrameUnit {
             .adder("barycentric sums", a + bits(uv) + 1, 28)
             .round("attributes at the pixel", &e.attr, 14);
         dp.within("normalise n, v", 2, |dp| {
-            vector::normalize_datapath(dp, a, &e.vector)
+            vector::normalize_datapath(dp, a, &e.vector, &e.normalize)
         });
         dp.within("m × n̂", 1, |dp| vector::cross_datapath(dp, v, v));
         dp.within("pole test", 1, |dp| {
@@ -578,25 +599,18 @@ impl FrameUnit {
             dp.cmp("|m × n̂|² < threshold", 4 * v + 2, 1);
         });
         dp.within("normalise e1", 1, |dp| {
-            vector::normalize_datapath(dp, 2 * v + 1, &e.vector)
+            vector::normalize_datapath(dp, 2 * v + 1, &e.vector, &e.normalize)
         });
         dp.within("n̂ × e1", 1, |dp| {
             vector::cross_datapath(dp, v, v);
             dp.round("e2", &e.vector, 3);
         });
         dp.within("fallback basis", 1, |dp| {
-            dp.add(
-                "1/(1 + |z|)",
-                Op::Recurrence {
-                    digits: v,
-                    bits: v + 2,
-                },
-                1,
-            )
-            .mul("basis products", v, v, 6)
-            .adder("basis sums", 2 * v + 1, 4)
-            .round("basis", &e.vector, 6)
-            .add("frame select", Op::Mux { bits: v, inputs: 2 }, 6);
+            crate::units::divide::divide_datapath(dp, "1/(1 + |z|)", v, v + 2, &e.divide, 1);
+            dp.mul("basis products", v, v, 6)
+                .adder("basis sums", 2 * v + 1, 4)
+                .round("basis", &e.vector, 6)
+                .add("frame select", Op::Mux { bits: v, inputs: 2 }, 6);
         });
         dp.reg("frame out", 9 * v as u64);
     }
@@ -748,8 +762,10 @@ impl Stage for FrameUnit {
         for i in 0..3 {
             c.end_to_end(Signal::FrameNormal, &self.vector, fx.n[i], fl.n[i]);
         }
+        // A normaliser by reciprocal square root adds its relative error (components ≤ 1).
+        let en = self.norm.max_rel_error();
         let d_n = max_diff(&dq.n, &sh.n).max(max_diff(&dq.view, &sh.view));
-        c.local(Signal::FrameNormal, d_n, 4.0 * ev, flip);
+        c.local(Signal::FrameNormal, d_n, 4.0 * ev + 2.0 * en, flip);
         let Some(kind) = ctx.axes else { return };
         for i in 0..3 {
             c.end_to_end(Signal::FrameTangent, &self.tangent, fx.t_u[i], fl.t_u[i]);
@@ -764,7 +780,10 @@ impl Stage for FrameUnit {
             1.0
         };
         let d_t = max_diff(&dq.t_u, &sh.t_u).max(max_diff(&dq.t_v, &sh.t_v));
-        let bound = 4.0 * self.tangent.rounding_error() + 4.0 * ev * tlen * amplify;
+        // The approximate units: the axis's normalisation (and, for the main direction, n's
+        // and c's through the cross products) and the pole fallback's division.
+        let units = 4.0 * en * amplify + 4.0 * self.div.max_rel_error();
+        let bound = 4.0 * self.tangent.rounding_error() + (4.0 * ev + units) * tlen * amplify;
         c.local(Signal::FrameTangent, d_t, bound, flip);
     }
 }

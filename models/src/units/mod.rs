@@ -1,17 +1,24 @@
 //! Functional units as hardware builds them, each with its own widths: reciprocal (LUT + Newton),
-//! log2 (leading one + mantissa LUT), square root, CORDIC and the vector unit (dot, cross,
-//! normalise). Multipliers are plain `i128` products requantized to a named output
-//! [`Format`](crate::fixed::Format). Each unit lists its operators for the cost model
-//! (`datapath`).
+//! log2 (leading one + mantissa LUT), square root, CORDIC, the vector unit (dot, cross,
+//! normalise), reciprocal square root (LUT + Newton) with the normaliser and the divider built on
+//! it, and the environment texels' stored formats. Multipliers are plain `i128` products
+//! requantized to a named output [`Format`](crate::fixed::Format). Each unit lists its operators
+//! for the cost model (`datapath`).
 
 pub mod cordic;
+pub mod divide;
+pub mod hdr;
 pub mod log2;
 pub mod recip;
+pub mod rsqrt;
 pub mod sqrt;
 pub mod vector;
 
+pub use divide::{DivideConfig, DivideMethod, Divider};
+pub use hdr::EnvEncoding;
 pub use log2::{Log2, Log2Config};
 pub use recip::{RecipConfig, Reciprocal};
+pub use rsqrt::{NormalizeConfig, NormalizeMethod, Normalizer, Rsqrt};
 
 use crate::fixed::{round_shift, Format};
 

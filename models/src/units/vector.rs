@@ -27,12 +27,43 @@ pub fn cross(a: IVec3, b: IVec3) -> [i128; 3] {
     ]
 }
 
-/// The exact normaliser's operators for a 3-vector of `in_bits`-bit components into `out`:
+/// The normaliser's operators for a 3-vector of `in_bits`-bit components into `out`. Exact:
 /// the three squares and their sum, one digit-recurrence square root of |v|², per component a
 /// digit-recurrence quotient R/√L and the two products of its rounding test, and the rounding.
-pub fn normalize_datapath(dp: &mut Datapath, in_bits: u32, out: &Format) {
+/// Reciprocal square root: the squares and sum, the normalising shift of |v|², the seed table,
+/// each Newton step's three multiplies and subtract, and per component a multiply by 1/|v|, a
+/// shift and the rounding.
+pub fn normalize_datapath(
+    dp: &mut Datapath,
+    in_bits: u32,
+    out: &Format,
+    how: &crate::units::rsqrt::NormalizeConfig,
+) {
     let n = in_bits.min(61);
     let o = out.total_bits();
+    if how.method == crate::units::rsqrt::NormalizeMethod::Rsqrt {
+        let w = how.work_frac_bits;
+        let steps = how.newton_steps as u64;
+        dp.mul("squares", n, n, 3)
+            .adder("|v|²", 2 * n + 2, 2)
+            .add("normalise |v|²", Op::Normalize { bits: 2 * n + 2 }, 1)
+            .add(
+                "rsqrt seed",
+                Op::Rom {
+                    entries: 1 << how.lut_bits,
+                    width: w,
+                },
+                1,
+            )
+            .mul("Newton y²", w + 1, w + 1, steps)
+            .mul("Newton m·y²", w + 2, w + 1, steps)
+            .adder("Newton 3 − m·y²", w + 3, steps)
+            .mul("Newton y·(3 − m·y²)/2", w + 1, w + 3, steps)
+            .mul("component · 1/|v|", n, w + 1, 3)
+            .add("exponent", Op::Shift { bits: o, range: n }, 3)
+            .round("unit vector", out, 3);
+        return;
+    }
     dp.mul("squares", n, n, 3)
         .adder("|v|²", 2 * n + 2, 2)
         .add(
