@@ -203,13 +203,17 @@ fn bucket_of(d: u8) -> usize {
     }
 }
 
+/// The unclamped radiance images of a shaded scene (measured, reference) and the pixels that
+/// have one.
+pub type RadiancePair<'a> = (&'a [[f64; 4]], &'a [[f64; 4]], &'a [bool]);
+
 /// `img` against `reference` (same size); `hdr` the two unclamped radiance images of a shaded
 /// scene with the pixels that have one.
 pub fn image_diff(
     against: &str,
     img: &[[u8; 4]],
     reference: &[[u8; 4]],
-    hdr: Option<(&[[f64; 4]], &[[f64; 4]], &[bool])>,
+    hdr: Option<RadiancePair>,
 ) -> ImageDiff {
     let mut histogram: Vec<DiffBucket> = (0..10)
         .map(|b| {

@@ -140,8 +140,11 @@ fn memory_per_fragment(r: &Row) -> f64 {
     r.memory_bytes as f64 / r.fragments.max(1) as f64
 }
 
+/// A value of a row to plot.
+type Metric = fn(&Row) -> f64;
+
 /// The cost axes of the scatters: (file suffix, axis label, value).
-const COST_AXES: [(&str, &str, fn(&Row) -> f64); 4] = [
+const COST_AXES: [(&str, &str, Metric); 4] = [
     ("cycles", "cycles per fragment", cycles),
     ("gates", "logic (gate equivalents)", gates),
     ("storage", "storage bits", storage),
