@@ -574,18 +574,38 @@ mod tests {
     /// each fixed filter (footprint and ext price the probe loop's formats too).
     #[test]
     fn widening_any_width_raises_the_cost() {
+        // The approximate units' widths are kept with the exact method too, but price nothing
+        // then: each preset is checked with the exact units and with both approximate ones.
+        let inactive = |m: &ModelConfig, key: &str| {
+            (key.starts_with("effects.normalize.")
+                && m.effects.normalize.method == crate::units::rsqrt::NormalizeMethod::Exact)
+                || (key.starts_with("effects.divide.")
+                    && m.effects.divide.method == crate::units::divide::DivideMethod::Exact)
+        };
+        let units = [
+            vec![],
+            vec![
+                "effects.normalize.method=\"rsqrt\"".to_string(),
+                "effects.divide.method=\"reciprocal\"".to_string(),
+            ],
+        ];
         for (name, _) in crate::config::PRESETS {
-            for kind in ["footprint", "ext"] {
+            for (kind, set) in ["footprint", "ext"]
+                .iter()
+                .flat_map(|k| units.iter().map(move |u| (k, u)))
+            {
+                let mut sets = set.clone();
+                sets.push(format!("filter.kind=\"{kind}\""));
                 let base = crate::config::preset(name)
                     .unwrap()
-                    .with_overrides(&[format!("filter.kind=\"{kind}\"")])
+                    .with_overrides(&sets)
                     .unwrap();
                 let before = model_cost(&base, Chain::Shaded).totals;
                 let keys = width_keys(&base);
                 assert!(keys.len() > 60, "{name}: only {} width keys", keys.len());
                 let mut checked = 0;
                 let table = toml::Value::Table(toml::Table::try_from(&base).unwrap());
-                for key in keys {
+                for key in keys.into_iter().filter(|k| !inactive(&base, k)) {
                     let old = key
                         .split('.')
                         .try_fold(&table, |v, k| v.get(k))
