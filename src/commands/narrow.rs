@@ -22,17 +22,6 @@ use super::sweep::grid::{fnv1a, model_fingerprint};
 use super::sweep::run::{file_hash, truth_for};
 use crate::replay::TraceJob;
 
-/// What the candidates are measured against.
-#[derive(Clone, Debug)]
-pub enum Reference {
-    /// A model (run with the base's filter): `wide` by default.
-    Model(Box<ModelConfig>),
-    /// The float reference of the base model.
-    Float,
-    /// The supersampled truth.
-    Truth,
-}
-
 pub struct NarrowOptions {
     pub traces: Vec<PathBuf>,
     pub base: ModelConfig,
@@ -134,14 +123,21 @@ fn psnr(mse: f64) -> f64 {
 /// The image a replay is measured by: 8-bit levels for plain scenes, linear radiance · 255 of
 /// the shaded pixels for shaded ones (as the sweep's quality columns).
 fn measured(job: &TraceJob, model: &ModelConfig, mode: Mode) -> Result<(Vec<[f64; 4]>, Vec<bool>)> {
-    let (frame, stats) = replay_mode(job, model, mode)?;
-    Ok(match stats.hdr {
+    Ok(in_measured_space(job, replay_mode(job, model, mode)?))
+}
+
+/// A replay's image in the measured space (see [`measured`]).
+fn in_measured_space(
+    job: &TraceJob,
+    (frame, stats): (texsim_pipeline::Frame, super::replay::ReplayStats),
+) -> (Vec<[f64; 4]>, Vec<bool>) {
+    match stats.hdr {
         Some(hdr) if job.scene.has_effects() => (hdr, frame.covered),
         _ => (
             frame.rgba.iter().map(|p| p.map(|c| c as f64)).collect(),
             vec![true; frame.rgba.len()],
         ),
-    })
+    }
 }
 
 /// The largest error against the reference that keeps the PSNR against the truth within `tol`
@@ -310,16 +306,11 @@ pub fn narrow(opts: &NarrowOptions) -> Result<(NarrowSummary, String)> {
         bail!("narrow needs at least one trace");
     }
     let base = &opts.base;
+    // What the candidates are measured against: a model or the float reference (as replay's
+    // `--against`), or the truth itself (None).
     let reference = match opts.against.as_str() {
-        "float" => Reference::Float,
-        "truth" => Reference::Truth,
-        spec => {
-            let a = super::replay::Against::load(spec, base)?;
-            match a {
-                super::replay::Against::Model(m) => Reference::Model(m),
-                super::replay::Against::Float => Reference::Float,
-            }
-        }
+        "truth" => None,
+        spec => Some(super::replay::Against::load(spec, base)?),
     };
     let mut traces = Vec::new();
     let mut shaded = false;
@@ -330,18 +321,13 @@ pub fn narrow(opts: &NarrowOptions) -> Result<(NarrowSummary, String)> {
         let (base_img, mask) = measured(&job, base, Mode::Fixed)?;
         let t = &truth.image.rgba;
         let (reference_img, reference_mse, budget) = match &reference {
-            Reference::Truth => {
+            None => {
                 // The truth itself: the base's error may grow by tol dB.
                 let b = mse(&base_img, t, &mask);
                 (t.clone(), b, b * 10f64.powf(opts.tolerance_db / 10.0))
             }
-            Reference::Model(m) => {
-                let (img, _) = measured(&job, m, Mode::Fixed)?;
-                let r = mse(&img, t, &mask);
-                (img, r, budget_for(r, opts.tolerance_db))
-            }
-            Reference::Float => {
-                let (img, _) = measured(&job, base, Mode::Reference)?;
+            Some(a) => {
+                let (img, _) = in_measured_space(&job, a.render(&job, base)?);
                 let r = mse(&img, t, &mask);
                 (img, r, budget_for(r, opts.tolerance_db))
             }
@@ -506,7 +492,7 @@ pub fn narrow(opts: &NarrowOptions) -> Result<(NarrowSummary, String)> {
                 trace: t.job.path.display().to_string(),
                 psnr_vs_reference_db: psnr(m),
                 drop_estimate_db: match reference {
-                    Reference::Truth => 10.0 * (m / t.reference_mse.max(f64::MIN_POSITIVE)).log10(),
+                    None => 10.0 * (m / t.reference_mse.max(f64::MIN_POSITIVE)).log10(),
                     _ => drop_estimate(m, t.reference_mse),
                 },
                 psnr_vs_truth_db: psnr(tm),
