@@ -100,9 +100,49 @@ impl ModelArgs {
             (None, None) => Ok(m),
             (f, n) => {
                 let kind = f.map(FilterKind::from).unwrap_or(m.filter.kind);
+                texsim::replay::check_probe_cap(kind, n)?;
                 with_filter(m, kind, n)
             }
         }
+    }
+}
+
+/// Where quality against the truth is measured (with `--truth`), beside texsim's own regions.
+#[derive(clap::Args)]
+struct RegionArgs {
+    /// Also measure inside a mask: a PNG of the trace's size; white (a colour channel >= 128)
+    /// is measured, black is not.
+    #[arg(long, value_name = "FILE.png")]
+    mask: Option<PathBuf>,
+    /// Surface rows, inclusive (row 0 at the top), that replace the horizon band (15% of the
+    /// surface rows nearest the horizon) and, for shaded scenes, the far half.
+    #[arg(long, value_name = "FIRST-LAST")]
+    band: Option<String>,
+    /// The linear radiance taken as the PSNR peak of shaded scenes (default 1 = output level
+    /// 255).
+    #[arg(long, value_name = "RADIANCE")]
+    peak: Option<f64>,
+}
+
+impl RegionArgs {
+    fn load(&self, truth: bool, width: u32, height: u32) -> Result<texsim::quality::Regions> {
+        use texsim::quality::{check_peak, parse_band, Mask, Regions};
+        if !truth && (self.mask.is_some() || self.band.is_some() || self.peak.is_some()) {
+            anyhow::bail!("--mask, --band and --peak say where to measure against the truth: give --truth too");
+        }
+        Ok(Regions {
+            mask: self
+                .mask
+                .as_ref()
+                .map(|p| Mask::load(p, width, height))
+                .transpose()?,
+            band: self
+                .band
+                .as_ref()
+                .map(|b| parse_band(b, height))
+                .transpose()?,
+            peak: self.peak.map(check_peak).transpose()?.unwrap_or(1.0),
+        })
     }
 }
 
@@ -152,7 +192,10 @@ enum Command {
         /// Ground truth from `texsim truth` (EXR) to measure quality against.
         #[arg(long)]
         truth: Option<PathBuf>,
-        /// Also write the unclamped linear radiance of a shaded scene as EXR (value 1 = 255).
+        #[command(flatten)]
+        regions: RegionArgs,
+        /// Also write the unclamped linear radiance of a shaded scene as EXR: plain radiance,
+        /// where 1.0 is what shows as output level 255.
         #[arg(long)]
         exr: Option<PathBuf>,
         /// Measure the image against another model's (run with this model's filter) or the
@@ -177,8 +220,11 @@ enum Command {
         /// Write |fixed − float| × 32 as a PNG.
         #[arg(long)]
         diff: Option<PathBuf>,
+        /// Ground truth from `texsim truth` (EXR) to measure both images against.
         #[arg(long)]
         truth: Option<PathBuf>,
+        #[command(flatten)]
+        regions: RegionArgs,
     },
     /// Render the supersampled ground truth of a scene (file or built-in name).
     Truth {
@@ -416,6 +462,7 @@ fn run(cli: Cli) -> Result<ExitCode> {
             reference,
             no_timing,
             truth,
+            regions,
             exr,
             against,
             miss_trace,
@@ -443,6 +490,7 @@ fn run(cli: Cli) -> Result<ExitCode> {
                 (false, true) => replay::Mode::Fixed,
                 (false, false) => replay::Mode::Timed,
             };
+            let regions = regions.load(truth.is_some(), job.header.width, job.header.height)?;
             let truth = truth
                 .map(|t| replay::load_truth(&t, job.header.width, job.header.height))
                 .transpose()?;
@@ -451,7 +499,7 @@ fn run(cli: Cli) -> Result<ExitCode> {
                 .transpose()?;
             let (frame, mut s) = replay::replay_mode_with(&job, &model, mode, miss_out.is_some())?;
             if let Some(t) = &truth {
-                replay::measure_quality(&mut s, &frame, t);
+                replay::measure_quality(&mut s, &frame, t, &regions);
             }
             if let Some(a) = &against {
                 let reference = a.render(&job, &model)?;
@@ -491,6 +539,7 @@ fn run(cli: Cli) -> Result<ExitCode> {
             report,
             diff,
             truth,
+            regions,
         } => {
             let mut outs = Outputs::new();
             let report_out = report.map(|p| outs.add("--report", &p, &[])).transpose()?;
@@ -500,14 +549,15 @@ fn run(cli: Cli) -> Result<ExitCode> {
                 .transpose()?;
             let model = model.load()?;
             let job = TraceJob::open(&trace)?;
+            let regions = regions.load(truth.is_some(), job.header.width, job.header.height)?;
             let truth = truth
                 .map(|t| replay::load_truth(&t, job.header.width, job.header.height))
                 .transpose()?;
             let out = compare::compare(&job, &model)?;
             let (fixed_q, float_q) = match &truth {
                 Some(t) => (
-                    Some(replay::frame_quality(&out.fixed, t)),
-                    Some(replay::frame_quality(&out.float, t)),
+                    Some(replay::frame_quality_in(&out.fixed, t, &regions)),
+                    Some(replay::frame_quality_in(&out.float, t, &regions)),
                 ),
                 None => (None, None),
             };

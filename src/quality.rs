@@ -1,7 +1,116 @@
-//! Quality against the ground truth: PSNR, mean and max error over the whole image and over the
-//! band of surface rows nearest the horizon.
+//! Quality against the ground truth: PSNR, mean and max error over the whole image, over the
+//! surface (the pixels with geometry), over the band of surface rows nearest the horizon (or the
+//! rows a user gives) and over a user's mask.
 
+use std::path::Path;
+
+use anyhow::{bail, Context, Result};
 use serde::Serialize;
+
+/// Where quality is measured besides the whole frame, and the radiance peak: the defaults are
+/// texsim's own rules; `--mask`, `--band` and `--peak` replace them with a user's.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Regions {
+    /// A user's mask (true = measured) and its file, for the report.
+    pub mask: Option<Mask>,
+    /// Surface rows (first, last; inclusive; row 0 at the top) that replace the horizon band
+    /// (8-bit quality) and the far half (linear radiance).
+    pub band: Option<[u32; 2]>,
+    /// The linear radiance that is the PSNR peak (1.0 = output level 255).
+    pub peak: f64,
+}
+
+impl Default for Regions {
+    fn default() -> Self {
+        Regions {
+            mask: None,
+            band: None,
+            peak: 1.0,
+        }
+    }
+}
+
+/// A user's mask: a PNG of the frame's size, measured where a colour channel is 128 or more.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Mask {
+    pub file: String,
+    pub keep: Vec<bool>,
+}
+
+impl Mask {
+    /// Read a mask for a `width`×`height` frame.
+    pub fn load(path: &Path, width: u32, height: u32) -> Result<Mask> {
+        let img = image::open(path)
+            .with_context(|| format!("cannot read the mask {}", path.display()))?
+            .to_rgba8();
+        if img.dimensions() != (width, height) {
+            bail!(
+                "the mask {} is {}x{}, the trace is {width}x{height}",
+                path.display(),
+                img.width(),
+                img.height()
+            );
+        }
+        let keep: Vec<bool> = img
+            .pixels()
+            .map(|p| p.0[..3].iter().any(|&c| c >= 128))
+            .collect();
+        if !keep.iter().any(|&k| k) {
+            bail!(
+                "the mask {} keeps no pixel (white, any colour channel >= 128, is measured)",
+                path.display()
+            );
+        }
+        Ok(Mask {
+            file: path.display().to_string(),
+            keep,
+        })
+    }
+}
+
+/// `--band FIRST-LAST`: rows, inclusive, checked against the frame's height.
+pub fn parse_band(spec: &str, height: u32) -> Result<[u32; 2]> {
+    let parse = |x: &str| {
+        x.trim()
+            .parse::<u32>()
+            .with_context(|| format!("--band {spec}: `{x}` is not a row number"))
+    };
+    let (a, b) = spec
+        .split_once('-')
+        .with_context(|| format!("--band {spec}: expected FIRST-LAST, e.g. 96-191"))?;
+    let (first, last) = (parse(a)?, parse(b)?);
+    if first > last || last >= height {
+        bail!("--band {spec}: expected 0 <= FIRST <= LAST < {height} (the frame's height)");
+    }
+    Ok([first, last])
+}
+
+/// `--peak`: a finite positive radiance.
+pub fn check_peak(peak: f64) -> Result<f64> {
+    if !(peak.is_finite() && peak > 0.0) {
+        bail!("--peak {peak}: expected a finite radiance above 0 (1 = output level 255)");
+    }
+    Ok(peak)
+}
+
+/// The first and last of the rows with geometry in the band: `share` of them nearest the
+/// horizon (the topmost), or the rows a user gave.
+fn band_rows(
+    width: usize,
+    covered: &[bool],
+    share: f64,
+    given: Option<[u32; 2]>,
+) -> Option<[u32; 2]> {
+    if given.is_some() {
+        return given;
+    }
+    let rows: Vec<u32> = (0..covered.len() / width)
+        .filter(|&y| covered[y * width..(y + 1) * width].iter().any(|&c| c))
+        .map(|y| y as u32)
+        .collect();
+    let band = ((rows.len() as f64 * share).ceil() as usize).min(rows.len());
+    (band > 0).then(|| [rows[0], rows[band - 1]])
+}
 
 /// Errors of an 8-bit image against a float truth (both in 0..=255 levels), RGB channels.
 #[derive(Clone, Debug, Default, PartialEq, Serialize)]
@@ -12,13 +121,34 @@ pub struct Quality {
     pub max_abs_error: f64,
 }
 
-/// Image quality over the whole frame and over the horizon band.
+/// Image quality over the whole frame, the horizon band and (given) a user's mask.
 #[derive(Clone, Debug, Default, PartialEq, Serialize)]
 pub struct QualityReport {
+    /// Every pixel, the background included.
     pub whole: Quality,
-    /// The `band_share` of surface rows nearest the horizon (the topmost rows with geometry).
+    /// The pixels with geometry.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub surface: Option<Quality>,
+    /// The surface pixels of `band_rows`: by default the `BAND_SHARE` of surface rows nearest
+    /// the horizon (the topmost rows with geometry), or the rows of `--band`.
     pub horizon_band: Quality,
     pub band_rows: [u32; 2],
+    /// How the band was chosen: `share 0.15` or `--band`.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub band_rule: Option<String>,
+    /// The pixels of a user's mask (`--mask`), background included where the mask says so.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub mask: Option<MaskQuality>,
+}
+
+/// Quality inside a user's mask.
+#[derive(Clone, Debug, Default, PartialEq, Serialize)]
+pub struct MaskQuality {
+    pub file: String,
+    pub quality: Quality,
+    /// Linear radiance only: Σ radiance / Σ truth radiance inside the mask.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub energy_ratio: Option<f64>,
 }
 
 /// Share of surface rows in the horizon band.
@@ -55,44 +185,80 @@ fn measure(img: &[[u8; 4]], truth: &[[f64; 4]], keep: impl Fn(usize) -> bool) ->
     }
 }
 
-/// `covered` marks the pixels that show geometry (the band is chosen from those rows).
+/// `covered` marks the pixels that show geometry (the band is chosen from those rows). The
+/// default regions, reported as before (whole frame and band only).
 pub fn quality(width: u32, img: &[[u8; 4]], truth: &[[f64; 4]], covered: &[bool]) -> QualityReport {
     let w = width as usize;
-    let rows: Vec<u32> = (0..img.len() / w)
-        .filter(|&y| covered[y * w..(y + 1) * w].iter().any(|&c| c))
-        .map(|y| y as u32)
-        .collect();
-    let band = ((rows.len() as f64 * BAND_SHARE).ceil() as usize).min(rows.len());
-    let (lo, hi) = if band > 0 {
-        (rows[0], rows[band - 1])
-    } else {
-        (0, 0)
-    };
+    let rows = band_rows(w, covered, BAND_SHARE, None);
+    let [lo, hi] = rows.unwrap_or([0, 0]);
     QualityReport {
         whole: measure(img, truth, |_| true),
         horizon_band: measure(img, truth, |i| {
             let y = (i / w) as u32;
-            band > 0 && covered[i] && y >= lo && y <= hi
+            rows.is_some() && covered[i] && y >= lo && y <= hi
         }),
         band_rows: [lo, hi],
+        ..Default::default()
+    }
+}
+
+/// [`quality`] with a user's regions: the surface, the band's rule and the mask reported too.
+pub fn quality_in(
+    width: u32,
+    img: &[[u8; 4]],
+    truth: &[[f64; 4]],
+    covered: &[bool],
+    regions: &Regions,
+) -> QualityReport {
+    let w = width as usize;
+    let rows = band_rows(w, covered, BAND_SHARE, regions.band);
+    let [lo, hi] = rows.unwrap_or([0, 0]);
+    QualityReport {
+        whole: measure(img, truth, |_| true),
+        surface: Some(measure(img, truth, |i| covered[i])),
+        horizon_band: measure(img, truth, |i| {
+            let y = (i / w) as u32;
+            rows.is_some() && covered[i] && y >= lo && y <= hi
+        }),
+        band_rows: [lo, hi],
+        band_rule: Some(match regions.band {
+            Some(_) => "--band".into(),
+            None => format!("share {BAND_SHARE}"),
+        }),
+        mask: regions.mask.as_ref().map(|m| MaskQuality {
+            file: m.file.clone(),
+            quality: measure(img, truth, |i| m.keep[i]),
+            energy_ratio: None,
+        }),
     }
 }
 
 /// Linear-radiance quality of a shaded image (radiance · 255 per channel, unclamped) against
-/// the truth, over the whole frame and over the far half of the surface (the half of the rows
-/// with geometry nearest the horizon). PSNR takes radiance 1.0 (255) as its peak; the energy
-/// ratio is Σ radiance / Σ truth radiance over the far half (1 = the reflection's energy kept).
+/// the truth, over the surface (`whole`: the pixels with geometry) and over the far half of the
+/// surface (the half of the rows with geometry nearest the horizon, or the rows of `--band`).
+/// PSNR takes radiance `peak` (default 1.0 = output level 255) as its peak; the energy ratio is
+/// Σ radiance / Σ truth radiance over the far half (1 = the reflection's energy kept).
 #[derive(Clone, Debug, Default, PartialEq, Serialize)]
 pub struct RadianceReport {
     pub whole: Quality,
     pub far_half: Quality,
     pub far_rows: [u32; 2],
     pub far_energy_ratio: f64,
+    /// The PSNR's peak radiance, when not 1 (`--peak`).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub peak: Option<f64>,
+    /// `--band` when it chose `far_rows`.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub band_rule: Option<String>,
+    /// The pixels of a user's mask, with their energy ratio.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub mask: Option<MaskQuality>,
 }
 
 fn measure_f64(
     img: &[[f64; 4]],
     truth: &[[f64; 4]],
+    peak: f64,
     keep: impl Fn(usize) -> bool,
 ) -> (Quality, f64) {
     let mut n = 0u64;
@@ -117,7 +283,7 @@ fn measure_f64(
     let q = Quality {
         pixels: n,
         psnr_db: if mse > 0.0 {
-            10.0 * (255.0 * 255.0 / mse).log10()
+            10.0 * ((255.0 * peak).powi(2) / mse).log10()
         } else {
             f64::INFINITY
         },
@@ -141,27 +307,41 @@ pub fn radiance_quality(
     truth: &[[f64; 4]],
     covered: &[bool],
 ) -> RadianceReport {
+    radiance_quality_in(width, img, truth, covered, &Regions::default())
+}
+
+/// [`radiance_quality`] with a user's regions and peak.
+pub fn radiance_quality_in(
+    width: u32,
+    img: &[[f64; 4]],
+    truth: &[[f64; 4]],
+    covered: &[bool],
+    regions: &Regions,
+) -> RadianceReport {
     let w = width as usize;
-    let rows: Vec<u32> = (0..img.len() / w)
-        .filter(|&y| covered[y * w..(y + 1) * w].iter().any(|&c| c))
-        .map(|y| y as u32)
-        .collect();
-    let half = rows.len().div_ceil(2);
-    let (lo, hi) = if half > 0 {
-        (rows[0], rows[half - 1])
-    } else {
-        (0, 0)
-    };
-    let (whole, _) = measure_f64(img, truth, |i| covered[i]);
-    let (far_half, ratio) = measure_f64(img, truth, |i| {
+    let rows = band_rows(w, covered, 0.5, regions.band);
+    let [lo, hi] = rows.unwrap_or([0, 0]);
+    let peak = regions.peak;
+    let (whole, _) = measure_f64(img, truth, peak, |i| covered[i]);
+    let (far_half, ratio) = measure_f64(img, truth, peak, |i| {
         let y = (i / w) as u32;
-        half > 0 && covered[i] && y >= lo && y <= hi
+        rows.is_some() && covered[i] && y >= lo && y <= hi
     });
     RadianceReport {
         whole,
         far_half,
         far_rows: [lo, hi],
         far_energy_ratio: ratio,
+        peak: (peak != 1.0).then_some(peak),
+        band_rule: regions.band.map(|_| "--band".into()),
+        mask: regions.mask.as_ref().map(|m| {
+            let (quality, ratio) = measure_f64(img, truth, peak, |i| m.keep[i]);
+            MaskQuality {
+                file: m.file.clone(),
+                quality,
+                energy_ratio: Some(ratio),
+            }
+        }),
     }
 }
 

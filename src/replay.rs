@@ -56,6 +56,18 @@ pub fn chain_cost(model: &ModelConfig, job: &TraceJob) -> texsim_models::cost::C
     texsim_models::cost::model_cost(model, chain).totals
 }
 
+/// A probe cap (`--max-probes`) only for the filters that have a probe loop.
+pub fn check_probe_cap(kind: FilterKind, max_probes: Option<u32>) -> Result<()> {
+    match (kind, max_probes) {
+        (FilterKind::Trilinear | FilterKind::Ewa, Some(n)) => anyhow::bail!(
+            "--max-probes {n}: the {} filter has no probe loop; the cap applies to \
+             --filter footprint and --filter ext",
+            format!("{kind:?}").to_lowercase()
+        ),
+        _ => Ok(()),
+    }
+}
+
 pub fn with_filter(
     mut model: ModelConfig,
     kind: FilterKind,

@@ -1,5 +1,6 @@
 //! The same trace and model give the same image and stats bytes on every run and for every
-//! thread count (functional replay runs trace chunks in parallel).
+//! thread count (replay runs trace chunks in parallel; in timing mode the cycle model replays
+//! the chunks' logged work in trace order, `pipeline/src/timing/deferred.rs`).
 
 /// Replay through the CLI with `threads` threads; returns (PNG bytes, stats JSON without the
 /// wall time).
@@ -46,6 +47,23 @@ fn same_bytes_for_1_2_and_8_threads_and_repeated_runs() {
             "traces/puzzle.trace",
             vec!["--filter", "ext", "--max-probes", "16"],
         ), // timing mode
+        // Timing mode with every effect unit, an L2, two texture units and banked L1s: the
+        // cycle model's queues, arbiter and banks see the same calls on every thread count.
+        (
+            "traces/moon-lake.trace",
+            vec![
+                "--filter",
+                "footprint",
+                "--max-probes",
+                "16",
+                "--set",
+                "timing.l2={ size_bytes = 131072, ways = 8, latency_cycles = 40 }",
+                "--set",
+                "timing.units=2",
+                "--set",
+                "timing.l1.banks=4",
+            ],
+        ),
     ] {
         let reference = replay(1, trace, &extra, dir.path());
         for threads in [2, 8, 1] {

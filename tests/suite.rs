@@ -13,6 +13,7 @@ mod hostile;
 mod limits;
 mod nothing_lost;
 mod point_filter;
+mod regions;
 mod rtl;
 mod scene_record;
 mod spine;

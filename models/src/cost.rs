@@ -337,6 +337,11 @@ pub struct CostTotals {
     pub storage_bits: u64,
     /// Pipeline-register bits (their gates are in `gates`).
     pub register_bits: u64,
+    /// The colour filter has no fixed-point model (EWA, a float reference): its own datapath
+    /// is not priced, and the filter stage shown is the trilinear one that the bump and
+    /// environment fetches use.
+    #[serde(skip_serializing_if = "std::ops::Not::not")]
+    pub filter_unpriced: bool,
 }
 
 impl StageCost {
@@ -370,6 +375,7 @@ impl CostReport {
             gates: stages.iter().map(|s| s.gates).sum(),
             storage_bits: stages.iter().map(|s| s.storage_bits).sum(),
             register_bits: stages.iter().map(|s| s.register_bits).sum(),
+            filter_unpriced: false,
         };
         CostReport {
             model: model.to_string(),
@@ -478,7 +484,9 @@ pub fn model_cost(cfg: &ModelConfig, chain: Chain) -> CostReport {
             dp.within("display", 1, |dp| DisplayUnit::datapath(e, dp));
         });
     }
-    CostReport::new(&cfg.name, stages)
+    let mut report = CostReport::new(&cfg.name, stages);
+    report.totals.filter_unpriced = cfg.filter.kind == FilterKind::Ewa;
+    report
 }
 
 /// Every width key of a model (`…int_bits`, `…frac_bits`): the keys of its formats and

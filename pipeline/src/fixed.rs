@@ -1,6 +1,9 @@
 //! The fixed-point texture unit: the chain evaluated in the fixed model, functional (counting
 //! the work) or with the cycle model.
 
+use std::collections::BTreeMap;
+use std::sync::Mutex;
+
 use rayon::prelude::*;
 use texsim_models::config::TimingConfig;
 use texsim_models::stages::filter::{
@@ -17,6 +20,7 @@ use crate::frame::Frame;
 use crate::run::{Replay, ReplayResult, TimingResult};
 use crate::scene::{PrimitiveIn, QuadIn, SceneData, SceneError, Sink};
 use crate::stages::Stages;
+use crate::timing::deferred::Deferred;
 use crate::timing::{CycleModel, NoTiming, Timer};
 
 /// A pixel a quad wrote: position, display colour, and the unrounded colour (radiance · 255 of
@@ -383,9 +387,10 @@ where
         chain::quad::<_, F>(cx, &mut self.eval, &self.prims, q)
     }
 
-    /// A run of quads. Functional mode splits it over the rayon pool: every task has its own
-    /// counters and timer, the pixels it writes are applied and the counters merged in task
-    /// order, so the bits do not depend on the thread count. The cycle model is sequential.
+    /// A run of quads, split over the rayon pool when there is more than one thread: every task
+    /// has its own counters, timer (a forked one: see `timing::deferred` for the cycle model)
+    /// and pixel buffer; the tasks are merged in task order, each as soon as it and those before
+    /// it are done, so the bits do not depend on the thread count.
     fn quads(&mut self, qs: &[QuadIn]) -> Result<(), SceneError> {
         if !self.split(qs.len(), QUADS_PER_TASK) {
             for q in qs {
@@ -393,27 +398,93 @@ where
             }
             return Ok(());
         }
-        let cx = self.chain();
+        // The chain from the fields it borrows, so that the evaluator stays free to merge into.
+        let cx = Chain {
+            stages: self.stages,
+            scene: self.scene,
+            maps: self.maps.as_deref(),
+        };
         let prims = &self.prims;
-        let results: Vec<Result<FixedEval<'a, T>, SceneError>> = qs
-            .par_chunks(QUADS_PER_TASK)
-            .map(|chunk| {
-                let mut e = self.fork(chunk.len() * 4);
-                for q in chunk {
-                    chain::quad::<_, F>(cx, &mut e, prims, q)?;
-                }
-                Ok(e)
-            })
-            .collect();
-        for r in results {
-            let e = r?;
-            self.eval.counters += &e.counters;
-            self.eval.timer.merge(e.timer);
-            if let Pixels::Buffer { pixels, .. } = e.pixels {
-                pixels.into_iter().for_each(|p| self.eval.pixels.put(p));
+        let stages = self.stages;
+        let keep_unrounded = self.eval.pixels.keeps_unrounded();
+        let task = |chunk: &[QuadIn], timer: T| -> Result<FixedEval<'a, T>, SceneError> {
+            let buffer = Pixels::Buffer {
+                pixels: Vec::with_capacity(chunk.len() * 4),
+                keep_unrounded,
+            };
+            let mut e = FixedEval::new(stages, timer, buffer);
+            for q in chunk {
+                chain::quad::<_, F>(cx, &mut e, prims, q)?;
             }
-        }
-        Ok(())
+            Ok(e)
+        };
+        let timers: Vec<T> = qs
+            .chunks(QUADS_PER_TASK)
+            .map(|_| self.eval.timer.fork().expect("checked by split"))
+            .collect();
+        // Whoever finishes the next task in order merges it and any finished ones after it,
+        // while the other workers go on with theirs: the in-order part (the cycle model's replay
+        // of the logs) overlaps the functional work without a thread that only waits.
+        let order = Mutex::new(MergeOrder {
+            next: 0,
+            done: BTreeMap::new(),
+            merging: false,
+        });
+        let merged = Mutex::new((&mut self.eval, None::<SceneError>));
+        qs.par_chunks(QUADS_PER_TASK)
+            .zip(timers)
+            .enumerate()
+            .for_each(|(i, (chunk, timer))| {
+                let result = task(chunk, timer);
+                let mut o = order.lock().expect("no task panics");
+                o.done.insert(i, result);
+                if o.merging {
+                    return;
+                }
+                o.merging = true;
+                loop {
+                    let next = o.next;
+                    let Some(result) = o.done.remove(&next) else {
+                        o.merging = false;
+                        return;
+                    };
+                    o.next += 1;
+                    drop(o);
+                    {
+                        // Only the task holding `merging` gets here: this lock is never contended.
+                        let mut m = merged.lock().expect("no task panics");
+                        let (eval, error) = &mut *m;
+                        match result {
+                            Ok(e) if error.is_none() => absorb(eval, e),
+                            Ok(_) => {}
+                            Err(err) => {
+                                error.get_or_insert(err);
+                            }
+                        }
+                    }
+                    o = order.lock().expect("no task panics");
+                }
+            });
+        let (_, error) = merged.into_inner().expect("no task panics");
+        error.map_or(Ok(()), Err)
+    }
+}
+
+/// The finished tasks waiting for their turn to be merged.
+struct MergeOrder<E> {
+    next: usize,
+    done: BTreeMap<usize, Result<E, SceneError>>,
+    /// A task is merging (and will take what arrives meanwhile).
+    merging: bool,
+}
+
+/// Fold a finished task into the pipeline's evaluator: its counters, its timer (in task order)
+/// and the pixels it wrote.
+fn absorb<'a, T: Timer>(eval: &mut FixedEval<'a, T>, e: FixedEval<'a, T>) {
+    eval.counters += &e.counters;
+    eval.timer.merge(e.timer);
+    if let Pixels::Buffer { pixels, .. } = e.pixels {
+        pixels.into_iter().for_each(|p| eval.pixels.put(p));
     }
 }
 
@@ -504,16 +575,16 @@ pub fn timed_replay_with<'a>(
     timing: &TimingConfig,
     record_misses: bool,
 ) -> Result<Box<dyn Replay + 'a>, SceneError> {
-    let mut timer = CycleModel::new(timing, &stages.effects.cfg, &scene.textures);
+    let mut model = CycleModel::new(timing, &stages.effects.cfg, &scene.textures);
     if record_misses {
-        timer.record_misses();
+        model.record_misses();
     }
     filter::visit(
         stages.filter.cfg.kind,
         FixedFor {
             stages,
             scene,
-            timer,
+            timer: Deferred::new(model),
         },
     )
 }

@@ -125,7 +125,7 @@ impl ReferenceEval for FloatEval {
         ctx: S::Ctx<'_>,
         x: &Fl<S::In>,
     ) -> Fl<S::Out> {
-        s.float(ctx, x)
+        s.float(ctx, x, &mut self.counters.sampler.work)
     }
 }
 

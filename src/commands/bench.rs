@@ -12,8 +12,8 @@
 //! Besides the committed traces, a 1920×1080 recording of `checker-plane` is made in a
 //! temporary directory (unless `--no-hd`), a workload large enough for stable numbers.
 //!
-//! Thread scaling is measured in the same run: the functional modes replayed again in a pool of
-//! one thread and in one of `scaling_threads`, with the outputs (frame, radiance, counters)
+//! Thread scaling is measured in the same run: the functional and timed modes replayed again in
+//! a pool of one thread and in one of `scaling_threads`, with the outputs (frame, radiance, counters)
 //! compared.
 
 use std::hint::black_box;
@@ -202,7 +202,8 @@ pub struct StreamRow {
     pub best: Duration,
 }
 
-/// One functional mode replayed with 1 and with N threads.
+/// One mode replayed with 1 and with N threads: the best wall time of each, and the process
+/// CPU time of that best run.
 #[derive(Clone, Debug)]
 pub struct ScalingRow {
     pub trace: String,
@@ -210,6 +211,8 @@ pub struct ScalingRow {
     pub threads: usize,
     pub one: Duration,
     pub many: Duration,
+    pub one_cpu: Duration,
+    pub many_cpu: Duration,
     /// Frame bytes, the radiance of shaded scenes and every counter equal between the two.
     pub identical: bool,
 }
@@ -299,7 +302,8 @@ fn rounds_for(seconds: f64) -> u32 {
     }
 }
 
-/// The functional modes of one trace with 1 and with `threads` workers, best of each.
+/// The functional and timed modes of one trace with 1 and with `threads` workers, best of
+/// each.
 fn bench_scaling(
     path: &Path,
     base: &ModelConfig,
@@ -316,12 +320,25 @@ fn bench_scaling(
             .context("starting a thread pool")
     };
     let (one_pool, many_pool) = (pool(1)?, pool(threads)?);
-    for mode in [Mode::FixedTrilinear, Mode::FixedFootprint16] {
+    let shaded = job.scene.has_effects();
+    for mode in [
+        Mode::FixedTrilinear,
+        Mode::FixedFootprint16,
+        Mode::TimedFootprint16,
+        Mode::TimedFullEffects,
+    ] {
+        if !mode.applies(shaded) {
+            continue;
+        }
         let model = mode.model(base)?;
         let stages = Stages::new(&model, w, h)?;
         let kind = mode.pipeline();
-        let run =
-            |pool: &rayon::ThreadPool| pool.install(|| run_result(&job, &stages, &model, kind));
+        // The run's wall time and the process's CPU time over it.
+        let run = |pool: &rayon::ThreadPool| {
+            let cpu = cpu_time::ProcessTime::now();
+            let (result, wall) = pool.install(|| run_result(&job, &stages, &model, kind))?;
+            Ok::<_, anyhow::Error>((result, (wall, cpu.elapsed())))
+        };
         let (first_one, mut one) = run(&one_pool)?;
         let (first_many, mut many) = run(&many_pool)?;
         let identical = first_one.frame.bytes() == first_many.frame.bytes()
@@ -341,7 +358,10 @@ fn bench_scaling(
                 while start.elapsed().as_secs_f64() < seconds / rounds as f64
                     || (seconds > 0.0 && runs < min_runs)
                 {
-                    *best = (*best).min(run(pool)?.1);
+                    let t = run(pool)?.1;
+                    if t.0 < best.0 {
+                        *best = t;
+                    }
                     runs += 1;
                 }
             }
@@ -350,8 +370,10 @@ fn bench_scaling(
             trace: trace_name(path),
             mode,
             threads,
-            one,
-            many,
+            one: one.0,
+            many: many.0,
+            one_cpu: one.1,
+            many_cpu: many.1,
             identical,
         });
     }
@@ -636,8 +658,8 @@ pub fn render(report: &BenchReport) -> String {
         ));
     }
     if !report.scaling.is_empty() {
-        s.push_str("\n| trace | mode | threads | 1 thread, Mfrag/s | N threads, Mfrag/s | speed-up | identical output |\n");
-        s.push_str("|---|---|---:|---:|---:|---:|---|\n");
+        s.push_str("\n| trace | mode | threads | 1 thread, Mfrag/s | N threads, Mfrag/s | speed-up | CPU s, 1 thread | CPU s, N threads | identical output |\n");
+        s.push_str("|---|---|---:|---:|---:|---:|---:|---:|---|\n");
         for r in &report.scaling {
             let frags = report
                 .rows
@@ -645,13 +667,15 @@ pub fn render(report: &BenchReport) -> String {
                 .find(|x| x.trace == r.trace && x.mode == r.mode)
                 .map_or(0, |x| x.fragments) as f64;
             s.push_str(&format!(
-                "| {} | {} | {} | {:.2} | {:.2} | {:.2} | {} |\n",
+                "| {} | {} | {} | {:.2} | {:.2} | {:.2} | {:.3} | {:.3} | {} |\n",
                 r.trace,
                 r.mode.label(),
                 r.threads,
                 frags / r.one.as_secs_f64() / 1e6,
                 frags / r.many.as_secs_f64() / 1e6,
                 r.speedup(),
+                r.one_cpu.as_secs_f64(),
+                r.many_cpu.as_secs_f64(),
                 if r.identical { "yes" } else { "NO" }
             ));
         }
@@ -694,8 +718,9 @@ mod tests {
             assert!(text.contains(mode.label()), "{text}");
         }
         assert!(text.contains("fixed/float time"), "{text}");
-        // Thread scaling: both functional modes, same bytes with 1 and 2 threads.
-        assert_eq!(report.scaling.len(), 2);
+        // Thread scaling: the functional modes and the timed one, same bytes with 1 and 2
+        // threads.
+        assert_eq!(report.scaling.len(), 3);
         assert!(report.scaling.iter().all(|r| r.identical && r.threads == 2));
         assert!(text.contains("identical output"), "{text}");
     }

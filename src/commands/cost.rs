@@ -76,5 +76,11 @@ pub fn render(out: &CostOutput) -> String {
         "{:<33} {:>12.0} {:>12} {:>10}\n",
         "total, with the effect stages", t.gates, t.storage_bits, t.register_bits
     ));
+    if t.filter_unpriced {
+        s.push_str(
+            "\nnot priced: the ewa colour filter (a float reference, no fixed-point model); the filter\n\
+             stage above is the trilinear datapath the bump and environment fetches use\n",
+        );
+    }
     s
 }

@@ -14,7 +14,7 @@ use texsim_pipeline::{
     fixed_replay, float_replay, timed_replay_with, Counters, Frame, ReplayResult, Stages,
 };
 
-use crate::quality::{quality, QualityReport};
+use crate::quality::{quality, QualityReport, Regions};
 use crate::replay::TraceJob;
 
 /// What `--stats` writes.
@@ -241,14 +241,23 @@ pub fn frame_quality(frame: &Frame, truth: &[[f64; 4]]) -> QualityReport {
     quality(frame.width, &frame.rgba, truth, &frame.covered)
 }
 
+/// Quality of a frame against a truth image in a user's regions.
+pub fn frame_quality_in(frame: &Frame, truth: &[[f64; 4]], regions: &Regions) -> QualityReport {
+    crate::quality::quality_in(frame.width, &frame.rgba, truth, &frame.covered, regions)
+}
+
 /// Set the quality fields of `stats` against a truth (and the radiance quality when the replay
-/// kept unclamped colours).
-pub fn measure_quality(stats: &mut ReplayStats, frame: &Frame, truth: &[[f64; 4]]) {
-    stats.quality = Some(frame_quality(frame, truth));
-    stats.radiance_quality = stats
-        .hdr
-        .as_ref()
-        .map(|img| crate::quality::radiance_quality(frame.width, img, truth, &frame.covered));
+/// kept unclamped colours), in `regions`.
+pub fn measure_quality(
+    stats: &mut ReplayStats,
+    frame: &Frame,
+    truth: &[[f64; 4]],
+    regions: &Regions,
+) {
+    stats.quality = Some(frame_quality_in(frame, truth, regions));
+    stats.radiance_quality = stats.hdr.as_ref().map(|img| {
+        crate::quality::radiance_quality_in(frame.width, img, truth, &frame.covered, regions)
+    });
 }
 
 /// The cycle model's counters beyond the single unit's table (effect units, banks, the L2 port,
@@ -358,11 +367,24 @@ pub fn print_summary(s: &ReplayStats) -> Result<()> {
     }
     if let Some(q) = &s.quality {
         say!(
-            "  vs truth: PSNR {:.2} dB (horizon band {:.2} dB), mean error {:.3}",
+            "  vs truth: PSNR {:.2} dB (horizon band, rows {}..={}: {:.2} dB), mean error {:.3}",
             q.whole.psnr_db,
+            q.band_rows[0],
+            q.band_rows[1],
             q.horizon_band.psnr_db,
             q.whole.mean_abs_error
         );
+        if let Some(surface) = &q.surface {
+            say!("  vs truth, surface only: PSNR {:.2} dB", surface.psnr_db);
+        }
+        if let Some(m) = &q.mask {
+            say!(
+                "  vs truth, mask {} ({} pixels): PSNR {:.2} dB",
+                m.file,
+                m.quality.pixels,
+                m.quality.psnr_db
+            );
+        }
     }
     if let Some(d) = &s.against {
         let radiance = d
@@ -379,10 +401,22 @@ pub fn print_summary(s: &ReplayStats) -> Result<()> {
         );
     }
     if let Some(r) = &s.radiance_quality {
+        let region = if r.band_rule.is_some() {
+            "band"
+        } else {
+            "far half"
+        };
         say!(
-            "  vs truth, linear radiance: PSNR {:.2} dB, far half (rows {}..={}) {:.2} dB, energy ratio {:.3}",
-            r.whole.psnr_db, r.far_rows[0], r.far_rows[1], r.far_half.psnr_db, r.far_energy_ratio
+            "  vs truth, linear radiance (peak {}): PSNR {:.2} dB, {region} (rows {}..={}) {:.2} dB, energy ratio {:.3}",
+            r.peak.unwrap_or(1.0), r.whole.psnr_db, r.far_rows[0], r.far_rows[1], r.far_half.psnr_db, r.far_energy_ratio
         );
+        if let Some(m) = &r.mask {
+            say!(
+                "  vs truth, linear radiance in the mask: PSNR {:.2} dB, energy ratio {:.3}",
+                m.quality.psnr_db,
+                m.energy_ratio.unwrap_or(f64::NAN)
+            );
+        }
     }
     say!("  wall time {:.3} s", s.wall_seconds);
     Ok(())

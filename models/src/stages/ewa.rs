@@ -12,12 +12,26 @@ use crate::texture::{bilinear_f64, Level, Texture};
 use super::aniso::AnisoOut;
 use super::filter::{FilterUnits, FloatOnlyFilter};
 use super::lod::TexDims;
-use super::sampler::TexelSource;
 use super::sampler::Wrap;
+use super::sampler::{SampleWork, TexelSource};
 use super::{Num, ReferenceEval, ReferenceStage};
 
-/// The EWA-filtered colour (texel units) at (u, v) with the fragment's derivatives.
-pub fn ewa_sample(tex: &Texture, wrap: Wrap, f: &FragmentUv<f64>, max_anisotropy: f64) -> [f64; 4] {
+/// The EWA-filtered colour (texel units) at (u, v) with the fragment's derivatives. `work`
+/// counts one probe per fragment and every texel the kernel weighs (inside the ellipse, on
+/// both levels); a fallback to one bilinear sample counts that sample's four texels.
+pub fn ewa_sample(
+    tex: &Texture,
+    wrap: Wrap,
+    f: &FragmentUv<f64>,
+    max_anisotropy: f64,
+    work: &mut SampleWork,
+) -> [f64; 4] {
+    work.probes += 1;
+    let bilinear = |level: &Level, work: &mut SampleWork| {
+        work.bilinear_samples += 1;
+        work.texel_reads += 4;
+        bilinear_f64(level, f.u, f.v, wrap.u, wrap.v)
+    };
     let (w0, h0) = (tex.width() as f64, tex.height() as f64);
     let mut major = [f.dudx, f.dvdx];
     let mut minor = [f.dudy, f.dvdy];
@@ -28,8 +42,7 @@ pub fn ewa_sample(tex: &Texture, wrap: Wrap, f: &FragmentUv<f64>, max_anisotropy
     }
     let (major_len, mut minor_len) = (len(major), len(minor));
     if !(major_len.is_finite() && minor_len.is_finite()) {
-        let top = tex.levels.last().unwrap();
-        return bilinear_f64(top, f.u, f.v, wrap.u, wrap.v);
+        return bilinear(tex.levels.last().unwrap(), work);
     }
     // Clamp the ellipse's eccentricity by widening the minor axis.
     if minor_len * max_anisotropy < major_len && minor_len > 0.0 {
@@ -38,21 +51,29 @@ pub fn ewa_sample(tex: &Texture, wrap: Wrap, f: &FragmentUv<f64>, max_anisotropy
         minor_len *= scale;
     }
     if minor_len == 0.0 {
-        return bilinear_f64(&tex.levels[0], f.u, f.v, wrap.u, wrap.v);
+        return bilinear(&tex.levels[0], work);
     }
     let top = (tex.level_count() - 1) as f64;
     let lod = minor_len.log2().clamp(0.0, top);
     let level = lod.floor() as usize;
     let frac = lod - level as f64;
-    let c0 = ewa_level(&tex.levels[level], wrap, f.u, f.v, major, minor);
+    let c0 = ewa_level(&tex.levels[level], wrap, f.u, f.v, major, minor, work);
     if frac == 0.0 || level + 1 >= tex.levels.len() {
         return c0;
     }
-    let c1 = ewa_level(&tex.levels[level + 1], wrap, f.u, f.v, major, minor);
+    let c1 = ewa_level(&tex.levels[level + 1], wrap, f.u, f.v, major, minor, work);
     [0, 1, 2, 3].map(|c| c0[c] + frac * (c1[c] - c0[c]))
 }
 
-fn ewa_level(level: &Level, wrap: Wrap, u: f64, v: f64, d0: [f64; 2], d1: [f64; 2]) -> [f64; 4] {
+fn ewa_level(
+    level: &Level,
+    wrap: Wrap,
+    u: f64,
+    v: f64,
+    d0: [f64; 2],
+    d1: [f64; 2],
+    work: &mut SampleWork,
+) -> [f64; 4] {
     let (w, h) = (level.width as f64, level.height as f64);
     let (s, t) = (u * w - 0.5, v * h - 0.5);
     let (du0, dv0, du1, dv1) = (d0[0] * w, d0[1] * h, d1[0] * w, d1[1] * h);
@@ -94,10 +115,13 @@ fn ewa_level(level: &Level, wrap: Wrap, u: f64, v: f64, d0: [f64; 2], d1: [f64; 
                     sum[ch] += wgt * tx[ch] as f64;
                 }
                 wsum += wgt;
+                work.texel_reads += 1;
             }
         }
     }
     if wsum <= 0.0 {
+        work.bilinear_samples += 1;
+        work.texel_reads += 4;
         return bilinear_f64(level, u, v, wrap.u, wrap.v);
     }
     sum.map(|x| x / wsum)
@@ -113,8 +137,8 @@ impl ReferenceStage for EwaSampler {
     type In = FragmentUv<Num>;
     type Out = [Num; 4];
 
-    fn float(&self, src: TexelSource<'_>, f: &FragmentUv<f64>) -> [f64; 4] {
-        ewa_sample(src.tex, src.wrap, f, self.max_anisotropy)
+    fn float(&self, src: TexelSource<'_>, f: &FragmentUv<f64>, work: &mut SampleWork) -> [f64; 4] {
+        ewa_sample(src.tex, src.wrap, f, self.max_anisotropy, work)
     }
 }
 
@@ -169,7 +193,7 @@ mod tests {
                 dudy: dy[0],
                 dvdy: dy[1],
             };
-            let c = ewa_sample(&tex, Wrap::default(), &f, 16.0);
+            let c = ewa_sample(&tex, Wrap::default(), &f, 16.0, &mut SampleWork::default());
             for (got, want) in c.iter().zip([50.0, 60.0, 70.0, 255.0]) {
                 assert!((got - want).abs() < 1e-9, "{c:?}");
             }
@@ -204,13 +228,75 @@ mod tests {
             dudy: 0.5 / 64.0,
             dvdy: 0.0,
         };
-        let a = ewa_sample(&tex, Wrap::default(), &along_u, 16.0)[0];
-        let b = ewa_sample(&tex, Wrap::default(), &along_v, 16.0)[0];
+        let a = ewa_sample(
+            &tex,
+            Wrap::default(),
+            &along_u,
+            16.0,
+            &mut SampleWork::default(),
+        )[0];
+        let b = ewa_sample(
+            &tex,
+            Wrap::default(),
+            &along_v,
+            16.0,
+            &mut SampleWork::default(),
+        )[0];
         assert!((a - 127.5).abs() < 20.0, "along u: {a}");
         // The unit reconstruction filter lets the neighbouring white stripes in a little.
         assert!(
             b < 90.0 && b < a - 40.0,
             "along v stays near the black stripe: {b} (along u {a})"
+        );
+    }
+
+    #[test]
+    fn the_work_counts_the_texels_the_kernel_weighs() {
+        let tex = Texture::from_rgba8(64, 64, vec![[9; 4]; 4096]).unwrap();
+        let frag = |dudx: f64, dvdy: f64| FragmentUv {
+            u: 0.5,
+            v: 0.5,
+            dudx,
+            dvdx: 0.0,
+            dudy: 0.0,
+            dvdy,
+        };
+        // No footprint: one bilinear sample, its four texels.
+        let mut w = SampleWork::default();
+        ewa_sample(&tex, Wrap::default(), &frag(0.0, 0.0), 16.0, &mut w);
+        assert_eq!((w.probes, w.bilinear_samples, w.texel_reads), (1, 1, 4));
+        // One texel across on level 0 (no second level): the ellipse with the unit
+        // reconstruction filter, radius √2 texels, holds the texels with r² < 1, counted one by
+        // one and compared with a direct count.
+        let one = 1.0 / 64.0;
+        let mut w = SampleWork::default();
+        ewa_sample(&tex, Wrap::default(), &frag(one, one), 16.0, &mut w);
+        let (s, t) = (0.5 * 64.0 - 0.5, 0.5 * 64.0 - 0.5);
+        let inside = (0..64i64)
+            .flat_map(|y| (0..64i64).map(move |x| (x, y)))
+            .filter(|&(x, y)| {
+                let (ds, dt) = (x as f64 - s, y as f64 - t);
+                (ds * ds + dt * dt) / 2.0 < 1.0
+            })
+            .count() as u64;
+        assert_eq!(
+            (w.probes, w.bilinear_samples, w.texel_reads),
+            (1, 0, inside)
+        );
+        assert!(inside >= 4, "{inside}");
+        // A footprint eight times longer in u weighs more texels.
+        let mut long = SampleWork::default();
+        ewa_sample(
+            &tex,
+            Wrap::default(),
+            &frag(8.0 * one, one),
+            16.0,
+            &mut long,
+        );
+        assert!(
+            long.texel_reads > 4 * inside,
+            "{} vs {inside}",
+            long.texel_reads
         );
     }
 }

@@ -334,7 +334,13 @@ pub trait ReferenceStage {
     type Ctx<'a>: Copy;
     type In: Repr;
     type Out: Repr;
-    fn float(&self, ctx: Self::Ctx<'_>, x: &Fl<Self::In>) -> Fl<Self::Out>;
+    /// The stage's float result; it counts the texels it reads in `work`.
+    fn float(
+        &self,
+        ctx: Self::Ctx<'_>,
+        x: &Fl<Self::In>,
+        work: &mut crate::stages::sampler::SampleWork,
+    ) -> Fl<Self::Out>;
 }
 
 /// An evaluator of the float reference alone, which can also run reference-only stages.

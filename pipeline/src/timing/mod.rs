@@ -25,6 +25,7 @@
 //! [`Timer::effect_ops`].
 
 pub mod cache;
+pub mod deferred;
 pub mod effects;
 pub mod memory;
 

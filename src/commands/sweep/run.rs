@@ -451,6 +451,7 @@ pub fn run_one(
                     whole: r.whole,
                     horizon_band: r.far_half,
                     band_rows: r.far_rows,
+                    ..Default::default()
                 }
             };
             (Some(r(hdr)), Some(r(&float_hdr)))
