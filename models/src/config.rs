@@ -89,8 +89,89 @@ pub struct EffectsConfig {
     /// The environment footprint is Σ = pixel part + cone_scale·C, C the roughness cone's
     /// covariance in map units. 12 would give the footprint's box the cone's variance; the
     /// default 8 is calibrated on moon-lake and zebra, because the probes' own trilinear kernel
-    /// already adds blur (docs/effects.md has the measurements).
-    pub cone_scale: u32,
+    /// already adds blur (docs/effects.md has the measurements). A real number; the fixed
+    /// model holds it at `cone_scale_frac_bits` fraction bits and refuses a value that the
+    /// grid does not hold exactly (the float twin uses the same number).
+    pub cone_scale: f64,
+    /// Fraction bits of the fixed-point cone scale (0..=8).
+    pub cone_scale_frac_bits: u32,
+    /// Which filter the environment lookup uses: `colour` (the colour texture's, today's
+    /// behaviour), or its own `trilinear`, `footprint` or `ext` selection.
+    pub env_filter: EnvFilter,
+    /// The environment lookup's probe cap; 0 = the colour filter's `filter.max_probes`.
+    pub env_max_probes: u32,
+    /// Which spread makes the environment footprint: `sum` (quad differences of r plus the
+    /// roughness cone, today's), `pixel` (quad differences alone) or `cone` (the roughness
+    /// lobe alone, falling back to the pixel part where the chain has no bump map).
+    pub env_footprint: EnvFootprint,
+}
+
+/// The environment lookup's filter (`effects.env_filter`).
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize, Default)]
+#[serde(rename_all = "kebab-case")]
+pub enum EnvFilter {
+    /// The colour texture's filter kind (EWA: trilinear selection), the default.
+    #[default]
+    Colour,
+    Trilinear,
+    Footprint,
+    Ext,
+}
+
+/// The environment footprint's source (`effects.env_footprint`).
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize, Default)]
+#[serde(rename_all = "kebab-case")]
+pub enum EnvFootprint {
+    /// Σ = dX·dXᵀ + dY·dYᵀ + c·C (the default).
+    #[default]
+    Sum,
+    /// Σ = dX·dXᵀ + dY·dYᵀ: the quad differences of the reflected direction alone.
+    Pixel,
+    /// Σ = c·C: the roughness lobe alone (a chain without a bump map uses the pixel part).
+    Cone,
+}
+
+impl EffectsConfig {
+    /// The cone scale at `cone_scale_frac_bits` fraction bits (validated to be exact).
+    pub fn cone_scale_raw(&self) -> i64 {
+        (self.cone_scale * (1u64 << self.cone_scale_frac_bits) as f64).round() as i64
+    }
+
+    /// The environment lookup's filter settings: the colour filter's with the environment's
+    /// kind and probe cap, or `None` when they are the colour filter's own (today's path).
+    pub fn env_filter_config(&self, colour: &FilterConfig) -> Option<FilterConfig> {
+        let kind = match self.env_filter {
+            EnvFilter::Colour => colour.kind,
+            EnvFilter::Trilinear => FilterKind::Trilinear,
+            EnvFilter::Footprint => FilterKind::Footprint,
+            EnvFilter::Ext => FilterKind::Ext,
+        };
+        let max_probes = if self.env_max_probes == 0 {
+            colour.max_probes
+        } else {
+            self.env_max_probes
+        };
+        if kind == colour.kind && max_probes == colour.max_probes {
+            return None;
+        }
+        // EWA with its own probe cap: the map selection is trilinear (EWA's own rule).
+        let kind = if kind == FilterKind::Ewa {
+            FilterKind::Trilinear
+        } else {
+            kind
+        };
+        let minor_axis = if self.env_filter == EnvFilter::Colour {
+            colour.minor_axis
+        } else {
+            None
+        };
+        Some(FilterConfig {
+            kind,
+            max_probes,
+            minor_axis,
+            ..colour.clone()
+        })
+    }
 }
 
 impl Default for EffectsConfig {
@@ -111,7 +192,11 @@ impl Default for EffectsConfig {
             radiance: Format::new(10, 12, false),
             shading: Default::default(),
             pole_threshold_raw: 1 << 20,
-            cone_scale: 8,
+            cone_scale: 8.0,
+            cone_scale_frac_bits: 4,
+            env_filter: EnvFilter::Colour,
+            env_max_probes: 0,
+            env_footprint: EnvFootprint::Sum,
         }
     }
 }
@@ -167,10 +252,42 @@ impl EffectsConfig {
                 "needs int_bits ≥ 1 and frac_bits ≥ 2 (unit vectors and their doubles)".into(),
             );
         }
-        if self.cone_scale > 64 {
+        if self.cone_scale_frac_bits > 8 {
+            return err(
+                "cone_scale_frac_bits",
+                format!(
+                    "= {} is out of range (expected 0..=8)",
+                    self.cone_scale_frac_bits
+                ),
+            );
+        }
+        let c = self.cone_scale;
+        if !(c.is_finite() && (0.0..=64.0).contains(&c)) {
+            return err("cone_scale", format!("= {c} is out of range (expected 0..=64)"));
+        }
+        let step = 1.0 / (1u64 << self.cone_scale_frac_bits) as f64;
+        if (self.cone_scale_raw() as f64) * step != c {
+            let near = self.cone_scale_raw() as f64 * step;
             return err(
                 "cone_scale",
-                format!("= {} is out of range (expected 0..=64)", self.cone_scale),
+                format!(
+                    "= {c} is not a multiple of 2^-{} (effects.cone_scale_frac_bits): \
+                     use {near} or raise cone_scale_frac_bits",
+                    self.cone_scale_frac_bits
+                ),
+            );
+        }
+        let n = self.env_max_probes;
+        if n > 64 {
+            return err(
+                "env_max_probes",
+                format!("= {n} is out of range (expected 0..=64; 0 = filter.max_probes)"),
+            );
+        }
+        if self.env_filter == EnvFilter::Footprint && n != 0 && !n.is_power_of_two() {
+            return err(
+                "env_max_probes",
+                format!("= {n} must be a power of two for env_filter = \"footprint\""),
             );
         }
         if self.pole_threshold_raw < 0 {
@@ -854,6 +971,17 @@ impl ModelConfig {
         self.sampler.validate().map_err(|e| e.within("sampler"))?;
         self.filter.validate().map_err(|e| e.within("filter"))?;
         self.effects.validate().map_err(|e| e.within("effects"))?;
+        if let Some(env) = self.effects.env_filter_config(&self.filter) {
+            if env.kind == FilterKind::Footprint && !env.max_probes.is_power_of_two() {
+                return Err(KeyError::new(
+                    "effects.env_max_probes",
+                    format!(
+                        "= {} must be a power of two for the footprint filter",
+                        env.max_probes
+                    ),
+                ));
+            }
+        }
         self.cost.validate().map_err(|e| e.within("cost"))?;
         self.timing.validate()
     }

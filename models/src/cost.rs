@@ -467,10 +467,26 @@ pub fn model_cost(cfg: &ModelConfig, chain: Chain) -> CostReport {
         });
         stage("env", fragments, &|dp| {
             EnvUnit::datapath(e, dp);
-            selection(dp);
-            dp.within("env fetch", 1, |dp| {
-                EnvMap::datapath(e, weight_bits, ext, dp, texels / fragments.max(1))
-            });
+            // The environment's own selection (`effects.env_filter`) is a second LOD and
+            // selection unit of its kind and probe cap; its probes share the bilinear units.
+            match e.env_filter_config(&cfg.filter) {
+                None => {
+                    selection(dp);
+                    dp.within("env fetch", 1, |dp| {
+                        EnvMap::datapath(e, weight_bits, ext, dp, texels / fragments.max(1))
+                    });
+                }
+                Some(env) => {
+                    dp.within("lod", 1, |dp| cfg.lod.datapath(dp, &cfg.interp.deriv));
+                    dp.within("selection", 1, |dp| {
+                        env.selection_datapath(dp, &cfg.lod, &cfg.interp.uv)
+                    });
+                    let env_ext = env.kind == FilterKind::Ext;
+                    dp.within("env fetch", 1, |dp| {
+                        EnvMap::datapath(e, weight_bits, env_ext, dp, texels / fragments.max(1))
+                    });
+                }
+            }
         });
         stage("highlight", fragments, &|dp| HighlightUnit::datapath(e, dp));
         stage("radiance", fragments, &|dp| {

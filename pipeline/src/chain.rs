@@ -10,7 +10,12 @@
 use texsim_models::stages::bump::MapFetchCtx;
 use texsim_models::stages::envmap::EnvQuadCtx;
 use texsim_models::stages::fetch::Levels;
-use texsim_models::stages::filter::FilterFor;
+use texsim_models::config::FilterKind;
+use texsim_models::stages::aniso::AnisoOut;
+use texsim_models::stages::filter::{FilterFor, FilterUnits, Twins};
+use texsim_models::stages::lod::TexDims;
+use texsim_models::stages::probe::Anisotropic;
+use texsim_models::stages::sampler::Trilinear;
 use texsim_models::stages::frame::{FrameCtx, LocalFrame, PrimGeom};
 use texsim_models::stages::highlight::HighlightCtx;
 use texsim_models::stages::interp::{FragmentUv, QuadAt, QUAD_PIXELS};
@@ -319,6 +324,24 @@ fn env_map_id(scene: &SceneData) -> usize {
 /// cycle model's window of its first covered fragment. Each covered fragment then reads its
 /// colour and environment texels.
 #[allow(clippy::too_many_arguments)]
+/// The environment's own selection (`effects.env_filter`): its kind is data of the model, so
+/// one match per fragment picks the selection type (the colour filter's path has none).
+fn env_select<E: Evaluator>(
+    e: &mut E,
+    u: &FilterUnits,
+    dims: TexDims,
+    uv: &E::V<FragmentUv<Num>>,
+) -> E::V<AnisoOut<Num>> {
+    match u.cfg.kind {
+        FilterKind::Trilinear | FilterKind::Ewa => {
+            <Twins<Trilinear> as FilterFor<E>>::select_map(e, u, dims, uv)
+        }
+        FilterKind::Footprint | FilterKind::Ext => {
+            <Twins<Anisotropic> as FilterFor<E>>::select_map(e, u, dims, uv)
+        }
+    }
+}
+
 fn shaded_quad<
     E: Evaluator,
     F: FilterFor<E>,
@@ -415,9 +438,12 @@ fn shaded_quad<
             (Some(map), Some(uv)) if ENV => {
                 let uv = E::pick(uv, k);
                 let dims = map_dims(map.level_size(0), map.level_count());
-                let sel = F::select_map(e, &st.filter, dims, &uv);
+                let (sel, probe) = match &ef.env_filter {
+                    None => (F::select_map(e, &st.filter, dims, &uv), &st.filter.probe),
+                    Some(u) => (env_select(e, u, dims, &uv), &u.probe),
+                };
                 e.texture(env_map_id(scene));
-                e.fetch(map, &st.filter.probe, &E::zip2(&uv, &sel), EffectMap::Env)
+                e.fetch(map, probe, &E::zip2(&uv, &sel), EffectMap::Env)
             }
             _ => E::lift([0; 3], [0.0; 3], [0.0; 3]),
         };

@@ -23,6 +23,7 @@ use texsim_models::signals::{Saturations, Signal};
 use texsim_models::stages::bump::BumpMap;
 use texsim_models::stages::envmap::{EnvMap, EnvUnit};
 use texsim_models::stages::fetch::Levels;
+use texsim_models::stages::filter::FilterUnits;
 use texsim_models::stages::frame::{FrameUnit, GeomUnit, MainDirection};
 use texsim_models::stages::highlight::HighlightUnit;
 use texsim_models::stages::lod::TexDims;
@@ -44,6 +45,9 @@ pub struct EffectStages {
     pub frame: FrameUnit,
     pub surface: SurfaceUnit,
     pub env: EnvUnit,
+    /// The environment lookup's own selection and probe loop (`effects.env_filter`,
+    /// `effects.env_max_probes`); `None`: the colour filter's (the default).
+    pub env_filter: Option<FilterUnits>,
     pub highlight: HighlightUnit,
     pub radiance: RadianceUnit,
     pub display: DisplayUnit,
@@ -58,6 +62,16 @@ impl EffectStages {
             frame: FrameUnit::new(e, cfg.interp.uv),
             surface: SurfaceUnit::new(e),
             env: EnvUnit::new(cfg)?,
+            env_filter: match e.env_filter_config(&cfg.filter) {
+                Some(filter) => {
+                    let env_cfg = texsim_models::config::ModelConfig {
+                        filter,
+                        ..cfg.clone()
+                    };
+                    Some(FilterUnits::new(&env_cfg).map_err(|e| e.within("effects.env_filter"))?)
+                }
+                None => None,
+            },
             highlight: HighlightUnit::new(e),
             radiance: RadianceUnit::new(e, cfg.sampler.color),
             display: DisplayUnit {

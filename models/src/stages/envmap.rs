@@ -29,7 +29,7 @@ use super::surface::Surface;
 use super::words::Fields;
 use super::Fx;
 use super::{max_diff, Checks, Evaluated, FetchIn, Io, Num, Scratch, Stage};
-use crate::config::{EffectsConfig, FilterKind, ModelConfig};
+use crate::config::{EffectsConfig, EnvFootprint, FilterKind, ModelConfig};
 use crate::cost::{bits, Datapath, Op};
 use crate::error::{KeyError, MapError};
 use crate::fixed::{div_round, from_f32, Format};
@@ -311,8 +311,12 @@ pub struct EnvUnit {
     uv: Format,
     deriv: Format,
     inv_two_pi: i64,
-    /// Σ = pixel part + cone_scale·C (12 matches a box's variance to the cone's).
-    pub cone_scale: u32,
+    /// Σ = pixel part + cone_scale·C (12 matches a box's variance to the cone's): the scale
+    /// raw at `cone_frac` fraction bits.
+    pub cone_raw: i64,
+    pub cone_frac: u32,
+    /// Which spread makes the footprint (`effects.env_footprint`).
+    pub source: EnvFootprint,
     /// The divider of the Jacobian's quotients and of λ2 = det/λ1 (`effects.divide`).
     pub div: crate::units::Divider,
 }
@@ -341,7 +345,9 @@ impl EnvUnit {
             uv: cfg.interp.uv,
             deriv: cfg.interp.deriv,
             inv_two_pi: inv_two_pi_raw(INV_TWO_PI_FRAC),
-            cone_scale: e.cone_scale,
+            cone_raw: e.cone_scale_raw(),
+            cone_frac: e.cone_scale_frac_bits,
+            source: e.env_footprint,
             div: crate::units::Divider::new(&e.divide).map_err(|e| e.within("effects.divide"))?,
         })
     }
@@ -413,7 +419,7 @@ impl EnvUnit {
         let fp = &self.footprint;
         let r = f.r;
         let slot = Signal::EnvFootprint;
-        let (c11, c12, c22) = if CONE {
+        let (c11, c12, c22) = if CONE && self.source != EnvFootprint::Pixel {
             // The Jacobian M = ∂(u, v)/∂f at the footprint format.
             let rho2 = r[0] as i128 * r[0] as i128 + r[2] as i128 * r[2] as i128; // frac 2·fv
             let rho = isqrt(rho2 as u128) as i128; // frac fv
@@ -479,16 +485,29 @@ impl EnvUnit {
         } else {
             (0, 0, 0)
         };
-        let cone = self.cone_scale as i128;
-        // Σ = dX·dXᵀ + dY·dYᵀ + 12·C at ff (the pixel part from angle units at frac a).
+        let cone = self.cone_raw as i128;
+        let cf = self.cone_frac;
+        // Σ = dX·dXᵀ + dY·dYᵀ + c·C at ff (the pixel part from angle units at frac a), the sum
+        // at ff + cone_frac and rounded once (exact when c·2^cone_frac ≡ 0 mod 2^cone_frac).
+        // The `cone` source drops the pixel part where the chain has a cone.
+        let use_pixel = !(CONE && self.source == EnvFootprint::Cone);
         let px = |p: i64, q: i64| p as i128 * q as i128;
-        let pix = |p: i128, sat: &mut Saturations| fp.requantize(p, 2 * a, sat.slot(slot)) as i128;
-        let s11 = pix(px(d_x[0], d_x[0]) + px(d_y[0], d_y[0]), sat) + cone * c11;
-        let s12 = pix(px(d_x[0], d_x[1]) + px(d_y[0], d_y[1]), sat) + cone * c12;
-        let s22 = pix(px(d_x[1], d_x[1]) + px(d_y[1], d_y[1]), sat) + cone * c22;
-        let s11 = fp.fit(s11, sat.slot(slot)) as i128;
-        let s12 = fp.fit(s12, sat.slot(slot)) as i128;
-        let s22 = fp.fit(s22, sat.slot(slot)) as i128;
+        let pix = |p: i128, sat: &mut Saturations| {
+            if use_pixel {
+                fp.requantize(p, 2 * a, sat.slot(slot)) as i128
+            } else {
+                0
+            }
+        };
+        let sum = |p: i128, c: i128, sat: &mut Saturations| {
+            fp.requantize(shl_sat(p, cf as i64) + cone * c, ff as u32 + cf, sat.slot(slot)) as i128
+        };
+        let p11 = pix(px(d_x[0], d_x[0]) + px(d_y[0], d_y[0]), sat);
+        let p12 = pix(px(d_x[0], d_x[1]) + px(d_y[0], d_y[1]), sat);
+        let p22 = pix(px(d_x[1], d_x[1]) + px(d_y[1], d_y[1]), sat);
+        let s11 = sum(p11, c11, sat);
+        let s12 = sum(p12, c12, sat);
+        let s22 = sum(p22, c22, sat);
         let (major, minor) = self.axes_fixed(s11, s12, s22, sat);
         let to_uv = |x: i64, sat: &mut Saturations| {
             self.uv.requantize(x as i128, a, sat.slot(Signal::EnvAngle))
@@ -569,7 +588,7 @@ impl EnvUnit {
         cone: bool,
         looked_up: [bool; 4],
     ) -> [FragmentUv<f64>; 4] {
-        let cone_scale = if cone { self.cone_scale as f64 } else { 0.0 };
+        let (pixel, cone_scale) = self.weights_f64(cone);
         let uv: [[f64; 2]; 4] = frags.map(|f| dir_to_uv_f64(f.r));
         let wrap = |d: f64| d - (d + 0.5).floor();
         let mut out = [FragmentUv::default(); 4];
@@ -586,9 +605,22 @@ impl EnvUnit {
                 wrap(uv[2 + col][0] - uv[col][0]),
                 uv[2 + col][1] - uv[col][1],
             ];
-            out[k] = fragment_f64(f, uv[k], d_x, d_y, cone_scale);
+            out[k] = fragment_f64(f, uv[k], d_x, d_y, pixel, cone_scale);
         }
         out
+    }
+}
+
+impl EnvUnit {
+    /// The float twin's weights of the pixel part and the cone in Σ (`cone`: the chain has
+    /// one).
+    pub fn weights_f64(&self, cone: bool) -> (f64, f64) {
+        let scale = self.cone_raw as f64 / (1u64 << self.cone_frac) as f64;
+        match (cone, self.source) {
+            (false, _) | (true, EnvFootprint::Pixel) => (1.0, 0.0),
+            (true, EnvFootprint::Sum) => (1.0, scale),
+            (true, EnvFootprint::Cone) => (0.0, scale),
+        }
     }
 }
 
@@ -627,6 +659,7 @@ pub fn fragment_f64(
     uv: [f64; 2],
     d_x: [f64; 2],
     d_y: [f64; 2],
+    pixel: f64,
     cone: f64,
 ) -> FragmentUv<f64> {
     let r = f.r;
@@ -650,9 +683,9 @@ pub fn fragment_f64(
         }
     }
     let cij = |i: usize, j: usize| mk[i][0] * m[j][0] + mk[i][1] * m[j][1];
-    let s11 = d_x[0] * d_x[0] + d_y[0] * d_y[0] + cone * cij(0, 0);
-    let s12 = d_x[0] * d_x[1] + d_y[0] * d_y[1] + cone * cij(0, 1);
-    let s22 = d_x[1] * d_x[1] + d_y[1] * d_y[1] + cone * cij(1, 1);
+    let s11 = pixel * (d_x[0] * d_x[0] + d_y[0] * d_y[0]) + cone * cij(0, 0);
+    let s12 = pixel * (d_x[0] * d_x[1] + d_y[0] * d_y[1]) + cone * cij(0, 1);
+    let s22 = pixel * (d_x[1] * d_x[1] + d_y[1] * d_y[1]) + cone * cij(1, 1);
     let (major, minor) = axes_f64(s11, s12, s22);
     FragmentUv {
         u: uv[0],
@@ -750,8 +783,15 @@ impl EnvUnit {
         dp.round("Jacobian", &e.footprint, 4)
             .mul("M·K·Mᵀ", fp, bits(&e.roughness.cov).max(fp), 12)
             .adder("M·K·Mᵀ sums", 2 * fp + 2, 6)
-            .mul("d·dᵀ", fp, fp, 6)
-            .adder("Σ", 2 * fp + 4, 6)
+            .mul("d·dᵀ", fp, fp, 6);
+        // c·C: a shift when the scale's raw value is a power of two (the default 8), else a
+        // constant multiplier of the scale's bits.
+        let raw = e.cone_scale_raw().unsigned_abs();
+        if raw != 0 && !raw.is_power_of_two() {
+            let scale_bits = 64 - raw.leading_zeros();
+            dp.mul("cone_scale·C", fp, scale_bits, 3);
+        }
+        dp.adder("Σ", 2 * fp + 4, 6)
             .round("Σ", &e.footprint, 3)
             .mul("eigen: ((a − c)/2)², b²", fp, fp, 2)
             .adder("eigen sums", 2 * fp + 2, 4)
