@@ -504,3 +504,179 @@ fn bad_unit_keys_are_refused_by_name() {
         assert!(m.with_overrides(&[set.to_string()]).is_err(), "{set}");
     }
 }
+
+/// Issue 18: the environment lookup's own filter kind and probe cap, the footprint's source and
+/// a real cone scale. Each alone, and all together.
+const ENV_OPTIONS: &[&[&str]] = &[
+    &["effects.env_filter=footprint"],
+    &["effects.env_filter=ext", "effects.env_max_probes=8"],
+    &["effects.env_filter=trilinear"],
+    &["effects.env_max_probes=32"],
+    &["effects.env_footprint=cone"],
+    &["effects.env_footprint=pixel"],
+    &["effects.cone_scale=7.5"],
+    &[
+        "effects.cone_scale=6.3125",
+        "effects.cone_scale_frac_bits=4",
+    ],
+];
+const ENV_ALL: &[&str] = &[
+    "effects.env_filter=footprint",
+    "effects.env_max_probes=32",
+    "effects.env_footprint=cone",
+    "effects.cone_scale=9.75",
+];
+
+/// The fixed model against its float twin: zero unexplained mismatches for every new option
+/// (moon-lake: bumps and the environment; trilinear colour with isotropic roughness, footprint
+/// with anisotropic), and all of them together at every preset.
+#[test]
+fn every_environment_option_is_explained() {
+    let j = crate::common::job("moon-lake");
+    for (name, _) in PRESETS {
+        let m = with_units(&model(name, FilterKind::Trilinear, "aniso"), ENV_ALL);
+        let r = compare(&j, &m).unwrap().report;
+        assert!(
+            r.all_explained(),
+            "{name} all env options: {:?}",
+            r.unexplained_examples
+        );
+    }
+    for opts in ENV_OPTIONS {
+        for (kind, rough) in [
+            (FilterKind::Footprint, "aniso"),
+            (FilterKind::Trilinear, "iso"),
+        ] {
+            let m = with_units(&model("d3d11", kind, rough), opts);
+            let r = compare(&j, &m).unwrap().report;
+            assert!(
+                r.all_explained(),
+                "{opts:?} {kind:?} {rough}: {:?}",
+                r.unexplained_examples
+            );
+        }
+    }
+}
+
+/// The defaults are today's behaviour: a model that names them (the colour filter's kind and
+/// cap, the sum, the scale 8 at any fraction bits) gives the same image; each option changes it.
+#[test]
+fn environment_options_default_to_todays_bits_and_each_changes_the_image() {
+    let j = crate::common::job("moon-lake");
+    for kind in [FilterKind::Footprint, FilterKind::Trilinear] {
+        let base = model("d3d11", kind, "aniso");
+        let (img, _) = replay_mode(&j, &base, Mode::Fixed).unwrap();
+        for named in [
+            &["effects.env_filter=colour", "effects.env_max_probes=16"][..],
+            &["effects.env_footprint=sum", "effects.cone_scale=8"][..],
+            &["effects.cone_scale=8.0", "effects.cone_scale_frac_bits=0"][..],
+            &["effects.cone_scale_frac_bits=8"][..],
+        ] {
+            let (f, _) = replay_mode(&j, &with_units(&base, named), Mode::Fixed).unwrap();
+            assert_eq!(f, img, "{kind:?} {named:?}");
+        }
+        for opts in ENV_OPTIONS {
+            if kind == FilterKind::Footprint && opts == &["effects.env_filter=footprint"] {
+                continue; // the colour filter's own kind: the default path
+            }
+            let (f, _) = replay_mode(&j, &with_units(&base, opts), Mode::Fixed).unwrap();
+            assert_ne!(f.rgba, img.rgba, "{kind:?} {opts:?} changed nothing");
+        }
+    }
+}
+
+#[test]
+fn bad_environment_keys_are_refused_by_name() {
+    let m = preset("d3d11").unwrap();
+    let fp = with_filter(preset("d3d11").unwrap(), FilterKind::Footprint, Some(16)).unwrap();
+    for (model, set, key) in [
+        (&m, &["effects.cone_scale=7.3"][..], "effects.cone_scale"),
+        (&m, &["effects.cone_scale=-1"][..], "effects.cone_scale"),
+        (&m, &["effects.cone_scale=65"][..], "effects.cone_scale"),
+        (
+            &m,
+            &["effects.cone_scale=7.5", "effects.cone_scale_frac_bits=0"][..],
+            "effects.cone_scale",
+        ),
+        (
+            &m,
+            &["effects.cone_scale_frac_bits=9"][..],
+            "effects.cone_scale_frac_bits",
+        ),
+        (
+            &m,
+            &["effects.env_max_probes=65"][..],
+            "effects.env_max_probes",
+        ),
+        (
+            &m,
+            &["effects.env_filter=footprint", "effects.env_max_probes=12"][..],
+            "effects.env_max_probes",
+        ),
+        // The colour filter's kind (footprint) with a cap that is no power of two.
+        (
+            &fp,
+            &["effects.env_max_probes=12"][..],
+            "effects.env_max_probes",
+        ),
+    ] {
+        let set: Vec<String> = set.iter().map(|s| s.to_string()).collect();
+        match model.with_overrides(&set) {
+            Err(texsim_models::config::ConfigError::Invalid { key: k, .. }) => {
+                assert_eq!(k, key, "{set:?}")
+            }
+            other => panic!("{set:?}: {other:?}"),
+        }
+    }
+    for set in ["effects.env_filter=ewa", "effects.env_footprint=max"] {
+        assert!(m.with_overrides(&[set.to_string()]).is_err(), "{set}");
+    }
+}
+
+/// Issue 18, part 1: trilinear colour with roughness collapsed the reflected energy because the
+/// environment took one isotropic level from the footprint's long axis (moon-lake: 0.48 iso,
+/// 0.65 aniso). With the environment's own `ext` probe loop the far half keeps it within 15%
+/// on both scenes, and its extra probes cost cycles and memory traffic in the cycle model.
+#[test]
+fn trilinear_colour_keeps_the_reflected_energy_with_an_anisotropic_environment_filter() {
+    for scene in ["moon-lake", "zebra"] {
+        let s = Scene::load(&crate::common::repo().join(format!("traces/scenes/{scene}.toml")))
+            .unwrap();
+        let textures = s.load_textures().unwrap();
+        let truth = render_truth(&s, &textures, &TruthOptions::default())
+            .unwrap()
+            .rgba;
+        let j = crate::common::job(scene);
+        for rough in ["iso", "aniso"] {
+            let m = with_units(
+                &model("d3d11", FilterKind::Trilinear, rough),
+                &["effects.env_filter=ext"],
+            );
+            let (frame, stats) = replay(&j, &m, false).unwrap();
+            let hdr = stats.hdr.expect("shaded scenes keep their radiance");
+            let e = radiance_quality(frame.width, &hdr, &truth, &frame.covered).far_energy_ratio;
+            eprintln!("{scene} trilinear {rough} env ext: energy {e:.3}");
+            assert!((e - 1.0).abs() <= 0.15, "{scene} {rough}: energy {e}");
+        }
+    }
+    // The environment's probe loop is priced in the cycle model: more env probes, more cycles
+    // and memory bytes than the colour filter's single trilinear probe.
+    let j = crate::common::job("moon-lake");
+    let m = model("d3d11", FilterKind::Trilinear, "aniso");
+    let (_, plain) = replay_mode(&j, &m, Mode::Timed).unwrap();
+    let (_, own) = replay_mode(
+        &j,
+        &with_units(&m, &["effects.env_filter=ext"]),
+        Mode::Timed,
+    )
+    .unwrap();
+    let (pt, ot) = (plain.timing.unwrap(), own.timing.unwrap());
+    assert!(
+        own.counters.effects.env.probes > 4 * plain.counters.effects.env.probes,
+        "{:?} vs {:?}",
+        own.counters.effects.env,
+        plain.counters.effects.env
+    );
+    assert!(ot.cycles_per_fragment > 2.0 * pt.cycles_per_fragment);
+    assert!(ot.memory.bytes > pt.memory.bytes);
+}

@@ -263,7 +263,10 @@ impl EffectsConfig {
         }
         let c = self.cone_scale;
         if !(c.is_finite() && (0.0..=64.0).contains(&c)) {
-            return err("cone_scale", format!("= {c} is out of range (expected 0..=64)"));
+            return err(
+                "cone_scale",
+                format!("= {c} is out of range (expected 0..=64)"),
+            );
         }
         let step = 1.0 / (1u64 << self.cone_scale_frac_bits) as f64;
         if (self.cone_scale_raw() as f64) * step != c {

@@ -597,6 +597,10 @@ mod tests {
                 && m.effects.normalize.method == crate::units::rsqrt::NormalizeMethod::Exact)
                 || (key.starts_with("effects.divide.")
                     && m.effects.divide.method == crate::units::divide::DivideMethod::Exact)
+                // A power-of-two cone scale is a shift at any fraction bits (its low bits of
+                // the sum are zeros that no adder keeps).
+                || (key == "effects.cone_scale_frac_bits"
+                    && m.effects.cone_scale_raw().unsigned_abs().is_power_of_two())
         };
         let units = [
             vec![],
@@ -681,6 +685,39 @@ mod tests {
             }
         }
         assert!(narrower.is_empty(), "{}", narrower.join("\n"));
+    }
+
+    #[test]
+    fn the_environment_options_are_priced() {
+        let env = |m: &ModelConfig| {
+            model_cost(m, Chain::Shaded)
+                .stages
+                .into_iter()
+                .find(|x| x.stage == "env")
+                .unwrap()
+                .gates
+        };
+        let base = crate::config::preset("d3d11").unwrap();
+        let with = |sets: &[&str]| {
+            let sets: Vec<String> = sets.iter().map(|s| s.to_string()).collect();
+            base.with_overrides(&sets).unwrap()
+        };
+        // The default scale 8 is a shift; 7.5 needs a constant multiplier.
+        assert_eq!(env(&with(&["effects.cone_scale_frac_bits=8"])), env(&base));
+        assert!(env(&with(&["effects.cone_scale=7.5"])) > env(&base));
+        // Trilinear colour with the environment's own probe loop: a selection unit with a
+        // probe count, and ext's divider in the fetch.
+        let fp = with(&["effects.env_filter=\"footprint\""]);
+        let ext = with(&["effects.env_filter=\"ext\""]);
+        assert!(env(&fp) > env(&base), "{} vs {}", env(&fp), env(&base));
+        assert!(env(&ext) > env(&fp));
+        // A wider probe cap widens the probe counter.
+        assert!(
+            env(&with(&[
+                "effects.env_filter=\"footprint\"",
+                "effects.env_max_probes=64"
+            ])) > env(&fp)
+        );
     }
 
     #[test]

@@ -7,20 +7,20 @@
 //! material chain (`BUMP`, `ENV`, `HIGHLIGHT`, matched once per quad by [`with_chain!`]), so a
 //! stage the chain does not contain costs nothing per fragment.
 
+use texsim_models::config::FilterKind;
+use texsim_models::stages::aniso::AnisoOut;
 use texsim_models::stages::bump::MapFetchCtx;
 use texsim_models::stages::envmap::EnvQuadCtx;
 use texsim_models::stages::fetch::Levels;
-use texsim_models::config::FilterKind;
-use texsim_models::stages::aniso::AnisoOut;
 use texsim_models::stages::filter::{FilterFor, FilterUnits, Twins};
-use texsim_models::stages::lod::TexDims;
-use texsim_models::stages::probe::Anisotropic;
-use texsim_models::stages::sampler::Trilinear;
 use texsim_models::stages::frame::{FrameCtx, LocalFrame, PrimGeom};
 use texsim_models::stages::highlight::HighlightCtx;
 use texsim_models::stages::interp::{FragmentUv, QuadAt, QUAD_PIXELS};
+use texsim_models::stages::lod::TexDims;
+use texsim_models::stages::probe::Anisotropic;
 use texsim_models::stages::roughness::RoughTexel;
 use texsim_models::stages::sampler::TexelSource;
+use texsim_models::stages::sampler::Trilinear;
 use texsim_models::stages::setup::Planes;
 use texsim_models::stages::surface::Surface;
 use texsim_models::stages::{EffectMap, Eval, Num, Same};

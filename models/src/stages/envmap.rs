@@ -500,7 +500,11 @@ impl EnvUnit {
             }
         };
         let sum = |p: i128, c: i128, sat: &mut Saturations| {
-            fp.requantize(shl_sat(p, cf as i64) + cone * c, ff as u32 + cf, sat.slot(slot)) as i128
+            fp.requantize(
+                shl_sat(p, cf as i64) + cone * c,
+                ff as u32 + cf,
+                sat.slot(slot),
+            ) as i128
         };
         let p11 = pix(px(d_x[0], d_x[0]) + px(d_y[0], d_y[0]), sat);
         let p12 = pix(px(d_x[0], d_x[1]) + px(d_y[0], d_y[1]), sat);
