@@ -576,11 +576,20 @@ fn environment_options_default_to_todays_bits_and_each_changes_the_image() {
             assert_eq!(f, img, "{kind:?} {named:?}");
         }
         for opts in ENV_OPTIONS {
-            if kind == FilterKind::Footprint && opts == &["effects.env_filter=footprint"] {
-                continue; // the colour filter's own kind: the default path
-            }
+            // Naming the colour filter's own kind (and cap) is the default path.
+            let own = match kind {
+                FilterKind::Footprint => "effects.env_filter=footprint",
+                _ => "effects.env_filter=trilinear",
+            };
             let (f, _) = replay_mode(&j, &with_units(&base, opts), Mode::Fixed).unwrap();
-            assert_ne!(f.rgba, img.rgba, "{kind:?} {opts:?} changed nothing");
+            let same = f.rgba == img.rgba;
+            // A probe cap alone changes nothing for a trilinear environment (one probe).
+            let cap_only = kind == FilterKind::Trilinear && opts == &["effects.env_max_probes=32"];
+            assert_eq!(
+                same,
+                opts == &[own] || cap_only,
+                "{kind:?} {opts:?}: same image {same}"
+            );
         }
     }
 }
