@@ -473,10 +473,26 @@ pub fn model_cost(cfg: &ModelConfig, chain: Chain) -> CostReport {
         });
         stage("env", fragments, &|dp| {
             EnvUnit::datapath(e, dp);
-            selection(dp);
-            dp.within("env fetch", 1, |dp| {
-                EnvMap::datapath(e, weight_bits, ext, dp, texels / fragments.max(1))
-            });
+            // The environment's own selection (`effects.env_filter`) is a second LOD and
+            // selection unit of its kind and probe cap; its probes share the bilinear units.
+            match e.env_filter_config(&cfg.filter) {
+                None => {
+                    selection(dp);
+                    dp.within("env fetch", 1, |dp| {
+                        EnvMap::datapath(e, weight_bits, ext, dp, texels / fragments.max(1))
+                    });
+                }
+                Some(env) => {
+                    dp.within("lod", 1, |dp| cfg.lod.datapath(dp, &cfg.interp.deriv));
+                    dp.within("selection", 1, |dp| {
+                        env.selection_datapath(dp, &cfg.lod, &cfg.interp.uv)
+                    });
+                    let env_ext = env.kind == FilterKind::Ext;
+                    dp.within("env fetch", 1, |dp| {
+                        EnvMap::datapath(e, weight_bits, env_ext, dp, texels / fragments.max(1))
+                    });
+                }
+            }
         });
         stage("highlight", fragments, &|dp| HighlightUnit::datapath(e, dp));
         stage("radiance", fragments, &|dp| {
@@ -589,6 +605,10 @@ mod tests {
                 && m.effects.normalize.method == crate::units::rsqrt::NormalizeMethod::Exact)
                 || (key.starts_with("effects.divide.")
                     && m.effects.divide.method == crate::units::divide::DivideMethod::Exact)
+                // A power-of-two cone scale is a shift at any fraction bits (its low bits of
+                // the sum are zeros that no adder keeps).
+                || (key == "effects.cone_scale_frac_bits"
+                    && m.effects.cone_scale_raw().unsigned_abs().is_power_of_two())
         };
         let units = [
             vec![],
@@ -673,6 +693,39 @@ mod tests {
             }
         }
         assert!(narrower.is_empty(), "{}", narrower.join("\n"));
+    }
+
+    #[test]
+    fn the_environment_options_are_priced() {
+        let env = |m: &ModelConfig| {
+            model_cost(m, Chain::Shaded)
+                .stages
+                .into_iter()
+                .find(|x| x.stage == "env")
+                .unwrap()
+                .gates
+        };
+        let base = crate::config::preset("d3d11").unwrap();
+        let with = |sets: &[&str]| {
+            let sets: Vec<String> = sets.iter().map(|s| s.to_string()).collect();
+            base.with_overrides(&sets).unwrap()
+        };
+        // The default scale 8 is a shift; 7.5 needs a constant multiplier.
+        assert_eq!(env(&with(&["effects.cone_scale_frac_bits=8"])), env(&base));
+        assert!(env(&with(&["effects.cone_scale=7.5"])) > env(&base));
+        // Trilinear colour with the environment's own probe loop: a selection unit with a
+        // probe count, and ext's divider in the fetch.
+        let fp = with(&["effects.env_filter=\"footprint\""]);
+        let ext = with(&["effects.env_filter=\"ext\""]);
+        assert!(env(&fp) > env(&base), "{} vs {}", env(&fp), env(&base));
+        assert!(env(&ext) > env(&fp));
+        // A wider probe cap widens the probe counter.
+        assert!(
+            env(&with(&[
+                "effects.env_filter=\"footprint\"",
+                "effects.env_max_probes=64"
+            ])) > env(&fp)
+        );
     }
 
     #[test]
