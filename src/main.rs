@@ -240,6 +240,9 @@ enum Command {
         /// Also write the search's summary as JSON.
         #[arg(long)]
         json: Option<PathBuf>,
+        /// Do not draw the per-key plot (`OUT-keys.png` / `.svg` beside `-o`).
+        #[arg(long)]
+        no_plots: bool,
     },
     /// The hardware cost of a model: gate equivalents and storage bits per stage and unit.
     Cost {
@@ -639,6 +642,7 @@ fn run(cli: Cli) -> Result<ExitCode> {
             output,
             fresh,
             json,
+            no_plots,
         } => {
             let mut outs = Outputs::new();
             let toml_out = outs.add("-o", &output, &[])?;
@@ -659,6 +663,16 @@ fn run(cli: Cli) -> Result<ExitCode> {
             }
             outs.commit()?;
             say_raw!("{}", commands::narrow::render(&summary));
+            if !no_plots {
+                match commands::narrow_plot::write_plot(&summary, &output) {
+                    Ok(files) => {
+                        for f in files {
+                            say!("plot: {}", f.display());
+                        }
+                    }
+                    Err(e) => say!("plot not written: {e:#}"),
+                }
+            }
             Ok(ExitCode::SUCCESS)
         }
         Command::Cost {

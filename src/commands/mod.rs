@@ -7,6 +7,7 @@ pub mod demo;
 pub mod fuzz;
 pub mod golden;
 pub mod narrow;
+pub mod narrow_plot;
 pub mod record;
 pub mod replay;
 pub mod sweep;

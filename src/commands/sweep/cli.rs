@@ -42,6 +42,9 @@ pub struct SweepCli {
     /// (`wide`), or the float reference's (`float`); `none` leaves them out (`nan`).
     #[arg(long, default_value = "wide", value_name = "MODEL|float|none")]
     pub against: String,
+    /// Draw a tolerance line this many dB below the floor on the band-PSNR plots.
+    #[arg(long, value_name = "DB")]
+    pub tolerance: Option<f64>,
 }
 
 #[derive(clap::Subcommand, Debug)]
@@ -128,6 +131,7 @@ pub fn main(cli: SweepCli) -> Result<ExitCode> {
         truth: !cli.no_truth,
         against: (cli.against != "none").then_some(cli.against),
         progress: true,
+        tolerance_db: cli.tolerance,
     };
     let s = sweep(&opts)?;
     let skipped: usize = s.skipped.iter().map(|(_, n)| n).sum();

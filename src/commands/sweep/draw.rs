@@ -8,18 +8,12 @@ use anyhow::{anyhow, Result};
 use plotters::coord::Shift;
 use plotters::prelude::*;
 
-use super::plot::{filter_sort_key, range, FONT};
+use super::plot::{range, RefLine, FONT};
 use super::run::Row;
 
-fn sorted_filters(colors: &BTreeMap<String, RGBColor>) -> Vec<(String, RGBColor)> {
-    let mut v: Vec<_> = colors.iter().map(|(k, c)| (k.clone(), *c)).collect();
-    v.sort_by_key(|(k, _)| filter_sort_key(k));
-    v
-}
+pub(crate) type DrawResult = Result<(), Box<dyn std::error::Error + Send + Sync>>;
 
-type DrawResult = Result<(), Box<dyn std::error::Error + Send + Sync>>;
-
-fn boxed<E: std::error::Error + Send + Sync + 'static>(
+pub(crate) fn boxed<E: std::error::Error + Send + Sync + 'static>(
     e: E,
 ) -> Box<dyn std::error::Error + Send + Sync> {
     Box::new(e)
@@ -33,7 +27,13 @@ pub(super) struct Scatter<'a> {
     pub(super) pts: Vec<(f64, f64, &'a Row)>,
     pub(super) front: Vec<usize>,
     pub(super) labels: Vec<String>,
+    /// The colour group of each point (its filter, or the keys it varies) and the colours.
+    pub(super) groups: Vec<String>,
     pub(super) colors: BTreeMap<String, RGBColor>,
+    /// The groups in legend order.
+    pub(super) order: Vec<String>,
+    /// Horizontal lines: the floor and the tolerance.
+    pub(super) lines: &'a [RefLine],
 }
 
 pub(super) fn draw_scatter<DB: DrawingBackend>(
@@ -45,7 +45,7 @@ where
 {
     root.fill(&WHITE).map_err(boxed)?;
     let (x0, x1) = range(s.pts.iter().map(|p| p.0));
-    let (y0, y1) = range(s.pts.iter().map(|p| p.1));
+    let (y0, y1) = range(s.pts.iter().map(|p| p.1).chain(s.lines.iter().map(|l| l.y)));
     let mut chart = ChartBuilder::on(root)
         .caption(&s.title, (FONT, 20))
         .margin(12)
@@ -61,17 +61,35 @@ where
         .light_line_style(WHITE)
         .draw()
         .map_err(boxed)?;
-    for (label, color) in sorted_filters(&s.colors) {
+    for l in s.lines {
+        let color = l.color;
+        let dashed = l.dashed;
+        let ends = vec![(x0, l.y), (x1, l.y)];
+        let series = if dashed {
+            chart.draw_series(DashedLineSeries::new(ends, 8, 5, color.stroke_width(2)))
+        } else {
+            chart.draw_series(LineSeries::new(ends, color.stroke_width(2)))
+        };
+        series
+            .map_err(boxed)?
+            .label(l.label.clone())
+            .legend(move |(x, y)| {
+                PathElement::new(vec![(x - 8, y), (x + 8, y)], color.stroke_width(2))
+            });
+    }
+    for label in &s.order {
+        let color = s.colors.get(label).copied().unwrap_or(BLACK);
         let pts: Vec<(f64, f64)> = s
             .pts
             .iter()
-            .filter(|p| p.2.filter == label)
-            .map(|p| (p.0, p.1))
+            .zip(&s.groups)
+            .filter(|(_, g)| *g == label)
+            .map(|(p, _)| (p.0, p.1))
             .collect();
         chart
             .draw_series(pts.iter().map(|&p| Circle::new(p, 4, color.filled())))
             .map_err(boxed)?
-            .label(label)
+            .label(label.clone())
             .legend(move |(x, y)| Circle::new((x, y), 4, color.filled()));
     }
     let front: Vec<(f64, f64)> = s.front.iter().map(|&i| (s.pts[i].0, s.pts[i].1)).collect();
@@ -141,11 +159,14 @@ pub(super) struct KeyFigure<'a> {
     pub(super) key: &'a str,
     /// Lines: (filter, points (x, row)) sorted by x.
     pub(super) lines: Vec<(String, Vec<(f64, &'a Row)>)>,
-    /// A label per line (the other keys' values), drawn when there are few lines.
+    /// A label per line (the filter and the other keys' values).
     pub(super) line_labels: Vec<String>,
+    pub(super) line_colors: Vec<RGBColor>,
+    /// Each line its own legend entry (its label); otherwise one per filter and the labels
+    /// written beside the lines' first points.
+    pub(super) legend_per_line: bool,
     pub(super) log2_x: bool,
     pub(super) panels: Vec<KeyPanel<'a>>,
-    pub(super) colors: BTreeMap<String, RGBColor>,
 }
 
 pub(super) fn draw_key_figure<DB: DrawingBackend>(
@@ -201,10 +222,10 @@ where
             .draw()
             .map_err(boxed)?;
         let mut labelled = std::collections::BTreeSet::new();
-        let label_lines = f.lines.len() <= 8;
+        let label_lines = f.lines.len() <= 8 && !f.legend_per_line;
         let mut placed = Vec::new();
         for (n, (filter, pts)) in f.lines.iter().enumerate() {
-            let color = f.colors.get(filter).copied().unwrap_or(BLACK);
+            let color = f.line_colors.get(n).copied().unwrap_or(BLACK);
             let line: Vec<(f64, f64)> = pts
                 .iter()
                 .map(|(x, r)| (xs(*x), (panel.metric)(r)))
@@ -213,8 +234,13 @@ where
             let s = chart
                 .draw_series(LineSeries::new(line.clone(), color.stroke_width(1)))
                 .map_err(boxed)?;
-            if labelled.insert(filter.clone()) {
-                s.label(filter.clone())
+            let entry = if f.legend_per_line {
+                f.line_labels.get(n).cloned()
+            } else {
+                labelled.insert(filter.clone()).then(|| filter.clone())
+            };
+            if let Some(entry) = entry {
+                s.label(entry)
                     .legend(move |(x, y)| Circle::new((x, y), 4, color.filled()));
             }
             chart
@@ -256,7 +282,7 @@ where
 }
 
 /// Render one figure to PNG and SVG (atomically); returns the two paths.
-pub(super) fn render(
+pub(crate) fn render(
     base: &Path,
     draw_png: impl Fn(&DrawingArea<BitMapBackend, Shift>) -> DrawResult,
     draw_svg: impl Fn(&DrawingArea<SVGBackend, Shift>) -> DrawResult,

@@ -128,7 +128,7 @@ pub fn merge(parts: &[PathBuf], output: &Path, plots: bool) -> Result<MergeSumma
     };
     let json = output::write_outputs(output, &file)?;
     let (plots, plot_note) = if plots {
-        write_plots_for(&file, output)
+        write_plots_for(&file, output, None)
     } else {
         (Vec::new(), None)
     };

@@ -8,7 +8,7 @@
 //! at the end, with plots (`plot.rs`). `docs/sweeps.md` is the user's guide.
 
 mod cli;
-mod draw;
+pub(crate) mod draw;
 pub mod grid;
 mod merge;
 pub mod output;
@@ -50,6 +50,8 @@ pub struct SweepOptions {
     /// `None`: no such columns.
     pub against: Option<String>,
     pub progress: bool,
+    /// The plots' tolerance line: this many dB below the floor (`--tolerance`).
+    pub tolerance_db: Option<f64>,
 }
 
 impl SweepOptions {
@@ -64,6 +66,7 @@ impl SweepOptions {
             truth: true,
             against: Some("wide".into()),
             progress: false,
+            tolerance_db: None,
         }
     }
 }
@@ -96,6 +99,14 @@ pub struct SweepSummary {
     pub plot_note: Option<String>,
     pub pareto: Vec<ParetoInfo>,
     pub wall_seconds: f64,
+}
+
+/// A tolerance is a positive number of dB, at most 60 (as `narrow --tolerance`).
+pub fn check_tolerance(t: f64) -> Result<()> {
+    if !(t.is_finite() && t > 0.0 && t <= 60.0) {
+        bail!("--tolerance {t} is out of range (expected a number of dB in (0, 60])");
+    }
+    Ok(())
 }
 
 /// Parse `i/n`.
@@ -173,7 +184,11 @@ pub fn pareto_fronts(rows: &[Row]) -> Vec<ParetoInfo> {
     out
 }
 
-fn write_plots_for(file: &SweepFile, csv: &Path) -> (Vec<PathBuf>, Option<String>) {
+fn write_plots_for(
+    file: &SweepFile,
+    csv: &Path,
+    tolerance_db: Option<f64>,
+) -> (Vec<PathBuf>, Option<String>) {
     let label = |r: &Row| short_label(&file.grid.keys, &file.grid.values, r);
     let input = plot::PlotInput {
         csv,
@@ -181,6 +196,8 @@ fn write_plots_for(file: &SweepFile, csv: &Path) -> (Vec<PathBuf>, Option<String
         values: &file.grid.values,
         rows: &file.rows,
         label: &label,
+        base_values: &file.grid.base_values,
+        tolerance_db,
     };
     match plot::write_plots(&input) {
         Ok(p) => (p, None),
@@ -193,6 +210,9 @@ pub fn sweep(opts: &SweepOptions) -> Result<SweepSummary> {
     let start = Instant::now();
     if opts.traces.is_empty() {
         bail!("sweep: no trace given");
+    }
+    if let Some(t) = opts.tolerance_db {
+        check_tolerance(t)?;
     }
     let grid = Grid::load(&opts.grid)?;
     let combinations = grid.combinations();
@@ -439,7 +459,7 @@ pub fn sweep(opts: &SweepOptions) -> Result<SweepSummary> {
             Some("plots are drawn by `sweep merge`, not per shard".to_string()),
         )
     } else {
-        write_plots_for(&file, &csv)
+        write_plots_for(&file, &csv, opts.tolerance_db)
     };
     Ok(SweepSummary {
         combinations,

@@ -64,6 +64,18 @@ pub struct GridInfo {
     /// The swept keys in grid order.
     pub keys: Vec<String>,
     pub values: BTreeMap<String, Vec<serde_json::Value>>,
+    /// Each swept key's value in the base model (with `set`): the plots colour a run by the
+    /// keys where it differs from these. Absent in files of older versions.
+    #[serde(default)]
+    pub base_values: BTreeMap<String, serde_json::Value>,
+}
+
+/// The value of a dotted key in a model, as JSON (None where the model has no such key).
+fn model_value(model: &texsim_models::config::ModelConfig, key: &str) -> Option<serde_json::Value> {
+    let t = toml::Value::Table(toml::Table::try_from(model).ok()?);
+    key.split('.')
+        .try_fold(&t, |v, k| v.get(k))
+        .map(super::grid::value_to_json)
 }
 
 impl GridInfo {
@@ -85,6 +97,11 @@ impl GridInfo {
                         k.values.iter().map(super::grid::value_to_json).collect(),
                     )
                 })
+                .collect(),
+            base_values: grid
+                .keys
+                .iter()
+                .filter_map(|k| Some((k.key.clone(), model_value(&grid.base, &k.key)?)))
                 .collect(),
         }
     }

@@ -26,7 +26,7 @@ use super::run::Row;
 
 const W: u32 = 900;
 const H: u32 = 600;
-pub(super) const FONT: &str = "sans-serif";
+pub(crate) const FONT: &str = "sans-serif";
 
 /// Distinct colours for the filters (Tableau 10).
 const PALETTE: [RGBColor; 10] = [
@@ -189,6 +189,154 @@ pub(super) fn filter_sort_key(label: &str) -> (String, u32) {
     }
 }
 
+/// Whether two key values are the same (numbers by value: `8` and `8.0` are one width).
+fn same_value(a: &serde_json::Value, b: &serde_json::Value) -> bool {
+    match (a.as_f64(), b.as_f64()) {
+        (Some(x), Some(y)) => x == y,
+        _ => a == b,
+    }
+}
+
+/// The colour group of a run: the swept keys where it differs from the base model (`base` for
+/// none, `KEY + KEY` for several), prefixed by the filter when the runs use several filters
+/// and the filter is not itself a swept key. Without the base's values: the filter.
+pub fn colour_group(
+    keys: &[String],
+    base_values: &BTreeMap<String, serde_json::Value>,
+    several_filters: bool,
+    row: &Row,
+) -> String {
+    if base_values.is_empty() {
+        return row.filter.clone();
+    }
+    let differing: Vec<&String> = keys
+        .iter()
+        .filter(|k| match (row.values.get(*k), base_values.get(*k)) {
+            (Some(v), Some(b)) => !same_value(v, b),
+            _ => false,
+        })
+        .collect();
+    let filter_swept = keys.iter().any(|k| k.starts_with("filter."));
+    let what = match differing.as_slice() {
+        [] => "base".to_string(),
+        [k] => k.to_string(),
+        ks => ks
+            .iter()
+            .map(|k| short_key(k))
+            .collect::<Vec<_>>()
+            .join(" + "),
+    };
+    if several_filters && !filter_swept {
+        format!("{}: {what}", row.filter)
+    } else {
+        what
+    }
+}
+
+/// More colour groups than this and the scatters colour by filter instead (a legend of
+/// dozens of key combinations names nothing).
+const MAX_GROUPS: usize = PALETTE.len();
+
+/// A horizontal line drawn across a scatter: its label, value and colour.
+pub struct RefLine {
+    pub label: String,
+    pub y: f64,
+    pub color: RGBColor,
+    pub dashed: bool,
+}
+
+/// The colour of the floor line (the reference's own error) and of the tolerance line.
+pub const FLOOR_COLOR: RGBColor = RGBColor(0, 0, 0);
+pub const TOLERANCE_COLOR: RGBColor = RGBColor(200, 0, 0);
+
+/// The floor of the band-PSNR plots and the tolerance line below it: the float reference's
+/// band PSNR against the truth (what the algorithm costs with no rounding at all; `wide`
+/// matches it bit for bit, so it is also the `--against wide` reference's), one per filter
+/// when the filters differ. The tolerance line is the floor minus `tolerance_db`: a run below
+/// it loses more than the tolerance to its widths. `docs/sweeps.md` says why this floor.
+pub fn floor_lines(rows: &[&Row], tolerance_db: Option<f64>) -> Vec<RefLine> {
+    let mut floors: BTreeMap<(String, u32), (String, f64)> = BTreeMap::new();
+    for r in rows {
+        if r.float_band_psnr_db.is_finite() {
+            floors
+                .entry(filter_sort_key(&r.filter))
+                .or_insert_with(|| (r.filter.clone(), r.float_band_psnr_db));
+        }
+    }
+    let values: Vec<(String, f64)> = floors.into_values().collect();
+    // One line when every filter's floor is the same (a width-only sweep).
+    let one = values.iter().all(|v| (v.1 - values[0].1).abs() < 1e-9);
+    let values: Vec<(String, f64)> = if one {
+        values
+            .into_iter()
+            .take(1)
+            .map(|(_, y)| (String::new(), y))
+            .collect()
+    } else {
+        values
+            .into_iter()
+            .map(|(f, y)| (format!(" ({f})"), y))
+            .collect()
+    };
+    let mut out = Vec::new();
+    for (which, y) in values {
+        out.push(RefLine {
+            label: format!("floor: float reference vs truth{which}, {y:.2} dB"),
+            y,
+            color: FLOOR_COLOR,
+            dashed: true,
+        });
+        if let Some(t) = tolerance_db {
+            out.push(RefLine {
+                label: format!("tolerance: floor − {t} dB{which}"),
+                y: y - t,
+                color: TOLERANCE_COLOR,
+                dashed: false,
+            });
+        }
+    }
+    out
+}
+
+/// The runs drawn in one set of figures: one trace (or all the traces of a scene).
+struct Unit<'a> {
+    /// File name part and title.
+    name: String,
+    title: String,
+    rows: Vec<&'a Row>,
+}
+
+/// One unit per trace. A trace whose scene no other trace shares keeps the scene's name
+/// (`STEM-SCENE-…`); traces of a shared scene add the trace's file stem.
+fn units<'a>(rows: &'a [Row]) -> Vec<Unit<'a>> {
+    let mut traces: Vec<(&str, &str)> = rows
+        .iter()
+        .map(|r| (r.scene.as_str(), r.trace.as_str()))
+        .collect();
+    traces.sort();
+    traces.dedup();
+    traces
+        .iter()
+        .map(|&(scene, trace)| {
+            let shared = traces.iter().filter(|t| t.0 == scene).count() > 1;
+            let stem = Path::new(trace)
+                .file_stem()
+                .map(|s| s.to_string_lossy().into_owned())
+                .unwrap_or_else(|| trace.to_string());
+            let (name, title) = if shared {
+                (format!("{scene}-{stem}"), format!("{scene} ({stem})"))
+            } else {
+                (scene.to_string(), scene.to_string())
+            };
+            Unit {
+                name,
+                title,
+                rows: rows.iter().filter(|r| r.trace == trace).collect(),
+            }
+        })
+        .collect()
+}
+
 /// A scatter figure: (file name part, y axis, title part, metric).
 type ScatterSpec = (&'static str, &'static str, &'static str, fn(&Row) -> f64);
 
@@ -205,6 +353,10 @@ pub struct PlotInput<'a> {
     pub rows: &'a [Row],
     /// A short label per run (for the Pareto points).
     pub label: &'a dyn Fn(&Row) -> String,
+    /// Each swept key's value in the base model; empty: unknown (colour by filter).
+    pub base_values: &'a BTreeMap<String, serde_json::Value>,
+    /// `sweep --tolerance`: the largest PSNR drop below the floor, drawn as a line.
+    pub tolerance_db: Option<f64>,
 }
 
 /// A short name of a dotted key for labels: `sampler.texel_coord.frac_bits` → `texel_coord`,
@@ -258,13 +410,46 @@ pub fn write_plots(input: &PlotInput) -> Result<Vec<PathBuf>> {
         .file_stem()
         .map(|s| s.to_string_lossy().into_owned())
         .unwrap_or_else(|| "sweep".into());
-    let mut scenes: Vec<&str> = input.rows.iter().map(|r| r.scene.as_str()).collect();
-    scenes.sort();
-    scenes.dedup();
     let mut written = Vec::new();
-    for scene in scenes {
-        let rows: Vec<&Row> = input.rows.iter().filter(|r| r.scene == scene).collect();
-        let colors = filter_colors(&rows);
+    for unit in units(input.rows) {
+        let rows = &unit.rows;
+        let scene = &unit.title;
+        // Colour by the key each run varies (by filter without the base's values, or when the
+        // key combinations are too many to name).
+        let mut filters: Vec<&str> = rows.iter().map(|r| r.filter.as_str()).collect();
+        filters.sort();
+        filters.dedup();
+        let group_of = |r: &Row| colour_group(input.keys, input.base_values, filters.len() > 1, r);
+        let mut groups: Vec<String> = rows.iter().map(|r| group_of(r)).collect();
+        groups.sort();
+        groups.dedup();
+        let by_key = groups.len() <= MAX_GROUPS && !input.base_values.is_empty();
+        let (colors, group): (BTreeMap<String, RGBColor>, Box<dyn Fn(&Row) -> String>) = if by_key {
+            // `base` first, then the keys in grid order.
+            let pos = |g: &String| {
+                input
+                    .keys
+                    .iter()
+                    .position(|k| g.ends_with(k.as_str()))
+                    .unwrap_or(usize::MAX)
+            };
+            groups.sort_by_key(|g| (g != "base", pos(g), g.clone()));
+            let colors = groups
+                .iter()
+                .enumerate()
+                .map(|(i, g)| (g.clone(), PALETTE[i % PALETTE.len()]))
+                .collect();
+            (colors, Box::new(group_of))
+        } else {
+            (filter_colors(rows), Box::new(|r: &Row| r.filter.clone()))
+        };
+        let order: Vec<String> = if by_key {
+            groups.clone()
+        } else {
+            let mut v: Vec<String> = colors.keys().cloned().collect();
+            v.sort_by_key(|k| filter_sort_key(k));
+            v
+        };
         let scatters: [ScatterSpec; 2] = [
             (
                 "psnr-vs-cycles",
@@ -280,8 +465,13 @@ pub fn write_plots(input: &PlotInput) -> Result<Vec<PathBuf>> {
             ),
         ];
         for (name, y_desc, what, metric) in scatters {
+            let lines = if name.starts_with("psnr") {
+                floor_lines(rows, input.tolerance_db)
+            } else {
+                Vec::new()
+            };
             for (axis, x_desc, cost) in COST_AXES {
-                let pts = points(&rows, cost, metric);
+                let pts = points(rows, cost, metric);
                 if pts.is_empty() {
                     continue;
                 }
@@ -292,14 +482,17 @@ pub fn write_plots(input: &PlotInput) -> Result<Vec<PathBuf>> {
                     title: format!("{scene}: {what} against {x_desc}"),
                     x_desc,
                     y_desc,
+                    groups: pts.iter().map(|p| group(p.2)).collect(),
                     pts,
                     front,
                     labels,
                     colors: colors.clone(),
+                    order: order.clone(),
+                    lines: &lines,
                 };
                 // `…-psnr-vs-cycles` keeps its name; the other axes are new files.
                 let name = name.replace("cycles", axis);
-                let base = dir.join(format!("{stem}-{}-{name}", slug(scene)));
+                let base = dir.join(format!("{stem}-{}-{name}", slug(&unit.name)));
                 written.extend(render(
                     &base,
                     |a| draw_scatter(a, &s),
@@ -309,6 +502,7 @@ pub fn write_plots(input: &PlotInput) -> Result<Vec<PathBuf>> {
             }
         }
         // Metric against each numeric swept key.
+        let by_filter = filter_colors(rows);
         for key in input.keys {
             let vals = match input.values.get(key) {
                 Some(v) => v,
@@ -321,7 +515,7 @@ pub fn write_plots(input: &PlotInput) -> Result<Vec<PathBuf>> {
             };
             let others: Vec<&String> = input.keys.iter().filter(|k| *k != key).collect();
             let mut groups: BTreeMap<String, Line> = BTreeMap::new();
-            for r in &rows {
+            for r in rows {
                 let x = match r.values.get(key).and_then(number) {
                     Some(x) => x,
                     None => continue,
@@ -335,7 +529,7 @@ pub fn write_plots(input: &PlotInput) -> Result<Vec<PathBuf>> {
                     .entry(gk)
                     .or_insert_with(|| (r.filter.clone(), Vec::new()))
                     .1
-                    .push((x, r));
+                    .push((x, *r));
             }
             let mut lines: Vec<(String, Vec<(f64, &Row)>)> = groups.into_values().collect();
             for (_, l) in &mut lines {
@@ -349,16 +543,12 @@ pub fn write_plots(input: &PlotInput) -> Result<Vec<PathBuf>> {
                 .filter(|k| !k.starts_with("filter."))
                 .filter(|k| input.values.get(*k).is_some_and(|v| v.len() > 1))
                 .collect();
-            let line_labels = lines
+            let line_labels: Vec<String> = lines
                 .iter()
                 .map(|(filter, pts)| {
                     let mut parts = vec![filter.clone()];
                     for k in &varying {
-                        parts.push(format!(
-                            "{} {}",
-                            short_key(k),
-                            cell(pts[0].1.values.get(*k))
-                        ));
+                        parts.push(format!("{k} = {}", cell(pts[0].1.values.get(*k))));
                     }
                     parts.join(", ")
                 })
@@ -389,17 +579,32 @@ pub fn write_plots(input: &PlotInput) -> Result<Vec<PathBuf>> {
             } else {
                 "error"
             };
+            // A colour and a legend entry per line when they are few enough to tell apart
+            // (the line's label names the other keys' values); by filter otherwise.
+            let per_line = lines.len() <= PALETTE.len() && lines.len() > 1;
+            let line_colors: Vec<RGBColor> = lines
+                .iter()
+                .enumerate()
+                .map(|(i, (f, _))| {
+                    if per_line {
+                        PALETTE[i]
+                    } else {
+                        by_filter.get(f).copied().unwrap_or(BLACK)
+                    }
+                })
+                .collect();
             let fig = KeyFigure {
                 title: format!("{scene}: {what} against {key}"),
                 key,
                 lines,
                 line_labels,
+                line_colors,
+                legend_per_line: per_line,
                 log2_x,
                 panels,
-                colors: colors.clone(),
             };
             let size = (if fig.panels.len() > 1 { 1300 } else { W }, 560);
-            let base = dir.join(format!("{stem}-{}-{}", slug(scene), slug(key)));
+            let base = dir.join(format!("{stem}-{}-{}", slug(&unit.name), slug(key)));
             written.extend(render(
                 &base,
                 |a| draw_key_figure(a, &fig),
