@@ -12,6 +12,7 @@ mod hard_cases;
 mod hostile;
 mod limits;
 mod nothing_lost;
+mod plots;
 mod point_filter;
 mod rtl;
 mod scene_record;

@@ -246,7 +246,7 @@ pub struct RefLine {
 }
 
 /// The colour of the floor line (the reference's own error) and of the tolerance line.
-pub const FLOOR_COLOR: RGBColor = RGBColor(0, 0, 0);
+pub const FLOOR_COLOR: RGBColor = RGBColor(90, 90, 90);
 pub const TOLERANCE_COLOR: RGBColor = RGBColor(200, 0, 0);
 
 /// The floor of the band-PSNR plots and the tolerance line below it: the float reference's
