@@ -148,24 +148,33 @@ where
     Ok(())
 }
 
+/// A line of a metric-vs-key figure: its filter, its points (key value, row) sorted by the key,
+/// its label (the filter and the other keys' values) and its colour.
+pub(super) struct KeyLine<'a> {
+    pub(super) filter: String,
+    pub(super) pts: Vec<(f64, &'a Row)>,
+    pub(super) label: String,
+    pub(super) color: RGBColor,
+}
+
 /// One panel of a metric-vs-key figure.
 pub(super) struct KeyPanel<'a> {
+    /// Drawn above the panel (the trace, in the figure of all traces).
+    pub(super) title: Option<String>,
     pub(super) y_desc: &'a str,
     pub(super) metric: fn(&Row) -> f64,
+    pub(super) lines: &'a [KeyLine<'a>],
 }
 
 pub(super) struct KeyFigure<'a> {
     pub(super) title: String,
     pub(super) key: &'a str,
-    /// Lines: (filter, points (x, row)) sorted by x.
-    pub(super) lines: Vec<(String, Vec<(f64, &'a Row)>)>,
-    /// A label per line (the filter and the other keys' values).
-    pub(super) line_labels: Vec<String>,
-    pub(super) line_colors: Vec<RGBColor>,
     /// Each line its own legend entry (its label); otherwise one per filter and the labels
     /// written beside the lines' first points.
     pub(super) legend_per_line: bool,
     pub(super) log2_x: bool,
+    /// The legend in the upper right (metrics that fall as the key grows: cycles).
+    pub(super) legend_upper: bool,
     pub(super) panels: Vec<KeyPanel<'a>>,
 }
 
@@ -181,7 +190,12 @@ where
     let areas = root.split_evenly((1, f.panels.len()));
     let xs = |x: f64| if f.log2_x { x.log2() } else { x };
     let (x0, x1) = {
-        let (a, b) = range(f.lines.iter().flat_map(|(_, p)| p.iter().map(|q| xs(q.0))));
+        let (a, b) = range(
+            f.panels
+                .iter()
+                .flat_map(|p| p.lines.iter())
+                .flat_map(|l| l.pts.iter().map(|q| xs(q.0))),
+        );
         (a.min(b - 0.5), b)
     };
     let log2_x = f.log2_x;
@@ -201,16 +215,20 @@ where
     };
     for (area, panel) in areas.iter().zip(&f.panels) {
         let (y0, y1) = range(
-            f.lines
+            panel
+                .lines
                 .iter()
-                .flat_map(|(_, p)| p.iter().map(|q| (panel.metric)(q.1))),
+                .flat_map(|l| l.pts.iter().map(|q| (panel.metric)(q.1))),
         );
-        let mut chart = ChartBuilder::on(area)
+        let mut builder = ChartBuilder::on(area);
+        builder
             .margin(12)
             .x_label_area_size(45)
-            .y_label_area_size(60)
-            .build_cartesian_2d(x0..x1, y0..y1)
-            .map_err(boxed)?;
+            .y_label_area_size(60);
+        if let Some(t) = &panel.title {
+            builder.caption(t, (FONT, 16));
+        }
+        let mut chart = builder.build_cartesian_2d(x0..x1, y0..y1).map_err(boxed)?;
         chart
             .configure_mesh()
             .x_desc(f.key)
@@ -222,11 +240,12 @@ where
             .draw()
             .map_err(boxed)?;
         let mut labelled = std::collections::BTreeSet::new();
-        let label_lines = f.lines.len() <= 8 && !f.legend_per_line;
+        let label_lines = panel.lines.len() <= 8 && !f.legend_per_line;
         let mut placed = Vec::new();
-        for (n, (filter, pts)) in f.lines.iter().enumerate() {
-            let color = f.line_colors.get(n).copied().unwrap_or(BLACK);
-            let line: Vec<(f64, f64)> = pts
+        for l in panel.lines {
+            let color = l.color;
+            let line: Vec<(f64, f64)> = l
+                .pts
                 .iter()
                 .map(|(x, r)| (xs(*x), (panel.metric)(r)))
                 .filter(|p| p.1.is_finite())
@@ -235,9 +254,9 @@ where
                 .draw_series(LineSeries::new(line.clone(), color.stroke_width(1)))
                 .map_err(boxed)?;
             let entry = if f.legend_per_line {
-                f.line_labels.get(n).cloned()
+                Some(l.label.clone())
             } else {
-                labelled.insert(filter.clone()).then(|| filter.clone())
+                labelled.insert(l.filter.clone()).then(|| l.filter.clone())
             };
             if let Some(entry) = entry {
                 s.label(entry)
@@ -246,12 +265,12 @@ where
             chart
                 .draw_series(line.iter().map(|&p| Circle::new(p, 3, color.filled())))
                 .map_err(boxed)?;
-            if let (true, Some(&p), Some(l)) = (label_lines, line.first(), f.line_labels.get(n)) {
+            if let (true, Some(&p)) = (label_lines, line.first()) {
                 let (px, py) = chart.backend_coord(&p);
                 let b = (
                     px + 5,
                     py - 16,
-                    px + 7 + 6 * l.chars().count() as i32,
+                    px + 7 + 6 * l.label.chars().count() as i32,
                     py - 2,
                 );
                 if !placed.iter().all(|o: &(i32, i32, i32, i32)| {
@@ -263,7 +282,7 @@ where
                 chart
                     .draw_series(std::iter::once(
                         EmptyElement::at(p)
-                            + Text::new(l.clone(), (6, -14), (FONT, 11).into_font()),
+                            + Text::new(l.label.clone(), (6, -14), (FONT, 11).into_font()),
                     ))
                     .map_err(boxed)?;
             }
@@ -273,7 +292,11 @@ where
             .background_style(WHITE.mix(0.85))
             .border_style(RGBColor(160, 160, 160))
             .label_font((FONT, 12))
-            .position(SeriesLabelPosition::LowerRight)
+            .position(if f.legend_upper {
+                SeriesLabelPosition::UpperRight
+            } else {
+                SeriesLabelPosition::LowerRight
+            })
             .draw()
             .map_err(boxed)?;
     }

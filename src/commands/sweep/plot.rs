@@ -21,7 +21,9 @@ use std::sync::OnceLock;
 use anyhow::Result;
 use plotters::prelude::*;
 
-use super::draw::{draw_key_figure, draw_scatter, render, KeyFigure, KeyPanel, Scatter};
+use super::draw::{
+    draw_key_figure, draw_scatter, render, KeyFigure, KeyLine, KeyPanel, Scatter,
+};
 use super::run::Row;
 
 const W: u32 = 900;
@@ -337,6 +339,116 @@ fn units<'a>(rows: &'a [Row]) -> Vec<Unit<'a>> {
         .collect()
 }
 
+/// The lines of a metric-against-key figure over some rows: one per combination of the other
+/// keys (and filter), sorted by filter then grid order, labelled by the filter and the other
+/// varying keys' values. None when the key is not numeric or has one value.
+fn key_lines<'a>(input: &PlotInput, rows: &[&'a Row], key: &str) -> Option<Vec<KeyLine<'a>>> {
+    let nums: Vec<f64> = input.values.get(key)?.iter().map(number).collect::<Option<_>>()?;
+    if nums.len() < 2 {
+        return None;
+    }
+    let others: Vec<&String> = input.keys.iter().filter(|k| *k != key).collect();
+    let mut groups: BTreeMap<String, Line> = BTreeMap::new();
+    for r in rows {
+        let Some(x) = r.values.get(key).and_then(number) else {
+            continue;
+        };
+        let gk: Vec<String> = others
+            .iter()
+            .map(|k| r.values.get(*k).map(|v| v.to_string()).unwrap_or_default())
+            .collect();
+        let gk = format!("{}|{}|{}", r.trace, r.filter, gk.join("|"));
+        groups
+            .entry(gk)
+            .or_insert_with(|| (r.filter.clone(), Vec::new()))
+            .1
+            .push((x, *r));
+    }
+    let mut lines: Vec<Line> = groups.into_values().collect();
+    for (_, l) in &mut lines {
+        l.sort_by(|a, b| a.0.total_cmp(&b.0));
+    }
+    // By filter, then in grid order.
+    lines.sort_by_key(|(f, pts)| (filter_sort_key(f), pts.first().map(|p| p.1.run)));
+    let varying: Vec<&String> = others
+        .iter()
+        .copied()
+        .filter(|k| !k.starts_with("filter."))
+        .filter(|k| input.values.get(*k).is_some_and(|v| v.len() > 1))
+        .collect();
+    Some(
+        lines
+            .into_iter()
+            .map(|(filter, pts)| {
+                let mut parts = vec![filter.clone()];
+                for k in &varying {
+                    parts.push(format!("{k} = {}", cell(pts[0].1.values.get(*k))));
+                }
+                KeyLine {
+                    filter,
+                    pts,
+                    label: parts.join(", "),
+                    color: BLACK,
+                }
+            })
+            .collect(),
+    )
+}
+
+/// Colour the lines: one colour each when they are few enough to tell apart (and then a legend
+/// entry each), else by filter. Returns whether each line got its own colour.
+fn colour_lines(lines: &mut [KeyLine], by_filter: &BTreeMap<String, RGBColor>) -> bool {
+    let per_line = lines.len() > 1 && lines.len() <= PALETTE.len();
+    for (i, l) in lines.iter_mut().enumerate() {
+        l.color = if per_line {
+            PALETTE[i]
+        } else {
+            by_filter.get(&l.filter).copied().unwrap_or(BLACK)
+        };
+    }
+    per_line
+}
+
+/// Whether a key's axis is log2 (positive values spanning 8× or more).
+fn log2_axis(input: &PlotInput, key: &str) -> bool {
+    let nums: Vec<f64> = input
+        .values
+        .get(key)
+        .map(|v| v.iter().filter_map(number).collect())
+        .unwrap_or_default();
+    let lo = nums.iter().cloned().fold(f64::INFINITY, f64::min);
+    let hi = nums.iter().cloned().fold(f64::NEG_INFINITY, f64::max);
+    lo > 0.0 && hi / lo >= 8.0
+}
+
+/// The panels of a key's figure: cycles per fragment for `timing.*` keys, else band PSNR and
+/// bit-exact share side by side.
+fn key_panels<'a>(key: &str, lines: &'a [KeyLine<'a>], title: Option<String>) -> Vec<KeyPanel<'a>> {
+    if key.starts_with("timing.") {
+        vec![KeyPanel {
+            title,
+            y_desc: "cycles per fragment",
+            metric: cycles,
+            lines,
+        }]
+    } else {
+        vec![
+            KeyPanel {
+                title: title.clone(),
+                y_desc: "band PSNR vs truth (dB)",
+                metric: band_psnr,
+                lines,
+            },
+            KeyPanel {
+                title,
+                y_desc: "bit-exact vs float reference (%)",
+                metric: exact_pct,
+                lines,
+            },
+        ]
+    }
+}
+
 /// A scatter figure: (file name part, y axis, title part, metric).
 type ScatterSpec = (&'static str, &'static str, &'static str, fn(&Row) -> f64);
 
@@ -502,109 +614,89 @@ pub fn write_plots(input: &PlotInput) -> Result<Vec<PathBuf>> {
             }
         }
         // Metric against each numeric swept key.
-        let by_filter = filter_colors(rows);
         for key in input.keys {
-            let vals = match input.values.get(key) {
-                Some(v) => v,
-                None => continue,
+            let Some(mut lines) = key_lines(input, rows, key) else {
+                continue;
             };
-            let nums: Option<Vec<f64>> = vals.iter().map(number).collect();
-            let nums = match nums {
-                Some(n) if n.len() >= 2 => n,
-                _ => continue,
-            };
-            let others: Vec<&String> = input.keys.iter().filter(|k| *k != key).collect();
-            let mut groups: BTreeMap<String, Line> = BTreeMap::new();
-            for r in rows {
-                let x = match r.values.get(key).and_then(number) {
-                    Some(x) => x,
-                    None => continue,
-                };
-                let gk: Vec<String> = others
-                    .iter()
-                    .map(|k| r.values.get(*k).map(|v| v.to_string()).unwrap_or_default())
-                    .collect();
-                let gk = format!("{}|{}|{}", r.trace, r.filter, gk.join("|"));
-                groups
-                    .entry(gk)
-                    .or_insert_with(|| (r.filter.clone(), Vec::new()))
-                    .1
-                    .push((x, *r));
-            }
-            let mut lines: Vec<(String, Vec<(f64, &Row)>)> = groups.into_values().collect();
-            for (_, l) in &mut lines {
-                l.sort_by(|a, b| a.0.total_cmp(&b.0));
-            }
-            // By filter, then in grid order.
-            lines.sort_by_key(|(f, pts)| (filter_sort_key(f), pts.first().map(|p| p.1.run)));
-            let varying: Vec<&String> = others
-                .iter()
-                .copied()
-                .filter(|k| !k.starts_with("filter."))
-                .filter(|k| input.values.get(*k).is_some_and(|v| v.len() > 1))
-                .collect();
-            let line_labels: Vec<String> = lines
-                .iter()
-                .map(|(filter, pts)| {
-                    let mut parts = vec![filter.clone()];
-                    for k in &varying {
-                        parts.push(format!("{k} = {}", cell(pts[0].1.values.get(*k))));
-                    }
-                    parts.join(", ")
-                })
-                .collect();
-            let lo = nums.iter().cloned().fold(f64::INFINITY, f64::min);
-            let hi = nums.iter().cloned().fold(f64::NEG_INFINITY, f64::max);
-            let log2_x = lo > 0.0 && hi / lo >= 8.0;
+            let per_line = colour_lines(&mut lines, &filter_colors(rows));
             let timing = key.starts_with("timing.");
-            let panels = if timing {
-                vec![KeyPanel {
-                    y_desc: "cycles per fragment",
-                    metric: cycles,
-                }]
-            } else {
-                vec![
-                    KeyPanel {
-                        y_desc: "band PSNR vs truth (dB)",
-                        metric: band_psnr,
-                    },
-                    KeyPanel {
-                        y_desc: "bit-exact vs float reference (%)",
-                        metric: exact_pct,
-                    },
-                ]
-            };
             let what = if timing {
                 "cycles per fragment"
             } else {
                 "error"
             };
-            // A colour and a legend entry per line when they are few enough to tell apart
-            // (the line's label names the other keys' values); by filter otherwise.
-            let per_line = lines.len() <= PALETTE.len() && lines.len() > 1;
-            let line_colors: Vec<RGBColor> = lines
-                .iter()
-                .enumerate()
-                .map(|(i, (f, _))| {
-                    if per_line {
-                        PALETTE[i]
-                    } else {
-                        by_filter.get(f).copied().unwrap_or(BLACK)
-                    }
-                })
-                .collect();
             let fig = KeyFigure {
                 title: format!("{scene}: {what} against {key}"),
                 key,
-                lines,
-                line_labels,
-                line_colors,
                 legend_per_line: per_line,
-                log2_x,
-                panels,
+                log2_x: log2_axis(input, key),
+                legend_upper: timing,
+                panels: key_panels(key, &lines, None),
             };
             let size = (if fig.panels.len() > 1 { 1300 } else { W }, 560);
             let base = dir.join(format!("{stem}-{}-{}", slug(&unit.name), slug(key)));
+            written.extend(render(
+                &base,
+                |a| draw_key_figure(a, &fig),
+                |a| draw_key_figure(a, &fig),
+                size,
+            )?);
+        }
+    }
+    // A `timing.*` key over several traces: the traces side by side in one figure
+    // (`STEM-all-KEY`), one panel each, the same colours in every panel.
+    let units = units(input.rows);
+    if units.len() > 1 {
+        for key in input.keys.iter().filter(|k| k.starts_with("timing.")) {
+            let mut per_unit: Vec<(String, Vec<KeyLine>)> = Vec::new();
+            for u in &units {
+                if let Some(lines) = key_lines(input, &u.rows, key) {
+                    per_unit.push((u.title.clone(), lines));
+                }
+            }
+            if per_unit.len() < 2 {
+                continue;
+            }
+            // Colour by label, the same across panels.
+            let all_rows: Vec<&Row> = input.rows.iter().collect();
+            let mut labels: Vec<String> = Vec::new();
+            for (_, lines) in &per_unit {
+                for l in lines {
+                    if !labels.contains(&l.label) {
+                        labels.push(l.label.clone());
+                    }
+                }
+            }
+            let per_line = labels.len() <= PALETTE.len();
+            let by_filter = filter_colors(&all_rows);
+            for (_, lines) in &mut per_unit {
+                for l in lines.iter_mut() {
+                    l.color = if per_line {
+                        PALETTE[labels.iter().position(|x| *x == l.label).unwrap_or(0)]
+                    } else {
+                        by_filter.get(&l.filter).copied().unwrap_or(BLACK)
+                    };
+                }
+            }
+            let panels = per_unit
+                .iter()
+                .map(|(title, lines)| KeyPanel {
+                    title: Some(title.clone()),
+                    y_desc: "cycles per fragment",
+                    metric: cycles,
+                    lines,
+                })
+                .collect::<Vec<_>>();
+            let fig = KeyFigure {
+                title: format!("cycles per fragment against {key}"),
+                key,
+                legend_per_line: per_line,
+                log2_x: log2_axis(input, key),
+                legend_upper: true,
+                panels,
+            };
+            let size = (480 * fig.panels.len() as u32, 520);
+            let base = dir.join(format!("{stem}-all-{}", slug(key)));
             written.extend(render(
                 &base,
                 |a| draw_key_figure(a, &fig),
