@@ -38,7 +38,11 @@ fn horizontal_lines(svg: &str, stroke: &str) -> Vec<(f64, f64)> {
         if !el.contains(&format!("stroke=\"{stroke}\"")) {
             continue;
         }
-        let Some(pts) = el.split("points=\"").nth(1).and_then(|p| p.split('"').next()) else {
+        let Some(pts) = el
+            .split("points=\"")
+            .nth(1)
+            .and_then(|p| p.split('"').next())
+        else {
             continue;
         };
         let xy: Vec<(f64, f64)> = pts
@@ -49,9 +53,9 @@ fn horizontal_lines(svg: &str, stroke: &str) -> Vec<(f64, f64)> {
             })
             .collect();
         if xy.len() >= 2 && xy.iter().all(|p| p.1 == xy[0].1) {
-            let (lo, hi) = xy.iter().fold((f64::MAX, f64::MIN), |a, p| {
-                (a.0.min(p.0), a.1.max(p.0))
-            });
+            let (lo, hi) = xy
+                .iter()
+                .fold((f64::MAX, f64::MIN), |a, p| (a.0.min(p.0), a.1.max(p.0)));
             out.push((xy[0].1, hi - lo));
         }
     }
@@ -80,7 +84,14 @@ fn each_run_is_coloured_by_its_key_and_the_tolerance_line_is_below_the_floor() {
         .iter()
         .map(|r| colour_group(&f.grid.keys, &f.grid.base_values, false, r))
         .collect();
-    assert_eq!(groups, ["sampler.texel_coord.frac_bits", "lod.lambda.frac_bits", "base"]);
+    assert_eq!(
+        groups,
+        [
+            "sampler.texel_coord.frac_bits",
+            "lod.lambda.frac_bits",
+            "base"
+        ]
+    );
     // Without the base's values (a JSON of an older version): by filter.
     assert_eq!(
         colour_group(&f.grid.keys, &BTreeMap::new(), false, &s.rows[0]),
@@ -102,8 +113,8 @@ fn each_run_is_coloured_by_its_key_and_the_tolerance_line_is_below_the_floor() {
         assert!(s.plot_note.unwrap().contains("TEXSIM_FONT"));
         return;
     }
-    let svg = std::fs::read_to_string(dir.path().join("res-checker-plane-psnr-vs-gates.svg"))
-        .unwrap();
+    let svg =
+        std::fs::read_to_string(dir.path().join("res-checker-plane-psnr-vs-gates.svg")).unwrap();
     // The legend names both keys, the base, the floor and the tolerance.
     for text in [
         texel,
@@ -129,8 +140,8 @@ fn each_run_is_coloured_by_its_key_and_the_tolerance_line_is_below_the_floor() {
     assert!(floor_y.iter().all(|&y| y == fy));
     assert!(tol[0].0 > fy, "the tolerance line is below the floor");
     // The bit-exact plot has neither line.
-    let exact = std::fs::read_to_string(dir.path().join("res-checker-plane-exact-vs-gates.svg"))
-        .unwrap();
+    let exact =
+        std::fs::read_to_string(dir.path().join("res-checker-plane-exact-vs-gates.svg")).unwrap();
     assert!(!exact.contains("tolerance:"));
 
     // Metric against a key: a legend entry per line, naming the other key's value.

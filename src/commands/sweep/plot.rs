@@ -21,9 +21,7 @@ use std::sync::OnceLock;
 use anyhow::Result;
 use plotters::prelude::*;
 
-use super::draw::{
-    draw_key_figure, draw_scatter, render, KeyFigure, KeyLine, KeyPanel, Scatter,
-};
+use super::draw::{draw_key_figure, draw_scatter, render, KeyFigure, KeyLine, KeyPanel, Scatter};
 use super::run::Row;
 
 const W: u32 = 900;
@@ -343,7 +341,12 @@ fn units<'a>(rows: &'a [Row]) -> Vec<Unit<'a>> {
 /// keys (and filter), sorted by filter then grid order, labelled by the filter and the other
 /// varying keys' values. None when the key is not numeric or has one value.
 fn key_lines<'a>(input: &PlotInput, rows: &[&'a Row], key: &str) -> Option<Vec<KeyLine<'a>>> {
-    let nums: Vec<f64> = input.values.get(key)?.iter().map(number).collect::<Option<_>>()?;
+    let nums: Vec<f64> = input
+        .values
+        .get(key)?
+        .iter()
+        .map(number)
+        .collect::<Option<_>>()?;
     if nums.len() < 2 {
         return None;
     }
