@@ -119,12 +119,16 @@ fn each_run_is_coloured_by_its_key_and_the_tolerance_line_is_below_the_floor() {
     for text in [
         texel,
         lambda,
-        ">base<",
         "floor: float reference vs truth",
         "tolerance: floor − 0.5 dB",
     ] {
         assert!(svg.contains(text), "{text} not in the legend");
     }
+    // plotters writes a text's content on a line of its own.
+    assert!(
+        svg.lines().any(|l| l.trim() == "base"),
+        "base not in the legend"
+    );
     // Drawn across the plot: the tolerance line (red) below the floor (grey, dashed).
     let tol: Vec<_> = horizontal_lines(&svg, "#C80000")
         .into_iter()
@@ -173,7 +177,7 @@ fn a_bad_tolerance_is_refused_before_anything_runs() {
         .arg(&grid)
         .arg("-o")
         .arg(&out)
-        .args(["--tolerance", "-0.1", "--no-truth"])
+        .args(["--tolerance=-0.1", "--no-truth"])
         .output()
         .unwrap();
     assert!(!o.status.success());
