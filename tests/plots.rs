@@ -139,9 +139,14 @@ fn each_run_is_coloured_by_its_key_and_the_tolerance_line_is_below_the_floor() {
         .map(|l| l.0)
         .collect();
     assert_eq!(tol.len(), 1, "one tolerance line across the plot");
-    assert!(floor_y.len() > 10, "the floor is dashed: {floor_y:?}");
-    let fy = floor_y[floor_y.len() / 2];
-    assert!(floor_y.iter().all(|&y| y == fy));
+    // The dashes of the floor share one y (the legend's sample has its own).
+    let fy = floor_y
+        .iter()
+        .copied()
+        .max_by_key(|&y| floor_y.iter().filter(|&&z| z == y).count())
+        .unwrap();
+    let dashes = floor_y.iter().filter(|&&y| y == fy).count();
+    assert!(dashes > 10, "the floor is dashed: {floor_y:?}");
     assert!(tol[0].0 > fy, "the tolerance line is below the floor");
     // The bit-exact plot has neither line.
     let exact =
