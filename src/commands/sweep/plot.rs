@@ -452,6 +452,9 @@ fn key_panels<'a>(key: &str, lines: &'a [KeyLine<'a>], title: Option<String>) ->
     }
 }
 
+/// A run's colour group, as the scatters are coloured.
+type GroupOf<'a> = Box<dyn Fn(&Row) -> String + 'a>;
+
 /// A scatter figure: (file name part, y axis, title part, metric).
 type ScatterSpec = (&'static str, &'static str, &'static str, fn(&Row) -> f64);
 
@@ -539,7 +542,7 @@ pub fn write_plots(input: &PlotInput) -> Result<Vec<PathBuf>> {
         groups.sort();
         groups.dedup();
         let by_key = groups.len() <= MAX_GROUPS && !input.base_values.is_empty();
-        let (colors, group): (BTreeMap<String, RGBColor>, Box<dyn Fn(&Row) -> String>) = if by_key {
+        let (colors, group): (BTreeMap<String, RGBColor>, GroupOf) = if by_key {
             // `base` first, then the keys in grid order.
             let pos = |g: &String| {
                 input
