@@ -841,6 +841,24 @@ impl ModelConfig {
         Self::compose(&text, &path.display().to_string(), path.parent(), &mut read)
     }
 
+    /// The part of the model that decides the images and the compare: the model with its
+    /// cycle model (`timing`) and its cost figures (`cost`) reset to their defaults and its
+    /// name and description blanked. Two models with equal functional parts draw the same
+    /// pixels, saturate the same signals and compare the same against the float reference;
+    /// only their cycles, cache traffic and hardware cost may differ. This is the one place
+    /// that says which keys are "timing-only": everything under `timing.` and `cost.`, by the
+    /// structure of the model rather than by key names, so a new key elsewhere is functional
+    /// by default (`docs/sweeps.md`, "Runs that reuse").
+    pub fn functional_part(&self) -> ModelConfig {
+        ModelConfig {
+            name: String::new(),
+            description: String::new(),
+            timing: TimingConfig::default(),
+            cost: crate::cost::CostConfig::default(),
+            ..self.clone()
+        }
+    }
+
     /// The model as a model file (every key, resolved).
     pub fn to_toml(&self) -> String {
         toml::to_string(self).expect("a model serializes")
@@ -1031,5 +1049,35 @@ mod tests {
                 "{name}"
             );
         }
+    }
+
+    #[test]
+    fn timing_and_cost_keys_leave_the_functional_part_alone() {
+        let base = preset("d3d11").unwrap();
+        let f = base.functional_part();
+        for o in [
+            "timing.l1.size_bytes=2048",
+            "timing.memory.bandwidth_bytes_per_cycle=4",
+            "timing.units=4",
+            "cost.full_adder_ge=9",
+        ] {
+            let m = base.with_overrides(&[o.to_string()]).unwrap();
+            assert_ne!(m, base, "{o} changes the model");
+            assert_eq!(m.functional_part(), f, "{o} is timing-only");
+        }
+        for o in [
+            "lod.lambda.frac_bits=4",
+            "filter.kind=\"footprint\"",
+            "effects.fetch_weight_bits=10",
+            "output.rounding=\"truncate\"",
+        ] {
+            let m = base.with_overrides(&[o.to_string()]).unwrap();
+            assert_ne!(m.functional_part(), f, "{o} is functional");
+        }
+        let renamed = ModelConfig {
+            name: "other".into(),
+            ..base.clone()
+        };
+        assert_eq!(renamed.functional_part(), f);
     }
 }

@@ -317,7 +317,7 @@ pub fn narrow(opts: &NarrowOptions) -> Result<(NarrowSummary, String)> {
     for path in &opts.traces {
         let job = TraceJob::open(path)?;
         shaded |= job.scene.has_effects();
-        let truth = truth_for(&job)?;
+        let truth = truth_for(&job, &Default::default())?;
         let (base_img, mask) = measured(&job, base, Mode::Fixed)?;
         let t = &truth.image.rgba;
         let (reference_img, reference_mse, budget) = match &reference {

@@ -38,6 +38,25 @@ pub struct SweepCli {
     /// Do not render the ground truth (the quality columns are then `nan`).
     #[arg(long)]
     pub no_truth: bool,
+    /// A scene file the traces may have been recorded from, tried before the scenes beside
+    /// them (repeatable; each trace takes the first scene that records to it).
+    #[arg(long, value_name = "FILE")]
+    pub scene: Vec<PathBuf>,
+    /// A rendered truth (`texsim truth SCENE -o TRUTH.exr`) to measure against instead of
+    /// rendering one: one per trace, in the traces' order.
+    #[arg(long, value_name = "FILE", conflicts_with_all = ["no_truth", "scene"])]
+    pub truth: Vec<PathBuf>,
+    /// Where rendered truths are kept for later sweeps (default `$XDG_CACHE_HOME/texsim/truth`,
+    /// else `~/.cache/texsim/truth`).
+    #[arg(long, value_name = "DIR")]
+    pub truth_cache: Option<PathBuf>,
+    /// Keep rendered truths in memory only.
+    #[arg(long, conflicts_with = "truth_cache")]
+    pub no_truth_cache: bool,
+    /// Measure every run in full, also those whose model differs from another's only in
+    /// `timing` and `cost` keys (by default they reuse its image, compare and quality).
+    #[arg(long)]
+    pub no_reuse: bool,
     /// The `against_*` columns: each image against this model's, run with the run's filter
     /// (`wide`), or the float reference's (`float`); `none` leaves them out (`nan`).
     #[arg(long, default_value = "wide", value_name = "MODEL|float|none")]
@@ -126,6 +145,16 @@ pub fn main(cli: SweepCli) -> Result<ExitCode> {
         fresh: cli.fresh,
         plots: !cli.no_plots,
         truth: !cli.no_truth,
+        truth_sources: super::TruthSources {
+            scenes: cli.scene,
+            cache_dir: if cli.no_truth_cache {
+                None
+            } else {
+                cli.truth_cache.or_else(super::truth_cache::default_dir)
+            },
+        },
+        truth_files: cli.truth,
+        reuse: !cli.no_reuse,
         against: (cli.against != "none").then_some(cli.against),
         progress: true,
     };
@@ -159,6 +188,15 @@ pub fn main(cli: SweepCli) -> Result<ExitCode> {
         s.wall_seconds,
         rayon::current_num_threads()
     );
+    if s.reused > 0 {
+        say!(
+            "  {} of the runs now differ from another only in `timing`/`cost` keys: they ran their timed replay alone and reused its image, compare and quality",
+            s.reused
+        );
+    }
+    for (scene, origin) in &s.truths {
+        say!("truth: {}", super::describe_truth(scene, origin));
+    }
     if s.stale > 0 {
         say!(
             "  {} of the runs had journal rows made from other content (the trace, its truth's scene or the model changed since): run again",

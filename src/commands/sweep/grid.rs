@@ -59,6 +59,9 @@ pub struct ModelSpec {
     pub model: ModelConfig,
     /// Stable fingerprint of the complete model (hex).
     pub fingerprint: String,
+    /// Fingerprint of the model's functional part (`ModelConfig::functional_part`): runs of
+    /// the same trace with the same one share their image, compare and quality.
+    pub functional: String,
 }
 
 /// A combination that is not run, and why.
@@ -365,11 +368,13 @@ impl Grid {
                 }
                 model.name = format!("{}+sweep", self.base.name);
                 let fingerprint = model_fingerprint(&model)?;
+                let functional = model_fingerprint(&model.functional_part())?;
                 Ok(ModelSpec {
                     combo,
                     values,
                     model,
                     fingerprint,
+                    functional,
                 })
             }
             Err(ConfigError::Invalid { key, message, .. }) => {

@@ -13,15 +13,16 @@ pub mod grid;
 mod merge;
 pub mod output;
 pub mod plot;
+mod progress;
 pub mod run;
+pub mod truth_cache;
 
-use std::collections::BTreeMap;
+use std::collections::{BTreeMap, HashMap};
 use std::path::{Path, PathBuf};
 use std::sync::atomic::{AtomicUsize, Ordering};
-use std::time::{Duration, Instant};
+use std::time::Instant;
 
 use anyhow::{bail, Context, Result};
-use indicatif::{ProgressBar, ProgressStyle};
 use rayon::prelude::*;
 
 use crate::replay::TraceJob;
@@ -29,8 +30,8 @@ pub use cli::{main, SweepCli, SweepCommand};
 pub use grid::Grid;
 pub use merge::{merge, MergeSummary};
 pub use output::{ParetoInfo, SweepFile};
-pub use run::Row;
-use run::{run_id, run_one, Journal, PreparedTrace};
+use run::{run_id, run_one, Functional, Journal, PreparedTrace};
+pub use run::{Row, TruthOrigin, TruthSources};
 
 /// What `sweep` does.
 #[derive(Clone, Debug)]
@@ -46,9 +47,17 @@ pub struct SweepOptions {
     pub plots: bool,
     /// Measure quality against the ground truth (rendered once per scene).
     pub truth: bool,
+    /// Scene files to find the truths' scenes in, and the truth cache on disk.
+    pub truth_sources: TruthSources,
+    /// Rendered truths (`texsim truth`), one per trace in order (`--truth`): nothing rendered.
+    pub truth_files: Vec<PathBuf>,
+    /// Runs of models with the same functional part reuse the first one's image, compare and
+    /// quality (only their timed replays run); `false` measures every run in full.
+    pub reuse: bool,
     /// Measure each image against this model's (run with the run's filter) or `float`'s;
     /// `None`: no such columns.
     pub against: Option<String>,
+    /// Progress on stderr (a bar on a terminal, lines otherwise).
     pub progress: bool,
 }
 
@@ -62,6 +71,9 @@ impl SweepOptions {
             fresh: false,
             plots: true,
             truth: true,
+            truth_sources: TruthSources::default(),
+            truth_files: Vec::new(),
+            reuse: true,
             against: Some("wide".into()),
             progress: false,
         }
@@ -87,6 +99,10 @@ pub struct SweepSummary {
     /// content (a changed trace, truth scene or model).
     pub stale: usize,
     pub ran: usize,
+    /// Of the runs now: those that reused another run's image, compare and quality.
+    pub reused: usize,
+    /// Each trace's truth: the scene (or truth file) and how it was obtained.
+    pub truths: Vec<(String, TruthOrigin)>,
     pub rows: Vec<Row>,
     pub csv: PathBuf,
     pub json: PathBuf,
@@ -255,22 +271,48 @@ pub fn sweep(opts: &SweepOptions) -> Result<SweepSummary> {
     }
     let csv = output::csv_path_of(&opts.output)?;
 
-    // Open every trace (and render its truth) before running anything.
+    if !opts.truth_files.is_empty() {
+        if !opts.truth {
+            bail!("sweep: --truth FILE and --no-truth contradict each other");
+        }
+        if opts.truth_files.len() != opts.traces.len() {
+            bail!(
+                "sweep: {} --truth files for {} traces (give one per trace, in the traces' order)",
+                opts.truth_files.len(),
+                opts.traces.len()
+            );
+        }
+    }
+    let show = progress::Show::of(opts.progress);
+
+    // Open every trace (and get its truth) before running anything.
     let mut traces = Vec::new();
-    for t in &opts.traces {
+    let mut truths = Vec::new();
+    for (ti, t) in opts.traces.iter().enumerate() {
         let job = TraceJob::open(t)?;
         let content = run::file_hash(t)?;
-        let truth = if opts.truth {
-            let pb = spinner(
-                opts.progress,
-                &format!("rendering the ground truth of {}", job.header.scene_name),
-            );
-            let tr = run::truth_for(&job)?;
+        let truth = if !opts.truth {
+            None
+        } else if let Some(f) = opts.truth_files.get(ti) {
+            Some(run::truth_from_file(&job, f)?)
+        } else {
+            let pb = show.step(&format!(
+                "the ground truth of {} (scene `{}`)",
+                t.display(),
+                job.header.scene_name
+            ));
+            let tr = run::truth_for(&job, &opts.truth_sources)?;
             pb.finish_and_clear();
             Some(tr)
-        } else {
-            None
         };
+        if let Some(tr) = &truth {
+            show.line(&format!(
+                "truth of {}: {}",
+                t.display(),
+                describe_truth(&tr.scene, &tr.origin)
+            ));
+            truths.push((tr.scene.clone(), tr.origin.clone()));
+        }
         traces.push(PreparedTrace {
             name: t.display().to_string(),
             job,
@@ -349,50 +391,81 @@ pub fn sweep(opts: &SweepOptions) -> Result<SweepSummary> {
         .filter(|(i, _)| rows[*i].is_none())
         .collect();
 
-    let pb = if opts.progress {
-        let pb = ProgressBar::new(pending.len() as u64);
-        pb.set_style(
-            ProgressStyle::with_template(
-                "{bar:40} {pos}/{len} runs  {elapsed_precise} (eta {eta})  {msg}",
-            )
-            .unwrap(),
-        );
-        pb.enable_steady_tick(Duration::from_millis(200));
-        pb
-    } else {
-        ProgressBar::hidden()
-    };
+    // Runs of one trace whose models have the same functional part draw the same image and
+    // compare the same: the first pending run of each such group measures it in full, the
+    // others run only their timed replay and take the rest from it.
+    let mut groups: Vec<Vec<(usize, &Planned)>> = Vec::new();
+    let mut group_of: HashMap<(usize, &str), usize> = HashMap::new();
+    for &(slot, p) in &pending {
+        if !opts.reuse {
+            groups.push(vec![(slot, p)]);
+            continue;
+        }
+        let g = *group_of
+            .entry((p.trace, p.spec.functional.as_str()))
+            .or_insert_with(|| {
+                groups.push(Vec::new());
+                groups.len() - 1
+            });
+        groups[g].push((slot, p));
+    }
+
+    let pb = progress::RunProgress::new(show, pending.len());
     let failures = AtomicUsize::new(0);
-    let results: Vec<(usize, Result<Row>)> = pending
-        .par_iter()
-        .map(|&(slot, p)| {
-            let t = &traces[p.trace];
-            let res = run_one(
-                t,
-                &p.spec.model,
-                opts.against.as_deref(),
+    let reused = AtomicUsize::new(0);
+    let run_planned = |slot: usize, p: &Planned, reuse: Option<&Functional>| {
+        let t = &traces[p.trace];
+        let res = run_one(
+            t,
+            &p.spec.model,
+            opts.against.as_deref(),
+            p.run,
+            p.id.clone(),
+            values_of(p),
+            reuse,
+        )
+        .with_context(|| {
+            format!(
+                "run {} ({} with {})",
                 p.run,
-                p.id.clone(),
-                values_of(p),
+                t.name,
+                grid.overrides(&p.spec.values).join(" ")
             )
-            .with_context(|| {
-                format!(
-                    "run {} ({} with {})",
-                    p.run,
-                    t.name,
-                    grid.overrides(&p.spec.values).join(" ")
-                )
-            })
-            .and_then(|row| journal.append(&row).map(|_| row));
-            if res.is_err() {
+        })
+        .and_then(|(row, f)| journal.append(&row).map(|_| (row, f)));
+        match &res {
+            Err(_) => {
                 failures.fetch_add(1, Ordering::Relaxed);
             }
-            pb.set_message(grid.overrides(&p.spec.values).join(" "));
-            pb.inc(1);
-            (slot, res)
+            Ok(_) if reuse.is_some() => {
+                reused.fetch_add(1, Ordering::Relaxed);
+            }
+            Ok(_) => {}
+        }
+        pb.finished(&grid.overrides(&p.spec.values).join(" "));
+        (slot, res)
+    };
+    let results: Vec<(usize, Result<Row>)> = groups
+        .par_iter()
+        .map(|g| {
+            let (&(slot, first), rest) = g.split_first().expect("groups are not empty");
+            let (slot, first) = run_planned(slot, first, None);
+            let functional = first.as_ref().ok().map(|(_, f)| f.clone());
+            let mut out: Vec<(usize, Result<Row>)> = rest
+                .par_iter()
+                .map(|&(slot, p)| {
+                    let (slot, r) = run_planned(slot, p, functional.as_ref());
+                    (slot, r.map(|(row, _)| row))
+                })
+                .collect();
+            out.push((slot, first.map(|(row, _)| row)));
+            out
         })
+        .collect::<Vec<_>>()
+        .into_iter()
+        .flatten()
         .collect();
-    pb.finish_and_clear();
+    pb.finish();
     let ran = results.len();
     let mut errors = Vec::new();
     for (slot, res) in results {
@@ -450,6 +523,8 @@ pub fn sweep(opts: &SweepOptions) -> Result<SweepSummary> {
         selected: selected.len(),
         resumed,
         ran,
+        reused: reused.into_inner(),
+        truths,
         pareto: file.pareto.clone(),
         rows: file.rows,
         csv: csv.clone(),
@@ -465,13 +540,18 @@ fn file_keys(grid: &Grid) -> Vec<String> {
     grid.keys.iter().map(|k| k.key.clone()).collect()
 }
 
-fn spinner(show: bool, msg: &str) -> ProgressBar {
-    if !show {
-        return ProgressBar::hidden();
+/// How a truth was obtained, for the progress lines and the summary.
+pub fn describe_truth(scene: &str, origin: &TruthOrigin) -> String {
+    match origin {
+        TruthOrigin::Rendered(secs, Some(p)) => format!(
+            "rendered from {scene} in {secs:.1} s, cached as {}",
+            p.display()
+        ),
+        TruthOrigin::Rendered(secs, None) => {
+            format!("rendered from {scene} in {secs:.1} s")
+        }
+        TruthOrigin::Memory => format!("from {scene}, rendered earlier in this process"),
+        TruthOrigin::Disk(p) => format!("from {scene} via the truth cache {}", p.display()),
+        TruthOrigin::File(p) => format!("read from {}", p.display()),
     }
-    let pb = ProgressBar::new_spinner();
-    pb.set_style(ProgressStyle::with_template("{spinner} {msg} ({elapsed})").unwrap());
-    pb.set_message(msg.to_string());
-    pb.enable_steady_tick(Duration::from_millis(120));
-    pb
 }

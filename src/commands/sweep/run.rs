@@ -13,6 +13,7 @@ use serde::{Deserialize, Serialize};
 use texsim_models::config::{FilterKind, ModelConfig};
 
 use super::grid::{fnv1a, fnv1a_update, FNV1A_START};
+use super::truth_cache;
 use crate::commands::compare::compare;
 use crate::commands::replay::{
     diff_against, frame_quality, replay_mode, Against, Mode, ReplayStats,
@@ -165,6 +166,25 @@ impl Row {
         self
     }
 
+    /// Take the functional columns (those that [`measure_functional`] sets: compare, quality,
+    /// `--against`) from a run of a model with the same functional part.
+    pub fn take_functional(&mut self, from: &Row) {
+        self.final_bit_exact_share = from.final_bit_exact_share;
+        self.final_arithmetic = from.final_arithmetic;
+        self.final_decision_flips = from.final_decision_flips;
+        self.final_unexplained = from.final_unexplained;
+        self.color_max_ulp = from.color_max_ulp;
+        self.psnr_db = from.psnr_db;
+        self.band_psnr_db = from.band_psnr_db;
+        self.mean_error = from.mean_error;
+        self.band_mean_error = from.band_mean_error;
+        self.float_psnr_db = from.float_psnr_db;
+        self.float_band_psnr_db = from.float_band_psnr_db;
+        self.against_psnr_db = from.against_psnr_db;
+        self.against_max_difference = from.against_max_difference;
+        self.against_differing_pixels = from.against_differing_pixels;
+    }
+
     /// The row without its wall-time columns (what must be identical between runs).
     pub fn without_wall_time(&self) -> Row {
         Row {
@@ -233,10 +253,34 @@ pub struct PreparedTrace {
 pub struct PreparedTruth {
     pub image: Arc<TruthImage>,
     /// Hash of the scene's text, the header's content (textures, materials, resolution) and
-    /// the truth's options: the truth cache's key, part of the run id.
+    /// the truth's options, or of a `--truth` file's bytes: the truth cache's key, part of the
+    /// run id.
     pub key: String,
-    /// Where the scene came from (a file, or a built-in name), for messages.
+    /// Where the scene came from (a file, or a built-in name), or the truth file, for messages.
     pub scene: String,
+    pub origin: TruthOrigin,
+}
+
+/// How a sweep got a truth.
+#[derive(Clone, Debug, PartialEq)]
+pub enum TruthOrigin {
+    /// Rendered now, in this many seconds (and stored in the disk cache, if any, at this path).
+    Rendered(f64, Option<PathBuf>),
+    /// Rendered earlier by this process.
+    Memory,
+    /// Read from the disk cache.
+    Disk(PathBuf),
+    /// Read from a `--truth` file.
+    File(PathBuf),
+}
+
+/// Where a sweep's truths come from besides the scenes beside the traces.
+#[derive(Clone, Debug, Default)]
+pub struct TruthSources {
+    /// Scene files tried first for every trace (`--scene`), before those beside it.
+    pub scenes: Vec<PathBuf>,
+    /// The truth cache's directory (`--truth-cache`); `None`: the truths live in memory only.
+    pub cache_dir: Option<PathBuf>,
 }
 
 /// Truths by [`PreparedTruth::key`].
@@ -301,12 +345,21 @@ fn records_to(scene: &Scene, job: &TraceJob) -> Result<bool> {
     Ok(p == rec.primitives.len() && q == rec.quads.len())
 }
 
-/// The scenes a trace may have been recorded from, in the order they are tried: a scene file
+/// The scenes a trace may have been recorded from, in the order they are tried: the `--scene`
+/// files, a scene file
 /// named like the trace's scene beside the trace (or in `scenes/` beside it), then the built-in
 /// scene of that name. Each is (label, text, directory its paths are relative to, built-in).
-fn scene_candidates(job: &TraceJob) -> Result<Vec<(String, String, PathBuf, bool)>> {
+fn scene_candidates(
+    job: &TraceJob,
+    given: &[PathBuf],
+) -> Result<Vec<(String, String, PathBuf, bool)>> {
     let name = &job.header.scene_name;
     let mut out = Vec::new();
+    for p in given {
+        let text = crate::limits::read_text(p, "scene file")?;
+        let base = p.parent().unwrap_or(Path::new("")).to_path_buf();
+        out.push((format!("--scene {}", p.display()), text, base, false));
+    }
     // A name from the header is not a path: no separators, no `..`.
     let plain = !name.is_empty() && !name.contains(['/', '\\']) && name != ".." && name != ".";
     if plain {
@@ -333,12 +386,26 @@ fn scene_candidates(job: &TraceJob) -> Result<Vec<(String, String, PathBuf, bool
     Ok(out)
 }
 
+/// The key of a truth: the scene's text, the header without its file paths and fragment
+/// order (the texture and environment content hashes, materials, resolution stay; the truth
+/// does not depend on the order quads were rasterized in) and the truth options.
+fn truth_key(scene_text: &str, h: &TraceHeader, opts: &TruthOptions) -> Result<String> {
+    let mut h = without_sources(h);
+    h.order = Default::default();
+    let key_text = format!(
+        "texsim-truth/2\n{scene_text}\n{}\n{opts:?}\n",
+        serde_json::to_string(&h)?
+    );
+    Ok(format!("{:016x}", fnv1a(key_text.as_bytes())))
+}
+
 /// The truth of a trace's scene: the first candidate scene (see [`scene_candidates`]) that
-/// records to exactly this trace, rendered once per process and content.
-pub fn truth_for(job: &TraceJob) -> Result<PreparedTruth> {
+/// records to exactly this trace, rendered once per process and content, and once per
+/// content across processes with a disk cache.
+pub fn truth_for(job: &TraceJob, sources: &TruthSources) -> Result<PreparedTruth> {
     let h = &job.header;
     let mut tried = Vec::new();
-    for (label, text, base, builtin) in scene_candidates(job)? {
+    for (label, text, base, builtin) in scene_candidates(job, &sources.scenes)? {
         let parsed = if builtin {
             Scene::builtin(&h.scene_name, &text)
         } else {
@@ -365,31 +432,45 @@ pub fn truth_for(job: &TraceJob) -> Result<PreparedTruth> {
             }
         };
         let opts = TruthOptions::default();
-        let key_text = format!(
-            "texsim-truth/1\n{text}\n{}\n{opts:?}\n",
-            serde_json::to_string(&without_sources(h))?
-        );
-        let key = format!("{:016x}", fnv1a(key_text.as_bytes()));
+        let key = truth_key(&text, h, &opts)?;
         // Held while rendering, so that concurrent sweeps render a truth once.
         let mut cache = truth_cache().lock().unwrap_or_else(|e| e.into_inner());
-        let image = match cache.get(&key) {
-            Some(t) => t.clone(),
+        let (image, origin) = match cache.get(&key) {
+            Some(t) => (t.clone(), TruthOrigin::Memory),
             None => {
-                let textures = scene.load_textures()?;
-                let t = Arc::new(render_truth(&scene, &textures, &opts)?);
+                let disk = sources
+                    .cache_dir
+                    .as_deref()
+                    .and_then(|d| truth_cache::load(d, &key, h.width, h.height).map(|t| (d, t)));
+                let (t, origin) = match disk {
+                    Some((d, t)) => (t, TruthOrigin::Disk(truth_cache::path_of(d, &key))),
+                    None => {
+                        let start = Instant::now();
+                        let textures = scene.load_textures()?;
+                        let t = render_truth(&scene, &textures, &opts)?;
+                        let secs = start.elapsed().as_secs_f64();
+                        let stored = match &sources.cache_dir {
+                            Some(d) => truth_cache::store(d, &key, &t)?,
+                            None => None,
+                        };
+                        (t, TruthOrigin::Rendered(secs, stored))
+                    }
+                };
+                let t = Arc::new(t);
                 cache.insert(key.clone(), t.clone());
-                t
+                (t, origin)
             }
         };
         return Ok(PreparedTruth {
             image,
             key,
             scene: label,
+            origin,
         });
     }
     let name = crate::trace::escape_text(&h.scene_name);
     anyhow::bail!(
-        "the ground truth of trace {} needs the scene `{name}` it was recorded from, and no candidate records to this trace ({}); put that scene file beside the trace as {name}.toml, or use --no-truth",
+        "the ground truth of trace {} needs the scene `{name}` it was recorded from, and no candidate records to this trace ({}); put that scene file beside the trace as {name}.toml, name it with --scene FILE, give a rendered truth with --truth FILE, or use --no-truth",
         job.path.display(),
         if tried.is_empty() {
             "there is no scene file beside the trace and no built-in scene of that name".to_string()
@@ -397,6 +478,30 @@ pub fn truth_for(job: &TraceJob) -> Result<PreparedTruth> {
             tried.join("; ")
         }
     )
+}
+
+/// A truth given as a file (`texsim truth SCENE -o TRUTH.exr`): nothing is rendered; its key
+/// is the file's content, so another file gives other run ids.
+pub fn truth_from_file(job: &TraceJob, path: &Path) -> Result<PreparedTruth> {
+    let h = &job.header;
+    let rgba = crate::commands::replay::load_truth(path, h.width, h.height)
+        .with_context(|| format!("--truth {}", path.display()))?;
+    let key = format!(
+        "{:016x}",
+        fnv1a(format!("texsim-truth-file/1\n{}\n", file_hash(path)?).as_bytes())
+    );
+    Ok(PreparedTruth {
+        image: Arc::new(TruthImage {
+            width: h.width,
+            height: h.height,
+            rgba,
+            samples_total: 0,
+            samples_max_per_pixel: 0,
+        }),
+        key,
+        scene: format!("truth file {}", path.display()),
+        origin: TruthOrigin::File(path.to_path_buf()),
+    })
 }
 
 /// A reference model's functional replay of a trace, once per process, trace content and model.
@@ -421,7 +526,36 @@ fn reference_frame(trace: &PreparedTrace, m: &ModelConfig) -> Result<Arc<(Frame,
     Ok(r)
 }
 
-/// Run one (trace, model) and measure it.
+/// What a run measured that depends only on its model's functional part
+/// (`ModelConfig::functional_part`): the image it was measured on (a hash), and the row whose
+/// functional columns ([`Row::take_functional`]) every model with that functional part shares.
+#[derive(Clone, Debug)]
+pub struct Functional {
+    pub image: u64,
+    pub row: Row,
+}
+
+/// A hash of what a timed replay drew: the RGBA8 pixels, the coverage and, for a shaded
+/// scene, the linear radiance (which its quality is measured on).
+fn image_hash(frame: &Frame, hdr: Option<&[[f64; 4]]>) -> u64 {
+    let mut h = fnv1a_update(FNV1A_START, &frame.width.to_le_bytes());
+    h = fnv1a_update(h, &frame.height.to_le_bytes());
+    for (p, c) in frame.rgba.iter().zip(&frame.covered) {
+        h = fnv1a_update(h, p);
+        h = fnv1a_update(h, &[*c as u8]);
+    }
+    for p in hdr.unwrap_or_default() {
+        for x in p {
+            h = fnv1a_update(h, &x.to_bits().to_le_bytes());
+        }
+    }
+    h
+}
+
+/// Run one (trace, model) and measure it. With `reuse` (a run of a model with the same
+/// functional part), only the timed replay runs: the compare, the float reference, the
+/// quality and the image against the reference are taken from `reuse`, after checking that
+/// the timed replay drew the same image bit for bit.
 pub fn run_one(
     trace: &PreparedTrace,
     model: &ModelConfig,
@@ -429,15 +563,90 @@ pub fn run_one(
     run: usize,
     run_id: String,
     values: BTreeMap<String, serde_json::Value>,
-) -> Result<Row> {
+    reuse: Option<&Functional>,
+) -> Result<(Row, Functional)> {
     let start = Instant::now();
-    let cmp = compare(&trace.job, model).context("compare")?;
     let (frame, stats) = replay_mode(&trace.job, model, Mode::Timed).context("timed replay")?;
+    let image = image_hash(&frame, stats.hdr.as_deref());
+    if let Some(f) = reuse {
+        if f.image != image {
+            anyhow::bail!(
+                "the timed replay drew another image than run {} of the same functional model: a key under `timing` or `cost` changed the image, which no such key may (a simulator bug; `--no-reuse` measures every run in full)",
+                f.row.run
+            );
+        }
+    }
     let timing = stats
         .timing
         .as_ref()
         .context("the timed replay gave no timing report")?;
     let nan = f64::NAN;
+    let c = &stats.counters;
+    let frags = c.sampler.fragments.max(1) as f64;
+    let mut row = Row {
+        run,
+        run_id,
+        trace: trace.name.clone(),
+        scene: trace.job.header.scene_name.clone(),
+        values,
+        filter: filter_label(model),
+        fragments: c.sampler.fragments,
+        final_bit_exact_share: nan,
+        final_arithmetic: 0,
+        final_decision_flips: 0,
+        final_unexplained: 0,
+        color_max_ulp: nan,
+        psnr_db: nan,
+        band_psnr_db: nan,
+        mean_error: nan,
+        band_mean_error: nan,
+        float_psnr_db: nan,
+        float_band_psnr_db: nan,
+        cycles_per_fragment: timing.cycles_per_fragment,
+        total_cycles: timing.total_cycles,
+        texel_reads_per_fragment: c.sampler.work.texel_reads as f64 / frags,
+        probes_per_fragment: c.sampler.work.probes as f64 / frags,
+        l1_accesses: timing.l1.accesses,
+        l1_misses: timing.l1.misses,
+        l2_accesses: timing.l2.as_ref().map_or(0, |l| l.accesses),
+        l2_misses: timing.l2.as_ref().map_or(0, |l| l.misses),
+        memory_bytes: timing.memory.bytes,
+        gates: stats.cost.gates,
+        storage_bits: stats.cost.storage_bits,
+        against_psnr_db: nan,
+        against_max_difference: 0,
+        against_differing_pixels: 0,
+        saturations: c.saturations.total(),
+        saturated_signals: c
+            .saturations
+            .named()
+            .iter()
+            .map(|(n, v)| format!("{n}:{v}"))
+            .collect::<Vec<_>>()
+            .join(";"),
+        wall_seconds: 0.0,
+        replay_wall_seconds: stats.wall_seconds,
+    };
+    match reuse {
+        Some(f) => row.take_functional(&f.row),
+        None => measure_functional(trace, model, against, &frame, &stats, &mut row)?,
+    }
+    row.wall_seconds = start.elapsed().as_secs_f64();
+    let row = row.rounded();
+    Ok((row.clone(), Functional { image, row }))
+}
+
+/// The functional columns of a run: the compare against the float reference, the quality of
+/// the image and of the float reference against the truth, the image against `--against`.
+fn measure_functional(
+    trace: &PreparedTrace,
+    model: &ModelConfig,
+    against: Option<&str>,
+    frame: &Frame,
+    stats: &ReplayStats,
+    row: &mut Row,
+) -> Result<()> {
+    let cmp = compare(&trace.job, model).context("compare")?;
     // Shaded scenes are measured in linear radiance, the band being the far half of the
     // surface (`docs/effects.md`); plain ones in 8-bit levels with the horizon band.
     let truth = trace.truth.as_ref().map(|t| &t.image);
@@ -456,7 +665,7 @@ pub fn run_one(
             (Some(r(hdr)), Some(r(&float_hdr)))
         }
         (Some(t), None) => (
-            Some(frame_quality(&frame, &t.rgba)),
+            Some(frame_quality(frame, &t.rgba)),
             Some(frame_quality(&cmp.float, &t.rgba)),
         ),
         (None, _) => (None, None),
@@ -470,64 +679,31 @@ pub fn run_one(
                 ),
                 Against::Model(m) => reference_frame(trace, m)?,
             };
-            Some(diff_against(&a.label(), &frame, &stats, &reference))
+            Some(diff_against(&a.label(), frame, stats, &reference))
         }
         None => None,
     };
     let r = &cmp.report;
-    let c = &stats.counters;
-    let frags = c.sampler.fragments.max(1) as f64;
-    let row = Row {
-        run,
-        run_id,
-        trace: trace.name.clone(),
-        scene: trace.job.header.scene_name.clone(),
-        values,
-        filter: filter_label(model),
-        fragments: c.sampler.fragments,
-        final_bit_exact_share: r.final_color.bit_exact_share,
-        final_arithmetic: r.final_color.arithmetic,
-        final_decision_flips: r.final_color.decision_flip,
-        final_unexplained: r.final_color.unexplained,
-        color_max_ulp: r.signal("sampler.color").map(|s| s.max_ulp).unwrap_or(nan),
-        psnr_db: q.as_ref().map(|q| q.whole.psnr_db).unwrap_or(nan),
-        band_psnr_db: q.as_ref().map(|q| q.horizon_band.psnr_db).unwrap_or(nan),
-        mean_error: q.as_ref().map(|q| q.whole.mean_abs_error).unwrap_or(nan),
-        band_mean_error: q
-            .as_ref()
-            .map(|q| q.horizon_band.mean_abs_error)
-            .unwrap_or(nan),
-        float_psnr_db: fq.as_ref().map(|q| q.whole.psnr_db).unwrap_or(nan),
-        float_band_psnr_db: fq.as_ref().map(|q| q.horizon_band.psnr_db).unwrap_or(nan),
-        cycles_per_fragment: timing.cycles_per_fragment,
-        total_cycles: timing.total_cycles,
-        texel_reads_per_fragment: c.sampler.work.texel_reads as f64 / frags,
-        probes_per_fragment: c.sampler.work.probes as f64 / frags,
-        l1_accesses: timing.l1.accesses,
-        l1_misses: timing.l1.misses,
-        l2_accesses: timing.l2.as_ref().map_or(0, |l| l.accesses),
-        l2_misses: timing.l2.as_ref().map_or(0, |l| l.misses),
-        memory_bytes: timing.memory.bytes,
-        gates: stats.cost.gates,
-        storage_bits: stats.cost.storage_bits,
-        against_psnr_db: diff
-            .as_ref()
-            .map(|d| d.radiance_psnr_db.unwrap_or(d.psnr_db))
-            .unwrap_or(nan),
-        against_max_difference: diff.as_ref().map_or(0, |d| d.max_difference as u64),
-        against_differing_pixels: diff.as_ref().map_or(0, |d| d.differing_pixels),
-        saturations: c.saturations.total(),
-        saturated_signals: c
-            .saturations
-            .named()
-            .iter()
-            .map(|(n, v)| format!("{n}:{v}"))
-            .collect::<Vec<_>>()
-            .join(";"),
-        wall_seconds: start.elapsed().as_secs_f64(),
-        replay_wall_seconds: stats.wall_seconds,
-    };
-    Ok(row.rounded())
+    let nan = f64::NAN;
+    row.final_bit_exact_share = r.final_color.bit_exact_share;
+    row.final_arithmetic = r.final_color.arithmetic;
+    row.final_decision_flips = r.final_color.decision_flip;
+    row.final_unexplained = r.final_color.unexplained;
+    row.color_max_ulp = r.signal("sampler.color").map(|s| s.max_ulp).unwrap_or(nan);
+    if let (Some(q), Some(fq)) = (q, fq) {
+        row.psnr_db = q.whole.psnr_db;
+        row.band_psnr_db = q.horizon_band.psnr_db;
+        row.mean_error = q.whole.mean_abs_error;
+        row.band_mean_error = q.horizon_band.mean_abs_error;
+        row.float_psnr_db = fq.whole.psnr_db;
+        row.float_band_psnr_db = fq.horizon_band.psnr_db;
+    }
+    if let Some(d) = diff {
+        row.against_psnr_db = d.radiance_psnr_db.unwrap_or(d.psnr_db);
+        row.against_max_difference = d.max_difference as u64;
+        row.against_differing_pixels = d.differing_pixels;
+    }
+    Ok(())
 }
 
 /// The journal: one JSON row per finished run, appended as runs finish, so that an interrupted
