@@ -125,7 +125,7 @@ fn narrow_finds_a_cheaper_model_within_the_tolerance() {
     std::fs::write(&file, &text).unwrap();
     let m = load_model(file.to_str().unwrap()).unwrap();
     let job = TraceJob::open(&trace_path("checker-plane")).unwrap();
-    let truth = texsim::commands::sweep::run::truth_for(&job).unwrap();
+    let truth = texsim::commands::sweep::run::truth_for(&job, &Default::default()).unwrap();
     let psnr = |model| {
         let (frame, _) = replay_mode(&job, model, Mode::Fixed).unwrap();
         texsim::commands::replay::frame_quality(&frame, &truth.image.rgba)

@@ -448,3 +448,235 @@ fn the_output_may_be_named_by_its_json_and_nothing_else() {
     assert!(format!("{err:#}").contains(".csv or .json"), "{err:#}");
     assert!(!dir.path().join("res.txt").exists());
 }
+
+/// Filter × L1 size × a cost figure: 8 models with 2 functional parts (one per filter).
+const TIMING_ONLY: &str = r#"
+base = "d3d11"
+set = ["filter.max_probes=4"]
+[values]
+"filter.kind" = ["trilinear", "footprint"]
+"timing.l1.size_bytes" = [1024, 16384]
+"cost.full_adder_ge" = [7.0, 9.0]
+"#;
+
+#[test]
+fn timing_only_runs_reuse_and_give_the_rows_of_a_full_recompute() {
+    let dir = tempfile::tempdir().unwrap();
+    let grid = write_grid(dir.path(), "timing.toml", TIMING_ONLY);
+    let reused = sweep(&opts(&grid, &dir.path().join("reused.csv"))).unwrap();
+    let mut o = opts(&grid, &dir.path().join("full.csv"));
+    o.reuse = false;
+    let full = sweep(&o).unwrap();
+    // One run per filter measures its compare and quality; the other 6 reuse them.
+    assert_eq!((reused.ran, reused.reused), (8, 6));
+    assert_eq!((full.ran, full.reused), (8, 0));
+    assert_eq!(no_wall(&reused.rows), no_wall(&full.rows));
+    assert_eq!(
+        csv_no_wall(&dir.path().join("reused.csv")),
+        csv_no_wall(&dir.path().join("full.csv"))
+    );
+    // The JSON too, apart from the wall times.
+    let json_rows = |name: &str| -> Vec<serde_json::Value> {
+        let v: serde_json::Value =
+            serde_json::from_str(&std::fs::read_to_string(dir.path().join(name)).unwrap()).unwrap();
+        let mut rows = v["rows"].as_array().unwrap().clone();
+        for r in &mut rows {
+            for w in WALL_COLUMNS {
+                r.as_object_mut().unwrap().remove(*w);
+            }
+        }
+        rows
+    };
+    assert_eq!(json_rows("reused.json"), json_rows("full.json"));
+    // What the reused runs took is theirs where it should be: the cache size moves the
+    // cycles and misses, the cost figure the gates, within each filter.
+    let r = &reused.rows;
+    assert!(r[0].l1_misses > r[2].l1_misses, "1 KiB vs 16 KiB L1");
+    assert_ne!(r[0].total_cycles, r[2].total_cycles);
+    assert!(r[1].gates > r[0].gates, "full adders at 9 vs 7 GE");
+    assert_eq!(r[0].final_bit_exact_share, r[3].final_bit_exact_share);
+    assert_ne!(r[0].filter, r[4].filter);
+    assert_ne!(r[0].band_psnr_db, r[4].band_psnr_db);
+}
+
+/// A one-run grid for the command-line tests.
+const ONE: &str = r#"
+base = "d3d11"
+[values]
+"filter.kind" = ["trilinear"]
+"#;
+
+fn sweep_cli(args: &[&str]) -> crate::common::Run {
+    let mut all = vec!["sweep", "--no-plots", "--threads", "2"];
+    all.extend_from_slice(args);
+    let r = crate::common::texsim(&all);
+    assert_eq!(r.code, Some(0), "texsim {all:?}: {}{}", r.stdout, r.stderr);
+    r
+}
+
+#[test]
+fn a_second_invocation_on_the_same_scene_renders_no_truth() {
+    let dir = tempfile::tempdir().unwrap();
+    let grid = write_grid(dir.path(), "one.toml", ONE);
+    let cache = dir.path().join("cache");
+    let (t, g, c) = (
+        trace().display().to_string(),
+        grid.display().to_string(),
+        cache.display().to_string(),
+    );
+    let out = |n: &str| dir.path().join(n).display().to_string();
+    let first = sweep_cli(&[&t, "--grid", &g, "-o", &out("a.csv"), "--truth-cache", &c]);
+    assert!(
+        first.stdout.contains("truth: rendered from"),
+        "{}",
+        first.stdout
+    );
+    // Not on a terminal: progress lines on stderr.
+    assert!(first.stderr.contains("sweep: 1/1 runs"), "{}", first.stderr);
+    let files = crate::common::listing(&cache);
+    assert_eq!(files.len(), 1, "{files:?}");
+
+    let second = sweep_cli(&[&t, "--grid", &g, "-o", &out("b.csv"), "--truth-cache", &c]);
+    assert!(
+        second.stdout.contains("via the truth cache") && !second.stdout.contains("rendered"),
+        "{}",
+        second.stdout
+    );
+    assert_eq!(
+        csv_no_wall(&dir.path().join("a.csv")),
+        csv_no_wall(&dir.path().join("b.csv"))
+    );
+
+    // Any change to the scene's text is another truth; a cache file that does not read back
+    // is rendered again.
+    let tdir = dir.path().join("copy");
+    std::fs::create_dir(&tdir).unwrap();
+    std::fs::copy(trace(), tdir.join("checker-plane.trace")).unwrap();
+    let scene =
+        std::fs::read_to_string(crate::common::repo().join("traces/scenes/checker-plane.toml"))
+            .unwrap();
+    std::fs::write(
+        tdir.join("checker-plane.toml"),
+        format!("{scene}\n# edited\n"),
+    )
+    .unwrap();
+    let t2 = tdir.join("checker-plane.trace").display().to_string();
+    let third = sweep_cli(&[&t2, "--grid", &g, "-o", &out("c.csv"), "--truth-cache", &c]);
+    assert!(
+        third.stdout.contains("truth: rendered from scene file"),
+        "{}",
+        third.stdout
+    );
+    assert_eq!(crate::common::listing(&cache).len(), 2);
+    let f = cache.join(files.iter().next().unwrap());
+    let bytes = std::fs::read(&f).unwrap();
+    std::fs::write(&f, &bytes[..bytes.len() - 8]).unwrap();
+    let fourth = sweep_cli(&[&t, "--grid", &g, "-o", &out("d.csv"), "--truth-cache", &c]);
+    assert!(
+        fourth.stdout.contains("truth: rendered from"),
+        "{}",
+        fourth.stdout
+    );
+    assert_eq!(std::fs::read(&f).unwrap(), bytes, "rewritten whole");
+}
+
+#[test]
+fn a_truth_file_or_a_scene_elsewhere_can_be_given() {
+    let dir = tempfile::tempdir().unwrap();
+    let grid = write_grid(dir.path(), "one.toml", ONE);
+    let g = grid.display().to_string();
+    // A scene that is not built in, kept away from its trace.
+    let scene =
+        std::fs::read_to_string(crate::common::repo().join("traces/scenes/checker-plane.toml"))
+            .unwrap()
+            .replace("name = \"checker-plane\"", "name = \"elsewhere-plane\"")
+            .replace("width = 256\nheight = 256", "width = 64\nheight = 64");
+    for d in ["scenes", "traces"] {
+        std::fs::create_dir(dir.path().join(d)).unwrap();
+    }
+    let scene_path = dir.path().join("scenes/elsewhere-plane.toml");
+    std::fs::write(&scene_path, scene).unwrap();
+    let trace_path = dir.path().join("traces/elsewhere-plane.trace");
+    let (s, t) = (
+        scene_path.display().to_string(),
+        trace_path.display().to_string(),
+    );
+    let r = crate::common::texsim(&["record", &s, "-o", &t]);
+    assert_eq!(r.code, Some(0), "{}", r.stderr);
+    let out = |n: &str| dir.path().join(n).display().to_string();
+
+    let r = crate::common::texsim(&[
+        "sweep",
+        &t,
+        "--grid",
+        &g,
+        "-o",
+        &out("x.csv"),
+        "--no-truth-cache",
+    ]);
+    assert_ne!(r.code, Some(0));
+    assert!(r.stderr.contains("--scene FILE"), "{}", r.stderr);
+    assert!(!dir.path().join("x.csv").exists());
+
+    let rendered = sweep_cli(&[
+        &t,
+        "--grid",
+        &g,
+        "-o",
+        &out("s.csv"),
+        "--scene",
+        &s,
+        "--no-truth-cache",
+    ]);
+    assert!(
+        rendered.stdout.contains("truth: rendered from --scene"),
+        "{}",
+        rendered.stdout
+    );
+
+    // A truth rendered by `texsim truth`: nothing is rendered, and the quality is the same up
+    // to the EXR's f32 rounding.
+    let exr = out("truth.exr");
+    let r = crate::common::texsim(&["truth", &s, "-o", &exr]);
+    assert_eq!(r.code, Some(0), "{}", r.stderr);
+    let cache = dir.path().join("cache");
+    let c = cache.display().to_string();
+    let given = sweep_cli(&[
+        &t,
+        "--grid",
+        &g,
+        "-o",
+        &out("f.csv"),
+        "--truth",
+        &exr,
+        "--truth-cache",
+        &c,
+    ]);
+    assert!(
+        given.stdout.contains("truth: read from"),
+        "{}",
+        given.stdout
+    );
+    assert!(crate::common::listing(&cache).is_empty());
+    let psnr = |n: &str| -> f64 {
+        let f: serde_json::Value =
+            serde_json::from_str(&std::fs::read_to_string(dir.path().join(n)).unwrap()).unwrap();
+        f["rows"][0]["band_psnr_db"].as_f64().unwrap()
+    };
+    let (a, b) = (psnr("s.json"), psnr("f.json"));
+    assert!(a.is_finite() && (a - b).abs() < 0.01, "{a} vs {b}");
+    // Two traces need two truth files.
+    let r = crate::common::texsim(&[
+        "sweep",
+        &t,
+        &t,
+        "--grid",
+        &g,
+        "-o",
+        &out("y.csv"),
+        "--truth",
+        &exr,
+    ]);
+    assert_ne!(r.code, Some(0));
+    assert!(r.stderr.contains("one per trace"), "{}", r.stderr);
+}
