@@ -190,8 +190,15 @@ enum Command {
         /// Also render at double density and report how much the truth moves.
         #[arg(long)]
         check: bool,
+        /// Cap on samples per pixel along each screen axis (1..=4096).
         #[arg(long, default_value_t = 64)]
         max_samples: u32,
+        /// Samples per level-0 texel along each axis; also divides the error target.
+        #[arg(long, default_value_t = 1.0)]
+        density: f64,
+        /// Error target of a pixel's mean in 8-bit levels at density 1 (0 = no refinement).
+        #[arg(long, default_value_t = TruthOptions::default().tolerance)]
+        tolerance: f64,
     },
     /// List the model presets, or print one model resolved (`models show NAME|FILE`).
     Models {
@@ -544,7 +551,16 @@ fn run(cli: Cli) -> Result<ExitCode> {
             png,
             check,
             max_samples,
+            density,
+            tolerance,
         } => {
+            let opts = TruthOptions {
+                max_samples_per_axis: max_samples,
+                density,
+                tolerance,
+                ..TruthOptions::default()
+            };
+            opts.validate()?;
             let mut outs = Outputs::new();
             let exr_out = outs.add("-o", &output, &[])?;
             let png_out = png
@@ -552,10 +568,6 @@ fn run(cli: Cli) -> Result<ExitCode> {
                 .map(|p| outs.add("--png", p, IMAGE_EXTENSIONS))
                 .transpose()?;
             let s = commands::load_scene(&scene)?;
-            let opts = TruthOptions {
-                max_samples_per_axis: max_samples,
-                ..TruthOptions::default()
-            };
             let t = commands::truth::truth(&s, &opts).with_context(|| format!("scene {scene}"))?;
             outs.write_bytes(exr_out, &commands::truth::truth_exr(&t)?)?;
             if let (Some(id), Some(path)) = (png_out, &png) {
@@ -570,7 +582,11 @@ fn run(cli: Cli) -> Result<ExitCode> {
             );
             if check {
                 let (max, mean) = commands::truth::convergence(&s, &opts)?;
-                say!("convergence (density 1 vs 2): max {max:.3} levels, mean {mean:.4} levels");
+                say!(
+                    "convergence (density {} vs {}): max {max:.3} levels, mean {mean:.4} levels",
+                    opts.density,
+                    opts.doubled().density
+                );
             }
             Ok(ExitCode::SUCCESS)
         }

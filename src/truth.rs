@@ -27,9 +27,12 @@ use texsim_models::stages::sampler::Wrap;
 use texsim_models::stages::surface::surface_f64;
 use texsim_models::texture::{bilinear_f64, Texture};
 
+pub mod bvh;
+
 use crate::scene::camera::CameraFrame;
 use crate::scene::raster::NEAR_CLIP_FACTOR;
 use crate::scene::Scene;
+use bvh::{Aabb, Bvh};
 
 /// How densely to sample.
 #[derive(Clone, Copy, Debug, PartialEq)]
@@ -45,6 +48,11 @@ pub struct TruthOptions {
     /// where one jittered sample would land anywhere on a bilinear edge ramp): on checker-plane it
     /// cuts the density 1-vs-2 difference from 0.93 to 0.28 levels in mean, for 30% more samples.
     pub min_samples_per_axis: u32,
+    /// Target of the estimated error of a pixel's mean, in 8-bit levels (largest channel), at
+    /// density 1; density d aims at `tolerance / d`. A pixel refines (doubles its grid per axis,
+    /// fresh jitter) while half the difference between its two interleaved half-estimates
+    /// exceeds the target, up to the cap. 0 = no refinement (the footprint-driven grid alone).
+    pub tolerance: f64,
 }
 
 impl Default for TruthOptions {
@@ -54,6 +62,43 @@ impl Default for TruthOptions {
             density: 1.0,
             edge_samples_per_axis: 8,
             min_samples_per_axis: 4,
+            tolerance: 0.1,
+        }
+    }
+}
+
+/// Largest accepted `max_samples_per_axis` (4096² samples in one pixel already takes minutes).
+pub const MAX_SAMPLES_PER_AXIS: u32 = 4096;
+
+impl TruthOptions {
+    /// A clear error for options the renderer cannot honour.
+    pub fn validate(&self) -> Result<()> {
+        if !(1..=MAX_SAMPLES_PER_AXIS).contains(&self.max_samples_per_axis) {
+            anyhow::bail!(
+                "max samples per axis = {} is invalid (expected 1..={MAX_SAMPLES_PER_AXIS})",
+                self.max_samples_per_axis
+            );
+        }
+        if !(self.density.is_finite() && self.density > 0.0 && self.density <= 1024.0) {
+            anyhow::bail!(
+                "density = {} is invalid (expected a number in (0, 1024])",
+                self.density
+            );
+        }
+        if !(self.tolerance.is_finite() && self.tolerance >= 0.0) {
+            anyhow::bail!(
+                "tolerance = {} is invalid (expected a finite number of levels ≥ 0)",
+                self.tolerance
+            );
+        }
+        Ok(())
+    }
+
+    /// The same truth twice as fine: double density (which also halves the error target).
+    pub fn doubled(&self) -> TruthOptions {
+        TruthOptions {
+            density: 2.0 * self.density,
+            ..*self
         }
     }
 }
@@ -117,6 +162,7 @@ pub struct RayCaster<'a> {
     ddy: DVec3,
     t_min: f64,
     triangles: Vec<Option<PreparedTriangle>>,
+    bvh: Bvh,
 }
 
 impl<'a> RayCaster<'a> {
@@ -167,6 +213,12 @@ impl<'a> RayCaster<'a> {
                     texels: DVec2::new(tw as f64, th as f64),
                 })
             })
+            .collect::<Vec<_>>();
+        let boxes: Vec<Option<Aabb>> = scene
+            .triangles
+            .iter()
+            .zip(&triangles)
+            .map(|(tri, prep)| prep.as_ref().map(|_| Aabb::of_points(&tri.positions)))
             .collect();
         RayCaster {
             scene,
@@ -174,35 +226,60 @@ impl<'a> RayCaster<'a> {
             ddx,
             ddy,
             t_min: NEAR_CLIP_FACTOR * cam.near,
+            bvh: Bvh::build(&boxes),
             triangles,
         }
     }
 
     /// The nearest hit through screen point (sx, sy) (pixel centres at +½), ties to the earlier
-    /// triangle; only hits at depth ≥ the recorder's near clip plane count.
+    /// triangle; only hits at depth ≥ the recorder's near clip plane count. Through the BVH.
     pub fn hit(&self, sx: f64, sy: f64) -> Option<Hit> {
-        let s = self.scene;
-        let d = s
-            .camera
-            .ray_direction(&self.frame, s.width, s.height, sx, sy);
+        let d = self.direction(sx, sy);
+        let (i, t, (b1, b2)) = self
+            .bvh
+            .closest(self.scene.camera.position, d, |i| self.intersect(i, d))?;
+        Some(self.finish(i, t, b1, b2, d))
+    }
+
+    /// [`hit`](Self::hit) by testing every triangle in order: the reference the BVH must match.
+    pub fn hit_brute_force(&self, sx: f64, sy: f64) -> Option<Hit> {
+        let d = self.direction(sx, sy);
         let mut best: Option<(usize, f64, f64, f64)> = None;
-        for (i, tri) in self.triangles.iter().enumerate() {
-            let Some(tri) = tri else { continue };
-            let denom = tri.normal.dot(d);
-            if denom == 0.0 {
-                continue;
-            }
-            let t = tri.plane_offset / denom;
-            if t.is_nan() || t < self.t_min || best.is_some_and(|b| t >= b.1) {
-                continue;
-            }
-            let b1 = tri.g1_origin + t * tri.g1.dot(d);
-            let b2 = tri.g2_origin + t * tri.g2.dot(d);
-            if b1 >= 0.0 && b2 >= 0.0 && b1 + b2 <= 1.0 {
-                best = Some((i, t, b1, b2));
+        for i in 0..self.triangles.len() {
+            if let Some((t, (b1, b2))) = self.intersect(i, d) {
+                if best.is_none_or(|b| t < b.1) {
+                    best = Some((i, t, b1, b2));
+                }
             }
         }
         let (i, t, b1, b2) = best?;
+        Some(self.finish(i, t, b1, b2, d))
+    }
+
+    fn direction(&self, sx: f64, sy: f64) -> DVec3 {
+        let s = self.scene;
+        s.camera
+            .ray_direction(&self.frame, s.width, s.height, sx, sy)
+    }
+
+    /// Triangle i's hit by direction d: (t, barycentrics), inside and beyond the near plane.
+    fn intersect(&self, i: usize, d: DVec3) -> Option<(f64, (f64, f64))> {
+        let tri = self.triangles[i].as_ref()?;
+        let denom = tri.normal.dot(d);
+        if denom == 0.0 {
+            return None;
+        }
+        let t = tri.plane_offset / denom;
+        if t.is_nan() || t < self.t_min {
+            return None;
+        }
+        let b1 = tri.g1_origin + t * tri.g1.dot(d);
+        let b2 = tri.g2_origin + t * tri.g2.dot(d);
+        (b1 >= 0.0 && b2 >= 0.0 && b1 + b2 <= 1.0).then_some((t, (b1, b2)))
+    }
+
+    fn finish(&self, i: usize, t: f64, b1: f64, b2: f64, d: DVec3) -> Hit {
+        let s = self.scene;
         let tri = self.triangles[i].as_ref().unwrap();
         // Ray differentials: dP/ds = t·(dd/ds − d·(n·dd/ds)/(n·d)) on the triangle's plane.
         let nd = tri.normal.dot(d);
@@ -211,14 +288,14 @@ impl<'a> RayCaster<'a> {
             let duv = tri.duv1 * tri.g1.dot(dp) + tri.duv2 * tri.g2.dot(dp);
             (duv * tri.texels).length()
         };
-        Some(Hit {
+        Hit {
             triangle: i,
             t,
             uv: tri.uv0 + tri.duv1 * b1 + tri.duv2 * b2,
             bary: DVec2::new(b1, b2),
             point: s.camera.position + d * t,
             extent_texels: DVec2::new(extent(self.ddx), extent(self.ddy)),
-        })
+        }
     }
 }
 
@@ -321,6 +398,7 @@ pub fn render_truth(
     textures: &[Texture],
     opts: &TruthOptions,
 ) -> Result<TruthImage> {
+    opts.validate()?;
     let shading = TruthShading::new(scene, textures)?;
     let caster = RayCaster::new(scene, textures);
     let (w, h) = (scene.width, scene.height);
@@ -394,7 +472,8 @@ fn sample_grid(caster: &RayCaster, opts: &TruthOptions, px: u32, py: u32) -> (u3
     (nx, ny)
 }
 
-/// One pixel's box-filtered colour and its sample count.
+/// One pixel's box-filtered colour and the samples it cast: the footprint-driven grid, refined
+/// while its error estimate exceeds the target (see [`TruthOptions::tolerance`]).
 fn render_pixel(
     caster: &RayCaster,
     textures: &[Texture],
@@ -403,13 +482,40 @@ fn render_pixel(
     px: u32,
     py: u32,
 ) -> ([f64; 4], u32) {
+    let cap = opts.max_samples_per_axis.max(1);
+    let target = opts.tolerance / opts.density;
+    let (mut nx, mut ny) = sample_grid(caster, opts, px, py);
+    let mut spent = 0u32;
+    for round in 0u32.. {
+        let (mean, error) = sample_pixel(caster, textures, shading, px, py, (nx, ny), round);
+        spent = spent.saturating_add(nx * ny);
+        let done = target == 0.0 || error <= target || (nx >= cap && ny >= cap);
+        if done {
+            return (mean, spent);
+        }
+        (nx, ny) = ((2 * nx).min(cap), (2 * ny).min(cap));
+    }
+    unreachable!("the grid reaches the cap")
+}
+
+/// The mean over a jittered nx × ny grid and its error estimate: half the largest channel
+/// difference between the two checkerboard halves of the grid (infinite for one sample).
+fn sample_pixel(
+    caster: &RayCaster,
+    textures: &[Texture],
+    shading: Option<&TruthShading>,
+    px: u32,
+    py: u32,
+    (nx, ny): (u32, u32),
+    round: u32,
+) -> ([f64; 4], f64) {
     let scene = caster.scene;
-    let (nx, ny) = sample_grid(caster, opts, px, py);
     let background = scene.background.map(f64::from);
-    let mut sum = [0.0; 4];
+    let mut sum = [[0.0; 4]; 2];
+    let mut count = [0u32; 2];
     for j in 0..ny {
         for i in 0..nx {
-            let (rx, ry) = jitter(px, py, j * nx + i);
+            let (rx, ry) = jitter(px, py, (j * nx + i) as u64 | (round as u64) << 32);
             let sx = px as f64 + (i as f64 + rx) / nx as f64;
             let sy = py as f64 + (j as f64 + ry) / ny as f64;
             let c = match caster.hit(sx, sy) {
@@ -424,19 +530,30 @@ fn render_pixel(
                 }
                 None => background,
             };
+            let half = ((i + j) & 1) as usize;
+            count[half] += 1;
             for k in 0..4 {
-                sum[k] += c[k];
+                sum[half][k] += c[k];
             }
         }
     }
-    let n = nx * ny;
-    (sum.map(|s| s / n as f64), n)
+    let n = (count[0] + count[1]) as f64;
+    let mean = std::array::from_fn(|k| (sum[0][k] + sum[1][k]) / n);
+    let error = if count[1] == 0 {
+        f64::INFINITY
+    } else {
+        (0..4)
+            .map(|k| 0.5 * (sum[0][k] / count[0] as f64 - sum[1][k] / count[1] as f64).abs())
+            .fold(0.0, f64::max)
+    };
+    (mean, error)
 }
 
-/// Two numbers in [0, 1) from (pixel, sample): splitmix64.
-fn jitter(px: u32, py: u32, sample: u32) -> (f64, f64) {
+/// Two numbers in [0, 1) from (pixel, sample): splitmix64. `sample` = index in the grid, plus
+/// the refinement round in the high 32 bits (round 0 = the sample of the unrefined grid).
+fn jitter(px: u32, py: u32, sample: u64) -> (f64, f64) {
     let a = splitmix64(((px as u64) << 32) | py as u64);
-    let b = splitmix64(a ^ sample as u64);
+    let b = splitmix64(a ^ sample);
     let c = splitmix64(b);
     let unit = |x: u64| (x >> 11) as f64 * (1.0 / (1u64 << 53) as f64);
     (unit(b), unit(c))
@@ -458,11 +575,7 @@ pub fn truth_convergence(
     opts: &TruthOptions,
 ) -> Result<(f64, f64)> {
     let a = render_truth(scene, textures, opts)?;
-    let double = TruthOptions {
-        density: 2.0 * opts.density,
-        ..*opts
-    };
-    let b = render_truth(scene, textures, &double)?;
+    let b = render_truth(scene, textures, &opts.doubled())?;
     let diffs: Vec<f64> = a
         .rgba
         .iter()

@@ -19,3 +19,4 @@ mod spine;
 mod sweep;
 mod timing;
 mod trace_format;
+mod truth;
