@@ -2,7 +2,7 @@
 //! supersampling of the finest texture level.
 //!
 //! Rays are cast through the scene's world-space triangles (the object triangles, unclipped;
-//! brute force over triangles), the uv of a hit is perspective exact (barycentric in world space)
+//! through a BVH, `bvh`, with the brute-force closest-hit rule), the uv of a hit is perspective exact (barycentric in world space)
 //! and its colour is `bilinear_f64` of level 0; a ray that hits nothing sees the background.
 //!
 //! The sample count adapts to the texel footprint. Per pixel, nine probe rays (corners, edge
@@ -11,7 +11,8 @@
 //! n_x = clamp(⌈extent_x·density⌉, 1, cap) and n_y likewise, so an anisotropic footprint gets an
 //! anisotropic n_x × n_y grid. A pixel whose probes see a geometry edge (hit and miss, or two
 //! materials) gets at least ⌈edge_samples_per_axis·density⌉ per axis so that silhouettes are
-//! integrated too. Each sample sits in its own grid cell, jittered by a hash of (pixel, sample):
+//! integrated too. The grid then refines per pixel while its error estimate (half the difference
+//! of its two checkerboard halves) exceeds `TruthOptions::tolerance`. Each sample sits in its own grid cell, jittered by a hash of (pixel, sample):
 //! the output is the same on every run and for every thread count.
 
 use anyhow::{Context, Result};
@@ -29,7 +30,7 @@ use texsim_models::texture::{bilinear_f64, Texture};
 
 pub mod bvh;
 
-use crate::scene::camera::CameraFrame;
+use crate::scene::camera::{ray_direction_tan, CameraFrame};
 use crate::scene::raster::NEAR_CLIP_FACTOR;
 use crate::scene::Scene;
 use bvh::{Aabb, Bvh};
@@ -160,6 +161,7 @@ pub struct RayCaster<'a> {
     frame: CameraFrame,
     ddx: DVec3,
     ddy: DVec3,
+    tan_half_fov: f64,
     t_min: f64,
     triangles: Vec<Option<PreparedTriangle>>,
     bvh: Bvh,
@@ -225,6 +227,7 @@ impl<'a> RayCaster<'a> {
             frame,
             ddx,
             ddy,
+            tan_half_fov: cam.tan_half_fov(),
             t_min: NEAR_CLIP_FACTOR * cam.near,
             bvh: Bvh::build(&boxes),
             triangles,
@@ -234,11 +237,18 @@ impl<'a> RayCaster<'a> {
     /// The nearest hit through screen point (sx, sy) (pixel centres at +½), ties to the earlier
     /// triangle; only hits at depth ≥ the recorder's near clip plane count. Through the BVH.
     pub fn hit(&self, sx: f64, sy: f64) -> Option<Hit> {
+        self.hit_with(sx, sy, true)
+    }
+
+    /// `extents` = false leaves `extent_texels` zero (a sample needs no footprint).
+    fn hit_with(&self, sx: f64, sy: f64, extents: bool) -> Option<Hit> {
         let d = self.direction(sx, sy);
         let (i, t, (b1, b2)) = self
             .bvh
-            .closest(self.scene.camera.position, d, |i| self.intersect(i, d))?;
-        Some(self.finish(i, t, b1, b2, d))
+            .closest(self.scene.camera.position, d, |i, bound| {
+                self.intersect(i, d, bound)
+            })?;
+        Some(self.finish(i, t, b1, b2, d, extents))
     }
 
     /// [`hit`](Self::hit) by testing every triangle in order: the reference the BVH must match.
@@ -246,31 +256,31 @@ impl<'a> RayCaster<'a> {
         let d = self.direction(sx, sy);
         let mut best: Option<(usize, f64, f64, f64)> = None;
         for i in 0..self.triangles.len() {
-            if let Some((t, (b1, b2))) = self.intersect(i, d) {
+            if let Some((t, (b1, b2))) = self.intersect(i, d, f64::INFINITY) {
                 if best.is_none_or(|b| t < b.1) {
                     best = Some((i, t, b1, b2));
                 }
             }
         }
         let (i, t, b1, b2) = best?;
-        Some(self.finish(i, t, b1, b2, d))
+        Some(self.finish(i, t, b1, b2, d, true))
     }
 
     fn direction(&self, sx: f64, sy: f64) -> DVec3 {
         let s = self.scene;
-        s.camera
-            .ray_direction(&self.frame, s.width, s.height, sx, sy)
+        ray_direction_tan(&self.frame, self.tan_half_fov, s.width, s.height, sx, sy)
     }
 
-    /// Triangle i's hit by direction d: (t, barycentrics), inside and beyond the near plane.
-    fn intersect(&self, i: usize, d: DVec3) -> Option<(f64, (f64, f64))> {
+    /// Triangle i's hit by direction d: (t, barycentrics), inside and beyond the near plane;
+    /// none too for t > `bound` (it cannot be the closest).
+    fn intersect(&self, i: usize, d: DVec3, bound: f64) -> Option<(f64, (f64, f64))> {
         let tri = self.triangles[i].as_ref()?;
         let denom = tri.normal.dot(d);
         if denom == 0.0 {
             return None;
         }
         let t = tri.plane_offset / denom;
-        if t.is_nan() || t < self.t_min {
+        if t.is_nan() || t < self.t_min || t > bound {
             return None;
         }
         let b1 = tri.g1_origin + t * tri.g1.dot(d);
@@ -278,7 +288,7 @@ impl<'a> RayCaster<'a> {
         (b1 >= 0.0 && b2 >= 0.0 && b1 + b2 <= 1.0).then_some((t, (b1, b2)))
     }
 
-    fn finish(&self, i: usize, t: f64, b1: f64, b2: f64, d: DVec3) -> Hit {
+    fn finish(&self, i: usize, t: f64, b1: f64, b2: f64, d: DVec3, extents: bool) -> Hit {
         let s = self.scene;
         let tri = self.triangles[i].as_ref().unwrap();
         // Ray differentials: dP/ds = t·(dd/ds − d·(n·dd/ds)/(n·d)) on the triangle's plane.
@@ -294,7 +304,11 @@ impl<'a> RayCaster<'a> {
             uv: tri.uv0 + tri.duv1 * b1 + tri.duv2 * b2,
             bary: DVec2::new(b1, b2),
             point: s.camera.position + d * t,
-            extent_texels: DVec2::new(extent(self.ddx), extent(self.ddy)),
+            extent_texels: if extents {
+                DVec2::new(extent(self.ddx), extent(self.ddy))
+            } else {
+                DVec2::ZERO
+            },
         }
     }
 }
@@ -518,7 +532,7 @@ fn sample_pixel(
             let (rx, ry) = jitter(px, py, (j * nx + i) as u64 | (round as u64) << 32);
             let sx = px as f64 + (i as f64 + rx) / nx as f64;
             let sy = py as f64 + (j as f64 + ry) / ny as f64;
-            let c = match caster.hit(sx, sy) {
+            let c = match caster.hit_with(sx, sy, false) {
                 Some(hit) => {
                     let m = &scene.materials[scene.triangles[hit.triangle].material as usize];
                     let level = &textures[m.texture as usize].levels[0];

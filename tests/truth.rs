@@ -41,7 +41,10 @@ fn assert_bvh_matches(scene: &Scene, name: &str, random_rays: usize) {
             check(x as f64 * 0.5, y as f64 * 0.5);
         }
     }
-    assert!(hits > random_rays / 10, "{name}: only {hits} hits: the test sees too little");
+    assert!(
+        hits > random_rays / 10,
+        "{name}: only {hits} hits: the test sees too little"
+    );
 }
 
 #[test]
@@ -102,7 +105,11 @@ edge_v = [0.0, 2.0, 0.0]
     let textures = scene.load_textures().unwrap();
     let caster = RayCaster::new(&scene, &textures);
     let hit = caster.hit(16.3, 16.7).unwrap();
-    assert!(hit.triangle < 2, "the first plane's triangles win: {}", hit.triangle);
+    assert!(
+        hit.triangle < 2,
+        "the first plane's triangles win: {}",
+        hit.triangle
+    );
 }
 
 #[test]
@@ -129,4 +136,98 @@ fn truth_is_the_same_on_one_and_two_threads() {
         assert_eq!(one, run(2), "{name}");
         assert_eq!(one, run(3), "{name}");
     }
+}
+
+#[test]
+fn bad_truth_options_are_clear_errors() {
+    let scene = load_scene("checker-plane")
+        .unwrap()
+        .with_resolution(8, 8)
+        .unwrap();
+    let textures = scene.load_textures().unwrap();
+    let bad = [
+        (
+            TruthOptions {
+                density: 0.0,
+                ..TruthOptions::default()
+            },
+            "density = 0 is invalid",
+        ),
+        (
+            TruthOptions {
+                density: f64::NAN,
+                ..TruthOptions::default()
+            },
+            "density = NaN is invalid",
+        ),
+        (
+            TruthOptions {
+                tolerance: -1.0,
+                ..TruthOptions::default()
+            },
+            "tolerance = -1 is invalid",
+        ),
+        (
+            TruthOptions {
+                max_samples_per_axis: 0,
+                ..TruthOptions::default()
+            },
+            "max samples per axis = 0 is invalid",
+        ),
+    ];
+    for (opts, want) in bad {
+        let err = render_truth(&scene, &textures, &opts)
+            .unwrap_err()
+            .to_string();
+        assert!(err.contains(want), "{err}");
+    }
+}
+
+#[test]
+fn refinement_follows_the_error_target() {
+    // moon-lake shrunk: the reflected moon's glints are the pixels the footprint grid misses.
+    let scene = load_scene("moon-lake")
+        .unwrap()
+        .with_resolution(32, 24)
+        .unwrap();
+    let textures = scene.load_textures().unwrap();
+    let fixed = TruthOptions {
+        tolerance: 0.0,
+        max_samples_per_axis: 32,
+        ..TruthOptions::default()
+    };
+    let adaptive = TruthOptions {
+        tolerance: 0.5,
+        ..fixed
+    };
+    let change = |opts: &TruthOptions| {
+        let a = render_truth(&scene, &textures, opts).unwrap();
+        let b = render_truth(&scene, &textures, &opts.doubled()).unwrap();
+        let mean = a
+            .rgba
+            .iter()
+            .zip(&b.rgba)
+            .map(|(p, q)| (0..4).map(|k| (p[k] - q[k]).abs()).fold(0.0, f64::max))
+            .sum::<f64>()
+            / a.rgba.len() as f64;
+        (mean, a.samples_total)
+    };
+    let (mean_fixed, n_fixed) = change(&fixed);
+    let (mean_adaptive, n_adaptive) = change(&adaptive);
+    println!("fixed grid: {mean_fixed:.3} levels, {n_fixed} samples; adaptive: {mean_adaptive:.3}, {n_adaptive}");
+    assert!(n_adaptive > n_fixed, "refinement cast no extra samples");
+    assert!(
+        mean_adaptive < 0.5 * mean_fixed,
+        "refinement should at least halve the change: {mean_adaptive} vs {mean_fixed}"
+    );
+    // Tolerance 0 is the footprint grid alone: every pixel keeps its round-0 grid, so the
+    // adaptive image agrees with it wherever round 0 met the target.
+    let a = render_truth(&scene, &textures, &fixed).unwrap();
+    let b = render_truth(&scene, &textures, &adaptive).unwrap();
+    let same = a.rgba.iter().zip(&b.rgba).filter(|(p, q)| p == q).count();
+    assert!(
+        same > 0 && same < a.rgba.len(),
+        "{same} of {} pixels unchanged",
+        a.rgba.len()
+    );
 }

@@ -123,19 +123,32 @@ impl Camera {
         sx: f64,
         sy: f64,
     ) -> DVec3 {
-        let (dx, dy) = self.ray_offsets(width, height, sx, sy);
-        frame.forward + frame.right * dx + frame.up * dy
+        ray_direction_tan(frame, self.tan_half_fov(), width, height, sx, sy)
     }
+}
 
-    /// View-space (x, y) at depth 1 of screen point (sx, sy).
-    fn ray_offsets(&self, width: u32, height: u32, sx: f64, sy: f64) -> (f64, f64) {
-        let t = self.tan_half_fov();
-        let aspect = width as f64 / height as f64;
-        let ndc_x = 2.0 * sx / width as f64 - 1.0;
-        let ndc_y = 1.0 - 2.0 * sy / height as f64;
-        (ndc_x * t * aspect, ndc_y * t)
-    }
+/// [`Camera::ray_direction`] with its `tan_half_fov` computed once (a ray caster's hot loop).
+pub fn ray_direction_tan(
+    frame: &CameraFrame,
+    t: f64,
+    width: u32,
+    height: u32,
+    sx: f64,
+    sy: f64,
+) -> DVec3 {
+    let (dx, dy) = ray_offsets(t, width, height, sx, sy);
+    frame.forward + frame.right * dx + frame.up * dy
+}
 
+/// View-space (x, y) at depth 1 of screen point (sx, sy); t = tan(fov_y / 2).
+fn ray_offsets(t: f64, width: u32, height: u32, sx: f64, sy: f64) -> (f64, f64) {
+    let aspect = width as f64 / height as f64;
+    let ndc_x = 2.0 * sx / width as f64 - 1.0;
+    let ndc_y = 1.0 - 2.0 * sy / height as f64;
+    (ndc_x * t * aspect, ndc_y * t)
+}
+
+impl Camera {
     /// d(ray_direction)/d(sx) and d(ray_direction)/d(sy): constant over the screen.
     pub fn ray_direction_derivatives(
         &self,

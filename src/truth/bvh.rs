@@ -162,17 +162,19 @@ impl Bvh {
         at
     }
 
-    /// The closest accepted item: `test(i)` gives the ray parameter of item i's hit or none; the
+    /// The closest accepted item: `test(i, bound)` gives the ray parameter of item i's hit or
+    /// none (and may say none for a hit beyond `bound`, the best t so far, which cannot win); the
     /// smallest t wins, ties to the smaller index.
     pub fn closest<H>(
         &self,
         origin: DVec3,
         dir: DVec3,
-        mut test: impl FnMut(usize) -> Option<(f64, H)>,
+        mut test: impl FnMut(usize, f64) -> Option<(f64, H)>,
     ) -> Option<(usize, f64, H)> {
         let mut best: Option<(usize, f64, H)> = None;
         let mut offer = |i: usize, best: &mut Option<(usize, f64, H)>| {
-            if let Some((t, h)) = test(i) {
+            let bound = best.as_ref().map_or(f64::INFINITY, |b| b.1);
+            if let Some((t, h)) = test(i, bound) {
                 let better = match best {
                     None => true,
                     Some((bi, bt, _)) => t < *bt || (t == *bt && i < *bi),
@@ -189,7 +191,8 @@ impl Bvh {
             return best;
         }
         let inv = dir.recip();
-        let beyond = |t: f64, best: &Option<(usize, f64, H)>| best.as_ref().is_some_and(|b| t > b.1);
+        let beyond =
+            |t: f64, best: &Option<(usize, f64, H)>| best.as_ref().is_some_and(|b| t > b.1);
         // Each visit pops one node and pushes at most two: depth + 2 entries suffice.
         let mut stack = [(0usize, 0.0f64); MAX_DEPTH + 2];
         let mut top = 0;
@@ -346,14 +349,18 @@ mod tests {
             })
             .collect();
         let bvh = Bvh::build(&boxes);
-        let hit = bvh.closest(DVec3::ZERO, DVec3::X, |i| {
+        let hit = bvh.closest(DVec3::ZERO, DVec3::X, |i, _| {
             (i >= 7).then_some((1.0 + (i / 2) as f64, ()))
         });
         // i = 7 has t = 4, i = 8 t = 5: 7 wins; with 6 excluded nothing ties it.
         assert_eq!(hit.map(|h| (h.0, h.1)), Some((7, 4.0)));
-        let hit = bvh.closest(DVec3::ZERO, DVec3::X, |i| {
+        let hit = bvh.closest(DVec3::ZERO, DVec3::X, |i, _| {
             (i >= 8).then_some((1.0 + (i / 2) as f64, ()))
         });
-        assert_eq!(hit.map(|h| h.0), Some(8), "8 and 9 tie at t = 5: the lower index");
+        assert_eq!(
+            hit.map(|h| h.0),
+            Some(8),
+            "8 and 9 tie at t = 5: the lower index"
+        );
     }
 }
