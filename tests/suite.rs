@@ -21,3 +21,4 @@ mod spine;
 mod sweep;
 mod timing;
 mod trace_format;
+mod truth;
