@@ -68,6 +68,30 @@ fn other_filters_and_formats_are_explained_too() {
     }
 }
 
+/// The truth of a built-in scene, rendered once for all the tests here, with the footprint grid
+/// alone (`tolerance = 0`): these tests rank models against the truth, which the refined truth's
+/// extra samples (about 8× the time on these scenes) do not change; the refinement itself is
+/// tested in `truth.rs`.
+fn scene_truth(scene: &str) -> std::sync::Arc<Vec<[f64; 4]>> {
+    use std::collections::HashMap;
+    use std::sync::{Arc, Mutex, OnceLock};
+    static CACHE: OnceLock<Mutex<HashMap<String, Arc<Vec<[f64; 4]>>>>> = OnceLock::new();
+    let mut cache = CACHE.get_or_init(Default::default).lock().unwrap();
+    cache
+        .entry(scene.to_string())
+        .or_insert_with(|| {
+            let path = crate::common::repo().join(format!("traces/scenes/{scene}.toml"));
+            let s = Scene::load(&path).unwrap();
+            let textures = s.load_textures().unwrap();
+            let opts = TruthOptions {
+                tolerance: 0.0,
+                ..TruthOptions::default()
+            };
+            Arc::new(render_truth(&s, &textures, &opts).unwrap().rgba)
+        })
+        .clone()
+}
+
 /// (far-half PSNR in dB, energy ratio) of one replay against the truth.
 fn far_half(j: &TraceJob, truth: &[[f64; 4]], kind: FilterKind, rough: &str) -> (f64, f64) {
     let (frame, stats) = replay(j, &model("d3d11", kind, rough), false).unwrap();
@@ -82,12 +106,7 @@ fn anisotropic_roughness_keeps_the_far_field_rough() {
     // roughness off by ≥ 10 dB in the far half and keeps the energy within 10%; isotropic lies
     // between them.
     for scene in ["moon-lake", "zebra"] {
-        let s = Scene::load(&crate::common::repo().join(format!("traces/scenes/{scene}.toml")))
-            .unwrap();
-        let textures = s.load_textures().unwrap();
-        let truth = render_truth(&s, &textures, &TruthOptions::default())
-            .unwrap()
-            .rgba;
+        let truth = scene_truth(scene);
         let j = crate::common::job(scene);
         let (off, off_e) = far_half(&j, &truth, FilterKind::Footprint, "off");
         let (iso, _) = far_half(&j, &truth, FilterKind::Footprint, "iso");
@@ -649,12 +668,7 @@ fn bad_environment_keys_are_refused_by_name() {
 #[test]
 fn trilinear_colour_keeps_the_reflected_energy_with_an_anisotropic_environment_filter() {
     for scene in ["moon-lake", "zebra"] {
-        let s = Scene::load(&crate::common::repo().join(format!("traces/scenes/{scene}.toml")))
-            .unwrap();
-        let textures = s.load_textures().unwrap();
-        let truth = render_truth(&s, &textures, &TruthOptions::default())
-            .unwrap()
-            .rgba;
+        let truth = scene_truth(scene);
         let j = crate::common::job(scene);
         for rough in ["iso", "aniso"] {
             let m = with_units(

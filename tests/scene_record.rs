@@ -480,7 +480,13 @@ fn truth_is_deterministic_across_thread_counts() {
         .unwrap()
         .install(|| render_truth(&scene, &textures, &opts).unwrap());
     assert_eq!(one, two);
-    assert!(one.samples_max_per_pixel <= 64 * 64);
+    // Every refinement round counts: the last grid is at most 64², the one before at most as
+    // many, and each earlier one at most half the next, so under three times the cap's grid.
+    assert!(
+        one.samples_max_per_pixel < 3 * 64 * 64,
+        "{}",
+        one.samples_max_per_pixel
+    );
     // The footprint near the horizon is huge: some pixel hits the cap on at least one axis.
     assert!(
         one.samples_max_per_pixel >= 64,
