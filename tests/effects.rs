@@ -75,7 +75,8 @@ fn other_filters_and_formats_are_explained_too() {
 fn scene_truth(scene: &str) -> std::sync::Arc<Vec<[f64; 4]>> {
     use std::collections::HashMap;
     use std::sync::{Arc, Mutex, OnceLock};
-    static CACHE: OnceLock<Mutex<HashMap<String, Arc<Vec<[f64; 4]>>>>> = OnceLock::new();
+    type Truths = HashMap<String, Arc<Vec<[f64; 4]>>>;
+    static CACHE: OnceLock<Mutex<Truths>> = OnceLock::new();
     let mut cache = CACHE.get_or_init(Default::default).lock().unwrap();
     cache
         .entry(scene.to_string())
