@@ -21,7 +21,7 @@ use texsim_models::config::FilterKind;
     about = "Cycle-level, bit-accurate simulator of a hardware texture unit"
 )]
 struct Cli {
-    /// Worker threads for functional replay and sweeps (default: all cores; `bench`: one).
+    /// Worker threads for replay (timed too) and sweeps (default: all cores; `bench`: one).
     /// Results do not depend on it.
     #[arg(long, global = true)]
     threads: Option<usize>,
@@ -368,7 +368,7 @@ enum Command {
         /// Skip the 1920x1080 checker-plane recorded in a temporary directory.
         #[arg(long)]
         no_hd: bool,
-        /// Also time the functional modes with 1 and with N worker threads, output compared byte
+        /// Also time the functional and timed modes with 1 and with N worker threads, output compared byte
         /// for byte (0 skips it).
         #[arg(long, default_value_t = 2)]
         scaling_threads: usize,

@@ -43,7 +43,7 @@ pub struct BenchOptions {
     /// Worker threads of the pool the replays run in (functional replay splits quad runs over
     /// it; the cycle model and the float reference are sequential).
     pub threads: usize,
-    /// Also time the functional modes in a pool of 1 and of this many threads (0: skip).
+    /// Also time the functional and timed modes in a pool of 1 and of this many threads (0: skip).
     pub scaling_threads: usize,
 }
 
