@@ -408,15 +408,14 @@ fn with_units(m: &ModelConfig, opts: &[&str]) -> ModelConfig {
     m.with_overrides(&opts).unwrap()
 }
 
-/// The approximate units' errors are covered by the stages' local bounds: zero unexplained
-/// mismatches for every option on moon-lake (bumps, the environment) and earth (main-direction
-/// frames at the poles, the highlight), all options together at every preset.
-#[test]
-fn every_unit_option_is_explained() {
-    for scene in ["moon-lake", "earth"] {
+/// Zero unexplained mismatches on each of `scenes`: for `all` options together at every preset
+/// (filter `all_kind`, anisotropic roughness), and for each of `each` alone at d3d11 with
+/// footprint and anisotropic roughness and with trilinear and isotropic roughness.
+fn assert_options_explained(scenes: &[&str], all: &[&str], all_kind: FilterKind, each: &[&[&str]]) {
+    for scene in scenes {
         let j = crate::common::job(scene);
         for (name, _) in PRESETS {
-            let m = with_units(&model(name, FilterKind::Footprint, "aniso"), ALL_COARSE);
+            let m = with_units(&model(name, all_kind, "aniso"), all);
             let r = compare(&j, &m).unwrap().report;
             assert!(
                 r.all_explained(),
@@ -424,7 +423,7 @@ fn every_unit_option_is_explained() {
                 r.unexplained_examples
             );
         }
-        for opts in UNIT_OPTIONS {
+        for opts in each {
             for (kind, rough) in [
                 (FilterKind::Footprint, "aniso"),
                 (FilterKind::Trilinear, "iso"),
@@ -439,6 +438,19 @@ fn every_unit_option_is_explained() {
             }
         }
     }
+}
+
+/// The approximate units' errors are covered by the stages' local bounds: zero unexplained
+/// mismatches for every option on moon-lake (bumps, the environment) and earth (main-direction
+/// frames at the poles, the highlight), all options together at every preset.
+#[test]
+fn every_unit_option_is_explained() {
+    assert_options_explained(
+        &["moon-lake", "earth"],
+        ALL_COARSE,
+        FilterKind::Footprint,
+        UNIT_OPTIONS,
+    );
 }
 
 /// Each option changes the image (a narrower unit is not free), stays close to the exact unit's
@@ -552,30 +564,7 @@ const ENV_ALL: &[&str] = &[
 /// with anisotropic), and all of them together at every preset.
 #[test]
 fn every_environment_option_is_explained() {
-    let j = crate::common::job("moon-lake");
-    for (name, _) in PRESETS {
-        let m = with_units(&model(name, FilterKind::Trilinear, "aniso"), ENV_ALL);
-        let r = compare(&j, &m).unwrap().report;
-        assert!(
-            r.all_explained(),
-            "{name} all env options: {:?}",
-            r.unexplained_examples
-        );
-    }
-    for opts in ENV_OPTIONS {
-        for (kind, rough) in [
-            (FilterKind::Footprint, "aniso"),
-            (FilterKind::Trilinear, "iso"),
-        ] {
-            let m = with_units(&model("d3d11", kind, rough), opts);
-            let r = compare(&j, &m).unwrap().report;
-            assert!(
-                r.all_explained(),
-                "{opts:?} {kind:?} {rough}: {:?}",
-                r.unexplained_examples
-            );
-        }
-    }
+    assert_options_explained(&["moon-lake"], ENV_ALL, FilterKind::Trilinear, ENV_OPTIONS);
 }
 
 /// The defaults are today's behaviour: a model that names them (the colour filter's kind and
