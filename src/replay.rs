@@ -140,7 +140,10 @@ pub fn scene_data(header: &TraceHeader, trace_dir: &Path) -> Result<SceneData> {
                 t.content_hash
             );
         }
-        let tex = t.source.load(trace_dir).with_context(at)?;
+        let tex = t
+            .source
+            .load_stored(trace_dir, t.format, t.color_space)
+            .with_context(at)?;
         let hash = tex.content_hash();
         if hash != t.content_hash || tex.width() != t.width || tex.height() != t.height {
             bail!(

@@ -7,6 +7,7 @@ mod cost;
 mod determinism;
 mod effects;
 mod footprint;
+mod formats;
 mod golden;
 mod hard_cases;
 mod hostile;

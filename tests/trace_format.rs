@@ -58,6 +58,8 @@ fn header(primitives: u64, quads: u64) -> TraceHeader {
             },
             width: 32,
             height: 32,
+            format: Default::default(),
+            color_space: Default::default(),
             content_hash: 0x0123_4567_89ab_cdef,
         }],
         materials: vec![

@@ -421,6 +421,11 @@ pub fn model_cost(cfg: &ModelConfig, chain: Chain) -> CostReport {
     };
     stage("lod", fragments, &selection);
     stage("filter", 1, &|dp| {
+        if !cfg.sampler.decoders.is_empty() {
+            dp.within("texel decoders", bilinears, |dp| {
+                cfg.sampler.decoder_datapath(dp)
+            });
+        }
         dp.within("bilinear", bilinears, |dp| {
             cfg.sampler
                 .bilinear_datapath(dp, &cfg.interp.uv, c.address_bits)

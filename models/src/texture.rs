@@ -1,10 +1,15 @@
-//! Texture memory contents: RGBA8 texels and the box-filtered MIP pyramid built at load.
+//! Texture memory contents: the texels of each MIP level as the texture unit reads them, and the
+//! box-filtered pyramid built at load.
 //!
 //! Both the fixed-point model and the float reference read these same stored texels: the pyramid
 //! is data in texture memory (as a driver would generate it), not arithmetic of the texture unit.
-//! It is built with integer arithmetic only, so it is the same on every machine.
+//! It is built with integer arithmetic only, so it is the same on every machine. A texture of a
+//! block format keeps its texels decoded (`formats`), so the filter reads 8-bit codes whatever
+//! the format; the format's bits per texel are what the cycle model stores.
 
 use serde::{Deserialize, Serialize};
+
+use crate::formats::{ColorSpace, TexelFormat};
 
 /// How texel indices outside a level are mapped back into it.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize, Default)]
@@ -40,12 +45,14 @@ impl WrapMode {
     }
 }
 
-/// One MIP level: `width`×`height` RGBA8 texels, row-major.
+/// One MIP level: `width`×`height` texels of four 8-bit codes, row-major. In an sRGB level the
+/// RGB codes are sRGB-encoded (the sampler decodes them); alpha is always linear.
 #[derive(Clone, Debug, PartialEq)]
 pub struct Level {
     pub width: u32,
     pub height: u32,
     pub texels: Vec<[u8; 4]>,
+    pub color_space: ColorSpace,
 }
 
 impl Level {
@@ -53,12 +60,33 @@ impl Level {
     pub fn texel(&self, x: u32, y: u32) -> [u8; 4] {
         self.texels[(y * self.width + x) as usize]
     }
+
+    /// A texel in linear texel units (0..=255): sRGB RGB codes decoded exactly, in f64 (the
+    /// float reference and the truth).
+    #[inline]
+    pub fn texel_f64(&self, x: u32, y: u32) -> [f64; 4] {
+        let t = self.texel(x, y);
+        match self.color_space {
+            ColorSpace::Linear => t.map(|c| c as f64),
+            ColorSpace::Srgb => {
+                let lin = crate::srgb::linear_table_f64();
+                [
+                    lin[t[0] as usize],
+                    lin[t[1] as usize],
+                    lin[t[2] as usize],
+                    t[3] as f64,
+                ]
+            }
+        }
+    }
 }
 
 /// A texture with its full MIP pyramid, level 0 first, down to 1×1.
 #[derive(Clone, Debug, PartialEq)]
 pub struct Texture {
     pub levels: Vec<Level>,
+    /// How the texels are stored in memory (the cycle model's bytes; decoded in `levels`).
+    pub format: TexelFormat,
 }
 
 /// Why a texture could not be made.
@@ -66,6 +94,10 @@ pub struct Texture {
 pub enum TextureError {
     #[error("texture size {width}x{height} is invalid (expected 1..=65536 on each side)")]
     BadSize { width: u32, height: u32 },
+    #[error(
+        "format {0} has no sRGB variant (color_space = \"srgb\" needs rgba8, r8, rg8, bc1 or bc3)"
+    )]
+    NoSrgb(&'static str),
     #[error("texture data has {got} texels, expected {expected} for {width}x{height}")]
     BadLength {
         got: usize,
@@ -76,8 +108,27 @@ pub enum TextureError {
 }
 
 impl Texture {
-    /// Build a texture and its pyramid from level-0 texels (row-major).
+    /// Build an RGBA8 linear texture and its pyramid from level-0 texels (row-major).
     pub fn from_rgba8(width: u32, height: u32, texels: Vec<[u8; 4]>) -> Result<Self, TextureError> {
+        Self::stored(
+            width,
+            height,
+            texels,
+            TexelFormat::Rgba8,
+            ColorSpace::Linear,
+        )
+    }
+
+    /// Build a texture of `format` in `space` from RGBA8 source texels: the source pyramid is
+    /// box-filtered (in linear light for sRGB), then each level is stored in the format, as a
+    /// driver makes the levels of a compressed texture.
+    pub fn stored(
+        width: u32,
+        height: u32,
+        texels: Vec<[u8; 4]>,
+        format: TexelFormat,
+        space: ColorSpace,
+    ) -> Result<Self, TextureError> {
         if width == 0 || height == 0 || width > 65536 || height > 65536 {
             return Err(TextureError::BadSize { width, height });
         }
@@ -90,19 +141,36 @@ impl Texture {
                 height,
             });
         }
-        let mut levels = vec![Level {
+        if space == ColorSpace::Srgb && !format.allows_srgb() {
+            return Err(TextureError::NoSrgb(format.name()));
+        }
+        let mut source = Level {
             width,
             height,
             texels,
-        }];
-        while {
-            let last = levels.last().unwrap();
-            last.width > 1 || last.height > 1
-        } {
-            let next = downsample(levels.last().unwrap());
-            levels.push(next);
+            color_space: space,
+        };
+        let mut levels = Vec::new();
+        loop {
+            let next = (source.width > 1 || source.height > 1).then(|| downsample(&source));
+            let stored = match format {
+                TexelFormat::Rgba8 => source.texels,
+                _ => format.store(source.width, source.height, &source.texels),
+            };
+            levels.push(Level {
+                texels: stored,
+                ..source
+            });
+            match next {
+                Some(n) => source = n,
+                None => break,
+            }
         }
-        Ok(Texture { levels })
+        Ok(Texture { levels, format })
+    }
+
+    pub fn color_space(&self) -> ColorSpace {
+        self.levels[0].color_space
     }
 
     pub fn level_count(&self) -> u32 {
@@ -117,8 +185,9 @@ impl Texture {
         self.levels[0].height
     }
 
-    /// FNV-1a (64 bit) over the size and level-0 texels: what a trace records to detect a stale
-    /// texture.
+    /// FNV-1a (64 bit) over the size and level-0 texels (as stored and decoded), preceded by
+    /// the format and colour space unless they are RGBA8 linear: what a trace records to detect
+    /// a stale texture.
     pub fn content_hash(&self) -> u64 {
         let l0 = &self.levels[0];
         let mut h: u64 = 0xcbf2_9ce4_8422_2325;
@@ -126,6 +195,16 @@ impl Texture {
             h ^= b as u64;
             h = h.wrapping_mul(0x0000_0100_0000_01b3);
         };
+        if (self.format, l0.color_space) != (TexelFormat::Rgba8, ColorSpace::Linear) {
+            let srgb = if l0.color_space == ColorSpace::Srgb {
+                "-srgb"
+            } else {
+                ""
+            };
+            for b in self.format.name().bytes().chain(srgb.bytes()).chain([0]) {
+                eat(b);
+            }
+        }
         for b in l0
             .width
             .to_le_bytes()
@@ -147,11 +226,20 @@ impl Texture {
 /// source area it covers. For even sizes that is the plain 2×2 average; for odd sizes a texel
 /// covers a fractional number of source texels and the overlaps are the weights. Weights are
 /// exact integers (source coordinates scaled by the destination size), rounding is half-up.
+/// An sRGB level's RGB is averaged in linear light (the decode table at 16 fraction bits) and
+/// encoded back to the nearest code.
 fn downsample(src: &Level) -> Level {
     let w = (src.width / 2).max(1);
     let h = (src.height / 2).max(1);
     let wx = box_weights(src.width, w);
     let wy = box_weights(src.height, h);
+    let srgb = (src.color_space == ColorSpace::Srgb).then(|| {
+        let f = crate::srgb::MAX_SRGB_FRAC_BITS;
+        (
+            crate::srgb::decode_table(f),
+            crate::srgb::encode_thresholds(f),
+        )
+    });
     let mut texels = Vec::with_capacity((w * h) as usize);
     for row_w in &wy {
         for col_w in &wx {
@@ -162,14 +250,22 @@ fn downsample(src: &Level) -> Level {
                     let wgt = wxv * wyv;
                     let t = src.texel(sx, sy);
                     for c in 0..4 {
-                        acc[c] += wgt * t[c] as u64;
+                        let v = match &srgb {
+                            Some((decode, _)) if c < 3 => decode[t[c] as usize] as u64,
+                            _ => t[c] as u64,
+                        };
+                        acc[c] += wgt * v;
                     }
                     total += wgt;
                 }
             }
             let mut out = [0u8; 4];
             for c in 0..4 {
-                out[c] = ((2 * acc[c] + total) / (2 * total)) as u8;
+                let mean = (2 * acc[c] + total) / (2 * total);
+                out[c] = match &srgb {
+                    Some((_, thresholds)) if c < 3 => crate::srgb::encode(mean, thresholds),
+                    _ => mean as u8,
+                };
             }
             texels.push(out);
         }
@@ -178,6 +274,7 @@ fn downsample(src: &Level) -> Level {
         width: w,
         height: h,
         texels,
+        color_space: src.color_space,
     }
 }
 
@@ -218,8 +315,8 @@ pub fn noise_texture(width: u32, height: u32, seed: u64) -> Texture {
     Texture::from_rgba8(width, height, texels).expect("noise texture size")
 }
 
-/// Float bilinear reconstruction of one level at normalised coordinates (u, v), in texel units
-/// (0..=255 per channel). Texel centres sit at (i + ½)/width. Used by the ground truth and by the
+/// Float bilinear reconstruction of one level at normalised coordinates (u, v), in linear texel
+/// units (0..=255 per channel, sRGB decoded). Texel centres sit at (i + ½)/width. Used by the ground truth and by the
 /// float reference sampler.
 pub fn bilinear_f64(level: &Level, u: f64, v: f64, wrap_u: WrapMode, wrap_v: WrapMode) -> [f64; 4] {
     let s = u * level.width as f64 - 0.5;
@@ -234,15 +331,15 @@ pub fn bilinear_f64(level: &Level, u: f64, v: f64, wrap_u: WrapMode, wrap_v: Wra
     let y0 = wrap_v.apply(j0, level.height);
     let y1 = wrap_v.apply(j0 + 1, level.height);
     let (t00, t10, t01, t11) = (
-        level.texel(x0, y0),
-        level.texel(x1, y0),
-        level.texel(x0, y1),
-        level.texel(x1, y1),
+        level.texel_f64(x0, y0),
+        level.texel_f64(x1, y0),
+        level.texel_f64(x0, y1),
+        level.texel_f64(x1, y1),
     );
     let mut out = [0.0; 4];
     for c in 0..4 {
-        let top = t00[c] as f64 + a * (t10[c] as f64 - t00[c] as f64);
-        let bot = t01[c] as f64 + a * (t11[c] as f64 - t01[c] as f64);
+        let top = t00[c] + a * (t10[c] - t00[c]);
+        let bot = t01[c] + a * (t11[c] - t01[c]);
         out[c] = top + b * (bot - top);
     }
     out
@@ -318,6 +415,44 @@ mod tests {
         assert_eq!(WrapMode::Mirror.apply(-1, 4), 0);
         assert_eq!(WrapMode::Mirror.apply(8, 4), 0);
         assert_eq!(WrapMode::Repeat.apply(5, 1), 0);
+    }
+
+    #[test]
+    fn srgb_levels_average_in_linear_light() {
+        // Black and white average to linear 127.5, which is sRGB code 188 (not 128); alpha is
+        // averaged as it is.
+        let t = Texture::stored(
+            2,
+            2,
+            vec![[0, 0, 0, 0], [255; 4], [255; 4], [0, 0, 0, 0]],
+            TexelFormat::Rgba8,
+            ColorSpace::Srgb,
+        )
+        .unwrap();
+        assert_eq!(t.levels[1].texels, vec![[188, 188, 188, 128]]);
+        assert_eq!(t.levels[1].color_space, ColorSpace::Srgb);
+        // The same codes in linear space average to 128.
+        let t = Texture::from_rgba8(2, 2, vec![[0; 4], [255; 4], [255; 4], [0; 4]]).unwrap();
+        assert_eq!(t.levels[1].texels, vec![[128; 4]]);
+    }
+
+    #[test]
+    fn formats_change_the_hash_but_rgba8_linear_keeps_it() {
+        let texels = vec![[10, 20, 30, 255]; 16];
+        let plain = Texture::from_rgba8(4, 4, texels.clone()).unwrap();
+        let same = Texture::stored(4, 4, texels.clone(), TexelFormat::Rgba8, ColorSpace::Linear);
+        assert_eq!(plain.content_hash(), same.unwrap().content_hash());
+        let srgb = Texture::stored(4, 4, texels.clone(), TexelFormat::Rgba8, ColorSpace::Srgb);
+        assert_ne!(plain.content_hash(), srgb.unwrap().content_hash());
+        let bc1 = Texture::stored(4, 4, texels, TexelFormat::Bc1, ColorSpace::Linear).unwrap();
+        assert_ne!(plain.content_hash(), bc1.content_hash());
+        assert_eq!(bc1.format, TexelFormat::Bc1);
+    }
+
+    #[test]
+    fn bc4_and_bc5_have_no_srgb() {
+        let e = Texture::stored(4, 4, vec![[0; 4]; 16], TexelFormat::Bc4, ColorSpace::Srgb);
+        assert_eq!(e, Err(TextureError::NoSrgb("bc4")));
     }
 
     #[test]

@@ -689,6 +689,7 @@ impl Sink for Comparer<'_> {
 impl<'a> CompareFor<'a> {
     fn new(stages: &'a Stages, scene: &'a SceneData, model_name: &str) -> Result<Self, SceneError> {
         scene.validate()?;
+        scene.check_decoders(&stages.filter.sampler.cfg.decoders)?;
         let mut counters = Counters::default();
         let maps = if scene.has_effects() {
             let m = scene.effect_maps(&stages.effects)?;

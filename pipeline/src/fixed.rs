@@ -261,6 +261,7 @@ pub struct FixedPipeline<'a, F, T: Timer> {
 impl<'a, F, T: Timer> FixedPipeline<'a, F, T> {
     pub fn new(stages: &'a Stages, scene: &'a SceneData, mut timer: T) -> Result<Self, SceneError> {
         scene.validate()?;
+        scene.check_decoders(&stages.filter.sampler.cfg.decoders)?;
         let mut counters = Counters::default();
         let maps = if scene.has_effects() {
             let m = scene.effect_maps(&stages.effects)?;
@@ -575,6 +576,7 @@ pub fn timed_replay_with<'a>(
     timing: &TimingConfig,
     record_misses: bool,
 ) -> Result<Box<dyn Replay + 'a>, SceneError> {
+    scene.check_line_bytes(timing.line_bytes())?;
     let mut model = CycleModel::new(timing, &stages.effects.cfg, &scene.textures);
     if record_misses {
         model.record_misses();

@@ -1,5 +1,6 @@
 //! What the pipeline consumes: the scene's textures and materials, then primitives and quads.
 
+use texsim_models::formats::{ColorSpace, Decoder};
 use texsim_models::stages::frame::{FrameKind, VertexGeom};
 use texsim_models::stages::radiance::Lighting;
 use texsim_models::stages::sampler::Wrap;
@@ -136,6 +137,21 @@ pub enum SceneError {
     NoGeometry { index: usize, material: u16 },
     #[error("the effect maps could not be built: {0}")]
     Map(#[from] texsim_models::error::MapError),
+    #[error("texture {texture} is {needs} but the model has no {decoder} decoder (add it to `sampler.decoders`: --set 'sampler.decoders={with}')")]
+    NoDecoder {
+        texture: usize,
+        needs: String,
+        decoder: &'static str,
+        /// The model's decoders with the missing ones added, as a TOML array.
+        with: String,
+    },
+    #[error("texture {texture} is {format}: a cache line of {line_bytes} bytes is smaller than its 4x4 block of {block_bytes} bytes (raise timing.layout.block_texels)")]
+    LineBelowBlock {
+        texture: usize,
+        format: &'static str,
+        line_bytes: u32,
+        block_bytes: u32,
+    },
     #[error("quad at ({x}, {y}) lies outside the {width}x{height} frame")]
     OutsideFrame {
         x: u32,
@@ -167,6 +183,54 @@ impl SceneData {
     /// instantiates the effect stages.
     pub fn has_effects(&self) -> bool {
         self.materials.iter().any(|m| m.shading.is_some())
+    }
+
+    /// Whether a model with `decoders` can read every texture: a block format needs its
+    /// decoder and an sRGB texture the sRGB table.
+    pub fn check_decoders(&self, decoders: &[Decoder]) -> Result<(), SceneError> {
+        let needed = |t: &Texture| {
+            let srgb = t.color_space() == ColorSpace::Srgb;
+            t.format
+                .decoder()
+                .into_iter()
+                .chain(srgb.then_some(Decoder::Srgb))
+        };
+        for (i, t) in self.textures.iter().enumerate() {
+            if let Some(d) = needed(t).find(|d| !decoders.contains(d)) {
+                let mut with: Vec<Decoder> = decoders.to_vec();
+                for d in self.textures.iter().flat_map(needed) {
+                    if !with.contains(&d) {
+                        with.push(d);
+                    }
+                }
+                let names: Vec<String> = with.iter().map(|d| format!("\"{}\"", d.name())).collect();
+                let srgb = t.color_space() == ColorSpace::Srgb;
+                return Err(SceneError::NoDecoder {
+                    texture: i,
+                    needs: format!("{}{}", t.format.name(), if srgb { " sRGB" } else { "" }),
+                    decoder: d.name(),
+                    with: format!("[{}]", names.join(",")),
+                });
+            }
+        }
+        Ok(())
+    }
+
+    /// Whether a cache line of `line_bytes` holds whole blocks of every compressed texture.
+    pub fn check_line_bytes(&self, line_bytes: u32) -> Result<(), SceneError> {
+        for (i, t) in self.textures.iter().enumerate() {
+            let (bw, bh) = t.format.block();
+            let block_bytes = bw * bh * t.format.bits_per_texel() / 8;
+            if t.format.compressed() && line_bytes < block_bytes {
+                return Err(SceneError::LineBelowBlock {
+                    texture: i,
+                    format: t.format.name(),
+                    line_bytes,
+                    block_bytes,
+                });
+            }
+        }
+        Ok(())
     }
 
     pub fn validate(&self) -> Result<(), SceneError> {

@@ -307,6 +307,8 @@ impl<'a, P: Tap + 'a> FilterVisitor for TapFor<'a, P> {
 
     fn twins<F: Filter>(self) -> Self::Output {
         self.scene.validate()?;
+        self.scene
+            .check_decoders(&self.stages.filter.sampler.cfg.decoders)?;
         let maps = if self.scene.has_effects() {
             Some(self.scene.effect_maps(&self.stages.effects)?)
         } else {

@@ -19,6 +19,7 @@ use std::path::{Path, PathBuf};
 use anyhow::{anyhow, bail, Context, Result};
 use glam::{DVec2, DVec3};
 use serde::Deserialize;
+use texsim_models::formats::{ColorSpace, TexelFormat};
 use texsim_models::texture::{Texture, WrapMode};
 
 pub use camera::Camera;
@@ -39,6 +40,9 @@ pub const MAX_IMAGE_SIDE: u32 = 8192;
 pub struct NamedTexture {
     pub name: String,
     pub spec: TextureSpec,
+    /// How its texels are stored (`format`) and what their codes mean (`color_space`).
+    pub format: TexelFormat,
+    pub color_space: ColorSpace,
 }
 
 /// A material: a colour texture (index into `Scene::textures`) and its wrap modes, and for a
@@ -178,7 +182,7 @@ impl Scene {
             .iter()
             .map(|t| {
                 t.spec
-                    .load(&self.base_dir)
+                    .load_stored(&self.base_dir, t.format, t.color_space)
                     .with_context(|| format!("texture \"{}\"", t.name))
             })
             .collect()
@@ -234,6 +238,12 @@ pub fn bump_field(
     if !w.is_power_of_two() || !h.is_power_of_two() {
         bail!("its texture is {w}x{h}: bump maps need power-of-two sides");
     }
+    if l.color_space == ColorSpace::Srgb {
+        bail!("its texture is sRGB: a bump map reads heights or normals, so its texture must be linear");
+    }
+    // Two-channel normal maps (rg8, bc5) store x and y; z = √(1 − x² − y²) (IEEE sqrt, exact
+    // to the last bit on every machine).
+    let two_channel = matches!(tex.format, TexelFormat::Rg8 | TexelFormat::Bc5);
     let height = |x: i64, y: i64| -> f64 {
         let t = l.texel(x.rem_euclid(w as i64) as u32, y.rem_euclid(h as i64) as u32);
         match kind {
@@ -253,7 +263,13 @@ pub fn bump_field(
             BumpKind::Normal => {
                 let t = l.texel(x as u32, y as u32);
                 let n = |c: u8| 2.0 * c as f64 / 255.0 - 1.0;
-                let nz = n(t[2]).max(1.0 / 16.0);
+                let z = if two_channel {
+                    let (x, y) = (n(t[0]), n(t[1]));
+                    (1.0 - x * x - y * y).max(0.0).sqrt()
+                } else {
+                    n(t[2])
+                };
+                let nz = z.max(1.0 / 16.0);
                 [(s * n(t[0]) / nz) as f32, (s * n(t[1]) / nz) as f32]
             }
         })
@@ -547,6 +563,22 @@ fn parse_texture(i: usize, line: usize, mut table: toml::Table) -> Result<NamedT
         None => bail!("textures[{i}] (line {line}): missing key `name`"),
     };
     let at = format!("textures[{i}] (\"{name}\", line {line})");
+    // `format` and `color_space` say how the texels are stored, not how they are made: taken
+    // out before the source is read.
+    let mut storage = toml::Table::new();
+    for key in ["format", "color_space"] {
+        if let Some(v) = table.remove(key) {
+            storage.insert(key.into(), v);
+        }
+    }
+    let storage = TextureStorage::deserialize(toml::Value::Table(storage))
+        .map_err(|e| anyhow!("{at}: {}", e.message()))?;
+    if storage.color_space == ColorSpace::Srgb && !storage.format.allows_srgb() {
+        bail!(
+            "{at}: format = \"{}\" has no sRGB variant (color_space = \"srgb\" needs rgba8, r8, rg8, bc1 or bc3)",
+            storage.format.name()
+        );
+    }
     let spec = TextureSpec::deserialize(toml::Value::Table(table))
         .map_err(|e| anyhow!("{at}: {}", e.message()))?;
     match &spec {
@@ -559,7 +591,20 @@ fn parse_texture(i: usize, line: usize, mut table: toml::Table) -> Result<NamedT
         }
         _ => {}
     }
-    Ok(NamedTexture { name, spec })
+    Ok(NamedTexture {
+        name,
+        spec,
+        format: storage.format,
+        color_space: storage.color_space,
+    })
+}
+
+/// The storage keys of a `[[textures]]` table.
+#[derive(Deserialize, Default)]
+#[serde(deny_unknown_fields, default)]
+struct TextureStorage {
+    format: TexelFormat,
+    color_space: ColorSpace,
 }
 
 /// The natural bump axes for tangents p_u, p_v and unit normal n (zero when p_u × p_v

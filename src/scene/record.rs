@@ -114,6 +114,8 @@ pub fn record(scene: &Scene, textures: &[Texture], opts: &RecordOptions) -> Resu
                 source: t.spec.clone(),
                 width: tex.width(),
                 height: tex.height(),
+                format: t.format,
+                color_space: t.color_space,
                 content_hash: tex.content_hash(),
             })
             .collect(),

@@ -8,6 +8,7 @@ use std::path::Path;
 
 use anyhow::{bail, Context, Result};
 use image::DynamicImage;
+use texsim_models::formats::{ColorSpace, TexelFormat};
 use texsim_models::texture::Texture;
 
 use super::{EnvSpec, TextureSpec};
@@ -45,10 +46,20 @@ impl TextureSpec {
         Ok(size)
     }
 
-    /// Make the texture (level 0 and its pyramid). `base_dir` resolves relative file paths.
-    /// Refused before any work: sizes beyond the limits, a texture beyond the `map-bytes`
-    /// budget, a generator costing more than the `generator-work` budget.
+    /// Make the texture as RGBA8 linear (level 0 and its pyramid). `base_dir` resolves relative
+    /// file paths. Refused before any work: sizes beyond the limits, a texture beyond the
+    /// `map-bytes` budget, a generator costing more than the `generator-work` budget.
     pub fn load(&self, base_dir: &Path) -> Result<Texture> {
+        self.load_stored(base_dir, TexelFormat::Rgba8, ColorSpace::Linear)
+    }
+
+    /// Make the texture stored in `format` and `space` (`Texture::stored`).
+    pub fn load_stored(
+        &self,
+        base_dir: &Path,
+        format: TexelFormat,
+        space: ColorSpace,
+    ) -> Result<Texture> {
         let [w, h] = self.probe_size(base_dir)?;
         let budget = crate::limits::budget();
         crate::limits::check_map("the texture", crate::limits::MapKind::Texture, w, h)?;
@@ -169,7 +180,7 @@ impl TextureSpec {
                 )
             }
         };
-        Ok(Texture::from_rgba8(width, height, texels)?)
+        Ok(Texture::stored(width, height, texels, format, space)?)
     }
 }
 

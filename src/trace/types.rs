@@ -2,6 +2,7 @@
 //! `docs/trace-format.md`.
 
 use serde::{Deserialize, Serialize};
+use texsim_models::formats::{ColorSpace, TexelFormat};
 use texsim_models::texture::WrapMode;
 
 use crate::scene::TextureSpec;
@@ -11,8 +12,9 @@ pub const MAGIC: [u8; 8] = *b"TEXSIMTR";
 /// Format version; a reader refuses any other. Version 2 chains the chunk checksums (each
 /// seeded with the previous chunk's), so removed, repeated or reordered chunks are refused.
 /// Version 3 adds shaded materials, bump maps, the environment map and per-vertex shading
-/// geometry (present when `effects.shading`).
-pub const VERSION: u32 = 3;
+/// geometry (present when `effects.shading`). Version 4 adds each texture's texel `format` and
+/// `color_space`.
+pub const VERSION: u32 = 4;
 
 /// The order in which the recorder emitted fragment quads. It decides cache behaviour.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize, Default)]
@@ -134,8 +136,18 @@ pub struct TextureRef {
     pub source: TextureSpec,
     pub width: u32,
     pub height: u32,
+    /// How the texels are stored (absent: `rgba8`).
+    #[serde(default, skip_serializing_if = "is_default")]
+    pub format: TexelFormat,
+    /// What the RGB codes mean (absent: `linear`).
+    #[serde(default, skip_serializing_if = "is_default")]
+    pub color_space: ColorSpace,
     /// `Texture::content_hash()` of level 0 at record time; replay refuses a stale texture.
     pub content_hash: u64,
+}
+
+fn is_default<T: Default + PartialEq>(x: &T) -> bool {
+    *x == T::default()
 }
 
 /// A material as the texture unit sees it.

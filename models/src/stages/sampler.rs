@@ -18,6 +18,7 @@ use crate::cost::{bits, Datapath, Op};
 use crate::error::KeyError;
 use crate::fixed::check_formats;
 use crate::fixed::{round_shift, rounding_error_ulps, Format, Quantizer, Rounder};
+use crate::formats::{ColorSpace, Decoder};
 use crate::signals::{Saturations, Signal};
 use crate::texture::{bilinear_f64, Level, Texture, WrapMode};
 use serde::{Deserialize, Serialize};
@@ -30,6 +31,19 @@ pub struct SamplerConfig {
     pub texel_coord: Format,
     /// Filtered colour in texel units (0..=255): int_bits ≥ 8, unsigned.
     pub color: Format,
+    /// Fraction bits of the sRGB decode table's linear values (texel units, round to nearest):
+    /// 0..=16; a table wider than `color.frac_bits` is cut to it (the extra bits could not
+    /// reach the filter). Used only by sRGB textures.
+    #[serde(default = "default_srgb_frac_bits")]
+    pub srgb_frac_bits: u32,
+    /// The texel decoders the unit has (`bc1`, `bc3`, `bc4`, `bc5`, `srgb`); a trace with a
+    /// texture that needs another is refused. Uncompressed linear formats need none.
+    #[serde(default)]
+    pub decoders: Vec<Decoder>,
+}
+
+fn default_srgb_frac_bits() -> u32 {
+    4
 }
 
 impl SamplerConfig {
@@ -91,8 +105,80 @@ impl SamplerConfig {
             );
             return Err(KeyError::new("color", message));
         }
+        let max = crate::srgb::MAX_SRGB_FRAC_BITS;
+        if self.srgb_frac_bits > max {
+            let message = format!(
+                "= {} is out of range (expected 0..={max})",
+                self.srgb_frac_bits
+            );
+            return Err(KeyError::new("srgb_frac_bits", message));
+        }
         Ok(())
     }
+
+    /// The sRGB table's width as built: `srgb_frac_bits`, at most the colour format's.
+    pub fn srgb_table_frac_bits(&self) -> u32 {
+        self.srgb_frac_bits.min(self.color.frac_bits)
+    }
+
+    /// The texel decoders: per texel of a bilinear quad, the BC block decoders' palettes and
+    /// index selects, and per texel and colour channel the sRGB table (a ROM of 256 linear
+    /// values at 8 + `srgb_frac_bits` bits).
+    pub fn decoder_datapath(&self, dp: &mut Datapath) {
+        for d in &self.decoders {
+            match d {
+                Decoder::Bc1 | Decoder::Bc3 => {
+                    // Two interpolants per channel: 2a + b (10 bits) and the constant ÷3.
+                    dp.adder("bc1 palette: 2a + b", 10, 4 * 6)
+                        .mul("bc1 palette: ÷3 (constant)", 10, 9, 4 * 6)
+                        .cmp("bc1 mode: c0 > c1", 16, 4)
+                        .add(
+                            "bc1 index select",
+                            Op::Mux {
+                                bits: 25,
+                                inputs: 4,
+                            },
+                            4,
+                        );
+                    if *d == Decoder::Bc3 {
+                        bc4_channel_datapath(dp, "bc3 alpha", 1);
+                    }
+                }
+                Decoder::Bc4 => bc4_channel_datapath(dp, "bc4", 1),
+                Decoder::Bc5 => bc4_channel_datapath(dp, "bc5", 2),
+                Decoder::Srgb => {
+                    dp.add(
+                        "srgb decode table",
+                        Op::Rom {
+                            entries: 256,
+                            width: 8 + self.srgb_table_frac_bits(),
+                        },
+                        4 * 3,
+                    );
+                }
+            }
+        }
+    }
+}
+
+/// A BC4 channel decoder per texel of a bilinear quad: six interpolants w0·a + w1·b (3-bit
+/// weights) and the constant ÷7 or ÷5, the mode compare, the 8-way index select.
+fn bc4_channel_datapath(dp: &mut Datapath, what: &str, channels: u64) {
+    let n = 4 * channels;
+    dp.mul(&format!("{what} palette: w·e"), 8, 3, n * 12)
+        .adder(&format!("{what} palette: sum"), 11, n * 6)
+        .mul(
+            &format!("{what} palette: ÷7 or ÷5 (constant)"),
+            11,
+            9,
+            n * 6,
+        )
+        .cmp(&format!("{what} mode: e0 > e1"), 8, n)
+        .add(
+            &format!("{what} index select"),
+            Op::Mux { bits: 8, inputs: 8 },
+            n,
+        );
 }
 
 /// Per-fragment work of the sampler, charged later by the cycle model.
@@ -178,6 +264,12 @@ pub struct SamplerUnit {
     coord_q: Quantizer,
     /// The lerps between texels, chosen once from the widths.
     texel_lerp: TexelLerp,
+    /// sRGB textures: the decode table (linear texel units at `srgb_frac_bits`) and the lerps
+    /// between decoded texels.
+    srgb_table: Box<[u32; 256]>,
+    srgb_lerp: TexelLerp,
+    /// The products of decoded texel differences and weights fit an i64 at these widths.
+    srgb_narrow: bool,
 }
 
 /// The fields of a texel-reading stage's input word: the fragment, then the selection.
@@ -186,15 +278,29 @@ pub fn fetch_in_fields(x: &mut Fx<FetchIn>, f: &mut dyn Fields) {
     x.1.fields("", f);
 }
 
-/// A lerp between two texels a, b (8-bit integers, so their colour-format values A·2^cf have cf
-/// zero low bits) by a weight at t fraction bits: A·2^cf + round((B − A)·w·2^cf / 2^t). When
-/// cf ≥ t nothing is dropped and the lerp is exact; otherwise the cf zero bits take no part in
-/// the rounding and it is a rounding of (B − A)·w by t − cf bits. The same integers as the
+/// A lerp between two texels a, b (integers at d fraction bits: d = 0 for 8-bit codes, the
+/// decode table's width for sRGB, so their colour-format values A·2^(cf−d) have cf − d zero low
+/// bits) by a weight at t fraction bits: A·2^(cf−d) + round((B − A)·w·2^(cf−d) / 2^t). When
+/// cf ≥ t + d nothing is dropped and the lerp is exact; otherwise the zero bits take no part in
+/// the rounding and it is a rounding of (B − A)·w by t + d − cf bits. The same integers as the
 /// general lerp of the shifted texels, with fewer operations.
 #[derive(Clone, Copy, Debug)]
 enum TexelLerp {
     Exact { left: u32 },
     Rounded(Rounder),
+}
+
+impl TexelLerp {
+    fn new(color: &Format, coord_frac_bits: u32, texel_frac_bits: u32) -> Self {
+        let cf = color.frac_bits;
+        match cf.checked_sub(coord_frac_bits + texel_frac_bits) {
+            Some(left) => TexelLerp::Exact { left },
+            None => TexelLerp::Rounded(Rounder::new(
+                coord_frac_bits + texel_frac_bits - cf,
+                color.rounding,
+            )),
+        }
+    }
 }
 
 impl SamplerUnit {
@@ -210,13 +316,14 @@ impl SamplerUnit {
             lerp_coord: Rounder::new(cfg.texel_coord.frac_bits, r),
             lerp_lod: Rounder::new(lod_frac_bits, r),
             coord_q: Quantizer::new(uv_in.frac_bits + 1, cfg.texel_coord),
-            texel_lerp: match cfg.color.frac_bits.checked_sub(cfg.texel_coord.frac_bits) {
-                Some(left) => TexelLerp::Exact { left },
-                None => TexelLerp::Rounded(Rounder::new(
-                    cfg.texel_coord.frac_bits - cfg.color.frac_bits,
-                    r,
-                )),
-            },
+            texel_lerp: TexelLerp::new(&cfg.color, cfg.texel_coord.frac_bits, 0),
+            srgb_table: Box::new(crate::srgb::decode_table(cfg.srgb_table_frac_bits())),
+            srgb_lerp: TexelLerp::new(
+                &cfg.color,
+                cfg.texel_coord.frac_bits,
+                cfg.srgb_table_frac_bits(),
+            ),
+            srgb_narrow: 8 + cfg.srgb_table_frac_bits() + 1 + cfg.texel_coord.frac_bits <= 62,
         }
     }
 
@@ -294,6 +401,10 @@ impl SamplerUnit {
             level.texel(x1, y1),
         ];
         let cf = self.cfg.color.frac_bits;
+        if level.color_space == ColorSpace::Srgb {
+            return self.bilinear_srgb(&texels, a, b);
+        }
+        let texels = texels.map(|t| t.map(|c| c as i64));
         // Products of a texel difference (|B − A| ≤ 255) and a weight always fit an i64.
         // One match per sample; each arm is its own loop.
         match self.texel_lerp {
@@ -306,17 +417,52 @@ impl SamplerUnit {
         }
     }
 
+    /// The bilinear lerps of sRGB texels: RGB decoded by the table to linear texel units at
+    /// `srgb_frac_bits`, alpha (linear) shifted to the same width; then the same lerps.
+    #[cold]
+    #[inline(never)]
+    fn bilinear_srgb(&self, texels: &[[u8; 4]; 4], a: i64, b: i64) -> [i64; 4] {
+        let d = self.cfg.srgb_table_frac_bits();
+        let base = self.cfg.color.frac_bits - d;
+        let table = &self.srgb_table;
+        let texels = texels.map(|t| {
+            [
+                table[t[0] as usize] as i64,
+                table[t[1] as usize] as i64,
+                table[t[2] as usize] as i64,
+                (t[3] as i64) << d,
+            ]
+        });
+        // |B − A| < 2^(8 + d) and the weight < 2^t: in i64 while that fits, else in i128 (the
+        // same integers).
+        let r = self.cfg.color.rounding;
+        match (self.srgb_lerp, self.srgb_narrow) {
+            (TexelLerp::Exact { left }, true) => {
+                self.filter(&texels, b, |p, q| (p << base) + (((q - p) * a) << left))
+            }
+            (TexelLerp::Rounded(round), true) => {
+                self.filter(&texels, b, |p, q| (p << base) + round.apply((q - p) * a))
+            }
+            (TexelLerp::Exact { left }, false) => self.filter(&texels, b, |p, q| {
+                (p << base) + ((((q - p) as i128 * a as i128) << left) as i64)
+            }),
+            (TexelLerp::Rounded(round), false) => self.filter(&texels, b, |p, q| {
+                (p << base) + round_shift((q - p) as i128 * a as i128, round.shift(), r) as i64
+            }),
+        }
+    }
+
     /// The rows' lerps (texel to texel), then the lerp between the rows by `b`, per channel.
     #[inline(always)]
     fn filter(
         &self,
-        texels: &[[u8; 4]; 4],
+        texels: &[[i64; 4]; 4],
         b: i64,
         row_lerp: impl Fn(i64, i64) -> i64,
     ) -> [i64; 4] {
         let mut out = [0i64; 4];
         for (ch, o) in out.iter_mut().enumerate() {
-            let t = texels.map(|t| t[ch] as i64);
+            let t = texels.map(|t| t[ch]);
             *o = self.lerp(
                 row_lerp(t[0], t[1]),
                 row_lerp(t[2], t[3]),
@@ -391,18 +537,24 @@ impl SamplerUnit {
             let spread = neighbourhood_spread(level, wrap, s, t);
             worst = worst.max(2.0 * spread * e_st + 3.0 * e_c);
         }
-        worst + e_c + 256.0 * F64_SLACK
+        // sRGB: every decoded texel is within half a table step of its exact linear value, and
+        // the lerps' weights sum to one, so the result moves by at most that.
+        let e_decode = match tex.color_space() {
+            ColorSpace::Srgb => 0.5 / (1u64 << self.cfg.srgb_table_frac_bits()) as f64,
+            ColorSpace::Linear => 0.0,
+        };
+        worst + e_c + e_decode + 256.0 * F64_SLACK
     }
 }
 
-/// max − min over all channels of the 4×4 texels around (s, t).
+/// max − min over all channels of the 4×4 texels around (s, t), in linear texel units.
 fn neighbourhood_spread(level: &Level, wrap: Wrap, s: f64, t: f64) -> f64 {
     let (i0, j0) = (s.floor() as i64, t.floor() as i64);
-    let mut lo = [255u8; 4];
-    let mut hi = [0u8; 4];
+    let mut lo = [f64::MAX; 4];
+    let mut hi = [0f64; 4];
     for dj in -1..=2 {
         for di in -1..=2 {
-            let tx = level.texel(
+            let tx = level.texel_f64(
                 wrap.u.apply(i0 + di, level.width),
                 wrap.v.apply(j0 + dj, level.height),
             );
@@ -412,7 +564,7 @@ fn neighbourhood_spread(level: &Level, wrap: Wrap, s: f64, t: f64) -> f64 {
             }
         }
     }
-    (0..4).map(|c| (hi[c] - lo[c]) as f64).fold(0.0, f64::max)
+    (0..4).map(|c| hi[c] - lo[c]).fold(0.0, f64::max)
 }
 
 /// The float reference trilinear sample.
@@ -779,5 +931,49 @@ mod tests {
             let t = tex.levels[0].texel(x, y);
             assert_eq!(c, t.map(|x| (x as i64) << cfg.sampler.color.frac_bits));
         }
+    }
+
+    #[test]
+    fn srgb_texels_are_decoded_before_the_lerps() {
+        // Codes 0 and 255 are linear 0 and 255 in either space; their midpoint is linear 127.5
+        // when decoded first (sRGB code 188), but only 54 if the filtered code 127.5 were
+        // decoded afterwards. Alpha is linear. Exact at every table width.
+        let texels = vec![[0, 0, 0, 0], [255, 255, 255, 255]];
+        let tex = Texture::stored(
+            2,
+            1,
+            texels,
+            crate::formats::TexelFormat::Rgba8,
+            ColorSpace::Srgb,
+        )
+        .unwrap();
+        for srgb_frac_bits in [0, 4, 8] {
+            let mut cfg = preset("d3d11").unwrap();
+            cfg.sampler.srgb_frac_bits = srgb_frac_bits;
+            let s = SamplerUnit::new(&cfg.sampler, cfg.interp.uv, 8);
+            let uv = &cfg.interp.uv;
+            let u = grid_of_f64(uv, 0.5).unwrap() as i64;
+            let lod = LodOut {
+                lambda: 0,
+                level: 0,
+                frac: 0,
+            };
+            let (mut sat, mut work) = (Saturations::default(), SampleWork::default());
+            let c = s.run_fixed(&tex, Wrap::default(), u, u, &lod, &mut sat, &mut work);
+            let half = 255 << (cfg.sampler.color.frac_bits - 1);
+            assert_eq!(c, [half; 4], "srgb_frac_bits = {srgb_frac_bits}");
+            // The float twin decodes exactly: the same midpoint.
+            let lodf = LodOut {
+                lambda: 0.0,
+                level: 0,
+                frac: 0.0,
+            };
+            let f = float_sample(&tex, Wrap::default(), 0.5, 0.5, &lodf);
+            assert!(f.iter().all(|&x| (x - 127.5).abs() < 1e-9), "{f:?}");
+        }
+        // A mid code decodes below itself, with the table's rounding: 128 → 55.04 (linear
+        // 0.2158), so 55 at 0 fraction bits and 55.04·16 = 880.6 → 881 at 4.
+        assert_eq!(crate::srgb::decode_table(0)[128], 55);
+        assert_eq!(crate::srgb::decode_table(4)[128], 881);
     }
 }

@@ -119,10 +119,12 @@ struct TexLayout {
     shift_y: u32,
 }
 
-/// The block of texels one line holds: line_bytes / texel_bytes rounded down to a power of two,
-/// as square as possible (wider when the exponent is odd).
-fn block_shape(line_bytes: u32, texel_bytes: u32) -> (u32, u32) {
-    let per_line = (line_bytes / texel_bytes.max(1)).max(1);
+/// The block of texels one line holds: line bits / texel bits rounded down to a power of two,
+/// as square as possible (wider when the exponent is odd). A block-compressed format (4 bits
+/// per texel, 8 for BC3 and BC5) packs more texels in a line; replay refuses lines smaller than
+/// one compressed block, so the shape always covers whole 4×4 blocks.
+fn block_shape(line_bytes: u32, texel_bits: u32) -> (u32, u32) {
+    let per_line = (8 * line_bytes / texel_bits.max(1)).max(1);
     let k = 31 - per_line.leading_zeros();
     (k.div_ceil(2), k / 2)
 }
@@ -490,7 +492,7 @@ impl CycleModel {
         };
         for t in textures {
             let sizes: Vec<_> = t.levels.iter().map(|l| (l.width, l.height)).collect();
-            model.add_layout(&sizes, 4);
+            model.add_layout(&sizes, t.format.bits_per_texel());
         }
         model
     }
@@ -509,8 +511,8 @@ impl CycleModel {
     }
 
     /// Lay out a map after the previous ones: blocked (or Morton-ordered blocks) per level.
-    fn add_layout(&mut self, levels: &[(u32, u32)], texel_bytes: u32) {
-        let (sx, sy) = block_shape(self.cfg.line_bytes(), texel_bytes);
+    fn add_layout(&mut self, levels: &[(u32, u32)], texel_bits: u32) {
+        let (sx, sy) = block_shape(self.cfg.line_bytes(), texel_bits);
         let levels = levels
             .iter()
             .map(|&(w, h)| {
@@ -948,7 +950,7 @@ impl Work for CycleModel {
 
 impl Timer for CycleModel {
     fn add_map(&mut self, levels: &[(u32, u32)], texel_bytes: u32) {
-        self.add_layout(levels, texel_bytes);
+        self.add_layout(levels, 8 * texel_bytes);
     }
 
     fn primitive(&mut self) {

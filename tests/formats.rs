@@ -1,0 +1,212 @@
+//! Texel formats (`docs/texel-formats.md`): a block-compressed sRGB texture recorded, replayed and
+//! compared at every preset; its bytes in the cycle model; the decoders a model must have; the
+//! scene keys and their errors; two-channel normal maps.
+
+use std::path::Path;
+
+use serde_json::Value;
+use texsim::scene::{bump_field, TextureSpec};
+use texsim::trace::BumpKind;
+use texsim_models::formats::{ColorSpace, TexelFormat};
+
+use crate::common::{repo, texsim, Scratch};
+
+const ALL_DECODERS: &str = r#"sampler.decoders=["bc1","bc3","bc4","bc5","srgb"]"#;
+
+/// `traces/scenes/formats-plane.toml` with its texture stored as `format` in `space`, recorded
+/// into the scratch directory (the grass photograph is copied beside it).
+fn record(s: &Scratch, format: &str, space: &str) -> String {
+    let scene = std::fs::read_to_string(repo().join("traces/scenes/formats-plane.toml")).unwrap();
+    let scene = scene
+        .replace("format = \"bc1\"", &format!("format = \"{format}\""))
+        .replace(
+            "color_space = \"srgb\"",
+            &format!("color_space = \"{space}\""),
+        )
+        .replace("../textures/grass.png", "grass.png");
+    std::fs::copy(
+        repo().join("traces/textures/grass.png"),
+        s.input.join("grass.png"),
+    )
+    .unwrap();
+    let path = s.write(&format!("plane-{format}-{space}.toml"), scene);
+    let trace = s.out(&format!("plane-{format}-{space}.trace"));
+    let r = texsim(&["record", &path.display().to_string(), "-o", &trace]);
+    assert_eq!(r.code, Some(0), "{}", r.stderr);
+    trace
+}
+
+fn json(path: &str) -> Value {
+    serde_json::from_slice(&std::fs::read(path).unwrap()).unwrap()
+}
+
+/// Timed replay's stats at d3d11 (which has every decoder).
+fn timed_stats(s: &Scratch, trace: &str) -> Value {
+    let (img, stats) = (s.out("img.png"), s.out("stats.json"));
+    let r = texsim(&[
+        "replay", trace, "-m", "d3d11", "-o", &img, "--stats", &stats,
+    ]);
+    assert_eq!(r.code, Some(0), "{}", r.stderr);
+    json(&stats)
+}
+
+#[test]
+fn compressed_texels_cost_their_bits_in_memory() {
+    let s = Scratch::new();
+    let bytes = |format: &str| {
+        let t = record(&s, format, "linear");
+        timed_stats(&s, &t)["timing"]["memory"]["bytes"]
+            .as_u64()
+            .unwrap()
+    };
+    let (rgba8, bc1, bc3, r8) = (bytes("rgba8"), bytes("bc1"), bytes("bc3"), bytes("r8"));
+    // BC1 stores an eighth of RGBA8's bits, BC3 and R8 a quarter. Measured 0.151 and 0.283 of
+    // RGBA8's bytes (a line of BC1 covers 16×8 texels, so footprints fetch a little more around
+    // them than with 4×4 RGBA8 lines): well under the half a 16-bit format would give.
+    assert!(bc1 > 0 && bc1 * 5 < rgba8, "bc1 {bc1} vs rgba8 {rgba8}");
+    assert!(
+        bc3 > bc1 && bc3 * 5 < rgba8 * 2,
+        "bc3 {bc3} vs rgba8 {rgba8}"
+    );
+    // R8 and BC3 both store 8 bits per texel: the same lines, the same bytes.
+    assert_eq!(r8, bc3);
+}
+
+#[test]
+fn compressed_srgb_compares_clean_at_every_preset() {
+    let s = Scratch::new();
+    let trace = record(&s, "bc1", "srgb");
+    let models = texsim(&["models"]);
+    let presets: Vec<&str> = models
+        .stdout
+        .lines()
+        .filter_map(|l| l.split_whitespace().next())
+        .collect();
+    assert!(presets.len() >= 4, "{}", models.stdout);
+    for m in presets {
+        for filter in ["trilinear", "footprint"] {
+            let report = s.out(&format!("{m}-{filter}.json"));
+            let r = texsim(&[
+                "compare",
+                &trace,
+                "-m",
+                m,
+                "--filter",
+                filter,
+                "--set",
+                ALL_DECODERS,
+                "--report",
+                &report,
+            ]);
+            assert_eq!(r.code, Some(0), "{m} {filter}: {}", r.stderr);
+            let c = json(&report);
+            assert_eq!(c["final"]["unexplained"], 0, "{m} {filter}");
+            for sig in c["signals"].as_array().unwrap() {
+                assert_eq!(sig["local"]["unexplained"], 0, "{m} {filter}: {sig}");
+            }
+        }
+    }
+}
+
+#[test]
+fn a_model_without_the_decoder_is_refused_with_the_fix() {
+    let s = Scratch::new();
+    let trace = record(&s, "bc1", "srgb");
+    let img = s.out("img.png");
+    // The paper's unit (texram) has no decoders.
+    let r = texsim(&["replay", &trace, "-m", "texram", "-o", &img]);
+    assert_ne!(r.code, Some(0));
+    assert!(r.stderr.contains("bc1 sRGB"), "{}", r.stderr);
+    let fix = r#"sampler.decoders=["bc1","srgb"]"#;
+    assert!(r.stderr.contains(fix), "{}", r.stderr);
+    assert!(!Path::new(&img).exists(), "no image from a refused replay");
+    let r = texsim(&["replay", &trace, "-m", "texram", "--set", fix, "-o", &img]);
+    assert_eq!(r.code, Some(0), "{}", r.stderr);
+}
+
+#[test]
+fn srgb_textures_filter_in_linear_light() {
+    // The same codes stored as sRGB are decoded to linear light before filtering and written
+    // to the linear (UNORM) target: the image holds linear values, darker than the codes.
+    // (That the decode comes before the filter is the sampler's unit test.)
+    let s = Scratch::new();
+    let mean = |space: &str| {
+        let t = record(&s, "rgba8", space);
+        let img = s.out(&format!("{space}.png"));
+        let r = texsim(&["replay", &t, "-m", "d3d11", "--no-timing", "-o", &img]);
+        assert_eq!(r.code, Some(0), "{}", r.stderr);
+        let im = image::open(&img).unwrap().to_rgba8();
+        // The ground only (below the horizon at row 102.4).
+        let rows = 110..256u32;
+        let sum: u64 = rows
+            .clone()
+            .flat_map(|y| (0..256).map(move |x| (x, y)))
+            .map(|(x, y)| im.get_pixel(x, y)[1] as u64)
+            .sum();
+        sum as f64 / (rows.len() * 256) as f64
+    };
+    let (linear, srgb) = (mean("linear"), mean("srgb"));
+    // sRGB → linear maps every code but 0 and 255 below itself (code 128 → 55).
+    assert!(srgb < 0.8 * linear, "srgb {srgb} vs linear {linear}");
+    assert!(srgb > 0.1 * linear, "srgb {srgb} vs linear {linear}");
+}
+
+#[test]
+fn scene_keys_are_checked() {
+    let s = Scratch::new();
+    let scene = std::fs::read_to_string(repo().join("traces/scenes/formats-plane.toml")).unwrap();
+    for (from, to, says) in [
+        (
+            "format = \"bc1\"",
+            "format = \"bc9\"",
+            "unknown variant `bc9`",
+        ),
+        (
+            "color_space = \"srgb\"",
+            "color_space = \"gamma\"",
+            "unknown variant `gamma`",
+        ),
+        ("format = \"bc1\"", "format = \"bc4\"", "no sRGB variant"),
+    ] {
+        let p = s.write("bad.toml", scene.replace(from, to));
+        let r = texsim(&[
+            "record",
+            &p.display().to_string(),
+            "-o",
+            &s.out("bad.trace"),
+        ]);
+        assert_ne!(r.code, Some(0), "{to}");
+        assert!(r.stderr.contains(says), "{to}: {}", r.stderr);
+        assert!(r.stderr.contains("textures[0]"), "{to}: {}", r.stderr);
+    }
+}
+
+#[test]
+fn two_channel_normal_maps_rebuild_z() {
+    // A normal stored as codes (150, 110, 230): bc5 keeps only x and y, so z is rebuilt as
+    // √(1 − x² − y²); reading its zero blue channel as z would clamp z to 1/16.
+    let spec = TextureSpec::Constant {
+        size: [16, 16],
+        color: [150, 110, 230, 255],
+    };
+    let dir = Path::new(".");
+    let field = |format| {
+        let t = spec.load_stored(dir, format, ColorSpace::Linear).unwrap();
+        bump_field(&t, BumpKind::Normal, 1.0).unwrap()
+    };
+    let (rgba8, bc5) = (field(TexelFormat::Rgba8), field(TexelFormat::Bc5));
+    let (a, b) = (rgba8.f[0], bc5.f[0]);
+    // n = (0.176, −0.137, z): z = 0.804 stored, 0.975 rebuilt (the stored normal is not unit).
+    for c in 0..2 {
+        assert!(
+            a[c] != 0.0 && (b[c] / a[c] - 0.804 / 0.975).abs() < 0.01,
+            "{a:?} {b:?}"
+        );
+    }
+    // An sRGB texture is no bump source.
+    let t = spec
+        .load_stored(dir, TexelFormat::Rgba8, ColorSpace::Srgb)
+        .unwrap();
+    let e = bump_field(&t, BumpKind::Normal, 1.0).unwrap_err();
+    assert!(format!("{e:#}").contains("must be linear"), "{e:#}");
+}
