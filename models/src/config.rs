@@ -104,6 +104,27 @@ pub struct EffectsConfig {
     /// roughness cone, today's), `pixel` (quad differences alone) or `cone` (the roughness
     /// lobe alone, falling back to the pixel part where the chain has no bump map).
     pub env_footprint: EnvFootprint,
+    /// How the environment's probes along the footprint's major axis are weighted: `box`
+    /// (equal weights, today's) or `gauss` (the roughness lobe's Gaussian, from a per-probe-count
+    /// weight table normalised to 2^`env_weight_bits` exactly).
+    pub env_weights: EnvWeights,
+    /// Bits of the Gaussian probe weights (`gauss` only): each probe count's table entries sum
+    /// to exactly 2^env_weight_bits (2..=16).
+    pub env_weight_bits: u32,
+    /// The Gaussian's standard deviation in units of half the major axis (`gauss` only): probe
+    /// t ∈ (−1, 1) along the axis weighs exp(−t²/(2σ²)); 0.5 puts the axis' ends at ±2σ.
+    pub env_lobe_sigma: f64,
+}
+
+/// The environment probes' weights along the major axis (`effects.env_weights`).
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize, Default)]
+#[serde(rename_all = "kebab-case")]
+pub enum EnvWeights {
+    /// Equal weights (the default).
+    #[default]
+    Box,
+    /// The lobe's Gaussian, exp(−t²/(2σ²)).
+    Gauss,
 }
 
 /// The environment lookup's filter (`effects.env_filter`).
@@ -197,6 +218,9 @@ impl Default for EffectsConfig {
             env_filter: EnvFilter::Colour,
             env_max_probes: 0,
             env_footprint: EnvFootprint::Sum,
+            env_weights: EnvWeights::Box,
+            env_weight_bits: 12,
+            env_lobe_sigma: 0.5,
         }
     }
 }
@@ -295,6 +319,19 @@ impl EffectsConfig {
         }
         if self.pole_threshold_raw < 0 {
             return err("pole_threshold_raw", "must be ≥ 0".into());
+        }
+        if !(2..=16).contains(&self.env_weight_bits) {
+            return err(
+                "env_weight_bits",
+                format!("= {} is out of range (expected 2..=16)", self.env_weight_bits),
+            );
+        }
+        let s = self.env_lobe_sigma;
+        if !(s.is_finite() && (0.0625..=4.0).contains(&s)) {
+            return err(
+                "env_lobe_sigma",
+                format!("= {s} is out of range (expected 0.0625..=4)"),
+            );
         }
         Ok(())
     }

@@ -479,7 +479,14 @@ pub fn model_cost(cfg: &ModelConfig, chain: Chain) -> CostReport {
                 None => {
                     selection(dp);
                     dp.within("env fetch", 1, |dp| {
-                        EnvMap::datapath(e, weight_bits, ext, dp, texels / fragments.max(1))
+                        EnvMap::datapath(
+                            e,
+                            weight_bits,
+                            cfg.filter.kind,
+                            cfg.filter.max_probes,
+                            dp,
+                            texels / fragments.max(1),
+                        )
                     });
                 }
                 Some(env) => {
@@ -487,9 +494,15 @@ pub fn model_cost(cfg: &ModelConfig, chain: Chain) -> CostReport {
                     dp.within("selection", 1, |dp| {
                         env.selection_datapath(dp, &cfg.lod, &cfg.interp.uv)
                     });
-                    let env_ext = env.kind == FilterKind::Ext;
                     dp.within("env fetch", 1, |dp| {
-                        EnvMap::datapath(e, weight_bits, env_ext, dp, texels / fragments.max(1))
+                        EnvMap::datapath(
+                            e,
+                            weight_bits,
+                            env.kind,
+                            env.max_probes,
+                            dp,
+                            texels / fragments.max(1),
+                        )
                     });
                 }
             }

@@ -22,6 +22,7 @@ use texsim_models::fixed::from_f32;
 use texsim_models::signals::{Saturations, Signal};
 use texsim_models::stages::bump::BumpMap;
 use texsim_models::stages::envmap::{EnvMap, EnvUnit};
+use texsim_models::stages::lobe::LobeWeights;
 use texsim_models::stages::fetch::Levels;
 use texsim_models::stages::filter::FilterUnits;
 use texsim_models::stages::frame::{FrameUnit, GeomUnit, MainDirection};
@@ -264,7 +265,8 @@ impl EffectMaps {
             Some(e) => {
                 let (texel, encoding) = (&st.cfg.env_texel, st.cfg.env_encoding);
                 let m = EnvMap::encoded(e.width, e.height, &e.rgb, texel, encoding)
-                    .map_err(SceneError::Map)?;
+                    .map_err(SceneError::Map)?
+                    .with_lobe(LobeWeights::of(&st.cfg));
                 *build.slot(Signal::EnvTexel) += m.build_saturations;
                 Some(m)
             }

@@ -20,7 +20,8 @@
 //! finite; the float twin guards ρ ≥ 2^−30.
 
 use super::aniso::AnisoOut;
-use super::fetch::{clamp_selection, footprint_texels_f64, Levels};
+use super::fetch::{clamp_selection, footprint_texels_f64, footprint_texels_weighted_f64, Levels};
+use super::lobe::LobeWeights;
 use super::interp::FragmentUv;
 use super::probe::ProbeUnit;
 use super::roughness::{shl_sat, Cov, RoughTexel};
@@ -29,7 +30,7 @@ use super::surface::Surface;
 use super::words::Fields;
 use super::Fx;
 use super::{max_diff, Checks, Evaluated, FetchIn, Io, Num, Scratch, Stage};
-use crate::config::{EffectsConfig, EnvFootprint, FilterKind, ModelConfig};
+use crate::config::{EffectsConfig, EnvFootprint, EnvWeights, FilterKind, ModelConfig};
 use crate::cost::{bits, Datapath, Op};
 use crate::error::{KeyError, MapError};
 use crate::fixed::{div_round, from_f32, Format};
@@ -69,6 +70,9 @@ pub struct EnvMap {
     pub encoding: EnvEncoding,
     /// Texels that saturated the texel format when the map was built.
     pub build_saturations: u64,
+    /// The probes' weights along the major axis: `None` equal (`effects.env_weights = "box"`),
+    /// else the lobe's Gaussian table (`lobe.rs`).
+    pub lobe: Option<LobeWeights>,
 }
 
 impl Levels for EnvMap {
@@ -194,7 +198,14 @@ impl EnvMap {
             texel: *texel,
             encoding,
             build_saturations: sat,
+            lobe: None,
         })
+    }
+
+    /// The map with its probes weighted by `lobe` (`None`: equal weights).
+    pub fn with_lobe(mut self, lobe: Option<LobeWeights>) -> Self {
+        self.lobe = lobe;
+        self
     }
 
     pub fn level_count(&self) -> u32 {
@@ -202,6 +213,8 @@ impl EnvMap {
     }
 
     /// The fixed fetch: Σ w·texel / Σ w over the footprint, rounded once to the texel format.
+    /// With lobe weights each probe's samples are scaled by its table weight (the row sums to
+    /// 2^bits, so Σ w is still a power of two).
     #[allow(clippy::too_many_arguments)]
     pub fn fetch_fixed(
         &self,
@@ -218,8 +231,12 @@ impl EnvMap {
         // 2^(2·coord_frac)·2^abs_bits(texel), on 64 bits when that fits.
         let (tf, _) = probe.weight_frac_bits();
         let narrow = 2 * tf + self.texel.abs_bits() <= 63;
+        let n = sel.probes.max(1);
+        let lobe = self.lobe.as_ref();
         let total = probe.footprint_texels(self, ENV_WRAP, u, v, &sel, sat, work, |st| {
             let level = &self.fixed[st.level as usize];
+            // The probe's table weight (1 for equal weights): wl·w_i ≤ 2^(19 + 16).
+            let pw = lobe.map_or(1, |l| l.fixed(probe.kind, n, st.probe)) as i128;
             if narrow {
                 let mut inner = [0i64; 3];
                 for (jy, &y) in st.y.iter().enumerate() {
@@ -232,20 +249,26 @@ impl EnvMap {
                     }
                 }
                 for ch in 0..3 {
-                    acc[ch] += st.wl as i128 * inner[ch] as i128;
+                    acc[ch] += st.wl as i128 * pw * inner[ch] as i128;
                 }
             } else {
+                // w < 2^57, w_i ≤ 2^16, t < 2^40: below 2^113, and 2^9 samples.
                 st.for_each_texel(|x, y, w| {
                     let t = level.texels[(y * level.width + x) as usize];
                     for ch in 0..3 {
-                        acc[ch] += w as i128 * t[ch] as i128;
+                        acc[ch] += w as i128 * pw * t[ch] as i128;
                     }
                 });
             }
         });
+        // Equal weights: N probes of one each; lobe weights: one probe's total times 2^bits.
+        let total = match lobe {
+            None => total.max(1) as i128,
+            Some(l) => ((total / n as u64) as i128) << l.bits,
+        };
         acc.map(|s| {
             self.texel.fit(
-                div_round(s, total.max(1) as i128, self.texel.rounding),
+                div_round(s, total, self.texel.rounding),
                 sat.slot(Signal::EnvTexel),
             )
         })
@@ -255,7 +278,7 @@ impl EnvMap {
     pub fn fetch_f64(&self, kind: FilterKind, u: f64, v: f64, sel: &AnisoOut<f64>) -> [f64; 3] {
         let sel = clamp_selection(sel, self.level_count());
         let mut acc = [0.0; 3];
-        footprint_texels_f64(kind, self, ENV_WRAP, u, v, &sel, |l, x, y, w| {
+        self.texels_f64(kind, u, v, &sel, |l, x, y, w| {
             let level = &self.float[l as usize];
             let t = level.texels[(y * level.width + x) as usize];
             for ch in 0..3 {
@@ -263,6 +286,26 @@ impl EnvMap {
             }
         });
         acc
+    }
+
+    /// The footprint's texels with the float twin's weights: equal probes, or the lobe's exact
+    /// Gaussian weights.
+    fn texels_f64(
+        &self,
+        kind: FilterKind,
+        u: f64,
+        v: f64,
+        sel: &AnisoOut<f64>,
+        visit: impl FnMut(u32, u32, u32, f64),
+    ) {
+        match &self.lobe {
+            None => footprint_texels_f64(kind, self, ENV_WRAP, u, v, sel, visit),
+            Some(l) => {
+                let n = sel.probes.max(1);
+                let w = |i: u32| (l.float(kind, n, i), 1.0);
+                footprint_texels_weighted_f64(kind, self, ENV_WRAP, u, v, sel, w, visit)
+            }
+        }
     }
 
     /// A bilinear lookup of level 0 at the exact direction (for the supersampled truth).
@@ -817,9 +860,37 @@ impl EnvMap {
     /// One texel lane of the environment fetch: the texel's weight and Σw·t per channel; once
     /// per fragment the division by Σw (a shift for power-of-two totals, a divider for `ext`)
     /// and the rounding to the texel format.
-    pub fn datapath(e: &EffectsConfig, weight_bits: u32, ext: bool, dp: &mut Datapath, lanes: u64) {
+    /// With lobe weights (`effects.env_weights = "gauss"`): the weight table (one entry of
+    /// `env_weight_bits` per mirrored probe pair of each probe count the selection can make)
+    /// and one multiplier per sample of the level weight by the probe's weight; Σw is then a
+    /// power of two for either rule, so the division is a shift.
+    #[allow(clippy::too_many_arguments)]
+    pub fn datapath(
+        e: &EffectsConfig,
+        weight_bits: u32,
+        kind: FilterKind,
+        max_probes: u32,
+        dp: &mut Datapath,
+        lanes: u64,
+    ) {
         let tx = bits(&e.env_texel);
-        let w = 3 * weight_bits;
+        let entries = match e.env_weights {
+            EnvWeights::Gauss => LobeWeights::rom_entries(kind, max_probes),
+            EnvWeights::Box => 0,
+        };
+        let lobe_bits = if entries > 0 { e.env_weight_bits } else { 0 };
+        let ext = kind == FilterKind::Ext && entries == 0;
+        let w = 3 * weight_bits + lobe_bits;
+        if entries > 0 {
+            dp.add(
+                "lobe weight table",
+                Op::Rom {
+                    entries,
+                    width: e.env_weight_bits,
+                },
+                1,
+            );
+        }
         if e.env_encoding != crate::units::hdr::EnvEncoding::Fixed {
             // RGB9E5 and FP16 texels decode on every read: a mantissa shifted by its exponent
             // into the working format, rounded, per channel.
@@ -837,7 +908,11 @@ impl EnvMap {
         }
         dp.within("texel weights", lanes, |dp| {
             dp.mul("w_s·w_t", weight_bits, weight_bits, 1)
-                .mul("·w_λ", 2 * weight_bits, weight_bits, 1)
+                .mul("·w_λ", 2 * weight_bits, weight_bits, 1);
+            if lobe_bits > 0 {
+                dp.mul("·w_probe", 3 * weight_bits, lobe_bits, 1);
+            }
+            dp
                 .mul("w·t", w, tx, 3)
                 .adder("Σw·t", w + tx + 8, 3);
         });
@@ -1035,7 +1110,13 @@ impl Stage for EnvMap {
         let (w, h) = self.level_size(sel.lod.level);
         let ew = probe.weight_error(w.max(h), sel.probes);
         let spread = if hi >= lo { hi - lo } else { 0.0 };
-        let bound = 4.0 * ew * spread + 2.0 * self.texel.rounding_error();
+        // The lobe table's rounding: its row's Σ|w_i − exact_i| times the spread (½ would do:
+        // both rows sum to one).
+        let table = self
+            .lobe
+            .as_ref()
+            .map_or(0.0, |l| l.l1_error(probe.kind, sel.probes));
+        let bound = (4.0 * ew + table) * spread + 2.0 * self.texel.rounding_error();
         c.local(
             Signal::EnvColor,
             max_diff(r.dequantized, r.shadow),
@@ -1055,7 +1136,7 @@ impl EnvMap {
         mut visit: impl FnMut(f64, [f64; 3]),
     ) {
         let sel = clamp_selection(sel, self.level_count());
-        footprint_texels_f64(probe.kind, self, ENV_WRAP, f.u, f.v, &sel, |l, x, y, w| {
+        self.texels_f64(probe.kind, f.u, f.v, &sel, |l, x, y, w| {
             let level = &self.fixed[l as usize];
             let t = level.texels[(y * level.width + x) as usize];
             visit(w, t.map(|c| self.texel.to_f64(c)));

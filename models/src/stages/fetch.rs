@@ -47,6 +47,8 @@ pub fn clamp_selection<T: Copy + Default>(sel: &AnisoOut<T>, levels: u32) -> Ani
 /// fewer wide products).
 #[derive(Clone, Copy, Debug)]
 pub struct SampleTexels {
+    /// The probe (0..N) the sample belongs to.
+    pub probe: u32,
     pub level: u32,
     pub x: [u32; 2],
     pub y: [u32; 2],
@@ -153,6 +155,7 @@ impl ProbeUnit {
                 let y = [wrap.v.apply(j0, h), wrap.v.apply(j0 + 1, h)];
                 work.bilinear(level, x, y);
                 visit(&SampleTexels {
+                    probe: i,
                     level,
                     x,
                     y,
@@ -176,12 +179,31 @@ pub fn footprint_texels_f64<L: Levels>(
     u: f64,
     v: f64,
     a: &AnisoOut<f64>,
+    visit: impl FnMut(u32, u32, u32, f64),
+) {
+    let n = a.probes.max(1);
+    footprint_texels_weighted_f64(kind, map, wrap, u, v, a, |_| (1.0, n as f64), visit)
+}
+
+/// [`footprint_texels_f64`] with probe i weighing m/d for (m, d) = `probe_weight(i)` (the
+/// weights of the N probes summing to 1) instead of 1/N (= (1, N), the same f64 operations as
+/// the plain walk).
+#[allow(clippy::too_many_arguments)]
+pub fn footprint_texels_weighted_f64<L: Levels>(
+    kind: FilterKind,
+    map: &L,
+    wrap: Wrap,
+    u: f64,
+    v: f64,
+    a: &AnisoOut<f64>,
+    probe_weight: impl Fn(u32) -> (f64, f64),
     mut visit: impl FnMut(u32, u32, u32, f64),
 ) {
     let n = a.probes.max(1);
     let levels = if a.lod.frac == 0.0 { 1 } else { 2 };
     for i in 0..n {
         let k = probe_multiplier(kind, n, i) as f64;
+        let (pm, pd) = probe_weight(i);
         let (ui, vi) = if n == 1 {
             (u, v)
         } else {
@@ -206,7 +228,7 @@ pub fn footprint_texels_f64<L: Levels>(
             let wy = [1.0 - fb, fb];
             for (jy, &yy) in y.iter().enumerate() {
                 for (ix, &xx) in x.iter().enumerate() {
-                    let weight = wx[ix] * wy[jy] * wl / n as f64;
+                    let weight = wx[ix] * wy[jy] * wl * pm / pd;
                     if weight != 0.0 {
                         visit(level, xx, yy, weight);
                     }

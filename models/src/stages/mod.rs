@@ -18,6 +18,7 @@ pub mod filter;
 pub mod frame;
 pub mod highlight;
 pub mod interp;
+pub mod lobe;
 pub mod lod;
 pub mod output;
 pub mod probe;
