@@ -1351,6 +1351,84 @@ mod tests {
         }
     }
 
+    /// With Gaussian lobe weights a constant environment filters to the constant exactly (each
+    /// table row sums to 2^bits, so the weighted sum is the constant times the total), for both
+    /// probe rules, narrow and wide inner sums and several weight widths and σ; and the fixed
+    /// fetch of a noisy map stays within the compare's bound of the float twin's exact weights.
+    #[test]
+    fn gauss_weights_keep_a_constant_environment_constant() {
+        use crate::stages::sampler::SampleWork;
+        use proptest::prelude::*;
+        for (kind, wide_texels, bits, sigma) in [
+            (FilterKind::Footprint, false, 12, 0.5),
+            (FilterKind::Footprint, true, 16, 1.5),
+            (FilterKind::Ext, false, 6, 0.3),
+            (FilterKind::Ext, true, 12, 2.0),
+        ] {
+            let mut runner = crate::test_support::seeded_runner(29 + bits as u8, 300);
+            let mut cfg = preset("d3d11").unwrap();
+            cfg.filter.kind = kind;
+            cfg.filter.max_probes = 16;
+            cfg.effects.env_weights = crate::config::EnvWeights::Gauss;
+            cfg.effects.env_weight_bits = bits;
+            cfg.effects.env_lobe_sigma = sigma;
+            if wide_texels {
+                cfg.effects.env_texel = Format::new(20, 20, false);
+                cfg.sampler.texel_coord.frac_bits = 12;
+            }
+            let probe = ProbeUnit::new(&cfg);
+            let aniso = crate::stages::aniso::AnisoUnit::new(&cfg).unwrap();
+            let texel = cfg.effects.env_texel;
+            let lobe = LobeWeights::of(&cfg.effects);
+            assert!(lobe.is_some());
+            let value = [3.25f32, 0.0078125, 900.5];
+            let flat = EnvMap::new(32, 16, &vec![value; 32 * 16], &texel)
+                .unwrap()
+                .with_lobe(lobe.clone());
+            let want = value.map(|x| from_f32(&texel, x, &mut 0));
+            let mut x = 777u32;
+            let rgb: Vec<[f32; 3]> = (0..32 * 16)
+                .map(|_| {
+                    [0, 1, 2].map(|_| {
+                        x = x.wrapping_mul(1664525).wrapping_add(1013904223);
+                        (x >> 8) as f32 / (1u32 << 24) as f32 * 9.0
+                    })
+                })
+                .collect();
+            let noisy = EnvMap::new(32, 16, &rgb, &texel).unwrap().with_lobe(lobe);
+            let cases =
+                crate::test_support::footprint_cases(&cfg, 7, probe.sampler.lod_frac_bits());
+            let spread_probes = std::cell::Cell::new(0u32);
+            runner
+                .run(&cases, |(u, v, sel)| {
+                    let mut sat = Saturations::default();
+                    let mut work = SampleWork::default();
+                    let got = flat.fetch_fixed(&probe, u, v, &sel, &mut sat, &mut work);
+                    prop_assert_eq!(got, want, "{:?} N={}", kind, sel.probes);
+                    prop_assert_eq!(sat.total(), 0);
+                    // Fixed against the float twin at the same selection: within the stage's
+                    // bound (weights' coordinate error, the table's L1 error, two roundings).
+                    let fixed = noisy.fetch_fixed(&probe, u, v, &sel, &mut sat, &mut work);
+                    let fsel = aniso.to_f64(&sel);
+                    let (uf, vf) = (cfg.interp.uv.to_f64(u), cfg.interp.uv.to_f64(v));
+                    let float = noisy.fetch_f64(kind, uf, vf, &fsel);
+                    let csel = clamp_selection(&sel, noisy.level_count());
+                    let (w, h) = noisy.level_size(csel.lod.level);
+                    let ew = probe.weight_error(w.max(h), sel.probes);
+                    let table = noisy.lobe.as_ref().unwrap().l1_error(kind, sel.probes);
+                    let bound = (4.0 * ew + table) * 9.0 + 2.0 * texel.rounding_error();
+                    for ch in 0..3 {
+                        let d = (texel.to_f64(fixed[ch]) - float[ch]).abs();
+                        prop_assert!(d <= bound, "{:?} N={} ch {}: {} > {}", kind, sel.probes, ch, d, bound);
+                    }
+                    spread_probes.set(spread_probes.get() + (sel.probes > 1) as u32);
+                    Ok(())
+                })
+                .unwrap();
+            assert!(spread_probes.get() > 0, "{kind:?}: no case had several probes");
+        }
+    }
+
     #[test]
     fn axes_reproduce_the_covariance() {
         for (a, b, c) in [

@@ -25,7 +25,8 @@ use crate::config::{EffectsConfig, EnvWeights, FilterKind};
 pub const MAX_PROBES: u32 = 64;
 
 /// exp(−x) for x ≥ 0 by halving x until it is below 1/16, a 20-term Taylor series, and
-/// squaring back: basic IEEE operations only, so the same bits on every platform.
+/// squaring back: basic IEEE operations only, so the same bits on every platform (relative
+/// error below 1e-12 for the table's x ≤ 128: each squaring doubles it).
 pub fn exp_neg(x: f64) -> f64 {
     assert!(x >= 0.0 && x.is_finite(), "exp_neg({x})");
     let mut y = x;
@@ -192,7 +193,7 @@ mod tests {
         for i in 0..2000 {
             let x = i as f64 * 0.013;
             let (a, b) = (exp_neg(x), (-x).exp());
-            assert!((a - b).abs() <= 4e-15 * b.max(1e-300), "{x}: {a} vs {b}");
+            assert!((a - b).abs() <= 1e-12 * b, "{x}: {a} vs {b}");
         }
     }
 
