@@ -551,12 +551,20 @@ const ENV_OPTIONS: &[&[&str]] = &[
         "effects.cone_scale=6.3125",
         "effects.cone_scale_frac_bits=4",
     ],
+    &["effects.env_weights=gauss"],
+    &[
+        "effects.env_weights=gauss",
+        "effects.env_weight_bits=4",
+        "effects.env_lobe_sigma=0.25",
+    ],
 ];
 const ENV_ALL: &[&str] = &[
     "effects.env_filter=footprint",
     "effects.env_max_probes=32",
     "effects.env_footprint=cone",
     "effects.cone_scale=9.75",
+    "effects.env_weights=gauss",
+    "effects.env_lobe_sigma=1.5",
 ];
 
 /// The fixed model against its float twin: zero unexplained mismatches for every new option
@@ -580,6 +588,12 @@ fn environment_options_default_to_todays_bits_and_each_changes_the_image() {
             &["effects.env_footprint=sum", "effects.cone_scale=8"][..],
             &["effects.cone_scale=8.0", "effects.cone_scale_frac_bits=0"][..],
             &["effects.cone_scale_frac_bits=8"][..],
+            // The lobe table's keys are inactive with equal weights.
+            &[
+                "effects.env_weights=box",
+                "effects.env_weight_bits=16",
+                "effects.env_lobe_sigma=2",
+            ][..],
         ] {
             let (f, _) = replay_mode(&j, &with_units(&base, named), Mode::Fixed).unwrap();
             assert_eq!(f, img, "{kind:?} {named:?}");
@@ -592,8 +606,11 @@ fn environment_options_default_to_todays_bits_and_each_changes_the_image() {
             };
             let (f, _) = replay_mode(&j, &with_units(&base, opts), Mode::Fixed).unwrap();
             let same = f.rgba == img.rgba;
-            // A probe cap alone changes nothing for a trilinear environment (one probe).
-            let cap_only = kind == FilterKind::Trilinear && opts == &["effects.env_max_probes=32"];
+            // A probe cap alone, or probe weights alone, change nothing for a trilinear
+            // environment (one probe).
+            let cap_only = kind == FilterKind::Trilinear
+                && (opts == &["effects.env_max_probes=32"]
+                    || opts[0] == "effects.env_weights=gauss");
             assert_eq!(
                 same,
                 opts == &[own] || cap_only,
@@ -631,6 +648,26 @@ fn bad_environment_keys_are_refused_by_name() {
             &["effects.env_filter=footprint", "effects.env_max_probes=12"][..],
             "effects.env_max_probes",
         ),
+        (
+            &m,
+            &["effects.env_weight_bits=1"][..],
+            "effects.env_weight_bits",
+        ),
+        (
+            &m,
+            &["effects.env_weight_bits=17"][..],
+            "effects.env_weight_bits",
+        ),
+        (
+            &m,
+            &["effects.env_lobe_sigma=0"][..],
+            "effects.env_lobe_sigma",
+        ),
+        (
+            &m,
+            &["effects.env_lobe_sigma=5"][..],
+            "effects.env_lobe_sigma",
+        ),
         // The colour filter's kind (footprint) with a cap that is no power of two.
         (
             &fp,
@@ -646,7 +683,11 @@ fn bad_environment_keys_are_refused_by_name() {
             other => panic!("{set:?}: {other:?}"),
         }
     }
-    for set in ["effects.env_filter=ewa", "effects.env_footprint=max"] {
+    for set in [
+        "effects.env_filter=ewa",
+        "effects.env_footprint=max",
+        "effects.env_weights=tent",
+    ] {
         assert!(m.with_overrides(&[set.to_string()]).is_err(), "{set}");
     }
 }
@@ -693,3 +734,50 @@ fn trilinear_colour_keeps_the_reflected_energy_with_an_anisotropic_environment_f
     assert!(ot.cycles_per_fragment > 2.0 * pt.cycles_per_fragment);
     assert!(ot.memory.bytes > pt.memory.bytes);
 }
+
+/// Issue 18, part 2: the probes along the major axis weighted by the lobe's Gaussian
+/// (`env_weights = "gauss"`) against today's box, footprint-16 aniso on moon-lake, far half.
+/// Measured with the CLI's refined truth (`docs/results.md`, "Lobe-weighted probes"): box 21.78
+/// dB / 1.018, gauss σ = 1.5 at cone_scale 8.5 with the cone alone 22.02 dB / 1.038; at the same
+/// cone scale 8.5 and sum, gauss σ = 1.5 gains 0.35 dB over the box. Here against the suite's
+/// footprint-grid truth, with margins below the measured gains. The cycle model counts the same
+/// environment probes and cycles (the weights change no read).
+#[test]
+fn gauss_probe_weights_improve_the_far_half_over_the_box() {
+    let truth = scene_truth("moon-lake");
+    let j = crate::common::job("moon-lake");
+    let base = model("d3d11", FilterKind::Footprint, "aniso");
+    let far = |m: &ModelConfig| {
+        let (frame, stats) = replay(&j, m, false).unwrap();
+        let hdr = stats.hdr.expect("shaded scenes keep their radiance");
+        let r = radiance_quality(frame.width, &hdr, &truth, &frame.covered);
+        (r.far_half.psnr_db, r.far_energy_ratio)
+    };
+    let gauss = ["effects.env_weights=gauss", "effects.env_lobe_sigma=1.5"];
+    let (boxed, box_e) = far(&base);
+    let at85 = with_units(&base, &["effects.cone_scale=8.5"]);
+    let (box85, _) = far(&at85);
+    let (g85, g85_e) = far(&with_units(&at85, &gauss));
+    let best = with_units(&at85, &[gauss[0], gauss[1], "effects.env_footprint=cone"]);
+    let (g, g_e) = far(&best);
+    eprintln!(
+        "moon-lake far half: box {boxed:.2} dB ({box_e:.3}), box 8.5 {box85:.2}, \
+         gauss 8.5 {g85:.2} ({g85_e:.3}), gauss 8.5 cone {g:.2} ({g_e:.3})"
+    );
+    assert!(g85 >= box85 + GAUSS_MARGIN_SAME_SCALE, "{g85} vs {box85}");
+    assert!(g >= boxed + GAUSS_MARGIN_BEST, "{g} vs {boxed}");
+    for e in [g85_e, g_e] {
+        assert!((e - 1.0).abs() <= 0.05, "energy {e}");
+    }
+    let (_, plain) = replay_mode(&j, &at85, Mode::Timed).unwrap();
+    let (_, weighted) = replay_mode(&j, &with_units(&at85, &gauss), Mode::Timed).unwrap();
+    let (pe, we) = (&plain.counters.effects.env, &weighted.counters.effects.env);
+    assert_eq!(pe.probes, we.probes);
+    assert!(we.probes > 0);
+    let (pt, wt) = (plain.timing.unwrap(), weighted.timing.unwrap());
+    assert_eq!(pt.cycles_per_fragment, wt.cycles_per_fragment);
+}
+/// Measured against the suite's truth: +0.30 dB (box 8.5 21.01, gauss 21.31).
+const GAUSS_MARGIN_SAME_SCALE: f64 = 0.2;
+/// Measured against the suite's truth: +0.20 dB (box 21.24, gauss 8.5 cone 21.44).
+const GAUSS_MARGIN_BEST: f64 = 0.1;

@@ -323,7 +323,10 @@ impl EffectsConfig {
         if !(2..=16).contains(&self.env_weight_bits) {
             return err(
                 "env_weight_bits",
-                format!("= {} is out of range (expected 2..=16)", self.env_weight_bits),
+                format!(
+                    "= {} is out of range (expected 2..=16)",
+                    self.env_weight_bits
+                ),
             );
         }
         let s = self.env_lobe_sigma;

@@ -21,8 +21,8 @@
 
 use super::aniso::AnisoOut;
 use super::fetch::{clamp_selection, footprint_texels_f64, footprint_texels_weighted_f64, Levels};
-use super::lobe::LobeWeights;
 use super::interp::FragmentUv;
+use super::lobe::LobeWeights;
 use super::probe::ProbeUnit;
 use super::roughness::{shl_sat, Cov, RoughTexel};
 use super::sampler::{Work, Wrap};
@@ -907,14 +907,16 @@ impl EnvMap {
             });
         }
         dp.within("texel weights", lanes, |dp| {
-            dp.mul("w_s·w_t", weight_bits, weight_bits, 1)
-                .mul("·w_λ", 2 * weight_bits, weight_bits, 1);
+            dp.mul("w_s·w_t", weight_bits, weight_bits, 1).mul(
+                "·w_λ",
+                2 * weight_bits,
+                weight_bits,
+                1,
+            );
             if lobe_bits > 0 {
                 dp.mul("·w_probe", 3 * weight_bits, lobe_bits, 1);
             }
-            dp
-                .mul("w·t", w, tx, 3)
-                .adder("Σw·t", w + tx + 8, 3);
+            dp.mul("w·t", w, tx, 3).adder("Σw·t", w + tx + 8, 3);
         });
         let divide = if ext {
             Op::Recurrence {
@@ -1419,13 +1421,24 @@ mod tests {
                     let bound = (4.0 * ew + table) * 9.0 + 2.0 * texel.rounding_error();
                     for ch in 0..3 {
                         let d = (texel.to_f64(fixed[ch]) - float[ch]).abs();
-                        prop_assert!(d <= bound, "{:?} N={} ch {}: {} > {}", kind, sel.probes, ch, d, bound);
+                        prop_assert!(
+                            d <= bound,
+                            "{:?} N={} ch {}: {} > {}",
+                            kind,
+                            sel.probes,
+                            ch,
+                            d,
+                            bound
+                        );
                     }
                     spread_probes.set(spread_probes.get() + (sel.probes > 1) as u32);
                     Ok(())
                 })
                 .unwrap();
-            assert!(spread_probes.get() > 0, "{kind:?}: no case had several probes");
+            assert!(
+                spread_probes.get() > 0,
+                "{kind:?}: no case had several probes"
+            );
         }
     }
 

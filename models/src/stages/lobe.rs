@@ -71,7 +71,10 @@ impl LobeWeights {
         let mut fixed: [Vec<Vec<u64>>; 2] = Default::default();
         let mut float: [Vec<Vec<f64>>; 2] = Default::default();
         let mut l1: [Vec<f64>; 2] = Default::default();
-        for (r, kind) in [FilterKind::Footprint, FilterKind::Ext].into_iter().enumerate() {
+        for (r, kind) in [FilterKind::Footprint, FilterKind::Ext]
+            .into_iter()
+            .enumerate()
+        {
             for n in 1..=MAX_PROBES {
                 let span = if r == 0 { n } else { n + 1 } as f64;
                 let g: Vec<f64> = (0..n)
@@ -222,7 +225,10 @@ mod tests {
         // The centre outweighs the ends.
         let l = LobeWeights::new(12, 0.5);
         assert!(l.fixed(FilterKind::Footprint, 16, 7) > 4 * l.fixed(FilterKind::Footprint, 16, 0));
-        assert_eq!(LobeWeights::rom_entries(FilterKind::Footprint, 16), 1 + 2 + 4 + 8);
+        assert_eq!(
+            LobeWeights::rom_entries(FilterKind::Footprint, 16),
+            1 + 2 + 4 + 8
+        );
         assert_eq!(LobeWeights::rom_entries(FilterKind::Ext, 4), 1 + 2 + 2);
         assert_eq!(LobeWeights::rom_entries(FilterKind::Trilinear, 16), 0);
     }
