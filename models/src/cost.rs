@@ -739,6 +739,50 @@ mod tests {
                 "effects.env_max_probes=64"
             ])) > env(&fp)
         );
+        // Lobe weights: a table (storage) and a multiplier per texel lane; with EXT they make Σw
+        // a power of two, so the fetch's divider becomes a shift. Inactive with a trilinear
+        // environment (one probe), and the table's keys are inactive with equal weights.
+        let storage = |m: &ModelConfig| {
+            model_cost(m, Chain::Shaded)
+                .stages
+                .into_iter()
+                .find(|x| x.stage == "env")
+                .unwrap()
+                .storage_bits
+        };
+        let gauss = |m: &ModelConfig, more: &[&str]| {
+            let mut sets = vec!["effects.env_weights=\"gauss\"".to_string()];
+            sets.extend(more.iter().map(|s| s.to_string()));
+            m.with_overrides(&sets).unwrap()
+        };
+        let fp_g = gauss(&fp, &[]);
+        assert!(env(&fp_g) > env(&fp));
+        // Footprint-16 (d3d11's cap): rows 2, 4, 8, 16 hold 1 + 2 + 4 + 8 entries of 12 bits,
+        // once per fragment lane.
+        let lanes = (storage(&fp_g) - storage(&fp)) / (15 * 12);
+        assert!(lanes >= 1 && storage(&fp_g) - storage(&fp) == lanes * 15 * 12);
+        assert!(env(&gauss(&fp, &["effects.env_weight_bits=16"])) > env(&fp_g));
+        assert_eq!(env(&gauss(&base, &[])), env(&base));
+        assert_eq!(
+            env(&with(&[
+                "effects.env_weight_bits=16",
+                "effects.env_lobe_sigma=2"
+            ])),
+            env(&base)
+        );
+        let fetch = |m: &ModelConfig| {
+            model_cost(m, Chain::Shaded)
+                .stages
+                .into_iter()
+                .find(|x| x.stage == "env")
+                .unwrap()
+                .parts
+                .into_iter()
+                .filter(|p| p.part.unit == "env fetch")
+                .map(|p| p.gates)
+                .sum::<f64>()
+        };
+        assert!(fetch(&gauss(&ext, &[])) < fetch(&ext));
     }
 
     #[test]
