@@ -26,6 +26,7 @@ use texsim_models::stages::fetch::Levels;
 use texsim_models::stages::filter::FilterUnits;
 use texsim_models::stages::frame::{FrameUnit, GeomUnit, MainDirection};
 use texsim_models::stages::highlight::HighlightUnit;
+use texsim_models::stages::lobe::LobeWeights;
 use texsim_models::stages::lod::TexDims;
 use texsim_models::stages::radiance::{DisplayUnit, MaterialLight, RadianceUnit};
 use texsim_models::stages::sampler::{SampleWork, Work};
@@ -264,7 +265,8 @@ impl EffectMaps {
             Some(e) => {
                 let (texel, encoding) = (&st.cfg.env_texel, st.cfg.env_encoding);
                 let m = EnvMap::encoded(e.width, e.height, &e.rgb, texel, encoding)
-                    .map_err(SceneError::Map)?;
+                    .map_err(SceneError::Map)?
+                    .with_lobe(LobeWeights::of(&st.cfg));
                 *build.slot(Signal::EnvTexel) += m.build_saturations;
                 Some(m)
             }

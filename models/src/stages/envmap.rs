@@ -20,8 +20,9 @@
 //! finite; the float twin guards ρ ≥ 2^−30.
 
 use super::aniso::AnisoOut;
-use super::fetch::{clamp_selection, footprint_texels_f64, Levels};
+use super::fetch::{clamp_selection, footprint_texels_f64, footprint_texels_weighted_f64, Levels};
 use super::interp::FragmentUv;
+use super::lobe::LobeWeights;
 use super::probe::ProbeUnit;
 use super::roughness::{shl_sat, Cov, RoughTexel};
 use super::sampler::{Work, Wrap};
@@ -29,7 +30,7 @@ use super::surface::Surface;
 use super::words::Fields;
 use super::Fx;
 use super::{max_diff, Checks, Evaluated, FetchIn, Io, Num, Scratch, Stage};
-use crate::config::{EffectsConfig, EnvFootprint, FilterKind, ModelConfig};
+use crate::config::{EffectsConfig, EnvFootprint, EnvWeights, FilterKind, ModelConfig};
 use crate::cost::{bits, Datapath, Op};
 use crate::error::{KeyError, MapError};
 use crate::fixed::{div_round, from_f32, Format};
@@ -69,6 +70,9 @@ pub struct EnvMap {
     pub encoding: EnvEncoding,
     /// Texels that saturated the texel format when the map was built.
     pub build_saturations: u64,
+    /// The probes' weights along the major axis: `None` equal (`effects.env_weights = "box"`),
+    /// else the lobe's Gaussian table (`lobe.rs`).
+    pub lobe: Option<LobeWeights>,
 }
 
 impl Levels for EnvMap {
@@ -194,7 +198,14 @@ impl EnvMap {
             texel: *texel,
             encoding,
             build_saturations: sat,
+            lobe: None,
         })
+    }
+
+    /// The map with its probes weighted by `lobe` (`None`: equal weights).
+    pub fn with_lobe(mut self, lobe: Option<LobeWeights>) -> Self {
+        self.lobe = lobe;
+        self
     }
 
     pub fn level_count(&self) -> u32 {
@@ -202,6 +213,8 @@ impl EnvMap {
     }
 
     /// The fixed fetch: Σ w·texel / Σ w over the footprint, rounded once to the texel format.
+    /// With lobe weights each probe's samples are scaled by its table weight (the row sums to
+    /// 2^bits, so Σ w is still a power of two).
     #[allow(clippy::too_many_arguments)]
     pub fn fetch_fixed(
         &self,
@@ -218,8 +231,12 @@ impl EnvMap {
         // 2^(2·coord_frac)·2^abs_bits(texel), on 64 bits when that fits.
         let (tf, _) = probe.weight_frac_bits();
         let narrow = 2 * tf + self.texel.abs_bits() <= 63;
+        let n = sel.probes.max(1);
+        let lobe = self.lobe.as_ref();
         let total = probe.footprint_texels(self, ENV_WRAP, u, v, &sel, sat, work, |st| {
             let level = &self.fixed[st.level as usize];
+            // The probe's table weight (1 for equal weights): wl·w_i ≤ 2^(19 + 16).
+            let pw = lobe.map_or(1, |l| l.fixed(probe.kind, n, st.probe)) as i128;
             if narrow {
                 let mut inner = [0i64; 3];
                 for (jy, &y) in st.y.iter().enumerate() {
@@ -232,20 +249,26 @@ impl EnvMap {
                     }
                 }
                 for ch in 0..3 {
-                    acc[ch] += st.wl as i128 * inner[ch] as i128;
+                    acc[ch] += st.wl as i128 * pw * inner[ch] as i128;
                 }
             } else {
+                // w < 2^57, w_i ≤ 2^16, t < 2^40: below 2^113, and 2^9 samples.
                 st.for_each_texel(|x, y, w| {
                     let t = level.texels[(y * level.width + x) as usize];
                     for ch in 0..3 {
-                        acc[ch] += w as i128 * t[ch] as i128;
+                        acc[ch] += w as i128 * pw * t[ch] as i128;
                     }
                 });
             }
         });
+        // Equal weights: N probes of one each; lobe weights: one probe's total times 2^bits.
+        let total = match lobe {
+            None => total.max(1) as i128,
+            Some(l) => ((total / n as u64) as i128) << l.bits,
+        };
         acc.map(|s| {
             self.texel.fit(
-                div_round(s, total.max(1) as i128, self.texel.rounding),
+                div_round(s, total, self.texel.rounding),
                 sat.slot(Signal::EnvTexel),
             )
         })
@@ -255,7 +278,7 @@ impl EnvMap {
     pub fn fetch_f64(&self, kind: FilterKind, u: f64, v: f64, sel: &AnisoOut<f64>) -> [f64; 3] {
         let sel = clamp_selection(sel, self.level_count());
         let mut acc = [0.0; 3];
-        footprint_texels_f64(kind, self, ENV_WRAP, u, v, &sel, |l, x, y, w| {
+        self.texels_f64(kind, u, v, &sel, |l, x, y, w| {
             let level = &self.float[l as usize];
             let t = level.texels[(y * level.width + x) as usize];
             for ch in 0..3 {
@@ -263,6 +286,26 @@ impl EnvMap {
             }
         });
         acc
+    }
+
+    /// The footprint's texels with the float twin's weights: equal probes, or the lobe's exact
+    /// Gaussian weights.
+    fn texels_f64(
+        &self,
+        kind: FilterKind,
+        u: f64,
+        v: f64,
+        sel: &AnisoOut<f64>,
+        visit: impl FnMut(u32, u32, u32, f64),
+    ) {
+        match &self.lobe {
+            None => footprint_texels_f64(kind, self, ENV_WRAP, u, v, sel, visit),
+            Some(l) => {
+                let n = sel.probes.max(1);
+                let w = |i: u32| (l.float(kind, n, i), 1.0);
+                footprint_texels_weighted_f64(kind, self, ENV_WRAP, u, v, sel, w, visit)
+            }
+        }
     }
 
     /// A bilinear lookup of level 0 at the exact direction (for the supersampled truth).
@@ -817,9 +860,37 @@ impl EnvMap {
     /// One texel lane of the environment fetch: the texel's weight and Σw·t per channel; once
     /// per fragment the division by Σw (a shift for power-of-two totals, a divider for `ext`)
     /// and the rounding to the texel format.
-    pub fn datapath(e: &EffectsConfig, weight_bits: u32, ext: bool, dp: &mut Datapath, lanes: u64) {
+    /// With lobe weights (`effects.env_weights = "gauss"`): the weight table (one entry of
+    /// `env_weight_bits` per mirrored probe pair of each probe count the selection can make)
+    /// and one multiplier per sample of the level weight by the probe's weight; Σw is then a
+    /// power of two for either rule, so the division is a shift.
+    #[allow(clippy::too_many_arguments)]
+    pub fn datapath(
+        e: &EffectsConfig,
+        weight_bits: u32,
+        kind: FilterKind,
+        max_probes: u32,
+        dp: &mut Datapath,
+        lanes: u64,
+    ) {
         let tx = bits(&e.env_texel);
-        let w = 3 * weight_bits;
+        let entries = match e.env_weights {
+            EnvWeights::Gauss => LobeWeights::rom_entries(kind, max_probes),
+            EnvWeights::Box => 0,
+        };
+        let lobe_bits = if entries > 0 { e.env_weight_bits } else { 0 };
+        let ext = kind == FilterKind::Ext && entries == 0;
+        let w = 3 * weight_bits + lobe_bits;
+        if entries > 0 {
+            dp.add(
+                "lobe weight table",
+                Op::Rom {
+                    entries,
+                    width: e.env_weight_bits,
+                },
+                1,
+            );
+        }
         if e.env_encoding != crate::units::hdr::EnvEncoding::Fixed {
             // RGB9E5 and FP16 texels decode on every read: a mantissa shifted by its exponent
             // into the working format, rounded, per channel.
@@ -836,10 +907,16 @@ impl EnvMap {
             });
         }
         dp.within("texel weights", lanes, |dp| {
-            dp.mul("w_s·w_t", weight_bits, weight_bits, 1)
-                .mul("·w_λ", 2 * weight_bits, weight_bits, 1)
-                .mul("w·t", w, tx, 3)
-                .adder("Σw·t", w + tx + 8, 3);
+            dp.mul("w_s·w_t", weight_bits, weight_bits, 1).mul(
+                "·w_λ",
+                2 * weight_bits,
+                weight_bits,
+                1,
+            );
+            if lobe_bits > 0 {
+                dp.mul("·w_probe", 3 * weight_bits, lobe_bits, 1);
+            }
+            dp.mul("w·t", w, tx, 3).adder("Σw·t", w + tx + 8, 3);
         });
         let divide = if ext {
             Op::Recurrence {
@@ -1035,7 +1112,13 @@ impl Stage for EnvMap {
         let (w, h) = self.level_size(sel.lod.level);
         let ew = probe.weight_error(w.max(h), sel.probes);
         let spread = if hi >= lo { hi - lo } else { 0.0 };
-        let bound = 4.0 * ew * spread + 2.0 * self.texel.rounding_error();
+        // The lobe table's rounding: its row's Σ|w_i − exact_i| times the spread (½ would do:
+        // both rows sum to one).
+        let table = self
+            .lobe
+            .as_ref()
+            .map_or(0.0, |l| l.l1_error(probe.kind, sel.probes));
+        let bound = (4.0 * ew + table) * spread + 2.0 * self.texel.rounding_error();
         c.local(
             Signal::EnvColor,
             max_diff(r.dequantized, r.shadow),
@@ -1055,7 +1138,7 @@ impl EnvMap {
         mut visit: impl FnMut(f64, [f64; 3]),
     ) {
         let sel = clamp_selection(sel, self.level_count());
-        footprint_texels_f64(probe.kind, self, ENV_WRAP, f.u, f.v, &sel, |l, x, y, w| {
+        self.texels_f64(probe.kind, f.u, f.v, &sel, |l, x, y, w| {
             let level = &self.fixed[l as usize];
             let t = level.texels[(y * level.width + x) as usize];
             visit(w, t.map(|c| self.texel.to_f64(c)));
@@ -1267,6 +1350,95 @@ mod tests {
                     Ok(())
                 })
                 .unwrap();
+        }
+    }
+
+    /// With Gaussian lobe weights a constant environment filters to the constant exactly (each
+    /// table row sums to 2^bits, so the weighted sum is the constant times the total), for both
+    /// probe rules, narrow and wide inner sums and several weight widths and σ; and the fixed
+    /// fetch of a noisy map stays within the compare's bound of the float twin's exact weights.
+    #[test]
+    fn gauss_weights_keep_a_constant_environment_constant() {
+        use crate::stages::sampler::SampleWork;
+        use proptest::prelude::*;
+        for (kind, wide_texels, bits, sigma) in [
+            (FilterKind::Footprint, false, 12, 0.5),
+            (FilterKind::Footprint, true, 16, 1.5),
+            (FilterKind::Ext, false, 6, 0.3),
+            (FilterKind::Ext, true, 12, 2.0),
+        ] {
+            let mut runner = crate::test_support::seeded_runner(29 + bits as u8, 300);
+            let mut cfg = preset("d3d11").unwrap();
+            cfg.filter.kind = kind;
+            cfg.filter.max_probes = 16;
+            cfg.effects.env_weights = crate::config::EnvWeights::Gauss;
+            cfg.effects.env_weight_bits = bits;
+            cfg.effects.env_lobe_sigma = sigma;
+            if wide_texels {
+                cfg.effects.env_texel = Format::new(20, 20, false);
+                cfg.sampler.texel_coord.frac_bits = 12;
+            }
+            let probe = ProbeUnit::new(&cfg);
+            let aniso = crate::stages::aniso::AnisoUnit::new(&cfg).unwrap();
+            let texel = cfg.effects.env_texel;
+            let lobe = LobeWeights::of(&cfg.effects);
+            assert!(lobe.is_some());
+            let value = [3.25f32, 0.0078125, 900.5];
+            let flat = EnvMap::new(32, 16, &vec![value; 32 * 16], &texel)
+                .unwrap()
+                .with_lobe(lobe.clone());
+            let want = value.map(|x| from_f32(&texel, x, &mut 0));
+            let mut x = 777u32;
+            let rgb: Vec<[f32; 3]> = (0..32 * 16)
+                .map(|_| {
+                    [0, 1, 2].map(|_| {
+                        x = x.wrapping_mul(1664525).wrapping_add(1013904223);
+                        (x >> 8) as f32 / (1u32 << 24) as f32 * 9.0
+                    })
+                })
+                .collect();
+            let noisy = EnvMap::new(32, 16, &rgb, &texel).unwrap().with_lobe(lobe);
+            let cases =
+                crate::test_support::footprint_cases(&cfg, 7, probe.sampler.lod_frac_bits());
+            let spread_probes = std::cell::Cell::new(0u32);
+            runner
+                .run(&cases, |(u, v, sel)| {
+                    let mut sat = Saturations::default();
+                    let mut work = SampleWork::default();
+                    let got = flat.fetch_fixed(&probe, u, v, &sel, &mut sat, &mut work);
+                    prop_assert_eq!(got, want, "{:?} N={}", kind, sel.probes);
+                    prop_assert_eq!(sat.total(), 0);
+                    // Fixed against the float twin at the same selection: within the stage's
+                    // bound (weights' coordinate error, the table's L1 error, two roundings).
+                    let fixed = noisy.fetch_fixed(&probe, u, v, &sel, &mut sat, &mut work);
+                    let fsel = aniso.to_f64(&sel);
+                    let (uf, vf) = (cfg.interp.uv.to_f64(u), cfg.interp.uv.to_f64(v));
+                    let float = noisy.fetch_f64(kind, uf, vf, &fsel);
+                    let csel = clamp_selection(&sel, noisy.level_count());
+                    let (w, h) = noisy.level_size(csel.lod.level);
+                    let ew = probe.weight_error(w.max(h), sel.probes);
+                    let table = noisy.lobe.as_ref().unwrap().l1_error(kind, sel.probes);
+                    let bound = (4.0 * ew + table) * 9.0 + 2.0 * texel.rounding_error();
+                    for ch in 0..3 {
+                        let d = (texel.to_f64(fixed[ch]) - float[ch]).abs();
+                        prop_assert!(
+                            d <= bound,
+                            "{:?} N={} ch {}: {} > {}",
+                            kind,
+                            sel.probes,
+                            ch,
+                            d,
+                            bound
+                        );
+                    }
+                    spread_probes.set(spread_probes.get() + (sel.probes > 1) as u32);
+                    Ok(())
+                })
+                .unwrap();
+            assert!(
+                spread_probes.get() > 0,
+                "{kind:?}: no case had several probes"
+            );
         }
     }
 
