@@ -35,9 +35,18 @@ pub enum Lookup {
 const INVALID: u64 = u64::MAX;
 
 /// One cache level.
+///
+/// The hot path (a hit) does no division and no allocation: with a power-of-two number of sets
+/// (every preset) the set is a mask of the line and the tag a shift, both precomputed; other
+/// set counts keep `%` and `/`. The accesses are not counted one by one: they are the hits plus
+/// the misses ([`Cache::counters`]). A lookup of the line the previous lookup found (common:
+/// consecutive bilinear samples of a footprint often read the same line) skips the tag compare,
+/// since nothing but a miss changes the tags and a miss records its own line as the last.
 #[derive(Clone, Debug)]
 pub struct Cache {
     sets: u64,
+    /// `sets − 1` and log2(sets) when `sets` is a power of two.
+    set_mask: Option<(u64, u32)>,
     ways: usize,
     replacement: Replacement,
     /// Lookup latency in ticks.
@@ -50,7 +59,10 @@ pub struct Cache {
     tree: Vec<u64>,
     clock: u64,
     ideal: bool,
-    pub counters: CacheCounters,
+    /// The line of the previous lookup and its (set, way), while it is present.
+    last: Option<(u64, usize, usize)>,
+    /// Accesses are hits + misses.
+    counters: CacheCounters,
 }
 
 impl Cache {
@@ -60,6 +72,9 @@ impl Cache {
         let slots = sets as usize * ways;
         Cache {
             sets,
+            set_mask: sets
+                .is_power_of_two()
+                .then(|| (sets - 1, sets.trailing_zeros())),
             ways,
             replacement: cfg.replacement,
             latency: cfg.latency_cycles as u64 * ticks_per_cycle,
@@ -69,7 +84,25 @@ impl Cache {
             tree: vec![0; sets as usize],
             clock: 0,
             ideal: cfg.ideal,
+            last: None,
             counters: CacheCounters::default(),
+        }
+    }
+
+    /// The counters so far (accesses = hits + misses).
+    pub fn counters(&self) -> CacheCounters {
+        CacheCounters {
+            accesses: self.counters.hits + self.counters.misses,
+            ..self.counters.clone()
+        }
+    }
+
+    /// The set and tag of `line`.
+    #[inline(always)]
+    fn set_tag(&self, line: u64) -> (usize, u64) {
+        match self.set_mask {
+            Some((mask, shift)) => ((line & mask) as usize, line >> shift),
+            None => ((line % self.sets) as usize, line / self.sets),
         }
     }
 
@@ -77,35 +110,75 @@ impl Cache {
     /// cent of the lookups) goes out of line.
     #[inline(always)]
     pub fn lookup(&mut self, line: u64, t: u64) -> Lookup {
-        self.counters.accesses += 1;
         if self.ideal {
             self.counters.hits += 1;
             return Lookup::Hit(t + self.latency);
         }
-        let set = (line % self.sets) as usize;
-        let tag = line / self.sets;
+        if let Some((last, set, w)) = self.last {
+            if last == line {
+                return self.hit(set, w, t);
+            }
+        }
+        let (set, tag) = self.set_tag(line);
         let base = set * self.ways;
-        // Every way is compared, without an early exit: where a hit lies is data, and a loop that
-        // stops there mispredicts about once a lookup. Walking the ways backwards leaves the
-        // first match, as the early exit found.
-        let ways = &self.tags[base..base + self.ways];
-        let mut hit = usize::MAX;
-        for (w, &stored) in ways.iter().enumerate().rev() {
-            hit = if stored == tag { w } else { hit };
-        }
+        let hit = match self.ways {
+            2 => self.find::<2>(base, tag),
+            4 => self.find::<4>(base, tag),
+            8 => self.find::<8>(base, tag),
+            16 => self.find::<16>(base, tag),
+            _ => {
+                // Every way is compared, without an early exit: where a hit lies is data, and a
+                // loop that stops there mispredicts about once a lookup. Walking the ways
+                // backwards leaves the first match, as the early exit found.
+                let ways = &self.tags[base..base + self.ways];
+                let mut hit = usize::MAX;
+                for (w, &stored) in ways.iter().enumerate().rev() {
+                    hit = if stored == tag { w } else { hit };
+                }
+                hit
+            }
+        };
         if hit != usize::MAX {
-            let w = hit;
-            self.counters.hits += 1;
-            self.touch(set, w);
-            return Lookup::Hit((t + self.latency).max(self.ready[base + w]));
+            self.last = Some((line, set, hit));
+            return self.hit(set, hit, t);
         }
-        self.miss(set, tag)
+        self.last = None;
+        self.miss(line, set, tag)
+    }
+
+    /// The first way of the `N` at `base` holding `tag` (`usize::MAX`: none): all `N` compared
+    /// at once into a mask, unrolled, with no branch on where the match lies.
+    #[inline(always)]
+    fn find<const N: usize>(&self, base: usize, tag: u64) -> usize {
+        let Some(ways) = self
+            .tags
+            .get(base..base + N)
+            .and_then(|w| <&[u64; N]>::try_from(w).ok())
+        else {
+            return usize::MAX;
+        };
+        let mut mask = 0u32;
+        for (w, &stored) in ways.iter().enumerate() {
+            mask |= ((stored == tag) as u32) << w;
+        }
+        if mask == 0 {
+            usize::MAX
+        } else {
+            mask.trailing_zeros() as usize
+        }
+    }
+
+    #[inline(always)]
+    fn hit(&mut self, set: usize, w: usize, t: u64) -> Lookup {
+        self.counters.hits += 1;
+        self.touch(set, w);
+        Lookup::Hit((t + self.latency).max(self.ready[set * self.ways + w]))
     }
 
     /// Allocate a way for `tag` in `set`: the tags are updated now, the data arrives at `fill`.
     #[cold]
     #[inline(never)]
-    fn miss(&mut self, set: usize, tag: u64) -> Lookup {
+    fn miss(&mut self, line: u64, set: usize, tag: u64) -> Lookup {
         let base = set * self.ways;
         self.counters.misses += 1;
         let w = self.victim(set);
@@ -115,6 +188,7 @@ impl Cache {
         self.tags[base + w] = tag;
         self.ready[base + w] = u64::MAX; // until `fill`
         self.touch(set, w);
+        self.last = Some((line, set, w));
         Lookup::Miss(base + w)
     }
 
@@ -213,8 +287,8 @@ mod tests {
             let got = matches!(c.lookup(line, 0), Lookup::Hit(_));
             assert_eq!(got, hit, "line {line}");
         }
-        assert_eq!(c.counters.accesses, 6);
-        assert_eq!(c.counters.hits + c.counters.misses, c.counters.accesses);
+        assert_eq!(c.counters().accesses, 6);
+        assert_eq!(c.counters.hits + c.counters.misses, c.counters().accesses);
         assert_eq!(c.counters.evictions, 3);
     }
 
@@ -236,7 +310,7 @@ mod tests {
             }
             last = line;
         }
-        assert_eq!(c.counters.hits + c.counters.misses, c.counters.accesses);
+        assert_eq!(c.counters.hits + c.counters.misses, c.counters().accesses);
     }
 
     /// LRU against a reference model (per set, the lines in order of use): the same hits,

@@ -30,6 +30,7 @@ pub mod effects;
 pub mod memory;
 
 use std::collections::{BTreeMap, VecDeque};
+use std::sync::Arc;
 
 use serde::Serialize;
 use texsim_models::config::{EffectsConfig, TexelOrder, TimingConfig};
@@ -117,6 +118,114 @@ struct TexLayout {
     /// log2 of a line's block width and height in texels.
     shift_x: u32,
     shift_y: u32,
+}
+
+/// The address work of the cycle model: texel → cache line (and L1 bank). It depends only on the
+/// maps' layout, not on time, so the forked timers of a parallel timed replay run it in their
+/// tasks ([`deferred`]) and the in-order cycle model gets line addresses.
+#[derive(Clone, Debug)]
+pub struct AddressMap {
+    layouts: Vec<TexLayout>,
+    morton: bool,
+    /// L1 banks (1: no bank model) and `banks − 1` when a power of two.
+    banks: u64,
+    bank_mask: Option<u64>,
+    texel_order: TexelOrder,
+}
+
+impl AddressMap {
+    fn new(cfg: &TimingConfig) -> Self {
+        let banks = cfg.l1.banks.max(1) as u64;
+        AddressMap {
+            layouts: Vec::new(),
+            morton: cfg.layout.morton,
+            banks,
+            bank_mask: banks.is_power_of_two().then(|| banks - 1),
+            texel_order: cfg.layout.texel_order,
+        }
+    }
+
+    /// The four texels of a bilinear sample of map `texture` become one access per distinct
+    /// line, pushed onto `lines` in texel order (x0, y0), (x1, y0), (x0, y1), (x1, y1); returns
+    /// the sample's bank conflicts. A line is one block of texels and blocks map to lines one to
+    /// one, so two texels share a line exactly when they share a block column and a block row:
+    /// the distinct lines follow from comparing the two columns and the two rows, with no
+    /// search.
+    #[inline(always)]
+    pub fn bilinear(
+        &self,
+        texture: usize,
+        level: u32,
+        x: [u32; 2],
+        y: [u32; 2],
+        lines: &mut Vec<u64>,
+    ) -> u64 {
+        let layout = &self.layouts[texture];
+        let (base, bx_count) = layout.levels[level as usize];
+        let bx = x.map(|x| (x >> layout.shift_x) as u64);
+        let by = y.map(|y| (y >> layout.shift_y) as u64);
+        let morton_order = self.morton;
+        let line = |bx: u64, by: u64| {
+            base + if morton_order {
+                morton(bx, by)
+            } else {
+                by * bx_count + bx
+            }
+        };
+        let (new_column, new_row) = (bx[1] != bx[0], by[1] != by[0]);
+        let l00 = line(bx[0], by[0]);
+        lines.push(l00);
+        if new_column {
+            lines.push(line(bx[1], by[0]));
+        }
+        if new_row {
+            lines.push(line(bx[0], by[1]));
+            if new_column {
+                lines.push(line(bx[1], by[1]));
+            }
+        }
+        if self.banks > 1 {
+            // The line of each texel in texel order.
+            let l10 = line(bx[1], by[0]);
+            let texel_lines = [l00, l10, line(bx[0], by[1]), line(bx[1], by[1])];
+            self.bank_conflicts(layout, texel_lines, x, y)
+        } else {
+            0
+        }
+    }
+
+    /// Bank conflicts of one bilinear sample: its distinct texels by bank; a bank read k times
+    /// costs k − 1 conflicts (the largest such k over the banks, the reads being parallel).
+    #[inline]
+    fn bank_conflicts(&self, layout: &TexLayout, lines: [u64; 4], x: [u32; 2], y: [u32; 2]) -> u64 {
+        let (mx, my) = ((1u32 << layout.shift_x) - 1, (1u32 << layout.shift_y) - 1);
+        let per_line = 1u64 << (layout.shift_x + layout.shift_y);
+        let mut seen: [(u32, u32); 4] = [(u32::MAX, u32::MAX); 4];
+        let mut count = [0u8; 64];
+        let mut worst = 0u8;
+        for (k, (xx, yy)) in [(x[0], y[0]), (x[1], y[0]), (x[0], y[1]), (x[1], y[1])]
+            .into_iter()
+            .enumerate()
+        {
+            if seen[..k].contains(&(xx, yy)) {
+                continue;
+            }
+            seen[k] = (xx, yy);
+            let (ix, iy) = ((xx & mx) as u64, (yy & my) as u64);
+            let within = match self.texel_order {
+                TexelOrder::RowMajor => (iy << layout.shift_x) + ix,
+                TexelOrder::Morton => morton(ix, iy),
+            };
+            let word = lines[k] * per_line + within;
+            let bank = match self.bank_mask {
+                Some(mask) => word & mask,
+                None => word % self.banks,
+            } as usize;
+            count[bank] += 1;
+            worst = worst.max(count[bank]);
+        }
+        worst.saturating_sub(1) as u64
+    }
 }
 
 /// The block of texels one line holds: line_bytes / texel_bytes rounded down to a power of two,
@@ -305,7 +414,10 @@ struct TexUnit {
     fragments: u64,
     conflicts: u64,
     events: VecDeque<Event>,
-    lines: VecDeque<u64>,
+    /// The queued fragments' lines, oldest first, from `lines_head` on (a vector and a cursor:
+    /// with one unit it empties at every fragment, and it is compacted when half consumed).
+    lines: Vec<u64>,
+    lines_head: usize,
     /// The head fragment after its address phase: (lookup tick, addressed tick).
     addressed: Option<(u64, u64)>,
 }
@@ -331,7 +443,8 @@ impl TexUnit {
             fragments: 0,
             conflicts: 0,
             events: VecDeque::new(),
-            lines: VecDeque::with_capacity(64),
+            lines: Vec::with_capacity(64),
+            lines_head: 0,
             addressed: None,
         }
     }
@@ -408,7 +521,7 @@ impl Shared {
 /// The cycle model of one trace.
 pub struct CycleModel {
     cfg: TimingConfig,
-    layouts: Vec<TexLayout>,
+    map: Arc<AddressMap>,
     /// The first line after the maps laid out so far.
     next_line: u64,
     units: Vec<TexUnit>,
@@ -458,7 +571,7 @@ impl CycleModel {
             });
         let mut model = CycleModel {
             cfg: cfg.clone(),
-            layouts: Vec::new(),
+            map: Arc::new(AddressMap::new(cfg)),
             next_line: 0,
             units: (0..cfg.units)
                 .map(|_| TexUnit::new(Cache::new(&cfg.l1, line, TICKS)))
@@ -525,7 +638,7 @@ impl CycleModel {
                 (base, bx)
             })
             .collect();
-        self.layouts.push(TexLayout {
+        Arc::make_mut(&mut self.map).layouts.push(TexLayout {
             levels,
             shift_x: sx,
             shift_y: sy,
@@ -580,7 +693,7 @@ impl CycleModel {
     /// per-sample de-duplication in `bilinear` is tested against).
     #[cfg(test)]
     fn line_of(&self, level: u32, x: u32, y: u32) -> u64 {
-        let layout = &self.layouts[self.texture];
+        let layout = &self.map.layouts[self.texture];
         let (base, bx_count) = layout.levels[level as usize];
         let (bx, by) = ((x >> layout.shift_x) as u64, (y >> layout.shift_y) as u64);
         let index = if self.cfg.layout.morton {
@@ -681,8 +794,8 @@ impl CycleModel {
         };
         self.pending -= 1;
         let mut data = 0;
-        for _ in 0..f.lines {
-            let line = u.lines.pop_front().unwrap_or(0);
+        let (head, end) = (u.lines_head, u.lines_head + f.lines as usize);
+        for &line in &u.lines[head..end] {
             let ready = match u.l1.lookup(line, lookup) {
                 Lookup::Hit(ready) => ready,
                 Lookup::Miss(slot) => {
@@ -692,6 +805,15 @@ impl CycleModel {
                 }
             };
             data = data.max(ready);
+        }
+        if end == u.lines.len() {
+            u.lines.clear();
+            u.lines_head = 0;
+        } else if end > u.lines.len() / 2 {
+            u.lines.drain(..end);
+            u.lines_head = 0;
+        } else {
+            u.lines_head = end;
         }
         // Filter unit: per_cycle bilinear samples per cycle, plus the bank conflicts' cycles.
         let occupancy = (f.bilinears * TICKS).div_ceil(cfg.filter.per_cycle as u64)
@@ -766,7 +888,7 @@ impl CycleModel {
             for (s, t) in fx.iter_mut().zip(&u.fx) {
                 *s += t;
             }
-            l1 += &u.l1.counters;
+            l1 += &u.l1.counters();
             conflicts += u.conflicts;
             last_done = last_done.max(u.last_done);
         }
@@ -786,7 +908,7 @@ impl CycleModel {
                             fragments: u.fragments,
                             finish_cycles: c(u.last_done),
                             filter_busy_cycles: c(u.ticks[FILTER].busy),
-                            l1: u.l1.counters.clone(),
+                            l1: u.l1.counters(),
                             l1_bank_conflicts: (self.cfg.l1.banks > 1).then_some(u.conflicts),
                         },
                     )
@@ -824,7 +946,7 @@ impl CycleModel {
             filter: UnitReport::of(&sum[FILTER]),
             output: UnitReport::of(&sum[OUTPUT]),
             l1,
-            l2: self.shared.l2.as_ref().map(|l| l.counters.clone()),
+            l2: self.shared.l2.as_ref().map(|l| l.counters()),
             memory: mem.counters.clone(),
             memory_busy_cycles: c(mem.counters.busy_ticks),
             memory_wait_cycles: c(mem.counters.wait_ticks),
@@ -845,36 +967,6 @@ impl CycleModel {
             per_unit,
             imbalance,
         }
-    }
-
-    /// Bank conflicts of one bilinear sample: its distinct texels by bank; a bank read k times
-    /// costs k − 1 conflicts (the largest such k over the banks, the reads being parallel).
-    #[inline]
-    fn bank_conflicts(&self, layout: &TexLayout, lines: [u64; 4], x: [u32; 2], y: [u32; 2]) -> u64 {
-        let banks = self.cfg.l1.banks as u64;
-        let (mx, my) = ((1u32 << layout.shift_x) - 1, (1u32 << layout.shift_y) - 1);
-        let per_line = 1u64 << (layout.shift_x + layout.shift_y);
-        let mut seen: [(u32, u32); 4] = [(u32::MAX, u32::MAX); 4];
-        let mut count = [0u8; 64];
-        let mut worst = 0u8;
-        for (k, (xx, yy)) in [(x[0], y[0]), (x[1], y[0]), (x[0], y[1]), (x[1], y[1])]
-            .into_iter()
-            .enumerate()
-        {
-            if seen[..k].contains(&(xx, yy)) {
-                continue;
-            }
-            seen[k] = (xx, yy);
-            let (ix, iy) = ((xx & mx) as u64, (yy & my) as u64);
-            let within = match self.cfg.layout.texel_order {
-                TexelOrder::RowMajor => (iy << layout.shift_x) + ix,
-                TexelOrder::Morton => morton(ix, iy),
-            };
-            let bank = ((lines[k] * per_line + within) % banks) as usize;
-            count[bank] += 1;
-            worst = worst.max(count[bank]);
-        }
-        worst.saturating_sub(1) as u64
     }
 }
 
@@ -903,46 +995,26 @@ impl Work for CycleModel {
         self.work.probe();
     }
 
-    /// The four texels of a bilinear sample become one access per distinct line, in texel
-    /// order (x0, y0), (x1, y0), (x0, y1), (x1, y1). A line is one block of texels and blocks map
-    /// to lines one to one, so two texels share a line exactly when they share a block column
-    /// and a block row: the distinct lines follow from comparing the two columns and the two
-    /// rows, with no search.
+    /// The four texels of a bilinear sample become one access per distinct line
+    /// ([`AddressMap::bilinear`]).
     #[inline]
     fn bilinear(&mut self, level: u32, x: [u32; 2], y: [u32; 2]) {
         self.work.bilinear(level, x, y);
         self.bilinears += 1;
-        let layout = &self.layouts[self.texture];
-        let (base, bx_count) = layout.levels[level as usize];
-        let bx = x.map(|x| (x >> layout.shift_x) as u64);
-        let by = y.map(|y| (y >> layout.shift_y) as u64);
-        let morton_order = self.cfg.layout.morton;
-        let line = |bx: u64, by: u64| {
-            base + if morton_order {
-                morton(bx, by)
-            } else {
-                by * bx_count + bx
-            }
-        };
-        let (new_column, new_row) = (bx[1] != bx[0], by[1] != by[0]);
-        let l00 = line(bx[0], by[0]);
-        self.lines.push(l00);
-        if new_column {
-            self.lines.push(line(bx[1], by[0]));
-        }
-        if new_row {
-            self.lines.push(line(bx[0], by[1]));
-            if new_column {
-                self.lines.push(line(bx[1], by[1]));
-            }
-        }
-        if self.cfg.l1.banks > 1 {
-            // The line of each texel in texel order.
-            let l10 = line(bx[1], by[0]);
-            let lines = [l00, l10, line(bx[0], by[1]), line(bx[1], by[1])];
-            let layout = &self.layouts[self.texture];
-            self.conflicts += self.bank_conflicts(layout, lines, x, y);
-        }
+        self.conflicts += self
+            .map
+            .bilinear(self.texture, level, x, y, &mut self.lines);
+    }
+}
+
+impl CycleModel {
+    /// Bilinear samples of the current fragment already mapped to their lines (by a forked
+    /// timer, [`deferred`]): the same state as [`Work::bilinear`] on each would leave.
+    #[inline]
+    fn mapped(&mut self, lines: &[u64], bilinears: u64, conflicts: u64) {
+        self.lines.extend_from_slice(lines);
+        self.bilinears += bilinears;
+        self.conflicts += conflicts;
     }
 }
 
@@ -988,7 +1060,7 @@ impl Timer for CycleModel {
 
     fn end_fragment(&mut self) {
         let u = &mut self.units[self.unit];
-        u.lines.extend(self.lines.iter().copied());
+        u.lines.extend_from_slice(&self.lines);
         u.events.push_back(Event::Frag(Frag {
             lines: self.lines.len() as u32,
             bilinears: self.bilinears,
