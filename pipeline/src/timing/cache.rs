@@ -314,10 +314,20 @@ mod tests {
     }
 
     /// LRU against a reference model (per set, the lines in order of use): the same hits,
-    /// misses and evictions, while sets are still filling and after, for several shapes.
+    /// misses and evictions, while sets are still filling and after, for several shapes: sets
+    /// a power of two (mask and shift) or not (`%` and `/`), ways unrolled (2, 4, 8, 16) or not.
     #[test]
     fn lru_matches_a_recency_list_model() {
-        for (sets, ways) in [(1usize, 2usize), (4, 4), (8, 8), (2, 16)] {
+        for (sets, ways) in [
+            (1usize, 2usize),
+            (4, 4),
+            (8, 8),
+            (2, 16),
+            (3, 4),
+            (6, 3),
+            (5, 1),
+            (7, 8),
+        ] {
             let mut c = cache((64 * sets * ways) as u32, ways as u32, Replacement::Lru);
             let mut model: Vec<Vec<u64>> = vec![Vec::new(); sets];
             let (mut hits, mut evictions) = (0u64, 0u64);

@@ -664,3 +664,108 @@ fn the_miss_record_has_one_entry_per_last_level_miss_in_cycle_order() {
         assert!(misses.iter().all(|m| m.address % r.line_bytes as u64 == 0));
     }
 }
+
+/// One call of the timer interface, for driving a timer from a list.
+#[derive(Clone, Copy)]
+enum Drive {
+    Quad(u32, u32),
+    Begin(usize),
+    Texture(usize),
+    Probe,
+    Bilinear(u32, u32, u32),
+    Ops(Ops),
+    End,
+}
+
+use crate::run::TimingResult;
+
+fn drive(t: &mut impl Timer, calls: &[Drive]) {
+    for c in calls {
+        match *c {
+            Drive::Quad(x, y) => t.quad(0, x, y),
+            Drive::Begin(tex) => t.begin_fragment(tex),
+            Drive::Texture(tex) => t.texture(tex),
+            Drive::Probe => t.probe(),
+            Drive::Bilinear(level, x, y) => t.bilinear(level, [x, x + 1], [y, y + 1]),
+            Drive::Ops(ops) => t.effect_ops(&ops),
+            Drive::End => t.end_fragment(),
+        }
+    }
+}
+
+/// Timed replay on several threads: forked timers map texels to lines in their tasks and log
+/// line addresses; replaying their logs in order gives the cycle model exactly the state of
+/// direct calls. Split anywhere, even inside a fragment (a task whose first reads come before
+/// it names a map), the report, the misses and the work counts are those of one timer.
+#[test]
+fn forked_timers_that_map_lines_in_their_tasks_replay_to_the_same_report() {
+    let mut cfg = base();
+    cfg.units = 2;
+    cfg.l1.size_bytes = 1024; // misses and evictions
+    cfg.l1.banks = 4;
+    cfg.l1.bank_conflict_cycles = 1;
+    cfg.memory.latency_cycles = 20;
+    let fx = EffectsConfig::default();
+    // Fragments reading the texture and, between, a second map (an effect map of 32×32).
+    let mut calls = vec![];
+    let mut x = 5u32;
+    let mut fragments = 0;
+    for q in 0..40u32 {
+        calls.push(Drive::Quad((q % 8) * 2, (q / 8) * 2));
+        for k in 0..4 {
+            calls.push(Drive::Begin(0));
+            calls.push(Drive::Probe);
+            for s in 0..(1 + (q + k) % 5) {
+                x = x.wrapping_mul(1103515245).wrapping_add(12345);
+                let (tx, ty) = ((x >> 8) % 63, (x >> 20) % 63);
+                if s == 2 {
+                    calls.push(Drive::Texture(1));
+                    calls.push(Drive::Bilinear(1, tx % 15, ty % 15));
+                    calls.push(Drive::Texture(0));
+                } else {
+                    calls.push(Drive::Bilinear(0, tx, ty));
+                }
+            }
+            if k == 0 && q % 3 == 0 {
+                calls.push(Drive::Ops(quad_front(true, true, false)));
+            }
+            calls.push(Drive::Ops(fragment_back(q % 2 == 0)));
+            calls.push(Drive::End);
+            fragments += 1;
+        }
+    }
+    let model = || {
+        let mut m = CycleModel::new(&cfg, &fx, &texture());
+        m.record_misses();
+        let mut d = deferred::Deferred::new(m);
+        d.add_map(&[(32, 32), (16, 16)], 4);
+        d.primitive();
+        d
+    };
+    let mut direct = model();
+    drive(&mut direct, &calls);
+    let want = (direct.work(), direct.timing(fragments), direct.misses());
+    assert!(want.1.as_ref().unwrap().l1.misses > 0);
+    assert!(
+        want.1
+            .as_ref()
+            .unwrap()
+            .l1_banks
+            .as_ref()
+            .unwrap()
+            .conflicts
+            > 0
+    );
+    for chunk in [1, 2, 3, 7, 50, 1000] {
+        let mut main = model();
+        for part in calls.chunks(chunk) {
+            let mut f = main.fork().expect("a deferred timer forks");
+            drive(&mut f, part);
+            main.merge(f);
+        }
+        let got = (main.work(), main.timing(fragments), main.misses());
+        assert_eq!(got.0, want.0, "work, tasks of {chunk} calls");
+        assert_eq!(got.1, want.1, "report, tasks of {chunk} calls");
+        assert_eq!(got.2, want.2, "misses, tasks of {chunk} calls");
+    }
+}
