@@ -2,6 +2,7 @@
 //! the work) or with the cycle model.
 
 use std::collections::BTreeMap;
+use std::sync::atomic::{AtomicUsize, Ordering};
 use std::sync::Mutex;
 
 use rayon::prelude::*;
@@ -418,53 +419,65 @@ where
             }
             Ok(e)
         };
-        let timers: Vec<T> = qs
-            .chunks(QUADS_PER_TASK)
-            .map(|_| self.eval.timer.fork().expect("checked by split"))
+        let chunks: Vec<&[QuadIn]> = qs.chunks(QUADS_PER_TASK).collect();
+        let timers: Vec<Mutex<Option<T>>> = chunks
+            .iter()
+            .map(|_| Mutex::new(Some(self.eval.timer.fork().expect("checked by split"))))
             .collect();
         // Whoever finishes the next task in order merges it and any finished ones after it,
         // while the other workers go on with theirs: the in-order part (the cycle model's replay
-        // of the logs) overlaps the functional work without a thread that only waits.
+        // of the logs) overlaps the functional work without a thread that only waits. The
+        // workers take the tasks in trace order (a shared counter, not rayon's halving of the
+        // range), so the tasks finish about in order and each is merged soon after it is done,
+        // instead of the second half's logs waiting for the first half and being replayed at
+        // the end, alone.
         let order = Mutex::new(MergeOrder {
             next: 0,
             done: BTreeMap::new(),
             merging: false,
         });
         let merged = Mutex::new((&mut self.eval, None::<SceneError>));
-        qs.par_chunks(QUADS_PER_TASK)
-            .zip(timers)
-            .enumerate()
-            .for_each(|(i, (chunk, timer))| {
-                let result = task(chunk, timer);
-                let mut o = order.lock().expect("no task panics");
-                o.done.insert(i, result);
-                if o.merging {
+        // A finished task: queue it, and merge what is next in order unless another worker is.
+        let finish = |i: usize, result: Result<FixedEval<'a, T>, SceneError>| {
+            let mut o = order.lock().expect("no task panics");
+            o.done.insert(i, result);
+            if o.merging {
+                return;
+            }
+            o.merging = true;
+            loop {
+                let next = o.next;
+                let Some(result) = o.done.remove(&next) else {
+                    o.merging = false;
                     return;
-                }
-                o.merging = true;
-                loop {
-                    let next = o.next;
-                    let Some(result) = o.done.remove(&next) else {
-                        o.merging = false;
-                        return;
-                    };
-                    o.next += 1;
-                    drop(o);
-                    {
-                        // Only the task holding `merging` gets here: this lock is never contended.
-                        let mut m = merged.lock().expect("no task panics");
-                        let (eval, error) = &mut *m;
-                        match result {
-                            Ok(e) if error.is_none() => absorb(eval, e),
-                            Ok(_) => {}
-                            Err(err) => {
-                                error.get_or_insert(err);
-                            }
+                };
+                o.next += 1;
+                drop(o);
+                {
+                    // Only the task holding `merging` gets here: this lock is never contended.
+                    let mut m = merged.lock().expect("no task panics");
+                    let (eval, error) = &mut *m;
+                    match result {
+                        Ok(e) if error.is_none() => absorb(eval, e),
+                        Ok(_) => {}
+                        Err(err) => {
+                            error.get_or_insert(err);
                         }
                     }
-                    o = order.lock().expect("no task panics");
                 }
-            });
+                o = order.lock().expect("no task panics");
+            }
+        };
+        let dispatch = AtomicUsize::new(0);
+        let workers = rayon::current_num_threads().min(chunks.len());
+        (0..workers).into_par_iter().for_each(|_| loop {
+            let i = dispatch.fetch_add(1, Ordering::Relaxed);
+            let Some(chunk) = chunks.get(i) else { return };
+            let Some(timer) = timers[i].lock().expect("no task panics").take() else {
+                return;
+            };
+            finish(i, task(chunk, timer));
+        });
         let (_, error) = merged.into_inner().expect("no task panics");
         error.map_or(Ok(()), Err)
     }
