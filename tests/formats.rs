@@ -60,7 +60,7 @@ fn compressed_texels_cost_their_bits_in_memory() {
             .unwrap()
     };
     let (rgba8, bc1, bc3, r8) = (bytes("rgba8"), bytes("bc1"), bytes("bc3"), bytes("r8"));
-    // BC1 stores an eighth of RGBA8's bits, BC3 and R8 a quarter. Measured 0.151 and 0.283 of
+    // BC1 stores an eighth of RGBA8's bits, BC3 and R8 a quarter. Measured 0.152 and 0.283 of
     // RGBA8's bytes (a line of BC1 covers 16×8 texels, so footprints fetch a little more around
     // them than with 4×4 RGBA8 lines): well under the half a 16-bit format would give.
     assert!(bc1 > 0 && bc1 * 5 < rgba8, "bc1 {bc1} vs rgba8 {rgba8}");

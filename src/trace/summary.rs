@@ -190,10 +190,15 @@ impl fmt::Display for TraceSummary {
         for (i, t) in h.textures.iter().enumerate() {
             writeln!(
                 f,
-                "  [{i}] {:?} {}×{} hash {:#018x} ({})",
+                "  [{i}] {:?} {}×{} {}{} hash {:#018x} ({})",
                 t.name,
                 t.width,
                 t.height,
+                t.format.name(),
+                match t.color_space {
+                    texsim_models::formats::ColorSpace::Srgb => " sRGB",
+                    texsim_models::formats::ColorSpace::Linear => "",
+                },
                 t.content_hash,
                 describe_source(&t.source)
             )?;
