@@ -627,6 +627,11 @@ mod tests {
                 // the sum are zeros that no adder keeps).
                 || (key == "effects.cone_scale_frac_bits"
                     && m.effects.cone_scale_raw().unsigned_abs().is_power_of_two())
+                // The sRGB table's width matters only with the sRGB decoder, and is cut to the
+                // colour format's fraction bits.
+                || (key == "sampler.srgb_frac_bits"
+                    && (!m.sampler.decoders.contains(&crate::formats::Decoder::Srgb)
+                        || m.sampler.srgb_frac_bits >= m.sampler.color.frac_bits))
         };
         let units = [
             vec![],
@@ -793,6 +798,10 @@ mod tests {
     #[test]
     fn a_multiplier_input_raises_its_stage() {
         let base = crate::config::preset("d3d11").unwrap();
+        assert!(base
+            .sampler
+            .decoders
+            .contains(&crate::formats::Decoder::Srgb));
         let stage = |m: &ModelConfig, s: &str| {
             model_cost(m, Chain::Colour)
                 .stages
@@ -805,9 +814,11 @@ mod tests {
             .with_overrides(&["sampler.texel_coord.frac_bits=9".into()])
             .unwrap();
         // Texel-coordinate fraction bits are the lerp weights: 12 multipliers per bilinear unit
-        // grow by one row each.
+        // grow by one row each. The row lerps' texel differences are 9 bits, 17 with d3d11's
+        // sRGB table (8 fraction bits).
+        let d = 9 + base.sampler.srgb_table_frac_bits();
         let per_bilinear = 8.0
-            * (Op::Mul { a: 9, b: 9 }.gates(&base.cost) - Op::Mul { a: 9, b: 8 }.gates(&base.cost))
+            * (Op::Mul { a: d, b: 9 }.gates(&base.cost) - Op::Mul { a: d, b: 8 }.gates(&base.cost))
             + 4.0
                 * (Op::Mul { a: 17, b: 9 }.gates(&base.cost)
                     - Op::Mul { a: 17, b: 8 }.gates(&base.cost));

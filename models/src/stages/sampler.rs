@@ -50,11 +50,16 @@ impl SamplerConfig {
     /// One bilinear unit's operators: the two texel coordinates (u·size − ½ rounded), the wrap
     /// of both neighbours, four texel addresses, and per channel two row lerps and the column
     /// lerp (difference, product by the weight, sum, rounding). `uv` is the coordinate format
-    /// in; `address_bits` the width of a texel address.
+    /// in; `address_bits` the width of a texel address. With the sRGB decoder the row lerps take
+    /// texels of 8 + `srgb_frac_bits` bits.
     pub fn bilinear_datapath(&self, dp: &mut Datapath, uv: &Format, address_bits: u32) {
         let int = self.texel_coord.int_bits + 1;
         let frac = self.texel_coord.frac_bits;
         let color = bits(&self.color);
+        let texel_diff = 9 + match self.decoders.contains(&Decoder::Srgb) {
+            true => self.srgb_table_frac_bits(),
+            false => 0,
+        };
         dp.mul("u·size, v·size", bits(uv), 16, 2)
             .adder("− ½", bits(uv) + 17, 2)
             .round("texel coordinates", &self.texel_coord, 2)
@@ -70,8 +75,8 @@ impl SamplerConfig {
             )
             .mul("texel address: row·pitch", int, int, 4)
             .adder("texel address", address_bits, 4)
-            .adder("row lerp: b − a", 9, 8)
-            .mul("row lerp: (b − a)·w", 9, frac, 8)
+            .adder("row lerp: b − a", texel_diff, 8)
+            .mul("row lerp: (b − a)·w", texel_diff, frac, 8)
             .adder("row lerp: a + …", color, 8)
             .round("row lerp", &self.color, 8)
             .adder("column lerp: b − a", color + 1, 4)
