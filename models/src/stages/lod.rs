@@ -207,7 +207,7 @@ impl LodUnit {
     }
 
     /// Derivatives in level-0 texels: (ux, vx, uy, vy) at deriv_texels.frac_bits.
-    #[inline]
+    #[inline(always)]
     pub fn texel_derivs(
         &self,
         f: &FragmentUv<i64>,
@@ -253,7 +253,7 @@ impl LodUnit {
     }
 
     /// Bias, then the clamps, then the split into level and weight (D3D11 order).
-    #[inline]
+    #[inline(always)]
     pub fn finish(&self, lambda: Lambda, tex: TexDims, sat: &mut Saturations) -> LodOut<i64> {
         let c = &self.cfg;
         let lf = c.lambda.frac_bits;

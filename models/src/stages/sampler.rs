@@ -409,7 +409,6 @@ impl SamplerUnit {
         if level.color_space == ColorSpace::Srgb {
             return self.bilinear_srgb(&texels, a, b);
         }
-        let texels = texels.map(|t| t.map(|c| c as i64));
         // Products of a texel difference (|B − A| ≤ 255) and a weight always fit an i64.
         // One match per sample; each arm is its own loop.
         match self.texel_lerp {
@@ -423,8 +422,8 @@ impl SamplerUnit {
     }
 
     /// The bilinear lerps of sRGB texels: RGB decoded by the table to linear texel units at
-    /// `srgb_frac_bits`, alpha (linear) shifted to the same width; then the same lerps.
-    #[cold]
+    /// `srgb_frac_bits`, alpha (linear) shifted to the same width; then the same lerps. Out of
+    /// line, so that the 8-bit path's code stays as it was.
     #[inline(never)]
     fn bilinear_srgb(&self, texels: &[[u8; 4]; 4], a: i64, b: i64) -> [i64; 4] {
         let d = self.cfg.srgb_table_frac_bits();
@@ -459,15 +458,15 @@ impl SamplerUnit {
 
     /// The rows' lerps (texel to texel), then the lerp between the rows by `b`, per channel.
     #[inline(always)]
-    fn filter(
+    fn filter<T: Copy + Into<i64>>(
         &self,
-        texels: &[[i64; 4]; 4],
+        texels: &[[T; 4]; 4],
         b: i64,
         row_lerp: impl Fn(i64, i64) -> i64,
     ) -> [i64; 4] {
         let mut out = [0i64; 4];
         for (ch, o) in out.iter_mut().enumerate() {
-            let t = texels.map(|t| t[ch]);
+            let t = texels.map(|t| t[ch].into());
             *o = self.lerp(
                 row_lerp(t[0], t[1]),
                 row_lerp(t[2], t[3]),

@@ -113,7 +113,7 @@ impl Log2 {
 
     /// log2(x) for x = mag · 2^−in_frac > 0, at `out_frac_bits` fraction bits (rounded
     /// half-even). `None` for x = 0 (log2 is −∞; the caller decides what that means).
-    #[inline]
+    #[inline(always)]
     pub fn log2(&self, mag: u128, in_frac: u32) -> Option<i64> {
         if mag == 0 {
             return None;
