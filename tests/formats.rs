@@ -210,3 +210,43 @@ fn two_channel_normal_maps_rebuild_z() {
     let e = bump_field(&t, BumpKind::Normal, 1.0).unwrap_err();
     assert!(format!("{e:#}").contains("must be linear"), "{e:#}");
 }
+
+#[test]
+fn sixteen_bit_height_maps_keep_their_bits() {
+    // A gentle ramp, 3/65535 per texel along x: at 8 bits it is flat with a step every 86
+    // texels; kept at 16 bits every texel has the same slope.
+    let s = Scratch::new();
+    let path = s.input.join("ramp16.png");
+    image::ImageBuffer::<image::Luma<u16>, _>::from_fn(64, 64, |x, _| {
+        image::Luma([30000 + 3 * x as u16])
+    })
+    .save(&path)
+    .unwrap();
+    let spec = TextureSpec::File {
+        path: "ramp16.png".into(),
+    };
+    let tex = spec.load(&s.input).unwrap();
+    assert_eq!(tex.source16.as_ref().map(|v| v[5]), Some(30015));
+    let field = bump_field(&tex, BumpKind::Height, 1.0).unwrap();
+    // f_u = −(h[x+1] − h[x−1])·W/2 = −(6/65535)·32 on every interior texel.
+    let want = -(6.0 / 65535.0) * 32.0;
+    for x in 1..63 {
+        let f = field.f[(10 * 64 + x) as usize][0] as f64;
+        assert!((f - want).abs() < 1e-6, "x = {x}: {f} vs {want}");
+    }
+    // The 16 bits are part of the texture's identity: the same codes at 8 bits hash apart.
+    let path8 = s.input.join("ramp8.png");
+    image::ImageBuffer::<image::Luma<u8>, _>::from_fn(64, 64, |x, _| {
+        image::Luma([((30000 + 3 * x) as f64 / 257.0).round() as u8])
+    })
+    .save(&path8)
+    .unwrap();
+    let tex8 = TextureSpec::File {
+        path: "ramp8.png".into(),
+    }
+    .load(&s.input)
+    .unwrap();
+    assert_eq!(tex8.levels[0].texels, tex.levels[0].texels);
+    assert_ne!(tex8.content_hash(), tex.content_hash());
+    assert!(tex8.source16.is_none());
+}

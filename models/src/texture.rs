@@ -87,6 +87,9 @@ pub struct Texture {
     pub levels: Vec<Level>,
     /// How the texels are stored in memory (the cycle model's bytes; decoded in `levels`).
     pub format: TexelFormat,
+    /// Level 0's first channel at 16 bits, when the source had 16 bits per channel (a 16-bit
+    /// PNG): what a `height` bump map reads instead of the 8-bit texels. Part of the hash.
+    pub source16: Option<Vec<u16>>,
 }
 
 /// Why a texture could not be made.
@@ -166,7 +169,11 @@ impl Texture {
                 None => break,
             }
         }
-        Ok(Texture { levels, format })
+        Ok(Texture {
+            levels,
+            format,
+            source16: None,
+        })
     }
 
     pub fn color_space(&self) -> ColorSpace {
@@ -215,6 +222,11 @@ impl Texture {
         }
         for t in &l0.texels {
             for &b in t {
+                eat(b);
+            }
+        }
+        for v in self.source16.iter().flatten() {
+            for b in v.to_le_bytes() {
                 eat(b);
             }
         }

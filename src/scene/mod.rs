@@ -244,10 +244,15 @@ pub fn bump_field(
     // Two-channel normal maps (rg8, bc5) store x and y; z = √(1 − x² − y²) (IEEE sqrt, exact
     // to the last bit on every machine).
     let two_channel = matches!(tex.format, TexelFormat::Rg8 | TexelFormat::Bc5);
+    // A 16-bit file keeps its 16 bits for `height` (the 8-bit texels would triple the slope
+    // error of a smooth height field).
+    let wide = tex.source16.as_deref();
     let height = |x: i64, y: i64| -> f64 {
-        let t = l.texel(x.rem_euclid(w as i64) as u32, y.rem_euclid(h as i64) as u32);
-        match kind {
-            BumpKind::Height16 => (t[0] as f64 * 256.0 + t[1] as f64) / 65535.0,
+        let (x, y) = (x.rem_euclid(w as i64) as u32, y.rem_euclid(h as i64) as u32);
+        let t = l.texel(x, y);
+        match (kind, wide) {
+            (BumpKind::Height16, _) => (t[0] as f64 * 256.0 + t[1] as f64) / 65535.0,
+            (_, Some(v)) => v[(y * w + x) as usize] as f64 / 65535.0,
             _ => t[0] as f64 / 255.0,
         }
     };

@@ -74,11 +74,14 @@ impl TextureSpec {
                 "generator-work",
             )?;
         }
+        let mut source16 = None;
         let (width, height, texels) = match self {
             TextureSpec::File { path } => {
                 let full = base_dir.join(path);
-                load_file(&full)
-                    .with_context(|| format!("loading texture file {}", full.display()))?
+                let (w, h, texels, wide) = load_file(&full)
+                    .with_context(|| format!("loading texture file {}", full.display()))?;
+                source16 = wide;
+                (w, h, texels)
             }
             TextureSpec::Builtin { name } => {
                 let img = crate::images::decode_image_bytes(builtin_asset(name)?, |_, _| Ok(()))
@@ -180,7 +183,9 @@ impl TextureSpec {
                 )
             }
         };
-        Ok(Texture::stored(width, height, texels, format, space)?)
+        let mut tex = Texture::stored(width, height, texels, format, space)?;
+        tex.source16 = source16;
+        Ok(tex)
     }
 }
 
@@ -406,11 +411,18 @@ fn check_size(size: [u32; 2]) -> Result<()> {
     Ok(())
 }
 
-fn load_file(path: &Path) -> Result<(u32, u32, Vec<[u8; 4]>)> {
-    Ok(texels_of(crate::images::decode_image_file(
-        path,
-        |_, _| Ok(()),
-    )?))
+/// A file's RGBA8 texels and, for a 16-bit image, its first channel at 16 bits.
+fn load_file(path: &Path) -> Result<(u32, u32, Vec<[u8; 4]>, Option<Vec<u16>>)> {
+    let img = crate::images::decode_image_file(path, |_, _| Ok(()))?;
+    let wide = match &img {
+        DynamicImage::ImageLuma16(_)
+        | DynamicImage::ImageLumaA16(_)
+        | DynamicImage::ImageRgb16(_)
+        | DynamicImage::ImageRgba16(_) => Some(img.to_rgba16().pixels().map(|p| p.0[0]).collect()),
+        _ => None,
+    };
+    let (w, h, texels) = texels_of(img);
+    Ok((w, h, texels, wide))
 }
 
 /// An image's texels as RGBA8 (float images clamped and rounded). The decoded image is consumed
