@@ -411,8 +411,10 @@ fn check_size(size: [u32; 2]) -> Result<()> {
     Ok(())
 }
 
-/// A file's RGBA8 texels and, for a 16-bit image, its first channel at 16 bits.
-fn load_file(path: &Path) -> Result<(u32, u32, Vec<[u8; 4]>, Option<Vec<u16>>)> {
+/// A file's size and RGBA8 texels and, for a 16-bit image, its first channel at 16 bits.
+type FileTexels = (u32, u32, Vec<[u8; 4]>, Option<Vec<u16>>);
+
+fn load_file(path: &Path) -> Result<FileTexels> {
     let img = crate::images::decode_image_file(path, |_, _| Ok(()))?;
     let wide = match &img {
         DynamicImage::ImageLuma16(_)
