@@ -78,14 +78,15 @@ impl TextureSpec {
         let (width, height, texels) = match self {
             TextureSpec::File { path } => {
                 let full = base_dir.join(path);
-                let (w, h, texels, wide) = load_file(&full)
+                let img = crate::images::decode_image_file(&full, |_, _| Ok(()))
                     .with_context(|| format!("loading texture file {}", full.display()))?;
-                source16 = wide;
-                (w, h, texels)
+                source16 = first_channel16(&img);
+                texels_of(img)
             }
             TextureSpec::Builtin { name } => {
                 let img = crate::images::decode_image_bytes(builtin_asset(name)?, |_, _| Ok(()))
                     .with_context(|| format!("decoding built-in texture {name}"))?;
+                source16 = first_channel16(&img);
                 texels_of(img)
             }
             TextureSpec::Checker {
@@ -411,20 +412,17 @@ fn check_size(size: [u32; 2]) -> Result<()> {
     Ok(())
 }
 
-/// A file's size and RGBA8 texels and, for a 16-bit image, its first channel at 16 bits.
-type FileTexels = (u32, u32, Vec<[u8; 4]>, Option<Vec<u16>>);
-
-fn load_file(path: &Path) -> Result<FileTexels> {
-    let img = crate::images::decode_image_file(path, |_, _| Ok(()))?;
-    let wide = match &img {
-        DynamicImage::ImageLuma16(_)
-        | DynamicImage::ImageLumaA16(_)
-        | DynamicImage::ImageRgb16(_)
-        | DynamicImage::ImageRgba16(_) => Some(img.to_rgba16().pixels().map(|p| p.0[0]).collect()),
-        _ => None,
-    };
-    let (w, h, texels) = texels_of(img);
-    Ok((w, h, texels, wide))
+/// A 16-bit image's first channel at 16 bits (what `height` bump maps read); `None` for other
+/// depths.
+fn first_channel16(img: &DynamicImage) -> Option<Vec<u16>> {
+    // Channel 0 of each pixel, without converting the whole image.
+    Some(match img {
+        DynamicImage::ImageLuma16(b) => b.pixels().map(|p| p.0[0]).collect(),
+        DynamicImage::ImageLumaA16(b) => b.pixels().map(|p| p.0[0]).collect(),
+        DynamicImage::ImageRgb16(b) => b.pixels().map(|p| p.0[0]).collect(),
+        DynamicImage::ImageRgba16(b) => b.pixels().map(|p| p.0[0]).collect(),
+        _ => return None,
+    })
 }
 
 /// An image's texels as RGBA8 (float images clamped and rounded). The decoded image is consumed
