@@ -1,6 +1,7 @@
-//! Texel formats (`docs/texel-formats.md`): a block-compressed sRGB texture recorded, replayed and
-//! compared at every preset; its bytes in the cycle model; the decoders a model must have; the
-//! scene keys and their errors; two-channel normal maps.
+//! Texel formats (`docs/texel-formats.md`): every format recorded, replayed and compared at every
+//! preset; their bytes in the cycle model; float texels beyond the colour format (∞, NaN,
+//! negatives, denormals); the decoders a model must have; the scene keys and their errors;
+//! two-channel normal maps; 16-bit height maps.
 
 use std::path::Path;
 
@@ -11,7 +12,8 @@ use texsim_models::formats::{ColorSpace, TexelFormat};
 
 use crate::common::{repo, texsim, Scratch};
 
-const ALL_DECODERS: &str = r#"sampler.decoders=["bc1","bc3","bc4","bc5","srgb"]"#;
+const ALL_DECODERS: &str =
+    r#"sampler.decoders=["bc1","bc3","bc4","bc5","bc7","srgb","unorm16","half","rgb9e5"]"#;
 
 /// `traces/scenes/formats-plane.toml` with its texture stored as `format` in `space`, recorded
 /// into the scratch directory (the grass photograph is copied beside it).
@@ -76,36 +78,117 @@ fn compressed_texels_cost_their_bits_in_memory() {
 fn compressed_srgb_compares_clean_at_every_preset() {
     let s = Scratch::new();
     let trace = record(&s, "bc1", "srgb");
-    let models = texsim(&["models"]);
-    let presets: Vec<&str> = models
-        .stdout
-        .lines()
-        .filter_map(|l| l.split_whitespace().next())
-        .collect();
-    assert!(presets.len() >= 4, "{}", models.stdout);
-    for m in presets {
+    for m in presets() {
         for filter in ["trilinear", "footprint"] {
-            let report = s.out(&format!("{m}-{filter}.json"));
-            let r = texsim(&[
-                "compare",
-                &trace,
-                "-m",
-                m,
-                "--filter",
-                filter,
-                "--set",
-                ALL_DECODERS,
-                "--report",
-                &report,
-            ]);
-            assert_eq!(r.code, Some(0), "{m} {filter}: {}", r.stderr);
-            let c = json(&report);
-            assert_eq!(c["final"]["unexplained"], 0, "{m} {filter}");
-            for sig in c["signals"].as_array().unwrap() {
-                assert_eq!(sig["local"]["unexplained"], 0, "{m} {filter}: {sig}");
-            }
+            compare_clean(&s, &trace, &m, filter);
         }
     }
+}
+
+/// The presets `texsim models` lists.
+fn presets() -> Vec<String> {
+    let models = texsim(&["models"]);
+    let presets: Vec<String> = models
+        .stdout
+        .lines()
+        .filter_map(|l| l.split_whitespace().next().map(String::from))
+        .collect();
+    assert!(presets.len() >= 4, "{}", models.stdout);
+    presets
+}
+
+/// `texsim compare` of a trace at model `m` (with every decoder) has no unexplained
+/// difference; returns the report.
+fn compare_clean(s: &Scratch, trace: &str, m: &str, filter: &str) -> Value {
+    let report = s.out(&format!("{m}-{filter}.json"));
+    let r = texsim(&[
+        "compare",
+        trace,
+        "-m",
+        m,
+        "--filter",
+        filter,
+        "--set",
+        ALL_DECODERS,
+        "--report",
+        &report,
+    ]);
+    assert_eq!(r.code, Some(0), "{trace} {m} {filter}: {}", r.stderr);
+    let c = json(&report);
+    assert_eq!(c["final"]["unexplained"], 0, "{trace} {m} {filter}");
+    for sig in c["signals"].as_array().unwrap() {
+        assert_eq!(sig["local"]["unexplained"], 0, "{trace} {m} {filter}: {sig}");
+    }
+    c
+}
+
+#[test]
+fn sixteen_bit_float_and_bc7_formats_compare_clean_at_every_preset() {
+    let s = Scratch::new();
+    let presets = presets();
+    for (format, space) in [
+        ("bc7", "srgb"),
+        ("r16", "linear"),
+        ("rg16", "linear"),
+        ("rgba16f", "linear"),
+        ("rgb9e5", "linear"),
+    ] {
+        let trace = record(&s, format, space);
+        for m in &presets {
+            compare_clean(&s, &trace, m, "footprint");
+        }
+        compare_clean(&s, &trace, "d3d11", "trilinear");
+    }
+}
+
+#[test]
+fn sixteen_bit_and_float_texels_cost_their_bits() {
+    let s = Scratch::new();
+    let bytes = |format: &str| {
+        let t = record(&s, format, "linear");
+        timed_stats(&s, &t)["timing"]["memory"]["bytes"]
+            .as_u64()
+            .unwrap()
+    };
+    // Formats of equal bits per texel lay out equal lines: the same bytes.
+    let rgba8 = bytes("rgba8");
+    assert_eq!(bytes("rg16"), rgba8, "rg16, 32 bits");
+    assert_eq!(bytes("rgb9e5"), rgba8, "rgb9e5, 32 bits");
+    assert_eq!(bytes("r16"), bytes("rg8"), "16 bits");
+    assert_eq!(bytes("bc7"), bytes("bc3"), "8 bits");
+    // RGBA16F's 64 bits: measured 1.95× RGBA8's bytes (a line holds 8 texels, not 16).
+    let f16 = bytes("rgba16f");
+    assert!(f16 > rgba8 * 18 / 10 && f16 <= rgba8 * 2, "{f16} vs {rgba8}");
+}
+
+#[test]
+fn float_texels_beyond_the_colour_format_saturate_counted() {
+    // An EXR with a half's hard values: 0.5, 3 (beyond the colour format's 255.996 texel
+    // units), −0.25, +∞, NaN, 1e-6 (a half denormal) and 65504 (the largest half).
+    let s = Scratch::new();
+    let hard = [0.5f32, 3.0, -0.25, f32::INFINITY, f32::NAN, 1e-6, 65504.0, 0.0];
+    image::ImageBuffer::<image::Rgba<f32>, _>::from_fn(64, 64, |x, y| {
+        let v = hard[((x / 8 + y / 8) % 8) as usize];
+        image::Rgba([v, 0.25, v, 1.0])
+    })
+    .save(s.input.join("hard.exr"))
+    .unwrap();
+    let scene = std::fs::read_to_string(repo().join("traces/scenes/formats-plane.toml")).unwrap();
+    let scene = scene
+        .replace("format = \"bc1\"", "format = \"rgba16f\"")
+        .replace("color_space = \"srgb\"", "color_space = \"linear\"")
+        .replace("../textures/grass.png", "hard.exr")
+        .replace("uv_scale = [250.0, 250.0]", "uv_scale = [25.0, 25.0]");
+    let path = s.write("hard.toml", scene);
+    let trace = s.out("hard.trace");
+    let r = texsim(&["record", &path.display().to_string(), "-o", &trace]);
+    assert_eq!(r.code, Some(0), "{}", r.stderr);
+    // The fixed decoder clamps ∞, 3, 65504 and negatives to the colour format and NaN to 0,
+    // counting each: the compare explains every difference by them.
+    let c = compare_clean(&s, &trace, "d3d11", "trilinear");
+    let sat = &c["fixed_counters"]["saturations"]["sampler.color"];
+    assert!(sat.as_u64().unwrap_or(0) > 0, "{}", c["fixed_counters"]);
+    compare_clean(&s, &trace, "wide", "footprint");
 }
 
 #[test]
@@ -122,6 +205,11 @@ fn a_model_without_the_decoder_is_refused_with_the_fix() {
     assert!(!Path::new(&img).exists(), "no image from a refused replay");
     let r = texsim(&["replay", &trace, "-m", "texram", "--set", fix, "-o", &img]);
     assert_eq!(r.code, Some(0), "{}", r.stderr);
+    // A half-float texture needs the half decoder.
+    let trace = record(&s, "rgba16f", "linear");
+    let r = texsim(&["replay", &trace, "-m", "texram", "-o", &img]);
+    assert_ne!(r.code, Some(0));
+    assert!(r.stderr.contains(r#"sampler.decoders=["half"]"#), "{}", r.stderr);
 }
 
 #[test]
@@ -167,6 +255,7 @@ fn scene_keys_are_checked() {
             "unknown variant `gamma`",
         ),
         ("format = \"bc1\"", "format = \"bc4\"", "no sRGB variant"),
+        ("format = \"bc1\"", "format = \"rgba16f\"", "no sRGB variant"),
     ] {
         let p = s.write("bad.toml", scene.replace(from, to));
         let r = texsim(&[
@@ -249,4 +338,15 @@ fn sixteen_bit_height_maps_keep_their_bits() {
     assert_eq!(tex8.levels[0].texels, tex.levels[0].texels);
     assert_ne!(tex8.content_hash(), tex.content_hash());
     assert!(tex8.source16.is_none());
+    // Stored as R16 the texture itself keeps the 16 bits (the sampler reads them), and a
+    // height bump map reads them too: the same slopes.
+    let r16 = spec
+        .load_stored(&s.input, TexelFormat::R16, ColorSpace::Linear)
+        .unwrap();
+    assert_eq!(r16.levels[0].wide.as_ref().unwrap().codes[5][0], 30015);
+    let f16 = bump_field(&r16, BumpKind::Height, 1.0).unwrap();
+    for x in 1..63 {
+        let f = f16.f[(10 * 64 + x) as usize][0] as f64;
+        assert!((f - want).abs() < 1e-6, "r16 x = {x}: {f} vs {want}");
+    }
 }

@@ -1,16 +1,20 @@
 //! Texel formats: how a texture's texels are stored in memory, and how the texture unit decodes
-//! them back to the 8-bit channels its filter reads.
+//! them for its filter.
 //!
-//! Every format here decodes to four 8-bit codes per texel (missing channels as Vulkan fills
-//! them: G = B = 0, A = 255). Block-compressed formats (BC1, BC3, BC4, BC5) decode with exact
-//! integer rules (`docs/texel-formats.md` gives them and why), so the fixed-point model, the
-//! float reference and an RTL decoder read the same texels. sRGB is a colour space on top of a
-//! format: its RGB codes are decoded to linear by the sampler (`srgb`), before filtering.
+//! The 8-bit and block-compressed formats decode to four 8-bit codes per texel (missing channels
+//! as Vulkan fills them: G = B = 0, A = 255). Block-compressed formats (BC1, BC3, BC4, BC5, BC7)
+//! decode with exact integer rules (`docs/texel-formats.md` gives them and why), so the
+//! fixed-point model, the float reference and an RTL decoder read the same texels. The 16-bit and
+//! float formats (R16, RG16, RGBA16F, RGB9E5) keep each channel's 16-bit code (`wide`), which the
+//! sampler decodes into its colour format. sRGB is a colour space on top of a format: its RGB
+//! codes are decoded to linear by the sampler (`srgb`), before filtering.
 //!
 //! The memory holds the encoded bits: `bits_per_texel` and `block` are what the cycle model
 //! lays out in cache lines.
 
 use serde::{Deserialize, Serialize};
+
+use crate::wide::{self, WideKind};
 
 /// How a texel is stored.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, Serialize, Deserialize, Default)]
@@ -31,10 +35,20 @@ pub enum TexelFormat {
     Bc4,
     /// 4×4 blocks of 128 bits: two BC4 blocks (R, then G).
     Bc5,
+    /// 4×4 blocks of 128 bits: BPTC, eight modes of partitions, endpoints and indices (`bc7`).
+    Bc7,
+    /// One 16-bit UNORM channel; decodes to (r, 0, 0, 1).
+    R16,
+    /// Two 16-bit UNORM channels; decodes to (r, g, 0, 1).
+    Rg16,
+    /// Four binary16 floats.
+    Rgba16f,
+    /// Three 9-bit mantissas with a shared 5-bit exponent (no alpha: 1).
+    Rgb9e5,
 }
 
 /// Every format, in the order messages list them.
-pub const ALL_FORMATS: [TexelFormat; 7] = [
+pub const ALL_FORMATS: [TexelFormat; 12] = [
     TexelFormat::Rgba8,
     TexelFormat::R8,
     TexelFormat::Rg8,
@@ -42,6 +56,11 @@ pub const ALL_FORMATS: [TexelFormat; 7] = [
     TexelFormat::Bc3,
     TexelFormat::Bc4,
     TexelFormat::Bc5,
+    TexelFormat::Bc7,
+    TexelFormat::R16,
+    TexelFormat::Rg16,
+    TexelFormat::Rgba16f,
+    TexelFormat::Rgb9e5,
 ];
 
 /// How a texel's RGB codes relate to light: stored as they are (linear), or sRGB-encoded
@@ -64,6 +83,11 @@ impl TexelFormat {
             TexelFormat::Bc3 => "bc3",
             TexelFormat::Bc4 => "bc4",
             TexelFormat::Bc5 => "bc5",
+            TexelFormat::Bc7 => "bc7",
+            TexelFormat::R16 => "r16",
+            TexelFormat::Rg16 => "rg16",
+            TexelFormat::Rgba16f => "rgba16f",
+            TexelFormat::Rgb9e5 => "rgb9e5",
         }
     }
 
@@ -72,9 +96,11 @@ impl TexelFormat {
         match self {
             TexelFormat::Rgba8 => 32,
             TexelFormat::R8 => 8,
-            TexelFormat::Rg8 => 16,
+            TexelFormat::Rg8 | TexelFormat::R16 => 16,
+            TexelFormat::Rg16 | TexelFormat::Rgb9e5 => 32,
+            TexelFormat::Rgba16f => 64,
             TexelFormat::Bc1 | TexelFormat::Bc4 => 4,
-            TexelFormat::Bc3 | TexelFormat::Bc5 => 8,
+            TexelFormat::Bc3 | TexelFormat::Bc5 | TexelFormat::Bc7 => 8,
         }
     }
 
@@ -90,13 +116,77 @@ impl TexelFormat {
     pub fn compressed(self) -> bool {
         matches!(
             self,
-            TexelFormat::Bc1 | TexelFormat::Bc3 | TexelFormat::Bc4 | TexelFormat::Bc5
+            TexelFormat::Bc1
+                | TexelFormat::Bc3
+                | TexelFormat::Bc4
+                | TexelFormat::Bc5
+                | TexelFormat::Bc7
         )
     }
 
-    /// Whether the format has an sRGB variant (Vulkan and D3D have none for BC4 and BC5).
+    /// Whether the format has an sRGB variant (Vulkan and D3D have none for BC4, BC5, the
+    /// 16-bit and the float formats).
     pub fn allows_srgb(self) -> bool {
-        !matches!(self, TexelFormat::Bc4 | TexelFormat::Bc5)
+        matches!(
+            self,
+            TexelFormat::Rgba8
+                | TexelFormat::R8
+                | TexelFormat::Rg8
+                | TexelFormat::Bc1
+                | TexelFormat::Bc3
+                | TexelFormat::Bc7
+        )
+    }
+
+    /// How a level of a 16-bit or float format keeps its codes (`wide`); `None` for the formats
+    /// that decode to 8-bit codes.
+    pub fn wide(self) -> Option<WideKind> {
+        match self {
+            TexelFormat::R16 | TexelFormat::Rg16 => Some(WideKind::Unorm16),
+            TexelFormat::Rgba16f => Some(WideKind::Half),
+            TexelFormat::Rgb9e5 => Some(WideKind::Rgb9e5),
+            _ => None,
+        }
+    }
+
+    /// The channels a format stores (the others read as 0, alpha as 1).
+    pub fn channels(self) -> usize {
+        match self {
+            TexelFormat::R8 | TexelFormat::Bc4 | TexelFormat::R16 => 1,
+            TexelFormat::Rg8 | TexelFormat::Bc5 | TexelFormat::Rg16 => 2,
+            TexelFormat::Rgb9e5 => 3,
+            _ => 4,
+        }
+    }
+
+    /// Store one level of a wide format from source values (1.0 = full scale, row-major RGBA):
+    /// the codes the memory holds, and their 8-bit view.
+    pub fn store_wide(self, values: &[[f64; 4]]) -> (Vec<[u16; 4]>, Vec<[u8; 4]>) {
+        let kind = self.wide().expect("store_wide of a format with 8-bit codes");
+        let n = self.channels();
+        let one = wide::one(kind);
+        let codes: Vec<[u16; 4]> = values
+            .iter()
+            .map(|v| {
+                let mut c = match kind {
+                    WideKind::Unorm16 => v.map(wide::unorm16),
+                    WideKind::Half => v.map(wide::half),
+                    WideKind::Rgb9e5 => {
+                        let m = wide::rgb9e5([v[0], v[1], v[2]]);
+                        [m[0], m[1], m[2], one]
+                    }
+                };
+                for (ch, x) in c.iter_mut().enumerate().skip(n) {
+                    *x = if ch == 3 { one } else { 0 };
+                }
+                c
+            })
+            .collect();
+        let view = codes
+            .iter()
+            .map(|c| c.map(|x| wide::to_code8(wide::decode_f64(kind, x))))
+            .collect();
+        (codes, view)
     }
 
     /// The decoder the texture unit needs for this format, if any (uncompressed formats only
@@ -108,6 +198,10 @@ impl TexelFormat {
             TexelFormat::Bc3 => Some(Decoder::Bc3),
             TexelFormat::Bc4 => Some(Decoder::Bc4),
             TexelFormat::Bc5 => Some(Decoder::Bc5),
+            TexelFormat::Bc7 => Some(Decoder::Bc7),
+            TexelFormat::R16 | TexelFormat::Rg16 => Some(Decoder::Unorm16),
+            TexelFormat::Rgba16f => Some(Decoder::Half),
+            TexelFormat::Rgb9e5 => Some(Decoder::Rgb9e5),
         }
     }
 
@@ -119,6 +213,7 @@ impl TexelFormat {
             TexelFormat::Rgba8 => texels.to_vec(),
             TexelFormat::R8 => texels.iter().map(|t| [t[0], 0, 0, 255]).collect(),
             TexelFormat::Rg8 => texels.iter().map(|t| [t[0], t[1], 0, 255]).collect(),
+            f if f.wide().is_some() => panic!("store of a wide format (store_wide)"),
             _ => {
                 let mut out = vec![[0u8; 4]; texels.len()];
                 for by in 0..height.div_ceil(4) {
@@ -153,18 +248,34 @@ pub enum Decoder {
     Bc3,
     Bc4,
     Bc5,
+    Bc7,
     /// The sRGB-to-linear table of the sampler.
     Srgb,
+    /// UNORM16 to the colour format (a constant multiplier by 255/65535).
+    Unorm16,
+    /// binary16 to the colour format (a shifter; ∞ and NaN flagged).
+    Half,
+    /// RGB9E5 to the colour format (a shifter by the shared exponent).
+    Rgb9e5,
 }
 
 impl Decoder {
+    /// Whether it decodes 16-bit or float texels (into the colour format, not 8-bit codes).
+    pub fn wide(self) -> bool {
+        matches!(self, Decoder::Unorm16 | Decoder::Half | Decoder::Rgb9e5)
+    }
+
     pub fn name(self) -> &'static str {
         match self {
             Decoder::Bc1 => "bc1",
             Decoder::Bc3 => "bc3",
             Decoder::Bc4 => "bc4",
             Decoder::Bc5 => "bc5",
+            Decoder::Bc7 => "bc7",
             Decoder::Srgb => "srgb",
+            Decoder::Unorm16 => "unorm16",
+            Decoder::Half => "half",
+            Decoder::Rgb9e5 => "rgb9e5",
         }
     }
 }
@@ -255,9 +366,8 @@ pub fn decode_block(format: TexelFormat, block: &[u8]) -> [[u8; 4]; 16] {
             let g = decode_bc4_channel(&block[8..16]);
             std::array::from_fn(|i| [r[i], g[i], 0, 255])
         }
-        TexelFormat::Rgba8 | TexelFormat::R8 | TexelFormat::Rg8 => {
-            panic!("decode_block of an uncompressed format")
-        }
+        TexelFormat::Bc7 => crate::bc7::decode(block),
+        _ => panic!("decode_block of an uncompressed format"),
     }
 }
 
@@ -370,9 +480,8 @@ pub fn encode_block(format: TexelFormat, block: &[[u8; 4]; 16]) -> Vec<u8> {
         .concat(),
         TexelFormat::Bc4 => encode_bc4_channel(block, 0).to_vec(),
         TexelFormat::Bc5 => [encode_bc4_channel(block, 0), encode_bc4_channel(block, 1)].concat(),
-        TexelFormat::Rgba8 | TexelFormat::R8 | TexelFormat::Rg8 => {
-            panic!("encode_block of an uncompressed format")
-        }
+        TexelFormat::Bc7 => crate::bc7::encode(block).to_vec(),
+        _ => panic!("encode_block of an uncompressed format"),
     }
 }
 

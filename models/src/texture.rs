@@ -10,6 +10,7 @@
 use serde::{Deserialize, Serialize};
 
 use crate::formats::{ColorSpace, TexelFormat};
+use crate::wide::WideLevel;
 
 /// How texel indices outside a level are mapped back into it.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize, Default)]
@@ -46,13 +47,16 @@ impl WrapMode {
 }
 
 /// One MIP level: `width`×`height` texels of four 8-bit codes, row-major. In an sRGB level the
-/// RGB codes are sRGB-encoded (the sampler decodes them); alpha is always linear.
+/// RGB codes are sRGB-encoded (the sampler decodes them); alpha is always linear. A level of a
+/// 16-bit or float format also keeps its channels' codes (`wide`): those are what the sampler
+/// and the float reference read, and `texels` is their 8-bit view.
 #[derive(Clone, Debug, PartialEq)]
 pub struct Level {
     pub width: u32,
     pub height: u32,
     pub texels: Vec<[u8; 4]>,
     pub color_space: ColorSpace,
+    pub wide: Option<WideLevel>,
 }
 
 impl Level {
@@ -65,6 +69,10 @@ impl Level {
     /// float reference and the truth).
     #[inline]
     pub fn texel_f64(&self, x: u32, y: u32) -> [f64; 4] {
+        if let Some(w) = &self.wide {
+            let c = w.codes[(y * self.width + x) as usize];
+            return c.map(|code| crate::wide::decode_f64(w.kind, code));
+        }
         let t = self.texel(x, y);
         match self.color_space {
             ColorSpace::Linear => t.map(|c| c as f64),
@@ -98,7 +106,7 @@ pub enum TextureError {
     #[error("texture size {width}x{height} is invalid (expected 1..=65536 on each side)")]
     BadSize { width: u32, height: u32 },
     #[error(
-        "format {0} has no sRGB variant (color_space = \"srgb\" needs rgba8, r8, rg8, bc1 or bc3)"
+        "format {0} has no sRGB variant (color_space = \"srgb\" needs rgba8, r8, rg8, bc1, bc3 or bc7)"
     )]
     NoSrgb(&'static str),
     #[error("texture data has {got} texels, expected {expected} for {width}x{height}")]
@@ -147,11 +155,17 @@ impl Texture {
         if space == ColorSpace::Srgb && !format.allows_srgb() {
             return Err(TextureError::NoSrgb(format.name()));
         }
+        if format.wide().is_some() {
+            // Widen the 8-bit source exactly (c/255) and store it in the wide format.
+            let values = texels.iter().map(|t| t.map(|c| c as f64 / 255.0)).collect();
+            return Self::stored_wide(width, height, values, format);
+        }
         let mut source = Level {
             width,
             height,
             texels,
             color_space: space,
+            wide: None,
         };
         let mut levels = Vec::new();
         loop {
@@ -168,6 +182,53 @@ impl Texture {
                 Some(n) => source = n,
                 None => break,
             }
+        }
+        Ok(Texture {
+            levels,
+            format,
+            source16: None,
+        })
+    }
+
+    /// Build a texture of a 16-bit or float `format` from level-0 source values (1.0 = full
+    /// scale, row-major RGBA; an 8-bit source is c/255, a 16-bit one c/65535, a float file's
+    /// values as they are): the source pyramid is box-filtered in f64 (the same weights as the
+    /// 8-bit pyramid's), and each level encoded once. Linear only: these formats have no sRGB
+    /// variant.
+    pub fn stored_wide(
+        width: u32,
+        height: u32,
+        values: Vec<[f64; 4]>,
+        format: TexelFormat,
+    ) -> Result<Self, TextureError> {
+        if width == 0 || height == 0 || width > 65536 || height > 65536 {
+            return Err(TextureError::BadSize { width, height });
+        }
+        let expected = width as usize * height as usize;
+        if values.len() != expected {
+            return Err(TextureError::BadLength {
+                got: values.len(),
+                expected,
+                width,
+                height,
+            });
+        }
+        let kind = format.wide().expect("stored_wide of a format with 8-bit codes");
+        let (mut w, mut h, mut source) = (width, height, values);
+        let mut levels = Vec::new();
+        loop {
+            let (codes, texels) = format.store_wide(&source);
+            levels.push(Level {
+                width: w,
+                height: h,
+                texels,
+                color_space: ColorSpace::Linear,
+                wide: Some(WideLevel { kind, codes }),
+            });
+            if w == 1 && h == 1 {
+                break;
+            }
+            (source, w, h) = downsample_f64(&source, w, h);
         }
         Ok(Texture {
             levels,
@@ -222,6 +283,11 @@ impl Texture {
         }
         for t in &l0.texels {
             for &b in t {
+                eat(b);
+            }
+        }
+        for c in l0.wide.iter().flat_map(|w| &w.codes) {
+            for b in c.iter().flat_map(|x| x.to_le_bytes()) {
                 eat(b);
             }
         }
@@ -287,7 +353,36 @@ fn downsample(src: &Level) -> Level {
         height: h,
         texels,
         color_space: src.color_space,
+        wide: None,
     }
+}
+
+/// [`downsample`] of f64 source values: the same box weights, the weighted sum divided once
+/// (IEEE arithmetic, the same on every machine).
+fn downsample_f64(src: &[[f64; 4]], sw: u32, sh: u32) -> (Vec<[f64; 4]>, u32, u32) {
+    let w = (sw / 2).max(1);
+    let h = (sh / 2).max(1);
+    let wx = box_weights(sw, w);
+    let wy = box_weights(sh, h);
+    let mut out = Vec::with_capacity((w * h) as usize);
+    for row_w in &wy {
+        for col_w in &wx {
+            let mut acc = [0f64; 4];
+            let mut total = 0u64;
+            for &(sy, wyv) in row_w {
+                for &(sx, wxv) in col_w {
+                    let wgt = wxv * wyv;
+                    let t = src[(sy * sw + sx) as usize];
+                    for c in 0..4 {
+                        acc[c] += wgt as f64 * t[c];
+                    }
+                    total += wgt;
+                }
+            }
+            out.push(acc.map(|a| a / total as f64));
+        }
+    }
+    (out, w, h)
 }
 
 /// For each destination texel, the source texels it overlaps and the overlap, in units of

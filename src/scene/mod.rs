@@ -243,16 +243,19 @@ pub fn bump_field(
     }
     // Two-channel normal maps (rg8, bc5) store x and y; z = √(1 − x² − y²) (IEEE sqrt, exact
     // to the last bit on every machine).
-    let two_channel = matches!(tex.format, TexelFormat::Rg8 | TexelFormat::Bc5);
+    let two_channel = tex.format.channels() == 2;
     // A 16-bit file keeps its 16 bits for `height` (the 8-bit texels would triple the slope
     // error of a smooth height field).
     let wide = tex.source16.as_deref();
+    // A 16-bit or float format's texels are read at their own precision (1.0 = full scale).
+    let exact = |x: u32, y: u32| l.texel_f64(x, y).map(|c| c / 255.0);
     let height = |x: i64, y: i64| -> f64 {
         let (x, y) = (x.rem_euclid(w as i64) as u32, y.rem_euclid(h as i64) as u32);
         let t = l.texel(x, y);
         match (kind, wide) {
             (BumpKind::Height16, _) => (t[0] as f64 * 256.0 + t[1] as f64) / 65535.0,
             (_, Some(v)) => v[(y * w + x) as usize] as f64 / 65535.0,
+            _ if l.wide.is_some() => exact(x, y)[0],
             _ => t[0] as f64 / 255.0,
         }
     };
@@ -266,8 +269,11 @@ pub fn bump_field(
                 [(-s * du) as f32, (-s * dv) as f32]
             }
             BumpKind::Normal => {
-                let t = l.texel(x as u32, y as u32);
-                let n = |c: u8| 2.0 * c as f64 / 255.0 - 1.0;
+                let t = match l.wide {
+                    Some(_) => exact(x as u32, y as u32),
+                    None => l.texel(x as u32, y as u32).map(|c| c as f64 / 255.0),
+                };
+                let n = |c: f64| 2.0 * c - 1.0;
                 let z = if two_channel {
                     let (x, y) = (n(t[0]), n(t[1]));
                     (1.0 - x * x - y * y).max(0.0).sqrt()
@@ -580,7 +586,7 @@ fn parse_texture(i: usize, line: usize, mut table: toml::Table) -> Result<NamedT
         .map_err(|e| anyhow!("{at}: {}", e.message()))?;
     if storage.color_space == ColorSpace::Srgb && !storage.format.allows_srgb() {
         bail!(
-            "{at}: format = \"{}\" has no sRGB variant (color_space = \"srgb\" needs rgba8, r8, rg8, bc1 or bc3)",
+            "{at}: format = \"{}\" has no sRGB variant (color_space = \"srgb\" needs rgba8, r8, rg8, bc1, bc3 or bc7)",
             storage.format.name()
         );
     }

@@ -75,18 +75,22 @@ impl TextureSpec {
             )?;
         }
         let mut source16 = None;
+        // A 16-bit or float format is stored from the file's own precision.
+        let mut wide = None;
         let (width, height, texels) = match self {
             TextureSpec::File { path } => {
                 let full = base_dir.join(path);
                 let img = crate::images::decode_image_file(&full, |_, _| Ok(()))
                     .with_context(|| format!("loading texture file {}", full.display()))?;
                 source16 = first_channel16(&img);
+                wide = format.wide().map(|_| values_of(&img));
                 texels_of(img)
             }
             TextureSpec::Builtin { name } => {
                 let img = crate::images::decode_image_bytes(builtin_asset(name)?, |_, _| Ok(()))
                     .with_context(|| format!("decoding built-in texture {name}"))?;
                 source16 = first_channel16(&img);
+                wide = format.wide().map(|_| values_of(&img));
                 texels_of(img)
             }
             TextureSpec::Checker {
@@ -184,6 +188,9 @@ impl TextureSpec {
                 )
             }
         };
+        if let Some(values) = wide {
+            return Ok(Texture::stored_wide(width, height, values, format)?);
+        }
         let mut tex = Texture::stored(width, height, texels, format, space)?;
         tex.source16 = source16;
         Ok(tex)
@@ -423,6 +430,31 @@ fn first_channel16(img: &DynamicImage) -> Option<Vec<u16>> {
         DynamicImage::ImageRgba16(b) => b.pixels().map(|p| p.0[0]).collect(),
         _ => return None,
     })
+}
+
+/// An image's texels at their own precision, 1.0 = full scale: 8-bit codes c/255, 16-bit
+/// c/65535, float images' values as they are (what a 16-bit or float format is stored from).
+fn values_of(img: &DynamicImage) -> Vec<[f64; 4]> {
+    match img {
+        DynamicImage::ImageRgb32F(_) | DynamicImage::ImageRgba32F(_) => img
+            .to_rgba32f()
+            .pixels()
+            .map(|p| p.0.map(|x| x as f64))
+            .collect(),
+        DynamicImage::ImageLuma16(_)
+        | DynamicImage::ImageLumaA16(_)
+        | DynamicImage::ImageRgb16(_)
+        | DynamicImage::ImageRgba16(_) => img
+            .to_rgba16()
+            .pixels()
+            .map(|p| p.0.map(|c| c as f64 / 65535.0))
+            .collect(),
+        _ => img
+            .to_rgba8()
+            .pixels()
+            .map(|p| p.0.map(|c| c as f64 / 255.0))
+            .collect(),
+    }
 }
 
 /// An image's texels as RGBA8 (float images clamped and rounded). The decoded image is consumed

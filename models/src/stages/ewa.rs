@@ -107,12 +107,13 @@ fn ewa_level(
             let r2 = a * ss * ss + b * ss * tt + c * tt * tt;
             if r2 < 1.0 {
                 let wgt = (-2.0 * r2).exp() - edge;
-                let tx = level.texel(
+                // Linear values (sRGB decoded, 16-bit and float texels exact).
+                let tx = level.texel_f64(
                     wrap.u.apply(is, level.width),
                     wrap.v.apply(it, level.height),
                 );
                 for ch in 0..4 {
-                    sum[ch] += wgt * tx[ch] as f64;
+                    sum[ch] += wgt * tx[ch];
                 }
                 wsum += wgt;
                 work.texel_reads += 1;

@@ -21,6 +21,7 @@ use crate::fixed::{round_shift, rounding_error_ulps, Format, Quantizer, Rounder}
 use crate::formats::{ColorSpace, Decoder};
 use crate::signals::{Saturations, Signal};
 use crate::texture::{bilinear_f64, Level, Texture, WrapMode};
+use crate::wide::WideLevel;
 use serde::{Deserialize, Serialize};
 
 /// Trilinear sampling.
@@ -36,8 +37,14 @@ pub struct SamplerConfig {
     /// reach the filter). Used only by sRGB textures.
     #[serde(default = "default_srgb_frac_bits")]
     pub srgb_frac_bits: u32,
-    /// The texel decoders the unit has (`bc1`, `bc3`, `bc4`, `bc5`, `srgb`); a trace with a
-    /// texture that needs another is refused. Uncompressed linear formats need none.
+    /// Fraction bits (texel units) of a 16-bit or float texel as its decoder gives it to the
+    /// filter, rounded to nearest once: 0..=16, cut to `color.frac_bits` like the sRGB table.
+    /// Used only by textures of `r16`, `rg16`, `rgba16f`, `rgb9e5`.
+    #[serde(default = "default_wide_frac_bits")]
+    pub wide_frac_bits: u32,
+    /// The texel decoders the unit has (`bc1`, `bc3`, `bc4`, `bc5`, `bc7`, `srgb`, `unorm16`,
+    /// `half`, `rgb9e5`); a trace with a texture that needs another is refused. The 8-bit
+    /// linear formats need none.
     #[serde(default)]
     pub decoders: Vec<Decoder>,
 }
@@ -45,6 +52,13 @@ pub struct SamplerConfig {
 fn default_srgb_frac_bits() -> u32 {
     4
 }
+
+fn default_wide_frac_bits() -> u32 {
+    8
+}
+
+/// Widest `wide_frac_bits`.
+pub const MAX_WIDE_FRAC_BITS: u32 = 16;
 
 impl SamplerConfig {
     /// One bilinear unit's operators: the two texel coordinates (u·size − ½ rounded), the wrap
@@ -56,10 +70,17 @@ impl SamplerConfig {
         let int = self.texel_coord.int_bits + 1;
         let frac = self.texel_coord.frac_bits;
         let color = bits(&self.color);
-        let texel_diff = 9 + match self.decoders.contains(&Decoder::Srgb) {
-            true => self.srgb_table_frac_bits(),
-            false => 0,
+        // The widest texel a decoder hands the row lerps: 8-bit codes, sRGB at 8 + its table's
+        // fraction bits, a 16-bit or float texel at the colour format's integer bits + its own.
+        let srgb = match self.decoders.contains(&Decoder::Srgb) {
+            true => 9 + self.srgb_table_frac_bits(),
+            false => 9,
         };
+        let wide = match self.decoders.iter().any(|d| d.wide()) {
+            true => self.color.int_bits + 1 + self.wide_decode_frac_bits(),
+            false => 9,
+        };
+        let texel_diff = srgb.max(wide);
         dp.mul("u·size, v·size", bits(uv), 16, 2)
             .adder("− ½", bits(uv) + 17, 2)
             .round("texel coordinates", &self.texel_coord, 2)
@@ -118,7 +139,19 @@ impl SamplerConfig {
             );
             return Err(KeyError::new("srgb_frac_bits", message));
         }
+        if self.wide_frac_bits > MAX_WIDE_FRAC_BITS {
+            let message = format!(
+                "= {} is out of range (expected 0..={MAX_WIDE_FRAC_BITS})",
+                self.wide_frac_bits
+            );
+            return Err(KeyError::new("wide_frac_bits", message));
+        }
         Ok(())
+    }
+
+    /// The wide texels' decoded width as built: `wide_frac_bits`, at most the colour format's.
+    pub fn wide_decode_frac_bits(&self) -> u32 {
+        self.wide_frac_bits.min(self.color.frac_bits)
     }
 
     /// The sRGB table's width as built: `srgb_frac_bits`, at most the colour format's.
@@ -161,9 +194,102 @@ impl SamplerConfig {
                         4 * 3,
                     );
                 }
+                Decoder::Bc7 => bc7_datapath(dp),
+                Decoder::Unorm16 | Decoder::Half | Decoder::Rgb9e5 => {
+                    self.wide_datapath(dp, *d);
+                }
             }
         }
     }
+}
+
+impl SamplerConfig {
+    /// A 16-bit or float decoder, per texel of a bilinear quad and channel: UNORM16 is a
+    /// constant multiply by 255/65535 at the decoded width; a half or RGB9E5 channel a multiply
+    /// of its mantissa by 255, a barrel shift by its exponent, the rounding and the clamp to the
+    /// colour format (a half's ∞/NaN detect beside it).
+    fn wide_datapath(&self, dp: &mut Datapath, d: Decoder) {
+        let out = self.color.int_bits + self.wide_decode_frac_bits();
+        let n = 4 * 4;
+        match d {
+            Decoder::Unorm16 => {
+                dp.mul("unorm16 decode: c·255/65535 (constant)", 16, out + 1, n)
+                    .add("unorm16 decode: round", Op::Round { bits: out }, n);
+            }
+            _ => {
+                let (what, mant, exp) = match d {
+                    Decoder::Half => ("half", 11, 5),
+                    _ => ("rgb9e5", 9, 5),
+                };
+                dp.mul(&format!("{what} decode: m·255 (constant)"), mant, 8, n)
+                    .add(
+                        &format!("{what} decode: shift by the exponent"),
+                        Op::Shift {
+                            bits: out.max(mant + 8),
+                            range: 1 << exp,
+                        },
+                        n,
+                    )
+                    .add(&format!("{what} decode: round"), Op::Round { bits: out }, n)
+                    .cmp(&format!("{what} decode: clamp"), out, n);
+                if d == Decoder::Half {
+                    dp.cmp("half decode: ∞/NaN", 5, n);
+                }
+            }
+        }
+    }
+}
+
+/// A BC7 decoder per texel of a bilinear quad: the mode's priority encoder, the partition and
+/// anchor tables, the index's extraction from its variable position, the weight tables, the
+/// endpoint select, the palette interpolation ((64 − w)·e0 + w·e1 + 32) >> 6 per channel (colour
+/// and alpha weights apart) and the rotation's channel swap.
+fn bc7_datapath(dp: &mut Datapath) {
+    let n = 4;
+    dp.cmp("bc7 mode: priority encoder", 8, n)
+        .add(
+            "bc7 partition table",
+            Op::Rom {
+                entries: 128,
+                width: 32,
+            },
+            n,
+        )
+        .add(
+            "bc7 anchor table",
+            Op::Rom {
+                entries: 64,
+                width: 12,
+            },
+            n,
+        )
+        .add(
+            "bc7 index extraction",
+            Op::Shift {
+                bits: 4,
+                range: 128,
+            },
+            2 * n,
+        )
+        .add(
+            "bc7 weight table",
+            Op::Rom {
+                entries: 16,
+                width: 7,
+            },
+            2 * n,
+        )
+        .add(
+            "bc7 endpoint select",
+            Op::Mux {
+                bits: 64,
+                inputs: 3,
+            },
+            n,
+        )
+        .mul("bc7 palette: w·e", 8, 7, 4 * 2 * n)
+        .adder("bc7 palette: sum + 32", 15, 4 * n)
+        .add("bc7 rotation", Op::Mux { bits: 8, inputs: 4 }, 4 * n);
 }
 
 /// A BC4 channel decoder per texel of a bilinear quad: six interpolants w0·a + w1·b (3-bit
@@ -275,6 +401,11 @@ pub struct SamplerUnit {
     srgb_lerp: TexelLerp,
     /// The products of decoded texel differences and weights fit an i64 at these widths.
     srgb_narrow: bool,
+    /// 16-bit and float textures: the lerps between decoded texels, whether their products fit
+    /// an i64, and the colour format's largest value at the decoded width (the clamp).
+    wide_lerp: TexelLerp,
+    wide_narrow: bool,
+    wide_max: i64,
 }
 
 /// The fields of a texel-reading stage's input word: the fragment, then the selection.
@@ -329,6 +460,17 @@ impl SamplerUnit {
                 cfg.srgb_table_frac_bits(),
             ),
             srgb_narrow: 8 + cfg.srgb_table_frac_bits() + 1 + cfg.texel_coord.frac_bits <= 62,
+            wide_lerp: TexelLerp::new(
+                &cfg.color,
+                cfg.texel_coord.frac_bits,
+                cfg.wide_decode_frac_bits(),
+            ),
+            wide_narrow: cfg.color.int_bits
+                + cfg.wide_decode_frac_bits()
+                + 1
+                + cfg.texel_coord.frac_bits
+                <= 62,
+            wide_max: cfg.color.max_raw() >> (cfg.color.frac_bits - cfg.wide_decode_frac_bits()),
         }
     }
 
@@ -399,6 +541,11 @@ impl SamplerUnit {
         let y0 = wrap.v.apply(j0, level.height);
         let y1 = wrap.v.apply(j0 + 1, level.height);
         work.bilinear(level_index, [x0, x1], [y0, y1]);
+        if let Some(w) = &level.wide {
+            let at = |x: u32, y: u32| (y * level.width + x) as usize;
+            let at = [at(x0, y0), at(x1, y0), at(x0, y1), at(x1, y1)];
+            return self.bilinear_wide(w, at, a, b, sat);
+        }
         let texels = [
             level.texel(x0, y0),
             level.texel(x1, y0),
@@ -437,23 +584,63 @@ impl SamplerUnit {
                 (t[3] as i64) << d,
             ]
         });
-        // |B − A| < 2^(8 + d) and the weight < 2^t: in i64 while that fits, else in i128 (the
-        // same integers).
+        // |B − A| < 2^(8 + d) and the weight < 2^t.
+        self.decoded_lerps(&texels, a, b, self.srgb_lerp, self.srgb_narrow, base)
+    }
+
+    /// The bilinear lerps of decoded texels (integers at `cf − base` fraction bits): in i64
+    /// while the products fit (`narrow`), else in i128 (the same integers).
+    #[inline(always)]
+    fn decoded_lerps(
+        &self,
+        texels: &[[i64; 4]; 4],
+        a: i64,
+        b: i64,
+        lerp: TexelLerp,
+        narrow: bool,
+        base: u32,
+    ) -> [i64; 4] {
         let r = self.cfg.color.rounding;
-        match (self.srgb_lerp, self.srgb_narrow) {
+        match (lerp, narrow) {
             (TexelLerp::Exact { left }, true) => {
-                self.filter(&texels, b, |p, q| (p << base) + (((q - p) * a) << left))
+                self.filter(texels, b, |p, q| (p << base) + (((q - p) * a) << left))
             }
             (TexelLerp::Rounded(round), true) => {
-                self.filter(&texels, b, |p, q| (p << base) + round.apply((q - p) * a))
+                self.filter(texels, b, |p, q| (p << base) + round.apply((q - p) * a))
             }
-            (TexelLerp::Exact { left }, false) => self.filter(&texels, b, |p, q| {
+            (TexelLerp::Exact { left }, false) => self.filter(texels, b, |p, q| {
                 (p << base) + ((((q - p) as i128 * a as i128) << left) as i64)
             }),
-            (TexelLerp::Rounded(round), false) => self.filter(&texels, b, |p, q| {
+            (TexelLerp::Rounded(round), false) => self.filter(texels, b, |p, q| {
                 (p << base) + round_shift((q - p) as i128 * a as i128, round.shift(), r) as i64
             }),
         }
+    }
+
+    /// The bilinear lerps of 16-bit and float texels: each channel's code decoded (`wide`) to
+    /// texel units at `wide_frac_bits`, clamped to the colour format (an ∞, a NaN, a negative
+    /// or too large value counts as a saturation of `sampler.color`); then the same lerps.
+    #[inline(never)]
+    fn bilinear_wide(
+        &self,
+        w: &WideLevel,
+        at: [usize; 4],
+        a: i64,
+        b: i64,
+        sat: &mut Saturations,
+    ) -> [i64; 4] {
+        let d = self.cfg.wide_decode_frac_bits();
+        let base = self.cfg.color.frac_bits - d;
+        let slot = sat.slot(Signal::SamplerColor);
+        let texels = at.map(|i| {
+            w.codes[i].map(|code| {
+                let (v, special) = crate::wide::decode_fixed(w.kind, code, d);
+                let c = v.clamp(0, self.wide_max);
+                *slot += (special || c != v) as u64;
+                c
+            })
+        });
+        self.decoded_lerps(&texels, a, b, self.wide_lerp, self.wide_narrow, base)
     }
 
     /// The rows' lerps (texel to texel), then the lerp between the rows by `b`, per channel.
@@ -543,9 +730,11 @@ impl SamplerUnit {
         }
         // sRGB: every decoded texel is within half a table step of its exact linear value, and
         // the lerps' weights sum to one, so the result moves by at most that.
-        let e_decode = match tex.color_space() {
-            ColorSpace::Srgb => 0.5 / (1u64 << self.cfg.srgb_table_frac_bits()) as f64,
-            ColorSpace::Linear => 0.0,
+        // 16-bit and float texels likewise, at their decoded width.
+        let e_decode = match (tex.color_space(), tex.format.wide()) {
+            (_, Some(_)) => 0.5 / (1u64 << self.cfg.wide_decode_frac_bits()) as f64,
+            (ColorSpace::Srgb, _) => 0.5 / (1u64 << self.cfg.srgb_table_frac_bits()) as f64,
+            (ColorSpace::Linear, None) => 0.0,
         };
         worst + e_c + e_decode + 256.0 * F64_SLACK
     }
