@@ -117,7 +117,10 @@ fn compare_clean(s: &Scratch, trace: &str, m: &str, filter: &str) -> Value {
     let c = json(&report);
     assert_eq!(c["final"]["unexplained"], 0, "{trace} {m} {filter}");
     for sig in c["signals"].as_array().unwrap() {
-        assert_eq!(sig["local"]["unexplained"], 0, "{trace} {m} {filter}: {sig}");
+        assert_eq!(
+            sig["local"]["unexplained"], 0,
+            "{trace} {m} {filter}: {sig}"
+        );
     }
     c
 }
@@ -158,7 +161,10 @@ fn sixteen_bit_and_float_texels_cost_their_bits() {
     assert_eq!(bytes("bc7"), bytes("bc3"), "8 bits");
     // RGBA16F's 64 bits: measured 1.95× RGBA8's bytes (a line holds 8 texels, not 16).
     let f16 = bytes("rgba16f");
-    assert!(f16 > rgba8 * 18 / 10 && f16 <= rgba8 * 2, "{f16} vs {rgba8}");
+    assert!(
+        f16 > rgba8 * 18 / 10 && f16 <= rgba8 * 2,
+        "{f16} vs {rgba8}"
+    );
 }
 
 #[test]
@@ -166,7 +172,16 @@ fn float_texels_beyond_the_colour_format_saturate_counted() {
     // An EXR with a half's hard values: 0.5, 3 (beyond the colour format's 255.996 texel
     // units), −0.25, +∞, NaN, 1e-6 (a half denormal) and 65504 (the largest half).
     let s = Scratch::new();
-    let hard = [0.5f32, 3.0, -0.25, f32::INFINITY, f32::NAN, 1e-6, 65504.0, 0.0];
+    let hard = [
+        0.5f32,
+        3.0,
+        -0.25,
+        f32::INFINITY,
+        f32::NAN,
+        1e-6,
+        65504.0,
+        0.0,
+    ];
     image::ImageBuffer::<image::Rgba<f32>, _>::from_fn(64, 64, |x, y| {
         let v = hard[((x / 8 + y / 8) % 8) as usize];
         image::Rgba([v, 0.25, v, 1.0])
@@ -209,7 +224,11 @@ fn a_model_without_the_decoder_is_refused_with_the_fix() {
     let trace = record(&s, "rgba16f", "linear");
     let r = texsim(&["replay", &trace, "-m", "texram", "-o", &img]);
     assert_ne!(r.code, Some(0));
-    assert!(r.stderr.contains(r#"sampler.decoders=["half"]"#), "{}", r.stderr);
+    assert!(
+        r.stderr.contains(r#"sampler.decoders=["half"]"#),
+        "{}",
+        r.stderr
+    );
 }
 
 #[test]
@@ -255,7 +274,11 @@ fn scene_keys_are_checked() {
             "unknown variant `gamma`",
         ),
         ("format = \"bc1\"", "format = \"bc4\"", "no sRGB variant"),
-        ("format = \"bc1\"", "format = \"rgba16f\"", "no sRGB variant"),
+        (
+            "format = \"bc1\"",
+            "format = \"rgba16f\"",
+            "no sRGB variant",
+        ),
     ] {
         let p = s.write("bad.toml", scene.replace(from, to));
         let r = texsim(&[
@@ -349,4 +372,100 @@ fn sixteen_bit_height_maps_keep_their_bits() {
         let f = f16.f[(10 * 64 + x) as usize][0] as f64;
         assert!((f - want).abs() < 1e-6, "r16 x = {x}: {f} vs {want}");
     }
+}
+
+/// A 64×64 DDS file of `format` with one level of pseudo-random blocks (every BC7 mode), as an
+/// external encoder might write it.
+fn write_dds(path: &Path, format: ddsfile::DxgiFormat, block_bytes: usize) -> Vec<u8> {
+    let mut dds = ddsfile::Dds::new_dxgi(ddsfile::NewDxgiParams {
+        height: 64,
+        width: 64,
+        depth: None,
+        format,
+        mipmap_levels: Some(1),
+        array_layers: None,
+        caps2: None,
+        is_cubemap: false,
+        resource_dimension: ddsfile::D3D10ResourceDimension::Texture2D,
+        alpha_mode: ddsfile::AlphaMode::Straight,
+    })
+    .unwrap();
+    let mut x = 0x1234_5678_9abc_def1u64;
+    let data: Vec<u8> = (0..16 * 16 * block_bytes)
+        .map(|i| {
+            x ^= x << 13;
+            x ^= x >> 7;
+            x ^= x << 17;
+            // Byte 0 of each block: a mode bit in 0..8, never zero.
+            if i % block_bytes == 0 {
+                (x as u8) | (1 << (x % 8))
+            } else {
+                x as u8
+            }
+        })
+        .collect();
+    dds.get_mut_data(0).unwrap().copy_from_slice(&data);
+    let mut f = std::fs::File::create(path).unwrap();
+    dds.write(&mut f).unwrap();
+    data
+}
+
+#[test]
+fn dds_files_keep_their_own_blocks_and_format() {
+    let s = Scratch::new();
+    let data = write_dds(
+        &s.input.join("t.dds"),
+        ddsfile::DxgiFormat::BC7_UNorm_sRGB,
+        16,
+    );
+    let tex = TextureSpec::File {
+        path: "t.dds".into(),
+    }
+    .load(&s.input)
+    .unwrap();
+    // The file's format and colour space, its blocks decoded as they are (not re-encoded), and
+    // the missing levels made from level 0.
+    assert_eq!(tex.format, TexelFormat::Bc7);
+    assert_eq!(tex.color_space(), ColorSpace::Srgb);
+    assert_eq!(tex.levels.len(), 7);
+    let block5 = texsim_models::bc7::decode(&data[5 * 16..6 * 16]);
+    for i in 0..16u32 {
+        assert_eq!(tex.levels[0].texel(20 + i % 4, i / 4), block5[i as usize]);
+    }
+    // Recorded, the trace names the file's format; replayed and compared clean.
+    let scene = std::fs::read_to_string(repo().join("traces/scenes/formats-plane.toml")).unwrap();
+    let scene = scene
+        .replace("format = \"bc1\"\n", "")
+        .replace("color_space = \"srgb\"\n", "")
+        .replace("../textures/grass.png", "t.dds");
+    let path = s.write("dds.toml", scene.clone());
+    let trace = s.out("dds.trace");
+    let r = texsim(&["record", &path.display().to_string(), "-o", &trace]);
+    assert_eq!(r.code, Some(0), "{}", r.stderr);
+    let info = texsim(&["trace", "info", &trace]);
+    assert!(info.stdout.contains("bc7 sRGB"), "{}", info.stdout);
+    compare_clean(&s, &trace, "d3d11", "footprint");
+    // A scene that asks for another format is refused, and so is a truncated file.
+    let bad = s.write(
+        "bad.toml",
+        scene.replace("path = \"t.dds\"", "path = \"t.dds\"\nformat = \"bc1\""),
+    );
+    let r = texsim(&[
+        "record",
+        &bad.display().to_string(),
+        "-o",
+        &s.out("bad.trace"),
+    ]);
+    assert_ne!(r.code, Some(0));
+    assert!(r.stderr.contains("holds bc7 sRGB texels"), "{}", r.stderr);
+    let bytes = std::fs::read(s.input.join("t.dds")).unwrap();
+    std::fs::write(s.input.join("t.dds"), &bytes[..bytes.len() - 100]).unwrap();
+    let r = texsim(&[
+        "record",
+        &path.display().to_string(),
+        "-o",
+        &s.out("short.trace"),
+    ]);
+    assert_ne!(r.code, Some(0));
+    assert!(r.stderr.contains("t.dds"), "{}", r.stderr);
 }

@@ -26,6 +26,7 @@ struct Mode {
     index2_bits: u32,
 }
 
+#[allow(clippy::too_many_arguments)] // one row of the spec's mode table
 const fn mode(
     subsets: usize,
     partition_bits: u32,
@@ -98,34 +99,19 @@ const PARTITIONS3: [u32; 64] = [
     0xaaaa1414, 0xa05050a0, 0xa0a5a5a0, 0x96000000, 0x40804080, 0xa9a8a9a8, 0xaaaaaa44, 0x2a4a5254,
 ];
 const ANCHOR2: [u8; 64] = [
-    15, 15, 15, 15, 15, 15, 15, 15,
-    15, 15, 15, 15, 15, 15, 15, 15,
-    15, 2, 8, 2, 2, 8, 8, 15,
-    2, 8, 2, 2, 8, 8, 2, 2,
-    15, 15, 6, 8, 2, 8, 15, 15,
-    2, 8, 2, 2, 2, 15, 15, 6,
-    6, 2, 6, 8, 15, 15, 2, 2,
-    15, 15, 15, 15, 15, 2, 2, 15,
+    15, 15, 15, 15, 15, 15, 15, 15, 15, 15, 15, 15, 15, 15, 15, 15, 15, 2, 8, 2, 2, 8, 8, 15, 2, 8,
+    2, 2, 8, 8, 2, 2, 15, 15, 6, 8, 2, 8, 15, 15, 2, 8, 2, 2, 2, 15, 15, 6, 6, 2, 6, 8, 15, 15, 2,
+    2, 15, 15, 15, 15, 15, 2, 2, 15,
 ];
 const ANCHOR3_SECOND: [u8; 64] = [
-    3, 3, 15, 15, 8, 3, 15, 15,
-    8, 8, 6, 6, 6, 5, 3, 3,
-    3, 3, 8, 15, 3, 3, 6, 10,
-    5, 8, 8, 6, 8, 5, 15, 15,
-    8, 15, 3, 5, 6, 10, 8, 15,
-    15, 3, 15, 5, 15, 15, 15, 15,
-    3, 15, 5, 5, 5, 8, 5, 10,
-    5, 10, 8, 13, 15, 12, 3, 3,
+    3, 3, 15, 15, 8, 3, 15, 15, 8, 8, 6, 6, 6, 5, 3, 3, 3, 3, 8, 15, 3, 3, 6, 10, 5, 8, 8, 6, 8, 5,
+    15, 15, 8, 15, 3, 5, 6, 10, 8, 15, 15, 3, 15, 5, 15, 15, 15, 15, 3, 15, 5, 5, 5, 8, 5, 10, 5,
+    10, 8, 13, 15, 12, 3, 3,
 ];
 const ANCHOR3_THIRD: [u8; 64] = [
-    15, 8, 8, 3, 15, 15, 3, 8,
-    15, 15, 15, 15, 15, 15, 15, 8,
-    15, 8, 15, 3, 15, 8, 15, 8,
-    3, 15, 6, 10, 15, 15, 10, 8,
-    15, 3, 15, 10, 10, 8, 9, 10,
-    6, 15, 8, 15, 3, 6, 6, 8,
-    15, 3, 15, 15, 15, 15, 15, 15,
-    15, 15, 15, 15, 3, 15, 15, 8,
+    15, 8, 8, 3, 15, 15, 3, 8, 15, 15, 15, 15, 15, 15, 15, 8, 15, 8, 15, 3, 15, 8, 15, 8, 3, 15, 6,
+    10, 15, 15, 10, 8, 15, 3, 15, 10, 10, 8, 9, 10, 6, 15, 8, 15, 3, 6, 6, 8, 15, 3, 15, 15, 15,
+    15, 15, 15, 15, 15, 15, 15, 3, 15, 15, 8,
 ];
 
 /// A 128-bit block read (or written) least significant bit first.
@@ -280,7 +266,7 @@ fn endpoint7(t: [u8; 4]) -> ([u32; 4], u32) {
     let fit = |p: u32| -> ([u32; 4], u32) {
         let mut err = 0;
         let v = t.map(|c| {
-            let q = ((c as u32).saturating_sub(p) + 1) / 2;
+            let q = (c as u32).saturating_sub(p).div_ceil(2);
             let q = q.min(127);
             let d = c as i32 - ((q << 1) | p) as i32;
             err += (d * d) as u32;
@@ -392,7 +378,12 @@ mod tests {
             for i in 0..16 {
                 assert_eq!(
                     ours[i],
-                    [theirs[4 * i], theirs[4 * i + 1], theirs[4 * i + 2], theirs[4 * i + 3]],
+                    [
+                        theirs[4 * i],
+                        theirs[4 * i + 1],
+                        theirs[4 * i + 2],
+                        theirs[4 * i + 3]
+                    ],
                     "mode {} block {block:02x?} texel {i}",
                     block[0].trailing_zeros()
                 );
@@ -437,7 +428,10 @@ mod tests {
         // A block whose first texel is nearer the high end still gets a valid anchor.
         let ramp: [[u8; 4]; 16] = std::array::from_fn(|i| [255 - 16 * i as u8, 0, 0, 255]);
         let d = decode(&encode(&ramp));
-        assert!(d.iter().zip(&ramp).all(|(g, s)| (g[0] as i32 - s[0] as i32).abs() <= 9));
+        assert!(d
+            .iter()
+            .zip(&ramp)
+            .all(|(g, s)| (g[0] as i32 - s[0] as i32).abs() <= 9));
     }
 
     #[test]

@@ -159,10 +159,80 @@ impl TexelFormat {
         }
     }
 
+    /// Bytes of a `width`×`height` level in memory (whole blocks for block formats).
+    pub fn level_bytes(self, width: u32, height: u32) -> usize {
+        let (bw, bh) = self.block();
+        let blocks = width.div_ceil(bw) as usize * height.div_ceil(bh) as usize;
+        blocks * (bw * bh * self.bits_per_texel()) as usize / 8
+    }
+
+    /// Decode one level's bytes as the memory holds them (little-endian words; RGB9E5 as
+    /// R in bits 0..9, G 9..18, B 18..27, the exponent 27..32): the 8-bit texels and, for a wide
+    /// format, the channel codes. `bytes` has [`Self::level_bytes`] bytes.
+    pub fn decode_level(
+        self,
+        width: u32,
+        height: u32,
+        bytes: &[u8],
+    ) -> (Vec<[u8; 4]>, Option<crate::wide::WideLevel>) {
+        let n = (width * height) as usize;
+        let u16_at = |i: usize| u16::from_le_bytes([bytes[2 * i], bytes[2 * i + 1]]);
+        if let Some(kind) = self.wide() {
+            let one = wide::one(kind);
+            let codes: Vec<[u16; 4]> = (0..n)
+                .map(|i| match self {
+                    TexelFormat::R16 => [u16_at(i), 0, 0, one],
+                    TexelFormat::Rg16 => [u16_at(2 * i), u16_at(2 * i + 1), 0, one],
+                    TexelFormat::Rgba16f => std::array::from_fn(|c| u16_at(4 * i + c)),
+                    _ => {
+                        let w = u32::from_le_bytes(bytes[4 * i..4 * i + 4].try_into().unwrap());
+                        let e = ((w >> 27) as u16) << 9;
+                        let m = |k: u32| e | ((w >> (9 * k)) & 511) as u16;
+                        [m(0), m(1), m(2), one]
+                    }
+                })
+                .collect();
+            let view = codes
+                .iter()
+                .map(|c| c.map(|x| wide::to_code8(wide::decode_f64(kind, x))))
+                .collect();
+            return (view, Some(crate::wide::WideLevel { kind, codes }));
+        }
+        let texels = match self {
+            TexelFormat::Rgba8 => bytes
+                .chunks_exact(4)
+                .map(|c| [c[0], c[1], c[2], c[3]])
+                .collect(),
+            TexelFormat::R8 => bytes.iter().map(|&r| [r, 0, 0, 255]).collect(),
+            TexelFormat::Rg8 => bytes
+                .chunks_exact(2)
+                .map(|c| [c[0], c[1], 0, 255])
+                .collect(),
+            _ => {
+                let block_bytes = (16 * self.bits_per_texel() / 8) as usize;
+                let across = width.div_ceil(4) as usize;
+                let mut out = vec![[0u8; 4]; n];
+                for (k, block) in bytes.chunks_exact(block_bytes).enumerate() {
+                    let (bx, by) = ((k % across) as u32 * 4, (k / across) as u32 * 4);
+                    for (i, t) in decode_block(self, block).iter().enumerate() {
+                        let (x, y) = (bx + i as u32 % 4, by + i as u32 / 4);
+                        if x < width && y < height {
+                            out[(y * width + x) as usize] = *t;
+                        }
+                    }
+                }
+                out
+            }
+        };
+        (texels, None)
+    }
+
     /// Store one level of a wide format from source values (1.0 = full scale, row-major RGBA):
     /// the codes the memory holds, and their 8-bit view.
     pub fn store_wide(self, values: &[[f64; 4]]) -> (Vec<[u16; 4]>, Vec<[u8; 4]>) {
-        let kind = self.wide().expect("store_wide of a format with 8-bit codes");
+        let kind = self
+            .wide()
+            .expect("store_wide of a format with 8-bit codes");
         let n = self.channels();
         let one = wide::one(kind);
         let codes: Vec<[u16; 4]> = values

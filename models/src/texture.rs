@@ -109,6 +109,8 @@ pub enum TextureError {
         "format {0} has no sRGB variant (color_space = \"srgb\" needs rgba8, r8, rg8, bc1, bc3 or bc7)"
     )]
     NoSrgb(&'static str),
+    #[error("level {level} has {got} bytes of data, expected {need}")]
+    ShortLevel { level: u32, got: usize, need: usize },
     #[error("texture data has {got} texels, expected {expected} for {width}x{height}")]
     BadLength {
         got: usize,
@@ -213,7 +215,9 @@ impl Texture {
                 height,
             });
         }
-        let kind = format.wide().expect("stored_wide of a format with 8-bit codes");
+        let kind = format
+            .wide()
+            .expect("stored_wide of a format with 8-bit codes");
         let (mut w, mut h, mut source) = (width, height, values);
         let mut levels = Vec::new();
         loop {
@@ -229,6 +233,68 @@ impl Texture {
                 break;
             }
             (source, w, h) = downsample_f64(&source, w, h);
+        }
+        Ok(Texture {
+            levels,
+            format,
+            source16: None,
+        })
+    }
+
+    /// Build a texture from levels already stored in `format` (a DDS file's data: each level's
+    /// bytes as the memory holds them, level 0 first, little-endian), decoded as the texture
+    /// unit reads them. Levels the file does not have are made from its last one as
+    /// [`Self::stored`] makes a pyramid. Refused: a level whose bytes are short.
+    pub fn from_stored_levels(
+        width: u32,
+        height: u32,
+        format: TexelFormat,
+        space: ColorSpace,
+        data: &[&[u8]],
+    ) -> Result<Self, TextureError> {
+        if width == 0 || height == 0 || width > 65536 || height > 65536 {
+            return Err(TextureError::BadSize { width, height });
+        }
+        if space == ColorSpace::Srgb && !format.allows_srgb() {
+            return Err(TextureError::NoSrgb(format.name()));
+        }
+        let mut levels: Vec<Level> = Vec::new();
+        for (i, bytes) in data.iter().enumerate() {
+            let (w, h) = ((width >> i).max(1), (height >> i).max(1));
+            let need = format.level_bytes(w, h);
+            if bytes.len() < need {
+                return Err(TextureError::ShortLevel {
+                    level: i as u32,
+                    got: bytes.len(),
+                    need,
+                });
+            }
+            let (texels, wide) = format.decode_level(w, h, &bytes[..need]);
+            levels.push(Level {
+                width: w,
+                height: h,
+                texels,
+                color_space: space,
+                wide,
+            });
+            if w == 1 && h == 1 {
+                break;
+            }
+        }
+        let last = levels.last().expect("at least one level");
+        if last.width > 1 || last.height > 1 {
+            // The rest of the chain from the last level, as a driver would make it.
+            let rest = match format.wide() {
+                Some(_) => {
+                    let values = (0..last.height)
+                        .flat_map(|y| (0..last.width).map(move |x| (x, y)))
+                        .map(|(x, y)| last.texel_f64(x, y).map(|c| c / 255.0))
+                        .collect();
+                    Self::stored_wide(last.width, last.height, values, format)?
+                }
+                None => Self::stored(last.width, last.height, last.texels.clone(), format, space)?,
+            };
+            levels.extend(rest.levels.into_iter().skip(1));
         }
         Ok(Texture {
             levels,

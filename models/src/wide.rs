@@ -138,7 +138,13 @@ pub fn half_to_f64(h: u16) -> f64 {
 /// [0, 65408] (NaN to 0), the shared exponent from the largest, mantissas rounded to nearest
 /// (ties up), the exponent raised when the largest mantissa rounds to 512.
 pub fn rgb9e5(rgb: [f64; 3]) -> [u16; 3] {
-    let c = rgb.map(|x| if x.is_nan() { 0.0 } else { x.clamp(0.0, RGB9E5_MAX) });
+    let c = rgb.map(|x| {
+        if x.is_nan() {
+            0.0
+        } else {
+            x.clamp(0.0, RGB9E5_MAX)
+        }
+    });
     let max = c[0].max(c[1]).max(c[2]);
     // floor(log2(max)) exactly from the exponent bits (max is 0 or a normal f64).
     let floor_log2 = if max == 0.0 {
@@ -206,11 +212,7 @@ pub fn decode_fixed(kind: WideKind, code: u16, d: u32) -> (i64, bool) {
             let (n, k) = if e == 0 { (m, -24) } else { (m | 1024, e - 25) };
             (neg, n * 255, k)
         }
-        WideKind::Rgb9e5 => (
-            false,
-            (code & 511) as i64 * 255,
-            (code >> 9) as i32 - 24,
-        ),
+        WideKind::Rgb9e5 => (false, (code & 511) as i64 * 255, (code >> 9) as i32 - 24),
     };
     let s = k + d;
     let v = if s >= 0 {
@@ -336,7 +338,10 @@ mod tests {
     fn rgb9e5_exponent_limits() {
         let value = |c: u16| (c & 511) as f64 * 2f64.powi((c >> 9) as i32 - 24);
         // The largest value, and beyond it clamped.
-        assert_eq!(rgb9e5([RGB9E5_MAX, 0.0, 0.0]), [(31 << 9) | 511, 31 << 9, 31 << 9]);
+        assert_eq!(
+            rgb9e5([RGB9E5_MAX, 0.0, 0.0]),
+            [(31 << 9) | 511, 31 << 9, 31 << 9]
+        );
         assert_eq!(rgb9e5([1e30, 0.0, 0.0])[0], (31 << 9) | 511);
         // Zero and negatives: exponent 0.
         assert_eq!(rgb9e5([0.0, -1.0, f64::NAN]), [0, 0, 0]);
@@ -356,9 +361,10 @@ mod tests {
         // Every value within half a step of its source.
         let mut x = 12345u64;
         for _ in 0..5000 {
-            x = x.wrapping_mul(6364136223846793005).wrapping_add(1442695040888963407);
-            let v = [(x >> 11) % 100000, (x >> 27) % 1000, (x >> 43) % 10]
-                .map(|k| k as f64 / 37.0);
+            x = x
+                .wrapping_mul(6364136223846793005)
+                .wrapping_add(1442695040888963407);
+            let v = [(x >> 11) % 100000, (x >> 27) % 1000, (x >> 43) % 10].map(|k| k as f64 / 37.0);
             let c = rgb9e5(v);
             let step = 2f64.powi((c[0] >> 9) as i32 - 24);
             for i in 0..3 {

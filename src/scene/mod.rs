@@ -6,6 +6,7 @@
 
 mod assets;
 pub mod camera;
+mod container;
 pub(crate) mod font;
 mod format;
 pub mod raster;

@@ -114,8 +114,9 @@ pub fn record(scene: &Scene, textures: &[Texture], opts: &RecordOptions) -> Resu
                 source: t.spec.clone(),
                 width: tex.width(),
                 height: tex.height(),
-                format: t.format,
-                color_space: t.color_space,
+                // The texture's own: a DDS file says how its texels are stored.
+                format: tex.format,
+                color_space: tex.color_space(),
                 content_hash: tex.content_hash(),
             })
             .collect(),

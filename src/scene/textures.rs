@@ -26,8 +26,14 @@ impl TextureSpec {
         let size = match self {
             TextureSpec::File { path } => {
                 let full = base_dir.join(path);
-                let (w, h) = crate::images::image_file_size(&full)
-                    .with_context(|| format!("loading texture file {}", full.display()))?;
+                let (w, h) = if super::container::is_container(&full) {
+                    let (w, h, _, _) = super::container::probe_dds(&full)
+                        .with_context(|| format!("loading texture file {}", full.display()))?;
+                    (w, h)
+                } else {
+                    crate::images::image_file_size(&full)
+                        .with_context(|| format!("loading texture file {}", full.display()))?
+                };
                 check_file_size(&format!("texture file {}", full.display()), w, h)?;
                 [w, h]
             }
@@ -73,6 +79,13 @@ impl TextureSpec {
                 budget.generator_work,
                 "generator-work",
             )?;
+        }
+        if let TextureSpec::File { path } = self {
+            let full = base_dir.join(path);
+            if super::container::is_container(&full) {
+                return super::container::load_dds(&full, format, space)
+                    .with_context(|| format!("loading texture file {}", full.display()));
+            }
         }
         let mut source16 = None;
         // A 16-bit or float format is stored from the file's own precision.
