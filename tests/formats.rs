@@ -469,3 +469,83 @@ fn dds_files_keep_their_own_blocks_and_format() {
     assert_ne!(r.code, Some(0));
     assert!(r.stderr.contains("t.dds"), "{}", r.stderr);
 }
+
+/// A minimal KTX2 file (no key-value data, an empty data format descriptor) of one level.
+fn write_ktx2(path: &Path, vk_format: u32, width: u32, height: u32, data: &[u8]) {
+    let mut f = Vec::new();
+    f.extend_from_slice(&[
+        0xAB, b'K', b'T', b'X', b' ', b'2', b'0', 0xBB, b'\r', b'\n', 0x1A, b'\n',
+    ]);
+    for v in [vk_format, 1, width, height, 0, 0, 1, 1, 0] {
+        f.extend_from_slice(&v.to_le_bytes());
+    }
+    let level_index = 80u64;
+    let dfd = level_index + 24;
+    let data_at = dfd + 4;
+    // dfdByteOffset, dfdByteLength, kvdByteOffset, kvdByteLength, sgdByteOffset, sgdByteLength.
+    f.extend_from_slice(&(dfd as u32).to_le_bytes());
+    f.extend_from_slice(&4u32.to_le_bytes());
+    f.extend_from_slice(&0u32.to_le_bytes());
+    f.extend_from_slice(&0u32.to_le_bytes());
+    f.extend_from_slice(&0u64.to_le_bytes());
+    f.extend_from_slice(&0u64.to_le_bytes());
+    for v in [data_at, data.len() as u64, data.len() as u64] {
+        f.extend_from_slice(&v.to_le_bytes());
+    }
+    f.extend_from_slice(&4u32.to_le_bytes());
+    f.extend_from_slice(data);
+    std::fs::write(path, f).unwrap();
+}
+
+#[test]
+fn ktx2_files_keep_their_own_texels() {
+    // R16G16B16A16_SFLOAT (VkFormat 97), 8×8: halves with values above 1 and a denormal.
+    let s = Scratch::new();
+    let halves = [0x3c00u16, 0x4200, 0x0001, 0x3800]; // 1, 3, 2^−24, 0.5
+    let data: Vec<u8> = (0..64)
+        .flat_map(|i| {
+            let h = halves[i % 4];
+            [h, h, h, 0x3c00].into_iter().flat_map(|x| x.to_le_bytes())
+        })
+        .collect();
+    write_ktx2(&s.input.join("t.ktx2"), 97, 8, 8, &data);
+    let tex = TextureSpec::File {
+        path: "t.ktx2".into(),
+    }
+    .load(&s.input)
+    .unwrap();
+    assert_eq!(tex.format, TexelFormat::Rgba16f);
+    assert_eq!(tex.levels.len(), 4);
+    let codes = &tex.levels[0].wide.as_ref().unwrap().codes;
+    assert_eq!(codes[1], [0x4200, 0x4200, 0x4200, 0x3c00]);
+    assert_eq!(tex.levels[0].texel_f64(1, 0)[0], 3.0 * 255.0);
+    // A BC7 sRGB file (VkFormat 146) of the DDS test's random blocks decodes as they are.
+    let blocks = write_dds(
+        &s.input.join("unused.dds"),
+        ddsfile::DxgiFormat::BC7_UNorm,
+        16,
+    );
+    write_ktx2(&s.input.join("b.ktx2"), 146, 64, 64, &blocks);
+    let tex = TextureSpec::File {
+        path: "b.ktx2".into(),
+    }
+    .load(&s.input)
+    .unwrap();
+    assert_eq!(
+        (tex.format, tex.color_space()),
+        (TexelFormat::Bc7, ColorSpace::Srgb)
+    );
+    let block0 = texsim_models::bc7::decode(&blocks[..16]);
+    assert_eq!(tex.levels[0].texel(3, 3), block0[15]);
+    // A format texsim lacks (ETC2, 147) is refused with what it has.
+    write_ktx2(&s.input.join("e.ktx2"), 147, 4, 4, &[0; 8]);
+    let e = TextureSpec::File {
+        path: "e.ktx2".into(),
+    }
+    .load(&s.input)
+    .unwrap_err();
+    assert!(
+        format!("{e:#}").contains("not a texel format texsim has"),
+        "{e:#}"
+    );
+}

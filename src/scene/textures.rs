@@ -27,9 +27,8 @@ impl TextureSpec {
             TextureSpec::File { path } => {
                 let full = base_dir.join(path);
                 let (w, h) = if super::container::is_container(&full) {
-                    let (w, h, _, _) = super::container::probe_dds(&full)
-                        .with_context(|| format!("loading texture file {}", full.display()))?;
-                    (w, h)
+                    super::container::probe(&full)
+                        .with_context(|| format!("loading texture file {}", full.display()))?
                 } else {
                     crate::images::image_file_size(&full)
                         .with_context(|| format!("loading texture file {}", full.display()))?
@@ -83,7 +82,7 @@ impl TextureSpec {
         if let TextureSpec::File { path } = self {
             let full = base_dir.join(path);
             if super::container::is_container(&full) {
-                return super::container::load_dds(&full, format, space)
+                return super::container::load(&full, format, space)
                     .with_context(|| format!("loading texture file {}", full.display()));
             }
         }
