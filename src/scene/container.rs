@@ -67,11 +67,10 @@ fn open_ktx2(path: &Path) -> Result<Stored> {
     let bytes = std::fs::read(path)?;
     let r = ktx2::Reader::new(&bytes[..]).map_err(|e| anyhow::anyhow!("not a KTX2 file: {e:?}"))?;
     let h = r.header();
-    if h.supercompression_scheme.is_some() {
+    if let Some(scheme) = h.supercompression_scheme {
         bail!(
-            "{}: supercompressed KTX2 ({:?}) is not read; store the blocks uncompressed",
+            "{}: supercompressed KTX2 ({scheme:?}) is not read; store the blocks uncompressed",
             path.display(),
-            h.supercompression_scheme.unwrap()
         );
     }
     if h.pixel_depth > 1 {
