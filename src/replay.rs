@@ -215,6 +215,7 @@ pub fn scene_data(header: &TraceHeader, trace_dir: &Path) -> Result<SceneData> {
                 width: w,
                 height: h,
                 rgb,
+                layout: e.layout,
             })
         }
         None => None,

@@ -333,7 +333,15 @@ impl TruthShading {
             .collect::<Result<Vec<_>, _>>()?;
         let env = match scene.load_environment()? {
             Some(e) => Some(
-                EnvMap::new(e.width, e.height, &e.rgb, &cfg.env_texel).context("environment")?,
+                EnvMap::of_layout(
+                    e.width,
+                    e.height,
+                    &e.rgb,
+                    &cfg.env_texel,
+                    texsim_models::units::hdr::EnvEncoding::Fixed,
+                    e.layout,
+                )
+                .context("environment")?,
             ),
             None => None,
         };

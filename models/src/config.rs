@@ -114,6 +114,9 @@ pub struct EffectsConfig {
     /// The Gaussian's standard deviation in units of half the major axis (`gauss` only): probe
     /// t ∈ (−1, 1) along the axis weighs exp(−t²/(2σ²)); 0.5 puts the axis' ends at ±2σ.
     pub env_lobe_sigma: f64,
+    /// Fraction bits of a cube map's face coordinates s, t (the face projection's divider
+    /// quotient, signed with 4 integer bits; 8..=44).
+    pub cube_coord_frac_bits: u32,
 }
 
 /// The environment probes' weights along the major axis (`effects.env_weights`).
@@ -153,6 +156,11 @@ pub enum EnvFootprint {
 }
 
 impl EffectsConfig {
+    /// The format of a cube map's face coordinates (`cube_coord_frac_bits`).
+    pub fn cube_coord(&self) -> Format {
+        Format::new(4, self.cube_coord_frac_bits, true)
+    }
+
     /// The cone scale at `cone_scale_frac_bits` fraction bits (validated to be exact).
     pub fn cone_scale_raw(&self) -> i64 {
         (self.cone_scale * (1u64 << self.cone_scale_frac_bits) as f64).round() as i64
@@ -221,6 +229,7 @@ impl Default for EffectsConfig {
             env_weights: EnvWeights::Box,
             env_weight_bits: 12,
             env_lobe_sigma: 0.5,
+            cube_coord_frac_bits: 32,
         }
     }
 }
@@ -274,6 +283,15 @@ impl EffectsConfig {
             return err(
                 "vector",
                 "needs int_bits ≥ 1 and frac_bits ≥ 2 (unit vectors and their doubles)".into(),
+            );
+        }
+        if !(8..=44).contains(&self.cube_coord_frac_bits) {
+            return err(
+                "cube_coord_frac_bits",
+                format!(
+                    "= {} is out of range (expected 8..=44)",
+                    self.cube_coord_frac_bits
+                ),
             );
         }
         if self.cone_scale_frac_bits > 8 {

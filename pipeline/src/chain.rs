@@ -417,6 +417,7 @@ fn shaded_quad<
         let ctx = EnvQuadCtx {
             looked_up,
             cone: BUMP,
+            cube: maps.env.as_ref().is_some_and(|m| m.is_cube()),
         };
         e.run(&ef.env, ctx, &E::zip2(&surfaces, &bumps))
     });

@@ -218,7 +218,7 @@ impl EffectMaps {
             timer.add_map(&levels(b, b.level_count()), bump_bytes);
         }
         if let Some(e) = &self.env {
-            timer.add_map(&levels(e, e.level_count()), env_texel_bytes(cfg));
+            timer.add_map(&e.memory_levels(), env_texel_bytes(cfg));
         }
         if self.uses_bump() {
             counters.bump_texel_bytes = Largest(bump_bytes);
@@ -264,7 +264,7 @@ impl EffectMaps {
         let env = match &scene.environment {
             Some(e) => {
                 let (texel, encoding) = (&st.cfg.env_texel, st.cfg.env_encoding);
-                let m = EnvMap::encoded(e.width, e.height, &e.rgb, texel, encoding)
+                let m = EnvMap::of_layout(e.width, e.height, &e.rgb, texel, encoding, e.layout)
                     .map_err(SceneError::Map)?
                     .with_lobe(LobeWeights::of(&st.cfg));
                 *build.slot(Signal::EnvTexel) += m.build_saturations;

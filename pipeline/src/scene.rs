@@ -43,6 +43,8 @@ pub struct EnvSource {
     pub width: u32,
     pub height: u32,
     pub rgb: Vec<[f32; 3]>,
+    /// Lat-long as given, or a cube resampled from it (`EnvMap::of_layout`).
+    pub layout: texsim_models::stages::cube::EnvLayout,
 }
 
 /// The effect maps already built for this scene, by effects configuration: replays of the same

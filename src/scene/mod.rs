@@ -24,6 +24,7 @@ use texsim_models::texture::{Texture, WrapMode};
 
 pub use camera::Camera;
 pub use record::{record, relocate_paths, write_trace, RecordOptions, RecordedScene};
+pub use texsim_models::stages::cube::EnvLayout;
 pub use texture_spec::{EnvSpec, TextureSpec};
 pub use textures::env_hash;
 
@@ -96,6 +97,9 @@ pub struct Scene {
     pub triangles: Vec<Triangle>,
     pub bump_maps: Vec<SceneBump>,
     pub environment: Option<EnvSpec>,
+    /// How the environment is laid out (`[environment] layout`: `lat-long`, or `cube`
+    /// resampled from the source).
+    pub env_layout: EnvLayout,
     /// Directory that relative texture paths are resolved against (the scene file's).
     pub base_dir: PathBuf,
     /// Where each object's triangles start in `triangles`, with the object's label for
@@ -208,7 +212,12 @@ impl Scene {
             .as_ref()
             .map(|e| {
                 let (width, height, rgb) = e.load(&self.base_dir).context("environment")?;
-                Ok(texsim_pipeline::EnvSource { width, height, rgb })
+                Ok(texsim_pipeline::EnvSource {
+                    width,
+                    height,
+                    rgb,
+                    layout: self.env_layout,
+                })
             })
             .transpose()
     }
@@ -437,11 +446,22 @@ fn build(file: SceneFile, text: &str, base_dir: &Path) -> Result<Scene> {
             })
         })
         .collect::<Result<Vec<_>>>()?;
+    let mut env_layout = EnvLayout::LatLong;
     let environment = match file.environment {
-        Some(t) => Some(
-            EnvSpec::deserialize(toml::Value::Table(t))
-                .map_err(|e| anyhow!("[environment]: {}", e.message()))?,
-        ),
+        Some(mut t) => {
+            if let Some(l) = t.remove("layout") {
+                env_layout = EnvLayout::deserialize(l).map_err(|e| {
+                    anyhow!(
+                        "[environment] layout: {} (expected \"lat-long\" or \"cube\")",
+                        e.message()
+                    )
+                })?;
+            }
+            Some(
+                EnvSpec::deserialize(toml::Value::Table(t))
+                    .map_err(|e| anyhow!("[environment]: {}", e.message()))?,
+            )
+        }
         None => None,
     };
 
@@ -555,6 +575,7 @@ fn build(file: SceneFile, text: &str, base_dir: &Path) -> Result<Scene> {
         triangles,
         bump_maps,
         environment,
+        env_layout,
         base_dir: base_dir.to_path_buf(),
         object_starts,
     })

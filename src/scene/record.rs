@@ -82,6 +82,7 @@ pub fn record(scene: &Scene, textures: &[Texture], opts: &RecordOptions) -> Resu
                 width: ew,
                 height: eh,
                 content_hash: super::env_hash(ew, eh, &rgb),
+                layout: scene.env_layout,
             })
         }
         None => None,

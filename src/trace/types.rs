@@ -3,6 +3,7 @@
 
 use serde::{Deserialize, Serialize};
 use texsim_models::formats::{ColorSpace, TexelFormat};
+use texsim_models::stages::cube::EnvLayout;
 use texsim_models::texture::WrapMode;
 
 use crate::scene::TextureSpec;
@@ -77,6 +78,10 @@ pub struct EnvRef {
     pub width: u32,
     pub height: u32,
     pub content_hash: u64,
+    /// `lat-long` (absent: the default, so older headers read unchanged) or `cube` (resampled
+    /// from the source at replay).
+    #[serde(default, skip_serializing_if = "EnvLayout::is_lat_long")]
+    pub layout: EnvLayout,
 }
 
 /// How a shaded material is bumped and lit (see `docs/effects.md`).

@@ -20,6 +20,10 @@
 //! finite; the float twin guards ρ ≥ 2^−30.
 
 use super::aniso::AnisoOut;
+use super::cube::{
+    cube_texels, face_coords_f64, face_coords_i, select_face, stacked_index, CubeAddr, CubeTexels,
+    EnvLayout, FACES,
+};
 use super::fetch::{clamp_selection, footprint_texels_f64, footprint_texels_weighted_f64, Levels};
 use super::interp::FragmentUv;
 use super::lobe::LobeWeights;
@@ -73,13 +77,19 @@ pub struct EnvMap {
     /// The probes' weights along the major axis: `None` equal (`effects.env_weights = "box"`),
     /// else the lobe's Gaussian table (`lobe.rs`).
     pub lobe: Option<LobeWeights>,
+    /// Latitude-longitude, or a cube whose levels hold the six n×n faces stacked (n×6n).
+    pub layout: EnvLayout,
 }
 
 impl Levels for EnvMap {
+    /// A level's size as the filter sees it: the map, or one cube face.
     #[inline]
     fn level_size(&self, level: u32) -> (u32, u32) {
         let l = &self.fixed[(level as usize).min(self.fixed.len() - 1)];
-        (l.width, l.height)
+        match self.layout {
+            EnvLayout::LatLong => (l.width, l.height),
+            EnvLayout::Cube => (l.width, l.width),
+        }
     }
 }
 
@@ -130,8 +140,56 @@ impl EnvMap {
         texel: &Format,
         encoding: EnvEncoding,
     ) -> Result<EnvMap, MapError> {
+        Self::build(width, height, rgb, texel, encoding, EnvLayout::LatLong)
+    }
+
+    /// A cube map of six n×n faces (n a power of two), `rgb` the faces stacked in the order
+    /// +x, −x, +y, −y, +z, −z (n×6n, row-major): each level is made as [`Self::encoded`]'s,
+    /// face by face (a 2×2 block never straddles two faces), down to 1×1 faces.
+    pub fn cube(
+        n: u32,
+        rgb: &[[f32; 3]],
+        texel: &Format,
+        encoding: EnvEncoding,
+    ) -> Result<EnvMap, MapError> {
+        Self::build(n, 6 * n, rgb, texel, encoding, EnvLayout::Cube)
+    }
+
+    /// The environment `layout` makes of `width`×`height` radiance: a lat-long map as it is,
+    /// or a cube resampled from it ([`super::cube::cube_from_lat_long`]).
+    pub fn of_layout(
+        width: u32,
+        height: u32,
+        rgb: &[[f32; 3]],
+        texel: &Format,
+        encoding: EnvEncoding,
+        layout: EnvLayout,
+    ) -> Result<EnvMap, MapError> {
+        match layout {
+            EnvLayout::LatLong => Self::encoded(width, height, rgb, texel, encoding),
+            EnvLayout::Cube => {
+                let (n, faces) = super::cube::cube_from_lat_long(width, height, rgb);
+                Self::cube(n, &faces, texel, encoding)
+            }
+        }
+    }
+
+    fn build(
+        width: u32,
+        height: u32,
+        rgb: &[[f32; 3]],
+        texel: &Format,
+        encoding: EnvEncoding,
+        layout: EnvLayout,
+    ) -> Result<EnvMap, MapError> {
         let map = "environment map";
-        if !width.is_power_of_two() || !height.is_power_of_two() {
+        let cube = layout == EnvLayout::Cube;
+        let sides_ok = if cube {
+            width.is_power_of_two() && height == 6 * width
+        } else {
+            width.is_power_of_two() && height.is_power_of_two()
+        };
+        if !sides_ok {
             return Err(MapError::NotPowerOfTwo { map, width, height });
         }
         if rgb.len() != (width as usize) * (height as usize) {
@@ -173,7 +231,10 @@ impl EnvMap {
                 })
                 .collect(),
         }];
-        while float.last().is_some_and(|l| l.width > 1 || l.height > 1) {
+        while float
+            .last()
+            .is_some_and(|l| l.width > 1 || (!cube && l.height > 1))
+        {
             let next = reduce(float.last().unwrap(), |c| {
                 [0, 1, 2].map(|ch| 0.25 * (c[0][ch] + c[1][ch] + c[2][ch] + c[3][ch]))
             });
@@ -199,6 +260,7 @@ impl EnvMap {
             encoding,
             build_saturations: sat,
             lobe: None,
+            layout,
         })
     }
 
@@ -210,6 +272,15 @@ impl EnvMap {
 
     pub fn level_count(&self) -> u32 {
         self.fixed.len() as u32
+    }
+
+    /// The stored levels' sizes in memory (a cube's six faces stacked: n×6n).
+    pub fn memory_levels(&self) -> Vec<(u32, u32)> {
+        self.fixed.iter().map(|l| (l.width, l.height)).collect()
+    }
+
+    pub fn is_cube(&self) -> bool {
+        self.layout == EnvLayout::Cube
     }
 
     /// The fixed fetch: Σ w·texel / Σ w over the footprint, rounded once to the texel format.
@@ -225,6 +296,9 @@ impl EnvMap {
         sat: &mut Saturations,
         work: &mut impl Work,
     ) -> [i64; 3] {
+        if self.is_cube() {
+            return self.fetch_cube_fixed(probe, u, v, sel, sat, work);
+        }
         let sel = clamp_selection(sel, self.level_count());
         let mut acc = [0i128; 3];
         // Σ w·t = Σ_samples wl·Σ_texels (wx·wy)·t: the inner sums stay below
@@ -274,11 +348,100 @@ impl EnvMap {
         })
     }
 
+    /// The cube fetch: the same footprint on the face the lookup chose (u = 2·face + s), its
+    /// texels resolved seamlessly (`cube.rs`); each texel weighs 3 and a corner's three texels
+    /// 1 each, so the corner average joins the one rounding: Σ w·t / (3·Σ w).
+    fn fetch_cube_fixed(
+        &self,
+        probe: &ProbeUnit,
+        u: i64,
+        v: i64,
+        sel: &AnisoOut<i64>,
+        sat: &mut Saturations,
+        work: &mut impl Work,
+    ) -> [i64; 3] {
+        let sel = clamp_selection(sel, self.level_count());
+        let (face, s) = split_face(u, probe.sampler.uv_format().frac_bits);
+        let mut acc = [0i128; 3];
+        let n = sel.probes.max(1);
+        let lobe = self.lobe.as_ref();
+        let total = probe.footprint_texels(self, CubeAddr { face }, s, v, &sel, sat, work, |st| {
+            let level = &self.fixed[st.level as usize];
+            let pw = lobe.map_or(1, |l| l.fixed(probe.kind, n, st.probe)) as i128;
+            st.for_each_texel(|x, y, w| {
+                let t3 = self.texel3_fixed(level, face, x, y);
+                for ch in 0..3 {
+                    acc[ch] += w as i128 * pw * t3[ch];
+                }
+            });
+        });
+        let total = match lobe {
+            None => total.max(1) as i128,
+            Some(l) => ((total / n as u64) as i128) << l.bits,
+        };
+        acc.map(|s| {
+            self.texel.fit(
+                div_round(s, 3 * total, self.texel.rounding),
+                sat.slot(Signal::EnvTexel),
+            )
+        })
+    }
+
+    /// Three times the texel at extended index (x − 1, y − 1) of `face`, or a corner's three
+    /// texels summed.
+    #[inline]
+    fn texel3_fixed(&self, level: &EnvLevel<i64>, face: usize, x: u32, y: u32) -> [i128; 3] {
+        let n = level.width;
+        let at = |t| level.texels[stacked_index(n, t)].map(|c| c as i128);
+        match cube_texels(face, x as i64 - 1, y as i64 - 1, n) {
+            CubeTexels::One(t) => at(t).map(|c| 3 * c),
+            CubeTexels::Corner([a, b, c]) => {
+                let (a, b, c) = (at(a), at(b), at(c));
+                [0, 1, 2].map(|ch| a[ch] + b[ch] + c[ch])
+            }
+        }
+    }
+
+    /// Each texel a cube footprint's extended index (x − 1, y − 1) of `face` reads, with its
+    /// share of the weight (1, or ⅓ at a corner), from `levels`.
+    #[inline]
+    fn cube_visit<T: Copy>(
+        levels: &[EnvLevel<T>],
+        l: u32,
+        face: usize,
+        x: u32,
+        y: u32,
+        w: f64,
+        mut visit: impl FnMut(f64, [T; 3]),
+    ) {
+        let level = &levels[l as usize];
+        let n = level.width;
+        match cube_texels(face, x as i64 - 1, y as i64 - 1, n) {
+            CubeTexels::One(t) => visit(w, level.texels[stacked_index(n, t)]),
+            CubeTexels::Corner(ts) => {
+                for t in ts {
+                    visit(w / 3.0, level.texels[stacked_index(n, t)]);
+                }
+            }
+        }
+    }
+
     /// The float twin of [`fetch_fixed`](Self::fetch_fixed).
     pub fn fetch_f64(&self, kind: FilterKind, u: f64, v: f64, sel: &AnisoOut<f64>) -> [f64; 3] {
         let sel = clamp_selection(sel, self.level_count());
         let mut acc = [0.0; 3];
-        self.texels_f64(kind, u, v, &sel, |l, x, y, w| {
+        if self.is_cube() {
+            let (face, s) = split_face_f64(u);
+            self.texels_f64(kind, CubeAddr { face }, s, v, &sel, |l, x, y, w| {
+                Self::cube_visit(&self.float, l, face, x, y, w, |w, t| {
+                    for ch in 0..3 {
+                        acc[ch] += w * t[ch];
+                    }
+                })
+            });
+            return acc;
+        }
+        self.texels_f64(kind, ENV_WRAP, u, v, &sel, |l, x, y, w| {
             let level = &self.float[l as usize];
             let t = level.texels[(y * level.width + x) as usize];
             for ch in 0..3 {
@@ -290,26 +453,30 @@ impl EnvMap {
 
     /// The footprint's texels with the float twin's weights: equal probes, or the lobe's exact
     /// Gaussian weights.
-    fn texels_f64(
+    fn texels_f64<A: super::fetch::Addressing>(
         &self,
         kind: FilterKind,
+        addr: A,
         u: f64,
         v: f64,
         sel: &AnisoOut<f64>,
         visit: impl FnMut(u32, u32, u32, f64),
     ) {
         match &self.lobe {
-            None => footprint_texels_f64(kind, self, ENV_WRAP, u, v, sel, visit),
+            None => footprint_texels_f64(kind, self, addr, u, v, sel, visit),
             Some(l) => {
                 let n = sel.probes.max(1);
                 let w = |i: u32| (l.float(kind, n, i), 1.0);
-                footprint_texels_weighted_f64(kind, self, ENV_WRAP, u, v, sel, w, visit)
+                footprint_texels_weighted_f64(kind, self, addr, u, v, sel, w, visit)
             }
         }
     }
 
     /// A bilinear lookup of level 0 at the exact direction (for the supersampled truth).
     pub fn finest_f64(&self, r: [f64; 3]) -> [f64; 3] {
+        if self.is_cube() {
+            return self.finest_cube_f64(r);
+        }
         let [u, v] = dir_to_uv_f64(r);
         let l = &self.float[0];
         let mut out = [0.0; 3];
@@ -323,6 +490,46 @@ impl EnvMap {
         }
         out
     }
+}
+
+impl EnvMap {
+    /// The cube's bilinear lookup of level 0 at the exact direction, seamless across edges and
+    /// corners.
+    fn finest_cube_f64(&self, r: [f64; 3]) -> [f64; 3] {
+        let (face, s, t) = super::cube::dir_to_face_st_f64(r);
+        let n = self.float[0].width;
+        let (x, y) = (s * n as f64 - 0.5, t * n as f64 - 0.5);
+        let (x0, y0) = (x.floor(), y.floor());
+        let (a, b) = (x - x0, y - y0);
+        let addr = CubeAddr { face };
+        let mut out = [0.0; 3];
+        for (dj, wy) in [(0, 1.0 - b), (1, b)] {
+            for (di, wx) in [(0, 1.0 - a), (1, a)] {
+                let xi = super::fetch::Addressing::x(&addr, x0 as i64 + di, n);
+                let yi = super::fetch::Addressing::y(&addr, y0 as i64 + dj, n);
+                Self::cube_visit(&self.float, 0, face, xi, yi, wx * wy, |w, t| {
+                    for ch in 0..3 {
+                        out[ch] += w * t[ch];
+                    }
+                });
+            }
+        }
+        out
+    }
+}
+
+/// The face and face-local coordinate of a cube lookup's u = 2·face + s (raw at `frac`).
+#[inline]
+pub fn split_face(u: i64, frac: u32) -> (usize, i64) {
+    let face = (u >> (frac + 1)).clamp(0, 5);
+    (face as usize, u - (face << (frac + 1)))
+}
+
+/// The float twin of [`split_face`].
+#[inline]
+pub fn split_face_f64(u: f64) -> (usize, f64) {
+    let face = ((u * 0.5).floor() as i64).clamp(0, 5);
+    (face as usize, u - 2.0 * face as f64)
 }
 
 /// The latitude-longitude coordinates of a direction (any length).
@@ -362,6 +569,8 @@ pub struct EnvUnit {
     pub source: EnvFootprint,
     /// The divider of the Jacobian's quotients and of λ2 = det/λ1 (`effects.divide`).
     pub div: crate::units::Divider,
+    /// A cube map's face coordinates (`effects.cube_coord_frac_bits`).
+    pub coord: Format,
 }
 
 /// a − b modulo one turn, in [−½, ½) turns (raw at `frac`).
@@ -392,6 +601,7 @@ impl EnvUnit {
             cone_frac: e.cone_scale_frac_bits,
             source: e.env_footprint,
             div: crate::units::Divider::new(&e.divide).map_err(|e| e.within("effects.divide"))?,
+            coord: e.cube_coord(),
         })
     }
 
@@ -456,88 +666,129 @@ impl EnvUnit {
         let a = self.cordic.cfg.angle_frac_bits;
         let fv = self.vector.frac_bits as i64;
         let ft = self.tangent.frac_bits as i64;
-        let fk = self.cov.frac_bits as i64;
         let ff = self.footprint.frac_bits as i64;
         let fc = INV_TWO_PI_FRAC as i64;
-        let fp = &self.footprint;
         let r = f.r;
-        let slot = Signal::EnvFootprint;
-        let (c11, c12, c22) = if CONE && self.source != EnvFootprint::Pixel {
+        let c = if CONE && self.source != EnvFootprint::Pixel {
             // The Jacobian M = ∂(u, v)/∂f at the footprint format.
             let rho2 = r[0] as i128 * r[0] as i128 + r[2] as i128 * r[2] as i128; // frac 2·fv
             let rho = isqrt(rho2 as u128) as i128; // frac fv
             let c = self.inv_two_pi as i128;
-            let ratio = |num: i128, den: i128, shift: i64, sat: &mut Saturations| -> i64 {
-                // num·2^shift / den at the footprint format, saturating (den = 0 at a pole).
-                if den == 0 {
-                    return fp.fit(
-                        if num < 0 {
-                            i128::MIN
-                        } else if num > 0 {
-                            i128::MAX
-                        } else {
-                            0
-                        },
-                        sat.slot(slot),
-                    );
-                }
-                let (n, d) = if shift >= 0 {
-                    (shl_sat(num, shift), den)
-                } else {
-                    (num, shl_sat(den, -shift))
-                };
-                fp.fit(self.div.div_round(n, d, fp.rounding), sat.slot(slot))
-            };
             let column = |t: IVec3, sat: &mut Saturations| -> [i64; 2] {
                 let nu = -(r[2] as i128) * t[0] as i128 + r[0] as i128 * t[2] as i128; // fv + ft
                                                                                        // du = nu·c/ρ²: frac (fv + ft + fc) − 2·fv → shift to ff.
-                let du = ratio(nu * c, rho2, ff - (ft + fc - fv), sat);
+                let du = self.ratio_fixed(nu * c, rho2, ff - (ft + fc - fv), sat);
                 // dv = −t_y·2c/ρ: frac (ft + fc) − fv.
-                let dv = ratio(-(t[1] as i128) * 2 * c, rho, ff - (ft + fc - fv), sat);
+                let dv = self.ratio_fixed(-(t[1] as i128) * 2 * c, rho, ff - (ft + fc - fv), sat);
                 [du, dv]
             };
             let m0 = column(f.a, sat); // ∂(u, v)/∂f_u
             let m1 = column(f.b, sat); // ∂(u, v)/∂f_v
-                                       // MK (2×2) at ff, one rounding per entry; then C = (MK)·Mᵀ at ff.
-            let k = [
-                [f.k.k11 as i128, f.k.k12 as i128],
-                [f.k.k12 as i128, f.k.k22 as i128],
-            ];
-            let m = [
-                [m0[0] as i128, m1[0] as i128],
-                [m0[1] as i128, m1[1] as i128],
-            ];
-            let mut mk = [[0i64; 2]; 2];
-            for i in 0..2 {
-                for j in 0..2 {
-                    mk[i][j] = fp.requantize(
-                        m[i][0] * k[0][j] + m[i][1] * k[1][j],
-                        (ff + fk) as u32,
-                        sat.slot(slot),
-                    );
-                }
-            }
-            let cij = |i: usize, j: usize, sat: &mut Saturations| -> i128 {
-                fp.requantize(
-                    mk[i][0] as i128 * m[j][0] + mk[i][1] as i128 * m[j][1],
-                    (2 * ff) as u32,
-                    sat.slot(slot),
-                ) as i128
-            };
-            (cij(0, 0, sat), cij(0, 1, sat), cij(1, 1, sat))
+            self.cone_cov_fixed(m0, m1, &f.k, sat)
         } else {
             (0, 0, 0)
         };
+        let (major, minor) = self.footprint_axes_fixed::<CONE>(d_x, d_y, a, c, sat);
+        let to_uv = |x: i64, sat: &mut Saturations| {
+            self.uv.requantize(x as i128, a, sat.slot(Signal::EnvAngle))
+        };
+        FragmentUv {
+            u: to_uv(uv.0, sat),
+            v: to_uv(uv.1, sat),
+            dudx: major[0],
+            dvdx: major[1],
+            dudy: minor[0],
+            dvdy: minor[1],
+        }
+    }
+
+    /// num·2^shift / den at the footprint format, saturating (den = 0 at a pole).
+    fn ratio_fixed(&self, num: i128, den: i128, shift: i64, sat: &mut Saturations) -> i64 {
+        let fp = &self.footprint;
+        let slot = Signal::EnvFootprint;
+        if den == 0 {
+            return fp.fit(
+                if num < 0 {
+                    i128::MIN
+                } else if num > 0 {
+                    i128::MAX
+                } else {
+                    0
+                },
+                sat.slot(slot),
+            );
+        }
+        let (n, d) = if shift >= 0 {
+            (shl_sat(num, shift), den)
+        } else {
+            (num, shl_sat(den, -shift))
+        };
+        fp.fit(self.div.div_round(n, d, fp.rounding), sat.slot(slot))
+    }
+
+    /// The roughness cone's covariance C = M·K·Mᵀ at the footprint format, from the Jacobian's
+    /// columns m0 = ∂(u, v)/∂f_u and m1 = ∂(u, v)/∂f_v: M·K (2×2) at ff, one rounding per
+    /// entry; then C = (MK)·Mᵀ at ff.
+    fn cone_cov_fixed(
+        &self,
+        m0: [i64; 2],
+        m1: [i64; 2],
+        kc: &Cov<i64>,
+        sat: &mut Saturations,
+    ) -> (i128, i128, i128) {
+        let fp = &self.footprint;
+        let ff = self.footprint.frac_bits as i64;
+        let fk = self.cov.frac_bits as i64;
+        let slot = Signal::EnvFootprint;
+        let k = [
+            [kc.k11 as i128, kc.k12 as i128],
+            [kc.k12 as i128, kc.k22 as i128],
+        ];
+        let m = [
+            [m0[0] as i128, m1[0] as i128],
+            [m0[1] as i128, m1[1] as i128],
+        ];
+        let mut mk = [[0i64; 2]; 2];
+        for i in 0..2 {
+            for j in 0..2 {
+                mk[i][j] = fp.requantize(
+                    m[i][0] * k[0][j] + m[i][1] * k[1][j],
+                    (ff + fk) as u32,
+                    sat.slot(slot),
+                );
+            }
+        }
+        let cij = |i: usize, j: usize, sat: &mut Saturations| -> i128 {
+            fp.requantize(
+                mk[i][0] as i128 * m[j][0] + mk[i][1] as i128 * m[j][1],
+                (2 * ff) as u32,
+                sat.slot(slot),
+            ) as i128
+        };
+        (cij(0, 0, sat), cij(0, 1, sat), cij(1, 1, sat))
+    }
+
+    /// Σ = dX·dXᵀ + dY·dYᵀ + c·C at ff (the pixel part from differences at `d_frac`), the sum
+    /// at ff + cone_frac and rounded once (exact when c·2^cone_frac ≡ 0 mod 2^cone_frac), and
+    /// its axes. The `cone` source drops the pixel part where the chain has a cone.
+    fn footprint_axes_fixed<const CONE: bool>(
+        &self,
+        d_x: [i64; 2],
+        d_y: [i64; 2],
+        d_frac: u32,
+        (c11, c12, c22): (i128, i128, i128),
+        sat: &mut Saturations,
+    ) -> ([i64; 2], [i64; 2]) {
+        let fp = &self.footprint;
+        let ff = self.footprint.frac_bits as i64;
+        let slot = Signal::EnvFootprint;
         let cone = self.cone_raw as i128;
         let cf = self.cone_frac;
-        // Σ = dX·dXᵀ + dY·dYᵀ + c·C at ff (the pixel part from angle units at frac a), the sum
-        // at ff + cone_frac and rounded once (exact when c·2^cone_frac ≡ 0 mod 2^cone_frac).
-        // The `cone` source drops the pixel part where the chain has a cone.
         let use_pixel = !(CONE && self.source == EnvFootprint::Cone);
         let px = |p: i64, q: i64| p as i128 * q as i128;
         let pix = |p: i128, sat: &mut Saturations| {
             if use_pixel {
-                fp.requantize(p, 2 * a, sat.slot(slot)) as i128
+                fp.requantize(p, 2 * d_frac, sat.slot(slot)) as i128
             } else {
                 0
             }
@@ -555,18 +806,7 @@ impl EnvUnit {
         let s11 = sum(p11, c11, sat);
         let s12 = sum(p12, c12, sat);
         let s22 = sum(p22, c22, sat);
-        let (major, minor) = self.axes_fixed(s11, s12, s22, sat);
-        let to_uv = |x: i64, sat: &mut Saturations| {
-            self.uv.requantize(x as i128, a, sat.slot(Signal::EnvAngle))
-        };
-        FragmentUv {
-            u: to_uv(uv.0, sat),
-            v: to_uv(uv.1, sat),
-            dudx: major[0],
-            dvdx: major[1],
-            dudy: minor[0],
-            dvdy: minor[1],
-        }
+        self.axes_fixed(s11, s12, s22, sat)
     }
 
     /// Eigen-axes of Σ = [[s11, s12], [s12, s22]] (at the footprint format) as derivative vectors
@@ -658,6 +898,172 @@ impl EnvUnit {
     }
 }
 
+/// The cube lookup (`cube.rs`, docs/effects.md "Cube maps"): per pixel the face of its major
+/// axis and the face coordinates (s, t) = ((sc + ma)/(2·ma), (tc + ma)/(2·ma)), one division
+/// each; the quad differences in the face of the pixel whose footprint they make (its row and
+/// column neighbours' directions projected onto that face's plane, so a quad straddling an edge
+/// keeps one coordinate system); the cone's Jacobian by the quotient rule,
+///   ∂s/∂f = (s_sign·t_s·ma − sc·major_sign·t_m)/(2·ma²)   (t = ∂r/∂f_u or ∂r/∂f_v),
+/// the same for t; then Σ and its axes as for the lat-long map. The face rides in u's integer
+/// part: u = 2·face + s.
+impl EnvUnit {
+    /// (s, t) of direction `r` on `face` at the cube coordinate format; a direction on the
+    /// face's far side (ma ≤ 0: only a neighbour's projection) saturates it (counted).
+    fn face_st_fixed(&self, face: usize, r: IVec3, sat: &mut Saturations) -> [i64; 2] {
+        let (sc, tc, ma) = face_coords_i(face, r);
+        let cf = self.coord.frac_bits;
+        let slot = sat.slot(Signal::EnvAngle);
+        if ma <= 0 {
+            return [sc, tc].map(|c| {
+                self.coord
+                    .fit(if c < 0 { i128::MIN } else { i128::MAX }, slot)
+            });
+        }
+        [sc, tc].map(|c| {
+            let q = self
+                .div
+                .div_round(shl_sat(c + ma, cf as i64), 2 * ma, self.coord.rounding);
+            self.coord.fit(q, slot)
+        })
+    }
+
+    /// The cube twin of [`Self::quad_fixed`].
+    pub fn cube_quad_fixed<const CONE: bool>(
+        &self,
+        frags: &[EnvIn<i64>; 4],
+        looked_up: [bool; 4],
+        sat: &mut Saturations,
+    ) -> [FragmentUv<i64>; 4] {
+        let faces = frags.map(|f| select_face(f.r));
+        // Each (face, pixel) projection once per quad.
+        let mut memo = [[None::<[i64; 2]>; 4]; 6];
+        let mut proj = |face: usize, j: usize, sat: &mut Saturations| -> [i64; 2] {
+            *memo[face][j].get_or_insert_with(|| self.face_st_fixed(face, frags[j].r, sat))
+        };
+        let mut out = [FragmentUv::default(); 4];
+        for k in 0..4 {
+            if !looked_up[k] {
+                continue;
+            }
+            let face = faces[k];
+            let (row, col) = (k & 2, k & 1);
+            let (x0, x1) = (proj(face, row, sat), proj(face, row + 1, sat));
+            let (y0, y1) = (proj(face, col, sat), proj(face, 2 + col, sat));
+            let d_x = [x1[0] - x0[0], x1[1] - x0[1]];
+            let d_y = [y1[0] - y0[0], y1[1] - y0[1]];
+            let own = proj(face, k, sat);
+            out[k] = self.cube_fragment_fixed::<CONE>(&frags[k], face, own, d_x, d_y, sat);
+        }
+        out
+    }
+
+    fn cube_fragment_fixed<const CONE: bool>(
+        &self,
+        f: &EnvIn<i64>,
+        face: usize,
+        st: [i64; 2],
+        d_x: [i64; 2],
+        d_y: [i64; 2],
+        sat: &mut Saturations,
+    ) -> FragmentUv<i64> {
+        let cf = self.coord.frac_bits;
+        let fv = self.vector.frac_bits as i64;
+        let ft = self.tangent.frac_bits as i64;
+        let ff = self.footprint.frac_bits as i64;
+        let c = if CONE && self.source != EnvFootprint::Pixel {
+            let fc = &FACES[face];
+            let (sc, tc, ma) = face_coords_i(face, f.r);
+            let den = 2 * ma * ma; // frac 2·fv
+            let column = |t: IVec3, sat: &mut Saturations| -> [i64; 2] {
+                let tm = fc.major_sign as i128 * t[fc.major] as i128;
+                let ns = fc.s_sign as i128 * t[fc.s_axis] as i128 * ma - sc * tm; // fv + ft
+                let nt = fc.t_sign as i128 * t[fc.t_axis] as i128 * ma - tc * tm;
+                // (fv + ft) − 2·fv → ff.
+                let shift = ff - (ft - fv);
+                [
+                    self.ratio_fixed(ns, den, shift, sat),
+                    self.ratio_fixed(nt, den, shift, sat),
+                ]
+            };
+            let m0 = column(f.a, sat);
+            let m1 = column(f.b, sat);
+            self.cone_cov_fixed(m0, m1, &f.k, sat)
+        } else {
+            (0, 0, 0)
+        };
+        let (major, minor) = self.footprint_axes_fixed::<CONE>(d_x, d_y, cf, c, sat);
+        let uvf = self.uv.frac_bits;
+        let u = self
+            .uv
+            .requantize(st[0] as i128, cf, sat.slot(Signal::EnvAngle)) as i128
+            + ((face as i128) << (uvf + 1));
+        FragmentUv {
+            u: self.uv.fit(u, sat.slot(Signal::EnvAngle)),
+            v: self
+                .uv
+                .requantize(st[1] as i128, cf, sat.slot(Signal::EnvAngle)),
+            dudx: major[0],
+            dvdx: major[1],
+            dudy: minor[0],
+            dvdy: minor[1],
+        }
+    }
+
+    /// The float twin of [`Self::cube_quad_fixed`].
+    pub fn cube_quad_f64(
+        &self,
+        frags: &[EnvIn<f64>; 4],
+        cone: bool,
+        looked_up: [bool; 4],
+    ) -> [FragmentUv<f64>; 4] {
+        let (pixel, cone_scale) = self.weights_f64(cone);
+        let faces = frags.map(|f| select_face(f.r));
+        let mut out = [FragmentUv::default(); 4];
+        for k in 0..4 {
+            if !looked_up[k] {
+                continue;
+            }
+            let face = faces[k];
+            let p = |j: usize| face_st_f64(face, frags[j].r);
+            let (row, col) = (k & 2, k & 1);
+            let (x0, x1, y0, y1) = (p(row), p(row + 1), p(col), p(2 + col));
+            let d_x = [x1[0] - x0[0], x1[1] - x0[1]];
+            let d_y = [y1[0] - y0[0], y1[1] - y0[1]];
+            let st = p(k);
+            let f = &frags[k];
+            let fc = &FACES[face];
+            let (sc, tc, ma) = face_coords_f64(face, f.r);
+            let den = 2.0 * ma * ma;
+            let column = |t: [f64; 3]| {
+                let tm = fc.major_sign as f64 * t[fc.major];
+                [
+                    (fc.s_sign as f64 * t[fc.s_axis] * ma - sc * tm) / den,
+                    (fc.t_sign as f64 * t[fc.t_axis] * ma - tc * tm) / den,
+                ]
+            };
+            let (major, minor) =
+                footprint_axes_f64(column(f.a), column(f.b), &f.k, d_x, d_y, pixel, cone_scale);
+            out[k] = FragmentUv {
+                u: 2.0 * face as f64 + st[0],
+                v: st[1],
+                dudx: major[0],
+                dvdx: major[1],
+                dudy: minor[0],
+                dvdy: minor[1],
+            };
+        }
+        out
+    }
+}
+
+/// The float twin of `EnvUnit::face_st_fixed` (ma guarded at 2^−30, where the fixed
+/// coordinates saturate).
+pub fn face_st_f64(face: usize, r: [f64; 3]) -> [f64; 2] {
+    let (sc, tc, ma) = face_coords_f64(face, r);
+    let ma = ma.max(2f64.powi(-30));
+    [(sc + ma) / (2.0 * ma), (tc + ma) / (2.0 * ma)]
+}
+
 impl EnvUnit {
     /// The float twin's weights of the pixel part and the cone in Σ (`cone`: the chain has
     /// one).
@@ -721,8 +1127,30 @@ pub fn fragment_f64(
     };
     let m0 = column(f.a);
     let m1 = column(f.b);
+    let (major, minor) = footprint_axes_f64(m0, m1, &f.k, d_x, d_y, pixel, cone);
+    FragmentUv {
+        u: uv[0],
+        v: uv[1],
+        dudx: major[0],
+        dvdx: major[1],
+        dudy: minor[0],
+        dvdy: minor[1],
+    }
+}
+
+/// The float twin of `EnvUnit::cone_cov_fixed` and `footprint_axes_fixed`: Σ from the quad
+/// differences and the cone M·K·Mᵀ (M's columns m0, m1), and its axes.
+pub fn footprint_axes_f64(
+    m0: [f64; 2],
+    m1: [f64; 2],
+    kc: &Cov<f64>,
+    d_x: [f64; 2],
+    d_y: [f64; 2],
+    pixel: f64,
+    cone: f64,
+) -> ([f64; 2], [f64; 2]) {
     let m = [[m0[0], m1[0]], [m0[1], m1[1]]];
-    let k = [[f.k.k11, f.k.k12], [f.k.k12, f.k.k22]];
+    let k = [[kc.k11, kc.k12], [kc.k12, kc.k22]];
     let mut mk = [[0.0; 2]; 2];
     for i in 0..2 {
         for j in 0..2 {
@@ -733,15 +1161,7 @@ pub fn fragment_f64(
     let s11 = pixel * (d_x[0] * d_x[0] + d_y[0] * d_y[0]) + cone * cij(0, 0);
     let s12 = pixel * (d_x[0] * d_x[1] + d_y[0] * d_y[1]) + cone * cij(0, 1);
     let s22 = pixel * (d_x[1] * d_x[1] + d_y[1] * d_y[1]) + cone * cij(1, 1);
-    let (major, minor) = axes_f64(s11, s12, s22);
-    FragmentUv {
-        u: uv[0],
-        v: uv[1],
-        dudx: major[0],
-        dvdx: major[1],
-        dudy: minor[0],
-        dvdy: minor[1],
-    }
+    axes_f64(s11, s12, s22)
 }
 
 /// The float twin of `EnvUnit::axes_fixed`.
@@ -784,6 +1204,8 @@ pub fn env_inputs<T: Copy>(px: &[Surface<T>; 4], bump: &[RoughTexel<T>; 4]) -> [
 pub struct EnvQuadCtx {
     pub looked_up: [bool; 4],
     pub cone: bool,
+    /// The environment is a cube map (`cube.rs`): the lookup is the face projection.
+    pub cube: bool,
 }
 
 impl EnvUnit {
@@ -965,10 +1387,11 @@ impl Stage for EnvUnit {
         io: &mut Io<'_, W>,
     ) -> [FragmentUv<i64>; 4] {
         let ins = env_inputs(su, bump);
-        if ctx.cone {
-            self.quad_fixed::<true>(&ins, ctx.looked_up, io.sat)
-        } else {
-            self.quad_fixed::<false>(&ins, ctx.looked_up, io.sat)
+        match (ctx.cube, ctx.cone) {
+            (false, true) => self.quad_fixed::<true>(&ins, ctx.looked_up, io.sat),
+            (false, false) => self.quad_fixed::<false>(&ins, ctx.looked_up, io.sat),
+            (true, true) => self.cube_quad_fixed::<true>(&ins, ctx.looked_up, io.sat),
+            (true, false) => self.cube_quad_fixed::<false>(&ins, ctx.looked_up, io.sat),
         }
     }
 
@@ -978,7 +1401,11 @@ impl Stage for EnvUnit {
         (su, bump): &([Surface<f64>; 4], [RoughTexel<f64>; 4]),
         _: &mut Scratch,
     ) -> [FragmentUv<f64>; 4] {
-        self.quad_f64(&env_inputs(su, bump), ctx.cone, ctx.looked_up)
+        if ctx.cube {
+            self.cube_quad_f64(&env_inputs(su, bump), ctx.cone, ctx.looked_up)
+        } else {
+            self.quad_f64(&env_inputs(su, bump), ctx.cone, ctx.looked_up)
+        }
     }
 
     fn dequantize(&self, y: &[FragmentUv<i64>; 4]) -> [FragmentUv<f64>; 4] {
@@ -991,8 +1418,19 @@ impl Stage for EnvUnit {
     /// 2·√(2ε), ε the error of Σ's entries, because √(det Σ/λ1) is ill-conditioned for nearly
     /// rank-1 footprints; and both axes turn by up to 2ε/(λ1 − λ2), ill-conditioned for nearly
     /// isotropic ones (where the axes are a free choice: a decision).
+    ///
+    /// A cube lookup: the same bounds with the CORDIC's error replaced by a face coordinate's
+    /// (one quotient rounding at `effects.cube_coord_frac_bits` plus the divider's relative
+    /// error at the largest |s| a format holds, 8), no modular u and no ρ term; a face chosen
+    /// differently (which cannot happen on equal inputs: the comparisons are exact) is a
+    /// decision.
     fn check<C: Checks>(&self, ctx: EnvQuadCtx, r: &Evaluated<'_, Self>, c: &mut C) {
-        let ea = self.cordic.max_error_turns();
+        let ed = self.div.max_rel_error();
+        let ea = if ctx.cube {
+            self.coord.rounding_error() + 8.0 * ed
+        } else {
+            self.cordic.max_error_turns()
+        };
         let (e_uv, e_deriv) = (self.uv.rounding_error(), self.deriv.rounding_error());
         for k in (0..4).filter(|&k| ctx.looked_up[k]) {
             c.pixel(k);
@@ -1002,14 +1440,21 @@ impl Stage for EnvUnit {
             c.end_to_end(Signal::EnvDeriv, &self.deriv, fx.dudx, fl.dudx);
             c.end_to_end(Signal::EnvDeriv, &self.deriv, fx.dvdy, fl.dvdy);
             let (dq, sh) = (&r.dequantized[k], &r.shadow[k]);
-            let mut du = (dq.u - sh.u).abs();
-            du = du.min((1.0 - du).abs()); // u is modular
-            let d_uv = du.max((dq.v - sh.v).abs());
-            // ρ = ⌊√(r_x² + r_z²)⌋ is up to one vector ulp short: θ, hence v = θ/π, moves by
-            // up to that over π (|r| = 1), which the CORDIC's own bound does not hold once its
-            // angle is finer than the vector.
-            let e_rho = self.vector.ulp() / std::f64::consts::PI;
-            c.local(Signal::EnvUv, d_uv, 2.0 * ea + 2.0 * e_uv + e_rho, false);
+            if ctx.cube {
+                let (fa, sa) = split_face_f64(dq.u);
+                let (fb, sb) = split_face_f64(sh.u);
+                let d_uv = (sa - sb).abs().max((dq.v - sh.v).abs());
+                c.local(Signal::EnvUv, d_uv, 2.0 * ea + 2.0 * e_uv, fa != fb);
+            } else {
+                let mut du = (dq.u - sh.u).abs();
+                du = du.min((1.0 - du).abs()); // u is modular
+                let d_uv = du.max((dq.v - sh.v).abs());
+                // ρ = ⌊√(r_x² + r_z²)⌋ is up to one vector ulp short: θ, hence v = θ/π, moves
+                // by up to that over π (|r| = 1), which the CORDIC's own bound does not hold
+                // once its angle is finer than the vector.
+                let e_rho = self.vector.ulp() / std::f64::consts::PI;
+                c.local(Signal::EnvUv, d_uv, 2.0 * ea + 2.0 * e_uv + e_rho, false);
+            }
             let a = [dq.dudx, dq.dvdx, dq.dudy, dq.dvdy];
             let b = [sh.dudx, sh.dvdx, sh.dudy, sh.dvdy];
             let mag = b.iter().fold(0.0f64, |m, x| m.max(x.abs()));
@@ -1018,7 +1463,6 @@ impl Stage for EnvUnit {
             let d_mi = max_diff(&a[2..], &b[2..]).min(max_diff(&a[2..], &[-b[2], -b[3]]));
             // A divider by reciprocal adds its relative error to the Jacobian's quotients
             // (through Σ) and to λ2 (0 for the exact divider).
-            let ed = self.div.max_rel_error();
             let bound = 8.0 * ea + (2f64).powi(-8) * mag + 2.0 * e_deriv + 4.0 * ed * mag;
             let eps_sigma = 4.0 * mag * (2.0 * ea + e_uv)
                 + 2.0 * self.footprint.rounding_error()
@@ -1138,7 +1582,16 @@ impl EnvMap {
         mut visit: impl FnMut(f64, [f64; 3]),
     ) {
         let sel = clamp_selection(sel, self.level_count());
-        self.texels_f64(probe.kind, f.u, f.v, &sel, |l, x, y, w| {
+        if self.is_cube() {
+            let (face, s) = split_face_f64(f.u);
+            self.texels_f64(probe.kind, CubeAddr { face }, s, f.v, &sel, |l, x, y, w| {
+                Self::cube_visit(&self.fixed, l, face, x, y, w, |w, t| {
+                    visit(w, t.map(|c| self.texel.to_f64(c)))
+                })
+            });
+            return;
+        }
+        self.texels_f64(probe.kind, ENV_WRAP, f.u, f.v, &sel, |l, x, y, w| {
             let level = &self.fixed[l as usize];
             let t = level.texels[(y * level.width + x) as usize];
             visit(w, t.map(|c| self.texel.to_f64(c)));
@@ -1439,6 +1892,217 @@ mod tests {
                 spread_probes.get() > 0,
                 "{kind:?}: no case had several probes"
             );
+        }
+    }
+
+    /// A constant cube map filters to the constant everywhere, across edges and corners
+    /// (the corner's three texels and the ×3 weights keep the sum exact), in both number
+    /// systems, for every filter's footprints; a noisy cube stays within the fetch's bound of
+    /// its float twin.
+    #[test]
+    fn constant_cube_filters_to_the_constant_across_edges_and_corners() {
+        use crate::stages::sampler::SampleWork;
+        use proptest::prelude::*;
+        for kind in [
+            FilterKind::Trilinear,
+            FilterKind::Footprint,
+            FilterKind::Ext,
+        ] {
+            let mut runner = crate::test_support::seeded_runner(41, 400);
+            let mut cfg = preset("d3d11").unwrap();
+            cfg.filter.kind = kind;
+            cfg.filter.max_probes = 16;
+            let probe = ProbeUnit::new(&cfg);
+            let aniso = crate::stages::aniso::AnisoUnit::new(&cfg).unwrap();
+            let texel = cfg.effects.env_texel;
+            let n = 16u32;
+            let value = [3.25f32, 0.0078125, 900.5];
+            let flat = EnvMap::cube(
+                n,
+                &vec![value; (6 * n * n) as usize],
+                &texel,
+                EnvEncoding::Fixed,
+            )
+            .unwrap();
+            assert_eq!(flat.level_count(), 5);
+            assert_eq!(flat.level_size(0), (16, 16));
+            let want = value.map(|x| from_f32(&texel, x, &mut 0));
+            let mut x = 99u32;
+            let rgb: Vec<[f32; 3]> = (0..6 * n * n)
+                .map(|_| {
+                    [0, 1, 2].map(|_| {
+                        x = x.wrapping_mul(1664525).wrapping_add(1013904223);
+                        (x >> 8) as f32 / (1u32 << 24) as f32 * 9.0
+                    })
+                })
+                .collect();
+            let noisy = EnvMap::cube(n, &rgb, &texel, EnvEncoding::Fixed).unwrap();
+            let uf = cfg.interp.uv.frac_bits;
+            let one = 1i64 << uf;
+            let cases =
+                crate::test_support::footprint_cases(&cfg, 7, probe.sampler.lod_frac_bits());
+            let crossed = std::cell::Cell::new(0u32);
+            runner
+                .run(&(cases, 0usize..6), |((u, v, sel), face)| {
+                    let (s, t) = (u.clamp(0, one), v.clamp(0, one));
+                    let uenc = s + ((face as i64) << (uf + 1));
+                    let mut sat = Saturations::default();
+                    let mut work = SampleWork::default();
+                    let got = flat.fetch_fixed(&probe, uenc, t, &sel, &mut sat, &mut work);
+                    prop_assert_eq!(got, want, "{:?} face {} N={}", kind, face, sel.probes);
+                    prop_assert_eq!(sat.total(), 0);
+                    let fsel = aniso.to_f64(&sel);
+                    let (uf64, vf64) = (cfg.interp.uv.to_f64(uenc), cfg.interp.uv.to_f64(t));
+                    let f = flat.fetch_f64(kind, uf64, vf64, &fsel);
+                    for ch in 0..3 {
+                        let rel = (f[ch] - value[ch] as f64).abs() / value[ch] as f64;
+                        prop_assert!(rel < 1e-12, "{:?} float {:?}", kind, f);
+                    }
+                    // Noisy: fixed within the stage's bound of the float twin.
+                    let fixed = noisy.fetch_fixed(&probe, uenc, t, &sel, &mut sat, &mut work);
+                    let float = noisy.fetch_f64(kind, uf64, vf64, &fsel);
+                    let csel = clamp_selection(&sel, noisy.level_count());
+                    let (w, _) = noisy.level_size(csel.lod.level);
+                    let ew = probe.weight_error(w, sel.probes);
+                    let bound = 4.0 * ew * 9.0 + 2.0 * texel.rounding_error();
+                    for ch in 0..3 {
+                        let d = (texel.to_f64(fixed[ch]) - float[ch]).abs();
+                        prop_assert!(d <= bound, "{:?} ch {}: {} > {}", kind, ch, d, bound);
+                    }
+                    let w0 = w as i64;
+                    let edge = |c: i64| {
+                        let x = (c * w0 * 2 - one) >> (uf + 1);
+                        x < 0 || x + 1 >= w0
+                    };
+                    crossed.set(crossed.get() + (edge(s) || edge(t)) as u32);
+                    Ok(())
+                })
+                .unwrap();
+            assert!(crossed.get() > 20, "{kind:?}: few samples crossed an edge");
+        }
+    }
+
+    /// The cube lookup on directions exactly on an edge and at a corner: the faces the tie
+    /// rule picks, finite coordinates and footprints, fixed within the compare's bounds of the
+    /// float twin; and a flat cube's lookup there is the constant.
+    #[test]
+    fn cube_lookup_on_edges_and_corners_is_stable() {
+        use crate::stages::sampler::SampleWork;
+        for name in ["d3d11", "wide", "vulkan-core"] {
+            let cfg = preset(name).unwrap();
+            let unitf = EnvUnit::new(&cfg).unwrap();
+            let (vf, tf) = (cfg.effects.vector, cfg.effects.tangent);
+            let k = Cov {
+                k11: 0.01,
+                k12: 0.002,
+                k22: 0.02,
+            };
+            let kq =
+                |x: f64| crate::fixed::grid_of_f64(&cfg.effects.roughness.cov, x).unwrap() as i64;
+            let kf = Cov {
+                k11: kq(0.01),
+                k12: kq(0.002),
+                k22: kq(0.02),
+            };
+            let e = 1e-3;
+            // Centred on the +x/−z edge, the +x/+y/+z corner, and a quad inside +z.
+            let quads = [
+                [
+                    [1.0, 0.0, -1.0],
+                    [1.0, 0.0, -1.0 - e],
+                    [1.0, e, -1.0],
+                    [1.0, e, -1.0 - e],
+                ],
+                [
+                    [1.0, 1.0, 1.0],
+                    [1.0 - e, 1.0, 1.0],
+                    [1.0, 1.0 - e, 1.0],
+                    [1.0, 1.0, 1.0 - e],
+                ],
+                [
+                    [0.1, 0.2, 1.0],
+                    [0.1 + e, 0.2, 1.0],
+                    [0.1, 0.2 + e, 1.0],
+                    [0.1 + e, 0.2 + e, 1.0],
+                ],
+            ];
+            let flat = EnvMap::cube(
+                8,
+                &[[2.0f32, 1.0, 0.5]; 6 * 64],
+                &cfg.effects.env_texel,
+                EnvEncoding::Fixed,
+            )
+            .unwrap();
+            let probe = ProbeUnit::new(&cfg);
+            for (qi, quad) in quads.iter().enumerate() {
+                let ins: [EnvIn<f64>; 4] = quad.map(|r| EnvIn {
+                    r: unit(r),
+                    a: [0.5, 0.0, 0.1],
+                    b: [0.0, 0.3, 0.2],
+                    k,
+                });
+                let fixed_ins = ins.map(|e| EnvIn {
+                    r: vec_to_fixed(&vf, e.r),
+                    a: vec_to_fixed(&tf, e.a),
+                    b: vec_to_fixed(&tf, e.b),
+                    k: kf,
+                });
+                let mut sat = Saturations::default();
+                let fx = unitf.cube_quad_fixed::<true>(&fixed_ins, [true; 4], &mut sat);
+                // The shadow: the float twin on the fixed inputs.
+                let deq = fixed_ins.map(|e| EnvIn {
+                    r: e.r.map(|c| vf.to_f64(c)),
+                    a: e.a.map(|c| tf.to_f64(c)),
+                    b: e.b.map(|c| tf.to_f64(c)),
+                    k: Cov {
+                        k11: cfg.effects.roughness.cov.to_f64(e.k.k11),
+                        k12: cfg.effects.roughness.cov.to_f64(e.k.k12),
+                        k22: cfg.effects.roughness.cov.to_f64(e.k.k22),
+                    },
+                });
+                let sh = unitf.cube_quad_f64(&deq, true, [true; 4]);
+                assert_eq!(sat.total(), 0, "{name} quad {qi}");
+                let first = fx[0];
+                let (face, _) = split_face(first.u, cfg.interp.uv.frac_bits);
+                assert_eq!(face, [0, 0, 4][qi], "{name} quad {qi}");
+                for (x, f) in fx.iter().zip(&sh) {
+                    let d = unitf.frag_to_f64(x);
+                    let (fa, sa) = split_face_f64(d.u);
+                    let (fb, sb) = split_face_f64(f.u);
+                    assert_eq!(fa, fb);
+                    assert!(
+                        (sa - sb).abs() < 1e-6 && (d.v - f.v).abs() < 1e-6,
+                        "{d:?} {f:?}"
+                    );
+                    for c in [f.dudx, f.dvdx, f.dudy, f.dvdy] {
+                        assert!(c.is_finite() && c.abs() < 1.0, "{f:?}");
+                    }
+                    let mag = [f.dudx.hypot(f.dvdx), f.dudy.hypot(f.dvdy)];
+                    let dm = [d.dudx.hypot(d.dvdx), d.dudy.hypot(d.dvdy)];
+                    assert!(
+                        (mag[0] - dm[0]).abs() <= 1e-3 * mag[0] + 1e-9,
+                        "{name} {dm:?} {mag:?}"
+                    );
+                    // The flat cube reads its constant at the lookup, whatever the footprint.
+                    let sel = AnisoOut::<i64> {
+                        probes: 1,
+                        ..Default::default()
+                    };
+                    let mut work = SampleWork::default();
+                    let c = flat.fetch_fixed(&probe, x.u, x.v, &sel, &mut sat, &mut work);
+                    assert_eq!(
+                        c,
+                        [2.0f32, 1.0, 0.5].map(|v| from_f32(&cfg.effects.env_texel, v, &mut 0))
+                    );
+                }
+                // The edge quad's pixel footprint (no cone) is a few thousandths of a face, not a
+                // face.
+                if qi == 0 {
+                    let px = unitf.cube_quad_fixed::<false>(&fixed_ins, [true; 4], &mut sat);
+                    let d = unitf.frag_to_f64(&px[0]);
+                    assert!(d.dudx.hypot(d.dvdx) < 0.01, "{d:?}");
+                }
+            }
         }
     }
 

@@ -26,6 +26,32 @@ pub const WEIGHT_BITS: u32 = 18;
 /// The widest weight factors: 64 probes of three factors of 2^19 keep the total below 2^64.
 pub const MAX_WEIGHT_BITS: u32 = 19;
 
+/// How a footprint's integer texel indices become the indices a map reads, and how a
+/// bilinear sample's reads are reported to the work counter: a [`Wrap`] (the index wrapped
+/// into the level, the 2×2 reported as one sample), or a cube face's extended grid
+/// (`cube::CubeAddr`: the indices kept one texel beyond the face, resolved by the map).
+pub trait Addressing: Copy {
+    fn x(&self, i: i64, w: u32) -> u32;
+    fn y(&self, j: i64, h: u32) -> u32;
+    /// Report the sample's reads (`x`, `y` as [`Self::x`] and [`Self::y`] returned them).
+    fn report(&self, work: &mut impl Work, level: u32, size: (u32, u32), x: [u32; 2], y: [u32; 2]);
+}
+
+impl Addressing for Wrap {
+    #[inline(always)]
+    fn x(&self, i: i64, w: u32) -> u32 {
+        self.u.apply(i, w)
+    }
+    #[inline(always)]
+    fn y(&self, j: i64, h: u32) -> u32 {
+        self.v.apply(j, h)
+    }
+    #[inline(always)]
+    fn report(&self, work: &mut impl Work, level: u32, _: (u32, u32), x: [u32; 2], y: [u32; 2]) {
+        work.bilinear(level, x, y);
+    }
+}
+
 /// Width and height of each level of a map.
 pub trait Levels {
     fn level_size(&self, level: u32) -> (u32, u32);
@@ -104,10 +130,10 @@ impl ProbeUnit {
     /// Visit every bilinear sample of the footprint `a` around (u, v) with its integer weights;
     /// returns the total weight ([`footprint_total_weight`]). Reports the reads to `work`.
     #[allow(clippy::too_many_arguments)]
-    pub fn footprint_texels<L: Levels>(
+    pub fn footprint_texels<L: Levels, A: Addressing>(
         &self,
         map: &L,
-        wrap: Wrap,
+        wrap: A,
         u: i64,
         v: i64,
         a: &AnisoOut<i64>,
@@ -151,9 +177,9 @@ impl ProbeUnit {
                 let (i0, fa) = self.sampler.coord(ui, w, sat);
                 let (j0, fb) = self.sampler.coord(vi, h, sat);
                 let (fa, fb) = (fa >> (tf_in - tf), fb >> (tf_in - tf));
-                let x = [wrap.u.apply(i0, w), wrap.u.apply(i0 + 1, w)];
-                let y = [wrap.v.apply(j0, h), wrap.v.apply(j0 + 1, h)];
-                work.bilinear(level, x, y);
+                let x = [wrap.x(i0, w), wrap.x(i0 + 1, w)];
+                let y = [wrap.y(j0, h), wrap.y(j0 + 1, h)];
+                wrap.report(work, level, (w, h), x, y);
                 visit(&SampleTexels {
                     probe: i,
                     level,
@@ -172,10 +198,10 @@ impl ProbeUnit {
 /// The float twin of [`ProbeUnit::footprint_texels`]: the same texels, real weights summing to
 /// 1 (zero weights skipped).
 #[allow(clippy::too_many_arguments)]
-pub fn footprint_texels_f64<L: Levels>(
+pub fn footprint_texels_f64<L: Levels, A: Addressing>(
     kind: FilterKind,
     map: &L,
-    wrap: Wrap,
+    wrap: A,
     u: f64,
     v: f64,
     a: &AnisoOut<f64>,
@@ -189,10 +215,10 @@ pub fn footprint_texels_f64<L: Levels>(
 /// weights of the N probes summing to 1) instead of 1/N (= (1, N), the same f64 operations as
 /// the plain walk).
 #[allow(clippy::too_many_arguments)]
-pub fn footprint_texels_weighted_f64<L: Levels>(
+pub fn footprint_texels_weighted_f64<L: Levels, A: Addressing>(
     kind: FilterKind,
     map: &L,
-    wrap: Wrap,
+    wrap: A,
     u: f64,
     v: f64,
     a: &AnisoOut<f64>,
@@ -222,8 +248,8 @@ pub fn footprint_texels_weighted_f64<L: Levels>(
             let (i0, j0) = (s.floor(), t.floor());
             let (fa, fb) = (s - i0, t - j0);
             let (i0, j0) = (i0 as i64, j0 as i64);
-            let x = [wrap.u.apply(i0, w), wrap.u.apply(i0 + 1, w)];
-            let y = [wrap.v.apply(j0, h), wrap.v.apply(j0 + 1, h)];
+            let x = [wrap.x(i0, w), wrap.x(i0 + 1, w)];
+            let y = [wrap.y(j0, h), wrap.y(j0 + 1, h)];
             let wx = [1.0 - fa, fa];
             let wy = [1.0 - fb, fb];
             for (jy, &yy) in y.iter().enumerate() {

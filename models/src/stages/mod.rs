@@ -11,6 +11,7 @@
 
 pub mod aniso;
 pub mod bump;
+pub mod cube;
 pub mod envmap;
 pub mod ewa;
 pub mod fetch;
