@@ -48,7 +48,14 @@ pub fn load_model(spec: &str) -> Result<ModelConfig> {
 /// The hardware cost of the stages a trace's replay uses: the colour chain, and the effect
 /// stages when the scene has them.
 pub fn chain_cost(model: &ModelConfig, job: &TraceJob) -> texsim_models::cost::CostTotals {
-    let chain = if job.scene.has_effects() {
+    let cube = job
+        .scene
+        .environment
+        .as_ref()
+        .is_some_and(|e| !e.layout.is_lat_long());
+    let chain = if job.scene.has_effects() && cube {
+        texsim_models::cost::Chain::ShadedCube
+    } else if job.scene.has_effects() {
         texsim_models::cost::Chain::Shaded
     } else {
         texsim_models::cost::Chain::Colour

@@ -3,6 +3,7 @@
 
 mod common;
 mod cost;
+mod cube;
 
 mod determinism;
 mod effects;

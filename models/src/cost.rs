@@ -390,6 +390,8 @@ impl CostReport {
 pub enum Chain {
     Colour,
     Shaded,
+    /// The shaded chain with a cube-map environment (`EnvUnit::cube_datapath`).
+    ShadedCube,
 }
 
 /// The datapath and price of every stage of `cfg` that `chain` uses. Lanes: the interpolator
@@ -456,7 +458,7 @@ pub fn model_cost(cfg: &ModelConfig, chain: Chain) -> CostReport {
     stage("memories", 1, &|dp| {
         t.datapath(dp, c.address_bits, quad_entry, fragment_entry)
     });
-    if chain == Chain::Shaded {
+    if chain != Chain::Colour {
         let e = &cfg.effects;
         let texels = 4 * bilinears;
         // The fetch weights keep at most `fetch_weight_bits` of the coordinate and LOD fractions.
@@ -476,8 +478,13 @@ pub fn model_cost(cfg: &ModelConfig, chain: Chain) -> CostReport {
                 BumpMap::datapath(e, weight_bits, ext, dp, texels / fragments.max(1))
             });
         });
+        let cube = chain == Chain::ShadedCube;
         stage("env", fragments, &|dp| {
-            EnvUnit::datapath(e, dp);
+            if cube {
+                EnvUnit::cube_datapath(e, dp);
+            } else {
+                EnvUnit::datapath(e, dp);
+            }
             // The environment's own selection (`effects.env_filter`) is a second LOD and
             // selection unit of its kind and probe cap; its probes share the bilinear units.
             match e.env_filter_config(&cfg.filter) {
@@ -491,7 +498,10 @@ pub fn model_cost(cfg: &ModelConfig, chain: Chain) -> CostReport {
                             cfg.filter.max_probes,
                             dp,
                             texels / fragments.max(1),
-                        )
+                        );
+                        if cube {
+                            EnvMap::cube_datapath(e, dp, texels / fragments.max(1));
+                        }
                     });
                 }
                 Some(env) => {
@@ -507,7 +517,10 @@ pub fn model_cost(cfg: &ModelConfig, chain: Chain) -> CostReport {
                             env.max_probes,
                             dp,
                             texels / fragments.max(1),
-                        )
+                        );
+                        if cube {
+                            EnvMap::cube_datapath(e, dp, texels / fragments.max(1));
+                        }
                     });
                 }
             }

@@ -1249,6 +1249,37 @@ impl EnvUnit {
             .mul("Jacobian products", v, t, 6)
             .adder("Jacobian sums", v + t + 1, 2);
         crate::units::divide::divide_datapath(dp, "/ 2πρ², / πρ", fp, v + t + 2, &e.divide, 4);
+        Self::footprint_datapath(e, dp);
+        dp.reg("env footprint out", (2 * angle + 4 * fp) as u64);
+    }
+
+    /// The cube lookup per fragment: |r| and the major axis by three comparators; the face's
+    /// (sc, tc, ma) by muxes for its own direction and its two neighbours' (each projection
+    /// once per quad: three per fragment), (sc + ma, tc + ma) and their divisions by 2·ma (a
+    /// shift of the divisor) into `cube_coord_frac_bits`; the quad differences; the quotient
+    /// rule's products, ma², and the four divisions by 2·ma²; then Σ and its axes as the
+    /// lat-long lookup's. No CORDIC, no ρ.
+    pub fn cube_datapath(e: &EffectsConfig, dp: &mut Datapath) {
+        let (v, t, fp) = (bits(&e.vector), bits(&e.tangent), bits(&e.footprint));
+        let cc = bits(&e.cube_coord());
+        dp.add("|r_x|, |r_y|, |r_z|", Op::Add { bits: v }, 3)
+            .add("face select: major axis", Op::Cmp { bits: v }, 3)
+            .add("face axes: sc, tc, ma", Op::Mux { bits: v, inputs: 6 }, 9)
+            .adder("sc + ma, tc + ma", v + 1, 6);
+        crate::units::divide::divide_datapath(dp, "(sc + ma)/(2·ma)", cc, v + 2, &e.divide, 6);
+        dp.adder("quad differences", cc, 4)
+            .round("pixel footprint", &e.footprint, 4)
+            .mul("Jacobian products", v, t, 8)
+            .mul("ma²", v, v, 1)
+            .adder("Jacobian sums", v + t + 1, 4);
+        crate::units::divide::divide_datapath(dp, "/ 2·ma²", fp, v + t + 2, &e.divide, 4);
+        Self::footprint_datapath(e, dp);
+        dp.reg("env footprint out", (2 * cc + 3 + 4 * fp) as u64);
+    }
+
+    /// The Jacobian's rounding, the cone M·K·Mᵀ, Σ and its eigen-axes (both layouts).
+    fn footprint_datapath(e: &EffectsConfig, dp: &mut Datapath) {
+        let fp = bits(&e.footprint);
         dp.round("Jacobian", &e.footprint, 4)
             .mul("M·K·Mᵀ", fp, bits(&e.roughness.cov).max(fp), 12)
             .adder("M·K·Mᵀ sums", 2 * fp + 2, 6)
@@ -1273,8 +1304,7 @@ impl EnvUnit {
                 4,
             )
             .mul("axis vectors", fp, fp, 4)
-            .round("derivative vectors", &e.footprint, 4)
-            .reg("env footprint out", (2 * angle + 4 * fp) as u64);
+            .round("derivative vectors", &e.footprint, 4);
     }
 }
 
@@ -1354,6 +1384,38 @@ impl EnvMap {
         dp.add("/ Σw", divide, 3)
             .round("environment radiance", &e.env_texel, 3)
             .reg("env radiance out", 3 * tx as u64);
+    }
+}
+
+impl EnvMap {
+    /// What a cube adds to each texel lane of the fetch: the seamless address (is the index
+    /// off the face: two comparators per axis; the neighbour's face, x and y by muxes among
+    /// the edge cases), the texel ×3 or a corner's three texels summed (two adders per
+    /// channel); and once per fragment the division of the sum by 3·Σw (a constant divider by
+    /// 3 before the shift).
+    pub fn cube_datapath(e: &EffectsConfig, dp: &mut Datapath, lanes: u64) {
+        let tx = bits(&e.env_texel);
+        dp.within("cube edge remap", lanes, |dp| {
+            dp.add("off the face?", Op::Cmp { bits: 16 }, 4)
+                .add("neighbour face", Op::Mux { bits: 3, inputs: 4 }, 1)
+                .add(
+                    "neighbour x, y",
+                    Op::Mux {
+                        bits: 16,
+                        inputs: 4,
+                    },
+                    2,
+                )
+                .adder("3·t or t1 + t2 + t3", tx + 2, 6);
+        });
+        dp.add(
+            "/ 3 (corner average)",
+            Op::Recurrence {
+                digits: tx,
+                bits: tx + 3,
+            },
+            3,
+        );
     }
 }
 
