@@ -537,7 +537,9 @@ pub fn model_cost(cfg: &ModelConfig, chain: Chain) -> CostReport {
 }
 
 /// Every width key of a model (`…int_bits`, `…frac_bits`): the keys of its formats and
-/// of its units' working widths, dotted.
+/// of its units' working widths, dotted. `effects.cube_coord_frac_bits` is left out: it is
+/// read only by cube-map environments, which the shaded chain these keys are priced and
+/// narrowed on does not have (a cube trace's narrowing is not implemented).
 pub fn width_keys(model: &ModelConfig) -> Vec<String> {
     fn walk(prefix: &str, t: &toml::Table, out: &mut Vec<String>) {
         for (k, v) in t {
@@ -559,6 +561,7 @@ pub fn width_keys(model: &ModelConfig) -> Vec<String> {
     if let Ok(t) = toml::Table::try_from(model) {
         walk("", &t, &mut out);
     }
+    out.retain(|k| k != "effects.cube_coord_frac_bits");
     out
 }
 
@@ -905,6 +908,37 @@ mod tests {
                 .map(|p| p.storage_bits)
                 .sum::<u64>()
         );
+    }
+
+    /// A cube environment prices its own lookup: no CORDIC in the env stage, wider face
+    /// coordinates cost more there, the fetch's edge remap is listed, and the other stages are
+    /// the lat-long chain's.
+    #[test]
+    fn a_cube_environment_prices_its_own_lookup() {
+        let m = crate::config::preset("d3d11").unwrap();
+        let lat = model_cost(&m, Chain::Shaded);
+        let cube = model_cost(&m, Chain::ShadedCube);
+        let env = |r: &CostReport| r.stages.iter().find(|s| s.stage == "env").unwrap().clone();
+        let names = |s: &StageCost| {
+            s.parts
+                .iter()
+                .map(|p| format!("{:?}", p.part))
+                .collect::<Vec<_>>()
+                .join(" ")
+        };
+        let (el, ec) = (env(&lat), env(&cube));
+        assert!(names(&el).contains("cordic") && !names(&ec).contains("cordic"));
+        assert!(names(&ec).contains("cube edge remap") && names(&ec).contains("face select"));
+        for (a, b) in lat.stages.iter().zip(&cube.stages) {
+            if a.stage != "env" {
+                assert_eq!(a, b);
+            }
+        }
+        let wider = m
+            .with_overrides(&["effects.cube_coord_frac_bits=40".into()])
+            .unwrap();
+        assert!(env(&model_cost(&wider, Chain::ShadedCube)).gates > ec.gates);
+        assert_eq!(env(&model_cost(&wider, Chain::Shaded)).gates, el.gates);
     }
 
     #[test]
