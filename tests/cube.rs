@@ -40,6 +40,13 @@ fn a_cube_sky_is_explained_at_every_preset_and_agrees_with_its_lat_long_map() {
             .map(|e| e.layout.is_lat_long()),
         Some(false)
     );
+    // The layout is in the cube trace's header alone: a lat-long header has no `layout` key
+    // (its bytes are those of traces written before cube maps).
+    let has_layout = |j: &TraceJob| {
+        let bytes = std::fs::read(&j.path).unwrap();
+        bytes.windows(8).any(|w| w == b"\"layout\"")
+    };
+    assert!(has_layout(&cube) && !has_layout(&lat));
     for (name, _) in PRESETS {
         for kind in [FilterKind::Trilinear, FilterKind::Footprint] {
             let m = with_filter(preset(name).unwrap(), kind, Some(16)).unwrap();
