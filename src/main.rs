@@ -209,6 +209,10 @@ enum Command {
         /// The miss trace's format.
         #[arg(long, value_enum, default_value = "dramsim3")]
         miss_trace_format: MissTraceArg,
+        /// A directory to look for the trace's texture and environment files in when they are
+        /// not where the trace says (relative to its directory); repeatable, tried in order.
+        #[arg(long, value_name = "DIR")]
+        texture_dir: Vec<PathBuf>,
     },
     /// Run the fixed-point model and the float reference side by side, stage by stage.
     Compare {
@@ -225,6 +229,9 @@ enum Command {
         truth: Option<PathBuf>,
         #[command(flatten)]
         regions: RegionArgs,
+        /// A directory to look for the trace's texture and environment files in (as replay).
+        #[arg(long, value_name = "DIR")]
+        texture_dir: Vec<PathBuf>,
     },
     /// Render the supersampled ground truth of a scene (file or built-in name).
     Truth {
@@ -477,6 +484,7 @@ fn run(cli: Cli) -> Result<ExitCode> {
             against,
             miss_trace,
             miss_trace_format,
+            texture_dir,
         } => {
             let mut outs = Outputs::new();
             let image = outs.add("-o", &output, IMAGE_EXTENSIONS)?;
@@ -491,7 +499,7 @@ fn run(cli: Cli) -> Result<ExitCode> {
                 .transpose()?;
             let stats_out = stats.map(|p| outs.add("--stats", &p, &[])).transpose()?;
             let model = model.load()?;
-            let job = TraceJob::open(&trace)?;
+            let job = TraceJob::open_with(&trace, &texture_dir)?;
             if exr_out.is_some() && !job.scene.has_effects() {
                 anyhow::bail!("--exr needs a scene with shaded materials (this one has none)");
             }
@@ -550,6 +558,7 @@ fn run(cli: Cli) -> Result<ExitCode> {
             diff,
             truth,
             regions,
+            texture_dir,
         } => {
             let mut outs = Outputs::new();
             let report_out = report.map(|p| outs.add("--report", &p, &[])).transpose()?;
@@ -558,7 +567,7 @@ fn run(cli: Cli) -> Result<ExitCode> {
                 .map(|p| outs.add("--diff", p, IMAGE_EXTENSIONS))
                 .transpose()?;
             let model = model.load()?;
-            let job = TraceJob::open(&trace)?;
+            let job = TraceJob::open_with(&trace, &texture_dir)?;
             let regions = regions.load(truth.is_some(), job.header.width, job.header.height)?;
             let truth = truth
                 .map(|t| replay::load_truth(&t, job.header.width, job.header.height))

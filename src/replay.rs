@@ -126,7 +126,60 @@ pub fn check_header_budget(header: &TraceHeader) -> Result<()> {
 /// budget, then each source's size against the header's) so that a stale or absurd texture is
 /// refused before it is made.
 pub fn scene_data(header: &TraceHeader, trace_dir: &Path) -> Result<SceneData> {
+    scene_data_with(header, trace_dir, &[])
+}
+
+/// Where a file a trace names is: `path` relative to the trace's directory, else relative to
+/// each of `search` in order, else the file's name in each of `search`. Not found: an error that
+/// lists every place looked at.
+pub fn find_trace_file(what: &str, path: &str, trace_dir: &Path, search: &[PathBuf]) -> Result<PathBuf> {
+    let mut tried: Vec<PathBuf> = vec![trace_dir.join(path)];
+    let name = Path::new(path).file_name();
+    for dir in search {
+        tried.push(dir.join(path));
+        if let Some(n) = name {
+            tried.push(dir.join(n));
+        }
+    }
+    tried.dedup();
+    if let Some(found) = tried.iter().find(|p| p.exists()) {
+        return Ok(found.clone());
+    }
+    let places: Vec<String> = tried.iter().map(|p| p.display().to_string()).collect();
+    bail!(
+        "{what} file `{path}` not found; looked in: {}{}",
+        places.join(", "),
+        if search.is_empty() {
+            " (`--texture-dir DIR` adds a place to look)"
+        } else {
+            ""
+        }
+    )
+}
+
+/// [`scene_data`] with a search path for the trace's files (`--texture-dir`): a file texture or
+/// environment that is not where the trace says is looked for in each of `search`.
+pub fn scene_data_with(header: &TraceHeader, trace_dir: &Path, search: &[PathBuf]) -> Result<SceneData> {
     check_header_budget(header)?;
+    // Each file source located once, then read from where it was found.
+    let mut header = header.clone();
+    for (i, t) in header.textures.iter_mut().enumerate() {
+        if let crate::scene::TextureSpec::File { path } | crate::scene::TextureSpec::Gltf { path, .. } =
+            &mut t.source
+        {
+            let at = format!("texture {i} (`{}`) of the trace", escape_text(&t.name));
+            let found = find_trace_file("texture", path, trace_dir, search).context(at)?;
+            *path = found.to_string_lossy().into_owned();
+        }
+    }
+    if let Some(e) = &mut header.environment {
+        if let crate::scene::EnvSpec::File { path } = &mut e.source {
+            let found = find_trace_file("environment", path, trace_dir, search)
+                .context("the environment map of the trace")?;
+            *path = found.to_string_lossy().into_owned();
+        }
+    }
+    let (header, trace_dir) = (&header, Path::new(""));
     let mut textures = Vec::with_capacity(header.textures.len());
     for (i, t) in header.textures.iter().enumerate() {
         let name = escape_text(&t.name);
@@ -140,9 +193,7 @@ pub fn scene_data(header: &TraceHeader, trace_dir: &Path) -> Result<SceneData> {
                 t.content_hash
             );
         }
-        let tex = t
-            .source
-            .load_stored(trace_dir, t.format, t.color_space)
+        let tex = crate::scene::load_texture(&t.source, trace_dir, t.format, t.color_space, t.flip_v)
             .with_context(at)?;
         let hash = tex.content_hash();
         if hash != t.content_hash || tex.width() != t.width || tex.height() != t.height {
@@ -242,12 +293,18 @@ pub struct TraceJob {
 
 impl TraceJob {
     pub fn open(path: &Path) -> Result<Self> {
+        Self::open_with(path, &[])
+    }
+
+    /// [`open`](Self::open) with a search path for the trace's texture files (`--texture-dir`).
+    pub fn open_with(path: &Path, texture_dirs: &[PathBuf]) -> Result<Self> {
         let reader =
             open_trace(path).with_context(|| format!("cannot read trace {}", path.display()))?;
         let header = reader.header().clone();
         let dir = path.parent().map(Path::to_path_buf).unwrap_or_default();
         let scene =
-            scene_data(&header, &dir).with_context(|| format!("trace {}", path.display()))?;
+            scene_data_with(&header, &dir, texture_dirs)
+                .with_context(|| format!("trace {}", path.display()))?;
         Ok(TraceJob {
             path: path.to_path_buf(),
             header,

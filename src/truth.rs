@@ -30,7 +30,7 @@ use texsim_models::texture::{bilinear_f64, Texture};
 
 pub mod bvh;
 
-use crate::scene::camera::{ray_direction_tan, CameraFrame};
+use crate::scene::camera::Rays;
 use crate::scene::raster::NEAR_CLIP_FACTOR;
 use crate::scene::Scene;
 use bvh::{Aabb, Bvh};
@@ -158,10 +158,9 @@ struct PreparedTriangle {
 /// Primary rays of a scene's camera against its triangles.
 pub struct RayCaster<'a> {
     scene: &'a Scene,
-    frame: CameraFrame,
+    rays: Rays,
     ddx: DVec3,
     ddy: DVec3,
-    tan_half_fov: f64,
     t_min: f64,
     triangles: Vec<Option<PreparedTriangle>>,
     bvh: Bvh,
@@ -176,8 +175,8 @@ impl<'a> RayCaster<'a> {
             "RayCaster: textures must be scene.load_textures()"
         );
         let cam = &scene.camera;
-        let frame = cam.frame();
-        let (ddx, ddy) = cam.ray_direction_derivatives(&frame, scene.width, scene.height);
+        let rays = cam.rays(scene.width, scene.height);
+        let (ddx, ddy) = rays.derivatives();
         let origin = cam.position;
         let triangles = scene
             .triangles
@@ -224,10 +223,9 @@ impl<'a> RayCaster<'a> {
             .collect();
         RayCaster {
             scene,
-            frame,
+            rays,
             ddx,
             ddy,
-            tan_half_fov: cam.tan_half_fov(),
             t_min: NEAR_CLIP_FACTOR * cam.near,
             bvh: Bvh::build(&boxes),
             triangles,
@@ -267,8 +265,7 @@ impl<'a> RayCaster<'a> {
     }
 
     fn direction(&self, sx: f64, sy: f64) -> DVec3 {
-        let s = self.scene;
-        ray_direction_tan(&self.frame, self.tan_half_fov, s.width, s.height, sx, sy)
+        self.rays.direction(sx, sy)
     }
 
     /// Triangle i's hit by direction d: (t, barycentrics), inside and beyond the near plane;

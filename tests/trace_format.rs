@@ -61,6 +61,7 @@ fn header(primitives: u64, quads: u64) -> TraceHeader {
             format: Default::default(),
             color_space: Default::default(),
             content_hash: 0x0123_4567_89ab_cdef,
+            flip_v: false,
         }],
         materials: vec![
             MaterialRef {

@@ -623,7 +623,9 @@ fn texture_pixels(h: &TraceHeader) -> u64 {
                 TextureSpec::Waves { size, .. } | TextureSpec::Stripes { size, .. } => {
                     [*size, *size]
                 }
-                TextureSpec::File { .. } | TextureSpec::Builtin { .. } => [t.width, t.height],
+                TextureSpec::File { .. }
+                | TextureSpec::Builtin { .. }
+                | TextureSpec::Gltf { .. } => [t.width, t.height],
             };
             (size[0] as u64 * size[1] as u64).max(t.width as u64 * t.height as u64)
         })

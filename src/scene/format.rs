@@ -66,20 +66,39 @@ fn default_background() -> [u8; 4] {
     [0, 0, 0, 255]
 }
 
-/// `[camera]`: a pinhole camera.
+/// `[camera]`: a pinhole camera, given in one of three ways (checked when the scene is built):
+/// look-at (`position`, `look_at`, `up`, `fov_y_deg`, `near`), matrices (`view` and
+/// `projection` or `frustum`), or a glTF file's camera (`gltf`, optional `index`).
 #[derive(Debug, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct CameraSection {
-    pub position: [f64; 3],
-    pub look_at: [f64; 3],
-    #[serde(default = "default_up")]
-    pub up: [f64; 3],
-    pub fov_y_deg: f64,
-    pub near: f64,
+    pub position: Option<[f64; 3]>,
+    pub look_at: Option<[f64; 3]>,
+    pub up: Option<[f64; 3]>,
+    pub fov_y_deg: Option<f64>,
+    pub near: Option<f64>,
+    /// World → view, four rows of four (row-major as written; acts on column vectors).
+    pub view: Option<[[f64; 4]; 4]>,
+    /// View → clip, four rows of four.
+    pub projection: Option<[[f64; 4]; 4]>,
+    /// A GL frustum with the far plane at infinity, instead of `projection`.
+    pub frustum: Option<FrustumSection>,
+    /// A glTF file (relative to the scene) whose camera is used.
+    pub gltf: Option<String>,
+    /// Which of the file's cameras (index into its `cameras`; default: the first camera node
+    /// met walking the scene).
+    pub index: Option<u32>,
 }
 
-fn default_up() -> [f64; 3] {
-    [0.0, 1.0, 0.0]
+/// `camera.frustum`: glFrustum's left, right, bottom, top at distance near.
+#[derive(Debug, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct FrustumSection {
+    pub left: f64,
+    pub right: f64,
+    pub bottom: f64,
+    pub top: f64,
+    pub near: f64,
 }
 
 /// `[[materials]]`: a colour texture and how it wraps.
@@ -168,6 +187,34 @@ pub enum ObjectSection {
         #[serde(default = "one_f64")]
         sweep: f64,
     },
+    /// The meshes of a glTF 2.0 file (`.gltf` or `.glb`, relative to the scene), with their
+    /// materials (`docs/scene-format.md`).
+    Gltf {
+        path: String,
+        /// Prefix of the textures, bump maps and materials the object adds (default `gltf<i>`).
+        #[serde(default)]
+        name: Option<String>,
+        #[serde(default)]
+        transform: Option<TransformSection>,
+        /// Index of the glTF scene (default: the file's default scene, else 0).
+        #[serde(default)]
+        scene: Option<u32>,
+        /// Only this node's subtree (its ancestors' transforms applied).
+        #[serde(default)]
+        node: Option<u32>,
+        /// A `[[materials]]` entry: its lighting and frame for every primitive (with the glTF
+        /// textures when `gltf_textures`, else the entry as it is).
+        #[serde(default)]
+        material: Option<String>,
+        #[serde(default = "yes")]
+        gltf_textures: bool,
+        /// Storage of the base-colour textures (default rgba8; always sRGB).
+        #[serde(default)]
+        base_color_format: Option<texsim_models::formats::TexelFormat>,
+        /// Storage of the normal textures (default rgba8; linear).
+        #[serde(default)]
+        normal_format: Option<texsim_models::formats::TexelFormat>,
+    },
     /// A UV sphere: `segments` around the `axis` (north), `rings` from pole to pole; u = longitude
     /// (from `start`, eastwards), v = colatitude from the north pole.
     Sphere {
@@ -179,6 +226,31 @@ pub enum ObjectSection {
         segments: u32,
         rings: u32,
     },
+}
+
+fn yes() -> bool {
+    true
+}
+
+/// A glTF object's placement: `matrix` (four rows), or `translate` and `scale` (applied as
+/// T·S).
+#[derive(Debug, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct TransformSection {
+    #[serde(default)]
+    pub matrix: Option<[[f64; 4]; 4]>,
+    #[serde(default)]
+    pub translate: Option<[f64; 3]>,
+    #[serde(default)]
+    pub scale: Option<Scale>,
+}
+
+/// A uniform scale or one per axis.
+#[derive(Debug, Deserialize)]
+#[serde(untagged)]
+pub enum Scale {
+    Uniform(f64),
+    PerAxis([f64; 3]),
 }
 
 fn one_f64() -> f64 {
@@ -194,6 +266,7 @@ impl ObjectSection {
     pub fn triangle_count(&self) -> u64 {
         match self {
             ObjectSection::Plane { .. } => 2,
+            ObjectSection::Gltf { .. } => 0, // counted when the file is read
             ObjectSection::Mesh { indices, .. } => indices.len() as u64,
             ObjectSection::Cylinder { segments, .. } => 2 * *segments as u64,
             ObjectSection::Sphere {
@@ -208,6 +281,7 @@ impl ObjectSection {
             | ObjectSection::Mesh { material, .. }
             | ObjectSection::Cylinder { material, .. }
             | ObjectSection::Sphere { material, .. } => material,
+            ObjectSection::Gltf { material, .. } => material.as_deref().unwrap_or(""),
         }
     }
 }

@@ -8,6 +8,7 @@ mod assets;
 pub mod camera;
 pub(crate) mod font;
 mod format;
+pub mod gltf;
 pub mod raster;
 mod record;
 mod texture_spec;
@@ -17,7 +18,7 @@ use std::collections::HashMap;
 use std::path::{Path, PathBuf};
 
 use anyhow::{anyhow, bail, Context, Result};
-use glam::{DVec2, DVec3};
+use glam::{DMat4, DVec2, DVec3};
 use serde::Deserialize;
 use texsim_models::formats::{ColorSpace, TexelFormat};
 use texsim_models::texture::{Texture, WrapMode};
@@ -43,6 +44,8 @@ pub struct NamedTexture {
     /// How its texels are stored (`format`) and what their codes mean (`color_space`).
     pub format: TexelFormat,
     pub color_space: ColorSpace,
+    /// Flip the source's rows (`flip_v = true`): its last row becomes v = 0.
+    pub flip_v: bool,
 }
 
 /// A material: a colour texture (index into `Scene::textures`) and its wrap modes, and for a
@@ -181,8 +184,7 @@ impl Scene {
         self.textures
             .iter()
             .map(|t| {
-                t.spec
-                    .load_stored(&self.base_dir, t.format, t.color_space)
+                load_texture(&t.spec, &self.base_dir, t.format, t.color_space, t.flip_v)
                     .with_context(|| format!("texture \"{}\"", t.name))
             })
             .collect()
@@ -222,6 +224,31 @@ impl Scene {
             ..self.clone()
         })
     }
+}
+
+/// Make a texture as [`TextureSpec::load_stored`] does; with `flip_v` the source's rows are
+/// flipped first (its last row becomes row 0, v = 0), a 16-bit first channel with them. The
+/// source is read as RGBA8 codes, flipped, then stored in `format` and `space`.
+pub fn load_texture(
+    spec: &TextureSpec,
+    base_dir: &Path,
+    format: TexelFormat,
+    space: ColorSpace,
+    flip_v: bool,
+) -> Result<Texture> {
+    if !flip_v {
+        return spec.load_stored(base_dir, format, space);
+    }
+    let raw = spec.load_stored(base_dir, TexelFormat::Rgba8, ColorSpace::Linear)?;
+    let l = &raw.levels[0];
+    let w = l.width as usize;
+    let texels = l.texels.chunks_exact(w).rev().flatten().copied().collect();
+    let mut tex = Texture::stored(l.width, l.height, texels, format, space)?;
+    tex.source16 = raw
+        .source16
+        .as_ref()
+        .map(|s| s.chunks_exact(w).rev().flatten().copied().collect());
+    Ok(tex)
 }
 
 /// A bump map's level 0 from a texture: offset vectors f (see `docs/effects.md`). Heights use
@@ -265,7 +292,7 @@ pub fn bump_field(
                 let dv = (height(x, y + 1) - height(x, y - 1)) * h as f64 * 0.5;
                 [(-s * du) as f32, (-s * dv) as f32]
             }
-            BumpKind::Normal => {
+            BumpKind::Normal | BumpKind::NormalGreenUp => {
                 let t = l.texel(x as u32, y as u32);
                 let n = |c: u8| 2.0 * c as f64 / 255.0 - 1.0;
                 let z = if two_channel {
@@ -275,7 +302,12 @@ pub fn bump_field(
                     n(t[2])
                 };
                 let nz = z.max(1.0 / 16.0);
-                [(s * n(t[0]) / nz) as f32, (s * n(t[1]) / nz) as f32]
+                let ny = if kind == BumpKind::NormalGreenUp {
+                    -n(t[1])
+                } else {
+                    n(t[1])
+                };
+                [(s * n(t[0]) / nz) as f32, (s * ny / nz) as f32]
             }
         })
         .collect();
@@ -388,16 +420,9 @@ fn build(file: SceneFile, text: &str, base_dir: &Path) -> Result<Scene> {
         bail!("name is empty");
     }
     check_resolution(file.output.width, file.output.height)?;
-    let c = &file.camera;
-    let camera = Camera::new(
-        vec3("camera.position", c.position)?,
-        vec3("camera.look_at", c.look_at)?,
-        vec3("camera.up", c.up)?,
-        c.fov_y_deg,
-        c.near,
-    )?;
+    let camera = build_camera(&file.camera, base_dir)?;
 
-    let textures = file
+    let mut textures = file
         .textures
         .into_iter()
         .enumerate()
@@ -409,7 +434,7 @@ fn build(file: SceneFile, text: &str, base_dir: &Path) -> Result<Scene> {
     let texture_index = index_names("textures", textures.iter().map(|t| t.name.as_str()))?;
 
     let bump_index = index_names("bump_maps", file.bump_maps.iter().map(|b| b.name.as_str()))?;
-    let bump_maps = file
+    let mut bump_maps = file
         .bump_maps
         .iter()
         .enumerate()
@@ -456,7 +481,7 @@ fn build(file: SceneFile, text: &str, base_dir: &Path) -> Result<Scene> {
             u16::MAX
         );
     }
-    let materials = file
+    let mut materials = file
         .materials
         .iter()
         .enumerate()
@@ -522,6 +547,18 @@ fn build(file: SceneFile, text: &str, base_dir: &Path) -> Result<Scene> {
         let at = format!("objects[{i}] (line {})", line_of(text, table.span().start));
         let object = ObjectSection::deserialize(toml::Value::Table(table.into_inner()))
             .map_err(|e| anyhow!("{at}: {}", e.message()))?;
+        if let ObjectSection::Gltf { .. } = &object {
+            object_starts.push((triangles.len(), at.clone()));
+            let mut lists = SceneLists {
+                textures: &mut textures,
+                materials: &mut materials,
+                bump_maps: &mut bump_maps,
+                declared_materials: &material_index,
+            };
+            gltf_object(i, &object, base_dir, &mut lists, camera.position, &mut triangles)
+                .map_err(|e| anyhow!("{at}: {e:#}"))?;
+            continue;
+        }
         // Counted before any is made: a sphere of 4096 × 4096 would be 11 GB of triangles.
         let count = object.triangle_count();
         crate::limits::check(
@@ -560,6 +597,76 @@ fn build(file: SceneFile, text: &str, base_dir: &Path) -> Result<Scene> {
     })
 }
 
+/// The `[camera]` section: look-at keys, matrices, or a glTF file's camera (exactly one way).
+fn build_camera(c: &format::CameraSection, base_dir: &Path) -> Result<Camera> {
+    let look_at_keys = [
+        ("position", c.position.is_some()),
+        ("look_at", c.look_at.is_some()),
+        ("up", c.up.is_some()),
+        ("fov_y_deg", c.fov_y_deg.is_some()),
+        ("near", c.near.is_some()),
+    ];
+    let matrix_keys = [
+        ("view", c.view.is_some()),
+        ("projection", c.projection.is_some()),
+        ("frustum", c.frustum.is_some()),
+    ];
+    let gltf_keys = [("gltf", c.gltf.is_some()), ("index", c.index.is_some())];
+    let set = |keys: &[(&'static str, bool)]| -> Vec<&'static str> {
+        keys.iter().filter(|k| k.1).map(|k| k.0).collect()
+    };
+    let (l, m, g) = (set(&look_at_keys), set(&matrix_keys), set(&gltf_keys));
+    let ways = [!l.is_empty(), !m.is_empty(), !g.is_empty()];
+    if ways.iter().filter(|w| **w).count() > 1 {
+        let mut all = l.clone();
+        all.extend(&m);
+        all.extend(&g);
+        bail!(
+            "[camera] mixes {}: give a look-at camera (position, look_at, up, fov_y_deg, near), matrices (view with projection or frustum) or a glTF camera (gltf, index), one of them",
+            all.join(", ")
+        );
+    }
+    if ways[2] {
+        let Some(path) = &c.gltf else {
+            bail!("camera.index needs camera.gltf (the file whose cameras it indexes)");
+        };
+        return gltf::camera(&base_dir.join(path), c.index).context("[camera]");
+    }
+    if ways[1] {
+        let Some(view) = c.view else {
+            bail!("[camera] has {} but no `view` (the world → view matrix)", m.join(", "));
+        };
+        let projection = match (&c.projection, &c.frustum) {
+            (Some(p), None) => matrix_rows(p),
+            (None, Some(f)) => Camera::frustum(f.left, f.right, f.bottom, f.top, f.near)?,
+            (Some(_), Some(_)) => {
+                bail!("[camera] has both `projection` and `frustum`: give one")
+            }
+            (None, None) => bail!("[camera] has `view` but neither `projection` nor `frustum`"),
+        };
+        return Camera::from_matrices(matrix_rows(&view), projection);
+    }
+    let need = |key: &str, v: Option<[f64; 3]>| {
+        v.with_context(|| format!("[camera]: missing key `{key}` (a look-at camera needs position, look_at, fov_y_deg and near; or give view and projection matrices, or gltf)"))
+    };
+    let position = need("position", c.position)?;
+    let look_at = need("look_at", c.look_at)?;
+    let fov = c.fov_y_deg.context("[camera]: missing key `fov_y_deg`")?;
+    let near = c.near.context("[camera]: missing key `near`")?;
+    Camera::new(
+        vec3("camera.position", position)?,
+        vec3("camera.look_at", look_at)?,
+        vec3("camera.up", c.up.unwrap_or([0.0, 1.0, 0.0]))?,
+        fov,
+        near,
+    )
+}
+
+/// A matrix written as four rows (as in the scene file) → `DMat4` (column-major storage).
+pub(crate) fn matrix_rows(rows: &[[f64; 4]; 4]) -> DMat4 {
+    DMat4::from_cols_array_2d(rows).transpose()
+}
+
 /// A `[[textures]]` table: `name` plus the fields of a [`TextureSpec`].
 fn parse_texture(i: usize, line: usize, mut table: toml::Table) -> Result<NamedTexture> {
     let name = match table.remove("name") {
@@ -571,7 +678,7 @@ fn parse_texture(i: usize, line: usize, mut table: toml::Table) -> Result<NamedT
     // `format` and `color_space` say how the texels are stored, not how they are made: taken
     // out before the source is read.
     let mut storage = toml::Table::new();
-    for key in ["format", "color_space"] {
+    for key in ["format", "color_space", "flip_v"] {
         if let Some(v) = table.remove(key) {
             storage.insert(key.into(), v);
         }
@@ -587,7 +694,9 @@ fn parse_texture(i: usize, line: usize, mut table: toml::Table) -> Result<NamedT
     let spec = TextureSpec::deserialize(toml::Value::Table(table))
         .map_err(|e| anyhow!("{at}: {}", e.message()))?;
     match &spec {
-        TextureSpec::File { path } if path.is_empty() => bail!("{at}: path is empty"),
+        TextureSpec::File { path } | TextureSpec::Gltf { path, .. } if path.is_empty() => {
+            bail!("{at}: path is empty")
+        }
         TextureSpec::Checker { size, squares, .. } if *squares == 0 || size.contains(&0) => {
             bail!("{at}: size and squares must be >= 1")
         }
@@ -601,6 +710,7 @@ fn parse_texture(i: usize, line: usize, mut table: toml::Table) -> Result<NamedT
         spec,
         format: storage.format,
         color_space: storage.color_space,
+        flip_v: storage.flip_v,
     })
 }
 
@@ -610,6 +720,246 @@ fn parse_texture(i: usize, line: usize, mut table: toml::Table) -> Result<NamedT
 struct TextureStorage {
     format: TexelFormat,
     color_space: ColorSpace,
+    flip_v: bool,
+}
+
+/// The lists a glTF object adds its textures, materials and bump maps to.
+struct SceneLists<'a, 'b> {
+    textures: &'a mut Vec<NamedTexture>,
+    materials: &'a mut Vec<Material>,
+    bump_maps: &'a mut Vec<SceneBump>,
+    /// The `[[materials]]` entries by name.
+    declared_materials: &'a HashMap<&'b str, usize>,
+}
+
+impl SceneLists<'_, '_> {
+    /// The index of texture `name`, adding it if new (names are unique across the scene).
+    fn texture(&mut self, t: NamedTexture) -> u32 {
+        match self.textures.iter().position(|x| x.name == t.name) {
+            Some(k) => k as u32,
+            None => {
+                self.textures.push(t);
+                self.textures.len() as u32 - 1
+            }
+        }
+    }
+}
+
+/// A texel of a linear colour factor in [0, 1]: round(c·255).
+fn factor_code(c: f32) -> u8 {
+    (c.clamp(0.0, 1.0) * 255.0).round() as u8
+}
+
+/// A `kind = "gltf"` object: its triangles, and the textures, bump maps and materials of its
+/// glTF materials (named `<name>/…`), appended to the scene's.
+fn gltf_object(
+    index: usize,
+    object: &ObjectSection,
+    base_dir: &Path,
+    lists: &mut SceneLists,
+    eye: DVec3,
+    out: &mut Vec<Triangle>,
+) -> Result<()> {
+    let ObjectSection::Gltf {
+        path,
+        name,
+        transform,
+        scene,
+        node,
+        material,
+        gltf_textures,
+        base_color_format,
+        normal_format,
+    } = object
+    else {
+        unreachable!("gltf_object takes glTF objects");
+    };
+    if path.is_empty() {
+        bail!("path is empty");
+    }
+    let prefix = name.clone().unwrap_or_else(|| format!("gltf{index}"));
+    if prefix.is_empty() {
+        bail!("name is empty");
+    }
+    let transform = match transform {
+        None => DMat4::IDENTITY,
+        Some(t) => object_transform(t)?,
+    };
+    let entry = match material {
+        Some(m) => Some(*lists.declared_materials.get(m.as_str()).ok_or_else(|| {
+            anyhow!(
+                "material = \"{m}\" is not defined in [[materials]] ({})",
+                known(lists.declared_materials)
+            )
+        })?),
+        None => None,
+    };
+    if !gltf_textures && entry.is_none() {
+        bail!("gltf_textures = false needs `material` (the [[materials]] entry every primitive then uses)");
+    }
+    let full = base_dir.join(path);
+    let file = gltf::open(&full)?;
+    let req = gltf::ObjectRequest {
+        path: &full,
+        transform,
+        scene: *scene,
+        node: *node,
+    };
+    let meshes = gltf::meshes(&file, &req)?;
+    crate::limits::check(
+        format_args!("the scene's triangle count with this object's {}", meshes.triangles.len()),
+        (out.len() as u64).saturating_add(meshes.triangles.len() as u64),
+        crate::limits::budget().triangles,
+        "triangles",
+    )?;
+    let base_format = base_color_format.unwrap_or_default();
+    if !base_format.allows_srgb() {
+        bail!(
+            "base_color_format = \"{}\" has no sRGB variant (glTF base colours are sRGB: rgba8, r8, rg8, bc1 or bc3)",
+            base_format.name()
+        );
+    }
+    let normal_format = normal_format.unwrap_or_default();
+    // Material slot k of the file → index into the scene's materials.
+    let mut slots = Vec::with_capacity(meshes.materials.len());
+    for gm in &meshes.materials {
+        if !gltf_textures {
+            slots.push(entry.unwrap());
+            continue;
+        }
+        let (texture, wrap_u, wrap_v) = match &gm.base_color {
+            Some(t) => {
+                let tex = lists.texture(NamedTexture {
+                    name: format!("{prefix}/image{}", t.image),
+                    spec: gltf::image_spec(path, t),
+                    format: base_format,
+                    color_space: ColorSpace::Srgb,
+                    flip_v: false,
+                });
+                (tex, t.wrap_u, t.wrap_v)
+            }
+            None => {
+                let tex = lists.texture(NamedTexture {
+                    name: format!("{prefix}/{}/color", gm.label),
+                    spec: TextureSpec::Constant {
+                        size: [1, 1],
+                        color: gm.base_color_factor.map(factor_code),
+                    },
+                    format: TexelFormat::Rgba8,
+                    color_space: ColorSpace::Linear,
+                    flip_v: false,
+                });
+                (tex, WrapMode::Repeat, WrapMode::Repeat)
+            }
+        };
+        let mut shading = entry.and_then(|k| lists.materials[k].shading);
+        if let Some(sh) = &mut shading {
+            sh.bump = None;
+            if let Some((t, scale)) = &gm.normal {
+                let bump_name = format!("{prefix}/normal{}", t.image);
+                let tex = lists.texture(NamedTexture {
+                    name: bump_name.clone(),
+                    spec: gltf::image_spec(path, t),
+                    format: normal_format,
+                    color_space: ColorSpace::Linear,
+                    flip_v: false,
+                });
+                let bump_name = format!("{bump_name}@{scale}");
+                let b = match lists.bump_maps.iter().position(|b| b.name == bump_name) {
+                    Some(b) => b,
+                    None => {
+                        lists.bump_maps.push(SceneBump {
+                            name: bump_name,
+                            texture: tex,
+                            kind: BumpKind::NormalGreenUp,
+                            strength: *scale,
+                        });
+                        lists.bump_maps.len() - 1
+                    }
+                };
+                sh.bump = Some(b as u32);
+                sh.bump_wrap_u = t.wrap_u;
+                sh.bump_wrap_v = t.wrap_v;
+            }
+        }
+        let mat_name = format!("{prefix}/{}", gm.label);
+        if lists.materials.iter().any(|m| m.name == mat_name) {
+            bail!("material name \"{mat_name}\" is taken (give the object another `name`)");
+        }
+        if lists.materials.len() >= u16::MAX as usize {
+            bail!("too many materials (at most {})", u16::MAX);
+        }
+        lists.materials.push(Material {
+            name: mat_name,
+            texture,
+            wrap_u,
+            wrap_v,
+            shading,
+        });
+        slots.push(lists.materials.len() - 1);
+    }
+    out.reserve(meshes.triangles.len());
+    for t in &meshes.triangles {
+        let mut tri = flat_triangle(t.positions, t.uvs, slots[t.material] as u16, eye);
+        let (pu, pv) = flat_tangents(tri.positions, tri.uvs);
+        for k in 0..3 {
+            if let Some(ns) = &t.normals {
+                if ns[k] != DVec3::ZERO {
+                    tri.normals[k] = ns[k];
+                }
+            }
+            let n = tri.normals[k];
+            let natural = natural_axes(pu, pv, n);
+            tri.tangents[k] = match &t.tangents {
+                // glTF's frame: tangent along +u, bitangent (n × t)·w along −v (up the image);
+                // texsim's t_v points along +v, so it is −bitangent. Lengths stay the natural
+                // axes' (per unit of u and v).
+                Some(ts) => {
+                    let tt = ts[k].truncate();
+                    let tu = (tt - n * n.dot(tt)).normalize_or_zero();
+                    let bitangent = n.cross(tu) * ts[k].w.signum();
+                    [tu * natural[0].length(), -bitangent * natural[1].length()]
+                }
+                None => natural,
+            };
+        }
+        out.push(tri);
+    }
+    Ok(())
+}
+
+/// A glTF object's `transform`: `matrix`, or T·S from `translate` and `scale`.
+fn object_transform(t: &format::TransformSection) -> Result<DMat4> {
+    let m = match (&t.matrix, &t.translate, &t.scale) {
+        (Some(_), Some(_), _) | (Some(_), _, Some(_)) => {
+            bail!("transform: give `matrix` or `translate`/`scale`, not both")
+        }
+        (Some(rows), None, None) => {
+            let m = matrix_rows(rows);
+            let r = m.transpose().to_cols_array_2d();
+            if r[3] != [0.0, 0.0, 0.0, 1.0] {
+                bail!("transform.matrix's last row is {:?}: expected [0, 0, 0, 1] (an affine transform)", r[3]);
+            }
+            m
+        }
+        (None, tr, sc) => {
+            let tr = vec3("transform.translate", tr.unwrap_or([0.0; 3]))?;
+            let sc = match sc {
+                None => DVec3::ONE,
+                Some(format::Scale::Uniform(s)) => DVec3::splat(*s),
+                Some(format::Scale::PerAxis(s)) => DVec3::from_array(*s),
+            };
+            DMat4::from_translation(tr) * DMat4::from_scale(sc)
+        }
+    };
+    if !m.is_finite() {
+        bail!("transform has a value that is not finite");
+    }
+    let det = glam::DMat3::from_mat4(m).determinant();
+    if !(det != 0.0 && det.is_finite()) {
+        bail!("transform is singular (determinant {det}): it must be invertible");
+    }
+    Ok(m)
 }
 
 /// The natural bump axes for tangents p_u, p_v and unit normal n (zero when p_u × p_v
@@ -672,6 +1022,7 @@ fn object_triangles(
     out: &mut Vec<Triangle>,
 ) -> Result<()> {
     match object {
+        ObjectSection::Gltf { .. } => bail!("a glTF object is made by gltf_object"),
         ObjectSection::Plane {
             origin,
             edge_u,

@@ -117,6 +117,7 @@ pub fn record(scene: &Scene, textures: &[Texture], opts: &RecordOptions) -> Resu
                 format: t.format,
                 color_space: t.color_space,
                 content_hash: tex.content_hash(),
+                flip_v: t.flip_v,
             })
             .collect(),
         materials: scene
@@ -317,7 +318,7 @@ fn emit_quads(owner: &[u32], new_index: &[u32], w: u32, h: u32, order: FragmentO
 pub fn relocate_paths(header: &mut TraceHeader, scene_dir: &Path, trace_dir: &Path) -> Result<()> {
     let trace_abs = absolute(trace_dir)?;
     for t in &mut header.textures {
-        if let TextureSpec::File { path } = &mut t.source {
+        if let TextureSpec::File { path } | TextureSpec::Gltf { path, .. } = &mut t.source {
             let file = absolute(&scene_dir.join(&*path))
                 .with_context(|| format!("texture \"{}\": resolving {path}", t.name))?;
             *path = relative_path(&file, &trace_abs);

@@ -8,6 +8,9 @@ use serde::{Deserialize, Serialize};
 pub enum TextureSpec {
     /// A PNG or EXR file. The path is relative to the file that names it (scene or trace).
     File { path: String },
+    /// Image `image` (index into the file's `images`) of a glTF file (`.gltf` or `.glb`; the path
+    /// relative to the file that names it): an image embedded in a buffer view or a `data:` URI.
+    Gltf { path: String, image: u32 },
     /// A file embedded in texsim (the built-in scenes' textures), by name (`textures/grass.png`).
     Builtin { name: String },
     /// A checkerboard of `squares`×`squares` squares over `size` texels.

@@ -35,12 +35,16 @@ impl TextureSpec {
                 let (w, h) = crate::images::image_bytes_size(builtin_asset(name)?)?;
                 [w, h]
             }
+            TextureSpec::Gltf { path, image } => gltf_image_size(&base_dir.join(path), *image)?,
             TextureSpec::Checker { size, .. }
             | TextureSpec::Constant { size, .. }
             | TextureSpec::Text { size, .. } => *size,
             TextureSpec::Waves { size, .. } | TextureSpec::Stripes { size, .. } => [*size, *size],
         };
-        if !matches!(self, TextureSpec::File { .. } | TextureSpec::Builtin { .. }) {
+        if !matches!(
+            self,
+            TextureSpec::File { .. } | TextureSpec::Builtin { .. } | TextureSpec::Gltf { .. }
+        ) {
             check_size(size)?;
         }
         Ok(size)
@@ -80,6 +84,11 @@ impl TextureSpec {
                 let full = base_dir.join(path);
                 let img = crate::images::decode_image_file(&full, |_, _| Ok(()))
                     .with_context(|| format!("loading texture file {}", full.display()))?;
+                source16 = first_channel16(&img);
+                texels_of(img)
+            }
+            TextureSpec::Gltf { path, image } => {
+                let img = gltf_image(&base_dir.join(path), *image)?;
                 source16 = first_channel16(&img);
                 texels_of(img)
             }
@@ -360,6 +369,22 @@ impl EnvSpec {
         }
         Ok((w, h, rgb))
     }
+}
+
+/// The size of image `image` of the glTF file `path` (from the image's header).
+fn gltf_image_size(path: &Path, image: u32) -> Result<[u32; 2]> {
+    let what = || format!("glTF file {} image {image}", path.display());
+    let bytes = super::gltf::image_bytes(path, image)?;
+    let (w, h) = crate::images::image_bytes_size(&bytes).with_context(what)?;
+    check_file_size(&what(), w, h)?;
+    Ok([w, h])
+}
+
+/// Image `image` of the glTF file `path`, decoded.
+fn gltf_image(path: &Path, image: u32) -> Result<DynamicImage> {
+    let bytes = super::gltf::image_bytes(path, image)?;
+    crate::images::decode_image_bytes(&bytes, |_, _| Ok(()))
+        .with_context(|| format!("decoding glTF file {} image {image}", path.display()))
 }
 
 /// An embedded asset by name, or an error naming the known ones.

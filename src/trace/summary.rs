@@ -105,6 +105,7 @@ fn describe_source(spec: &TextureSpec) -> String {
     match spec {
         TextureSpec::File { path } => format!("file {path:?}"),
         TextureSpec::Builtin { name } => format!("built-in {name:?}"),
+        TextureSpec::Gltf { path, image } => format!("glTF {path:?} image {image}"),
         TextureSpec::Checker {
             size,
             squares,

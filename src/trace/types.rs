@@ -58,6 +58,9 @@ pub enum BumpKind {
     Height16,
     /// RGB is a tangent-space unit normal n (2·c/255 − 1); f = strength·(n_x, n_y)/n_z.
     Normal,
+    /// As `Normal` with green pointing up the image (towards v = 0, the top row): glTF's (and
+    /// OpenGL's, for images stored bottom-up) convention; f = strength·(n_x, −n_y)/n_z.
+    NormalGreenUp,
 }
 
 /// A bump map the trace refers to: which texture it is made from and how.
@@ -144,6 +147,10 @@ pub struct TextureRef {
     pub color_space: ColorSpace,
     /// `Texture::content_hash()` of level 0 at record time; replay refuses a stale texture.
     pub content_hash: u64,
+    /// The source's rows are flipped (its last row is v = 0) before the texture is made
+    /// (absent: false).
+    #[serde(default, skip_serializing_if = "is_default")]
+    pub flip_v: bool,
 }
 
 fn is_default<T: Default + PartialEq>(x: &T) -> bool {
