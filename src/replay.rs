@@ -132,7 +132,12 @@ pub fn scene_data(header: &TraceHeader, trace_dir: &Path) -> Result<SceneData> {
 /// Where a file a trace names is: `path` relative to the trace's directory, else relative to
 /// each of `search` in order, else the file's name in each of `search`. Not found: an error that
 /// lists every place looked at.
-pub fn find_trace_file(what: &str, path: &str, trace_dir: &Path, search: &[PathBuf]) -> Result<PathBuf> {
+pub fn find_trace_file(
+    what: &str,
+    path: &str,
+    trace_dir: &Path,
+    search: &[PathBuf],
+) -> Result<PathBuf> {
     let mut tried: Vec<PathBuf> = vec![trace_dir.join(path)];
     let name = Path::new(path).file_name();
     for dir in search {
@@ -159,13 +164,17 @@ pub fn find_trace_file(what: &str, path: &str, trace_dir: &Path, search: &[PathB
 
 /// [`scene_data`] with a search path for the trace's files (`--texture-dir`): a file texture or
 /// environment that is not where the trace says is looked for in each of `search`.
-pub fn scene_data_with(header: &TraceHeader, trace_dir: &Path, search: &[PathBuf]) -> Result<SceneData> {
+pub fn scene_data_with(
+    header: &TraceHeader,
+    trace_dir: &Path,
+    search: &[PathBuf],
+) -> Result<SceneData> {
     check_header_budget(header)?;
     // Each file source located once, then read from where it was found.
     let mut header = header.clone();
     for (i, t) in header.textures.iter_mut().enumerate() {
-        if let crate::scene::TextureSpec::File { path } | crate::scene::TextureSpec::Gltf { path, .. } =
-            &mut t.source
+        if let crate::scene::TextureSpec::File { path }
+        | crate::scene::TextureSpec::Gltf { path, .. } = &mut t.source
         {
             let at = format!("texture {i} (`{}`) of the trace", escape_text(&t.name));
             let found = find_trace_file("texture", path, trace_dir, search).context(at)?;
@@ -193,8 +202,9 @@ pub fn scene_data_with(header: &TraceHeader, trace_dir: &Path, search: &[PathBuf
                 t.content_hash
             );
         }
-        let tex = crate::scene::load_texture(&t.source, trace_dir, t.format, t.color_space, t.flip_v)
-            .with_context(at)?;
+        let tex =
+            crate::scene::load_texture(&t.source, trace_dir, t.format, t.color_space, t.flip_v)
+                .with_context(at)?;
         let hash = tex.content_hash();
         if hash != t.content_hash || tex.width() != t.width || tex.height() != t.height {
             bail!(
@@ -302,9 +312,8 @@ impl TraceJob {
             open_trace(path).with_context(|| format!("cannot read trace {}", path.display()))?;
         let header = reader.header().clone();
         let dir = path.parent().map(Path::to_path_buf).unwrap_or_default();
-        let scene =
-            scene_data_with(&header, &dir, texture_dirs)
-                .with_context(|| format!("trace {}", path.display()))?;
+        let scene = scene_data_with(&header, &dir, texture_dirs)
+            .with_context(|| format!("trace {}", path.display()))?;
         Ok(TraceJob {
             path: path.to_path_buf(),
             header,

@@ -8,6 +8,7 @@ mod determinism;
 mod effects;
 mod footprint;
 mod formats;
+mod gltf;
 mod golden;
 mod hard_cases;
 mod hostile;

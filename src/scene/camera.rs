@@ -158,7 +158,9 @@ impl Camera {
             bail!("camera.projection's x and y rows end in {} and {}: a pinhole projection has no translation there (expected 0)", p[0][3], p[1][3]);
         }
         let m_det = p[0][0] * p[1][1] - p[0][1] * p[1][0];
-        if !(m_det.abs() > 1e-12 * (p[0][0].abs() + p[0][1].abs()) * (p[1][0].abs() + p[1][1].abs())) {
+        if !(m_det.abs()
+            > 1e-12 * (p[0][0].abs() + p[0][1].abs()) * (p[1][0].abs() + p[1][1].abs()))
+        {
             bail!("camera.projection maps the view plane to a line: its upper-left 2×2 block is not invertible");
         }
         if p[2][0] != 0.0 || p[2][1] != 0.0 {

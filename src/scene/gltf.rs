@@ -47,7 +47,8 @@ pub fn open(path: &Path) -> Result<GltfFile> {
 /// A file's bytes, at most the `file-bytes` budget.
 fn read_bytes(path: &Path) -> Result<Vec<u8>> {
     use std::io::Read;
-    crate::limits::check_regular(path).with_context(|| format!("cannot read {}", path.display()))?;
+    crate::limits::check_regular(path)
+        .with_context(|| format!("cannot read {}", path.display()))?;
     let file =
         std::fs::File::open(path).with_context(|| format!("cannot read {}", path.display()))?;
     let cap = crate::limits::budget().file_bytes;
@@ -104,13 +105,15 @@ pub fn image_bytes(path: &Path, index: u32) -> Result<Vec<u8>> {
             let (start, len) = (view.offset(), view.length());
             data.get(start..start + len)
                 .map(<[u8]>::to_vec)
-                .with_context(|| format!("glTF file {shown}: image {index}'s buffer view is outside its buffer"))
+                .with_context(|| {
+                    format!("glTF file {shown}: image {index}'s buffer view is outside its buffer")
+                })
         }
         gltf::image::Source::Uri { uri, .. } => {
             if let Some(rest) = uri.strip_prefix("data:") {
-                let (_, data) = rest
-                    .split_once(";base64,")
-                    .with_context(|| format!("glTF file {shown}: image {index}'s data URI is not base64"))?;
+                let (_, data) = rest.split_once(";base64,").with_context(|| {
+                    format!("glTF file {shown}: image {index}'s data URI is not base64")
+                })?;
                 base64_decode(data)
                     .with_context(|| format!("glTF file {shown}: image {index}'s data URI"))
             } else {
@@ -217,7 +220,10 @@ fn walk<'a>(scene: &gltf::Scene<'a>, root: DMat4) -> Result<Vec<(gltf::Node<'a>,
     stack.reverse();
     while let Some((node, parent, depth)) = stack.pop() {
         if depth > 1024 {
-            bail!("node {}: the node hierarchy is deeper than 1024 (a cycle?)", node.index());
+            bail!(
+                "node {}: the node hierarchy is deeper than 1024 (a cycle?)",
+                node.index()
+            );
         }
         let world = parent * local_matrix(&node);
         let children: Vec<_> = node.children().collect();
@@ -244,8 +250,8 @@ pub fn camera(path: &Path, index: Option<u32>) -> Result<Camera> {
     });
     let Some((node, world)) = found else {
         let what = match index {
-            Some(i) => format!("camera {i} on any node"),
-            None => "a node with a camera".into(),
+            Some(i) => format!("node with camera {i}"),
+            None => "node with a camera".into(),
         };
         bail!(
             "glTF file {shown}: its scene has no {what} (the file has {} camera(s))",
@@ -253,7 +259,11 @@ pub fn camera(path: &Path, index: Option<u32>) -> Result<Camera> {
         );
     };
     let cam = node.camera().unwrap();
-    let at = format!("glTF file {shown}: camera {} (node {})", cam.index(), node.index());
+    let at = format!(
+        "glTF file {shown}: camera {} (node {})",
+        cam.index(),
+        node.index()
+    );
     let p = match cam.projection() {
         gltf::camera::Projection::Perspective(p) => p,
         gltf::camera::Projection::Orthographic(_) => {
@@ -338,7 +348,10 @@ fn material_of(file: &GltfFile, m: &gltf::Material) -> Result<GltfMaterial> {
         Some(k) => format!("material{k}"),
         None => "default".into(),
     };
-    let at = format!("material {}", m.index().map_or("(default)".into(), |k| k.to_string()));
+    let at = format!(
+        "material {}",
+        m.index().map_or("(default)".into(), |k| k.to_string())
+    );
     let pbr = m.pbr_metallic_roughness();
     let base_color = match pbr.base_color_texture() {
         Some(info) => {
@@ -352,10 +365,16 @@ fn material_of(file: &GltfFile, m: &gltf::Material) -> Result<GltfMaterial> {
     let normal = match m.normal_texture() {
         Some(n) => {
             if n.tex_coord() != 0 {
-                bail!("{at}: its normal texture reads TEXCOORD_{} (texsim reads TEXCOORD_0 only)", n.tex_coord());
+                bail!(
+                    "{at}: its normal texture reads TEXCOORD_{} (texsim reads TEXCOORD_0 only)",
+                    n.tex_coord()
+                );
             }
             if !n.scale().is_finite() {
-                bail!("{at}: its normal texture's scale {} is not finite", n.scale());
+                bail!(
+                    "{at}: its normal texture's scale {} is not finite",
+                    n.scale()
+                );
             }
             Some((texture_slot(file, n.texture(), &at)?, n.scale()))
         }
@@ -392,9 +411,9 @@ pub fn meshes(file: &GltfFile, req: &ObjectRequest) -> Result<GltfMeshes> {
         let mut inside = vec![root.index()];
         let mut keep = vec![nodes[pos].clone()];
         for (n, m) in nodes.drain(..).skip(pos + 1) {
-            let parent_inside = doc
-                .nodes()
-                .any(|p| inside.contains(&p.index()) && p.children().any(|c| c.index() == n.index()));
+            let parent_inside = doc.nodes().any(|p| {
+                inside.contains(&p.index()) && p.children().any(|c| c.index() == n.index())
+            });
             if !parent_inside {
                 continue;
             }
@@ -409,7 +428,10 @@ pub fn meshes(file: &GltfFile, req: &ObjectRequest) -> Result<GltfMeshes> {
         let Some(mesh) = node.mesh() else { continue };
         let det = DMat3::from_mat4(*world).determinant();
         if !(det.is_finite() && det != 0.0) {
-            bail!("node {}: its transform is singular (determinant {det})", node.index());
+            bail!(
+                "node {}: its transform is singular (determinant {det})",
+                node.index()
+            );
         }
         let normal_matrix = DMat3::from_mat4(*world).inverse().transpose();
         let linear = DMat3::from_mat4(*world);
@@ -449,7 +471,10 @@ pub fn meshes(file: &GltfFile, req: &ObjectRequest) -> Result<GltfMeshes> {
             let slot = match materials.iter().position(|(k, _)| *k == m.index()) {
                 Some(s) => s,
                 None => {
-                    materials.push((m.index(), material_of(file, &m).with_context(|| at.clone())?));
+                    materials.push((
+                        m.index(),
+                        material_of(file, &m).with_context(|| at.clone())?,
+                    ));
                     materials.len() - 1
                 }
             };
@@ -464,8 +489,11 @@ pub fn meshes(file: &GltfFile, req: &ObjectRequest) -> Result<GltfMeshes> {
                 Some(r) => r.into_u32().collect(),
                 None => (0..n as u32).collect(),
             };
-            if indices.len() % 3 != 0 {
-                bail!("{at}: {} indices is not a whole number of triangles", indices.len());
+            if !indices.len().is_multiple_of(3) {
+                bail!(
+                    "{at}: {} indices is not a whole number of triangles",
+                    indices.len()
+                );
             }
             crate::limits::check(
                 format_args!("{at}: the glTF object's triangle count"),

@@ -555,8 +555,15 @@ fn build(file: SceneFile, text: &str, base_dir: &Path) -> Result<Scene> {
                 bump_maps: &mut bump_maps,
                 declared_materials: &material_index,
             };
-            gltf_object(i, &object, base_dir, &mut lists, camera.position, &mut triangles)
-                .map_err(|e| anyhow!("{at}: {e:#}"))?;
+            gltf_object(
+                i,
+                &object,
+                base_dir,
+                &mut lists,
+                camera.position,
+                &mut triangles,
+            )
+            .map_err(|e| anyhow!("{at}: {e:#}"))?;
             continue;
         }
         // Counted before any is made: a sphere of 4096 × 4096 would be 11 GB of triangles.
@@ -634,7 +641,10 @@ fn build_camera(c: &format::CameraSection, base_dir: &Path) -> Result<Camera> {
     }
     if ways[1] {
         let Some(view) = c.view else {
-            bail!("[camera] has {} but no `view` (the world → view matrix)", m.join(", "));
+            bail!(
+                "[camera] has {} but no `view` (the world → view matrix)",
+                m.join(", ")
+            );
         };
         let projection = match (&c.projection, &c.frustum) {
             (Some(p), None) => matrix_rows(p),
@@ -807,7 +817,10 @@ fn gltf_object(
     };
     let meshes = gltf::meshes(&file, &req)?;
     crate::limits::check(
-        format_args!("the scene's triangle count with this object's {}", meshes.triangles.len()),
+        format_args!(
+            "the scene's triangle count with this object's {}",
+            meshes.triangles.len()
+        ),
         (out.len() as u64).saturating_add(meshes.triangles.len() as u64),
         crate::limits::budget().triangles,
         "triangles",
