@@ -573,3 +573,18 @@ fn a_glb_file_loads_like_the_gltf() {
     };
     assert_eq!(hashes(&a), hashes(&b));
 }
+
+/// `normal-green-up` (glTF's normal maps) is `normal` with n_y negated: the same tilt along u,
+/// the opposite along v.
+#[test]
+fn green_up_normal_maps_negate_the_v_slope() {
+    use texsim::scene::bump_field;
+    // A normal tilted towards +x and up the image (green > 128).
+    let t =
+        texsim_models::texture::Texture::from_rgba8(4, 4, vec![[200, 180, 220, 255]; 16]).unwrap();
+    let gl = bump_field(&t, BumpKind::NormalGreenUp, 1.0).unwrap();
+    let plain = bump_field(&t, BumpKind::Normal, 1.0).unwrap();
+    assert_eq!(gl.f[0][0], plain.f[0][0]);
+    assert!(plain.f[0][1] > 0.0);
+    assert_eq!(gl.f[0][1], -plain.f[0][1]);
+}
