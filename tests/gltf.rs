@@ -588,3 +588,39 @@ fn green_up_normal_maps_negate_the_v_slope() {
     assert!(plain.f[0][1] > 0.0);
     assert_eq!(gl.f[0][1], -plain.f[0][1]);
 }
+
+/// The object's format keys: BC1 (sRGB) base colours and a BC5 normal map compare with nothing
+/// unexplained; a base-colour format without an sRGB variant is refused.
+#[test]
+fn block_compressed_gltf_textures_compare_explained() {
+    let s = Scratch::new();
+    let text = std::fs::read_to_string(scenes_dir().join("gltf-tile.toml")).unwrap();
+    let bc = text.replace(
+        "material = \"lit\"",
+        "material = \"lit\"\nbase_color_format = \"bc1\"\nnormal_format = \"bc5\"",
+    );
+    let scene = Scene::from_toml_str(&bc, &scenes_dir()).unwrap();
+    let path = s.out.join("bc.trace");
+    texsim::commands::record::record_scene(&scene, &path, None).unwrap();
+    let job = TraceJob::open(&path).unwrap();
+    let formats: Vec<_> = job
+        .header
+        .textures
+        .iter()
+        .map(|t| t.format.name())
+        .collect();
+    assert_eq!(formats, ["rgba8", "bc1", "bc5", "bc1", "bc1", "rgba8"]);
+    let out = compare(&job, &preset("d3d11").unwrap()).unwrap();
+    assert!(
+        out.report.all_explained(),
+        "{:?}",
+        out.report.unexplained_examples
+    );
+
+    let bad = text.replace(
+        "material = \"lit\"",
+        "material = \"lit\"\nbase_color_format = \"bc5\"",
+    );
+    let e = err(Scene::from_toml_str(&bad, &scenes_dir()));
+    assert!(e.contains("base_color_format") && e.contains("sRGB"), "{e}");
+}
