@@ -337,6 +337,9 @@ enum Command {
         /// At most N items per stage.
         #[arg(long)]
         max: Option<u64>,
+        /// A directory to look for the trace's texture and environment files in (as replay).
+        #[arg(long, value_name = "DIR")]
+        texture_dir: Vec<PathBuf>,
     },
     /// Check an image made by another implementation of the model (RTL simulation, FPGA,
     /// another simulator) against the model; exits 1 on a difference.
@@ -359,6 +362,9 @@ enum Command {
         /// `exact` (bit for bit, the default) or `spec` (the precision the APIs allow).
         #[arg(long, value_enum, default_value = "exact")]
         bounds: BoundsArg,
+        /// A directory to look for the trace's texture and environment files in (as replay).
+        #[arg(long, value_name = "DIR")]
+        texture_dir: Vec<PathBuf>,
     },
     /// Measure replay speed (fragments per second) per mode on the built-in traces (one thread
     /// unless `--threads N` is given).
@@ -780,6 +786,7 @@ fn run(cli: Cli) -> Result<ExitCode> {
             output,
             pixels,
             max,
+            texture_dir,
         } => {
             let opts = commands::vectors::VectorsOptions {
                 trace,
@@ -791,6 +798,7 @@ fn run(cli: Cli) -> Result<ExitCode> {
                     .map(commands::vectors::parse_window)
                     .transpose()?,
                 max,
+                texture_dirs: texture_dir,
             };
             let desc = commands::vectors::vectors(&opts)?;
             for s in &desc.stages {
@@ -814,6 +822,7 @@ fn run(cli: Cli) -> Result<ExitCode> {
             pixels,
             max,
             bounds,
+            texture_dir,
         } => {
             use commands::verify;
             let opts = verify::VerifyOptions {
@@ -830,6 +839,7 @@ fn run(cli: Cli) -> Result<ExitCode> {
                     BoundsArg::Exact => verify::Bounds::Exact,
                     BoundsArg::Spec => verify::Bounds::Spec,
                 },
+                texture_dirs: texture_dir,
             };
             let v = verify::verify(&opts)?;
             say_raw!("{}", verify::render(&v, opts.bounds));

@@ -22,6 +22,8 @@ pub struct VectorsOptions {
     pub out: PathBuf,
     pub pixels: Option<Window>,
     pub max: Option<u64>,
+    /// Where else to look for the trace's texture files (`--texture-dir`).
+    pub texture_dirs: Vec<PathBuf>,
 }
 
 /// Parse `X0,Y0,X1,Y1` (inclusive corners).
@@ -71,7 +73,7 @@ pub fn vectors(opts: &VectorsOptions) -> Result<Description> {
     }
     let desc_id = outs.add("-o", &opts.out.join(DESCRIPTION), &[])?;
     let model_id = outs.add("-o", &opts.out.join(MODEL_FILE), &[])?;
-    let job = TraceJob::open(&opts.trace)?;
+    let job = TraceJob::open_with(&opts.trace, &opts.texture_dirs)?;
     let h = &job.header;
     let stages = Stages::new(&opts.model, h.width, h.height).context("building the model")?;
     let mut sinks = Vec::new();

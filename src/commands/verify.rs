@@ -28,6 +28,8 @@ pub struct VerifyOptions {
     pub pixels: Option<Window>,
     pub max: Option<u64>,
     pub bounds: Bounds,
+    /// Where else to look for the trace's texture files (`--texture-dir`).
+    pub texture_dirs: Vec<PathBuf>,
 }
 
 /// A pixel where the image and the model differ.
@@ -132,7 +134,7 @@ pub const SPEC_MIPMAP_BITS: u32 = 4;
 pub const SPEC_OUTPUT_LEVELS: u8 = 1;
 
 pub fn verify(opts: &VerifyOptions) -> Result<Verdict> {
-    let job = TraceJob::open(&opts.trace)?;
+    let job = TraceJob::open_with(&opts.trace, &opts.texture_dirs)?;
     let (w, h) = (job.header.width, job.header.height);
     let image = load_image(opts, w, h)?;
     let (lo, hi) = accepted(&job, &opts.model, opts.bounds)?;
