@@ -224,6 +224,13 @@ fn bad_gltf_inputs_and_cameras_are_refused_with_a_message() {
     let s = Scratch::new();
     s.write("lines.gltf", tiny_gltf(1));
     s.write("tri.gltf", tiny_gltf(4));
+    s.write(
+        "cycle.gltf",
+        tiny_gltf(4).replace(
+            r#""nodes":[{"mesh":0}]"#,
+            r#""nodes":[{"mesh":0,"children":[1]},{"children":[0]}]"#,
+        ),
+    );
     let in_dir = |objects: &str, camera: &str| {
         let text = format!(
             "name = \"t\"\n[output]\nwidth = 8\nheight = 8\n[camera]\n{camera}\n[[textures]]\nname = \"w\"\nkind = \"constant\"\nsize = [1, 1]\ncolor = [255, 255, 255, 255]\n[[materials]]\nname = \"m\"\ntexture = \"w\"\n{objects}"
@@ -248,6 +255,11 @@ fn bad_gltf_inputs_and_cameras_are_refused_with_a_message() {
         look,
     ));
     assert!(e.contains("none.gltf"), "{e}");
+    let e = err(in_dir(
+        "[[objects]]\nkind = \"gltf\"\npath = \"cycle.gltf\"",
+        look,
+    ));
+    assert!(e.contains("reached twice"), "{e}");
     let e = err(in_dir(
         "[[objects]]\nkind = \"gltf\"\npath = \"tri.gltf\"\nnode = 7",
         look,

@@ -218,10 +218,22 @@ fn walk<'a>(scene: &gltf::Scene<'a>, root: DMat4) -> Result<Vec<(gltf::Node<'a>,
     let mut out = Vec::new();
     let mut stack: Vec<(gltf::Node, DMat4, usize)> = scene.nodes().map(|n| (n, root, 0)).collect();
     stack.reverse();
+    let mut seen = Vec::new();
     while let Some((node, parent, depth)) = stack.pop() {
+        // glTF nodes have at most one parent: a node met twice is a cycle or a shared child,
+        // refused before it can multiply the work.
+        if seen.len() <= node.index() {
+            seen.resize(node.index() + 1, false);
+        }
+        if std::mem::replace(&mut seen[node.index()], true) {
+            bail!(
+                "node {} is reached twice (glTF nodes have one parent; a cycle?)",
+                node.index()
+            );
+        }
         if depth > 1024 {
             bail!(
-                "node {}: the node hierarchy is deeper than 1024 (a cycle?)",
+                "node {}: the node hierarchy is deeper than 1024",
                 node.index()
             );
         }
