@@ -209,6 +209,10 @@ enum Command {
         /// The miss trace's format.
         #[arg(long, value_enum, default_value = "dramsim3")]
         miss_trace_format: MissTraceArg,
+        /// A directory to look for the trace's texture and environment files in when they are
+        /// not where the trace says (relative to its directory); repeatable, tried in order.
+        #[arg(long, value_name = "DIR")]
+        texture_dir: Vec<PathBuf>,
     },
     /// Run the fixed-point model and the float reference side by side, stage by stage.
     Compare {
@@ -225,6 +229,9 @@ enum Command {
         truth: Option<PathBuf>,
         #[command(flatten)]
         regions: RegionArgs,
+        /// A directory to look for the trace's texture and environment files in (as replay).
+        #[arg(long, value_name = "DIR")]
+        texture_dir: Vec<PathBuf>,
     },
     /// Render the supersampled ground truth of a scene (file or built-in name).
     Truth {
@@ -330,6 +337,9 @@ enum Command {
         /// At most N items per stage.
         #[arg(long)]
         max: Option<u64>,
+        /// A directory to look for the trace's texture and environment files in (as replay).
+        #[arg(long, value_name = "DIR")]
+        texture_dir: Vec<PathBuf>,
     },
     /// Check an image made by another implementation of the model (RTL simulation, FPGA,
     /// another simulator) against the model; exits 1 on a difference.
@@ -352,6 +362,9 @@ enum Command {
         /// `exact` (bit for bit, the default) or `spec` (the precision the APIs allow).
         #[arg(long, value_enum, default_value = "exact")]
         bounds: BoundsArg,
+        /// A directory to look for the trace's texture and environment files in (as replay).
+        #[arg(long, value_name = "DIR")]
+        texture_dir: Vec<PathBuf>,
     },
     /// Measure replay speed (fragments per second) per mode on the built-in traces (one thread
     /// unless `--threads N` is given).
@@ -477,6 +490,7 @@ fn run(cli: Cli) -> Result<ExitCode> {
             against,
             miss_trace,
             miss_trace_format,
+            texture_dir,
         } => {
             let mut outs = Outputs::new();
             let image = outs.add("-o", &output, IMAGE_EXTENSIONS)?;
@@ -491,7 +505,7 @@ fn run(cli: Cli) -> Result<ExitCode> {
                 .transpose()?;
             let stats_out = stats.map(|p| outs.add("--stats", &p, &[])).transpose()?;
             let model = model.load()?;
-            let job = TraceJob::open(&trace)?;
+            let job = TraceJob::open_with(&trace, &texture_dir)?;
             if exr_out.is_some() && !job.scene.has_effects() {
                 anyhow::bail!("--exr needs a scene with shaded materials (this one has none)");
             }
@@ -550,6 +564,7 @@ fn run(cli: Cli) -> Result<ExitCode> {
             diff,
             truth,
             regions,
+            texture_dir,
         } => {
             let mut outs = Outputs::new();
             let report_out = report.map(|p| outs.add("--report", &p, &[])).transpose()?;
@@ -558,7 +573,7 @@ fn run(cli: Cli) -> Result<ExitCode> {
                 .map(|p| outs.add("--diff", p, IMAGE_EXTENSIONS))
                 .transpose()?;
             let model = model.load()?;
-            let job = TraceJob::open(&trace)?;
+            let job = TraceJob::open_with(&trace, &texture_dir)?;
             let regions = regions.load(truth.is_some(), job.header.width, job.header.height)?;
             let truth = truth
                 .map(|t| replay::load_truth(&t, job.header.width, job.header.height))
@@ -771,6 +786,7 @@ fn run(cli: Cli) -> Result<ExitCode> {
             output,
             pixels,
             max,
+            texture_dir,
         } => {
             let opts = commands::vectors::VectorsOptions {
                 trace,
@@ -782,6 +798,7 @@ fn run(cli: Cli) -> Result<ExitCode> {
                     .map(commands::vectors::parse_window)
                     .transpose()?,
                 max,
+                texture_dirs: texture_dir,
             };
             let desc = commands::vectors::vectors(&opts)?;
             for s in &desc.stages {
@@ -805,6 +822,7 @@ fn run(cli: Cli) -> Result<ExitCode> {
             pixels,
             max,
             bounds,
+            texture_dir,
         } => {
             use commands::verify;
             let opts = verify::VerifyOptions {
@@ -821,6 +839,7 @@ fn run(cli: Cli) -> Result<ExitCode> {
                     BoundsArg::Exact => verify::Bounds::Exact,
                     BoundsArg::Spec => verify::Bounds::Spec,
                 },
+                texture_dirs: texture_dir,
             };
             let v = verify::verify(&opts)?;
             say_raw!("{}", verify::render(&v, opts.bounds));
