@@ -32,38 +32,44 @@ record)
     t=$(basename "$trace" .trace)
     shaded=0
     "$bin" trace info "$trace" | grep '^effects:' | grep -qv '^effects: *color-texture$' && shaded=1
+    # A trace whose textures need decoders gets them all at every preset (presets without them
+    # would only refuse it); other traces' runs are unchanged.
+    dec=""
+    "$bin" trace info "$trace" | grep -qE '^  \[[0-9]+\] .* ([0-9]+×[0-9]+ (bc[0-9]|r16|rg16|rgba16f|rgb9e5)|sRGB) ' &&
+      dec="--set 'sampler.decoders=[\"bc1\",\"bc3\",\"bc4\",\"bc5\",\"bc7\",\"srgb\",\"unorm16\",\"half\",\"rgb9e5\"]'"
     for m in $presets; do
       for f in trilinear footprint ext; do
         base="$out/$t-$m-$f"
         exr=()
         [ $shaded = 1 ] && exr=(--exr "$base-timed.exr")
-        echo "replay $trace -m $m --filter $f -o $base-timed.png --stats $base-timed.json ${exr[*]}"
-        echo "replay $trace -m $m --filter $f --no-timing -o $base-fixed.png --stats $base-fixed.json"
+        echo "replay $trace -m $m --filter $f -o $base-timed.png --stats $base-timed.json ${exr[*]}${dec:+ $dec}"
+        echo "replay $trace -m $m --filter $f --no-timing -o $base-fixed.png --stats $base-fixed.json${dec:+ $dec}"
         exr=()
         [ $shaded = 1 ] && exr=(--exr "$base-ref.exr")
-        echo "replay $trace -m $m --filter $f --reference -o $base-ref.png --stats $base-ref.json ${exr[*]}"
-        echo "compare $trace -m $m --filter $f --report $base-compare.json --diff $base-diff.png"
+        echo "replay $trace -m $m --filter $f --reference -o $base-ref.png --stats $base-ref.json ${exr[*]}${dec:+ $dec}"
+        echo "compare $trace -m $m --filter $f --report $base-compare.json --diff $base-diff.png${dec:+ $dec}"
       done
-      echo "replay $trace -m $m --filter ewa --reference -o $out/$t-$m-ewa-ref.png --stats $out/$t-$m-ewa-ref.json"
+      echo "replay $trace -m $m --filter ewa --reference -o $out/$t-$m-ewa-ref.png --stats $out/$t-$m-ewa-ref.json${dec:+ $dec}"
     done
     if [ $shaded = 1 ]; then
       # The effect variants: every roughness format, and a model that wraps instead of saturating.
       for r in off iso aniso; do
         for f in trilinear footprint; do
           base="$out/$t-d3d11-$f-rough-$r"
-          echo "replay $trace -m d3d11 --filter $f --set effects.roughness_mode=$r -o $base-timed.png --stats $base-timed.json"
-          echo "compare $trace -m d3d11 --filter $f --set effects.roughness_mode=$r --report $base-compare.json"
+          echo "replay $trace -m d3d11 --filter $f --set effects.roughness_mode=$r -o $base-timed.png --stats $base-timed.json${dec:+ $dec}"
+          echo "compare $trace -m d3d11 --filter $f --set effects.roughness_mode=$r --report $base-compare.json${dec:+ $dec}"
         done
       done
     fi
     base="$out/$t-vulkan-core-wrap"
-    echo "replay $trace -m vulkan-core --set interp.uv.overflow=wrap --set sampler.texel_coord.overflow=wrap --no-timing -o $base.png --stats $base.json"
-    echo "compare $trace -m vulkan-core --set interp.uv.overflow=wrap --set sampler.texel_coord.overflow=wrap --report $base-compare.json"
+    echo "replay $trace -m vulkan-core --set interp.uv.overflow=wrap --set sampler.texel_coord.overflow=wrap --no-timing -o $base.png --stats $base.json${dec:+ $dec}"
+    echo "compare $trace -m vulkan-core --set interp.uv.overflow=wrap --set sampler.texel_coord.overflow=wrap --report $base-compare.json${dec:+ $dec}"
   done >"$jobs_file"
   n=$(wc -l <"$jobs_file")
   echo "same-bits: $n runs into $out" >&2
   # Two at a time; a run that fails keeps its status and message as its output.
-  xargs -P "${SAME_BITS_JOBS:-2}" -I {} sh -c '
+  # One job a line, taken as it is (-d: no quote processing by xargs; the shell reads the quotes).
+  xargs -d '\n' -P "${SAME_BITS_JOBS:-2}" -I {} sh -c '
     set -f
     log=$(echo "{}" | tr " /" "__" | cut -c1-200)
     if ! "$0" --threads 1 {} >/dev/null 2>"$1/.err-$log"; then

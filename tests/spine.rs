@@ -140,8 +140,15 @@ fn constant_texture_renders_exactly_constant_at_every_preset() {
 fn committed_traces_rerecord_identically() {
     let names = texsim::scene::builtin_scene_names();
     assert!(names.len() >= 2);
-    for name in names {
-        let scene = texsim::commands::load_scene(name).unwrap();
+    // Committed traces of scenes that are files, not built in (their assets are files).
+    let files = ["gltf-cube"];
+    for name in names.iter().copied().chain(files) {
+        let scene = if files.contains(&name) {
+            let path = crate::common::repo().join(format!("traces/scenes/{name}.toml"));
+            texsim::commands::load_scene(path.to_str().unwrap()).unwrap()
+        } else {
+            texsim::commands::load_scene(name).unwrap()
+        };
         // Recorded as if written to traces/, so that file paths come out relative to it.
         let textures = scene.load_textures().unwrap();
         let opts = texsim::scene::RecordOptions {
