@@ -549,3 +549,27 @@ fn ktx2_files_keep_their_own_texels() {
         "{e:#}"
     );
 }
+
+#[test]
+fn float_slope_maps_are_bump_sources() {
+    // An EXR of precalculated slopes (signed, beyond 1) stored as RGBA16F: the bump map's
+    // offset vectors are the stored halves times the strength, with no differencing.
+    let s = Scratch::new();
+    image::ImageBuffer::<image::Rgba<f32>, _>::from_fn(8, 8, |x, y| {
+        image::Rgba([x as f32 * 0.375 - 1.0, 2.5 - y as f32, 0.0, 1.0])
+    })
+    .save(s.input.join("slopes.exr"))
+    .unwrap();
+    let tex = TextureSpec::File {
+        path: "slopes.exr".into(),
+    }
+    .load_stored(&s.input, TexelFormat::Rgba16f, ColorSpace::Linear)
+    .unwrap();
+    let field = bump_field(&tex, BumpKind::Slope, 2.0).unwrap();
+    for (x, y) in [(0u32, 0u32), (3, 5), (7, 7)] {
+        let f = field.f[(y * 8 + x) as usize];
+        // Every value here is exact in binary16.
+        assert_eq!(f[0], 2.0 * (x as f32 * 0.375 - 1.0), "({x}, {y})");
+        assert_eq!(f[1], 2.0 * (2.5 - y as f32), "({x}, {y})");
+    }
+}

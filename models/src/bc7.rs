@@ -362,7 +362,8 @@ mod tests {
                 let mut b = [0u8; 16];
                 b[..8].copy_from_slice(&next().to_le_bytes());
                 b[8..].copy_from_slice(&next().to_le_bytes());
-                b[0] = (b[0] & !((2u8 << m) - 1)) | (1 << m);
+                let below = ((2u16 << m) - 1) as u8; // the mode bit and the bits under it
+                b[0] = (b[0] & !below) | (1 << m);
                 out.push(b);
             }
         }

@@ -645,9 +645,18 @@ mod tests {
                     && m.effects.cone_scale_raw().unsigned_abs().is_power_of_two())
                 // The sRGB table's width matters only with the sRGB decoder, and is cut to the
                 // colour format's fraction bits.
+                // (Its table is storage; its gates are the row lerps' width, which a 16-bit or
+                // float decoder's texels may set instead.)
                 || (key == "sampler.srgb_frac_bits"
                     && (!m.sampler.decoders.contains(&crate::formats::Decoder::Srgb)
-                        || m.sampler.srgb_frac_bits >= m.sampler.color.frac_bits))
+                        || m.sampler.srgb_frac_bits >= m.sampler.color.frac_bits
+                        || (m.sampler.decoders.iter().any(|d| d.wide())
+                            && 9 + m.sampler.srgb_table_frac_bits()
+                                <= m.sampler.color.int_bits + 1 + m.sampler.wide_decode_frac_bits())))
+                // Likewise the 16-bit and float decoders' width.
+                || (key == "sampler.wide_frac_bits"
+                    && (!m.sampler.decoders.iter().any(|d| d.wide())
+                        || m.sampler.wide_frac_bits >= m.sampler.color.frac_bits))
         };
         let units = [
             vec![],

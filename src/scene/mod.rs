@@ -339,6 +339,10 @@ pub fn bump_field(
                 };
                 [(s * n(t[0]) / nz) as f32, (s * ny / nz) as f32]
             }
+            BumpKind::Slope => {
+                let t = exact(x as u32, y as u32);
+                [(s * t[0]) as f32, (s * t[1]) as f32]
+            }
         })
         .collect();
     Ok(texsim_pipeline::BumpField {

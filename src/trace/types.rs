@@ -62,6 +62,10 @@ pub enum BumpKind {
     /// As `Normal` with green pointing up the image (towards v = 0, the top row): glTF's (and
     /// OpenGL's, for images stored bottom-up) convention; f = strength·(n_x, −n_y)/n_z.
     NormalGreenUp,
+    /// R and G are the precalculated slopes themselves, f = strength·(R, G) in the texture's
+    /// values (1.0 = full scale): a float (`rgba16f`) slope map, the paper's stored derivatives.
+    /// Linear 8-bit textures read c/255 (slopes 0..1 only).
+    Slope,
 }
 
 /// A bump map the trace refers to: which texture it is made from and how.
