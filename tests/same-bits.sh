@@ -35,7 +35,10 @@ record)
     # A trace whose textures need decoders gets them all at every preset (presets without them
     # would only refuse it); other traces' runs are unchanged.
     dec=""
-    "$bin" trace info "$trace" | grep -qE '^  \[[0-9]+\] .* ([0-9]+×[0-9]+ (bc[0-9]|r16|rg16|rgba16f|rgb9e5)|sRGB) ' &&
+    # (The summary is read whole first: with pipefail, grep -q closing the pipe early would
+    # fail the test.)
+    info=$("$bin" trace info "$trace")
+    grep -qE '^  \[[0-9]+\] .* ([0-9]+×[0-9]+ (bc[0-9]|r16|rg16|rgba16f|rgb9e5)|sRGB) ' <<<"$info" &&
       dec="--set 'sampler.decoders=[\"bc1\",\"bc3\",\"bc4\",\"bc5\",\"bc7\",\"srgb\",\"unorm16\",\"half\",\"rgb9e5\"]'"
     for m in $presets; do
       for f in trilinear footprint ext; do
