@@ -52,15 +52,18 @@ fn timed_stats(s: &Scratch, trace: &str) -> Value {
     json(&stats)
 }
 
+/// The memory bytes of the plane stored linear in `format` (timed replay at d3d11).
+fn memory_bytes(s: &Scratch, format: &str) -> u64 {
+    let t = record(s, format, "linear");
+    timed_stats(s, &t)["timing"]["memory"]["bytes"]
+        .as_u64()
+        .unwrap()
+}
+
 #[test]
 fn compressed_texels_cost_their_bits_in_memory() {
     let s = Scratch::new();
-    let bytes = |format: &str| {
-        let t = record(&s, format, "linear");
-        timed_stats(&s, &t)["timing"]["memory"]["bytes"]
-            .as_u64()
-            .unwrap()
-    };
+    let bytes = |format: &str| memory_bytes(&s, format);
     let (rgba8, bc1, bc3, r8) = (bytes("rgba8"), bytes("bc1"), bytes("bc3"), bytes("r8"));
     // BC1 stores an eighth of RGBA8's bits, BC3 and R8 a quarter. Measured 0.152 and 0.283 of
     // RGBA8's bytes (a line of BC1 covers 16×8 texels, so footprints fetch a little more around
@@ -147,12 +150,7 @@ fn sixteen_bit_float_and_bc7_formats_compare_clean_at_every_preset() {
 #[test]
 fn sixteen_bit_and_float_texels_cost_their_bits() {
     let s = Scratch::new();
-    let bytes = |format: &str| {
-        let t = record(&s, format, "linear");
-        timed_stats(&s, &t)["timing"]["memory"]["bytes"]
-            .as_u64()
-            .unwrap()
-    };
+    let bytes = |format: &str| memory_bytes(&s, format);
     // Formats of equal bits per texel lay out equal lines: the same bytes.
     let rgba8 = bytes("rgba8");
     assert_eq!(bytes("rg16"), rgba8, "rg16, 32 bits");

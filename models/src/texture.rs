@@ -142,18 +142,7 @@ impl Texture {
         format: TexelFormat,
         space: ColorSpace,
     ) -> Result<Self, TextureError> {
-        if width == 0 || height == 0 || width > 65536 || height > 65536 {
-            return Err(TextureError::BadSize { width, height });
-        }
-        let expected = width as usize * height as usize;
-        if texels.len() != expected {
-            return Err(TextureError::BadLength {
-                got: texels.len(),
-                expected,
-                width,
-                height,
-            });
-        }
+        check_level(width, height, texels.len())?;
         if space == ColorSpace::Srgb && !format.allows_srgb() {
             return Err(TextureError::NoSrgb(format.name()));
         }
@@ -203,18 +192,7 @@ impl Texture {
         values: Vec<[f64; 4]>,
         format: TexelFormat,
     ) -> Result<Self, TextureError> {
-        if width == 0 || height == 0 || width > 65536 || height > 65536 {
-            return Err(TextureError::BadSize { width, height });
-        }
-        let expected = width as usize * height as usize;
-        if values.len() != expected {
-            return Err(TextureError::BadLength {
-                got: values.len(),
-                expected,
-                width,
-                height,
-            });
-        }
+        check_level(width, height, values.len())?;
         let kind = format
             .wide()
             .expect("stored_wide of a format with 8-bit codes");
@@ -364,6 +342,23 @@ impl Texture {
         }
         h
     }
+}
+
+/// A level 0 of `width`×`height` (each side 1..=65536) with `len` texels.
+fn check_level(width: u32, height: u32, len: usize) -> Result<(), TextureError> {
+    if width == 0 || height == 0 || width > 65536 || height > 65536 {
+        return Err(TextureError::BadSize { width, height });
+    }
+    let expected = width as usize * height as usize;
+    if len != expected {
+        return Err(TextureError::BadLength {
+            got: len,
+            expected,
+            width,
+            height,
+        });
+    }
+    Ok(())
 }
 
 /// Next level: size ⌊n/2⌋ (at least 1) on each axis, each texel the box-filtered average of the
