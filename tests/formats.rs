@@ -571,3 +571,23 @@ fn float_slope_maps_are_bump_sources() {
         assert_eq!(f[1], 2.0 * (2.5 - y as f32), "({x}, {y})");
     }
 }
+
+#[test]
+fn trace_info_names_the_bump_maps_and_the_environment() {
+    let trace = repo().join("traces/gltf-cube.trace");
+    let info = texsim(&["trace", "info", &trace.display().to_string()]);
+    assert_eq!(info.code, Some(0), "{}", info.stderr);
+    // The committed glTF scene: a BC7 sRGB base colour, a BC5 glTF normal map, a cube sky.
+    assert!(info.stdout.contains("bc7 sRGB"), "{}", info.stdout);
+    assert!(
+        info.stdout.contains("texture 2 normal-green-up strength 1"),
+        "{}",
+        info.stdout
+    );
+    assert!(
+        info.stdout
+            .contains("environment:  cube from 512×256 (built-in \"env/sunset.exr\")"),
+        "{}",
+        info.stdout
+    );
+}

@@ -101,6 +101,17 @@ fn serde_name<T: Serialize>(v: &T) -> String {
     }
 }
 
+/// What an environment's source is, in a few words.
+fn describe_env(spec: &crate::scene::EnvSpec) -> String {
+    use crate::scene::EnvSpec;
+    match spec {
+        EnvSpec::File { path } => format!("file {path:?}"),
+        EnvSpec::Builtin { name } => format!("built-in {name:?}"),
+        EnvSpec::MoonSky { .. } => "moon-sky generator".into(),
+        EnvSpec::Ramp { colors, .. } => format!("ramp of {} colours", colors.len()),
+    }
+}
+
 fn describe_source(spec: &TextureSpec) -> String {
     match spec {
         TextureSpec::File { path } => format!("file {path:?}"),
@@ -216,6 +227,30 @@ impl fmt::Display for TraceSummary {
                 serde_name(&m.wrap_u),
                 serde_name(&m.wrap_v),
                 percent(quads, self.quads)
+            )?;
+        }
+        if !h.bump_maps.is_empty() {
+            writeln!(f, "bump maps:    {}", h.bump_maps.len())?;
+            for (i, b) in h.bump_maps.iter().enumerate() {
+                writeln!(
+                    f,
+                    "  [{i}] {:?} texture {} {} strength {}",
+                    b.name,
+                    b.texture,
+                    serde_name(&b.kind),
+                    b.strength
+                )?;
+            }
+        }
+        if let Some(e) = &h.environment {
+            writeln!(
+                f,
+                "environment:  {} from {}×{} ({}) hash {:#018x}",
+                serde_name(&e.layout),
+                e.width,
+                e.height,
+                describe_env(&e.source),
+                e.content_hash
             )?;
         }
         writeln!(f, "primitives:   {}", self.primitives)?;
