@@ -181,10 +181,27 @@ fn format_of(dds: &Dds) -> Option<(TexelFormat, ColorSpace)> {
     })
 }
 
-/// A container's size (its data is read, not decoded).
+/// A container's level-0 size from its header alone (the data is neither read nor decoded).
 pub fn probe(path: &Path) -> Result<(u32, u32)> {
-    let s = open(path)?;
-    Ok((s.width, s.height))
+    use std::io::Read;
+    crate::limits::check_regular(path)?;
+    let mut file = std::fs::File::open(path)?;
+    if is_ktx2(path) {
+        let mut head = [0u8; ktx2::Header::LENGTH];
+        file.read_exact(&mut head)
+            .map_err(|_| anyhow::anyhow!("not a KTX2 file: shorter than its header"))?;
+        let h = ktx2::Header::from_bytes(&head)
+            .map_err(|e| anyhow::anyhow!("not a KTX2 file: {e:?}"))?;
+        return Ok((h.pixel_width, h.pixel_height.max(1)));
+    }
+    let mut magic = [0u8; 4];
+    file.read_exact(&mut magic)?;
+    if &magic != b"DDS " {
+        bail!("not a DDS file: no DDS magic number");
+    }
+    let h = ddsfile::Header::read(std::io::BufReader::new(file))
+        .map_err(|e| anyhow::anyhow!("not a DDS file: {e}"))?;
+    Ok((h.width, h.height))
 }
 
 fn read(path: &Path) -> Result<Dds> {

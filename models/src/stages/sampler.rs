@@ -201,9 +201,7 @@ impl SamplerConfig {
             }
         }
     }
-}
 
-impl SamplerConfig {
     /// A 16-bit or float decoder, per texel of a bilinear quad and channel: UNORM16 is a
     /// constant multiply by 255/65535 at the decoded width; a half or RGB9E5 channel a multiply
     /// of its mantissa by 255, a barrel shift by its exponent, the rounding and the clamp to the
