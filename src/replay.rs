@@ -302,6 +302,9 @@ pub fn scene_data_with(
     Ok(data)
 }
 
+/// Quads handed to a sink at once (at least; up to a chunk more): 16 bytes each.
+const QUADS_PER_BATCH: usize = 1 << 15;
+
 /// An opened trace: its header and the data the pipeline needs.
 pub struct TraceJob {
     pub path: PathBuf,
@@ -336,10 +339,19 @@ impl TraceJob {
         let ctx = || format!("trace {}", self.path.display());
         let shading = self.header.effects.shading;
         let mut prims = Vec::new();
+        // Quads are handed to the sink in batches of several chunks: a parallel sink splits a
+        // batch into tasks and waits for all of them at its end, so fewer, longer batches keep
+        // every worker busy (a 4096-quad chunk is only 16 tasks). A batch is bounded, so memory
+        // still does not grow with the trace, and it is flushed before a primitive chunk: the
+        // sink sees every item in trace order.
         let mut quads = Vec::new();
         while let Some(chunk) = reader.next_chunk().with_context(ctx)? {
             match chunk {
                 TraceChunk::Primitives(ps) => {
+                    if !quads.is_empty() {
+                        sink.quads(&quads).with_context(ctx)?;
+                        quads.clear();
+                    }
                     // One chunk at a time, as the quads: the sink may set them up in parallel.
                     prims.clear();
                     prims.extend(ps.iter().map(|p| PrimitiveIn {
@@ -353,17 +365,21 @@ impl TraceJob {
                     sink.primitives(&prims).with_context(ctx)?;
                 }
                 TraceChunk::Quads(qs) => {
-                    // One chunk at a time: the sink may run it in parallel.
-                    quads.clear();
                     quads.extend(qs.iter().map(|q| QuadIn {
                         x: q.x as u32,
                         y: q.y as u32,
                         coverage: q.coverage,
                         primitive: q.primitive,
                     }));
-                    sink.quads(&quads).with_context(ctx)?;
+                    if quads.len() >= QUADS_PER_BATCH {
+                        sink.quads(&quads).with_context(ctx)?;
+                        quads.clear();
+                    }
                 }
             }
+        }
+        if !quads.is_empty() {
+            sink.quads(&quads).with_context(ctx)?;
         }
         Ok(())
     }
