@@ -10,8 +10,10 @@ use serde::{Deserialize, Serialize};
 use crate::error::KeyError;
 
 mod convert;
+mod lanes;
 mod quantizer;
 pub use convert::*;
+pub use lanes::LaneLerp;
 pub use quantizer::{Quantizer, Rounder, WideQuantizer};
 
 /// How bits below the output's resolution are dropped.
@@ -321,7 +323,7 @@ pub fn div_round(num: i128, den: i128, rounding: Rounding) -> i128 {
 
 /// [`div_round`] on 64 bits.
 #[inline]
-fn div_round_i64(num: i64, den: i64, rounding: Rounding) -> i64 {
+pub fn div_round_i64(num: i64, den: i64, rounding: Rounding) -> i64 {
     // A power of two (N probes of footprint assembly, their weights' total): the shift rounds
     // the same, without the division's latency.
     if den & (den - 1) == 0 {

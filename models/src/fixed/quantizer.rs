@@ -49,6 +49,13 @@ impl Rounder {
         self.shift
     }
 
+    /// (odd, bias) with `apply(raw) = floor + ((rem + (floor & odd) + bias) >> shift)`: the
+    /// compare as a carry out of the remainder, for arithmetic that rounds several lanes of a
+    /// word at once (`lanes`). rem + 1 + bias < 2^(shift + 1), so the carry is 0 or 1.
+    pub fn carry_constants(&self) -> (i64, i64) {
+        (self.odd, self.mask - self.thresh.min(self.mask))
+    }
+
     /// `round_shift_i64(raw, shift, rounding)`: rem + 1 ≤ 2^shift, so nothing overflows.
     #[inline(always)]
     pub fn apply(&self, raw: i64) -> i64 {

@@ -18,7 +18,7 @@ use super::words::Fields;
 use super::Fx;
 use super::{Checks, Eval, Evaluated, FetchIn, Io, Num, Scratch, Stage};
 use crate::config::{FilterKind, ModelConfig};
-use crate::fixed::{div_round, rounding_error_ulps, Format, Quantizer};
+use crate::fixed::{div_round, div_round_i64, rounding_error_ulps, Format, Quantizer};
 use crate::signals::{Saturations, Signal};
 use crate::texture::Texture;
 
@@ -174,16 +174,17 @@ impl ProbeUnit {
                 };
             }
         }
-        // Average: acc·2^(C−A)/N, rounded once.
+        // Average: acc·2^(C−A)/N, rounded once; a 64-bit division while the numerator fits.
         let (cf, af) = (color.frac_bits, self.accum.frac_bits);
+        let (num_shift, den_shift) = (cf.saturating_sub(af), af.saturating_sub(cf));
+        let den = (n as i128) << den_shift;
+        let slot = sat.slot(Signal::SamplerColor);
         acc.map(|s| {
-            let s = s as i128;
-            let q = if cf >= af {
-                div_round(s << (cf - af), n as i128, color.rounding)
-            } else {
-                div_round(s, (n as i128) << (af - cf), color.rounding)
+            let q = match (shl_exact(s, num_shift), i64::try_from(den)) {
+                (Some(num), Ok(den)) => div_round_i64(num, den, color.rounding) as i128,
+                _ => div_round((s as i128) << num_shift, den, color.rounding),
             };
-            color.fit(q, sat.slot(Signal::SamplerColor))
+            color.fit(q, slot)
         })
     }
 

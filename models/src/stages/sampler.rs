@@ -17,7 +17,7 @@ use super::{Checks, Eval, Evaluated, FetchIn, Io, Num, Scratch, Stage};
 use crate::cost::{bits, Datapath, Op};
 use crate::error::KeyError;
 use crate::fixed::check_formats;
-use crate::fixed::{round_shift, rounding_error_ulps, Format, Quantizer, Rounder};
+use crate::fixed::{round_shift, rounding_error_ulps, Format, LaneLerp, Quantizer, Rounder};
 use crate::formats::{ColorSpace, Decoder};
 use crate::signals::{Saturations, Signal};
 use crate::texture::{bilinear_f64, Level, Texture, WrapMode};
@@ -393,6 +393,8 @@ pub struct SamplerUnit {
     coord_q: Quantizer,
     /// The lerps between texels, chosen once from the widths.
     texel_lerp: TexelLerp,
+    /// The same lerps four channels at a time, where the widths let every lane fit.
+    lanes: Option<LaneLerp>,
     /// sRGB textures: the decode table (linear texel units at `srgb_frac_bits`) and the lerps
     /// between decoded texels.
     srgb_table: Box<[u32; 256]>,
@@ -451,6 +453,11 @@ impl SamplerUnit {
             lerp_lod: Rounder::new(lod_frac_bits, r),
             coord_q: Quantizer::new(uv_in.frac_bits + 1, cfg.texel_coord),
             texel_lerp: TexelLerp::new(&cfg.color, cfg.texel_coord.frac_bits, 0),
+            lanes: LaneLerp::new(
+                cfg.texel_coord.frac_bits,
+                cfg.color.frac_bits,
+                cfg.color.rounding,
+            ),
             srgb_table: Box::new(crate::srgb::decode_table(cfg.srgb_table_frac_bits())),
             srgb_lerp: TexelLerp::new(
                 &cfg.color,
@@ -553,6 +560,9 @@ impl SamplerUnit {
         let cf = self.cfg.color.frac_bits;
         if level.color_space == ColorSpace::Srgb {
             return self.bilinear_srgb(&texels, a, b);
+        }
+        if let Some(lanes) = &self.lanes {
+            return lanes.bilinear(&texels, a, b);
         }
         // Products of a texel difference (|B − A| ≤ 255) and a weight always fit an i64.
         // One match per sample; each arm is its own loop.
