@@ -18,7 +18,7 @@ pub const MAGIC: [u8; 8] = *b"TEXSIMTR";
 pub const VERSION: u32 = 4;
 
 /// The order in which the recorder emitted fragment quads. It decides cache behaviour.
-#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize, Default)]
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, Serialize, Deserialize, Default)]
 #[serde(rename_all = "kebab-case")]
 pub enum FragmentOrder {
     /// Row by row of quads, left to right, top to bottom, one primitive after another.

@@ -39,12 +39,13 @@ pub struct SweepCli {
     #[arg(long)]
     pub no_truth: bool,
     /// A scene file the traces may have been recorded from, tried before the scenes beside
-    /// them (repeatable; each trace takes the first scene that records to it).
+    /// them (repeatable; each trace takes the first scene that records to it): for the truth,
+    /// and to record a trace in the other orders of `trace.order`.
     #[arg(long, value_name = "FILE")]
     pub scene: Vec<PathBuf>,
     /// A rendered truth (`texsim truth SCENE -o TRUTH.exr`) to measure against instead of
     /// rendering one: one per trace, in the traces' order.
-    #[arg(long, value_name = "FILE", conflicts_with_all = ["no_truth", "scene"])]
+    #[arg(long, value_name = "FILE", conflicts_with = "no_truth")]
     pub truth: Vec<PathBuf>,
     /// Where rendered truths are kept for later sweeps (default `$XDG_CACHE_HOME/texsim/truth`,
     /// else `~/.cache/texsim/truth`).
@@ -200,6 +201,9 @@ pub fn main(cli: SweepCli) -> Result<ExitCode> {
     }
     for (scene, origin) in &s.truths {
         say!("truth: {}", super::describe_truth(scene, origin));
+    }
+    for r in &s.recorded {
+        say!("trace: {}", super::describe_recorded(r));
     }
     if s.stale > 0 {
         say!(

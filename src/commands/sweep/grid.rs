@@ -12,6 +12,11 @@
 //! "filter.kind" = "trilinear"
 //! "filter.max_probes" = [2, 4, 8, 16]
 //! ```
+//!
+//! One key is not a model key: `"trace.order" = ["scanline", "tiled", "morton"]` sweeps the
+//! fragment order of the traces (the sweep records the traces it needs from their scenes). It
+//! takes its place in the product like any key; the models of combinations that differ only in
+//! it are the same model.
 
 use std::fmt;
 use std::path::{Path, PathBuf};
@@ -22,6 +27,33 @@ use serde::Deserialize;
 use texsim_models::config::{ConfigError, FilterKind, ModelConfig};
 
 use crate::replay::load_model;
+use crate::trace::FragmentOrder;
+
+/// The grid key that sweeps the traces' fragment order: not a model key.
+pub const ORDER_KEY: &str = "trace.order";
+
+/// Whether a grid key is a property of the traces (`trace.*`), not a model key.
+pub fn is_trace_key(key: &str) -> bool {
+    key == "trace" || key.starts_with("trace.")
+}
+
+/// A fragment order's name, as in a trace header and a grid.
+pub fn order_name(o: FragmentOrder) -> &'static str {
+    match o {
+        FragmentOrder::Scanline => "scanline",
+        FragmentOrder::Tiled => "tiled",
+        FragmentOrder::Morton => "morton",
+    }
+}
+
+/// A `trace.order` value as a fragment order.
+pub fn order_value(v: &toml::Value) -> Result<FragmentOrder> {
+    let bad = || {
+        anyhow!("key `{ORDER_KEY}` = {v}: unknown fragment order, expected one of `scanline`, `tiled`, `morton`")
+    };
+    let s = v.as_str().ok_or_else(bad)?;
+    serde_json::from_value(serde_json::Value::String(s.to_string())).map_err(|_| bad())
+}
 
 /// A parsed and checked grid.
 #[derive(Clone, Debug)]
@@ -41,6 +73,8 @@ pub struct Grid {
     pub exclude: Vec<Vec<(usize, Vec<toml::Value>)>>,
     /// Fingerprint of everything that decides the run set and the models (hex).
     pub hash: String,
+    /// The index of the `trace.order` key among `keys`, if the grid sweeps the fragment order.
+    pub order_key: Option<usize>,
 }
 
 #[derive(Clone, Debug, PartialEq)]
@@ -260,8 +294,13 @@ impl Grid {
             keys.push(GridKey { key, values });
         }
         for k in &keys {
-            check_key(&base, k).with_context(|| format!("grid {name}"))?;
+            if is_trace_key(&k.key) {
+                check_trace_key(k).with_context(|| format!("grid {name}"))?;
+            } else {
+                check_key(&base, k).with_context(|| format!("grid {name}"))?;
+            }
         }
+        let order_key = keys.iter().position(|k| k.key == ORDER_KEY);
 
         let mut exclude = Vec::new();
         for (n, rule) in file.exclude.into_iter().enumerate() {
@@ -311,6 +350,7 @@ impl Grid {
             keys,
             exclude,
             hash: format!("{:016x}", fnv1a(canon.as_bytes())),
+            order_key,
         })
     }
 
@@ -341,6 +381,24 @@ impl Grid {
             .collect()
     }
 
+    /// The `key=VALUE` overrides of a combination's model: its model keys (not `trace.order`).
+    pub fn model_overrides(&self, values: &[toml::Value]) -> Vec<String> {
+        self.keys
+            .iter()
+            .zip(values)
+            .filter(|(k, _)| !is_trace_key(&k.key))
+            .map(|(k, v)| override_string(&k.key, v))
+            .collect()
+    }
+
+    /// The fragment order a combination's traces are run in (`trace.order`); `None` when the
+    /// grid does not sweep it (each trace as it was recorded).
+    pub fn order_of(&self, values: &[toml::Value]) -> Option<FragmentOrder> {
+        let v = &values[self.order_key?];
+        // Checked when the grid was loaded.
+        order_value(v).ok()
+    }
+
     /// The model of one combination, or why it is skipped.
     pub fn model_of(&self, combo: usize) -> Result<std::result::Result<ModelSpec, Skipped>> {
         let values = self.combination(combo);
@@ -358,31 +416,33 @@ impl Grid {
                 n + 1
             ))));
         }
-        Ok(match self.base.with_overrides(&self.overrides(&values)) {
-            Ok(mut model) => {
-                if model.filter.kind == FilterKind::Ewa {
-                    return Ok(Err(skip(
-                        "`filter.kind` = ewa has no fixed-point model (float reference only)"
-                            .into(),
-                    )));
+        Ok(
+            match self.base.with_overrides(&self.model_overrides(&values)) {
+                Ok(mut model) => {
+                    if model.filter.kind == FilterKind::Ewa {
+                        return Ok(Err(skip(
+                            "`filter.kind` = ewa has no fixed-point model (float reference only)"
+                                .into(),
+                        )));
+                    }
+                    model.name = format!("{}+sweep", self.base.name);
+                    let fingerprint = model_fingerprint(&model)?;
+                    let functional = model_fingerprint(&model.functional_part())?;
+                    Ok(ModelSpec {
+                        combo,
+                        values,
+                        model,
+                        fingerprint,
+                        functional,
+                    })
                 }
-                model.name = format!("{}+sweep", self.base.name);
-                let fingerprint = model_fingerprint(&model)?;
-                let functional = model_fingerprint(&model.functional_part())?;
-                Ok(ModelSpec {
-                    combo,
-                    values,
-                    model,
-                    fingerprint,
-                    functional,
-                })
-            }
-            Err(ConfigError::Invalid { key, message, .. }) => {
-                let sep = if message.starts_with('=') { " " } else { ": " };
-                Err(skip(format!("`{key}`{sep}{message}")))
-            }
-            Err(e) => Err(skip(e.to_string())),
-        })
+                Err(ConfigError::Invalid { key, message, .. }) => {
+                    let sep = if message.starts_with('=') { " " } else { ": " };
+                    Err(skip(format!("`{key}`{sep}{message}")))
+                }
+                Err(e) => Err(skip(e.to_string())),
+            },
+        )
     }
 
     /// Expand the whole product into the models to run (in grid order) and the combinations
@@ -428,6 +488,20 @@ impl Grid {
             .map(|(k, v)| (k.key.clone(), value_to_json(v)))
             .collect()
     }
+}
+
+/// A `trace.*` key: only `trace.order`, with fragment orders as values.
+fn check_trace_key(k: &GridKey) -> Result<()> {
+    if k.key != ORDER_KEY {
+        bail!(
+            "key `{}` is not a model key, and the only trace key is `{ORDER_KEY}` (the fragment order)",
+            k.key
+        );
+    }
+    for v in &k.values {
+        order_value(v)?;
+    }
+    Ok(())
 }
 
 /// Apply one key alone to the base with each of its values. A parse error (unknown key, wrong

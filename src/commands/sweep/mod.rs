@@ -26,6 +26,7 @@ use anyhow::{bail, Context, Result};
 use rayon::prelude::*;
 
 use crate::replay::TraceJob;
+use crate::trace::FragmentOrder;
 pub use cli::{main, SweepCli, SweepCommand};
 pub use grid::Grid;
 pub use merge::{merge, MergeSummary};
@@ -106,6 +107,8 @@ pub struct SweepSummary {
     pub reused: usize,
     /// Each trace's truth: the scene (or truth file) and how it was obtained.
     pub truths: Vec<(String, TruthOrigin)>,
+    /// The traces recorded in another fragment order (`trace.order`), in the order recorded.
+    pub recorded: Vec<Recorded>,
     pub rows: Vec<Row>,
     pub csv: PathBuf,
     pub json: PathBuf,
@@ -305,25 +308,90 @@ pub fn sweep(opts: &SweepOptions) -> Result<SweepSummary> {
     }
     let show = progress::Show::of(opts.progress);
 
-    // Open every trace (and get its truth) before running anything.
-    let mut traces = Vec::new();
+    // Open every trace (and get its truth) before running anything. With `trace.order`, each
+    // trace is wanted in the orders of this shard's valid combinations: in its own, as given;
+    // in another, recorded from its scene (the one its truth is found by) into a scratch
+    // directory removed at the end.
+    let mut traces: Vec<PreparedTrace> = Vec::new();
+    let mut variant_of: HashMap<(usize, FragmentOrder), usize> = HashMap::new();
+    let mut given_orders: Vec<FragmentOrder> = Vec::new();
     let mut truths = Vec::new();
+    let mut recorded = Vec::new();
+    let mut scratch: Option<Scratch> = None;
     for (ti, t) in opts.traces.iter().enumerate() {
         let job = TraceJob::open(t)?;
         let content = run::file_hash(t)?;
+        let own = job.header.order;
+        given_orders.push(own);
+        let mut orders: Vec<FragmentOrder> = Vec::new();
+        if grid.order_key.is_some() {
+            for &(rt, c) in &selected_runs {
+                if let (true, Some(spec)) = (rt == ti, models.get(&c)) {
+                    let o = grid.order_of(&spec.values).unwrap_or(own);
+                    if !orders.contains(&o) {
+                        orders.push(o);
+                    }
+                }
+            }
+        }
+        let records = orders.iter().any(|&o| o != own);
+        let wants_truth = opts.truth && opts.truth_files.get(ti).is_none();
+        let found = if records || wants_truth {
+            let pb = show.step(&if wants_truth {
+                format!(
+                    "the ground truth of {} (scene `{}`)",
+                    t.display(),
+                    job.header.scene_name
+                )
+            } else {
+                format!(
+                    "the scene of {} (`{}`), to record it in other orders",
+                    t.display(),
+                    job.header.scene_name
+                )
+            });
+            let found = run::find_scene(&job, &opts.truth_sources.scenes)?;
+            let found = match found {
+                Ok(f) => f,
+                Err(tried) if wants_truth => {
+                    pb.finish_and_clear();
+                    return Err(run::no_truth_scene(&job, &tried));
+                }
+                Err(tried) => {
+                    pb.finish_and_clear();
+                    let name = crate::trace::escape_text(&job.header.scene_name);
+                    let other: Vec<&str> = orders
+                        .iter()
+                        .filter(|&&o| o != own)
+                        .map(|&o| grid::order_name(o))
+                        .collect();
+                    bail!(
+                        "grid {}: `{}` wants trace {} (recorded in {} order) in {} order, which needs the scene `{name}` it was recorded from to record it again, and no candidate records to this trace ({}); put that scene file beside the trace as {name}.toml or name it with --scene FILE",
+                        opts.grid.display(),
+                        grid::ORDER_KEY,
+                        t.display(),
+                        grid::order_name(own),
+                        other.join(" and "),
+                        run::no_scene_reason(&tried)
+                    );
+                }
+            };
+            let truth = if wants_truth {
+                Some(run::truth_of_scene(&job, &found, &opts.truth_sources)?)
+            } else {
+                None
+            };
+            pb.finish_and_clear();
+            Some((found, truth))
+        } else {
+            None
+        };
         let truth = if !opts.truth {
             None
         } else if let Some(f) = opts.truth_files.get(ti) {
             Some(run::truth_from_file(&job, f)?)
         } else {
-            let pb = show.step(&format!(
-                "the ground truth of {} (scene `{}`)",
-                t.display(),
-                job.header.scene_name
-            ));
-            let tr = run::truth_for(&job, &opts.truth_sources)?;
-            pb.finish_and_clear();
-            Some(tr)
+            found.as_ref().and_then(|(_, t)| t.clone())
         };
         if let Some(tr) = &truth {
             show.line(&format!(
@@ -333,6 +401,38 @@ pub fn sweep(opts: &SweepOptions) -> Result<SweepSummary> {
             ));
             truths.push((tr.scene.clone(), tr.origin.clone()));
         }
+        for &o in orders.iter().filter(|&&o| o != own) {
+            let (found, _) = found.as_ref().expect("a scene was found to record from");
+            let dir = match &mut scratch {
+                Some(s) => s,
+                None => scratch.insert(Scratch::new()?),
+            };
+            let path = dir.file(&format!("{ti}-{}.trace", grid::order_name(o)));
+            let what = format!("{} in {} order", t.display(), grid::order_name(o));
+            let pb = show.step(&format!("recording {what} from {}", found.label));
+            let started = Instant::now();
+            let rjob = run::record_in_order(&job, found, o, &path)
+                .with_context(|| format!("recording {what} (`{}`)", grid::ORDER_KEY))?;
+            let seconds = started.elapsed().as_secs_f64();
+            pb.finish_and_clear();
+            let r = Recorded {
+                trace: t.display().to_string(),
+                order: o,
+                scene: found.label.clone(),
+                quads: rjob.header.quad_count,
+                seconds,
+            };
+            show.line(&describe_recorded(&r));
+            recorded.push(r);
+            variant_of.insert((ti, o), traces.len());
+            traces.push(PreparedTrace {
+                name: t.display().to_string(),
+                content: run::file_hash(&path)?,
+                job: rjob,
+                truth: truth.clone(),
+            });
+        }
+        variant_of.insert((ti, own), traces.len());
         traces.push(PreparedTrace {
             name: t.display().to_string(),
             job,
@@ -352,10 +452,12 @@ pub fn sweep(opts: &SweepOptions) -> Result<SweepSummary> {
         .iter()
         .filter_map(|&(ti, c)| {
             let spec = models.get(&c)?;
-            let t = &traces[ti];
+            let order = grid.order_of(&spec.values).unwrap_or(given_orders[ti]);
+            let v = variant_of[&(ti, order)];
+            let t = &traces[v];
             Some(Planned {
                 run: ti * combinations + c,
-                trace: ti,
+                trace: v,
                 spec,
                 id: run_id(
                     &t.content,
@@ -545,6 +647,7 @@ pub fn sweep(opts: &SweepOptions) -> Result<SweepSummary> {
         ran,
         reused: reused.into_inner(),
         truths,
+        recorded,
         pareto: file.pareto.clone(),
         rows: file.rows,
         csv: csv.clone(),
@@ -558,6 +661,66 @@ pub fn sweep(opts: &SweepOptions) -> Result<SweepSummary> {
 
 fn file_keys(grid: &Grid) -> Vec<String> {
     grid.keys.iter().map(|k| k.key.clone()).collect()
+}
+
+/// A trace recorded again in another fragment order, for `trace.order`.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Recorded {
+    /// The trace it was recorded for, as given.
+    pub trace: String,
+    pub order: FragmentOrder,
+    /// The scene it was recorded from (`built-in scene `puzzle``, `scene file …`).
+    pub scene: String,
+    pub quads: u64,
+    pub seconds: f64,
+}
+
+/// A recording, for the progress lines and the summary.
+pub fn describe_recorded(r: &Recorded) -> String {
+    format!(
+        "recorded {} in {} order from {}: {} quads in {:.2} s",
+        r.trace,
+        grid::order_name(r.order),
+        r.scene,
+        r.quads,
+        r.seconds
+    )
+}
+
+/// The scratch directory of the traces a sweep records (`trace.order`): removed with its files
+/// when the sweep ends, its files also on SIGINT/SIGTERM (`crate::cleanup`).
+struct Scratch {
+    dir: tempfile::TempDir,
+    files: Vec<PathBuf>,
+}
+
+impl Scratch {
+    fn new() -> Result<Scratch> {
+        let dir = tempfile::Builder::new()
+            .prefix("texsim-sweep-")
+            .tempdir()
+            .context("cannot create a scratch directory for the recorded traces")?;
+        Ok(Scratch {
+            dir,
+            files: Vec::new(),
+        })
+    }
+
+    /// A file in it (registered for the signal cleanup by its writer).
+    fn file(&mut self, name: &str) -> PathBuf {
+        let p = self.dir.path().join(name);
+        self.files.push(p.clone());
+        p
+    }
+}
+
+impl Drop for Scratch {
+    fn drop(&mut self) {
+        for f in &self.files {
+            let _ = std::fs::remove_file(f);
+            crate::cleanup::unregister(f);
+        }
+    }
 }
 
 /// How a truth was obtained, for the progress lines and the summary.

@@ -65,7 +65,8 @@ pub struct GridInfo {
     pub keys: Vec<String>,
     pub values: BTreeMap<String, Vec<serde_json::Value>>,
     /// Each swept key's value in the base model (with `set`): the plots colour a run by the
-    /// keys where it differs from these. Absent in files of older versions.
+    /// keys where it differs from these. `trace.order`, which no model holds, counts its
+    /// first listed value as the base. Absent in files of older versions.
     #[serde(default)]
     pub base_values: BTreeMap<String, serde_json::Value>,
 }
@@ -101,7 +102,14 @@ impl GridInfo {
             base_values: grid
                 .keys
                 .iter()
-                .filter_map(|k| Some((k.key.clone(), model_value(&grid.base, &k.key)?)))
+                .filter_map(|k| {
+                    let base = if super::grid::is_trace_key(&k.key) {
+                        k.values.first().map(super::grid::value_to_json)?
+                    } else {
+                        model_value(&grid.base, &k.key)?
+                    };
+                    Some((k.key.clone(), base))
+                })
                 .collect(),
         }
     }

@@ -20,7 +20,7 @@ use crate::commands::replay::{
 };
 use crate::replay::TraceJob;
 use crate::scene::{record, EnvSpec, RecordOptions, Scene, TextureSpec};
-use crate::trace::{open_trace, TraceChunk, TraceHeader};
+use crate::trace::{open_trace, FragmentOrder, TraceChunk, TraceHeader};
 use crate::truth::{render_truth, TruthImage, TruthOptions};
 use texsim_pipeline::Frame;
 
@@ -239,17 +239,20 @@ pub fn file_hash(path: &Path) -> Result<String> {
     }
 }
 
-/// A trace opened once for all its runs, with its truth.
+/// A trace opened once for all its runs, with its truth: a trace given on the command line, or
+/// one recorded from its scene in another fragment order (`trace.order`).
 pub struct PreparedTrace {
-    /// The path as given on the command line (shown in the rows, not part of the run id).
+    /// The path as given on the command line (shown in the rows, not part of the run id); a
+    /// recorded trace has the name of the trace it was recorded for.
     pub name: String,
     pub job: TraceJob,
-    /// Hash of the trace file's bytes.
+    /// Hash of the trace file's bytes (of the recorded trace's, for one recorded).
     pub content: String,
     pub truth: Option<PreparedTruth>,
 }
 
 /// The ground truth of a trace, and what identifies it.
+#[derive(Clone)]
 pub struct PreparedTruth {
     pub image: Arc<TruthImage>,
     /// Hash of the scene's text, the header's content (textures, materials, resolution) and
@@ -399,13 +402,24 @@ fn truth_key(scene_text: &str, h: &TraceHeader, opts: &TruthOptions) -> Result<S
     Ok(format!("{:016x}", fnv1a(key_text.as_bytes())))
 }
 
-/// The truth of a trace's scene: the first candidate scene (see [`scene_candidates`]) that
-/// records to exactly this trace, rendered once per process and content, and once per
-/// content across processes with a disk cache.
-pub fn truth_for(job: &TraceJob, sources: &TruthSources) -> Result<PreparedTruth> {
+/// A scene that records to exactly a trace: where it came from, its text, and the scene (at
+/// the trace's resolution).
+pub struct FoundScene {
+    /// `--scene FILE`, `scene file PATH` or `built-in scene `NAME``, for messages.
+    pub label: String,
+    pub text: String,
+    pub scene: Scene,
+}
+
+/// The first candidate scene (see [`scene_candidates`]) that records to exactly this trace, or
+/// each candidate tried and why it was not taken.
+pub fn find_scene(
+    job: &TraceJob,
+    given: &[PathBuf],
+) -> Result<std::result::Result<FoundScene, Vec<String>>> {
     let h = &job.header;
     let mut tried = Vec::new();
-    for (label, text, base, builtin) in scene_candidates(job, &sources.scenes)? {
+    for (label, text, base, builtin) in scene_candidates(job, given)? {
         let parsed = if builtin {
             Scene::builtin(&h.scene_name, &text)
         } else {
@@ -420,64 +434,175 @@ pub fn truth_for(job: &TraceJob, sources: &TruthSources) -> Result<PreparedTruth
             }
         });
         let matched = scene.and_then(|s| records_to(&s, job).map(|m| (s, m)));
-        let scene = match matched {
-            Ok((s, true)) => s,
-            Ok((_, false)) => {
-                tried.push(format!("{label} records another trace"));
-                continue;
-            }
-            Err(e) => {
-                tried.push(format!("{label}: {e:#}"));
-                continue;
-            }
-        };
-        let opts = TruthOptions::default();
-        let key = truth_key(&text, h, &opts)?;
-        // Held while rendering, so that concurrent sweeps render a truth once.
-        let mut cache = truth_cache().lock().unwrap_or_else(|e| e.into_inner());
-        let (image, origin) = match cache.get(&key) {
-            Some(t) => (t.clone(), TruthOrigin::Memory),
-            None => {
-                let disk = sources
-                    .cache_dir
-                    .as_deref()
-                    .and_then(|d| truth_cache::load(d, &key, h.width, h.height).map(|t| (d, t)));
-                let (t, origin) = match disk {
-                    Some((d, t)) => (t, TruthOrigin::Disk(truth_cache::path_of(d, &key))),
-                    None => {
-                        let start = Instant::now();
-                        let textures = scene.load_textures()?;
-                        let t = render_truth(&scene, &textures, &opts)?;
-                        let secs = start.elapsed().as_secs_f64();
-                        let stored = match &sources.cache_dir {
-                            Some(d) => truth_cache::store(d, &key, &t)?,
-                            None => None,
-                        };
-                        (t, TruthOrigin::Rendered(secs, stored))
-                    }
-                };
-                let t = Arc::new(t);
-                cache.insert(key.clone(), t.clone());
-                (t, origin)
-            }
-        };
-        return Ok(PreparedTruth {
-            image,
-            key,
-            scene: label,
-            origin,
-        });
+        match matched {
+            Ok((scene, true)) => return Ok(Ok(FoundScene { label, text, scene })),
+            Ok((_, false)) => tried.push(format!("{label} records another trace")),
+            Err(e) => tried.push(format!("{label}: {e:#}")),
+        }
     }
-    let name = crate::trace::escape_text(&h.scene_name);
-    anyhow::bail!(
+    Ok(Err(tried))
+}
+
+/// Why no candidate scene was taken, for an error message.
+pub fn no_scene_reason(tried: &[String]) -> String {
+    if tried.is_empty() {
+        "there is no scene file beside the trace and no built-in scene of that name".to_string()
+    } else {
+        tried.join("; ")
+    }
+}
+
+/// The truth of a trace's scene: the first candidate scene (see [`scene_candidates`]) that
+/// records to exactly this trace, rendered once per process and content, and once per
+/// content across processes with a disk cache.
+pub fn truth_for(job: &TraceJob, sources: &TruthSources) -> Result<PreparedTruth> {
+    match find_scene(job, &sources.scenes)? {
+        Ok(found) => truth_of_scene(job, &found, sources),
+        Err(tried) => Err(no_truth_scene(job, &tried)),
+    }
+}
+
+/// The error of a truth whose scene was not found ([`find_scene`]'s candidates and why).
+pub fn no_truth_scene(job: &TraceJob, tried: &[String]) -> anyhow::Error {
+    let name = crate::trace::escape_text(&job.header.scene_name);
+    anyhow::anyhow!(
         "the ground truth of trace {} needs the scene `{name}` it was recorded from, and no candidate records to this trace ({}); put that scene file beside the trace as {name}.toml, name it with --scene FILE, give a rendered truth with --truth FILE, or use --no-truth",
         job.path.display(),
-        if tried.is_empty() {
-            "there is no scene file beside the trace and no built-in scene of that name".to_string()
-        } else {
-            tried.join("; ")
-        }
+        no_scene_reason(tried)
     )
+}
+
+/// The truth of a trace from the scene it was recorded from ([`find_scene`]).
+pub fn truth_of_scene(
+    job: &TraceJob,
+    found: &FoundScene,
+    sources: &TruthSources,
+) -> Result<PreparedTruth> {
+    let h = &job.header;
+    let scene = &found.scene;
+    let opts = TruthOptions::default();
+    let key = truth_key(&found.text, h, &opts)?;
+    // Held while rendering, so that concurrent sweeps render a truth once.
+    let mut cache = truth_cache().lock().unwrap_or_else(|e| e.into_inner());
+    let (image, origin) = match cache.get(&key) {
+        Some(t) => (t.clone(), TruthOrigin::Memory),
+        None => {
+            let disk = sources
+                .cache_dir
+                .as_deref()
+                .and_then(|d| truth_cache::load(d, &key, h.width, h.height).map(|t| (d, t)));
+            let (t, origin) = match disk {
+                Some((d, t)) => (t, TruthOrigin::Disk(truth_cache::path_of(d, &key))),
+                None => {
+                    let start = Instant::now();
+                    let textures = scene.load_textures()?;
+                    let t = render_truth(scene, &textures, &opts)?;
+                    let secs = start.elapsed().as_secs_f64();
+                    let stored = match &sources.cache_dir {
+                        Some(d) => truth_cache::store(d, &key, &t)?,
+                        None => None,
+                    };
+                    (t, TruthOrigin::Rendered(secs, stored))
+                }
+            };
+            let t = Arc::new(t);
+            cache.insert(key.clone(), t.clone());
+            (t, origin)
+        }
+    };
+    Ok(PreparedTruth {
+        image,
+        key,
+        scene: found.label.clone(),
+        origin,
+    })
+}
+
+/// Record a trace's scene ([`find_scene`]) again in another fragment order, into the file
+/// `path`: the header's texture and environment paths are relative to the given trace's
+/// directory (as `texsim record SCENE --order ORDER` writing beside that trace gives them, so
+/// the bytes are the same as that command's, and the same on every run). The recording must
+/// be of the same scene: the same header as the trace's but for the order (the content the
+/// truth's key hashes), the same primitives, as many quads. Returns the trace, opened.
+pub fn record_in_order(
+    job: &TraceJob,
+    found: &FoundScene,
+    order: FragmentOrder,
+    path: &Path,
+) -> Result<TraceJob> {
+    let dir = job.path.parent().unwrap_or(Path::new("")).to_path_buf();
+    let textures = found.scene.load_textures()?;
+    let rec = record(
+        &found.scene,
+        &textures,
+        &RecordOptions {
+            order: Some(order),
+            trace_dir: Some(dir.clone()),
+        },
+    )?;
+    let content = |h: &TraceHeader| {
+        let mut h = without_sources(h);
+        h.order = Default::default();
+        h
+    };
+    if content(&rec.header) != content(&job.header) {
+        anyhow::bail!(
+            "{} recorded in {} order is not the scene of trace {} (its header differs in more than the order)",
+            found.label,
+            super::grid::order_name(order),
+            job.path.display()
+        );
+    }
+    let mut reader = open_trace(&job.path)?;
+    let mut p = 0;
+    while let Some(chunk) = reader.next_chunk()? {
+        if let TraceChunk::Primitives(ps) = chunk {
+            p += ps.len();
+            if rec.primitives.get(p - ps.len()..p) != Some(ps) {
+                anyhow::bail!(
+                    "{} recorded in {} order is not the scene of trace {} (its primitives differ)",
+                    found.label,
+                    super::grid::order_name(order),
+                    job.path.display()
+                );
+            }
+        }
+    }
+    if p != rec.primitives.len() || rec.header.quad_count != job.header.quad_count {
+        anyhow::bail!(
+            "{} recorded in {} order is not the scene of trace {} (another number of primitives or quads)",
+            found.label,
+            super::grid::order_name(order),
+            job.path.display()
+        );
+    }
+    crate::cleanup::register(path);
+    let written = File::create(path)
+        .map_err(anyhow::Error::from)
+        .and_then(|f| {
+            let mut w = std::io::BufWriter::new(f);
+            crate::scene::write_trace(&rec, &mut w)?;
+            w.flush()?;
+            Ok(())
+        })
+        .with_context(|| format!("cannot write the recorded trace {}", path.display()));
+    written?;
+    let header = open_trace(path)
+        .with_context(|| format!("cannot read the recorded trace {}", path.display()))?
+        .header()
+        .clone();
+    let scene = crate::replay::scene_data_with(&header, &dir, &[]).with_context(|| {
+        format!(
+            "trace {} in {} order",
+            job.path.display(),
+            super::grid::order_name(order)
+        )
+    })?;
+    Ok(TraceJob {
+        path: path.to_path_buf(),
+        header,
+        scene,
+    })
 }
 
 /// A truth given as a file (`texsim truth SCENE -o TRUTH.exr`): nothing is rendered; its key
