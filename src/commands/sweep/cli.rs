@@ -195,7 +195,7 @@ pub fn main(cli: SweepCli) -> Result<ExitCode> {
     );
     if s.reused > 0 {
         say!(
-            "  {} of the runs now differ from another only in `timing`/`cost` keys: they ran their timed replay alone and reused its image, compare and quality",
+            "  {} of the runs now differ from another only in `timing`/`cost` keys or `trace.order`: they ran their timed replay alone and reused its image, compare and quality",
             s.reused
         );
     }

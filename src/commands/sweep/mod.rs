@@ -444,6 +444,9 @@ pub fn sweep(opts: &SweepOptions) -> Result<SweepSummary> {
     // This shard's runs of valid models, in run order.
     struct Planned<'a> {
         run: usize,
+        /// The trace as given (its index in `opts.traces`), and the trace run (in `traces`:
+        /// that one, or one recorded from its scene in another order).
+        given: usize,
         trace: usize,
         spec: &'a grid::ModelSpec,
         id: String,
@@ -457,6 +460,7 @@ pub fn sweep(opts: &SweepOptions) -> Result<SweepSummary> {
             let t = &traces[v];
             Some(Planned {
                 run: ti * combinations + c,
+                given: ti,
                 trace: v,
                 spec,
                 id: run_id(
@@ -515,7 +519,10 @@ pub fn sweep(opts: &SweepOptions) -> Result<SweepSummary> {
 
     // Runs of one trace whose models have the same functional part draw the same image and
     // compare the same: the first pending run of each such group measures it in full, the
-    // others run only their timed replay and take the rest from it.
+    // others run only their timed replay and take the rest from it. A trace recorded in
+    // another order (`trace.order`) is in its given trace's groups: the recorder decides each
+    // pixel's primitive before it emits any quad, so the order moves the quads, never a
+    // pixel's colour (each reusing run checks that its image is the same bit for bit).
     let mut groups: Vec<Vec<(usize, &Planned)>> = Vec::new();
     let mut group_of: HashMap<(usize, &str), usize> = HashMap::new();
     for &(slot, p) in &pending {
@@ -524,7 +531,7 @@ pub fn sweep(opts: &SweepOptions) -> Result<SweepSummary> {
             continue;
         }
         let g = *group_of
-            .entry((p.trace, p.spec.functional.as_str()))
+            .entry((p.given, p.spec.functional.as_str()))
             .or_insert_with(|| {
                 groups.push(Vec::new());
                 groups.len() - 1

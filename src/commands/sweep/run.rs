@@ -696,7 +696,7 @@ pub fn run_one(
     if let Some(f) = reuse {
         if f.image != image {
             anyhow::bail!(
-                "the timed replay drew another image than run {} of the same functional model: a key under `timing` or `cost` changed the image, which no such key may (a simulator bug; `--no-reuse` measures every run in full)",
+                "the timed replay drew another image than run {} of the same functional model: a key under `timing` or `cost`, or the fragment order, changed the image, which none may (a simulator bug; `--no-reuse` measures every run in full)",
                 f.row.run
             );
         }
