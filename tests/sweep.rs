@@ -680,3 +680,253 @@ fn a_truth_file_or_a_scene_elsewhere_can_be_given() {
     assert_ne!(r.code, Some(0));
     assert!(r.stderr.contains("one per trace"), "{}", r.stderr);
 }
+
+/// `trace.order` in the middle of the product: 2 filters × 3 orders × 2 L1 sizes on puzzle.
+const ORDERS: &str = r#"
+base = "d3d11"
+set = ["filter.max_probes=4"]
+[values]
+"filter.kind" = ["trilinear", "footprint"]
+"trace.order" = ["scanline", "tiled", "morton"]
+"timing.l1.size_bytes" = [2048, 16384]
+"#;
+
+/// The same grid without the order: for the hand-recorded traces.
+const ORDERS_BY_HAND: &str = r#"
+base = "d3d11"
+set = ["filter.max_probes=4"]
+[values]
+"filter.kind" = ["trilinear", "footprint"]
+"timing.l1.size_bytes" = [2048, 16384]
+"#;
+
+/// A CSV as rows of (column, cell), the columns named in `drop` left out.
+fn csv_cells(path: &Path, drop: &[&str]) -> Vec<std::collections::BTreeMap<String, String>> {
+    let text = std::fs::read_to_string(path).unwrap();
+    let mut lines = text.lines();
+    let header: Vec<&str> = lines.next().unwrap().split(',').collect();
+    lines
+        .map(|l| {
+            header
+                .iter()
+                .zip(l.split(','))
+                .filter(|(h, _)| !drop.contains(h) && !WALL_COLUMNS.contains(h))
+                .map(|(h, c)| (h.to_string(), c.to_string()))
+                .collect()
+        })
+        .collect()
+}
+
+#[test]
+fn a_swept_fragment_order_gives_the_rows_of_hand_recorded_traces() {
+    let dir = tempfile::tempdir().unwrap();
+    let d = dir.path();
+    // The committed puzzle trace (scanline), away from its scene: the built-in scene records it.
+    let given = d.join("puzzle.trace");
+    std::fs::copy(crate::common::trace_path("puzzle"), &given).unwrap();
+    let grid = write_grid(d, "orders.toml", ORDERS);
+    let mut o = SweepOptions::new(vec![given.clone()], grid.clone(), d.join("orders.csv"));
+    o.plots = false;
+    let swept = sweep(&o).unwrap();
+    // Scanline is the trace as given; tiled and Morton are recorded, once each.
+    let rec: Vec<&str> = swept
+        .recorded
+        .iter()
+        .map(|r| texsim::commands::sweep::grid::order_name(r.order))
+        .collect();
+    assert_eq!(rec, ["tiled", "morton"]);
+    assert!(swept
+        .recorded
+        .iter()
+        .all(|r| r.scene == "built-in scene `puzzle`"));
+    // One compare per filter: the other 10 runs (other orders, other L1) reuse it.
+    assert_eq!((swept.ran, swept.reused), (12, 10));
+
+    // The same traces recorded by hand, beside the given one, swept without the order key.
+    let mut traces = vec![given.clone()];
+    for order in ["tiled", "morton"] {
+        let t = d.join(format!("puzzle-{order}.trace"));
+        let r = crate::common::texsim(&[
+            "record",
+            "puzzle",
+            "--order",
+            order,
+            "-o",
+            &t.display().to_string(),
+        ]);
+        assert_eq!(r.code, Some(0), "{}", r.stderr);
+        traces.push(t);
+    }
+    let hand_grid = write_grid(d, "by-hand.toml", ORDERS_BY_HAND);
+    let mut o = SweepOptions::new(traces, hand_grid, d.join("by-hand.csv"));
+    o.plots = false;
+    o.reuse = false;
+    let hand = sweep(&o).unwrap();
+    assert_eq!(hand.ran, 12);
+
+    // Row for row: run (filter f, order k, L1 l) of the order sweep is run (trace k, filter f,
+    // L1 l) of the hand sweep; every column but the run index, the trace's name and the key
+    // columns is the same, the run id too (the recorded bytes are those of `texsim record`).
+    let a = csv_cells(&d.join("orders.csv"), &["run", "trace", "trace.order"]);
+    let b = csv_cells(&d.join("by-hand.csv"), &["run", "trace"]);
+    assert_eq!((a.len(), b.len()), (12, 12));
+    let orders = ["scanline", "tiled", "morton"];
+    let swept_csv = csv_cells(&d.join("orders.csv"), &[]);
+    for f in 0..2 {
+        for (k, order) in orders.iter().enumerate() {
+            for l in 0..2 {
+                let (i, j) = (f * 6 + k * 2 + l, k * 4 + f * 2 + l);
+                assert_eq!(a[i], b[j], "order sweep run {i} vs hand-recorded run {j}");
+                assert_eq!(swept_csv[i]["trace.order"], *order);
+                assert_eq!(swept_csv[i]["trace"], given.display().to_string());
+            }
+        }
+    }
+    // The order moves the cycles and the cache traffic, not the image: the functional columns
+    // are the same in every order; with the 2 KiB L1 the misses and cycles are not.
+    let r = &swept.rows;
+    for f in 0..2 {
+        let (scan, tiled, morton) = (&r[f * 6], &r[f * 6 + 2], &r[f * 6 + 4]);
+        assert_eq!(scan.band_psnr_db, tiled.band_psnr_db);
+        assert_eq!(scan.final_bit_exact_share, morton.final_bit_exact_share);
+        assert_ne!(scan.l1_misses, tiled.l1_misses, "filter {f}");
+        assert_ne!(tiled.l1_misses, morton.l1_misses, "filter {f}");
+        assert_ne!(scan.total_cycles, morton.total_cycles, "filter {f}");
+        assert_ne!(scan.run_id, tiled.run_id);
+        assert_ne!(tiled.run_id, morton.run_id);
+    }
+
+    // A rerun records again, to the same bytes: every run comes from the journal.
+    let mut o = SweepOptions::new(vec![given.clone()], grid, d.join("orders.csv"));
+    o.plots = false;
+    let again = sweep(&o).unwrap();
+    assert_eq!((again.resumed, again.ran), (12, 0));
+    assert_eq!(no_wall(&again.rows), no_wall(&swept.rows));
+}
+
+#[test]
+fn a_swept_order_needs_the_scene_and_names_what_it_recorded() {
+    let dir = tempfile::tempdir().unwrap();
+    let d = dir.path();
+    let g = write_grid(
+        d,
+        "o.toml",
+        "base = \"d3d11\"\n[values]\n\"trace.order\" = [\"tiled\"]\n",
+    )
+    .display()
+    .to_string();
+    // A scene that is not built in, kept away from its trace (recorded in scanline order).
+    let scene =
+        std::fs::read_to_string(crate::common::repo().join("traces/scenes/checker-plane.toml"))
+            .unwrap()
+            .replace("name = \"checker-plane\"", "name = \"elsewhere-plane\"")
+            .replace("width = 256\nheight = 256", "width = 64\nheight = 64");
+    for sub in ["scenes", "traces"] {
+        std::fs::create_dir(d.join(sub)).unwrap();
+    }
+    let s = d.join("scenes/elsewhere-plane.toml");
+    std::fs::write(&s, &scene).unwrap();
+    let t = d.join("traces/elsewhere-plane.trace");
+    let (s, t) = (s.display().to_string(), t.display().to_string());
+    let r = crate::common::texsim(&["record", &s, "-o", &t]);
+    assert_eq!(r.code, Some(0), "{}", r.stderr);
+    let out = |n: &str| d.join(n).display().to_string();
+
+    // Without the truth, the scene is still needed to record the tiled trace.
+    let r = crate::common::texsim(&[
+        "sweep",
+        &t,
+        "--grid",
+        &g,
+        "-o",
+        &out("x.csv"),
+        "--no-truth",
+        "--no-plots",
+    ]);
+    assert_eq!(r.code, Some(2), "{}{}", r.stdout, r.stderr);
+    assert!(
+        r.stderr.contains("`trace.order`")
+            && r.stderr.contains("in tiled order")
+            && r.stderr.contains("--scene FILE"),
+        "{}",
+        r.stderr
+    );
+    assert!(!d.join("x.csv").exists());
+    // Another scene of the same name records another trace: refused, saying so.
+    let other = d.join("other/elsewhere-plane.toml");
+    std::fs::create_dir(d.join("other")).unwrap();
+    std::fs::write(
+        &other,
+        scene.replace("fov_y_deg = 60.0", "fov_y_deg = 50.0"),
+    )
+    .unwrap();
+    let r = crate::common::texsim(&[
+        "sweep",
+        &t,
+        "--grid",
+        &g,
+        "-o",
+        &out("y.csv"),
+        "--no-truth",
+        "--no-plots",
+        "--scene",
+        &other.display().to_string(),
+    ]);
+    assert_eq!(r.code, Some(2), "{}{}", r.stdout, r.stderr);
+    assert!(r.stderr.contains("records another trace"), "{}", r.stderr);
+
+    // With the scene: recorded, and the progress lines and the summary say so.
+    let ok = sweep_cli(&[
+        &t,
+        "--grid",
+        &g,
+        "-o",
+        &out("z.csv"),
+        "--no-truth",
+        "--scene",
+        &s,
+    ]);
+    assert!(
+        ok.stdout.contains(&format!(
+            "trace: recorded {t} in tiled order from --scene {s}"
+        )),
+        "{}",
+        ok.stdout
+    );
+    assert!(
+        ok.stderr.contains("sweep: recording") && ok.stderr.contains("sweep: recorded"),
+        "{}",
+        ok.stderr
+    );
+    let csv = std::fs::read_to_string(d.join("z.csv")).unwrap();
+    assert!(
+        csv.lines().next().unwrap().contains(",trace.order,"),
+        "{csv}"
+    );
+    assert!(csv.lines().nth(1).unwrap().contains(",tiled,"), "{csv}");
+    // No recorded trace is left behind beside the outputs or the trace.
+    assert_eq!(
+        crate::common::listing(&d.join("traces")).len(),
+        1,
+        "{:?}",
+        crate::common::listing(&d.join("traces"))
+    );
+
+    // Bad order values and other `trace.*` keys are refused with the grid, naming the key.
+    for (text, want) in [
+        (
+            "\"trace.order\" = [\"zigzag\"]",
+            "`trace.order` = \"zigzag\"",
+        ),
+        ("\"trace.order\" = [3]", "unknown fragment order"),
+        (
+            "\"trace.width\" = [64]",
+            "the only trace key is `trace.order`",
+        ),
+    ] {
+        let p = d.join("bad.toml");
+        std::fs::write(&p, format!("base = \"d3d11\"\n[values]\n{text}\n")).unwrap();
+        let e = Grid::load(&p).unwrap_err();
+        assert!(format!("{e:#}").contains(want), "{text}: {e:#}");
+    }
+}
