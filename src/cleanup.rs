@@ -1,5 +1,6 @@
-//! Temporary files that must not outlive the process: the staged outputs of `atomic`. A
-//! temporary is registered while it exists; on SIGINT or SIGTERM a handler thread removes every
+//! Temporary files that must not outlive the process: the staged outputs of `atomic`, the
+//! traces a sweep records (and their scratch directory). A temporary is registered while it
+//! exists; on SIGINT or SIGTERM a handler thread removes every
 //! registered temporary and exits with 130 or 143 (128 + the signal). A commit holds the registry
 //! while it renames, so a signal sees either every output of a command renamed or none.
 
@@ -43,6 +44,11 @@ pub fn install_signal_cleanup() -> std::io::Result<()> {
                 let live = registry();
                 for p in live.iter() {
                     let _ = std::fs::remove_file(p);
+                }
+                // Registered directories (a sweep's scratch directory), once their files are
+                // gone; `remove_dir` removes only an empty one.
+                for p in live.iter() {
+                    let _ = std::fs::remove_dir(p);
                 }
                 std::process::exit(128 + sig);
             }

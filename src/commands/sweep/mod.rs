@@ -695,7 +695,7 @@ pub fn describe_recorded(r: &Recorded) -> String {
 }
 
 /// The scratch directory of the traces a sweep records (`trace.order`): removed with its files
-/// when the sweep ends, its files also on SIGINT/SIGTERM (`crate::cleanup`).
+/// when the sweep ends, and on SIGINT/SIGTERM (`crate::cleanup`).
 struct Scratch {
     dir: tempfile::TempDir,
     files: Vec<PathBuf>,
@@ -707,6 +707,7 @@ impl Scratch {
             .prefix("texsim-sweep-")
             .tempdir()
             .context("cannot create a scratch directory for the recorded traces")?;
+        crate::cleanup::register(dir.path());
         Ok(Scratch {
             dir,
             files: Vec::new(),
@@ -727,6 +728,7 @@ impl Drop for Scratch {
             let _ = std::fs::remove_file(f);
             crate::cleanup::unregister(f);
         }
+        crate::cleanup::unregister(self.dir.path());
     }
 }
 
