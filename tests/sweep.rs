@@ -929,4 +929,28 @@ fn a_swept_order_needs_the_scene_and_names_what_it_recorded() {
         let e = Grid::load(&p).unwrap_err();
         assert!(format!("{e:#}").contains(want), "{text}: {e:#}");
     }
+    // The order is a key of the product like any (exclude rules may name it), and no model
+    // override: two orders of one filter are the same model.
+    let p = d.join("excl.toml");
+    std::fs::write(
+        &p,
+        "base = \"d3d11\"\n[values]\n\"trace.order\" = [\"scanline\", \"morton\"]\n\"filter.kind\" = [\"trilinear\", \"footprint\"]\n[[exclude]]\n\"trace.order\" = \"morton\"\n\"filter.kind\" = \"footprint\"\n",
+    )
+    .unwrap();
+    let grid = Grid::load(&p).unwrap();
+    let (models, skipped) = grid.expand().unwrap();
+    assert_eq!((models.len(), skipped.len()), (3, 1));
+    assert_eq!(skipped[0].combo, 3);
+    let order = |m: &texsim::commands::sweep::grid::ModelSpec| {
+        texsim::commands::sweep::grid::order_name(grid.order_of(&m.values).unwrap())
+    };
+    assert_eq!(
+        models.iter().map(order).collect::<Vec<_>>(),
+        ["scanline", "scanline", "morton"]
+    );
+    assert_eq!(models[0].fingerprint, models[2].fingerprint);
+    assert_eq!(
+        grid.model_overrides(&models[2].values),
+        ["filter.kind=\"trilinear\""]
+    );
 }
