@@ -18,7 +18,7 @@ use super::words::Fields;
 use super::Fx;
 use super::{Checks, Eval, Evaluated, FetchIn, Io, Num, Scratch, Stage};
 use crate::config::{FilterKind, ModelConfig};
-use crate::fixed::{div_round, div_round_i64, rounding_error_ulps, Format, Quantizer};
+use crate::fixed::{div_round, div_round_i64, rounding_error_ulps, Format, Quantizer, Rounder};
 use crate::signals::{Saturations, Signal};
 use crate::texture::Texture;
 
@@ -34,12 +34,26 @@ pub struct ProbeUnit {
     position_q: Quantizer,
     /// A probe's colour into the accumulator.
     accum_q: Quantizer,
+    /// Up to this many probes the accumulator provably holds the sum (every colour lies in
+    /// 0..=color.max and enters by an exact shift): plain adds, nothing to count. 0 when the
+    /// accumulator has fewer fraction bits than the colour.
+    accum_exact_probes: u32,
+    /// The accumulator's fraction bits beyond the colour's.
+    accum_shift: u32,
+    /// With the unchecked sum, the average of 2^k probes: a rounded shift by k + `accum_shift`
+    /// (entry k), whose result (a mean of colours) is a colour.
+    average_shifts: Vec<Rounder>,
     /// Bits kept of each weight factor of an effect map's fetch (`effects.fetch_weight_bits`).
     pub(crate) weight_bits: u32,
 }
 
 impl ProbeUnit {
     pub fn new(cfg: &ModelConfig) -> Self {
+        let accum_shift = cfg
+            .filter
+            .accum
+            .frac_bits
+            .saturating_sub(cfg.sampler.color.frac_bits);
         ProbeUnit {
             sampler: SamplerUnit::new(&cfg.sampler, cfg.interp.uv, cfg.lod.lambda.frac_bits),
             kind: cfg.filter.kind,
@@ -51,6 +65,13 @@ impl ProbeUnit {
                 cfg.interp.uv,
             ),
             accum_q: Quantizer::new(cfg.sampler.color.frac_bits, cfg.filter.accum),
+            accum_exact_probes: accum_exact_probes(&cfg.sampler.color, &cfg.filter.accum),
+            accum_shift,
+            average_shifts: (0..=MAX_AVERAGE_LOG2)
+                .map(|k| k + accum_shift)
+                .take_while(|&shift| shift < 63)
+                .map(|shift| Rounder::new(shift, cfg.sampler.color.rounding))
+                .collect(),
             weight_bits: cfg
                 .effects
                 .fetch_weight_bits
@@ -158,10 +179,18 @@ impl ProbeUnit {
             self.probe_line(u, a.half_step[0], n),
             self.probe_line(v, a.half_step[1], n),
         );
+        let exact = n <= self.accum_exact_probes;
         for i in 0..n {
             let ui = self.probe_at(&line_u, i, sat);
             let vi = self.probe_at(&line_v, i, sat);
             let c = self.sampler.run_fixed(tex, wrap, ui, vi, &a.lod, sat, work);
+            if exact {
+                // The checked path's integers, with no check that could fire.
+                for ch in 0..4 {
+                    acc[ch] += c[ch] << self.accum_shift;
+                }
+                continue;
+            }
             let slot = sat.slot(Signal::ProbeAccum);
             for ch in 0..4 {
                 let x = self.accum_q.apply(c[ch], slot);
@@ -174,7 +203,14 @@ impl ProbeUnit {
                 };
             }
         }
-        // Average: acc·2^(C−A)/N, rounded once; a 64-bit division while the numerator fits.
+        // Average: acc·2^(C−A)/N, rounded once. After the unchecked sum, for N = 2^k, a rounded
+        // shift (what `div_round` does for a power of two) with nothing to clamp.
+        if exact && n.is_power_of_two() {
+            if let Some(r) = self.average_shifts.get(n.trailing_zeros() as usize) {
+                return acc.map(|s| r.apply(s));
+            }
+        }
+        // Else a 64-bit division while the numerator fits.
         let (cf, af) = (color.frac_bits, self.accum.frac_bits);
         let (num_shift, den_shift) = (cf.saturating_sub(af), af.saturating_sub(cf));
         let den = (n as i128) << den_shift;
@@ -222,6 +258,22 @@ pub(crate) struct ProbeLine {
     n: u32,
     /// The first probe's exact sum and the step between probes, when every sum fits an i64.
     stepped: Option<(i64, i64)>,
+}
+
+/// The largest probe count's log2 the unchecked average has a rounded shift for.
+const MAX_AVERAGE_LOG2: u32 = 16;
+
+/// How many colours (each in 0..=color.max) the accumulator sums without leaving its range,
+/// when a colour enters it by an exact left shift; 0 otherwise.
+fn accum_exact_probes(color: &Format, accum: &Format) -> u32 {
+    let Some(shift) = accum.frac_bits.checked_sub(color.frac_bits) else {
+        return 0;
+    };
+    let one = (color.max_raw() as i128) << shift.min(64);
+    if color.min_raw() < 0 || accum.min_raw() > 0 || one <= 0 || shift >= 63 {
+        return 0;
+    }
+    (accum.max_raw() as i128 / one).min(u32::MAX as i128) as u32
 }
 
 /// x·2^s when it fits an i64 exactly.
@@ -409,6 +461,75 @@ mod tests {
                 })
                 .unwrap();
         }
+    }
+
+    /// The unchecked sum (taken while the accumulator provably holds it) gives the checked
+    /// path's colours and counts, at accumulators from too narrow for two probes to wide,
+    /// with white texels (the largest sums).
+    #[test]
+    fn unchecked_accumulation_equals_the_checked_one() {
+        let tex = stripes(64, 64);
+        let white = Texture::from_rgba8(64, 64, vec![[255; 4]; 4096]).unwrap();
+        let dims = TexDims {
+            width: 64,
+            height: 64,
+            levels: 7,
+        };
+        let mut fast_paths = 0;
+        for (int_bits, frac_bits) in [(8, 8), (9, 8), (10, 8), (12, 8), (12, 10), (20, 8), (9, 6)] {
+            let (a, _, mut cfg) = setup(FilterKind::Footprint, "d3d11");
+            cfg.filter.accum = Format::new(int_bits, frac_bits, false);
+            let p = ProbeUnit::new(&cfg);
+            let mut checked = p.clone();
+            checked.accum_exact_probes = 0;
+            let exact = p.accum_exact_probes;
+            assert_eq!(
+                exact as i128,
+                if frac_bits >= 8 {
+                    // The colour format's largest value, 8.8: 2^16 − 1.
+                    p.accum.max_raw() as i128 / (((1i128 << 16) - 1) << (frac_bits - 8))
+                } else {
+                    0
+                },
+                "accumulator {int_bits}.{frac_bits}"
+            );
+            for (tex, ratio) in [(&tex, 3.0), (&white, 7.0), (&white, 20.0), (&tex, 300.0)] {
+                let g = |x: f64| grid_of_f64(&cfg.interp.deriv, x).unwrap() as i64;
+                let f = FragmentUv {
+                    u: 1 << 30,
+                    v: 3 << 28,
+                    dudx: g(ratio / 64.0),
+                    dvdx: 0,
+                    dudy: 0,
+                    dvdy: g(1.0 / 64.0),
+                };
+                let mut sat = Saturations::default();
+                let sel = a.run_fixed(&f, dims, &mut sat);
+                fast_paths += (sel.probes > 1 && sel.probes <= exact) as u32;
+                let run = |unit: &ProbeUnit| {
+                    let mut sat = Saturations::default();
+                    let c = unit.run_fixed(
+                        tex,
+                        Wrap::default(),
+                        f.u,
+                        f.v,
+                        &sel,
+                        &mut sat,
+                        &mut SampleWork::default(),
+                    );
+                    (c, sat.total())
+                };
+                assert_eq!(
+                    run(&p),
+                    run(&checked),
+                    "{int_bits}.{frac_bits} ratio {ratio}"
+                );
+            }
+        }
+        assert!(
+            fast_paths > 4,
+            "the unchecked sum was taken {fast_paths} times"
+        );
     }
 
     #[test]
