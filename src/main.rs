@@ -13,6 +13,7 @@ use texsim::trace::{self, FragmentOrder};
 use texsim::truth::TruthOptions;
 use texsim::{say, say_raw};
 use texsim_models::config::FilterKind;
+use texsim_models::stages::cube::EnvLayout;
 
 #[derive(Parser)]
 #[command(
@@ -63,6 +64,15 @@ impl From<FilterArg> for FilterKind {
             FilterArg::Ewa => FilterKind::Ewa,
         }
     }
+}
+
+/// The environment layout `cost` prices the shaded chain with.
+#[derive(Clone, Copy, ValueEnum)]
+enum EnvironmentArg {
+    /// A latitude-longitude map (CORDIC angles).
+    LatLong,
+    /// A cube map (face selection, a divider, seamless edges).
+    Cube,
 }
 
 #[derive(Clone, Copy, ValueEnum)]
@@ -314,6 +324,9 @@ enum Command {
         max_probes: Option<u32>,
         #[arg(long = "set", value_name = "KEY=VALUE")]
         set: Vec<String>,
+        /// The environment map's layout the effect stages are priced with.
+        #[arg(long, value_enum, default_value = "lat-long")]
+        environment: EnvironmentArg,
         /// Print the whole report as JSON instead of the table.
         #[arg(long)]
         json: bool,
@@ -761,6 +774,7 @@ fn run(cli: Cli) -> Result<ExitCode> {
             filter,
             max_probes,
             set,
+            environment,
             json,
         } => {
             let model = ModelArgs {
@@ -770,7 +784,11 @@ fn run(cli: Cli) -> Result<ExitCode> {
                 set,
             }
             .load()?;
-            let out = commands::cost::cost(&model);
+            let layout = match environment {
+                EnvironmentArg::LatLong => EnvLayout::LatLong,
+                EnvironmentArg::Cube => EnvLayout::Cube,
+            };
+            let out = commands::cost::cost(&model, layout);
             if json {
                 let bytes = commands::json_bytes(&out)?;
                 say_raw!("{}", String::from_utf8_lossy(&bytes));

@@ -46,6 +46,51 @@ fn cost_prints_every_stage_and_totals_and_follows_the_widths() {
     assert!(bad.stderr.contains("cost.full_adder_ge"), "{}", bad.stderr);
 }
 
+/// `--environment cube` prices the cube lookup in the env stage instead of the angles; the
+/// colour chain does not change.
+#[test]
+fn cost_prices_a_cube_environment_on_request() {
+    let run = |args: &[&str]| -> serde_json::Value {
+        let r = texsim(&[&["cost", "d3d11", "--json"], args].concat());
+        assert_eq!(r.code, Some(0), "{}", r.stderr);
+        serde_json::from_str(&r.stdout).unwrap()
+    };
+    let parts = |v: &serde_json::Value| -> Vec<String> {
+        let env = v["report"]["stages"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .find(|s| s["stage"] == "env")
+            .expect("an env stage");
+        env["parts"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .map(|p| p["what"].as_str().unwrap().to_string())
+            .collect()
+    };
+    let (lat, cube) = (run(&[]), run(&["--environment", "cube"]));
+    assert_eq!(lat["environment"], "lat-long");
+    assert_eq!(cube["environment"], "cube");
+    let (lp, cp) = (parts(&lat), parts(&cube));
+    assert!(cp.iter().any(|n| n.starts_with("face select")), "{cp:?}");
+    assert!(!lp.iter().any(|n| n.starts_with("face select")), "{lp:?}");
+    assert_ne!(
+        lat["report"]["totals"]["gates"],
+        cube["report"]["totals"]["gates"]
+    );
+    assert_eq!(lat["colour"], cube["colour"]);
+    let table = texsim(&["cost", "d3d11", "--environment", "cube"]);
+    assert_eq!(table.code, Some(0), "{}", table.stderr);
+    assert!(
+        table.stdout.contains("with a cube-map environment"),
+        "{}",
+        table.stdout
+    );
+    let bad = texsim(&["cost", "d3d11", "--environment", "sphere"]);
+    assert_eq!(bad.code, Some(2), "{}", bad.stderr);
+}
+
 #[test]
 fn replay_against_a_model_measures_the_difference() {
     let dir = tempfile::tempdir().unwrap();

@@ -3,31 +3,45 @@
 
 use texsim_models::config::ModelConfig;
 use texsim_models::cost::{model_cost, Chain, CostReport, CostTotals};
+use texsim_models::stages::cube::EnvLayout;
 
 /// What `cost` prints: every stage of the shaded chain, and the totals of both chains.
 #[derive(serde::Serialize)]
 pub struct CostOutput {
     pub model: String,
     pub filter: String,
+    /// The environment layout the effect stages are priced with (`lat-long` or `cube`).
+    pub environment: EnvLayout,
     /// The whole unit with the effect stages.
     pub report: CostReport,
     /// The colour chain alone (what an unshaded scene uses).
     pub colour: CostTotals,
 }
 
-pub fn cost(model: &ModelConfig) -> CostOutput {
+/// The cost of `model`, its effect stages with an environment laid out as `layout` (a cube
+/// map's lookup replaces the latitude-longitude angles: `EnvUnit::cube_datapath`).
+pub fn cost(model: &ModelConfig, layout: EnvLayout) -> CostOutput {
+    let shaded = match layout {
+        EnvLayout::LatLong => Chain::Shaded,
+        EnvLayout::Cube => Chain::ShadedCube,
+    };
     CostOutput {
         model: model.name.clone(),
         filter: format!("{:?}", model.filter.kind).to_lowercase(),
-        report: model_cost(model, Chain::Shaded),
+        environment: layout,
+        report: model_cost(model, shaded),
         colour: model_cost(model, Chain::Colour).totals,
     }
 }
 
 /// The table: one line per unit (its parts summed), a line per stage, the totals.
 pub fn render(out: &CostOutput) -> String {
+    let environment = match out.environment {
+        EnvLayout::LatLong => "a latitude-longitude environment",
+        EnvLayout::Cube => "a cube-map environment",
+    };
     let mut s = format!(
-        "hardware cost of {} (filter {}): gate equivalents (GE) of logic and registers, storage bits of tables, caches and FIFOs\n\n",
+        "hardware cost of {} (filter {}, effect stages with {environment}): gate equivalents (GE) of logic and registers, storage bits of tables, caches and FIFOs\n\n",
         out.model, out.filter
     );
     s.push_str(&format!(
