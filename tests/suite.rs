@@ -21,6 +21,7 @@ mod regions;
 mod rtl;
 mod scene_record;
 mod spine;
+mod srgb_target;
 mod sweep;
 mod timing;
 mod trace_format;

@@ -528,7 +528,9 @@ pub fn model_cost(cfg: &ModelConfig, chain: Chain) -> CostReport {
         stage("highlight", fragments, &|dp| HighlightUnit::datapath(e, dp));
         stage("radiance", fragments, &|dp| {
             RadianceUnit::datapath(e, &cfg.sampler.color, dp);
-            dp.within("display", 1, |dp| DisplayUnit::datapath(e, dp));
+            dp.within("display", 1, |dp| {
+                DisplayUnit::datapath(e, cfg.output.encoding, dp)
+            });
         });
     }
     let mut report = CostReport::new(&cfg.name, stages);

@@ -726,8 +726,8 @@ impl<'a> CompareFor<'a> {
             fragments: 0,
             width: w,
             diff: vec![0; (w * h) as usize],
-            fixed_frame: Frame::new(w, h, scene.background),
-            float_frame: Frame::new(w, h, scene.background),
+            fixed_frame: Frame::for_output(w, h, scene.background, &stages.output.cfg),
+            float_frame: Frame::for_output(w, h, scene.background, &stages.output.cfg),
         };
         Ok(CompareFor {
             stages,

@@ -75,9 +75,7 @@ impl EffectStages {
             },
             highlight: HighlightUnit::new(e),
             radiance: RadianceUnit::new(e, cfg.sampler.color),
-            display: DisplayUnit {
-                radiance: e.radiance,
-            },
+            display: DisplayUnit::new(e.radiance, cfg.output.encoding),
         })
     }
 }

@@ -275,7 +275,12 @@ impl<'a, F, T: Timer> FixedPipeline<'a, F, T> {
         let n = scene.width as usize * scene.height as usize;
         let bg = scene.background.map(|c| c as f64);
         let pixels = Pixels::Frame {
-            frame: Frame::new(scene.width, scene.height, scene.background),
+            frame: Frame::for_output(
+                scene.width,
+                scene.height,
+                scene.background,
+                &stages.output.cfg,
+            ),
             unrounded: maps.as_ref().map(|_| vec![bg; n]),
         };
         let mut eval = FixedEval::new(stages, timer, pixels);

@@ -183,7 +183,12 @@ impl<'a, F: FilterFor<FloatEval>> FloatPipeline<'a, F> {
                 counters,
                 scratch: Scratch::default(),
                 width: scene.width,
-                frame: Frame::new(scene.width, scene.height, scene.background),
+                frame: Frame::for_output(
+                    scene.width,
+                    scene.height,
+                    scene.background,
+                    &stages.output.cfg,
+                ),
                 color: vec![bg; scene.width as usize * scene.height as usize],
             },
             prims: Vec::new(),

@@ -1,5 +1,7 @@
 //! The output image of a replay.
 
+use texsim_models::stages::output::{OutputConfig, OutputEncoding};
+
 /// An RGBA8 frame, row-major, with the pixels that fragments wrote.
 #[derive(Clone, Debug, PartialEq)]
 pub struct Frame {
@@ -8,9 +10,12 @@ pub struct Frame {
     pub rgba: Vec<[u8; 4]>,
     /// Pixels a fragment wrote.
     pub covered: Vec<bool>,
+    /// How the RGB levels encode the linear colour (an sRGB target's are sRGB codes).
+    pub encoding: OutputEncoding,
 }
 
 impl Frame {
+    /// A linear frame filled with `background`.
     pub fn new(width: u32, height: u32, background: [u8; 4]) -> Self {
         let n = width as usize * height as usize;
         Frame {
@@ -18,6 +23,16 @@ impl Frame {
             height,
             rgba: vec![background; n],
             covered: vec![false; n],
+            encoding: OutputEncoding::Linear,
+        }
+    }
+
+    /// The frame an output unit writes: its encoding, and the (linear) scene background as
+    /// that output writes it.
+    pub fn for_output(width: u32, height: u32, background: [u8; 4], out: &OutputConfig) -> Self {
+        Frame {
+            encoding: out.encoding,
+            ..Frame::new(width, height, out.background(background))
         }
     }
 

@@ -238,12 +238,30 @@ pub fn load_truth(path: &Path, width: u32, height: u32) -> Result<Vec<[f64; 4]>>
 
 /// Quality of a frame against a truth image.
 pub fn frame_quality(frame: &Frame, truth: &[[f64; 4]]) -> QualityReport {
-    quality(frame.width, &frame.rgba, truth, &frame.covered)
+    let truth = truth_as_written(frame, truth);
+    quality(frame.width, &frame.rgba, &truth, &frame.covered)
 }
 
 /// Quality of a frame against a truth image in a user's regions.
 pub fn frame_quality_in(frame: &Frame, truth: &[[f64; 4]], regions: &Regions) -> QualityReport {
-    crate::quality::quality_in(frame.width, &frame.rgba, truth, &frame.covered, regions)
+    let truth = truth_as_written(frame, truth);
+    crate::quality::quality_in(frame.width, &frame.rgba, &truth, &frame.covered, regions)
+}
+
+/// The truth (linear levels) in the frame's encoding: an sRGB target is measured in sRGB
+/// levels, against the truth's exact sRGB values (what a viewer sees of both; decisions.md).
+fn truth_as_written<'t>(frame: &Frame, truth: &'t [[f64; 4]]) -> std::borrow::Cow<'t, [[f64; 4]]> {
+    use texsim_models::stages::output::{OutputEncoding, SrgbEncoder};
+    match frame.encoding {
+        OutputEncoding::Linear => std::borrow::Cow::Borrowed(truth),
+        OutputEncoding::Srgb => truth
+            .iter()
+            .map(|t| {
+                let e = SrgbEncoder::level_f64;
+                [e(t[0]), e(t[1]), e(t[2]), t[3]]
+            })
+            .collect(),
+    }
 }
 
 /// Set the quality fields of `stats` against a truth (and the radiance quality when the replay

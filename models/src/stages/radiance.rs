@@ -14,6 +14,7 @@ use crate::fixed::{div_round, from_f32, round_shift, Format, Rounding};
 use crate::signals::{Saturations, Signal};
 use crate::units::vector::{self, IVec3};
 
+use super::output::{OutputEncoding, SrgbEncoder};
 use super::sampler::Work;
 use super::surface::Surface;
 use super::{max_diff, Checks, Evaluated, Io, Num, Same, Scratch, Stage};
@@ -226,14 +227,24 @@ impl RadianceUnit {
 }
 
 impl DisplayUnit {
-    /// Per fragment: radiance·255 per channel, rounded and clamped to 8 bits.
-    pub fn datapath(e: &EffectsConfig, dp: &mut Datapath) {
+    /// The display of `radiance` values written with `encoding`.
+    pub fn new(radiance: Format, encoding: OutputEncoding) -> Self {
+        DisplayUnit {
+            radiance,
+            srgb: (encoding == OutputEncoding::Srgb).then(|| SrgbEncoder::new(radiance.frac_bits)),
+        }
+    }
+
+    /// Per fragment: radiance·255 per channel, rounded and clamped to 8 bits (or encoded).
+    pub fn datapath(e: &EffectsConfig, encoding: OutputEncoding, dp: &mut Datapath) {
         let r = bits(&e.radiance);
-        dp.mul("·255", r, 8, 3).cmp("clamp", r + 8, 3).add(
-            "round to 8 bits",
-            Op::Round { bits: 8 },
-            3,
-        );
+        dp.mul("·255", r, 8, 3).cmp("clamp", r + 8, 3);
+        match encoding {
+            OutputEncoding::Linear => {
+                dp.add("round to 8 bits", Op::Round { bits: 8 }, 3);
+            }
+            OutputEncoding::Srgb => SrgbEncoder::new(e.radiance.frac_bits).datapath(dp, 3),
+        }
     }
 }
 
@@ -311,6 +322,8 @@ impl Stage for RadianceUnit {
 #[derive(Clone, Debug)]
 pub struct DisplayUnit {
     pub radiance: Format,
+    /// An sRGB target's encoder (of radiance·255 at the radiance's fraction bits).
+    srgb: Option<SrgbEncoder>,
 }
 
 /// The float display mapping: linear radiance × 255, clamped.
@@ -348,11 +361,24 @@ impl Stage for DisplayUnit {
 
     #[inline(always)]
     fn fixed<W: Work>(&self, _: (), l: &[i64; 3], _: &mut Io<'_, W>) -> [u8; 4] {
-        radiance_to_rgba8_fixed(l, &self.radiance)
+        match &self.srgb {
+            None => radiance_to_rgba8_fixed(l, &self.radiance),
+            Some(e) => {
+                let f = self.radiance.frac_bits;
+                let c = |x: i64| e.encode(x as i128 * 255, f);
+                [c(l[0]), c(l[1]), c(l[2]), 255]
+            }
+        }
     }
 
     fn float(&self, _: (), l: &[f64; 3], _: &mut Scratch) -> [u8; 4] {
-        radiance_to_rgba8_f64(l)
+        match self.srgb {
+            None => radiance_to_rgba8_f64(l),
+            Some(_) => {
+                let c = |x: f64| SrgbEncoder::encode_f64(x * 255.0);
+                [c(l[0]), c(l[1]), c(l[2]), 255]
+            }
+        }
     }
 
     fn dequantize(&self, y: &[u8; 4]) -> [u8; 4] {
@@ -365,14 +391,17 @@ impl Stage for DisplayUnit {
         let (fx, fl) = (*r.fixed, *r.float);
         let mut unrounded_diff: f64 = 0.0;
         for ch in 0..4 {
-            let want = if ch < 3 {
-                (r.float_in[ch] * 255.0).clamp(0.0, 255.0)
-            } else {
-                255.0
+            let want = match (ch < 3, &self.srgb) {
+                (false, _) => 255.0,
+                (true, None) => (r.float_in[ch] * 255.0).clamp(0.0, 255.0),
+                (true, Some(_)) => SrgbEncoder::level_f64(r.float_in[ch] * 255.0),
             };
             c.end_to_end(Signal::OutputRgba8, &levels, fx[ch] as i64, want);
             if fx[ch] != fl[ch] && ch < 3 {
-                let d = (r.shadow_in[ch] - r.float_in[ch]).abs() * 255.0;
+                let d = match self.srgb {
+                    None => (r.shadow_in[ch] - r.float_in[ch]).abs() * 255.0,
+                    Some(_) => (SrgbEncoder::level_f64(r.shadow_in[ch] * 255.0) - want).abs(),
+                };
                 unrounded_diff = unrounded_diff.max(d);
             }
         }
