@@ -202,13 +202,20 @@ impl SamplerConfig {
         }
     }
 
-    /// A 16-bit or float decoder, per texel of a bilinear quad and channel: UNORM16 is a
-    /// constant multiply by 255/65535 at the decoded width; a half or RGB9E5 channel a multiply
-    /// of its mantissa by 255, a barrel shift by its exponent, the rounding and the clamp to the
-    /// colour format (a half's ∞/NaN detect beside it).
+    /// A 16-bit or float decoder, per texel of a bilinear quad and channel of the widest
+    /// format it serves (UNORM16: R16 and RG16, two; half: RGBA16F, four; RGB9E5: three):
+    /// UNORM16 is a constant multiply by 255/65535 at the decoded width; a half or RGB9E5
+    /// channel a multiply of its mantissa by 255, a barrel shift by its exponent, the rounding
+    /// and the clamp to the colour format (a half's ∞/NaN detect beside it).
     fn wide_datapath(&self, dp: &mut Datapath, d: Decoder) {
         let out = self.color.int_bits + self.wide_decode_frac_bits();
-        let n = 4 * 4;
+        let channels = crate::formats::ALL_FORMATS
+            .iter()
+            .filter(|f| f.decoder() == Some(d))
+            .map(|f| f.channels() as u64)
+            .max()
+            .unwrap_or(4);
+        let n = 4 * channels;
         match d {
             Decoder::Unorm16 => {
                 dp.mul("unorm16 decode: c·255/65535 (constant)", 16, out + 1, n)
@@ -918,6 +925,26 @@ mod tests {
     /// The sampler's texel lerps (exact or rounded by the weight's bits beyond the colour's)
     /// give the integers of the general lerp tree on the texels at the colour format, a + the
     /// rounded w·(b − a), at every width pair and rounding mode.
+    /// A 16-bit or float decoder is priced for the channels of the widest format it serves,
+    /// per texel of the bilinear quad: UNORM16 two (R16, RG16), RGB9E5 three, half four.
+    #[test]
+    fn wide_decoders_are_priced_per_channel_of_their_formats() {
+        for (d, channels) in [
+            (Decoder::Unorm16, 2),
+            (Decoder::Rgb9e5, 3),
+            (Decoder::Half, 4),
+        ] {
+            let mut cfg = preset("d3d11").unwrap().sampler;
+            cfg.decoders = vec![d];
+            let mut dp = Datapath::new();
+            cfg.decoder_datapath(&mut dp);
+            assert!(!dp.parts.is_empty());
+            for p in &dp.parts {
+                assert_eq!(p.count, 4 * channels, "{d:?}: {}", p.what);
+            }
+        }
+    }
+
     #[test]
     fn texel_lerps_equal_the_general_lerp_tree() {
         let tex = noise_texture(16, 8, 5);
