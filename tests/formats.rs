@@ -103,29 +103,7 @@ fn presets() -> Vec<String> {
 /// `texsim compare` of a trace at model `m` (with every decoder) has no unexplained
 /// difference; returns the report.
 fn compare_clean(s: &Scratch, trace: &str, m: &str, filter: &str) -> Value {
-    let report = s.out(&format!("{m}-{filter}.json"));
-    let r = texsim(&[
-        "compare",
-        trace,
-        "-m",
-        m,
-        "--filter",
-        filter,
-        "--set",
-        ALL_DECODERS,
-        "--report",
-        &report,
-    ]);
-    assert_eq!(r.code, Some(0), "{trace} {m} {filter}: {}", r.stderr);
-    let c = json(&report);
-    assert_eq!(c["final"]["unexplained"], 0, "{trace} {m} {filter}");
-    for sig in c["signals"].as_array().unwrap() {
-        assert_eq!(
-            sig["local"]["unexplained"], 0,
-            "{trace} {m} {filter}: {sig}"
-        );
-    }
-    c
+    crate::common::compare_clean_with(s, trace, m, filter, ALL_DECODERS)
 }
 
 #[test]

@@ -3,25 +3,7 @@
 
 use serde_json::Value;
 
-use crate::common::{reflective_plane_scene, texsim, trace_path, Scratch};
-
-/// A 32×32 shaded plane under a moon-sky, recorded, with its truth.
-fn shaded_scene(s: &Scratch) -> (String, String) {
-    let scene = s.write(
-        "env.toml",
-        reflective_plane_scene(
-            "[environment]\nkind = \"moon-sky\"\nsize = [64, 32]\nzenith = [0.0, 0.0, 0.1]\nhorizon = [0.1, 0.1, 0.2]\nground = [0.0, 0.0, 0.0]\nmoon = [5.0, 5.0, 4.0]\nmoon_center = [32, 16]\nmoon_radius = 6",
-        ),
-    );
-    let scene = scene.display().to_string();
-    let trace = s.out("env.trace");
-    let truth = s.out("env-truth.exr");
-    let r = texsim(&["record", &scene, "-o", &trace]);
-    assert_eq!(r.code, Some(0), "{}", r.stderr);
-    let r = texsim(&["truth", &scene, "-o", &truth]);
-    assert_eq!(r.code, Some(0), "{}", r.stderr);
-    (trace, truth)
-}
+use crate::common::{moon_plane_scene as shaded_scene, texsim, trace_path, Scratch};
 
 /// A 32×32 mask, white where `keep(x, y)`.
 fn mask(s: &Scratch, name: &str, size: u32, keep: impl Fn(u32, u32) -> bool) -> String {

@@ -4,30 +4,10 @@
 use serde_json::Value;
 use texsim_models::stages::output::SrgbEncoder;
 
-use crate::common::{reflective_plane_scene, texsim, trace_path, Scratch};
+use crate::common::{compare_clean_with, json_file as json, moon_plane_scene as shaded_scene};
+use crate::common::{texsim, trace_path, Scratch};
 
 const SRGB: &str = "output.encoding=\"srgb\"";
-
-fn json(path: &str) -> Value {
-    serde_json::from_slice(&std::fs::read(path).unwrap()).unwrap()
-}
-
-/// A 32×32 shaded plane under a moon-sky, recorded, with its truth.
-fn shaded_scene(s: &Scratch) -> (String, String) {
-    let scene = s.write(
-        "env.toml",
-        reflective_plane_scene(
-            "[environment]\nkind = \"moon-sky\"\nsize = [64, 32]\nzenith = [0.0, 0.0, 0.1]\nhorizon = [0.1, 0.1, 0.2]\nground = [0.0, 0.0, 0.0]\nmoon = [5.0, 5.0, 4.0]\nmoon_center = [32, 16]\nmoon_radius = 6",
-        ),
-    );
-    let scene = scene.display().to_string();
-    let (trace, truth) = (s.out("env.trace"), s.out("env-truth.exr"));
-    let r = texsim(&["record", &scene, "-o", &trace]);
-    assert_eq!(r.code, Some(0), "{}", r.stderr);
-    let r = texsim(&["truth", &scene, "-o", &truth]);
-    assert_eq!(r.code, Some(0), "{}", r.stderr);
-    (trace, truth)
-}
 
 #[test]
 fn an_srgb_target_compares_clean_at_every_preset() {
@@ -41,19 +21,7 @@ fn an_srgb_target_compares_clean_at_every_preset() {
             (&checker, "footprint"),
             (&shaded, "footprint"),
         ] {
-            let report = s.out(&format!("{m}-{filter}.json"));
-            let r = texsim(&[
-                "compare", trace, "-m", m, "--filter", filter, "--set", SRGB, "--report", &report,
-            ]);
-            assert_eq!(r.code, Some(0), "{m} {filter}: {}", r.stderr);
-            let c = json(&report);
-            assert_eq!(c["final"]["unexplained"], 0, "{trace} {m} {filter}");
-            for sig in c["signals"].as_array().unwrap() {
-                assert_eq!(
-                    sig["local"]["unexplained"], 0,
-                    "{trace} {m} {filter}: {sig}"
-                );
-            }
+            let c = compare_clean_with(&s, trace, m, filter, SRGB);
             flips += c["final"]["decision_flip"].as_u64().unwrap();
         }
     }

@@ -123,3 +123,51 @@ edge_v = [0.0, 0.0, -40.0]
 "#
     )
 }
+
+/// A 32×32 shaded plane under a moon-sky (`reflective_plane_scene`), recorded, with its truth:
+/// (trace, truth) paths in `s`.
+pub fn moon_plane_scene(s: &Scratch) -> (String, String) {
+    let scene = s.write(
+        "env.toml",
+        reflective_plane_scene(
+            "[environment]\nkind = \"moon-sky\"\nsize = [64, 32]\nzenith = [0.0, 0.0, 0.1]\nhorizon = [0.1, 0.1, 0.2]\nground = [0.0, 0.0, 0.0]\nmoon = [5.0, 5.0, 4.0]\nmoon_center = [32, 16]\nmoon_radius = 6",
+        ),
+    );
+    let scene = scene.display().to_string();
+    let (trace, truth) = (s.out("env.trace"), s.out("env-truth.exr"));
+    let r = texsim(&["record", &scene, "-o", &trace]);
+    assert_eq!(r.code, Some(0), "{}", r.stderr);
+    let r = texsim(&["truth", &scene, "-o", &truth]);
+    assert_eq!(r.code, Some(0), "{}", r.stderr);
+    (trace, truth)
+}
+
+/// A JSON file.
+pub fn json_file(path: &str) -> serde_json::Value {
+    serde_json::from_slice(&std::fs::read(path).unwrap()).unwrap()
+}
+
+/// `texsim compare` of a trace at model `m` with `filter` and one `--set` has no unexplained
+/// difference, final or local; returns the report.
+pub fn compare_clean_with(
+    s: &Scratch,
+    trace: &str,
+    m: &str,
+    filter: &str,
+    set: &str,
+) -> serde_json::Value {
+    let report = s.out(&format!("{m}-{filter}.json"));
+    let r = texsim(&[
+        "compare", trace, "-m", m, "--filter", filter, "--set", set, "--report", &report,
+    ]);
+    assert_eq!(r.code, Some(0), "{trace} {m} {filter}: {}", r.stderr);
+    let c = json_file(&report);
+    assert_eq!(c["final"]["unexplained"], 0, "{trace} {m} {filter}");
+    for sig in c["signals"].as_array().unwrap() {
+        assert_eq!(
+            sig["local"]["unexplained"], 0,
+            "{trace} {m} {filter}: {sig}"
+        );
+    }
+    c
+}
