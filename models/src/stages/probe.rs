@@ -406,6 +406,27 @@ mod tests {
         (AnisoUnit::new(&cfg).unwrap(), ProbeUnit::new(&cfg), cfg)
     }
 
+    /// A 64×64 texture's dimensions.
+    const DIMS_64: TexDims = TexDims {
+        width: 64,
+        height: 64,
+        levels: 7,
+    };
+
+    /// A fragment on a 64×64 texture whose footprint is `ratio` texels long along u and one
+    /// along v.
+    fn stretched_fragment(cfg: &ModelConfig, ratio: f64) -> FragmentUv<i64> {
+        let g = |x: f64| grid_of_f64(&cfg.interp.deriv, x).unwrap() as i64;
+        FragmentUv {
+            u: 1 << 30,
+            v: 3 << 28,
+            dudx: g(ratio / 64.0),
+            dvdx: 0,
+            dudy: 0,
+            dvdy: g(1.0 / 64.0),
+        }
+    }
+
     fn stripes(w: u32, h: u32) -> Texture {
         Texture::from_rgba8(
             w,
@@ -470,11 +491,7 @@ mod tests {
     fn unchecked_accumulation_equals_the_checked_one() {
         let tex = stripes(64, 64);
         let white = Texture::from_rgba8(64, 64, vec![[255; 4]; 4096]).unwrap();
-        let dims = TexDims {
-            width: 64,
-            height: 64,
-            levels: 7,
-        };
+        let dims = DIMS_64;
         let mut fast_paths = 0;
         for (int_bits, frac_bits) in [(8, 8), (9, 8), (10, 8), (12, 8), (12, 10), (20, 8), (9, 6)] {
             let (a, _, mut cfg) = setup(FilterKind::Footprint, "d3d11");
@@ -494,15 +511,7 @@ mod tests {
                 "accumulator {int_bits}.{frac_bits}"
             );
             for (tex, ratio) in [(&tex, 3.0), (&white, 7.0), (&white, 20.0), (&tex, 300.0)] {
-                let g = |x: f64| grid_of_f64(&cfg.interp.deriv, x).unwrap() as i64;
-                let f = FragmentUv {
-                    u: 1 << 30,
-                    v: 3 << 28,
-                    dudx: g(ratio / 64.0),
-                    dvdx: 0,
-                    dudy: 0,
-                    dvdy: g(1.0 / 64.0),
-                };
+                let f = stretched_fragment(&cfg, ratio);
                 let mut sat = Saturations::default();
                 let sel = a.run_fixed(&f, dims, &mut sat);
                 fast_paths += (sel.probes > 1 && sel.probes <= exact) as u32;
@@ -535,24 +544,12 @@ mod tests {
     #[test]
     fn constant_texture_stays_constant_through_every_probe_count() {
         let tex = Texture::from_rgba8(64, 64, vec![[9, 99, 199, 255]; 4096]).unwrap();
-        let dims = TexDims {
-            width: 64,
-            height: 64,
-            levels: 7,
-        };
+        let dims = DIMS_64;
         for kind in [FilterKind::Footprint, FilterKind::Ext] {
             for name in ["vulkan-core", "d3d11"] {
                 let (a, p, cfg) = setup(kind, name);
                 for ratio in [1.0, 3.0, 7.0, 20.0, 300.0] {
-                    let g = |x: f64| grid_of_f64(&cfg.interp.deriv, x).unwrap() as i64;
-                    let f = FragmentUv {
-                        u: 1 << 30,
-                        v: 3 << 28,
-                        dudx: g(ratio / 64.0),
-                        dvdx: 0,
-                        dudy: 0,
-                        dvdy: g(1.0 / 64.0),
-                    };
+                    let f = stretched_fragment(&cfg, ratio);
                     let mut sat = Saturations::default();
                     let sel = a.run_fixed(&f, dims, &mut sat);
                     let mut work = SampleWork::default();
@@ -575,11 +572,7 @@ mod tests {
         // Trilinear reads level 3, where the stripes have averaged to grey; footprint-8 reads 8
         // probes on level 0, and a probe centred on a texel returns that texel's stripe.
         let tex = stripes(64, 64);
-        let dims = TexDims {
-            width: 64,
-            height: 64,
-            levels: 7,
-        };
+        let dims = DIMS_64;
         let (a, p, cfg) = setup(FilterKind::Footprint, "d3d11");
         let g = |x: f64| grid_of_f64(&cfg.interp.deriv, x).unwrap() as i64;
         let f = FragmentUv {
