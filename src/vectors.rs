@@ -14,7 +14,7 @@ use texsim_models::config::ModelConfig;
 use texsim_models::signals::Saturations;
 use texsim_models::stages::sampler::NoReads;
 use texsim_models::stages::words::{Layout, WordError};
-use texsim_models::stages::{Fx, Io, Scratch, Stage};
+use texsim_models::stages::{Fx, Io, Rom, Scratch, Stage};
 use texsim_pipeline::tap::{Place, Tap, Window, UNITS};
 
 /// The files of a stage in a vectors directory.
@@ -87,6 +87,31 @@ fn place_line(at: &Place) -> String {
     format!("{} {quad} {pixel}\n", at.primitive)
 }
 
+/// A table the stage's unit reads (`Stage::roms`), written beside its vectors: one entry a
+/// line, `$readmemh` layout, ⌈width/4⌉ hexadecimal digits.
+#[derive(Debug, Serialize)]
+pub struct RomDescription {
+    pub name: &'static str,
+    pub file: String,
+    pub entries: usize,
+    pub width: u32,
+    pub frac_bits: u32,
+}
+
+/// A ROM's file name in a vectors directory.
+pub fn rom_file(unit: &str, rom: &Rom) -> String {
+    format!("{unit}.{}.hex", rom.name)
+}
+
+/// A ROM's file contents.
+pub fn rom_text(rom: &Rom) -> String {
+    let digits = rom.width.div_ceil(4) as usize;
+    rom.entries
+        .iter()
+        .map(|e| format!("{e:0digits$x}\n"))
+        .collect()
+}
+
 /// The description of one stage's vectors.
 #[derive(Debug, Serialize)]
 pub struct StageDescription {
@@ -99,6 +124,9 @@ pub struct StageDescription {
     pub items_file: String,
     pub input: Layout,
     pub output: Layout,
+    /// The tables the unit reads, if any (an sRGB target's encoder thresholds).
+    #[serde(skip_serializing_if = "Vec::is_empty")]
+    pub roms: Vec<RomDescription>,
 }
 
 /// The description file of a vectors directory.
@@ -127,6 +155,7 @@ struct Recording {
     count: u64,
     per: &'static str,
     layouts: Option<StageLayouts>,
+    roms: Vec<Rom>,
     files: [BufWriter<File>; 3],
 }
 
@@ -149,6 +178,7 @@ impl<'m> Recorder<'m> {
                 count: 0,
                 per: "",
                 layouts: None,
+                roms: Vec::new(),
                 files: [s.input, s.output, s.items].map(BufWriter::new),
             })
             .collect();
@@ -175,6 +205,7 @@ impl<'m> Recorder<'m> {
                 StageLayouts::of(s, self.model).with_context(|| format!("stage {}", S::UNIT))?,
             );
             r.per = at.per();
+            r.roms = s.roms();
         }
         let layouts = r.layouts.as_ref().expect("set above");
         let line = &mut self.line;
@@ -191,17 +222,19 @@ impl<'m> Recorder<'m> {
         Ok(())
     }
 
-    /// Flush the files and describe what was written; a stage without items is an error.
+    /// Flush the files and describe what was written, with the ROM files still to write
+    /// (name in the directory, contents); a stage without items is an error.
     pub fn finish(
         self,
         trace: &str,
         pixels: Option<Window>,
         max: Option<u64>,
-    ) -> Result<Description> {
+    ) -> Result<(Description, Vec<(String, String)>)> {
         if let Some(e) = self.error {
             return Err(e);
         }
         let mut stages = Vec::new();
+        let mut rom_files = Vec::new();
         for mut r in self.stages {
             for f in &mut r.files {
                 f.flush()?;
@@ -223,16 +256,33 @@ impl<'m> Recorder<'m> {
                 items_file,
                 input: layouts.input,
                 output: layouts.output,
+                roms: r
+                    .roms
+                    .iter()
+                    .map(|rom| RomDescription {
+                        name: rom.name,
+                        file: rom_file(r.unit, rom),
+                        entries: rom.entries.len(),
+                        width: rom.width,
+                        frac_bits: rom.frac_bits,
+                    })
+                    .collect(),
             });
+            rom_files.extend(
+                r.roms
+                    .iter()
+                    .map(|rom| (rom_file(r.unit, rom), rom_text(rom))),
+            );
         }
-        Ok(Description {
+        let description = Description {
             trace: trace.to_string(),
             model: self.model.name.clone(),
             model_file: MODEL_FILE,
             pixels: pixels.map(|w| [w.x0, w.y0, w.x1, w.y1]),
             max_items: max,
             stages,
-        })
+        };
+        Ok((description, rom_files))
     }
 }
 

@@ -8,6 +8,7 @@ use serde_json::Value;
 use texsim::vectors::{Checker, StageCheck};
 use texsim_models::config::ModelConfig;
 use texsim_models::fixed::Rounding;
+use texsim_models::stages::output::OutputEncoding;
 use texsim_pipeline::tap::tapped_replay;
 use texsim_pipeline::Stages;
 
@@ -259,6 +260,7 @@ fn bad_requests_are_refused_and_write_nothing() {
 fn rtl_sources() -> Vec<PathBuf> {
     [
         "round_shift.v",
+        "srgb_encoder.v",
         "output_unit.v",
         "display_unit.v",
         "tb/tb_unit.v",
@@ -295,6 +297,16 @@ fn cosim(dir: &Path, unit: &str, mutate: Option<(&str, &str, &str)>) -> String {
         let i = sources.iter().position(|p| *p == src).unwrap();
         sources[i] = copy;
     }
+    // An sRGB target's threshold ROM, as `texsim vectors` wrote it beside the vectors.
+    let rom = s["roms"]
+        .as_array()
+        .and_then(|r| r.iter().find(|r| r["name"] == "srgb"));
+    let srgb = model.output.encoding == OutputEncoding::Srgb;
+    assert_eq!(
+        rom.is_some(),
+        srgb,
+        "{unit}: an sRGB ROM exactly on an sRGB target"
+    );
     let params = [
         ("IN_W", s["input"]["width"].as_u64().unwrap()),
         ("OUT_W", s["output"]["width"].as_u64().unwrap()),
@@ -303,6 +315,11 @@ fn cosim(dir: &Path, unit: &str, mutate: Option<(&str, &str, &str)>) -> String {
         ("F", channel["frac_bits"].as_u64().unwrap()),
         ("SIGNED", channel["signed"].as_bool().unwrap() as u64),
         ("ROUNDING", rounding_code(model.output.rounding) as u64),
+        ("ENCODING", srgb as u64),
+        (
+            "SRGB_F",
+            rom.map_or(0, |r| r["frac_bits"].as_u64().unwrap()),
+        ),
     ];
     let sim = dir.join("sim.vvp");
     let mut c = Command::new("iverilog");
@@ -312,6 +329,10 @@ fn cosim(dir: &Path, unit: &str, mutate: Option<(&str, &str, &str)>) -> String {
         .arg(&sim);
     for (k, v) in params {
         c.arg(format!("-Ptb.{k}={v}"));
+    }
+    if let Some(r) = rom {
+        let table = dir.join(r["file"].as_str().unwrap());
+        c.arg(format!("-Ptb.SRGB_TABLE=\"{}\"", table.display()));
     }
     c.args(&sources);
     let o = c
@@ -393,6 +414,91 @@ fn the_verilog_display_unit_matches_the_vectors_at_two_presets() {
         let n = stage(&desc, "display")["items"].as_u64().unwrap();
         let log = cosim(&s.out, "display", None);
         assert!(log.contains(&format!("PASS {n} items")), "{preset}: {log}");
+    }
+}
+
+/// The threshold ROM beside an sRGB target's vectors: 255 entries, the model's table.
+fn check_srgb_rom(dir: &Path, unit: &str, frac_bits: u32) {
+    let text = std::fs::read_to_string(dir.join(format!("{unit}.srgb.hex"))).unwrap();
+    let entries: Vec<u64> = text
+        .lines()
+        .map(|l| u64::from_str_radix(l, 16).unwrap())
+        .collect();
+    assert_eq!(
+        entries,
+        texsim_models::srgb::encode_thresholds(frac_bits),
+        "{unit}"
+    );
+}
+
+#[test]
+fn the_verilog_srgb_encoder_matches_the_vectors_of_an_srgb_target() {
+    let srgb = ["--set", "output.encoding=srgb"];
+    // Output: 8 fraction bits (the table's own width) and 50 (cut to 16 first); display:
+    // radiance·255 at texram's 12 fraction bits.
+    for (trace, unit, model, table_frac) in [
+        (
+            "checker-plane",
+            "output",
+            &["-m", "d3d11", "--pixels", HORIZON][..],
+            8,
+        ),
+        (
+            "checker-plane",
+            "output",
+            &["-m", "wide", "--pixels", HORIZON],
+            16,
+        ),
+        ("earth", "display", &["-m", "texram"], 12),
+    ] {
+        let s = Scratch::new();
+        let args = [model, &srgb].concat();
+        let desc = vectors(trace, &args, unit, &s.out, 2000);
+        check_srgb_rom(&s.out, unit, table_frac);
+        let n = stage(&desc, unit)["items"].as_u64().unwrap();
+        let log = cosim(&s.out, unit, None);
+        assert!(log.contains(&format!("PASS {n} items")), "{args:?}: {log}");
+    }
+}
+
+#[test]
+fn a_mutated_srgb_encoder_fails_the_co_simulation() {
+    let srgb = ["--set", "output.encoding=srgb"];
+    let (d3d11, wide) = (Scratch::new(), Scratch::new());
+    for (model, dir) in [("d3d11", &d3d11.out), ("wide", &wide.out)] {
+        let args = ["-m", model, "--pixels", HORIZON, srgb[0], srgb[1]];
+        vectors("checker-plane", &args, "output", dir, 2000);
+    }
+    for (dir, mutation) in [
+        // The linear path on an sRGB target's vectors.
+        (
+            &d3d11.out,
+            ("output_unit.v", "ENCODING == 1 && c < 3", "0 && c < 3"),
+        ),
+        // The threshold above the candidate instead of the one below it.
+        (
+            &d3d11.out,
+            (
+                "srgb_encoder.v",
+                "thresholds[next - 8'd1]",
+                "thresholds[next]",
+            ),
+        ),
+        // 50 fraction bits compared without the cut to the table's 16.
+        (
+            &wide.out,
+            (
+                "srgb_encoder.v",
+                "$unsigned(level >>> (F - TF))",
+                "$unsigned(level)",
+            ),
+        ),
+    ] {
+        let log = cosim(dir, "output", Some(mutation));
+        assert!(
+            log.contains("FAIL") && log.contains("MISMATCH"),
+            "{mutation:?}: {log}"
+        );
     }
 }
 

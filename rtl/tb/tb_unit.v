@@ -12,6 +12,9 @@ module tb;
     parameter F = 8;
     parameter SIGNED = 0;
     parameter ROUNDING = 2;
+    parameter ENCODING = 0;   // output.encoding: 0 linear, 1 srgb (then the ROM below)
+    parameter SRGB_F = 8;
+    parameter SRGB_TABLE = "output.srgb.hex";
 
     reg [IN_W-1:0] inputs [0:N-1];
     reg [OUT_W-1:0] expected [0:N-1];
@@ -21,9 +24,11 @@ module tb;
     integer i, errors;
 
 `ifdef UNIT_DISPLAY
-    display_unit #(.CH_W(CH_W), .F(F), .SIGNED(SIGNED)) dut (.radiance(word), .rgba(got));
+    display_unit #(.CH_W(CH_W), .F(F), .SIGNED(SIGNED), .ENCODING(ENCODING), .SRGB_F(SRGB_F),
+                   .SRGB_TABLE(SRGB_TABLE)) dut (.radiance(word), .rgba(got));
 `else
-    output_unit #(.CH_W(CH_W), .F(F), .SIGNED(SIGNED), .ROUNDING(ROUNDING)) dut (
+    output_unit #(.CH_W(CH_W), .F(F), .SIGNED(SIGNED), .ROUNDING(ROUNDING),
+                  .ENCODING(ENCODING), .SRGB_F(SRGB_F), .SRGB_TABLE(SRGB_TABLE)) dut (
         .color(word), .rgba(got));
 `endif
 

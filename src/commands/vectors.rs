@@ -89,9 +89,14 @@ pub fn vectors(opts: &VectorsOptions) -> Result<Description> {
     let recorder = Recorder::new(&opts.model, sinks, opts.max);
     let mut run = tapped_replay(&stages, &job.scene, recorder, opts.pixels)?;
     job.run(run.as_mut())?;
-    let desc = run
+    let (desc, roms) = run
         .finish()
         .finish(&trace_name(&opts.trace), opts.pixels, opts.max)?;
+    // The tables the units read are known once a unit ran; staged like every other file.
+    for (name, text) in roms {
+        let id = outs.add("-o", &opts.out.join(name), &[])?;
+        outs.write_bytes(id, text.as_bytes())?;
+    }
     outs.write_bytes(desc_id, &json_bytes(&desc)?)?;
     outs.commit()?;
     Ok(desc)

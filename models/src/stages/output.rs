@@ -5,7 +5,7 @@
 use super::sampler::Work;
 use super::words::Fields;
 use super::Fx;
-use super::{Checks, Evaluated, Io, Num, Same, Scratch, Stage};
+use super::{Checks, Evaluated, Io, Num, Rom, Same, Scratch, Stage};
 use crate::cost::{Datapath, Op};
 use crate::fixed::rounding_error_ulps;
 use crate::fixed::{Format, Rounder, Rounding};
@@ -149,6 +149,17 @@ impl SrgbEncoder {
         0.5 + cut + 1e-9
     }
 
+    /// The threshold table as a ROM: 255 entries of 8 + frac_bits bits (the largest is below
+    /// 255·2^frac_bits).
+    pub fn rom(&self) -> Rom {
+        Rom {
+            name: "srgb",
+            width: 8 + self.frac_bits,
+            frac_bits: self.frac_bits,
+            entries: self.thresholds.clone(),
+        }
+    }
+
     /// `channels` encoders: the threshold table and a binary search of eight comparisons of
     /// 8 + frac_bits bits.
     pub fn datapath(&self, dp: &mut Datapath, channels: u64) {
@@ -256,6 +267,10 @@ impl Stage for OutputUnit {
 
     fn dequantize(&self, y: &[u8; 4]) -> [u8; 4] {
         *y
+    }
+
+    fn roms(&self) -> Vec<Rom> {
+        self.srgb.iter().map(SrgbEncoder::rom).collect()
     }
 
     /// Each level against the unrounded float colour; locally, one rounding of the fixed colour.

@@ -17,7 +17,7 @@ use crate::units::vector::{self, IVec3};
 use super::output::{OutputEncoding, SrgbEncoder};
 use super::sampler::Work;
 use super::surface::Surface;
-use super::{max_diff, Checks, Evaluated, Io, Num, Same, Scratch, Stage};
+use super::{max_diff, Checks, Evaluated, Io, Num, Rom, Same, Scratch, Stage};
 
 /// The lighting of a material, in the trace as f32.
 #[derive(Clone, Copy, Debug, PartialEq, Default, serde::Serialize, serde::Deserialize)]
@@ -383,6 +383,10 @@ impl Stage for DisplayUnit {
 
     fn dequantize(&self, y: &[u8; 4]) -> [u8; 4] {
         *y
+    }
+
+    fn roms(&self) -> Vec<Rom> {
+        self.srgb.iter().map(SrgbEncoder::rom).collect()
     }
 
     /// Each level against the unrounded float radiance × 255 (alpha is 255 in both).

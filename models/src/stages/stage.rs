@@ -162,12 +162,29 @@ pub trait Stage {
     /// List the fields of a fixed output word, as [`input_fields`](Self::input_fields).
     fn output_fields(&self, y: &mut Fx<Self::Out>, f: &mut dyn Fields);
 
+    /// The tables (ROMs) the unit reads besides its words, the same for every item: their
+    /// entries go beside the stage's test vectors, for a testbench to load (`docs/rtl.md`).
+    fn roms(&self) -> Vec<Rom> {
+        Vec::new()
+    }
+
     /// Whether the fixed and float outputs took a discrete decision differently (a level or a
     /// probe count). Recorded for stages whose signals are not compared themselves (a map's
     /// selection), as an explanation of the final colour.
     fn flipped(&self, _fixed: &Fx<Self::Out>, _float: &Fl<Self::Out>) -> bool {
         false
     }
+}
+
+/// A table a unit reads (a ROM): unsigned entries of `width` bits, each standing for
+/// entry / 2^`frac_bits`.
+#[derive(Clone, Debug, PartialEq, Eq)]
+pub struct Rom {
+    /// The table's name, unique within its stage (the vectors' file is `STAGE.NAME.hex`).
+    pub name: &'static str,
+    pub width: u32,
+    pub frac_bits: u32,
+    pub entries: Vec<u64>,
 }
 
 /// One stage's three evaluations, for its compare rule.
