@@ -143,7 +143,8 @@ fn vectors_are_the_same_bytes_on_every_thread_count() {
         })
         .collect();
     let names = crate::common::listing(&runs[0].out);
-    assert_eq!(names.len(), 5 * 3 + 2, "{names:?}");
+    // Three files a stage, the ROMs of setup, interp and lod, the description and the model.
+    assert_eq!(names.len(), 5 * 3 + 3 + 2, "{names:?}");
     assert_eq!(names, crate::common::listing(&runs[1].out));
     for n in &names {
         let a = std::fs::read(runs[0].out.join(n)).unwrap();
@@ -429,6 +430,65 @@ fn check_srgb_rom(dir: &Path, unit: &str, frac_bits: u32) {
         texsim_models::srgb::encode_thresholds(frac_bits),
         "{unit}"
     );
+}
+
+/// A ROM file as `texsim vectors` wrote it: one entry a line, ⌈width/4⌉ hexadecimal digits.
+fn rom_entries(dir: &Path, rom: &Value) -> Vec<u64> {
+    let text = std::fs::read_to_string(dir.join(rom["file"].as_str().unwrap())).unwrap();
+    let width = rom["width"].as_u64().unwrap() as u32;
+    let digits = width.div_ceil(4) as usize;
+    let entries: Vec<u64> = text
+        .lines()
+        .map(|l| {
+            assert_eq!(l.len(), digits, "{}: `{l}`", rom["file"]);
+            u64::from_str_radix(l, 16).unwrap()
+        })
+        .collect();
+    assert_eq!(entries.len() as u64, rom["entries"].as_u64().unwrap());
+    assert!(entries.iter().all(|&e| e >> width == 0), "{}", rom["file"]);
+    entries
+}
+
+#[test]
+fn the_units_tables_are_written_beside_their_vectors() {
+    use texsim_models::units::{log2::Log2, recip::Reciprocal};
+    let s = Scratch::new();
+    let desc = vectors(
+        "checker-plane",
+        &["-m", "d3d11"],
+        "setup,interp,lod,sampler",
+        &s.out,
+        50,
+    );
+    let model = ModelConfig::load(&s.out.join("model.toml")).unwrap();
+    let roms = |unit: &str| stage(&desc, unit)["roms"].as_array().cloned();
+    assert_eq!(roms("sampler"), None, "a linear sampler reads no table");
+    for (unit, recip) in [("setup", model.setup.recip), ("interp", model.interp.recip)] {
+        let [rom] = &roms(unit).unwrap()[..] else {
+            panic!("{unit}: one ROM")
+        };
+        assert_eq!(rom["name"], "recip_seed");
+        let entries = rom_entries(&s.out, rom);
+        assert_eq!(
+            entries,
+            Reciprocal::new(recip).unwrap().rom().entries,
+            "{unit}"
+        );
+        // Entry i is 1/(1 + (i + ½)/2^k) at work_frac_bits: the first just below 1.
+        let (k, w) = (recip.lut_bits, recip.work_frac_bits);
+        assert_eq!(entries.len(), 1 << k);
+        let first = entries[0] as f64 / (w as f64).exp2();
+        assert!((first - 1.0 / (1.0 + 0.5 / (k as f64).exp2())).abs() < 1e-12);
+    }
+    let [rom] = &roms("lod").unwrap()[..] else {
+        panic!("lod: one ROM")
+    };
+    assert_eq!(rom["name"], "log2");
+    let entries = rom_entries(&s.out, rom);
+    assert_eq!(entries, Log2::new(model.lod.log2).unwrap().rom().entries);
+    // log2(1) = 0 and log2(2) = 1 at the table's fraction bits.
+    let frac = rom["frac_bits"].as_u64().unwrap();
+    assert_eq!((entries[0], *entries.last().unwrap()), (0, 1 << frac));
 }
 
 #[test]

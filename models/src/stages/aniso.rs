@@ -13,7 +13,7 @@ use super::sampler::Work;
 use super::words::Fields;
 use super::Fx;
 use super::F64_SLACK;
-use super::{Checks, Decision, Evaluated, Io, Num, Scratch, Stage};
+use super::{Checks, Decision, Evaluated, Io, Num, Rom, Scratch, Stage};
 use crate::config::{FilterKind, MinorAxis, ModelConfig};
 use crate::error::KeyError;
 use crate::fixed::{div_round, rounding_error_ulps, Format};
@@ -342,6 +342,10 @@ impl Stage for AnisoUnit {
 
     fn float(&self, dims: TexDims, f: &FragmentUv<f64>, _: &mut Scratch) -> AnisoOut<f64> {
         self.run_float(f, dims)
+    }
+
+    fn roms(&self) -> Vec<Rom> {
+        vec![self.lod.log2_unit().rom()]
     }
 
     fn dequantize(&self, y: &AnisoOut<i64>) -> AnisoOut<f64> {

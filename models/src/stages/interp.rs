@@ -9,7 +9,7 @@ use super::setup::{Plane, Planes};
 use super::words::Fields;
 use super::Fx;
 use super::F64_SLACK;
-use super::{Checks, Evaluated, Io, Num, Scratch, Stage};
+use super::{Checks, Evaluated, Io, Num, Rom, Scratch, Stage};
 use crate::cost::{bits, Datapath};
 use crate::error::KeyError;
 use crate::fixed::check_formats;
@@ -526,6 +526,10 @@ impl Stage for InterpUnit {
 
     fn float(&self, at: QuadAt, planes: &Planes<f64>, _: &mut Scratch) -> [FragmentUv<f64>; 4] {
         self.run_float(planes, at.x, at.y)
+    }
+
+    fn roms(&self) -> Vec<Rom> {
+        vec![self.recip.rom()]
     }
 
     fn dequantize(&self, y: &[FragmentUv<i64>; 4]) -> [FragmentUv<f64>; 4] {

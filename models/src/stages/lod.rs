@@ -9,7 +9,7 @@ use super::interp::FragmentUv;
 use super::sampler::Work;
 use super::words::Fields;
 use super::Fx;
-use super::{Checks, Decision, Evaluated, Io, Num, Scratch, Stage};
+use super::{Checks, Decision, Evaluated, Io, Num, Rom, Scratch, Stage};
 use crate::cost::{bits, Datapath};
 use crate::error::KeyError;
 use crate::fixed::check_formats;
@@ -408,6 +408,10 @@ impl Stage for LodUnit {
 
     fn float(&self, dims: TexDims, f: &FragmentUv<f64>, _: &mut Scratch) -> AnisoOut<f64> {
         AnisoOut::single(self.run_float(f, dims))
+    }
+
+    fn roms(&self) -> Vec<Rom> {
+        vec![self.log2.rom()]
     }
 
     fn dequantize(&self, y: &AnisoOut<i64>) -> AnisoOut<f64> {

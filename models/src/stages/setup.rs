@@ -8,7 +8,7 @@
 use super::sampler::Work;
 use super::words::Fields;
 use super::Fx;
-use super::{Checks, Evaluated, Io, Num, Same, Scratch, Stage};
+use super::{Checks, Evaluated, Io, Num, Rom, Same, Scratch, Stage};
 use crate::cost::{bits, Datapath, Op};
 use crate::error::KeyError;
 use crate::fixed::check_formats;
@@ -512,6 +512,10 @@ impl Stage for SetupUnit {
 
     fn float(&self, _: (), x: &SetupInput, _: &mut Scratch) -> Planes<f64> {
         self.run_float(x)
+    }
+
+    fn roms(&self) -> Vec<Rom> {
+        vec![self.recip.rom()]
     }
 
     fn dequantize(&self, y: &Planes<i64>) -> Planes<f64> {

@@ -6,6 +6,7 @@ use crate::error::KeyError;
 use serde::{Deserialize, Serialize};
 
 use crate::fixed::{leading_one, round_shift, Rounding};
+use crate::stages::Rom;
 
 /// Widths of a log2 unit.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
@@ -104,6 +105,18 @@ impl Log2 {
 
     pub fn config(&self) -> &Log2Config {
         &self.cfg
+    }
+
+    /// The mantissa table as a ROM: log2(1 + i/2^k) for i = 0..=2^k at out_frac_bits + 4 guard
+    /// fraction bits; the last entry is exactly 1, so one bit wider than the fraction.
+    pub fn rom(&self) -> Rom {
+        let g = self.cfg.out_frac_bits + GUARD_BITS;
+        Rom {
+            name: "log2",
+            width: g + 1,
+            frac_bits: g,
+            entries: self.lut.iter().map(|&e| e as u64).collect(),
+        }
     }
 
     /// Fraction bits of [`log2`](Self::log2)'s result.

@@ -7,6 +7,7 @@ use serde::{Deserialize, Serialize};
 
 use super::requantize_exp;
 use crate::fixed::{leading_one, Format};
+use crate::stages::Rom;
 
 /// Widths of a reciprocal unit.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
@@ -102,6 +103,17 @@ impl Reciprocal {
 
     pub fn config(&self) -> &RecipConfig {
         &self.cfg
+    }
+
+    /// The seed table as a ROM: 2^lut_bits entries at work_frac_bits fraction bits, each below
+    /// 1 (entry i is 1/(1 + (i + ½)/2^k), rounded), so work_frac_bits wide.
+    pub fn rom(&self) -> Rom {
+        Rom {
+            name: "recip_seed",
+            width: self.cfg.work_frac_bits,
+            frac_bits: self.cfg.work_frac_bits,
+            entries: self.lut.clone(),
+        }
     }
 
     /// 1/x for x = raw · 2^−in_frac, rounded into `out`. Zero saturates to the format's maximum
