@@ -7,7 +7,7 @@ use std::process::Command;
 use serde_json::Value;
 use texsim::vectors::{Checker, StageCheck};
 use texsim_models::config::ModelConfig;
-use texsim_models::fixed::Rounding;
+use texsim_models::fixed::{grid_of_f64, Overflow, Rounding};
 use texsim_models::stages::output::OutputEncoding;
 use texsim_pipeline::tap::tapped_replay;
 use texsim_pipeline::Stages;
@@ -262,6 +262,7 @@ fn rtl_sources() -> Vec<PathBuf> {
     [
         "round_shift.v",
         "srgb_encoder.v",
+        "lod_unit.v",
         "output_unit.v",
         "display_unit.v",
         "tb/tb_unit.v",
@@ -286,7 +287,6 @@ fn cosim(dir: &Path, unit: &str, mutate: Option<(&str, &str, &str)>) -> String {
     let text = std::fs::read_to_string(dir.join("vectors.json")).unwrap();
     let desc: Value = serde_json::from_str(&text).unwrap();
     let s = stage(&desc, unit);
-    let channel = &s["input"]["fields"][0];
     let model = ModelConfig::load(&dir.join("model.toml")).unwrap();
     let mut sources = rtl_sources();
     if let Some((file, from, to)) = mutate {
@@ -298,42 +298,21 @@ fn cosim(dir: &Path, unit: &str, mutate: Option<(&str, &str, &str)>) -> String {
         let i = sources.iter().position(|p| *p == src).unwrap();
         sources[i] = copy;
     }
-    // An sRGB target's threshold ROM, as `texsim vectors` wrote it beside the vectors.
-    let rom = s["roms"]
-        .as_array()
-        .and_then(|r| r.iter().find(|r| r["name"] == "srgb"));
-    let srgb = model.output.encoding == OutputEncoding::Srgb;
-    assert_eq!(
-        rom.is_some(),
-        srgb,
-        "{unit}: an sRGB ROM exactly on an sRGB target"
-    );
-    let params = [
-        ("IN_W", s["input"]["width"].as_u64().unwrap()),
-        ("OUT_W", s["output"]["width"].as_u64().unwrap()),
-        ("N", s["items"].as_u64().unwrap()),
-        ("CH_W", channel["width"].as_u64().unwrap()),
-        ("F", channel["frac_bits"].as_u64().unwrap()),
-        ("SIGNED", channel["signed"].as_bool().unwrap() as u64),
-        ("ROUNDING", rounding_code(model.output.rounding) as u64),
-        ("ENCODING", srgb as u64),
-        (
-            "SRGB_F",
-            rom.map_or(0, |r| r["frac_bits"].as_u64().unwrap()),
-        ),
-    ];
+    let params = match unit {
+        "lod" => lod_params(dir, s, &model),
+        _ => output_params(dir, unit, s, &model),
+    };
     let sim = dir.join("sim.vvp");
     let mut c = Command::new("iverilog");
     c.arg("-g2005")
         .arg(format!("-DUNIT_{}", unit.to_uppercase()))
         .arg("-o")
         .arg(&sim);
+    c.arg(format!("-Ptb.IN_W={}", s["input"]["width"]))
+        .arg(format!("-Ptb.OUT_W={}", s["output"]["width"]))
+        .arg(format!("-Ptb.N={}", s["items"]));
     for (k, v) in params {
         c.arg(format!("-Ptb.{k}={v}"));
-    }
-    if let Some(r) = rom {
-        let table = dir.join(r["file"].as_str().unwrap());
-        c.arg(format!("-Ptb.SRGB_TABLE=\"{}\"", table.display()));
     }
     c.args(&sources);
     let o = c
@@ -363,6 +342,113 @@ fn cosim(dir: &Path, unit: &str, mutate: Option<(&str, &str, &str)>) -> String {
         String::from_utf8_lossy(&o.stderr)
     );
     String::from_utf8_lossy(&o.stdout).into_owned()
+}
+
+/// A testbench parameter naming a file in `dir` (a Verilog string).
+fn file_param(dir: &Path, rom: &Value) -> String {
+    format!("\"{}\"", dir.join(rom["file"].as_str().unwrap()).display())
+}
+
+/// The output or display unit's parameters: the channel's format from the input word, the
+/// output rounding and, on an sRGB target, the threshold ROM `texsim vectors` wrote.
+fn output_params(
+    dir: &Path,
+    unit: &str,
+    s: &Value,
+    model: &ModelConfig,
+) -> Vec<(&'static str, String)> {
+    let channel = &s["input"]["fields"][0];
+    let rom = s["roms"]
+        .as_array()
+        .and_then(|r| r.iter().find(|r| r["name"] == "srgb"));
+    let srgb = model.output.encoding == OutputEncoding::Srgb;
+    assert_eq!(
+        rom.is_some(),
+        srgb,
+        "{unit}: an sRGB ROM exactly on an sRGB target"
+    );
+    let mut params = vec![
+        ("CH_W", channel["width"].to_string()),
+        ("F", channel["frac_bits"].to_string()),
+        (
+            "SIGNED",
+            (channel["signed"].as_bool().unwrap() as u32).to_string(),
+        ),
+        ("ROUNDING", rounding_code(model.output.rounding).to_string()),
+        ("ENCODING", (srgb as u32).to_string()),
+    ];
+    if let Some(r) = rom {
+        params.push(("SRGB_F", r["frac_bits"].to_string()));
+        params.push(("SRGB_TABLE", file_param(dir, r)));
+    }
+    params
+}
+
+/// The LOD unit's parameters: the fragment's formats from the input word, the lod formats and
+/// clamps from the model, the texture from `texture.txt` (`width height levels`, written by
+/// the test beside the vectors: the testbench's state), and the log2 ROM.
+fn lod_params(dir: &Path, s: &Value, model: &ModelConfig) -> Vec<(&'static str, String)> {
+    let field = |word: &str, name: &str| -> Value {
+        s[word]["fields"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .find(|f| f["name"] == name)
+            .unwrap_or_else(|| panic!("lod {word}: no field {name}"))
+            .clone()
+    };
+    let texture = std::fs::read_to_string(dir.join("texture.txt")).unwrap();
+    let [w, h, levels]: [&str; 3] = texture
+        .split_whitespace()
+        .collect::<Vec<_>>()
+        .try_into()
+        .unwrap();
+    let lod = &model.lod;
+    for f in [&lod.deriv_texels, &lod.deriv_sq, &lod.lambda] {
+        assert_eq!(
+            f.overflow,
+            Overflow::Saturate,
+            "lod_unit.v models saturating formats"
+        );
+    }
+    let grid = |x: f64| grid_of_f64(&lod.lambda, x).unwrap_or(0).to_string();
+    let [rom] = &s["roms"].as_array().unwrap()[..] else {
+        panic!("lod: one ROM")
+    };
+    let fmt = |f: &texsim_models::fixed::Format| {
+        [f.total_bits(), f.frac_bits, rounding_code(f.rounding)].map(|v| v.to_string())
+    };
+    let [t_w, t_f, t_r] = fmt(&lod.deriv_texels);
+    let [sq_w, sq_f, sq_r] = fmt(&lod.deriv_sq);
+    let [l_w, l_f, l_r] = fmt(&lod.lambda);
+    vec![
+        ("UV_W", field("input", "u")["width"].to_string()),
+        ("D_W", field("input", "dudx")["width"].to_string()),
+        ("D_F", field("input", "dudx")["frac_bits"].to_string()),
+        ("TEX_W", w.to_string()),
+        ("TEX_H", h.to_string()),
+        ("LEVELS", levels.to_string()),
+        ("T_W", t_w),
+        ("T_F", t_f),
+        ("T_R", t_r),
+        ("SQ_W", sq_w),
+        ("SQ_F", sq_f),
+        ("SQ_R", sq_r),
+        ("LUT_BITS", lod.log2.lut_bits.to_string()),
+        ("INTERP", (lod.log2.interpolate as u32).to_string()),
+        ("OUT_F", lod.log2.out_frac_bits.to_string()),
+        ("L_W", l_w),
+        ("L_F", l_f),
+        ("L_R", l_r),
+        ("BIAS", grid(lod.bias)),
+        ("MIN_LOD", grid(lod.min_lod)),
+        ("MAX_LOD", grid(lod.max_lod)),
+        (
+            "STEP_W",
+            field("output", "half_step[0]")["width"].to_string(),
+        ),
+        ("LOG2_TABLE", file_param(dir, rom)),
+    ]
 }
 
 /// Pixels near the checker-plane's horizon (X0,Y0,X1,Y1).
@@ -518,6 +604,80 @@ fn the_verilog_srgb_encoder_matches_the_vectors_of_an_srgb_target() {
         let n = stage(&desc, unit)["items"].as_u64().unwrap();
         let log = cosim(&s.out, unit, None);
         assert!(log.contains(&format!("PASS {n} items")), "{args:?}: {log}");
+    }
+}
+
+/// `texsim vectors` of the lod stage on checker-plane, with the texture's size and level count
+/// beside them for the testbench.
+fn lod_vectors(model: &[&str], dir: &Path) -> u64 {
+    // A band of columns across every row: from the magnified foreground to the horizon.
+    let args = [model, &["--pixels", "100,0,107,255"]].concat();
+    let desc = vectors("checker-plane", &args, "lod", dir, 40000);
+    let t = &job("checker-plane").scene.textures[0];
+    let texture = format!("{} {} {}", t.width(), t.height(), t.level_count());
+    std::fs::write(dir.join("texture.txt"), texture).unwrap();
+    stage(&desc, "lod")["items"].as_u64().unwrap()
+}
+
+#[test]
+fn the_verilog_lod_unit_matches_the_vectors_at_three_presets_and_other_keys() {
+    for model in [
+        &["-m", "d3d11"][..],
+        &["-m", "vulkan-core"],
+        &["-m", "wide"],
+        &[
+            "-m",
+            "d3d11",
+            "--set",
+            "lod.bias=-0.75",
+            "--set",
+            "lod.min_lod=0.5",
+            "--set",
+            "lod.max_lod=4.25",
+            "--set",
+            "lod.lambda.rounding=truncate",
+            "--set",
+            "lod.deriv_sq.rounding=half-up",
+            "--set",
+            "lod.log2.interpolate=false",
+        ],
+    ] {
+        let s = Scratch::new();
+        let n = lod_vectors(model, &s.out);
+        let log = cosim(&s.out, "lod", None);
+        assert!(log.contains(&format!("PASS {n} items")), "{model:?}: {log}");
+    }
+}
+
+#[test]
+fn a_mutated_lod_unit_fails_the_co_simulation() {
+    let s = Scratch::new();
+    lod_vectors(&["-m", "d3d11"], &s.out);
+    for mutation in [
+        // The table's interpolation dropped (the nearest-below entry).
+        (
+            "lod_unit.v",
+            "interp = a + (((b - a) * rest) >>> REST);",
+            "interp = a;",
+        ),
+        // The longer axis chosen on the x axis alone.
+        (
+            "lod_unit.v",
+            "sq_max = (sx > sy) ? sx : sy;",
+            "sq_max = sx;",
+        ),
+        // λ = log2 instead of ½·log2.
+        (
+            "lod_unit.v",
+            "clamped = (lg <<< (WIDE - UNIT_F))",
+            "clamped = (lg <<< (WIDE - UNIT_F + 1))",
+        ),
+    ] {
+        let log = cosim(&s.out, "lod", Some(mutation));
+        assert!(
+            log.contains("FAIL") && log.contains("MISMATCH"),
+            "{mutation:?}: {log}"
+        );
     }
 }
 

@@ -15,6 +15,13 @@ module tb;
     parameter ENCODING = 0;   // output.encoding: 0 linear, 1 srgb (then the ROM below)
     parameter SRGB_F = 8;
     parameter SRGB_TABLE = "output.srgb.hex";
+    // The LOD unit's (UNIT_LOD): formats as in lod_unit.v.
+    parameter UV_W = 55, D_W = 55, D_F = 40, TEX_W = 256, TEX_H = 256, LEVELS = 9;
+    parameter T_W = 49, T_F = 24, T_R = 2, SQ_W = 62, SQ_F = 16, SQ_R = 2;
+    parameter LUT_BITS = 6, INTERP = 1, OUT_F = 16, L_W = 16, L_F = 8, L_R = 2;
+    parameter signed [63:0] BIAS = 0, MIN_LOD = 0, MAX_LOD = 256000;
+    parameter STEP_W = 55;
+    parameter LOG2_TABLE = "lod.log2.hex";
 
     reg [IN_W-1:0] inputs [0:N-1];
     reg [OUT_W-1:0] expected [0:N-1];
@@ -23,7 +30,13 @@ module tb;
     reg [8*1024-1:0] in_file, out_file;
     integer i, errors;
 
-`ifdef UNIT_DISPLAY
+`ifdef UNIT_LOD
+    lod_unit #(.UV_W(UV_W), .D_W(D_W), .D_F(D_F), .TEX_W(TEX_W), .TEX_H(TEX_H),
+               .LEVELS(LEVELS), .T_W(T_W), .T_F(T_F), .T_R(T_R), .SQ_W(SQ_W), .SQ_F(SQ_F),
+               .SQ_R(SQ_R), .LUT_BITS(LUT_BITS), .INTERP(INTERP), .OUT_F(OUT_F), .L_W(L_W),
+               .L_F(L_F), .L_R(L_R), .BIAS(BIAS), .MIN_LOD(MIN_LOD), .MAX_LOD(MAX_LOD),
+               .STEP_W(STEP_W), .LOG2_TABLE(LOG2_TABLE)) dut (.fragment(word), .selection(got));
+`elsif UNIT_DISPLAY
     display_unit #(.CH_W(CH_W), .F(F), .SIGNED(SIGNED), .ENCODING(ENCODING), .SRGB_F(SRGB_F),
                    .SRGB_TABLE(SRGB_TABLE)) dut (.radiance(word), .rgba(got));
 `else
