@@ -7,6 +7,7 @@ use std::process::Command;
 use serde_json::Value;
 use texsim::vectors::{Checker, StageCheck};
 use texsim_models::config::ModelConfig;
+use texsim_models::config::{FilterKind, MinorAxis};
 use texsim_models::fixed::{grid_of_f64, Overflow, Rounding};
 use texsim_models::stages::output::OutputEncoding;
 use texsim_pipeline::tap::tapped_replay;
@@ -262,7 +263,11 @@ fn rtl_sources() -> Vec<PathBuf> {
     [
         "round_shift.v",
         "srgb_encoder.v",
+        "lod_lengths.v",
+        "log2_unit.v",
+        "lod_finish.v",
         "lod_unit.v",
+        "aniso_unit.v",
         "output_unit.v",
         "display_unit.v",
         "tb/tb_unit.v",
@@ -300,11 +305,16 @@ fn cosim(dir: &Path, unit: &str, mutate: Option<(&str, &str, &str)>) -> String {
     }
     let params = match unit {
         "lod" => lod_params(dir, s, &model),
+        "aniso" => [lod_params(dir, s, &model), aniso_params(&model)].concat(),
         _ => output_params(dir, unit, s, &model),
     };
     let sim = dir.join("sim.vvp");
     let mut c = Command::new("iverilog");
     c.arg("-g2005")
+        .arg("-s")
+        .arg("tb")
+        .arg("-I")
+        .arg(repo().join("rtl"))
         .arg(format!("-DUNIT_{}", unit.to_uppercase()))
         .arg("-o")
         .arg(&sim);
@@ -448,6 +458,23 @@ fn lod_params(dir: &Path, s: &Value, model: &ModelConfig) -> Vec<(&'static str, 
             field("output", "half_step[0]")["width"].to_string(),
         ),
         ("LOG2_TABLE", file_param(dir, rom)),
+    ]
+}
+
+/// The anisotropic selection's parameters beside the LOD's: the rule, the minor axis, the cap
+/// and the half step's format.
+fn aniso_params(model: &ModelConfig) -> Vec<(&'static str, String)> {
+    let f = &model.filter;
+    assert_eq!(f.probe_step.overflow, Overflow::Saturate);
+    vec![
+        ("EXT", ((f.kind == FilterKind::Ext) as u32).to_string()),
+        (
+            "MINOR_SHORTER",
+            ((f.minor() == MinorAxis::Shorter) as u32).to_string(),
+        ),
+        ("MAX_PROBES", f.max_probes.to_string()),
+        ("STEP_F", f.probe_step.frac_bits.to_string()),
+        ("STEP_R", rounding_code(f.probe_step.rounding).to_string()),
     ]
 }
 
@@ -607,16 +634,123 @@ fn the_verilog_srgb_encoder_matches_the_vectors_of_an_srgb_target() {
     }
 }
 
-/// `texsim vectors` of the lod stage on checker-plane, with the texture's size and level count
-/// beside them for the testbench.
-fn lod_vectors(model: &[&str], dir: &Path) -> u64 {
+/// `texsim vectors` of a selection stage (`lod`, `aniso`) on checker-plane, with the texture's
+/// size and level count beside them for the testbench.
+fn selection_vectors(unit: &str, model: &[&str], dir: &Path) -> u64 {
     // A band of columns across every row: from the magnified foreground to the horizon.
     let args = [model, &["--pixels", "100,0,107,255"]].concat();
-    let desc = vectors("checker-plane", &args, "lod", dir, 40000);
+    let desc = vectors("checker-plane", &args, unit, dir, 40000);
     let t = &job("checker-plane").scene.textures[0];
     let texture = format!("{} {} {}", t.width(), t.height(), t.level_count());
     std::fs::write(dir.join("texture.txt"), texture).unwrap();
-    stage(&desc, "lod")["items"].as_u64().unwrap()
+    stage(&desc, unit)["items"].as_u64().unwrap()
+}
+
+fn lod_vectors(model: &[&str], dir: &Path) -> u64 {
+    selection_vectors("lod", model, dir)
+}
+
+/// Bits offset..offset + width of a word's hexadecimal line (most significant digit first).
+fn word_bits(line: &str, offset: usize, width: usize) -> u64 {
+    let digits: Vec<u32> = line
+        .chars()
+        .rev()
+        .map(|c| c.to_digit(16).unwrap())
+        .collect();
+    (0..width).fold(0, |acc, i| {
+        let bit = offset + i;
+        acc | ((((digits[bit / 4] >> (bit % 4)) & 1) as u64) << i)
+    })
+}
+
+#[test]
+fn the_verilog_aniso_unit_matches_the_vectors_of_both_rules() {
+    for model in [
+        &["-m", "d3d11", "--filter", "footprint"][..],
+        &["-m", "vulkan-core", "--filter", "ext"],
+        &["-m", "wide", "--filter", "footprint", "--max-probes", "64"],
+        &[
+            "-m",
+            "texram",
+            "--filter",
+            "footprint",
+            "--max-probes",
+            "8",
+            "--set",
+            "filter.minor_axis=shorter",
+            "--set",
+            "filter.probe_step.rounding=truncate",
+            "--set",
+            "lod.bias=0.5",
+        ],
+        &[
+            "-m",
+            "d3d11",
+            "--filter",
+            "ext",
+            "--max-probes",
+            "11",
+            "--set",
+            "filter.minor_axis=height",
+            "--set",
+            "filter.probe_step.frac_bits=44",
+        ],
+    ] {
+        let s = Scratch::new();
+        let n = selection_vectors("aniso", model, &s.out);
+        // The vectors hold several probe counts (the anisotropic part is exercised).
+        let desc: Value =
+            serde_json::from_str(&std::fs::read_to_string(s.out.join("vectors.json")).unwrap())
+                .unwrap();
+        let probes = &stage(&desc, "aniso")["output"]["fields"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .find(|f| f["name"] == "probes")
+            .unwrap()["offset"];
+        let out = std::fs::read_to_string(s.out.join("aniso.out.hex")).unwrap();
+        let counts: std::collections::BTreeSet<u64> = out
+            .lines()
+            .map(|l| word_bits(l, probes.as_u64().unwrap() as usize, 7))
+            .collect();
+        assert!(counts.len() >= 3, "{model:?}: probe counts {counts:?}");
+        let log = cosim(&s.out, "aniso", None);
+        assert!(log.contains(&format!("PASS {n} items")), "{model:?}: {log}");
+    }
+}
+
+#[test]
+fn a_mutated_aniso_unit_fails_the_co_simulation() {
+    let (footprint, ext) = (Scratch::new(), Scratch::new());
+    selection_vectors(
+        "aniso",
+        &["-m", "d3d11", "--filter", "footprint"],
+        &footprint.out,
+    );
+    selection_vectors("aniso", &["-m", "d3d11", "--filter", "ext"], &ext.out);
+    for (dir, mutation) in [
+        // The probe count one power of two short (the cover test at 2N).
+        (
+            &footprint.out,
+            ("aniso_unit.v", "n * d >= p", "2 * n * d >= p"),
+        ),
+        // log2 N left out of λ.
+        (
+            &footprint.out,
+            ("aniso_unit.v", "half_log2 - count_term", "half_log2"),
+        ),
+        // EXT's half step over 2N instead of 2(N + 1).
+        (
+            &ext.out,
+            ("aniso_unit.v", "EXT ? 2 * (n + 1) : 2 * n", "2 * n"),
+        ),
+    ] {
+        let log = cosim(dir, "aniso", Some(mutation));
+        assert!(
+            log.contains("FAIL") && log.contains("MISMATCH"),
+            "{mutation:?}: {log}"
+        );
+    }
 }
 
 #[test]
@@ -656,21 +790,21 @@ fn a_mutated_lod_unit_fails_the_co_simulation() {
     for mutation in [
         // The table's interpolation dropped (the nearest-below entry).
         (
-            "lod_unit.v",
-            "interp = a + (((b - a) * rest) >>> REST);",
-            "interp = a;",
+            "log2_unit.v",
+            "frac = a + (((b - a) * rest) >>> REST);",
+            "frac = a;",
         ),
         // The longer axis chosen on the x axis alone.
         (
             "lod_unit.v",
-            "sq_max = (sx > sy) ? sx : sy;",
-            "sq_max = sx;",
+            "longest = (sx > sy) ? sx : sy;",
+            "longest = sx;",
         ),
         // λ = log2 instead of ½·log2.
         (
-            "lod_unit.v",
-            "clamped = (lg <<< (WIDE - UNIT_F))",
-            "clamped = (lg <<< (WIDE - UNIT_F + 1))",
+            "lod_finish.v",
+            "clamped = (l <<< (WIDE - UNIT_F))",
+            "clamped = (l <<< (WIDE - UNIT_F + 1))",
         ),
     ] {
         let log = cosim(&s.out, "lod", Some(mutation));

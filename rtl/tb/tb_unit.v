@@ -21,6 +21,8 @@ module tb;
     parameter LUT_BITS = 6, INTERP = 1, OUT_F = 16, L_W = 16, L_F = 8, L_R = 2;
     parameter signed [63:0] BIAS = 0, MIN_LOD = 0, MAX_LOD = 256000;
     parameter STEP_W = 55;
+    // The anisotropic selection's (UNIT_ANISO), besides the LOD unit's.
+    parameter EXT = 0, MINOR_SHORTER = 0, MAX_PROBES = 16, STEP_F = 40, STEP_R = 2;
     parameter LOG2_TABLE = "lod.log2.hex";
 
     reg [IN_W-1:0] inputs [0:N-1];
@@ -30,7 +32,15 @@ module tb;
     reg [8*1024-1:0] in_file, out_file;
     integer i, errors;
 
-`ifdef UNIT_LOD
+`ifdef UNIT_ANISO
+    aniso_unit #(.UV_W(UV_W), .D_W(D_W), .D_F(D_F), .TEX_W(TEX_W), .TEX_H(TEX_H),
+                 .LEVELS(LEVELS), .T_W(T_W), .T_F(T_F), .T_R(T_R), .SQ_W(SQ_W), .SQ_F(SQ_F),
+                 .SQ_R(SQ_R), .LUT_BITS(LUT_BITS), .INTERP(INTERP), .OUT_F(OUT_F), .L_W(L_W),
+                 .L_F(L_F), .L_R(L_R), .BIAS(BIAS), .MIN_LOD(MIN_LOD), .MAX_LOD(MAX_LOD),
+                 .EXT(EXT), .MINOR_SHORTER(MINOR_SHORTER), .MAX_PROBES(MAX_PROBES),
+                 .STEP_W(STEP_W), .STEP_F(STEP_F), .STEP_R(STEP_R), .LOG2_TABLE(LOG2_TABLE))
+        dut (.fragment(word), .selection(got));
+`elsif UNIT_LOD
     lod_unit #(.UV_W(UV_W), .D_W(D_W), .D_F(D_F), .TEX_W(TEX_W), .TEX_H(TEX_H),
                .LEVELS(LEVELS), .T_W(T_W), .T_F(T_F), .T_R(T_R), .SQ_W(SQ_W), .SQ_F(SQ_F),
                .SQ_R(SQ_R), .LUT_BITS(LUT_BITS), .INTERP(INTERP), .OUT_F(OUT_F), .L_W(L_W),
