@@ -10,6 +10,7 @@ pub mod quality;
 pub mod replay;
 pub mod report;
 pub mod scene;
+pub mod testbench;
 pub mod trace;
 pub mod truth;
 pub mod vectors;

@@ -4,6 +4,7 @@
 //! files back (the model's own, or another implementation's dumps), re-evaluates the stage's
 //! kernel on each decoded input and compares the output word.
 
+use std::collections::BTreeMap;
 use std::fs::File;
 use std::io::{BufRead, BufReader, BufWriter, Lines, Write};
 use std::path::{Path, PathBuf};
@@ -16,6 +17,8 @@ use texsim_models::stages::sampler::NoReads;
 use texsim_models::stages::words::{Layout, WordError};
 use texsim_models::stages::{Fx, Io, Rom, Scratch, Stage};
 use texsim_pipeline::tap::{Place, Tap, Window, UNITS};
+
+use crate::testbench::{command_file, has_verilog_unit, StageBench};
 
 /// The files of a stage in a vectors directory.
 pub fn stage_files(dir: &Path, unit: &str) -> [PathBuf; 3] {
@@ -127,6 +130,19 @@ pub struct StageDescription {
     /// The tables the unit reads, if any (an sRGB target's encoder thresholds).
     #[serde(skip_serializing_if = "Vec::is_empty")]
     pub roms: Vec<RomDescription>,
+    /// The context a testbench holds as its state (a texture's size), when every item had
+    /// the same.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub context: Option<BTreeMap<&'static str, u64>>,
+    /// The items had different contexts (several textures).
+    #[serde(skip_serializing_if = "std::ops::Not::not")]
+    pub context_varies: bool,
+    /// The Icarus Verilog command file of the stage's unit in `rtl/` (`crate::testbench`).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub testbench: Option<String>,
+    /// Why a stage with a Verilog unit has no command file.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub testbench_missing: Option<String>,
 }
 
 /// The description file of a vectors directory.
@@ -156,6 +172,8 @@ struct Recording {
     per: &'static str,
     layouts: Option<StageLayouts>,
     roms: Vec<Rom>,
+    context: Option<BTreeMap<&'static str, u64>>,
+    context_varies: bool,
     files: [BufWriter<File>; 3],
 }
 
@@ -179,6 +197,8 @@ impl<'m> Recorder<'m> {
                 per: "",
                 layouts: None,
                 roms: Vec::new(),
+                context: None,
+                context_varies: false,
                 files: [s.input, s.output, s.items].map(BufWriter::new),
             })
             .collect();
@@ -195,6 +215,7 @@ impl<'m> Recorder<'m> {
         &mut self,
         i: usize,
         s: &S,
+        ctx: S::Ctx<'_>,
         x: &Fx<S::In>,
         y: &Fx<S::Out>,
         at: Place,
@@ -206,6 +227,15 @@ impl<'m> Recorder<'m> {
             );
             r.per = at.per();
             r.roms = s.roms();
+        }
+        let context = s.context(ctx);
+        if !context.is_empty() {
+            let context: BTreeMap<_, _> = context.into_iter().collect();
+            match &r.context {
+                None if r.count == 0 => r.context = Some(context),
+                Some(c) if *c == context => {}
+                _ => r.context_varies = true,
+            }
         }
         let layouts = r.layouts.as_ref().expect("set above");
         let line = &mut self.line;
@@ -222,8 +252,9 @@ impl<'m> Recorder<'m> {
         Ok(())
     }
 
-    /// Flush the files and describe what was written, with the ROM files still to write
-    /// (name in the directory, contents); a stage without items is an error.
+    /// Flush the files and describe what was written, with the files still to write (name in
+    /// the directory, contents): the ROMs and the testbench command files. A stage without
+    /// items is an error.
     pub fn finish(
         self,
         trace: &str,
@@ -234,7 +265,7 @@ impl<'m> Recorder<'m> {
             return Err(e);
         }
         let mut stages = Vec::new();
-        let mut rom_files = Vec::new();
+        let mut files = Vec::new();
         for mut r in self.stages {
             for f in &mut r.files {
                 f.flush()?;
@@ -247,6 +278,30 @@ impl<'m> Recorder<'m> {
             };
             let [input_file, output_file, items_file] =
                 stage_files(Path::new(""), r.unit).map(|p| p.display().to_string());
+            let context = r.context.filter(|_| !r.context_varies);
+            let (mut testbench, mut testbench_missing) = (None, None);
+            if has_verilog_unit(r.unit) {
+                let bench = StageBench {
+                    unit: r.unit,
+                    input: &layouts.input,
+                    output: &layouts.output,
+                    items: r.count,
+                    roms: r
+                        .roms
+                        .iter()
+                        .map(|rom| (rom.name, (rom_file(r.unit, rom), rom.frac_bits)))
+                        .collect(),
+                    context: context.as_ref(),
+                };
+                match command_file(&bench, self.model) {
+                    Ok(text) => {
+                        let name = format!("{}.iverilog", r.unit);
+                        files.push((name.clone(), text));
+                        testbench = Some(name);
+                    }
+                    Err(e) => testbench_missing = Some(format!("{e:#}")),
+                }
+            }
             stages.push(StageDescription {
                 stage: r.unit,
                 per: r.per,
@@ -267,8 +322,12 @@ impl<'m> Recorder<'m> {
                         frac_bits: rom.frac_bits,
                     })
                     .collect(),
+                context,
+                context_varies: r.context_varies,
+                testbench,
+                testbench_missing,
             });
-            rom_files.extend(
+            files.extend(
                 r.roms
                     .iter()
                     .map(|rom| (rom_file(r.unit, rom), rom_text(rom))),
@@ -282,7 +341,7 @@ impl<'m> Recorder<'m> {
             max_items: max,
             stages,
         };
-        Ok((description, rom_files))
+        Ok((description, files))
     }
 }
 
@@ -302,7 +361,7 @@ impl Tap for Recorder<'_> {
     fn observe<S: Stage>(
         &mut self,
         s: &S,
-        _: S::Ctx<'_>,
+        ctx: S::Ctx<'_>,
         x: &Fx<S::In>,
         y: &Fx<S::Out>,
         at: Place,
@@ -310,7 +369,7 @@ impl Tap for Recorder<'_> {
         let Some(i) = self.stages.iter().position(|r| r.unit == S::UNIT) else {
             return;
         };
-        if let Err(e) = self.record(i, s, x, y, at) {
+        if let Err(e) = self.record(i, s, ctx, x, y, at) {
             self.error = Some(e);
         }
     }

@@ -7,9 +7,6 @@ use std::process::Command;
 use serde_json::Value;
 use texsim::vectors::{Checker, StageCheck};
 use texsim_models::config::ModelConfig;
-use texsim_models::config::{FilterKind, MinorAxis};
-use texsim_models::fixed::{grid_of_f64, Overflow, Rounding};
-use texsim_models::stages::output::OutputEncoding;
 use texsim_pipeline::tap::tapped_replay;
 use texsim_pipeline::Stages;
 
@@ -144,8 +141,9 @@ fn vectors_are_the_same_bytes_on_every_thread_count() {
         })
         .collect();
     let names = crate::common::listing(&runs[0].out);
-    // Three files a stage, the ROMs of setup, interp and lod, the description and the model.
-    assert_eq!(names.len(), 5 * 3 + 3 + 2, "{names:?}");
+    // Three files a stage, the ROMs of setup, interp and lod, the command files of lod and
+    // output, the description and the model.
+    assert_eq!(names.len(), 5 * 3 + 3 + 2 + 2, "{names:?}");
     assert_eq!(names, crate::common::listing(&runs[1].out));
     for n in &names {
         let a = std::fs::read(runs[0].out.join(n)).unwrap();
@@ -277,22 +275,14 @@ fn rtl_sources() -> Vec<PathBuf> {
     .collect()
 }
 
-fn rounding_code(r: Rounding) -> u32 {
-    match r {
-        Rounding::Truncate => 0,
-        Rounding::HalfUp => 1,
-        Rounding::HalfEven => 2,
-    }
-}
-
-/// Compile the testbench for `unit` (`output` or `display`) with the widths of the vectors in
-/// `dir`, run it on them, and return what it printed. `mutate`: replace a line of a source
+/// Compile the testbench for `unit` with the command file `texsim vectors` wrote beside the
+/// vectors in `dir` (the unit's define and parameters), run it on them, and return what it
+/// printed. `mutate`: replace a line of a source
 /// first (text to find in the file, exactly once, and its replacement).
 fn cosim(dir: &Path, unit: &str, mutate: Option<(&str, &str, &str)>) -> String {
     let text = std::fs::read_to_string(dir.join("vectors.json")).unwrap();
     let desc: Value = serde_json::from_str(&text).unwrap();
     let s = stage(&desc, unit);
-    let model = ModelConfig::load(&dir.join("model.toml")).unwrap();
     let mut sources = rtl_sources();
     if let Some((file, from, to)) = mutate {
         let src = repo().join("rtl").join(file);
@@ -303,11 +293,10 @@ fn cosim(dir: &Path, unit: &str, mutate: Option<(&str, &str, &str)>) -> String {
         let i = sources.iter().position(|p| *p == src).unwrap();
         sources[i] = copy;
     }
-    let params = match unit {
-        "lod" => lod_params(dir, s, &model),
-        "aniso" => [lod_params(dir, s, &model), aniso_params(&model)].concat(),
-        _ => output_params(dir, unit, s, &model),
-    };
+    // The unit's define and parameters, as `texsim vectors` wrote them.
+    let bench = s["testbench"]
+        .as_str()
+        .unwrap_or_else(|| panic!("{unit}: no command file: {}", s["testbench_missing"]));
     let sim = dir.join("sim.vvp");
     let mut c = Command::new("iverilog");
     c.arg("-g2005")
@@ -315,15 +304,10 @@ fn cosim(dir: &Path, unit: &str, mutate: Option<(&str, &str, &str)>) -> String {
         .arg("tb")
         .arg("-I")
         .arg(repo().join("rtl"))
-        .arg(format!("-DUNIT_{}", unit.to_uppercase()))
+        .arg("-c")
+        .arg(dir.join(bench))
         .arg("-o")
         .arg(&sim);
-    c.arg(format!("-Ptb.IN_W={}", s["input"]["width"]))
-        .arg(format!("-Ptb.OUT_W={}", s["output"]["width"]))
-        .arg(format!("-Ptb.N={}", s["items"]));
-    for (k, v) in params {
-        c.arg(format!("-Ptb.{k}={v}"));
-    }
     c.args(&sources);
     let o = c
         .output()
@@ -333,7 +317,9 @@ fn cosim(dir: &Path, unit: &str, mutate: Option<(&str, &str, &str)>) -> String {
         "iverilog: {}",
         String::from_utf8_lossy(&o.stderr)
     );
+    // In the vectors directory, where the command file's ROM names resolve.
     let o = Command::new("vvp")
+        .current_dir(dir)
         .arg("-n")
         .arg(&sim)
         .arg(format!(
@@ -352,130 +338,6 @@ fn cosim(dir: &Path, unit: &str, mutate: Option<(&str, &str, &str)>) -> String {
         String::from_utf8_lossy(&o.stderr)
     );
     String::from_utf8_lossy(&o.stdout).into_owned()
-}
-
-/// A testbench parameter naming a file in `dir` (a Verilog string).
-fn file_param(dir: &Path, rom: &Value) -> String {
-    format!("\"{}\"", dir.join(rom["file"].as_str().unwrap()).display())
-}
-
-/// The output or display unit's parameters: the channel's format from the input word, the
-/// output rounding and, on an sRGB target, the threshold ROM `texsim vectors` wrote.
-fn output_params(
-    dir: &Path,
-    unit: &str,
-    s: &Value,
-    model: &ModelConfig,
-) -> Vec<(&'static str, String)> {
-    let channel = &s["input"]["fields"][0];
-    let rom = s["roms"]
-        .as_array()
-        .and_then(|r| r.iter().find(|r| r["name"] == "srgb"));
-    let srgb = model.output.encoding == OutputEncoding::Srgb;
-    assert_eq!(
-        rom.is_some(),
-        srgb,
-        "{unit}: an sRGB ROM exactly on an sRGB target"
-    );
-    let mut params = vec![
-        ("CH_W", channel["width"].to_string()),
-        ("F", channel["frac_bits"].to_string()),
-        (
-            "SIGNED",
-            (channel["signed"].as_bool().unwrap() as u32).to_string(),
-        ),
-        ("ROUNDING", rounding_code(model.output.rounding).to_string()),
-        ("ENCODING", (srgb as u32).to_string()),
-    ];
-    if let Some(r) = rom {
-        params.push(("SRGB_F", r["frac_bits"].to_string()));
-        params.push(("SRGB_TABLE", file_param(dir, r)));
-    }
-    params
-}
-
-/// The LOD unit's parameters: the fragment's formats from the input word, the lod formats and
-/// clamps from the model, the texture from `texture.txt` (`width height levels`, written by
-/// the test beside the vectors: the testbench's state), and the log2 ROM.
-fn lod_params(dir: &Path, s: &Value, model: &ModelConfig) -> Vec<(&'static str, String)> {
-    let field = |word: &str, name: &str| -> Value {
-        s[word]["fields"]
-            .as_array()
-            .unwrap()
-            .iter()
-            .find(|f| f["name"] == name)
-            .unwrap_or_else(|| panic!("lod {word}: no field {name}"))
-            .clone()
-    };
-    let texture = std::fs::read_to_string(dir.join("texture.txt")).unwrap();
-    let [w, h, levels]: [&str; 3] = texture
-        .split_whitespace()
-        .collect::<Vec<_>>()
-        .try_into()
-        .unwrap();
-    let lod = &model.lod;
-    for f in [&lod.deriv_texels, &lod.deriv_sq, &lod.lambda] {
-        assert_eq!(
-            f.overflow,
-            Overflow::Saturate,
-            "lod_unit.v models saturating formats"
-        );
-    }
-    let grid = |x: f64| grid_of_f64(&lod.lambda, x).unwrap_or(0).to_string();
-    let [rom] = &s["roms"].as_array().unwrap()[..] else {
-        panic!("lod: one ROM")
-    };
-    let fmt = |f: &texsim_models::fixed::Format| {
-        [f.total_bits(), f.frac_bits, rounding_code(f.rounding)].map(|v| v.to_string())
-    };
-    let [t_w, t_f, t_r] = fmt(&lod.deriv_texels);
-    let [sq_w, sq_f, sq_r] = fmt(&lod.deriv_sq);
-    let [l_w, l_f, l_r] = fmt(&lod.lambda);
-    vec![
-        ("UV_W", field("input", "u")["width"].to_string()),
-        ("D_W", field("input", "dudx")["width"].to_string()),
-        ("D_F", field("input", "dudx")["frac_bits"].to_string()),
-        ("TEX_W", w.to_string()),
-        ("TEX_H", h.to_string()),
-        ("LEVELS", levels.to_string()),
-        ("T_W", t_w),
-        ("T_F", t_f),
-        ("T_R", t_r),
-        ("SQ_W", sq_w),
-        ("SQ_F", sq_f),
-        ("SQ_R", sq_r),
-        ("LUT_BITS", lod.log2.lut_bits.to_string()),
-        ("INTERP", (lod.log2.interpolate as u32).to_string()),
-        ("OUT_F", lod.log2.out_frac_bits.to_string()),
-        ("L_W", l_w),
-        ("L_F", l_f),
-        ("L_R", l_r),
-        ("BIAS", grid(lod.bias)),
-        ("MIN_LOD", grid(lod.min_lod)),
-        ("MAX_LOD", grid(lod.max_lod)),
-        (
-            "STEP_W",
-            field("output", "half_step[0]")["width"].to_string(),
-        ),
-        ("LOG2_TABLE", file_param(dir, rom)),
-    ]
-}
-
-/// The anisotropic selection's parameters beside the LOD's: the rule, the minor axis, the cap
-/// and the half step's format.
-fn aniso_params(model: &ModelConfig) -> Vec<(&'static str, String)> {
-    let f = &model.filter;
-    assert_eq!(f.probe_step.overflow, Overflow::Saturate);
-    vec![
-        ("EXT", ((f.kind == FilterKind::Ext) as u32).to_string()),
-        (
-            "MINOR_SHORTER",
-            ((f.minor() == MinorAxis::Shorter) as u32).to_string(),
-        ),
-        ("MAX_PROBES", f.max_probes.to_string()),
-        ("STEP_F", f.probe_step.frac_bits.to_string()),
-        ("STEP_R", rounding_code(f.probe_step.rounding).to_string()),
-    ]
 }
 
 /// Pixels near the checker-plane's horizon (X0,Y0,X1,Y1).
@@ -605,6 +467,40 @@ fn the_units_tables_are_written_beside_their_vectors() {
 }
 
 #[test]
+fn command_files_are_written_for_the_verilog_units_and_refused_with_a_reason() {
+    let s = Scratch::new();
+    let desc = vectors(
+        "checker-plane",
+        &["-m", "d3d11", "--filter", "footprint"],
+        "aniso,probe,output",
+        &s.out,
+        50,
+    );
+    for (unit, bench) in [("aniso", true), ("probe", false), ("output", true)] {
+        let d = stage(&desc, unit);
+        assert_eq!(d["testbench"].is_string(), bench, "{unit}: {d}");
+        if bench {
+            let text = std::fs::read_to_string(s.out.join(d["testbench"].as_str().unwrap()));
+            let text = text.unwrap();
+            assert!(text.starts_with(&format!("+define+UNIT_{}\n", unit.to_uppercase())));
+            assert!(text.contains("+parameter+tb.N=50\n"), "{text}");
+        }
+    }
+    // gltf-cube's materials read textures of four sizes: no single testbench state.
+    let g = Scratch::new();
+    let desc = vectors("gltf-cube", &["-m", "d3d11"], "lod", &g.out, 100_000);
+    let d = stage(&desc, "lod");
+    assert_eq!(d["context_varies"], true, "{d}");
+    assert!(
+        d["testbench"].is_null() && d.get("context").is_none(),
+        "{d}"
+    );
+    let why = d["testbench_missing"].as_str().unwrap();
+    assert!(why.contains("textures of different sizes"), "{why}");
+    assert!(!g.out.join("lod.iverilog").exists());
+}
+
+#[test]
 fn the_verilog_srgb_encoder_matches_the_vectors_of_an_srgb_target() {
     let srgb = ["--set", "output.encoding=srgb"];
     // Output: 8 fraction bits (the table's own width) and 50 (cut to 16 first); display:
@@ -634,15 +530,20 @@ fn the_verilog_srgb_encoder_matches_the_vectors_of_an_srgb_target() {
     }
 }
 
-/// `texsim vectors` of a selection stage (`lod`, `aniso`) on checker-plane, with the texture's
-/// size and level count beside them for the testbench.
+/// `texsim vectors` of a selection stage (`lod`, `aniso`) on checker-plane; the testbench's
+/// state, the texture's size and level count, recorded with them.
 fn selection_vectors(unit: &str, model: &[&str], dir: &Path) -> u64 {
     // A band of columns across every row: from the magnified foreground to the horizon.
     let args = [model, &["--pixels", "100,0,107,255"]].concat();
     let desc = vectors("checker-plane", &args, unit, dir, 40000);
     let t = &job("checker-plane").scene.textures[0];
-    let texture = format!("{} {} {}", t.width(), t.height(), t.level_count());
-    std::fs::write(dir.join("texture.txt"), texture).unwrap();
+    let context = &stage(&desc, unit)["context"];
+    assert_eq!(
+        [&context["width"], &context["height"], &context["levels"]],
+        [t.width(), t.height(), t.level_count()]
+            .map(Value::from)
+            .each_ref()
+    );
     stage(&desc, unit)["items"].as_u64().unwrap()
 }
 

@@ -89,11 +89,12 @@ pub fn vectors(opts: &VectorsOptions) -> Result<Description> {
     let recorder = Recorder::new(&opts.model, sinks, opts.max);
     let mut run = tapped_replay(&stages, &job.scene, recorder, opts.pixels)?;
     job.run(run.as_mut())?;
-    let (desc, roms) = run
+    let (desc, files) = run
         .finish()
         .finish(&trace_name(&opts.trace), opts.pixels, opts.max)?;
-    // The tables the units read are known once a unit ran; staged like every other file.
-    for (name, text) in roms {
+    // The tables the units read and the testbench command files are known once a unit ran;
+    // staged like every other file.
+    for (name, text) in files {
         let id = outs.add("-o", &opts.out.join(name), &[])?;
         outs.write_bytes(id, text.as_bytes())?;
     }

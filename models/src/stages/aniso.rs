@@ -344,6 +344,10 @@ impl Stage for AnisoUnit {
         self.run_float(f, dims)
     }
 
+    fn context(&self, tex: TexDims) -> Vec<(&'static str, u64)> {
+        tex.context()
+    }
+
     fn roms(&self) -> Vec<Rom> {
         vec![self.lod.log2_unit().rom()]
     }

@@ -157,6 +157,15 @@ pub struct TexDims {
 }
 
 impl TexDims {
+    /// As a testbench's state (`Stage::context`).
+    pub fn context(&self) -> Vec<(&'static str, u64)> {
+        vec![
+            ("width", self.width as u64),
+            ("height", self.height as u64),
+            ("levels", self.levels as u64),
+        ]
+    }
+
     /// The dimensions of a colour texture.
     #[inline]
     pub fn of(t: &crate::texture::Texture) -> Self {
@@ -408,6 +417,10 @@ impl Stage for LodUnit {
 
     fn float(&self, dims: TexDims, f: &FragmentUv<f64>, _: &mut Scratch) -> AnisoOut<f64> {
         AnisoOut::single(self.run_float(f, dims))
+    }
+
+    fn context(&self, tex: TexDims) -> Vec<(&'static str, u64)> {
+        tex.context()
     }
 
     fn roms(&self) -> Vec<Rom> {

@@ -168,6 +168,12 @@ pub trait Stage {
         Vec::new()
     }
 
+    /// The values of the context a testbench must hold as its own state to run the unit (a
+    /// texture's size), by name; none for most stages. Recorded with the test vectors.
+    fn context(&self, _ctx: Self::Ctx<'_>) -> Vec<(&'static str, u64)> {
+        Vec::new()
+    }
+
     /// Whether the fixed and float outputs took a discrete decision differently (a level or a
     /// probe count). Recorded for stages whose signals are not compared themselves (a map's
     /// selection), as an explanation of the final colour.
