@@ -48,6 +48,7 @@ module aniso_unit #(
     localparam XW = (SQ_W + 16 > D_W + STEP_F + 16) ? 136 + SQ_W : 136 + D_W + STEP_F;
 `include "fixed_functions.vh"
 
+    // The derivatives, for the half step (lod_lengths reads them from the word too).
     wire signed [D_W-1:0] dudx = fragment[2*UV_W +: D_W];
     wire signed [D_W-1:0] dudy = fragment[2*UV_W + D_W +: D_W];
     wire signed [D_W-1:0] dvdx = fragment[2*UV_W + 2*D_W +: D_W];
@@ -55,10 +56,10 @@ module aniso_unit #(
 
     wire [SQ_W-1:0] sx, sy, det;
     wire inf_x, inf_y, inf_det;
-    lod_lengths #(.D_W(D_W), .D_F(D_F), .TEX_W(TEX_W), .TEX_H(TEX_H), .T_W(T_W), .T_F(T_F),
-                  .T_R(T_R), .SQ_W(SQ_W), .SQ_F(SQ_F), .SQ_R(SQ_R)) lengths (
-        .dudx(dudx), .dudy(dudy), .dvdx(dvdx), .dvdy(dvdy),
-        .sx(sx), .sy(sy), .det(det), .inf_x(inf_x), .inf_y(inf_y), .inf_det(inf_det));
+    lod_lengths #(.UV_W(UV_W), .D_W(D_W), .D_F(D_F), .TEX_W(TEX_W), .TEX_H(TEX_H), .T_W(T_W),
+                  .T_F(T_F), .T_R(T_R), .SQ_W(SQ_W), .SQ_F(SQ_F), .SQ_R(SQ_R)) lengths (
+        .fragment(fragment), .sx(sx), .sy(sy), .det(det),
+        .inf_x(inf_x), .inf_y(inf_y), .inf_det(inf_det));
 
     // The major axis: a saturated length is the longer one.
     wire x_major = inf_x ? 1'b1 : inf_y ? 1'b0 : (sx >= sy);

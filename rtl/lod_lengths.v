@@ -1,10 +1,12 @@
 // lod_lengths: the first steps of texsim's LOD and anisotropic selection (lod.rs,
 // `texel_derivs` and `squared`): the four derivatives times the texture's width or height,
-// rounded into lod.deriv_texels and saturated; the squared lengths |dX|², |dY|² and the
+// rounded into lod.deriv_texels and saturated (the derivatives read from the fragment word:
+// u, v, dudx, dudy, dvdx, dvdy, u at bit 0); the squared lengths |dX|², |dY|² and the
 // parallelogram's |det|, rounded into lod.deriv_sq. A squared value beyond deriv_sq stands for
 // +∞ (its flag is set; the value is then not used). Combinational.
 `timescale 1ns/1ps
 module lod_lengths #(
+    parameter UV_W = 55,           // interp.uv bits, sign included
     parameter D_W = 55,            // interp.deriv bits, sign included
     parameter D_F = 40,            // interp.deriv fraction bits
     parameter TEX_W = 256,         // the texture's level-0 width and height
@@ -16,7 +18,7 @@ module lod_lengths #(
     parameter SQ_F = 16,
     parameter SQ_R = 2
 ) (
-    input  wire signed [D_W-1:0] dudx, dudy, dvdx, dvdy,
+    input  wire [2*UV_W + 4*D_W - 1:0] fragment,
     output reg         [SQ_W-1:0] sx, sy, det,
     output reg                    inf_x, inf_y, inf_det
 );
@@ -25,6 +27,10 @@ module lod_lengths #(
     localparam XW = (2 * T_W + 4 > D_W + 36) ? 2 * T_W + 4 : D_W + 36;
 `include "fixed_functions.vh"
 
+    wire signed [D_W-1:0] dudx = fragment[2*UV_W +: D_W];
+    wire signed [D_W-1:0] dudy = fragment[2*UV_W + D_W +: D_W];
+    wire signed [D_W-1:0] dvdx = fragment[2*UV_W + 2*D_W +: D_W];
+    wire signed [D_W-1:0] dvdy = fragment[2*UV_W + 3*D_W +: D_W];
     wire signed [XW-1:0] one = 1;
     wire signed [XW-1:0] sq_max = (one <<< SQ_W) - 1;
     reg signed [XW-1:0] ux, vx, uy, vy, t, q;

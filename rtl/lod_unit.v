@@ -38,17 +38,12 @@ module lod_unit #(
 );
     localparam LG_W = OUT_F + 10;  // ½·log2 of a squared length, signed
 
-    wire signed [D_W-1:0] dudx = fragment[2*UV_W +: D_W];
-    wire signed [D_W-1:0] dudy = fragment[2*UV_W + D_W +: D_W];
-    wire signed [D_W-1:0] dvdx = fragment[2*UV_W + 2*D_W +: D_W];
-    wire signed [D_W-1:0] dvdy = fragment[2*UV_W + 3*D_W +: D_W];
-
     wire [SQ_W-1:0] sx, sy, det;
     wire inf_x, inf_y, inf_det;
-    lod_lengths #(.D_W(D_W), .D_F(D_F), .TEX_W(TEX_W), .TEX_H(TEX_H), .T_W(T_W), .T_F(T_F),
-                  .T_R(T_R), .SQ_W(SQ_W), .SQ_F(SQ_F), .SQ_R(SQ_R)) lengths (
-        .dudx(dudx), .dudy(dudy), .dvdx(dvdx), .dvdy(dvdy),
-        .sx(sx), .sy(sy), .det(det), .inf_x(inf_x), .inf_y(inf_y), .inf_det(inf_det));
+    lod_lengths #(.UV_W(UV_W), .D_W(D_W), .D_F(D_F), .TEX_W(TEX_W), .TEX_H(TEX_H), .T_W(T_W),
+                  .T_F(T_F), .T_R(T_R), .SQ_W(SQ_W), .SQ_F(SQ_F), .SQ_R(SQ_R)) lengths (
+        .fragment(fragment), .sx(sx), .sy(sy), .det(det),
+        .inf_x(inf_x), .inf_y(inf_y), .inf_det(inf_det));
 
     wire pos_inf = inf_x || inf_y;
     wire [SQ_W-1:0] longest = (sx > sy) ? sx : sy;
