@@ -114,6 +114,14 @@ pub struct EffectsConfig {
     /// The Gaussian's standard deviation in units of half the major axis (`gauss` only): probe
     /// t ∈ (−1, 1) along the axis weighs exp(−t²/(2σ²)); 0.5 puts the axis' ends at ±2σ.
     pub env_lobe_sigma: f64,
+    /// How the environment lookup integrates the roughness lobe: `single` (one lookup on the
+    /// footprint-averaged normal with the whole covariance K, today's) or `mixture` (one
+    /// lookup per group of the bump footprint's probes, each on its group's own normal with its
+    /// group's covariance only, averaged by the groups' probe counts).
+    pub env_lobe: EnvLobe,
+    /// Environment lookups per fragment of the `mixture` lobe (its probe groups): a power of
+    /// two, 1..=16; a footprint of fewer probes makes one group per probe.
+    pub env_mixture_lookups: u32,
     /// Fraction bits of a cube map's face coordinates s, t (the face projection's divider
     /// quotient, signed with 4 integer bits; 8..=44).
     pub cube_coord_frac_bits: u32,
@@ -140,6 +148,17 @@ pub enum EnvFilter {
     Trilinear,
     Footprint,
     Ext,
+}
+
+/// How the environment lookup integrates the roughness lobe (`effects.env_lobe`).
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize, Default)]
+#[serde(rename_all = "kebab-case")]
+pub enum EnvLobe {
+    /// One lookup on the averaged normal, the whole K in its cone (the default).
+    #[default]
+    Single,
+    /// One lookup per probe group of the bump footprint, each with its group's K.
+    Mixture,
 }
 
 /// The environment footprint's source (`effects.env_footprint`).
@@ -229,6 +248,8 @@ impl Default for EffectsConfig {
             env_weights: EnvWeights::Box,
             env_weight_bits: 12,
             env_lobe_sigma: 0.5,
+            env_lobe: EnvLobe::Single,
+            env_mixture_lookups: 4,
             cube_coord_frac_bits: 32,
         }
     }
@@ -352,6 +373,13 @@ impl EffectsConfig {
             return err(
                 "env_lobe_sigma",
                 format!("= {s} is out of range (expected 0.0625..=4)"),
+            );
+        }
+        let g = self.env_mixture_lookups;
+        if !(1..=crate::stages::mixture::MAX_LOOKUPS as u32).contains(&g) || !g.is_power_of_two() {
+            return err(
+                "env_mixture_lookups",
+                format!("= {g} must be a power of two in 1..=16"),
             );
         }
         Ok(())

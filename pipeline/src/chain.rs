@@ -10,13 +10,14 @@
 use texsim_models::config::FilterKind;
 use texsim_models::stages::aniso::AnisoOut;
 use texsim_models::stages::bump::MapFetchCtx;
-use texsim_models::stages::envmap::EnvQuadCtx;
+use texsim_models::stages::envmap::{EnvMap, EnvQuadCtx};
 use texsim_models::stages::fetch::Levels;
 use texsim_models::stages::filter::{FilterFor, FilterUnits, Twins};
 use texsim_models::stages::frame::{FrameCtx, LocalFrame, PrimGeom};
 use texsim_models::stages::highlight::HighlightCtx;
 use texsim_models::stages::interp::{FragmentUv, QuadAt, QUAD_PIXELS};
 use texsim_models::stages::lod::TexDims;
+use texsim_models::stages::mixture::{self, MAX_LOOKUPS};
 use texsim_models::stages::probe::Anisotropic;
 use texsim_models::stages::roughness::RoughTexel;
 use texsim_models::stages::sampler::TexelSource;
@@ -93,6 +94,15 @@ pub(crate) trait Evaluator: Eval {
         rgba: &Self::V<Same<[u8; 4]>>,
         radiance: &Self::V<[Num; 3]>,
     );
+}
+
+/// A pixel's mixture lobe (`effects.env_lobe = "mixture"`): its bump footprint's probe count,
+/// its groups' blended texels and each group slot's surface.
+pub(crate) struct MixPixel<E: Eval> {
+    pub probes: u32,
+    pub groups: usize,
+    pub texels: E::V<[RoughTexel<Num>; MAX_LOOKUPS]>,
+    pub surfaces: [E::V<Surface<Num>>; MAX_LOOKUPS],
 }
 
 /// A primitive after setup.
@@ -371,10 +381,17 @@ fn shaded_quad<
         main: consts.main,
     };
     let bump_index = sh.bump.unwrap_or(0);
+    // The mixture lobe needs the bump footprint's probes (a bumped chain) and an environment.
+    let mix = if BUMP && ENV {
+        ef.mixture.as_ref()
+    } else {
+        None
+    };
     type Pixel<E> = (
         <E as Eval>::V<LocalFrame<Num>>,
         <E as Eval>::V<RoughTexel<Num>>,
         <E as Eval>::V<Surface<Num>>,
+        Option<MixPixel<E>>,
     );
     let px: [Pixel<E>; 4] = std::array::from_fn(|k| {
         e.at_pixel(k);
@@ -393,16 +410,44 @@ fn shaded_quad<
                 probe: &st.filter.probe,
                 wrap: sh.bump_wrap,
             };
-            e.fetch(map, ctx, &E::zip2(&frag, &sel), EffectMap::Bump)
+            let input = E::zip2(&frag, &sel);
+            let bump = e.fetch(map, ctx, &input, EffectMap::Bump);
+            let groups = mix.map(|(unit, _)| {
+                let probes = E::facts(&sel).probes.max(1);
+                (probes, e.run(unit, (map, ctx), &input))
+            });
+            (bump, groups)
         } else {
-            E::lift(
+            let none = E::lift(
                 RoughTexel::default(),
                 RoughTexel::default(),
                 RoughTexel::default(),
-            )
+            );
+            (none, None)
         };
+        let (bump, groups) = bump;
         let surface = e.run(&ef.surface, BUMP, &E::zip2(&frame, &bump));
-        (frame, bump, surface)
+        // The mixture: each probe group's own perturbed normal and reflection; slots beyond the
+        // pixel's groups repeat slot (j mod G) (its neighbours' quad differences may read them).
+        let mixed = match (mix, groups) {
+            (Some((unit, _)), Some((probes, texels))) => {
+                let g = mixture::groups(probes, unit.lookups) as usize;
+                let mut surfaces: [Option<<E as Eval>::V<Surface<Num>>>; MAX_LOOKUPS] =
+                    [None; MAX_LOOKUPS];
+                for j in 0..g {
+                    let t = E::pick(&texels, j);
+                    surfaces[j] = Some(e.run(&ef.surface, BUMP, &E::zip2(&frame, &t)));
+                }
+                Some(MixPixel {
+                    probes,
+                    groups: g,
+                    texels,
+                    surfaces: std::array::from_fn(|j| surfaces[j % g].unwrap_or(surface)),
+                })
+            }
+            _ => None,
+        };
+        (frame, bump, surface, mixed)
     });
     // The quad's frames, normalisations, reflections and environment coordinates, in the
     // effect units before its first fragment is addressed.
@@ -410,10 +455,43 @@ fn shaded_quad<
     e.effect_ops(&fx_ops::quad_front(BUMP, ENV, natural));
     let looked_up = quad.covered.map(|c| c.is_some());
     let src = quad.texels(scene);
-    let env_uv = ENV.then(|| {
+    // The mixture's footprints, one quad per group slot (the single lobe's stage on each
+    // group's surfaces and texels).
+    let mix_uv = mix.map(|_| {
+        let slots = (0..4)
+            .filter(|&k| quad.covered[k].is_some())
+            .filter_map(|k| px[k].3.as_ref().map(|m| m.groups))
+            .max()
+            .unwrap_or(1);
+        e.effect_ops(&fx_ops::mixture_front(slots as u32));
+        let cube = maps.env.as_ref().is_some_and(|m| m.is_cube());
+        let uvs: [Option<<E as Eval>::V<[FragmentUv<Num>; 4]>>; MAX_LOOKUPS] =
+            std::array::from_fn(|j| {
+                (j < slots).then(|| {
+                    e.at_quad();
+                    let at = |k: usize| px[k].3.as_ref();
+                    let surfaces =
+                        E::gather(&[0, 1, 2, 3].map(|k| at(k).map_or(px[k].2, |m| m.surfaces[j])));
+                    let bumps = E::gather(
+                        &[0, 1, 2, 3]
+                            .map(|k| at(k).map_or(px[k].1, |m| E::pick(&m.texels, j % m.groups))),
+                    );
+                    let ctx = EnvQuadCtx {
+                        looked_up: [0, 1, 2, 3].map(|k| {
+                            quad.covered[k].is_some() && at(k).is_some_and(|m| j < m.groups)
+                        }),
+                        cone: BUMP,
+                        cube,
+                    };
+                    e.run(&ef.env, ctx, &E::zip2(&surfaces, &bumps))
+                })
+            });
+        uvs
+    });
+    let env_uv = (ENV && mix.is_none()).then(|| {
         e.at_quad();
-        let surfaces = E::gather(&px.map(|p| p.2));
-        let bumps = E::gather(&px.map(|p| p.1));
+        let surfaces = E::gather(&[0, 1, 2, 3].map(|k| px[k].2));
+        let bumps = E::gather(&[0, 1, 2, 3].map(|k| px[k].1));
         let ctx = EnvQuadCtx {
             looked_up,
             cone: BUMP,
@@ -435,22 +513,32 @@ fn shaded_quad<
         e.counters().lod.fragments += 1;
         let color = colour::<E, F>(cx, e, src, &E::pick(frags, k));
         e.counters().sampler.fragments += 1;
-        let env = match (&maps.env, &env_uv) {
-            (Some(map), Some(uv)) if ENV => {
-                let uv = E::pick(uv, k);
-                let dims = map_dims(map.level_size(0), map.level_count());
-                let (sel, probe) = match &ef.env_filter {
-                    None => (F::select_map(e, &st.filter, dims, &uv), &st.filter.probe),
-                    Some(u) => (env_select(e, u, dims, &uv), &u.probe),
-                };
-                e.texture(env_map_id(scene));
-                e.fetch(map, probe, &E::zip2(&uv, &sel), EffectMap::Env)
+        let env_lookup = |e: &mut E, map: &EnvMap, uv: &<E as Eval>::V<[FragmentUv<Num>; 4]>| {
+            let uv = E::pick(uv, k);
+            let dims = map_dims(map.level_size(0), map.level_count());
+            let (sel, probe) = match &ef.env_filter {
+                None => (F::select_map(e, &st.filter, dims, &uv), &st.filter.probe),
+                Some(u) => (env_select(e, u, dims, &uv), &u.probe),
+            };
+            e.texture(env_map_id(scene));
+            e.fetch(map, probe, &E::zip2(&uv, &sel), EffectMap::Env)
+        };
+        let env = match (&maps.env, &env_uv, &mix_uv, &px[k].3, mix) {
+            (Some(map), Some(uv), _, _, _) if ENV => env_lookup(e, map, uv),
+            (Some(map), _, Some(uvs), Some(m), Some((_, avg))) if ENV => {
+                let zero = E::lift([0; 3], [0.0; 3], [0.0; 3]);
+                let radiances: [<E as Eval>::V<[Num; 3]>; MAX_LOOKUPS] =
+                    std::array::from_fn(|j| match &uvs[j] {
+                        Some(uv) if j < m.groups => env_lookup(e, map, uv),
+                        _ => zero,
+                    });
+                e.run(avg, m.probes, &E::gather(&radiances))
             }
             _ => E::lift([0; 3], [0.0; 3], [0.0; 3]),
         };
         e.effect_ops(&fx_ops::fragment_back(HIGHLIGHT));
         e.end_fragment();
-        let (frame, bump, surface) = &px[k];
+        let (frame, bump, surface, _) = &px[k];
         let highlight = if HIGHLIGHT {
             let ctx = HighlightCtx {
                 frames: &ef.frame,

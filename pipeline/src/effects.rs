@@ -16,7 +16,7 @@
 //! fragment is a simplification.
 
 use serde::Serialize;
-use texsim_models::config::EffectsConfig;
+use texsim_models::config::{EffectsConfig, EnvLobe};
 use texsim_models::error::KeyError;
 use texsim_models::fixed::from_f32;
 use texsim_models::signals::{Saturations, Signal};
@@ -28,6 +28,7 @@ use texsim_models::stages::frame::{FrameUnit, GeomUnit, MainDirection};
 use texsim_models::stages::highlight::HighlightUnit;
 use texsim_models::stages::lobe::LobeWeights;
 use texsim_models::stages::lod::TexDims;
+use texsim_models::stages::mixture::{BumpGroups, EnvMixture};
 use texsim_models::stages::radiance::{DisplayUnit, MaterialLight, RadianceUnit};
 use texsim_models::stages::sampler::{SampleWork, Work};
 use texsim_models::stages::setup::SetupInput;
@@ -52,6 +53,9 @@ pub struct EffectStages {
     pub highlight: HighlightUnit,
     pub radiance: RadianceUnit,
     pub display: DisplayUnit,
+    /// The mixture lobe's probe groups and average (`effects.env_lobe = "mixture"`); `None`:
+    /// the single lobe (the default).
+    pub mixture: Option<(BumpGroups, EnvMixture)>,
 }
 
 impl EffectStages {
@@ -76,6 +80,19 @@ impl EffectStages {
             highlight: HighlightUnit::new(e),
             radiance: RadianceUnit::new(e, cfg.sampler.color),
             display: DisplayUnit::new(e.radiance, cfg.output.encoding),
+            mixture: (e.env_lobe == EnvLobe::Mixture).then(|| {
+                let lookups = e.env_mixture_lookups;
+                (
+                    BumpGroups {
+                        lookups,
+                        cfg: e.roughness,
+                    },
+                    EnvMixture {
+                        lookups,
+                        texel: e.env_texel,
+                    },
+                )
+            }),
         })
     }
 }

@@ -320,6 +320,68 @@ impl BumpMap {
     }
 }
 
+impl BumpMap {
+    /// Texel (x, y) of `level`: of the float pyramid, or the fixed one dequantized.
+    #[inline]
+    pub fn texel_f64(&self, fixed: bool, level: u32, x: u32, y: u32) -> RoughTexel<f64> {
+        if fixed {
+            let l = &self.fixed[level as usize];
+            self.cfg.texel_to_f64(&l.texels[(y * l.width + x) as usize])
+        } else {
+            let l = &self.float[level as usize];
+            l.texels[(y * l.width + x) as usize]
+        }
+    }
+
+    /// A level of the fixed pyramid.
+    #[inline]
+    pub fn fixed_level(&self, level: u32) -> &PyramidLevel<RoughTexel<i64>> {
+        &self.fixed[level as usize]
+    }
+
+    /// The compare's local bounds of a fetch's f and K at the fixed selection (`x`: the
+    /// shadow's input): the weights' error times the spread of the texels read, plus the
+    /// roundings.
+    pub fn fetch_bounds(
+        &self,
+        ctx: MapFetchCtx<'_>,
+        x: &(FragmentUv<f64>, AnisoOut<f64>),
+    ) -> (f64, f64) {
+        let (mut lo, mut hi) = ([f64::MAX; 5], [f64::MIN; 5]);
+        self.fixed_texels_f64(ctx, x, |_, t| {
+            for (i, v) in [t.f[0], t.f[1], t.k.k11, t.k.k12, t.k.k22]
+                .into_iter()
+                .enumerate()
+            {
+                lo[i] = lo[i].min(v);
+                hi[i] = hi[i].max(v);
+            }
+        });
+        self.bounds_of_spread(ctx, x, lo, hi)
+    }
+
+    fn bounds_of_spread(
+        &self,
+        ctx: MapFetchCtx<'_>,
+        x: &(FragmentUv<f64>, AnisoOut<f64>),
+        lo: [f64; 5],
+        hi: [f64; 5],
+    ) -> (f64, f64) {
+        let cfg = &self.cfg;
+        let spread = |i: usize| if hi[i] >= lo[i] { hi[i] - lo[i] } else { 0.0 };
+        let sf = spread(0).max(spread(1));
+        let sk = spread(2).max(spread(3)).max(spread(4));
+        let sel = clamp_selection(&x.1, self.level_count());
+        let (w, h) = self.level_size(sel.lod.level);
+        let ew = ctx.probe.weight_error(w.max(h), sel.probes);
+        let bound_f = 4.0 * ew * sf + 2.0 * cfg.bump.rounding_error();
+        let bound_k = 4.0 * ew * (sk + 4.0 * sf * sf)
+            + 3.0 * cfg.cov.rounding_error()
+            + 2.0 * sf * cfg.bump.rounding_error();
+        (bound_f, bound_k)
+    }
+}
+
 /// The bump/roughness fetch: the footprint's texels blended by the law of total covariance.
 impl BumpMap {
     /// One texel lane of the blend by the law of total covariance: the texel's weight
@@ -467,16 +529,7 @@ impl Stage for BumpMap {
                 hi[i] = hi[i].max(v);
             }
         });
-        let spread = |i: usize| if hi[i] >= lo[i] { hi[i] - lo[i] } else { 0.0 };
-        let sf = spread(0).max(spread(1));
-        let sk = spread(2).max(spread(3)).max(spread(4));
-        let sel = clamp_selection(&r.shadow_in.1, self.level_count());
-        let (w, h) = self.level_size(sel.lod.level);
-        let ew = ctx.probe.weight_error(w.max(h), sel.probes);
-        let bound_f = 4.0 * ew * sf + 2.0 * cfg.bump.rounding_error();
-        let bound_k = 4.0 * ew * (sk + 4.0 * sf * sf)
-            + 3.0 * cfg.cov.rounding_error()
-            + 2.0 * sf * cfg.bump.rounding_error();
+        let (bound_f, bound_k) = self.bounds_of_spread(ctx, r.shadow_in, lo, hi);
         c.local(Signal::BumpF, max_diff(&dq.f, &sh.f), bound_f, false);
         let kd = [dq.k.k11, dq.k.k12, dq.k.k22];
         let ks = [sh.k.k11, sh.k.k12, sh.k.k22];

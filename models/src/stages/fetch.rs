@@ -225,6 +225,24 @@ pub fn footprint_texels_weighted_f64<L: Levels, A: Addressing>(
     probe_weight: impl Fn(u32) -> (f64, f64),
     mut visit: impl FnMut(u32, u32, u32, f64),
 ) {
+    footprint_probe_texels_f64(kind, map, wrap, u, v, a, probe_weight, |_, l, x, y, w| {
+        visit(l, x, y, w)
+    })
+}
+
+/// [`footprint_texels_weighted_f64`] telling the visitor each texel's probe index first (the
+/// mixture lobe's probe groups, `mixture.rs`).
+#[allow(clippy::too_many_arguments)]
+pub fn footprint_probe_texels_f64<L: Levels, A: Addressing>(
+    kind: FilterKind,
+    map: &L,
+    wrap: A,
+    u: f64,
+    v: f64,
+    a: &AnisoOut<f64>,
+    probe_weight: impl Fn(u32) -> (f64, f64),
+    mut visit: impl FnMut(u32, u32, u32, u32, f64),
+) {
     let n = a.probes.max(1);
     let levels = if a.lod.frac == 0.0 { 1 } else { 2 };
     for i in 0..n {
@@ -256,7 +274,7 @@ pub fn footprint_texels_weighted_f64<L: Levels, A: Addressing>(
                 for (ix, &xx) in x.iter().enumerate() {
                     let weight = wx[ix] * wy[jy] * wl * pm / pd;
                     if weight != 0.0 {
-                        visit(level, xx, yy, weight);
+                        visit(i, level, xx, yy, weight);
                     }
                 }
             }

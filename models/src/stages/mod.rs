@@ -21,6 +21,7 @@ pub mod highlight;
 pub mod interp;
 pub mod lobe;
 pub mod lod;
+pub mod mixture;
 pub mod output;
 pub mod probe;
 pub mod radiance;

@@ -48,6 +48,21 @@ pub fn quad_front(bump: bool, env: bool, natural_axes: bool) -> Ops {
     ops
 }
 
+/// What the mixture lobe's `slots` probe groups of a quad (`effects.env_lobe = "mixture"`,
+/// `mixture.rs`) ask of the front units beyond the single lobe's: the single lobe's
+/// surface and footprint run once per group on the time-multiplexed units, so each group after
+/// the first adds per pixel a perturbed normal's normalisation, a reflection, two CORDIC angles
+/// and a footprint.
+pub fn mixture_front(slots: u32) -> Ops {
+    let mut ops = [0; COUNT];
+    let extra = slots.saturating_sub(1);
+    ops[NORMALIZE] = 4 * extra;
+    ops[SHADING] = 4 * extra;
+    ops[CORDIC] = 8 * extra;
+    ops[ENVIRONMENT] = 4 * extra;
+    ops
+}
+
 /// What one covered fragment asks of the back units: the highlight (when the chain has one)
 /// and the radiance sum.
 pub fn fragment_back(highlight: bool) -> Ops {
