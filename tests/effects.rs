@@ -557,6 +557,13 @@ const ENV_OPTIONS: &[&[&str]] = &[
         "effects.env_weight_bits=4",
         "effects.env_lobe_sigma=0.25",
     ],
+    &["effects.env_lobe=mixture"],
+    &[
+        "effects.env_lobe=mixture",
+        "effects.env_mixture_lookups=16",
+        "effects.env_footprint=cone",
+        "effects.cone_scale=8.5",
+    ],
 ];
 const ENV_ALL: &[&str] = &[
     "effects.env_filter=footprint",
@@ -565,6 +572,8 @@ const ENV_ALL: &[&str] = &[
     "effects.cone_scale=9.75",
     "effects.env_weights=gauss",
     "effects.env_lobe_sigma=1.5",
+    "effects.env_lobe=mixture",
+    "effects.env_mixture_lookups=4",
 ];
 
 /// The fixed model against its float twin: zero unexplained mismatches for every new option
@@ -594,6 +603,8 @@ fn environment_options_default_to_todays_bits_and_each_changes_the_image() {
                 "effects.env_weight_bits=16",
                 "effects.env_lobe_sigma=2",
             ][..],
+            // The mixture's lookup count is inactive with the single lobe.
+            &["effects.env_lobe=single", "effects.env_mixture_lookups=16"][..],
         ] {
             let (f, _) = replay_mode(&j, &with_units(&base, named), Mode::Fixed).unwrap();
             assert_eq!(f, img, "{kind:?} {named:?}");
@@ -608,9 +619,12 @@ fn environment_options_default_to_todays_bits_and_each_changes_the_image() {
             let same = f.rgba == img.rgba;
             // A probe cap alone, or probe weights alone, change nothing for a trilinear
             // environment (one probe).
+            // The mixture of a one-probe bump footprint (trilinear colour) is one group: the
+            // single lobe, bit for bit.
             let cap_only = kind == FilterKind::Trilinear
                 && (opts == &["effects.env_max_probes=32"]
-                    || opts[0] == "effects.env_weights=gauss");
+                    || opts[0] == "effects.env_weights=gauss"
+                    || opts[0] == "effects.env_lobe=mixture");
             assert_eq!(
                 same,
                 opts == &[own] || cap_only,
@@ -668,6 +682,21 @@ fn bad_environment_keys_are_refused_by_name() {
             &["effects.env_lobe_sigma=5"][..],
             "effects.env_lobe_sigma",
         ),
+        (
+            &m,
+            &["effects.env_mixture_lookups=3"][..],
+            "effects.env_mixture_lookups",
+        ),
+        (
+            &m,
+            &["effects.env_mixture_lookups=0"][..],
+            "effects.env_mixture_lookups",
+        ),
+        (
+            &m,
+            &["effects.env_mixture_lookups=32"][..],
+            "effects.env_mixture_lookups",
+        ),
         // The colour filter's kind (footprint) with a cap that is no power of two.
         (
             &fp,
@@ -687,6 +716,7 @@ fn bad_environment_keys_are_refused_by_name() {
         "effects.env_filter=ewa",
         "effects.env_footprint=max",
         "effects.env_weights=tent",
+        "effects.env_lobe=gauss",
     ] {
         assert!(m.with_overrides(&[set.to_string()]).is_err(), "{set}");
     }
@@ -781,3 +811,60 @@ fn gauss_probe_weights_improve_the_far_half_over_the_box() {
 const GAUSS_MARGIN_SAME_SCALE: f64 = 0.2;
 /// Measured against the suite's truth: +0.20 dB (box 21.24, gauss 8.5 cone 21.44).
 const GAUSS_MARGIN_BEST: f64 = 0.1;
+
+/// Issue 18's last "done when": the mixture lobe (`env_lobe = "mixture"`: one environment
+/// lookup per group of the bump footprint's probes, each on its group's own normal with its
+/// group's covariance) against the single lobe, footprint-16 aniso on moon-lake, far half.
+/// Measured with the CLI's refined truth (`docs/results.md`, "The mixture lobe"): single 21.78
+/// dB / 1.018; mixture of 8 at today's cone scale 8 23.01 dB / 1.023; of 16 with the cone alone at
+/// 8.5 23.55 dB / 1.032. Here against the suite's footprint-grid truth, with margins below the
+/// measured gains. The cycle model reads the extra lookups' texels and spends more cycles.
+#[test]
+fn the_mixture_lobe_beats_the_single_lobe_in_the_far_half() {
+    let truth = scene_truth("moon-lake");
+    let j = crate::common::job("moon-lake");
+    let base = model("d3d11", FilterKind::Footprint, "aniso");
+    let far = |m: &ModelConfig| {
+        let (frame, stats) = replay(&j, m, false).unwrap();
+        let hdr = stats.hdr.expect("shaded scenes keep their radiance");
+        let r = radiance_quality(frame.width, &hdr, &truth, &frame.covered);
+        (r.far_half.psnr_db, r.far_energy_ratio)
+    };
+    let mix8 = with_units(
+        &base,
+        &["effects.env_lobe=mixture", "effects.env_mixture_lookups=8"],
+    );
+    let best = with_units(
+        &base,
+        &[
+            "effects.env_lobe=mixture",
+            "effects.env_mixture_lookups=16",
+            "effects.env_footprint=cone",
+            "effects.cone_scale=8.5",
+        ],
+    );
+    let (single, single_e) = far(&base);
+    let (m8, m8_e) = far(&mix8);
+    let (mb, mb_e) = far(&best);
+    eprintln!(
+        "moon-lake far half: single {single:.2} dB ({single_e:.3}), mixture 8 {m8:.2} \
+         ({m8_e:.3}), mixture 16 cone 8.5 {mb:.2} ({mb_e:.3})"
+    );
+    assert!(m8 >= single + MIXTURE_MARGIN_8, "{m8} vs {single}");
+    assert!(mb >= single + MIXTURE_MARGIN_BEST, "{mb} vs {single}");
+    for e in [m8_e, mb_e] {
+        assert!((e - 1.0).abs() <= 0.05, "energy {e}");
+    }
+    let (_, one) = replay_mode(&j, &base, Mode::Timed).unwrap();
+    let (_, mixed) = replay_mode(&j, &mix8, Mode::Timed).unwrap();
+    let (oe, me) = (&one.counters.effects.env, &mixed.counters.effects.env);
+    assert!(me.probes > 2 * oe.probes, "{} vs {}", me.probes, oe.probes);
+    // The bump texels are read once either way.
+    assert_eq!(one.counters.effects.bump, mixed.counters.effects.bump);
+    let (ot, mt) = (one.timing.unwrap(), mixed.timing.unwrap());
+    assert!(mt.cycles_per_fragment > ot.cycles_per_fragment);
+}
+/// Measured against the suite's truth: +0.98 dB (single 21.24 / 1.019, mixture 8 22.22 / 1.024).
+const MIXTURE_MARGIN_8: f64 = 0.8;
+/// Measured against the suite's truth: +1.42 dB (mixture 16, cone at 8.5: 22.66 / 1.033).
+const MIXTURE_MARGIN_BEST: f64 = 1.2;

@@ -477,6 +477,9 @@ pub fn model_cost(cfg: &ModelConfig, chain: Chain) -> CostReport {
             dp.within("bump fetch", 1, |dp| {
                 BumpMap::datapath(e, weight_bits, ext, dp, texels / fragments.max(1))
             });
+            if e.env_lobe == crate::config::EnvLobe::Mixture {
+                crate::stages::mixture::BumpGroups::datapath(e, weight_bits, dp);
+            }
         });
         let cube = chain == Chain::ShadedCube;
         stage("env", fragments, &|dp| {
@@ -484,6 +487,9 @@ pub fn model_cost(cfg: &ModelConfig, chain: Chain) -> CostReport {
                 EnvUnit::cube_datapath(e, dp);
             } else {
                 EnvUnit::datapath(e, dp);
+            }
+            if e.env_lobe == crate::config::EnvLobe::Mixture {
+                crate::stages::mixture::EnvMixture::datapath(e, dp);
             }
             // The environment's own selection (`effects.env_filter`) is a second LOD and
             // selection unit of its kind and probe cap; its probes share the bilinear units.
@@ -526,6 +532,7 @@ pub fn model_cost(cfg: &ModelConfig, chain: Chain) -> CostReport {
             }
         });
         stage("highlight", fragments, &|dp| HighlightUnit::datapath(e, dp));
+
         stage("radiance", fragments, &|dp| {
             RadianceUnit::datapath(e, &cfg.sampler.color, dp);
             dp.within("display", 1, |dp| {

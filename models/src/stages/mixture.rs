@@ -26,6 +26,7 @@ use super::roughness::{blend_f64, Cov, RoughTexel, RoughnessConfig};
 use super::sampler::Work;
 use super::words::Fields;
 use super::{max_diff, Checks, Evaluated, FetchIn, Fx, Io, Num, Scratch, Stage};
+use crate::cost::{bits, Datapath, Op};
 use crate::fixed::{div_round, Format};
 use crate::signals::{Saturations, Signal};
 
@@ -326,6 +327,78 @@ impl Stage for EnvMixture {
             self.texel.rounding_error() + 1e-12,
             false,
         );
+    }
+}
+
+impl BumpGroups {
+    /// What the mixture adds to the bump fetch (`cost`): the texel lanes' products are shared,
+    /// each group after the first has its own bank of blend sums (Σw, Σw·f, Σw·(K + f·fᵀ)) and
+    /// holds its blended texel; the blends' finalisation (the division by the group's Σw, which
+    /// is m_g probes' total and so no shift in general, f̄·f̄ᵀ and M − f̄·f̄ᵀ) is one unit
+    /// time-multiplexed over the groups, priced once.
+    pub fn datapath(e: &crate::config::EffectsConfig, weight_bits: u32, dp: &mut Datapath) {
+        let lookups = e.env_mixture_lookups as u64;
+        let (f, k) = (bits(&e.roughness.bump), bits(&e.roughness.cov));
+        let w = 3 * weight_bits;
+        let rough = e.roughness_mode != super::bump::RoughnessMode::Off;
+        let sums = if rough { 5 } else { 2 };
+        dp.within("mixture group sums", lookups - 1, |dp| {
+            dp.adder("Σw", w + 8, 1).adder("Σw·f", w + f + 8, 2);
+            if rough {
+                dp.adder("Σw·(K + f·fᵀ)", w + k.max(2 * f) + 9, 3);
+            }
+            dp.reg(
+                "group sums",
+                ((w + 8) + 2 * (w + f + 8) + if rough { 3 * (w + k.max(2 * f) + 9) } else { 0 })
+                    as u64,
+            );
+        });
+        dp.within("mixture group blend", 1, |dp| {
+            dp.add(
+                "/ Σw_g",
+                Op::Recurrence {
+                    digits: k.max(f),
+                    bits: w + 9,
+                },
+                sums,
+            )
+            .round("f̄_g", &e.roughness.bump, 2);
+            if rough {
+                dp.mul("f̄_g·f̄_gᵀ", f, f, 3)
+                    .adder("M_g − f̄_g·f̄_gᵀ", k + 1, 3)
+                    .round("K_g", &e.roughness.cov, 3);
+            }
+            dp.reg(
+                "group texels",
+                lookups * (2 * f + if rough { 3 * k } else { 0 }) as u64,
+            );
+        });
+    }
+}
+
+impl EnvMixture {
+    /// The average (`cost`): the G lookups' radiances held, m_g·E_g and their sum per channel,
+    /// and the division by the probe count N (a small divider, as the `ext` fetch's) rounded
+    /// to the texel format. The surface, footprint and environment fetch units are
+    /// time-multiplexed over the groups: no extra lanes (their passes are the cycle model's).
+    pub fn datapath(e: &crate::config::EffectsConfig, dp: &mut Datapath) {
+        let lookups = e.env_mixture_lookups;
+        let tx = bits(&e.env_texel);
+        let m = 32 - MAX_LOOKUPS.leading_zeros();
+        dp.within("mixture average", 1, |dp| {
+            dp.reg("group radiances", (lookups as u64) * 3 * tx as u64)
+                .mul("m_g·E_g", tx, m, 3)
+                .adder("Σ m_g·E_g", tx + m + 4, 3)
+                .add(
+                    "/ N",
+                    Op::Recurrence {
+                        digits: tx,
+                        bits: tx + m + 4,
+                    },
+                    3,
+                )
+                .round("mixed radiance", &e.env_texel, 3);
+        });
     }
 }
 
