@@ -868,3 +868,47 @@ fn the_mixture_lobe_beats_the_single_lobe_in_the_far_half() {
 const MIXTURE_MARGIN_8: f64 = 0.8;
 /// Measured against the suite's truth: +1.42 dB (mixture 16, cone at 8.5: 22.66 / 1.033).
 const MIXTURE_MARGIN_BEST: f64 = 1.2;
+
+/// The mixture lobe keeps a constant environment exactly constant: every group's lookup of a
+/// constant map is the constant, and the probe-count-weighted average of equal values is that
+/// value with no rounding; the diffuse term and the highlight keep the averaged normal. So on
+/// moon-lake with a constant sky the mixture's image and radiance equal the single lobe's, bit
+/// for bit in the fixed model and to the last place in the float twin, while it still reads more
+/// environment texels (the lookups really ran).
+#[test]
+fn the_mixture_keeps_a_constant_environment_exactly_constant() {
+    let mut j = crate::common::job("moon-lake");
+    let env = j.scene.environment.as_mut().expect("moon-lake has a sky");
+    for t in &mut env.rgb {
+        *t = [0.75, 1.5, 0.3125];
+    }
+    let base = model("d3d11", FilterKind::Footprint, "aniso");
+    let mix = with_units(
+        &base,
+        &["effects.env_lobe=mixture", "effects.env_mixture_lookups=8"],
+    );
+    for mode in [Mode::Fixed, Mode::Reference] {
+        let (a, sa) = replay_mode(&j, &base, mode).unwrap();
+        let (b, sb) = replay_mode(&j, &mix, mode).unwrap();
+        assert_eq!(a.rgba, b.rgba, "{mode:?}");
+        let (ha, hb) = (sa.hdr.as_ref().unwrap(), sb.hdr.as_ref().unwrap());
+        if mode == Mode::Fixed {
+            assert_eq!(ha, hb);
+        } else {
+            // The float twin's sums of equal values round in the last place only.
+            let d = ha
+                .iter()
+                .zip(hb)
+                .flat_map(|(x, y)| x.iter().zip(y).map(|(p, q)| (p - q).abs()))
+                .fold(0.0, f64::max);
+            assert!(d < 1e-9, "{d}");
+        }
+        let (ea, eb) = (&sa.counters.effects.env, &sb.counters.effects.env);
+        assert!(
+            eb.probes > ea.probes,
+            "{mode:?}: {} vs {}",
+            eb.probes,
+            ea.probes
+        );
+    }
+}

@@ -827,6 +827,24 @@ mod tests {
                 .sum::<f64>()
         };
         assert!(fetch(&gauss(&ext, &[])) < fetch(&ext));
+        // The mixture lobe: group sums and blends in the surface stage, the average in env;
+        // more lookups hold more sums, texels and radiances. Its lookup count is inactive with
+        // the single lobe.
+        let total = |m: &ModelConfig| model_cost(m, Chain::Shaded).totals.gates;
+        let mix = |n: &str| {
+            with(&[
+                "effects.env_lobe=\"mixture\"",
+                &format!("effects.env_mixture_lookups={n}"),
+            ])
+        };
+        assert!(env(&mix("4")) > env(&base));
+        assert!(total(&mix("8")) > total(&mix("4")));
+        assert!(total(&mix("4")) > total(&base));
+        assert!(total(&mix("4")) < 1.05 * total(&base));
+        assert_eq!(
+            total(&with(&["effects.env_mixture_lookups=16"])),
+            total(&base)
+        );
     }
 
     #[test]

@@ -384,7 +384,7 @@ impl EnvMixture {
     pub fn datapath(e: &crate::config::EffectsConfig, dp: &mut Datapath) {
         let lookups = e.env_mixture_lookups;
         let tx = bits(&e.env_texel);
-        let m = 32 - MAX_LOOKUPS.leading_zeros();
+        let m = usize::BITS - MAX_LOOKUPS.leading_zeros();
         dp.within("mixture average", 1, |dp| {
             dp.reg("group radiances", (lookups as u64) * 3 * tx as u64)
                 .mul("m_g·E_g", tx, m, 3)
