@@ -624,7 +624,7 @@ fn environment_options_default_to_todays_bits_and_each_changes_the_image() {
             let cap_only = kind == FilterKind::Trilinear
                 && (opts == &["effects.env_max_probes=32"]
                     || opts[0] == "effects.env_weights=gauss"
-                    || opts[0] == "effects.env_lobe=mixture");
+                    || opts == &["effects.env_lobe=mixture"]);
             assert_eq!(
                 same,
                 opts == &[own] || cap_only,
