@@ -391,7 +391,8 @@ fn shaded_quad<
         <E as Eval>::V<LocalFrame<Num>>,
         <E as Eval>::V<RoughTexel<Num>>,
         <E as Eval>::V<Surface<Num>>,
-        Option<MixPixel<E>>,
+        // Boxed: the single lobe's pixels carry one pointer, not the groups' values.
+        Option<Box<MixPixel<E>>>,
     );
     let px: [Pixel<E>; 4] = std::array::from_fn(|k| {
         e.at_pixel(k);
@@ -438,12 +439,12 @@ fn shaded_quad<
                     let t = E::pick(&texels, j);
                     surfaces[j] = Some(e.run(&ef.surface, BUMP, &E::zip2(&frame, &t)));
                 }
-                Some(MixPixel {
+                Some(Box::new(MixPixel {
                     probes,
                     groups: g,
                     texels,
                     surfaces: std::array::from_fn(|j| surfaces[j % g].unwrap_or(surface)),
-                })
+                }))
             }
             _ => None,
         };
