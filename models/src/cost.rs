@@ -477,6 +477,9 @@ pub fn model_cost(cfg: &ModelConfig, chain: Chain) -> CostReport {
             dp.within("bump fetch", 1, |dp| {
                 BumpMap::datapath(e, weight_bits, ext, dp, texels / fragments.max(1))
             });
+            if e.env_lobe == crate::config::EnvLobe::Mixture {
+                crate::stages::mixture::BumpGroups::datapath(e, weight_bits, dp);
+            }
         });
         let cube = chain == Chain::ShadedCube;
         stage("env", fragments, &|dp| {
@@ -484,6 +487,9 @@ pub fn model_cost(cfg: &ModelConfig, chain: Chain) -> CostReport {
                 EnvUnit::cube_datapath(e, dp);
             } else {
                 EnvUnit::datapath(e, dp);
+            }
+            if e.env_lobe == crate::config::EnvLobe::Mixture {
+                crate::stages::mixture::EnvMixture::datapath(e, dp);
             }
             // The environment's own selection (`effects.env_filter`) is a second LOD and
             // selection unit of its kind and probe cap; its probes share the bilinear units.
@@ -526,6 +532,7 @@ pub fn model_cost(cfg: &ModelConfig, chain: Chain) -> CostReport {
             }
         });
         stage("highlight", fragments, &|dp| HighlightUnit::datapath(e, dp));
+
         stage("radiance", fragments, &|dp| {
             RadianceUnit::datapath(e, &cfg.sampler.color, dp);
             dp.within("display", 1, |dp| {
@@ -820,6 +827,24 @@ mod tests {
                 .sum::<f64>()
         };
         assert!(fetch(&gauss(&ext, &[])) < fetch(&ext));
+        // The mixture lobe: group sums and blends in the surface stage, the average in env;
+        // more lookups hold more sums, texels and radiances. Its lookup count is inactive with
+        // the single lobe.
+        let total = |m: &ModelConfig| model_cost(m, Chain::Shaded).totals.gates;
+        let mix = |n: &str| {
+            with(&[
+                "effects.env_lobe=\"mixture\"",
+                &format!("effects.env_mixture_lookups={n}"),
+            ])
+        };
+        assert!(env(&mix("4")) > env(&base));
+        assert!(total(&mix("8")) > total(&mix("4")));
+        assert!(total(&mix("4")) > total(&base));
+        assert!(total(&mix("4")) < 1.05 * total(&base));
+        assert_eq!(
+            total(&with(&["effects.env_mixture_lookups=16"])),
+            total(&base)
+        );
     }
 
     #[test]
