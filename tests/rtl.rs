@@ -63,7 +63,7 @@ fn recheck(trace: &str, dir: &Path, max: u32) -> Vec<StageCheck> {
 
 #[test]
 fn vectors_of_every_stage_decode_and_re_evaluate_to_the_same_outputs() {
-    let cases: [(&str, &[&str], &str); 3] = [
+    let cases: [(&str, &[&str], &str); 4] = [
         ("checker-plane", &["-m", "d3d11"], TRILINEAR),
         (
             "checker-plane",
@@ -71,6 +71,19 @@ fn vectors_of_every_stage_decode_and_re_evaluate_to_the_same_outputs() {
             ANISO,
         ),
         ("earth", &["-m", "texram"], EFFECTS),
+        // The mixture lobe's two stages (effects.env_lobe = "mixture").
+        (
+            "moon-lake",
+            &[
+                "-m",
+                "d3d11",
+                "--filter",
+                "footprint",
+                "--set",
+                "effects.env_lobe=mixture",
+            ],
+            "bump-groups,env-mixture",
+        ),
     ];
     let mut seen = Vec::new();
     for (trace, model, stages) in cases {
