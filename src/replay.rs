@@ -11,10 +11,13 @@ use texsim_pipeline::{EnvSource, MaterialIn, PrimitiveIn, QuadIn, SceneData, Sha
 
 use crate::trace::{escape_text, open_trace, TraceChunk, TraceHeader};
 
-/// A model given on the command line: a preset name or a model file path.
+/// A model given on the command line: a preset name or a model file path. A path that exists
+/// is read as a model file, except that a preset's name is the preset when what exists under
+/// that name is not a file (a directory `wide` beside the user's work cannot be a model).
 pub fn load_model(spec: &str) -> Result<ModelConfig> {
     let path = Path::new(spec);
-    if path.exists() {
+    let shadows_preset = !path.is_file() && preset(spec).is_some();
+    if path.exists() && !shadows_preset {
         let text = crate::limits::read_text(path, "model file")?;
         // A `base` file is read under the same limits, relative to the file naming it.
         let mut read = |p: &Path| {

@@ -284,6 +284,46 @@ fn bad_model_files_are_refused_naming_file_and_key() {
 }
 
 #[test]
+fn a_directory_named_like_a_preset_does_not_hide_the_preset() {
+    let s = Scratch::new();
+    let work = s.input.join("work");
+    std::fs::create_dir_all(work.join("d3d11")).unwrap();
+    let trace = checker_trace();
+    let out = s.out("x.png");
+    let o = crate::common::texsim_command()
+        .current_dir(&work)
+        .args([
+            "replay",
+            trace.to_str().unwrap(),
+            "-m",
+            "d3d11",
+            "--no-timing",
+        ])
+        .args(["-o", &out])
+        .output()
+        .unwrap();
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    assert!(std::path::Path::new(&out).is_file());
+    // A file of that name is still the user's model, and is read as one.
+    std::fs::remove_dir(work.join("d3d11")).unwrap();
+    std::fs::write(work.join("d3d11"), "not a model").unwrap();
+    let o = crate::common::texsim_command()
+        .current_dir(&work)
+        .args([
+            "replay",
+            trace.to_str().unwrap(),
+            "-m",
+            "d3d11",
+            "--no-timing",
+        ])
+        .args(["-o", &out])
+        .output()
+        .unwrap();
+    assert_eq!(o.status.code(), Some(2));
+    assert!(String::from_utf8_lossy(&o.stderr).contains("model file"));
+}
+
+#[test]
 fn bad_probe_caps_on_the_command_line_are_refused() {
     let s = Scratch::new();
     let trace = checker_trace();
