@@ -85,10 +85,11 @@ fn inputs() -> Inputs {
     let (w, h) = (job.header.width, job.header.height);
     let model = with_filter(preset("d3d11").unwrap(), FilterKind::Footprint, Some(16)).unwrap();
     let st = Stages::new(&model, w, h).expect("stages");
-    let maps = EffectMaps::build(&st.effects, &job.scene).expect("effect maps");
+    let maps =
+        EffectMaps::build(&st.effects, &job.scene, &mut Default::default()).expect("effect maps");
     let sh = job.scene.materials[0].shading.expect("a shaded material");
     let bump = &maps.bumps[sh.bump.expect("a bump map")];
-    let env = maps.env.as_ref().expect("an environment map");
+    let env = maps.env.as_deref().expect("an environment map");
     let mut sat = Saturations::default();
 
     let mut geom_fixed = Vec::new();

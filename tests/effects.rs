@@ -912,3 +912,54 @@ fn the_mixture_keeps_a_constant_environment_exactly_constant() {
         );
     }
 }
+
+#[test]
+fn configurations_that_differ_outside_the_maps_keys_share_the_pyramids() {
+    use std::sync::Arc;
+    let job = crate::common::job("moon-lake");
+    let (w, h) = (job.header.width, job.header.height);
+    let model = |sets: &[&str]| {
+        let sets: Vec<String> = sets.iter().map(|s| s.to_string()).collect();
+        preset("d3d11").unwrap().with_overrides(&sets).unwrap()
+    };
+    let maps = |sets: &[&str]| {
+        let st = texsim_pipeline::Stages::new(&model(sets), w, h).unwrap();
+        job.scene.effect_maps(&st.effects).unwrap()
+    };
+    let base = maps(&[]);
+    // A cone scale and the mixture's lookups are not read by the pyramids: both shared.
+    let cone = maps(&["effects.cone_scale=8.5"]);
+    let mix = maps(&[
+        "effects.env_lobe=\"mixture\"",
+        "effects.env_mixture_lookups=8",
+    ]);
+    for other in [&cone, &mix] {
+        assert!(!Arc::ptr_eq(&base, other), "another configuration's maps");
+        assert!(Arc::ptr_eq(&base.bumps, &other.bumps));
+        assert!(Arc::ptr_eq(
+            base.env.as_ref().unwrap(),
+            other.env.as_ref().unwrap()
+        ));
+    }
+    // The environment's encoding rebuilds the environment only; the bump format the bumps.
+    let texel = maps(&["effects.env_encoding=\"rgb9e5\""]);
+    assert!(Arc::ptr_eq(&base.bumps, &texel.bumps));
+    assert!(!Arc::ptr_eq(
+        base.env.as_ref().unwrap(),
+        texel.env.as_ref().unwrap()
+    ));
+    let bump = maps(&["effects.roughness.bump.frac_bits=12"]);
+    assert!(!Arc::ptr_eq(&base.bumps, &bump.bumps));
+    assert!(Arc::ptr_eq(
+        base.env.as_ref().unwrap(),
+        bump.env.as_ref().unwrap()
+    ));
+    // A replay on the shared pyramids draws what a replay on a fresh scene draws.
+    let m = model(&[
+        "effects.cone_scale=8.5",
+        "effects.roughness.bump.frac_bits=12",
+    ]);
+    let (shared, _) = replay_mode(&job, &m, Mode::Fixed).unwrap();
+    let (fresh, _) = replay_mode(&crate::common::job("moon-lake"), &m, Mode::Fixed).unwrap();
+    assert!(shared.rgba == fresh.rgba);
+}

@@ -16,11 +16,13 @@
 //! fragment is a simplification.
 
 use serde::Serialize;
+use std::sync::Arc;
+
 use texsim_models::config::{EffectsConfig, EnvLobe};
 use texsim_models::error::KeyError;
-use texsim_models::fixed::from_f32;
+use texsim_models::fixed::{from_f32, Format};
 use texsim_models::signals::{Saturations, Signal};
-use texsim_models::stages::bump::BumpMap;
+use texsim_models::stages::bump::{BumpMap, RoughnessMode};
 use texsim_models::stages::envmap::{EnvMap, EnvUnit};
 use texsim_models::stages::fetch::Levels;
 use texsim_models::stages::filter::FilterUnits;
@@ -30,10 +32,12 @@ use texsim_models::stages::lobe::LobeWeights;
 use texsim_models::stages::lod::TexDims;
 use texsim_models::stages::mixture::{BumpGroups, EnvMixture};
 use texsim_models::stages::radiance::{DisplayUnit, MaterialLight, RadianceUnit};
+use texsim_models::stages::roughness::RoughnessConfig;
 use texsim_models::stages::sampler::{SampleWork, Work};
 use texsim_models::stages::setup::SetupInput;
 use texsim_models::stages::surface::SurfaceUnit;
 use texsim_models::tally::Largest;
+use texsim_models::units::hdr::EnvEncoding;
 use texsim_models::units::vector;
 
 use crate::scene::{PrimitiveIn, SceneData, SceneError};
@@ -204,8 +208,9 @@ pub struct MaterialConsts {
 /// The maps of one scene at one model's widths (built once per replay).
 #[derive(Clone, Debug)]
 pub struct EffectMaps {
-    pub bumps: Vec<BumpMap>,
-    pub env: Option<EnvMap>,
+    /// Shared with other configurations' maps that the same keys build (`MapParts`).
+    pub bumps: Arc<Vec<BumpMap>>,
+    pub env: Option<Arc<EnvMap>>,
     pub materials: Vec<MaterialConsts>,
     /// Saturations while the maps and constants were built.
     pub build: Saturations,
@@ -229,7 +234,7 @@ impl EffectMaps {
     ) {
         let levels = |m: &dyn Levels, n: u32| (0..n).map(|l| m.level_size(l)).collect::<Vec<_>>();
         let bump_bytes = cfg.roughness_mode.texel_bytes(&cfg.roughness);
-        for b in &self.bumps {
+        for b in self.bumps.iter() {
             timer.add_map(&levels(b, b.level_count()), bump_bytes);
         }
         if let Some(e) = &self.env {
@@ -256,32 +261,80 @@ pub fn env_texel_bytes(cfg: &EffectsConfig) -> u32 {
     cfg.env_encoding.texel_bits(&cfg.env_texel).div_ceil(8)
 }
 
+/// What the scene's bump pyramids are built from: exactly `BumpMap::new`'s arguments besides
+/// the scene's fields.
+type BumpKey = (RoughnessMode, RoughnessConfig);
+/// What the environment map is built from: `EnvMap::of_layout`'s arguments besides the
+/// scene's radiance, and the lobe weights it carries.
+type EnvKey = (Format, EnvEncoding, Option<LobeWeights>);
+
+/// The scene's pyramids already built, by the keys they are built from: configurations that
+/// differ only in keys the maps do not read (a cone scale, the mixture's lookups, a shading
+/// width) share them, so an effects sweep builds each pyramid once. Holds the last few of each.
+#[derive(Debug, Default)]
+pub struct MapParts {
+    bumps: Vec<(BumpKey, Arc<Vec<BumpMap>>)>,
+    envs: Vec<(EnvKey, Arc<EnvMap>)>,
+}
+
+/// How many of each the parts keep (each holds a scene's pyramids).
+const PART_ENTRIES: usize = 4;
+
+/// The cached value of `key`, or `make`'s, kept (the oldest dropped beyond PART_ENTRIES).
+fn cached<K: PartialEq, V>(
+    list: &mut Vec<(K, Arc<V>)>,
+    key: K,
+    make: impl FnOnce() -> Result<V, SceneError>,
+) -> Result<Arc<V>, SceneError> {
+    if let Some((_, v)) = list.iter().find(|(k, _)| *k == key) {
+        return Ok(v.clone());
+    }
+    let v = Arc::new(make()?);
+    if list.len() >= PART_ENTRIES {
+        list.remove(0);
+    }
+    list.push((key, v.clone()));
+    Ok(v)
+}
+
 impl EffectMaps {
-    pub fn build(st: &EffectStages, scene: &SceneData) -> Result<Self, SceneError> {
+    /// The maps of `st`'s configuration for `scene`, the pyramids taken from `parts` where
+    /// they were built before.
+    pub fn build(
+        st: &EffectStages,
+        scene: &SceneData,
+        parts: &mut MapParts,
+    ) -> Result<Self, SceneError> {
         let mut build = Saturations::default();
-        let bumps = scene
-            .bump_fields
-            .iter()
-            .map(|b| {
-                BumpMap::new(
-                    b.width,
-                    b.height,
-                    &b.f,
-                    st.cfg.roughness_mode,
-                    &st.cfg.roughness,
-                )
-                .map_err(SceneError::Map)
-            })
-            .collect::<Result<Vec<_>, _>>()?;
-        for b in &bumps {
+        let cfg = &st.cfg;
+        let bumps = cached(
+            &mut parts.bumps,
+            (cfg.roughness_mode, cfg.roughness),
+            || {
+                scene
+                    .bump_fields
+                    .iter()
+                    .map(|b| {
+                        BumpMap::new(b.width, b.height, &b.f, cfg.roughness_mode, &cfg.roughness)
+                            .map_err(SceneError::Map)
+                    })
+                    .collect()
+            },
+        )?;
+        for b in bumps.iter() {
             *build.slot(Signal::BumpBlend) += b.build_saturations;
         }
         let env = match &scene.environment {
             Some(e) => {
-                let (texel, encoding) = (&st.cfg.env_texel, st.cfg.env_encoding);
-                let m = EnvMap::of_layout(e.width, e.height, &e.rgb, texel, encoding, e.layout)
-                    .map_err(SceneError::Map)?
-                    .with_lobe(LobeWeights::of(&st.cfg));
+                let (texel, encoding) = (cfg.env_texel, cfg.env_encoding);
+                let lobe = LobeWeights::of(cfg);
+                let m = cached(&mut parts.envs, (texel, encoding, lobe.clone()), || {
+                    Ok(
+                        EnvMap::of_layout(e.width, e.height, &e.rgb, &texel, encoding, e.layout)
+                            .map_err(SceneError::Map)?
+                            .with_lobe(lobe),
+                    )
+                })?;
                 *build.slot(Signal::EnvTexel) += m.build_saturations;
                 Some(m)
             }

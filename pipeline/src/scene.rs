@@ -54,8 +54,16 @@ pub struct EnvSource {
 /// The maps (and the materials' chains and constants in them) are the scene's as it was when
 /// they were built: change a scene before its first replay, or change a clone, whose cache
 /// starts empty.
+/// Beside the whole configurations, the pyramids by the keys they are built from
+/// (`effects::MapParts`), so that configurations differing elsewhere share them.
 #[derive(Debug, Default)]
-pub struct MapCache(std::sync::Arc<std::sync::Mutex<Vec<CachedMaps>>>);
+pub struct MapCache(std::sync::Arc<std::sync::Mutex<MapCacheLists>>);
+
+#[derive(Debug, Default)]
+struct MapCacheLists {
+    whole: Vec<CachedMaps>,
+    parts: crate::effects::MapParts,
+}
 
 /// One configuration's maps in the cache.
 type CachedMaps = (
@@ -170,14 +178,15 @@ impl SceneData {
         st: &crate::effects::EffectStages,
     ) -> Result<std::sync::Arc<crate::effects::EffectMaps>, SceneError> {
         let mut cache = self.maps.0.lock().unwrap_or_else(|e| e.into_inner());
-        if let Some((_, m)) = cache.iter().find(|(c, _)| *c == st.cfg) {
+        let MapCacheLists { whole, parts } = &mut *cache;
+        if let Some((_, m)) = whole.iter().find(|(c, _)| *c == st.cfg) {
             return Ok(m.clone());
         }
-        let m = std::sync::Arc::new(crate::effects::EffectMaps::build(st, self)?);
-        if cache.len() >= MAP_CACHE_ENTRIES {
-            cache.remove(0);
+        let m = std::sync::Arc::new(crate::effects::EffectMaps::build(st, self, parts)?);
+        if whole.len() >= MAP_CACHE_ENTRIES {
+            whole.remove(0);
         }
-        cache.push((st.cfg.clone(), m.clone()));
+        whole.push((st.cfg.clone(), m.clone()));
         Ok(m)
     }
 

@@ -365,6 +365,7 @@ mod tests {
     use texsim_models::stages::highlight::HighlightUnit;
     use texsim_models::stages::interp::InterpUnit;
     use texsim_models::stages::lod::LodUnit;
+    use texsim_models::stages::mixture::{BumpGroups, EnvMixture};
     use texsim_models::stages::output::OutputUnit;
     use texsim_models::stages::probe::ProbeUnit;
     use texsim_models::stages::radiance::{DisplayUnit, RadianceUnit};
@@ -384,9 +385,11 @@ mod tests {
             ProbeUnit::UNIT,
             FrameUnit::UNIT,
             BumpMap::UNIT,
+            BumpGroups::UNIT,
             SurfaceUnit::UNIT,
             EnvUnit::UNIT,
             EnvMap::UNIT,
+            EnvMixture::UNIT,
             HighlightUnit::UNIT,
             RadianceUnit::UNIT,
             OutputUnit::UNIT,
