@@ -206,17 +206,17 @@ impl OutputUnit {
     /// Fixed: round the colour to an integer level with the output rounding mode and clamp.
     #[inline]
     pub fn run_fixed(&self, c: &[i64; 4], sat: &mut Saturations) -> [u8; 4] {
-        let mut out = [0u8; 4];
-        for ch in 0..4 {
-            // A colour beyond the 8-bit range counts in either encoding.
-            let r = self.rounder.apply(c[ch]);
-            if !(0..=255).contains(&r) {
-                *sat.slot(Signal::OutputRgba8) += 1;
+        let r = c.map(|x| self.rounder.apply(x));
+        // A colour beyond the 8-bit range counts in either encoding (one count a channel).
+        let beyond = r.iter().filter(|v| !(0..=255).contains(*v)).count();
+        if beyond > 0 {
+            *sat.slot(Signal::OutputRgba8) += beyond as u64;
+        }
+        let mut out = r.map(|v| v.clamp(0, 255) as u8);
+        if let Some(e) = &self.srgb {
+            for ch in 0..3 {
+                out[ch] = e.encode(c[ch] as i128, self.color_frac_bits);
             }
-            out[ch] = match &self.srgb {
-                Some(e) if ch < 3 => e.encode(c[ch] as i128, self.color_frac_bits),
-                _ => r.clamp(0, 255) as u8,
-            };
         }
         out
     }
