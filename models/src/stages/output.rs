@@ -204,7 +204,7 @@ impl OutputUnit {
     }
 
     /// Fixed: round the colour to an integer level with the output rounding mode and clamp.
-    #[inline]
+    #[inline(always)]
     pub fn run_fixed(&self, c: &[i64; 4], sat: &mut Saturations) -> [u8; 4] {
         let r = c.map(|x| self.rounder.apply(x));
         // A colour beyond the 8-bit range counts in either encoding (one count a channel).
