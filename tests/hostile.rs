@@ -290,35 +290,28 @@ fn a_directory_named_like_a_preset_does_not_hide_the_preset() {
     std::fs::create_dir_all(work.join("d3d11")).unwrap();
     let trace = checker_trace();
     let out = s.out("x.png");
-    let o = crate::common::texsim_command()
-        .current_dir(&work)
-        .args([
-            "replay",
-            trace.to_str().unwrap(),
-            "-m",
-            "d3d11",
-            "--no-timing",
-        ])
-        .args(["-o", &out])
-        .output()
-        .unwrap();
+    // `-m d3d11` from `work`, where something named d3d11 exists.
+    let replay = || {
+        crate::common::texsim_command()
+            .current_dir(&work)
+            .args([
+                "replay",
+                trace.to_str().unwrap(),
+                "-m",
+                "d3d11",
+                "--no-timing",
+            ])
+            .args(["-o", &out])
+            .output()
+            .unwrap()
+    };
+    let o = replay();
     assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
     assert!(std::path::Path::new(&out).is_file());
     // A file of that name is still the user's model, and is read as one.
     std::fs::remove_dir(work.join("d3d11")).unwrap();
     std::fs::write(work.join("d3d11"), "not a model").unwrap();
-    let o = crate::common::texsim_command()
-        .current_dir(&work)
-        .args([
-            "replay",
-            trace.to_str().unwrap(),
-            "-m",
-            "d3d11",
-            "--no-timing",
-        ])
-        .args(["-o", &out])
-        .output()
-        .unwrap();
+    let o = replay();
     assert_eq!(o.status.code(), Some(2));
     assert!(String::from_utf8_lossy(&o.stderr).contains("model file"));
 }
