@@ -172,7 +172,8 @@ struct Recording {
     per: &'static str,
     layouts: Option<StageLayouts>,
     roms: Vec<Rom>,
-    context: Option<BTreeMap<&'static str, u64>>,
+    /// The first item's context, as the stage lists it.
+    context: Option<Vec<(&'static str, u64)>>,
     context_varies: bool,
     files: [BufWriter<File>; 3],
 }
@@ -230,11 +231,9 @@ impl<'m> Recorder<'m> {
         }
         let context = s.context(ctx);
         if !context.is_empty() {
-            let context: BTreeMap<_, _> = context.into_iter().collect();
             match &r.context {
-                None if r.count == 0 => r.context = Some(context),
-                Some(c) if *c == context => {}
-                _ => r.context_varies = true,
+                None => r.context = Some(context),
+                Some(c) => r.context_varies |= *c != context,
             }
         }
         let layouts = r.layouts.as_ref().expect("set above");
@@ -278,7 +277,10 @@ impl<'m> Recorder<'m> {
             };
             let [input_file, output_file, items_file] =
                 stage_files(Path::new(""), r.unit).map(|p| p.display().to_string());
-            let context = r.context.filter(|_| !r.context_varies);
+            let context: Option<BTreeMap<_, _>> = r
+                .context
+                .filter(|_| !r.context_varies)
+                .map(|c| c.into_iter().collect());
             let (mut testbench, mut testbench_missing) = (None, None);
             if has_verilog_unit(r.unit) {
                 let bench = StageBench {
