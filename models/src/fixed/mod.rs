@@ -14,7 +14,7 @@ mod lanes;
 mod quantizer;
 pub use convert::*;
 pub use lanes::LaneLerp;
-pub use quantizer::{Quantizer, Rounder, WideQuantizer};
+pub use quantizer::{ExpQuantizer, Quantizer, Rounder, WideQuantizer};
 
 /// How bits below the output's resolution are dropped.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize, Default)]

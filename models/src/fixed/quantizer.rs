@@ -271,6 +271,68 @@ impl WideQuantizer {
     }
 }
 
+/// Requantization into a fixed format from a fraction width known only per value: a unit whose
+/// result exponent is data-dependent (the reciprocal's mantissa at `w + p − in_frac` fraction
+/// bits). Right shifts below 63 of an i64 take the [`Rounder`] formula with its constants made
+/// from the shift per value, (odd, thresh) = (e, (2^s − 1) >> d + e) with (d, e) = (0, 0) for
+/// truncation, (1, 0) half-up and (1, 1) half-even, which at s = 0 never rounds up; anything
+/// else goes through `requantize_exp`. Bit for bit `requantize_exp(format, raw, from_frac, ..)`.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub struct ExpQuantizer {
+    format: Format,
+    /// d: the threshold is the mask shifted right by this (0 or 1).
+    half: u32,
+    /// e: the odd bit taken into the compare (half-even) and added to the threshold.
+    odd: i64,
+    lo: i64,
+    span: u64,
+}
+
+impl ExpQuantizer {
+    pub fn new(format: Format) -> Self {
+        let (half, odd) = match format.rounding {
+            Rounding::Truncate => (0, 0),
+            Rounding::HalfUp => (1, 0),
+            Rounding::HalfEven => (1, 1),
+        };
+        ExpQuantizer {
+            format,
+            half,
+            odd,
+            lo: format.min_raw(),
+            span: format.max_raw().wrapping_sub(format.min_raw()) as u64,
+        }
+    }
+
+    pub fn format(&self) -> &Format {
+        &self.format
+    }
+
+    /// `requantize_exp(format, raw, from_frac, overflows)`, bit for bit.
+    #[inline(always)]
+    pub fn apply(&self, raw: i64, from_frac: i64, overflows: &mut u64) -> i64 {
+        let shift = from_frac.wrapping_sub(self.format.frac_bits as i64);
+        if shift as u64 >= 63 {
+            return self.general(raw, from_frac, overflows);
+        }
+        let mask = (1i64 << shift) - 1;
+        let floor = raw >> shift;
+        let q =
+            floor + (((raw & mask) + (floor & self.odd)) > (mask >> self.half) + self.odd) as i64;
+        if q.wrapping_sub(self.lo) as u64 <= self.span {
+            q
+        } else {
+            self.format.fit(q as i128, overflows)
+        }
+    }
+
+    #[cold]
+    #[inline(never)]
+    fn general(&self, raw: i64, from_frac: i64, overflows: &mut u64) -> i64 {
+        crate::units::requantize_exp(&self.format, raw as i128, from_frac, overflows)
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -343,6 +405,68 @@ mod tests {
                 },
             )
             .unwrap();
+    }
+
+    #[test]
+    fn exp_quantizer_is_requantize_exp() {
+        let mut runner = crate::test_support::seeded_runner(59, 6000);
+        runner
+            .run(
+                &(
+                    any::<i64>(),
+                    0u32..64,
+                    1u32..30,
+                    0u32..40,
+                    0usize..3,
+                    any::<bool>(),
+                    any::<bool>(),
+                    -80i64..140,
+                ),
+                |(raw, sh, ib, fb, mode, signed, wrap, from)| {
+                    let raw = raw >> sh;
+                    let format = Format::new(ib, fb, signed)
+                        .with_rounding(MODES[mode])
+                        .with_overflow(if wrap {
+                            Overflow::Wrap
+                        } else {
+                            Overflow::Saturate
+                        });
+                    let q = ExpQuantizer::new(format);
+                    let (mut a, mut b) = (0, 0);
+                    prop_assert_eq!(
+                        q.apply(raw, from, &mut a),
+                        crate::units::requantize_exp(&format, raw as i128, from, &mut b)
+                    );
+                    prop_assert_eq!(a, b);
+                    Ok(())
+                },
+            )
+            .unwrap();
+        // Exact ties and their neighbours at every shift the fast path takes, and its edges.
+        for rounding in MODES {
+            let format = Format::new(20, 4, true).with_rounding(rounding);
+            let q = ExpQuantizer::new(format);
+            for shift in 0..64i64 {
+                let one = 1i64.checked_shl(shift as u32).unwrap_or(0);
+                for base in [-3i64, -2, -1, 0, 1, 2, 3] {
+                    for off in [0, 1, (one >> 1) - 1, one >> 1, (one >> 1) + 1, one - 1] {
+                        let Some(x) = base
+                            .checked_mul(one)
+                            .and_then(|b| b.checked_add(off.max(0)))
+                        else {
+                            continue;
+                        };
+                        let (mut a, mut b) = (0, 0);
+                        assert_eq!(
+                            q.apply(x, 4 + shift, &mut a),
+                            crate::units::requantize_exp(&format, x as i128, 4 + shift, &mut b),
+                            "{rounding:?} shift {shift} x {x}"
+                        );
+                        assert_eq!(a, b);
+                    }
+                }
+            }
+        }
     }
 
     #[test]

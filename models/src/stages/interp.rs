@@ -13,7 +13,9 @@ use super::{Checks, Evaluated, Io, Num, Rom, Scratch, Stage};
 use crate::cost::{bits, Datapath};
 use crate::error::KeyError;
 use crate::fixed::check_formats;
-use crate::fixed::{round_shift, rounding_error_ulps, Format, Rounding, WideQuantizer};
+use crate::fixed::{
+    round_shift, rounding_error_ulps, ExpQuantizer, Format, Rounding, WideQuantizer,
+};
 use crate::signals::{Saturations, Signal};
 use crate::units::RecipConfig;
 use crate::units::Reciprocal;
@@ -155,6 +157,7 @@ pub struct InterpUnit {
     attr_q_out: WideQuantizer,
     uv_out: WideQuantizer,
     deriv_out: WideQuantizer,
+    w_out: ExpQuantizer,
 }
 
 impl InterpUnit {
@@ -189,6 +192,7 @@ impl InterpUnit {
             ),
             // A difference of two uv values.
             deriv_out: WideQuantizer::new(uv_f.frac_bits, cfg.deriv, uv_f.magnitude_bits() + 1),
+            w_out: ExpQuantizer::new(w_f),
             cfg: cfg.clone(),
             screen: setup.screen_xy,
             q_ref: setup.vertex_q,
@@ -262,7 +266,9 @@ impl InterpUnit {
             ];
             for (o, (sum, quantizer, signal)) in out.iter_mut().zip(evals) {
                 let slot = sat.slot(signal);
-                *o = sum.map(|s| quantizer.apply(s, slot));
+                for (o, s) in o.iter_mut().zip(sum) {
+                    *o = quantizer.apply(s, slot);
+                }
             }
         } else {
             let c = &self.cfg;
@@ -300,9 +306,12 @@ impl InterpUnit {
         let mut v = [0i64; 4];
         let mut w = [0i64; 4];
         for k in 0..4 {
-            w[k] = self
-                .recip
-                .recip(q[k] as i128, c.q.frac_bits, &c.w, sat.slot(Signal::InterpW));
+            w[k] = self.recip.recip_into(
+                q[k] as i128,
+                c.q.frac_bits,
+                &self.w_out,
+                sat.slot(Signal::InterpW),
+            );
             let slot = sat.slot(Signal::InterpUv);
             u[k] = self.uv_out.apply(uq[k] as i128 * w[k] as i128, slot);
             v[k] = self.uv_out.apply(vq[k] as i128 * w[k] as i128, slot);

@@ -128,15 +128,17 @@ impl LodOut<i64> {
 pub struct LodUnit {
     pub cfg: LodConfig,
     log2: Log2,
-    /// Bias, min and max LOD on the lambda format's grid (converted once at load).
-    bias_raw: i64,
-    min_raw: i64,
+    /// The max LOD on the lambda format's grid (converted once at load).
     max_raw: i64,
     /// Requantizations chosen once: derivatives × size into texels, squared lengths, and λ
     /// from the working resolution of `finish`.
     texels_out: WideQuantizer,
     sq_out: WideQuantizer,
     lambda_out: WideQuantizer,
+    /// `finish` works at the finer of the log2 unit's resolution (plus the ½) and the lambda
+    /// format's: the bias and the lower clamp (the min LOD, at least 0) there, made once.
+    bias_wide: i128,
+    lo_wide: i128,
 }
 
 /// An unclamped λ: a value at `LodUnit::lambda_frac()` fraction bits, or an infinity that a
@@ -203,10 +205,10 @@ impl LodUnit {
                 cfg.lambda,
                 cfg.lambda.abs_bits() + (wide - cfg.lambda.frac_bits),
             ),
+            bias_wide: (to_grid(cfg.bias) as i128) << (wide - cfg.lambda.frac_bits),
+            lo_wide: (to_grid(cfg.min_lod).max(0) as i128) << (wide - cfg.lambda.frac_bits),
             cfg: cfg.clone(),
             log2,
-            bias_raw: to_grid(cfg.bias),
-            min_raw: to_grid(cfg.min_lod),
             max_raw: to_grid(cfg.max_lod),
         })
     }
@@ -270,14 +272,12 @@ impl LodUnit {
         let unit = self.lambda_frac();
         let wide = unit.max(lf);
         let top = (tex.levels as i64 - 1) << lf;
-        let lo = (self.min_raw.max(0) as i128) << (wide - lf);
+        let lo = self.lo_wide;
         let hi = ((self.max_raw.min(top) as i128) << (wide - lf)).max(lo);
         let clamped = match lambda {
             Lambda::PosInf => hi,
             Lambda::NegInf => lo,
-            Lambda::Value(l) => {
-                ((l << (wide - unit)) + ((self.bias_raw as i128) << (wide - lf))).clamp(lo, hi)
-            }
+            Lambda::Value(l) => ((l << (wide - unit)) + self.bias_wide).clamp(lo, hi),
         };
         let lam = self.lambda_out.apply(clamped, sat.slot(Signal::LodLambda));
         split(lam, lf, tex.levels)

@@ -536,6 +536,7 @@ impl SamplerUnit {
     }
 
     #[allow(clippy::too_many_arguments)]
+    #[inline(always)]
     fn bilinear(
         &self,
         level: &Level,
@@ -679,8 +680,11 @@ impl SamplerUnit {
         out
     }
 
-    /// The fixed-point kernel: colour in the colour format (texel units, 0..=255).
+    /// The fixed-point kernel: colour in the colour format (texel units, 0..=255). Inlined into
+    /// its callers (the probe loop calls it per probe): the call's frame cost more than its body's
+    /// duplication.
     #[allow(clippy::too_many_arguments)]
+    #[inline(always)]
     pub fn run_fixed(
         &self,
         tex: &Texture,

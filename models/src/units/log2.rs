@@ -5,7 +5,7 @@ use crate::cost::{Datapath, Op};
 use crate::error::KeyError;
 use serde::{Deserialize, Serialize};
 
-use crate::fixed::{leading_one, round_shift, Rounding};
+use crate::fixed::{leading_one, round_shift, round_shift_i64, Rounding};
 use crate::stages::Rom;
 
 /// Widths of a log2 unit.
@@ -85,6 +85,9 @@ pub struct Log2 {
     cfg: Log2Config,
     /// log2(1 + i/2^k) at out_frac_bits + GUARD_BITS fraction bits, i = 0..=2^k.
     lut: Vec<i64>,
+    /// The interpolation's product (b − a)·rest fits an i64 (every table step times a
+    /// remainder below 2^(MANTISSA_BITS − k)): inputs that fit a u64 take [`Self::log2_u64`].
+    narrow: bool,
 }
 
 impl Log2 {
@@ -99,8 +102,14 @@ impl Log2 {
                 let extra = 8;
                 round_shift(log2_bits(y, g + extra) as i128, extra, Rounding::HalfEven) as i64
             })
-            .collect();
-        Ok(Log2 { cfg, lut })
+            .collect::<Vec<i64>>();
+        let step_bits = lut
+            .windows(2)
+            .map(|p| 64 - (p[1] - p[0]).unsigned_abs().leading_zeros())
+            .max()
+            .unwrap_or(0);
+        let narrow = step_bits + (MANTISSA_BITS - k) <= 62;
+        Ok(Log2 { cfg, lut, narrow })
     }
 
     pub fn config(&self) -> &Log2Config {
@@ -131,6 +140,15 @@ impl Log2 {
         if mag == 0 {
             return None;
         }
+        // (p − in_frac)·2^g fits an i64 while in_frac is below 2^12 (g ≤ 44).
+        if let (Ok(m), true) = (u64::try_from(mag), self.narrow && in_frac < 1 << 12) {
+            return Some(self.log2_u64(m, in_frac));
+        }
+        Some(self.log2_wide(mag, in_frac))
+    }
+
+    /// [`Self::log2`] of a non-zero input on 128 bits.
+    fn log2_wide(&self, mag: u128, in_frac: u32) -> i64 {
         let k = self.cfg.lut_bits;
         let g = self.cfg.out_frac_bits + GUARD_BITS;
         let p = leading_one(mag);
@@ -153,7 +171,33 @@ impl Log2 {
         };
         let int_part = p as i128 - in_frac as i128;
         let total = (int_part << g) + frac;
-        Some(round_shift(total, GUARD_BITS, Rounding::HalfEven) as i64)
+        round_shift(total, GUARD_BITS, Rounding::HalfEven) as i64
+    }
+
+    /// [`Self::log2`] of a non-zero input on 64 bits: the same steps, the same integers (the
+    /// table steps are non-negative, so the interpolation's shift is the same floor).
+    #[inline(always)]
+    fn log2_u64(&self, mag: u64, in_frac: u32) -> i64 {
+        let k = self.cfg.lut_bits;
+        let g = self.cfg.out_frac_bits + GUARD_BITS;
+        let p = 63 - mag.leading_zeros();
+        let f = if p >= MANTISSA_BITS {
+            (mag >> (p - MANTISSA_BITS)) - (1 << MANTISSA_BITS)
+        } else {
+            (mag << (MANTISSA_BITS - p)) - (1 << MANTISSA_BITS)
+        };
+        let rest_bits = MANTISSA_BITS - k;
+        let i = (f >> rest_bits) as usize;
+        let rest = (f & ((1 << rest_bits) - 1)) as i64;
+        let frac = if self.cfg.interpolate {
+            let (a, b) = (self.lut[i], self.lut[i + 1]);
+            a + (((b - a) * rest) >> rest_bits)
+        } else {
+            let up = rest >= 1 << (rest_bits - 1);
+            self.lut[i + up as usize]
+        };
+        let total = ((p as i64 - in_frac as i64) << g) + frac;
+        round_shift_i64(total, GUARD_BITS, Rounding::HalfEven)
     }
 
     /// Bound on |result − log2(x)| in value units.
@@ -237,6 +281,38 @@ mod tests {
                 u.max_abs_error()
             );
         }
+    }
+
+    #[test]
+    fn the_64_bit_path_is_the_128_bit_path() {
+        let mut narrow_units = 0;
+        for k in [1, 3, 6, 8, 12, 16] {
+            for out in [1, 8, 16, 24, 40] {
+                for interpolate in [true, false] {
+                    let u = unit(k, interpolate, out);
+                    if !u.narrow {
+                        continue;
+                    }
+                    narrow_units += 1;
+                    let mut x: u64 = 1;
+                    while x < u64::MAX / 3 {
+                        for m in [x, x + 1, x | (x >> 1), x.wrapping_mul(0x9e37_79b9) | 1] {
+                            for in_frac in [0, 16, 48, 100, 4095] {
+                                assert_eq!(
+                                    u.log2_u64(m, in_frac),
+                                    u.log2_wide(m as u128, in_frac),
+                                    "k {k} out {out} interpolate {interpolate} x {m} in_frac {in_frac}"
+                                );
+                            }
+                        }
+                        x = x * 3 / 2 + 1;
+                    }
+                }
+            }
+        }
+        // Most configurations, d3d11's (k 6, 16 bits) among them, take the 64-bit path.
+        assert!(unit(6, true, 16).narrow);
+        assert!(narrow_units >= 40, "{narrow_units}");
     }
 
     #[test]

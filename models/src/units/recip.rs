@@ -6,7 +6,7 @@ use crate::error::KeyError;
 use serde::{Deserialize, Serialize};
 
 use super::requantize_exp;
-use crate::fixed::{leading_one, Format};
+use crate::fixed::{leading_one, ExpQuantizer, Format};
 use crate::stages::Rom;
 
 /// Widths of a reciprocal unit.
@@ -119,13 +119,31 @@ impl Reciprocal {
     /// 1/x for x = raw · 2^−in_frac, rounded into `out`. Zero saturates to the format's maximum
     /// (counted in `overflows`), as a divide-by-zero flag would.
     pub fn recip(&self, raw: i128, in_frac: u32, out: &Format, overflows: &mut u64) -> i64 {
+        self.recip_into(raw, in_frac, &ExpQuantizer::new(*out), overflows)
+    }
+
+    /// [`Self::recip`] into an output quantizer built once (the per-fragment path).
+    #[inline]
+    pub fn recip_into(
+        &self,
+        raw: i128,
+        in_frac: u32,
+        out: &ExpQuantizer,
+        overflows: &mut u64,
+    ) -> i64 {
         if raw == 0 {
             *overflows += 1;
-            return out.max_raw();
+            return out.format().max_raw();
         }
         let (y, frac) = self.recip_mantissa(raw.unsigned_abs(), in_frac);
-        let signed = if raw < 0 { -(y as i128) } else { y as i128 };
-        requantize_exp(out, signed, frac, overflows)
+        match i64::try_from(y) {
+            // y < 2^(w + 1) ≤ 2^61 at every valid width: always this arm.
+            Ok(y) => out.apply(if raw < 0 { -y } else { y }, frac, overflows),
+            Err(_) => {
+                let signed = if raw < 0 { -(y as i128) } else { y as i128 };
+                requantize_exp(out.format(), signed, frac, overflows)
+            }
+        }
     }
 
     /// The unrounded result: y at `frac` fraction bits (frac may be negative), for |x| > 0.
