@@ -266,8 +266,8 @@ impl InterpUnit {
             ];
             for (o, (sum, quantizer, signal)) in out.iter_mut().zip(evals) {
                 let slot = sat.slot(signal);
-                for (o, s) in o.iter_mut().zip(sum) {
-                    *o = quantizer.apply(s, slot);
+                for k in 0..4 {
+                    o[k] = quantizer.apply(sum[k], slot);
                 }
             }
         } else {

@@ -284,6 +284,7 @@ impl LodUnit {
     }
 
     /// The fixed-point kernel: λ from the longer of the two footprint axes.
+    #[inline(always)]
     pub fn run_fixed(
         &self,
         f: &FragmentUv<i64>,

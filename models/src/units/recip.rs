@@ -122,8 +122,9 @@ impl Reciprocal {
         self.recip_into(raw, in_frac, &ExpQuantizer::new(*out), overflows)
     }
 
-    /// [`Self::recip`] into an output quantizer built once (the per-fragment path).
-    #[inline]
+    /// [`Self::recip`] into an output quantizer built once (the per-fragment path, inlined:
+    /// its call frame was a tenth of its cost).
+    #[inline(always)]
     pub fn recip_into(
         &self,
         raw: i128,
