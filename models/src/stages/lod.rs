@@ -13,7 +13,7 @@ use super::{Checks, Decision, Evaluated, Io, Num, Rom, Scratch, Stage};
 use crate::cost::{bits, Datapath};
 use crate::error::KeyError;
 use crate::fixed::check_formats;
-use crate::fixed::{grid_of_f64, rounding_error_ulps, Format, WideQuantizer};
+use crate::fixed::{grid_of_f64, rounding_error_ulps, Format, Quantizer, WideQuantizer};
 use crate::signals::{Saturations, Signal};
 use crate::units::Log2;
 use crate::units::Log2Config;
@@ -133,6 +133,9 @@ pub struct LodUnit {
     /// Requantizations chosen once: derivatives × size into texels, squared lengths, and λ
     /// from the working resolution of `finish`.
     texels_out: WideQuantizer,
+    /// Derivatives times a power-of-two size 2^s (index s): the same requantization from s
+    /// fewer fraction bits, with no product (d·2^s at f fraction bits is d at f − s).
+    texels_pow2: Vec<Quantizer>,
     sq_out: WideQuantizer,
     lambda_out: WideQuantizer,
     /// `finish` works at the finer of the log2 unit's resolution (plus the ½) and the lambda
@@ -194,6 +197,9 @@ impl LodUnit {
                 deriv_in.magnitude_bits() + 33,
             )
             .narrow_when_fits(),
+            texels_pow2: (0..=deriv_in.frac_bits.min(31))
+                .map(|s| Quantizer::new(deriv_in.frac_bits - s, cfg.deriv_texels))
+                .collect(),
             sq_out: WideQuantizer::new(
                 2 * cfg.deriv_texels.frac_bits,
                 cfg.deriv_sq,
@@ -226,6 +232,19 @@ impl LodUnit {
         sat: &mut Saturations,
     ) -> [i128; 4] {
         let slot = sat.slot(Signal::LodDerivTexels);
+        let pow2 = |size: u32| {
+            size.is_power_of_two()
+                .then(|| self.texels_pow2.get(size.trailing_zeros() as usize))
+                .flatten()
+        };
+        if let (Some(qw), Some(qh)) = (pow2(tex.width), pow2(tex.height)) {
+            return [
+                qw.apply(f.dudx, slot) as i128,
+                qh.apply(f.dvdx, slot) as i128,
+                qw.apply(f.dudy, slot) as i128,
+                qh.apply(f.dvdy, slot) as i128,
+            ];
+        }
         let mut scale =
             |d: i64, size: u32| self.texels_out.apply(d as i128 * size as i128, slot) as i128;
         [
@@ -450,6 +469,80 @@ impl Stage for LodUnit {
 mod tests {
     use super::*;
     use crate::config::preset;
+    use crate::fixed::{Overflow, Rounding};
+    use proptest::prelude::*;
+
+    /// The power-of-two sizes' shifted requantization gives the product's integers and counts,
+    /// at every size class, rounding and overflow mode.
+    #[test]
+    fn texel_derivatives_are_the_requantized_products() {
+        let modes = [Rounding::Truncate, Rounding::HalfUp, Rounding::HalfEven];
+        let mut runner = crate::test_support::seeded_runner(61, 3000);
+        runner
+            .run(
+                &(
+                    any::<i64>(),
+                    0u32..64,
+                    0u32..32,
+                    1u32..5000,
+                    0usize..3,
+                    any::<bool>(),
+                    4u32..30,
+                    0u32..30,
+                ),
+                |(d, sh, s, odd, mode, wrap, ib, fb)| {
+                    let mut cfg = preset("d3d11").unwrap();
+                    cfg.lod.deriv_texels = Format::new(ib, fb, true)
+                        .with_rounding(modes[mode])
+                        .with_overflow(if wrap {
+                            Overflow::Wrap
+                        } else {
+                            Overflow::Saturate
+                        });
+                    let deriv_in = cfg.interp.deriv;
+                    let unit = LodUnit::new(&cfg.lod, deriv_in).unwrap();
+                    let d = d >> sh;
+                    let f = FragmentUv {
+                        u: 0,
+                        v: 0,
+                        dudx: d,
+                        dvdx: -d,
+                        dudy: d / 3,
+                        dvdy: d >> 7,
+                    };
+                    // A power of two and a size that is not one, in both orders.
+                    for (width, height) in
+                        [(1u32 << s, odd), (odd, 1u32 << s), (1 << s, 1 << (31 - s))]
+                    {
+                        let tex = TexDims {
+                            width,
+                            height,
+                            levels: 1,
+                        };
+                        let mut sat = Saturations::default();
+                        let got = unit.texel_derivs(&f, tex, &mut sat);
+                        let mut n = 0;
+                        let want = [
+                            (f.dudx, width),
+                            (f.dvdx, height),
+                            (f.dudy, width),
+                            (f.dvdy, height),
+                        ]
+                        .map(|(d, size)| {
+                            cfg.lod.deriv_texels.requantize(
+                                d as i128 * size as i128,
+                                deriv_in.frac_bits,
+                                &mut n,
+                            ) as i128
+                        });
+                        prop_assert_eq!(got, want, "{}x{}", width, height);
+                        prop_assert_eq!(sat.get(Signal::LodDerivTexels), n);
+                    }
+                    Ok(())
+                },
+            )
+            .unwrap();
+    }
 
     fn frag(
         ux: f64,
