@@ -246,7 +246,8 @@ impl WideQuantizer {
                 return self.narrow.apply(raw as i64, overflows);
             }
             Path::Tested | Path::Low => {
-                let floor = raw >> self.shift;
+                // shift < 64 here; the mask tells the compiler so (a two-word shift, no select).
+                let floor = raw >> (self.shift & 63);
                 let rem = raw as u64 & self.mask as u64;
                 floor + ((rem + (floor as u64 & self.odd as u64)) > self.thresh as u64) as i128
             }

@@ -231,7 +231,9 @@ impl InterpUnit {
         y: u32,
         sat: &mut Saturations,
     ) -> [[i64; 4]; 3] {
-        let sf = self.screen.frac_bits;
+        // A valid format has at most 62 fraction bits: the mask only tells the compiler that
+        // these 128-bit shifts are below 64 (a two-word shift, no select).
+        let sf = self.screen.frac_bits & 63;
         let half = 1i128 << (sf - 1);
         let offset = |x: u32, ix: u32, r: i64| (((x + ix) as i128) << sf) + half - r as i128;
         let mut out = [[0i64; 4]; 3];
@@ -241,8 +243,9 @@ impl InterpUnit {
                 offset(y, 0, planes.ref_xy[1]),
             );
             let sums = |p: &Plane<i64>, ref_shift: u32| {
-                let first =
-                    ((p.at_ref as i128) << ref_shift) + p.dx as i128 * ox + p.dy as i128 * oy;
+                let first = ((p.at_ref as i128) << (ref_shift & 63))
+                    + p.dx as i128 * ox
+                    + p.dy as i128 * oy;
                 let (step_x, step_y) = ((p.dx as i128) << sf, (p.dy as i128) << sf);
                 [
                     first,

@@ -292,11 +292,12 @@ impl LodUnit {
         let wide = unit.max(lf);
         let top = (tex.levels as i64 - 1) << lf;
         let lo = self.lo_wide;
-        let hi = ((self.max_raw.min(top) as i128) << (wide - lf)).max(lo);
+        // Both shifts are below 64 (wide ≤ 62): the masks tell the compiler so.
+        let hi = ((self.max_raw.min(top) as i128) << ((wide - lf) & 63)).max(lo);
         let clamped = match lambda {
             Lambda::PosInf => hi,
             Lambda::NegInf => lo,
-            Lambda::Value(l) => ((l << (wide - unit)) + self.bias_wide).clamp(lo, hi),
+            Lambda::Value(l) => ((l << ((wide - unit) & 63)) + self.bias_wide).clamp(lo, hi),
         };
         let lam = self.lambda_out.apply(clamped, sat.slot(Signal::LodLambda));
         split(lam, lf, tex.levels)

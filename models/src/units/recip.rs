@@ -178,7 +178,8 @@ impl Reciprocal {
         };
         let idx = ((m >> (w - k)) - (1 << k)) as usize;
         let mut y = self.lut[idx] as u128;
-        let two = 2u128 << w;
+        // w ≤ 60: 2^(w + 1) fits a u64.
+        let two = (2u64 << w) as u128;
         for _ in 0..self.cfg.newton_steps {
             // Operands stay below 2^61: 64×64 → 128-bit multiplies suffice.
             let e = ((m as u64 as u128) * (y as u64 as u128)) >> w; // m·y ≈ 1
