@@ -116,7 +116,10 @@ impl Cache {
         }
         if let Some((last, set, w)) = self.last {
             if last == line {
-                return self.hit(set, w, t);
+                // The previous lookup made this way the most recent: a touch would leave the
+                // replacement order as it is.
+                self.counters.hits += 1;
+                return Lookup::Hit((t + self.latency).max(self.ready[set * self.ways + w]));
             }
         }
         let (set, tag) = self.set_tag(line);
@@ -190,6 +193,15 @@ impl Cache {
         self.touch(set, w);
         self.last = Some((line, set, w));
         Lookup::Miss(base + w)
+    }
+
+    /// `n` lookups of the line the previous lookup found, at the previous lookup's tick: hits
+    /// with the previous lookup's data tick that change nothing else (the way is already the
+    /// most recent, so a new LRU stamp or PLRU walk would leave the order as it is), so only
+    /// the hits are counted.
+    #[inline]
+    pub fn repeat_hits(&mut self, n: u32) {
+        self.counters.hits += n as u64;
     }
 
     /// The data of a missed line arrives at `arrival`.

@@ -43,6 +43,7 @@ enum Call {
     /// bank conflicts, added to the current fragment's.
     Lines {
         lines: u32,
+        repeats: u32,
         bilinears: u32,
         conflicts: u32,
     },
@@ -58,6 +59,7 @@ struct Log {
     /// Where the lines mapped since the last `Lines` call start, and their samples and
     /// conflicts.
     pending_from: usize,
+    repeats: u32,
     bilinears: u32,
     conflicts: u64,
     /// The map the following reads go to, once the task has named one.
@@ -72,6 +74,7 @@ impl Log {
             calls: Vec::new(),
             lines: Vec::new(),
             pending_from: 0,
+            repeats: 0,
             bilinears: 0,
             conflicts: 0,
             texture: None,
@@ -86,10 +89,12 @@ impl Log {
         if self.bilinears > 0 {
             self.calls.push(Call::Lines {
                 lines: (self.lines.len() - self.pending_from) as u32,
+                repeats: self.repeats,
                 bilinears: self.bilinears,
                 conflicts: self.conflicts as u32,
             });
             self.pending_from = self.lines.len();
+            self.repeats = 0;
             self.bilinears = 0;
             self.conflicts = 0;
         }
@@ -103,7 +108,11 @@ impl Log {
                 Some(t) => {
                     self.work.bilinear(level, x, y);
                     self.bilinears += 1;
-                    self.conflicts += self.map.bilinear(t, level, x, y, &mut self.lines);
+                    let (conflicts, repeat) =
+                        self.map
+                            .bilinear(t, level, x, y, &mut self.lines, self.pending_from);
+                    self.conflicts += conflicts;
+                    self.repeats += repeat as u32;
                 }
                 None => self.calls.push(call),
             },
@@ -146,11 +155,17 @@ impl Log {
             match call {
                 Call::Lines {
                     lines,
+                    repeats,
                     bilinears,
                     conflicts,
                 } => {
                     let end = at + lines as usize;
-                    m.mapped(&self.lines[at..end], bilinears as u64, conflicts as u64);
+                    m.mapped(
+                        &self.lines[at..end],
+                        repeats,
+                        bilinears as u64,
+                        conflicts as u64,
+                    );
                     at = end;
                 }
                 c => apply(m, c),

@@ -147,10 +147,18 @@ impl AddressMap {
 
     /// The four texels of a bilinear sample of map `texture` become one access per distinct
     /// line, pushed onto `lines` in texel order (x0, y0), (x1, y0), (x0, y1), (x1, y1); returns
-    /// the sample's bank conflicts. A line is one block of texels and blocks map to lines one to
-    /// one, so two texels share a line exactly when they share a block column and a block row:
-    /// the distinct lines follow from comparing the two columns and the two rows, with no
-    /// search.
+    /// the sample's bank conflicts and whether its first line was left out as a repeat. A line
+    /// is one block of texels and blocks map to lines one to one, so two texels share a line
+    /// exactly when they share a block column and a block row: the distinct lines follow from
+    /// comparing the two columns and the two rows, with no search.
+    ///
+    /// `lines[from..]` are the current fragment's lines so far. When the sample's first line is
+    /// the last of them (consecutive samples of a footprint often read the same line) it is not
+    /// pushed but counted (returned `true`): a fragment's lookups all happen at one tick, so a
+    /// lookup of the line just looked up is a hit with the same data tick and leaves the cache
+    /// as it was (its way is already the most recent), and the cycle model books it as a hit
+    /// without looking it up ([`Cache::repeat_hits`]). Only the first line can repeat: the
+    /// sample's own lines are distinct.
     #[inline(always)]
     pub fn bilinear(
         &self,
@@ -159,7 +167,8 @@ impl AddressMap {
         x: [u32; 2],
         y: [u32; 2],
         lines: &mut Vec<u64>,
-    ) -> u64 {
+        from: usize,
+    ) -> (u64, bool) {
         let layout = &self.layouts[texture];
         let (base, bx_count) = layout.levels[level as usize];
         let bx = x.map(|x| (x >> layout.shift_x) as u64);
@@ -174,7 +183,10 @@ impl AddressMap {
         };
         let (new_column, new_row) = (bx[1] != bx[0], by[1] != by[0]);
         let l00 = line(bx[0], by[0]);
-        lines.push(l00);
+        let repeat = lines.len() > from && lines.last() == Some(&l00);
+        if !repeat {
+            lines.push(l00);
+        }
         if new_column {
             lines.push(line(bx[1], by[0]));
         }
@@ -188,9 +200,9 @@ impl AddressMap {
             // The line of each texel in texel order.
             let l10 = line(bx[1], by[0]);
             let texel_lines = [l00, l10, line(bx[0], by[1]), line(bx[1], by[1])];
-            self.bank_conflicts(layout, texel_lines, x, y)
+            (self.bank_conflicts(layout, texel_lines, x, y), repeat)
         } else {
-            0
+            (0, repeat)
         }
     }
 
@@ -375,6 +387,8 @@ pub struct Miss {
 #[derive(Clone, Debug)]
 struct Frag {
     lines: u32,
+    /// Lookups of the line just looked up, left out of `lines` ([`AddressMap::bilinear`]).
+    repeats: u32,
     bilinears: u64,
     conflicts: u64,
     ops: Ops,
@@ -544,6 +558,8 @@ pub struct CycleModel {
     /// effect operations.
     texture: usize,
     lines: Vec<u64>,
+    /// Repeated lines left out of `lines`.
+    repeats: u32,
     bilinears: u64,
     conflicts: u64,
     ops: Ops,
@@ -596,6 +612,7 @@ impl CycleModel {
             unit: 0,
             texture: 0,
             lines: Vec::with_capacity(64),
+            repeats: 0,
             bilinears: 0,
             conflicts: 0,
             ops: [0; effects::COUNT],
@@ -808,6 +825,7 @@ impl CycleModel {
             };
             data = data.max(ready);
         }
+        u.l1.repeat_hits(f.repeats);
         if end == u.lines.len() {
             u.lines.clear();
             u.lines_head = 0;
@@ -1003,9 +1021,11 @@ impl Work for CycleModel {
     fn bilinear(&mut self, level: u32, x: [u32; 2], y: [u32; 2]) {
         self.work.bilinear(level, x, y);
         self.bilinears += 1;
-        self.conflicts += self
+        let (conflicts, repeat) = self
             .map
-            .bilinear(self.texture, level, x, y, &mut self.lines);
+            .bilinear(self.texture, level, x, y, &mut self.lines, 0);
+        self.conflicts += conflicts;
+        self.repeats += repeat as u32;
     }
 }
 
@@ -1013,8 +1033,9 @@ impl CycleModel {
     /// Bilinear samples of the current fragment already mapped to their lines (by a forked
     /// timer, [`deferred`]): the same state as [`Work::bilinear`] on each would leave.
     #[inline]
-    fn mapped(&mut self, lines: &[u64], bilinears: u64, conflicts: u64) {
+    fn mapped(&mut self, lines: &[u64], repeats: u32, bilinears: u64, conflicts: u64) {
         self.lines.extend_from_slice(lines);
+        self.repeats += repeats;
         self.bilinears += bilinears;
         self.conflicts += conflicts;
     }
@@ -1044,6 +1065,7 @@ impl Timer for CycleModel {
     fn begin_fragment(&mut self, texture: usize) {
         self.texture = texture;
         self.lines.clear();
+        self.repeats = 0;
         self.bilinears = 0;
         self.conflicts = 0;
         self.ops = [0; effects::COUNT];
@@ -1065,6 +1087,7 @@ impl Timer for CycleModel {
         u.lines.extend_from_slice(&self.lines);
         u.events.push_back(Event::Frag(Frag {
             lines: self.lines.len() as u32,
+            repeats: self.repeats,
             bilinears: self.bilinears,
             conflicts: self.conflicts,
             ops: self.ops,
