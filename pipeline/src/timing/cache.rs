@@ -34,33 +34,45 @@ pub enum Lookup {
 
 const INVALID: u64 = u64::MAX;
 
+/// What a slot holds besides its tag (together: a hit reads and writes both, one bounds check).
+#[derive(Clone, Copy, Debug, Default)]
+struct Meta {
+    /// The tick the slot's data is there.
+    ready: u64,
+    /// LRU: last use stamp (0: never filled). PLRU: unused.
+    stamp: u64,
+}
+/// No previous line (lines are numbered from 0 up; the last is far below this).
+const NONE: u64 = u64::MAX;
+
 /// One cache level.
 ///
 /// The hot path (a hit) does no division and no allocation: with a power-of-two number of sets
-/// (every preset) the set is a mask of the line and the tag a shift, both precomputed; other
-/// set counts keep `%` and `/`. The accesses are not counted one by one: they are the hits plus
+/// (every preset) the set is a mask of the line, precomputed; other set counts keep `%`. A slot
+/// holds its whole line as the tag (the set is a function of the line, so this tells the lines
+/// apart as the line's high part would, and the compare needs no shift). The accesses are not counted one by one: they are the hits plus
 /// the misses ([`Cache::counters`]). A lookup of the line the previous lookup found (common:
 /// consecutive bilinear samples of a footprint often read the same line) skips the tag compare,
 /// since nothing but a miss changes the tags and a miss records its own line as the last.
 #[derive(Clone, Debug)]
 pub struct Cache {
     sets: u64,
-    /// `sets − 1` and log2(sets) when `sets` is a power of two.
-    set_mask: Option<(u64, u32)>,
+    /// `sets − 1` when `sets` is a power of two.
+    set_mask: Option<u64>,
     ways: usize,
     replacement: Replacement,
     /// Lookup latency in ticks.
     pub latency: u64,
     tags: Vec<u64>,
-    ready: Vec<u64>,
-    /// LRU: last use stamp per slot. PLRU: unused.
-    stamp: Vec<u64>,
+    /// Per slot: the tick its data is there, and (LRU) its last use stamp.
+    meta: Vec<Meta>,
     /// PLRU: tree bits per set.
     tree: Vec<u64>,
     clock: u64,
     ideal: bool,
-    /// The line of the previous lookup and its (set, way), while it is present.
-    last: Option<(u64, usize, usize)>,
+    /// The line of the previous lookup ([`NONE`]: none, or no longer present) and its slot.
+    last_line: u64,
+    last_slot: usize,
     /// Accesses are hits + misses.
     counters: CacheCounters,
 }
@@ -72,19 +84,17 @@ impl Cache {
         let slots = sets as usize * ways;
         Cache {
             sets,
-            set_mask: sets
-                .is_power_of_two()
-                .then(|| (sets - 1, sets.trailing_zeros())),
+            set_mask: sets.is_power_of_two().then(|| sets - 1),
             ways,
             replacement: cfg.replacement,
             latency: cfg.latency_cycles as u64 * ticks_per_cycle,
             tags: vec![INVALID; slots],
-            ready: vec![0; slots],
-            stamp: vec![0; slots],
+            meta: vec![Meta::default(); slots],
             tree: vec![0; sets as usize],
             clock: 0,
             ideal: cfg.ideal,
-            last: None,
+            last_line: NONE,
+            last_slot: 0,
             counters: CacheCounters::default(),
         }
     }
@@ -97,12 +107,12 @@ impl Cache {
         }
     }
 
-    /// The set and tag of `line`.
+    /// The set of `line`.
     #[inline(always)]
-    fn set_tag(&self, line: u64) -> (usize, u64) {
+    fn set_of(&self, line: u64) -> usize {
         match self.set_mask {
-            Some((mask, shift)) => ((line & mask) as usize, line >> shift),
-            None => ((line % self.sets) as usize, line / self.sets),
+            Some(mask) => (line & mask) as usize,
+            None => (line % self.sets) as usize,
         }
     }
 
@@ -114,21 +124,19 @@ impl Cache {
             self.counters.hits += 1;
             return Lookup::Hit(t + self.latency);
         }
-        if let Some((last, set, w)) = self.last {
-            if last == line {
-                // The previous lookup made this way the most recent: a touch would leave the
-                // replacement order as it is.
-                self.counters.hits += 1;
-                return Lookup::Hit((t + self.latency).max(self.ready[set * self.ways + w]));
-            }
+        if line == self.last_line {
+            // The previous lookup made this way the most recent: a touch would leave the
+            // replacement order as it is.
+            self.counters.hits += 1;
+            return Lookup::Hit((t + self.latency).max(self.meta[self.last_slot].ready));
         }
-        let (set, tag) = self.set_tag(line);
+        let set = self.set_of(line);
         let base = set * self.ways;
         let hit = match self.ways {
-            2 => self.find::<2>(base, tag),
-            4 => self.find::<4>(base, tag),
-            8 => self.find::<8>(base, tag),
-            16 => self.find::<16>(base, tag),
+            2 => self.find::<2>(base, line),
+            4 => self.find::<4>(base, line),
+            8 => self.find::<8>(base, line),
+            16 => self.find::<16>(base, line),
             _ => {
                 // Every way is compared, without an early exit: where a hit lies is data, and a
                 // loop that stops there mispredicts about once a lookup. Walking the ways
@@ -136,25 +144,153 @@ impl Cache {
                 let ways = &self.tags[base..base + self.ways];
                 let mut hit = usize::MAX;
                 for (w, &stored) in ways.iter().enumerate().rev() {
-                    hit = if stored == tag { w } else { hit };
+                    hit = if stored == line { w } else { hit };
                 }
                 hit
             }
         };
         if hit != usize::MAX {
-            self.last = Some((line, set, hit));
+            self.last_line = line;
+            self.last_slot = base + hit;
             return self.hit(set, hit, t);
         }
-        self.last = None;
-        self.miss(line, set, tag)
+        Lookup::Miss(self.miss(line, set))
     }
 
-    /// The first way of the `N` at `base` holding `tag` (`usize::MAX`: none): all `N` compared
-    /// at once into a mask, unrolled, with no branch on where the match lies.
+    /// Look up a fragment's `lines` in order at tick `t`, exactly as [`Cache::lookup`] on each
+    /// would; a miss asks `next(line, tick)` (the tick the miss leaves, `t` + latency) for the
+    /// tick its data arrives. Returns the latest tick any line's data is there (0: no lines).
+    ///
+    /// The loop is specialised on the number of ways (the common counts) and the replacement,
+    /// for a power-of-two number of sets (every preset), and keeps the clock, the previous line
+    /// and the hits in locals: one dispatch per fragment instead of several per lookup. Other
+    /// shapes look each line up in turn.
+    #[inline]
+    pub fn lookup_all(&mut self, lines: &[u64], t: u64, next: impl FnMut(u64, u64) -> u64) -> u64 {
+        if self.ideal {
+            self.counters.hits += lines.len() as u64;
+            return if lines.is_empty() {
+                0
+            } else {
+                t + self.latency
+            };
+        }
+        let lru = self.replacement == Replacement::Lru;
+        match (self.set_mask, self.ways, lru) {
+            (Some(m), 2, true) => self.lookup_n::<2, true>(lines, t, m, next),
+            (Some(m), 4, true) => self.lookup_n::<4, true>(lines, t, m, next),
+            (Some(m), 8, true) => self.lookup_n::<8, true>(lines, t, m, next),
+            (Some(m), 16, true) => self.lookup_n::<16, true>(lines, t, m, next),
+            (Some(m), 2, false) => self.lookup_n::<2, false>(lines, t, m, next),
+            (Some(m), 4, false) => self.lookup_n::<4, false>(lines, t, m, next),
+            (Some(m), 8, false) => self.lookup_n::<8, false>(lines, t, m, next),
+            (Some(m), 16, false) => self.lookup_n::<16, false>(lines, t, m, next),
+            _ => {
+                let mut next = next;
+                let mut data = 0;
+                for &line in lines {
+                    let ready = match self.lookup(line, t) {
+                        Lookup::Hit(ready) => ready,
+                        Lookup::Miss(slot) => {
+                            let arrival = next(line, t + self.latency);
+                            self.fill(slot, arrival);
+                            arrival
+                        }
+                    };
+                    data = data.max(ready);
+                }
+                data
+            }
+        }
+    }
+
+    /// [`Cache::lookup_all`] for `N` ways (`N` = `self.ways`), LRU or not, and `sets − 1`;
+    /// not ideal. The hits run in an inner loop on the tag and slot arrays and locals (no call
+    /// in it, so its state stays in the registers); a miss leaves it for [`Cache::miss`] and
+    /// `next`. The hits are the lookups less the misses.
+    ///
+    /// Every line's data tick is at least `t` + latency (a hit's is the later of that and its
+    /// slot's; a miss's data comes from the next level later still), so the latest starts
+    /// there. A line equal to the one before it adds nothing more: only the first line can
+    /// repeat the previous call's last, whose slot's tick is then read once.
     #[inline(always)]
-    fn find<const N: usize>(&self, base: usize, tag: u64) -> usize {
-        let Some(ways) = self
-            .tags
+    fn lookup_n<const N: usize, const LRU: bool>(
+        &mut self,
+        lines: &[u64],
+        t: u64,
+        mask: u64,
+        mut next: impl FnMut(u64, u64) -> u64,
+    ) -> u64 {
+        let Some(&first) = lines.first() else {
+            return 0;
+        };
+        let hit_at = t + self.latency;
+        let misses_before = self.counters.misses;
+        let mut data = hit_at;
+        if first == self.last_line {
+            data = data.max(self.meta[self.last_slot].ready);
+        }
+        let (mut clock, mut last_line, mut last_slot) =
+            (self.clock, self.last_line, self.last_slot);
+        let mut i = 0;
+        loop {
+            let tags = &self.tags[..];
+            let meta = &mut self.meta[..tags.len()];
+            let tree = &mut self.tree[..];
+            let missed = loop {
+                let Some(&line) = lines.get(i) else {
+                    break None;
+                };
+                i += 1;
+                if line == last_line {
+                    continue;
+                }
+                let set = (line & mask) as usize;
+                let base = set * N;
+                let w = Self::find_in::<N>(tags, base, line);
+                if w == usize::MAX {
+                    break Some((line, set));
+                }
+                let slot = base + w;
+                let m = &mut meta[slot];
+                if LRU {
+                    clock += 1;
+                    m.stamp = clock;
+                } else if let Some(node) = tree.get_mut(set) {
+                    plru_touch(node, N, w);
+                }
+                data = data.max(m.ready);
+                (last_line, last_slot) = (line, slot);
+            };
+            let Some((line, set)) = missed else {
+                break;
+            };
+            self.clock = clock;
+            let slot = self.miss(line, set);
+            clock = self.clock;
+            let arrival = next(line, hit_at);
+            debug_assert!(arrival >= hit_at, "data before the miss left");
+            self.meta[slot].ready = arrival;
+            data = data.max(arrival);
+            (last_line, last_slot) = (line, slot);
+        }
+        (self.clock, self.last_line, self.last_slot) = (clock, last_line, last_slot);
+        self.counters.hits += lines.len() as u64 - (self.counters.misses - misses_before);
+        data
+    }
+
+    /// The first way of the `N` at `base` holding `line` (`usize::MAX`: none): all `N`
+    /// compared at once into a mask, unrolled, with no branch on where the match lies (and the
+    /// way taken below `N`, so that the slot needs no bounds check).
+    #[inline(always)]
+    fn find<const N: usize>(&self, base: usize, line: u64) -> usize {
+        Self::find_in::<N>(&self.tags, base, line)
+    }
+
+    /// [`Cache::find`] in `tags`.
+    #[inline(always)]
+    fn find_in<const N: usize>(tags: &[u64], base: usize, line: u64) -> usize {
+        let Some(ways) = tags
             .get(base..base + N)
             .and_then(|w| <&[u64; N]>::try_from(w).ok())
         else {
@@ -162,12 +298,12 @@ impl Cache {
         };
         let mut mask = 0u32;
         for (w, &stored) in ways.iter().enumerate() {
-            mask |= ((stored == tag) as u32) << w;
+            mask |= ((stored == line) as u32) << w;
         }
         if mask == 0 {
             usize::MAX
         } else {
-            mask.trailing_zeros() as usize
+            mask.trailing_zeros() as usize & (N - 1)
         }
     }
 
@@ -175,24 +311,26 @@ impl Cache {
     fn hit(&mut self, set: usize, w: usize, t: u64) -> Lookup {
         self.counters.hits += 1;
         self.touch(set, w);
-        Lookup::Hit((t + self.latency).max(self.ready[set * self.ways + w]))
+        Lookup::Hit((t + self.latency).max(self.meta[set * self.ways + w].ready))
     }
 
-    /// Allocate a way for `tag` in `set`: the tags are updated now, the data arrives at `fill`.
+    /// Allocate a way for `line` in its `set`: the tags are updated now, the data arrives at
+    /// `fill`. Returns the slot.
     #[cold]
     #[inline(never)]
-    fn miss(&mut self, line: u64, set: usize, tag: u64) -> Lookup {
+    fn miss(&mut self, line: u64, set: usize) -> usize {
         let base = set * self.ways;
         self.counters.misses += 1;
         let w = self.victim(set);
         if self.tags[base + w] != INVALID {
             self.counters.evictions += 1;
         }
-        self.tags[base + w] = tag;
-        self.ready[base + w] = u64::MAX; // until `fill`
+        self.tags[base + w] = line;
+        self.meta[base + w].ready = u64::MAX; // until `fill`
         self.touch(set, w);
-        self.last = Some((line, set, w));
-        Lookup::Miss(base + w)
+        self.last_line = line;
+        self.last_slot = base + w;
+        base + w
     }
 
     /// `n` lookups of the line the previous lookup found, at the previous lookup's tick: hits
@@ -207,7 +345,7 @@ impl Cache {
     /// The data of a missed line arrives at `arrival`.
     #[inline]
     pub fn fill(&mut self, slot: usize, arrival: u64) {
-        self.ready[slot] = arrival;
+        self.meta[slot].ready = arrival;
     }
 
     #[inline]
@@ -215,24 +353,9 @@ impl Cache {
         match self.replacement {
             Replacement::Lru => {
                 self.clock += 1;
-                self.stamp[set * self.ways + way] = self.clock;
+                self.meta[set * self.ways + way].stamp = self.clock;
             }
-            Replacement::PseudoLru => {
-                // Walk from the root; each node's bit points away from the way just used.
-                let (mut node, mut lo, mut span) = (0usize, 0usize, self.ways);
-                while span > 1 {
-                    span /= 2;
-                    let right = way >= lo + span;
-                    if right {
-                        self.tree[set] &= !(1 << node);
-                        lo += span;
-                        node = 2 * node + 2;
-                    } else {
-                        self.tree[set] |= 1 << node;
-                        node = 2 * node + 1;
-                    }
-                }
-            }
+            Replacement::PseudoLru => plru_touch(&mut self.tree[set], self.ways, way),
         }
     }
 
@@ -243,7 +366,7 @@ impl Cache {
             // A way never filled keeps stamp 0 and a filled one has a stamp ≥ 1, so the first
             // least recent way is the first empty one while one is left.
             Replacement::Lru => (0..self.ways)
-                .min_by_key(|&w| self.stamp[base + w])
+                .min_by_key(|&w| self.meta[base + w].stamp)
                 .unwrap_or(0),
             Replacement::PseudoLru => {
                 if let Some(w) = (0..self.ways).find(|&w| self.tags[base + w] == INVALID) {
@@ -261,6 +384,25 @@ impl Cache {
                 }
                 lo
             }
+        }
+    }
+}
+
+/// Tree pseudo-LRU: `way` of `ways` used, in a set's tree bits. Walk from the root; each
+/// node's bit points away from the way just used.
+#[inline]
+fn plru_touch(tree: &mut u64, ways: usize, way: usize) {
+    let (mut node, mut lo, mut span) = (0usize, 0usize, ways);
+    while span > 1 {
+        span /= 2;
+        let right = way >= lo + span;
+        if right {
+            *tree &= !(1 << node);
+            lo += span;
+            node = 2 * node + 2;
+        } else {
+            *tree |= 1 << node;
+            node = 2 * node + 1;
         }
     }
 }
@@ -373,6 +515,77 @@ mod tests {
                 (hits, evictions),
                 "{sets}×{ways}"
             );
+        }
+    }
+
+    /// A fragment's lines looked up at once ([`Cache::lookup_all`], the specialised loops)
+    /// against the same lines looked up one by one as the cycle model did before: the same data
+    /// tick per fragment, the same counters, and the same cache afterwards (the next fragments
+    /// agree too), for LRU and PLRU, every unrolled way count and others, power-of-two set
+    /// counts and not, an ideal cache, with runs of a repeated line and lines still in flight.
+    #[test]
+    fn a_fragments_lookups_at_once_match_lookups_one_by_one() {
+        let arrival = |line: u64, t: u64| t + 40 + (line % 7) * 13;
+        for r in [Replacement::Lru, Replacement::PseudoLru] {
+            for (sets, ways) in [
+                (4usize, 2usize),
+                (8, 4),
+                (2, 8),
+                (4, 16),
+                (1, 4),
+                (3, 4),
+                (4, 3),
+                (5, 1),
+            ] {
+                for ideal in [false, true] {
+                    let mut cfg = CacheConfig {
+                        size_bytes: (64 * sets * ways) as u32,
+                        ways: ways as u32,
+                        replacement: r,
+                        latency_cycles: 2,
+                        ideal,
+                        ..CacheConfig::default()
+                    };
+                    cfg.ideal = ideal;
+                    let (mut one, mut all) = (Cache::new(&cfg, 64, 1), Cache::new(&cfg, 64, 1));
+                    let mut x = 3u64;
+                    let mut t = 0;
+                    for fragment in 0..3000 {
+                        let mut lines = Vec::new();
+                        for _ in 0..fragment % 9 {
+                            x = x
+                                .wrapping_mul(6364136223846793005)
+                                .wrapping_add(1442695040888963407);
+                            let line = (x >> 33) % (2 * (sets * ways) as u64 + 1);
+                            lines.push(line);
+                            if x >> 60 == 0 {
+                                lines.push(line); // a repeat
+                            }
+                        }
+                        t += 1 + (x >> 40) % 30;
+                        let mut want = 0;
+                        for &line in &lines {
+                            let ready = match one.lookup(line, t) {
+                                Lookup::Hit(ready) => ready,
+                                Lookup::Miss(slot) => {
+                                    let a = arrival(line, t + one.latency);
+                                    one.fill(slot, a);
+                                    a
+                                }
+                            };
+                            want = want.max(ready);
+                        }
+                        let got = all.lookup_all(&lines, t, arrival);
+                        assert_eq!(
+                            got, want,
+                            "{r:?} {sets}×{ways} ideal {ideal}: fragment {fragment}"
+                        );
+                        assert_eq!(all.counters(), one.counters(), "{r:?} {sets}×{ways}");
+                    }
+                    assert!(ideal || one.counters().misses > 0);
+                    assert!(one.counters().hits > 0);
+                }
+            }
         }
     }
 

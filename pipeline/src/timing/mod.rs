@@ -812,19 +812,10 @@ impl CycleModel {
             return;
         };
         self.pending -= 1;
-        let mut data = 0;
         let (head, end) = (u.lines_head, u.lines_head + f.lines as usize);
-        for &line in &u.lines[head..end] {
-            let ready = match u.l1.lookup(line, lookup) {
-                Lookup::Hit(ready) => ready,
-                Lookup::Miss(slot) => {
-                    let arrival = self.shared.miss(line, lookup + u.l1.latency);
-                    u.l1.fill(slot, arrival);
-                    arrival
-                }
-            };
-            data = data.max(ready);
-        }
+        let shared = &mut self.shared;
+        let data =
+            u.l1.lookup_all(&u.lines[head..end], lookup, |line, t| shared.miss(line, t));
         u.l1.repeat_hits(f.repeats);
         if end == u.lines.len() {
             u.lines.clear();

@@ -769,3 +769,57 @@ fn forked_timers_that_map_lines_in_their_tasks_replay_to_the_same_report() {
         assert_eq!(got.2, want.2, "misses, tasks of {chunk} calls");
     }
 }
+
+/// A fragment's consecutive samples in one line are one lookup and repeats counted as hits
+/// (the mapping leaves them out, [`AddressMap::bilinear`]): the L1 still counts every access.
+/// A line read again after another is looked up again. Direct calls and forked timers (whose
+/// tasks map the lines) agree, split anywhere.
+#[test]
+fn a_fragments_repeated_lines_are_counted_as_accesses_and_hits() {
+    let cfg = base();
+    // 64-byte lines of 4×4 RGBA8 texels: samples at (0, 0), (1, 1), (2, 2) all read line 0;
+    // (4, 0) reads the next line.
+    let r = run(&cfg, &[vec![vec![(0, 0), (1, 1), (2, 2)]]]);
+    assert_eq!((r.l1.accesses, r.l1.hits, r.l1.misses), (3, 2, 1));
+    let r = run(&cfg, &[vec![vec![(0, 0), (4, 0), (0, 0)]]]);
+    assert_eq!((r.l1.accesses, r.l1.hits, r.l1.misses), (3, 1, 2));
+    // The mapped list holds each run once.
+    let mut m = CycleModel::new(&cfg, &EffectsConfig::default(), &texture());
+    m.begin_fragment(0);
+    for (x, y) in [(0, 0), (1, 1), (4, 0), (5, 1), (6, 2), (0, 0)] {
+        m.bilinear(0, [x, x + 1], [y, y + 1]);
+    }
+    assert_eq!((m.lines.len(), m.repeats), (3, 3), "{:?}", m.lines);
+    // Through forked timers: fragments of runs, cut into tasks of every size.
+    let mut calls = vec![Drive::Quad(0, 0)];
+    let mut fragments = 0;
+    for f in 0..24u32 {
+        calls.push(Drive::Begin(0));
+        for s in 0..(2 + f % 5) {
+            let (x, y) = (4 * (f % 3) + s % 2, (f / 3) % 8 * 4 + s / 3 % 2);
+            calls.push(Drive::Bilinear(0, x, y));
+        }
+        calls.push(Drive::End);
+        fragments += 1;
+    }
+    let model = || {
+        let mut d =
+            deferred::Deferred::new(CycleModel::new(&cfg, &EffectsConfig::default(), &texture()));
+        d.primitive();
+        d
+    };
+    let mut direct = model();
+    drive(&mut direct, &calls);
+    let want = direct.timing(fragments);
+    let l1 = &want.as_ref().unwrap().l1;
+    assert!(l1.hits > l1.misses && l1.accesses == l1.hits + l1.misses);
+    for chunk in [1, 2, 3, 5, 1000] {
+        let mut main = model();
+        for part in calls.chunks(chunk) {
+            let mut f = main.fork().expect("a deferred timer forks");
+            drive(&mut f, part);
+            main.merge(f);
+        }
+        assert_eq!(main.timing(fragments), want, "tasks of {chunk} calls");
+    }
+}
