@@ -770,7 +770,7 @@ impl CycleModel {
                     // A shaded quad leaves the quad FIFO into the front effect units (their
                     // pipelines hold it until addressing); a plain one into the address unit.
                     let mut left_fifo = None;
-                    if ops[effects::FRONT].iter().any(|&n| n > 0) {
+                    if f.has_ops && ops[effects::FRONT].iter().any(|&n| n > 0) {
                         let (first, done) =
                             Self::effect_chain(&self.fx, u, &ops, effects::FRONT, u.quad_avail);
                         u.quad_effects = done;
@@ -857,6 +857,16 @@ impl CycleModel {
     /// Serve fragments while every unit has one addressed (or too many wait), earliest lookup
     /// first; `all` serves every queued fragment.
     fn advance(&mut self, all: bool) {
+        if self.units.len() == 1 {
+            // One unit: its addressed fragment is always the earliest, every unit has one.
+            loop {
+                self.prepare(0);
+                if self.units[0].addressed.is_none() {
+                    return;
+                }
+                self.complete(0);
+            }
+        }
         loop {
             let mut best: Option<(u64, usize)> = None;
             let mut every = true;
@@ -1075,9 +1085,17 @@ impl Timer for CycleModel {
 
     fn end_fragment(&mut self) {
         let u = &mut self.units[self.unit];
-        u.lines.extend_from_slice(&self.lines);
+        let lines = self.lines.len() as u32;
+        if u.lines.is_empty() {
+            // Nothing queued (always so with one unit): hand the lines over instead of copying
+            // them; the unit's emptied vector becomes the next fragment's.
+            std::mem::swap(&mut u.lines, &mut self.lines);
+            u.lines_head = 0;
+        } else {
+            u.lines.extend_from_slice(&self.lines);
+        }
         u.events.push_back(Event::Frag(Frag {
-            lines: self.lines.len() as u32,
+            lines,
             repeats: self.repeats,
             bilinears: self.bilinears,
             conflicts: self.conflicts,
