@@ -266,13 +266,10 @@ impl Cache {
                 break;
             };
             self.clock = clock;
-            let slot = self.miss(line, set);
+            let arrival = self.miss_from::<N, LRU, _>(line, set, hit_at, &mut next);
             clock = self.clock;
-            let arrival = next(line, hit_at);
-            debug_assert!(arrival >= hit_at, "data before the miss left");
-            self.meta[slot].ready = arrival;
             data = data.max(arrival);
-            (last_line, last_slot) = (line, slot);
+            (last_line, last_slot) = (line, self.last_slot);
         }
         (self.clock, self.last_line, self.last_slot) = (clock, last_line, last_slot);
         self.counters.hits += lines.len() as u64 - (self.counters.misses - misses_before);
@@ -319,9 +316,55 @@ impl Cache {
     #[cold]
     #[inline(never)]
     fn miss(&mut self, line: u64, set: usize) -> usize {
+        let w = self.victim(set);
+        self.allocate(line, set, w)
+    }
+
+    /// A miss of [`Cache::lookup_n`], out of its loop in one call: a way allocated
+    /// ([`Cache::miss_n`]), the next level asked at `hit_at`, the slot filled; returns the tick
+    /// the data arrives (the last line and slot are the missed line's).
+    #[inline(never)]
+    fn miss_from<const N: usize, const LRU: bool, F: FnMut(u64, u64) -> u64>(
+        &mut self,
+        line: u64,
+        set: usize,
+        hit_at: u64,
+        next: &mut F,
+    ) -> u64 {
+        let slot = self.miss_n::<N, LRU>(line, set);
+        let arrival = next(line, hit_at);
+        debug_assert!(arrival >= hit_at, "data before the miss left");
+        self.meta[slot].ready = arrival;
+        arrival
+    }
+
+    /// [`Cache::miss`] for `N` ways (`N` = `self.ways`), LRU or not: the LRU victim found by
+    /// an unrolled search of the set's stamps without a branch on them (the first of the
+    /// least recent, as [`Cache::victim`]).
+    #[inline(always)]
+    fn miss_n<const N: usize, const LRU: bool>(&mut self, line: u64, set: usize) -> usize {
+        let base = set * N;
+        let stamps = self
+            .meta
+            .get(base..base + N)
+            .and_then(|w| <&[Meta; N]>::try_from(w).ok());
+        let (true, Some(stamps)) = (LRU, stamps) else {
+            return self.miss(line, set);
+        };
+        let (mut victim, mut oldest) = (0, stamps[0].stamp);
+        for (w, m) in stamps.iter().enumerate().skip(1) {
+            let older = m.stamp < oldest;
+            victim = if older { w } else { victim };
+            oldest = if older { m.stamp } else { oldest };
+        }
+        self.allocate(line, set, victim)
+    }
+
+    /// Way `w` of `set` (the victim) takes `line`: returns its slot.
+    #[inline(always)]
+    fn allocate(&mut self, line: u64, set: usize, w: usize) -> usize {
         let base = set * self.ways;
         self.counters.misses += 1;
-        let w = self.victim(set);
         if self.tags[base + w] != INVALID {
             self.counters.evictions += 1;
         }
@@ -365,9 +408,16 @@ impl Cache {
         match self.replacement {
             // A way never filled keeps stamp 0 and a filled one has a stamp ≥ 1, so the first
             // least recent way is the first empty one while one is left.
-            Replacement::Lru => (0..self.ways)
-                .min_by_key(|&w| self.meta[base + w].stamp)
-                .unwrap_or(0),
+            // The first of the least recent (a strict `<`), in one slice: one bounds check.
+            Replacement::Lru => {
+                let (mut victim, mut oldest) = (0, u64::MAX);
+                for (w, m) in self.meta[base..base + self.ways].iter().enumerate() {
+                    if m.stamp < oldest {
+                        (victim, oldest) = (w, m.stamp);
+                    }
+                }
+                victim
+            }
             Replacement::PseudoLru => {
                 if let Some(w) = (0..self.ways).find(|&w| self.tags[base + w] == INVALID) {
                     return w;
