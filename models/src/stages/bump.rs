@@ -422,7 +422,6 @@ impl BumpMap {
                     .adder("Σw·(K + f·fᵀ)", w + k.max(2 * f) + 9, 3);
             }
         });
-        let sums = if rough { 5 } else { 2 };
         let divide = if ext {
             Op::Recurrence {
                 digits: k.max(f),
@@ -434,16 +433,32 @@ impl BumpMap {
                 range: w + 8,
             }
         };
-        dp.add("/ Σw", divide, sums)
-            .round("f̄", &e.roughness.bump, 2);
+        Self::blend_finish_datapath(e, divide, "", ("bump texel out", 1), dp);
+    }
+
+    /// The blend's finalisation from its sums: the division by Σw (`divide`), f̄ and, with
+    /// roughness, K = M − f̄·f̄ᵀ, and the register of the blended texels (`out`: its name and
+    /// how many texels it holds). `sub` subscripts the labels (the mixture's groups: "_g").
+    pub(crate) fn blend_finish_datapath(
+        e: &crate::config::EffectsConfig,
+        divide: Op,
+        sub: &str,
+        out: (&str, u64),
+        dp: &mut Datapath,
+    ) {
+        let (f, k) = (bits(&e.roughness.bump), bits(&e.roughness.cov));
+        let rough = e.roughness_mode != RoughnessMode::Off;
+        let sums = if rough { 5 } else { 2 };
+        dp.add(&format!("/ Σw{sub}"), divide, sums)
+            .round(&format!("f̄{sub}"), &e.roughness.bump, 2);
         if rough {
-            dp.mul("f̄·f̄ᵀ", f, f, 3)
-                .adder("M − f̄·f̄ᵀ", k + 1, 3)
-                .round("K", &e.roughness.cov, 3);
+            dp.mul(&format!("f̄{sub}·f̄{sub}ᵀ"), f, f, 3)
+                .adder(&format!("M{sub} − f̄{sub}·f̄{sub}ᵀ"), k + 1, 3)
+                .round(&format!("K{sub}"), &e.roughness.cov, 3);
         }
         dp.reg(
-            "bump texel out",
-            (2 * f + if rough { 3 * k } else { 0 }) as u64,
+            out.0,
+            out.1 * (2 * f + if rough { 3 * k } else { 0 }) as u64,
         );
     }
 }

@@ -341,7 +341,6 @@ impl BumpGroups {
         let (f, k) = (bits(&e.roughness.bump), bits(&e.roughness.cov));
         let w = 3 * weight_bits;
         let rough = e.roughness_mode != super::bump::RoughnessMode::Off;
-        let sums = if rough { 5 } else { 2 };
         dp.within("mixture group sums", lookups - 1, |dp| {
             dp.adder("Σw", w + 8, 1).adder("Σw·f", w + f + 8, 2);
             if rough {
@@ -353,24 +352,18 @@ impl BumpGroups {
                     as u64,
             );
         });
+        // The bump fetch's own finalisation, one unit over the groups.
+        let divide = Op::Recurrence {
+            digits: k.max(f),
+            bits: w + 9,
+        };
         dp.within("mixture group blend", 1, |dp| {
-            dp.add(
-                "/ Σw_g",
-                Op::Recurrence {
-                    digits: k.max(f),
-                    bits: w + 9,
-                },
-                sums,
-            )
-            .round("f̄_g", &e.roughness.bump, 2);
-            if rough {
-                dp.mul("f̄_g·f̄_gᵀ", f, f, 3)
-                    .adder("M_g − f̄_g·f̄_gᵀ", k + 1, 3)
-                    .round("K_g", &e.roughness.cov, 3);
-            }
-            dp.reg(
-                "group texels",
-                lookups * (2 * f + if rough { 3 * k } else { 0 }) as u64,
+            super::bump::BumpMap::blend_finish_datapath(
+                e,
+                divide,
+                "_g",
+                ("group texels", lookups),
+                dp,
             );
         });
     }
