@@ -16,7 +16,7 @@ use super::F64_SLACK;
 use super::{Checks, Decision, Evaluated, Io, Num, Rom, Scratch, Stage};
 use crate::config::{FilterKind, MinorAxis, ModelConfig};
 use crate::error::KeyError;
-use crate::fixed::{div_round, rounding_error_ulps, Format};
+use crate::fixed::{div_round, rounding_error_ulps, Format, Quantizer};
 use crate::signals::{Saturations, Signal};
 
 /// The selection's result: the level pair, the probe count and half the probe spacing.
@@ -83,6 +83,10 @@ pub struct AnisoUnit {
     pub max_probes: u32,
     pub step: Format,
     deriv_in: Format,
+    /// The half step for a power-of-two divisor 2^j (footprint assembly's 2N), index j: the
+    /// major vector requantized from deriv + j fraction bits into the step format, the same
+    /// integers and counts as the rounded division (which shifts for a power of two).
+    half_step_pow2: Vec<Quantizer>,
 }
 
 impl AnisoUnit {
@@ -94,6 +98,38 @@ impl AnisoUnit {
             max_probes: cfg.filter.max_probes,
             step: cfg.filter.probe_step,
             deriv_in: cfg.interp.deriv,
+            half_step_pow2: (0..16)
+                .map(|j| Quantizer::new(cfg.interp.deriv.frac_bits + j, cfg.filter.probe_step))
+                .collect(),
+        })
+    }
+
+    /// The half step along the major vector: each component divided by `div` (rounded) into
+    /// the step format.
+    #[inline(always)]
+    fn half_step(&self, major: [i64; 2], div: i128, sat: &mut Saturations) -> [i64; 2] {
+        let pow2 = (div > 0 && div & (div - 1) == 0)
+            .then(|| self.half_step_pow2.get(div.trailing_zeros() as usize))
+            .flatten();
+        match pow2 {
+            Some(q) => {
+                let slot = sat.slot(Signal::LodProbeStep);
+                major.map(|m| q.apply(m, slot))
+            }
+            None => self.half_step_divided(major, div, sat),
+        }
+    }
+
+    /// [`Self::half_step`] by the rounded division, for any divisor.
+    fn half_step_divided(&self, major: [i64; 2], div: i128, sat: &mut Saturations) -> [i64; 2] {
+        let (df, sf) = (self.deriv_in.frac_bits, self.step.frac_bits);
+        major.map(|m| {
+            let q = if sf >= df {
+                div_round((m as i128) << (sf - df), div, self.step.rounding)
+            } else {
+                div_round(m as i128, div << (df - sf), self.step.rounding)
+            };
+            self.step.fit(q, sat.slot(Signal::LodProbeStep))
         })
     }
 
@@ -157,16 +193,7 @@ impl AnisoUnit {
         } else {
             [f.dudy, f.dvdy]
         };
-        let div = step_divisor(self.kind, probes);
-        let (df, sf) = (self.deriv_in.frac_bits, self.step.frac_bits);
-        let half_step = major.map(|m| {
-            let q = if sf >= df {
-                div_round((m as i128) << (sf - df), div, self.step.rounding)
-            } else {
-                div_round(m as i128, div << (df - sf), self.step.rounding)
-            };
-            self.step.fit(q, sat.slot(Signal::LodProbeStep))
-        });
+        let half_step = self.half_step(major, step_divisor(self.kind, probes), sat);
         AnisoOut {
             lod: lod_out,
             probes,

@@ -299,3 +299,45 @@ fn sweep_fixed_agrees_with_float() {
         )
         .unwrap();
 }
+
+/// The power-of-two half step (a requantization) gives the rounded division's integers and
+/// counts at every divisor, width relation, rounding and overflow mode.
+#[test]
+fn power_of_two_half_steps_are_the_rounded_division() {
+    use crate::fixed::{Overflow, Rounding};
+    let modes = [Rounding::Truncate, Rounding::HalfUp, Rounding::HalfEven];
+    let mut runner = crate::test_support::seeded_runner(62, 3000);
+    runner
+        .run(
+            &(
+                any::<i64>(),
+                0u32..64,
+                0u32..16,
+                0usize..3,
+                any::<bool>(),
+                2u32..30,
+                0u32..50,
+            ),
+            |(m, sh, j, mode, wrap, ib, fb)| {
+                let mut cfg = preset("d3d11").unwrap();
+                cfg.filter.probe_step = Format::new(ib, fb.min(60 - ib), true)
+                    .with_rounding(modes[mode])
+                    .with_overflow(if wrap {
+                        Overflow::Wrap
+                    } else {
+                        Overflow::Saturate
+                    });
+                let unit = AnisoUnit::new(&cfg).unwrap();
+                let major = [m >> sh, -(m >> sh) / 3];
+                let (mut a, mut b) = (Saturations::default(), Saturations::default());
+                let div = 1i128 << j;
+                prop_assert_eq!(
+                    unit.half_step(major, div, &mut a),
+                    unit.half_step_divided(major, div, &mut b)
+                );
+                prop_assert_eq!(a.get(Signal::LodProbeStep), b.get(Signal::LodProbeStep));
+                Ok(())
+            },
+        )
+        .unwrap();
+}
