@@ -4,6 +4,7 @@ use proptest::prelude::*;
 use proptest::test_runner::{Config, RngAlgorithm, TestRng, TestRunner};
 
 use crate::config::ModelConfig;
+use crate::fixed::{Format, Overflow, Rounding};
 use crate::stages::aniso::AnisoOut;
 use crate::stages::lod::LodOut;
 
@@ -19,6 +20,26 @@ pub(crate) fn seeded_runner(seed: u8, cases: u32) -> TestRunner {
         },
         TestRng::from_seed(RngAlgorithm::ChaCha, &[seed; 32]),
     )
+}
+
+/// A format for the property tests of the quantizers' fast paths: `int_bits`, `frac_bits`
+/// (cut so that the two stay a valid format's at most 62), the rounding by index (truncate,
+/// half-up, half-even) and wrap or saturate.
+pub(crate) fn test_format(
+    int_bits: u32,
+    frac_bits: u32,
+    signed: bool,
+    rounding: usize,
+    wrap: bool,
+) -> Format {
+    const MODES: [Rounding; 3] = [Rounding::Truncate, Rounding::HalfUp, Rounding::HalfEven];
+    Format::new(int_bits, frac_bits.min(62 - int_bits.min(62)), signed)
+        .with_rounding(MODES[rounding])
+        .with_overflow(if wrap {
+            Overflow::Wrap
+        } else {
+            Overflow::Saturate
+        })
 }
 
 /// Footprints for the fetch tests, as (u, v, selection) in the model's raw formats: centres from

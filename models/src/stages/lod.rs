@@ -470,14 +470,12 @@ impl Stage for LodUnit {
 mod tests {
     use super::*;
     use crate::config::preset;
-    use crate::fixed::{Overflow, Rounding};
     use proptest::prelude::*;
 
     /// The power-of-two sizes' shifted requantization gives the product's integers and counts,
     /// at every size class, rounding and overflow mode.
     #[test]
     fn texel_derivatives_are_the_requantized_products() {
-        let modes = [Rounding::Truncate, Rounding::HalfUp, Rounding::HalfEven];
         let mut runner = crate::test_support::seeded_runner(61, 3000);
         runner
             .run(
@@ -493,13 +491,8 @@ mod tests {
                 ),
                 |(d, sh, s, odd, mode, wrap, ib, fb)| {
                     let mut cfg = preset("d3d11").unwrap();
-                    cfg.lod.deriv_texels = Format::new(ib, fb, true)
-                        .with_rounding(modes[mode])
-                        .with_overflow(if wrap {
-                            Overflow::Wrap
-                        } else {
-                            Overflow::Saturate
-                        });
+                    cfg.lod.deriv_texels =
+                        crate::test_support::test_format(ib, fb, true, mode, wrap);
                     let deriv_in = cfg.interp.deriv;
                     let unit = LodUnit::new(&cfg.lod, deriv_in).unwrap();
                     let d = d >> sh;

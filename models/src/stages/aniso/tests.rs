@@ -304,8 +304,6 @@ fn sweep_fixed_agrees_with_float() {
 /// counts at every divisor, width relation, rounding and overflow mode.
 #[test]
 fn power_of_two_half_steps_are_the_rounded_division() {
-    use crate::fixed::{Overflow, Rounding};
-    let modes = [Rounding::Truncate, Rounding::HalfUp, Rounding::HalfEven];
     let mut runner = crate::test_support::seeded_runner(62, 3000);
     runner
         .run(
@@ -320,13 +318,7 @@ fn power_of_two_half_steps_are_the_rounded_division() {
             ),
             |(m, sh, j, mode, wrap, ib, fb)| {
                 let mut cfg = preset("d3d11").unwrap();
-                cfg.filter.probe_step = Format::new(ib, fb.min(60 - ib), true)
-                    .with_rounding(modes[mode])
-                    .with_overflow(if wrap {
-                        Overflow::Wrap
-                    } else {
-                        Overflow::Saturate
-                    });
+                cfg.filter.probe_step = crate::test_support::test_format(ib, fb, true, mode, wrap);
                 let unit = AnisoUnit::new(&cfg).unwrap();
                 let major = [m >> sh, -(m >> sh) / 3];
                 let (mut a, mut b) = (Saturations::default(), Saturations::default());
