@@ -388,13 +388,7 @@ mod tests {
                 ),
                 |(raw, sh, ib, fb, mode, signed, wrap, from)| {
                     let raw = raw >> sh;
-                    let format = Format::new(ib, fb, signed)
-                        .with_rounding(MODES[mode])
-                        .with_overflow(if wrap {
-                            Overflow::Wrap
-                        } else {
-                            Overflow::Saturate
-                        });
+                    let format = crate::test_support::test_format(ib, fb, signed, mode, wrap);
                     let q = Quantizer::new(from, format);
                     let (mut a, mut b) = (0, 0);
                     prop_assert_eq!(
