@@ -44,6 +44,17 @@ impl WrapMode {
         };
         i as u32
     }
+
+    /// The indices `index` and `index + 1`, mapped: a bilinear footprint's two columns (or
+    /// rows). One test of the mode and size for both.
+    #[inline(always)]
+    pub fn pair(self, index: i64, size: u32) -> [u32; 2] {
+        if self == WrapMode::Repeat && size.is_power_of_two() {
+            let mask = size as i64 - 1;
+            return [(index & mask) as u32, ((index + 1) & mask) as u32];
+        }
+        [self.apply(index, size), self.apply(index + 1, size)]
+    }
 }
 
 /// One MIP level: `width`×`height` texels of four 8-bit codes, row-major. In an sRGB level the
@@ -583,6 +594,22 @@ mod tests {
         assert_eq!(WrapMode::Mirror.apply(-1, 4), 0);
         assert_eq!(WrapMode::Mirror.apply(8, 4), 0);
         assert_eq!(WrapMode::Repeat.apply(5, 1), 0);
+    }
+
+    #[test]
+    fn wrap_pairs_are_two_applies() {
+        for mode in [WrapMode::Repeat, WrapMode::Clamp, WrapMode::Mirror] {
+            for size in [1u32, 2, 3, 4, 5, 8, 12, 16, 1024] {
+                for index in -70i64..70 {
+                    let i = index * (size as i64 + 3) / 7;
+                    assert_eq!(
+                        mode.pair(i, size),
+                        [mode.apply(i, size), mode.apply(i + 1, size)],
+                        "{mode:?} size {size} index {i}"
+                    );
+                }
+            }
+        }
     }
 
     #[test]

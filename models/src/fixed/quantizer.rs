@@ -82,9 +82,10 @@ pub struct Quantizer {
 /// How a [`Quantizer`] brings its input to the format's resolution.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 enum Shift {
-    /// Fewer fraction bits: a rounded right shift (below 63 bits).
+    /// Fewer fraction bits: a rounded right shift (1 to 62 bits).
     Right(Rounder),
-    /// More fraction bits: an exact left shift (below 63 bits) while no bit leaves the i64.
+    /// More (or the same) fraction bits: an exact left shift (below 63 bits) while no bit
+    /// leaves the i64.
     Left(u32),
     /// Anything else: [`Format::requantize`].
     General,
@@ -94,6 +95,9 @@ impl Quantizer {
     pub fn new(from_frac: u32, format: Format) -> Self {
         let shift = if from_frac >= format.frac_bits {
             match from_frac - format.frac_bits {
+                // The same fraction bits: nothing to round, an exact shift by 0 (cheaper than
+                // the rounding formula, and no third arm in the hot match).
+                0 => Shift::Left(0),
                 s if s < 63 => Shift::Right(Rounder::new(s, format.rounding)),
                 _ => Shift::General,
             }
@@ -400,6 +404,31 @@ mod tests {
                 },
             )
             .unwrap();
+    }
+
+    /// The same fraction bits (no rounding, `Shift::Left(0)`): every mode, at and beyond the
+    /// range's edges, counted and saturated or wrapped as `requantize` does.
+    #[test]
+    fn quantizer_without_shift_is_requantize() {
+        let mut checked = 0;
+        for mode in 0..3 {
+            for (signed, wrap) in [(false, false), (true, false), (true, true), (false, true)] {
+                let format = crate::test_support::test_format(6, 5, signed, mode, wrap);
+                let q = Quantizer::new(5, format);
+                assert_eq!(q.shift, Shift::Left(0));
+                let (lo, hi) = (format.min_raw(), format.max_raw());
+                for edge in [lo, hi, 0, i64::MIN / 2, i64::MAX / 2] {
+                    for raw in edge.saturating_sub(3)..=edge.saturating_add(3) {
+                        let (mut a, mut b) = (0, 0);
+                        let got = q.apply(raw, &mut a);
+                        assert_eq!(got, format.requantize(raw as i128, 5, &mut b), "{raw}");
+                        assert_eq!(a, b, "{raw}");
+                        checked += 1;
+                    }
+                }
+            }
+        }
+        assert!(checked > 300);
     }
 
     #[test]

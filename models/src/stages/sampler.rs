@@ -549,10 +549,8 @@ impl SamplerUnit {
     ) -> [i64; 4] {
         let (i0, a) = self.coord(u, level.width, sat);
         let (j0, b) = self.coord(v, level.height, sat);
-        let x0 = wrap.u.apply(i0, level.width);
-        let x1 = wrap.u.apply(i0 + 1, level.width);
-        let y0 = wrap.v.apply(j0, level.height);
-        let y1 = wrap.v.apply(j0 + 1, level.height);
+        let [x0, x1] = wrap.u.pair(i0, level.width);
+        let [y0, y1] = wrap.v.pair(j0, level.height);
         work.bilinear(level_index, [x0, x1], [y0, y1]);
         if let Some(w) = &level.wide {
             let at = |x: u32, y: u32| (y * level.width + x) as usize;
