@@ -565,7 +565,7 @@ impl SamplerUnit {
         ];
         let cf = self.cfg.color.frac_bits;
         if level.color_space == ColorSpace::Srgb {
-            return self.bilinear_srgb(&texels, a, b);
+            return self.bilinear_srgb(texels, a, b);
         }
         if let Some(lanes) = &self.lanes {
             return lanes.bilinear(&texels, a, b);
@@ -586,7 +586,7 @@ impl SamplerUnit {
     /// `srgb_frac_bits`, alpha (linear) shifted to the same width; then the same lerps. Out of
     /// line, so that the 8-bit path's code stays as it was.
     #[inline(never)]
-    fn bilinear_srgb(&self, texels: &[[u8; 4]; 4], a: i64, b: i64) -> [i64; 4] {
+    fn bilinear_srgb(&self, texels: [[u8; 4]; 4], a: i64, b: i64) -> [i64; 4] {
         let d = self.cfg.srgb_table_frac_bits();
         let base = self.cfg.color.frac_bits - d;
         let table = &self.srgb_table;
