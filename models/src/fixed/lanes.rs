@@ -11,6 +11,10 @@
 //! the low bits and, up to r0, the high bits of the signed product, so the rounding is the
 //! [`Rounder`]'s own formula applied per lane (the parity the ties-to-even rule needs is that
 //! of ⌊S / 2^t⌋ − r0).
+//!
+//! The same lanes serve the colours after the filter ([`Packed`]): the trilinear lerp between
+//! two levels and a probe loop's sum and rounded average ([`LaneRounder`]), where the colour
+//! format and the LOD fraction leave every lane below 2^32.
 
 use super::{Rounder, Rounding};
 
@@ -25,18 +29,115 @@ const LOW_BIT_LANES: u64 = 0x0000_0001_0000_0001;
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 enum Column {
     /// The colour format has exactly the weights' fraction bits: the column lerp rounds by t.
-    Rounded {
-        /// Per 32-bit lane: the tie rule's parity mask (1 for ties to even, else 0) and the
-        /// bias that turns the rounder's compare into a carry (`Rounder::carry_constants`).
-        odd: u64,
-        bias: u64,
-        /// Per 32-bit lane: the quotient's 32 − t bits and the remainder's t bits.
-        floor_mask: u64,
-        rem_mask: u64,
-    },
+    Rounded(LaneRounder),
     /// The colour format has at least twice the weights' fraction bits beyond the texels':
     /// the column lerp drops nothing, and the result is S·2^(cf − 2t).
     Exact { left: u32 },
+}
+
+/// Four colour channels in two words of 32-bit lanes: `lo` holds channels 0 and 1, `hi`
+/// channels 2 and 3 (the layout the column lerp leaves them in), each in 0..2^32.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+pub struct Packed {
+    lo: u64,
+    hi: u64,
+}
+
+impl Packed {
+    /// Channels 0..=3, each in 0..2^32.
+    #[inline(always)]
+    pub fn from_channels(c: [i64; 4]) -> Self {
+        let lane = |x: i64| x as u64 & 0xFFFF_FFFF;
+        Packed {
+            lo: lane(c[0]) | lane(c[1]) << 32,
+            hi: lane(c[2]) | lane(c[3]) << 32,
+        }
+    }
+
+    #[inline(always)]
+    pub fn channels(self) -> [i64; 4] {
+        [
+            self.lo & 0xFFFF_FFFF,
+            self.lo >> 32,
+            self.hi & 0xFFFF_FFFF,
+            self.hi >> 32,
+        ]
+        .map(|x| x as i64)
+    }
+
+    /// self + other·2^shift, lane by lane: the caller keeps every lane's sum below 2^32.
+    #[inline(always)]
+    pub fn add_shifted(self, other: Packed, shift: u32) -> Packed {
+        Packed {
+            lo: self.lo + (other.lo << shift),
+            hi: self.hi + (other.hi << shift),
+        }
+    }
+}
+
+/// A right shift by t (1..=31) bits of every 32-bit lane with a [`Rounder`]'s rounding, its
+/// compare taken as a carry out of the remainder (`Rounder::carry_constants`): rem + 1 + bias
+/// < 2^(t + 1) ≤ 2^32, so no lane carries into the next.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub struct LaneRounder {
+    t: u32,
+    /// Per lane: the tie rule's parity mask (1 for ties to even, else 0) and the bias.
+    odd: u64,
+    bias: u64,
+    /// Per lane: the quotient's 32 − t bits and the remainder's t bits.
+    floor_mask: u64,
+    rem_mask: u64,
+}
+
+impl LaneRounder {
+    /// `None` for shifts outside 1..=31.
+    pub fn new(t: u32, rounding: Rounding) -> Option<Self> {
+        if !(1..=31).contains(&t) {
+            return None;
+        }
+        let (odd, bias) = Rounder::new(t, rounding).carry_constants();
+        let per_lane = |x: u64| x * LOW_BIT_LANES;
+        Some(LaneRounder {
+            t,
+            odd: per_lane(odd as u64),
+            bias: per_lane(bias as u64),
+            floor_mask: per_lane((1 << (32 - t)) - 1),
+            rem_mask: per_lane((1 << t) - 1),
+        })
+    }
+
+    /// Per lane, ⌊s / 2^t⌋ rounded up as the rounding says, where the tie's parity is that of
+    /// ⌊s / 2^t⌋ − base: `base` holds the lanes of a value whose multiple of 2^t is in s (a
+    /// lerp's first operand), 0 for a plain shift.
+    #[inline(always)]
+    fn round(&self, s: u64, base: u64) -> u64 {
+        let t = self.t;
+        let floor = (s >> t) & self.floor_mask;
+        let rem = s & self.rem_mask;
+        // ⌊(s − base·2^t) / 2^t⌋ = floor − base: its parity is floor's xor base's.
+        let parity = (floor ^ base) & self.odd;
+        floor + (((rem + parity + self.bias) >> t) & LOW_BIT_LANES)
+    }
+
+    /// Each channel shifted right by t with the rounding (`Rounder::apply` per channel).
+    #[inline(always)]
+    pub fn shift(&self, p: Packed) -> Packed {
+        Packed {
+            lo: self.round(p.lo, 0),
+            hi: self.round(p.hi, 0),
+        }
+    }
+
+    /// a + round((b − a)·w / 2^t) per channel, w in 0..=2^t (the sampler's level lerp), for
+    /// channels below 2^(32 − t): a·(2^t − w) + b·w is a·2^t + (b − a)·w, below 2^32.
+    #[inline(always)]
+    pub fn lerp(&self, a: Packed, b: Packed, w: u64) -> Packed {
+        let v = (1u64 << self.t) - w;
+        Packed {
+            lo: self.round(a.lo * v + b.lo * w, a.lo),
+            hi: self.round(a.hi * v + b.hi * w, a.hi),
+        }
+    }
 }
 
 /// The four-channel bilinear filter of 8-bit texels, where the widths allow it.
@@ -57,14 +158,7 @@ impl LaneLerp {
         }
         let t = weight_bits;
         let column = if color_frac_bits == t {
-            let (odd, bias) = Rounder::new(t, rounding).carry_constants();
-            let per_lane = |x: u64| x * LOW_BIT_LANES;
-            Column::Rounded {
-                odd: per_lane(odd as u64),
-                bias: per_lane(bias as u64),
-                floor_mask: per_lane((1 << (32 - t)) - 1),
-                rem_mask: per_lane((1 << t) - 1),
-            }
+            Column::Rounded(LaneRounder::new(t, rounding)?)
         } else if color_frac_bits >= 2 * t {
             Column::Exact {
                 left: color_frac_bits - 2 * t,
@@ -83,6 +177,31 @@ impl LaneLerp {
     /// give.
     #[inline(always)]
     pub fn bilinear(&self, texels: &[[u8; 4]; 4], a: i64, b: i64) -> [i64; 4] {
+        let (lo, hi) = self.columns(texels, a, b);
+        let out = Packed { lo, hi }.channels();
+        match self.column {
+            Column::Exact { left } => out.map(|x| x << left),
+            Column::Rounded(_) => out,
+        }
+    }
+
+    /// As [`bilinear`](Self::bilinear), packed: for colour formats of at most 24 fraction bits
+    /// (an exact column lerp's S·2^(cf − 2t) is below 2^(8 + cf)).
+    #[inline(always)]
+    pub fn bilinear_packed(&self, texels: &[[u8; 4]; 4], a: i64, b: i64) -> Packed {
+        let (lo, hi) = self.columns(texels, a, b);
+        match self.column {
+            Column::Exact { left } => Packed {
+                lo: lo << left,
+                hi: hi << left,
+            },
+            Column::Rounded(_) => Packed { lo, hi },
+        }
+    }
+
+    /// The column lerps' results in two words of 32-bit lanes (before an exact lerp's shift).
+    #[inline(always)]
+    fn columns(&self, texels: &[[u8; 4]; 4], a: i64, b: i64) -> (u64, u64) {
         let t = self.weight_bits;
         let one = 1u64 << t;
         let (a, b) = (a as u64, b as u64);
@@ -95,28 +214,9 @@ impl LaneLerp {
         let (r1_lo, r1_hi) = (r1 & EVEN_LANES, (r1 >> 16) & EVEN_LANES);
         let s_lo = r0_lo * (one - b) + r1_lo * b;
         let s_hi = r0_hi * (one - b) + r1_hi * b;
-        let (lo, hi) = match self.column {
-            Column::Rounded {
-                odd,
-                bias,
-                floor_mask,
-                rem_mask,
-            } => {
-                let round = |s: u64, r0: u64| {
-                    let floor = (s >> t) & floor_mask;
-                    let rem = s & rem_mask;
-                    // ⌊(S − r0·2^t) / 2^t⌋ = floor − r0: its parity is floor's xor r0's.
-                    let parity = (floor ^ r0) & odd;
-                    floor + (((rem + parity + bias) >> t) & LOW_BIT_LANES)
-                };
-                (round(s_lo, r0_lo), round(s_hi, r0_hi))
-            }
-            Column::Exact { .. } => (s_lo, s_hi),
-        };
-        let out = [lo & 0xFFFF_FFFF, lo >> 32, hi & 0xFFFF_FFFF, hi >> 32].map(|x| x as i64);
         match self.column {
-            Column::Exact { left } => out.map(|x| x << left),
-            Column::Rounded { .. } => out,
+            Column::Rounded(round) => (round.round(s_lo, r0_lo), round.round(s_hi, r0_hi)),
+            Column::Exact { .. } => (s_lo, s_hi),
         }
     }
 }
@@ -193,6 +293,50 @@ mod tests {
             }
         }
         assert!(checked > 100_000);
+    }
+
+    /// The lanes' rounded shift and lerp are the [`Rounder`]'s, per channel, at every shift and
+    /// rounding, with lane values at their limits (a carry into the next lane would show).
+    #[test]
+    fn lane_rounder_is_the_rounder_per_channel() {
+        let mut rng = Lcg(11);
+        let mut checked = 0;
+        for rounding in [Rounding::Truncate, Rounding::HalfUp, Rounding::HalfEven] {
+            assert_eq!(LaneRounder::new(0, rounding), None);
+            assert_eq!(LaneRounder::new(32, rounding), None);
+            for t in 1..=31u32 {
+                let lanes = LaneRounder::new(t, rounding).unwrap();
+                let r = Rounder::new(t, rounding);
+                // Colours below 2^(32 − t), so that a lerp's a·(2^t − w) + b·w stays in a lane.
+                let top = (1u64 << (32 - t)) - 1;
+                for i in 0..600 {
+                    let pick = |rng: &mut Lcg, m: u64| match i % 4 {
+                        0 => m,
+                        1 => 0,
+                        _ => (rng.next() << 31 | rng.next()) % (m + 1),
+                    };
+                    let a: [i64; 4] = std::array::from_fn(|_| pick(&mut rng, top) as i64);
+                    let b: [i64; 4] = std::array::from_fn(|_| pick(&mut rng, top) as i64);
+                    let w = pick(&mut rng, 1 << t) as i64;
+                    let got =
+                        lanes.lerp(Packed::from_channels(a), Packed::from_channels(b), w as u64);
+                    let want: [i64; 4] =
+                        std::array::from_fn(|ch| a[ch] + r.apply((b[ch] - a[ch]) * w));
+                    assert_eq!(
+                        got.channels(),
+                        want,
+                        "t {t} {rounding:?} a {a:?} b {b:?} w {w}"
+                    );
+                    // Any lane value for the plain shift.
+                    let s: [i64; 4] =
+                        std::array::from_fn(|_| pick(&mut rng, u32::MAX as u64) as i64);
+                    let got = lanes.shift(Packed::from_channels(s)).channels();
+                    assert_eq!(got, s.map(|x| r.apply(x)), "t {t} {rounding:?} s {s:?}");
+                    checked += 1;
+                }
+            }
+        }
+        assert!(checked > 50_000);
     }
 
     #[test]

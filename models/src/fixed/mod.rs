@@ -13,7 +13,7 @@ mod convert;
 mod lanes;
 mod quantizer;
 pub use convert::*;
-pub use lanes::LaneLerp;
+pub use lanes::{LaneLerp, LaneRounder, Packed};
 pub use quantizer::{ExpQuantizer, Quantizer, Rounder, WideQuantizer};
 
 /// How bits below the output's resolution are dropped.

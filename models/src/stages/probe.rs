@@ -18,7 +18,8 @@ use super::words::Fields;
 use super::Fx;
 use super::{Checks, Eval, Evaluated, FetchIn, Io, Num, Scratch, Stage};
 use crate::config::{FilterKind, ModelConfig};
-use crate::fixed::{div_round, div_round_i64, rounding_error_ulps, Format, Quantizer, Rounder};
+use crate::fixed::{div_round, div_round_i64, rounding_error_ulps, Format, LaneRounder, Packed};
+use crate::fixed::{Quantizer, Rounder};
 use crate::signals::{Saturations, Signal};
 use crate::texture::Texture;
 
@@ -43,6 +44,9 @@ pub struct ProbeUnit {
     /// With the unchecked sum, the average of 2^k probes: a rounded shift by k + `accum_shift`
     /// (entry k), whose result (a mean of colours) is a colour.
     average_shifts: Vec<Rounder>,
+    /// The unchecked sum and its average in 32-bit lanes, where the sampler's level lerp has
+    /// them.
+    packed: Option<PackedProbes>,
     /// Bits kept of each weight factor of an effect map's fetch (`effects.fetch_weight_bits`).
     pub(crate) weight_bits: u32,
 }
@@ -54,8 +58,10 @@ impl ProbeUnit {
             .accum
             .frac_bits
             .saturating_sub(cfg.sampler.color.frac_bits);
+        let sampler = SamplerUnit::new(&cfg.sampler, cfg.interp.uv, cfg.lod.lambda.frac_bits);
         ProbeUnit {
-            sampler: SamplerUnit::new(&cfg.sampler, cfg.interp.uv, cfg.lod.lambda.frac_bits),
+            packed: PackedProbes::new(&sampler, accum_shift),
+            sampler,
             kind: cfg.filter.kind,
             uv: cfg.interp.uv,
             step: cfg.filter.probe_step,
@@ -180,6 +186,26 @@ impl ProbeUnit {
             self.probe_line(v, a.half_step[1], n),
         );
         let exact = n <= self.accum_exact_probes;
+        if exact {
+            if let Some(p) = &self.packed {
+                // The exact path's integers in lanes: the sums below 2^32, then the average's
+                // rounded shift per lane.
+                if let Some(average) = p.average.get(n.trailing_zeros() as usize) {
+                    if n.is_power_of_two() && n <= p.max_probes {
+                        let mut acc = Packed::default();
+                        for i in 0..n {
+                            let ui = self.probe_at(&line_u, i, sat);
+                            let vi = self.probe_at(&line_v, i, sat);
+                            let c = self
+                                .sampler
+                                .run_packed(tex, wrap, ui, vi, &a.lod, sat, work, &p.level);
+                            acc = acc.add_shifted(c, self.accum_shift);
+                        }
+                        return average.shift(acc).channels();
+                    }
+                }
+            }
+        }
         for i in 0..n {
             let ui = self.probe_at(&line_u, i, sat);
             let vi = self.probe_at(&line_v, i, sat);
@@ -247,6 +273,34 @@ impl ProbeUnit {
             })
             .fold(0.0, f64::max);
         worst + e(&self.accum) + e(&self.sampler.cfg.color)
+    }
+}
+
+/// The probe loop's colours in 32-bit lanes ([`Packed`]).
+#[derive(Clone, Debug)]
+struct PackedProbes {
+    /// The sampler's level lerp.
+    level: LaneRounder,
+    /// The average of 2^k probes: a rounded shift by k + the accumulator's extra fraction bits.
+    average: Vec<LaneRounder>,
+    /// The most probes whose sum keeps every lane below 2^32.
+    max_probes: u32,
+}
+
+impl PackedProbes {
+    fn new(sampler: &SamplerUnit, accum_shift: u32) -> Option<Self> {
+        let color = &sampler.cfg.color;
+        let one = (color.max_raw() as u64).checked_shl(accum_shift)?;
+        if one == 0 || one.leading_zeros() < 32 {
+            return None;
+        }
+        Some(PackedProbes {
+            level: *sampler.level_lanes()?,
+            average: (0..=MAX_AVERAGE_LOG2)
+                .map_while(|k| LaneRounder::new(k + accum_shift, color.rounding))
+                .collect(),
+            max_probes: (u32::MAX as u64 / one) as u32,
+        })
     }
 }
 
@@ -394,7 +448,7 @@ impl Filter for Anisotropic {
 mod tests {
     use super::*;
     use crate::config::preset;
-    use crate::fixed::grid_of_f64;
+    use crate::fixed::{grid_of_f64, Rounding};
     use crate::stages::aniso::AnisoUnit;
     use crate::stages::interp::FragmentUv;
     use crate::stages::lod::TexDims;
@@ -538,6 +592,109 @@ mod tests {
         assert!(
             fast_paths > 4,
             "the unchecked sum was taken {fast_paths} times"
+        );
+    }
+
+    /// The probe loop in 32-bit lanes gives the channel-by-channel loop's colours, counts and
+    /// work: 8-bit, sRGB and half-float textures, every rounding, LOD fractions and
+    /// accumulators up to the lanes' limits (where the lanes give way to the channel loop).
+    #[test]
+    fn packed_probe_loop_equals_the_channel_loop() {
+        use crate::formats::ColorSpace;
+        use crate::formats::TexelFormat;
+        use crate::texture::noise_texture;
+        let noise = noise_texture(64, 64, 99);
+        let srgb = Texture::stored(
+            64,
+            64,
+            noise.levels[0].texels.clone(),
+            TexelFormat::Rgba8,
+            ColorSpace::Srgb,
+        )
+        .unwrap();
+        let half = Texture::stored_wide(
+            64,
+            64,
+            noise.levels[0]
+                .texels
+                .iter()
+                .map(|t| t.map(|c| c as f64 / 200.0))
+                .collect(),
+            TexelFormat::Rgba16f,
+        )
+        .unwrap();
+        let mut rng = 0x9E37_79B9_7F4A_7C15u64;
+        let mut next = move |m: u64| {
+            rng ^= rng << 13;
+            rng ^= rng >> 7;
+            rng ^= rng << 17;
+            rng % m
+        };
+        let (mut packed_runs, mut channel_runs) = (0, 0);
+        for rounding in [Rounding::Truncate, Rounding::HalfUp, Rounding::HalfEven] {
+            let widths = [
+                (8, (14, 16)),
+                (4, (14, 16)),
+                (12, (10, 8)),
+                (8, (20, 20)),
+                (8, (18, 22)),
+            ];
+            for (lod_frac, accum) in widths {
+                let (_, _, mut cfg) = setup(FilterKind::Footprint, "d3d11");
+                cfg.sampler.color = cfg.sampler.color.with_rounding(rounding);
+                cfg.lod.lambda.frac_bits = lod_frac;
+                cfg.filter.accum = Format::new(accum.0, accum.1, false);
+                let a = AnisoUnit::new(&cfg).unwrap();
+                let p = ProbeUnit::new(&cfg);
+                let lanes = p.packed.as_ref().expect("d3d11's widths have lanes");
+                let mut channels = p.clone();
+                channels.packed = None;
+                for tex in [&noise, &srgb, &half] {
+                    for _ in 0..60 {
+                        let ratio = 1.0 + next(40) as f64;
+                        let g = |x: f64| grid_of_f64(&cfg.interp.deriv, x).unwrap() as i64;
+                        let f = FragmentUv {
+                            u: next(1 << 40) as i64,
+                            v: next(1 << 40) as i64,
+                            dudx: g(ratio / 64.0),
+                            dvdx: g(next(5) as f64 / 64.0),
+                            dudy: g(-(next(3) as f64) / 64.0),
+                            dvdy: g((1 + next(4)) as f64 / 64.0),
+                        };
+                        let sel = a.run_fixed(&f, DIMS_64, &mut Saturations::default());
+                        let n = sel.probes;
+                        if n > 1 && n.is_power_of_two() && n <= lanes.max_probes {
+                            packed_runs += 1;
+                        } else if n > 1 {
+                            // Beyond the lanes' limit: the channel loop.
+                            channel_runs += 1;
+                        }
+                        let run = |unit: &ProbeUnit| {
+                            let (mut sat, mut work) =
+                                (Saturations::default(), SampleWork::default());
+                            let c = unit.run_fixed(
+                                tex,
+                                Wrap::default(),
+                                f.u,
+                                f.v,
+                                &sel,
+                                &mut sat,
+                                &mut work,
+                            );
+                            (c, sat.total(), work)
+                        };
+                        assert_eq!(
+                            run(&p),
+                            run(&channels),
+                            "{rounding:?} lod {lod_frac} accum {accum:?} n {n}"
+                        );
+                    }
+                }
+            }
+        }
+        assert!(
+            packed_runs > 300 && channel_runs > 50,
+            "{packed_runs} packed, {channel_runs} not"
         );
     }
 

@@ -17,7 +17,8 @@ use super::{Checks, Eval, Evaluated, FetchIn, Io, Num, Scratch, Stage};
 use crate::cost::{bits, Datapath, Op};
 use crate::error::KeyError;
 use crate::fixed::check_formats;
-use crate::fixed::{round_shift, rounding_error_ulps, Format, LaneLerp, Quantizer, Rounder};
+use crate::fixed::{round_shift, rounding_error_ulps, Format, LaneLerp, LaneRounder, Packed};
+use crate::fixed::{Quantizer, Rounder};
 use crate::formats::{ColorSpace, Decoder};
 use crate::signals::{Saturations, Signal};
 use crate::texture::{bilinear_f64, Level, Texture, WrapMode};
@@ -378,6 +379,35 @@ impl Work for SampleWork {
     }
 }
 
+/// What a bilinear sample is delivered as: four channels, or the same in 32-bit lanes
+/// ([`Packed`]); one filter for both.
+trait Sample: Copy {
+    fn channels(c: [i64; 4]) -> Self;
+    fn lanes(lanes: &LaneLerp, texels: &[[u8; 4]; 4], a: i64, b: i64) -> Self;
+}
+
+impl Sample for [i64; 4] {
+    #[inline(always)]
+    fn channels(c: [i64; 4]) -> Self {
+        c
+    }
+    #[inline(always)]
+    fn lanes(lanes: &LaneLerp, texels: &[[u8; 4]; 4], a: i64, b: i64) -> Self {
+        lanes.bilinear(texels, a, b)
+    }
+}
+
+impl Sample for Packed {
+    #[inline(always)]
+    fn channels(c: [i64; 4]) -> Self {
+        Packed::from_channels(c)
+    }
+    #[inline(always)]
+    fn lanes(lanes: &LaneLerp, texels: &[[u8; 4]; 4], a: i64, b: i64) -> Self {
+        lanes.bilinear_packed(texels, a, b)
+    }
+}
+
 /// How a texture is addressed.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Default)]
 pub struct Wrap {
@@ -402,6 +432,9 @@ pub struct SamplerUnit {
     texel_lerp: TexelLerp,
     /// The same lerps four channels at a time, where the widths let every lane fit.
     lanes: Option<LaneLerp>,
+    /// The level lerp likewise, where the bilinear lerps have lanes and a colour times the
+    /// LOD weight's 2^lod_frac_bits fits a 32-bit lane.
+    level_lanes: Option<LaneRounder>,
     /// sRGB textures: the decode table (linear texel units at `srgb_frac_bits`) and the lerps
     /// between decoded texels.
     srgb_table: Box<[u32; 256]>,
@@ -451,6 +484,7 @@ impl SamplerUnit {
         let weight_bits = cfg.texel_coord.frac_bits.max(lod_frac_bits);
         let narrow = cfg.color.magnitude_bits() + 1 + weight_bits <= 62;
         let r = cfg.color.rounding;
+        let lanes = LaneLerp::new(cfg.texel_coord.frac_bits, cfg.color.frac_bits, r);
         SamplerUnit {
             cfg: cfg.clone(),
             uv_in,
@@ -460,11 +494,13 @@ impl SamplerUnit {
             lerp_lod: Rounder::new(lod_frac_bits, r),
             coord_q: Quantizer::new(uv_in.frac_bits + 1, cfg.texel_coord),
             texel_lerp: TexelLerp::new(&cfg.color, cfg.texel_coord.frac_bits, 0),
-            lanes: LaneLerp::new(
-                cfg.texel_coord.frac_bits,
-                cfg.color.frac_bits,
-                cfg.color.rounding,
-            ),
+            level_lanes: match (lanes, narrow) {
+                (Some(_), true) if cfg.color.magnitude_bits() + lod_frac_bits <= 32 => {
+                    LaneRounder::new(lod_frac_bits, r)
+                }
+                _ => None,
+            },
+            lanes,
             srgb_table: Box::new(crate::srgb::decode_table(cfg.srgb_table_frac_bits())),
             srgb_lerp: TexelLerp::new(
                 &cfg.color,
@@ -537,7 +573,7 @@ impl SamplerUnit {
 
     #[allow(clippy::too_many_arguments)]
     #[inline(always)]
-    fn bilinear(
+    fn bilinear<C: Sample>(
         &self,
         level: &Level,
         level_index: u32,
@@ -546,7 +582,7 @@ impl SamplerUnit {
         v: i64,
         sat: &mut Saturations,
         work: &mut impl Work,
-    ) -> [i64; 4] {
+    ) -> C {
         let (i0, a) = self.coord(u, level.width, sat);
         let (j0, b) = self.coord(v, level.height, sat);
         let [x0, x1] = wrap.u.pair(i0, level.width);
@@ -555,7 +591,7 @@ impl SamplerUnit {
         if let Some(w) = &level.wide {
             let at = |x: u32, y: u32| (y * level.width + x) as usize;
             let at = [at(x0, y0), at(x1, y0), at(x0, y1), at(x1, y1)];
-            return self.bilinear_wide(w, at, a, b, sat);
+            return C::channels(self.bilinear_wide(w, at, a, b, sat));
         }
         let texels = [
             level.texel(x0, y0),
@@ -565,21 +601,21 @@ impl SamplerUnit {
         ];
         let cf = self.cfg.color.frac_bits;
         if level.color_space == ColorSpace::Srgb {
-            return self.bilinear_srgb(texels, a, b);
+            return C::channels(self.bilinear_srgb(texels, a, b));
         }
         if let Some(lanes) = &self.lanes {
-            return lanes.bilinear(&texels, a, b);
+            return C::lanes(lanes, &texels, a, b);
         }
         // Products of a texel difference (|B − A| ≤ 255) and a weight always fit an i64.
         // One match per sample; each arm is its own loop.
-        match self.texel_lerp {
+        C::channels(match self.texel_lerp {
             TexelLerp::Exact { left } => {
                 self.filter(&texels, b, |p, q| (p << cf) + (((q - p) * a) << left))
             }
             TexelLerp::Rounded(round) => {
                 self.filter(&texels, b, |p, q| (p << cf) + round.apply((q - p) * a))
             }
-        }
+        })
     }
 
     /// The bilinear lerps of sRGB texels: RGB decoded by the table to linear texel units at
@@ -695,16 +731,48 @@ impl SamplerUnit {
     ) -> [i64; 4] {
         work.probe();
         let l = lod.level;
-        let c0 = self.bilinear(&tex.levels[l as usize], l, wrap, u, v, sat, work);
+        let c0: [i64; 4] = self.bilinear(&tex.levels[l as usize], l, wrap, u, v, sat, work);
         if lod.frac == 0 {
             return c0;
         }
-        let c1 = self.bilinear(&tex.levels[l as usize + 1], l + 1, wrap, u, v, sat, work);
+        let c1: [i64; 4] = self.bilinear(&tex.levels[l as usize + 1], l + 1, wrap, u, v, sat, work);
         let mut out = [0i64; 4];
         for ch in 0..4 {
             out[ch] = self.lerp(c0[ch], c1[ch], lod.frac, &self.lerp_lod);
         }
         out
+    }
+
+    /// The fixed-point kernel with its colours in 32-bit lanes, at the widths that allow it
+    /// ([`level_lanes`](Self::level_lanes)): the same integers as [`run_fixed`](Self::run_fixed)'s
+    /// channel-by-channel path.
+    #[allow(clippy::too_many_arguments)]
+    #[inline(always)]
+    pub fn run_packed(
+        &self,
+        tex: &Texture,
+        wrap: Wrap,
+        u: i64,
+        v: i64,
+        lod: &LodOut<i64>,
+        sat: &mut Saturations,
+        work: &mut impl Work,
+        lanes: &LaneRounder,
+    ) -> Packed {
+        work.probe();
+        let l = lod.level;
+        let c0: Packed = self.bilinear(&tex.levels[l as usize], l, wrap, u, v, sat, work);
+        if lod.frac == 0 {
+            return c0;
+        }
+        let c1: Packed = self.bilinear(&tex.levels[l as usize + 1], l + 1, wrap, u, v, sat, work);
+        lanes.lerp(c0, c1, lod.frac as u64)
+    }
+
+    /// The level lerp four channels at a time ([`run_packed`](Self::run_packed)), where the
+    /// colour format and the LOD fraction fit 32-bit lanes; `None` otherwise.
+    pub fn level_lanes(&self) -> Option<&LaneRounder> {
+        self.level_lanes.as_ref()
     }
 
     pub fn to_f64(&self, c: &[i64; 4]) -> [f64; 4] {
@@ -959,8 +1027,19 @@ mod tests {
                     let s = sampler_with(cf, colf, 8, r);
                     let (u, v) = (u as i64 >> 8, v as i64 >> 8);
                     let mut sat = Saturations::default();
-                    let got =
+                    let got: [i64; 4] =
                         s.bilinear(level, 0, wrap, u, v, &mut sat, &mut SampleWork::default());
+                    // The same sample in 32-bit lanes (colours below 2^28 here).
+                    let packed: Packed = s.bilinear(
+                        level,
+                        0,
+                        wrap,
+                        u,
+                        v,
+                        &mut Saturations::default(),
+                        &mut SampleWork::default(),
+                    );
+                    prop_assert_eq!(packed.channels(), got);
                     let (i0, a) = s.coord(u, level.width, &mut sat);
                     let (j0, b) = s.coord(v, level.height, &mut sat);
                     let (x, y) = (
