@@ -137,6 +137,14 @@ impl Quantizer {
         }
     }
 
+    /// Whether `apply(raw)` is raw itself, with nothing counted: no fraction bits change and
+    /// raw lies in the format's range. Since rounding is monotonic and the range an interval,
+    /// a caller that knows this of two values knows it of every value between them.
+    #[inline]
+    pub fn keeps(&self, raw: i64) -> bool {
+        self.shift == Shift::Left(0) && raw.wrapping_sub(self.lo) as u64 <= self.span
+    }
+
     #[cold]
     #[inline(never)]
     fn general(&self, raw: i64, overflows: &mut u64) -> i64 {

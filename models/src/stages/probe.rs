@@ -136,13 +136,18 @@ impl ProbeUnit {
             let last = c.checked_add(h.checked_mul(-k0)?)?;
             // |i·2H| ≤ |last − first| for every probe i.
             last.checked_sub(first)?;
-            Some((first, h.checked_mul(2)?))
+            Some((
+                first,
+                h.checked_mul(2)?,
+                self.position_q.keeps(first) && self.position_q.keeps(last),
+            ))
         });
         ProbeLine {
             centre,
             half_step,
             n,
-            stepped,
+            stepped: stepped.map(|(first, step, _)| (first, step)),
+            exact: stepped.is_some_and(|(_, _, exact)| exact),
         }
     }
 
@@ -150,6 +155,7 @@ impl ProbeUnit {
     #[inline(always)]
     pub(crate) fn probe_at(&self, line: &ProbeLine, i: u32, sat: &mut Saturations) -> i64 {
         match line.stepped {
+            Some((first, step)) if line.exact => first + i as i64 * step,
             Some((first, step)) => self
                 .position_q
                 .apply(first + i as i64 * step, sat.slot(Signal::ProbeUv)),
@@ -312,6 +318,9 @@ pub(crate) struct ProbeLine {
     n: u32,
     /// The first probe's exact sum and the step between probes, when every sum fits an i64.
     stepped: Option<(i64, i64)>,
+    /// The position quantizer keeps the first and the last probe's sums (`Quantizer::keeps`),
+    /// so it keeps every probe's: the positions are the sums, with nothing to round or count.
+    exact: bool,
 }
 
 /// The largest probe count's log2 the unchecked average has a rounded shift for.
@@ -504,6 +513,9 @@ mod tests {
     #[test]
     fn stepped_probe_positions_equal_position() {
         use proptest::prelude::*;
+        // Lines whose positions are their exact sums (`ProbeLine::exact`), and lines that are
+        // not though the quantizer does not round (an end out of the uv range).
+        let (exact, kept_not) = (std::cell::Cell::new(0), std::cell::Cell::new(0));
         for (seed, kind) in [(71, FilterKind::Footprint), (72, FilterKind::Ext)] {
             let mut runner = crate::test_support::seeded_runner(seed, 3000);
             let cases = (
@@ -522,6 +534,9 @@ mod tests {
                     cfg.filter.probe_step = Format::new(4, fs, true);
                     let p = ProbeUnit::new(&cfg);
                     let line = p.probe_line(centre, half_step, n);
+                    exact.set(exact.get() + line.exact as u32);
+                    let rounds = fs > fu;
+                    kept_not.set(kept_not.get() + (!rounds && !line.exact) as u32);
                     for i in 0..n {
                         prop_assert_eq!(probe_multiplier(kind, n, i), 2 * i as i64 + 1 - n as i64);
                         let (mut a, mut b) = (Saturations::default(), Saturations::default());
@@ -536,6 +551,12 @@ mod tests {
                 })
                 .unwrap();
         }
+        assert!(
+            exact.get() > 200 && kept_not.get() > 300,
+            "{} exact lines, {} not",
+            exact.get(),
+            kept_not.get()
+        );
     }
 
     /// The unchecked sum (taken while the accumulator provably holds it) gives the checked
