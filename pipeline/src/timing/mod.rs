@@ -44,6 +44,15 @@ use memory::{DramCounters, Memory, MemoryCounters};
 /// Ticks per cycle.
 pub const TICKS: u64 = 64;
 
+/// Lines of the current fragment held inline by the cycle model (more spill into a vector).
+const FRAG_LINES: usize = 256;
+
+/// Levels of a map the fast mapping copies (a map with more uses the general mapping).
+const MAX_LEVELS: usize = 32;
+
+/// No line (lines are numbered from 0 up; the last is far below this).
+const NONE_LINE: u64 = u64::MAX;
+
 /// Fragments that may wait for the other units before the earliest is served anyway (bounds the
 /// queues when the tiles leave a unit without work for long).
 pub const PENDING_LIMIT: usize = 4096;
@@ -555,9 +564,21 @@ pub struct CycleModel {
     /// The unit the current quad went to.
     unit: usize,
     /// The current fragment: texture, the lines its bilinear samples touch, bank conflicts and
-    /// effect operations.
+    /// effect operations. Its lines are `lines` followed by `buf[..n]`: samples mapped here go
+    /// to the inline buffer (no capacity check per line), which spills into `lines` when it is
+    /// nearly full and before lines mapped elsewhere are appended ([`CycleModel::mapped`]).
     texture: usize,
     lines: Vec<u64>,
+    buf: [u64; FRAG_LINES],
+    n: usize,
+    /// The fragment's last line so far ([`NONE_LINE`]: none).
+    last: u64,
+    /// The current map's levels (first line, blocks per row) and line shape, when the fast
+    /// mapping applies ([`CycleModel::fast_map`]); `cur_count` levels are valid (0: use the
+    /// general [`AddressMap::bilinear`]).
+    cur_levels: [(u64, u64); MAX_LEVELS],
+    cur_count: usize,
+    cur_shift: (u32, u32),
     /// Repeated lines left out of `lines`.
     repeats: u32,
     bilinears: u64,
@@ -612,6 +633,12 @@ impl CycleModel {
             unit: 0,
             texture: 0,
             lines: Vec::with_capacity(64),
+            buf: [0; FRAG_LINES],
+            n: 0,
+            last: NONE_LINE,
+            cur_levels: [(0, 0); MAX_LEVELS],
+            cur_count: 0,
+            cur_shift: (0, 0),
             repeats: 0,
             bilinears: 0,
             conflicts: 0,
@@ -624,7 +651,46 @@ impl CycleModel {
             let sizes: Vec<_> = t.levels.iter().map(|l| (l.width, l.height)).collect();
             model.add_layout(&sizes, t.format.bits_per_texel());
         }
+        model.select(0);
         model
+    }
+
+    /// Map `texture` is current: its levels copied for the fast mapping when it applies
+    /// (row-major blocks, no bank model, at most [`MAX_LEVELS`] levels), else none.
+    #[inline(never)]
+    fn select(&mut self, texture: usize) {
+        self.texture = texture;
+        self.cur_count = 0;
+        let map = &self.map;
+        if map.morton || map.banks > 1 {
+            return;
+        }
+        let Some(layout) = map.layouts.get(texture) else {
+            return;
+        };
+        if layout.levels.len() > MAX_LEVELS {
+            return;
+        }
+        self.cur_levels[..layout.levels.len()].copy_from_slice(&layout.levels);
+        self.cur_count = layout.levels.len();
+        self.cur_shift = (layout.shift_x, layout.shift_y);
+    }
+
+    /// Move the inline lines to `lines` (the buffer is nearly full, or lines mapped elsewhere
+    /// follow).
+    #[cold]
+    #[inline(never)]
+    fn spill(&mut self) {
+        self.lines.extend_from_slice(&self.buf[..self.n]);
+        self.n = 0;
+    }
+
+    /// The current fragment's lines so far, in order.
+    #[cfg(test)]
+    fn fragment_lines(&self) -> Vec<u64> {
+        let mut v = self.lines.clone();
+        v.extend_from_slice(&self.buf[..self.n]);
+        v
     }
 
     /// Keep every last-level miss (for `--miss-trace`).
@@ -662,6 +728,9 @@ impl CycleModel {
             shift_x: sx,
             shift_y: sy,
         });
+        // A map added later is laid out after this one: the current map's copy stays valid, but
+        // it is refreshed all the same (one per map).
+        self.select(self.texture);
     }
 
     /// Schedule one item on a unit: returns its start tick and books the stall it saw.
@@ -766,38 +835,100 @@ impl CycleModel {
                     u.quads += 1;
                 }
                 Some(Event::Frag(f)) => {
-                    let ops = f.ops;
-                    // A shaded quad leaves the quad FIFO into the front effect units (their
-                    // pipelines hold it until addressing); a plain one into the address unit.
-                    let mut left_fifo = None;
-                    if f.has_ops && ops[effects::FRONT].iter().any(|&n| n > 0) {
-                        let (first, done) =
-                            Self::effect_chain(&self.fx, u, &ops, effects::FRONT, u.quad_avail);
-                        u.quad_effects = done;
-                        left_fifo = Some(first);
-                    }
-                    // Address unit: waits for the quad and for room in the fragment FIFO.
-                    let depth = cfg.fragment_fifo_depth as usize;
-                    let space = if u.frag_window.len() >= depth {
-                        u.frag_window.pop_front().unwrap_or(0)
-                    } else {
-                        0
-                    };
-                    let input = u.quad_avail.max(u.quad_effects);
-                    let t = &mut u.ticks[ADDRESS];
-                    let a_start = Self::schedule(t, u.address_free, input, space);
-                    t.busy += self.address_ticks;
-                    u.address_free = a_start + self.address_ticks;
-                    if u.quad_first_address.is_none() {
-                        u.quad_first_address = Some(a_start);
-                        u.quad_window.push_back(left_fifo.unwrap_or(a_start));
-                    }
-                    let addressed = u.address_free + cfg.address.latency_cycles as u64 * TICKS;
-                    // Tag lookups at the end of addressing; misses go out then.
-                    u.addressed = Some((u.address_free, addressed));
+                    let (has_ops, ops) = (f.has_ops, f.ops);
+                    u.addressed = Some(Self::address(
+                        cfg,
+                        &self.fx,
+                        self.address_ticks,
+                        u,
+                        has_ops,
+                        &ops,
+                    ));
                 }
             }
         }
+    }
+
+    /// The address phase of a unit's next fragment (its quad processed): returns its
+    /// (lookup tick, addressed tick).
+    #[inline(always)]
+    fn address(
+        cfg: &TimingConfig,
+        fx: &[FxUnit; effects::COUNT],
+        address_ticks: u64,
+        u: &mut TexUnit,
+        has_ops: bool,
+        ops: &Ops,
+    ) -> (u64, u64) {
+        // A shaded quad leaves the quad FIFO into the front effect units (their pipelines hold
+        // it until addressing); a plain one into the address unit.
+        let mut left_fifo = None;
+        if has_ops && ops[effects::FRONT].iter().any(|&n| n > 0) {
+            let (first, done) = Self::effect_chain(fx, u, ops, effects::FRONT, u.quad_avail);
+            u.quad_effects = done;
+            left_fifo = Some(first);
+        }
+        // Address unit: waits for the quad and for room in the fragment FIFO.
+        let depth = cfg.fragment_fifo_depth as usize;
+        let space = if u.frag_window.len() >= depth {
+            u.frag_window.pop_front().unwrap_or(0)
+        } else {
+            0
+        };
+        let input = u.quad_avail.max(u.quad_effects);
+        let t = &mut u.ticks[ADDRESS];
+        let a_start = Self::schedule(t, u.address_free, input, space);
+        t.busy += address_ticks;
+        u.address_free = a_start + address_ticks;
+        if u.quad_first_address.is_none() {
+            u.quad_first_address = Some(a_start);
+            u.quad_window.push_back(left_fifo.unwrap_or(a_start));
+        }
+        let addressed = u.address_free + cfg.address.latency_cycles as u64 * TICKS;
+        // Tag lookups at the end of addressing; misses go out then.
+        (u.address_free, addressed)
+    }
+
+    /// One unit: the current fragment goes through at once, its lines read where they were
+    /// mapped. With one unit every fragment is served as soon as it ends ([`advance`] serves
+    /// while the unit has one addressed), so the queue holds only the quads since, which
+    /// [`CycleModel::prepare`] works first: the same steps, in the same order, as queueing the
+    /// fragment and serving it (`one_unit_serves_as_the_queue_did` compares the two).
+    ///
+    /// [`advance`]: CycleModel::advance
+    #[inline(always)]
+    fn serve_now(&mut self, f: &Frag) {
+        self.prepare(0);
+        debug_assert!(self.units[0].events.is_empty() && self.units[0].addressed.is_none());
+        if !self.lines.is_empty() {
+            self.spill();
+        }
+        let u = &mut self.units[0];
+        let (lookup, addressed) = Self::address(
+            &self.cfg,
+            &self.fx,
+            self.address_ticks,
+            u,
+            f.has_ops,
+            &f.ops,
+        );
+        let shared = &mut self.shared;
+        let lines: &[u64] = if self.lines.is_empty() {
+            &self.buf[..self.n]
+        } else {
+            &self.lines
+        };
+        let data =
+            u.l1.lookup_all(lines, lookup, |line, t| shared.miss(line, t));
+        Self::serve(
+            &self.cfg,
+            &self.fx,
+            self.output_ticks,
+            u,
+            f,
+            addressed,
+            data,
+        );
     }
 
     /// Serve the head fragment of unit `ui` (addressed): its lookups, filter, back effect
@@ -816,7 +947,6 @@ impl CycleModel {
         let shared = &mut self.shared;
         let data =
             u.l1.lookup_all(&u.lines[head..end], lookup, |line, t| shared.miss(line, t));
-        u.l1.repeat_hits(f.repeats);
         if end == u.lines.len() {
             u.lines.clear();
             u.lines_head = 0;
@@ -826,6 +956,22 @@ impl CycleModel {
         } else {
             u.lines_head = end;
         }
+        Self::serve(cfg, &self.fx, self.output_ticks, u, &f, addressed, data);
+    }
+
+    /// The rest of serving a fragment once its lines are looked up (their data at `data`):
+    /// the repeats' hits, the filter, back effect units and output.
+    #[inline(always)]
+    fn serve(
+        cfg: &TimingConfig,
+        fx: &[FxUnit; effects::COUNT],
+        output_ticks: u64,
+        u: &mut TexUnit,
+        f: &Frag,
+        addressed: u64,
+        data: u64,
+    ) {
+        u.l1.repeat_hits(f.repeats);
         // Filter unit: per_cycle bilinear samples per cycle, plus the bank conflicts' cycles.
         let occupancy = (f.bilinears * TICKS).div_ceil(cfg.filter.per_cycle as u64)
             + f.conflicts * cfg.l1.bank_conflict_cycles as u64 * TICKS;
@@ -840,13 +986,13 @@ impl CycleModel {
         u.frag_window.push_back(f_start);
         let mut filtered = u.filter_free + cfg.filter.latency_cycles as u64 * TICKS;
         if f.has_ops {
-            filtered = Self::effect_chain(&self.fx, u, &f.ops, effects::BACK, filtered).1;
+            filtered = Self::effect_chain(fx, u, &f.ops, effects::BACK, filtered).1;
         }
         // Output unit.
         let t = &mut u.ticks[OUTPUT];
         let o_start = Self::schedule(t, u.output_free, filtered, 0);
-        t.busy += self.output_ticks;
-        u.output_free = o_start + self.output_ticks;
+        t.busy += output_ticks;
+        u.output_free = o_start + output_ticks;
         u.last_done = u
             .last_done
             .max(u.output_free + cfg.output.latency_cycles as u64 * TICKS);
@@ -1008,7 +1154,9 @@ pub fn morton(x: u64, y: u64) -> u64 {
 impl Work for CycleModel {
     #[inline]
     fn texture(&mut self, id: usize) {
-        self.texture = id;
+        if id != self.texture {
+            self.select(id);
+        }
     }
 
     #[inline]
@@ -1018,24 +1166,88 @@ impl Work for CycleModel {
 
     /// The four texels of a bilinear sample become one access per distinct line
     /// ([`AddressMap::bilinear`]).
-    #[inline]
+    #[inline(always)]
     fn bilinear(&mut self, level: u32, x: [u32; 2], y: [u32; 2]) {
         self.work.bilinear(level, x, y);
         self.bilinears += 1;
+        let l = level as usize;
+        if l < self.cur_count && l < MAX_LEVELS {
+            self.fast_map(l, x, y);
+        } else {
+            self.general_map(level, x, y);
+        }
+    }
+}
+
+impl CycleModel {
+    /// A bilinear sample by the general mapping ([`AddressMap::bilinear`], after the inline
+    /// lines so far).
+    #[inline(never)]
+    fn general_map(&mut self, level: u32, x: [u32; 2], y: [u32; 2]) {
+        if self.n > 0 {
+            self.spill();
+        }
         let (conflicts, repeat) = self
             .map
             .bilinear(self.texture, level, x, y, &mut self.lines, 0);
         self.conflicts += conflicts;
         self.repeats += repeat as u32;
+        if let Some(&last) = self.lines.last() {
+            self.last = last;
+        }
     }
 }
 
 impl CycleModel {
+    /// [`AddressMap::bilinear`] for row-major blocks without banks on level `l` of the current
+    /// map (copied by [`CycleModel::select`]), into the inline buffer: the four candidate lines
+    /// are written at once and the count advances by what is new, with no branch on the texels
+    /// and no capacity check per line. The lines in texel order are (x0, y0), (x1, y0) when the
+    /// columns differ, (x0, y1) when the rows differ and (x1, y1) when both do; the first is
+    /// left out when it is the fragment's last line (a repeat). The last line of a sample is
+    /// always that of (x1, y1). Tested against the general mapping
+    /// (`the_fast_mapping_gives_the_general_mappings_lines`).
+    #[inline(always)]
+    fn fast_map(&mut self, l: usize, x: [u32; 2], y: [u32; 2]) {
+        let (base, stride) = self.cur_levels[l];
+        let (sx, sy) = self.cur_shift;
+        let (bx0, bx1) = ((x[0] >> sx) as u64, (x[1] >> sx) as u64);
+        let (r0, r1) = (
+            base + (y[0] >> sy) as u64 * stride,
+            base + (y[1] >> sy) as u64 * stride,
+        );
+        let (l00, l10, l01, l11) = (r0 + bx0, r0 + bx1, r1 + bx0, r1 + bx1);
+        let (new_column, new_row) = ((bx0 != bx1) as usize, (r0 != r1) as usize);
+        if self.n > FRAG_LINES - 4 {
+            self.spill();
+        }
+        let n = self.n;
+        let Some(s) = self.buf.get_mut(n..n + 4) else {
+            return;
+        };
+        let repeat = l00 == self.last;
+        s[0] = l00;
+        let mut k = !repeat as usize;
+        s[k & 3] = l10;
+        k += new_column;
+        s[k & 3] = l01;
+        k += new_row;
+        s[k & 3] = l11;
+        k += new_column & new_row;
+        self.n = n + k;
+        self.last = l11;
+        self.repeats += repeat as u32;
+    }
+
     /// Bilinear samples of the current fragment already mapped to their lines (by a forked
     /// timer, [`deferred`]): the same state as [`Work::bilinear`] on each would leave.
     #[inline]
     fn mapped(&mut self, lines: &[u64], repeats: u32, bilinears: u64, conflicts: u64) {
+        self.spill();
         self.lines.extend_from_slice(lines);
+        if let Some(&last) = lines.last() {
+            self.last = last;
+        }
         self.repeats += repeats;
         self.bilinears += bilinears;
         self.conflicts += conflicts;
@@ -1064,8 +1276,12 @@ impl Timer for CycleModel {
 
     #[inline]
     fn begin_fragment(&mut self, texture: usize) {
-        self.texture = texture;
+        if texture != self.texture {
+            self.select(texture);
+        }
         self.lines.clear();
+        self.n = 0;
+        self.last = NONE_LINE;
         self.repeats = 0;
         self.bilinears = 0;
         self.conflicts = 0;
@@ -1084,24 +1300,22 @@ impl Timer for CycleModel {
     }
 
     fn end_fragment(&mut self) {
-        let u = &mut self.units[self.unit];
-        let lines = self.lines.len() as u32;
-        if u.lines.is_empty() {
-            // Nothing queued (always so with one unit): hand the lines over instead of copying
-            // them; the unit's emptied vector becomes the next fragment's.
-            std::mem::swap(&mut u.lines, &mut self.lines);
-            u.lines_head = 0;
-        } else {
-            u.lines.extend_from_slice(&self.lines);
-        }
-        u.events.push_back(Event::Frag(Frag {
-            lines,
+        let f = Frag {
+            lines: (self.lines.len() + self.n) as u32,
             repeats: self.repeats,
             bilinears: self.bilinears,
             conflicts: self.conflicts,
             ops: self.ops,
             has_ops: self.has_ops,
-        }));
+        };
+        if self.units.len() == 1 {
+            self.serve_now(&f);
+            return;
+        }
+        let u = &mut self.units[self.unit];
+        u.lines.extend_from_slice(&self.lines);
+        u.lines.extend_from_slice(&self.buf[..self.n]);
+        u.events.push_back(Event::Frag(f));
         self.pending += 1;
         self.advance(false);
     }

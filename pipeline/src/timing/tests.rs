@@ -283,7 +283,11 @@ fn a_bilinear_sample_reads_each_distinct_line_once_in_texel_order() {
                                     }
                                 }
                             }
-                            assert_eq!(m.lines, want, "map {t} level {level} at ({x0}, {y0})");
+                            assert_eq!(
+                                m.fragment_lines(),
+                                want,
+                                "map {t} level {level} at ({x0}, {y0})"
+                            );
                         }
                     }
                 }
@@ -789,7 +793,12 @@ fn a_fragments_repeated_lines_are_counted_as_accesses_and_hits() {
     for (x, y) in [(0, 0), (1, 1), (4, 0), (5, 1), (6, 2), (0, 0)] {
         m.bilinear(0, [x, x + 1], [y, y + 1]);
     }
-    assert_eq!((m.lines.len(), m.repeats), (3, 3), "{:?}", m.lines);
+    assert_eq!(
+        (m.fragment_lines().len(), m.repeats),
+        (3, 3),
+        "{:?}",
+        m.fragment_lines()
+    );
     // Through forked timers: fragments of runs, cut into tasks of every size.
     let mut calls = vec![Drive::Quad(0, 0)];
     let mut fragments = 0;
@@ -822,4 +831,132 @@ fn a_fragments_repeated_lines_are_counted_as_accesses_and_hits() {
         }
         assert_eq!(main.timing(fragments), want, "tasks of {chunk} calls");
     }
+}
+
+/// The fast mapping (row-major blocks, no banks: [`CycleModel::fast_map`], into the inline
+/// buffer) gives the general mapping's lines, repeats and counts, sample by sample, on every
+/// level of maps of odd sizes, with wrapping neighbours, texture switches inside a fragment
+/// and fragments long enough to spill the inline buffer.
+#[test]
+fn the_fast_mapping_gives_the_general_mappings_lines() {
+    let sizes = [(64u32, 64u32), (37, 5), (1, 1), (3, 200)];
+    let textures: Vec<Texture> = sizes
+        .iter()
+        .map(|&(w, h)| Texture::from_rgba8(w, h, vec![[0; 4]; (w * h) as usize]).unwrap())
+        .collect();
+    for block_texels in [1, 2, 4, 8] {
+        let mut cfg = base();
+        cfg.layout.block_texels = block_texels;
+        let mut m = CycleModel::new(&cfg, &EffectsConfig::default(), &textures);
+        assert!(m.cur_count > 0, "the fast mapping applies");
+        let map = m.map.clone();
+        let mut seed = 7u32;
+        for fragment in 0..200u32 {
+            let t0 = (fragment % 4) as usize;
+            m.begin_fragment(t0);
+            let mut t = t0;
+            let mut want = Vec::new();
+            let (mut repeats, mut bilinears) = (0u32, 0u64);
+            // Up to 4 · 120 lines: past the inline buffer's capacity.
+            for s in 0..(1 + fragment % 120) {
+                if s % 17 == 16 {
+                    t = (t + 1) % textures.len();
+                    m.texture(t);
+                }
+                seed = seed.wrapping_mul(1103515245).wrapping_add(12345);
+                let levels = &textures[t].levels;
+                let level = (seed >> 4) as usize % levels.len();
+                let (w, h) = (levels[level].width, levels[level].height);
+                // Runs of samples on one spot (repeats) and jumps.
+                let (x0, y0) = if s % 3 == 0 {
+                    ((seed >> 8) % w, (seed >> 20) % h)
+                } else {
+                    ((s / 3) % w, (s / 5) % h)
+                };
+                let (x, y) = ([x0, (x0 + 1) % w], [y0, (y0 + 1) % h]);
+                let (_, repeat) = map.bilinear(t, level as u32, x, y, &mut want, 0);
+                repeats += repeat as u32;
+                bilinears += 1;
+                m.bilinear(level as u32, x, y);
+            }
+            assert_eq!(
+                m.fragment_lines(),
+                want,
+                "block {block_texels}, fragment {fragment}"
+            );
+            assert_eq!((m.repeats, m.bilinears), (repeats, bilinears));
+        }
+    }
+}
+
+/// With one unit a fragment is served as it ends, reading its lines where they were mapped
+/// ([`CycleModel::serve_now`]); two units whose second never gets a quad (tiles wider than
+/// the screen) take every fragment through the queue instead. The two give the same counters
+/// and cycles for the one busy unit, with misses, evictions, effect units and FIFO stalls.
+#[test]
+fn one_unit_serves_as_the_queue_did() {
+    let mut cfg = base();
+    cfg.l1.size_bytes = 1024;
+    cfg.memory.latency_cycles = 30;
+    cfg.fragment_fifo_depth = 3;
+    cfg.quad_fifo_depth = 2;
+    cfg.distribution.tile_pixels = 1 << 20;
+    cfg.effects.enabled = true;
+    let fx = EffectsConfig::default();
+    let mut calls = vec![];
+    let mut seed = 3u32;
+    let mut fragments = 0;
+    for q in 0..60u32 {
+        calls.push(Drive::Quad((q % 8) * 2, (q / 8) * 2));
+        for k in 0..4 {
+            calls.push(Drive::Begin(0));
+            calls.push(Drive::Probe);
+            for _ in 0..(1 + (q + k) % 9) {
+                seed = seed.wrapping_mul(1103515245).wrapping_add(12345);
+                calls.push(Drive::Bilinear(0, (seed >> 8) % 63, (seed >> 20) % 63));
+            }
+            if k == 0 && q % 3 == 0 {
+                calls.push(Drive::Ops(quad_front(true, true, false)));
+            }
+            calls.push(Drive::Ops(fragment_back(q % 2 == 0)));
+            calls.push(Drive::End);
+            fragments += 1;
+        }
+    }
+    let report = |units: u32| {
+        let mut cfg = cfg.clone();
+        cfg.units = units;
+        let mut m = CycleModel::new(&cfg, &fx, &texture());
+        m.primitive();
+        drive(&mut m, &calls);
+        m.report(fragments)
+    };
+    let (one, two) = (report(1), report(2));
+    let busy = &two.per_unit.as_ref().unwrap()["unit_00"];
+    assert_eq!(busy.fragments, fragments);
+    assert!(one.l1.misses > 0 && one.l1.evictions > 0 && one.l1.hits > 0);
+    assert!(
+        one.address.stalled_output_full_cycles > 0.0,
+        "the fragment FIFO fills"
+    );
+    assert!(one.effects.is_some());
+    assert_eq!(one.l1, busy.l1);
+    assert_eq!(one.total_cycles, two.total_cycles);
+    assert_eq!(
+        (
+            &one.interp,
+            &one.address,
+            &one.filter,
+            &one.output,
+            &one.memory
+        ),
+        (
+            &two.interp,
+            &two.address,
+            &two.filter,
+            &two.output,
+            &two.memory
+        )
+    );
+    assert_eq!(one.effects, two.effects);
 }
