@@ -68,6 +68,8 @@ pub struct Cache {
     meta: Vec<Meta>,
     /// PLRU: tree bits per set.
     tree: Vec<u64>,
+    /// Per set: the slot touched last (its most recent way).
+    mru: Vec<u32>,
     clock: u64,
     ideal: bool,
     /// The line of the previous lookup ([`NONE`]: none, or no longer present) and its slot.
@@ -91,6 +93,7 @@ impl Cache {
             tags: vec![INVALID; slots],
             meta: vec![Meta::default(); slots],
             tree: vec![0; sets as usize],
+            mru: (0..sets as usize).map(|s| (s * ways) as u32).collect(),
             clock: 0,
             ideal: cfg.ideal,
             last_line: NONE,
@@ -237,6 +240,7 @@ impl Cache {
             let tags = &self.tags[..];
             let meta = &mut self.meta[..tags.len()];
             let tree = &mut self.tree[..];
+            let mru = &mut self.mru[..];
             let missed = loop {
                 let Some(&line) = lines.get(i) else {
                     break None;
@@ -246,12 +250,27 @@ impl Cache {
                     continue;
                 }
                 let set = (line & mask) as usize;
+                // The set's most recent way: a hit there leaves the order as it is (an LRU
+                // stamp above the set's others stays so, a tree walk sets the bits it set).
+                if let Some(&s) = mru.get(set) {
+                    let s = s as usize;
+                    if tags.get(s) == Some(&line) {
+                        if let Some(m) = meta.get(s) {
+                            data = data.max(m.ready);
+                        }
+                        (last_line, last_slot) = (line, s);
+                        continue;
+                    }
+                }
                 let base = set * N;
                 let w = Self::find_in::<N>(tags, base, line);
                 if w == usize::MAX {
                     break Some((line, set));
                 }
                 let slot = base + w;
+                if let Some(s) = mru.get_mut(set) {
+                    *s = slot as u32;
+                }
                 let m = &mut meta[slot];
                 if LRU {
                     clock += 1;
@@ -393,6 +412,7 @@ impl Cache {
 
     #[inline]
     fn touch(&mut self, set: usize, way: usize) {
+        self.mru[set] = (set * self.ways + way) as u32;
         match self.replacement {
             Replacement::Lru => {
                 self.clock += 1;
