@@ -47,8 +47,10 @@ pub const TICKS: u64 = 64;
 /// Lines of the current fragment held inline by the cycle model (more spill into a vector).
 const FRAG_LINES: usize = 256;
 
-/// Levels of a map the fast mapping copies (a map with more uses the general mapping).
+/// Levels of a map the fast mapping copies (a map with more uses the general mapping); a
+/// power of two.
 const MAX_LEVELS: usize = 32;
+const _: () = assert!(MAX_LEVELS.is_power_of_two());
 
 /// No line (lines are numbered from 0 up; the last is far below this).
 const NONE_LINE: u64 = u64::MAX;
@@ -1171,8 +1173,9 @@ impl Work for CycleModel {
         self.work.bilinear(level, x, y);
         self.bilinears += 1;
         let l = level as usize;
-        if l < self.cur_count && l < MAX_LEVELS {
-            self.fast_map(l, x, y);
+        if l < self.cur_count {
+            // `cur_count` ≤ MAX_LEVELS, a power of two: the mask only drops a bounds check.
+            self.fast_map(l & (MAX_LEVELS - 1), x, y);
         } else {
             self.general_map(level, x, y);
         }
