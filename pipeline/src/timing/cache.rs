@@ -214,8 +214,14 @@ impl Cache {
     ///
     /// Every line's data tick is at least `t` + latency (a hit's is the later of that and its
     /// slot's; a miss's data comes from the next level later still), so the latest starts
-    /// there. A line equal to the one before it adds nothing more: only the first line can
-    /// repeat the previous call's last, whose slot's tick is then read once.
+    /// there.
+    ///
+    /// Each set keeps the slot it touched last (`mru`): a lookup whose line is there is a hit
+    /// that needs neither the compare of the set's ways nor a touch (that way is already the
+    /// most recent: a new LRU stamp or PLRU walk would leave the order as it is), only its data
+    /// tick. A repeat of the line just looked up is such a hit (a lookup, hit or miss, leaves
+    /// its line its set's most recent). On the ratio scene about two lookups in three take
+    /// this path (docs/performance.md).
     #[inline(always)]
     fn lookup_n<const N: usize, const LRU: bool>(
         &mut self,
@@ -224,15 +230,12 @@ impl Cache {
         mask: u64,
         mut next: impl FnMut(u64, u64) -> u64,
     ) -> u64 {
-        let Some(&first) = lines.first() else {
+        if lines.is_empty() {
             return 0;
-        };
+        }
         let hit_at = t + self.latency;
         let misses_before = self.counters.misses;
         let mut data = hit_at;
-        if first == self.last_line {
-            data = data.max(self.meta[self.last_slot].ready);
-        }
         let (mut clock, mut last_line, mut last_slot) =
             (self.clock, self.last_line, self.last_slot);
         let mut i = 0;
@@ -246,12 +249,11 @@ impl Cache {
                     break None;
                 };
                 i += 1;
-                if line == last_line {
-                    continue;
-                }
                 let set = (line & mask) as usize;
                 // The set's most recent way: a hit there leaves the order as it is (an LRU
                 // stamp above the set's others stays so, a tree walk sets the bits it set).
+                // The previous lookup's line is always its set's most recent, so a repeat of
+                // it takes this path too.
                 if let Some(&s) = mru.get(set) {
                     let s = s as usize;
                     if tags.get(s) == Some(&line) {
