@@ -441,8 +441,9 @@ struct TexUnit {
     fragments: u64,
     conflicts: u64,
     events: VecDeque<Event>,
-    /// The queued fragments' lines, oldest first, from `lines_head` on (a vector and a cursor:
-    /// with one unit it empties at every fragment, and it is compacted when half consumed).
+    /// The queued fragments' lines, oldest first, from `lines_head` on (a vector and a cursor,
+    /// compacted when half consumed; unused with one unit, whose fragments are served where
+    /// they were mapped: [`CycleModel::serve_now`]).
     lines: Vec<u64>,
     lines_head: usize,
     /// The head fragment after its address phase: (lookup tick, addressed tick).
