@@ -68,6 +68,8 @@ pub struct Cache {
     meta: Vec<Meta>,
     /// PLRU: tree bits per set.
     tree: Vec<u64>,
+    /// Per set: the slot touched last (its most recent way).
+    mru: Vec<u32>,
     clock: u64,
     ideal: bool,
     /// The line of the previous lookup ([`NONE`]: none, or no longer present) and its slot.
@@ -91,6 +93,7 @@ impl Cache {
             tags: vec![INVALID; slots],
             meta: vec![Meta::default(); slots],
             tree: vec![0; sets as usize],
+            mru: (0..sets as usize).map(|s| (s * ways) as u32).collect(),
             clock: 0,
             ideal: cfg.ideal,
             last_line: NONE,
@@ -211,8 +214,14 @@ impl Cache {
     ///
     /// Every line's data tick is at least `t` + latency (a hit's is the later of that and its
     /// slot's; a miss's data comes from the next level later still), so the latest starts
-    /// there. A line equal to the one before it adds nothing more: only the first line can
-    /// repeat the previous call's last, whose slot's tick is then read once.
+    /// there.
+    ///
+    /// Each set keeps the slot it touched last (`mru`): a lookup whose line is there is a hit
+    /// that needs neither the compare of the set's ways nor a touch (that way is already the
+    /// most recent: a new LRU stamp or PLRU walk would leave the order as it is), only its data
+    /// tick. A repeat of the line just looked up is such a hit (a lookup, hit or miss, leaves
+    /// its line its set's most recent). On the ratio scene about two lookups in three take
+    /// this path (docs/performance.md).
     #[inline(always)]
     fn lookup_n<const N: usize, const LRU: bool>(
         &mut self,
@@ -221,15 +230,12 @@ impl Cache {
         mask: u64,
         mut next: impl FnMut(u64, u64) -> u64,
     ) -> u64 {
-        let Some(&first) = lines.first() else {
+        if lines.is_empty() {
             return 0;
-        };
+        }
         let hit_at = t + self.latency;
         let misses_before = self.counters.misses;
         let mut data = hit_at;
-        if first == self.last_line {
-            data = data.max(self.meta[self.last_slot].ready);
-        }
         let (mut clock, mut last_line, mut last_slot) =
             (self.clock, self.last_line, self.last_slot);
         let mut i = 0;
@@ -237,21 +243,36 @@ impl Cache {
             let tags = &self.tags[..];
             let meta = &mut self.meta[..tags.len()];
             let tree = &mut self.tree[..];
+            let mru = &mut self.mru[..];
             let missed = loop {
                 let Some(&line) = lines.get(i) else {
                     break None;
                 };
                 i += 1;
-                if line == last_line {
-                    continue;
-                }
                 let set = (line & mask) as usize;
+                // The set's most recent way: a hit there leaves the order as it is (an LRU
+                // stamp above the set's others stays so, a tree walk sets the bits it set).
+                // The previous lookup's line is always its set's most recent, so a repeat of
+                // it takes this path too.
+                if let Some(&s) = mru.get(set) {
+                    let s = s as usize;
+                    if tags.get(s) == Some(&line) {
+                        if let Some(m) = meta.get(s) {
+                            data = data.max(m.ready);
+                        }
+                        (last_line, last_slot) = (line, s);
+                        continue;
+                    }
+                }
                 let base = set * N;
                 let w = Self::find_in::<N>(tags, base, line);
                 if w == usize::MAX {
                     break Some((line, set));
                 }
                 let slot = base + w;
+                if let Some(s) = mru.get_mut(set) {
+                    *s = slot as u32;
+                }
                 let m = &mut meta[slot];
                 if LRU {
                     clock += 1;
@@ -393,6 +414,7 @@ impl Cache {
 
     #[inline]
     fn touch(&mut self, set: usize, way: usize) {
+        self.mru[set] = (set * self.ways + way) as u32;
         match self.replacement {
             Replacement::Lru => {
                 self.clock += 1;
