@@ -277,6 +277,17 @@ impl WideQuantizer {
         }
     }
 
+    /// `apply(raw as i128, overflows)`, bit for bit, for an input the caller has on an i64:
+    /// the i64 quantizer directly where the path would take it for such an input (no 128-bit
+    /// value is made or tested), else [`Self::apply`].
+    #[inline(always)]
+    pub fn apply_i64(&self, raw: i64, overflows: &mut u64) -> i64 {
+        match self.path {
+            Path::Narrow | Path::Tested => self.narrow.apply(raw, overflows),
+            _ => self.apply(raw as i128, overflows),
+        }
+    }
+
     #[cold]
     #[inline(never)]
     fn out_of_range(&self, q: i128, overflows: &mut u64) -> i64 {

@@ -8,7 +8,7 @@
 //! then bias and clamps as for trilinear.
 
 use super::interp::FragmentUv;
-use super::lod::{float_finish, Lambda, LodOut, LodUnit, TexDims};
+use super::lod::{float_finish, products_fit_i64, Lambda, LodOut, LodUnit, TexDims};
 use super::sampler::Work;
 use super::words::Fields;
 use super::Fx;
@@ -147,6 +147,40 @@ impl AnisoUnit {
         n.min(self.max_probes)
     }
 
+    /// [`Self::count`] of the doubling counts (all but EXT) under the parallelogram-height
+    /// rule, `n·d ≥ p` with d = det (`None`: +∞), without the loop: the smallest k with d·2^k ≥ p
+    /// from the leading ones' positions (d shifted left to p's leading one is at least p, or the
+    /// next k is), then N = min(2^k, max_probes), which is where the loop stops (it also stops
+    /// at the first power of two ≥ max_probes, and the cap takes that to max_probes). Inputs
+    /// outside the proof (a negative raw of a signed, wrapping deriv_sq) take the loop.
+    #[inline(always)]
+    fn doubling_height_count(&self, p: i64, det: Option<i64>) -> u32 {
+        let Some(d) = det else {
+            // +∞ covers at N = 1.
+            return 1;
+        };
+        if p <= 0 || d < 0 {
+            let (p, d) = (p as i128, d as i128);
+            return self.count(|n| n * d >= p);
+        }
+        if d == 0 {
+            return self.max_probes;
+        }
+        let (p, d) = (p as u64, d as u64);
+        let k = if d >= p {
+            0
+        } else {
+            // d < p: d's leading one at or below p's; aligned, d·2^s < 2·p never overflows.
+            let s = d.leading_zeros() - p.leading_zeros();
+            s + ((d << s) < p) as u32
+        };
+        if k >= 31 {
+            self.max_probes
+        } else {
+            (1u32 << k).min(self.max_probes)
+        }
+    }
+
     /// The fixed-point kernel.
     pub fn run_fixed(
         &self,
@@ -155,9 +189,19 @@ impl AnisoUnit {
         sat: &mut Saturations,
     ) -> AnisoOut<i64> {
         let lod = &self.lod;
-        let [ux, vx, uy, vy] = lod.texel_derivs(f, tex, sat);
-        let sx = lod.squared(ux * ux + vx * vx, sat);
-        let sy = lod.squared(uy * uy + vy * vy, sat);
+        let d = lod.texel_derivs_i64(f, tex, sat);
+        // The squares and the determinant on i64 where they fit (the rule), else on i128: the
+        // same integers.
+        let (sx, sy, det) = if products_fit_i64(&d) {
+            let [ux, vx, uy, vy] = d;
+            (
+                lod.squared_i64(ux * ux + vx * vx, sat),
+                lod.squared_i64(uy * uy + vy * vy, sat),
+                lod.squared_i64((ux * vy - uy * vx).abs(), sat),
+            )
+        } else {
+            self.lengths_wide(d, sat)
+        };
         // None stands for a saturated (+∞) length, which is then the major axis.
         let x_major = match (sx, sy) {
             (None, _) => true,
@@ -165,10 +209,12 @@ impl AnisoUnit {
             (Some(a), Some(b)) => a >= b,
         };
         let (pmax2, pmin2) = if x_major { (sx, sy) } else { (sy, sx) };
-        let det = lod.squared((ux * vy - uy * vx).abs(), sat);
         let probes = match pmax2 {
             None => self.max_probes,
             Some(0) => 1,
+            Some(p) if self.kind != FilterKind::Ext && self.minor == MinorAxis::Height => {
+                self.doubling_height_count(p, det)
+            }
             Some(p) => {
                 let p = p as i128;
                 match self.minor {
@@ -199,6 +245,24 @@ impl AnisoUnit {
             probes,
             half_step,
         }
+    }
+
+    /// The squared axis lengths and the determinant on i128, for derivatives whose products
+    /// may not fit an i64 (kept out of line: footprints of 2^31 texels and more are rare).
+    #[cold]
+    #[inline(never)]
+    fn lengths_wide(
+        &self,
+        d: [i64; 4],
+        sat: &mut Saturations,
+    ) -> (Option<i64>, Option<i64>, Option<i64>) {
+        let lod = &self.lod;
+        let [ux, vx, uy, vy] = d.map(|x| x as i128);
+        (
+            lod.squared(ux * ux + vx * vx, sat),
+            lod.squared(uy * uy + vy * vy, sat),
+            lod.squared((ux * vy - uy * vx).abs(), sat),
+        )
     }
 
     /// log2 N at the unclamped-λ resolution: exact for powers of two, the log2 unit otherwise.

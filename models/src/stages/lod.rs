@@ -231,6 +231,18 @@ impl LodUnit {
         tex: TexDims,
         sat: &mut Saturations,
     ) -> [i128; 4] {
+        self.texel_derivs_i64(f, tex, sat).map(|d| d as i128)
+    }
+
+    /// [`Self::texel_derivs`] as the quantizers give them, on i64 (every deriv_texels value
+    /// fits one).
+    #[inline(always)]
+    pub fn texel_derivs_i64(
+        &self,
+        f: &FragmentUv<i64>,
+        tex: TexDims,
+        sat: &mut Saturations,
+    ) -> [i64; 4] {
         let slot = sat.slot(Signal::LodDerivTexels);
         let pow2 = |size: u32| {
             size.is_power_of_two()
@@ -239,14 +251,13 @@ impl LodUnit {
         };
         if let (Some(qw), Some(qh)) = (pow2(tex.width), pow2(tex.height)) {
             return [
-                qw.apply(f.dudx, slot) as i128,
-                qh.apply(f.dvdx, slot) as i128,
-                qw.apply(f.dudy, slot) as i128,
-                qh.apply(f.dvdy, slot) as i128,
+                qw.apply(f.dudx, slot),
+                qh.apply(f.dvdx, slot),
+                qw.apply(f.dudy, slot),
+                qh.apply(f.dvdy, slot),
             ];
         }
-        let mut scale =
-            |d: i64, size: u32| self.texels_out.apply(d as i128 * size as i128, slot) as i128;
+        let mut scale = |d: i64, size: u32| self.texels_out.apply(d as i128 * size as i128, slot);
         [
             scale(f.dudx, tex.width),
             scale(f.dvdx, tex.height),
@@ -262,6 +273,15 @@ impl LodUnit {
         let slot = sat.slot(Signal::LodDerivSq);
         let before = *slot;
         let v = self.sq_out.apply(raw, slot);
+        (*slot == before || v != self.cfg.deriv_sq.max_raw()).then_some(v)
+    }
+
+    /// [`Self::squared`] of a raw the caller has on an i64, bit for bit.
+    #[inline(always)]
+    pub fn squared_i64(&self, raw: i64, sat: &mut Saturations) -> Option<i64> {
+        let slot = sat.slot(Signal::LodDerivSq);
+        let before = *slot;
+        let v = self.sq_out.apply_i64(raw, slot);
         (*slot == before || v != self.cfg.deriv_sq.max_raw()).then_some(v)
     }
 
@@ -311,15 +331,34 @@ impl LodUnit {
         tex: TexDims,
         sat: &mut Saturations,
     ) -> LodOut<i64> {
-        let [ux, vx, uy, vy] = self.texel_derivs(f, tex, sat);
-        let sx = self.squared(ux * ux + vx * vx, sat);
-        let sy = self.squared(uy * uy + vy * vy, sat);
+        let d = self.texel_derivs_i64(f, tex, sat);
+        let (sx, sy) = if products_fit_i64(&d) {
+            let [ux, vx, uy, vy] = d;
+            (
+                self.squared_i64(ux * ux + vx * vx, sat),
+                self.squared_i64(uy * uy + vy * vy, sat),
+            )
+        } else {
+            self.lengths_wide(d, sat)
+        };
         // A saturated (None) length is the longer one.
         let longest = match (sx, sy) {
             (Some(a), Some(b)) => Some(a.max(b)),
             _ => None,
         };
         self.finish(self.half_log2(longest), tex, sat)
+    }
+
+    /// The squared axis lengths on i128, for derivatives whose products may not fit an i64
+    /// (kept out of line: footprints of 2^31 texels and more are rare).
+    #[cold]
+    #[inline(never)]
+    fn lengths_wide(&self, d: [i64; 4], sat: &mut Saturations) -> (Option<i64>, Option<i64>) {
+        let [ux, vx, uy, vy] = d.map(|x| x as i128);
+        (
+            self.squared(ux * ux + vx * vx, sat),
+            self.squared(uy * uy + vy * vy, sat),
+        )
     }
 
     /// The float reference.
@@ -359,6 +398,16 @@ impl LodUnit {
         };
         0.5 * (from_sq + self.log2.max_abs_error()) + e(&c.lambda) + 64.0 * f64::EPSILON
     }
+}
+
+/// Whether the texel derivatives' squares, their sums of two and the determinant's products
+/// and difference all fit an i64: every |d| < 2^31, so each product is below 2^62 and each sum
+/// or difference of two below 2^63 (the OR of the magnitudes is below 2^31 exactly when each
+/// is). Footprints of a few texels are the rule, far inside this.
+#[inline(always)]
+pub fn products_fit_i64(d: &[i64; 4]) -> bool {
+    (d[0].unsigned_abs() | d[1].unsigned_abs() | d[2].unsigned_abs() | d[3].unsigned_abs())
+        < 1 << 31
 }
 
 /// Split a clamped λ (raw, lf fraction bits, within [0, levels − 1]) into level and weight.
