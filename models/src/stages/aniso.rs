@@ -269,10 +269,11 @@ impl AnisoUnit {
     #[inline]
     fn log2_count(&self, n: u32) -> i128 {
         let frac = self.lod.lambda_frac();
+        // On i64 (frac ≤ 41, log2 N ≤ 6: far inside), widened once.
         if n.is_power_of_two() {
-            (n.trailing_zeros() as i128) << frac
+            ((n.trailing_zeros() as i64) << (frac & 63)) as i128
         } else {
-            (self.lod.log2_unit().log2(n as u128, 0).unwrap_or(0) as i128) << 1
+            (self.lod.log2_unit().log2(n as u128, 0).unwrap_or(0) << 1) as i128
         }
     }
 

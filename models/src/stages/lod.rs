@@ -142,6 +142,12 @@ pub struct LodUnit {
     /// format's: the bias and the lower clamp (the min LOD, at least 0) there, made once.
     bias_wide: i128,
     lo_wide: i128,
+    /// `finish` may work on i64: the bias, the lower clamp and the max LOD at the working
+    /// resolution are below 2^52 in magnitude, and so is the top level's λ (below 2^wide).
+    narrow_finish: bool,
+    /// A λ value below this in magnitude, shifted to the working resolution and biased, stays
+    /// below 2^62 (the i64 `finish`).
+    narrow_value_limit: u128,
 }
 
 /// An unclamped λ: a value at `LodUnit::lambda_frac()` fraction bits, or an infinity that a
@@ -187,6 +193,15 @@ impl LodUnit {
         let to_grid = |x: f64| grid_of_f64(&cfg.lambda, x).unwrap_or(0) as i64;
         let log2 = Log2::new(cfg.log2).map_err(|e| e.within("lod.log2"))?;
         let wide = (log2.out_frac_bits() + 1).max(cfg.lambda.frac_bits);
+        let up = wide - cfg.lambda.frac_bits;
+        let bias_wide = (to_grid(cfg.bias) as i128) << up;
+        let lo_wide = (to_grid(cfg.min_lod).max(0) as i128) << up;
+        let below_2_52 = |x: i128| x.unsigned_abs() < 1 << 52;
+        let narrow_finish = wide <= 51
+            && below_2_52(bias_wide)
+            && below_2_52(lo_wide)
+            && below_2_52((to_grid(cfg.max_lod) as i128) << up);
+        let narrow_value_limit = 1u128 << (61 - (wide - (log2.out_frac_bits() + 1)).min(61));
         Ok(LodUnit {
             // |derivative| ≤ 2^m times a u32 size; a sum of two squares ≤ 2^(2m + 1);
             // λ after the clamps, within the lambda format's range at the working resolution.
@@ -211,8 +226,10 @@ impl LodUnit {
                 cfg.lambda,
                 cfg.lambda.abs_bits() + (wide - cfg.lambda.frac_bits),
             ),
-            bias_wide: (to_grid(cfg.bias) as i128) << (wide - cfg.lambda.frac_bits),
-            lo_wide: (to_grid(cfg.min_lod).max(0) as i128) << (wide - cfg.lambda.frac_bits),
+            bias_wide,
+            lo_wide,
+            narrow_finish,
+            narrow_value_limit,
             cfg: cfg.clone(),
             log2,
             max_raw: to_grid(cfg.max_lod),
@@ -303,8 +320,45 @@ impl LodUnit {
     }
 
     /// Bias, then the clamps, then the split into level and weight (D3D11 order).
+    ///
+    /// On i64 where the unit's constants and the value allow ([`LodUnit::narrow_finish`]: every
+    /// term below 2^52, a shifted value below 2^61, so no sum leaves an i64), else on i128: the
+    /// same integers either way.
     #[inline(always)]
     pub fn finish(&self, lambda: Lambda, tex: TexDims, sat: &mut Saturations) -> LodOut<i64> {
+        let value_fits = match lambda {
+            Lambda::Value(l) => l.unsigned_abs() < self.narrow_value_limit,
+            _ => true,
+        };
+        if !(self.narrow_finish && value_fits) {
+            return self.finish_wide(lambda, tex, sat);
+        }
+        let c = &self.cfg;
+        let lf = c.lambda.frac_bits;
+        let unit = self.lambda_frac();
+        let wide = unit.max(lf);
+        // top ≥ −2^lf and the min with the max LOD is at most the max LOD: below 2^52 in
+        // magnitude after the shift either way. The masks tell the compiler the shifts are
+        // below 64.
+        let top = (tex.levels as i64 - 1) << lf;
+        let lo = self.lo_wide as i64;
+        let hi = (self.max_raw.min(top) << ((wide - lf) & 63)).max(lo);
+        let clamped = match lambda {
+            Lambda::PosInf => hi,
+            Lambda::NegInf => lo,
+            Lambda::Value(l) => {
+                (((l as i64) << ((wide - unit) & 63)) + self.bias_wide as i64).clamp(lo, hi)
+            }
+        };
+        let lam = self
+            .lambda_out
+            .apply_i64(clamped, sat.slot(Signal::LodLambda));
+        split(lam, lf, tex.levels)
+    }
+
+    /// [`Self::finish`] on i128, for any unit and value.
+    #[inline(never)]
+    pub fn finish_wide(&self, lambda: Lambda, tex: TexDims, sat: &mut Saturations) -> LodOut<i64> {
         let c = &self.cfg;
         let lf = c.lambda.frac_bits;
         // Work at the finer of the unit's and the lambda format's resolution.
@@ -587,6 +641,74 @@ mod tests {
             .unwrap();
     }
 
+    /// The LOD as it was before its i64 squares: the general path, kept as the reference.
+    fn run_fixed_general(
+        unit: &LodUnit,
+        f: &FragmentUv<i64>,
+        tex: TexDims,
+        sat: &mut Saturations,
+    ) -> LodOut<i64> {
+        let [ux, vx, uy, vy] = unit.texel_derivs(f, tex, sat);
+        let sx = unit.squared(ux * ux + vx * vx, sat);
+        let sy = unit.squared(uy * uy + vy * vy, sat);
+        let longest = match (sx, sy) {
+            (Some(a), Some(b)) => Some(a.max(b)),
+            _ => None,
+        };
+        unit.finish(unit.half_log2(longest), tex, sat)
+    }
+
+    /// The i64 squares give the general path's λ, level, weight and saturation counts bit for
+    /// bit, on both sides of the 2^31 test, at random texel and squared-length formats.
+    #[test]
+    fn fast_lod_is_the_general_path() {
+        let mut runner = crate::test_support::seeded_runner(64, 4000);
+        runner
+            .run(
+                &(
+                    (0usize..3, 4u32..40, 0u32..40, 8u32..62, 0u32..40),
+                    (0usize..3, any::<bool>(), any::<bool>()),
+                    (any::<[i64; 4]>(), 0u32..64, 0u32..64, 0u32..12, 1u32..3000),
+                ),
+                |(
+                    (pi, tib, tfb, sib, sfb),
+                    (mode, wrap, sq_signed),
+                    (raw, sh, spread, sl, odd),
+                )| {
+                    let mut cfg = preset(["vulkan-core", "d3d11", "wide"][pi]).unwrap();
+                    let t = crate::test_support::test_format;
+                    cfg.lod.deriv_texels = t(tib, tfb, true, mode, wrap);
+                    cfg.lod.deriv_sq = t(sib, sfb, sq_signed, 2 - mode, !wrap);
+                    let unit = LodUnit::new(&cfg.lod, cfg.interp.deriv).unwrap();
+                    let mut d = raw.map(|x| x >> (sh + (spread & 7)));
+                    d[1] >>= spread / 8;
+                    d[3] >>= spread % 16;
+                    let f = FragmentUv {
+                        u: 0,
+                        v: 0,
+                        dudx: d[0],
+                        dvdx: d[1],
+                        dudy: d[2],
+                        dvdy: d[3],
+                    };
+                    for (width, height) in [(1u32 << sl, 1u32 << sl), (odd, 1 << sl)] {
+                        let tex = TexDims {
+                            width,
+                            height,
+                            levels: sl + 1,
+                        };
+                        let (mut a, mut b) = (Saturations::default(), Saturations::default());
+                        let fast = unit.run_fixed(&f, tex, &mut a);
+                        let general = run_fixed_general(&unit, &f, tex, &mut b);
+                        prop_assert_eq!(fast, general, "{:?} {}x{}", d, width, height);
+                        prop_assert_eq!(a, b);
+                    }
+                    Ok(())
+                },
+            )
+            .unwrap();
+    }
+
     fn frag(
         ux: f64,
         vx: f64,
@@ -649,6 +771,49 @@ mod tests {
                 );
             }
         }
+    }
+
+    /// The i64 `finish` gives the i128 one's λ, level, weight and counts bit for bit, at random
+    /// lambda formats, log2 resolutions, biases and LOD clamps, for values from 0 to far beyond
+    /// the i64 limit and both infinities.
+    #[test]
+    fn narrow_finish_is_the_wide_one() {
+        let mut runner = crate::test_support::seeded_runner(65, 4000);
+        runner
+            .run(
+                &(
+                    (1u32..20, 0u32..31, 0usize..3, any::<bool>(), 1u32..41),
+                    (-1000.0f64..1000.0, -1000.0f64..1000.0, -1000.0f64..1000.0),
+                    (any::<i64>(), 0u32..128, 0usize..4, 0u32..40),
+                ),
+                |((ib, fb, mode, wrap, out), (bias, a, b), (raw, sh, inf, levels))| {
+                    let mut cfg = preset("d3d11").unwrap();
+                    cfg.lod.lambda = crate::test_support::test_format(ib, fb, true, mode, wrap);
+                    cfg.lod.log2.out_frac_bits = out;
+                    cfg.lod.bias = bias;
+                    cfg.lod.min_lod = a.min(b);
+                    cfg.lod.max_lod = a.max(b);
+                    let unit = LodUnit::new(&cfg.lod, cfg.interp.deriv).unwrap();
+                    let v = ((raw as i128) << 40) >> sh;
+                    let lambda = match inf {
+                        0 => Lambda::PosInf,
+                        1 => Lambda::NegInf,
+                        _ => Lambda::Value(v),
+                    };
+                    let tex = TexDims {
+                        width: 1,
+                        height: 1,
+                        levels,
+                    };
+                    let (mut x, mut y) = (Saturations::default(), Saturations::default());
+                    let narrow = unit.finish(lambda, tex, &mut x);
+                    let wide = unit.finish_wide(lambda, tex, &mut y);
+                    prop_assert_eq!(narrow, wide, "{:?} at {} levels", lambda, levels);
+                    prop_assert_eq!(x, y);
+                    Ok(())
+                },
+            )
+            .unwrap();
     }
 
     #[test]

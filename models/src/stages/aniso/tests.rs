@@ -333,3 +333,181 @@ fn power_of_two_half_steps_are_the_rounded_division() {
         )
         .unwrap();
 }
+
+/// The selection as it was before its i64 fast paths, the general path kept as the reference:
+/// the texel derivatives, squares and determinant on i128 and the probe count by its loop.
+fn run_fixed_general(
+    u: &AnisoUnit,
+    f: &FragmentUv<i64>,
+    tex: TexDims,
+    sat: &mut Saturations,
+) -> AnisoOut<i64> {
+    let lod = &u.lod;
+    let [ux, vx, uy, vy] = lod.texel_derivs(f, tex, sat);
+    let sx = lod.squared(ux * ux + vx * vx, sat);
+    let sy = lod.squared(uy * uy + vy * vy, sat);
+    let x_major = match (sx, sy) {
+        (None, _) => true,
+        (_, None) => false,
+        (Some(a), Some(b)) => a >= b,
+    };
+    let (pmax2, pmin2) = if x_major { (sx, sy) } else { (sy, sx) };
+    let det = lod.squared((ux * vy - uy * vx).abs(), sat);
+    let probes = match pmax2 {
+        None => u.max_probes,
+        Some(0) => 1,
+        Some(p) => {
+            let p = p as i128;
+            match u.minor {
+                MinorAxis::Height => {
+                    let d = det.map_or(i128::MAX / 128, |d| d as i128);
+                    u.count(|n| n * d >= p)
+                }
+                MinorAxis::Shorter => {
+                    let m = pmin2.map_or(i128::MAX / 8192, |m| m as i128);
+                    u.count(|n| n * n * m >= p)
+                }
+            }
+        }
+    };
+    let lambda = match lod.half_log2(pmax2) {
+        Lambda::Value(l) => Lambda::Value(l - u.log2_count(probes)),
+        other => other,
+    };
+    let lod_out = lod.finish(lambda, tex, sat);
+    let major = if x_major {
+        [f.dudx, f.dvdx]
+    } else {
+        [f.dudy, f.dvdy]
+    };
+    let half_step = u.half_step_divided(major, step_divisor(u.kind, probes), sat);
+    AnisoOut {
+        lod: lod_out,
+        probes,
+        half_step,
+    }
+}
+
+/// The fast paths (i64 squares and determinant, the closed-form doubling count, the
+/// power-of-two half step) give the general path's outputs and saturation counts bit for bit,
+/// at every kind, minor-axis rule, probe cap, texel and squared-length format (widths,
+/// roundings, wrap or saturate, a signed deriv_sq too) and texture size, with derivatives from
+/// a fraction of a texel to far beyond 2^31 texel units (both sides of the i64 test).
+#[test]
+fn fast_selection_is_the_general_path() {
+    let mut runner = crate::test_support::seeded_runner(63, 4000);
+    let presets = ["vulkan-core", "vulkan-1.4", "d3d11", "wide"];
+    let kinds = [
+        FilterKind::Footprint,
+        FilterKind::Ext,
+        FilterKind::Trilinear,
+    ];
+    runner
+        .run(
+            &(
+                (0usize..4, 0usize..3, any::<bool>(), 0u32..7, 1u32..65),
+                (4u32..40, 0u32..40, 8u32..62, 0u32..40, any::<bool>()),
+                (0usize..3, any::<bool>(), 0u32..64, 0u32..64),
+                (any::<[i64; 4]>(), 0u32..64, 0u32..4, 0u32..4),
+                (0u32..12, 1u32..3000),
+            ),
+            |(
+                (pi, ki, shorter, cap_log, cap_any),
+                (tib, tfb, sib, sfb, sq_signed),
+                (mode, wrap, sh, spread),
+                (raw, tweak, ax, bx),
+                (size_log, odd),
+            )| {
+                let mut cfg = preset(presets[pi]).unwrap();
+                cfg.filter.kind = kinds[ki];
+                cfg.filter.minor_axis = Some(if shorter {
+                    MinorAxis::Shorter
+                } else {
+                    MinorAxis::Height
+                });
+                cfg.filter.max_probes = if kinds[ki] == FilterKind::Footprint {
+                    1 << cap_log
+                } else {
+                    cap_any
+                };
+                let t = crate::test_support::test_format;
+                cfg.lod.deriv_texels = t(tib, tfb, true, mode, wrap);
+                cfg.lod.deriv_sq = t(sib, sfb, sq_signed, 2 - mode, !wrap);
+                let u = AnisoUnit::new(&cfg).unwrap();
+                // Derivatives of several magnitudes; some equal or opposite (det = 0, ties).
+                let mut d = raw.map(|x| x >> (sh + (spread & 7)));
+                d[1] >>= spread / 8;
+                d[3] >>= spread % 16;
+                if tweak == 1 {
+                    d[ax as usize] = d[bx as usize];
+                } else if tweak == 2 {
+                    d[ax as usize] = 0;
+                }
+                let f = FragmentUv {
+                    u: 0,
+                    v: 0,
+                    dudx: d[0],
+                    dvdx: d[1],
+                    dudy: d[2],
+                    dvdy: d[3],
+                };
+                for (width, height) in [(1u32 << size_log, 1u32 << size_log), (odd, 1 << size_log)]
+                {
+                    let tex = TexDims {
+                        width,
+                        height,
+                        levels: size_log + 1,
+                    };
+                    let (mut a, mut b) = (Saturations::default(), Saturations::default());
+                    let fast = u.run_fixed(&f, tex, &mut a);
+                    let general = run_fixed_general(&u, &f, tex, &mut b);
+                    prop_assert_eq!(fast, general, "{:?} {}x{}", d, width, height);
+                    prop_assert_eq!(a, b);
+                }
+                Ok(())
+            },
+        )
+        .unwrap();
+}
+
+/// The closed-form doubling count is the loop's at the boundaries d·2^k = p ± 1 and between,
+/// for every cap (powers of two, and any cap for the non-footprint doubling kinds), with +∞
+/// and zero determinants and the negative raws a wrapping signed deriv_sq can give.
+#[test]
+fn doubling_count_is_the_loop() {
+    for kind in [FilterKind::Footprint, FilterKind::Trilinear] {
+        for cap in 1..=64u32 {
+            if kind == FilterKind::Footprint && !cap.is_power_of_two() {
+                continue;
+            }
+            let mut cfg = preset("d3d11").unwrap();
+            cfg.filter.kind = kind;
+            cfg.filter.max_probes = cap;
+            let u = AnisoUnit::new(&cfg).unwrap();
+            let loop_count = |p: i64, det: Option<i64>| {
+                let (p, d) = (p as i128, det.map_or(i128::MAX / 128, |d| d as i128));
+                u.count(|n| n * d >= p)
+            };
+            let mut ds = vec![None, Some(0), Some(1), Some(2), Some(3), Some(-1), Some(-5)];
+            ds.extend((0..63).flat_map(|b| [Some(1i64 << b), Some((1i64 << b) + 1)]));
+            ds.push(Some(i64::MAX));
+            for &det in &ds {
+                let mut ps = vec![1i64, 2, 3, 0, -1, i64::MAX, i64::MIN];
+                if let Some(d) = det.filter(|&d| d > 0) {
+                    for k in 0..64u32 {
+                        if let Some(x) = d.checked_mul(1i64 << k.min(62)) {
+                            ps.extend([x - 1, x, x.saturating_add(1)]);
+                        }
+                    }
+                }
+                for p in ps.into_iter().filter(|&p| p != 0) {
+                    assert_eq!(
+                        u.doubling_height_count(p, det),
+                        loop_count(p, det),
+                        "{kind:?} cap {cap} p {p} det {det:?}"
+                    );
+                }
+            }
+        }
+    }
+}
