@@ -10,6 +10,10 @@ A development tool (docs/performance.md, "How to measure"); nothing in the build
 import re, subprocess, sys
 path, pat, binary = sys.argv[1], sys.argv[2], sys.argv[3]
 top = int(sys.argv[4]) if len(sys.argv) > 4 else 80
+with open(path) as f:
+    head = f.read(4096)
+if 'positions: instr' not in head or 'positions: instr line' in head:
+    sys.exit(f"{path}: not written with --dump-instr=yes --dump-line=no")
 names = {}
 cost = {}
 cur = None
