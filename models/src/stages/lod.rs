@@ -680,7 +680,7 @@ mod tests {
                     cfg.lod.deriv_texels = t(tib, tfb, true, mode, wrap);
                     cfg.lod.deriv_sq = t(sib, sfb, sq_signed, 2 - mode, !wrap);
                     let unit = LodUnit::new(&cfg.lod, cfg.interp.deriv).unwrap();
-                    let mut d = raw.map(|x| x >> (sh + (spread & 7)));
+                    let mut d = raw.map(|x| x >> (sh + (spread & 7)).min(63));
                     d[1] >>= spread / 8;
                     d[3] >>= spread % 16;
                     let f = FragmentUv {
@@ -784,7 +784,7 @@ mod tests {
                 &(
                     (1u32..20, 0u32..31, 0usize..3, any::<bool>(), 1u32..41),
                     (-1000.0f64..1000.0, -1000.0f64..1000.0, -1000.0f64..1000.0),
-                    (any::<i64>(), 0u32..128, 0usize..4, 0u32..40),
+                    (any::<i64>(), 0u32..128, 0usize..4, 1u32..40),
                 ),
                 |((ib, fb, mode, wrap, out), (bias, a, b), (raw, sh, inf, levels))| {
                     let mut cfg = preset("d3d11").unwrap();

@@ -435,7 +435,7 @@ fn fast_selection_is_the_general_path() {
                 cfg.lod.deriv_sq = t(sib, sfb, sq_signed, 2 - mode, !wrap);
                 let u = AnisoUnit::new(&cfg).unwrap();
                 // Derivatives of several magnitudes; some equal or opposite (det = 0, ties).
-                let mut d = raw.map(|x| x >> (sh + (spread & 7)));
+                let mut d = raw.map(|x| x >> (sh + (spread & 7)).min(63));
                 d[1] >>= spread / 8;
                 d[3] >>= spread % 16;
                 if tweak == 1 {
